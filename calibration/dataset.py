@@ -1,0 +1,211 @@
+"""The calibration dataset: one CSV of aligned reference and compass samples (docs/formats.md)."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+from dataclasses import dataclass, field as dc_field, replace
+from pathlib import Path
+
+import numpy as np
+
+from .errors import DatasetError, FieldError
+from .field import LocalField
+from .fileio import atomic_write_text
+
+COLUMNS = ("t", "pose", "segment", "ref_heading", "ref_pitch", "ref_roll",
+           "mag_x", "mag_y", "mag_z", "acc_x", "acc_y", "acc_z")
+SEGMENTS = ("static", "dynamic", "transition")
+#: A step in t longer than this many sample periods starts a new contiguous run.
+GAP_PERIODS = 1.5
+
+
+@dataclass(frozen=True, eq=False)
+class Dataset:
+    """Aligned samples at a fixed rate. Arrays have one row per sample.
+
+    mag is the raw magnetometer output v in uT, shape (n, 3); acc the raw
+    accelerometer specific force in m/s^2, shape (n, 3); reference angles are
+    degrees, heading magnetic.
+    """
+
+    t: np.ndarray
+    pose: np.ndarray
+    segment: np.ndarray
+    ref_heading: np.ndarray
+    ref_pitch: np.ndarray
+    ref_roll: np.ndarray
+    mag: np.ndarray
+    acc: np.ndarray
+    sample_rate_hz: float
+    #: Local field from the sidecar, if it gave one.
+    field: LocalField | None = None
+    #: Where the data came from, for messages.
+    source: str = "<memory>"
+    _runs: list = dc_field(default=None, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        n = len(self.t)
+        for name in ("pose", "segment", "ref_heading", "ref_pitch", "ref_roll"):
+            if len(getattr(self, name)) != n:
+                raise DatasetError(f"{self.source}: column {name} has {len(getattr(self, name))} rows, t has {n}")
+        for name in ("mag", "acc"):
+            if getattr(self, name).shape != (n, 3):
+                raise DatasetError(f"{self.source}: {name} must have shape ({n}, 3)")
+        if not (math.isfinite(self.sample_rate_hz) and self.sample_rate_hz > 0):
+            raise DatasetError(f"{self.source}: sample rate {self.sample_rate_hz!r} Hz must be positive")
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+    @property
+    def static(self) -> np.ndarray:
+        return self.segment == "static"
+
+    @property
+    def dynamic(self) -> np.ndarray:
+        return self.segment == "dynamic"
+
+    @property
+    def poses(self) -> list[int]:
+        return sorted(int(p) for p in np.unique(self.pose))
+
+    def runs(self) -> list[slice]:
+        """Contiguous runs: a step in t over 1.5 sample periods starts a new one."""
+        if self._runs is None:
+            gap = np.flatnonzero(np.diff(self.t) > GAP_PERIODS / self.sample_rate_hz) + 1
+            edges = np.concatenate([[0], gap, [len(self.t)]])
+            object.__setattr__(self, "_runs", [slice(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:]) if b > a])
+        return self._runs
+
+    def select(self, mask: np.ndarray) -> "Dataset":
+        """Rows where ``mask`` is true; time steps across removed rows become run gaps."""
+        mask = np.asarray(mask, bool)
+        return replace(self, t=self.t[mask], pose=self.pose[mask], segment=self.segment[mask],
+                       ref_heading=self.ref_heading[mask], ref_pitch=self.ref_pitch[mask],
+                       ref_roll=self.ref_roll[mask], mag=self.mag[mask], acc=self.acc[mask], _runs=None)
+
+    def with_field(self, f: LocalField | None) -> "Dataset":
+        return replace(self, field=f, _runs=self._runs)
+
+
+def sidecar_path(csv_path: str | Path) -> Path:
+    return Path(csv_path).with_suffix(".json")
+
+
+def _read_sidecar(path: Path) -> dict:
+    if not path.exists():
+        return {}
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise DatasetError(f"{path}: not a readable JSON sidecar: {e}") from e
+    if not isinstance(doc, dict):
+        raise DatasetError(f"{path}: sidecar must be a JSON object")
+    for key in ("sample_rate_hz", "field_intensity_uT", "field_inclination_deg", "field_declination_deg"):
+        v = doc.get(key)
+        if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v)):
+            raise DatasetError(f"{path}: {key} must be a finite number, got {v!r}")
+    return doc
+
+
+def read_csv(path: str | Path) -> Dataset:
+    """Read and validate a calibration dataset and its optional sidecar.
+
+    Raises :class:`DatasetError` naming the file, line and column of the first
+    problem: missing column, unparsable or non-finite value, unknown segment,
+    non-increasing t, rate mismatch with the sidecar.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as e:
+        raise DatasetError(f"{path}: cannot read: {e}") from e
+    reader = csv.reader(io.StringIO(text))
+    header = next(reader, None)
+    if not header:
+        raise DatasetError(f"{path}: empty file, expected a header row")
+    header = [h.strip() for h in header]
+    missing = [c for c in COLUMNS if c not in header]
+    if missing:
+        raise DatasetError(f"{path}: missing column {', '.join(missing)}")
+    idx = [header.index(c) for c in COLUMNS]
+    numeric = [i for i, c in enumerate(COLUMNS) if c not in ("pose", "segment")]
+    rows_num, poses, segs = [], [], []
+    seg_set = set(SEGMENTS)
+    for line_no, row in enumerate(reader, start=2):
+        if not row or all(not c.strip() for c in row):
+            continue
+        if len(row) < len(header):
+            raise DatasetError(f"{path}: line {line_no}: {len(row)} fields, header has {len(header)}")
+        vals = [row[i].strip() for i in idx]
+        nums = []
+        for k in numeric:
+            try:
+                x = float(vals[k])
+            except ValueError:
+                raise DatasetError(f"{path}: line {line_no}, column {COLUMNS[k]}: {vals[k]!r} is not a number") from None
+            if not math.isfinite(x):
+                raise DatasetError(f"{path}: line {line_no}, column {COLUMNS[k]}: {vals[k]!r} is not finite")
+            nums.append(x)
+        try:
+            p = int(vals[1])
+        except ValueError:
+            raise DatasetError(f"{path}: line {line_no}, column pose: {vals[1]!r} is not an integer") from None
+        if vals[2] not in seg_set:
+            raise DatasetError(f"{path}: line {line_no}, column segment: {vals[2]!r} is not one of {', '.join(SEGMENTS)}")
+        rows_num.append(nums)
+        poses.append(p)
+        segs.append(vals[2])
+    if len(rows_num) < 3:
+        raise DatasetError(f"{path}: {len(rows_num)} data rows; a dataset needs at least 3")
+    a = np.asarray(rows_num, dtype=float)
+    t = a[:, 0]
+    dt = np.diff(t)
+    bad = np.flatnonzero(dt <= 0)
+    if bad.size:
+        raise DatasetError(f"{path}: line {bad[0] + 3}, column t: {t[bad[0] + 1]!r} does not increase "
+                           f"(previous {t[bad[0]]!r})")
+    side = _read_sidecar(sidecar_path(path))
+    median_dt = float(np.median(dt))
+    fs = side.get("sample_rate_hz")
+    if fs is None:
+        fs = 1.0 / median_dt
+    elif fs <= 0 or abs(median_dt * fs - 1.0) > 0.02:
+        raise DatasetError(f"{sidecar_path(path)}: sample_rate_hz {fs} does not match the data "
+                           f"(median step {median_dt:.6g} s is {1 / median_dt:.4g} Hz)")
+    short = np.flatnonzero(dt < 0.5 / fs)
+    if short.size:
+        raise DatasetError(f"{path}: line {short[0] + 3}, column t: step {dt[short[0]]:.6g} s is under half "
+                           f"a sample period at {fs:.4g} Hz")
+    fld = None
+    if side.get("field_intensity_uT") is not None or side.get("field_inclination_deg") is not None:
+        try:
+            fld = LocalField(side.get("field_intensity_uT", float("nan")),
+                             side.get("field_inclination_deg", float("nan")),
+                             side.get("field_declination_deg", 0.0) or 0.0)
+        except FieldError as e:
+            raise DatasetError(f"{sidecar_path(path)}: {e}") from e
+    return Dataset(t=t, pose=np.asarray(poses, dtype=int), segment=np.asarray(segs),
+                   ref_heading=a[:, 1], ref_pitch=a[:, 2], ref_roll=a[:, 3],
+                   mag=a[:, 4:7].copy(), acc=a[:, 7:10].copy(), sample_rate_hz=float(fs),
+                   field=fld, source=str(path))
+
+
+def write_csv(ds: Dataset, path: str | Path, extra_sidecar: dict | None = None) -> None:
+    """Write ``ds`` as CSV plus its JSON sidecar, each atomically."""
+    path = Path(path)
+    buf = io.StringIO()
+    buf.write(",".join(COLUMNS) + "\n")
+    num = np.column_stack([ds.ref_heading, ds.ref_pitch, ds.ref_roll, ds.mag, ds.acc])
+    for t, p, s, r in zip(ds.t, ds.pose, ds.segment, num):
+        buf.write(f"{t:.6f},{p},{s},{r[0]:.5f},{r[1]:.5f},{r[2]:.5f},"
+                  f"{r[3]:.5f},{r[4]:.5f},{r[5]:.5f},{r[6]:.6f},{r[7]:.6f},{r[8]:.6f}\n")
+    side = {"sample_rate_hz": ds.sample_rate_hz}
+    if ds.field is not None:
+        side.update(field_intensity_uT=ds.field.intensity_uT, field_inclination_deg=ds.field.inclination_deg)
+    side.update(extra_sidecar or {})
+    atomic_write_text(path, buf.getvalue())
+    atomic_write_text(sidecar_path(path), json.dumps(side, indent=2) + "\n")

@@ -1,0 +1,30 @@
+"""Errors raised by the calibration package.
+
+All subclass :class:`ValueError`, so a caller may catch either. Each message
+names the file, row, column or parameter at fault; the CLI prints it as one
+line and exits with status 2.
+"""
+
+
+class CalibrationError(ValueError):
+    """Base class of every error this package raises on bad input or data."""
+
+
+class DatasetError(CalibrationError):
+    """A calibration dataset (CSV or sidecar) is malformed."""
+
+
+class FieldError(CalibrationError):
+    """The local magnetic field is missing or out of range."""
+
+
+class ParamsError(CalibrationError):
+    """A parameters file is malformed or describes an unusable model."""
+
+
+class InsufficientDataError(CalibrationError):
+    """The data lack the samples or excitation the requested model needs."""
+
+
+class UnstableModelError(CalibrationError):
+    """A recursive model whose spectral radius is at or above the limit."""

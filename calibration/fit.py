@@ -1,0 +1,116 @@
+"""One entry point for the three methods, with the diagnostics every fit returns."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .accel import fit_accel, tilt_residual_deg
+from .dataset import Dataset
+from .dynamic import DynamicFit, DynamicOptions, fit_dynamic
+from .ellipsoid import fit_ellipsoid
+from .errors import FieldError, InsufficientDataError
+from .field import LocalField
+from .metrics import evaluate
+from .model import ArxParams
+from .multiposition import check_static_spread, fit_multiposition, reference_field
+
+FIT_METHODS = ("dynamic", "multiposition", "ellipsoid")
+
+
+def fit(ds: Dataset, method: str, field: LocalField | None = None,
+        options: DynamicOptions = DynamicOptions(), validate: bool = True) -> ArxParams:
+    """Fit ``method`` to ``ds`` and return parameters with diagnostics.
+
+    Parameters
+    ----------
+    ds : Dataset
+        Aligned reference and raw compass samples.
+    method : {'dynamic', 'multiposition', 'ellipsoid'}
+    field : LocalField, optional
+        Local field; defaults to the dataset's sidecar field.
+    options : DynamicOptions
+        Orders p, q and stability limit of the dynamic model.
+    validate : bool
+        Also refit with each pose held out and score the held-out pose
+        (leave-one-pose-out), reported under ``diagnostics['lopo']``.
+
+    Raises
+    ------
+    FieldError, InsufficientDataError, UnstableModelError
+    """
+    if method not in FIT_METHODS:
+        raise ValueError(f"method {method!r} is not one of {', '.join(FIT_METHODS)}")
+    fld = field or ds.field
+    if fld is None:
+        raise FieldError(f"{ds.source}: no local field: give intensity and inclination "
+                         "(flags or sidecar field_intensity_uT, field_inclination_deg)")
+    if not ds.static.any():
+        raise InsufficientDataError(f"{ds.source}: no static samples (segment 'static'); every method needs them")
+    params = _fit_core(ds, method, fld, options)
+    h_ref = reference_field(ds, fld)
+    h = params.correct_mag(ds.mag, ds.runs())
+    err = np.linalg.norm(h - h_ref, axis=1)
+    sc = evaluate(ds, params)
+    d = params.diagnostics
+    d.update({
+        "residual_rms_uT": {"static": _rms(err[ds.static]), "dynamic": _rms(err[ds.dynamic])},
+        "spectral_radius": params.spectral_radius(),
+        "accel_tilt_residual_deg": tilt_residual_deg(ds, params.accel),
+        "field": {"intensity_uT": fld.intensity_uT, "inclination_deg": fld.inclination_deg},
+        "samples": {"static": int(ds.static.sum()), "dynamic": int(ds.dynamic.sum()),
+                    "transition": int((ds.segment == "transition").sum()), "runs": len(ds.runs())},
+        "heading": sc.to_json(),
+    })
+    if validate:
+        d["lopo"] = leave_one_pose_out(ds, method, fld, options, params)
+    return params
+
+
+def _fit_core(ds: Dataset, method: str, fld: LocalField, options: DynamicOptions,
+              start: ArxParams | None = None) -> ArxParams:
+    accel = fit_accel(ds)
+    fs = ds.sample_rate_hz
+    if method == "multiposition":
+        A, c, diag = fit_multiposition(ds, fld)
+        return ArxParams(method, fs, [A], [], c, accel, {"n_parameters": 12, **diag})
+    if method == "ellipsoid":
+        A, c, diag = fit_ellipsoid(ds, fld)
+        return ArxParams(method, fs, [A], [], c, accel, {"n_parameters": 12, **diag})
+    h_ref = reference_field(ds, fld)
+    check_static_spread(ds, h_ref, fld)
+    warm = DynamicFit(start.a, start.b, start.c, {}) if start is not None else None
+    dyn = fit_dynamic(ds, h_ref, options, start=warm)
+    return ArxParams(method, fs, dyn.a, dyn.b, dyn.c, accel, dict(dyn.diagnostics))
+
+
+def leave_one_pose_out(ds: Dataset, method: str, fld: LocalField, options: DynamicOptions,
+                       full: ArxParams) -> dict:
+    """Refit without each pose in turn and score the pose left out."""
+    poses = ds.poses
+    if len(poses) < 3:
+        return {"skipped": f"{len(poses)} poses; leave-one-pose-out needs at least 3"}
+    errs_s, errs_d, per_pose = [], [], {}
+    for p in poses:
+        held = ds.pose == p
+        try:
+            sub = _fit_core(ds.select(~held), method, fld, options, start=full)
+        except InsufficientDataError as e:
+            per_pose[str(p)] = {"skipped": str(e)}
+            continue
+        test = ds.select(held)
+        sc = evaluate(test, sub)
+        per_pose[str(p)] = {"static_rmse_deg": sc.static.rmse_deg, "dynamic_rmse_deg": sc.dynamic.rmse_deg}
+        if sc.static.n:
+            errs_s.append((sc.static.rmse_deg ** 2, sc.static.n))
+        if sc.dynamic.n:
+            errs_d.append((sc.dynamic.rmse_deg ** 2, sc.dynamic.n))
+    return {"static_rmse_deg": _pooled(errs_s), "dynamic_rmse_deg": _pooled(errs_d), "per_pose": per_pose}
+
+
+def _rms(x: np.ndarray) -> float | None:
+    return float(np.sqrt(np.mean(x ** 2))) if x.size else None
+
+
+def _pooled(parts: list[tuple[float, int]]) -> float | None:
+    n = sum(k for _, k in parts)
+    return float(np.sqrt(sum(m * k for m, k in parts) / n)) if n else None

@@ -212,7 +212,7 @@ def _difference_matrix(p: int) -> np.ndarray:
 
 
 class _Shape:
-    """The fit's own parametrisation, in which the DC map and the dynamics are separate.
+    r"""The fit's own parametrisation, in which the DC map and the dynamics are separate.
 
     phi (3 x ncol) = [W | D_1 | ... | D_p | c_s | b_1 | ... | b_q]:
 

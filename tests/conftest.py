@@ -1,0 +1,43 @@
+import numpy as np
+import pytest
+
+from calibration.dataset import Dataset
+from calibration.field import LocalField
+from fixture.sim.kinematics import true_body_vectors
+from fixture.sim.trajectory import TurnPlan, build_trajectory
+from stations.simdata import simulated_dataset
+
+FIELD = LocalField(50.0, 60.0)
+K_LAG = np.array([[1.05, 0.03, -0.02], [0.03, 0.97, 0.01], [-0.02, 0.01, 1.02]])
+O_LAG = np.array([8.0, -5.0, 3.0])
+
+
+def lag_unit_dataset(alpha: float, noise_uT: float, seed: int = 0, plan: TurnPlan = TurnPlan()):
+    """The analytic unit v_k = alpha v_{k-1} + (1 - alpha)(K h_k + o), exact reference, 100 Hz.
+
+    Returns the dataset and the true body field h.
+    """
+    rng = np.random.default_rng(seed)
+    tr = build_trajectory(plan, 100.0, rng.uniform(0, 360, len(plan.poses)))
+    h, f = true_body_vectors(tr.heading, tr.pitch, tr.roll, FIELD.intensity_uT, FIELD.inclination_deg)
+    u = h @ K_LAG.T + O_LAG
+    v = np.empty_like(u)
+    for p in np.unique(tr.pose):
+        prev = None
+        for k in np.flatnonzero(tr.pose == p):
+            prev = u[k] if prev is None else alpha * prev + (1 - alpha) * u[k]
+            v[k] = prev
+    v = v + rng.normal(0, noise_uT, v.shape)
+    ds = Dataset(t=tr.t, pose=tr.pose, segment=tr.segment, ref_heading=tr.heading, ref_pitch=tr.pitch,
+                 ref_roll=tr.roll, mag=v, acc=f, sample_rate_hz=100.0, field=FIELD, source="<lag unit>")
+    return ds, h
+
+
+@pytest.fixture(scope="session")
+def good_cal():
+    return simulated_dataset("good", 1, 101)
+
+
+@pytest.fixture(scope="session")
+def good_ver():
+    return simulated_dataset("good", 1, 201)

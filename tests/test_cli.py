@@ -1,0 +1,147 @@
+"""The CLI as a user runs it: a subprocess, real files, exit status and one-line errors."""
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from calibration.dataset import write_csv
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def cli(*args, cwd=None):
+    exe = Path(sys.executable).with_name("compass-eol")
+    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "stations.cli"]
+    return subprocess.run(cmd + [str(a) for a in args], capture_output=True, text=True, cwd=cwd or ROOT,
+                          timeout=300)
+
+
+@pytest.fixture(scope="module")
+def data_dir(tmp_path_factory):
+    d = tmp_path_factory.mktemp("cli")
+    assert cli("simulate", "-o", d / "cal.csv", "--unit-seed", 3, "--seed", 1).returncode == 0
+    assert cli("simulate", "-o", d / "ver.csv", "--unit-seed", 3, "--seed", 2, "--turn-rate", 60).returncode == 0
+    return d
+
+
+def test_simulate_fit_evaluate(data_dir):
+    r = cli("fit", data_dir / "cal.csv", "--method", "dynamic", "-o", data_dir / "p.json")
+    assert r.returncode == 0, r.stderr
+    assert "39 parameters" in r.stdout and "leave-one-pose-out" in r.stdout
+    doc = json.loads((data_dir / "p.json").read_text())
+    assert doc["format"] == "compass-eol/params/1" and doc["model"] == "arx" and len(doc["a"]) == 3
+    assert len(doc["b"]) == 1 and "accel" in doc and doc["diagnostics"]["spectral_radius"] <= 0.95
+    r = cli("evaluate", data_dir / "ver.csv", "--params", data_dir / "p.json", "--json")
+    assert r.returncode == 0, r.stderr
+    res = json.loads(r.stdout)
+    assert res["static"]["rmse_deg"] < 0.5 and res["dynamic"]["rmse_deg"] < 2.5
+    assert set(res["per_pose"]) == {"0", "1", "2", "3", "4"}
+    r = cli("evaluate", data_dir / "ver.csv", "--params", data_dir / "p.json")
+    assert r.returncode == 0 and "dynamic RMSE" in r.stdout
+
+
+def test_field_flags_override_sidecar(data_dir, tmp_path):
+    shutil.copy(data_dir / "cal.csv", tmp_path / "nofield.csv")
+    r = cli("fit", tmp_path / "nofield.csv", "--method", "multiposition", "-o", tmp_path / "p.json")
+    assert r.returncode == 2 and "no local field" in r.stderr and not (tmp_path / "p.json").exists()
+    r = cli("fit", tmp_path / "nofield.csv", "--method", "multiposition", "-o", tmp_path / "p.json",
+            "--field-intensity", 50.93984, "--field-inclination", 65.98988)
+    assert r.returncode == 0, r.stderr
+    r = cli("fit", tmp_path / "nofield.csv", "--method", "multiposition", "-o", tmp_path / "q.json",
+            "--wmm", "42.283,-71.35,1,2028-07-04")
+    assert r.returncode == 0, r.stderr
+
+
+def _csv_with(data_dir, tmp_path, edit, name="bad.csv"):
+    lines = (data_dir / "cal.csv").read_text().splitlines()
+    lines = edit(lines)
+    (tmp_path / name).write_text("\n".join(lines) + "\n")
+    shutil.copy(data_dir / "cal.json", tmp_path / name.replace(".csv", ".json"))
+    return tmp_path / name
+
+
+def _set(lines, row, col, value):
+    """Set a cell; list index ``row`` is file line row + 1 (the header is line 1)."""
+    head = lines[0].split(",")
+    cells = lines[row].split(",")
+    cells[head.index(col)] = value
+    lines[row] = ",".join(cells)
+    return lines
+
+
+BAD_CSV = {
+    "missing column": (lambda L: [",".join(c for c in L[0].split(",") if c != "mag_y")] +
+                       [",".join(x for i, x in enumerate(l.split(",")) if i != 7) for l in L[1:]],
+                       "missing column mag_y"),
+    "nan": (lambda L: _set(L, 100, "acc_x", "nan"), "line 101, column acc_x"),
+    "not a number": (lambda L: _set(L, 50, "mag_z", "3x"), "line 51, column mag_z"),
+    "non-monotonic t": (lambda L: _set(L, 200, "t", "0.001"), "line 201, column t"),
+    "unknown segment": (lambda L: _set(L, 300, "segment", "moving"), "line 301, column segment"),
+    "bad pose": (lambda L: _set(L, 10, "pose", "1.5"), "line 11, column pose"),
+    "no static": (lambda L: [L[0]] + [l.replace(",static,", ",transition,") for l in L[1:]], "no static samples"),
+    "empty": (lambda L: [], "empty file"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_CSV))
+def test_bad_dataset_gives_one_line_exit_2_and_no_output(case, data_dir, tmp_path):
+    edit, expect = BAD_CSV[case]
+    path = _csv_with(data_dir, tmp_path, edit)
+    out = tmp_path / "p.json"
+    r = cli("fit", path, "--method", "dynamic", "-o", out)
+    assert r.returncode == 2
+    assert expect in r.stderr and r.stderr.startswith("compass-eol: error: ")
+    assert len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert not out.exists() and not list(tmp_path.glob(".p.json*"))
+
+
+@pytest.mark.parametrize("side,expect", [
+    ({"field_intensity_uT": 50939.8, "field_inclination_deg": 66.0}, "intensity"),
+    ({"field_intensity_uT": 50.9, "field_inclination_deg": 120.0}, "inclination"),
+    ({"sample_rate_hz": 50.0}, "does not match"),
+    ("{not json", "JSON"),
+])
+def test_bad_sidecar(side, expect, data_dir, tmp_path):
+    shutil.copy(data_dir / "cal.csv", tmp_path / "d.csv")
+    (tmp_path / "d.json").write_text(side if isinstance(side, str) else json.dumps(side))
+    r = cli("fit", tmp_path / "d.csv", "--method", "dynamic", "-o", tmp_path / "p.json")
+    assert r.returncode == 2 and expect in r.stderr and "d.json" in r.stderr
+    assert not (tmp_path / "p.json").exists()
+
+
+def test_wrong_field_flag(data_dir, tmp_path):
+    r = cli("fit", data_dir / "cal.csv", "--method", "dynamic", "-o", tmp_path / "p.json", "--field-intensity", -3)
+    assert r.returncode == 2 and "intensity" in r.stderr and not (tmp_path / "p.json").exists()
+
+
+def test_existing_output_survives_a_failed_fit(data_dir, tmp_path):
+    out = tmp_path / "p.json"
+    out.write_text("previous parameters\n")
+    path = _csv_with(data_dir, tmp_path, lambda L: _set(L, 100, "acc_x", "inf"))
+    assert cli("fit", path, "--method", "dynamic", "-o", out).returncode == 2
+    assert out.read_text() == "previous parameters\n"
+
+
+def test_unstable_or_malformed_params_are_rejected(data_dir, tmp_path):
+    assert cli("fit", data_dir / "cal.csv", "--method", "dynamic", "--no-validate", "-o", tmp_path / "p.json").returncode == 0
+    doc = json.loads((tmp_path / "p.json").read_text())
+    doc["b"] = [[[1.2, 0, 0], [0, 0.5, 0], [0, 0, 0.5]]]
+    (tmp_path / "u.json").write_text(json.dumps(doc))
+    r = cli("evaluate", data_dir / "ver.csv", "--params", tmp_path / "u.json")
+    assert r.returncode == 2 and "unstable" in r.stderr and "u.json" in r.stderr
+    doc["b"], doc["a"] = [], [[[1, 0], [0, 1]]]
+    (tmp_path / "s.json").write_text(json.dumps(doc))
+    r = cli("evaluate", data_dir / "ver.csv", "--params", tmp_path / "s.json")
+    assert r.returncode == 2 and "a[0]" in r.stderr
+    r = cli("evaluate", data_dir / "ver.csv", "--params", tmp_path / "missing.json")
+    assert r.returncode == 2 and "missing.json" in r.stderr
+
+
+def test_insufficient_excitation_is_exit_2(data_dir, tmp_path):
+    path = _csv_with(data_dir, tmp_path, lambda L: [L[0]] + [l for l in L[1:] if ",dynamic," not in l])
+    r = cli("fit", path, "--method", "dynamic", "-o", tmp_path / "p.json")
+    assert r.returncode == 2 and "no dynamic samples" in r.stderr

@@ -28,3 +28,7 @@ class InsufficientDataError(CalibrationError):
 
 class UnstableModelError(CalibrationError):
     """A recursive model whose spectral radius is at or above the limit."""
+
+
+class SensorFaultError(CalibrationError):
+    """The data show a faulty sensor (for example a magnetometer axis that does not respond)."""

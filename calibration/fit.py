@@ -8,8 +8,9 @@ from .accel import fit_accel, tilt_residual_deg
 from .dataset import Dataset
 from .dynamic import DynamicFit, DynamicOptions, fit_dynamic
 from .ellipsoid import fit_ellipsoid
-from .errors import FieldError, InsufficientDataError
+from .errors import FieldError, InsufficientDataError, SensorFaultError
 from .field import LocalField
+from .frames import body_specific_force
 from .metrics import evaluate
 from .model import ArxParams
 from .multiposition import check_static_spread, fit_multiposition, reference_field
@@ -46,6 +47,7 @@ def fit(ds: Dataset, method: str, field: LocalField | None = None,
                          "(flags or sidecar field_intensity_uT, field_inclination_deg)")
     if not ds.static.any():
         raise InsufficientDataError(f"{ds.source}: no static samples (segment 'static'); every method needs them")
+    check_axes(ds, fld)
     params = _fit_core(ds, method, fld, options)
     h_ref = reference_field(ds, fld)
     h = params.correct_mag(ds.mag, ds.runs())
@@ -64,6 +66,29 @@ def fit(ds: Dataset, method: str, field: LocalField | None = None,
     if validate:
         d["lopo"] = leave_one_pose_out(ds, method, fld, options, params)
     return params
+
+
+def check_axes(ds: Dataset, fld: LocalField) -> None:
+    """Raise SensorFaultError naming a magnetometer or accelerometer axis that does not respond.
+
+    An axis is dead when the reference attitude says it should swing (by more
+    than 10 % of the field, or 0.5 m/s^2) and it moves by less than a tenth of that.
+    """
+    use = ds.segment != "transition"
+    pred = reference_field(ds, fld)[use].std(axis=0)
+    meas = ds.mag[use].std(axis=0)
+    for i, name in enumerate("xyz"):
+        if pred[i] > 0.1 * fld.intensity_uT and meas[i] < 0.1 * pred[i]:
+            raise SensorFaultError(f"{ds.source}: magnetometer axis {name} does not respond (std {meas[i]:.3f} uT; "
+                                   f"the reference attitude predicts {pred[i]:.1f} uT)")
+    st = ds.static
+    if st.any():
+        pred = body_specific_force(ds.ref_pitch[st], ds.ref_roll[st]).std(axis=0)
+        meas = ds.acc[st].std(axis=0)
+        for i, name in enumerate("xyz"):
+            if pred[i] > 0.5 and meas[i] < 0.1 * pred[i]:
+                raise SensorFaultError(f"{ds.source}: accelerometer axis {name} does not respond to tilt "
+                                       f"(std {meas[i]:.3f} m/s^2; the reference predicts {pred[i]:.2f} m/s^2)")
 
 
 def _fit_core(ds: Dataset, method: str, fld: LocalField, options: DynamicOptions,

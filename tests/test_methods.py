@@ -1,7 +1,8 @@
 import numpy as np
 import pytest
 
-from calibration.errors import InsufficientDataError
+from calibration.errors import InsufficientDataError, SensorFaultError
+from stations.simdata import simulated_dataset
 from calibration.fit import fit
 from calibration.metrics import evaluate
 from calibration.model import ArxParams, identity_params
@@ -47,3 +48,11 @@ def test_params_round_trip_all_methods(tmp_path, good_cal):
 def test_level_only_data_is_insufficient(good_cal):
     with pytest.raises(InsufficientDataError):
         fit(good_cal.select(good_cal.pose == 0), "multiposition")
+
+
+def test_dead_axis_is_named():
+    ds = simulated_dataset("dead_axis", 1, 5)
+    axis = "xyz"[make_unit("dead_axis", 1).dead_axis]
+    for m in ("dynamic", "multiposition", "ellipsoid"):
+        with pytest.raises(SensorFaultError, match=f"magnetometer axis {axis} does not respond"):
+            fit(ds, m)

@@ -87,9 +87,6 @@ class Dataset:
                        ref_heading=self.ref_heading[mask], ref_pitch=self.ref_pitch[mask],
                        ref_roll=self.ref_roll[mask], mag=self.mag[mask], acc=self.acc[mask], _runs=None)
 
-    def with_field(self, f: LocalField | None) -> "Dataset":
-        return replace(self, field=f, _runs=self._runs)
-
 
 def sidecar_path(csv_path: str | Path) -> Path:
     return Path(csv_path).with_suffix(".json")

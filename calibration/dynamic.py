@@ -29,6 +29,7 @@ samples carry none.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from math import comb
 
 import numpy as np
 
@@ -207,7 +208,6 @@ class _Problem:
 
 def _difference_matrix(p: int) -> np.ndarray:
     """T[m, j] = (-1)^m C(j, m): the a_m that the j-th backward difference of v puts on v_{k-m}."""
-    from math import comb
     return np.array([[(-1) ** m * comb(j, m) for j in range(p + 1)] for m in range(p + 1)], float)
 
 

@@ -11,7 +11,7 @@ from .ellipsoid import fit_ellipsoid
 from .errors import FieldError, InsufficientDataError, SensorFaultError
 from .field import LocalField
 from .frames import body_specific_force
-from .metrics import evaluate
+from .metrics import evaluate, heading_error, score
 from .model import ArxParams
 from .multiposition import check_static_spread, fit_multiposition, reference_field
 
@@ -52,11 +52,15 @@ def fit(ds: Dataset, method: str, field: LocalField | None = None,
     h_ref = reference_field(ds, fld)
     h = params.correct_mag(ds.mag, ds.runs())
     err = np.linalg.norm(h - h_ref, axis=1)
-    sc = evaluate(ds, params)
+    sc = score(ds, heading_error(ds, params, h))
+    W, c_s = params.static_map()
     d = params.diagnostics
     d.update({
         "residual_rms_uT": {"static": _rms(err[ds.static]), "dynamic": _rms(err[ds.dynamic])},
         "spectral_radius": params.spectral_radius(),
+        # At rest h = W v + c_s; -W^-1 c_s is the hard-iron offset in raw sensor units.
+        "static_map": {"W": W.tolist(), "c_uT": c_s.tolist(),
+                       "hard_iron_uT": (-np.linalg.solve(W, c_s)).tolist()},
         "accel_tilt_residual_deg": tilt_residual_deg(ds, params.accel),
         "field": {"intensity_uT": fld.intensity_uT, "inclination_deg": fld.inclination_deg},
         "samples": {"static": int(ds.static.sum()), "dynamic": int(ds.dynamic.sum()),

@@ -37,9 +37,12 @@ class HeadingScore:
                 "per_pose": {str(p): {k: asdict(v) for k, v in d.items()} for p, d in self.per_pose.items()}}
 
 
-def heading_error(ds: Dataset, params: ArxParams) -> np.ndarray:
-    """Calibrated heading minus reference heading for every sample, wrapped to (-180, 180]."""
-    h = params.correct_mag(ds.mag, ds.runs())
+def heading_error(ds: Dataset, params: ArxParams, h: np.ndarray | None = None) -> np.ndarray:
+    """Calibrated heading minus reference heading for every sample, wrapped to (-180, 180].
+
+    ``h`` is the calibrated field if the caller already ran the model.
+    """
+    h = params.correct_mag(ds.mag, ds.runs()) if h is None else h
     f = params.correct_acc(ds.acc)
     return wrap180(tilt_compensated_heading(h, f) - ds.ref_heading)
 

@@ -56,3 +56,10 @@ def test_dead_axis_is_named():
     for m in ("dynamic", "multiposition", "ellipsoid"):
         with pytest.raises(SensorFaultError, match=f"magnetometer axis {axis} does not respond"):
             fit(ds, m)
+
+
+def test_static_map_reports_hard_iron(good_cal):
+    unit = make_unit("good", 1)
+    for m in ("multiposition", "dynamic"):
+        d = fit(good_cal, m, validate=False).diagnostics
+        np.testing.assert_allclose(d["static_map"]["hard_iron_uT"], unit.hard_iron_uT, atol=0.1)

@@ -22,7 +22,7 @@ from calibration.metrics import evaluate
 from calibration.model import identity_params
 from fixture.sim.trajectory import TurnPlan
 
-from .simdata import BENCH_FIELD, simulated_dataset
+from .simdata import simulated_dataset
 
 METHOD_ORDER = ("uncorrected", "multiposition", "ellipsoid", "dynamic")
 CAL_RATE, VERIFY_RATE_2 = 30.0, 60.0

@@ -8,7 +8,6 @@ from pathlib import Path
 
 import pytest
 
-from calibration.dataset import write_csv
 
 ROOT = Path(__file__).resolve().parent.parent
 

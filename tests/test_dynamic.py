@@ -9,7 +9,7 @@ from calibration.model import shift
 from calibration.recursion import Recursion, spectral_radius
 from fixture.sim.trajectory import TurnPlan
 
-from .conftest import FIELD, K_LAG, O_LAG, lag_unit_dataset
+from .conftest import K_LAG, O_LAG, lag_unit_dataset
 
 
 def test_analytic_first_order_lag_inverse_is_recovered():

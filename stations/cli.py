@@ -2,7 +2,8 @@
 
 Exit status: 0 success; 1 a benchmark missed a requirement; 2 bad input,
 insufficient data or an unusable result (one line on stderr says which file,
-line, column or parameter and why); 130 interrupted.
+line, column or parameter and why); 3 a device of the fixture failed (the
+line names the device and what it was doing); 130 interrupted.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ import json
 import sys
 from pathlib import Path
 
-EXIT_OK, EXIT_FAIL, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
+EXIT_OK, EXIT_FAIL, EXIT_BAD_INPUT, EXIT_DEVICE, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 
 
 class UsageError(ValueError):
@@ -131,6 +132,47 @@ def cmd_bench(args) -> int:
     return EXIT_OK
 
 
+def cmd_sim(args) -> int:
+    import dataclasses
+    import signal
+    import time
+
+    from fixture.errors import DeviceIOError
+    from fixture.sim.faults import parse_fault
+    from fixture.sim.fixture import SimulatedFixture
+
+    from .config import load_station
+
+    st = load_station(args.station)
+    if st.sim is None:
+        raise UsageError(f"{args.station}: has no [sim] table: it describes a real station")
+    over = {k: v for k, v in (("time_scale", args.time_scale), ("unit_kind", args.unit_kind),
+                              ("unit_seed", args.unit_seed), ("seed", args.seed), ("serial", args.serial)) if v is not None}
+    if args.fault:
+        over["faults"] = st.sim.faults + tuple(parse_fault(f) for f in args.fault)
+    sim = dataclasses.replace(st.sim, can_channel=None, **over)
+    fx = SimulatedFixture(st.fixture, sim)
+    signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
+    ep = fx.start()
+    try:
+        fx.write_endpoints(args.endpoints)
+        print(json.dumps(ep, indent=1))
+        print(f"compass-eol sim: endpoints in {args.endpoints}; unit {sim.unit_kind} #{sim.unit_seed}, "
+              f"time scale {sim.time_scale:g}; the CAN compass is offered only to a station in this process; "
+              "Ctrl-C stops", file=sys.stderr, flush=True)
+        end = time.monotonic() + args.duration if args.duration else None
+        while end is None or time.monotonic() < end:
+            time.sleep(0.2)
+            if fx.errors:
+                raise DeviceIOError("simulated fixture", f"physics tick failed: {fx.errors[0]!r}")
+    except KeyboardInterrupt:
+        pass
+    finally:
+        fx.stop()
+        Path(args.endpoints).unlink(missing_ok=True)
+    return EXIT_OK
+
+
 def cmd_demo(args) -> int:
     from . import bench
 
@@ -185,18 +227,37 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--repeats", type=int, default=7, help="fit: runs to take the median of")
     p.set_defaults(func=cmd_bench)
 
+    p = sub.add_parser("sim", help="run the simulated fixture of a station config until Ctrl-C")
+    p.add_argument("--station", required=True, type=Path, help="station config with a [sim] table")
+    p.add_argument("--endpoints", type=Path, default=Path("sim-endpoints.json"),
+                   help="where to write the ports opened (default sim-endpoints.json)")
+    p.add_argument("--time-scale", type=float, help="fixture seconds per wall second")
+    p.add_argument("--unit-kind", choices=("good", "strong_hard_iron", "slow_sensor", "noisy", "dead_axis"))
+    p.add_argument("--unit-seed", type=int)
+    p.add_argument("--seed", type=int, help="noise and start positions")
+    p.add_argument("--serial", help="serial number the unit reports")
+    p.add_argument("--fault", action="append", metavar="SPEC",
+                   help="inject a fault, kind[:target][:value][@time] (see docs/protocols.md); repeatable")
+    p.add_argument("--duration", type=float, help="stop after this many wall seconds")
+    p.set_defaults(func=cmd_sim)
+
     p = sub.add_parser("demo", help="simulate five compasses, fit all methods, print the accuracy table")
     p.set_defaults(func=cmd_demo)
     return ap
 
 
 def main(argv: list[str] | None = None) -> int:
+    from fixture.errors import FixtureError
+
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
     except KeyboardInterrupt:
         print("compass-eol: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except FixtureError as e:
+        print(f"compass-eol: device error: {e}", file=sys.stderr)
+        return EXIT_DEVICE
     except (ValueError, OSError) as e:
         # CalibrationError and UsageError are ValueErrors; their messages name the culprit.
         msg = str(e).splitlines()[0] if str(e) else type(e).__name__

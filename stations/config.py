@@ -1,0 +1,198 @@
+"""Station config files (TOML): the fixture's devices, and for a simulated station the simulator's settings.
+
+Every key is checked: an unknown key, a wrong type or a value out of range is
+a ConfigError naming the file and the dotted key. docs/formats.md documents
+the format; stations/sim.toml is the simulated station.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+from fixture.config import (AxisConfig, CanConfig, CompassConfig, FixtureConfig, LineConfig, ReferenceConfig,
+                            SerialConfig)
+from fixture.modbus.profile import Mechanics, ProfileError, load_profile
+from fixture.sim.faults import parse_fault
+from fixture.sim.fixture import SimConfig
+from fixture.sim.unit import UNIT_KINDS
+
+AXES = ("azimuth", "pitch", "roll")
+
+
+class ConfigError(ValueError):
+    """A station config file is wrong; the message names the file and the key."""
+
+
+@dataclass(frozen=True)
+class StationConfig:
+    path: str
+    station_id: str
+    line_id: str
+    fixture: FixtureConfig
+    #: Present when the station is simulated ([sim] table).
+    sim: SimConfig | None
+
+
+class _Table:
+    """Typed access to one TOML table that remembers which keys were used."""
+
+    def __init__(self, path: str, where: str, data: dict):
+        self.path, self.where, self.data = path, where, data
+        self.used: set[str] = set()
+
+    def _err(self, key: str, msg: str) -> ConfigError:
+        return ConfigError(f"{self.path}: {self.where + '.' if self.where else ''}{key}: {msg}")
+
+    def get(self, key: str, typ, default=..., *, choices=None, lo=None, hi=None):
+        self.used.add(key)
+        if key not in self.data:
+            if default is ...:
+                raise self._err(key, "missing")
+            return default
+        v = self.data[key]
+        if typ is float and isinstance(v, int) and not isinstance(v, bool):
+            v = float(v)
+        if not isinstance(v, typ) or (isinstance(v, bool) and typ is not bool):
+            names = " or ".join(t.__name__ for t in typ) if isinstance(typ, tuple) else typ.__name__
+            raise self._err(key, f"expected {names}, got {v!r}")
+        if choices is not None and v not in choices:
+            raise self._err(key, f"{v!r} is not one of {', '.join(map(str, choices))}")
+        if (lo is not None and v < lo) or (hi is not None and v > hi):
+            raise self._err(key, f"{v!r} is outside [{lo}, {hi}]")
+        return v
+
+    def table(self, key: str, required: bool = True) -> _Table | None:
+        self.used.add(key)
+        if key not in self.data:
+            if required:
+                raise self._err(key, "missing table")
+            return None
+        if not isinstance(self.data[key], dict):
+            raise self._err(key, "expected a table")
+        return _Table(self.path, f"{self.where}.{key}" if self.where else key, self.data[key])
+
+    def done(self) -> None:
+        extra = sorted(set(self.data) - self.used)
+        if extra:
+            raise self._err(extra[0], "unknown key")
+
+
+def load_station(path: str | Path) -> StationConfig:
+    path = Path(path)
+    try:
+        doc = tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such station config") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
+        raise ConfigError(f"{path}: not valid TOML: {e}") from None
+    return parse_station(doc, str(path))
+
+
+def parse_station(doc: dict, path: str) -> StationConfig:
+    top = _Table(path, "", doc)
+    st = top.table("station")
+    station_id = st.get("id", str)
+    line_id = st.get("line", str, "")
+    st.done()
+
+    lines = {}
+    lt = top.table("lines")
+    for name in list(lt.data):
+        t = lt.table(name)
+        transport = t.get("transport", str, choices=("tcp", "rtu"))
+        port = t.get("port", (int, str))
+        lines[name] = LineConfig(name, transport, host=t.get("host", str, "127.0.0.1"), port=port,
+                                 baudrate=t.get("baudrate", int, 115200, lo=1200), parity=t.get(
+                                     "parity", str, "N", choices=("N", "E", "O")),
+                                 stopbits=t.get("stopbits", int, 1, choices=(1, 2)),
+                                 timeout_s=t.get("timeout_s", float, 0.5, lo=0.01, hi=30.0),
+                                 retries=t.get("retries", int, 1, lo=0, hi=10))
+        t.done()
+    lt.done()
+
+    axes = {}
+    at = top.table("axes")
+    for name in list(at.data):
+        t = at.table(name)
+        if name not in AXES:
+            raise ConfigError(f"{path}: axes.{name}: unknown axis (known: {', '.join(AXES)})")
+        line = t.get("line", str, choices=tuple(lines))
+        profile = t.get("profile", str)
+        try:
+            load_profile(profile if not profile.endswith(".toml") else Path(path).parent / profile)
+        except ProfileError as e:
+            raise ConfigError(f"{path}: axes.{name}.profile: {e}") from None
+        lo_deg = t.get("min_deg", float, None)
+        hi_deg = t.get("max_deg", float, None)
+        if (lo_deg is None) != (hi_deg is None) or (lo_deg is not None and lo_deg >= hi_deg):
+            raise ConfigError(f"{path}: axes.{name}: give both min_deg < max_deg, or neither (continuous axis)")
+        axes[name] = AxisConfig(
+            name, line, profile, t.get("device_id", int, lo=1, hi=247),
+            Mechanics(t.get("counts_per_degree", float, lo=1e-6),
+                      t.get("counts_per_motor_rev", float, 10000.0, lo=1.0)),
+            max_speed_dps=t.get("max_speed_dps", float, 90.0, lo=0.1, hi=3600.0),
+            accel_dps2=t.get("accel_dps2", float, 360.0, lo=0.1, hi=1e5),
+            min_deg=lo_deg, max_deg=hi_deg, home_speed_dps=t.get("home_speed_dps", float, 20.0, lo=0.1),
+            in_position_deg=t.get("in_position_deg", float, 0.05, lo=0.0001, hi=5.0))
+        t.done()
+    at.done()
+    ids = [(a.line, a.device_id) for a in axes.values()]
+    if len(set(ids)) != len(ids):
+        raise ConfigError(f"{path}: axes: two axes share a device id on one line")
+    for need in AXES:
+        if need not in axes:
+            raise ConfigError(f"{path}: axes.{need}: missing (a station has azimuth, pitch and roll)")
+
+    rt = top.table("reference")
+    reference = ReferenceConfig(_serial(rt), rt.get("output", str, "YMR", choices=("YMR", "YPR")))
+    rt.done()
+
+    ct = top.table("compass")
+    transport = ct.get("transport", str, choices=("serial", "can"))
+    address = ct.get("address", int, 0, lo=0, hi=255)
+    st_ = ct.table("serial", required=transport == "serial")
+    serial = _serial(st_) if st_ else None
+    if st_:
+        st_.done()
+    cn = ct.table("can", required=transport == "can")
+    can = None
+    if cn:
+        can = CanConfig(cn.get("interface", str, "socketcan"), cn.get("channel", str),
+                        cn.get("node", int, 0x10, lo=0, hi=127), cn.get("timeout_s", float, 0.5, lo=0.01, hi=30.0))
+        cn.done()
+    ct.done()
+    fixture = FixtureConfig(lines, axes, reference, CompassConfig(transport, serial, can, address))
+
+    sim = None
+    sm = top.table("sim", required=False)
+    if sm:
+        faults = []
+        for i, f in enumerate(sm.get("faults", list, [])):
+            if not isinstance(f, str):
+                raise ConfigError(f"{path}: sim.faults[{i}]: expected a string like 'alarm:azimuth@5'")
+            try:
+                faults.append(parse_fault(f))
+            except ValueError as e:
+                raise ConfigError(f"{path}: sim.faults[{i}]: {e}") from None
+        sim = SimConfig(
+            time_scale=sm.get("time_scale", float, 1.0, lo=0.01, hi=100.0), seed=sm.get("seed", int, 0),
+            unit_kind=sm.get("unit_kind", str, "good", choices=UNIT_KINDS), unit_seed=sm.get("unit_seed", int, 1),
+            serial=sm.get("serial", str, None),
+            field_intensity_uT=sm.get("field_intensity_uT", float, 50.94, lo=5.0, hi=100.0),
+            field_inclination_deg=sm.get("field_inclination_deg", float, 65.99, lo=-89.0, hi=89.0),
+            north_offset_deg=sm.get("north_offset_deg", float, 37.0),
+            compass_rate_hz=sm.get("compass_rate_hz", float, 100.0, choices=(50.0, 100.0, 200.0)),
+            reference_heading_noise_deg=sm.get("reference_heading_noise_deg", float, 0.03, lo=0.0, hi=5.0),
+            reference_tilt_noise_deg=sm.get("reference_tilt_noise_deg", float, 0.01, lo=0.0, hi=5.0),
+            watchdog_s=sm.get("watchdog_s", float, 0.5, lo=0.01),
+            can_channel=sm.get("can_channel", str, None), faults=tuple(faults))
+        sm.done()
+    top.done()
+    return StationConfig(path, station_id, line_id, fixture, sim)
+
+
+def _serial(t: _Table) -> SerialConfig:
+    return SerialConfig(t.get("port", str), t.get("baudrate", int, 115200, lo=1200),
+                        t.get("timeout_s", float, 0.5, lo=0.01, hi=30.0))

@@ -1,3 +1,5 @@
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -41,3 +43,32 @@ def good_cal():
 @pytest.fixture(scope="session")
 def good_ver():
     return simulated_dataset("good", 1, 201)
+
+
+# -- simulated fixture ---------------------------------------------------------------------
+
+SIM_STATION = Path(__file__).resolve().parents[1] / "stations" / "sim.toml"
+
+
+@pytest.fixture
+def sim_factory():
+    """Start simulated fixtures of stations/sim.toml (fast clock); all are stopped after the test."""
+    import dataclasses
+
+    from fixture.sim.fixture import SimulatedFixture
+    from stations.config import load_station
+
+    started = []
+
+    def make(**over):
+        st = load_station(SIM_STATION)
+        sim = dataclasses.replace(st.sim, **{"time_scale": 10.0, **over})
+        fx = SimulatedFixture(st.fixture, sim)
+        fx.start()
+        started.append(fx)
+        return fx
+
+    yield make
+    for fx in started:
+        fx.stop()
+        assert not fx.errors, f"simulator tick raised: {fx.errors[0]!r}"

@@ -1,0 +1,149 @@
+"""Motion axes against the simulated drives over real Modbus TCP and RTU (pty), including faults."""
+
+import asyncio
+import socket
+import struct
+
+import pytest
+
+from fixture.errors import DeviceIOError, DeviceTimeoutError
+from fixture.modbus.axis import AxisAlarmError, stop_all
+from fixture.sim.faults import FaultSpec, parse_fault
+
+from .helpers import Axes, run
+
+
+def _mbap(sock, pdu: bytes, unit: int = 1, tid: int = 1) -> bytes:
+    sock.sendall(struct.pack(">HHHB", tid, 0, len(pdu) + 1, unit) + pdu)
+    head = sock.recv(7)
+    return sock.recv(struct.unpack(">HHHB", head)[2] - 1)
+
+
+def test_any_modbus_master_drives_the_turntable(sim_factory):
+    """Raw Modbus TCP frames from docs/protocols.md, no pymodbus on the client side."""
+    sim = sim_factory(time_scale=1.0)
+    port = sim.endpoints["lines"]["turntable"]["port"]
+    with socket.create_connection(("127.0.0.1", port), timeout=2) as s:
+        block = bytes.fromhex("00000000 00000001 00002328 000007D0 0016E360 0016E360 000003E8 00000001"
+                              .replace(" ", ""))
+        assert _mbap(s, bytes.fromhex("1000580010") + b"\x20" + block) == bytes.fromhex("1000580010")
+        seen = []
+        for _ in range(3):
+            r = _mbap(s, bytes.fromhex("0301200002"))
+            seen.append(struct.unpack(">i", r[2:6])[0])
+            sim.call(lambda: None)
+            import time
+            time.sleep(0.3)
+        assert seen[0] < seen[1] < seen[2] <= 9000          # feedback read while it moves
+        assert _mbap(s, bytes.fromhex("0302000002")) == bytes([0x83, 0x02])   # illegal address
+        assert _mbap(s, bytes.fromhex("06007E0001")) == bytes([0x86, 0x02])   # status is read-only
+
+
+def test_home_move_turn_stop_on_tcp_and_rtu(sim_factory):
+    sim = sim_factory()
+
+    async def go():
+        async with Axes(sim) as ax:
+            ids = [await a.identify() for a in ax.values()]
+            assert {i.profile for i in ids} == {"oriental_az", "leadshine_pr"}
+            az, pitch = ax["azimuth"], ax["pitch"]
+            await az.home(10)
+            assert abs(await az.read_position()) < 0.01
+            await az.move_absolute(90.0, 60.0)
+            await asyncio.gather(az.wait_in_position(10, target_deg=90.0),
+                                 pitch.move_absolute(-30.0, 30.0))         # RTU line, concurrently
+            await pitch.wait_in_position(10, target_deg=-30.0)
+            await az.rotate(-30.0)
+            await asyncio.sleep(0.1)
+            assert (await az.read_status()).moving
+            await az.stop()
+            st = await az.wait_in_position(5)
+            assert st.in_position
+            return st.position_deg
+
+    pos = run(go())
+    true_az = float(sim.drives["azimuth"].kin.state(sim.clock.now())[0])
+    assert pos == pytest.approx(true_az, abs=0.01)
+    assert sim.attitude([sim.clock.now()])[1][0] == pytest.approx(-30.0, abs=0.01)
+
+
+def test_limits_are_checked_before_anything_is_sent(sim_factory):
+    sim = sim_factory()
+
+    async def go():
+        async with Axes(sim) as ax:
+            with pytest.raises(ValueError, match="outside its travel"):
+                await ax["pitch"].move_absolute(60.0, 10.0)
+            with pytest.raises(ValueError, match="cannot turn continuously"):
+                await ax["roll"].rotate(10.0)
+            with pytest.raises(ValueError, match="speed"):
+                await ax["azimuth"].move_absolute(10.0, 500.0)
+    run(go())
+    assert sim.drives["pitch"].requests == 0
+
+
+def _all_stopped(sim):
+    now = sim.clock.now()
+    return not any(d.kin.moving(now) for d in sim.drives.values())
+
+
+def test_alarm_mid_move_is_a_typed_error_and_the_axis_stops(sim_factory):
+    sim = sim_factory(faults=(parse_fault("alarm:azimuth:0x30"),))
+
+    async def go():
+        async with Axes(sim) as ax:
+            await ax["roll"].move_absolute(20.0, 30.0)
+            await ax["azimuth"].move_absolute(100.0, 60.0)
+            with pytest.raises(AxisAlarmError, match=r"azimuth axis .*alarm 0x30 \(overload\)") as e:
+                await ax["azimuth"].wait_in_position(10, target_deg=100.0)
+            assert not await stop_all(list(ax.values()))
+            await asyncio.sleep(0.2)
+            await ax["azimuth"].clear_alarm()
+            return e.value.code
+    assert run(go()) == 0x30
+    assert _all_stopped(sim)
+
+
+def test_exception_reply_names_device_and_register(sim_factory):
+    sim = sim_factory(faults=(parse_fault("exception:pitch:4"),))
+
+    async def go():
+        async with Axes(sim) as ax:
+            with pytest.raises(DeviceIOError, match=r"pitch axis \(device 2 .*exception 04 \(device failure\) "
+                                                    r"reading motion_status at 0x6002"):
+                await ax["pitch"].read_status()
+    run(go())
+
+
+def test_no_response_times_out_and_the_watchdog_stops_the_axis(sim_factory):
+    sim = sim_factory()
+
+    async def go():
+        async with Axes(sim) as ax:
+            await ax["azimuth"].rotate(30.0)
+            await ax["pitch"].move_absolute(40.0, 10.0)
+            sim.inject(FaultSpec("no_response", "azimuth"))
+            with pytest.raises(DeviceTimeoutError, match=r"azimuth axis .*no reply within"):
+                await ax["azimuth"].read_status()
+            errors = await stop_all(list(ax.values()))
+            assert [type(e) for e in errors] == [DeviceTimeoutError]
+            await asyncio.sleep(0.3)
+    run(go())
+    assert _all_stopped(sim)
+    assert sim.drives["azimuth"].alarm_code == 0x84
+
+
+def test_emergency_stop_stops_every_axis_with_an_alarm(sim_factory):
+    sim = sim_factory()
+
+    async def go():
+        async with Axes(sim) as ax:
+            await ax["azimuth"].rotate(45.0)
+            await ax["roll"].move_absolute(-40.0, 30.0)
+            await asyncio.sleep(0.05)
+            sim.inject(FaultSpec("estop"))
+            for a in ax.values():
+                with pytest.raises(AxisAlarmError, match="0xe0"):
+                    await a.wait_in_position(5)
+    run(go())
+    assert _all_stopped(sim)

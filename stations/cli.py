@@ -125,6 +125,16 @@ def cmd_bench(args) -> int:
         if args.update:
             bench.update_section(args.update, "accuracy", res.markdown, "compass-eol bench accuracy")
         return EXIT_OK if res.ok else EXIT_FAIL
+    if args.what == "fixture":
+        from . import bench_fixture
+        md, ok = bench_fixture.run(args.fixture_seconds, args.time_scale,
+                                   progress=lambda m: print(m, file=sys.stderr, flush=True))
+        print(md)
+        if args.update:
+            bench.update_section(args.update, "fixture", md,
+                                 f"compass-eol bench fixture --fixture-seconds {args.fixture_seconds:g} "
+                                 f"--time-scale {args.time_scale:g}")
+        return EXIT_OK if ok else EXIT_FAIL
     md = bench.fit_speed(args.repeats)
     print(md)
     if args.update:
@@ -222,9 +232,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_simulate)
 
     p = sub.add_parser("bench", help="benchmarks (figures for docs/benchmarks.md)")
-    p.add_argument("what", choices=("accuracy", "fit"))
+    p.add_argument("what", choices=("accuracy", "fit", "fixture"))
     p.add_argument("--update", type=Path, metavar="FILE", help="replace this benchmark's section in FILE")
     p.add_argument("--repeats", type=int, default=7, help="fit: runs to take the median of")
+    p.add_argument("--fixture-seconds", type=float, default=600.0, help="fixture: fixture time per rate (s)")
+    p.add_argument("--time-scale", type=float, default=20.0, help="fixture: simulator clock speed-up")
     p.set_defaults(func=cmd_bench)
 
     p = sub.add_parser("sim", help="run the simulated fixture of a station config until Ctrl-C")

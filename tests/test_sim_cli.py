@@ -1,0 +1,84 @@
+"""`compass-eol sim` as a user runs it, and station config errors."""
+
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from fixture.config import SerialConfig
+from fixture.sim.endpoints import load_endpoints
+from stations.config import ConfigError, load_station
+
+from .test_cli import ROOT, cli
+
+STATION = ROOT / "stations" / "sim.toml"
+
+
+def _cmd():
+    exe = Path(sys.executable).with_name("compass-eol")
+    return [str(exe)] if exe.exists() else [sys.executable, "-m", "stations.cli"]
+
+
+def test_sim_serves_until_terminated_and_cleans_up(tmp_path):
+    ep_path = tmp_path / "ep.json"
+    p = subprocess.Popen(_cmd() + ["sim", "--station", str(STATION), "--endpoints", str(ep_path),
+                                   "--unit-kind", "noisy", "--serial", "SN-42"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    try:
+        deadline = time.monotonic() + 30
+        while not ep_path.exists():
+            assert p.poll() is None and time.monotonic() < deadline, p.stderr.read()
+            time.sleep(0.05)
+        ep = load_endpoints(ep_path)
+        assert ep["unit"] == {"serial": "SN-42", "kind": "noisy"}
+        from fixture.compass.driver import CompassDriver
+        from fixture.compass.serial import SerialCompassTransport
+        with CompassDriver(SerialCompassTransport(SerialConfig(ep["compass"]["serial"]["port"]))) as c:
+            assert c.identify().serial == "SN-42"
+    finally:
+        p.send_signal(signal.SIGTERM)
+        out, err = p.communicate(timeout=20)
+    assert p.returncode == 0, err
+    assert '"compass"' in out and "endpoints in" in err
+    assert not ep_path.exists()
+
+
+def _edit(tmp_path, old, new):
+    text = STATION.read_text()
+    assert old in text
+    f = tmp_path / "station.toml"
+    f.write_text(text.replace(old, new, 1))
+    return f
+
+
+@pytest.mark.parametrize("old, new, message", [
+    ('device_id = 2', 'device_id = "two"', r"axes.pitch.device_id: expected int"),
+    ('profile = "oriental_az"', 'profile = "acme_x"', r"axes.azimuth.profile: .*no such profile"),
+    ('unit_kind = "good"', 'unit_kind = "great"', r"sim.unit_kind: 'great' is not one of"),
+    ('faults = []', 'faults = ["alarm:turntable"]', r"sim.faults\[0\]: fault 'alarm:turntable': alarm needs an axis"),
+    ('baudrate = 115200\noutput', 'baud = 115200\noutput', r"reference.baud: unknown key"),
+    ('min_deg = -45.0\nmax_deg = 45.0\n\n[axes.roll]', 'max_deg = 45.0\n\n[axes.roll]', r"axes.pitch: give both"),
+])
+def test_bad_station_config_names_file_and_key(tmp_path, old, new, message):
+    f = _edit(tmp_path, old, new)
+    with pytest.raises(ConfigError, match=message):
+        load_station(f)
+    r = cli("sim", "--station", f, "--duration", 1)
+    assert r.returncode == 2
+    assert r.stderr.count("\n") == 1 and str(f) in r.stderr
+
+
+def test_sim_refuses_a_real_station(tmp_path):
+    text = STATION.read_text()
+    f = tmp_path / "real.toml"
+    f.write_text(text[:text.index("\n[sim]")])
+    r = cli("sim", "--station", f, "--duration", 1)
+    assert r.returncode == 2 and "has no [sim] table" in r.stderr
+
+
+def test_bad_fault_flag_is_one_line(tmp_path):
+    r = cli("sim", "--station", STATION, "--fault", "meltdown", "--duration", 1)
+    assert r.returncode == 2 and "unknown kind 'meltdown'" in r.stderr

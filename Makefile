@@ -22,6 +22,7 @@ test: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/compass-eol bench accuracy --update docs/benchmarks.md
 	$(BIN)/compass-eol bench fit --update docs/benchmarks.md
+	$(BIN)/compass-eol bench fixture --update docs/benchmarks.md
 
 clean:
 	rm -rf $(VENV) build *.egg-info

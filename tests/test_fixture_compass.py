@@ -10,7 +10,7 @@ from fixture.errors import DeviceIOError, DeviceTimeoutError
 from fixture.protocol import compass_eol as P
 from fixture.sim.faults import FaultSpec
 
-from .helpers import compass
+from .helpers import Axes, compass, run
 
 
 def static_inverse(unit, rate=100.0) -> P.ParamBlock:
@@ -81,6 +81,19 @@ def test_unit_applies_the_written_calibration(sim_factory):
             time.sleep(0.01)
         assert raw_err > 2.0                              # factory (identity) calibration is far off
         assert max(errs) < 0.3
+
+        async def tilt():
+            async with Axes(sim) as ax:
+                await ax["pitch"].move_absolute(30.0, 30.0)
+                await ax["roll"].move_absolute(-20.0, 30.0)
+                await ax["pitch"].wait_in_position(10, target_deg=30.0)
+                await ax["roll"].wait_in_position(10, target_deg=-20.0)
+        run(tilt())
+        time.sleep(0.1)
+        h_true, p_true, r_true = (x[0] for x in sim.attitude([sim.clock.now()]))
+        h, p, r = c.read_angles()
+        assert abs(((h - h_true + 180) % 360) - 180) < 0.4     # the firmware's own levelling agrees
+        assert p == pytest.approx(p_true, abs=0.1) and r == pytest.approx(r_true, abs=0.1)
 
 
 def test_reset_during_write_is_a_timeout_and_keeps_the_old_parameters(sim_factory):

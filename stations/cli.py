@@ -183,6 +183,79 @@ def cmd_sim(args) -> int:
     return EXIT_OK
 
 
+def _station_and_fixture(args):
+    """Station config, recipe, and the fixture to run on: given endpoints, or an in-process simulator."""
+    import dataclasses
+
+    from fixture.sim.endpoints import load_endpoints, with_endpoints
+    from recipes.recipe import load_recipe
+
+    from .config import load_station
+
+    st = load_station(args.station)
+    recipe = load_recipe(args.recipe)
+    if args.data_dir:
+        st = dataclasses.replace(st, data_dir=args.data_dir)
+    sim = None
+    if args.endpoints:
+        ep = load_endpoints(args.endpoints)
+        return st, recipe, with_endpoints(st.fixture, ep), float(ep["time_scale"]), None
+    if st.sim is not None:
+        from fixture.sim.fixture import SimulatedFixture
+        over = {k: v for k, v in (("time_scale", args.time_scale), ("unit_kind", args.unit_kind),
+                                  ("unit_seed", args.unit_seed)) if v is not None}
+        can = st.fixture.compass.can.channel if st.fixture.compass.can else None
+        sim = SimulatedFixture(st.fixture, dataclasses.replace(st.sim, can_channel=can, **over))
+        ep = sim.start()
+        return st, recipe, with_endpoints(st.fixture, ep), sim.sim.time_scale, sim
+    return st, recipe, st.fixture, 1.0, None
+
+
+VERDICT_EXIT = {"PASS": 0, "FAIL": 1, "ERROR": 2, "ABORTED": 2}
+
+
+def cmd_run(args) -> int:
+    import asyncio
+
+    from .controller import Station
+    from .progress import Progress
+
+    st, recipe, fixture, scale, sim = _station_and_fixture(args)
+    try:
+        station = Station(st, recipe, fixture, scale, Progress(sys.stderr))
+        serial = args.serial
+        code = EXIT_OK
+        while True:
+            if args.loop and serial is None:
+                try:
+                    serial = input("serial number (empty: read it from the unit, q: quit): ").strip() or None
+                except EOFError:
+                    break
+                if serial in ("q", "quit"):
+                    break
+            res = asyncio.run(station.run(serial))
+            _print_verdict(res)
+            code = VERDICT_EXIT[res.record.verdict]
+            if not args.loop:
+                break
+            serial = None
+        return code
+    finally:
+        if sim is not None:
+            sim.stop()
+
+
+def _print_verdict(res) -> None:
+    r = res.record
+    print(f"{r.serial or '?'}: {r.verdict}" + (f" ({r.phase}: {r.reason})" if r.phase else
+                                              f" ({r.reason})" if r.reason else ""))
+    for m in r.measurements:
+        if m["outcome"]:
+            v = "missing" if m["value"] is None else f"{m['value']:.3f}"
+            print(f"  {m['name']:<26} {v:>9} {m['units']:<4} limit {m['limit']:<16} {m['outcome']}")
+    print(f"report: {res.report}")
+
+
 def cmd_demo(args) -> int:
     from . import bench
 
@@ -252,6 +325,19 @@ def build_parser() -> argparse.ArgumentParser:
                    help="inject a fault, kind[:target][:value][@time] (see docs/protocols.md); repeatable")
     p.add_argument("--duration", type=float, help="stop after this many wall seconds")
     p.set_defaults(func=cmd_sim)
+
+    p = sub.add_parser("run", help="calibrate and verify units on a station (the operator's command)")
+    p.add_argument("--station", required=True, type=Path, help="station config (stations/sim.toml: simulated)")
+    p.add_argument("--recipe", required=True, type=Path, help="recipe file, e.g. recipes/five_pose.toml")
+    p.add_argument("--serial", help="serial number of the unit (default: read from the unit)")
+    p.add_argument("--loop", action="store_true", help="unit after unit, asking for each serial number")
+    p.add_argument("--endpoints", type=Path, help="a running `compass-eol sim`'s endpoints file")
+    p.add_argument("--data-dir", type=Path, help="override the station's data directory")
+    p.add_argument("--time-scale", type=float, help="simulated station: fixture clock speed-up")
+    p.add_argument("--unit-kind", choices=("good", "strong_hard_iron", "slow_sensor", "noisy", "dead_axis"),
+                   help="simulated station: kind of unit")
+    p.add_argument("--unit-seed", type=int, help="simulated station: which unit of that kind")
+    p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("demo", help="simulate five compasses, fit all methods, print the accuracy table")
     p.set_defaults(func=cmd_demo)

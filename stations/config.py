@@ -11,6 +11,7 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
+from calibration.field import LocalField
 from fixture.config import (AxisConfig, CanConfig, CompassConfig, FixtureConfig, LineConfig, ReferenceConfig,
                             SerialConfig)
 from fixture.modbus.profile import Mechanics, ProfileError, load_profile
@@ -26,11 +27,33 @@ class ConfigError(ValueError):
 
 
 @dataclass(frozen=True)
+class FieldConfig:
+    """The local field: explicit, or from WMM2025 for a place (at the run's date)."""
+
+    intensity_uT: float | None = None
+    inclination_deg: float | None = None
+    declination_deg: float | None = None
+    latitude_deg: float | None = None
+    longitude_deg: float | None = None
+    altitude_km: float = 0.0
+
+    def resolve(self, date=None) -> LocalField:
+        if self.intensity_uT is not None:
+            return LocalField(self.intensity_uT, self.inclination_deg, self.declination_deg or 0.0)
+        import datetime as dt
+        return LocalField.from_wmm(self.latitude_deg, self.longitude_deg, self.altitude_km,
+                                   date or dt.date.today())
+
+
+@dataclass(frozen=True)
 class StationConfig:
     path: str
     station_id: str
     line_id: str
     fixture: FixtureConfig
+    field: FieldConfig
+    #: Raw streams, datasets, parameters, records and reports of every run go under here.
+    data_dir: Path
     #: Present when the station is simulated ([sim] table).
     sim: SimConfig | None
 
@@ -165,6 +188,20 @@ def parse_station(doc: dict, path: str) -> StationConfig:
     ct.done()
     fixture = FixtureConfig(lines, axes, reference, CompassConfig(transport, serial, can, address))
 
+    ft = top.table("field")
+    if "intensity_uT" in ft.data:
+        fld = FieldConfig(ft.get("intensity_uT", float, lo=5.0, hi=100.0),
+                          ft.get("inclination_deg", float, lo=-90.0, hi=90.0),
+                          ft.get("declination_deg", float, 0.0, lo=-180.0, hi=180.0))
+    else:
+        fld = FieldConfig(latitude_deg=ft.get("latitude_deg", float, lo=-90.0, hi=90.0),
+                          longitude_deg=ft.get("longitude_deg", float, lo=-180.0, hi=180.0),
+                          altitude_km=ft.get("altitude_km", float, 0.0, lo=-1.0, hi=10.0))
+    ft.done()
+    rs = top.table("results")
+    data_dir = Path(rs.get("data_dir", str, "data"))
+    rs.done()
+
     sim = None
     sm = top.table("sim", required=False)
     if sm:
@@ -187,10 +224,11 @@ def parse_station(doc: dict, path: str) -> StationConfig:
             reference_heading_noise_deg=sm.get("reference_heading_noise_deg", float, 0.03, lo=0.0, hi=5.0),
             reference_tilt_noise_deg=sm.get("reference_tilt_noise_deg", float, 0.01, lo=0.0, hi=5.0),
             watchdog_s=sm.get("watchdog_s", float, 0.5, lo=0.01),
+            reference_latency_s=sm.get("reference_latency_s", float, 0.001, lo=0.0, hi=0.5),
             can_channel=sm.get("can_channel", str, None), faults=tuple(faults))
         sm.done()
     top.done()
-    return StationConfig(path, station_id, line_id, fixture, sim)
+    return StationConfig(path, station_id, line_id, fixture, fld, data_dir, sim)
 
 
 def _serial(t: _Table) -> SerialConfig:

@@ -1,0 +1,250 @@
+"""Recipes: what a station does to a unit and the limits it is judged by (TOML, validated before any motion).
+
+A recipe names its sample rate, the calibration poses (each a full turn of
+static points with dwell and settling), the method and model orders, the
+verification sequence (static points and at least one full turn at a stated
+rate, on the unit's own calibrated output) and the limits. Limits are named
+measurements with units and low/high bounds, as in OpenHTF: the verdict
+follows from them. docs/recipes.md documents every key.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+METHODS = ("dynamic", "multiposition", "ellipsoid")
+RATES_HZ = (50, 100, 200)
+MAX_TILT_DEG = 45.0
+#: Measurements a station produces; a limit must name one of these.
+MEASUREMENTS = {
+    "static_heading_rmse": "deg", "dynamic_heading_rmse": "deg", "static_heading_max_error": "deg",
+    "dynamic_heading_max_error": "deg", "spectral_radius": "", "fit_residual_rms": "uT",
+    "fit_static_heading_rmse": "deg", "fit_dynamic_heading_rmse": "deg", "stream_delay": "ms",
+}
+REQUIRED_LIMITS = ("static_heading_rmse", "dynamic_heading_rmse")
+
+
+class RecipeError(ValueError):
+    """A recipe file is wrong; the message names the file and the key."""
+
+
+@dataclass(frozen=True)
+class Limit:
+    """A named measurement's bounds; a missing or NaN value fails it (as OpenHTF's InRange)."""
+
+    name: str
+    units: str
+    low: float | None = None
+    high: float | None = None
+    doc: str = ""
+
+    def check(self, value: float | None) -> bool:
+        if value is None or not math.isfinite(value):
+            return False
+        return (self.low is None or value >= self.low) and (self.high is None or value <= self.high)
+
+    def __str__(self) -> str:
+        u = f" {self.units}" if self.units else ""
+        if self.low is not None and self.high is not None:
+            return f"{self.low:g} <= x <= {self.high:g}{u}"
+        return f"x >= {self.low:g}{u}" if self.low is not None else f"x <= {self.high:g}{u}"
+
+
+@dataclass(frozen=True)
+class Pose:
+    name: str
+    pitch_deg: float
+    roll_deg: float
+    #: Turntable angles (deg, from the pose's start) of the static points, in order.
+    headings_deg: tuple[float, ...]
+    turn_rate_dps: float
+    accel_dps2: float
+    dwell_s: float
+    settle_s: float
+    #: Verification only: full turns after the static points, at these rates (deg/s).
+    turns_dps: tuple[float, ...] = ()
+
+
+@dataclass(frozen=True)
+class Recipe:
+    name: str
+    version: str
+    description: str
+    sample_rate_hz: int
+    method: str
+    p: int
+    q: int
+    max_spectral_radius: float
+    poses: tuple[Pose, ...]
+    verification: tuple[Pose, ...]
+    limits: tuple[Limit, ...]
+    path: str = ""
+    sha256: str = ""
+
+    def limit(self, name: str) -> Limit | None:
+        return next((lim for lim in self.limits if lim.name == name), None)
+
+    @property
+    def poses_tilted(self) -> bool:
+        return any(p.pitch_deg or p.roll_deg for p in self.poses)
+
+
+class _T:
+    """One TOML table with typed, range-checked access; unknown keys are errors."""
+
+    def __init__(self, path, where, data):
+        self.path, self.where, self.data, self.used = path, where, data, set()
+
+    def err(self, key, msg):
+        return RecipeError(f"{self.path}: {self.where + '.' if self.where else ''}{key}: {msg}")
+
+    def get(self, key, typ, default=..., lo=None, hi=None, choices=None, fallback=None):
+        self.used.add(key)
+        if key not in self.data:
+            if fallback is not None and key in fallback.data:
+                return fallback.get(key, typ, default, lo, hi, choices)
+            if default is ...:
+                raise self.err(key, "missing")
+            return default
+        v = self.data[key]
+        if typ is float and isinstance(v, int) and not isinstance(v, bool):
+            v = float(v)
+        if not isinstance(v, typ) or (isinstance(v, bool) and typ is not bool):
+            raise self.err(key, f"expected {getattr(typ, '__name__', typ)}, got {v!r}")
+        if isinstance(v, float) and not math.isfinite(v):
+            raise self.err(key, "must be finite")
+        if choices is not None and v not in choices:
+            raise self.err(key, f"{v!r} is not one of {', '.join(map(str, choices))}")
+        if (lo is not None and v < lo) or (hi is not None and v > hi):
+            raise self.err(key, f"{v!r} is outside [{lo}, {hi}]")
+        return v
+
+    def table(self, key, required=True):
+        self.used.add(key)
+        v = self.data.get(key)
+        if v is None:
+            if required:
+                raise self.err(key, "missing table")
+            return None
+        if not isinstance(v, dict):
+            raise self.err(key, "expected a table")
+        return _T(self.path, f"{self.where}.{key}" if self.where else key, v)
+
+    def tables(self, key, required=True):
+        self.used.add(key)
+        v = self.data.get(key)
+        if v is None and not required:
+            return []
+        if not isinstance(v, list) or not v or not all(isinstance(x, dict) for x in v):
+            raise self.err(key, "expected one or more tables ([[...]])")
+        return [_T(self.path, f"{self.where}.{key}[{i}]" if self.where else f"{key}[{i}]", x) for i, x in enumerate(v)]
+
+    def done(self):
+        extra = sorted(set(self.data) - self.used)
+        if extra:
+            raise self.err(extra[0], "unknown key")
+
+
+def load_recipe(path: str | Path) -> Recipe:
+    path = Path(path)
+    try:
+        raw = path.read_bytes()
+    except FileNotFoundError:
+        raise RecipeError(f"{path}: no such recipe") from None
+    try:
+        doc = tomllib.loads(raw.decode("utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
+        raise RecipeError(f"{path}: not valid TOML: {e}") from None
+    return parse_recipe(doc, str(path), hashlib.sha256(raw).hexdigest())
+
+
+def _pose(t: _T, defaults: _T, verification: bool) -> Pose:
+    name = t.get("name", str)
+    pitch = t.get("pitch_deg", float, lo=-MAX_TILT_DEG, hi=MAX_TILT_DEG)
+    roll = t.get("roll_deg", float, lo=-MAX_TILT_DEG, hi=MAX_TILT_DEG)
+    if math.hypot(pitch, roll) > MAX_TILT_DEG:
+        raise t.err("roll_deg", f"pitch {pitch:g} and roll {roll:g} tilt the unit beyond {MAX_TILT_DEG:g} deg")
+    if "headings_deg" in t.data or "headings_deg" in defaults.data:
+        src = t if "headings_deg" in t.data else defaults
+        hd = src.get("headings_deg", list)
+        if len(hd) < 2 or not all(isinstance(h, (int, float)) and not isinstance(h, bool) for h in hd):
+            raise src.err("headings_deg", "expected a list of at least 2 angles")
+        hd = tuple(float(h) for h in hd)
+        if any(b <= a for a, b in zip(hd, hd[1:])) or hd[-1] - hd[0] >= 360:
+            raise src.err("headings_deg", "angles must increase and span less than one turn")
+        t.used.add("static_points")
+        defaults.used.add("static_points")
+    else:
+        n = t.get("static_points", int, lo=2 if not verification else 1, hi=72, fallback=defaults)
+        hd = tuple(360.0 * i / n for i in range(n))
+    turn = t.get("turn_rate_dps", float, 30.0, lo=1.0, hi=180.0, fallback=defaults)
+    turns = ()
+    if verification:
+        turns = t.get("turns_dps", list, [], fallback=defaults)
+        if not all(isinstance(r, (int, float)) and not isinstance(r, bool) and 1.0 <= r <= 180.0 for r in turns):
+            raise t.err("turns_dps", "expected turn rates in [1, 180] deg/s")
+        turns = tuple(float(r) for r in turns)
+    pose = Pose(name, pitch, roll, hd, turn,
+                t.get("accel_dps2", float, 120.0, lo=1.0, hi=2000.0, fallback=defaults),
+                t.get("dwell_s", float, 2.0, lo=0.2, hi=60.0, fallback=defaults),
+                t.get("settle_s", float, 0.5, lo=0.0, hi=30.0, fallback=defaults), turns)
+    t.done()
+    return pose
+
+
+def parse_recipe(doc: dict, path: str = "<recipe>", sha256: str = "") -> Recipe:
+    top = _T(path, "", doc)
+    r = top.table("recipe")
+    name, version = r.get("name", str), r.get("version", str)
+    desc = r.get("description", str, "")
+    r.done()
+    lg = top.table("logging")
+    rate = lg.get("sample_rate_hz", int, choices=RATES_HZ)
+    lg.done()
+
+    cal = top.table("calibration")
+    method = cal.get("method", str, choices=METHODS)
+    p = cal.get("p", int, 2, lo=0, hi=7)
+    q = cal.get("q", int, 1, lo=0, hi=4)
+    rho = cal.get("max_spectral_radius", float, 0.95, lo=0.1, hi=0.999)
+    poses = tuple(_pose(t, cal, False) for t in cal.tables("poses"))
+    for k in ("turn_rate_dps", "accel_dps2", "static_points", "dwell_s", "settle_s", "headings_deg"):
+        cal.used.add(k)
+    cal.done()
+    if method != "ellipsoid" and len({(po.pitch_deg, po.roll_deg) for po in poses}) < 2:
+        raise RecipeError(f"{path}: calibration.poses: {method} needs at least two tilts (level only cannot "
+                          "separate the vertical soft-iron terms)")
+
+    ver = top.table("verification")
+    vposes = tuple(_pose(t, ver, True) for t in ver.tables("poses"))
+    for k in ("turn_rate_dps", "accel_dps2", "static_points", "dwell_s", "settle_s", "headings_deg", "turns_dps"):
+        ver.used.add(k)
+    ver.done()
+    if not any(po.turns_dps for po in vposes):
+        raise RecipeError(f"{path}: verification.poses: at least one pose needs a full turn (turns_dps)")
+
+    limits = []
+    for t in top.tables("limits"):
+        n = t.get("name", str, choices=tuple(MEASUREMENTS))
+        units = t.get("units", str, MEASUREMENTS[n])
+        if units != MEASUREMENTS[n]:
+            raise t.err("units", f"{n} is measured in {MEASUREMENTS[n] or 'no unit'!r}, not {units!r}")
+        lo, hi = t.get("low", float, None), t.get("high", float, None)
+        if lo is None and hi is None:
+            raise t.err("high", "a limit needs low, high or both")
+        if lo is not None and hi is not None and lo > hi:
+            raise t.err("low", f"{lo:g} is above high {hi:g}")
+        limits.append(Limit(n, units, lo, hi, t.get("doc", str, "")))
+        t.done()
+    names = [lim.name for lim in limits]
+    if len(set(names)) != len(names):
+        raise RecipeError(f"{path}: limits: {next(n for n in names if names.count(n) > 1)} is limited twice")
+    for need in REQUIRED_LIMITS:
+        if need not in names:
+            raise RecipeError(f"{path}: limits: missing the {need} limit")
+    top.done()
+    return Recipe(name, version, desc, rate, method, p, q, rho, poses, vposes, tuple(limits), path, sha256)

@@ -1,0 +1,53 @@
+"""The per-unit run record: everything a quality engineer needs to trace a verdict (JSON, one per run)."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+from calibration.fileio import atomic_write_text
+
+FORMAT = "compass-eol/record/1"
+
+
+@dataclass
+class RunRecord:
+    run_id: str
+    serial: str
+    station_id: str
+    line_id: str
+    recipe: dict                      # name, version, sha256, path
+    started_utc: str
+    ended_utc: str = ""
+    verdict: str = ""                 # PASS FAIL ERROR ABORTED
+    phase: str = ""                   # the phase an ERROR or ABORTED happened in
+    reason: str = ""
+    unit: dict = field(default_factory=dict)          # model, firmware
+    measurements: list[dict] = field(default_factory=list)
+    params: dict = field(default_factory=dict)        # method, crc32, committed, spectral radius
+    alignment: dict = field(default_factory=dict)     # delay, sync
+    phases: dict = field(default_factory=dict)        # phase -> wall seconds
+    files: dict = field(default_factory=dict)         # name -> path relative to the run directory
+    software: str = ""
+    safe_state_problems: list[str] = field(default_factory=list)
+
+    def to_json(self) -> dict:
+        return {"format": FORMAT, **asdict(self)}
+
+    def save(self, path: Path) -> None:
+        write_atomic(path, json.dumps(self.to_json(), indent=1, default=_plain) + "\n")
+
+
+def _plain(x):
+    try:
+        return float(x)
+    except (TypeError, ValueError):
+        return str(x)
+
+
+def write_atomic(path: Path, text: str) -> None:
+    """Temp file in the same directory, then rename: readers never see half a file."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(path, text)

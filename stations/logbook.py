@@ -1,0 +1,120 @@
+"""From the logged streams to the calibration dataset and the verification errors.
+
+Time base: the compass's sample counter (t = counter / rate). Reference
+samples carry the SyncIn count of the compass sample they were triggered by
+(count c is compass sample c - 1); without it (no sync wire) they are placed
+by host time against a straight-line fit of the compass's host times. The
+constant delay left between the streams is estimated from the tilt moves
+(calibration/alignment.py) and removed by resampling the reference at
+t + delay. Labels come from the sequence; a sample labelled static whose
+reference heading still moves, or dynamic that no longer does, becomes
+transition.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from calibration.alignment import DelayEstimate, estimate_delay, resample_reference, unwrap_deg
+from calibration.dataset import Dataset
+from calibration.errors import InsufficientDataError
+from calibration.field import LocalField
+from calibration.frames import wrap180
+from calibration.metrics import SegmentScore
+from fixture.compass.driver import SampleBlock
+
+from .recorder import Label
+
+STILL_DPS = 0.5        # below this the turntable is at rest
+TURNING_DPS = 1.0      # above this it turns
+
+
+@dataclass(frozen=True, eq=False)
+class Aligned:
+    """Compass samples with their labels and the reference resampled onto them."""
+
+    t: np.ndarray
+    block: SampleBlock
+    phase: np.ndarray
+    pose: np.ndarray
+    segment: np.ndarray
+    ref_heading: np.ndarray
+    ref_pitch: np.ndarray
+    ref_roll: np.ndarray
+    delay: DelayEstimate | None
+    sync: bool
+
+
+def _labels(counter: np.ndarray, labels: list[Label]):
+    starts = np.array([lb.counter for lb in labels])
+    i = np.searchsorted(starts, counter, side="right") - 1
+    phase = np.array([lb.phase for lb in labels] + [""], dtype=object)[i]
+    pose = np.array([lb.pose for lb in labels] + [-1])[i]
+    seg = np.array([lb.segment for lb in labels] + ["transition"], dtype=object)[i]
+    before = i < 0
+    phase[before], pose[before], seg[before] = "", -1, "transition"
+    return phase.astype(str), pose, seg.astype(str)
+
+
+def align(block: SampleBlock, ref: dict[str, np.ndarray], labels: list[Label], rate_hz: float,
+          block_host_t: tuple[np.ndarray, np.ndarray] | None = None, max_delay_s: float = 0.1) -> Aligned:
+    if len(block) < 10 or len(ref["heading"]) < 10:
+        raise InsufficientDataError(f"logged {len(block)} compass and {len(ref['heading'])} reference samples")
+    t = block.counter / rate_hz
+    sync = bool(np.all(ref["sync_count"] > 0))
+    if sync:
+        t_ref = (ref["sync_count"] - 1) / rate_hz
+    else:
+        # host time of each compass block's last sample -> a line counter -> host time
+        last_counter, host = block_host_t
+        a, b = np.polyfit(last_counter, host, 1)
+        t_ref = (ref["t_host"] - b) / a / rate_hz
+    order = np.argsort(t_ref, kind="stable")
+    t_ref = t_ref[order]
+    rh, rp, rr = ref["heading"][order], ref["pitch"][order], ref["roll"][order]
+    try:
+        delay = estimate_delay(t, block.acc, t_ref, rp, rr, max_delay_s)
+        d = delay.delay_s
+    except InsufficientDataError:
+        delay, d = None, 0.0
+    h, p, r = resample_reference(t_ref, rh, rp, rr, t + d)
+    inside = (t + d >= t_ref[0]) & (t + d <= t_ref[-1])
+    phase, pose, seg = _labels(block.counter, labels)
+    rate = np.abs(np.gradient(unwrap_deg(h), t))
+    seg = np.where((seg == "static") & (rate > STILL_DPS), "transition", seg)
+    seg = np.where((seg == "dynamic") & (rate < TURNING_DPS), "transition", seg)
+    pose = np.where(inside, pose, -1)
+    return Aligned(t, block, phase, pose, seg, h, p, r, delay, sync)
+
+
+def calibration_dataset(al: Aligned, rate_hz: float, field: LocalField, source: str) -> Dataset:
+    m = (al.phase == "calibration") & (al.pose >= 0)
+    b = al.block
+    return Dataset(t=al.t[m], pose=al.pose[m], segment=al.segment[m], ref_heading=al.ref_heading[m],
+                   ref_pitch=al.ref_pitch[m], ref_roll=al.ref_roll[m], mag=b.mag[m], acc=b.acc[m],
+                   sample_rate_hz=rate_hz, field=field, source=source)
+
+
+@dataclass(frozen=True)
+class Verification:
+    static: SegmentScore
+    dynamic: SegmentScore
+    per_pose: dict[int, dict[str, SegmentScore]]
+    #: Heading error of every verification sample (deg), its segment and pose, for reports.
+    error: np.ndarray
+    segment: np.ndarray
+    pose: np.ndarray
+    t: np.ndarray
+
+
+def verification(al: Aligned) -> Verification:
+    """The unit's own calibrated heading against the reference, on the verification samples."""
+    m = (al.phase == "verification") & (al.pose >= 0)
+    err = wrap180(al.block.heading[m] - al.ref_heading[m])
+    seg, pose = al.segment[m], al.pose[m]
+    per = {int(p): {k: SegmentScore.of(err[(pose == p) & (seg == k)]) for k in ("static", "dynamic")}
+           for p in np.unique(pose)}
+    return Verification(SegmentScore.of(err[seg == "static"]), SegmentScore.of(err[seg == "dynamic"]), per,
+                        err, seg, pose, al.t[m])

@@ -1,0 +1,111 @@
+"""Logging both streams for a whole cycle, and the labels the sequence puts on them.
+
+A thread reads the compass and the reference as they stream and keeps every
+sample with its host time. The sequence labels time by the compass's sample
+counter ("from the next sample on, this is pose 2, static"), and waits for
+dwell and settling by counting samples, so dwell is exact in the unit's own
+time whatever the host does, and the same recipe runs at any time scale.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from fixture.compass.driver import CompassDriver, SampleBlock
+from fixture.errors import DeviceTimeoutError, FixtureError
+from fixture.reference import ReferenceSample, VectorNavReference
+
+
+@dataclass(frozen=True)
+class Label:
+    counter: int          # first compass sample it applies to
+    phase: str            # "calibration" | "verification" | ""
+    pose: int             # pose index in its phase, -1 between poses
+    segment: str          # "static" | "dynamic" | "transition"
+
+
+class StreamRecorder:
+    def __init__(self, compass: CompassDriver, reference: VectorNavReference, rate_hz: float, time_scale: float):
+        self.compass, self.reference = compass, reference
+        self.rate_hz, self.time_scale = float(rate_hz), time_scale
+        self.blocks: list[SampleBlock] = []
+        self.block_host_t: list[float] = []
+        self.ref: list[ReferenceSample] = []
+        self.labels: list[Label] = []
+        self.latest = -1
+        self.error: Exception | None = None
+        self._stop = threading.Event()
+        self._lock = threading.Lock()
+        self._thread: threading.Thread | None = None
+
+    def start(self) -> None:
+        self._thread = threading.Thread(target=self._run, name="stream-recorder", daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(5.0)
+
+    def _run(self) -> None:
+        try:
+            while not self._stop.is_set():
+                b = self.compass.read_samples(0.05)
+                now = time.monotonic()
+                refs = self.reference.read_samples(0.0)
+                with self._lock:
+                    if len(b):
+                        self.blocks.append(b)
+                        self.block_host_t.append(now)
+                        self.latest = int(b.counter[-1])
+                    self.ref.extend(refs)
+        except FixtureError as e:          # the sequence sees it at its next wait
+            self.error = e
+
+    # -- used by the sequence ----------------------------------------------------------
+    def check(self) -> None:
+        if self.error is not None:
+            raise self.error
+
+    def label(self, phase: str, pose: int, segment: str) -> None:
+        with self._lock:
+            self.labels.append(Label(self.latest + 1, phase, pose, segment))
+
+    def wall_timeout(self, fixture_s: float) -> float:
+        """Generous wall-clock bound for something that takes ``fixture_s`` of fixture time."""
+        return 3.0 * fixture_s / self.time_scale + 2.0
+
+    async def wait_samples(self, n: int) -> None:
+        """Wait until ``n`` more compass samples have arrived (the unit's clock)."""
+        import asyncio
+        target = self.latest + n
+        deadline = time.monotonic() + self.wall_timeout(n / self.rate_hz)
+        while self.latest < target:
+            self.check()
+            if time.monotonic() > deadline:
+                raise DeviceTimeoutError(self.compass.name, f"stream stalled: sample {self.latest} of {target}")
+            await asyncio.sleep(0.005)
+
+    async def wait_fixture_s(self, seconds: float) -> None:
+        await self.wait_samples(int(round(seconds * self.rate_hz)))
+
+    # -- results -----------------------------------------------------------------------
+    def compass_arrays(self) -> SampleBlock:
+        with self._lock:
+            blocks = list(self.blocks)
+        if not blocks:
+            return SampleBlock.of([])
+        return SampleBlock(*(np.concatenate([getattr(b, f) for b in blocks])
+                             for f in ("counter", "mag", "acc", "heading", "pitch", "roll")))
+
+    def reference_arrays(self) -> dict[str, np.ndarray]:
+        with self._lock:
+            refs = list(self.ref)
+        count = np.array([-1 if r.sync_count is None else r.sync_count for r in refs], np.int64)
+        return {"t_host": np.array([r.t_host for r in refs]), "sync_count": count,
+                "heading": np.array([r.heading for r in refs]), "pitch": np.array([r.pitch for r in refs]),
+                "roll": np.array([r.roll for r in refs])}

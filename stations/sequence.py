@@ -1,0 +1,81 @@
+"""Running a recipe's poses on the fixture: tilt, static points with dwell, turns; labelling the streams.
+
+Per pose: tilt the stage (logged, labelled transition: the alignment uses
+these moves), settle, then for each static point dwell (static) and move to
+the next one at the turn rate (dynamic), settling after each move; the last
+move closes the turn. A verification pose then makes its full turns. The
+turntable never unwinds: each pose starts where the last one ended.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+from recipes.recipe import Pose
+
+from .recorder import StreamRecorder
+from .session import FixtureSession
+
+SETTLE_AFTER_TILT_S = 0.5
+
+
+def move_time(distance_deg: float, rate_dps: float, accel_dps2: float) -> float:
+    """Duration of a trapezoidal (or triangular) move, s."""
+    d = abs(distance_deg)
+    if d == 0:
+        return 0.0
+    t_acc = rate_dps / accel_dps2
+    if accel_dps2 * t_acc ** 2 >= d:
+        return 2.0 * math.sqrt(d / accel_dps2)
+    return 2.0 * t_acc + (d - accel_dps2 * t_acc ** 2) / rate_dps
+
+
+def pose_steps(pose: Pose) -> list[float]:
+    """Turntable moves of one pose (deg): between static points, the closing move, then the full turns."""
+    hd = list(pose.headings_deg) + [pose.headings_deg[0] + 360.0]
+    return [b - a for a, b in zip(hd, hd[1:])]
+
+
+def planned_seconds(pose: Pose, tilt_from: tuple[float, float], tilt_rate: float, tilt_accel: float) -> float:
+    """Fixture time the recipe demands for a pose: motion, dwell and settling."""
+    tilt = max(abs(pose.pitch_deg - tilt_from[0]), abs(pose.roll_deg - tilt_from[1]))
+    t = move_time(tilt, tilt_rate, tilt_accel) + SETTLE_AFTER_TILT_S + pose.settle_s
+    for step in pose_steps(pose):
+        t += pose.dwell_s + move_time(step, pose.turn_rate_dps, pose.accel_dps2) + pose.settle_s
+    for rate in pose.turns_dps:
+        t += move_time(360.0, rate, pose.accel_dps2) + pose.settle_s
+    return t
+
+
+async def run_pose(session: FixtureSession, rec: StreamRecorder, phase: str, index: int, pose: Pose,
+                   on_step: Callable[[str], None] = lambda s: None) -> None:
+    az = session.axes["azimuth"]
+    rec.label(phase, -1, "transition")
+    on_step(f"tilting to pitch {pose.pitch_deg:+g}, roll {pose.roll_deg:+g}")
+    await session.tilt(pose.pitch_deg, pose.roll_deg)
+    await rec.wait_fixture_s(SETTLE_AFTER_TILT_S)
+    rec.label(phase, index, "transition")
+    await rec.wait_fixture_s(pose.settle_s)
+    pos = await az.read_position()
+    steps = pose_steps(pose)
+    for k, step in enumerate(steps):
+        rec.label(phase, index, "static")
+        await rec.wait_fixture_s(pose.dwell_s)
+        on_step(f"static point {k + 1} of {len(steps)}")
+        await _turn(session, rec, phase, index, pos + step, pose.turn_rate_dps, pose.accel_dps2, pose.settle_s)
+        pos += step
+    for rate in pose.turns_dps:
+        on_step(f"full turn at {rate:g} deg/s")
+        await _turn(session, rec, phase, index, pos + 360.0, rate, pose.accel_dps2, pose.settle_s)
+        pos += 360.0
+    rec.label(phase, -1, "transition")
+
+
+async def _turn(session, rec, phase, index, target, rate, accel, settle_s) -> None:
+    az = session.axes["azimuth"]
+    rec.label(phase, index, "dynamic")
+    await az.move_absolute(target, rate, accel)
+    await az.wait_in_position(session.timeout(move_time(360.0, rate, accel) + 5.0), target_deg=target)
+    rec.label(phase, index, "transition")
+    await rec.wait_fixture_s(settle_s)

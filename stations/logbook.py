@@ -24,11 +24,18 @@ from calibration.field import LocalField
 from calibration.frames import wrap180
 from calibration.metrics import SegmentScore
 from fixture.compass.driver import SampleBlock
+from fixture.errors import DeviceIOError
 
 from .recorder import Label
 
 STILL_DPS = 0.5        # below this the turntable is at rest
 TURNING_DPS = 1.0      # above this it turns
+#: Longest hole in the reference stream that is interpolated over, s (fixture time).
+MAX_REFERENCE_GAP_S = 0.25
+
+
+class ReferenceGapError(DeviceIOError):
+    """The reference stream has a hole too long to interpolate over."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -74,6 +81,11 @@ def align(block: SampleBlock, ref: dict[str, np.ndarray], labels: list[Label], r
     order = np.argsort(t_ref, kind="stable")
     t_ref = t_ref[order]
     rh, rp, rr = ref["heading"][order], ref["pitch"][order], ref["roll"][order]
+    gaps = np.diff(t_ref)
+    if len(gaps) and gaps.max() > MAX_REFERENCE_GAP_S:
+        i = int(np.argmax(gaps))
+        raise ReferenceGapError("reference", f"no samples for {gaps[i]:.2f} s at t = {t_ref[i]:.1f} s of the log "
+                                f"(dropout; more than {MAX_REFERENCE_GAP_S:g} s is not interpolated)")
     try:
         delay = estimate_delay(t, block.acc, t_ref, rp, rr, max_delay_s)
         d = delay.delay_s

@@ -1,0 +1,146 @@
+"""The station's run on the simulated fixture: verdicts, failing units, faults in each phase, alignment."""
+
+import asyncio
+import dataclasses
+import json
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from fixture.protocol import compass_eol as P
+from fixture.sim.endpoints import load_endpoints, with_endpoints
+from fixture.sim.faults import FaultSpec
+from fixture.sim.fixture import SimulatedFixture
+from recipes.recipe import load_recipe
+from stations.config import load_station
+from stations.controller import Station
+from stations.progress import Progress
+
+from .test_cli import ROOT, cli
+
+STATION = ROOT / "stations" / "sim.toml"
+QUICK = ROOT / "recipes" / "quick.toml"
+FIVE = ROOT / "recipes" / "five_pose.toml"
+
+
+class FaultAt(Progress):
+    """Progress that injects a fault (or raises) when the run enters a phase: faults per phase."""
+
+    def __init__(self, sim, phase, fault=None, exc=None, detail=""):
+        super().__init__(stream=open("/dev/null", "w"), live=False)
+        self.sim, self.at, self.fault, self.exc, self.detail = sim, phase, fault, exc, detail
+        self.fired = False
+
+    def say(self, phase, detail=""):
+        super().say(phase, detail)
+        if not self.fired and phase == self.at and self.detail in detail:
+            self.fired = True
+            if self.fault is not None:
+                self.sim.inject(self.fault)
+            if self.exc is not None:
+                raise self.exc
+
+
+def run_station(tmp_path, recipe=QUICK, progress=None, fault=None, **sim_over):
+    st = dataclasses.replace(load_station(STATION), data_dir=tmp_path / "data")
+    sim = SimulatedFixture(st.fixture, dataclasses.replace(st.sim, **{"time_scale": 20.0, **sim_over}))
+    ep = sim.start()
+    try:
+        prog = progress(sim) if progress else Progress(stream=open("/dev/null", "w"), live=False)
+        station = Station(st, load_recipe(recipe), with_endpoints(st.fixture, ep), sim.sim.time_scale, prog)
+        res = asyncio.run(station.run())
+        now = sim.clock.now()
+        moving = [n for n, d in sim.drives.items() if d.kin.moving(now)]
+        tilt = [float(sim.drives[a].kin.state(now)[0]) for a in ("pitch", "roll")]
+        return res, sim, moving, tilt
+    finally:
+        sim.stop()
+        assert not sim.errors
+
+
+def test_end_to_end_cli_against_the_simulator_process(tmp_path):
+    """The real CLI, the real simulator process, its real endpoints, the shipped recipe."""
+    ep_path = tmp_path / "ep.json"
+    exe = [sys.executable, "-m", "stations.cli"]
+    sim = subprocess.Popen(exe + ["sim", "--station", str(STATION), "--endpoints", str(ep_path)],
+                           cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 30
+        while not ep_path.exists():
+            assert sim.poll() is None and time.monotonic() < deadline, sim.stderr.read()
+            time.sleep(0.05)
+        r = cli("run", "--station", STATION, "--recipe", FIVE, "--endpoints", ep_path, "--data-dir", tmp_path / "d")
+    finally:
+        sim.send_signal(signal.SIGTERM)
+        sim.communicate(timeout=20)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "SIM000001: PASS" in r.stdout and "static_heading_rmse" in r.stdout and "report:" in r.stdout
+    assert "calibration: pose 5/5 (rolled right)" in r.stderr          # live progress
+    rec_path = next((tmp_path / "d" / "SIM000001").glob("*/record.json"))
+    rec = json.loads(rec_path.read_text())
+    assert rec["verdict"] == "PASS" and rec["recipe"]["sha256"] == load_recipe(FIVE).sha256
+    m = {x["name"]: x for x in rec["measurements"]}
+    assert m["static_heading_rmse"]["value"] < 0.5 and m["dynamic_heading_rmse"]["value"] < 2.5
+    assert m["spectral_radius"]["outcome"] == "PASS"
+    for f in ("calibration_streams", "calibration_dataset", "params", "verification_streams"):
+        assert (rec_path.parent / rec["files"][f]).exists()
+    assert (rec_path.parent / "report.md").read_text().startswith("# SIM000001: PASS")
+
+
+@pytest.mark.parametrize("kind, verdict, reason", [
+    ("slow_sensor", "FAIL", "static_heading"),
+    ("noisy", "FAIL", "static_heading_rmse"),
+    ("dead_axis", "ERROR", "does not respond"),
+])
+def test_failing_unit_kinds(tmp_path, kind, verdict, reason):
+    res, sim, moving, tilt = run_station(tmp_path, unit_kind=kind)
+    r = res.record
+    assert r.verdict == verdict and reason in r.reason, (r.verdict, r.phase, r.reason)
+    if verdict == "ERROR":
+        assert r.phase == "fit"
+        assert sim.firmware.source == P.SOURCE_FACTORY          # nothing written
+    assert not moving and np.allclose(tilt, 0.0, atol=0.05)
+
+
+@pytest.mark.parametrize("phase, fault, detail, verdict, text", [
+    ("self-check", FaultSpec("disconnect", "compass"), "", "ERROR", "compass on /dev/"),
+    ("home", FaultSpec("no_response", "azimuth"), "", "ERROR", "no reply"),
+    ("calibration", FaultSpec("alarm", "azimuth", 0x30), "static point 2", "ERROR", "overload"),
+    ("calibration", FaultSpec("estop"), "static point 1", "ABORTED", "emergency stop"),
+    ("calibration", FaultSpec("exception", "pitch", 4), "pose 2/3", "ERROR", "exception 04"),
+    ("verification", FaultSpec("dropout", "reference", 2.0), "static point 2", "ERROR", "dropout"),
+])
+def test_fault_in_each_phase_ends_safe(tmp_path, phase, fault, detail, verdict, text):
+    res, sim, moving, tilt = run_station(tmp_path, progress=lambda s: FaultAt(s, phase, fault, detail=detail))
+    r = res.record
+    assert (r.verdict, r.phase) == (verdict, phase) and text in r.reason, (r.verdict, r.phase, r.reason)
+    assert not moving
+    assert (res.run_dir / "record.json").exists() and (res.run_dir / "report.md").exists()
+    assert sim.firmware.source in (P.SOURCE_FACTORY, P.SOURCE_COMMITTED)   # old or new, never half
+
+
+def test_reset_during_write_back_keeps_the_old_parameters(tmp_path):
+    res, sim, moving, tilt = run_station(
+        tmp_path, progress=lambda s: FaultAt(s, "write-back", FaultSpec("reset_during_write", "compass")))
+    r = res.record
+    assert (r.verdict, r.phase) == ("ERROR", "write-back") and "no reply to parameter data" in r.reason
+    assert sim.firmware.source == P.SOURCE_FACTORY and sim.firmware.active == sim.firmware.nv
+    assert not moving and np.allclose(tilt, 0.0, atol=0.05)
+
+
+def test_ctrl_c_aborts_and_leaves_the_fixture_safe(tmp_path):
+    res, sim, moving, tilt = run_station(
+        tmp_path, progress=lambda s: FaultAt(s, "calibration", exc=KeyboardInterrupt(), detail="pose 2/3"))
+    assert (res.record.verdict, res.record.phase) == ("ABORTED", "calibration")
+    assert not moving and np.allclose(tilt, 0.0, atol=0.05)
+
+
+def test_injected_stream_delay_is_estimated_within_one_sample(tmp_path):
+    res, *_ = run_station(tmp_path, reference_latency_s=0.030)
+    d = res.record.alignment["delay_ms"]
+    assert abs(d - 30.0) < 10.0, d                  # one sample at 100 Hz
+    assert res.record.verdict == "PASS"

@@ -125,6 +125,16 @@ def cmd_bench(args) -> int:
         if args.update:
             bench.update_section(args.update, "accuracy", res.markdown, "compass-eol bench accuracy")
         return EXIT_OK if res.ok else EXIT_FAIL
+    if args.what == "station":
+        from . import bench_station
+        recipe = args.recipe or Path(__file__).resolve().parents[1] / "recipes" / "five_pose.toml"
+        md, ok = bench_station.run(recipe, args.time_scale if args.time_scale != 20.0 else 15.0,
+                                   not args.no_real_time, progress=lambda m: print(m, file=sys.stderr, flush=True))
+        print(md)
+        if args.update:
+            bench.update_section(args.update, "station", md, "compass-eol bench station"
+                                 + (" --no-real-time" if args.no_real_time else ""))
+        return EXIT_OK if ok else EXIT_FAIL
     if args.what == "fixture":
         from . import bench_fixture
         md, ok = bench_fixture.run(args.fixture_seconds, args.time_scale,
@@ -257,13 +267,16 @@ def _print_verdict(res) -> None:
 
 
 def cmd_demo(args) -> int:
-    from . import bench
-
-    print("compass-eol demo: five simulated compasses, calibrated with each method on one run and "
-          "scored on independent verification runs (heading RMSE, deg).", flush=True)
-    res = bench.accuracy(progress=lambda m: print(m, file=sys.stderr, flush=True))
-    print(res.markdown)
-    return EXIT_OK if res.ok else EXIT_FAIL
+    """One full cycle of the main job on the simulated station: the operator's view."""
+    root = Path(__file__).resolve().parents[1]
+    args.station = args.station or root / "stations" / "sim.toml"
+    args.recipe = args.recipe or root / "recipes" / "five_pose.toml"
+    print(f"compass-eol demo: simulated fixture ({args.station}), recipe {args.recipe}, one simulated compass; "
+          "calibration, write-back and verification.", flush=True)
+    for k in ("serial", "endpoints", "time_scale", "unit_kind", "unit_seed"):
+        setattr(args, k, getattr(args, k, None))
+    args.loop = False
+    return cmd_run(args)
 
 
 def _f(x) -> str:
@@ -305,11 +318,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_simulate)
 
     p = sub.add_parser("bench", help="benchmarks (figures for docs/benchmarks.md)")
-    p.add_argument("what", choices=("accuracy", "fit", "fixture"))
+    p.add_argument("what", choices=("accuracy", "fit", "fixture", "station"))
     p.add_argument("--update", type=Path, metavar="FILE", help="replace this benchmark's section in FILE")
     p.add_argument("--repeats", type=int, default=7, help="fit: runs to take the median of")
     p.add_argument("--fixture-seconds", type=float, default=600.0, help="fixture: fixture time per rate (s)")
-    p.add_argument("--time-scale", type=float, default=20.0, help="fixture: simulator clock speed-up")
+    p.add_argument("--time-scale", type=float, default=20.0,
+                   help="fixture, station: simulator clock speed-up (default 20; station 15)")
+    p.add_argument("--recipe", type=Path, help="station: recipe (default recipes/five_pose.toml)")
+    p.add_argument("--no-real-time", action="store_true", help="station: skip the real-time cycle (about 5 min)")
     p.set_defaults(func=cmd_bench)
 
     p = sub.add_parser("sim", help="run the simulated fixture of a station config until Ctrl-C")
@@ -339,7 +355,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--unit-seed", type=int, help="simulated station: which unit of that kind")
     p.set_defaults(func=cmd_run)
 
-    p = sub.add_parser("demo", help="simulate five compasses, fit all methods, print the accuracy table")
+    p = sub.add_parser("demo", help="one full station cycle on the simulated fixture (what `make demo` runs)")
+    p.add_argument("--station", type=Path, help="default: stations/sim.toml")
+    p.add_argument("--recipe", type=Path, help="default: recipes/five_pose.toml")
+    p.add_argument("--data-dir", type=Path, help="default: the station's (data/)")
+    p.add_argument("--unit-kind", choices=("good", "strong_hard_iron", "slow_sensor", "noisy", "dead_axis"))
     p.set_defaults(func=cmd_demo)
     return ap
 

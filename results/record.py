@@ -20,8 +20,9 @@ class RunRecord:
     recipe: dict                      # name, version, sha256, path
     started_utc: str
     ended_utc: str = ""
-    verdict: str = ""                 # PASS FAIL ERROR ABORTED
+    verdict: str = ""                 # PASS FAIL ERROR ABORTED, INCOMPLETE while it runs
     phase: str = ""                   # the phase an ERROR or ABORTED happened in
+    phase_now: str = ""               # the phase the run is in (or ended in)
     reason: str = ""
     unit: dict = field(default_factory=dict)          # model, firmware
     measurements: list[dict] = field(default_factory=list)

@@ -47,6 +47,8 @@ class FieldConfig:
 
 @dataclass(frozen=True)
 class StationConfig:
+    """A station config file, parsed (stations/sim.toml is the simulated station)."""
+
     path: str
     station_id: str
     line_id: str
@@ -54,8 +56,15 @@ class StationConfig:
     field: FieldConfig
     #: Raw streams, datasets, parameters, records and reports of every run go under here.
     data_dir: Path
+    #: The results store: an SQLite file (relative paths are under data_dir).
+    store: str
     #: Present when the station is simulated ([sim] table).
     sim: SimConfig | None
+
+    @property
+    def store_path(self) -> Path:
+        p = Path(self.store)
+        return p if p.is_absolute() else self.data_dir / p
 
 
 class _Table:
@@ -200,6 +209,7 @@ def parse_station(doc: dict, path: str) -> StationConfig:
     ft.done()
     rs = top.table("results")
     data_dir = Path(rs.get("data_dir", str, "data"))
+    store = rs.get("store", str, "results.sqlite")
     rs.done()
 
     sim = None
@@ -228,7 +238,7 @@ def parse_station(doc: dict, path: str) -> StationConfig:
             can_channel=sm.get("can_channel", str, None), faults=tuple(faults))
         sm.done()
     top.done()
-    return StationConfig(path, station_id, line_id, fixture, fld, data_dir, sim)
+    return StationConfig(path, station_id, line_id, fixture, fld, data_dir, store, sim)
 
 
 def _serial(t: _Table) -> SerialConfig:

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import asyncio
 import dataclasses
+import sqlite3
 import datetime as dt
 import time
 import uuid
@@ -30,6 +31,7 @@ from fixture.errors import FixtureError
 from fixture.modbus.axis import AxisAlarmError
 from recipes.recipe import Recipe
 from results.record import RunRecord
+from results.store import SqliteStore
 from results.report import write_report
 
 from . import verdict as V
@@ -42,6 +44,7 @@ from .session import FixtureSession
 from .writeback import to_block
 
 ESTOP_ALARM = 0xE0
+INCOMPLETE = "INCOMPLETE"
 #: Wall seconds the software is expected to take beyond the motion (fit, write-back, checks): for the estimate.
 SOFTWARE_ESTIMATE_S = 4.0
 
@@ -94,6 +97,9 @@ class Station:
                         {"name": r.name, "version": r.version, "sha256": r.sha256, "path": r.path}, started,
                         software=_version())
         files: dict[str, Path] = {}
+        rec.verdict = INCOMPLETE
+        store = SqliteStore(self.cfg.store_path)
+        store.save(rec)                         # a crash from here on leaves an INCOMPLETE run, not nothing
         phase = "open"
         session = FixtureSession(self.fixture, self.time_scale)
         t_phase = time.monotonic()
@@ -104,6 +110,8 @@ class Station:
             now = time.monotonic()
             rec.phases[phase] = rec.phases.get(phase, 0.0) + now - t_phase
             phase, t_phase = name, now
+            rec.phase_now = name
+            store.save(rec)
             self.progress.say(name, detail)
 
         run_dir: Path | None = None
@@ -184,9 +192,11 @@ class Station:
                 rec.verdict, rec.phase, rec.reason = V.ABORTED, phase, f"emergency stop: {e}"
             else:
                 rec.verdict, rec.phase, rec.reason = V.ERROR, phase, str(e)
-        except (FixtureError, CalibrationError, OSError) as e:
+        except (FixtureError, CalibrationError, OSError, sqlite3.Error) as e:
             rec.verdict, rec.phase, rec.reason = V.ERROR, phase, str(e).splitlines()[0]
         finally:
+            if rec.verdict == INCOMPLETE:       # an unexpected error is on its way out: say where it hit
+                rec.phase, rec.reason = phase, "the run did not finish (unexpected error; see the station log)"
             enter("safe state")
             try:
                 rec.safe_state_problems = await asyncio.wait_for(session.safe_state(), 60.0)
@@ -199,6 +209,8 @@ class Station:
             rec.files = {k: str(Path(v).relative_to(run_dir)) for k, v in files.items()}
             rec.save(run_dir / "record.json")
             report = write_report(rec, run_dir / "report.md")
+            store.save(rec)
+            store.close()
             self.progress.end()
         return RunResult(rec, run_dir, report)
 

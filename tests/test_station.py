@@ -144,3 +144,19 @@ def test_injected_stream_delay_is_estimated_within_one_sample(tmp_path):
     d = res.record.alignment["delay_ms"]
     assert abs(d - 30.0) < 10.0, d                  # one sample at 100 Hz
     assert res.record.verdict == "PASS"
+
+
+def test_runs_are_stored_and_a_crash_leaves_an_incomplete_run(tmp_path):
+    from results.store import SqliteStore
+
+    res, *_ = run_station(tmp_path, unit_kind="noisy")
+    with pytest.raises(RuntimeError, match="power cut"):
+        run_station(tmp_path, progress=lambda s: FaultAt(s, "calibration", exc=RuntimeError("power cut"),
+                                                         detail="pose 2/3"))
+    store = SqliteStore(tmp_path / "data" / "results.sqlite")
+    hist = store.history("SIM000001")
+    assert [h["verdict"] for h in hist] == ["FAIL", "INCOMPLETE"]
+    assert store.record(hist[1]["run_id"])["phase"] == "calibration"
+    rows = store.db.execute("SELECT name, outcome FROM measurements WHERE run_id = ?", (hist[0]["run_id"],)).fetchall()
+    assert ("static_heading_rmse", "FAIL") in rows
+    store.close()

@@ -74,13 +74,16 @@ def test_unit_applies_the_written_calibration(sim_factory):
         raw_err = abs(((c.read_angles()[0] - truth + 180) % 360) - 180)
         c.commit(c.write_params(static_inverse(sim.unit)))
         time.sleep(0.05)
-        errs = []
-        for _ in range(5):
-            h, p, r = c.read_angles()
-            errs.append(abs(((h - truth + 180) % 360) - 180))
-            time.sleep(0.01)
+        def mean_error(h_true, n=10):
+            # one reading has 0.11 deg of noise (0.04 uT at H = 20.7 uT): average a few
+            errs = []
+            for _ in range(n):
+                errs.append(((c.read_angles()[0] - h_true + 180) % 360) - 180)
+                time.sleep(0.01)
+            return abs(float(np.mean(errs)))
+
         assert raw_err > 2.0                              # factory (identity) calibration is far off
-        assert max(errs) < 0.3
+        assert mean_error(truth) < 0.15
 
         async def tilt():
             async with Axes(sim) as ax:
@@ -91,8 +94,8 @@ def test_unit_applies_the_written_calibration(sim_factory):
         run(tilt())
         time.sleep(0.1)
         h_true, p_true, r_true = (x[0] for x in sim.attitude([sim.clock.now()]))
+        assert mean_error(h_true) < 0.15                  # the firmware's own levelling agrees
         h, p, r = c.read_angles()
-        assert abs(((h - h_true + 180) % 360) - 180) < 0.4     # the firmware's own levelling agrees
         assert p == pytest.approx(p_true, abs=0.1) and r == pytest.approx(r_true, abs=0.1)
 
 

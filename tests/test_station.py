@@ -45,9 +45,16 @@ class FaultAt(Progress):
                 raise self.exc
 
 
-def run_station(tmp_path, recipe=QUICK, progress=None, fault=None, **sim_over):
+def run_station(tmp_path, recipe=QUICK, progress=None, compass="serial", **sim_over):
     st = dataclasses.replace(load_station(STATION), data_dir=tmp_path / "data")
-    sim = SimulatedFixture(st.fixture, dataclasses.replace(st.sim, **{"time_scale": 20.0, **sim_over}))
+    can = None
+    if compass == "can":
+        can = f"station-{time.monotonic_ns()}"
+        comp = dataclasses.replace(st.fixture.compass, transport="can",
+                                   can=dataclasses.replace(st.fixture.compass.can, channel=can))
+        st = dataclasses.replace(st, fixture=dataclasses.replace(st.fixture, compass=comp))
+    sim = SimulatedFixture(st.fixture, dataclasses.replace(st.sim, **{"time_scale": 20.0, "can_channel": can,
+                                                                      **sim_over}))
     ep = sim.start()
     try:
         prog = progress(sim) if progress else Progress(stream=open("/dev/null", "w"), live=False)
@@ -137,6 +144,12 @@ def test_ctrl_c_aborts_and_leaves_the_fixture_safe(tmp_path):
         tmp_path, progress=lambda s: FaultAt(s, "calibration", exc=KeyboardInterrupt(), detail="pose 2/3"))
     assert (res.record.verdict, res.record.phase) == ("ABORTED", "calibration")
     assert not moving and np.allclose(tilt, 0.0, atol=0.05)
+
+
+def test_a_unit_on_can_passes(tmp_path):
+    res, sim, moving, tilt = run_station(tmp_path, compass="can")
+    assert res.record.verdict == "PASS", res.record.reason
+    assert sim.firmware.source == P.SOURCE_COMMITTED
 
 
 def test_injected_stream_delay_is_estimated_within_one_sample(tmp_path):

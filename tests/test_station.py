@@ -7,6 +7,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -173,3 +174,14 @@ def test_runs_are_stored_and_a_crash_leaves_an_incomplete_run(tmp_path):
     rows = store.db.execute("SELECT name, outcome FROM measurements WHERE run_id = ?", (hist[0]["run_id"],)).fetchall()
     assert ("static_heading_rmse", "FAIL") in rows
     store.close()
+
+
+def test_loop_asks_for_each_serial(tmp_path):
+    exe = Path(sys.executable).with_name("compass-eol")
+    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "stations.cli"]
+    r = subprocess.run(cmd + ["run", "--station", str(STATION), "--recipe", str(QUICK), "--loop", "--time-scale", "20",
+                              "--data-dir", str(tmp_path / "d")], input="WRONG-SN\nSIM000001\nq\n",
+                       capture_output=True, text=True, timeout=300, cwd=ROOT)
+    assert "WRONG-SN: ERROR (self-check: compass on /dev/" in r.stdout and "operator entered 'WRONG-SN'" in r.stdout
+    assert "SIM000001: PASS" in r.stdout
+    assert r.stdout.count("serial number (empty") == 3 and r.returncode == 0

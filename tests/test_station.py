@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from fixture.protocol import compass_eol as P
-from fixture.sim.endpoints import load_endpoints, with_endpoints
+from fixture.sim.endpoints import with_endpoints
 from fixture.sim.faults import FaultSpec
 from fixture.sim.fixture import SimulatedFixture
 from recipes.recipe import load_recipe

@@ -101,6 +101,10 @@ class ArxParams:
         doc["diagnostics"] = self.diagnostics
         return doc
 
+    def to_plain(self) -> dict:
+        """:meth:`to_json` with numpy values turned into plain Python (for embedding in records)."""
+        return json.loads(json.dumps(self.to_json(), default=_json_default))
+
     def save(self, path: str | Path) -> None:
         atomic_write_text(path, json.dumps(self.to_json(), indent=1, default=_json_default) + "\n")
 

@@ -9,6 +9,7 @@ from pathlib import Path
 from calibration.fileio import atomic_write_text
 
 FORMAT = "compass-eol/record/1"
+SCHEMA_VERSION = 1
 
 
 @dataclass
@@ -19,22 +20,26 @@ class RunRecord:
     line_id: str
     recipe: dict                      # name, version, sha256, path
     started_utc: str
+    operator: str = ""
     ended_utc: str = ""
     verdict: str = ""                 # PASS FAIL ERROR ABORTED, INCOMPLETE while it runs
     phase: str = ""                   # the phase an ERROR or ABORTED happened in
     phase_now: str = ""               # the phase the run is in (or ended in)
     reason: str = ""
     unit: dict = field(default_factory=dict)          # model, firmware
+    fixture: dict = field(default_factory=dict)       # device identities: axes, reference, compass port
     measurements: list[dict] = field(default_factory=list)
     params: dict = field(default_factory=dict)        # method, crc32, committed, spectral radius
+    fits: dict = field(default_factory=dict)          # method -> fitted parameters and diagnostics, or error
     alignment: dict = field(default_factory=dict)     # delay, sync
-    phases: dict = field(default_factory=dict)        # phase -> wall seconds
-    files: dict = field(default_factory=dict)         # name -> path relative to the run directory
+    phases: list = field(default_factory=list)        # {name, status, seconds} in order
+    run_dir: str = ""
+    files: dict = field(default_factory=dict)         # name -> {path (relative to run_dir), sha256}
     software: str = ""
     safe_state_problems: list[str] = field(default_factory=list)
 
     def to_json(self) -> dict:
-        return {"format": FORMAT, **asdict(self)}
+        return {"format": FORMAT, "schema_version": SCHEMA_VERSION, **asdict(self)}
 
     def save(self, path: Path) -> None:
         write_atomic(path, json.dumps(self.to_json(), indent=1, default=_plain) + "\n")

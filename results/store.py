@@ -1,10 +1,10 @@
-"""The station's results store: SQLite under the data directory (no server needed).
+"""Results stores: SQLite on the station (always), PostgreSQL for the line (when configured).
 
-One row per run (append-only: a retest of a serial is a new run), its
-measurements in their own table. The record is stored when the run starts
-(verdict INCOMPLETE) and updated at every phase, so a crash leaves an
-INCOMPLETE run rather than nothing. The schema version is kept in the
-database; docs/results.md documents the tables.
+The same schema in both, created and migrated by the tool (docs/results.md).
+One row per run, append-only (a retest is a new run; a run's own row is
+updated as it goes from INCOMPLETE to its verdict), its measurements in
+their own table. Upserts are keyed by run id, so writing a run twice, or
+uploading it again after a failed sync, never duplicates it.
 """
 
 from __future__ import annotations
@@ -15,77 +15,249 @@ from pathlib import Path
 
 from .record import RunRecord
 
-SCHEMA_VERSION = 1
-SCHEMA = """
-CREATE TABLE IF NOT EXISTS schema_version (version INTEGER NOT NULL);
-CREATE TABLE IF NOT EXISTS runs (
-    run_id TEXT PRIMARY KEY,
-    serial TEXT NOT NULL,
-    station_id TEXT NOT NULL,
-    recipe_name TEXT NOT NULL,
-    recipe_version TEXT NOT NULL,
-    recipe_sha256 TEXT NOT NULL,
-    started_utc TEXT NOT NULL,
-    ended_utc TEXT,
-    verdict TEXT NOT NULL,
-    phase TEXT,
-    reason TEXT,
-    record TEXT NOT NULL
-);
-CREATE INDEX IF NOT EXISTS runs_serial ON runs (serial, started_utc);
-CREATE TABLE IF NOT EXISTS measurements (
-    run_id TEXT NOT NULL REFERENCES runs (run_id),
-    name TEXT NOT NULL,
-    value REAL,
-    units TEXT NOT NULL,
-    low REAL,
-    high REAL,
-    outcome TEXT NOT NULL,
-    PRIMARY KEY (run_id, name)
-);
-"""
+SCHEMA_VERSION = 2
+TABLES = [
+    """CREATE TABLE IF NOT EXISTS schema_version (version INTEGER NOT NULL)""",
+    """CREATE TABLE IF NOT EXISTS runs (
+        run_id TEXT PRIMARY KEY,
+        serial TEXT NOT NULL,
+        station_id TEXT NOT NULL,
+        operator TEXT,
+        recipe_name TEXT NOT NULL,
+        recipe_version TEXT NOT NULL,
+        recipe_sha256 TEXT NOT NULL,
+        started_utc TEXT NOT NULL,
+        ended_utc TEXT,
+        verdict TEXT NOT NULL,
+        phase TEXT,
+        reason TEXT,
+        record TEXT NOT NULL)""",
+    """CREATE INDEX IF NOT EXISTS runs_serial ON runs (serial, started_utc)""",
+    """CREATE INDEX IF NOT EXISTS runs_started ON runs (started_utc)""",
+    """CREATE TABLE IF NOT EXISTS measurements (
+        run_id TEXT NOT NULL REFERENCES runs (run_id),
+        name TEXT NOT NULL,
+        value {real},
+        units TEXT NOT NULL,
+        low {real},
+        high {real},
+        outcome TEXT NOT NULL,
+        PRIMARY KEY (run_id, name))""",
+    """CREATE TABLE IF NOT EXISTS pending_sync (run_id TEXT PRIMARY KEY)""",
+]
+#: Steps from each older version to the next.
+MIGRATIONS = {1: ["ALTER TABLE runs ADD COLUMN operator TEXT",
+                  "CREATE TABLE IF NOT EXISTS pending_sync (run_id TEXT PRIMARY KEY)"]}
+RUN_COLUMNS = ("run_id", "serial", "station_id", "operator", "recipe_name", "recipe_version", "recipe_sha256",
+               "started_utc", "ended_utc", "verdict", "phase", "reason", "record")
+SUMMARY_COLUMNS = ("run_id", "serial", "station_id", "started_utc", "verdict", "phase", "reason")
 
 
-class SqliteStore:
-    def __init__(self, path: str | Path):
-        self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.db = sqlite3.connect(self.path, timeout=10.0)
-        self.db.execute("PRAGMA journal_mode=WAL")
-        with self.db:
-            self.db.executescript(SCHEMA)
-            row = self.db.execute("SELECT version FROM schema_version").fetchone()
+class StoreError(Exception):
+    """The store cannot be reached or used; the message names it."""
+
+
+class SqlStore:
+    """Shared SQL of both stores; subclasses connect and say how placeholders look."""
+
+    ph = "?"
+    real = "REAL"
+    name = "store"
+
+    def _connect(self):
+        raise NotImplementedError
+
+    def _lock_schema(self, cur) -> None:
+        """Serialise schema creation between stations (PostgreSQL); nothing to do in SQLite."""
+
+    def _tx(self):
+        """A transaction: committed on success, rolled back on an exception."""
+        return self.db            # sqlite3's connection context manager
+
+    def __init__(self):
+        self.db = self._connect()
+        self._ensure_schema()
+
+    def _sql(self, q: str) -> str:
+        return q.replace("?", self.ph)
+
+    def _ensure_schema(self) -> None:
+        with self._tx():
+            cur = self.db.cursor()
+            self._lock_schema(cur)
+            for t in TABLES:
+                cur.execute(t.format(real=self.real))
+            cur.execute("SELECT version FROM schema_version")
+            row = cur.fetchone()
             if row is None:
-                self.db.execute("INSERT INTO schema_version VALUES (?)", (SCHEMA_VERSION,))
-            elif row[0] > SCHEMA_VERSION:
-                raise ValueError(f"{self.path}: results schema {row[0]} is newer than this software's "
-                                 f"{SCHEMA_VERSION}; upgrade compass-eol")
+                cur.execute(self._sql("INSERT INTO schema_version VALUES (?)"), (SCHEMA_VERSION,))
+                return
+            v = row[0]
+            if v > SCHEMA_VERSION:
+                raise StoreError(f"{self.name}: results schema {v} is newer than this software's {SCHEMA_VERSION}; "
+                                 "upgrade compass-eol")
+            while v < SCHEMA_VERSION:
+                for q in MIGRATIONS[v]:
+                    try:
+                        cur.execute(q)
+                    except Exception as e:      # the column may exist if an earlier attempt half-ran
+                        if "duplicate column" not in str(e).lower() and "already exists" not in str(e).lower():
+                            raise
+                v += 1
+            cur.execute(self._sql("UPDATE schema_version SET version = ?"), (SCHEMA_VERSION,))
 
     def close(self) -> None:
         self.db.close()
 
-    def save(self, rec: RunRecord) -> None:
-        """Insert or update one run (its measurements replaced), in one transaction."""
-        doc = rec.to_json()
-        r = rec.recipe
-        with self.db:
-            self.db.execute(
-                "INSERT INTO runs VALUES (?,?,?,?,?,?,?,?,?,?,?,?) ON CONFLICT (run_id) DO UPDATE SET "
-                "serial=excluded.serial, ended_utc=excluded.ended_utc, verdict=excluded.verdict, "
-                "phase=excluded.phase, reason=excluded.reason, record=excluded.record",
-                (rec.run_id, rec.serial, rec.station_id, r.get("name", ""), r.get("version", ""),
-                 r.get("sha256", ""), rec.started_utc, rec.ended_utc or None, rec.verdict or "INCOMPLETE",
-                 rec.phase or None, rec.reason or None, json.dumps(doc, default=str)))
-            self.db.execute("DELETE FROM measurements WHERE run_id = ?", (rec.run_id,))
-            self.db.executemany("INSERT INTO measurements VALUES (?,?,?,?,?,?,?)",
-                                [(rec.run_id, m["name"], m["value"], m["units"], m["low"], m["high"], m["outcome"])
-                                 for m in rec.measurements])
+    # -- writes ------------------------------------------------------------------------
+    def save(self, rec: RunRecord | dict) -> None:
+        """Insert or update one run and replace its measurements, in one transaction."""
+        doc = rec.to_json() if isinstance(rec, RunRecord) else rec
+        r = doc.get("recipe", {})
+        row = (doc["run_id"], doc["serial"], doc["station_id"], doc.get("operator") or None, r.get("name", ""),
+               r.get("version", ""), r.get("sha256", ""), doc["started_utc"], doc.get("ended_utc") or None,
+               doc.get("verdict") or "INCOMPLETE", doc.get("phase") or None, doc.get("reason") or None,
+               json.dumps(doc, default=str))
+        upd = ", ".join(f"{c} = excluded.{c}" for c in RUN_COLUMNS[1:])
+        with self._tx():
+            cur = self.db.cursor()
+            cur.execute(self._sql(f"INSERT INTO runs ({', '.join(RUN_COLUMNS)}) VALUES ({', '.join('?' * 13)}) "
+                                  f"ON CONFLICT (run_id) DO UPDATE SET {upd}"), row)
+            cur.execute(self._sql("DELETE FROM measurements WHERE run_id = ?"), (doc["run_id"],))
+            ms = [(doc["run_id"], m["name"], m["value"], m["units"], m["low"], m["high"], m["outcome"])
+                  for m in doc.get("measurements", [])]
+            if ms:
+                cur.executemany(self._sql("INSERT INTO measurements VALUES (?,?,?,?,?,?,?)"), ms)
+
+    # -- queries -----------------------------------------------------------------------
+    def _rows(self, q: str, args=()) -> list[tuple]:
+        cur = self.db.cursor()
+        cur.execute(self._sql(q), args)
+        rows = cur.fetchall()
+        self.db.commit()            # end the read transaction (PostgreSQL holds one open otherwise)
+        return rows
 
     def history(self, serial: str) -> list[dict]:
-        rows = self.db.execute("SELECT run_id, started_utc, verdict, phase, reason FROM runs WHERE serial = ? "
-                               "ORDER BY started_utc, run_id", (serial,)).fetchall()
-        return [dict(zip(("run_id", "started_utc", "verdict", "phase", "reason"), r)) for r in rows]
+        """Every run of a unit, oldest first."""
+        rows = self._rows(f"SELECT {', '.join(SUMMARY_COLUMNS)} FROM runs WHERE serial = ? "
+                          "ORDER BY started_utc, run_id", (serial,))
+        return [dict(zip(SUMMARY_COLUMNS, r)) for r in rows]
+
+    def runs(self, since: str | None = None, verdict: str | None = None, station: str | None = None,
+             limit: int | None = None) -> list[dict]:
+        where, args = [], []
+        for col, val, op in (("started_utc", since, ">="), ("verdict", verdict, "="), ("station_id", station, "=")):
+            if val is not None:
+                where.append(f"{col} {op} ?")
+                args.append(val)
+        q = f"SELECT {', '.join(SUMMARY_COLUMNS)} FROM runs"
+        q += (" WHERE " + " AND ".join(where)) if where else ""
+        q += " ORDER BY started_utc, run_id"
+        if limit:
+            q += f" LIMIT {int(limit)}"
+        return [dict(zip(SUMMARY_COLUMNS, r)) for r in self._rows(q, args)]
+
+    def records(self, since: str | None = None, station: str | None = None) -> list[dict]:
+        where, args = [], []
+        if since:
+            where.append("started_utc >= ?")
+            args.append(since)
+        if station:
+            where.append("station_id = ?")
+            args.append(station)
+        q = "SELECT record FROM runs" + ((" WHERE " + " AND ".join(where)) if where else "") + \
+            " ORDER BY started_utc, run_id"
+        return [json.loads(r[0]) for r in self._rows(q, args)]
 
     def record(self, run_id: str) -> dict | None:
-        row = self.db.execute("SELECT record FROM runs WHERE run_id = ?", (run_id,)).fetchone()
-        return None if row is None else json.loads(row[0])
+        """A run by id, or by a unique prefix of it."""
+        rows = self._rows("SELECT record FROM runs WHERE run_id LIKE ? ORDER BY run_id", (run_id + "%",))
+        if len(rows) > 1:
+            raise StoreError(f"{self.name}: run id {run_id!r} is ambiguous ({len(rows)} runs)")
+        return json.loads(rows[0][0]) if rows else None
+
+    def count(self) -> int:
+        return int(self._rows("SELECT COUNT(*) FROM runs")[0][0])
+
+    # -- the local spool ---------------------------------------------------------------
+    def mark_pending(self, run_id: str) -> None:
+        with self._tx():
+            self.db.cursor().execute(self._sql("INSERT INTO pending_sync VALUES (?) ON CONFLICT DO NOTHING"),
+                                     (run_id,))
+
+    def pending(self) -> list[str]:
+        return [r[0] for r in self._rows("SELECT run_id FROM pending_sync ORDER BY run_id")]
+
+    def clear_pending(self, run_id: str) -> None:
+        with self._tx():
+            self.db.cursor().execute(self._sql("DELETE FROM pending_sync WHERE run_id = ?"), (run_id,))
+
+
+class SqliteStore(SqlStore):
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+        self.name = str(self.path)
+        super().__init__()
+
+    def _connect(self):
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            db = sqlite3.connect(self.path, timeout=10.0)
+            db.execute("PRAGMA journal_mode=WAL")
+            db.execute("PRAGMA foreign_keys=ON")
+        except (sqlite3.Error, OSError) as e:
+            raise StoreError(f"{self.path}: cannot open the results store: {e}") from None
+        return db
+
+
+class PostgresStore(SqlStore):
+    ph = "%s"
+    real = "DOUBLE PRECISION"
+
+    def __init__(self, url: str, connect_timeout_s: float = 3.0):
+        self.url = url
+        self.name = _redact(url)
+        self.connect_timeout_s = connect_timeout_s
+        super().__init__()
+
+    def _connect(self):
+        import psycopg
+        try:
+            # autocommit: reads hold no transaction; writes run in explicit transaction() blocks
+            return psycopg.connect(self.url, connect_timeout=max(1, int(self.connect_timeout_s)), autocommit=True)
+        except psycopg.Error as e:
+            raise StoreError(f"{self.name}: cannot connect: {str(e).strip().splitlines()[0]}") from None
+
+    def _tx(self):
+        return self.db.transaction()
+
+    def _lock_schema(self, cur) -> None:
+        cur.execute("SELECT pg_advisory_xact_lock(7248213)")   # one station creates or migrates at a time
+
+    def save(self, rec) -> None:
+        import psycopg
+        try:
+            super().save(rec)
+        except psycopg.Error as e:
+            raise StoreError(f"{self.name}: write failed: {str(e).strip().splitlines()[0]}") from None
+
+    def _rows(self, q, args=()):
+        import psycopg
+        try:
+            return super()._rows(q, args)
+        except psycopg.Error as e:
+            raise StoreError(f"{self.name}: query failed: {str(e).strip().splitlines()[0]}") from None
+
+
+def _redact(url: str) -> str:
+    """The URL without its password, for messages."""
+    import re
+    return re.sub(r"(//[^:/@]+):[^@]*@", r"\1:***@", url)
+
+
+def open_store(where: str | Path) -> SqlStore:
+    """A store by URL (postgresql://...) or SQLite path."""
+    s = str(where)
+    if s.startswith(("postgresql://", "postgres://")):
+        return PostgresStore(s)
+    return SqliteStore(s)

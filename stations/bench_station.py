@@ -54,7 +54,9 @@ def cycle(recipe_path: Path, time_scale: float, progress=print) -> CycleResult:
         progress(f"  one cycle of {recipe.name} at time scale {time_scale:g} "
                  f"(about {station.planned_fixture_s() / time_scale:.0f} s of motion and dwell)")
         res = asyncio.run(station.run())
-    ph = res.record.phases
+    ph: dict[str, float] = {}
+    for p in res.record.phases:
+        ph[p["name"]] = ph.get(p["name"], 0.0) + p["seconds"]
     wall = sum(ph.values())
     return CycleResult(time_scale, res.record.verdict, wall, station.planned_fixture_s() / time_scale,
                        ph.get("home", 0.0), ph)

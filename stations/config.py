@@ -58,6 +58,8 @@ class StationConfig:
     data_dir: Path
     #: The results store: an SQLite file (relative paths are under data_dir).
     store: str
+    #: The line's PostgreSQL database (postgresql://...), or None.
+    line_store: str | None
     #: Present when the station is simulated ([sim] table).
     sim: SimConfig | None
 
@@ -210,6 +212,9 @@ def parse_station(doc: dict, path: str) -> StationConfig:
     rs = top.table("results")
     data_dir = Path(rs.get("data_dir", str, "data"))
     store = rs.get("store", str, "results.sqlite")
+    line_store = rs.get("line_store", str, None)
+    if line_store is not None and not line_store.startswith(("postgresql://", "postgres://")):
+        raise ConfigError(f"{path}: results.line_store: expected a postgresql:// URL, got {line_store!r}")
     rs.done()
 
     sim = None
@@ -238,7 +243,7 @@ def parse_station(doc: dict, path: str) -> StationConfig:
             can_channel=sm.get("can_channel", str, None), faults=tuple(faults))
         sm.done()
     top.done()
-    return StationConfig(path, station_id, line_id, fixture, fld, data_dir, store, sim)
+    return StationConfig(path, station_id, line_id, fixture, fld, data_dir, store, line_store, sim)
 
 
 def _serial(t: _Table) -> SerialConfig:

@@ -14,8 +14,8 @@ from __future__ import annotations
 
 import asyncio
 import dataclasses
-import sqlite3
 import datetime as dt
+import sqlite3
 import time
 import uuid
 from pathlib import Path
@@ -31,8 +31,9 @@ from fixture.errors import FixtureError
 from fixture.modbus.axis import AxisAlarmError
 from recipes.recipe import Recipe
 from results.record import RunRecord
-from results.store import SqliteStore
 from results.report import write_report
+from results.store import StoreError
+from results.writer import ResultsWriter
 
 from . import verdict as V
 from .config import StationConfig
@@ -74,8 +75,9 @@ def _version() -> str:
 
 class Station:
     def __init__(self, cfg: StationConfig, recipe: Recipe, fixture: FixtureConfig | None = None,
-                 time_scale: float = 1.0, progress: Progress | None = None):
+                 time_scale: float = 1.0, progress: Progress | None = None, operator: str = ""):
         self.cfg = cfg
+        self.operator = operator
         self.recipe = recipe
         self.fixture = fixture or cfg.fixture
         self.time_scale = time_scale
@@ -92,23 +94,26 @@ class Station:
     async def run(self, serial: str | None = None) -> RunResult:
         r = self.recipe
         started = _utc()
-        run_id = f"{dt.datetime.now(dt.timezone.utc):%Y%m%dT%H%M%SZ}-{uuid.uuid4().hex[:6]}"
+        run_id = str(uuid.uuid4())
+        dir_name = f"{dt.datetime.now(dt.timezone.utc):%Y%m%dT%H%M%SZ}-{run_id[:8]}"
         rec = RunRecord(run_id, serial or "", self.cfg.station_id, self.cfg.line_id,
-                        {"name": r.name, "version": r.version, "sha256": r.sha256, "path": r.path}, started,
-                        software=_version())
+                        {"name": r.name, "version": r.version, "sha256": r.sha256, "path": r.path,
+                         "poses": [p.name for p in r.poses]}, started,
+                        operator=self.operator, software=_version(), fixture=_fixture_identity(self.fixture))
         files: dict[str, Path] = {}
         rec.verdict = INCOMPLETE
-        store = SqliteStore(self.cfg.store_path)
+        store = ResultsWriter(self.cfg.store_path, self.cfg.line_store)
+        store.sync()                            # runs a dead line database missed earlier
         store.save(rec)                         # a crash from here on leaves an INCOMPLETE run, not nothing
         phase = "open"
         session = FixtureSession(self.fixture, self.time_scale)
         t_phase = time.monotonic()
         self.progress.plan(self.planned_fixture_s() / self.time_scale + SOFTWARE_ESTIMATE_S)
 
-        def enter(name: str, detail: str = ""):
+        def enter(name: str, detail: str = "", status: str = "done"):
             nonlocal phase, t_phase
             now = time.monotonic()
-            rec.phases[phase] = rec.phases.get(phase, 0.0) + now - t_phase
+            rec.phases.append({"name": phase, "status": status, "seconds": round(now - t_phase, 4)})
             phase, t_phase = name, now
             rec.phase_now = name
             store.save(rec)
@@ -120,9 +125,9 @@ class Station:
             enter("self-check")
             chk = await session.self_check(serial)
             rec.serial = serial = chk.identity.serial
-            rec.unit = {"model": chk.identity.model, "firmware": chk.identity.firmware,
-                        "reference": chk.reference, "axes": chk.axes}
-            run_dir = self.cfg.data_dir / serial / run_id
+            rec.unit = {"model": chk.identity.model, "firmware": chk.identity.firmware}
+            rec.fixture["reference"].update(chk.reference)
+            run_dir = self.cfg.data_dir / serial / dir_name
             field = self.cfg.field.resolve()
             try:
                 session.compass.stop_stream()       # a unit left streaming by an earlier run
@@ -145,6 +150,7 @@ class Station:
                                              False)
             params.save(run_dir / "params.json")
             files["params"] = run_dir / "params.json"
+            rec.fits = {r.method: _fit_doc(params), **await asyncio.to_thread(_baselines, ds, field, r.method)}
             d = params.diagnostics
             delay_ms = None if al.delay is None else 1000 * al.delay.delay_s
             rec.alignment = {"delay_ms": delay_ms, "sync_counts": al.sync,
@@ -183,7 +189,8 @@ class Station:
             rec.verdict = V.verdict_of(ms)
             rec.reason = V.failed_reason(ms)
             np.savez_compressed(run_dir / "verification_errors.npz", t=vs.t, error_deg=vs.error,
-                                segment=vs.segment, pose=vs.pose)
+                                segment=vs.segment, pose=vs.pose, ref_heading=vs.ref_heading,
+                                pose_names=np.array([p.name for p in r.verification]))
             files["verification_errors"] = run_dir / "verification_errors.npz"
         except (KeyboardInterrupt, asyncio.CancelledError, Aborted) as e:
             rec.verdict, rec.phase, rec.reason = V.ABORTED, phase, str(e) or "interrupted by the operator"
@@ -192,12 +199,13 @@ class Station:
                 rec.verdict, rec.phase, rec.reason = V.ABORTED, phase, f"emergency stop: {e}"
             else:
                 rec.verdict, rec.phase, rec.reason = V.ERROR, phase, str(e)
-        except (FixtureError, CalibrationError, OSError, sqlite3.Error) as e:
+        except (FixtureError, CalibrationError, OSError, sqlite3.Error, StoreError) as e:
             rec.verdict, rec.phase, rec.reason = V.ERROR, phase, str(e).splitlines()[0]
         finally:
             if rec.verdict == INCOMPLETE:       # an unexpected error is on its way out: say where it hit
                 rec.phase, rec.reason = phase, "the run did not finish (unexpected error; see the station log)"
-            enter("safe state")
+            status = {V.ERROR: "error", V.ABORTED: "aborted", INCOMPLETE: "error"}.get(rec.verdict, "done")
+            enter("safe state", status=status)
             try:
                 rec.safe_state_problems = await asyncio.wait_for(session.safe_state(), 60.0)
             except (Exception, asyncio.CancelledError) as e:    # never let cleanup hide the verdict
@@ -205,11 +213,15 @@ class Station:
             session.close()
             enter("record")
             rec.ended_utc = _utc()
-            run_dir = run_dir or self.cfg.data_dir / (rec.serial or "unknown") / run_id
-            rec.files = {k: str(Path(v).relative_to(run_dir)) for k, v in files.items()}
+            run_dir = run_dir or self.cfg.data_dir / (rec.serial or "unknown") / dir_name
+            rec.run_dir = str(run_dir.resolve())
+            rec.files = {k: {"path": str(Path(v).relative_to(run_dir)), "sha256": _sha256(v)}
+                         for k, v in files.items() if Path(v).exists()}
+            rec.phases.append({"name": "record", "status": "done", "seconds": round(time.monotonic() - t_phase, 4)})
             rec.save(run_dir / "record.json")
-            report = write_report(rec, run_dir / "report.md")
+            report = write_report(rec, run_dir / "report.html")
             store.save(rec)
+            store.sync()
             store.close()
             self.progress.end()
         return RunResult(rec, run_dir, report)
@@ -246,6 +258,43 @@ class Station:
                             label_pose=np.array([x.pose for x in lab]),
                             label_segment=np.array([x.segment for x in lab]))
         return {f"{name}_streams": path}
+
+
+def _sha256(path) -> str:
+    import hashlib
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def _fit_doc(params) -> dict:
+    return params.to_plain()
+
+
+def _baselines(ds, field, done: str) -> dict:
+    """The article's baselines fitted on the same data, for the record (never written to the unit)."""
+    out = {}
+    for m in ("dynamic", "multiposition", "ellipsoid"):
+        if m == done:
+            continue
+        try:
+            out[m] = _fit_doc(fit(ds, m, field, validate=False))
+        except CalibrationError as e:
+            out[m] = {"error": str(e)}
+    return out
+
+
+def _fixture_identity(cfg: FixtureConfig) -> dict:
+    lines = {n: (f"{c.host}:{c.port}" if c.transport == "tcp" else str(c.port)) for n, c in cfg.lines.items()}
+    comp = cfg.compass
+    return {"axes": {n: {"profile": a.profile, "device_id": a.device_id, "line": a.line, "at": lines[a.line]}
+                     for n, a in cfg.axes.items()},
+            "reference": {"port": cfg.reference.serial.port},
+            "compass": {"transport": comp.transport,
+                        "at": comp.serial.port if comp.transport == "serial" and comp.serial else
+                        (f"{comp.can.interface}:{comp.can.channel} node {comp.can.node}" if comp.can else "")}}
 
 
 def _host_map(rec: StreamRecorder):

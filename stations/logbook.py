@@ -119,6 +119,7 @@ class Verification:
     segment: np.ndarray
     pose: np.ndarray
     t: np.ndarray
+    ref_heading: np.ndarray
 
 
 def verification(al: Aligned) -> Verification:
@@ -129,4 +130,4 @@ def verification(al: Aligned) -> Verification:
     per = {int(p): {k: SegmentScore.of(err[(pose == p) & (seg == k)]) for k in ("static", "dynamic")}
            for p in np.unique(pose)}
     return Verification(SegmentScore.of(err[seg == "static"]), SegmentScore.of(err[seg == "dynamic"]), per,
-                        err, seg, pose, al.t[m])
+                        err, seg, pose, al.t[m], al.ref_heading[m])

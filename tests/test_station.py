@@ -95,8 +95,9 @@ def test_end_to_end_cli_against_the_simulator_process(tmp_path):
     assert m["static_heading_rmse"]["value"] < 0.5 and m["dynamic_heading_rmse"]["value"] < 2.5
     assert m["spectral_radius"]["outcome"] == "PASS"
     for f in ("calibration_streams", "calibration_dataset", "params", "verification_streams"):
-        assert (rec_path.parent / rec["files"][f]).exists()
-    assert (rec_path.parent / "report.md").read_text().startswith("# SIM000001: PASS")
+        entry = rec["files"][f]
+        assert (rec_path.parent / entry["path"]).exists() and len(entry["sha256"]) == 64
+    assert "SIM000001: PASS" in (rec_path.parent / "report.html").read_text()
 
 
 @pytest.mark.parametrize("kind, verdict, reason", [
@@ -127,7 +128,7 @@ def test_fault_in_each_phase_ends_safe(tmp_path, phase, fault, detail, verdict, 
     r = res.record
     assert (r.verdict, r.phase) == (verdict, phase) and text in r.reason, (r.verdict, r.phase, r.reason)
     assert not moving
-    assert (res.run_dir / "record.json").exists() and (res.run_dir / "report.md").exists()
+    assert (res.run_dir / "record.json").exists() and (res.run_dir / "report.html").exists()
     assert sim.firmware.source in (P.SOURCE_FACTORY, P.SOURCE_COMMITTED)   # old or new, never half
 
 

@@ -1,0 +1,95 @@
+"""Where a station's records go: its own SQLite store always, and the line's PostgreSQL when configured.
+
+The local store is also the spool: a run the line database did not take (it
+was down, or went down mid-run) is marked pending there, and
+:meth:`ResultsWriter.sync` (run automatically at the start and end of every
+run, and by `compass-eol results sync`) uploads pending runs later. Uploads
+are upserts by run id, so nothing is lost and nothing is stored twice.
+While the line is down the station tries it again only every ``retry_s``,
+so a dead database costs a run at most one connection timeout.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from .record import RunRecord
+from .store import PostgresStore, SqliteStore, StoreError
+
+
+class ResultsWriter:
+    def __init__(self, local_path: str | Path, line_url: str | None = None, retry_s: float = 30.0):
+        self.local = SqliteStore(local_path)
+        self.line_url = line_url
+        self.retry_s = retry_s
+        self._line: PostgresStore | None = None
+        self._next_try = 0.0
+        self.last_error: str = ""
+
+    def _line_store(self) -> PostgresStore | None:
+        if self.line_url is None:
+            return None
+        if self._line is None:
+            if time.monotonic() < self._next_try:
+                return None
+            try:
+                self._line = PostgresStore(self.line_url)
+            except StoreError as e:
+                self._down(e)
+                return None
+        return self._line
+
+    def _down(self, e: Exception) -> None:
+        self.last_error = str(e)
+        if self._line is not None:
+            try:
+                self._line.close()
+            except Exception:           # a broken connection may fail to close; it is gone either way
+                pass
+        self._line = None
+        self._next_try = time.monotonic() + self.retry_s
+
+    def save(self, rec: RunRecord) -> bool:
+        """Store locally; try the line. Returns False if the run is left pending for the line."""
+        self.local.save(rec)
+        if self.line_url is None:
+            return True
+        line = self._line_store()
+        if line is not None:
+            try:
+                line.save(rec)
+                self.local.clear_pending(rec.run_id)
+                return True
+            except StoreError as e:
+                self._down(e)
+        self.local.mark_pending(rec.run_id)
+        return False
+
+    def sync(self, force: bool = False) -> tuple[int, int]:
+        """Upload pending runs to the line store; returns (uploaded, still pending)."""
+        if self.line_url is None:
+            return 0, 0
+        if force:
+            self._next_try = 0.0
+        pending = self.local.pending()
+        line = self._line_store() if pending else None
+        done = 0
+        for run_id in pending:
+            if line is None:
+                break
+            doc = self.local.record(run_id)
+            try:
+                if doc is not None:
+                    line.save(doc)
+                self.local.clear_pending(run_id)
+                done += 1
+            except StoreError as e:
+                self._down(e)
+                break
+        return done, len(pending) - done
+
+    def close(self) -> None:
+        self.local.close()
+        if self._line is not None:
+            self._line.close()

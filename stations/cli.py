@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import datetime as dt
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -232,7 +233,7 @@ def cmd_run(args) -> int:
 
     st, recipe, fixture, scale, sim = _station_and_fixture(args)
     try:
-        station = Station(st, recipe, fixture, scale, Progress(sys.stderr))
+        station = Station(st, recipe, fixture, scale, Progress(sys.stderr), operator=args.operator)
         serial = args.serial
         code = EXIT_OK
         while True:
@@ -273,7 +274,7 @@ def cmd_demo(args) -> int:
     args.recipe = args.recipe or root / "recipes" / "five_pose.toml"
     print(f"compass-eol demo: simulated fixture ({args.station}), recipe {args.recipe}, one simulated compass; "
           "calibration, write-back and verification.", flush=True)
-    for k in ("serial", "endpoints", "time_scale", "unit_kind", "unit_seed"):
+    for k in ("serial", "endpoints", "time_scale", "unit_kind", "unit_seed", "operator"):
         setattr(args, k, getattr(args, k, None))
     args.loop = False
     return cmd_run(args)
@@ -353,7 +354,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--unit-kind", choices=("good", "strong_hard_iron", "slow_sensor", "noisy", "dead_axis"),
                    help="simulated station: kind of unit")
     p.add_argument("--unit-seed", type=int, help="simulated station: which unit of that kind")
+    p.add_argument("--operator", default=os.environ.get("COMPASS_EOL_OPERATOR", ""),
+                   help="operator id for the record (default $COMPASS_EOL_OPERATOR)")
     p.set_defaults(func=cmd_run)
+
+    from . import results_cli
+    results_cli.add_parser(sub)
 
     p = sub.add_parser("demo", help="one full station cycle on the simulated fixture (what `make demo` runs)")
     p.add_argument("--station", type=Path, help="default: stations/sim.toml")
@@ -366,6 +372,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     from fixture.errors import FixtureError
+    from results.store import StoreError
 
     args = build_parser().parse_args(argv)
     try:
@@ -376,7 +383,7 @@ def main(argv: list[str] | None = None) -> int:
     except FixtureError as e:
         print(f"compass-eol: device error: {e}", file=sys.stderr)
         return EXIT_DEVICE
-    except (ValueError, OSError) as e:
+    except (ValueError, OSError, StoreError) as e:
         # CalibrationError and UsageError are ValueErrors; their messages name the culprit.
         msg = str(e).splitlines()[0] if str(e) else type(e).__name__
         if isinstance(e, OSError) and e.filename and str(e.filename) not in msg:

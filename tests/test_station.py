@@ -46,8 +46,8 @@ class FaultAt(Progress):
                 raise self.exc
 
 
-def run_station(tmp_path, recipe=QUICK, progress=None, compass="serial", **sim_over):
-    st = dataclasses.replace(load_station(STATION), data_dir=tmp_path / "data")
+def run_station(tmp_path, recipe=QUICK, progress=None, compass="serial", line_store=None, **sim_over):
+    st = dataclasses.replace(load_station(STATION), data_dir=tmp_path / "data", line_store=line_store)
     can = None
     if compass == "can":
         can = f"station-{time.monotonic_ns()}"

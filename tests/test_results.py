@@ -1,0 +1,231 @@
+"""Results stores (SQLite and PostgreSQL), the spool and sync, the CLI queries and the HTML report."""
+
+import json
+import shutil
+import sqlite3
+import subprocess
+import threading
+
+import numpy as np
+import pytest
+
+from results.record import RunRecord
+from results.store import PostgresStore, SqliteStore, StoreError, open_store
+from results.writer import ResultsWriter
+
+from .pg import TcpProxy, pg_url  # noqa: F401  (pytest fixture)
+from .test_cli import ROOT, cli
+
+
+def make_record(i: int, serial: str | None = None, verdict: str = "PASS", station: str = "ST-1",
+                static: float = 0.2, hard_iron=(1.0, 2.0, 3.0)) -> RunRecord:
+    rec = RunRecord(f"run-{i:06d}", serial or f"SN{i:05d}", station, "L1",
+                    {"name": "five-pose", "version": "1.0.0", "sha256": "ab" * 32}, f"2026-12-13T08:{i // 60 % 60:02d}:{i % 60:02d}+00:00",
+                    verdict=verdict, ended_utc="2026-12-13T09:00:00+00:00")
+    rec.measurements = [{"name": "static_heading_rmse", "value": static, "units": "deg", "low": None, "high": 0.5,
+                         "outcome": "PASS" if static <= 0.5 else "FAIL", "limit": "x <= 0.5 deg"},
+                        {"name": "stream_delay", "value": 1.0, "units": "ms", "low": None, "high": None,
+                         "outcome": "", "limit": ""}]
+    rec.params = {"method": "dynamic"}
+    rec.fits = {"dynamic": {"diagnostics": {"static_map": {"hard_iron_uT": list(hard_iron)}}}}
+    return rec
+
+
+@pytest.fixture(params=["sqlite", "postgresql"])
+def store(request, tmp_path):
+    if request.param == "sqlite":
+        s = SqliteStore(tmp_path / "r.sqlite")
+    else:
+        url, _ = request.getfixturevalue("pg_url")
+        s = PostgresStore(url)
+    yield s
+    s.close()
+
+
+def test_runs_are_upserted_by_id_and_retests_append(store):
+    r = make_record(1, "SN-A", "INCOMPLETE")
+    store.save(r)
+    r.verdict = "FAIL"
+    store.save(r)                                   # same run: updated, not duplicated
+    store.save(make_record(2, "SN-A", "PASS"))      # retest: a new run
+    assert [h["verdict"] for h in store.history("SN-A")] == ["FAIL", "PASS"]
+    assert store.count() == 2 and store.record("run-000002")["verdict"] == "PASS"
+    with pytest.raises(StoreError, match="ambiguous"):
+        store.record("run-00000")
+    assert [r["serial"] for r in store.runs(verdict="PASS")] == ["SN-A"]
+
+
+def test_sqlite_schema_is_migrated_and_a_newer_one_refused(tmp_path):
+    p = tmp_path / "old.sqlite"
+    db = sqlite3.connect(p)
+    db.executescript("""CREATE TABLE schema_version (version INTEGER NOT NULL); INSERT INTO schema_version VALUES (1);
+        CREATE TABLE runs (run_id TEXT PRIMARY KEY, serial TEXT NOT NULL, station_id TEXT NOT NULL,
+        recipe_name TEXT NOT NULL, recipe_version TEXT NOT NULL, recipe_sha256 TEXT NOT NULL, started_utc TEXT NOT NULL,
+        ended_utc TEXT, verdict TEXT NOT NULL, phase TEXT, reason TEXT, record TEXT NOT NULL);""")
+    db.commit()
+    db.close()
+    s = SqliteStore(p)
+    s.save(make_record(1))
+    assert s.history("SN00001")[0]["verdict"] == "PASS"
+    s.db.execute("UPDATE schema_version SET version = 99")
+    s.db.commit()
+    s.close()
+    with pytest.raises(StoreError, match="newer than this software"):
+        SqliteStore(p)
+
+
+def test_concurrent_writers_on_postgresql_store_each_run_once(pg_url):
+    url, _ = pg_url
+    errors = []
+
+    def writer(k):
+        try:
+            s = PostgresStore(url)
+            for i in range(50):
+                s.save(make_record(k * 1000 + i))
+                if i % 10 == 0:
+                    s.save(make_record(k * 1000 + i))   # a repeated write must not duplicate
+            s.close()
+        except Exception as e:
+            errors.append(e)
+    threads = [threading.Thread(target=writer, args=(k,)) for k in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert not errors
+    s = PostgresStore(url)
+    assert s.count() == 200
+    assert s._rows("SELECT COUNT(*) FROM measurements")[0][0] == 400
+    s.close()
+
+
+def test_line_database_down_at_start_mid_run_and_back(tmp_path, pg_url):
+    url, _ = pg_url
+    proxy = TcpProxy()
+    w = ResultsWriter(tmp_path / "local.sqlite", proxy.url(url), retry_s=0.0)
+    # down at start: the run is kept locally and marked pending
+    r1 = make_record(1, verdict="INCOMPLETE")
+    assert w.save(r1) is False and w.local.pending() == ["run-000001"]
+    proxy.up()
+    r1.verdict = "PASS"
+    assert w.save(r1) is True and w.local.pending() == []
+    # goes down mid-run
+    r2 = make_record(2, verdict="INCOMPLETE")
+    assert w.save(r2) is True
+    proxy.down()
+    r2.verdict = "FAIL"
+    assert w.save(r2) is False
+    r3 = make_record(3)
+    assert w.save(r3) is False
+    assert w.sync() == (0, 2)
+    # comes back: sync uploads both, once; a second sync has nothing to do
+    proxy.up()
+    assert w.sync() == (2, 0) and w.sync() == (0, 0)
+    line = PostgresStore(url)
+    assert line.count() == 3 and line.record("run-000002")["verdict"] == "FAIL"
+    assert w.local.count() == 3
+    line.close()
+    w.close()
+    proxy.down()
+
+
+def _filled_store(tmp_path):
+    s = SqliteStore(tmp_path / "r.sqlite")
+    rng = np.random.default_rng(0)
+    for i in range(40):
+        v = 0.15 + 0.05 * rng.standard_normal()
+        s.save(make_record(i, f"SN{i % 30:03d}", "PASS" if i < 30 or i % 2 else "FAIL", static=v,
+                           hard_iron=(1.0 + 0.01 * i, 2.0, 3.0)))
+    s.close()
+    return tmp_path / "r.sqlite"
+
+
+def test_cli_queries(tmp_path):
+    db = _filled_store(tmp_path)
+    r = cli("results", "--store", db, "show", "SN005")
+    assert r.returncode == 0 and "SN005: 2 run(s)" in r.stdout and "latest verdict:" in r.stdout
+    r = cli("results", "--store", db, "list", "--verdict", "FAIL")
+    assert r.returncode == 0 and r.stdout.strip().endswith("5 run(s)")
+    r = cli("results", "--store", db, "summary")
+    assert r.returncode == 0, r.stderr
+    assert "first-pass yield 100.0 %" in r.stdout and "run yield 87.5 %" in r.stdout
+    assert "static_heading_rmse" in r.stdout and "Cpk" in r.stdout
+    assert "x: first 4 mean   +1.01 uT, last 4 mean   +1.38 uT, trend +1.000 uT per 100 units" in r.stdout
+    r = cli("results", "--store", db, "export", "--csv", tmp_path / "x.csv")
+    rows = (tmp_path / "x.csv").read_text().splitlines()
+    assert r.returncode == 0 and len(rows) == 41 and "static_heading_rmse" in rows[0]
+    r = cli("results", "--store", db, "show", "NOPE")
+    assert r.returncode == 2 and "no runs of serial 'NOPE'" in r.stderr
+
+
+def test_report_of_a_record_without_data_files_still_renders(tmp_path):
+    db = _filled_store(tmp_path)
+    r = cli("results", "--store", db, "report", "SN003", "-o", tmp_path / "rep.html", "--json", tmp_path / "rep.json")
+    assert r.returncode == 0, r.stderr
+    html = (tmp_path / "rep.html").read_text()
+    assert "SN003: PASS" in html and "static_heading_rmse" in html and "http" not in html.split("<body>")[1]
+    assert json.loads((tmp_path / "rep.json").read_text())["serial"] == "SN003"
+
+
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+
+
+@pytest.mark.skipif(CHROMIUM is None, reason="headless Chromium is not installed (.ci/run installs Debian's chromium)")
+def test_run_report_renders_in_headless_chromium(tmp_path):
+    from .test_station import run_station
+    res, *_ = run_station(tmp_path)
+    html = res.report.read_text()
+    assert "data:image/png;base64," in html and "<script" not in html
+    shot = tmp_path / "report.png"
+    p = subprocess.run([CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+                        "--disable-background-networking", "--disable-component-update", "--disable-sync",
+                        f"--user-data-dir={tmp_path / 'profile'}", "--enable-logging=stderr", "--v=0",
+                        "--window-size=1200,3000", f"--screenshot={shot}", res.report.as_uri()],
+                       capture_output=True, text=True, timeout=120)
+    assert shot.exists() and shot.stat().st_size > 50_000, p.stderr[-2000:]
+    console = [ln for ln in p.stderr.splitlines() if "CONSOLE" in ln or "Failed to load resource" in ln
+               or "net::ERR" in ln]
+    assert not console, console
+
+
+class _Cut:
+    """Progress hook: take the line database down when the run enters a phase."""
+
+    def __init__(self, proxy, phase):
+        from stations.progress import Progress
+        self.p = Progress(stream=open("/dev/null", "w"), live=False)
+        self.proxy, self.phase = proxy, phase
+
+    def __getattr__(self, k):
+        return getattr(self.p, k)
+
+    def say(self, phase, detail=""):
+        if phase == self.phase:
+            self.proxy.down()
+        self.p.say(phase, detail)
+
+
+def test_station_keeps_working_when_the_line_database_goes_away(tmp_path, pg_url):
+    from .test_station import STATION, run_station
+    url, _ = pg_url
+    proxy = TcpProxy()
+    proxy.up()
+    res, *_ = run_station(tmp_path, line_store=proxy.url(url), progress=lambda s: _Cut(proxy, "fit"))
+    assert res.record.verdict == "PASS"
+    local = SqliteStore(tmp_path / "data" / "results.sqlite")
+    assert local.pending() == [res.record.run_id]
+    line = PostgresStore(url)
+    assert line.record(res.record.run_id)["verdict"] == "INCOMPLETE"     # what it got before the cut
+    local.close()
+    proxy.up()
+    station = tmp_path / "station.toml"
+    station.write_text(STATION.read_text().replace('data_dir = "data"', f'data_dir = "{tmp_path / "data"}"\n'
+                                                   f'line_store = "{proxy.url(url)}"'))
+    r = cli("results", "--station", station, "sync")
+    assert r.returncode == 0 and "uploaded 1 run(s); 0 still pending" in r.stdout, r.stdout + r.stderr
+    assert line.record(res.record.run_id)["verdict"] == "PASS" and line.count() == 1
+    r = cli("results", "--station", station, "--line", "show", res.record.serial)
+    assert r.returncode == 0 and "1 run(s)" in r.stdout and "latest verdict: PASS" in r.stdout
+    line.close()
+    proxy.down()

@@ -112,22 +112,29 @@ class SqlStore:
     # -- writes ------------------------------------------------------------------------
     def save(self, rec: RunRecord | dict) -> None:
         """Insert or update one run and replace its measurements, in one transaction."""
-        doc = rec.to_json() if isinstance(rec, RunRecord) else rec
+        self.save_many([rec])
+
+    def save_many(self, recs: list) -> None:
+        """:meth:`save` for many runs in one transaction (imports, sync of a backlog)."""
+        with self._tx():
+            cur = self.db.cursor()
+            for rec in recs:
+                self._save(cur, rec.to_json() if isinstance(rec, RunRecord) else rec)
+
+    def _save(self, cur, doc: dict) -> None:
         r = doc.get("recipe", {})
         row = (doc["run_id"], doc["serial"], doc["station_id"], doc.get("operator") or None, r.get("name", ""),
                r.get("version", ""), r.get("sha256", ""), doc["started_utc"], doc.get("ended_utc") or None,
                doc.get("verdict") or "INCOMPLETE", doc.get("phase") or None, doc.get("reason") or None,
                json.dumps(doc, default=str))
         upd = ", ".join(f"{c} = excluded.{c}" for c in RUN_COLUMNS[1:])
-        with self._tx():
-            cur = self.db.cursor()
-            cur.execute(self._sql(f"INSERT INTO runs ({', '.join(RUN_COLUMNS)}) VALUES ({', '.join('?' * 13)}) "
-                                  f"ON CONFLICT (run_id) DO UPDATE SET {upd}"), row)
-            cur.execute(self._sql("DELETE FROM measurements WHERE run_id = ?"), (doc["run_id"],))
-            ms = [(doc["run_id"], m["name"], m["value"], m["units"], m["low"], m["high"], m["outcome"])
-                  for m in doc.get("measurements", [])]
-            if ms:
-                cur.executemany(self._sql("INSERT INTO measurements VALUES (?,?,?,?,?,?,?)"), ms)
+        cur.execute(self._sql(f"INSERT INTO runs ({', '.join(RUN_COLUMNS)}) VALUES ({', '.join('?' * 13)}) "
+                              f"ON CONFLICT (run_id) DO UPDATE SET {upd}"), row)
+        cur.execute(self._sql("DELETE FROM measurements WHERE run_id = ?"), (doc["run_id"],))
+        ms = [(doc["run_id"], m["name"], m["value"], m["units"], m["low"], m["high"], m["outcome"])
+              for m in doc.get("measurements", [])]
+        if ms:
+            cur.executemany(self._sql("INSERT INTO measurements VALUES (?,?,?,?,?,?,?)"), ms)
 
     # -- queries -----------------------------------------------------------------------
     def _rows(self, q: str, args=()) -> list[tuple]:
@@ -234,10 +241,10 @@ class PostgresStore(SqlStore):
     def _lock_schema(self, cur) -> None:
         cur.execute("SELECT pg_advisory_xact_lock(7248213)")   # one station creates or migrates at a time
 
-    def save(self, rec) -> None:
+    def save_many(self, recs) -> None:
         import psycopg
         try:
-            super().save(rec)
+            super().save_many(recs)
         except psycopg.Error as e:
             raise StoreError(f"{self.name}: write failed: {str(e).strip().splitlines()[0]}") from None
 

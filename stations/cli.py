@@ -126,6 +126,13 @@ def cmd_bench(args) -> int:
         if args.update:
             bench.update_section(args.update, "accuracy", res.markdown, "compass-eol bench accuracy")
         return EXIT_OK if res.ok else EXIT_FAIL
+    if args.what == "results":
+        from . import bench_results
+        md, ok = bench_results.run(progress=lambda m: print(m, file=sys.stderr, flush=True))
+        print(md)
+        if args.update:
+            bench.update_section(args.update, "results", md, "compass-eol bench results")
+        return EXIT_OK if ok else EXIT_FAIL
     if args.what == "station":
         from . import bench_station
         recipe = args.recipe or Path(__file__).resolve().parents[1] / "recipes" / "five_pose.toml"
@@ -246,6 +253,8 @@ def cmd_run(args) -> int:
                     break
             res = asyncio.run(station.run(serial))
             _print_verdict(res)
+            print(f"stored: {st.store_path}" + (f" and {st.line_store.split('@')[-1]}" if st.line_store else "")
+                  + f"  (compass-eol results --station {args.station} show {res.record.serial})")
             code = VERDICT_EXIT[res.record.verdict]
             if not args.loop:
                 break
@@ -319,7 +328,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_simulate)
 
     p = sub.add_parser("bench", help="benchmarks (figures for docs/benchmarks.md)")
-    p.add_argument("what", choices=("accuracy", "fit", "fixture", "station"))
+    p.add_argument("what", choices=("accuracy", "fit", "fixture", "station", "results"))
     p.add_argument("--update", type=Path, metavar="FILE", help="replace this benchmark's section in FILE")
     p.add_argument("--repeats", type=int, default=7, help="fit: runs to take the median of")
     p.add_argument("--fixture-seconds", type=float, default=600.0, help="fixture: fixture time per rate (s)")

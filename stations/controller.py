@@ -233,6 +233,7 @@ class Station:
         rec = StreamRecorder(session.compass, session.reference, r.sample_rate_hz, self.time_scale)
         rec.start()
         try:
+            await rec.wait_streams()
             for i, pose in enumerate(poses):
                 await run_pose(session, rec, phase, i, pose,
                                lambda s, i=i, pose=pose: self.progress.say(

@@ -90,6 +90,19 @@ class StreamRecorder:
                 raise DeviceTimeoutError(self.compass.name, f"stream stalled: sample {self.latest} of {target}")
             await asyncio.sleep(0.005)
 
+    async def wait_streams(self, fixture_s: float = 1.0) -> None:
+        """Both streams flowing: raise naming the silent one (no SYNC IN means no reference output)."""
+        import asyncio
+        deadline = time.monotonic() + self.wall_timeout(fixture_s)
+        while self.latest < 0 or not self.ref:
+            self.check()
+            if time.monotonic() > deadline:
+                if self.latest < 0:
+                    raise DeviceTimeoutError(self.compass.name, f"no samples within {fixture_s:g} s of starting the stream")
+                raise DeviceTimeoutError(self.reference.name, f"no samples within {fixture_s:g} s of the compass "
+                                         "starting to stream (check the SYNC OUT -> SYNC IN wire)")
+            await asyncio.sleep(0.005)
+
     async def wait_fixture_s(self, seconds: float) -> None:
         await self.wait_samples(int(round(seconds * self.rate_hz)))
 

@@ -186,3 +186,11 @@ def test_loop_asks_for_each_serial(tmp_path):
     assert "WRONG-SN: ERROR (self-check: compass on /dev/" in r.stdout and "operator entered 'WRONG-SN'" in r.stdout
     assert "SIM000001: PASS" in r.stdout
     assert r.stdout.count("serial number (empty") == 3 and r.returncode == 0
+
+
+def test_a_reference_that_does_not_stream_is_named_in_self_check_of_the_streams(tmp_path):
+    res, sim, moving, tilt = run_station(
+        tmp_path, progress=lambda s: FaultAt(s, "calibration", FaultSpec("dropout", "reference", 600.0)))
+    r = res.record
+    assert (r.verdict, r.phase) == ("ERROR", "calibration") and "reference" in r.reason and "SYNC" in r.reason
+    assert not moving

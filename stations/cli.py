@@ -254,7 +254,7 @@ def cmd_run(args) -> int:
             res = asyncio.run(station.run(serial))
             _print_verdict(res)
             print(f"stored: {st.store_path}" + (f" and {st.line_store.split('@')[-1]}" if st.line_store else "")
-                  + f"  (compass-eol results --station {args.station} show {res.record.serial})")
+                  + f"  (compass-eol results --station {os.path.relpath(args.station)} show {res.record.serial})")
             code = VERDICT_EXIT[res.record.verdict]
             if not args.loop:
                 break

@@ -9,6 +9,8 @@ from fixture.sim.kinematics import true_body_vectors
 from fixture.sim.trajectory import TurnPlan, build_trajectory
 from stations.simdata import simulated_dataset
 
+from .pg import pg_url  # noqa: F401  (the PostgreSQL fixture, for every test module)
+
 FIELD = LocalField(50.0, 60.0)
 K_LAG = np.array([[1.05, 0.03, -0.02], [0.03, 0.97, 0.01], [-0.02, 0.01, 1.02]])
 O_LAG = np.array([8.0, -5.0, 3.0])

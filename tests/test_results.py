@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 
 from results.record import RunRecord
-from results.store import PostgresStore, SqliteStore, StoreError, open_store
+from results.store import PostgresStore, SqliteStore, StoreError
 from results.writer import ResultsWriter
 
-from .pg import TcpProxy, pg_url  # noqa: F401  (pytest fixture)
-from .test_cli import ROOT, cli
+from .pg import TcpProxy
+from .test_cli import cli
 
 
 def make_record(i: int, serial: str | None = None, verdict: str = "PASS", station: str = "ST-1",

@@ -201,9 +201,11 @@ class SqlStore:
 
 
 class SqliteStore(SqlStore):
-    def __init__(self, path: str | Path):
+    def __init__(self, path: str | Path, create: bool = True):
         self.path = Path(path)
         self.name = str(self.path)
+        if not create and not self.path.exists():
+            raise StoreError(f"{self.path}: no such results store")
         super().__init__()
 
     def _connect(self):
@@ -262,9 +264,9 @@ def _redact(url: str) -> str:
     return re.sub(r"(//[^:/@]+):[^@]*@", r"\1:***@", url)
 
 
-def open_store(where: str | Path) -> SqlStore:
-    """A store by URL (postgresql://...) or SQLite path."""
+def open_store(where: str | Path, create: bool = True) -> SqlStore:
+    """A store by URL (postgresql://...) or SQLite path (``create=False``: it must exist)."""
     s = str(where)
     if s.startswith(("postgresql://", "postgres://")):
         return PostgresStore(s)
-    return SqliteStore(s)
+    return SqliteStore(s, create)

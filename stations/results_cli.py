@@ -47,14 +47,14 @@ def add_parser(sub) -> None:
 
 def _store(args):
     if args.store:
-        return open_store(args.store)
+        return open_store(args.store, create=False)
     from .config import load_station
     st = load_station(args.station)
     if args.line:
         if not st.line_store:
             raise ValueError(f"{args.station}: results.line_store is not set")
         return open_store(st.line_store)
-    return open_store(st.store_path)
+    return open_store(st.store_path, create=False)
 
 
 def main(args) -> int:

@@ -157,6 +157,8 @@ def test_cli_queries(tmp_path):
     assert r.returncode == 0 and len(rows) == 41 and "static_heading_rmse" in rows[0]
     r = cli("results", "--store", db, "show", "NOPE")
     assert r.returncode == 2 and "no runs of serial 'NOPE'" in r.stderr
+    r = cli("results", "--store", tmp_path / "typo" / "r.sqlite", "show", "SN005")
+    assert r.returncode == 2 and "no such results store" in r.stderr and not (tmp_path / "typo").exists()
 
 
 def test_report_of_a_record_without_data_files_still_renders(tmp_path):

@@ -253,8 +253,9 @@ def cmd_run(args) -> int:
                     break
             res = asyncio.run(station.run(serial))
             _print_verdict(res)
-            print(f"stored: {st.store_path}" + (f" and {st.line_store.split('@')[-1]}" if st.line_store else "")
-                  + f"  (compass-eol results --station {os.path.relpath(args.station)} show {res.record.serial})")
+            hint = (f"  (compass-eol results --station {os.path.relpath(args.station)} show {res.record.serial})"
+                    if res.record.serial else "")
+            print(f"stored: {st.store_path}" + (f" and {st.line_store.split('@')[-1]}" if st.line_store else "") + hint)
             code = VERDICT_EXIT[res.record.verdict]
             if not args.loop:
                 break

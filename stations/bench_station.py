@@ -2,7 +2,8 @@
 
 The simulator runs as its own process (stations/sim.toml). One full cycle of
 the recipe runs at real time and one at the simulator's fast clock. Overhead
-is the wall time of the cycle minus the motion and dwell time the recipe
+is the wall time of the cycle (the whole Station.run: opening the devices to
+the report written) minus the motion and dwell time the recipe
 demands (moves at the recipe's rates and accelerations, dwell, settling,
 tilting: sequence.planned_seconds) and minus homing (also motion).
 """
@@ -13,6 +14,7 @@ import asyncio
 import dataclasses
 import os
 import tempfile
+import time
 from pathlib import Path
 
 from fixture.sim.endpoints import with_endpoints
@@ -53,11 +55,12 @@ def cycle(recipe_path: Path, time_scale: float, progress=print) -> CycleResult:
                           Progress(open(os.devnull, "w"), live=False))
         progress(f"  one cycle of {recipe.name} at time scale {time_scale:g} "
                  f"(about {station.planned_fixture_s() / time_scale:.0f} s of motion and dwell)")
+        t0 = time.perf_counter()
         res = asyncio.run(station.run())
+        wall = time.perf_counter() - t0
     ph: dict[str, float] = {}
     for p in res.record.phases:
         ph[p["name"]] = ph.get(p["name"], 0.0) + p["seconds"]
-    wall = sum(ph.values())
     return CycleResult(time_scale, res.record.verdict, wall, station.planned_fixture_s() / time_scale,
                        ph.get("home", 0.0), ph)
 

@@ -188,7 +188,7 @@ class Station:
             rec.measurements = [m.to_json() for m in ms]
             rec.verdict = V.verdict_of(ms)
             rec.reason = V.failed_reason(ms)
-            np.savez_compressed(run_dir / "verification_errors.npz", t=vs.t, error_deg=vs.error,
+            _savez(run_dir / "verification_errors.npz", t=vs.t, error_deg=vs.error,
                                 segment=vs.segment, pose=vs.pose, ref_heading=vs.ref_heading,
                                 pose_names=np.array([p.name for p in r.verification]))
             files["verification_errors"] = run_dir / "verification_errors.npz"
@@ -217,9 +217,10 @@ class Station:
             rec.run_dir = str(run_dir.resolve())
             rec.files = {k: {"path": str(Path(v).relative_to(run_dir)), "sha256": _sha256(v)}
                          for k, v in files.items() if Path(v).exists()}
-            rec.phases.append({"name": "record", "status": "done", "seconds": round(time.monotonic() - t_phase, 4)})
             rec.save(run_dir / "record.json")
             report = write_report(rec, run_dir / "report.html")
+            rec.phases.append({"name": "record", "status": "done", "seconds": round(time.monotonic() - t_phase, 4)})
+            rec.save(run_dir / "record.json")   # again, with the time the record and report took
             store.save(rec)
             store.sync()
             store.close()
@@ -253,12 +254,25 @@ class Station:
         ref = rec.reference_arrays()
         path = run_dir / f"{name}_streams.npz"
         lab = rec.labels
-        np.savez_compressed(path, counter=b.counter, mag=b.mag, acc=b.acc, heading=b.heading, pitch=b.pitch,
+        _savez(path, counter=b.counter, mag=b.mag, acc=b.acc, heading=b.heading, pitch=b.pitch,
                             roll=b.roll, **{f"ref_{k}": v for k, v in ref.items()},
                             label_counter=np.array([x.counter for x in lab]),
                             label_pose=np.array([x.pose for x in lab]),
                             label_segment=np.array([x.segment for x in lab]))
         return {f"{name}_streams": path}
+
+
+def _savez(path: Path, **arrays) -> None:
+    """np.savez_compressed through a temporary file and a rename: never half a file."""
+    import os
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        with open(tmp, "wb") as f:
+            np.savez_compressed(f, **arrays)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
 
 
 def _sha256(path) -> str:

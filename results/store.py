@@ -57,6 +57,10 @@ class StoreError(Exception):
     """The store cannot be reached or used; the message names it."""
 
 
+class MissingStoreError(StoreError, ValueError):
+    """A store asked for by path does not exist (bad input, not a failure of the store)."""
+
+
 class SqlStore:
     """Shared SQL of both stores; subclasses connect and say how placeholders look."""
 
@@ -205,7 +209,7 @@ class SqliteStore(SqlStore):
         self.path = Path(path)
         self.name = str(self.path)
         if not create and not self.path.exists():
-            raise StoreError(f"{self.path}: no such results store")
+            raise MissingStoreError(f"{self.path}: no such results store")
         super().__init__()
 
     def _connect(self):

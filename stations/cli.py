@@ -393,13 +393,16 @@ def main(argv: list[str] | None = None) -> int:
     except FixtureError as e:
         print(f"compass-eol: device error: {e}", file=sys.stderr)
         return EXIT_DEVICE
-    except (ValueError, OSError, StoreError) as e:
-        # CalibrationError and UsageError are ValueErrors; their messages name the culprit.
+    except (ValueError, OSError) as e:
+        # CalibrationError, UsageError and MissingStoreError are ValueErrors; their messages name the culprit.
         msg = str(e).splitlines()[0] if str(e) else type(e).__name__
         if isinstance(e, OSError) and e.filename and str(e.filename) not in msg:
             msg = f"{e.filename}: {msg}"
         print(f"compass-eol: error: {msg}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except StoreError as e:             # the store is there but cannot be used (line database down)
+        print(f"compass-eol: error: {e}", file=sys.stderr)
+        return EXIT_DEVICE
 
 
 if __name__ == "__main__":

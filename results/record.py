@@ -32,6 +32,7 @@ class RunRecord:
     params: dict = field(default_factory=dict)        # method, crc32, committed, spectral radius
     fits: dict = field(default_factory=dict)          # method -> fitted parameters and diagnostics, or error
     alignment: dict = field(default_factory=dict)     # delay, sync
+    per_pose: dict = field(default_factory=dict)      # verification pose -> static/dynamic RMSE, max, n
     phases: list = field(default_factory=list)        # {name, status, seconds} in order
     run_dir: str = ""
     files: dict = field(default_factory=dict)         # name -> {path (relative to run_dir), sha256}

@@ -88,6 +88,14 @@ def html_report(doc: dict) -> str:
         ["measurement", "value", "units", "limit", "outcome"],
         [[_e(m["name"]), _num(m["value"]), _e(m["units"]), _e(m.get("limit") or "-"), _e(m.get("outcome") or "-")]
          for m in ms], [m.get("outcome", "") for m in ms]))
+    if doc.get("per_pose"):
+        rows = []
+        for pose, d in doc["per_pose"].items():
+            st, dy = d.get("static", {}), d.get("dynamic", {})
+            rows.append([_e(pose), _num(st.get("rmse_deg")), _num(st.get("max_abs_deg")), _num(dy.get("rmse_deg")),
+                         _num(dy.get("max_abs_deg"))])
+        parts.append("<h2>Verification per pose (deg)</h2>" + _table(
+            ["pose", "static RMSE", "static max", "dynamic RMSE", "dynamic max"], rows))
     limits = {m["name"]: m["high"] for m in ms if m.get("high") is not None}
     plots = []
     try:

@@ -172,6 +172,8 @@ class Station:
             vs = verification(va)
             if not vs.static.n or not vs.dynamic.n:
                 raise CalibrationError("verification logged no static or no turning samples")
+            rec.per_pose = {r.verification[i].name: {k: dataclasses.asdict(sc) for k, sc in d.items()}
+                            for i, d in vs.per_pose.items()}
 
             enter("verdict")
             res = d.get("residual_rms_uT", {})

@@ -94,11 +94,19 @@ def align(block: SampleBlock, ref: dict[str, np.ndarray], labels: list[Label], r
     h, p, r = resample_reference(t_ref, rh, rp, rr, t + d)
     inside = (t + d >= t_ref[0]) & (t + d <= t_ref[-1])
     phase, pose, seg = _labels(block.counter, labels)
-    rate = np.abs(np.gradient(unwrap_deg(h), t))
+    rate = _turn_rate(unwrap_deg(h), rate_hz)
     seg = np.where((seg == "static") & (rate > STILL_DPS), "transition", seg)
     seg = np.where((seg == "dynamic") & (rate < TURNING_DPS), "transition", seg)
     pose = np.where(inside, pose, -1)
     return Aligned(t, block, phase, pose, seg, h, p, r, delay, sync)
+
+
+def _turn_rate(heading: np.ndarray, rate_hz: float, half_window_s: float = 0.25) -> np.ndarray:
+    """|d heading / dt| over +-half_window_s: a sample-to-sample difference of the reference's
+    0.03 deg noise is 2 deg/s at 100 Hz, which would call every dwell sample "moving"."""
+    w = max(1, int(round(half_window_s * rate_hz)))
+    padded = np.concatenate([np.full(w, heading[0]), heading, np.full(w, heading[-1])])
+    return np.abs(padded[2 * w:] - padded[:-2 * w]) * rate_hz / (2 * w)
 
 
 def calibration_dataset(al: Aligned, rate_hz: float, field: LocalField, source: str) -> Dataset:

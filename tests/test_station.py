@@ -94,6 +94,8 @@ def test_end_to_end_cli_against_the_simulator_process(tmp_path):
     m = {x["name"]: x for x in rec["measurements"]}
     assert m["static_heading_rmse"]["value"] < 0.5 and m["dynamic_heading_rmse"]["value"] < 2.5
     assert m["spectral_radius"]["outcome"] == "PASS"
+    assert set(rec["per_pose"]) == {"level", "pitched forward"}
+    assert rec["per_pose"]["level"]["dynamic"]["rmse_deg"] < 2.5
     for f in ("calibration_streams", "calibration_dataset", "params", "verification_streams"):
         entry = rec["files"][f]
         assert (rec_path.parent / entry["path"]).exists() and len(entry["sha256"]) == 64
@@ -152,6 +154,8 @@ def test_a_unit_on_can_passes(tmp_path):
     res, sim, moving, tilt = run_station(tmp_path, compass="can")
     assert res.record.verdict == "PASS", res.record.reason
     assert sim.firmware.source == P.SOURCE_COMMITTED
+    # nearly every dwell sample is scored as static (4 points x 1 s x 100 Hz), not lost to reference noise
+    assert res.record.per_pose["level"]["static"]["n"] >= 360
 
 
 def test_injected_stream_delay_is_estimated_within_one_sample(tmp_path):

@@ -54,7 +54,8 @@ def calibration_plot(run_dir: Path, pose_names: list[str] | None = None) -> str 
     fig, ax = _axes(len(poses), f"calibration data: heading error before and after the {p.method} model")
     for row, pose in enumerate(poses):
         for col, seg in enumerate(("static", "dynamic")):
-            m = (ds.pose == pose) & (ds.segment == seg)
+            m = np.flatnonzero((ds.pose == pose) & (ds.segment == seg))
+            m = m[::max(1, len(m) // 1500)]          # enough points to see the curve; keeps the report quick
             a = ax[row][col]
             a.plot(ds.ref_heading[m], before[m], ".", ms=1.5, color="0.6", label="before (raw)")
             a.plot(ds.ref_heading[m], after[m], ".", ms=1.5, color="tab:blue", label="after")
@@ -79,7 +80,8 @@ def verification_plot(run_dir: Path, limits: dict[str, float]) -> str | None:
     fig, ax = _axes(len(poses), "verification: the unit's own heading error")
     for row, pose in enumerate(poses):
         for col, seg in enumerate(("static", "dynamic")):
-            m = (d["pose"] == pose) & (d["segment"] == seg)
+            m = np.flatnonzero((d["pose"] == pose) & (d["segment"] == seg))
+            m = m[::max(1, len(m) // 1500)]
             a = ax[row][col]
             a.plot(d["ref_heading"][m], d["error_deg"][m], ".", ms=1.5, color="tab:green")
             lim = limits.get(f"{seg}_heading_rmse")

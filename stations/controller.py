@@ -258,6 +258,7 @@ class Station:
         lab = rec.labels
         _savez(path, counter=b.counter, mag=b.mag, acc=b.acc, heading=b.heading, pitch=b.pitch,
                             roll=b.roll, **{f"ref_{k}": v for k, v in ref.items()},
+                            block_last_counter=_host_map(rec)[0], block_host_t=_host_map(rec)[1],
                             label_counter=np.array([x.counter for x in lab]),
                             label_pose=np.array([x.pose for x in lab]),
                             label_segment=np.array([x.segment for x in lab]))

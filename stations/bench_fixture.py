@@ -89,16 +89,12 @@ def stream(rate_hz: int, fixture_s: float, time_scale: float, progress=print) ->
             comp.start_stream(rate_hz)
             t0 = time.monotonic()
             wall = fixture_s / time_scale
-            n = ref_n = ref_gaps = 0
-            last_count = None
+            counts: list[int] = []
+            n = 0
             next_report = t0 + 10
             while time.monotonic() - t0 < wall:
                 n += len(comp.read_samples(0.1))
-                for s in ref.read_samples(0.0):
-                    if last_count is not None and s.sync_count != last_count + every:
-                        ref_gaps += 1
-                    last_count = s.sync_count
-                    ref_n += 1
+                counts += [s.sync_count for s in ref.read_samples(0.0)]
                 if time.monotonic() > next_report:
                     progress(f"  {rate_hz} Hz: {n} frames, {time.monotonic() - t0:.0f} of {wall:.0f} s")
                     next_report += 10
@@ -106,11 +102,9 @@ def stream(rate_hz: int, fixture_s: float, time_scale: float, progress=print) ->
             elapsed = time.monotonic() - t0
             time.sleep(0.2)
             n += len(comp.read_samples(0.1))
-            for s in ref.read_samples(0.0):
-                if last_count is not None and s.sync_count != last_count + every:
-                    ref_gaps += 1
-                last_count = s.sync_count
-                ref_n += 1
+            counts += [s.sync_count for s in ref.read_samples(0.0)]
+            ref_n = len(counts)
+            ref_gaps = int(sum(b != a + every for a, b in zip(counts, counts[1:])))
             cs = comp.stats()
             rs = ref.stats
     fx = elapsed * time_scale

@@ -16,6 +16,8 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
+from .toml_table import TomlTable
+
 METHODS = ("dynamic", "multiposition", "ellipsoid")
 RATES_HZ = (50, 100, 200)
 MAX_TILT_DEG = 45.0
@@ -93,62 +95,6 @@ class Recipe:
         return any(p.pitch_deg or p.roll_deg for p in self.poses)
 
 
-class _T:
-    """One TOML table with typed, range-checked access; unknown keys are errors."""
-
-    def __init__(self, path, where, data):
-        self.path, self.where, self.data, self.used = path, where, data, set()
-
-    def err(self, key, msg):
-        return RecipeError(f"{self.path}: {self.where + '.' if self.where else ''}{key}: {msg}")
-
-    def get(self, key, typ, default=..., lo=None, hi=None, choices=None, fallback=None):
-        self.used.add(key)
-        if key not in self.data:
-            if fallback is not None and key in fallback.data:
-                return fallback.get(key, typ, default, lo, hi, choices)
-            if default is ...:
-                raise self.err(key, "missing")
-            return default
-        v = self.data[key]
-        if typ is float and isinstance(v, int) and not isinstance(v, bool):
-            v = float(v)
-        if not isinstance(v, typ) or (isinstance(v, bool) and typ is not bool):
-            raise self.err(key, f"expected {getattr(typ, '__name__', typ)}, got {v!r}")
-        if isinstance(v, float) and not math.isfinite(v):
-            raise self.err(key, "must be finite")
-        if choices is not None and v not in choices:
-            raise self.err(key, f"{v!r} is not one of {', '.join(map(str, choices))}")
-        if (lo is not None and v < lo) or (hi is not None and v > hi):
-            raise self.err(key, f"{v!r} is outside [{lo}, {hi}]")
-        return v
-
-    def table(self, key, required=True):
-        self.used.add(key)
-        v = self.data.get(key)
-        if v is None:
-            if required:
-                raise self.err(key, "missing table")
-            return None
-        if not isinstance(v, dict):
-            raise self.err(key, "expected a table")
-        return _T(self.path, f"{self.where}.{key}" if self.where else key, v)
-
-    def tables(self, key, required=True):
-        self.used.add(key)
-        v = self.data.get(key)
-        if v is None and not required:
-            return []
-        if not isinstance(v, list) or not v or not all(isinstance(x, dict) for x in v):
-            raise self.err(key, "expected one or more tables ([[...]])")
-        return [_T(self.path, f"{self.where}.{key}[{i}]" if self.where else f"{key}[{i}]", x) for i, x in enumerate(v)]
-
-    def done(self):
-        extra = sorted(set(self.data) - self.used)
-        if extra:
-            raise self.err(extra[0], "unknown key")
-
-
 def load_recipe(path: str | Path) -> Recipe:
     path = Path(path)
     try:
@@ -162,7 +108,7 @@ def load_recipe(path: str | Path) -> Recipe:
     return parse_recipe(doc, str(path), hashlib.sha256(raw).hexdigest())
 
 
-def _pose(t: _T, defaults: _T, verification: bool) -> Pose:
+def _pose(t: TomlTable, defaults: TomlTable, verification: bool) -> Pose:
     name = t.get("name", str)
     pitch = t.get("pitch_deg", float, lo=-MAX_TILT_DEG, hi=MAX_TILT_DEG)
     roll = t.get("roll_deg", float, lo=-MAX_TILT_DEG, hi=MAX_TILT_DEG)
@@ -197,7 +143,7 @@ def _pose(t: _T, defaults: _T, verification: bool) -> Pose:
 
 
 def parse_recipe(doc: dict, path: str = "<recipe>", sha256: str = "") -> Recipe:
-    top = _T(path, "", doc)
+    top = TomlTable(path, "", doc, RecipeError)
     r = top.table("recipe")
     name, version = r.get("name", str), r.get("version", str)
     desc = r.get("description", str, "")

@@ -18,6 +18,7 @@ from fixture.modbus.profile import Mechanics, ProfileError, load_profile
 from fixture.sim.faults import parse_fault
 from fixture.sim.fixture import SimConfig
 from fixture.sim.unit import UNIT_KINDS
+from recipes.toml_table import TomlTable
 
 AXES = ("azimuth", "pitch", "roll")
 
@@ -69,50 +70,6 @@ class StationConfig:
         return p if p.is_absolute() else self.data_dir / p
 
 
-class _Table:
-    """Typed access to one TOML table that remembers which keys were used."""
-
-    def __init__(self, path: str, where: str, data: dict):
-        self.path, self.where, self.data = path, where, data
-        self.used: set[str] = set()
-
-    def _err(self, key: str, msg: str) -> ConfigError:
-        return ConfigError(f"{self.path}: {self.where + '.' if self.where else ''}{key}: {msg}")
-
-    def get(self, key: str, typ, default=..., *, choices=None, lo=None, hi=None):
-        self.used.add(key)
-        if key not in self.data:
-            if default is ...:
-                raise self._err(key, "missing")
-            return default
-        v = self.data[key]
-        if typ is float and isinstance(v, int) and not isinstance(v, bool):
-            v = float(v)
-        if not isinstance(v, typ) or (isinstance(v, bool) and typ is not bool):
-            names = " or ".join(t.__name__ for t in typ) if isinstance(typ, tuple) else typ.__name__
-            raise self._err(key, f"expected {names}, got {v!r}")
-        if choices is not None and v not in choices:
-            raise self._err(key, f"{v!r} is not one of {', '.join(map(str, choices))}")
-        if (lo is not None and v < lo) or (hi is not None and v > hi):
-            raise self._err(key, f"{v!r} is outside [{lo}, {hi}]")
-        return v
-
-    def table(self, key: str, required: bool = True) -> _Table | None:
-        self.used.add(key)
-        if key not in self.data:
-            if required:
-                raise self._err(key, "missing table")
-            return None
-        if not isinstance(self.data[key], dict):
-            raise self._err(key, "expected a table")
-        return _Table(self.path, f"{self.where}.{key}" if self.where else key, self.data[key])
-
-    def done(self) -> None:
-        extra = sorted(set(self.data) - self.used)
-        if extra:
-            raise self._err(extra[0], "unknown key")
-
-
 def load_station(path: str | Path) -> StationConfig:
     path = Path(path)
     try:
@@ -125,7 +82,7 @@ def load_station(path: str | Path) -> StationConfig:
 
 
 def parse_station(doc: dict, path: str) -> StationConfig:
-    top = _Table(path, "", doc)
+    top = TomlTable(path, "", doc, ConfigError)
     st = top.table("station")
     station_id = st.get("id", str)
     line_id = st.get("line", str, "")
@@ -246,6 +203,6 @@ def parse_station(doc: dict, path: str) -> StationConfig:
     return StationConfig(path, station_id, line_id, fixture, fld, data_dir, store, line_store, sim)
 
 
-def _serial(t: _Table) -> SerialConfig:
+def _serial(t: TomlTable) -> SerialConfig:
     return SerialConfig(t.get("port", str), t.get("baudrate", int, 115200, lo=1200),
                         t.get("timeout_s", float, 0.5, lo=0.01, hi=30.0))

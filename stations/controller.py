@@ -165,10 +165,9 @@ class Station:
             enter("verification")
             ver_log = await self._log(session, "verification", r.verification)
             files.update(self._save_streams(run_dir, "verification", ver_log))
+            # the delay is the fixture's: the calibration's estimate holds for verification too
             va = align(ver_log.compass_arrays(), ver_log.reference_arrays(), ver_log.labels, r.sample_rate_hz,
-                       _host_map(ver_log))
-            if al.delay is not None:            # the delay is the fixture's: use the calibration's estimate
-                va = _realign(va, ver_log, al.delay.delay_s, r.sample_rate_hz)
+                       _host_map(ver_log), delay=al.delay)
             vs = verification(va)
             if not vs.static.n or not vs.dynamic.n:
                 raise CalibrationError("verification logged no static or no turning samples")
@@ -256,9 +255,10 @@ class Station:
         ref = rec.reference_arrays()
         path = run_dir / f"{name}_streams.npz"
         lab = rec.labels
+        last, host = _host_map(rec)
         _savez(path, counter=b.counter, mag=b.mag, acc=b.acc, heading=b.heading, pitch=b.pitch,
                             roll=b.roll, **{f"ref_{k}": v for k, v in ref.items()},
-                            block_last_counter=_host_map(rec)[0], block_host_t=_host_map(rec)[1],
+                            block_last_counter=last, block_host_t=host,
                             label_counter=np.array([x.counter for x in lab]),
                             label_pose=np.array([x.pose for x in lab]),
                             label_segment=np.array([x.segment for x in lab]))
@@ -318,16 +318,3 @@ def _fixture_identity(cfg: FixtureConfig) -> dict:
 def _host_map(rec: StreamRecorder):
     last = np.array([int(b.counter[-1]) for b in rec.blocks]) if rec.blocks else np.zeros(0)
     return last, np.array(rec.block_host_t)
-
-
-def _realign(va, log: StreamRecorder, delay_s: float, rate_hz: float):
-    """Verification samples with the reference shifted by the calibration's delay estimate."""
-    from calibration.alignment import resample_reference
-    ref = log.reference_arrays()
-    t_ref = (ref["sync_count"] - 1) / rate_hz if va.sync else None
-    if t_ref is None:
-        return va
-    order = np.argsort(t_ref, kind="stable")
-    h, p, r = resample_reference(t_ref[order], ref["heading"][order], ref["pitch"][order], ref["roll"][order],
-                                 va.t + delay_s)
-    return dataclasses.replace(va, ref_heading=h, ref_pitch=p, ref_roll=r)

@@ -66,7 +66,9 @@ def _labels(counter: np.ndarray, labels: list[Label]):
 
 
 def align(block: SampleBlock, ref: dict[str, np.ndarray], labels: list[Label], rate_hz: float,
-          block_host_t: tuple[np.ndarray, np.ndarray] | None = None, max_delay_s: float = 0.1) -> Aligned:
+          block_host_t: tuple[np.ndarray, np.ndarray] | None = None, max_delay_s: float = 0.1,
+          delay: DelayEstimate | None = None) -> Aligned:
+    """Compass samples with the reference resampled onto them; ``delay``: use this estimate, do not make one."""
     if len(block) < 10 or len(ref["heading"]) < 10:
         raise InsufficientDataError(f"logged {len(block)} compass and {len(ref['heading'])} reference samples")
     t = block.counter / rate_hz
@@ -86,11 +88,12 @@ def align(block: SampleBlock, ref: dict[str, np.ndarray], labels: list[Label], r
         i = int(np.argmax(gaps))
         raise ReferenceGapError("reference", f"no samples for {gaps[i]:.2f} s at t = {t_ref[i]:.1f} s of the log "
                                 f"(dropout; more than {MAX_REFERENCE_GAP_S:g} s is not interpolated)")
-    try:
-        delay = estimate_delay(t, block.acc, t_ref, rp, rr, max_delay_s)
-        d = delay.delay_s
-    except InsufficientDataError:
-        delay, d = None, 0.0
+    if delay is None:
+        try:
+            delay = estimate_delay(t, block.acc, t_ref, rp, rr, max_delay_s)
+        except InsufficientDataError:
+            delay = None
+    d = 0.0 if delay is None else delay.delay_s
     h, p, r = resample_reference(t_ref, rh, rp, rr, t + d)
     inside = (t + d >= t_ref[0]) & (t + d <= t_ref[-1])
     phase, pose, seg = _labels(block.counter, labels)

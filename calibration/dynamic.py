@@ -278,19 +278,23 @@ def fit_dynamic(ds: Dataset, h_ref: np.ndarray, opts: DynamicOptions = DynamicOp
         rw, rf = prob.residual(warm), prob.residual(theta)
         if rw @ rw < rf @ rf:
             theta = warm
-    iterations, converged = 0, opts.q == 0
+    iterations, termination = 0, "linear"
     r, JtJ, Jtr = prob.normal_equations(theta)
     cost = cost_fir = float(r @ r)
     if opts.q:
-        theta, JtJ, cost, iterations, converged = _refine(prob, shape, theta, r, JtJ, Jtr, opts)
+        theta, JtJ, cost, iterations, termination = _refine(prob, shape, theta, r, JtJ, Jtr, opts)
     a, b, c = prob.unpack(theta)
     rho = spectral_radius(b)
     if not rho <= opts.max_spectral_radius:
         raise UnstableModelError(f"{ds.source}: fitted recursion has spectral radius {rho:.4f} "
                                  f"> {opts.max_spectral_radius}")
     n_scored = sum(int((sw > 0).sum()) for _, _, sw in prob.runs)
+    at_constraint = termination == "at_constraint"
     diag = {"p": opts.p, "q": opts.q, "n_parameters": n_params, "iterations": iterations,
-            "converged": bool(converged), "spectral_radius": rho,
+            # converged: the objective stopped falling with the constraint inactive
+            "converged": termination in ("linear", "tolerance", "no_descent"),
+            "termination": termination, "at_constraint": at_constraint,
+            "iteration_cap": termination == "iteration_cap", "spectral_radius": rho,
             "max_spectral_radius": opts.max_spectral_radius,
             "condition_number": _scaled_condition(JtJ),
             "output_error_rms_uT": float(np.sqrt(cost / max(n_scored, 1))),
@@ -309,7 +313,11 @@ def _refine(prob: _Problem, shape: _Shape, theta, r, JtJ, Jtr, opts: DynamicOpti
     """Levenberg-Marquardt on the output error, in the separated parametrisation.
 
     A step is taken only if it lowers the objective and keeps the recursion's
-    spectral radius within the limit, so every iterate is stable.
+    spectral radius within the limit, so every iterate is stable. Returns how
+    it ended: "tolerance" (relative decrease below opts.tolerance),
+    "no_descent" (no downhill step left), "at_constraint" (the only downhill
+    steps left leave the stability limit: the constraint is active), or
+    "iteration_cap".
     """
     phi = shape.from_model(theta)
     b_idx = np.zeros((3, prob.ncol), bool)
@@ -321,13 +329,13 @@ def _refine(prob: _Problem, shape: _Shape, theta, r, JtJ, Jtr, opts: DynamicOpti
     ridge = opts.ridge_b * float(np.mean(np.diag(H)[~b_idx]))
     cost = float(r @ r)
     obj = cost + ridge * float(phi[b_idx] @ phi[b_idx])
-    mu, converged, iterations = 1e-3, False, 0
+    mu, termination, iterations = 1e-3, "iteration_cap", 0
     for iterations in range(1, opts.max_iterations + 1):
         Hr = H.copy()
         Hr[b_idx, b_idx] += ridge
         gr = g + ridge * np.where(b_idx, phi, 0.0)
         dh = np.maximum(np.diag(Hr), 1e-12 * np.max(np.diag(Hr)))
-        accepted = False
+        accepted, unstable = False, False
         for _ in range(12):
             try:
                 step = -np.linalg.solve(Hr + mu * np.diag(dh), gr)
@@ -337,6 +345,7 @@ def _refine(prob: _Problem, shape: _Shape, theta, r, JtJ, Jtr, opts: DynamicOpti
             cand = phi + step
             cand_theta = shape.to_model(cand)
             if spectral_radius(prob.unpack(cand_theta)[1]) > opts.max_spectral_radius:
+                unstable = True
                 mu *= 10
                 continue
             rc = prob.residual(cand_theta)
@@ -346,7 +355,8 @@ def _refine(prob: _Problem, shape: _Shape, theta, r, JtJ, Jtr, opts: DynamicOpti
                 break
             mu *= 4
         if not accepted:
-            converged = True        # no downhill step left inside the stability limit
+            near = spectral_radius(prob.unpack(theta)[1]) >= opts.max_spectral_radius * (1 - 1e-3)
+            termination = "at_constraint" if unstable and near else "no_descent"
             break
         rel = (obj - cc) / max(obj, 1e-300)
         phi, theta, obj = cand, cand_theta, cc
@@ -356,6 +366,7 @@ def _refine(prob: _Problem, shape: _Shape, theta, r, JtJ, Jtr, opts: DynamicOpti
         H, g = dphi.T @ JtJ @ dphi, dphi.T @ Jtr
         mu = max(mu / 5, 1e-9)
         if rel < opts.tolerance:
-            converged = True
+            near = spectral_radius(prob.unpack(theta)[1]) >= opts.max_spectral_radius * (1 - 1e-3)
+            termination = "at_constraint" if near else "tolerance"
             break
-    return theta, H, cost, iterations, converged
+    return theta, H, cost, iterations, termination

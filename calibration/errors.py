@@ -31,4 +31,13 @@ class UnstableModelError(CalibrationError):
 
 
 class SensorFaultError(CalibrationError):
-    """The data show a faulty sensor (for example a magnetometer axis that does not respond)."""
+    """The data show a faulty sensor (for example a magnetometer axis that does not respond).
+
+    ``measurement``/``value``/``low``: the response that failed (measured over
+    predicted variation of the weakest axis) and its lower bound, so a station
+    can record the defect as a failed measurement.
+    """
+
+    def __init__(self, message: str, measurement: str = "", value: float | None = None, low: float | None = None):
+        super().__init__(message)
+        self.measurement, self.value, self.low = measurement, value, low

@@ -84,7 +84,8 @@ def check_axes(ds: Dataset, fld: LocalField) -> None:
     for i, name in enumerate("xyz"):
         if pred[i] > 0.1 * fld.intensity_uT and meas[i] < 0.1 * pred[i]:
             raise SensorFaultError(f"{ds.source}: magnetometer axis {name} does not respond (std {meas[i]:.3f} uT; "
-                                   f"the reference attitude predicts {pred[i]:.1f} uT)")
+                                   f"the reference attitude predicts {pred[i]:.1f} uT)",
+                                   "magnetometer_axis_response", float(meas[i] / pred[i]), 0.1)
     st = ds.static
     if st.any():
         pred = body_specific_force(ds.ref_pitch[st], ds.ref_roll[st]).std(axis=0)
@@ -92,7 +93,8 @@ def check_axes(ds: Dataset, fld: LocalField) -> None:
         for i, name in enumerate("xyz"):
             if pred[i] > 0.5 and meas[i] < 0.1 * pred[i]:
                 raise SensorFaultError(f"{ds.source}: accelerometer axis {name} does not respond to tilt "
-                                       f"(std {meas[i]:.3f} m/s^2; the reference predicts {pred[i]:.2f} m/s^2)")
+                                       f"(std {meas[i]:.3f} m/s^2; the reference predicts {pred[i]:.2f} m/s^2)",
+                                       "accelerometer_axis_response", float(meas[i] / pred[i]), 0.1)
 
 
 def _fit_core(ds: Dataset, method: str, fld: LocalField, options: DynamicOptions,

@@ -38,6 +38,12 @@ class RunRecord:
     files: dict = field(default_factory=dict)         # name -> {path (relative to run_dir), sha256}
     software: str = ""
     safe_state_problems: list[str] = field(default_factory=list)
+    #: The serial the operator entered ("" if it was read from the unit).
+    serial_entered: str = ""
+    #: Drive alarms the self-check cleared (allowed by the station's safety.clear_alarms).
+    alarms_cleared: list[dict] = field(default_factory=list)
+    #: What went wrong around the verdict without changing it (store, report), and a bug's traceback.
+    problems: list[str] = field(default_factory=list)
 
     def to_json(self) -> dict:
         return {"format": FORMAT, "schema_version": SCHEMA_VERSION, **asdict(self)}

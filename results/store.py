@@ -10,10 +10,14 @@ uploading it again after a failed sync, never duplicates it.
 from __future__ import annotations
 
 import json
+import os
+import socket
 import sqlite3
+import threading
 from pathlib import Path
 
 from .record import RunRecord
+from .secrets import display_url, scrub
 
 SCHEMA_VERSION = 2
 TABLES = [
@@ -205,9 +209,10 @@ class SqlStore:
 
 
 class SqliteStore(SqlStore):
-    def __init__(self, path: str | Path, create: bool = True):
+    def __init__(self, path: str | Path, create: bool = True, busy_timeout_s: float = 10.0):
         self.path = Path(path)
         self.name = str(self.path)
+        self.busy_timeout_s = busy_timeout_s
         if not create and not self.path.exists():
             raise MissingStoreError(f"{self.path}: no such results store")
         super().__init__()
@@ -215,7 +220,8 @@ class SqliteStore(SqlStore):
     def _connect(self):
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            db = sqlite3.connect(self.path, timeout=10.0)
+            # used from one worker thread at a time (ResultsWriter serialises), not always the one that opened it
+            db = sqlite3.connect(self.path, timeout=self.busy_timeout_s, check_same_thread=False)
             db.execute("PRAGMA journal_mode=WAL")
             db.execute("PRAGMA foreign_keys=ON")
         except (sqlite3.Error, OSError) as e:
@@ -227,19 +233,35 @@ class PostgresStore(SqlStore):
     ph = "%s"
     real = "DOUBLE PRECISION"
 
-    def __init__(self, url: str, connect_timeout_s: float = 3.0):
+    def __init__(self, url: str, connect_timeout_s: float = 3.0, statement_timeout_s: float = 5.0):
         self.url = url
-        self.name = _redact(url)
+        self.name = display_url(url)
         self.connect_timeout_s = connect_timeout_s
+        self.statement_timeout_s = statement_timeout_s
         super().__init__()
 
     def _connect(self):
         import psycopg
         try:
-            # autocommit: reads hold no transaction; writes run in explicit transaction() blocks
-            return psycopg.connect(self.url, connect_timeout=max(1, int(self.connect_timeout_s)), autocommit=True)
+            # autocommit: reads hold no transaction; writes run in explicit transaction() blocks.
+            # statement_timeout bounds a slow server; the watchdog in _guard a silent network. It is SET
+            # after connecting so that the URL's own options (search_path, ...) stay as they are.
+            db = psycopg.connect(self.url, connect_timeout=max(1, int(self.connect_timeout_s)), autocommit=True)
+            with _SocketWatchdog(db, self.statement_timeout_s + 1.0):
+                db.execute(f"SET statement_timeout = {int(1000 * self.statement_timeout_s)}")
+            return db
         except psycopg.Error as e:
-            raise StoreError(f"{self.name}: cannot connect: {str(e).strip().splitlines()[0]}") from None
+            raise StoreError(f"{self.name}: cannot connect: {self._msg(e)}") from None
+        except Exception as e:          # a malformed URL: psycopg's message may echo it, so it is not shown
+            raise StoreError(f"{self.name}: cannot connect: {type(e).__name__} (malformed URL?)") from None
+
+    def _msg(self, e: Exception) -> str:
+        return scrub(str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__, self.url)
+
+    def _guard(self):
+        """A timer that shuts the connection's socket if a call outlives the statement timeout:
+        a network that accepts and then goes silent would block the caller for good otherwise."""
+        return _SocketWatchdog(self.db, self.statement_timeout_s + 1.0)
 
     def _tx(self):
         return self.db.transaction()
@@ -250,22 +272,57 @@ class PostgresStore(SqlStore):
     def save_many(self, recs) -> None:
         import psycopg
         try:
-            super().save_many(recs)
+            with self._guard():
+                super().save_many(recs)
         except psycopg.Error as e:
-            raise StoreError(f"{self.name}: write failed: {str(e).strip().splitlines()[0]}") from None
+            raise StoreError(f"{self.name}: write failed: {self._msg(e)}") from None
 
     def _rows(self, q, args=()):
         import psycopg
         try:
-            return super()._rows(q, args)
+            with self._guard():
+                return super()._rows(q, args)
         except psycopg.Error as e:
-            raise StoreError(f"{self.name}: query failed: {str(e).strip().splitlines()[0]}") from None
+            raise StoreError(f"{self.name}: query failed: {self._msg(e)}") from None
+
+    def close(self) -> None:
+        try:
+            with self._guard():
+                self.db.close()
+        except Exception:               # a dead connection is gone either way
+            pass
 
 
-def _redact(url: str) -> str:
-    """The URL without its password, for messages."""
-    import re
-    return re.sub(r"(//[^:/@]+):[^@]*@", r"\1:***@", url)
+class _SocketWatchdog:
+    """Context manager: if the block runs longer than ``limit_s``, shut the connection's socket down,
+    so the blocked call fails at once instead of waiting for the peer (the thread is not killed)."""
+
+    def __init__(self, conn, limit_s: float):
+        self.conn, self.limit_s = conn, limit_s
+        self.timer: threading.Timer | None = None
+        self.fired = False
+
+    def _fire(self) -> None:
+        self.fired = True
+        try:
+            fd = self.conn.pgconn.socket
+            s = socket.socket(fileno=os.dup(fd))
+            try:
+                s.shutdown(socket.SHUT_RDWR)
+            finally:
+                s.close()
+        except Exception:               # already closed: the call has failed or is failing anyway
+            pass
+
+    def __enter__(self):
+        self.timer = threading.Timer(self.limit_s, self._fire)
+        self.timer.daemon = True
+        self.timer.start()
+        return self
+
+    def __exit__(self, *exc):
+        self.timer.cancel()
+        return False
 
 
 def open_store(where: str | Path, create: bool = True) -> SqlStore:

@@ -6,11 +6,15 @@ was down, or went down mid-run) is marked pending there, and
 run, and by `compass-eol results sync`) uploads pending runs later. Uploads
 are upserts by run id, so nothing is lost and nothing is stored twice.
 While the line is down the station tries it again only every ``retry_s``,
-so a dead database costs a run at most one connection timeout.
+so a dead database costs a run at most one connection timeout, and a line
+database that accepts and then goes silent costs at most its statement
+timeout plus a second (PostgresStore's socket watchdog). Calls may come from
+any thread, one at a time (a lock serialises them).
 """
 
 from __future__ import annotations
 
+import threading
 import time
 from pathlib import Path
 
@@ -19,8 +23,10 @@ from .store import PostgresStore, SqliteStore, StoreError
 
 
 class ResultsWriter:
-    def __init__(self, local_path: str | Path, line_url: str | None = None, retry_s: float = 30.0):
-        self.local = SqliteStore(local_path)
+    def __init__(self, local_path: str | Path, line_url: str | None = None, retry_s: float = 30.0,
+                 busy_timeout_s: float = 10.0):
+        self.local = SqliteStore(local_path, busy_timeout_s=busy_timeout_s)
+        self._lock = threading.RLock()
         self.line_url = line_url
         self.retry_s = retry_s
         self._line: PostgresStore | None = None
@@ -50,26 +56,33 @@ class ResultsWriter:
         self._line = None
         self._next_try = time.monotonic() + self.retry_s
 
-    def save(self, rec: RunRecord) -> bool:
-        """Store locally; try the line. Returns False if the run is left pending for the line."""
-        self.local.save(rec)
-        if self.line_url is None:
-            return True
-        line = self._line_store()
-        if line is not None:
-            try:
-                line.save(rec)
-                self.local.clear_pending(rec.run_id)
+    def save(self, rec: RunRecord | dict, line: bool = True) -> bool:
+        """Store locally; try the line (unless ``line`` is False: the run is then pending for it).
+        Returns False if the run is left pending for the line."""
+        doc = rec.to_json() if isinstance(rec, RunRecord) else rec
+        with self._lock:
+            self.local.save(doc)
+            if self.line_url is None:
                 return True
-            except StoreError as e:
-                self._down(e)
-        self.local.mark_pending(rec.run_id)
-        return False
+            store = self._line_store() if line else None
+            if store is not None:
+                try:
+                    store.save(doc)
+                    self.local.clear_pending(doc["run_id"])
+                    return True
+                except StoreError as e:
+                    self._down(e)
+            self.local.mark_pending(doc["run_id"])
+            return False
 
     def sync(self, force: bool = False) -> tuple[int, int]:
         """Upload pending runs to the line store; returns (uploaded, still pending)."""
         if self.line_url is None:
             return 0, 0
+        with self._lock:
+            return self._sync(force)
+
+    def _sync(self, force: bool) -> tuple[int, int]:
         if force:
             self._next_try = 0.0
         pending = self.local.pending()
@@ -90,6 +103,7 @@ class ResultsWriter:
         return done, len(pending) - done
 
     def close(self) -> None:
-        self.local.close()
-        if self._line is not None:
-            self._line.close()
+        with self._lock:
+            self.local.close()
+            if self._line is not None:
+                self._line.close()

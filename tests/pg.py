@@ -14,6 +14,13 @@ PG_HOST, PG_PORT = "127.0.0.1", int(os.environ.get("COMPASS_EOL_PG_PORT", "5432"
 PG_BASE = os.environ.get("COMPASS_EOL_PG_URL", f"postgresql://root@{PG_HOST}:{PG_PORT}/test")
 
 
+def require_service(why: str) -> None:
+    """Skip with the reason; under CI (CI=true) fail instead: a test whose service is missing never skips there."""
+    if os.environ.get("CI", "").lower() in ("1", "true", "yes"):
+        pytest.fail(f"CI: required service missing: {why}")
+    pytest.skip(why)
+
+
 def pg_available() -> str | None:
     """None if the server answers, else why not."""
     try:
@@ -29,7 +36,7 @@ def pg_url():
     """A URL whose search_path is a new, empty schema (dropped after the test)."""
     why = pg_available()
     if why:
-        pytest.skip(why)
+        require_service(why)
     import psycopg
     schema = f"t_{uuid.uuid4().hex[:12]}"
     with psycopg.connect(PG_BASE, autocommit=True) as c:
@@ -51,6 +58,8 @@ class TcpProxy:
         self._lsock = None
         self._conns: list[socket.socket] = []
         self._lock = threading.Lock()
+        #: While set, connections stay open but nothing is forwarded: a database that went silent.
+        self.silent = threading.Event()
 
     def up(self) -> None:
         ls = socket.socket()
@@ -96,11 +105,11 @@ class TcpProxy:
             for a, b in ((client, server), (server, client)):
                 threading.Thread(target=self._pump, args=(a, b), daemon=True).start()
 
-    @staticmethod
-    def _pump(a, b) -> None:
+    def _pump(self, a, b) -> None:
         try:
             while data := a.recv(65536):
-                b.sendall(data)
+                if not self.silent.is_set():
+                    b.sendall(data)
         except OSError:
             pass
         finally:

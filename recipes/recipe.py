@@ -26,8 +26,23 @@ MEASUREMENTS = {
     "static_heading_rmse": "deg", "dynamic_heading_rmse": "deg", "static_heading_max_error": "deg",
     "dynamic_heading_max_error": "deg", "spectral_radius": "", "fit_residual_rms": "uT",
     "fit_static_heading_rmse": "deg", "fit_dynamic_heading_rmse": "deg", "stream_delay": "ms",
+    # how the fit ended: 1 or 0 (recorded; a recipe may limit them)
+    "fit_converged": "", "fit_at_constraint": "", "fit_iteration_cap": "", "fit_iterations": "",
+    # a sensor axis's measured over predicted variation (a dead axis is near 0)
+    "magnetometer_axis_response": "", "accelerometer_axis_response": "",
 }
-REQUIRED_LIMITS = ("static_heading_rmse", "dynamic_heading_rmse")
+#: Measurements taken on the unit's own output after write-back; a recipe without verification cannot limit them.
+VERIFICATION_MEASUREMENTS = ("static_heading_rmse", "dynamic_heading_rmse", "static_heading_max_error",
+                             "dynamic_heading_max_error")
+#: Limits every recipe has, with and without a verification phase.
+REQUIRED_LIMITS = {True: ("static_heading_rmse", "dynamic_heading_rmse"),
+                   False: ("fit_static_heading_rmse", "fit_dynamic_heading_rmse")}
+#: The station's phases in the only order they can run; "needs" must come earlier.
+PHASES = ("self-check", "home", "calibration", "fit", "write-back", "verification")
+PHASE_NEEDS = {"self-check": (), "home": ("self-check",), "calibration": ("home",), "fit": ("calibration",),
+               "write-back": ("fit",), "verification": ("write-back",)}
+#: Fit's stability constraint when the recipe does not set one; the recipe's spectral_radius gate sits below it.
+DEFAULT_MAX_SPECTRAL_RADIUS = 0.99
 
 
 class RecipeError(ValueError):
@@ -80,12 +95,15 @@ class Recipe:
     method: str
     p: int
     q: int
+    #: The fit's stability constraint (every iterate stays inside it); the gate is the spectral_radius limit.
     max_spectral_radius: float
     poses: tuple[Pose, ...]
     verification: tuple[Pose, ...]
     limits: tuple[Limit, ...]
     path: str = ""
     sha256: str = ""
+    #: The phases this recipe runs, in order (see PHASES).
+    phases: tuple[str, ...] = PHASES
 
     def limit(self, name: str) -> Limit | None:
         return next((lim for lim in self.limits if lim.name == name), None)
@@ -147,6 +165,7 @@ def parse_recipe(doc: dict, path: str = "<recipe>", sha256: str = "") -> Recipe:
     r = top.table("recipe")
     name, version = r.get("name", str), r.get("version", str)
     desc = r.get("description", str, "")
+    phases = _phases(r)
     r.done()
     lg = top.table("logging")
     rate = lg.get("sample_rate_hz", int, choices=RATES_HZ)
@@ -156,7 +175,7 @@ def parse_recipe(doc: dict, path: str = "<recipe>", sha256: str = "") -> Recipe:
     method = cal.get("method", str, choices=METHODS)
     p = cal.get("p", int, 2, lo=0, hi=7)
     q = cal.get("q", int, 1, lo=0, hi=4)
-    rho = cal.get("max_spectral_radius", float, 0.95, lo=0.1, hi=0.999)
+    rho = cal.get("max_spectral_radius", float, DEFAULT_MAX_SPECTRAL_RADIUS, lo=0.1, hi=0.999)
     poses = tuple(_pose(t, cal, False) for t in cal.tables("poses"))
     for k in ("turn_rate_dps", "accel_dps2", "static_points", "dwell_s", "settle_s", "headings_deg"):
         cal.used.add(k)
@@ -165,13 +184,17 @@ def parse_recipe(doc: dict, path: str = "<recipe>", sha256: str = "") -> Recipe:
         raise RecipeError(f"{path}: calibration.poses: {method} needs at least two tilts (level only cannot "
                           "separate the vertical soft-iron terms)")
 
-    ver = top.table("verification")
-    vposes = tuple(_pose(t, ver, True) for t in ver.tables("poses"))
-    for k in ("turn_rate_dps", "accel_dps2", "static_points", "dwell_s", "settle_s", "headings_deg", "turns_dps"):
-        ver.used.add(k)
-    ver.done()
-    if not any(po.turns_dps for po in vposes):
-        raise RecipeError(f"{path}: verification.poses: at least one pose needs a full turn (turns_dps)")
+    verifies = "verification" in phases
+    vposes: tuple[Pose, ...] = ()
+    ver = top.table("verification", required=verifies)
+    if ver is not None:
+        vposes = tuple(_pose(t, ver, True) for t in ver.tables("poses"))
+        for k in ("turn_rate_dps", "accel_dps2", "static_points", "dwell_s", "settle_s", "headings_deg",
+                  "turns_dps"):
+            ver.used.add(k)
+        ver.done()
+        if verifies and not any(po.turns_dps for po in vposes):
+            raise RecipeError(f"{path}: verification.poses: at least one pose needs a full turn (turns_dps)")
 
     limits = []
     for t in top.tables("limits"):
@@ -184,13 +207,35 @@ def parse_recipe(doc: dict, path: str = "<recipe>", sha256: str = "") -> Recipe:
             raise t.err("high", "a limit needs low, high or both")
         if lo is not None and hi is not None and lo > hi:
             raise t.err("low", f"{lo:g} is above high {hi:g}")
+        if n in VERIFICATION_MEASUREMENTS and not verifies:
+            raise t.err("name", f"{n} is measured in the verification phase, which recipe.phases leaves out")
+        if n == "spectral_radius" and hi is not None and hi >= rho:
+            raise t.err("high", f"{hi:g} is not below calibration.max_spectral_radius {rho:g} (the fit's "
+                        "constraint), so this gate could never fail")
         limits.append(Limit(n, units, lo, hi, t.get("doc", str, "")))
         t.done()
     names = [lim.name for lim in limits]
     if len(set(names)) != len(names):
         raise RecipeError(f"{path}: limits: {next(n for n in names if names.count(n) > 1)} is limited twice")
-    for need in REQUIRED_LIMITS:
+    for need in REQUIRED_LIMITS[verifies]:
         if need not in names:
             raise RecipeError(f"{path}: limits: missing the {need} limit")
     top.done()
-    return Recipe(name, version, desc, rate, method, p, q, rho, poses, vposes, tuple(limits), path, sha256)
+    return Recipe(name, version, desc, rate, method, p, q, rho, poses, vposes, tuple(limits), path, sha256, phases)
+
+
+def _phases(r: TomlTable) -> tuple[str, ...]:
+    """recipe.phases: a subsequence of PHASES in which every phase's needs come earlier."""
+    ph = r.get("phases", list, list(PHASES))
+    bad = next((x for x in ph if x not in PHASES), None) if all(isinstance(x, str) for x in ph) else ph
+    if bad is not None:
+        raise r.err("phases", f"unknown phase {bad!r} (known: {', '.join(PHASES)})")
+    if list(ph) != sorted(ph, key=PHASES.index) or len(set(ph)) != len(ph):
+        raise r.err("phases", f"phases run in this order, once each: {', '.join(PHASES)}")
+    for x in ph:
+        for need in PHASE_NEEDS[x]:
+            if need not in ph:
+                raise r.err("phases", f"{x} needs {need}")
+    if "self-check" not in ph:
+        raise r.err("phases", "self-check is always run (identity, e-stop and alarms before any motion)")
+    return tuple(ph)

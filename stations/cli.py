@@ -2,8 +2,10 @@
 
 Exit status: 0 success; 1 a benchmark missed a requirement; 2 bad input,
 insufficient data or an unusable result (one line on stderr says which file,
-line, column or parameter and why); 3 a device of the fixture failed (the
-line names the device and what it was doing); 130 interrupted.
+line, column or parameter and why); 3 a device of the fixture or a store
+failed (the line names the device and what it was doing); 130 interrupted.
+``run``: 0 PASS, 1 FAIL, 2 bad input or usage, 3 ERROR, 4 ABORTED, 130
+interrupted at a prompt; with ``--loop`` the worst verdict of its units.
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ import os
 import sys
 from pathlib import Path
 
-EXIT_OK, EXIT_FAIL, EXIT_BAD_INPUT, EXIT_DEVICE, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+EXIT_OK, EXIT_FAIL, EXIT_BAD_INPUT, EXIT_DEVICE, EXIT_ABORTED, EXIT_INTERRUPTED = 0, 1, 2, 3, 4, 130
 
 
 class UsageError(ValueError):
@@ -210,8 +212,11 @@ def _station_and_fixture(args):
 
     from .config import load_station
 
+    from .preflight import check
+
     st = load_station(args.station)
     recipe = load_recipe(args.recipe)
+    check(recipe, st)                   # before anything is started, connected or moved
     if args.data_dir:
         st = dataclasses.replace(st, data_dir=args.data_dir)
     sim = None
@@ -229,52 +234,99 @@ def _station_and_fixture(args):
     return st, recipe, st.fixture, 1.0, None
 
 
-VERDICT_EXIT = {"PASS": 0, "FAIL": 1, "ERROR": 2, "ABORTED": 2}
+VERDICT_EXIT = {"PASS": EXIT_OK, "FAIL": EXIT_FAIL, "ERROR": EXIT_DEVICE, "ABORTED": EXIT_ABORTED}
+#: Which verdict is worst when a loop ends (its exit status): a station problem outranks an abort.
+SEVERITY = ("PASS", "FAIL", "ABORTED", "ERROR")
+PROMPT = "waiting for the next unit: scan or type its serial (empty: read it from the unit, q: quit): "
+
+
+def _ask_serial() -> str | None:
+    """The next serial from the operator; None: read it from the unit. Raises EOFError to end the loop."""
+    from .names import BadNameError, check_serial
+    while True:
+        text = input(PROMPT).strip()
+        if text in ("q", "quit"):
+            raise EOFError
+        if not text:
+            return None
+        try:
+            return check_serial(text, "serial entered")
+        except BadNameError as e:
+            print(f"compass-eol: {e}; scan again", flush=True)
 
 
 def cmd_run(args) -> int:
     import asyncio
+    from collections import Counter
 
-    from .controller import Station
+    from .controller import Station, WrongUnit
+    from .names import check_operator, check_serial
     from .progress import Progress
 
+    if args.serial is not None:
+        check_serial(args.serial, "--serial")
+    check_operator(args.operator)
     st, recipe, fixture, scale, sim = _station_and_fixture(args)
+    tally: Counter = Counter()
     try:
         station = Station(st, recipe, fixture, scale, Progress(sys.stderr), operator=args.operator)
-        serial = args.serial
-        code = EXIT_OK
+        serial, first = args.serial, True
         while True:
-            if args.loop and serial is None:
+            if args.loop and not (first and args.serial):
                 try:
-                    serial = input("serial number (empty: read it from the unit, q: quit): ").strip() or None
+                    serial = _ask_serial()
                 except EOFError:
                     break
-                if serial in ("q", "quit"):
-                    break
-            res = asyncio.run(station.run(serial))
-            _print_verdict(res)
-            hint = (f"  (compass-eol results --station {os.path.relpath(args.station)} show {res.record.serial})"
-                    if res.record.serial else "")
-            print(f"stored: {st.store_path}" + (f" and {st.line_store.split('@')[-1]}" if st.line_store else "") + hint)
-            code = VERDICT_EXIT[res.record.verdict]
+            first = False
+            try:
+                res = asyncio.run(station.run(serial))
+            except WrongUnit as e:
+                print(f"compass-eol: wrong unit: {e}; nothing stored", flush=True)
+                if not args.loop:
+                    return EXIT_BAD_INPUT
+                continue
+            _print_verdict(res, args, st)
+            tally[res.record.verdict] += 1
             if not args.loop:
                 break
-            serial = None
-        return code
+    except KeyboardInterrupt:
+        if not args.loop:
+            raise
+        _print_tally(tally)
+        return EXIT_INTERRUPTED
     finally:
         if sim is not None:
             sim.stop()
+    if args.loop:
+        _print_tally(tally)
+    worst = max(tally, key=SEVERITY.index, default="PASS")
+    return VERDICT_EXIT[worst]
 
 
-def _print_verdict(res) -> None:
+def _print_tally(tally) -> None:
+    n = sum(tally.values())
+    print(f"{n} unit(s): " + ", ".join(f"{v} {tally.get(v, 0)}" for v in SEVERITY), flush=True)
+
+
+def _print_verdict(res, args, st) -> None:
+    from results.secrets import display_url
+
     r = res.record
-    print(f"{r.serial or '?'}: {r.verdict}" + (f" ({r.phase}: {r.reason})" if r.phase else
-                                              f" ({r.reason})" if r.reason else ""))
+    print(f"{r.serial or '(unidentified)'}: {r.verdict}" + (f" ({r.phase}: {r.reason})" if r.phase else
+                                                            f" ({r.reason})" if r.reason else ""))
     for m in r.measurements:
         if m["outcome"]:
             v = "missing" if m["value"] is None else f"{m['value']:.3f}"
             print(f"  {m['name']:<26} {v:>9} {m['units']:<4} limit {m['limit']:<16} {m['outcome']}")
-    print(f"report: {res.report}")
+    for p in r.safe_state_problems:
+        print(f"  SAFE STATE: {p}")
+    for p in res.problems:
+        print(f"  warning: {p}")
+    print(f"report: {res.report}" if res.report else f"record: {res.run_dir / 'record.json'}")
+    hint = (f"  (compass-eol results --station {os.path.relpath(args.station)} show {r.serial})"
+            if r.serial else "")
+    print(f"stored: {st.store_path}" + (f" and {display_url(st.line_store)}" if st.line_store else "") + hint,
+          flush=True)
 
 
 def cmd_demo(args) -> int:
@@ -295,7 +347,13 @@ def _f(x) -> str:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="compass-eol", description="End-of-line electronic compass calibration.")
+    from .version import software_version
+
+    ap = argparse.ArgumentParser(prog="compass-eol", description="End-of-line electronic compass calibration.",
+                                 epilog="Exit status: 0 success (run: PASS), 1 FAIL or a benchmark missed, 2 bad "
+                                 "input or usage, 3 a device or store failed (run: ERROR), 4 run ABORTED, "
+                                 "130 interrupted.")
+    ap.add_argument("--version", action="version", version=f"compass-eol {software_version()}")
     sub = ap.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("fit", help="fit calibration parameters to a dataset")
@@ -353,11 +411,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, help="stop after this many wall seconds")
     p.set_defaults(func=cmd_sim)
 
-    p = sub.add_parser("run", help="calibrate and verify units on a station (the operator's command)")
+    p = sub.add_parser("run", help="calibrate and verify units on a station (the operator's command)",
+                       epilog="Exit status: 0 PASS, 1 FAIL, 2 bad input or usage (a recipe the station cannot run, "
+                       "a malformed serial, the wrong unit), 3 ERROR (the station), 4 ABORTED (operator or "
+                       "e-stop), 130 interrupted at a prompt; --loop: the worst verdict of its units "
+                       "(ERROR > ABORTED > FAIL > PASS).")
     p.add_argument("--station", required=True, type=Path, help="station config (stations/sim.toml: simulated)")
     p.add_argument("--recipe", required=True, type=Path, help="recipe file, e.g. recipes/five_pose.toml")
     p.add_argument("--serial", help="serial number of the unit (default: read from the unit)")
-    p.add_argument("--loop", action="store_true", help="unit after unit, asking for each serial number")
+    p.add_argument("--loop", action="store_true",
+                   help="unit after unit, asking for each serial number, until q or end of input; prints the tally")
     p.add_argument("--endpoints", type=Path, help="a running `compass-eol sim`'s endpoints file")
     p.add_argument("--data-dir", type=Path, help="override the station's data directory")
     p.add_argument("--time-scale", type=float, help="simulated station: fixture clock speed-up")
@@ -384,12 +447,17 @@ def main(argv: list[str] | None = None) -> int:
     from fixture.errors import FixtureError
     from results.store import StoreError
 
+    from .offloop import OffLoopTimeout
+
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
     except KeyboardInterrupt:
         print("compass-eol: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except OffLoopTimeout as e:         # a device or store that did not answer (a TimeoutError is an OSError)
+        print(f"compass-eol: device error: {e}", file=sys.stderr)
+        return EXIT_DEVICE
     except FixtureError as e:
         print(f"compass-eol: device error: {e}", file=sys.stderr)
         return EXIT_DEVICE

@@ -47,6 +47,18 @@ class FieldConfig:
 
 
 @dataclass(frozen=True)
+class SafetyConfig:
+    """What the station may do about drive alarms, and how long the safe state may take."""
+
+    #: Alarm codes that mean the e-stop circuit is open: never cleared by software; the run is ABORTED.
+    estop_alarms: tuple[int, ...] = (0xE0,)
+    #: Other alarm codes the self-check may clear (once per run, recorded); any other alarm is an ERROR.
+    clear_alarms: tuple[int, ...] = ()
+    #: Wall seconds for stopping and levelling before the run gives up on it and says so.
+    safe_state_timeout_s: float = 30.0
+
+
+@dataclass(frozen=True)
 class StationConfig:
     """A station config file, parsed (stations/sim.toml is the simulated station)."""
 
@@ -63,6 +75,9 @@ class StationConfig:
     line_store: str | None
     #: Present when the station is simulated ([sim] table).
     sim: SimConfig | None
+    safety: SafetyConfig = SafetyConfig()
+    #: Stream rates the compass under test supports, Hz.
+    compass_rates_hz: tuple[int, ...] = (50, 100, 200)
 
     @property
     def store_path(self) -> Path:
@@ -143,6 +158,7 @@ def parse_station(doc: dict, path: str) -> StationConfig:
     ct = top.table("compass")
     transport = ct.get("transport", str, choices=("serial", "can"))
     address = ct.get("address", int, 0, lo=0, hi=255)
+    rates = tuple(_int_list(ct, "rates_hz", [50, 100, 200], 1, 2000))
     st_ = ct.table("serial", required=transport == "serial")
     serial = _serial(st_) if st_ else None
     if st_:
@@ -171,8 +187,19 @@ def parse_station(doc: dict, path: str) -> StationConfig:
     store = rs.get("store", str, "results.sqlite")
     line_store = rs.get("line_store", str, None)
     if line_store is not None and not line_store.startswith(("postgresql://", "postgres://")):
-        raise ConfigError(f"{path}: results.line_store: expected a postgresql:// URL, got {line_store!r}")
+        # the value is not echoed: it may hold a password
+        raise ConfigError(f"{path}: results.line_store: expected a postgresql:// URL")
     rs.done()
+
+    sf = top.table("safety", required=False)
+    safety = SafetyConfig()
+    if sf:
+        safety = SafetyConfig(tuple(_int_list(sf, "estop_alarms", [0xE0], 0, 0xFFFF)),
+                              tuple(_int_list(sf, "clear_alarms", [], 0, 0xFFFF)),
+                              sf.get("safe_state_timeout_s", float, 30.0, lo=1.0, hi=600.0))
+        if set(safety.estop_alarms) & set(safety.clear_alarms):
+            raise ConfigError(f"{path}: safety.clear_alarms: an e-stop alarm is never cleared by software")
+        sf.done()
 
     sim = None
     sm = top.table("sim", required=False)
@@ -200,7 +227,14 @@ def parse_station(doc: dict, path: str) -> StationConfig:
             can_channel=sm.get("can_channel", str, None), faults=tuple(faults))
         sm.done()
     top.done()
-    return StationConfig(path, station_id, line_id, fixture, fld, data_dir, store, line_store, sim)
+    return StationConfig(path, station_id, line_id, fixture, fld, data_dir, store, line_store, sim, safety, rates)
+
+
+def _int_list(t: TomlTable, key: str, default: list[int], lo: int, hi: int) -> list[int]:
+    v = t.get(key, list, default)
+    if not all(isinstance(x, int) and not isinstance(x, bool) and lo <= x <= hi for x in v):
+        raise t.err(key, f"expected a list of whole numbers in [{lo}, {hi}]")
+    return v
 
 
 def _serial(t: TomlTable) -> SerialConfig:

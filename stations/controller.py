@@ -1,13 +1,18 @@
-"""The station's main job: one unit through self-check, calibration, write-back and verification to a verdict.
+"""The station's main job: one unit through the recipe's phases to a verdict, safe whatever happens.
 
-Phases: open -> self-check -> home -> calibration (every recipe pose, both
-streams logged) -> fit (align, dataset, model) -> write-back (write, read
-back, commit) -> verification (the unit's own calibrated output) -> verdict
--> record and report. Whatever happens, the fixture is left safe (axes
-stopped, stage level, stream off) and the record is written: PASS or FAIL
-from the limits, ERROR with the phase and reason for a fixture or unit
-fault, ABORTED for Ctrl-C or the emergency stop. Parameters are only ever
-written whole and verified (the unit keeps its old ones otherwise).
+The order on every way out, whatever ended the phases (a verdict, a fault, a
+phase timeout, Ctrl-C, SIGTERM, SIGHUP, a bug):
+
+1. the axes are stopped and the stage levelled (bounded by
+   safety.safe_state_timeout_s; nothing is printed or stored before it);
+2. an in-flight parameter write-back is let finish (bounded), then what the
+   unit holds is read back and recorded: the old block or the new, never half;
+3. the streams are stopped and the drivers closed;
+4. the verdict is judged, the report written, then the record: only once the
+   record is on disk does the store's row leave INCOMPLETE.
+
+A unit that is not the one the operator entered stores nothing: the run
+raises :class:`WrongUnit` after the safe state.
 """
 
 from __future__ import annotations
@@ -15,62 +20,47 @@ from __future__ import annotations
 import asyncio
 import dataclasses
 import datetime as dt
-import sqlite3
-import time
 import uuid
 from pathlib import Path
 
-import numpy as np
-
-from calibration.dataset import write_csv
-from calibration.dynamic import DynamicOptions
-from calibration.errors import CalibrationError
-from calibration.fit import fit
 from fixture.config import FixtureConfig
-from fixture.errors import FixtureError
-from fixture.modbus.axis import AxisAlarmError
 from recipes.recipe import Recipe
 from results.record import RunRecord
 from results.report import write_report
-from results.store import StoreError
-from results.writer import ResultsWriter
 
 from . import verdict as V
 from .config import StationConfig
-from .logbook import align, calibration_dataset, verification
+from .cycle import PHASES, WRITE_BACK_TIMEOUT_S, Cycle
+from .files import sha256
+from .offloop import off_loop
+from .phases import Outcome, PhaseRunner
 from .progress import Progress
-from .recorder import StreamRecorder
-from .sequence import planned_seconds, run_pose
-from .session import FixtureSession
-from .writeback import to_block
+from .runstore import INCOMPLETE, RunStore
+from .session import FixtureSession, SerialMismatch
+from .signals import SignalGuard
+from .version import software_version
 
-ESTOP_ALARM = 0xE0
-INCOMPLETE = "INCOMPLETE"
 #: Wall seconds the software is expected to take beyond the motion (fit, write-back, checks): for the estimate.
 SOFTWARE_ESTIMATE_S = 4.0
+#: Folder of runs whose unit could not be identified.
+UNIDENTIFIED = "_unidentified"
 
 
-class Aborted(Exception):
-    """The operator or the emergency stop ended the run."""
+class WrongUnit(ValueError):
+    """The unit on the fixture is not the one entered; nothing was stored."""
 
 
 @dataclasses.dataclass
 class RunResult:
     record: RunRecord
     run_dir: Path
-    report: Path
+    report: Path | None
+    #: Problems with the store or report that did not change the verdict (shown to the operator).
+    problems: list[str]
 
 
 def _utc() -> str:
     return dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds")
-
-
-def _version() -> str:
-    try:
-        from importlib.metadata import version
-        return version("compass-eol")
-    except Exception:                   # not installed (running from a checkout)
-        return "unknown"
 
 
 class Station:
@@ -83,225 +73,160 @@ class Station:
         self.time_scale = time_scale
         self.progress = progress or Progress()
 
-    def planned_fixture_s(self) -> float:
-        tilt = self.fixture.axes["pitch"]
-        t, at = 0.0, (0.0, 0.0)
-        for pose in self.recipe.poses + self.recipe.verification:
-            t += planned_seconds(pose, at, tilt.max_speed_dps, tilt.accel_dps2)
-            at = (pose.pitch_deg, pose.roll_deg)
-        return t
+    @staticmethod
+    def dir_name(rec: RunRecord) -> str:
+        return f"{dt.datetime.fromisoformat(rec.started_utc):%Y%m%dT%H%M%SZ}-{rec.run_id[:8]}"
+
+    def _new_record(self, serial: str | None) -> RunRecord:
+        r = self.recipe
+        return RunRecord(str(uuid.uuid4()), "", self.cfg.station_id, self.cfg.line_id,
+                         {"name": r.name, "version": r.version, "sha256": r.sha256, "path": r.path,
+                          "poses": [p.name for p in r.poses], "phases": list(r.phases)}, _utc(),
+                         operator=self.operator, software=software_version(),
+                         fixture=_fixture_identity(self.fixture), verdict=INCOMPLETE, serial_entered=serial or "")
 
     async def run(self, serial: str | None = None) -> RunResult:
-        r = self.recipe
-        started = _utc()
-        run_id = str(uuid.uuid4())
-        dir_name = f"{dt.datetime.now(dt.timezone.utc):%Y%m%dT%H%M%SZ}-{run_id[:8]}"
-        rec = RunRecord(run_id, serial or "", self.cfg.station_id, self.cfg.line_id,
-                        {"name": r.name, "version": r.version, "sha256": r.sha256, "path": r.path,
-                         "poses": [p.name for p in r.poses]}, started,
-                        operator=self.operator, software=_version(), fixture=_fixture_identity(self.fixture))
-        files: dict[str, Path] = {}
-        rec.verdict = INCOMPLETE
-        store = ResultsWriter(self.cfg.store_path, self.cfg.line_store)
-        store.sync()                            # runs a dead line database missed earlier
-        store.save(rec)                         # a crash from here on leaves an INCOMPLETE run, not nothing
-        phase = "open"
-        session = FixtureSession(self.fixture, self.time_scale)
-        t_phase = time.monotonic()
-        self.progress.plan(self.planned_fixture_s() / self.time_scale + SOFTWARE_ESTIMATE_S)
+        store = await RunStore.open(self.cfg.store_path, self.cfg.line_store, self.cfg.data_dir)
+        try:
+            return await self._run(store, serial)
+        finally:
+            await store.close()
 
-        def enter(name: str, detail: str = "", status: str = "done"):
-            nonlocal phase, t_phase
-            now = time.monotonic()
-            rec.phases.append({"name": phase, "status": status, "seconds": round(now - t_phase, 4)})
-            phase, t_phase = name, now
+    async def _run(self, store: RunStore, serial: str | None) -> RunResult:
+        for note in await store.recover():
+            self.progress.note(note)
+        rec = self._new_record(serial)
+        cyc = Cycle(self, FixtureSession(self.fixture, self.time_scale, self.cfg.safety), rec, serial)
+        runner = PhaseRunner([PHASES[n] for n in self.recipe.phases], self.cfg.safety.estop_alarms)
+        self.progress.plan(cyc.planned_fixture_s(self.recipe.poses + self.recipe.verification) / self.time_scale
+                           + SOFTWARE_ESTIMATE_S)
+
+        async def on_enter(name: str) -> None:
             rec.phase_now = name
-            store.save(rec)
-            self.progress.say(name, detail)
+            self.progress.say(name)
+            if cyc.run_dir is not None:
+                first = name == "home"              # the unit is identified: the run exists from here on
+                if first:
+                    await store.mark_running(cyc.run_dir)
+                await store.progress(rec, line=first)
 
-        run_dir: Path | None = None
+        with SignalGuard(asyncio.current_task()) as guard:
+            out = await runner.run(cyc, on_enter)
+            guard.protect()
+            rec.safe_state_problems = await _shielded(self._make_safe(cyc))
+            await _shielded(self._settle_unit(cyc))
+            if guard.received and out.verdict == V.ABORTED:
+                out.reason = guard.reason
+        if isinstance(out.exc, SerialMismatch):
+            raise WrongUnit(out.reason)
+        rec.phases = runner.records + [{"name": "safe state", "status": "done" if not rec.safe_state_problems
+                                        else "error", "seconds": 0.0}]
+        return await self._finish(cyc, out, store)
+
+    # -- after the phases: safety first ------------------------------------------------
+    async def _make_safe(self, cyc: Cycle) -> list[str]:
+        limit = self.cfg.safety.safe_state_timeout_s
         try:
-            await session.open()
-            enter("self-check")
-            chk = await session.self_check(serial)
-            rec.serial = serial = chk.identity.serial
-            rec.unit = {"model": chk.identity.model, "firmware": chk.identity.firmware}
-            rec.fixture["reference"].update(chk.reference)
-            run_dir = self.cfg.data_dir / serial / dir_name
-            field = self.cfg.field.resolve()
+            return await asyncio.wait_for(cyc.session.make_safe(), limit)
+        except Exception as e:          # never let the safe state hide the verdict: record why it failed
+            return [f"safe state not reached within {limit:g} s: {e!r}"]
+
+    async def _settle_unit(self, cyc: Cycle) -> None:
+        """Let an in-flight write-back finish, stop the streams, record what the unit holds, close."""
+        s, rec = cyc.session, cyc.rec
+        if cyc.inflight is not None:
             try:
-                session.compass.stop_stream()       # a unit left streaming by an earlier run
-            except FixtureError:
-                pass
-            enter("home")
-            await session.home()
-
-            enter("calibration")
-            cal = await self._log(session, "calibration", r.poses)
-            enter("fit")
-            al = align(cal.compass_arrays(), cal.reference_arrays(), cal.labels, r.sample_rate_hz,
-                       _host_map(cal))
-            ds = calibration_dataset(al, r.sample_rate_hz, field, f"{serial} {run_id} calibration")
-            files.update(self._save_streams(run_dir, "calibration", cal))
-            write_csv(ds, run_dir / "calibration.csv", {"serial": serial, "run_id": run_id})
-            files["calibration_dataset"] = run_dir / "calibration.csv"
-            params = await asyncio.to_thread(fit, ds, r.method, field,
-                                             DynamicOptions(p=r.p, q=r.q, max_spectral_radius=r.max_spectral_radius),
-                                             False)
-            params.save(run_dir / "params.json")
-            files["params"] = run_dir / "params.json"
-            rec.fits = {r.method: _fit_doc(params), **await asyncio.to_thread(_baselines, ds, field, r.method)}
-            d = params.diagnostics
-            delay_ms = None if al.delay is None else 1000 * al.delay.delay_s
-            rec.alignment = {"delay_ms": delay_ms, "sync_counts": al.sync,
-                             "delay_estimated_from_samples": None if al.delay is None else al.delay.samples}
-
-            enter("write-back")
-            crc = await asyncio.to_thread(session.compass.write_params, to_block(params))
-            await asyncio.to_thread(session.compass.commit, crc)
-            rec.params = {"method": params.method, "n_parameters": params.n_parameters, "crc32": f"{crc:#010x}",
-                          "committed": True, "spectral_radius": d.get("spectral_radius")}
-
-            enter("verification")
-            ver_log = await self._log(session, "verification", r.verification)
-            files.update(self._save_streams(run_dir, "verification", ver_log))
-            # the delay is the fixture's: the calibration's estimate holds for verification too
-            va = align(ver_log.compass_arrays(), ver_log.reference_arrays(), ver_log.labels, r.sample_rate_hz,
-                       _host_map(ver_log), delay=al.delay)
-            vs = verification(va)
-            if not vs.static.n or not vs.dynamic.n:
-                raise CalibrationError("verification logged no static or no turning samples")
-            rec.per_pose = {r.verification[i].name: {k: dataclasses.asdict(sc) for k, sc in d.items()}
-                            for i, d in vs.per_pose.items()}
-
-            enter("verdict")
-            res = d.get("residual_rms_uT", {})
-            values = {
-                "static_heading_rmse": vs.static.rmse_deg, "dynamic_heading_rmse": vs.dynamic.rmse_deg,
-                "static_heading_max_error": vs.static.max_abs_deg, "dynamic_heading_max_error": vs.dynamic.max_abs_deg,
-                "spectral_radius": d.get("spectral_radius"),
-                "fit_residual_rms": max((v for v in res.values() if v is not None), default=None),
-                "fit_static_heading_rmse": d["heading"]["static"]["rmse_deg"],
-                "fit_dynamic_heading_rmse": d["heading"]["dynamic"]["rmse_deg"],
-                "stream_delay": delay_ms,
-            }
-            ms = V.judge(values, r)
-            rec.measurements = [m.to_json() for m in ms]
-            rec.verdict = V.verdict_of(ms)
-            rec.reason = V.failed_reason(ms)
-            _savez(run_dir / "verification_errors.npz", t=vs.t, error_deg=vs.error,
-                                segment=vs.segment, pose=vs.pose, ref_heading=vs.ref_heading,
-                                pose_names=np.array([p.name for p in r.verification]))
-            files["verification_errors"] = run_dir / "verification_errors.npz"
-        except (KeyboardInterrupt, asyncio.CancelledError, Aborted) as e:
-            rec.verdict, rec.phase, rec.reason = V.ABORTED, phase, str(e) or "interrupted by the operator"
-        except AxisAlarmError as e:
-            if e.code == ESTOP_ALARM:
-                rec.verdict, rec.phase, rec.reason = V.ABORTED, phase, f"emergency stop: {e}"
-            else:
-                rec.verdict, rec.phase, rec.reason = V.ERROR, phase, str(e)
-        except (FixtureError, CalibrationError, OSError, sqlite3.Error, StoreError) as e:
-            rec.verdict, rec.phase, rec.reason = V.ERROR, phase, str(e).splitlines()[0]
-        finally:
-            if rec.verdict == INCOMPLETE:       # an unexpected error is on its way out: say where it hit
-                rec.phase, rec.reason = phase, "the run did not finish (unexpected error; see the station log)"
-            status = {V.ERROR: "error", V.ABORTED: "aborted", INCOMPLETE: "error"}.get(rec.verdict, "done")
-            enter("safe state", status=status)
+                crc = await cyc.inflight.wait(WRITE_BACK_TIMEOUT_S)
+                rec.params.update({"crc32": f"{crc:#010x}", "committed": True})
+            except Exception as e:
+                rec.params["write_back_error"] = str(e).splitlines()[0] if str(e) else type(e).__name__
+        for log in list(cyc.recorders):
             try:
-                rec.safe_state_problems = await asyncio.wait_for(session.safe_state(), 60.0)
-            except (Exception, asyncio.CancelledError) as e:    # never let cleanup hide the verdict
-                rec.safe_state_problems = [f"safe state failed: {e!r}"]
-            session.close()
-            enter("record")
-            rec.ended_utc = _utc()
-            run_dir = run_dir or self.cfg.data_dir / (rec.serial or "unknown") / dir_name
-            rec.run_dir = str(run_dir.resolve())
-            rec.files = {k: {"path": str(Path(v).relative_to(run_dir)), "sha256": _sha256(v)}
-                         for k, v in files.items() if Path(v).exists()}
-            rec.save(run_dir / "record.json")
-            report = write_report(rec, run_dir / "report.html")
-            rec.phases.append({"name": "record", "status": "done", "seconds": round(time.monotonic() - t_phase, 4)})
-            rec.save(run_dir / "record.json")   # again, with the time the record and report took
-            store.save(rec)
-            store.sync()
-            store.close()
-            self.progress.end()
-        return RunResult(rec, run_dir, report)
-
-    async def _log(self, session: FixtureSession, phase: str, poses) -> StreamRecorder:
-        r = self.recipe
-        session.reference.configure_sync(every=1)
-        session.compass.start_stream(r.sample_rate_hz)
-        rec = StreamRecorder(session.compass, session.reference, r.sample_rate_hz, self.time_scale)
-        rec.start()
+                await off_loop("stopping the stream recorder", 10.0, log.stop)
+            except Exception as e:
+                rec.safe_state_problems.append(str(e))
+        if cyc.run_dir is not None and s.opened:
+            try:
+                await s.call("stopping the compass stream", s.compass.stop_stream)
+            except Exception:
+                pass                    # a unit that is gone or not streaming
+            if rec.params:
+                try:
+                    info = await s.call("reading what the unit holds", s.compass.param_info)
+                    rec.params["held"] = {"source": info.source, "crc32": f"{info.crc32:#010x}"}
+                except Exception as e:
+                    rec.params["held"] = {"error": str(e).splitlines()[0]}
         try:
-            await rec.wait_streams()
-            for i, pose in enumerate(poses):
-                await run_pose(session, rec, phase, i, pose,
-                               lambda s, i=i, pose=pose: self.progress.say(
-                                   phase, f"pose {i + 1}/{len(poses)} ({pose.name}): {s}"))
-            rec.label(phase, -1, "transition")
-            await rec.wait_fixture_s(0.2)
-        finally:
-            rec.stop()
-            session.compass.stop_stream()
-        rec.check()
-        return rec
+            await off_loop("closing the fixture's drivers", 15.0, s.close)
+        except Exception as e:
+            rec.safe_state_problems.append(f"closing the drivers: {e}")
 
-    @staticmethod
-    def _save_streams(run_dir: Path, name: str, rec: StreamRecorder) -> dict[str, Path]:
-        run_dir.mkdir(parents=True, exist_ok=True)
-        b = rec.compass_arrays()
-        ref = rec.reference_arrays()
-        path = run_dir / f"{name}_streams.npz"
-        lab = rec.labels
-        last, host = _host_map(rec)
-        _savez(path, counter=b.counter, mag=b.mag, acc=b.acc, heading=b.heading, pitch=b.pitch,
-                            roll=b.roll, **{f"ref_{k}": v for k, v in ref.items()},
-                            block_last_counter=last, block_host_t=host,
-                            label_counter=np.array([x.counter for x in lab]),
-                            label_pose=np.array([x.pose for x in lab]),
-                            label_segment=np.array([x.segment for x in lab]))
-        return {f"{name}_streams": path}
+    # -- the verdict and the record ----------------------------------------------------
+    def _judge(self, cyc: Cycle, out: Outcome) -> None:
+        rec = cyc.rec
+        ms = V.judge(cyc.values, self.recipe) if out.verdict in (None, V.FAIL) else V.recorded(cyc.values)
+        if out.measurement is not None:
+            ms = [m for m in ms if m.name != out.measurement.name] + [out.measurement]
+        rec.measurements = [m.to_json() for m in ms]
+        if out.verdict is None:
+            rec.verdict, rec.reason = V.verdict_of(ms), V.failed_reason(ms)
+        else:
+            rec.verdict, rec.phase = out.verdict, out.phase
+            rec.reason = out.reason if out.verdict != V.FAIL else (V.failed_reason(ms) or out.reason)
+        if out.traceback:
+            rec.problems.append(out.traceback)
 
+    async def _finish(self, cyc: Cycle, out: Outcome, store: RunStore) -> RunResult:
+        rec = cyc.rec
+        self._judge(cyc, out)
+        rec.phase_now = "record"
+        self.progress.say("record")
+        rec.ended_utc = _utc()
+        run_dir = cyc.run_dir or self.cfg.data_dir / UNIDENTIFIED / self.dir_name(rec)
+        rec.run_dir = str(run_dir.resolve())
+        report = await self._write_files(cyc, run_dir)
+        await store.final(rec, run_dir / "record.json")    # a failure is in store.problems; the record is the truth
+        rec_problems = store.problems + [p for p in rec.problems if "\n" not in p]
+        self.progress.end()
+        return RunResult(rec, run_dir, report, rec_problems)
 
-def _savez(path: Path, **arrays) -> None:
-    """np.savez_compressed through a temporary file and a rename: never half a file."""
-    import os
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        with open(tmp, "wb") as f:
-            np.savez_compressed(f, **arrays)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-
-
-def _sha256(path) -> str:
-    import hashlib
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
-def _fit_doc(params) -> dict:
-    return params.to_plain()
-
-
-def _baselines(ds, field, done: str) -> dict:
-    """The article's baselines fitted on the same data, for the record (never written to the unit)."""
-    out = {}
-    for m in ("dynamic", "multiposition", "ellipsoid"):
-        if m == done:
-            continue
+    async def _write_files(self, cyc: Cycle, run_dir: Path) -> Path | None:
+        rec = cyc.rec
         try:
-            out[m] = _fit_doc(fit(ds, m, field, validate=False))
-        except CalibrationError as e:
-            out[m] = {"error": str(e)}
-    return out
+            rec.files = await off_loop("hashing the run's files", 60.0, _hashes, cyc.files, run_dir)
+        except Exception as e:
+            rec.problems.append(f"hashing the run's files: {e}")
+        report = None
+        try:
+            report = await off_loop("writing the report", 120.0, write_report, rec, run_dir / "report.html")
+        except Exception as e:
+            rec.problems.append(f"writing the report: {str(e).splitlines()[0] if str(e) else type(e).__name__}")
+        try:
+            await off_loop("writing the record", 30.0, rec.save, run_dir / "record.json")
+        except Exception as e:          # without its record a verdict is not final: the run is an ERROR
+            rec.problems.append(f"the record could not be written: {e}")
+            rec.verdict, rec.phase = V.ERROR, "record"
+            rec.reason = f"the record could not be written to {run_dir}: {str(e).splitlines()[0]}"
+        return report
+
+
+async def _shielded(coro):
+    """Await ``coro`` to its end even if the task is cancelled meanwhile (the safe state must finish)."""
+    task = asyncio.ensure_future(coro)
+    while True:
+        try:
+            return await asyncio.shield(task)
+        except asyncio.CancelledError:
+            me = asyncio.current_task()
+            if me is not None:
+                me.uncancel()
+            if task.done():
+                return task.result()
+
+
+def _hashes(files: dict, run_dir: Path) -> dict:
+    return {k: {"path": str(Path(v).relative_to(run_dir)), "sha256": sha256(v)}
+            for k, v in files.items() if Path(v).exists()}
 
 
 def _fixture_identity(cfg: FixtureConfig) -> dict:
@@ -313,8 +238,3 @@ def _fixture_identity(cfg: FixtureConfig) -> dict:
             "compass": {"transport": comp.transport,
                         "at": comp.serial.port if comp.transport == "serial" and comp.serial else
                         (f"{comp.can.interface}:{comp.can.channel} node {comp.can.node}" if comp.can else "")}}
-
-
-def _host_map(rec: StreamRecorder):
-    last = np.array([int(b.counter[-1]) for b in rec.blocks]) if rec.blocks else np.zeros(0)
-    return last, np.array(rec.block_host_t)

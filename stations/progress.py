@@ -25,17 +25,26 @@ class Progress:
         frac = min(el / self.total, 0.99)      # an estimate from the recipe's planned time
         left = max(self.total - el, 0.0)
         line = f"[{100 * frac:3.0f}% {_mmss(el)} elapsed, {_mmss(left)} left] {phase}{': ' + detail if detail else ''}"
-        if self.live:
-            self.stream.write("\r" + line.ljust(len(self._last)))
-        else:
-            self.stream.write(line + "\n")
+        self._write("\r" + line.ljust(len(self._last)) if self.live else line + "\n")
         self._last = line
-        self.stream.flush()
+
+    def note(self, text: str) -> None:
+        """A line of its own, between progress lines."""
+        self._write(("\n" if self.live and self._last else "") + text + "\n")
+        self._last = ""
 
     def end(self) -> None:
         if self.live and self._last:
-            self.stream.write("\n")
+            self._write("\n")
             self._last = ""
+
+    def _write(self, text: str) -> None:
+        # a lost terminal (SIGHUP) must not turn into a station error: progress is only for the operator
+        try:
+            self.stream.write(text)
+            self.stream.flush()
+        except (OSError, ValueError):
+            pass
 
 
 def _mmss(s: float) -> str:

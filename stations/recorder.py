@@ -46,10 +46,13 @@ class StreamRecorder:
         self._thread = threading.Thread(target=self._run, name="stream-recorder", daemon=True)
         self._thread.start()
 
-    def stop(self) -> None:
+    def stop(self, timeout_s: float = 5.0) -> None:
+        """Stop reading; the thread's join is checked (its read has a 50 ms timeout, so it ends)."""
         self._stop.set()
         if self._thread is not None:
-            self._thread.join(5.0)
+            self._thread.join(timeout_s)
+            if self._thread.is_alive():
+                raise DeviceTimeoutError(self.compass.name, f"stream recorder did not stop within {timeout_s:g} s")
 
     def _run(self) -> None:
         try:

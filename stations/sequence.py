@@ -4,7 +4,9 @@ Per pose: tilt the stage (logged, labelled transition: the alignment uses
 these moves), settle, then for each static point dwell (static) and move to
 the next one at the turn rate (dynamic), settling after each move; the last
 move closes the turn. A verification pose then makes its full turns. The
-turntable never unwinds: each pose starts where the last one ended.
+turntable does not unwind between poses (each starts where the last ended);
+homing at the start of the next unit unwinds it. Every wait is bounded by the
+distance actually left to go (FixtureSession.move_to).
 """
 
 from __future__ import annotations
@@ -15,7 +17,6 @@ from collections.abc import Callable
 from recipes.recipe import Pose
 
 from .recorder import StreamRecorder
-from .session import FixtureSession
 
 SETTLE_AFTER_TILT_S = 0.5
 
@@ -48,7 +49,7 @@ def planned_seconds(pose: Pose, tilt_from: tuple[float, float], tilt_rate: float
     return t
 
 
-async def run_pose(session: FixtureSession, rec: StreamRecorder, phase: str, index: int, pose: Pose,
+async def run_pose(session, rec: StreamRecorder, phase: str, index: int, pose: Pose,
                    on_step: Callable[[str], None] = lambda s: None) -> None:
     az = session.axes["azimuth"]
     rec.label(phase, -1, "transition")
@@ -73,9 +74,7 @@ async def run_pose(session: FixtureSession, rec: StreamRecorder, phase: str, ind
 
 
 async def _turn(session, rec, phase, index, target, rate, accel, settle_s) -> None:
-    az = session.axes["azimuth"]
     rec.label(phase, index, "dynamic")
-    await az.move_absolute(target, rate, accel)
-    await az.wait_in_position(session.timeout(move_time(360.0, rate, accel) + 5.0), target_deg=target)
+    await session.move_to(session.axes["azimuth"], target, rate, accel)
     rec.label(phase, index, "transition")
     await rec.wait_fixture_s(settle_s)

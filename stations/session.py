@@ -1,8 +1,17 @@
-"""The fixture as one object for the station: open every driver, self-check, home, safe state.
+"""The fixture as one object for the station: open every driver, self-check, home, tilt, safe state.
 
 This is the "strategy" in labgrid's sense: the drivers know their devices,
 the session knows the order things are done in on this fixture and how to
-leave it safe (axes stopped, stage level, stream off) whatever happened.
+leave it safe whatever happened. Every wait is bounded by a timeout derived
+from where the axis is and how far it must go; every blocking driver call
+(serial ports) runs off the event loop.
+
+Safety rules (docs/stations.md):
+- an e-stop alarm is never cleared by software: finding one is an abort;
+- any other drive alarm is cleared only if the station config lists its code
+  in ``safety.clear_alarms``, once per run, and the clearing is recorded;
+- the turntable homes by unwinding to its index at 0 deg (it never takes the
+  short way round, so cables cannot wind up over a shift).
 """
 
 from __future__ import annotations
@@ -13,13 +22,24 @@ import dataclasses
 from fixture.compass.driver import CompassDriver, open_transport
 from fixture.config import FixtureConfig
 from fixture.errors import DeviceInitError, FixtureError
-from fixture.modbus.axis import ModbusAxis, ModbusLine, stop_all
+from fixture.modbus.axis import AxisAlarmError, ModbusAxis, ModbusLine
 from fixture.protocol.compass_eol import Identity
 from fixture.reference import VectorNavReference
+
+from .config import SafetyConfig
+from .offloop import off_loop
+from .sequence import move_time
+
+#: Wall seconds any single blocking call to the compass or reference may take.
+DEVICE_CALL_S = 10.0
 
 
 class SerialMismatch(DeviceInitError):
     """The unit on the fixture is not the one the operator entered."""
+
+
+class EStopActive(FixtureError):
+    """An axis reports the emergency stop: a person must release it at the fixture."""
 
 
 @dataclasses.dataclass
@@ -27,12 +47,15 @@ class CheckResult:
     identity: Identity
     reference: dict[str, str]
     axes: dict[str, str]
+    #: Alarms the station cleared (allowed by safety.clear_alarms): [{axis, code, text}].
+    cleared: list[dict]
 
 
 class FixtureSession:
-    def __init__(self, cfg: FixtureConfig, time_scale: float = 1.0):
+    def __init__(self, cfg: FixtureConfig, time_scale: float = 1.0, safety: SafetyConfig = SafetyConfig()):
         self.cfg = cfg
         self.time_scale = time_scale
+        self.safety = safety
         self.lines = {n: ModbusLine(c) for n, c in cfg.lines.items()}
         self.axes = {n: ModbusAxis(a, self.lines[a.line]) for n, a in cfg.axes.items()}
         self.compass = CompassDriver(open_transport(cfg.compass))
@@ -40,62 +63,122 @@ class FixtureSession:
         self._opened: list = []
 
     def timeout(self, fixture_s: float) -> float:
+        """Wall-clock bound for something that takes ``fixture_s`` of fixture time."""
         return 2.0 * fixture_s / self.time_scale + 2.0
+
+    def move_timeout(self, ax: ModbusAxis, distance_deg: float, speed_dps: float | None = None) -> float:
+        return self.timeout(move_time(distance_deg, speed_dps or ax.cfg.max_speed_dps, ax.cfg.accel_dps2) + 1.0)
+
+    async def call(self, what: str, fn, *args):
+        """A blocking driver call off the event loop, bounded."""
+        return await off_loop(what, DEVICE_CALL_S, fn, *args)
 
     async def open(self) -> None:
         for ln in self.lines.values():
             await ln.connect()
-        self.reference.open()
-        self._opened.append(self.reference)
-        self.compass.open()
-        self._opened.append(self.compass)
+        for dev in (self.reference, self.compass):
+            await self.call(f"opening {dev.name}", dev.open)
+            self._opened.append(dev)
+
+    @property
+    def opened(self) -> bool:
+        return bool(self._opened)
 
     def close(self) -> None:
+        """Close every driver (blocking: called off the loop, after the safe state)."""
         for d in reversed(self._opened):
             d.close()
         self._opened.clear()
         for ln in self.lines.values():
             ln.close()
 
-    async def self_check(self, serial: str | None) -> CheckResult:
-        """Axes answer and are not in alarm; reference answers; compass identity (and serial) read."""
-        axes = {}
-        for name, ax in self.axes.items():
-            ident = await ax.identify()
-            if ident.status.alarm_code or ident.status.bits.get("alarm"):
-                await ax.clear_alarm()          # raises AxisAlarmError if it stays
-            axes[name] = ident.profile
-        ref = self.reference.identify()
-        ident = self.compass.identify()
+    # -- self-check --------------------------------------------------------------------
+    async def identify_unit(self, serial: str | None) -> Identity:
+        ident = await self.call(f"identifying {self.compass.name}", self.compass.identify)
         if serial and ident.serial != serial:
             raise SerialMismatch(self.compass.name, f"the unit reports serial {ident.serial!r}, "
                                  f"the operator entered {serial!r}")
-        return CheckResult(ident, ref, axes)
+        return ident
 
+    async def check_axes(self) -> tuple[dict[str, str], list[dict]]:
+        """Every axis answers; an e-stop is an abort; other alarms are cleared only where allowed."""
+        profiles, cleared = {}, []
+        for name, ax in self.axes.items():
+            st = (await ax.identify()).status
+            profiles[name] = ax.profile.family
+            if not (st.alarm_code or st.bits.get("alarm")):
+                continue
+            text = ax.profile.alarm_text(st.alarm_code)
+            if st.alarm_code in self.safety.estop_alarms:
+                raise EStopActive(ax.name, f"emergency stop active (alarm {st.alarm_code:#04x}, {text}): "
+                                  "release it at the fixture; the software never resets it")
+            if st.alarm_code not in self.safety.clear_alarms:
+                raise AxisAlarmError(ax.name, st.alarm_code, f"{text}; not cleared: safety.clear_alarms "
+                                     "does not allow it")
+            await ax.clear_alarm()              # raises AxisAlarmError if it stays
+            cleared.append({"axis": name, "code": st.alarm_code, "text": text})
+        return profiles, cleared
+
+    async def self_check(self, serial: str | None) -> CheckResult:
+        """Unit identity (and serial), axes (e-stop, alarms), reference identity. Nothing moves."""
+        ident = await self.identify_unit(serial)
+        profiles, cleared = await self.check_axes()
+        ref = await self.call(f"identifying {self.reference.name}", self.reference.identify)
+        return CheckResult(ident, ref, profiles, cleared)
+
+    # -- motion ------------------------------------------------------------------------
     async def home(self) -> None:
-        """Home the turntable and the tilt stage together."""
-        await asyncio.gather(*(ax.home(self.timeout(400.0 / ax.cfg.home_speed_dps)) for ax in self.axes.values()))
+        """Home every axis together. An axis that knows its position needs |position| to get home
+        (the turntable unwinds); one that does not yet (first homing) finds its index within a turn."""
+        async def one(ax: ModbusAxis):
+            pos = await ax.read_position()
+            await ax.home(self.move_timeout(ax, abs(pos) + 360.0, ax.cfg.home_speed_dps))
+        async with asyncio.TaskGroup() as tg:
+            for ax in self.axes.values():
+                tg.create_task(one(ax))
+
+    async def move_to(self, ax: ModbusAxis, target_deg: float, speed_dps: float | None = None,
+                      accel_dps2: float | None = None) -> None:
+        """Move and wait in position, the wait bounded by the distance from where the axis is."""
+        speed = speed_dps or ax.cfg.max_speed_dps
+        pos = await ax.read_position()
+        await ax.move_absolute(target_deg, speed, accel_dps2)
+        fixture_s = move_time(target_deg - pos, speed, accel_dps2 or ax.cfg.accel_dps2) + 1.0
+        await ax.wait_in_position(self.timeout(fixture_s), target_deg=target_deg)
 
     async def tilt(self, pitch_deg: float, roll_deg: float) -> None:
-        p, r = self.axes["pitch"], self.axes["roll"]
-        await asyncio.gather(p.move_absolute(pitch_deg, p.cfg.max_speed_dps), r.move_absolute(roll_deg, r.cfg.max_speed_dps))
-        await asyncio.gather(p.wait_in_position(self.timeout(90.0 / p.cfg.max_speed_dps + 5), target_deg=pitch_deg),
-                             r.wait_in_position(self.timeout(90.0 / r.cfg.max_speed_dps + 5), target_deg=roll_deg))
+        async with asyncio.TaskGroup() as tg:       # one failure cancels the other move's wait
+            tg.create_task(self.move_to(self.axes["pitch"], pitch_deg))
+            tg.create_task(self.move_to(self.axes["roll"], roll_deg))
 
-    async def safe_state(self) -> list[str]:
-        """Stop every axis, level the stage, stop the stream. Never raises; returns what could not be done."""
-        problems = [str(e) for e in await stop_all(list(self.axes.values()))]
-        try:
-            self.compass.stop_stream()
-        except FixtureError as e:
-            problems.append(str(e))
-        for name in ("pitch", "roll"):
+    # -- safe state --------------------------------------------------------------------
+    async def stop_axes(self) -> list[str]:
+        """Stop every axis that answers, all at once; return what failed (never raises)."""
+        async def one(ax):
+            try:
+                await ax.stop()
+                return None
+            except FixtureError as e:
+                return str(e)
+        return [p for p in await asyncio.gather(*(one(ax) for ax in self.axes.values())) if p]
+
+    async def level(self) -> list[str]:
+        """Bring the tilt stage to 0/0 unless an axis is in alarm (then it stays where it stopped)."""
+        async def one(name):
             ax = self.axes[name]
             try:
                 st = await ax.read_status()
-                if not st.alarm_code and abs(st.position_deg) > ax.cfg.in_position_deg:
-                    await ax.move_absolute(0.0, ax.cfg.max_speed_dps)
-                    await ax.wait_in_position(self.timeout(90.0 / ax.cfg.max_speed_dps + 5), target_deg=0.0)
+                if st.alarm_code or st.bits.get("alarm"):
+                    return f"{ax.name}: not levelled: drive alarm {st.alarm_code:#04x} " \
+                           f"({ax.profile.alarm_text(st.alarm_code)})"
+                if abs(st.position_deg) > ax.cfg.in_position_deg or st.moving:
+                    await self.move_to(ax, 0.0)
+                return None
             except FixtureError as e:
-                problems.append(f"could not level: {e}")
-        return problems
+                return f"could not level: {e}"
+        return [p for p in await asyncio.gather(*(one(n) for n in ("pitch", "roll"))) if p]
+
+    async def make_safe(self) -> list[str]:
+        """Axes stopped, then the stage levelled. Never raises; returns what could not be done."""
+        problems = await self.stop_axes()
+        return problems + await self.level()

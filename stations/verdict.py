@@ -45,6 +45,11 @@ def judge(values: dict[str, float | None], recipe: Recipe) -> list[Measurement]:
     return out
 
 
+def recorded(values: dict[str, float | None]) -> list[Measurement]:
+    """Values taken before a run ended in ERROR or ABORTED: kept for failure analysis, not judged."""
+    return [Measurement(n, values[n], MEASUREMENTS[n]) for n in MEASUREMENTS if n in values]
+
+
 def verdict_of(measurements: list[Measurement]) -> str:
     return FAIL if any(m.outcome == FAIL for m in measurements) else PASS
 

@@ -1,4 +1,4 @@
-"""From the logged streams to the calibration dataset and the verification errors.
+"""From the logged streams to compass samples with the reference aligned onto them, and the calibration dataset.
 
 Time base: the compass's sample counter (t = counter / rate). Reference
 samples carry the SyncIn count of the compass sample they were triggered by
@@ -6,9 +6,10 @@ samples carry the SyncIn count of the compass sample they were triggered by
 by host time against a straight-line fit of the compass's host times. The
 constant delay left between the streams is estimated from the tilt moves
 (calibration/alignment.py) and removed by resampling the reference at
-t + delay. Labels come from the sequence; a sample labelled static whose
-reference heading still moves, or dynamic that no longer does, becomes
-transition.
+t + delay. A delay that cannot be estimated, or that sits at the edge of
+the search window, is an error naming both streams, never a silent 0.
+Labels come from the sequence; a sample labelled static whose reference
+heading still moves, or dynamic that no longer does, becomes transition.
 """
 
 from __future__ import annotations
@@ -21,8 +22,6 @@ from calibration.alignment import DelayEstimate, estimate_delay, resample_refere
 from calibration.dataset import Dataset
 from calibration.errors import InsufficientDataError
 from calibration.field import LocalField
-from calibration.frames import wrap180
-from calibration.metrics import SegmentScore
 from fixture.compass.driver import SampleBlock
 from fixture.errors import DeviceIOError
 
@@ -36,6 +35,10 @@ MAX_REFERENCE_GAP_S = 0.25
 
 class ReferenceGapError(DeviceIOError):
     """The reference stream has a hole too long to interpolate over."""
+
+
+class DelayError(DeviceIOError):
+    """The delay between the compass and reference streams could not be estimated reliably."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -67,8 +70,10 @@ def _labels(counter: np.ndarray, labels: list[Label]):
 
 def align(block: SampleBlock, ref: dict[str, np.ndarray], labels: list[Label], rate_hz: float,
           block_host_t: tuple[np.ndarray, np.ndarray] | None = None, max_delay_s: float = 0.1,
-          delay: DelayEstimate | None = None) -> Aligned:
-    """Compass samples with the reference resampled onto them; ``delay``: use this estimate, do not make one."""
+          delay: DelayEstimate | None = None, streams: str = "compass and reference streams") -> Aligned:
+    """Compass samples with the reference resampled onto them; ``delay``: use this estimate, do not make one.
+
+    ``streams`` names the two streams in a DelayError."""
     if len(block) < 10 or len(ref["heading"]) < 10:
         raise InsufficientDataError(f"logged {len(block)} compass and {len(ref['heading'])} reference samples")
     t = block.counter / rate_hz
@@ -89,11 +94,8 @@ def align(block: SampleBlock, ref: dict[str, np.ndarray], labels: list[Label], r
         raise ReferenceGapError("reference", f"no samples for {gaps[i]:.2f} s at t = {t_ref[i]:.1f} s of the log "
                                 f"(dropout; more than {MAX_REFERENCE_GAP_S:g} s is not interpolated)")
     if delay is None:
-        try:
-            delay = estimate_delay(t, block.acc, t_ref, rp, rr, max_delay_s)
-        except InsufficientDataError:
-            delay = None
-    d = 0.0 if delay is None else delay.delay_s
+        delay = _estimate(t, block.acc, t_ref, rp, rr, max_delay_s, streams)
+    d = delay.delay_s
     h, p, r = resample_reference(t_ref, rh, rp, rr, t + d)
     inside = (t + d >= t_ref[0]) & (t + d <= t_ref[-1])
     phase, pose, seg = _labels(block.counter, labels)
@@ -102,6 +104,18 @@ def align(block: SampleBlock, ref: dict[str, np.ndarray], labels: list[Label], r
     seg = np.where((seg == "dynamic") & (rate < TURNING_DPS), "transition", seg)
     pose = np.where(inside, pose, -1)
     return Aligned(t, block, phase, pose, seg, h, p, r, delay, sync)
+
+
+def _estimate(t, acc, t_ref, rp, rr, max_delay_s: float, streams: str) -> DelayEstimate:
+    try:
+        est = estimate_delay(t, acc, t_ref, rp, rr, max_delay_s)
+    except InsufficientDataError as e:
+        raise DelayError(streams, f"time alignment failed: {e}") from None
+    if est.at_edge:
+        raise DelayError(streams, f"the delay between them is at the edge of the +-{1000 * max_delay_s:.0f} ms "
+                         f"search window ({1000 * est.delay_s:+.1f} ms): check the SYNC wire and the reference's "
+                         "output settings")
+    return est
 
 
 def _turn_rate(heading: np.ndarray, rate_hz: float, half_window_s: float = 0.25) -> np.ndarray:
@@ -118,27 +132,3 @@ def calibration_dataset(al: Aligned, rate_hz: float, field: LocalField, source: 
     return Dataset(t=al.t[m], pose=al.pose[m], segment=al.segment[m], ref_heading=al.ref_heading[m],
                    ref_pitch=al.ref_pitch[m], ref_roll=al.ref_roll[m], mag=b.mag[m], acc=b.acc[m],
                    sample_rate_hz=rate_hz, field=field, source=source)
-
-
-@dataclass(frozen=True)
-class Verification:
-    static: SegmentScore
-    dynamic: SegmentScore
-    per_pose: dict[int, dict[str, SegmentScore]]
-    #: Heading error of every verification sample (deg), its segment and pose, for reports.
-    error: np.ndarray
-    segment: np.ndarray
-    pose: np.ndarray
-    t: np.ndarray
-    ref_heading: np.ndarray
-
-
-def verification(al: Aligned) -> Verification:
-    """The unit's own calibrated heading against the reference, on the verification samples."""
-    m = (al.phase == "verification") & (al.pose >= 0)
-    err = wrap180(al.block.heading[m] - al.ref_heading[m])
-    seg, pose = al.segment[m], al.pose[m]
-    per = {int(p): {k: SegmentScore.of(err[(pose == p) & (seg == k)]) for k in ("static", "dynamic")}
-           for p in np.unique(pose)}
-    return Verification(SegmentScore.of(err[seg == "static"]), SegmentScore.of(err[seg == "dynamic"]), per,
-                        err, seg, pose, al.t[m], al.ref_heading[m])

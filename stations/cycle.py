@@ -1,0 +1,241 @@
+"""The station's phases, one function each, and the table that declares them.
+
+A :class:`Cycle` holds one unit's run: the fixture session, the record being
+built, the files written and the measurement values taken. Each phase reads
+what earlier phases produced and adds its own; PHASES declares the name,
+timeout and products of each, and the recipe says which run (recipes/recipe.py
+PHASES). The controller (stations/controller.py) runs them, then makes the
+fixture safe, then writes the record.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+
+from calibration.dataset import write_csv
+from calibration.dynamic import DynamicOptions
+from calibration.errors import CalibrationError
+from calibration.fit import fit
+from fixture.errors import FixtureError
+
+from .aligned import align, calibration_dataset
+from .files import host_map, save_streams, savez
+from .names import BadNameError, check_serial
+from .offloop import Job, off_loop
+from .phases import Phase, StationFault
+from .recorder import StreamRecorder
+from .sequence import planned_seconds, run_pose
+from .session import FixtureSession
+from .verification import verification
+from .writeback import to_block
+
+#: Wall seconds for the fit (the model and both baselines) and for a parameter write-back with commit.
+FIT_TIMEOUT_S = 300.0
+WRITE_BACK_TIMEOUT_S = 60.0
+
+
+class InvalidReportedSerial(StationFault):
+    """The unit reports a serial that cannot be used as a name."""
+
+
+@dataclasses.dataclass
+class Cycle:
+    station: object                  # stations.controller.Station: cfg, recipe, time_scale, progress
+    session: FixtureSession
+    rec: object                      # results.record.RunRecord
+    serial_entered: str | None
+    run_dir: Path | None = None
+    field: object = None
+    files: dict = dataclasses.field(default_factory=dict)
+    values: dict = dataclasses.field(default_factory=dict)
+    recorders: list = dataclasses.field(default_factory=list)
+    #: The write-back job while it runs: the controller waits for it (bounded) after the safe state.
+    inflight: Job | None = None
+    cal: StreamRecorder | None = None
+    aligned: object = None
+    params: object = None
+
+    @property
+    def recipe(self):
+        return self.station.recipe
+
+    def planned_fixture_s(self, poses) -> float:
+        tilt = self.session.cfg.axes["pitch"]
+        t, at = 0.0, (0.0, 0.0)
+        for pose in poses:
+            t += planned_seconds(pose, at, tilt.max_speed_dps, tilt.accel_dps2)
+            at = (pose.pitch_deg, pose.roll_deg)
+        return t
+
+
+# -- phases ------------------------------------------------------------------------------
+
+async def self_check(c: Cycle) -> None:
+    """Identity (and the entered serial), e-stop and alarms, the reference; a stream left on is stopped."""
+    s, rec = c.session, c.rec
+    await s.open()
+    chk = await s.self_check(c.serial_entered)
+    try:
+        check_serial(chk.identity.serial, "the unit reports serial")
+    except BadNameError as e:
+        raise InvalidReportedSerial(str(e)) from None
+    rec.serial = chk.identity.serial
+    rec.unit = {"model": chk.identity.model, "firmware": chk.identity.firmware}
+    rec.fixture["reference"].update(chk.reference)
+    rec.alarms_cleared = chk.cleared
+    c.run_dir = c.station.cfg.data_dir / rec.serial / c.station.dir_name(rec)
+    c.field = c.station.cfg.field.resolve()
+    try:
+        await s.call("stopping a stream left on", s.compass.stop_stream)
+    except FixtureError:
+        pass                            # not streaming: some firmware answers an error
+
+
+async def home(c: Cycle) -> None:
+    await c.session.home()
+
+
+async def log_poses(c: Cycle, phase: str, poses) -> StreamRecorder:
+    """Both streams logged while the poses run. On a fault the recorder is left to the controller,
+    which stops it after the safe state: nothing here stands between a fault and stopping the axes."""
+    s, r = c.session, c.recipe
+    await s.call("configuring the reference's SyncIn", s.reference.configure_sync, None, 1)
+    await s.call("starting the compass stream", s.compass.start_stream, r.sample_rate_hz)
+    log = StreamRecorder(s.compass, s.reference, r.sample_rate_hz, c.station.time_scale)
+    c.recorders.append(log)
+    log.start()
+    await log.wait_streams()
+    say = c.station.progress.say
+    for i, pose in enumerate(poses):
+        await run_pose(s, log, phase, i, pose,
+                       lambda m, i=i, pose=pose: say(phase, f"pose {i + 1}/{len(poses)} ({pose.name}): {m}"))
+    log.label(phase, -1, "transition")
+    await log.wait_fixture_s(0.2)
+    await off_loop("stopping the stream recorder", 10.0, log.stop)
+    c.recorders.remove(log)
+    await s.call("stopping the compass stream", s.compass.stop_stream)
+    log.check()
+    return log
+
+
+async def calibration_phase(c: Cycle) -> None:
+    c.cal = await log_poses(c, "calibration", c.recipe.poses)
+
+
+def _fit_all(c: Cycle, ds):
+    """The model to write back, and the baselines for the record (blocking: runs off the loop)."""
+    r = c.recipe
+    params = fit(ds, r.method, c.field, DynamicOptions(p=r.p, q=r.q, max_spectral_radius=r.max_spectral_radius),
+                 False)
+    fits = {r.method: params.to_plain()}
+    for m in ("dynamic", "multiposition", "ellipsoid"):
+        if m != r.method:
+            try:
+                fits[m] = fit(ds, m, c.field, validate=False).to_plain()
+            except CalibrationError as e:
+                fits[m] = {"error": str(e)}
+    return params, fits
+
+
+def _write_cal_files(c: Cycle, ds, params) -> None:
+    rec, d = c.rec, c.run_dir
+    c.files.update(save_streams(d, "calibration", c.cal))
+    write_csv(ds, d / "calibration.csv", {"serial": rec.serial, "run_id": rec.run_id})
+    c.files["calibration_dataset"] = d / "calibration.csv"
+    params.save(d / "params.json")
+    c.files["params"] = d / "params.json"
+
+
+async def fit_phase(c: Cycle) -> None:
+    r, rec, log = c.recipe, c.rec, c.cal
+    streams = f"{c.session.compass.name} and {c.session.reference.name}"
+    al = await off_loop("aligning the streams", 60.0, lambda: align(
+        log.compass_arrays(), log.reference_arrays(), log.labels, r.sample_rate_hz, host_map(log), streams=streams))
+    c.aligned = al
+    ds = calibration_dataset(al, r.sample_rate_hz, c.field, f"{rec.serial} {rec.run_id} calibration")
+    params, fits = await off_loop("fitting", FIT_TIMEOUT_S, _fit_all, c, ds)
+    await off_loop("writing the calibration files", 60.0, _write_cal_files, c, ds, params)
+    c.params, rec.fits = params, fits
+    rec.alignment = {"delay_ms": 1000 * al.delay.delay_s, "sync_counts": al.sync,
+                     "delay_estimated_from_samples": al.delay.samples}
+    d = params.diagnostics
+    res = d.get("residual_rms_uT", {})
+    c.values.update({
+        "spectral_radius": d.get("spectral_radius"),
+        "fit_residual_rms": max((v for v in res.values() if v is not None), default=None),
+        "fit_static_heading_rmse": d["heading"]["static"]["rmse_deg"],
+        "fit_dynamic_heading_rmse": d["heading"]["dynamic"]["rmse_deg"],
+        "stream_delay": rec.alignment["delay_ms"],
+    })
+    if "termination" in d:
+        c.values.update({"fit_converged": float(d["converged"]), "fit_at_constraint": float(d["at_constraint"]),
+                         "fit_iteration_cap": float(d["iteration_cap"]), "fit_iterations": float(d["iterations"])})
+
+
+def _write_and_commit(compass, block) -> int:
+    crc = compass.write_params(block)
+    compass.commit(crc)
+    return crc
+
+
+async def write_back(c: Cycle) -> None:
+    """Write, read back, commit: one job, which the controller lets finish (bounded) if the run is cut."""
+    p = c.params
+    c.inflight = Job("parameter write-back", _write_and_commit, c.session.compass, to_block(p))
+    c.rec.params = {"method": p.method, "n_parameters": p.n_parameters, "committed": False,
+                    "spectral_radius": p.diagnostics.get("spectral_radius")}
+    crc = await c.inflight.wait(WRITE_BACK_TIMEOUT_S)
+    c.inflight = None
+    c.rec.params.update({"crc32": f"{crc:#010x}", "committed": True})
+
+
+def _score_verification(c: Cycle, log: StreamRecorder):
+    r = c.recipe
+    c.files.update(save_streams(c.run_dir, "verification", log))
+    # the delay is the fixture's: the calibration's estimate holds for verification too
+    va = align(log.compass_arrays(), log.reference_arrays(), log.labels, r.sample_rate_hz, host_map(log),
+               delay=c.aligned.delay)
+    vs = verification(va)
+    if vs.static.n and vs.dynamic.n:
+        savez(c.run_dir / "verification_errors.npz", t=vs.t, error_deg=vs.error, segment=vs.segment,
+              pose=vs.pose, ref_heading=vs.ref_heading, pose_names=np.array([p.name for p in r.verification]))
+        c.files["verification_errors"] = c.run_dir / "verification_errors.npz"
+    return vs
+
+
+async def verification_phase(c: Cycle) -> None:
+    r = c.recipe
+    log = await log_poses(c, "verification", r.verification)
+    vs = await off_loop("scoring the verification", 60.0, _score_verification, c, log)
+    if not vs.static.n or not vs.dynamic.n:
+        raise StationFault("verification logged no static or no turning samples (check the reference)")
+    c.rec.per_pose = {r.verification[i].name: {k: dataclasses.asdict(sc) for k, sc in d.items()}
+                      for i, d in vs.per_pose.items()}
+    c.values.update({"static_heading_rmse": vs.static.rmse_deg, "dynamic_heading_rmse": vs.dynamic.rmse_deg,
+                     "static_heading_max_error": vs.static.max_abs_deg,
+                     "dynamic_heading_max_error": vs.dynamic.max_abs_deg})
+
+
+def _motion_timeout(c: Cycle, poses) -> float:
+    return c.session.timeout(1.5 * c.planned_fixture_s(poses)) + 30.0
+
+
+def _home_timeout(c: Cycle) -> float:
+    # the turntable may be wound up by a whole cycle of turns: unwinding that is the longest homing
+    az = c.session.cfg.axes["azimuth"]
+    wound = sum(360.0 * (1 + len(p.turns_dps)) for p in c.recipe.poses + c.recipe.verification)
+    return c.session.timeout((wound + 360.0) / az.home_speed_dps) + 30.0
+
+
+PHASES = {
+    "self-check": Phase("self-check", self_check, lambda c: 60.0, ("serial", "run_dir", "field")),
+    "home": Phase("home", home, _home_timeout),
+    "calibration": Phase("calibration", calibration_phase, lambda c: _motion_timeout(c, c.recipe.poses), ("cal",)),
+    "fit": Phase("fit", fit_phase, lambda c: FIT_TIMEOUT_S + 90.0, ("aligned", "params", "fits")),
+    "write-back": Phase("write-back", write_back, lambda c: WRITE_BACK_TIMEOUT_S + 10.0, ("committed",)),
+    "verification": Phase("verification", verification_phase,
+                          lambda c: _motion_timeout(c, c.recipe.verification) + 60.0, ("per_pose",)),
+}

@@ -1,0 +1,37 @@
+"""Names that come from outside (typed serials, serials a unit reports, operator ids): checked before use.
+
+A serial becomes a folder name under the data directory and goes into HTML
+and terminal lines, so it is refused unless it is 1-64 characters of letters,
+digits and ``-_.`` with no leading dot: no path separator, no ``..``, no
+control character can pass.
+"""
+
+from __future__ import annotations
+
+import re
+
+_SERIAL = re.compile(r"[A-Za-z0-9_-][A-Za-z0-9._-]{0,63}")
+_OPERATOR = re.compile(r"[A-Za-z0-9 ._@-]{0,64}")
+
+
+class BadNameError(ValueError):
+    """A name from outside is not acceptable; the message says which and why (escaped)."""
+
+
+def shown(text: str | bytes) -> str:
+    """``text`` with anything unprintable escaped, bounded: safe for one terminal line."""
+    r = repr(text)
+    return r if len(r) <= 80 else r[:77] + "..."
+
+
+def check_serial(serial: str, where: str = "serial") -> str:
+    if not isinstance(serial, str) or not _SERIAL.fullmatch(serial):
+        raise BadNameError(f"{where} {shown(serial)}: a serial is 1-64 letters, digits or '-_.' "
+                         "(no leading dot, no spaces, no path)")
+    return serial
+
+
+def check_operator(operator: str) -> str:
+    if not _OPERATOR.fullmatch(operator or ""):
+        raise BadNameError(f"operator {shown(operator)}: up to 64 letters, digits, spaces or '._@-'")
+    return operator

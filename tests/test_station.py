@@ -102,16 +102,17 @@ def test_end_to_end_cli_against_the_simulator_process(tmp_path):
     assert "SIM000001: PASS" in (rec_path.parent / "report.html").read_text()
 
 
-@pytest.mark.parametrize("kind, verdict, reason", [
-    ("slow_sensor", "FAIL", "static_heading"),
-    ("noisy", "FAIL", "static_heading_rmse"),
-    ("dead_axis", "ERROR", "does not respond"),
+@pytest.mark.parametrize("kind, failed", [
+    ("slow_sensor", "static_heading_rmse"),             # settles over a second: beyond any dwell
+    ("noisy", "static_heading_rmse"),
+    ("dead_axis", "magnetometer_axis_response"),        # a defective unit: FAIL, not a station ERROR
 ])
-def test_failing_unit_kinds(tmp_path, kind, verdict, reason):
+def test_failing_unit_kinds(tmp_path, kind, failed):
     res, sim, moving, tilt = run_station(tmp_path, unit_kind=kind)
     r = res.record
-    assert r.verdict == verdict and reason in r.reason, (r.verdict, r.phase, r.reason)
-    if verdict == "ERROR":
+    bad = [m["name"] for m in r.measurements if m["outcome"] == "FAIL"]
+    assert r.verdict == "FAIL" and failed in bad and failed in r.reason, (r.verdict, r.phase, r.reason)
+    if kind == "dead_axis":
         assert r.phase == "fit"
         assert sim.firmware.source == P.SOURCE_FACTORY          # nothing written
     assert not moving and np.allclose(tilt, 0.0, atol=0.05)
@@ -165,31 +166,46 @@ def test_injected_stream_delay_is_estimated_within_one_sample(tmp_path):
     assert res.record.verdict == "PASS"
 
 
-def test_runs_are_stored_and_a_crash_leaves_an_incomplete_run(tmp_path):
+def test_runs_are_stored_and_a_bug_ends_in_error_safely(tmp_path):
     from results.store import SqliteStore
 
     res, *_ = run_station(tmp_path, unit_kind="noisy")
-    with pytest.raises(RuntimeError, match="power cut"):
-        run_station(tmp_path, progress=lambda s: FaultAt(s, "calibration", exc=RuntimeError("power cut"),
-                                                         detail="pose 2/3"))
+    res2, sim, moving, tilt = run_station(tmp_path, progress=lambda s: FaultAt(
+        s, "calibration", exc=RuntimeError("a bug"), detail="pose 2/3"))
+    r = res2.record
+    assert (r.verdict, r.phase) == ("ERROR", "calibration") and "internal error: RuntimeError: a bug" in r.reason
+    assert any("Traceback" in p for p in r.problems)        # kept for the engineer, not shown to the operator
+    assert not moving and np.allclose(tilt, 0.0, atol=0.05)
     store = SqliteStore(tmp_path / "data" / "results.sqlite")
     hist = store.history("SIM000001")
-    assert [h["verdict"] for h in hist] == ["FAIL", "INCOMPLETE"]
+    assert [h["verdict"] for h in hist] == ["FAIL", "ERROR"]
     assert store.record(hist[1]["run_id"])["phase"] == "calibration"
     rows = store.db.execute("SELECT name, outcome FROM measurements WHERE run_id = ?", (hist[0]["run_id"],)).fetchall()
     assert ("static_heading_rmse", "FAIL") in rows
     store.close()
 
 
-def test_loop_asks_for_each_serial(tmp_path):
+def test_loop_runs_unit_after_unit_and_asks_again_for_a_wrong_serial(tmp_path):
+    """Three cycles in a row in one process (the turntable winds up each cycle and must unwind to home);
+    a malformed and a mistyped serial are asked again and store nothing."""
+    from results.store import SqliteStore
+
     exe = Path(sys.executable).with_name("compass-eol")
     cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "stations.cli"]
     r = subprocess.run(cmd + ["run", "--station", str(STATION), "--recipe", str(QUICK), "--loop", "--time-scale", "20",
-                              "--data-dir", str(tmp_path / "d")], input="WRONG-SN\nSIM000001\nq\n",
-                       capture_output=True, text=True, timeout=300, cwd=ROOT)
-    assert "WRONG-SN: ERROR (self-check: compass on /dev/" in r.stdout and "operator entered 'WRONG-SN'" in r.stdout
-    assert "SIM000001: PASS" in r.stdout
-    assert r.stdout.count("serial number (empty") == 3 and r.returncode == 0
+                              "--data-dir", str(tmp_path / "d")],
+                       input="../evil\nWRONG-SN\nSIM000001\n\n\nq\n",
+                       capture_output=True, text=True, timeout=600, cwd=ROOT)
+    assert "serial entered '../evil'" in r.stdout and "scan again" in r.stdout
+    assert "wrong unit:" in r.stdout and "operator entered 'WRONG-SN'" in r.stdout and "nothing stored" in r.stdout
+    assert r.stdout.count("SIM000001: PASS") == 3, r.stdout + r.stderr
+    assert "3 unit(s): PASS 3, FAIL 0, ABORTED 0, ERROR 0" in r.stdout and r.returncode == 0
+    assert r.stdout.count("waiting for the next unit") == 6
+    assert sorted(p.name for p in (tmp_path / "d").iterdir() if not p.name.startswith(".")) == \
+        ["SIM000001", "results.sqlite"]
+    store = SqliteStore(tmp_path / "d" / "results.sqlite")
+    assert [h["verdict"] for h in store.history("SIM000001")] == ["PASS"] * 3 and store.count() == 3
+    store.close()
 
 
 def test_a_reference_that_does_not_stream_is_named_in_self_check_of_the_streams(tmp_path):

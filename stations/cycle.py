@@ -74,19 +74,20 @@ class Cycle:
 # -- phases ------------------------------------------------------------------------------
 
 async def self_check(c: Cycle) -> None:
-    """Identity (and the entered serial), e-stop and alarms, the reference; a stream left on is stopped."""
+    """The unit first (identity, the entered serial), then the axes (e-stop, alarms) and the reference.
+    Nothing moves; a stream left on by an earlier run is stopped."""
     s, rec = c.session, c.rec
     await s.open()
-    chk = await s.self_check(c.serial_entered)
+    ident = await s.identify_unit(c.serial_entered)
     try:
-        check_serial(chk.identity.serial, "the unit reports serial")
+        check_serial(ident.serial, "the unit reports serial")
     except BadNameError as e:
         raise InvalidReportedSerial(str(e)) from None
-    rec.serial = chk.identity.serial
-    rec.unit = {"model": chk.identity.model, "firmware": chk.identity.firmware}
-    rec.fixture["reference"].update(chk.reference)
-    rec.alarms_cleared = chk.cleared
+    rec.serial = ident.serial
+    rec.unit = {"model": ident.model, "firmware": ident.firmware}
     c.run_dir = c.station.cfg.data_dir / rec.serial / c.station.dir_name(rec)
+    _, rec.alarms_cleared = await s.check_axes()
+    rec.fixture["reference"].update(await s.call(f"identifying {s.reference.name}", s.reference.identify))
     c.field = c.station.cfg.field.resolve()
     try:
         await s.call("stopping a stream left on", s.compass.stop_stream)
@@ -184,9 +185,10 @@ def _write_and_commit(compass, block) -> int:
 async def write_back(c: Cycle) -> None:
     """Write, read back, commit: one job, which the controller lets finish (bounded) if the run is cut."""
     p = c.params
-    c.inflight = Job("parameter write-back", _write_and_commit, c.session.compass, to_block(p))
     c.rec.params = {"method": p.method, "n_parameters": p.n_parameters, "committed": False,
                     "spectral_radius": p.diagnostics.get("spectral_radius")}
+    c.inflight = Job("parameter write-back", _write_and_commit, c.session.compass, to_block(p))
+    c.station.progress.say("write-back", f"writing {p.n_parameters} parameters, reading back, committing")
     crc = await c.inflight.wait(WRITE_BACK_TIMEOUT_S)
     c.inflight = None
     c.rec.params.update({"crc32": f"{crc:#010x}", "committed": True})

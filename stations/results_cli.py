@@ -77,6 +77,9 @@ def main(args) -> int:
 
 
 def _row(r: dict) -> str:
+    if r["verdict"] == "INCOMPLETE":        # still running, or cut short (power, kill): where it got to
+        return f"{r['started_utc']:<26} {r['verdict']:<10} {r['station_id']:<10} {r['run_id']}  " \
+               f"reached {r.get('phase') or 'start'}"
     why = f"  {r['phase'] + ': ' if r.get('phase') else ''}{r['reason']}" if r.get("reason") else ""
     return f"{r['started_utc']:<26} {r['verdict']:<10} {r['station_id']:<10} {r['run_id']}{why}"
 
@@ -89,6 +92,9 @@ def show(store, args) -> int:
     for r in hist:
         print("  " + _row(r))
     final = [r for r in hist if r["verdict"] in FINAL]
+    last = hist[-1]
+    if last["verdict"] not in FINAL:
+        print(f"latest run: INCOMPLETE (reached {last.get('phase') or 'start'}; no record was written)")
     print(f"latest verdict: {final[-1]['verdict'] if final else 'none (INCOMPLETE only)'}")
     return 0
 

@@ -17,7 +17,6 @@ Safety rules (docs/stations.md):
 from __future__ import annotations
 
 import asyncio
-import dataclasses
 
 from fixture.compass.driver import CompassDriver, open_transport
 from fixture.config import FixtureConfig
@@ -40,15 +39,6 @@ class SerialMismatch(DeviceInitError):
 
 class EStopActive(FixtureError):
     """An axis reports the emergency stop: a person must release it at the fixture."""
-
-
-@dataclasses.dataclass
-class CheckResult:
-    identity: Identity
-    reference: dict[str, str]
-    axes: dict[str, str]
-    #: Alarms the station cleared (allowed by safety.clear_alarms): [{axis, code, text}].
-    cleared: list[dict]
 
 
 class FixtureSession:
@@ -101,7 +91,8 @@ class FixtureSession:
         return ident
 
     async def check_axes(self) -> tuple[dict[str, str], list[dict]]:
-        """Every axis answers; an e-stop is an abort; other alarms are cleared only where allowed."""
+        """Every axis answers; an e-stop is an abort; other alarms are cleared only where allowed.
+        Returns each axis's profile family and the alarms cleared: [{axis, code, text}]."""
         profiles, cleared = {}, []
         for name, ax in self.axes.items():
             st = (await ax.identify()).status
@@ -118,13 +109,6 @@ class FixtureSession:
             await ax.clear_alarm()              # raises AxisAlarmError if it stays
             cleared.append({"axis": name, "code": st.alarm_code, "text": text})
         return profiles, cleared
-
-    async def self_check(self, serial: str | None) -> CheckResult:
-        """Unit identity (and serial), axes (e-stop, alarms), reference identity. Nothing moves."""
-        ident = await self.identify_unit(serial)
-        profiles, cleared = await self.check_axes()
-        ref = await self.call(f"identifying {self.reference.name}", self.reference.identify)
-        return CheckResult(ident, ref, profiles, cleared)
 
     # -- motion ------------------------------------------------------------------------
     async def home(self) -> None:

@@ -1,0 +1,413 @@
+"""Station core on the line: e-stop and alarms, checks before motion, names from outside, exit codes,
+kill -9 in every phase, signals mid-run, a locked store, a silent line database, secrets."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fixture.protocol import compass_eol as P
+from fixture.sim.faults import FaultSpec
+from fixture.sim.fixture import SimulatedFixture
+from results.store import PostgresStore, SqliteStore
+from results.writer import ResultsWriter
+from stations import cli
+from stations.config import load_station
+
+from .pg import TcpProxy
+from .test_cli import ROOT
+from .test_station import FIVE, QUICK, STATION, FaultAt, run_station
+
+EXE = Path(sys.executable).with_name("compass-eol")
+CMD = [str(EXE)] if EXE.exists() else [sys.executable, "-m", "stations.cli"]
+
+
+@pytest.fixture
+def sim_ep(tmp_path):
+    """An in-process simulated fixture and its endpoints file, for `run --endpoints` in this process."""
+    started = []
+
+    def make(**over):
+        st = load_station(STATION)
+        sim = SimulatedFixture(st.fixture, dataclasses.replace(st.sim, **{"time_scale": 20.0, **over}))
+        sim.start()
+        started.append(sim)
+        ep = tmp_path / f"ep{len(started)}.json"
+        sim.write_endpoints(ep)
+        return sim, ep
+
+    yield make
+    for s in started:
+        s.stop()
+        assert not s.errors
+
+
+def run_cli(*args) -> int:
+    return cli.main([str(a) for a in args])
+
+
+def _recipe(tmp_path, base=QUICK, **replace) -> Path:
+    text = base.read_text()
+    for old, new in replace.items():
+        assert old in text, old
+        text = text.replace(old, new)
+    p = tmp_path / "recipe.toml"
+    p.write_text(text)
+    return p
+
+
+def _station(tmp_path, extra: str = "", **replace) -> Path:
+    text = STATION.read_text()
+    for old, new in replace.items():
+        text = text.replace(old, new)
+    p = tmp_path / "station.toml"
+    p.write_text(text + extra)
+    return p
+
+
+def _only_stops(sim) -> bool:
+    """Every Modbus write the drives got was a stop (the safe state's): no move, no alarm reset."""
+    def stop_address(d):
+        return d.profile.fields[d.profile.operations["stop"].field].address
+    return all(addr == stop_address(d) for d in sim.drives.values() for _, addr, _ in d.writes)
+
+
+def _axes_state(sim):
+    now = sim.clock.now()
+    return ([n for n, d in sim.drives.items() if d.kin.moving(now)],
+            [float(sim.drives[a].kin.state(now)[0]) for a in ("pitch", "roll")])
+
+
+# -- e-stop and alarms ---------------------------------------------------------------------
+
+def test_an_active_estop_aborts_before_any_motion_and_is_never_cleared(tmp_path, sim_ep, capsys):
+    sim, ep = sim_ep(faults=(FaultSpec("estop"),))
+    code = run_cli("run", "--station", STATION, "--recipe", QUICK, "--endpoints", ep, "--data-dir", tmp_path / "d")
+    out = capsys.readouterr().out
+    assert code == cli.EXIT_ABORTED and "SIM000001: ABORTED (self-check: " in out and "emergency stop active" in out
+    assert _only_stops(sim)                                          # no move, no alarm reset
+    assert all(d.alarm_code == 0xE0 for d in sim.drives.values())  # still set: only a person clears it
+    rec = json.loads(next((tmp_path / "d" / "SIM000001").glob("*/record.json")).read_text())
+    assert rec["verdict"] == "ABORTED" and rec["alarms_cleared"] == []
+    sim.release_estop()                                              # the person at the fixture
+    assert run_cli("run", "--station", STATION, "--recipe", QUICK, "--endpoints", ep,
+                   "--data-dir", tmp_path / "d") == cli.EXIT_OK
+
+
+@pytest.mark.parametrize("allowed", [True, False])
+def test_a_drive_alarm_is_cleared_only_where_the_station_allows_it(tmp_path, sim_ep, capsys, allowed):
+    sim, ep = sim_ep()
+    sim.call(lambda: sim.drives["pitch"].raise_alarm(0x40))
+    st = _station(tmp_path, "\n[safety]\nclear_alarms = [0x40]\n" if allowed else "")
+    code = run_cli("run", "--station", st, "--recipe", QUICK, "--endpoints", ep, "--data-dir", tmp_path / "d")
+    out = capsys.readouterr().out
+    rec = json.loads(next((tmp_path / "d" / "SIM000001").glob("*/record.json")).read_text())
+    if allowed:
+        assert code == cli.EXIT_OK and rec["alarms_cleared"] == [{"axis": "pitch", "code": 0x40,
+                                                            "text": "position following error"}]
+    else:
+        assert code == cli.EXIT_DEVICE and "ERROR (self-check: " in out and "not cleared" in out
+        assert sim.drives["pitch"].alarm_code == 0x40 and _only_stops(sim)
+
+
+def test_an_estop_code_can_never_be_made_clearable(tmp_path):
+    from stations.config import ConfigError
+    with pytest.raises(ConfigError, match="never cleared by software"):
+        load_station(_station(tmp_path, "\n[safety]\nclear_alarms = [0xE0]\n"))
+
+
+# -- checks before motion ------------------------------------------------------------------
+
+def test_a_recipe_over_an_axis_limit_is_refused_before_any_modbus_request(tmp_path, sim_ep, capsys):
+    sim, ep = sim_ep()
+    fast = _recipe(tmp_path, **{"turn_rate_dps = 30.0": "turn_rate_dps = 120.0"})
+    code = run_cli("run", "--station", STATION, "--recipe", fast, "--endpoints", ep, "--data-dir", tmp_path / "d")
+    err = capsys.readouterr().err.strip()
+    assert code == cli.EXIT_BAD_INPUT and len(err.splitlines()) == 1
+    assert "calibration.poses[0] (level).turn_rate_dps = 120 deg/s" in err
+    assert "axes.azimuth.max_speed_dps = 90" in err and str(fast) in err
+    assert sum(d.requests for d in sim.drives.values()) == 0 and not (tmp_path / "d").exists()
+
+
+def test_a_tilt_beyond_the_stage_travel_is_named_with_both_keys(tmp_path):
+    from recipes.recipe import load_recipe
+    from stations.preflight import problems
+    st = load_station(_station(tmp_path, **{"min_deg = -45.0\nmax_deg = 45.0\n\n[axes.roll]":
+                                            "min_deg = -20.0\nmax_deg = 20.0\n\n[axes.roll]"}))
+    found = problems(load_recipe(QUICK), st)
+    assert any("calibration.poses[1] (pitched forward).pitch_deg = -30 deg is outside" in p
+               and "axes.pitch travel [-20, 20]" in p for p in found), found
+
+
+# -- names from outside --------------------------------------------------------------------
+
+@pytest.mark.parametrize("serial", ["../../../elsewhere/evil", "/tmp/absolute", "SN1\nSIM000002: PASS",
+                                    "A" * 300, ".hidden", ""])
+def test_a_malformed_serial_is_refused_and_nothing_is_written(tmp_path, capsys, serial):
+    code = run_cli("run", "--station", STATION, "--recipe", QUICK, "--serial", serial, "--data-dir", tmp_path / "d")
+    cap = capsys.readouterr()
+    assert code == cli.EXIT_BAD_INPUT and len(cap.err.strip().splitlines()) == 1 and "--serial" in cap.err
+    assert "PASS" not in cap.out and not (tmp_path / "d").exists() and not (ROOT / "elsewhere").exists()
+
+
+def test_a_unit_reporting_a_bad_serial_is_an_error_filed_as_unidentified(tmp_path):
+    res, sim, moving, tilt = run_station(tmp_path, serial="../x\x07")
+    r = res.record
+    assert (r.verdict, r.phase) == ("ERROR", "self-check") and "'../x\\x07'" in r.reason
+    assert res.run_dir.parent.name == "_unidentified" and not (tmp_path / "x").exists()
+    assert (res.run_dir / "report.html").exists() and "\x07" not in (res.run_dir / "report.html").read_text()
+
+
+def test_operator_ids_are_checked(tmp_path, capsys):
+    assert run_cli("run", "--station", STATION, "--recipe", QUICK, "--operator", "<script>",
+                   "--data-dir", tmp_path / "d") == cli.EXIT_BAD_INPUT
+    assert "operator '<script>'" in capsys.readouterr().err
+
+
+# -- verdicts and exit codes ---------------------------------------------------------------
+
+def test_exit_codes_follow_the_verdict(tmp_path, sim_ep, capsys):
+    sim, ep = sim_ep(unit_kind="noisy")
+    base = ["run", "--station", STATION, "--recipe", QUICK, "--endpoints", ep, "--data-dir", tmp_path / "d"]
+    assert run_cli(*base) == cli.EXIT_FAIL
+    sim.inject(FaultSpec("no_response", "azimuth"))
+    assert run_cli(*base) == cli.EXIT_DEVICE
+    assert "SIM000001: FAIL" in (out := capsys.readouterr().out) and "SIM000001: ERROR (self-check: " in out and "no reply" in out
+
+
+def test_a_unit_beyond_the_stability_gate_fails_on_the_gate(tmp_path):
+    gate = _recipe(tmp_path, **{"name = \"spectral_radius\"\nhigh = 0.98": "name = \"spectral_radius\"\nhigh = 0.9"})
+    res, *_ = run_station(tmp_path, recipe=gate)
+    m = {x["name"]: x for x in res.record.measurements}
+    assert res.record.verdict == "FAIL" and m["spectral_radius"]["outcome"] == "FAIL", res.record.reason
+    assert 0.9 < m["spectral_radius"]["value"] <= 0.99                 # inside the fit's constraint
+    assert m["fit_at_constraint"]["value"] == 0.0 and m["fit_converged"]["value"] == 1.0
+
+
+def test_a_recipe_can_drop_verification(tmp_path):
+    quick = _recipe(tmp_path, **{'version = "1.0.0"': 'version = "1.0.0"\nphases = ["self-check", "home", '
+                                 '"calibration", "fit", "write-back"]',
+                                 'name = "static_heading_rmse"': 'name = "fit_static_heading_rmse"',
+                                 'name = "dynamic_heading_rmse"': 'name = "fit_dynamic_heading_rmse"'})
+    res, sim, moving, tilt = run_station(tmp_path, recipe=quick)
+    r = res.record
+    assert r.verdict == "PASS", r.reason
+    assert [p["name"] for p in r.phases] == ["self-check", "home", "calibration", "fit", "write-back", "safe state"]
+    assert sim.firmware.source == P.SOURCE_COMMITTED and r.per_pose == {}
+
+
+# -- final means final: kill -9 in each phase ------------------------------------------------
+
+@pytest.mark.parametrize("phase", ["home", "calibration", "fit", "write-back", "verification", "record"])
+def test_kill_9_in_any_phase_never_leaves_a_verdict_without_its_record(tmp_path, phase):
+    d = tmp_path / "d"
+    args = ["run", "--station", str(STATION), "--recipe", str(QUICK), "--time-scale", "20", "--data-dir", str(d)]
+    p = subprocess.Popen(CMD + args, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    for line in p.stderr:
+        if f"] {phase}" in line:
+            p.kill()
+            break
+    p.wait(60)
+    assert p.returncode == -signal.SIGKILL
+    store = SqliteStore(d / "results.sqlite", create=False)
+    for row in store.runs():
+        doc = store.record(row["run_id"])
+        if row["verdict"] in ("PASS", "FAIL", "ERROR", "ABORTED"):
+            rec = json.loads((Path(doc["run_dir"]) / "record.json").read_text())
+            assert rec["verdict"] == row["verdict"]
+        else:
+            assert row["verdict"] == "INCOMPLETE" and row["phase"]
+    store.close()
+    r = subprocess.run(CMD + args + ["--serial", "SIM000001"], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0 and "SIM000001: PASS" in r.stdout, r.stdout + r.stderr
+    assert not list(d.rglob(".*.tmp")) and not (d / ".current-run").exists()
+    show = subprocess.run(CMD + ["results", "--station", str(STATION), "--store", str(d / "results.sqlite"), "show",
+                                 "SIM000001"], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert "latest verdict: PASS" in show.stdout, show.stdout + show.stderr
+
+
+# -- signals mid-run -------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def sim_process(tmp_path_factory):
+    """`compass-eol sim` in its own process, its commits slow enough (1 s wall) to be caught mid-way."""
+    ep = tmp_path_factory.mktemp("simproc") / "ep.json"
+    p = subprocess.Popen(CMD + ["sim", "--station", str(STATION), "--endpoints", str(ep), "--time-scale", "20",
+                                "--fault", "slow_commit:compass:20"], cwd=ROOT, stdout=subprocess.DEVNULL,
+                         stderr=subprocess.PIPE, text=True)
+    import time
+    deadline = time.monotonic() + 30
+    while not ep.exists():
+        assert p.poll() is None and time.monotonic() < deadline, p.stderr.read()
+        time.sleep(0.05)
+    yield ep
+    p.send_signal(signal.SIGTERM)
+    p.communicate(timeout=20)
+
+
+def _fixture_state(ep):
+    """Read the simulator process's axes over Modbus, as any master would."""
+    import asyncio
+
+    from fixture.modbus.axis import ModbusAxis, ModbusLine
+    from fixture.sim.endpoints import load_endpoints, with_endpoints
+
+    cfg = with_endpoints(load_station(STATION).fixture, load_endpoints(ep))
+
+    async def read():
+        lines = {n: ModbusLine(c) for n, c in cfg.lines.items()}
+        for ln in lines.values():
+            await ln.connect()
+        try:
+            return {n: await ModbusAxis(a, lines[a.line]).read_status() for n, a in cfg.axes.items()}
+        finally:
+            for ln in lines.values():
+                ln.close()
+    return asyncio.run(read())
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP])
+@pytest.mark.parametrize("phase, marker", [("calibration", "] calibration: pose 2/3"),
+                                           ("write-back", "] write-back: writing")])
+def test_a_signal_mid_run_aborts_with_the_fixture_safe_and_a_report(tmp_path, sim_process, sig, phase, marker):
+    d = tmp_path / "d"
+    p = subprocess.Popen(CMD + ["run", "--station", str(STATION), "--recipe", str(QUICK), "--endpoints",
+                                str(sim_process), "--data-dir", str(d)], cwd=ROOT, stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True)
+    for line in p.stderr:
+        if marker in line:
+            p.send_signal(sig)
+            break
+    out, _ = p.communicate(timeout=120)
+    assert p.returncode == cli.EXIT_ABORTED, out
+    rec = json.loads(next((d / "SIM000001").glob("*/record.json")).read_text())
+    assert (rec["verdict"], rec["phase"]) == ("ABORTED", phase) and rec["reason"] == f"{sig.name} received"
+    assert (Path(rec["run_dir"]) / "report.html").exists() and rec["safe_state_problems"] == []
+    state = _fixture_state(sim_process)
+    assert not any(s.moving for s in state.values())
+    assert abs(state["pitch"].position_deg) < 0.05 and abs(state["roll"].position_deg) < 0.05
+    if phase == "write-back":           # the commit in flight was let finish, then read back: the new block, whole
+        assert rec["params"]["committed"] is True
+        assert rec["params"]["held"] == {"source": "committed", "crc32": rec["params"]["crc32"]}
+
+
+# -- the store at the end of a run -----------------------------------------------------------
+
+class Hook(FaultAt):
+    """Progress that calls ``fn`` once when the run enters ``phase``."""
+
+    def __init__(self, sim, phase, fn):
+        super().__init__(sim, phase)
+        self.fn = fn
+
+    def say(self, phase, detail=""):
+        if not self.fired and phase == self.at:
+            self.fired = True
+            self.fn()
+        super().say(phase, detail)
+
+
+def test_a_locked_local_store_neither_delays_the_safe_state_nor_changes_the_verdict(tmp_path):
+    db = tmp_path / "data" / "results.sqlite"
+    holder = {}
+
+    def lock():
+        c = sqlite3.connect(db, isolation_level=None)
+        c.execute("BEGIN EXCLUSIVE")
+        holder["c"] = c
+    res, sim, moving, tilt = run_station(tmp_path, progress=lambda s: Hook(s, "verification", lock))
+    r = res.record
+    assert r.verdict == "PASS" and not moving and np.allclose(tilt, 0.0, atol=0.05)
+    assert any("database is locked" in p for p in res.problems), res.problems
+    assert json.loads((res.run_dir / "record.json").read_text())["verdict"] == "PASS"
+    assert (tmp_path / "data" / ".unstored" / f"{r.run_id}.json").exists()
+    holder["c"].rollback()
+    holder["c"].close()
+    res2, *_ = run_station(tmp_path)                 # the next start stores the verdict it could not
+    store = SqliteStore(db)
+    assert [h["verdict"] for h in store.history("SIM000001")] == ["PASS", "PASS"]
+    assert store.record(r.run_id)["verdict"] == "PASS" and not list((tmp_path / "data" / ".unstored").glob("*.json"))
+    store.close()
+
+
+def test_a_line_database_that_goes_silent_costs_a_bounded_wait_and_is_synced_once(tmp_path, pg_url):
+    url, _ = pg_url
+    proxy = TcpProxy()
+    proxy.up()
+    try:
+        res, sim, moving, tilt = run_station(tmp_path, line_store=proxy.url(url),
+                                             progress=lambda s: Hook(s, "verification", proxy.silent.set))
+        r = res.record
+        assert r.verdict == "PASS" and not moving and np.allclose(tilt, 0.0, atol=0.05)
+        w = ResultsWriter(tmp_path / "data" / "results.sqlite", proxy.url(url))
+        assert w.local.pending() == [r.run_id]
+        proxy.silent.clear()
+        assert w.sync(force=True) == (1, 0) and w.sync(force=True) == (0, 0)
+        w.close()
+        line = PostgresStore(url)
+        assert line.count() == 1 and line.record(r.run_id)["verdict"] == "PASS"
+        line.close()
+    finally:
+        proxy.down()
+
+
+# -- secrets ---------------------------------------------------------------------------------
+
+SECRET = "Zq7-sekret-pw"
+
+
+@pytest.mark.parametrize("form", ["userinfo", "query", "environment"])
+def test_a_line_store_password_never_appears_anywhere(tmp_path, pg_url, form):
+    url, _ = pg_url                     # postgresql://root@127.0.0.1:5432/test?options=... (trust: any password)
+    env = dict(os.environ)
+    if form == "userinfo":
+        line = url.replace("root@", f"root:{SECRET}@")
+    elif form == "query":
+        line = url + f"&password={SECRET}"
+    else:
+        line, env["PGPASSWORD"] = url, SECRET
+    d = tmp_path / "d"
+    st = _station(tmp_path, **{'data_dir = "data"': f'data_dir = "{d}"\nline_store = "{line}"'})
+    outs = []
+    for args in (["run", "--station", st, "--recipe", QUICK, "--time-scale", "20"],
+                 ["results", "--station", st, "sync"], ["results", "--station", st, "--line", "show", "SIM000001"]):
+        r = subprocess.run(CMD + [str(a) for a in args], cwd=ROOT, capture_output=True, text=True, env=env,
+                           timeout=300)
+        outs.append(r.stdout + r.stderr)
+    assert "SIM000001: PASS" in outs[0] and "postgresql://root@127.0.0.1:5432/test" in outs[0], outs[0]
+    assert "latest verdict: PASS" in outs[2], outs[2]
+    for text in outs:
+        assert SECRET not in text
+    for f in d.rglob("*"):
+        if f.is_file():
+            assert SECRET.encode() not in f.read_bytes(), f
+
+
+def test_a_malformed_line_store_url_is_not_echoed(tmp_path):
+    st = _station(tmp_path, **{'data_dir = "data"': f'data_dir = "{tmp_path / "d"}"\n'
+                               f'line_store = "postgresql://root:{SECRET}@[::1/test"'})
+    r = subprocess.run(CMD + ["results", "--station", str(st), "--line", "show", "SIM000001"], cwd=ROOT,
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == cli.EXIT_DEVICE and SECRET not in r.stdout + r.stderr, r.stdout + r.stderr
+    assert "postgresql://<malformed URL>" in r.stderr
+
+
+# -- two cycles against one simulator process ------------------------------------------------
+
+def test_two_runs_in_a_row_against_one_simulator_process(tmp_path, sim_ep):
+    """The five-pose cycle winds the turntable up by nine turns: the next unit's homing must unwind them."""
+    sim, ep = sim_ep(time_scale=30.0)
+    for recipe in (FIVE, QUICK):
+        assert run_cli("run", "--station", STATION, "--recipe", recipe, "--endpoints", ep,
+                       "--data-dir", tmp_path / "d") == cli.EXIT_OK
+    moving, tilt = _axes_state(sim)
+    assert not moving and np.allclose(tilt, 0.0, atol=0.05)

@@ -97,6 +97,7 @@ class TcpProxy:
                 return
             try:
                 server = socket.create_connection(self.target, timeout=3)
+                server.settimeout(None)     # the 3 s were for connecting; an idle connection stays up
             except OSError:
                 client.close()
                 continue

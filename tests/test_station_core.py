@@ -348,6 +348,9 @@ def test_a_line_database_that_goes_silent_costs_a_bounded_wait_and_is_synced_onc
                                              progress=lambda s: Hook(s, "verification", proxy.silent.set))
         r = res.record
         assert r.verdict == "PASS" and not moving and np.allclose(tilt, 0.0, atol=0.05)
+        # the line store gave up by itself (statement timeout + socket watchdog, about 6 s): the local
+        # save went through and nothing had to be abandoned by the station's own bound
+        assert res.problems == [], res.problems
         w = ResultsWriter(tmp_path / "data" / "results.sqlite", proxy.url(url))
         assert w.local.pending() == [r.run_id]
         proxy.silent.clear()

@@ -1,0 +1,84 @@
+"""The dynamic fit's machinery: its exact Jacobian, its Levenberg-Marquardt refinement, its constraint."""
+
+import numpy as np
+import pytest
+
+from calibration.dynamic import DynamicOptions, _Problem, fit_dynamic, sample_weights
+from calibration.recursion import Recursion, spectral_radius
+
+from .conftest import lag_unit_dataset
+
+B_CASES = {
+    "real": np.diag([0.6, 0.4, 0.2]),
+    # a rotation: eigenvalues 0.5 +- 0.4j
+    "complex": np.array([[0.5, -0.4, 0.0], [0.4, 0.5, 0.0], [0.0, 0.0, 0.3]]),
+    # a Jordan block: no modal form (normal_equations nudges it)
+    "defective": np.array([[0.5, 1.0, 0.0], [0.0, 0.5, 0.0], [0.0, 0.0, 0.2]]),
+}
+#: Relative accuracy of J^T J and J^T r. The defective b is nudged by 1e-9 to get a modal form, which
+#: splits its double eigenvalue by about sqrt(1e-9): the Jacobian is then good to a few 1e-5.
+TOL = {"real": 1e-6, "complex": 1e-6, "defective": 1e-4}
+
+
+@pytest.fixture(scope="module")
+def lag_data():
+    ds, h = lag_unit_dataset(0.6, 0.05, seed=3)
+    return ds, h
+
+
+def _problem(ds, h):
+    return _Problem(ds, h, sample_weights(ds, 0.5), 2, 1)
+
+
+@pytest.mark.parametrize("case", list(B_CASES))
+def test_jacobian_matches_central_differences(lag_data, case):
+    ds, h = lag_data
+    prob = _problem(ds, h)
+    t = prob.fir_solution().reshape(3, prob.ncol).copy()
+    t[:, prob.na + 1:prob.na + 4] = B_CASES[case]
+    theta = t.ravel()
+    r, H, g = prob.normal_equations(theta)
+    np.testing.assert_allclose(r, prob.residual(theta), rtol=1e-6, atol=1e-5)   # defective: nudged by 1e-9
+    cols = []
+    for i in range(len(theta)):
+        e = np.zeros_like(theta)
+        e[i] = 1e-6 * max(1.0, abs(theta[i]))
+        cols.append((prob.residual(theta + e) - prob.residual(theta - e)) / (2 * e[i]))
+    J = np.column_stack(cols)
+    scale = np.sqrt(np.outer(np.diag(J.T @ J), np.diag(J.T @ J)))
+    np.testing.assert_allclose(H / scale, (J.T @ J) / scale, atol=TOL[case])
+    np.testing.assert_allclose(g, J.T @ r, rtol=TOL[case], atol=TOL[case] * np.abs(J.T @ r).max())
+
+
+def _arx_target(ds, b):
+    """Outputs of a known recursive model on the unit's raw field: an optimum with b far from 0."""
+    a0 = np.eye(3) * 0.9
+    out = np.empty_like(ds.mag)
+    for r in ds.runs():
+        out[r] = Recursion([b]).apply(ds.mag[r] @ a0.T + 1.5)
+    return out
+
+
+def test_levenberg_marquardt_moves_the_fit_far_from_its_fir_start(lag_data):
+    ds, _ = lag_data
+    b = 0.7 * np.eye(3)
+    target = _arx_target(ds, b)
+    fitted = fit_dynamic(ds, target, DynamicOptions(max_spectral_radius=0.95, max_iterations=60))
+    d = fitted.diagnostics
+    np.testing.assert_allclose(fitted.b[0], b, atol=0.02)             # the FIR start has b = 0
+    assert d["output_error_rms_uT"] < 0.01 * d["fir_start_output_error_rms_uT"]
+    assert d["converged"] and not d["at_constraint"] and d["termination"] == "tolerance"
+
+
+def test_an_active_constraint_leaves_the_fit_at_its_limit_and_says_so(lag_data):
+    ds, _ = lag_data
+    fitted = fit_dynamic(ds, _arx_target(ds, 0.7 * np.eye(3)), DynamicOptions(max_spectral_radius=0.5))
+    d = fitted.diagnostics
+    assert spectral_radius(fitted.b) <= 0.5 and spectral_radius(fitted.b) > 0.49
+    assert d["at_constraint"] and d["termination"] == "at_constraint" and not d["converged"]
+
+
+def test_the_iteration_cap_is_reported(lag_data):
+    ds, _ = lag_data
+    fitted = fit_dynamic(ds, _arx_target(ds, 0.7 * np.eye(3)), DynamicOptions(max_iterations=1))
+    assert fitted.diagnostics["iteration_cap"] and not fitted.diagnostics["converged"]

@@ -44,3 +44,51 @@ def compass(sim, transport: str = "serial") -> CompassDriver:
 
 def reference(sim) -> VectorNavReference:
     return VectorNavReference(fixture_config(sim).reference)
+
+
+# -- waits on the simulator's state, not on the wall clock ------------------------------------
+# A test waits for what it needs (fixture time passed, samples arrived, an axis stopped); the wall
+# clock only bounds the wait so that a broken simulator fails the test instead of hanging it.
+WALL_BOUND_S = 60.0
+
+
+def wait_until(cond, what: str) -> None:
+    import time
+    deadline = time.monotonic() + WALL_BOUND_S
+    while not cond():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"gave up waiting for {what}")
+        time.sleep(0.002)
+
+
+async def until(cond, what: str) -> None:
+    import time
+    deadline = time.monotonic() + WALL_BOUND_S
+    while not cond():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"gave up waiting for {what}")
+        await asyncio.sleep(0.002)
+
+
+def fixture_s_later(sim, seconds: float):
+    """A condition: ``seconds`` of fixture time have passed since now."""
+    t = sim.clock.now() + seconds
+    return lambda: sim.clock.now() >= t
+
+
+def unit_booted(sim):
+    return lambda: sim.clock.now() >= sim.firmware._boot_until
+
+
+def read_samples(c, n: int) -> list:
+    """Blocks of stream samples until at least ``n`` have arrived."""
+    blocks, got = [], 0
+
+    def more():
+        nonlocal got
+        b = c.read_samples(0.2)
+        blocks.append(b)
+        got += len(b)
+        return got >= n
+    wait_until(more, f"{n} stream samples")
+    return blocks

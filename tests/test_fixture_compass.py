@@ -10,7 +10,7 @@ from fixture.errors import DeviceIOError, DeviceTimeoutError
 from fixture.protocol import compass_eol as P
 from fixture.sim.faults import FaultSpec
 
-from .helpers import Axes, compass, run
+from .helpers import Axes, compass, fixture_s_later, read_samples, run, unit_booted, wait_until
 
 
 def static_inverse(unit, rate=100.0) -> P.ParamBlock:
@@ -32,10 +32,7 @@ def test_identity_stream_and_counter_continuity(sim_factory, transport):
         ident = c.identify()
         assert ident.serial == sim.unit.serial and ident.model == "SIM-EC360"
         c.start_stream(200)
-        blocks = []
-        end = time.monotonic() + 0.5
-        while time.monotonic() < end:
-            blocks.append(c.read_samples(0.2))
+        blocks = read_samples(c, 800)
         c.stop_stream()
         counter = np.concatenate([b.counter for b in blocks])
         assert counter[0] == 0 and np.all(np.diff(counter) == 1) and len(counter) > 700
@@ -56,12 +53,12 @@ def test_write_read_back_commit_survives_reset(sim_factory, transport):
         assert back.p == 2 and back.q == 1 and np.allclose(back.c, [1, -2, 3])
         c.commit(crc)
         c.reset()
-        time.sleep(0.1)                                  # 1 fixture s: the unit boots in 0.5
+        wait_until(unit_booted(sim), "the unit to boot")
         info = c.param_info()
         assert info.source == "committed" and info.crc32 == crc
         c.write_params(static_inverse(sim.unit))         # not committed: lost at the next reset
         c.reset()
-        time.sleep(0.1)
+        wait_until(unit_booted(sim), "the unit to boot")
         assert c.param_info().crc32 == crc
         c.factory_restore()
         assert c.param_info().source == "factory"
@@ -73,13 +70,13 @@ def test_unit_applies_the_written_calibration(sim_factory):
         truth = sim.attitude([sim.clock.now()])[0][0]
         raw_err = abs(((c.read_angles()[0] - truth + 180) % 360) - 180)
         c.commit(c.write_params(static_inverse(sim.unit)))
-        time.sleep(0.05)
+
         def mean_error(h_true, n=10):
             # one reading has 0.11 deg of noise (0.04 uT at H = 20.7 uT): average a few
             errs = []
             for _ in range(n):
                 errs.append(((c.read_angles()[0] - h_true + 180) % 360) - 180)
-                time.sleep(0.01)
+                wait_until(fixture_s_later(sim, 0.02), "the next samples")     # independent noise
             return abs(float(np.mean(errs)))
 
         assert raw_err > 2.0                              # factory (identity) calibration is far off
@@ -92,7 +89,7 @@ def test_unit_applies_the_written_calibration(sim_factory):
                 await ax["pitch"].wait_in_position(10, target_deg=30.0)
                 await ax["roll"].wait_in_position(10, target_deg=-20.0)
         run(tilt())
-        time.sleep(0.1)
+        wait_until(fixture_s_later(sim, 0.5), "the stage to settle")
         h_true, p_true, r_true = (x[0] for x in sim.attitude([sim.clock.now()]))
         assert mean_error(h_true) < 0.15                  # the firmware's own levelling agrees
         h, p, r = c.read_angles()
@@ -106,7 +103,7 @@ def test_reset_during_write_is_a_timeout_and_keeps_the_old_parameters(sim_factor
         sim.inject(FaultSpec("reset_during_write", "compass"))
         with pytest.raises(DeviceTimeoutError, match="no reply to parameter data"):
             c.write_params(dynamic_block())
-        time.sleep(0.1)
+        wait_until(unit_booted(sim), "the unit to boot")
         assert c.param_info() == before
         assert sim.firmware.resets == 1
 
@@ -138,10 +135,7 @@ def test_corrupted_and_dropped_frames_never_reach_the_station(sim_factory):
     sim.inject(FaultSpec("drop", "compass", 0.03))
     with compass(sim) as c:
         c.start_stream(100)
-        got = []
-        end = time.monotonic() + 0.6
-        while time.monotonic() < end:
-            got.append(c.read_samples(0.2))
+        got = read_samples(c, 500)
         c.stop_stream()
         counter = np.concatenate([b.counter for b in got])
         assert np.all(np.diff(counter) >= 1)
@@ -155,7 +149,6 @@ def test_disconnect_is_a_device_error(sim_factory):
     sim = sim_factory()
     with compass(sim) as c:
         c.identify()
-        sim.inject(FaultSpec("disconnect", "compass"))
-        time.sleep(0.1)
+        sim.inject(FaultSpec("disconnect", "compass"))          # applied before inject returns
         with pytest.raises(DeviceIOError, match="compass on /dev/"):
             c.identify()

@@ -10,7 +10,7 @@ from fixture.errors import DeviceIOError, DeviceTimeoutError
 from fixture.modbus.axis import AxisAlarmError, stop_all
 from fixture.sim.faults import FaultSpec, parse_fault
 
-from .helpers import Axes, run
+from .helpers import Axes, fixture_s_later, run, until, wait_until
 
 
 def _mbap(sock, pdu: bytes, unit: int = 1, tid: int = 1) -> bytes:
@@ -31,9 +31,7 @@ def test_any_modbus_master_drives_the_turntable(sim_factory):
         for _ in range(3):
             r = _mbap(s, bytes.fromhex("0301200002"))
             seen.append(struct.unpack(">i", r[2:6])[0])
-            sim.call(lambda: None)
-            import time
-            time.sleep(0.3)
+            wait_until(fixture_s_later(sim, 0.3), "0.3 fixture s")
         assert seen[0] < seen[1] < seen[2] <= 9000          # feedback read while it moves
         assert _mbap(s, bytes.fromhex("0302000002")) == bytes([0x83, 0x02])   # illegal address
         assert _mbap(s, bytes.fromhex("06007E0001")) == bytes([0x86, 0x02])   # status is read-only
@@ -54,7 +52,7 @@ def test_home_move_turn_stop_on_tcp_and_rtu(sim_factory):
                                  pitch.move_absolute(-30.0, 30.0))         # RTU line, concurrently
             await pitch.wait_in_position(10, target_deg=-30.0)
             await az.rotate(-30.0)
-            await asyncio.sleep(0.1)
+            await until(fixture_s_later(sim, 1.0), "the turn to start")
             assert (await az.read_status()).moving
             await az.stop()
             st = await az.wait_in_position(5)
@@ -97,7 +95,7 @@ def test_alarm_mid_move_is_a_typed_error_and_the_axis_stops(sim_factory):
             with pytest.raises(AxisAlarmError, match=r"azimuth axis .*alarm 0x30 \(overload\)") as e:
                 await ax["azimuth"].wait_in_position(10, target_deg=100.0)
             assert not await stop_all(list(ax.values()))
-            await asyncio.sleep(0.2)
+            await until(lambda: _all_stopped(sim), "every axis to stop")
             await ax["azimuth"].clear_alarm()
             return e.value.code
     assert run(go()) == 0x30
@@ -127,7 +125,7 @@ def test_no_response_times_out_and_the_watchdog_stops_the_axis(sim_factory):
                 await ax["azimuth"].read_status()
             errors = await stop_all(list(ax.values()))
             assert [type(e) for e in errors] == [DeviceTimeoutError]
-            await asyncio.sleep(0.3)
+            await until(lambda: _all_stopped(sim), "the watchdog to stop the silent axis")
     run(go())
     assert _all_stopped(sim)
     assert sim.drives["azimuth"].alarm_code == 0x84
@@ -140,7 +138,7 @@ def test_emergency_stop_stops_every_axis_with_an_alarm(sim_factory):
         async with Axes(sim) as ax:
             await ax["azimuth"].rotate(45.0)
             await ax["roll"].move_absolute(-40.0, 30.0)
-            await asyncio.sleep(0.05)
+            await until(fixture_s_later(sim, 0.5), "the moves to start")
             sim.inject(FaultSpec("estop"))
             for a in ax.values():
                 with pytest.raises(AxisAlarmError, match="0xe0"):

@@ -13,7 +13,7 @@ from results.record import RunRecord
 from results.store import PostgresStore, SqliteStore, StoreError
 from results.writer import ResultsWriter
 
-from .pg import TcpProxy
+from .pg import TcpProxy, require_service
 from .test_cli import cli
 
 
@@ -173,9 +173,10 @@ def test_report_of_a_record_without_data_files_still_renders(tmp_path):
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 
 
-@pytest.mark.skipif(CHROMIUM is None, reason="headless Chromium is not installed (.ci/run installs Debian's chromium)")
 def test_run_report_renders_in_headless_chromium(tmp_path):
     from .test_station import run_station
+    if CHROMIUM is None:
+        require_service("headless Chromium is not installed (.ci/run installs Debian's chromium)")
     res, *_ = run_station(tmp_path)
     html = res.report.read_text()
     assert "data:image/png;base64," in html and "<script" not in html

@@ -106,7 +106,7 @@ def cmd_simulate(args) -> int:
     from calibration.field import LocalField
     from fixture.sim.trajectory import TurnPlan
 
-    from .simdata import BENCH_FIELD, simulated_dataset
+    from benchmarks.simdata import BENCH_FIELD, simulated_dataset
 
     fld = BENCH_FIELD
     if args.field_intensity is not None or args.field_inclination is not None:
@@ -120,7 +120,7 @@ def cmd_simulate(args) -> int:
 
 
 def cmd_bench(args) -> int:
-    from . import bench
+    from benchmarks import methods as bench
 
     if args.what == "accuracy":
         res = bench.accuracy(progress=lambda m: print(m, file=sys.stderr))
@@ -129,25 +129,27 @@ def cmd_bench(args) -> int:
             bench.update_section(args.update, "accuracy", res.markdown, "compass-eol bench accuracy")
         return EXIT_OK if res.ok else EXIT_FAIL
     if args.what == "results":
-        from . import bench_results
-        md, ok = bench_results.run(progress=lambda m: print(m, file=sys.stderr, flush=True))
+        from benchmarks import stores
+        md, ok = stores.run(progress=lambda m: print(m, file=sys.stderr, flush=True))
         print(md)
         if args.update:
             bench.update_section(args.update, "results", md, "compass-eol bench results")
         return EXIT_OK if ok else EXIT_FAIL
     if args.what == "station":
-        from . import bench_station
+        from benchmarks import station_cycle as bench_station
         recipe = args.recipe or Path(__file__).resolve().parents[1] / "recipes" / "five_pose.toml"
         md, ok = bench_station.run(recipe, args.time_scale if args.time_scale != 20.0 else 15.0,
-                                   not args.no_real_time, progress=lambda m: print(m, file=sys.stderr, flush=True))
+                                   not args.no_real_time, progress=lambda m: print(m, file=sys.stderr, flush=True),
+                                   units=args.units)
         print(md)
         if args.update:
             bench.update_section(args.update, "station", md, "compass-eol bench station"
+                                 + (f" --units {args.units}" if args.units != 10 else "")
                                  + (" --no-real-time" if args.no_real_time else ""))
         return EXIT_OK if ok else EXIT_FAIL
     if args.what == "fixture":
-        from . import bench_fixture
-        md, ok = bench_fixture.run(args.fixture_seconds, args.time_scale,
+        from benchmarks import streaming
+        md, ok = streaming.run(args.fixture_seconds, args.time_scale,
                                    progress=lambda m: print(m, file=sys.stderr, flush=True))
         print(md)
         if args.update:
@@ -395,6 +397,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="fixture, station: simulator clock speed-up (default 20; station 15)")
     p.add_argument("--recipe", type=Path, help="station: recipe (default recipes/five_pose.toml)")
     p.add_argument("--no-real-time", action="store_true", help="station: skip the real-time cycle (about 5 min)")
+    p.add_argument("--units", type=int, default=10, help="station: units in a row at the fast clock (default 10)")
     p.set_defaults(func=cmd_bench)
 
     p = sub.add_parser("sim", help="run the simulated fixture of a station config until Ctrl-C")

@@ -98,8 +98,8 @@ class Station:
         rec = self._new_record(serial)
         cyc = Cycle(self, FixtureSession(self.fixture, self.time_scale, self.cfg.safety), rec, serial)
         runner = PhaseRunner([PHASES[n] for n in self.recipe.phases], self.cfg.safety.estop_alarms)
-        self.progress.plan(cyc.planned_fixture_s(self.recipe.poses + self.recipe.verification) / self.time_scale
-                           + SOFTWARE_ESTIMATE_S)
+        moves = self.recipe.poses + (self.recipe.verification if "verification" in self.recipe.phases else ())
+        self.progress.plan(cyc.planned_fixture_s(moves) / self.time_scale + SOFTWARE_ESTIMATE_S)
 
         async def on_enter(name: str) -> None:
             rec.phase_now = name

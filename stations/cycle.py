@@ -27,7 +27,7 @@ from .names import BadNameError, check_serial
 from .offloop import Job, off_loop
 from .phases import Phase, StationFault
 from .recorder import StreamRecorder
-from .sequence import planned_seconds, run_pose
+from .sequence import planned_fixture_s, run_pose
 from .session import FixtureSession
 from .verification import verification
 from .writeback import to_block
@@ -64,11 +64,7 @@ class Cycle:
 
     def planned_fixture_s(self, poses) -> float:
         tilt = self.session.cfg.axes["pitch"]
-        t, at = 0.0, (0.0, 0.0)
-        for pose in poses:
-            t += planned_seconds(pose, at, tilt.max_speed_dps, tilt.accel_dps2)
-            at = (pose.pitch_deg, pose.roll_deg)
-        return t
+        return planned_fixture_s(tilt.max_speed_dps, tilt.accel_dps2, poses)
 
 
 # -- phases ------------------------------------------------------------------------------

@@ -49,6 +49,15 @@ def planned_seconds(pose: Pose, tilt_from: tuple[float, float], tilt_rate: float
     return t
 
 
+def planned_fixture_s(tilt_rate_dps: float, tilt_accel_dps2: float, poses) -> float:
+    """Fixture time a list of poses demands, from a level stage (motion, dwell, settling)."""
+    t, at = 0.0, (0.0, 0.0)
+    for pose in poses:
+        t += planned_seconds(pose, at, tilt_rate_dps, tilt_accel_dps2)
+        at = (pose.pitch_deg, pose.roll_deg)
+    return t
+
+
 async def run_pose(session, rec: StreamRecorder, phase: str, index: int, pose: Pose,
                    on_step: Callable[[str], None] = lambda s: None) -> None:
     az = session.axes["azimuth"]

@@ -75,12 +75,17 @@ class FixtureSession:
         return bool(self._opened)
 
     def close(self) -> None:
-        """Close every driver (blocking: called off the loop, after the safe state)."""
-        for d in reversed(self._opened):
-            d.close()
+        """Close every driver (blocking: called off the loop, after the safe state); every one is
+        closed even if one fails, then the first failure is raised."""
+        errors = []
+        for d in [*reversed(self._opened), *self.lines.values()]:
+            try:
+                d.close()
+            except Exception as e:
+                errors.append(e)
         self._opened.clear()
-        for ln in self.lines.values():
-            ln.close()
+        if errors:
+            raise errors[0]
 
     # -- self-check --------------------------------------------------------------------
     async def identify_unit(self, serial: str | None) -> Identity:

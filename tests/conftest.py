@@ -7,7 +7,7 @@ from calibration.dataset import Dataset
 from calibration.field import LocalField
 from fixture.sim.kinematics import true_body_vectors
 from fixture.sim.trajectory import TurnPlan, build_trajectory
-from stations.simdata import simulated_dataset
+from benchmarks.simdata import simulated_dataset
 
 from .pg import pg_url  # noqa: F401  (the PostgreSQL fixture, for every test module)
 

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from calibration.errors import InsufficientDataError, SensorFaultError
-from stations.simdata import simulated_dataset
+from benchmarks.simdata import simulated_dataset
 from calibration.fit import fit
 from calibration.metrics import evaluate
 from calibration.model import ArxParams, identity_params

@@ -25,9 +25,9 @@ from fixture.protocol import compass_eol as P
 from fixture.reference import VectorNavReference
 from fixture.sim.endpoints import load_endpoints, with_endpoints
 
-from .config import load_station
+from stations.config import load_station
 
-STATION = Path(__file__).with_name("sim.toml")
+STATION = Path(__file__).resolve().parents[1] / "stations" / "sim.toml"
 COMPASS_FRAME = 5 + P.SAMPLE_LEN
 
 

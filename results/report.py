@@ -39,7 +39,7 @@ def _num(v) -> str:
 def _table(head: list[str] | None, rows: list[list], cls: list[str] | None = None) -> str:
     out = ["<table>" + ("<tr>" + "".join(f"<th>{_e(h)}</th>" for h in head) + "</tr>" if head else "")]
     for i, r in enumerate(rows):
-        c = f' class="{cls[i]}"' if cls and cls[i] else ""
+        c = f' class="{_e(cls[i])}"' if cls and cls[i] else ""
         out.append(f"<tr{c}>" + "".join(f"<td>{x}</td>" for x in r) + "</tr>")
     return "".join(out) + "</table>"
 
@@ -65,7 +65,7 @@ def _diag_rows(d: dict, prefix: str = "") -> list[list]:
 
 
 def html_report(doc: dict) -> str:
-    v = doc.get("verdict") or "INCOMPLETE"
+    v = _e(doc.get("verdict") or "INCOMPLETE")
     run_dir = Path(doc.get("run_dir") or ".")
     r = doc.get("recipe", {})
     parts = [f"<!doctype html><html lang=en><head><meta charset=utf-8><title>{_e(doc.get('serial'))} {v}</title>"
@@ -136,6 +136,13 @@ def html_report(doc: dict) -> str:
             for k, x in doc["files"].items()]) + f"<p class=small>in {_e(run_dir)}</p>")
     if doc.get("safe_state_problems"):
         parts.append("<h2>Safe state</h2><p class=FAIL>" + "<br>".join(map(_e, doc["safe_state_problems"])) + "</p>")
+    if doc.get("alarms_cleared"):
+        parts.append("<h2>Drive alarms cleared at self-check</h2>" + _table(["axis", "code", "text"], [
+            [_e(a.get("axis")), _e(hex(a["code"]) if isinstance(a.get("code"), int) else a.get("code")),
+             _e(a.get("text"))] for a in doc["alarms_cleared"]]))
+    if doc.get("problems"):
+        parts.append("<h2>Problems around the verdict</h2>" +
+                     "".join(f"<pre class=small>{_e(p)}</pre>" for p in doc["problems"]))
     parts.append("</body></html>")
     return "\n".join(parts)
 

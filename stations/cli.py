@@ -259,6 +259,7 @@ def _ask_serial() -> str | None:
 
 def cmd_run(args) -> int:
     import asyncio
+    import signal
     from collections import Counter
 
     from .controller import Station, WrongUnit
@@ -270,6 +271,9 @@ def cmd_run(args) -> int:
     check_operator(args.operator)
     st, recipe, fixture, scale, sim = _station_and_fixture(args)
     tally: Counter = Counter()
+    if args.loop:                       # at the prompt (the station idle and safe) these end the loop with its tally
+        for sig in (signal.SIGTERM, signal.SIGHUP):
+            signal.signal(sig, _interrupt)
     try:
         station = Station(st, recipe, fixture, scale, Progress(sys.stderr), operator=args.operator)
         serial, first = args.serial, True
@@ -303,6 +307,10 @@ def cmd_run(args) -> int:
         _print_tally(tally)
     worst = max(tally, key=SEVERITY.index, default="PASS")
     return VERDICT_EXIT[worst]
+
+
+def _interrupt(signum, _frame):
+    raise KeyboardInterrupt
 
 
 def _print_tally(tally) -> None:

@@ -20,6 +20,7 @@ from __future__ import annotations
 import asyncio
 import dataclasses
 import datetime as dt
+import time
 import uuid
 from pathlib import Path
 
@@ -113,14 +114,16 @@ class Station:
         with SignalGuard(asyncio.current_task()) as guard:
             out = await runner.run(cyc, on_enter)
             guard.protect()
+            t_safe = time.monotonic()
             rec.safe_state_problems = await _shielded(self._make_safe(cyc))
+            t_safe = time.monotonic() - t_safe
             await _shielded(self._settle_unit(cyc))
             if guard.received and out.verdict == V.ABORTED:
                 out.reason = guard.reason
         if isinstance(out.exc, SerialMismatch):
             raise WrongUnit(out.reason)
         rec.phases = runner.records + [{"name": "safe state", "status": "done" if not rec.safe_state_problems
-                                        else "error", "seconds": 0.0}]
+                                        else "error", "seconds": round(t_safe, 4)}]
         return await self._finish(cyc, out, store)
 
     # -- after the phases: safety first ------------------------------------------------
@@ -191,7 +194,7 @@ class Station:
         return RunResult(rec, run_dir, report, rec_problems)
 
     async def _write_files(self, cyc: Cycle, run_dir: Path) -> Path | None:
-        rec = cyc.rec
+        rec, t0 = cyc.rec, time.monotonic()
         try:
             rec.files = await off_loop("hashing the run's files", 60.0, _hashes, cyc.files, run_dir)
         except Exception as e:
@@ -201,6 +204,7 @@ class Station:
             report = await off_loop("writing the report", 120.0, write_report, rec, run_dir / "report.html")
         except Exception as e:
             rec.problems.append(f"writing the report: {str(e).splitlines()[0] if str(e) else type(e).__name__}")
+        rec.phases.append({"name": "record", "status": "done", "seconds": round(time.monotonic() - t0, 4)})
         try:
             await off_loop("writing the record", 30.0, rec.save, run_dir / "record.json")
         except Exception as e:          # without its record a verdict is not final: the run is an ERROR

@@ -5,9 +5,8 @@ produces; the recipe lists which phases run. The runner runs them in order,
 records each one's status and duration, and stops at the first one that
 does not finish, turning what ended it into a verdict:
 
-- FAIL: the unit is defective (:class:`UnitFailure`: a measurement out of
-  its limit that makes going on pointless, a dead sensor axis, a fit that
-  cannot be made stable);
+- FAIL: the unit is defective (a dead sensor axis, with its response as
+  the failed measurement; a fit that cannot be made stable);
 - ABORTED: the operator (Ctrl-C, SIGTERM, SIGHUP) or the e-stop;
 - ERROR: anything about the station: a fixture device, the reference, the
   store, a phase over its timeout, or a bug (named as such).
@@ -26,24 +25,12 @@ from collections.abc import Awaitable, Callable
 from typing import Any
 
 from calibration.errors import CalibrationError, SensorFaultError, UnstableModelError
-from fixture.errors import FixtureError
+from fixture.errors import EmergencyStopActive, FixtureError
 from fixture.modbus.axis import AxisAlarmError
 from results.store import StoreError
 
 from . import verdict as V
 from .offloop import OffLoopTimeout
-
-
-class Aborted(Exception):
-    """The operator or the emergency stop ended the run."""
-
-
-class UnitFailure(Exception):
-    """The unit is defective; ``measurement`` is the failed measurement that shows it."""
-
-    def __init__(self, measurement: V.Measurement, reason: str):
-        self.measurement = measurement
-        super().__init__(reason)
 
 
 class StationFault(Exception):
@@ -85,14 +72,12 @@ def classify(e: BaseException, phase: str, estop_alarms: tuple[int, ...]) -> Out
     """The verdict an exception that ended ``phase`` stands for."""
     e = _leaf(e)
     first = (str(e).splitlines() or [type(e).__name__])[0]
-    if isinstance(e, (KeyboardInterrupt, asyncio.CancelledError, Aborted)):
-        return Outcome(V.ABORTED, phase, first if isinstance(e, Aborted) else "interrupted by the operator")
+    if isinstance(e, (KeyboardInterrupt, asyncio.CancelledError)):
+        return Outcome(V.ABORTED, phase, "interrupted by the operator")
     if isinstance(e, AxisAlarmError) and e.code in estop_alarms:
         return Outcome(V.ABORTED, phase, f"emergency stop: {first}")
-    if type(e).__name__ == "EStopActive":
+    if isinstance(e, EmergencyStopActive):
         return Outcome(V.ABORTED, phase, first)
-    if isinstance(e, UnitFailure):
-        return Outcome(V.FAIL, phase, first, e.measurement)
     if isinstance(e, SensorFaultError) and e.measurement:
         m = V.Measurement(e.measurement, e.value, "", e.low, None, V.FAIL, f"x >= {e.low:g}")
         return Outcome(V.FAIL, phase, first, m)

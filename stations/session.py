@@ -11,7 +11,8 @@ Safety rules (docs/stations.md):
 - any other drive alarm is cleared only if the station config lists its code
   in ``safety.clear_alarms``, once per run, and the clearing is recorded;
 - the turntable homes by unwinding to its index at 0 deg (it never takes the
-  short way round, so cables cannot wind up over a shift).
+  short way round, so cables cannot wind up over a shift), at its rated
+  speed first and at home_speed_dps for the last turn.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ import asyncio
 
 from fixture.compass.driver import CompassDriver, open_transport
 from fixture.config import FixtureConfig
-from fixture.errors import DeviceInitError, FixtureError
+from fixture.errors import DeviceInitError, EmergencyStopActive, FixtureError
 from fixture.modbus.axis import AxisAlarmError, ModbusAxis, ModbusLine
 from fixture.protocol.compass_eol import Identity
 from fixture.reference import VectorNavReference
@@ -35,10 +36,6 @@ DEVICE_CALL_S = 10.0
 
 class SerialMismatch(DeviceInitError):
     """The unit on the fixture is not the one the operator entered."""
-
-
-class EStopActive(FixtureError):
-    """An axis reports the emergency stop: a person must release it at the fixture."""
 
 
 class FixtureSession:
@@ -106,7 +103,7 @@ class FixtureSession:
                 continue
             text = ax.profile.alarm_text(st.alarm_code)
             if st.alarm_code in self.safety.estop_alarms:
-                raise EStopActive(ax.name, f"emergency stop active (alarm {st.alarm_code:#04x}, {text}): "
+                raise EmergencyStopActive(ax.name, f"emergency stop active (alarm {st.alarm_code:#04x}, {text}): "
                                   "release it at the fixture; the software never resets it")
             if st.alarm_code not in self.safety.clear_alarms:
                 raise AxisAlarmError(ax.name, st.alarm_code, f"{text}; not cleared: safety.clear_alarms "
@@ -117,10 +114,14 @@ class FixtureSession:
 
     # -- motion ------------------------------------------------------------------------
     async def home(self) -> None:
-        """Home every axis together. An axis that knows its position needs |position| to get home
-        (the turntable unwinds); one that does not yet (first homing) finds its index within a turn."""
+        """Home every axis together. A turntable wound up by earlier turns (it knows its position
+        once homed) first unwinds to 0 at its rated speed, then homes: the index is then close. An
+        axis that does not know its position yet (first homing) finds its index within a turn."""
         async def one(ax: ModbusAxis):
             pos = await ax.read_position()
+            if ax.cfg.min_deg is None and abs(pos) > 360.0:
+                await self.move_to(ax, 0.0)         # 3240 deg: 36 s at 90 deg/s instead of 108 s at 30
+                pos = await ax.read_position()
             await ax.home(self.move_timeout(ax, abs(pos) + 360.0, ax.cfg.home_speed_dps))
         async with asyncio.TaskGroup() as tg:
             for ax in self.axes.values():

@@ -170,6 +170,24 @@ def test_report_of_a_record_without_data_files_still_renders(tmp_path):
     assert json.loads((tmp_path / "rep.json").read_text())["serial"] == "SN003"
 
 
+def test_every_record_text_is_escaped_in_the_report():
+    """A record read back from a store is data from outside: nothing in it becomes markup."""
+    from results.report import html_report
+    evil = "<script>alert(1)</script>\"' onmouseover=x"
+    doc = RunRecord(evil, evil, evil, evil, {"name": evil, "version": evil, "sha256": evil, "poses": [evil]}, evil,
+                    operator=evil, verdict=evil, phase=evil, reason=evil, unit={"model": evil, "firmware": evil},
+                    measurements=[{"name": evil, "value": 1.0, "units": evil, "low": None, "high": 1.0,
+                                   "outcome": evil, "limit": evil}],
+                    params={"method": evil, "held": {"source": evil}}, fits={evil: {"error": evil}},
+                    alignment={evil: evil}, per_pose={evil: {"static": {"rmse_deg": evil}}},
+                    phases=[{"name": evil, "status": evil, "seconds": evil}], files={evil: {"path": evil, "sha256": evil}},
+                    safe_state_problems=[evil], alarms_cleared=[{"axis": evil, "code": evil, "text": evil}],
+                    problems=[evil]).to_json()
+    html = html_report(doc)
+    assert "<script" not in html and evil not in html and "onmouseover=x" in html   # there, but as text
+    assert html.count("&lt;script&gt;") >= 20
+
+
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 
 

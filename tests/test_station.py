@@ -82,13 +82,16 @@ def test_end_to_end_cli_against_the_simulator_process(tmp_path):
             assert sim.poll() is None and time.monotonic() < deadline, sim.stderr.read()
             time.sleep(0.05)
         r = cli("run", "--station", STATION, "--recipe", FIVE, "--endpoints", ep_path, "--data-dir", tmp_path / "d")
+        # the next unit on the same simulator process: homing unwinds the nine turns the first one wound up
+        r2 = cli("run", "--station", STATION, "--recipe", QUICK, "--endpoints", ep_path, "--data-dir", tmp_path / "d")
     finally:
         sim.send_signal(signal.SIGTERM)
         sim.communicate(timeout=20)
     assert r.returncode == 0, r.stdout + r.stderr
+    assert r2.returncode == 0 and "SIM000001: PASS" in r2.stdout, r2.stdout + r2.stderr
     assert "SIM000001: PASS" in r.stdout and "static_heading_rmse" in r.stdout and "report:" in r.stdout
     assert "calibration: pose 5/5 (rolled right)" in r.stderr          # live progress
-    rec_path = next((tmp_path / "d" / "SIM000001").glob("*/record.json"))
+    rec_path = sorted((tmp_path / "d" / "SIM000001").glob("*/record.json"))[0]
     rec = json.loads(rec_path.read_text())
     assert rec["verdict"] == "PASS" and rec["recipe"]["sha256"] == load_recipe(FIVE).sha256
     m = {x["name"]: x for x in rec["measurements"]}

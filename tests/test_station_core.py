@@ -201,7 +201,8 @@ def test_a_recipe_can_drop_verification(tmp_path):
     res, sim, moving, tilt = run_station(tmp_path, recipe=quick)
     r = res.record
     assert r.verdict == "PASS", r.reason
-    assert [p["name"] for p in r.phases] == ["self-check", "home", "calibration", "fit", "write-back", "safe state"]
+    assert [p["name"] for p in r.phases] == ["self-check", "home", "calibration", "fit", "write-back", "safe state",
+                                            "record"]
     assert sim.firmware.source == P.SOURCE_COMMITTED and r.per_pose == {}
 
 

@@ -120,19 +120,21 @@ class Station:
             await _shielded(self._settle_unit(cyc))
             if guard.received and out.verdict == V.ABORTED:
                 out.reason = guard.reason
-        if isinstance(out.exc, SerialMismatch):
-            raise WrongUnit(out.reason)
-        rec.phases = runner.records + [{"name": "safe state", "status": "done" if not rec.safe_state_problems
-                                        else "error", "seconds": round(t_safe, 4)}]
-        return await self._finish(cyc, out, store)
+            if isinstance(out.exc, SerialMismatch):
+                raise WrongUnit(out.reason)
+            rec.phases = runner.records + [{"name": "safe state", "status": "done" if not rec.safe_state_problems
+                                            else "error", "seconds": round(t_safe, 4)}]
+            return await _shielded(self._finish(cyc, out, store))    # a signal now is noted, not obeyed
 
     # -- after the phases: safety first ------------------------------------------------
     async def _make_safe(self, cyc: Cycle) -> list[str]:
         limit = self.cfg.safety.safe_state_timeout_s
         try:
             return await asyncio.wait_for(cyc.session.make_safe(), limit)
+        except TimeoutError:
+            return [f"safe state not reached within {limit:g} s (safety.safe_state_timeout_s)"]
         except Exception as e:          # never let the safe state hide the verdict: record why it failed
-            return [f"safe state not reached within {limit:g} s: {e!r}"]
+            return [f"safe state failed: {e!r}"]
 
     async def _settle_unit(self, cyc: Cycle) -> None:
         """Let an in-flight write-back finish, stop the streams, record what the unit holds, close."""
@@ -147,7 +149,7 @@ class Station:
             try:
                 await off_loop("stopping the stream recorder", 10.0, log.stop)
             except Exception as e:
-                rec.safe_state_problems.append(str(e))
+                rec.problems.append(str(e))
         if cyc.run_dir is not None and s.opened:
             try:
                 await s.call("stopping the compass stream", s.compass.stop_stream)
@@ -162,7 +164,7 @@ class Station:
         try:
             await off_loop("closing the fixture's drivers", 15.0, s.close)
         except Exception as e:
-            rec.safe_state_problems.append(f"closing the drivers: {e}")
+            rec.problems.append(f"closing the drivers: {e}")
 
     # -- the verdict and the record ----------------------------------------------------
     def _judge(self, cyc: Cycle, out: Outcome) -> None:

@@ -50,6 +50,9 @@ def problems(recipe: Recipe, st: StationConfig) -> list[str]:
     if recipe.sample_rate_hz not in st.compass_rates_hz:
         out.append(f"{rp}: logging.sample_rate_hz = {recipe.sample_rate_hz} is not a rate of {st.path}: "
                    f"compass.rates_hz = {list(st.compass_rates_hz)}")
+    if "fit" in recipe.phases and not any(p.pitch_deg or p.roll_deg for p in recipe.poses):
+        out.append(f"{rp}: calibration.poses: no pose tilts the stage, so the streams cannot be time-aligned "
+                   "(the delay is estimated from the tilt moves)")
     phases = [("calibration", recipe.poses)]
     if "verification" in recipe.phases:
         phases.append(("verification", recipe.verification))

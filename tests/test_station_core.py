@@ -148,6 +148,14 @@ def test_a_tilt_beyond_the_stage_travel_is_named_with_both_keys(tmp_path):
                and "axes.pitch travel [-20, 20]" in p for p in found), found
 
 
+def test_a_delay_beyond_the_search_window_is_an_error_naming_both_streams(tmp_path):
+    res, sim, moving, tilt = run_station(tmp_path, reference_latency_s=0.15)
+    r = res.record
+    assert (r.verdict, r.phase) == ("ERROR", "fit") and "edge of the +-100 ms" in r.reason, r.reason
+    assert "compass on /dev/" in r.reason and "reference (VN-100)" in r.reason
+    assert sim.firmware.source == P.SOURCE_FACTORY and not moving
+
+
 # -- names from outside --------------------------------------------------------------------
 
 @pytest.mark.parametrize("serial", ["../../../elsewhere/evil", "/tmp/absolute", "SN1\nSIM000002: PASS",

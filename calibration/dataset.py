@@ -20,6 +20,10 @@ COLUMNS = ("t", "pose", "segment", "ref_heading", "ref_pitch", "ref_roll",
 SEGMENTS = ("static", "dynamic", "transition")
 #: A step in t longer than this many sample periods starts a new contiguous run.
 GAP_PERIODS = 1.5
+#: Plausible magnitude of each numeric column: beyond it a value is a unit or export error, and squaring
+#: it would overflow the fit. Earth's field is 25-65 uT, hard iron up to a few hundred.
+BOUNDS = {"t": 1e9, "ref_heading": 720.0, "ref_pitch": 90.0, "ref_roll": 180.0,
+          "mag_x": 1e4, "mag_y": 1e4, "mag_z": 1e4, "acc_x": 1e3, "acc_y": 1e3, "acc_z": 1e3}
 
 
 @dataclass(frozen=True, eq=False)
@@ -125,12 +129,15 @@ def read_csv(path: str | Path) -> Dataset:
     if not header:
         raise DatasetError(f"{path}: empty file, expected a header row")
     header = [h.strip() for h in header]
+    dup = next((c for c in COLUMNS if header.count(c) > 1), None)
+    if dup:
+        raise DatasetError(f"{path}: column {dup} appears {header.count(dup)} times in the header")
     missing = [c for c in COLUMNS if c not in header]
     if missing:
         raise DatasetError(f"{path}: missing column {', '.join(missing)}")
     idx = [header.index(c) for c in COLUMNS]
     numeric = [i for i, c in enumerate(COLUMNS) if c not in ("pose", "segment")]
-    rows_num, poses, segs = [], [], []
+    rows_num, poses, segs, rows_lines = [], [], [], []
     seg_set = set(SEGMENTS)
     for line_no, row in enumerate(reader, start=2):
         if not row or all(not c.strip() for c in row):
@@ -154,16 +161,23 @@ def read_csv(path: str | Path) -> Dataset:
         if vals[2] not in seg_set:
             raise DatasetError(f"{path}: line {line_no}, column segment: {vals[2]!r} is not one of {', '.join(SEGMENTS)}")
         rows_num.append(nums)
+        rows_lines.append(line_no)
         poses.append(p)
         segs.append(vals[2])
     if len(rows_num) < 3:
         raise DatasetError(f"{path}: {len(rows_num)} data rows; a dataset needs at least 3")
     a = np.asarray(rows_num, dtype=float)
+    num_cols = [c for c in COLUMNS if c not in ("pose", "segment")]
+    for j, c in enumerate(num_cols):
+        bad = np.flatnonzero(np.abs(a[:, j]) > BOUNDS[c])
+        if bad.size:
+            raise DatasetError(f"{path}: line {rows_lines[bad[0]]}, column {c}: {float(a[bad[0], j])!r} is "
+                               f"beyond +-{BOUNDS[c]:g} (wrong unit?)")
     t = a[:, 0]
     dt = np.diff(t)
     bad = np.flatnonzero(dt <= 0)
     if bad.size:
-        raise DatasetError(f"{path}: line {bad[0] + 3}, column t: {t[bad[0] + 1]!r} does not increase "
+        raise DatasetError(f"{path}: line {rows_lines[bad[0] + 1]}, column t: {t[bad[0] + 1]!r} does not increase "
                            f"(previous {t[bad[0]]!r})")
     side = _read_sidecar(sidecar_path(path))
     median_dt = float(np.median(dt))

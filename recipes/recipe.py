@@ -12,15 +12,17 @@ from __future__ import annotations
 
 import hashlib
 import math
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
-from .toml_table import TomlTable
+from .toml_table import TomlTable, read_toml
 
 METHODS = ("dynamic", "multiposition", "ellipsoid")
 RATES_HZ = (50, 100, 200)
 MAX_TILT_DEG = 45.0
+#: Poses per phase and full turns per verification pose: beyond these a recipe is a mistake, not a plan.
+MAX_POSES = 24
+MAX_TURNS = 8
 #: Measurements a station produces; a limit must name one of these.
 MEASUREMENTS = {
     "static_heading_rmse": "deg", "dynamic_heading_rmse": "deg", "static_heading_max_error": "deg",
@@ -114,15 +116,7 @@ class Recipe:
 
 
 def load_recipe(path: str | Path) -> Recipe:
-    path = Path(path)
-    try:
-        raw = path.read_bytes()
-    except FileNotFoundError:
-        raise RecipeError(f"{path}: no such recipe") from None
-    try:
-        doc = tomllib.loads(raw.decode("utf-8"))
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
-        raise RecipeError(f"{path}: not valid TOML: {e}") from None
+    doc, raw = read_toml(path, "recipe", RecipeError)
     return parse_recipe(doc, str(path), hashlib.sha256(raw).hexdigest())
 
 
@@ -134,10 +128,7 @@ def _pose(t: TomlTable, defaults: TomlTable, verification: bool) -> Pose:
         raise t.err("roll_deg", f"pitch {pitch:g} and roll {roll:g} tilt the unit beyond {MAX_TILT_DEG:g} deg")
     if "headings_deg" in t.data or "headings_deg" in defaults.data:
         src = t if "headings_deg" in t.data else defaults
-        hd = src.get("headings_deg", list)
-        if len(hd) < 2 or not all(isinstance(h, (int, float)) and not isinstance(h, bool) for h in hd):
-            raise src.err("headings_deg", "expected a list of at least 2 angles")
-        hd = tuple(float(h) for h in hd)
+        hd = src.numbers("headings_deg", ..., -360.0, 720.0, min_len=2)
         if any(b <= a for a, b in zip(hd, hd[1:])) or hd[-1] - hd[0] >= 360:
             raise src.err("headings_deg", "angles must increase and span less than one turn")
         t.used.add("static_points")
@@ -148,10 +139,11 @@ def _pose(t: TomlTable, defaults: TomlTable, verification: bool) -> Pose:
     turn = t.get("turn_rate_dps", float, 30.0, lo=1.0, hi=180.0, fallback=defaults)
     turns = ()
     if verification:
-        turns = t.get("turns_dps", list, [], fallback=defaults)
-        if not all(isinstance(r, (int, float)) and not isinstance(r, bool) and 1.0 <= r <= 180.0 for r in turns):
-            raise t.err("turns_dps", "expected turn rates in [1, 180] deg/s")
-        turns = tuple(float(r) for r in turns)
+        src = t if "turns_dps" in t.data else defaults
+        turns = src.numbers("turns_dps", [], 1.0, 180.0)
+        t.used.add("turns_dps")
+        if len(turns) > MAX_TURNS:
+            raise src.err("turns_dps", f"{len(turns)} turns; at most {MAX_TURNS} per pose")
     pose = Pose(name, pitch, roll, hd, turn,
                 t.get("accel_dps2", float, 120.0, lo=1.0, hi=2000.0, fallback=defaults),
                 t.get("dwell_s", float, 2.0, lo=0.2, hi=60.0, fallback=defaults),
@@ -176,7 +168,7 @@ def parse_recipe(doc: dict, path: str = "<recipe>", sha256: str = "") -> Recipe:
     p = cal.get("p", int, 2, lo=0, hi=7)
     q = cal.get("q", int, 1, lo=0, hi=4)
     rho = cal.get("max_spectral_radius", float, DEFAULT_MAX_SPECTRAL_RADIUS, lo=0.1, hi=0.999)
-    poses = tuple(_pose(t, cal, False) for t in cal.tables("poses"))
+    poses = tuple(_pose(t, cal, False) for t in _pose_tables(cal))
     for k in ("turn_rate_dps", "accel_dps2", "static_points", "dwell_s", "settle_s", "headings_deg"):
         cal.used.add(k)
     cal.done()
@@ -188,7 +180,7 @@ def parse_recipe(doc: dict, path: str = "<recipe>", sha256: str = "") -> Recipe:
     vposes: tuple[Pose, ...] = ()
     ver = top.table("verification", required=verifies)
     if ver is not None:
-        vposes = tuple(_pose(t, ver, True) for t in ver.tables("poses"))
+        vposes = tuple(_pose(t, ver, True) for t in _pose_tables(ver))
         for k in ("turn_rate_dps", "accel_dps2", "static_points", "dwell_s", "settle_s", "headings_deg",
                   "turns_dps"):
             ver.used.add(k)
@@ -222,6 +214,13 @@ def parse_recipe(doc: dict, path: str = "<recipe>", sha256: str = "") -> Recipe:
             raise RecipeError(f"{path}: limits: missing the {need} limit")
     top.done()
     return Recipe(name, version, desc, rate, method, p, q, rho, poses, vposes, tuple(limits), path, sha256, phases)
+
+
+def _pose_tables(t: TomlTable) -> list[TomlTable]:
+    tables = t.tables("poses")
+    if len(tables) > MAX_POSES:
+        raise t.err("poses", f"{len(tables)} poses; at most {MAX_POSES}")
+    return tables
 
 
 def _phases(r: TomlTable) -> tuple[str, ...]:

@@ -8,6 +8,29 @@ dotted key (``recipes/x.toml: calibration.poses[1].pitch_deg: -60.0 is outside
 from __future__ import annotations
 
 import math
+import tomllib
+from pathlib import Path
+
+
+def read_toml(path: str | Path, what: str, error: type[Exception]) -> tuple[dict, bytes]:
+    """The parsed document and its bytes; every way a file can be unusable is one line naming it."""
+    path = Path(path)
+    try:
+        raw = path.read_bytes()
+    except FileNotFoundError:
+        raise error(f"{path}: no such {what}") from None
+    except IsADirectoryError:
+        raise error(f"{path}: is a directory, not a {what} file") from None
+    except OSError as e:
+        raise error(f"{path}: cannot read the {what}: {e.strerror or e}") from None
+    try:
+        return tomllib.loads(raw.decode("utf-8")), raw
+    except UnicodeDecodeError as e:
+        raise error(f"{path}: not UTF-8 text (byte {e.start})") from None
+    except tomllib.TOMLDecodeError as e:
+        raise error(f"{path}: not valid TOML: {e}") from None
+    except RecursionError:
+        raise error(f"{path}: not valid TOML: nested too deeply") from None
 
 
 class TomlTable:
@@ -20,6 +43,16 @@ class TomlTable:
 
     def _child(self, where: str, data: dict) -> TomlTable:
         return TomlTable(self.path, where, data, self.error)
+
+    def numbers(self, key: str, default, lo: float, hi: float, min_len: int = 0) -> tuple[float, ...]:
+        """A list of finite numbers, each within [lo, hi]."""
+        v = self.get(key, list, default)
+        ok = all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) and lo <= x <= hi
+                 for x in v)
+        if not ok or len(v) < min_len:
+            raise self.err(key, f"expected a list of {f'at least {min_len} ' if min_len else ''}finite numbers "
+                           f"in [{lo:g}, {hi:g}]")
+        return tuple(float(x) for x in v)
 
     def get(self, key: str, typ, default=..., *, lo=None, hi=None, choices=None, fallback: TomlTable | None = None):
         """The value of ``key`` (ints are accepted for floats); ``fallback`` is a table of defaults."""

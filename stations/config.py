@@ -7,7 +7,6 @@ the format; stations/sim.toml is the simulated station.
 
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -18,9 +17,13 @@ from fixture.modbus.profile import Mechanics, ProfileError, load_profile
 from fixture.sim.faults import parse_fault
 from fixture.sim.fixture import SimConfig
 from fixture.sim.unit import UNIT_KINDS
-from recipes.toml_table import TomlTable
+from recipes.toml_table import TomlTable, read_toml
+
+from .names import BadNameError, check_name
 
 AXES = ("azimuth", "pitch", "roll")
+#: Fastest serial line the drivers are expected on (RS-485 transceivers and USB adapters top out here).
+MAX_BAUD = 4_000_000
 
 
 class ConfigError(ValueError):
@@ -86,21 +89,15 @@ class StationConfig:
 
 
 def load_station(path: str | Path) -> StationConfig:
-    path = Path(path)
-    try:
-        doc = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: no such station config") from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
-        raise ConfigError(f"{path}: not valid TOML: {e}") from None
+    doc, _ = read_toml(path, "station config", ConfigError)
     return parse_station(doc, str(path))
 
 
 def parse_station(doc: dict, path: str) -> StationConfig:
     top = TomlTable(path, "", doc, ConfigError)
     st = top.table("station")
-    station_id = st.get("id", str)
-    line_id = st.get("line", str, "")
+    station_id = _name(st, "id", ...)
+    line_id = _name(st, "line", "")
     st.done()
 
     lines = {}
@@ -108,9 +105,9 @@ def parse_station(doc: dict, path: str) -> StationConfig:
     for name in list(lt.data):
         t = lt.table(name)
         transport = t.get("transport", str, choices=("tcp", "rtu"))
-        port = t.get("port", (int, str))
+        port = t.get("port", int, lo=0, hi=65535) if transport == "tcp" else _port(t)
         lines[name] = LineConfig(name, transport, host=t.get("host", str, "127.0.0.1"), port=port,
-                                 baudrate=t.get("baudrate", int, 115200, lo=1200), parity=t.get(
+                                 baudrate=t.get("baudrate", int, 115200, lo=1200, hi=MAX_BAUD), parity=t.get(
                                      "parity", str, "N", choices=("N", "E", "O")),
                                  stopbits=t.get("stopbits", int, 1, choices=(1, 2)),
                                  timeout_s=t.get("timeout_s", float, 0.5, lo=0.01, hi=30.0),
@@ -130,17 +127,17 @@ def parse_station(doc: dict, path: str) -> StationConfig:
             load_profile(profile if not profile.endswith(".toml") else Path(path).parent / profile)
         except ProfileError as e:
             raise ConfigError(f"{path}: axes.{name}.profile: {e}") from None
-        lo_deg = t.get("min_deg", float, None)
-        hi_deg = t.get("max_deg", float, None)
+        lo_deg = t.get("min_deg", float, None, lo=-180.0, hi=180.0)
+        hi_deg = t.get("max_deg", float, None, lo=-180.0, hi=180.0)
         if (lo_deg is None) != (hi_deg is None) or (lo_deg is not None and lo_deg >= hi_deg):
             raise ConfigError(f"{path}: axes.{name}: give both min_deg < max_deg, or neither (continuous axis)")
         axes[name] = AxisConfig(
             name, line, profile, t.get("device_id", int, lo=1, hi=247),
-            Mechanics(t.get("counts_per_degree", float, lo=1e-6),
-                      t.get("counts_per_motor_rev", float, 10000.0, lo=1.0)),
-            max_speed_dps=t.get("max_speed_dps", float, 90.0, lo=0.1, hi=3600.0),
+            Mechanics(t.get("counts_per_degree", float, lo=1e-3, hi=1e7),
+                      t.get("counts_per_motor_rev", float, 10000.0, lo=1.0, hi=1e7)),
+            max_speed_dps=(vmax := t.get("max_speed_dps", float, 90.0, lo=0.1, hi=3600.0)),
             accel_dps2=t.get("accel_dps2", float, 360.0, lo=0.1, hi=1e5),
-            min_deg=lo_deg, max_deg=hi_deg, home_speed_dps=t.get("home_speed_dps", float, 20.0, lo=0.1),
+            min_deg=lo_deg, max_deg=hi_deg, home_speed_dps=t.get("home_speed_dps", float, 20.0, lo=0.1, hi=vmax),
             in_position_deg=t.get("in_position_deg", float, 0.05, lo=0.0001, hi=5.0))
         t.done()
     at.done()
@@ -238,5 +235,24 @@ def _int_list(t: TomlTable, key: str, default: list[int], lo: int, hi: int) -> l
 
 
 def _serial(t: TomlTable) -> SerialConfig:
-    return SerialConfig(t.get("port", str), t.get("baudrate", int, 115200, lo=1200),
+    return SerialConfig(_port(t), t.get("baudrate", int, 115200, lo=1200, hi=MAX_BAUD),
                         t.get("timeout_s", float, 0.5, lo=0.01, hi=30.0))
+
+
+def _port(t: TomlTable) -> str:
+    """A serial device path (or "sim" for the simulator)."""
+    v = t.get("port", str)
+    if not v.strip() or "\0" in v:
+        raise t.err("port", "expected a serial device path such as /dev/ttyUSB0")
+    return v
+
+
+def _name(t: TomlTable, key: str, default) -> str:
+    """An id that goes into records, reports and folder names: 1-64 letters, digits or '-_.'."""
+    v = t.get(key, str, default)
+    if v == "" and default == "":
+        return v
+    try:
+        return check_name(v, key)
+    except BadNameError as e:
+        raise t.err(key, str(e)) from None

@@ -24,11 +24,17 @@ def shown(text: str | bytes) -> str:
     return r if len(r) <= 80 else r[:77] + "..."
 
 
+def check_name(name: str, what: str) -> str:
+    """A name that becomes part of a path or a report: 1-64 letters, digits or '-_.', no leading dot."""
+    if not isinstance(name, str) or not _SERIAL.fullmatch(name):
+        raise BadNameError(f"{what} {shown(name)}: 1-64 letters, digits or '-_.' (no leading dot, no spaces, "
+                           "no path)")
+    return name
+
+
 def check_serial(serial: str, where: str = "serial") -> str:
-    if not isinstance(serial, str) or not _SERIAL.fullmatch(serial):
-        raise BadNameError(f"{where} {shown(serial)}: a serial is 1-64 letters, digits or '-_.' "
-                         "(no leading dot, no spaces, no path)")
-    return serial
+    """A serial number, typed or reported by a unit."""
+    return check_name(serial, where)
 
 
 def check_operator(operator: str) -> str:

@@ -1,0 +1,79 @@
+"""A partial frame followed by silence is dropped by time: a stray byte never swallows the next frame."""
+
+import time
+
+import serial
+
+from fixture.protocol import compass_eol as P
+from fixture.protocol import compass_frame as F
+from fixture.protocol import vectornav as V
+
+IDENT = F.encode(0x00, P.IDENTITY)
+
+
+def test_a_stray_header_byte_is_dropped_after_the_gap():
+    p = F.FrameParser(P.HOST_TO_UNIT, gap_s=0.05)
+    assert p.feed(b"\x68", now=0.0) == []
+    got = p.feed(IDENT, now=0.2)                    # the stray byte took IDENT's 0x68 as LEN before
+    assert [f.cmd for f in got] == [P.IDENTITY] and p.stats.timed_out == 1
+
+
+def test_a_frame_split_by_a_pause_is_dropped_and_the_next_one_parsed():
+    p = F.FrameParser(P.HOST_TO_UNIT, gap_s=0.05)
+    frame = F.encode(0x00, P.STREAM_START, b"\x00\x64")
+    assert p.feed(frame[:3], now=0.0) == [] and p.feed(frame[3:], now=0.5) == []   # the tail alone is garbage
+    assert [f.cmd for f in p.feed(IDENT, now=0.51)] == [P.IDENTITY]
+
+
+def test_a_poll_without_bytes_drops_a_stale_partial_frame():
+    p = F.FrameParser(P.HOST_TO_UNIT, gap_s=0.05)
+    p.feed(IDENT[:4], now=0.0)
+    p.feed(b"", now=0.01)
+    assert p.stats.timed_out == 0                   # within the gap: still waiting
+    p.feed(b"", now=0.1)
+    assert p.stats.timed_out >= 1 and [f.cmd for f in p.feed(IDENT, now=0.11)] == [P.IDENTITY]
+
+
+def test_a_sentence_cut_by_silence_is_not_joined_to_what_comes_next():
+    p = V.SentenceParser(gap_s=0.05)
+    assert p.feed(b"$VNRRG,01,VN-1", now=0.0) == []
+    assert p.feed(b"00T*XX\r\n", now=0.3) == []     # joined, it would pass as a reply (XX: no checksum)
+    assert p.stats.timed_out == 1
+    assert [s.type for s in p.feed(V.encode("VNRRG,01,VN-100T"), now=0.31)] == ["RRG"]
+
+
+def _open(sim):
+    return serial.Serial(sim.endpoints["compass"]["serial"]["port"], 115200, timeout=1.0)
+
+
+def _reply(port, n=64):
+    parser = F.FrameParser(P.UNIT_TO_HOST)
+    deadline = time.monotonic() + 2.0
+    while time.monotonic() < deadline:
+        got = parser.feed(port.read(n))
+        if got:
+            return got
+    return []
+
+
+def test_the_simulated_unit_drops_a_stray_byte_as_a_real_one_does(sim_factory):
+    sim = sim_factory()
+    with _open(sim) as port:
+        port.write(b"\x68")
+        time.sleep(0.15)                            # a pause on the line, longer than the gap
+        port.write(IDENT)
+        assert [f.cmd for f in _reply(port)] == [P.IDENTITY | 0x80]
+
+
+def test_the_simulated_unit_ignores_a_frame_split_by_a_long_pause(sim_factory):
+    sim = sim_factory()
+    frame = IDENT
+    with _open(sim) as port:
+        port.write(frame[:2])
+        time.sleep(0.5)
+        port.write(frame[2:])
+        port.timeout = 0.3
+        assert port.read(64) == b""                 # neither half is a frame: no reply
+        port.timeout = 1.0
+        port.write(frame)
+        assert [f.cmd for f in _reply(port)] == [P.IDENTITY | 0x80]

@@ -30,3 +30,23 @@ def test_a_reader_away_for_a_minute_gets_fresh_samples_after_flushing(sim_factor
         port.reset_input_buffer()
         yaw, pitch, roll = _first_ypr(port)
         assert abs(pitch - 30.0) < 0.5, pitch       # now, not the level stage of a minute ago
+
+
+def test_the_reference_reports_the_turn_rate_it_feels(sim_factory):
+    import math
+
+    from .helpers import reference
+    sim = sim_factory()
+
+    async def turn():
+        async with Axes(sim) as ax:
+            await ax["azimuth"].rotate(30.0)
+    run(turn())
+    wait_until(fixture_s_later(sim, 1.0), "the turntable at speed")
+    with reference(sim) as ref:
+        fields = ref.read_register(27)              # yaw pitch roll, mag xyz, accel xyz, gyro xyz
+        assert len(fields) == 12
+        gyro = [float(x) for x in fields[9:]]
+        assert abs(gyro[2] - math.radians(30.0)) < 0.01 and abs(gyro[0]) < 0.01 and abs(gyro[1]) < 0.01
+        acc = [float(x) for x in fields[6:9]]
+        assert abs(acc[2] + 9.8) < 0.1             # level: gravity along -z (specific force up)

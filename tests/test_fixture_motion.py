@@ -145,3 +145,26 @@ def test_emergency_stop_stops_every_axis_with_an_alarm(sim_factory):
                     await a.wait_in_position(5)
     run(go())
     assert _all_stopped(sim)
+
+
+def test_a_moving_drive_that_hears_nothing_stops_on_its_own_watchdog(sim_factory):
+    """No fault injected: the master simply goes quiet mid-move, as a crashed station would."""
+    sim = sim_factory(watchdog_s=0.2)
+
+    async def start_and_go_quiet():
+        async with Axes(sim) as ax:
+            await ax["azimuth"].move_absolute(720.0, 30.0)
+    run(start_and_go_quiet())
+    wait_until(lambda: _all_stopped(sim), "the silent drive to stop")
+    assert sim.drives["azimuth"].alarm_code == 0x84
+
+
+def test_a_polling_master_never_trips_the_watchdog(sim_factory):
+    sim = sim_factory(watchdog_s=0.2)
+
+    async def go():
+        async with Axes(sim) as ax:
+            await ax["azimuth"].move_absolute(90.0, 30.0)
+            await ax["azimuth"].wait_in_position(30, target_deg=90.0)
+    run(go())
+    assert sim.drives["azimuth"].alarm_code == 0

@@ -36,7 +36,7 @@ def test_the_reference_reports_the_turn_rate_it_feels(sim_factory):
     import math
 
     from .helpers import reference
-    sim = sim_factory()
+    sim = sim_factory(watchdog_s=60.0)             # nobody polls the turning table here: keep its watchdog calm
 
     async def turn():
         async with Axes(sim) as ax:

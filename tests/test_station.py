@@ -61,6 +61,8 @@ def run_station(tmp_path, recipe=QUICK, progress=None, compass="serial", line_st
         prog = progress(sim) if progress else Progress(stream=open("/dev/null", "w"), live=False)
         station = Station(st, load_recipe(recipe), with_endpoints(st.fixture, ep), sim.sim.time_scale, prog)
         res = asyncio.run(station.run())
+        if res.record.verdict == "PASS":                # the station polls a moving axis well inside its watchdog
+            assert all(d.alarm_code != 0x84 for d in sim.drives.values())
         now = sim.clock.now()
         moving = [n for n, d in sim.drives.items() if d.kin.moving(now)]
         tilt = [float(sim.drives[a].kin.state(now)[0]) for a in ("pitch", "roll")]

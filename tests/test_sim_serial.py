@@ -7,18 +7,19 @@ from fixture.protocol import vectornav as V
 from .helpers import Axes, fixture_s_later, run, wait_until
 
 
-def _first_ypr(port) -> tuple[float, float, float]:
+def _first_ymr(port) -> tuple[float, float, float]:
     parser = V.SentenceParser()
     got = []
-    wait_until(lambda: got.extend(s for s in parser.feed(port.read(256)) if s.type == "YPR") or got,
-               "a VNYPR sentence")
+    wait_until(lambda: got.extend(s for s in parser.feed(port.read(256)) if s.type == "YMR") or got,
+               "a VNYMR sentence")
     return got[0].floats()[:3]
 
 
 def test_a_reader_away_for_a_minute_gets_fresh_samples_after_flushing(sim_factory):
     sim = sim_factory(time_scale=20.0)
     with serial.Serial(sim.endpoints["reference"]["port"], 115200, timeout=0.1) as port:
-        port.write(V.encode("VNWRG,06,1"))          # free-running YPR at register 7's 40 Hz, then nobody reads
+        port.write(V.encode("VNWRG,07,100"))        # the station's stream: VNYMR at 100 Hz, then nobody reads
+        port.write(V.encode("VNWRG,06,14"))
 
         async def tilt():
             async with Axes(sim) as ax:
@@ -28,8 +29,8 @@ def test_a_reader_away_for_a_minute_gets_fresh_samples_after_flushing(sim_factor
         wait_until(fixture_s_later(sim, 60.0), "a minute of unread output")
         assert sim.ref_link.pty.overflow_bytes > 0  # the line dropped what did not fit
         port.reset_input_buffer()
-        yaw, pitch, roll = _first_ypr(port)
-        assert abs(pitch - 30.0) < 0.5, pitch       # now, not the level stage of a minute ago
+        yaw, pitch, roll = _first_ymr(port)
+        assert abs(pitch - 30.0) < 0.5, pitch       # recent, not the level stage of a minute ago
 
 
 def test_the_reference_reports_the_turn_rate_it_feels(sim_factory):

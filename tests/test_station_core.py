@@ -423,3 +423,30 @@ def test_two_runs_in_a_row_against_one_simulator_process(tmp_path, sim_ep):
                        "--data-dir", tmp_path / "d") == cli.EXIT_OK
     moving, tilt = _axes_state(sim)
     assert not moving and np.allclose(tilt, 0.0, atol=0.05)
+
+
+# -- faults of the parameter path and of a slow drive -----------------------------------------
+
+@pytest.mark.parametrize("kind, text, holds", [
+    ("bad_crc", "CRC32", (P.SOURCE_FACTORY, P.SOURCE_WRITTEN)),
+    ("readback_mismatch", "read back", (P.SOURCE_FACTORY, P.SOURCE_WRITTEN)),
+    ("power_loss_commit", "no reply to commit", (P.SOURCE_FACTORY,)),
+])
+def test_a_faulty_write_back_is_an_error_and_the_unit_holds_a_whole_block(tmp_path, kind, text, holds):
+    res, sim, moving, tilt = run_station(tmp_path, progress=lambda s: FaultAt(s, "write-back", FaultSpec(kind, "compass")))
+    r = res.record
+    assert (r.verdict, r.phase) == ("ERROR", "write-back") and text in r.reason, (r.verdict, r.phase, r.reason)
+    fw = sim.firmware
+    assert fw.source in holds and fw.nv_source == P.SOURCE_FACTORY       # nothing half-committed
+    assert P.ParamBlock.decode(fw.active) and not moving and np.allclose(tilt, 0.0, atol=0.05)
+
+
+def test_a_slow_drive_is_survived_and_a_silent_one_named(tmp_path):
+    res, *_ = run_station(tmp_path, faults=(FaultSpec("latency", "pitch", 300.0),))
+    assert res.record.verdict == "PASS", res.record.reason                # replies within the 0.5 s timeout
+    res, sim, moving, tilt = run_station(tmp_path, faults=(FaultSpec("latency", "roll", 1500.0),))
+    r = res.record
+    # a timeout, or the late reply then answering the next request (RTU has no transaction id): named either way
+    assert r.verdict == "ERROR" and "roll axis (device 3" in r.reason, r.reason
+    assert "no reply within" in r.reason or "late reply" in r.reason, r.reason
+    assert not moving

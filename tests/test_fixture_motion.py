@@ -168,3 +168,47 @@ def test_a_polling_master_never_trips_the_watchdog(sim_factory):
             await ax["azimuth"].wait_in_position(30, target_deg=90.0)
     run(go())
     assert sim.drives["azimuth"].alarm_code == 0
+
+
+def _crc16(frame: bytes) -> bytes:
+    crc = 0xFFFF
+    for b in frame:
+        crc ^= b
+        for _ in range(8):
+            crc = (crc >> 1) ^ 0xA001 if crc & 1 else crc >> 1
+    return struct.pack("<H", crc)
+
+
+def test_an_unknown_device_id_on_rs485_gets_silence_as_on_a_real_line(sim_factory):
+    import serial
+    sim = sim_factory()
+    port = sim.endpoints["lines"]["tilt"]["port"]
+    with serial.Serial(port, 115200, timeout=0.3) as s:
+        for dev, answered in ((9, False), (0, False), (2, True)):      # nobody, broadcast, the pitch drive
+            req = bytes([dev, 0x03, 0x60, 0x02, 0x00, 0x01])
+            s.write(req + _crc16(req))
+            reply = s.read(7)
+            assert bool(reply) == answered, (dev, reply)
+            if answered:
+                assert reply[:2] == bytes([dev, 0x03]) and _crc16(reply[:-2]) == reply[-2:]
+
+
+def test_the_driver_names_a_device_id_that_does_not_answer(sim_factory):
+    import dataclasses
+
+    from fixture.modbus.axis import ModbusAxis, ModbusLine
+
+    from .helpers import fixture_config
+    sim = sim_factory()
+    cfg = fixture_config(sim)
+
+    async def go():
+        line = ModbusLine(cfg.lines["tilt"])
+        await line.connect()
+        try:
+            ghost = ModbusAxis(dataclasses.replace(cfg.axes["pitch"], device_id=9), line)
+            with pytest.raises(DeviceTimeoutError, match=r"pitch axis \(device 9 on .*no reply within"):
+                await ghost.read_status()
+        finally:
+            line.close()
+    run(go())

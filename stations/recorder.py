@@ -109,6 +109,22 @@ class StreamRecorder:
     async def wait_fixture_s(self, seconds: float) -> None:
         await self.wait_samples(int(round(seconds * self.rate_hz)))
 
+    def ref_count(self) -> int:
+        with self._lock:
+            return len(self.ref)
+
+    def latest_reference(self) -> ReferenceSample | None:
+        with self._lock:
+            return self.ref[-1] if self.ref else None
+
+    def reference_turn_since(self, index: int) -> float:
+        """How far the reference heading has turned (deg, unwrapped, signed) since sample ``index``."""
+        with self._lock:
+            h = np.array([r.heading for r in self.ref[max(index - 1, 0):]])
+        if len(h) < 2:
+            return 0.0
+        return float(np.sum((np.diff(h) + 180.0) % 360.0 - 180.0))
+
     # -- results -----------------------------------------------------------------------
     def compass_arrays(self) -> SampleBlock:
         with self._lock:

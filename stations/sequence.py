@@ -14,11 +14,36 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 
+from fixture.errors import DeviceIOError
 from recipes.recipe import Pose
 
 from .recorder import StreamRecorder
 
 SETTLE_AFTER_TILT_S = 0.5
+#: How far the reference may disagree with a commanded tilt or turn, deg: beyond it the axis did not
+#: move as it reports (a slipping coupling, a stuck stage), and nothing logged after it is worth fitting.
+MOTION_CHECK_DEG = 3.0
+
+
+class MotionMismatch(DeviceIOError):
+    """An axis reports a move the reference attitude did not see."""
+
+
+def check_tilt(session, rec: StreamRecorder, pitch: float, roll: float) -> None:
+    ref = rec.latest_reference()
+    if ref is None:
+        return
+    for name, want, got in (("pitch", pitch, ref.pitch), ("roll", roll, ref.roll)):
+        if abs(got - want) > MOTION_CHECK_DEG:
+            raise MotionMismatch(session.axes[name].name, f"reports {want:+.1f} deg, the reference reads "
+                                 f"{got:+.1f} deg: the stage did not tilt (stuck or slipping?)")
+
+
+def check_turn(session, rec: StreamRecorder, since: int, commanded: float) -> None:
+    turned = rec.reference_turn_since(since)
+    if abs(turned - commanded) > MOTION_CHECK_DEG:
+        raise MotionMismatch(session.axes["azimuth"].name, f"turned {commanded:+.1f} deg as commanded, the "
+                             f"reference turned {turned:+.1f} deg: the table did not turn (stuck or slipping?)")
 
 
 def move_time(distance_deg: float, rate_dps: float, accel_dps2: float) -> float:
@@ -65,6 +90,7 @@ async def run_pose(session, rec: StreamRecorder, phase: str, index: int, pose: P
     on_step(f"tilting to pitch {pose.pitch_deg:+g}, roll {pose.roll_deg:+g}")
     await session.tilt(pose.pitch_deg, pose.roll_deg)
     await rec.wait_fixture_s(SETTLE_AFTER_TILT_S)
+    check_tilt(session, rec, pose.pitch_deg, pose.roll_deg)
     rec.label(phase, index, "transition")
     await rec.wait_fixture_s(pose.settle_s)
     pos = await az.read_position()
@@ -84,6 +110,8 @@ async def run_pose(session, rec: StreamRecorder, phase: str, index: int, pose: P
 
 async def _turn(session, rec, phase, index, target, rate, accel, settle_s) -> None:
     rec.label(phase, index, "dynamic")
+    since, start = rec.ref_count(), await session.axes["azimuth"].read_position()
     await session.move_to(session.axes["azimuth"], target, rate, accel)
     rec.label(phase, index, "transition")
     await rec.wait_fixture_s(settle_s)
+    check_turn(session, rec, since, target - start)

@@ -450,3 +450,17 @@ def test_a_slow_drive_is_survived_and_a_silent_one_named(tmp_path):
     assert r.verdict == "ERROR" and "roll axis (device 3" in r.reason, r.reason
     assert "no reply within" in r.reason or "late reply" in r.reason, r.reason
     assert not moving
+
+
+@pytest.mark.parametrize("axis, detail, text", [
+    ("azimuth", "pose 1/3 (level): static point 2", "the table did not turn"),
+    ("pitch", "pose 1/3 (level): static point 4", "the stage did not tilt"),
+])
+def test_a_stuck_axis_is_caught_from_the_reference_attitude(tmp_path, axis, detail, text):
+    """The drive moves and reports in position; the load does not (a slipping coupling)."""
+    res, sim, moving, tilt = run_station(tmp_path, progress=lambda s: FaultAt(s, "calibration",
+                                                                              FaultSpec("stuck", axis), detail=detail))
+    r = res.record
+    assert (r.verdict, r.phase) == ("ERROR", "calibration") and text in r.reason and f"{axis} axis" in r.reason, \
+        r.reason
+    assert sim.firmware.source == P.SOURCE_FACTORY and not moving

@@ -82,7 +82,7 @@ async def self_check(c: Cycle) -> None:
     rec.serial = ident.serial
     rec.unit = {"model": ident.model, "firmware": ident.firmware}
     c.run_dir = c.station.cfg.data_dir / rec.serial / c.station.dir_name(rec)
-    _, rec.alarms_cleared = await s.check_axes()
+    rec.alarms_cleared = await s.check_axes()
     rec.fixture["reference"].update(await s.call(f"identifying {s.reference.name}", s.reference.identify))
     c.field = c.station.cfg.field.resolve()
     try:

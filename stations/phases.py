@@ -30,7 +30,6 @@ from fixture.modbus.axis import AxisAlarmError
 from results.store import StoreError
 
 from . import verdict as V
-from .offloop import OffLoopTimeout
 
 
 class StationFault(Exception):
@@ -83,10 +82,9 @@ def classify(e: BaseException, phase: str, estop_alarms: tuple[int, ...]) -> Out
         return Outcome(V.FAIL, phase, first, m)
     if isinstance(e, UnstableModelError):
         return Outcome(V.FAIL, phase, first)
-    if isinstance(e, (FixtureError, CalibrationError, StoreError, OSError, StationFault, OffLoopTimeout)):
+    # OSError covers TimeoutError, so a device's own timeout and an OffLoopTimeout too
+    if isinstance(e, (FixtureError, CalibrationError, StoreError, OSError, StationFault)):
         return Outcome(V.ERROR, phase, first)
-    if isinstance(e, TimeoutError):
-        return Outcome(V.ERROR, phase, first or "timed out")
     # a bug: still an ERROR of the station, with the traceback kept for the record
     return Outcome(V.ERROR, phase, f"internal error: {type(e).__name__}: {first}",
                    traceback="".join(traceback.format_exception(e)))

@@ -92,13 +92,12 @@ class FixtureSession:
                                  f"the operator entered {serial!r}")
         return ident
 
-    async def check_axes(self) -> tuple[dict[str, str], list[dict]]:
+    async def check_axes(self) -> list[dict]:
         """Every axis answers; an e-stop is an abort; other alarms are cleared only where allowed.
-        Returns each axis's profile family and the alarms cleared: [{axis, code, text}]."""
-        profiles, cleared = {}, []
+        Returns the alarms cleared: [{axis, code, text}]."""
+        cleared = []
         for name, ax in self.axes.items():
             st = (await ax.identify()).status
-            profiles[name] = ax.profile.family
             if not (st.alarm_code or st.bits.get("alarm")):
                 continue
             text = ax.profile.alarm_text(st.alarm_code)
@@ -110,7 +109,7 @@ class FixtureSession:
                                      "does not allow it")
             await ax.clear_alarm()              # raises AxisAlarmError if it stays
             cleared.append({"axis": name, "code": st.alarm_code, "text": text})
-        return profiles, cleared
+        return cleared
 
     # -- motion ------------------------------------------------------------------------
     async def home(self) -> None:

@@ -3,6 +3,7 @@
 import asyncio
 import socket
 import struct
+from pathlib import Path
 
 import pytest
 
@@ -191,6 +192,80 @@ def test_an_unknown_device_id_on_rs485_gets_silence_as_on_a_real_line(sim_factor
             assert bool(reply) == answered, (dev, reply)
             if answered:
                 assert reply[:2] == bytes([dev, 0x03]) and _crc16(reply[:-2]) == reply[-2:]
+
+
+def _rtu(dev: int, pdu: bytes) -> bytes:
+    return bytes([dev]) + pdu + _crc16(bytes([dev]) + pdu)
+
+
+def test_a_broadcast_is_executed_by_every_drive_and_answered_by_none(sim_factory):
+    import serial
+    sim = sim_factory()
+    with serial.Serial(sim.endpoints["lines"]["tilt"]["port"], 115200, timeout=0.3) as s:
+        s.write(_rtu(0, bytes([0x06, 0x62, 0x06, 0x00, 0x07])))          # pr0_dwell = 7 ms, to everyone
+        assert s.read(8) == b""
+        for dev in (2, 3):
+            s.write(_rtu(dev, bytes([0x03, 0x62, 0x06, 0x00, 0x01])))
+            assert s.read(7) == _rtu(dev, bytes([0x03, 0x02, 0x00, 0x07])), dev
+    assert all((0x6206, [7]) in [w[1:] for w in sim.drives[a].writes] for a in ("pitch", "roll"))
+
+
+def test_a_frame_ends_at_the_3_5_character_gap(sim_factory):
+    """A frame split by a pause is two bad frames to a slave (no reply); two frames sent without the
+    gap between them are one bad frame; a whole frame after silence is answered."""
+    import time
+
+    import serial
+    sim = sim_factory()
+    req = _rtu(2, bytes([0x03, 0x62, 0x06, 0x00, 0x01]))
+    with serial.Serial(sim.endpoints["lines"]["tilt"]["port"], 115200, timeout=0.3) as s:
+        s.write(req[:4])
+        time.sleep(0.5)
+        s.write(req[4:])
+        assert s.read(7) == b""
+        s.write(req + req)
+        assert s.read(7) == b""
+        s.write(req)
+        assert s.read(7)[:2] == bytes([2, 0x03])
+
+
+@pytest.mark.parametrize("pdu, reply", [
+    (bytes([0x04, 0x62, 0x06, 0x00, 0x01]), bytes([0x84, 0x01])),     # input registers: not served
+    (bytes([0x11]), bytes([0x91, 0x01])),                             # report server id: not served
+    (bytes([0x2B, 0x0E, 0x01, 0x00]), bytes([0xAB, 0x01])),           # device identification: not served
+    (bytes([0x08, 0x00, 0x00, 0x12, 0x34]), bytes([0x88, 0x01])),     # diagnostics: not in the profile
+])
+def test_a_drive_answers_only_the_functions_and_registers_its_profile_has(sim_factory, pdu, reply):
+    import serial
+    sim = sim_factory()
+    with serial.Serial(sim.endpoints["lines"]["tilt"]["port"], 115200, timeout=0.3) as s:
+        s.write(_rtu(2, pdu))
+        assert s.read(5) == _rtu(2, reply)
+
+
+def test_a_drive_serving_fc04_answers_it_only_on_its_input_registers():
+    """A profile with input registers (kind ir): FC04 there, FC03 on holding registers; crossed: exception 02."""
+    import asyncio
+    import tomllib
+
+    from pymodbus.constants import ExcCodes
+
+    from fixture.modbus.profile import Mechanics, load_profile, parse_profile
+    from fixture.sim.clock import SimClock
+    from fixture.sim.drive import DriveSim
+
+    base = load_profile("leadshine_pr")
+    doc = tomllib.loads(Path(base.path).read_text())
+    doc["drive"]["functions"] = [3, 4, 6, 16]
+    doc["fields"]["alarm"]["kind"] = "ir"
+    d = DriveSim("pitch", parse_profile(doc), Mechanics(100.0), SimClock(1.0))
+    d.simdevice(2)
+    alarm = doc["fields"]["alarm"]["address"]
+
+    def ask(fc, address):
+        return asyncio.run(d.action(fc, address, address, 1, [0], None))
+    assert ask(4, alarm) is None and ask(3, alarm) == ExcCodes.ILLEGAL_ADDRESS
+    assert ask(3, 0x6206) is None and ask(4, 0x6206) == ExcCodes.ILLEGAL_ADDRESS
 
 
 def test_the_driver_names_a_device_id_that_does_not_answer(sim_factory):

@@ -33,8 +33,18 @@ TURNING_DPS = 1.0      # above this it turns
 MAX_REFERENCE_GAP_S = 0.25
 
 
+#: A reference sample may arrive this many compass samples "early" (median over a window) before the
+#: count is taken to have jumped.
+SYNC_LEAD_TOLERANCE = 3
+SYNC_LEAD_WINDOW = 25
+
+
 class ReferenceGapError(DeviceIOError):
     """The reference stream has a hole too long to interpolate over."""
+
+
+class SyncCountError(DeviceIOError):
+    """The reference's SyncIn count no longer counts the compass's samples (extra, missed edges or a glitch)."""
 
 
 class DelayError(DeviceIOError):
@@ -79,6 +89,7 @@ def align(block: SampleBlock, ref: dict[str, np.ndarray], labels: list[Label], r
     t = block.counter / rate_hz
     sync = bool(np.all(ref["sync_count"] > 0))
     if sync:
+        check_sync_counts(ref["sync_count"], ref.get("compass_latest"), rate_hz)
         t_ref = (ref["sync_count"] - 1) / rate_hz
     else:
         # host time of each compass block's last sample -> a line counter -> host time
@@ -104,6 +115,33 @@ def align(block: SampleBlock, ref: dict[str, np.ndarray], labels: list[Label], r
     seg = np.where((seg == "dynamic") & (rate < TURNING_DPS), "transition", seg)
     pose = np.where(inside, pose, -1)
     return Aligned(t, block, phase, pose, seg, h, p, r, delay, sync)
+
+
+def check_sync_counts(count: np.ndarray, compass_latest: np.ndarray | None, rate_hz: float) -> None:
+    """The SyncIn count of reference sample i must be that of the compass sample that triggered it.
+
+    It never goes back, and it is never ahead of the compass: reference sample c is triggered by compass
+    sample c - 1, so when it arrives that sample has (the recorder reads the reference before the compass).
+    ``compass_latest``: the compass's last counter when each reference sample was read. A reader thread
+    running late can put a few samples ahead for a moment, so the lead is judged on a running median.
+    """
+    back = np.flatnonzero(np.diff(count) <= 0)
+    if len(back):
+        i = int(back[0])
+        raise SyncCountError("reference", f"SyncIn count went from {count[i]} to {count[i + 1]} at "
+                             f"t = {(count[i] - 1) / rate_hz:.1f} s of the log: the reference restarted its count "
+                             "or missed SYNC IN edges; it cannot be paired with the compass")
+    if compass_latest is None or len(count) < 2:
+        return
+    compass_latest = np.asarray(compass_latest)
+    lead = (count - 1) - compass_latest
+    w = min(SYNC_LEAD_WINDOW, len(lead))
+    med = np.median(np.lib.stride_tricks.sliding_window_view(lead, w), axis=1)
+    if med.max() > SYNC_LEAD_TOLERANCE:
+        i = int(np.argmax(med > SYNC_LEAD_TOLERANCE))
+        raise SyncCountError("reference", f"SyncIn count {count[i]} arrived when the compass had sent sample "
+                             f"{compass_latest[i]}: the count is {int(med.max())} edges ahead (extra SYNC IN edges: "
+                             "noise on the wire?); it cannot be paired with the compass")
 
 
 def _estimate(t, acc, t_ref, rp, rr, max_delay_s: float, streams: str) -> DelayEstimate:

@@ -35,6 +35,8 @@ class StreamRecorder:
         self.blocks: list[SampleBlock] = []
         self.block_host_t: list[float] = []
         self.ref: list[ReferenceSample] = []
+        #: The compass's last counter when each reference sample was read (the SyncIn count check).
+        self.ref_compass_latest: list[int] = []
         self.labels: list[Label] = []
         self.latest = -1
         self.error: Exception | None = None
@@ -57,15 +59,17 @@ class StreamRecorder:
     def _run(self) -> None:
         try:
             while not self._stop.is_set():
+                # the reference first: every sample read was triggered by a compass sample sent before it
+                refs = self.reference.read_samples(0.0)
                 b = self.compass.read_samples(0.05)
                 now = time.monotonic()
-                refs = self.reference.read_samples(0.0)
                 with self._lock:
                     if len(b):
                         self.blocks.append(b)
                         self.block_host_t.append(now)
                         self.latest = int(b.counter[-1])
                     self.ref.extend(refs)
+                    self.ref_compass_latest.extend([self.latest] * len(refs))
         except FixtureError as e:          # the sequence sees it at its next wait
             self.error = e
 
@@ -137,7 +141,8 @@ class StreamRecorder:
     def reference_arrays(self) -> dict[str, np.ndarray]:
         with self._lock:
             refs = list(self.ref)
+            latest = np.array(self.ref_compass_latest, np.int64)
         count = np.array([-1 if r.sync_count is None else r.sync_count for r in refs], np.int64)
         return {"t_host": np.array([r.t_host for r in refs]), "sync_count": count,
                 "heading": np.array([r.heading for r in refs]), "pitch": np.array([r.pitch for r in refs]),
-                "roll": np.array([r.roll for r in refs])}
+                "roll": np.array([r.roll for r in refs]), "compass_latest": latest}

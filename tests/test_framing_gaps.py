@@ -2,6 +2,7 @@
 
 import time
 
+import pytest
 import serial
 
 from fixture.protocol import compass_eol as P
@@ -77,3 +78,72 @@ def test_the_simulated_unit_ignores_a_frame_split_by_a_long_pause(sim_factory):
         port.timeout = 1.0
         port.write(frame)
         assert [f.cmd for f in _reply(port)] == [P.IDENTITY | 0x80]
+
+
+# -- a reply lost on the line is asked for again (idempotent requests only) ------------------
+
+def _peer(port, request: bytes, reply: bytes, ignore: int):
+    """A scripted device on the far end of a real pty: it ignores ``request`` ``ignore`` times, then answers."""
+    import threading
+    import time
+    seen = []
+
+    def serve():
+        buf = b""
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline and len(seen) <= ignore:
+            buf += port.read()
+            while request in buf:
+                buf = buf[buf.index(request) + len(request):]
+                seen.append(time.monotonic())
+                if len(seen) > ignore:
+                    port.write(reply)
+            time.sleep(0.005)
+    t = threading.Thread(target=serve, daemon=True)
+    t.start()
+    return seen, t
+
+
+@pytest.mark.parametrize("ignore, answered", [(2, True), (3, False)])
+def test_a_register_read_whose_reply_is_lost_is_sent_again(ignore, answered):
+    from fixture.config import ReferenceConfig, SerialConfig
+    from fixture.errors import DeviceTimeoutError
+    from fixture.protocol import vectornav as V
+    from fixture.reference import VectorNavReference
+    from fixture.sim.pty import PtyPort
+    port = PtyPort("vn")
+    ref = VectorNavReference(ReferenceConfig(SerialConfig(port.path, timeout_s=0.2)))
+    seen, t = _peer(port, V.encode("VNRRG,01"), V.encode("VNRRG,01,VN-100T"), ignore)
+    with ref:
+        if answered:
+            assert ref.read_register(1) == ("VN-100T",) and ref.retries == ignore
+        else:
+            with pytest.raises(DeviceTimeoutError, match=r"no reply to \$VNRRG,01 within 0.2 s \(3 attempts\)"):
+                ref.read_register(1)
+    t.join(5)
+    port.close()
+    assert len(seen) == min(ignore + 1, 3)
+
+
+@pytest.mark.parametrize("cmd, sent", [(P.PARAM_INFO, 2), (P.COMMIT, 1)])
+def test_only_requests_that_are_safe_to_repeat_are_repeated(cmd, sent):
+    from fixture.config import SerialConfig
+    from fixture.errors import DeviceTimeoutError
+    from fixture.compass.serial import SerialCompassTransport as SerialCompass
+    from fixture.sim.pty import PtyPort
+    port = PtyPort("unit")
+    t = SerialCompass(SerialConfig(port.path, timeout_s=0.2))
+    request = F.encode(0x00, cmd, b"")
+    seen, th = _peer(port, request, F.encode(0x00, cmd | 0x80, b"\x00"), ignore=1)
+    t.open()
+    try:
+        if sent == 2:
+            assert t.request(cmd) == b"\x00" and t.retries == 1
+        else:
+            with pytest.raises(DeviceTimeoutError, match="no reply to commit"):
+                t.request(cmd)
+    finally:
+        t.close()
+        th.join(5)
+        port.close()
+    assert len(seen) == sent

@@ -464,3 +464,68 @@ def test_a_stuck_axis_is_caught_from_the_reference_attitude(tmp_path, axis, deta
     assert (r.verdict, r.phase) == ("ERROR", "calibration") and text in r.reason and f"{axis} axis" in r.reason, \
         r.reason
     assert sim.firmware.source == P.SOURCE_FACTORY and not moving
+
+
+# -- the reference's SyncIn count, a re-plugged adapter, a noisy line --------------------------
+
+@pytest.mark.parametrize("jump, text", [(50, "edges ahead"), (-40, "SyncIn count went from")])
+def test_a_jump_of_the_reference_sync_count_is_an_error_not_a_misaligned_fit(tmp_path, jump, text):
+    res, sim, moving, tilt = run_station(tmp_path, progress=lambda s: FaultAt(
+        s, "calibration", FaultSpec("sync_jump", "reference", float(jump)), detail="pose 2/3"))
+    r = res.record
+    assert (r.verdict, r.phase) == ("ERROR", "fit") and text in r.reason and "reference" in r.reason, r.reason
+    assert sim.firmware.source == P.SOURCE_FACTORY and not moving and np.allclose(tilt, 0.0, atol=0.05)
+
+
+@pytest.mark.parametrize("target", ["reference", "compass"])
+def test_an_adapter_pulled_mid_run_names_its_port_and_the_next_run_needs_no_restart(tmp_path, target):
+    """The pty hangs up; a new one appears under the same name (a /dev/serial/by-id link): the run is an
+    ERROR naming the port, and the next unit on the same station process runs as if nothing happened."""
+    import asyncio
+
+    from recipes.recipe import load_recipe
+    from stations.controller import Station
+    from stations.progress import Progress
+
+    from fixture.sim.endpoints import with_endpoints
+    st = dataclasses.replace(load_station(STATION), data_dir=tmp_path / "data")
+    with SimulatedFixture(st.fixture, dataclasses.replace(st.sim, time_scale=20.0)) as sim:
+        fixture = with_endpoints(st.fixture, sim.endpoints)
+        port = sim.endpoints[target]["port"] if target == "reference" else sim.endpoints[target]["serial"]["port"]
+        verdicts = []
+        for prog in (FaultAt(sim, "calibration", FaultSpec("replug", target, 0.2), detail="pose 2/3"),
+                     Progress(stream=open(os.devnull, "w"), live=False)):
+            res = asyncio.run(Station(st, load_recipe(QUICK), fixture, 20.0, prog).run())
+            verdicts.append((res.record.verdict, res.record.reason))
+        assert sim.ref_link.replugs + sim.compass_link.replugs == 1 and not sim.errors
+    (v1, why1), (v2, why2) = verdicts
+    assert v1 == "ERROR" and port in why1, why1
+    assert v2 == "PASS", why2
+
+
+class Noise(FaultAt):
+    """One frame in fifty mangled on the reference link all run, and on the compass link while it streams
+    the calibration poses (its write-back commands are not repeated when a reply is lost: that is an ERROR)."""
+
+    def __init__(self, sim, kind):
+        super().__init__(sim, "calibration")
+        self.kind = kind
+
+    def say(self, phase, detail=""):
+        super().say(phase, detail)
+        if phase == "self-check" and not detail:
+            self.sim.inject(FaultSpec(self.kind, "reference", 0.02))
+        elif phase == "calibration" and not detail:
+            self.sim.inject(FaultSpec(self.kind, "compass", 0.02))
+        elif phase == "fit" and not detail:
+            self.sim.inject(FaultSpec(self.kind, "compass", 0.0))
+
+
+@pytest.mark.parametrize("kind", ["corrupt", "drop"])
+def test_a_noisy_serial_line_loses_frames_not_the_verdict(tmp_path, kind):
+    res, sim, moving, tilt = run_station(tmp_path, progress=lambda s: Noise(s, kind))
+    r = res.record
+    assert r.verdict == "PASS", r.reason
+    lost = (sim.ref_link.corrupted, sim.compass_link.corrupted) if kind == "corrupt" else \
+        (sim.ref_link.dropped, sim.compass_link.dropped)
+    assert min(lost) > 20 and not moving, lost

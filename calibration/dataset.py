@@ -60,6 +60,7 @@ class Dataset:
                 raise DatasetError(f"{self.source}: {name} must have shape ({n}, 3)")
         if not (math.isfinite(self.sample_rate_hz) and self.sample_rate_hz > 0):
             raise DatasetError(f"{self.source}: sample rate {self.sample_rate_hz!r} Hz must be positive")
+        object.__setattr__(self, "segment", _compact_segments(np.asarray(self.segment)))
 
     def __len__(self) -> int:
         return len(self.t)
@@ -92,6 +93,17 @@ class Dataset:
                        ref_roll=self.ref_roll[mask], mag=self.mag[mask], acc=self.acc[mask], _runs=None)
 
 
+def _compact_segments(seg: np.ndarray) -> np.ndarray:
+    """The segment column as references to three shared strings (8 bytes a row, not 40): at two
+    million rows that is 64 MB less, and ``segment == "static"`` works the same."""
+    if seg.dtype == object or seg.dtype.kind != "U":
+        return seg
+    out = seg.astype(object)
+    for name in SEGMENTS:
+        out[seg == name] = name
+    return out
+
+
 def sidecar_path(csv_path: str | Path) -> Path:
     return Path(csv_path).with_suffix(".json")
 
@@ -112,19 +124,47 @@ def _read_sidecar(path: Path) -> dict:
     return doc
 
 
+#: Rows parsed together: the reader holds one chunk of text at a time, never the whole file.
+CHUNK_ROWS = 16384
+NUMERIC = tuple(c for c in COLUMNS if c not in ("pose", "segment"))
+
+
 def read_csv(path: str | Path) -> Dataset:
     """Read and validate a calibration dataset and its optional sidecar.
 
     Raises :class:`DatasetError` naming the file, line and column of the first
     problem: missing column, unparsable or non-finite value, unknown segment,
-    non-increasing t, rate mismatch with the sidecar.
+    non-increasing t, rate mismatch with the sidecar. The file is read in chunks
+    of CHUNK_ROWS rows converted by numpy, so memory stays a small multiple of the
+    arrays it returns (an hour at 100 Hz is 360,000 rows).
     """
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as e:
+        with path.open(encoding="utf-8", newline="") as f:
+            col = _read_rows(path, csv.reader(f))
+    except (OSError, UnicodeDecodeError, csv.Error) as e:
         raise DatasetError(f"{path}: cannot read: {e}") from e
-    reader = csv.reader(io.StringIO(text))
+    lines = col["line"]
+    _check_bounds(path, col, lines)
+    t = col["t"]
+    dt = np.diff(t)
+    bad = np.flatnonzero(dt <= 0)
+    if bad.size:
+        raise DatasetError(f"{path}: line {lines[bad[0] + 1]}, column t: {t[bad[0] + 1]!r} does not increase "
+                           f"(previous {t[bad[0]]!r})")
+    fs, fld = _rate_and_field(path, dt)
+    short = np.flatnonzero(dt < 0.5 / fs)
+    if short.size:
+        raise DatasetError(f"{path}: line {lines[short[0] + 1]}, column t: step {dt[short[0]]:.6g} s is under "
+                           f"half a sample period at {fs:.4g} Hz")
+    return Dataset(t=t, pose=col["pose"], segment=col["segment"], ref_heading=col["ref_heading"],
+                   ref_pitch=col["ref_pitch"], ref_roll=col["ref_roll"],
+                   mag=np.column_stack([col.pop(f"mag_{a}") for a in "xyz"]),
+                   acc=np.column_stack([col.pop(f"acc_{a}") for a in "xyz"]), sample_rate_hz=float(fs),
+                   field=fld, source=str(path))
+
+
+def _header(path: Path, reader) -> list[int]:
     header = next(reader, None)
     if not header:
         raise DatasetError(f"{path}: empty file, expected a header row")
@@ -135,50 +175,81 @@ def read_csv(path: str | Path) -> Dataset:
     missing = [c for c in COLUMNS if c not in header]
     if missing:
         raise DatasetError(f"{path}: missing column {', '.join(missing)}")
-    idx = [header.index(c) for c in COLUMNS]
-    numeric = [i for i, c in enumerate(COLUMNS) if c not in ("pose", "segment")]
-    rows_num, poses, segs, rows_lines = [], [], [], []
-    seg_set = set(SEGMENTS)
-    for line_no, row in enumerate(reader, start=2):
+    return [header.index(c) for c in COLUMNS] + [len(header)]
+
+
+def _read_rows(path: Path, reader) -> dict[str, np.ndarray]:
+    """Every column, and the file line of each row ("line"), parsed chunk by chunk."""
+    *idx, width = _header(path, reader)
+    parts: list[dict[str, np.ndarray]] = []
+    rows, lines = [], []
+    for row in reader:
         if not row or all(not c.strip() for c in row):
             continue
-        if len(row) < len(header):
-            raise DatasetError(f"{path}: line {line_no}: {len(row)} fields, header has {len(header)}")
-        vals = [row[i].strip() for i in idx]
-        nums = []
-        for k in numeric:
-            try:
-                x = float(vals[k])
-            except ValueError:
-                raise DatasetError(f"{path}: line {line_no}, column {COLUMNS[k]}: {vals[k]!r} is not a number") from None
-            if not math.isfinite(x):
-                raise DatasetError(f"{path}: line {line_no}, column {COLUMNS[k]}: {vals[k]!r} is not finite")
-            nums.append(x)
-        try:
-            p = int(vals[1])
-        except ValueError:
-            raise DatasetError(f"{path}: line {line_no}, column pose: {vals[1]!r} is not an integer") from None
-        if vals[2] not in seg_set:
-            raise DatasetError(f"{path}: line {line_no}, column segment: {vals[2]!r} is not one of {', '.join(SEGMENTS)}")
-        rows_num.append(nums)
-        rows_lines.append(line_no)
-        poses.append(p)
-        segs.append(vals[2])
-    if len(rows_num) < 3:
-        raise DatasetError(f"{path}: {len(rows_num)} data rows; a dataset needs at least 3")
-    a = np.asarray(rows_num, dtype=float)
-    num_cols = [c for c in COLUMNS if c not in ("pose", "segment")]
-    for j, c in enumerate(num_cols):
-        bad = np.flatnonzero(np.abs(a[:, j]) > BOUNDS[c])
-        if bad.size:
-            raise DatasetError(f"{path}: line {rows_lines[bad[0]]}, column {c}: {float(a[bad[0], j])!r} is "
-                               f"beyond +-{BOUNDS[c]:g} (wrong unit?)")
-    t = a[:, 0]
-    dt = np.diff(t)
-    bad = np.flatnonzero(dt <= 0)
+        if len(row) < width:
+            raise DatasetError(f"{path}: line {reader.line_num}: {len(row)} fields, header has {width}")
+        rows.append([row[i] for i in idx])
+        lines.append(reader.line_num)
+        if len(rows) == CHUNK_ROWS:
+            parts.append(_parse_chunk(path, rows, lines))
+            rows, lines = [], []
+    if rows:
+        parts.append(_parse_chunk(path, rows, lines))
+    n = sum(len(p["line"]) for p in parts)
+    if n < 3:
+        raise DatasetError(f"{path}: {n} data rows; a dataset needs at least 3")
+    out = {}
+    for k in list(parts[0]):                # column by column, each chunk's copy let go once joined
+        out[k] = np.concatenate([p.pop(k) for p in parts])
+    return out
+
+
+def _parse_chunk(path: Path, rows: list[list[str]], lines: list[int]):
+    cells = np.char.strip(np.array(rows, dtype=str))
+    numeric = [COLUMNS.index(c) for c in NUMERIC]
+    try:
+        with np.errstate(all="ignore"):
+            num = cells[:, numeric].astype(float)
+            pose = cells[:, 1].astype(np.int64)
+    except (ValueError, OverflowError):
+        _find_bad_cell(path, cells, lines)
+        raise
+    finite = np.isfinite(num)
+    if not finite.all():
+        i, j = np.argwhere(~finite)[0]
+        raise DatasetError(f"{path}: line {lines[i]}, column {NUMERIC[j]}: {cells[i, numeric[j]]!r} is not finite")
+    seg = cells[:, 2]
+    bad = np.flatnonzero(~np.isin(seg, SEGMENTS))
     if bad.size:
-        raise DatasetError(f"{path}: line {rows_lines[bad[0] + 1]}, column t: {t[bad[0] + 1]!r} does not increase "
-                           f"(previous {t[bad[0]]!r})")
+        raise DatasetError(f"{path}: line {lines[bad[0]]}, column segment: {str(seg[bad[0]])!r} is not one of "
+                           f"{', '.join(SEGMENTS)}")
+    out = {c: num[:, j].copy() for j, c in enumerate(NUMERIC)}
+    out.update(pose=pose, segment=seg.astype(f"<U{max(map(len, SEGMENTS))}"), line=np.asarray(lines, np.int64))
+    return out
+
+
+def _find_bad_cell(path: Path, cells: np.ndarray, lines: list[int]) -> None:
+    """The slow path, only once a chunk failed to convert: name the first cell that is not a number."""
+    for i, row in enumerate(cells):
+        for j, c in enumerate(COLUMNS):
+            if c == "segment":
+                continue
+            try:
+                int(row[j]) if c == "pose" else float(row[j])
+            except ValueError:
+                what = "an integer" if c == "pose" else "a number"
+                raise DatasetError(f"{path}: line {lines[i]}, column {c}: {str(row[j])!r} is not {what}") from None
+
+
+def _check_bounds(path: Path, col: dict[str, np.ndarray], lines: np.ndarray) -> None:
+    for c in NUMERIC:
+        bad = np.flatnonzero(np.abs(col[c]) > BOUNDS[c])
+        if bad.size:
+            raise DatasetError(f"{path}: line {lines[bad[0]]}, column {c}: {float(col[c][bad[0]])!r} is "
+                               f"beyond +-{BOUNDS[c]:g} (wrong unit?)")
+
+
+def _rate_and_field(path: Path, dt: np.ndarray) -> tuple[float, LocalField | None]:
     side = _read_sidecar(sidecar_path(path))
     median_dt = float(np.median(dt))
     fs = side.get("sample_rate_hz")
@@ -187,10 +258,6 @@ def read_csv(path: str | Path) -> Dataset:
     elif fs <= 0 or abs(median_dt * fs - 1.0) > 0.02:
         raise DatasetError(f"{sidecar_path(path)}: sample_rate_hz {fs} does not match the data "
                            f"(median step {median_dt:.6g} s is {1 / median_dt:.4g} Hz)")
-    short = np.flatnonzero(dt < 0.5 / fs)
-    if short.size:
-        raise DatasetError(f"{path}: line {short[0] + 3}, column t: step {dt[short[0]]:.6g} s is under half "
-                           f"a sample period at {fs:.4g} Hz")
     fld = None
     if side.get("field_intensity_uT") is not None or side.get("field_inclination_deg") is not None:
         try:
@@ -199,10 +266,7 @@ def read_csv(path: str | Path) -> Dataset:
                              side.get("field_declination_deg", 0.0) or 0.0)
         except FieldError as e:
             raise DatasetError(f"{sidecar_path(path)}: {e}") from e
-    return Dataset(t=t, pose=np.asarray(poses, dtype=int), segment=np.asarray(segs),
-                   ref_heading=a[:, 1], ref_pitch=a[:, 2], ref_roll=a[:, 3],
-                   mag=a[:, 4:7].copy(), acc=a[:, 7:10].copy(), sample_rate_hz=float(fs),
-                   field=fld, source=str(path))
+    return fs, fld
 
 
 def write_csv(ds: Dataset, path: str | Path, extra_sidecar: dict | None = None) -> None:

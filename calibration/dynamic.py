@@ -120,6 +120,36 @@ def check_excitation(ds: Dataset, n_params: int) -> None:
                                     f"the dynamic model needs at least {20 * n_params}")
 
 
+#: Samples per block of the fit's linear algebra: bounds its memory at any dataset length.
+BLOCK_ROWS = 16384
+
+
+class _Regressors:
+    """u = [v_k, v_{k-1}, ..., v_{k-p}, 1] of one run, built when asked for, not held: (n, 3p + 4)
+    floats per run would be the largest thing a long dataset keeps."""
+
+    def __init__(self, v: np.ndarray, p: int):
+        self.v, self.p = v, p
+
+    def __len__(self) -> int:
+        return len(self.v)
+
+    def rows(self, sl: slice = slice(None)) -> np.ndarray:
+        start = sl.start or 0
+        stop = len(self.v) if sl.stop is None else min(sl.stop, len(self.v))
+        idx = np.maximum(np.arange(start, stop)[:, None] - np.arange(self.p + 1)[None, :], 0)   # v_0 before
+        cols = self.v[idx].reshape(stop - start, -1)        # [v_k | v_{k-1} | ...] (x, y, z each)
+        return np.column_stack([cols, np.ones(stop - start)])
+
+    def times(self, m: np.ndarray) -> np.ndarray:
+        """u @ m, block by block."""
+        return np.concatenate([self.rows(slice(s, s + BLOCK_ROWS)) @ m for s in range(0, len(self), BLOCK_ROWS)])
+
+    def absmax(self) -> np.ndarray:
+        a = np.abs(self.v).max(axis=0)
+        return np.concatenate([np.tile(a, self.p + 1), [1.0]])
+
+
 class _Problem:
     """Data of one fit, split into contiguous runs, with the model's output and Jacobian.
 
@@ -132,11 +162,9 @@ class _Problem:
         self.ncol = self.na + 1 + 3 * q
         self.runs = []
         for r in ds.runs():
-            v = ds.mag[r]
-            u = np.column_stack([shift(v, m) for m in range(p + 1)] + [np.ones((len(v), 1))])
             sw = np.sqrt(w[r])
             if sw.any():
-                self.runs.append((u, h_ref[r], sw))
+                self.runs.append((_Regressors(ds.mag[r], p), h_ref[r], sw))
 
     def unpack(self, theta: np.ndarray):
         t = theta.reshape(3, self.ncol)
@@ -146,11 +174,19 @@ class _Problem:
         return a, b, c
 
     def fir_solution(self) -> np.ndarray:
-        """Exact output-error optimum with b = 0: weighted linear least squares."""
-        x = np.concatenate([u * sw[:, None] for u, _, sw in self.runs])
-        y = np.concatenate([h * sw[:, None] for _, h, sw in self.runs])
-        scale = np.maximum(np.abs(x).max(axis=0), 1e-12)
-        sol, *_ = np.linalg.lstsq(x / scale, y, rcond=None)
+        """Exact output-error optimum with b = 0: weighted linear least squares.
+
+        Solved by a QR factorisation updated block by block (R stays ncol x ncol), so memory does not
+        grow with the data; as accurate as one lstsq of the whole stack (no normal equations)."""
+        scale = np.maximum(np.max([u.absmax() for u, _, _ in self.runs], axis=0), 1e-12)
+        r = np.zeros((0, self.na + 1))
+        z = np.zeros((0, 3))
+        for u, h, sw in self.runs:
+            for start in range(0, len(u), BLOCK_ROWS):
+                sl = slice(start, start + BLOCK_ROWS)
+                q, r = np.linalg.qr(np.vstack([r, u.rows(sl) * (sw[sl, None] / scale)]))
+                z = q.T @ np.vstack([z, h[sl] * sw[sl, None]])
+        sol, *_ = np.linalg.lstsq(r, z, rcond=None)
         theta = np.zeros((3, self.ncol))
         theta[:, :self.na + 1] = (sol / scale[:, None]).T
         return theta.ravel()
@@ -159,7 +195,7 @@ class _Problem:
         """Weighted residuals sqrt(w)(h_hat - h_ref), flattened."""
         t = theta.reshape(3, self.ncol)
         rec = Recursion(self.unpack(theta)[1])
-        return np.concatenate([((rec.apply(u @ t[:, :self.na + 1].T) - h_ref) * sw[:, None]).ravel()
+        return np.concatenate([((rec.apply(u.times(t[:, :self.na + 1].T)) - h_ref) * sw[:, None]).ravel()
                                for u, h_ref, sw in self.runs])
 
     def normal_equations(self, theta: np.ndarray):
@@ -182,28 +218,35 @@ class _Problem:
         g = np.zeros(npar)
         res = []
         for u, h_ref, sw in self.runs:
-            h = rec.apply(u @ t[:, :self.na + 1].T)
+            h = rec.apply(u.times(t[:, :self.na + 1].T))
             e = (h - h_ref) * sw[:, None]
             res.append(e.ravel())
             if self.q:
-                hs = np.column_stack([shift(h, n) for n in range(1, self.q + 1)])
-                # The weights do not commute with the recursion: filter first, weight after.
-                m = rec.mode_responses(np.column_stack([u, hs]))     # (modes, n, ncol)
-                m = np.ascontiguousarray(m.transpose(0, 2, 1))       # (modes, ncol, n)
-                mix = (rec.rout[:, None, :] * rec.qin.T[None, :, :]).reshape(9, -1)
-                d = (mix @ m.reshape(len(m), -1)).real.reshape(3, npar, len(u))   # [j, (r, c), k]
-                d *= sw
-                for j in range(3):
-                    H += d[j] @ d[j].T
-                    g += d[j] @ e[:, j]
+                self._accumulate(rec, np.column_stack([u.rows()] + [shift(h, n) for n in range(1, self.q + 1)]),
+                                 e, sw, H, g)
             else:
-                x = u * sw[:, None]
+                x = u.rows() * sw[:, None]
                 xtx = x.T @ x
                 for r in range(3):
                     sl = slice(r * self.ncol, (r + 1) * self.ncol)
                     H[sl, sl] += xtx
                     g[sl] += x.T @ e[:, r]
         return np.concatenate(res), H, g
+
+    @staticmethod
+    def _accumulate(rec: Recursion, x: np.ndarray, e: np.ndarray, sw: np.ndarray, H, g) -> None:
+        """Add one run's J^T J and J^T e, block by block of BLOCK_ROWS samples (the filters' state is
+        carried across blocks), so the Jacobian is never held whole: memory is flat in the data."""
+        npar = 3 * x.shape[1]
+        mix = (rec.rout[:, None, :] * rec.qin.T[None, :, :]).reshape(9, -1)
+        for sl, m in rec.mode_response_blocks(x, BLOCK_ROWS):       # m: (modes, rows, ncol)
+            m = np.ascontiguousarray(m.transpose(0, 2, 1))           # (modes, ncol, rows)
+            # The weights do not commute with the recursion: filter first, weight after.
+            d = (mix @ m.reshape(len(m), -1)).real.reshape(3, npar, sl.stop - sl.start)  # [j, (r, c), k]
+            d *= sw[sl]
+            for j in range(3):
+                H += d[j] @ d[j].T
+                g += d[j] @ e[sl, j]
 
 
 def _difference_matrix(p: int) -> np.ndarray:

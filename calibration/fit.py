@@ -68,6 +68,7 @@ def fit(ds: Dataset, method: str, field: LocalField | None = None,
         "heading": sc.to_json(),
     })
     if validate:
+        del h_ref, h, err              # (n, 3) arrays each: let them go before five more fits
         d["lopo"] = leave_one_pose_out(ds, method, fld, options, params)
     return params
 

@@ -48,8 +48,20 @@ def field_ned(intensity_uT: float, inclination_deg: float) -> np.ndarray:
 
 
 def body_field(heading, pitch, roll, intensity_uT: float, inclination_deg: float) -> np.ndarray:
-    """Field the reference attitude predicts in body axes, shape (n, 3), uT."""
-    return np.einsum("...ji,j->...i", dcm_nb(heading, pitch, roll), field_ned(intensity_uT, inclination_deg))
+    """Field the reference attitude predicts in body axes, shape (..., 3), uT.
+
+    Long arrays go in blocks: the rotation matrices (9 floats a sample) are never held for all of them."""
+    f = field_ned(intensity_uT, inclination_deg)
+    heading, pitch, roll = np.broadcast_arrays(*(np.asarray(x, float) for x in (heading, pitch, roll)))
+    if heading.ndim != 1 or len(heading) <= BLOCK:
+        return np.einsum("...ji,j->...i", dcm_nb(heading, pitch, roll), f)
+    return np.concatenate([np.einsum("...ji,j->...i", dcm_nb(heading[s:s + BLOCK], pitch[s:s + BLOCK],
+                                                            roll[s:s + BLOCK]), f)
+                           for s in range(0, len(heading), BLOCK)])
+
+
+#: Samples per block of the per-sample rotations in :func:`body_field`.
+BLOCK = 65536
 
 
 def body_specific_force(pitch, roll) -> np.ndarray:

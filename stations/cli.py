@@ -147,6 +147,17 @@ def cmd_bench(args) -> int:
                                  + (f" --units {args.units}" if args.units != 10 else "")
                                  + (" --no-real-time" if args.no_real_time else ""))
         return EXIT_OK if ok else EXIT_FAIL
+    if args.what == "soak":
+        from benchmarks import soak
+        recipe = args.recipe or Path(__file__).resolve().parents[1] / "recipes" / "quick.toml"
+        scale = args.time_scale if args.time_scale != 20.0 else 15.0
+        md, ok = soak.run(recipe, args.cycles, scale, args.seed,
+                          progress=lambda m: print(m, file=sys.stderr, flush=True))
+        print(md)
+        if args.update:
+            bench.update_section(args.update, "soak", md, f"compass-eol bench soak --cycles {args.cycles} "
+                                 f"--seed {args.seed}")
+        return EXIT_OK if ok else EXIT_FAIL
     if args.what == "fixture":
         from benchmarks import streaming
         md, ok = streaming.run(args.fixture_seconds, args.time_scale,
@@ -397,15 +408,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_simulate)
 
     p = sub.add_parser("bench", help="benchmarks (figures for docs/benchmarks.md)")
-    p.add_argument("what", choices=("accuracy", "fit", "fixture", "station", "results"))
+    p.add_argument("what", choices=("accuracy", "fit", "fixture", "station", "results", "soak"))
     p.add_argument("--update", type=Path, metavar="FILE", help="replace this benchmark's section in FILE")
     p.add_argument("--repeats", type=int, default=7, help="fit: runs to take the median of")
     p.add_argument("--fixture-seconds", type=float, default=600.0, help="fixture: fixture time per rate (s)")
     p.add_argument("--time-scale", type=float, default=20.0,
-                   help="fixture, station: simulator clock speed-up (default 20; station 15)")
-    p.add_argument("--recipe", type=Path, help="station: recipe (default recipes/five_pose.toml)")
+                   help="fixture, station, soak: simulator clock speed-up (default 20; station and soak 15)")
+    p.add_argument("--recipe", type=Path,
+                   help="station, soak: recipe (default recipes/five_pose.toml; soak recipes/quick.toml)")
     p.add_argument("--no-real-time", action="store_true", help="station: skip the real-time cycle (about 5 min)")
     p.add_argument("--units", type=int, default=10, help="station: units in a row at the fast clock (default 10)")
+    p.add_argument("--cycles", type=int, default=200, help="soak: cycles through run --loop (default 200)")
+    p.add_argument("--seed", type=int, default=1, help="soak: seed of the fault drawn for each cycle")
     p.set_defaults(func=cmd_bench)
 
     p = sub.add_parser("sim", help="run the simulated fixture of a station config until Ctrl-C")

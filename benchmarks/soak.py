@@ -189,9 +189,13 @@ def _stored(db: Path) -> dict[str, int]:
         return dict(con.execute("SELECT verdict, count(*) FROM runs GROUP BY verdict").fetchall())
 
 
-def soak(recipe: Path, cycles: int, time_scale: float, seed: int, progress=print):
+def soak(recipe: Path, cycles: int, time_scale: float, seed: int, progress=print,
+         plans: list[FaultPlan] | None = None):
+    """``plans``: the fault of each cycle (default: drawn with ``seed``, one cycle in three clean)."""
     rng = np.random.default_rng(seed)
-    plans = [CLEAN if rng.random() < 1 / 3 else PLANS[int(rng.integers(len(PLANS)))] for _ in range(cycles)]
+    if plans is None:
+        plans = [CLEAN if rng.random() < 1 / 3 else PLANS[int(rng.integers(len(PLANS)))] for _ in range(cycles)]
+    cycles = len(plans)
     st = load_station(STATION)
     out, stats = [], {}
     with tempfile.TemporaryDirectory(prefix="compass-eol-soak-") as d:
@@ -224,8 +228,9 @@ def soak(recipe: Path, cycles: int, time_scale: float, seed: int, progress=print
     return out, stats, stored, spooled, rc, sim.errors
 
 
-def run(recipe: Path, cycles: int = 200, time_scale: float = 15.0, seed: int = 1, progress=print):
-    out, stats, stored, spooled, rc, sim_errors = soak(recipe, cycles, time_scale, seed, progress)
+def run(recipe: Path, cycles: int = 200, time_scale: float = 15.0, seed: int = 1, progress=print,
+        plans: list[FaultPlan] | None = None):
+    out, stats, stored, spooled, rc, sim_errors = soak(recipe, cycles, time_scale, seed, progress, plans)
     return report(recipe, out, stats, stored, spooled, rc, sim_errors, time_scale, seed)
 
 

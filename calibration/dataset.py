@@ -179,9 +179,14 @@ def _header(path: Path, reader) -> list[int]:
 
 
 def _read_rows(path: Path, reader) -> dict[str, np.ndarray]:
-    """Every column, and the file line of each row ("line"), parsed chunk by chunk."""
+    """Every column, and the file line of each row ("line"), parsed chunk by chunk into arrays sized
+    once for the most rows the file can hold (a row takes at least 24 bytes): pages never written are
+    never resident, and no chunk's copy outlives it, so nothing is left behind to fragment the heap."""
     *idx, width = _header(path, reader)
-    parts: list[dict[str, np.ndarray]] = []
+    cap = path.stat().st_size // (2 * len(COLUMNS)) + 1
+    out = {c: np.empty(cap) for c in NUMERIC}
+    out.update(pose=np.empty(cap, np.int64), segment=np.empty(cap, np.int8), line=np.empty(cap, np.int64))
+    n = 0
     rows, lines = [], []
     for row in reader:
         if not row or all(not c.strip() for c in row):
@@ -191,17 +196,22 @@ def _read_rows(path: Path, reader) -> dict[str, np.ndarray]:
         rows.append([row[i] for i in idx])
         lines.append(reader.line_num)
         if len(rows) == CHUNK_ROWS:
-            parts.append(_parse_chunk(path, rows, lines))
+            n = _store(out, n, _parse_chunk(path, rows, lines))
             rows, lines = [], []
     if rows:
-        parts.append(_parse_chunk(path, rows, lines))
-    n = sum(len(p["line"]) for p in parts)
+        n = _store(out, n, _parse_chunk(path, rows, lines))
     if n < 3:
         raise DatasetError(f"{path}: {n} data rows; a dataset needs at least 3")
-    out = {}
-    for k in list(parts[0]):                # column by column, each chunk's copy let go once joined
-        out[k] = np.concatenate([p.pop(k) for p in parts])
+    out = {k: v[:n] for k, v in out.items()}
+    out["segment"] = np.array(SEGMENTS, dtype=object)[out["segment"]]
     return out
+
+
+def _store(out: dict[str, np.ndarray], n: int, chunk: dict[str, np.ndarray]) -> int:
+    k = len(chunk["line"])
+    for name, values in chunk.items():
+        out[name][n:n + k] = values
+    return n + k
 
 
 def _parse_chunk(path: Path, rows: list[list[str]], lines: list[int]):
@@ -223,8 +233,11 @@ def _parse_chunk(path: Path, rows: list[list[str]], lines: list[int]):
     if bad.size:
         raise DatasetError(f"{path}: line {lines[bad[0]]}, column segment: {str(seg[bad[0]])!r} is not one of "
                            f"{', '.join(SEGMENTS)}")
-    out = {c: num[:, j].copy() for j, c in enumerate(NUMERIC)}
-    out.update(pose=pose, segment=seg.astype(f"<U{max(map(len, SEGMENTS))}"), line=np.asarray(lines, np.int64))
+    out = {c: num[:, j] for j, c in enumerate(NUMERIC)}
+    codes = np.zeros(len(seg), np.int8)
+    for i, name in enumerate(SEGMENTS):
+        codes[seg == name] = i
+    out.update(pose=pose, segment=codes, line=np.asarray(lines, np.int64))
     return out
 
 

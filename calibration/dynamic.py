@@ -36,7 +36,7 @@ import numpy as np
 from .dataset import Dataset
 from .errors import InsufficientDataError, UnstableModelError
 from .frames import wrap180
-from .model import MAX_SPECTRAL_RADIUS, shift
+from .model import MAX_SPECTRAL_RADIUS
 from .recursion import Recursion, spectral_radius
 
 #: Dynamic segments must turn at least this far and this fast to identify the lag terms.
@@ -222,8 +222,7 @@ class _Problem:
             e = (h - h_ref) * sw[:, None]
             res.append(e.ravel())
             if self.q:
-                self._accumulate(rec, np.column_stack([u.rows()] + [shift(h, n) for n in range(1, self.q + 1)]),
-                                 e, sw, H, g)
+                self._accumulate(rec, self._jacobian_inputs(u, h), e, sw, H, g)
             else:
                 x = u.rows() * sw[:, None]
                 xtx = x.T @ x
@@ -233,13 +232,20 @@ class _Problem:
                     g[sl] += x.T @ e[:, r]
         return np.concatenate(res), H, g
 
-    @staticmethod
-    def _accumulate(rec: Recursion, x: np.ndarray, e: np.ndarray, sw: np.ndarray, H, g) -> None:
+    def _jacobian_inputs(self, u: _Regressors, h: np.ndarray):
+        """The regressors [u_k | h_{k-1} .. h_{k-q}] of one run, block by block (h_{-n} = h_0)."""
+        for start in range(0, len(u), BLOCK_ROWS):
+            sl = slice(start, min(start + BLOCK_ROWS, len(u)))
+            k = np.arange(sl.start, sl.stop)
+            past = [h[np.maximum(k - n, 0)] for n in range(1, self.q + 1)]
+            yield sl, np.column_stack([u.rows(sl)] + past)
+
+    def _accumulate(self, rec: Recursion, blocks, e: np.ndarray, sw: np.ndarray, H, g) -> None:
         """Add one run's J^T J and J^T e, block by block of BLOCK_ROWS samples (the filters' state is
         carried across blocks), so the Jacobian is never held whole: memory is flat in the data."""
-        npar = 3 * x.shape[1]
+        npar = 3 * self.ncol
         mix = (rec.rout[:, None, :] * rec.qin.T[None, :, :]).reshape(9, -1)
-        for sl, m in rec.mode_response_blocks(x, BLOCK_ROWS):       # m: (modes, rows, ncol)
+        for sl, m in rec.mode_response_blocks(blocks):               # m: (modes, rows, ncol)
             m = np.ascontiguousarray(m.transpose(0, 2, 1))           # (modes, ncol, rows)
             # The weights do not commute with the recursion: filter first, weight after.
             d = (mix @ m.reshape(len(m), -1)).real.reshape(3, npar, sl.stop - sl.start)  # [j, (r, c), k]

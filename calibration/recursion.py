@@ -66,15 +66,17 @@ class Recursion:
             out[i] = lfilter([1.0], [1.0, -lam], u, axis=0, zi=zi)[0]
         return out
 
-    def mode_response_blocks(self, u: np.ndarray, rows: int):
-        """:meth:`mode_responses` of ``u`` in blocks of ``rows`` samples, the filters' state carried
-        from block to block: yields (slice, complex (3q, rows, m)), the same numbers in bounded memory."""
-        zi = [(lam / (1.0 - lam)) * u[:1] for lam in self.lam]
-        for start in range(0, len(u), rows):
-            sl = slice(start, min(start + rows, len(u)))
-            out = np.empty((len(self.lam), sl.stop - start, u.shape[1]), dtype=complex)
+    def mode_response_blocks(self, blocks):
+        """:meth:`mode_responses` of a long signal given as consecutive blocks ``(slice, u_block)``,
+        the filters' state carried from block to block: yields (slice, complex (3q, rows, m)), the
+        same numbers as one call on the whole signal, in memory bounded by the block."""
+        zi = None
+        for sl, u in blocks:
+            if zi is None:                      # the past of each column is its first value
+                zi = [(lam / (1.0 - lam)) * u[:1] for lam in self.lam]
+            out = np.empty((len(self.lam),) + u.shape, dtype=complex)
             for i, lam in enumerate(self.lam):
-                out[i], zi[i] = lfilter([1.0], [1.0, -lam], u[sl], axis=0, zi=zi[i])
+                out[i], zi[i] = lfilter([1.0], [1.0, -lam], u, axis=0, zi=zi[i])
             yield sl, out
 
     def apply(self, y: np.ndarray) -> np.ndarray:

@@ -210,16 +210,16 @@ def parse_station(doc: dict, path: str) -> StationConfig:
             except ValueError as e:
                 raise ConfigError(f"{path}: sim.faults[{i}]: {e}") from None
         sim = SimConfig(
-            time_scale=sm.get("time_scale", float, 1.0, lo=0.01, hi=100.0), seed=sm.get("seed", int, 0),
-            unit_kind=sm.get("unit_kind", str, "good", choices=UNIT_KINDS), unit_seed=sm.get("unit_seed", int, 1),
+            time_scale=sm.get("time_scale", float, 1.0, lo=0.01, hi=100.0), seed=sm.get("seed", int, 0, lo=0, hi=2 ** 32 - 1),
+            unit_kind=sm.get("unit_kind", str, "good", choices=UNIT_KINDS), unit_seed=sm.get("unit_seed", int, 1, lo=0, hi=2 ** 32 - 1),
             serial=sm.get("serial", str, None),
             field_intensity_uT=sm.get("field_intensity_uT", float, 50.94, lo=5.0, hi=100.0),
             field_inclination_deg=sm.get("field_inclination_deg", float, 65.99, lo=-89.0, hi=89.0),
-            north_offset_deg=sm.get("north_offset_deg", float, 37.0),
+            north_offset_deg=sm.get("north_offset_deg", float, 37.0, lo=-360.0, hi=360.0),
             compass_rate_hz=sm.get("compass_rate_hz", float, 100.0, choices=(50.0, 100.0, 200.0)),
             reference_heading_noise_deg=sm.get("reference_heading_noise_deg", float, 0.03, lo=0.0, hi=5.0),
             reference_tilt_noise_deg=sm.get("reference_tilt_noise_deg", float, 0.01, lo=0.0, hi=5.0),
-            watchdog_s=sm.get("watchdog_s", float, 0.5, lo=0.01),
+            watchdog_s=sm.get("watchdog_s", float, 0.5, lo=0.01, hi=60.0),
             reference_latency_s=sm.get("reference_latency_s", float, 0.001, lo=0.0, hi=0.5),
             can_channel=sm.get("can_channel", str, None), faults=tuple(faults))
         sm.done()

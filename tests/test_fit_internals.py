@@ -82,3 +82,51 @@ def test_the_iteration_cap_is_reported(lag_data):
     ds, _ = lag_data
     fitted = fit_dynamic(ds, _arx_target(ds, 0.7 * np.eye(3)), DynamicOptions(max_iterations=1))
     assert fitted.diagnostics["iteration_cap"] and not fitted.diagnostics["converged"]
+
+
+# -- bounded memory: the same numbers in blocks ------------------------------------------------
+
+def test_the_fit_in_small_blocks_gives_the_same_normal_equations_and_start(lag_data, monkeypatch):
+    """Blocks of 37 samples (the filters' state carried from block to block) against one block per run."""
+    import calibration.dynamic as dyn
+    ds, h = lag_data
+    w = sample_weights(ds, 0.5)
+    theta = None
+    out = []
+    for rows in (10 ** 7, 37):
+        monkeypatch.setattr(dyn, "BLOCK_ROWS", rows)
+        prob = _Problem(ds, h, w, 2, 1)
+        start = prob.fir_solution()
+        if theta is None:
+            theta = start.copy()
+            theta.reshape(3, -1)[:, -3:] = 0.3 * np.eye(3)        # a recursion, so the modes matter
+        out.append((start, *prob.normal_equations(theta)))
+    for a, b in zip(*out):
+        assert np.allclose(a, b, rtol=1e-9, atol=1e-9 * np.abs(a).max())
+
+
+def test_a_dataset_read_in_small_chunks_is_the_same_and_names_the_same_line(tmp_path, monkeypatch):
+    import calibration.dataset as dsm
+    from benchmarks.simdata import simulated_dataset
+    from calibration.errors import DatasetError
+    ds = simulated_dataset("good", 1, 7)
+    p = tmp_path / "d.csv"
+    dsm.write_csv(ds, p)
+    whole = dsm.read_csv(p)
+    monkeypatch.setattr(dsm, "CHUNK_ROWS", 101)
+    part = dsm.read_csv(p)
+    for f in ("t", "pose", "ref_heading", "ref_pitch", "ref_roll", "mag", "acc"):
+        assert np.array_equal(getattr(whole, f), getattr(part, f)), f
+    assert list(whole.segment) == list(part.segment) and whole.sample_rate_hz == part.sample_rate_hz
+    lines = p.read_text().splitlines()
+    lines.insert(150, "")                                     # a blank line: file lines and rows part ways
+    lines[500] = lines[500].replace(",static,", ",statik,").replace(",dynamic,", ",statik,") \
+        .replace(",transition,", ",statik,")
+    lines[733] = ",".join(["x" if i == 7 else c for i, c in enumerate(lines[733].split(","))])
+    p.write_text("\n".join(lines) + "\n")
+    with pytest.raises(DatasetError, match=r"d.csv: line 501, column segment: 'statik'"):
+        dsm.read_csv(p)
+    lines[500] = lines[501]
+    p.write_text("\n".join(lines) + "\n")
+    with pytest.raises(DatasetError, match=r"d.csv: line 734, column mag_y: 'x' is not a number"):
+        dsm.read_csv(p)

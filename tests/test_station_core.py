@@ -529,3 +529,15 @@ def test_a_noisy_serial_line_loses_frames_not_the_verdict(tmp_path, kind):
     lost = (sim.ref_link.corrupted, sim.compass_link.corrupted) if kind == "corrupt" else \
         (sim.ref_link.dropped, sim.compass_link.dropped)
     assert min(lost) > 20 and not moving, lost
+
+
+def test_the_soak_benchmark_checks_each_cycle_and_the_station_process(tmp_path):
+    """Three cycles through a real `run --loop`: clean, an e-stop (the technician must release it, or the
+    next unit aborts too), a write-back fault: each verdict allowed, the unit whole, one run stored each."""
+    from benchmarks import soak
+    plans = [soak.CLEAN, next(p for p in soak.PLANS if p.name == "estop"),
+             next(p for p in soak.PLANS if p.name == "bad_crc:compass"), soak.CLEAN]
+    md, ok = soak.run(QUICK, time_scale=20.0, plans=plans, progress=lambda m: None)
+    assert ok, md
+    assert "| estop | 1 | ABORTED 1 | ABORTED |" in md and "| (clean) | 2 | PASS 2 | PASS |" in md, md
+    assert "Runs stored: 4 for 4 cycles (ABORTED 1, ERROR 1, PASS 2); INCOMPLETE 0" in md, md

@@ -159,30 +159,30 @@ class SqlStore:
         return [dict(zip(SUMMARY_COLUMNS, r)) for r in rows]
 
     def runs(self, since: str | None = None, verdict: str | None = None, station: str | None = None,
-             limit: int | None = None) -> list[dict]:
-        where, args = [], []
-        for col, val, op in (("started_utc", since, ">="), ("verdict", verdict, "="), ("station_id", station, "=")):
-            if val is not None:
-                where.append(f"{col} {op} ?")
-                args.append(val)
-        q = f"SELECT {', '.join(SUMMARY_COLUMNS)} FROM runs"
-        q += (" WHERE " + " AND ".join(where)) if where else ""
-        q += " ORDER BY started_utc, run_id"
+             limit: int | None = None, until: str | None = None, newest_first: bool = False) -> list[dict]:
+        """Run summaries; ``since``/``until``: instants in the stored UTC form (results.query.parse_instant),
+        ``since`` inclusive, ``until`` exclusive."""
+        where, args = self._where(since, until, station, verdict)
+        order = "DESC" if newest_first else "ASC"
+        q = f"SELECT {', '.join(SUMMARY_COLUMNS)} FROM runs{where} ORDER BY started_utc {order}, run_id {order}"
         if limit:
             q += f" LIMIT {int(limit)}"
         return [dict(zip(SUMMARY_COLUMNS, r)) for r in self._rows(q, args)]
 
-    def records(self, since: str | None = None, station: str | None = None) -> list[dict]:
+    def records(self, since: str | None = None, station: str | None = None, until: str | None = None) -> list[dict]:
+        where, args = self._where(since, until, station)
+        return [json.loads(r[0]) for r in self._rows(f"SELECT record FROM runs{where} ORDER BY started_utc, run_id",
+                                                     args)]
+
+    @staticmethod
+    def _where(since, until, station, verdict=None) -> tuple[str, list]:
         where, args = [], []
-        if since:
-            where.append("started_utc >= ?")
-            args.append(since)
-        if station:
-            where.append("station_id = ?")
-            args.append(station)
-        q = "SELECT record FROM runs" + ((" WHERE " + " AND ".join(where)) if where else "") + \
-            " ORDER BY started_utc, run_id"
-        return [json.loads(r[0]) for r in self._rows(q, args)]
+        for col, val, op in (("started_utc", since, ">="), ("started_utc", until, "<"), ("verdict", verdict, "="),
+                             ("station_id", station, "=")):
+            if val is not None:
+                where.append(f"{col} {op} ?")
+                args.append(val)
+        return (" WHERE " + " AND ".join(where)) if where else "", args
 
     def record(self, run_id: str) -> dict | None:
         """A run by id, or by a unique prefix of it."""

@@ -493,6 +493,9 @@ def main(argv: list[str] | None = None) -> int:
     except FixtureError as e:
         print(f"compass-eol: device error: {e}", file=sys.stderr)
         return EXIT_DEVICE
+    except BrokenPipeError:             # `... | head`: the reader has what it wanted; say nothing more
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_OK
     except (ValueError, OSError) as e:
         # CalibrationError, UsageError and MissingStoreError are ValueErrors; their messages name the culprit.
         msg = str(e).splitlines()[0] if str(e) else type(e).__name__

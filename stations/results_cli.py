@@ -26,23 +26,38 @@ def add_parser(sub) -> None:
     rs = p.add_subparsers(dest="results_command", required=True)
     s = rs.add_parser("show", help="a unit's history and latest verdict")
     s.add_argument("serial")
-    s = rs.add_parser("list", help="runs, oldest first")
-    s.add_argument("--since", help="ISO date or time (UTC)")
+    s = rs.add_parser("list", help="runs, newest first")
+    _window(s)
     s.add_argument("--verdict", choices=FINAL + ("INCOMPLETE",))
     s.add_argument("--station-id", help="only this station's runs")
-    s.add_argument("--limit", type=int)
+    s.add_argument("--limit", type=int, help="the newest N runs")
+    s.add_argument("--json", action="store_true", help="one JSON object per run, one per line")
     s = rs.add_parser("report", help="write a run's HTML report (and its record as JSON)")
     s.add_argument("run", help="run id (or a unique prefix), or a serial number (its latest run)")
     s.add_argument("-o", "--output", required=True, type=Path)
     s.add_argument("--json", type=Path, help="also write the record as JSON here")
-    s = rs.add_parser("export", help="one row per run with every measurement")
+    s = rs.add_parser("export", help="one row per run per measurement (long form, for a statistics tool)")
     s.add_argument("--csv", required=True, type=Path)
-    s.add_argument("--since")
-    s = rs.add_parser("summary", help="yield, first-pass yield, RMSE against limits with Cpk, parameter trends")
-    s.add_argument("--since")
+    _window(s)
+    s.add_argument("--station-id")
+    s = rs.add_parser("summary", help="unit yield and first-pass yield, station errors apart, measurements "
+                                      "against limits with Cpk, trends per unit")
+    _window(s)
     s.add_argument("--station-id")
     rs.add_parser("sync", help="upload runs the line database missed (idempotent)")
     p.set_defaults(func=main)
+
+
+def _window(s) -> None:
+    s.add_argument("--since", help="ISO 8601 date or time, inclusive; without an offset: local time")
+    s.add_argument("--until", help="ISO 8601 date or time, exclusive (a bare date: the end of that day)")
+
+
+def _instants(args) -> tuple[str | None, str | None]:
+    from results.query import parse_instant
+    since = parse_instant(args.since, "--since") if args.since is not None else None
+    until = parse_instant(args.until, "--until", end_of_day=True) if args.until is not None else None
+    return since, until
 
 
 def _store(args):
@@ -100,10 +115,16 @@ def show(store, args) -> int:
 
 
 def list_runs(store, args) -> int:
-    rows = store.runs(args.since, args.verdict, args.station_id, args.limit)
+    since, until = _instants(args)
+    rows = store.runs(since, args.verdict, args.station_id, args.limit, until=until, newest_first=True)
+    if args.json:
+        for r in rows:
+            print(json.dumps(r))
+        return 0
+    print(f"{'serial':<14} {'started (UTC)':<26} {'verdict':<10} {'station':<10} run id")
     for r in rows:
         print(f"{r['serial']:<14} " + _row(r))
-    print(f"{len(rows)} run(s)")
+    print(f"{len(rows)} run(s), newest first")
     return 0
 
 
@@ -127,23 +148,34 @@ def report(store, args) -> int:
     return 0
 
 
+EXPORT_COLUMNS = ("run_id", "serial", "model", "firmware", "station_id", "recipe", "recipe_version", "operator",
+                  "started_utc", "ended_utc", "verdict", "phase", "measurement", "value", "units", "low", "high",
+                  "outcome")
+
+
 def export(store, args) -> int:
-    from calibration.fileio import atomic_write_text
-    docs = store.records(args.since)
-    names = sorted({m["name"] for d in docs for m in d.get("measurements", [])})
-    head = ["run_id", "serial", "station_id", "operator", "recipe", "recipe_version", "started_utc", "ended_utc",
-            "verdict", "phase", "reason"] + names
+    """Long form: one row per run per measurement, every column a statistics tool needs to group by."""
     import io
+
+    from calibration.fileio import atomic_write_text
+    since, until = _instants(args)
+    docs = store.records(since, args.station_id, until)
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow(head)
+    w.writerow(EXPORT_COLUMNS)
+    n = 0
     for d in docs:
-        ms = {m["name"]: m["value"] for m in d.get("measurements", [])}
-        w.writerow([d["run_id"], d["serial"], d["station_id"], d.get("operator", ""), d["recipe"].get("name"),
-                    d["recipe"].get("version"), d["started_utc"], d.get("ended_utc", ""), d["verdict"],
-                    d.get("phase", ""), d.get("reason", "")] + ["" if ms.get(n) is None else ms[n] for n in names])
+        unit = d.get("unit") or {}
+        head = [d["run_id"], d["serial"], unit.get("model", ""), unit.get("firmware", ""), d["station_id"],
+                d["recipe"].get("name"), d["recipe"].get("version"), d.get("operator") or "", d["started_utc"],
+                d.get("ended_utc") or "", d["verdict"], d.get("phase") or ""]
+        for m in d.get("measurements", []):
+            w.writerow(head + [m["name"], "" if m["value"] is None else m["value"], m["units"],
+                               "" if m.get("low") is None else m["low"], "" if m.get("high") is None else m["high"],
+                               m.get("outcome") or ""])
+            n += 1
     atomic_write_text(args.csv, buf.getvalue())
-    print(f"{len(docs)} run(s) -> {args.csv}")
+    print(f"{n} measurement row(s) of {len(docs)} run(s) -> {args.csv}")
     return 0
 
 
@@ -157,51 +189,69 @@ def _cpk(values: np.ndarray, low: float | None, high: float | None) -> float | N
 
 
 def summary(store, args) -> int:
-    docs = [d for d in store.records(args.since, args.station_id)]
+    from results.query import MIN_TREND_UNITS, unit_yield
+    since, until = _instants(args)
+    docs = store.records(since, args.station_id, until)
     final = [d for d in docs if d["verdict"] in FINAL]
-    units: dict[str, list[dict]] = {}
-    for d in final:
-        units.setdefault(d["serial"], []).append(d)
-    n_pass = sum(d["verdict"] == "PASS" for d in final)
-    fpy = sum(runs[0]["verdict"] == "PASS" for runs in units.values())
-    last_pass = sum(runs[-1]["verdict"] == "PASS" for runs in units.values())
-    print(f"{len(final)} finished run(s) of {len(units)} unit(s)" +
-          (f", {len(docs) - len(final)} incomplete" if len(docs) > len(final) else ""))
+    y = unit_yield(final)
+    print(f"{len(final)} finished run(s) of {len({d['serial'] for d in final})} serial(s)"
+          + (f", {len(docs) - len(final)} incomplete" if len(docs) > len(final) else ""))
     if not final:
         return 0
     counts = {v: sum(d["verdict"] == v for d in final) for v in FINAL}
     print("verdicts: " + ", ".join(f"{v} {n}" for v, n in counts.items()))
-    print(f"run yield {100 * n_pass / len(final):.1f} %; first-pass yield {100 * fpy / len(units):.1f} %; "
-          f"units passed (latest run) {100 * last_pass / len(units):.1f} %")
-    limited: dict[str, list] = {}
-    for d in final:
-        for m in d.get("measurements", []):
-            if m.get("outcome") and m["value"] is not None and math.isfinite(m["value"]):
-                limited.setdefault(m["name"], []).append((m["value"], m["low"], m["high"], m["units"]))
-    if limited:
-        print(f"\n{'measurement':<26} {'n':>5} {'mean':>8} {'sd':>8} {'p95':>8} {'max':>8} {'limit':>12} {'Cpk':>6}")
-        for name, vals in limited.items():
-            v = np.array([x[0] for x in vals])
-            lo, hi, u = vals[-1][1], vals[-1][2], vals[-1][3]
-            cpk = _cpk(v, lo, hi)
-            lim = (f"<= {hi:g}" if lo is None else f">= {lo:g}" if hi is None else f"{lo:g}..{hi:g}") + f" {u}"
-            print(f"{name:<26} {len(v):>5} {v.mean():>8.3f} {v.std(ddof=1) if len(v) > 1 else 0:>8.3f} "
-                  f"{np.percentile(v, 95):>8.3f} {v.max():>8.3f} {lim:>12} {'-' if cpk is None else f'{cpk:.2f}':>6}")
-    hi_trend = []
-    for d in final:
-        f = d.get("fits", {}).get(d.get("params", {}).get("method", ""), {})
-        hv = f.get("diagnostics", {}).get("static_map", {}).get("hard_iron_uT")
-        if hv is not None:
-            hi_trend.append((d["started_utc"], np.asarray(hv, float)))
-    if len(hi_trend) >= 3:
-        hv = np.array([x[1] for x in hi_trend])
-        k = np.arange(len(hv))
-        slope = np.polyfit(k, hv, 1)[0] * 100
-        tenth = max(len(hv) // 10, 1)
-        print(f"\nhard iron across {len(hv)} runs, in run order (a common drift hints at a magnetised fixture):")
-        for i, ax in enumerate("xyz"):
-            print(f"  {ax}: first {tenth} mean {hv[:tenth, i].mean():+7.2f} uT, last {tenth} mean "
-                  f"{hv[-tenth:, i].mean():+7.2f} uT, trend {round(slope[i], 3) + 0.0:+.3f} uT per 100 units")
+    if y.units:
+        print(f"units judged (PASS or FAIL at least once): {y.units}; first-pass yield {y.fpy_pct:.1f} % "
+              f"({y.first_pass}/{y.units}); final yield {y.final_yield_pct:.1f} % ({y.passed}/{y.units})")
+    print(f"station: {y.station_errors} ERROR run(s), {y.aborts} ABORTED run(s) (not the units'; counted apart)"
+          + (f"; {y.only_station_runs} serial(s) never judged" if y.only_station_runs else ""))
+    _limited_table(final)
+    _hard_iron_trends(final, MIN_TREND_UNITS)
     return 0
 
 
+def _limited_table(final: list[dict]) -> None:
+    limited: dict[str, list] = {}
+    for d in final:
+        if d["verdict"] not in ("PASS", "FAIL"):
+            continue
+        for m in d.get("measurements", []):
+            if m.get("outcome") and m["value"] is not None and math.isfinite(m["value"]):
+                limited.setdefault(m["name"], []).append((m["value"], m["low"], m["high"], m["units"]))
+    if not limited:
+        return
+    print(f"\n{'measurement (PASS/FAIL runs)':<28} {'n':>5} {'mean':>8} {'sd':>8} {'p95':>8} {'max':>8} "
+          f"{'limit':>12} {'Cpk':>6}")
+    for name, vals in limited.items():
+        v = np.array([x[0] for x in vals])
+        lo, hi, u = vals[-1][1], vals[-1][2], vals[-1][3]
+        cpk = _cpk(v, lo, hi)
+        lim = (f"<= {hi:g}" if lo is None else f">= {lo:g}" if hi is None else f"{lo:g}..{hi:g}") + f" {u}"
+        print(f"{name:<28} {len(v):>5} {v.mean():>8.3f} {v.std(ddof=1) if len(v) > 1 else 0:>8.3f} "
+              f"{np.percentile(v, 95):>8.3f} {v.max():>8.3f} {lim:>12} {'-' if cpk is None else f'{cpk:.2f}':>6}")
+
+
+def _hard_iron_trends(final: list[dict], min_units: int) -> None:
+    """Hard iron of each unit's latest judged run, per model, in test order: a drift common to the units
+    hints at a magnetised fixture. Only with enough units, as a slope with its 95 % interval."""
+    from results.query import trend
+    latest: dict[str, dict] = {}
+    for d in final:
+        if d["verdict"] in ("PASS", "FAIL"):
+            latest[d["serial"]] = d
+    by_model: dict[str, list] = {}
+    for d in sorted(latest.values(), key=lambda d: d["started_utc"]):
+        f = d.get("fits", {}).get(d.get("params", {}).get("method", ""), {})
+        hv = f.get("diagnostics", {}).get("static_map", {}).get("hard_iron_uT")
+        if hv is not None:
+            by_model.setdefault((d.get("unit") or {}).get("model", "?"), []).append(np.asarray(hv, float))
+    for model, hv in by_model.items():
+        if len(hv) < min_units:
+            print(f"\nhard-iron trend of {model}: {len(hv)} unit(s); shown from {min_units}")
+            continue
+        hv = np.array(hv)
+        print(f"\nhard iron of {model}, {len(hv)} units in test order (slope per 100 units, 95 % interval):")
+        for i, ax in enumerate("xyz"):
+            t = trend(hv[:, i])
+            note = "  <- drift" if t.significant else ""
+            print(f"  {ax}: mean {hv[:, i].mean():+7.2f} uT, slope {100 * t.slope:+.2f} +- {100 * t.ci95:.2f} uT{note}")

@@ -1,9 +1,11 @@
 """Results stores (SQLite and PostgreSQL), the spool and sync, the CLI queries and the HTML report."""
 
+import csv
 import json
 import shutil
 import sqlite3
 import subprocess
+import sys
 import threading
 
 import numpy as np
@@ -14,7 +16,7 @@ from results.store import PostgresStore, SqliteStore, StoreError
 from results.writer import ResultsWriter
 
 from .pg import TcpProxy, require_service
-from .test_cli import cli
+from .test_cli import ROOT, cli
 
 
 def make_record(i: int, serial: str | None = None, verdict: str = "PASS", station: str = "ST-1",
@@ -146,19 +148,76 @@ def test_cli_queries(tmp_path):
     r = cli("results", "--store", db, "show", "SN005")
     assert r.returncode == 0 and "SN005: 2 run(s)" in r.stdout and "latest verdict:" in r.stdout
     r = cli("results", "--store", db, "list", "--verdict", "FAIL")
-    assert r.returncode == 0 and r.stdout.strip().endswith("5 run(s)")
+    assert r.returncode == 0 and r.stdout.strip().endswith("5 run(s), newest first")
+    assert r.stdout.splitlines()[0].split()[:2] == ["serial", "started"]
+    r = cli("results", "--store", db, "list", "--limit", "2", "--json")
+    assert [json.loads(x)["run_id"] for x in r.stdout.splitlines()] == ["run-000039", "run-000038"]
     r = cli("results", "--store", db, "summary")
     assert r.returncode == 0, r.stderr
-    assert "first-pass yield 100.0 %" in r.stdout and "run yield 87.5 %" in r.stdout
+    assert "first-pass yield 100.0 % (30/30); final yield 83.3 % (25/30)" in r.stdout, r.stdout
     assert "static_heading_rmse" in r.stdout and "Cpk" in r.stdout
-    assert "x: first 4 mean   +1.01 uT, last 4 mean   +1.38 uT, trend +1.000 uT per 100 units" in r.stdout
+    # 30 units (latest runs), hard iron x rising 0.01 uT a run: a slope the interval excludes zero from
+    assert "x: mean" in r.stdout and "<- drift" in r.stdout.split("x: mean")[1].splitlines()[0], r.stdout
+    assert "<- drift" not in r.stdout.split("y: mean")[1].splitlines()[0]
     r = cli("results", "--store", db, "export", "--csv", tmp_path / "x.csv")
-    rows = (tmp_path / "x.csv").read_text().splitlines()
-    assert r.returncode == 0 and len(rows) == 41 and "static_heading_rmse" in rows[0]
+    rows = list(csv.DictReader((tmp_path / "x.csv").open()))
+    assert r.returncode == 0 and len(rows) == 80, r.stdout
+    m = next(x for x in rows if x["measurement"] == "static_heading_rmse")
+    assert (m["units"], m["high"], m["low"], m["verdict"]) == ("deg", "0.5", "", "PASS")
     r = cli("results", "--store", db, "show", "NOPE")
     assert r.returncode == 2 and "no runs of serial 'NOPE'" in r.stderr
     r = cli("results", "--store", tmp_path / "typo" / "r.sqlite", "show", "SN005")
     assert r.returncode == 2 and "no such results store" in r.stderr and not (tmp_path / "typo").exists()
+
+
+def test_since_and_until_mean_one_instant_however_it_is_spelled(tmp_path):
+    db = _filled_store(tmp_path)                  # runs at 2026-12-13T08:00:00Z + i seconds, i = 0..39
+    counts = set()
+    for since, tz in (("2026-12-13T08:00:30Z", "UTC"), ("2026-12-13T09:00:30+01:00", "UTC"),
+                      ("2026-12-13T09:00:30", "Europe/Berlin"), ("2026-12-13T03:00:30", "America/New_York")):
+        r = cli("results", "--store", db, "list", "--since", since, env={"TZ": tz})
+        assert r.returncode == 0, r.stderr
+        counts.add(r.stdout.strip().splitlines()[-1])
+    assert counts == {"10 run(s), newest first"}
+    r = cli("results", "--store", db, "list", "--since", "2026-12-13T08:00:10Z", "--until", "2026-12-13T08:00:20Z")
+    assert r.stdout.strip().endswith("10 run(s), newest first")
+    r = cli("results", "--store", db, "list", "--until", "2026-12-12", env={"TZ": "UTC"})
+    assert r.stdout.strip().endswith("0 run(s), newest first")
+    r = cli("results", "--store", db, "list", "--until", "2026-12-13", env={"TZ": "UTC"})   # the whole day
+    assert r.stdout.strip().endswith("40 run(s), newest first")
+    for bad in ("foo", "2026-13-01", "yesterday"):
+        r = cli("results", "--store", db, "list", "--since", bad)
+        assert r.returncode == 2 and f"--since {bad!r}: not an ISO 8601 date or time" in r.stderr, r.stderr
+
+
+def test_yield_counts_units_and_keeps_station_errors_apart(tmp_path):
+    """A hand count: A FAILs then PASSes, B PASSes, C has a station ERROR then PASSes, D FAILs, E is
+    only ever ABORTED. Units judged 4; first pass B and C (2/4); passed in the end A, B, C (3/4)."""
+    s = SqliteStore(tmp_path / "r.sqlite")
+    for i, (sn, v) in enumerate([("A", "FAIL"), ("B", "PASS"), ("C", "ERROR"), ("A", "PASS"), ("C", "PASS"),
+                                 ("D", "FAIL"), ("E", "ABORTED")]):
+        s.save(make_record(i, f"SN-{sn}", v))
+    s.close()
+    r = cli("results", "--store", tmp_path / "r.sqlite", "summary")
+    assert "units judged (PASS or FAIL at least once): 4; first-pass yield 50.0 % (2/4); final yield 75.0 % (3/4)" \
+        in r.stdout, r.stdout
+    assert "station: 1 ERROR run(s), 1 ABORTED run(s) (not the units'; counted apart); 1 serial(s) never judged" \
+        in r.stdout
+    assert "hard-iron trend of ?: 4 unit(s); shown from 10" in r.stdout
+
+
+def test_a_closed_pipe_ends_a_query_quietly(tmp_path):
+    db = tmp_path / "many.sqlite"
+    s = SqliteStore(db)
+    s.save_many([make_record(i) for i in range(3000)])          # ~300 KB of list: more than a pipe holds
+    s.close()
+    exe = [sys.executable, "-m", "stations.cli"]
+    p = subprocess.Popen(exe + ["results", "--store", str(db), "list"], stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, cwd=ROOT)
+    p.stdout.read(10)
+    p.stdout.close()                                # `| head -c 10`
+    err = p.stderr.read().decode()
+    assert p.wait(60) == 0 and err == "", err
 
 
 def test_report_of_a_record_without_data_files_still_renders(tmp_path):

@@ -20,7 +20,11 @@ body{font-family:system-ui,sans-serif;margin:24px;color:#222;max-width:1100px}
 .banner{color:#fff;padding:14px 20px;font-size:28px;font-weight:600;border-radius:6px}
 table{border-collapse:collapse;margin:8px 0 18px}td,th{border:1px solid #ccc;padding:3px 8px;font-size:13px;
 text-align:left}th{background:#f2f2f2}.FAIL{color:#b3261e;font-weight:600}.PASS{color:#1b7f3b}
-h2{font-size:17px;margin-top:26px}code{font-size:12px}.small{color:#666;font-size:12px}img{max-width:100%}
+h2{font-size:17px;margin-top:26px}code{font-size:12px}.small{color:#666;font-size:12px}img,svg{max-width:100%;height:auto}figure{margin:0}
+details{margin:10px 0}.plot svg{width:100%}summary{cursor:pointer;font-weight:600}.doc{color:#555;font-size:12px}
+@page{size:A4;margin:12mm}
+@media print{body{margin:0;max-width:none}.banner{font-size:20px;padding:8px 12px}details,.noprint{display:none}
+h2{font-size:14px;margin-top:12px}td,th{font-size:10px;padding:1px 5px}.plot svg{max-height:95mm;width:auto}}
 """
 
 
@@ -64,7 +68,47 @@ def _diag_rows(d: dict, prefix: str = "") -> list[list]:
     return rows
 
 
-def html_report(doc: dict) -> str:
+def _plots(doc: dict, run_dir: Path, ms: list[dict]) -> list[str]:
+    """Heading error before/after and in verification; raw data for a FAIL or ERROR; or why not."""
+    from .plots import calibration_plot, raw_plot, verification_plot
+    wanted = [("calibration heading error", lambda: calibration_plot(run_dir, doc.get("recipe", {}).get("poses")),
+               "calibration.csv and params.json"),
+              ("verification", lambda: verification_plot(run_dir, ms), "verification_errors.npz")]
+    if doc.get("verdict") in ("FAIL", "ERROR"):
+        wanted.insert(0, ("raw data", lambda: raw_plot(run_dir), "calibration.csv"))
+    out, missing = [], []
+    for name, make, needs in wanted:
+        try:
+            png = make()
+        except Exception as e:           # a report without a plot beats no report
+            out.append(f"<p class=small>{_e(name)} plot unavailable: {_e(e)}</p>")
+            continue
+        if png:
+            cls = " noprint" if name.startswith("calibration") else ""   # the page shows the unit's own result
+            out.append(f"<section class='plot{cls}'><h2>{_e(name.capitalize())}</h2><figure role=img "
+                       f"aria-label='{_e(name)} plot'>{png}</figure></section>")
+        else:
+            missing.append(f"{name} ({needs})")
+    if missing and doc.get("run_dir"):
+        out.append(f"<p class=small>not plotted, its data is not in {_e(run_dir)}: {_e(', '.join(missing))}</p>")
+    return out
+
+
+def _history(doc: dict, history: list[dict]) -> str:
+    """The serial's runs, this one marked; each linked to its report where that file exists."""
+    rows = []
+    for h in history:
+        this = h.get("run_id") == doc.get("run_id")
+        link = h.get("href")
+        rid = f"<code>{_e(h['run_id'])}</code>"
+        rows.append([_e(h.get("started_utc")), f"<a href='{_e(link)}'>{rid}</a>" if link and not this else rid,
+                     _e(h.get("verdict")), _e(h.get("station_id")), "this report" if this else ""])
+    return f"<h2>History of {_e(doc.get('serial'))}</h2>" + _table(
+        ["started (UTC)", "run", "verdict", "station", ""], rows, [h.get("verdict", "") for h in history])
+
+
+def html_report(doc: dict, history: list[dict] | None = None) -> str:
+    """``history``: the serial's runs (run_id, started_utc, verdict, station_id, href of their report)."""
     v = _e(doc.get("verdict") or "INCOMPLETE")
     run_dir = Path(doc.get("run_dir") or ".")
     r = doc.get("recipe", {})
@@ -84,10 +128,16 @@ def html_report(doc: dict) -> str:
         ["started / ended (UTC)", f"{_e(doc.get('started_utc'))} / {_e(doc.get('ended_utc'))}"],
         ["software", _e(doc.get("software"))]]))
     ms = doc.get("measurements", [])
+    limited = [m for m in ms if m.get("outcome")]
     parts.append("<h2>Measurements</h2>" + _table(
-        ["measurement", "value", "units", "limit", "outcome"],
-        [[_e(m["name"]), _num(m["value"]), _e(m["units"]), _e(m.get("limit") or "-"), _e(m.get("outcome") or "-")]
-         for m in ms], [m.get("outcome", "") for m in ms]))
+        ["measurement", "value", "units", "limit", "outcome", "what it means"],
+        [[_e(m["name"]), _num(m["value"]), _e(m["units"]), _e(m.get("limit") or "-"), _e(m.get("outcome") or "-"),
+          f"<span class=doc>{_e(m.get('doc'))}</span>"] for m in limited], [m.get("outcome", "") for m in limited]))
+    recorded = [m for m in ms if not m.get("outcome")]
+    if recorded:
+        parts.append("<details><summary>Measurements recorded without a limit</summary>" + _table(
+            ["measurement", "value", "units"], [[_e(m["name"]), _num(m["value"]), _e(m["units"])] for m in recorded])
+            + "</details>")
     if doc.get("per_pose"):
         rows = []
         for pose, d in doc["per_pose"].items():
@@ -96,16 +146,10 @@ def html_report(doc: dict) -> str:
                          _num(dy.get("max_abs_deg"))])
         parts.append("<h2>Verification per pose (deg)</h2>" + _table(
             ["pose", "static RMSE", "static max", "dynamic RMSE", "dynamic max"], rows))
-    limits = {m["name"]: m["high"] for m in ms if m.get("high") is not None}
-    plots = []
-    try:
-        plots = [p for p in (_calibration(run_dir, r.get("poses")), _verification(run_dir, limits)) if p]
-    except Exception as e:           # a report without plots beats no report
-        parts.append(f"<p class=small>plots unavailable: {_e(e)}</p>")
-    if plots:
-        parts.append("<h2>Heading error</h2>" + "".join(f"<img alt='heading error plot' src='{p}'>" for p in plots))
-    elif doc.get("run_dir"):
-        parts.append(f"<p class=small>no plots: the run's data files are not in {_e(run_dir)}</p>")
+    parts += _plots(doc, run_dir, ms)
+    if history:
+        parts.append(_history(doc, history))
+    parts.append("<div class=noprint>")         # the trace: on screen, not on the printed page
     p = doc.get("params", {})
     fits = doc.get("fits", {})
     if p:
@@ -121,7 +165,8 @@ def html_report(doc: dict) -> str:
         if "error" in f:
             parts.append(f"<h2>Fit: {_e(method)}</h2><p>{_e(f['error'])}</p>")
         elif f.get("diagnostics"):
-            parts.append(f"<h2>Fit diagnostics: {_e(method)}</h2>" + _table(None, _diag_rows(f["diagnostics"])))
+            parts.append(f"<details><summary>Fit diagnostics: {_e(method)}</summary>"
+                         + _table(None, _diag_rows(f["diagnostics"])) + "</details>")
     if doc.get("alignment"):
         parts.append("<h2>Alignment</h2>" + _table(None, [[_e(k), _num(x)] for k, x in doc["alignment"].items()]))
     if doc.get("phases"):
@@ -143,21 +188,22 @@ def html_report(doc: dict) -> str:
     if doc.get("problems"):
         parts.append("<h2>Problems around the verdict</h2>" +
                      "".join(f"<pre class=small>{_e(p)}</pre>" for p in doc["problems"]))
-    parts.append("</body></html>")
+    parts.append("</div></body></html>")
     return "\n".join(parts)
 
 
-def _calibration(run_dir: Path, pose_names):
-    from .plots import calibration_plot
-    return calibration_plot(run_dir, pose_names)
-
-
-def _verification(run_dir: Path, limits):
-    from .plots import verification_plot
-    return verification_plot(run_dir, limits)
-
-
-def write_report(rec: RunRecord | dict, path: Path) -> Path:
+def write_report(rec: RunRecord | dict, path: Path, history: list[dict] | None = None) -> Path:
+    """``history``: the serial's runs from a store; each gets a link to its run directory's report.html
+    (relative to ``path``) where that file exists."""
+    import os
     doc = rec.to_json() if isinstance(rec, RunRecord) else rec
-    write_atomic(Path(path), html_report(doc))
-    return Path(path)
+    path = Path(path)
+    runs = []
+    for h in history or []:
+        h = dict(h)
+        target = Path(h["run_dir"]) / "report.html" if h.get("run_dir") else None
+        if target is not None and (target.exists() or h.get("run_id") == doc.get("run_id")):
+            h["href"] = os.path.relpath(target, path.parent)
+        runs.append(h)
+    write_atomic(path, html_report(doc, runs))
+    return path

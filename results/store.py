@@ -158,6 +158,20 @@ class SqlStore:
                           "ORDER BY started_utc, run_id", (serial,))
         return [dict(zip(SUMMARY_COLUMNS, r)) for r in rows]
 
+    def history_dirs(self, serial: str) -> list[dict]:
+        """A unit's runs, oldest first, each with the run directory its record names (for report links)."""
+        rows = self._rows("SELECT run_id, started_utc, verdict, station_id, record FROM runs WHERE serial = ? "
+                          "ORDER BY started_utc, run_id", (serial,))
+        out = []
+        for run_id, started, verdict, station, record in rows:
+            try:
+                run_dir = json.loads(record).get("run_dir", "")
+            except (TypeError, ValueError):
+                run_dir = ""
+            out.append({"run_id": run_id, "started_utc": started, "verdict": verdict, "station_id": station,
+                        "run_dir": run_dir})
+        return out
+
     def runs(self, since: str | None = None, verdict: str | None = None, station: str | None = None,
              limit: int | None = None, until: str | None = None, newest_first: bool = False) -> list[dict]:
         """Run summaries; ``since``/``until``: instants in the stored UTC form (results.query.parse_instant),

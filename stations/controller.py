@@ -189,13 +189,14 @@ class Station:
         rec.ended_utc = _utc()
         run_dir = cyc.run_dir or self.cfg.data_dir / UNIDENTIFIED / self.dir_name(rec)
         rec.run_dir = str(run_dir.resolve())
-        report = await self._write_files(cyc, run_dir)
+        history = await store.history(rec) if rec.serial else []
+        report = await self._write_files(cyc, run_dir, history)
         await store.final(rec, run_dir / "record.json")    # a failure is in store.problems; the record is the truth
         rec_problems = store.problems + [p for p in rec.problems if "\n" not in p]
         self.progress.end()
         return RunResult(rec, run_dir, report, rec_problems)
 
-    async def _write_files(self, cyc: Cycle, run_dir: Path) -> Path | None:
+    async def _write_files(self, cyc: Cycle, run_dir: Path, history: list[dict]) -> Path | None:
         rec, t0 = cyc.rec, time.monotonic()
         try:
             rec.files = await off_loop("hashing the run's files", 60.0, _hashes, cyc.files, run_dir)
@@ -203,7 +204,7 @@ class Station:
             rec.problems.append(f"hashing the run's files: {e}")
         report = None
         try:
-            report = await off_loop("writing the report", 120.0, write_report, rec, run_dir / "report.html")
+            report = await off_loop("writing the report", 120.0, write_report, rec, run_dir / "report.html", history)
         except Exception as e:
             rec.problems.append(f"writing the report: {str(e).splitlines()[0] if str(e) else type(e).__name__}")
         rec.phases.append({"name": "record", "status": "done", "seconds": round(time.monotonic() - t0, 4)})

@@ -137,13 +137,20 @@ def _fit_all(c: Cycle, ds):
     return params, fits
 
 
-def _write_cal_files(c: Cycle, ds, params) -> None:
+def _write_cal_data(c: Cycle, ds) -> None:
+    """Before the fit: a fit that fails (a dead axis) leaves the data its report plots raw."""
     rec, d = c.rec, c.run_dir
     c.files.update(save_streams(d, "calibration", c.cal))
-    write_csv(ds, d / "calibration.csv", {"serial": rec.serial, "run_id": rec.run_id})
+    side = {"serial": rec.serial, "run_id": rec.run_id}
+    if ds.field is not None:
+        side.update(field_declination_deg=ds.field.declination_deg)
+    write_csv(ds, d / "calibration.csv", side)
     c.files["calibration_dataset"] = d / "calibration.csv"
-    params.save(d / "params.json")
-    c.files["params"] = d / "params.json"
+
+
+def _write_params(c: Cycle, params) -> None:
+    params.save(c.run_dir / "params.json")
+    c.files["params"] = c.run_dir / "params.json"
 
 
 async def fit_phase(c: Cycle) -> None:
@@ -153,8 +160,9 @@ async def fit_phase(c: Cycle) -> None:
         log.compass_arrays(), log.reference_arrays(), log.labels, r.sample_rate_hz, host_map(log), streams=streams))
     c.aligned = al
     ds = calibration_dataset(al, r.sample_rate_hz, c.field, f"{rec.serial} {rec.run_id} calibration")
+    await off_loop("writing the calibration data", 60.0, _write_cal_data, c, ds)
     params, fits = await off_loop("fitting", FIT_TIMEOUT_S, _fit_all, c, ds)
-    await off_loop("writing the calibration files", 60.0, _write_cal_files, c, ds, params)
+    await off_loop("writing the parameters", 60.0, _write_params, c, params)
     c.params, rec.fits = params, fits
     rec.alignment = {"delay_ms": 1000 * al.delay.delay_s, "sync_counts": al.sync,
                      "delay_estimated_from_samples": al.delay.samples}

@@ -140,7 +140,7 @@ def _find(store, key: str) -> dict:
 
 def report(store, args) -> int:
     doc = _find(store, args.run)
-    write_report(doc, args.output)
+    write_report(doc, args.output, store.history_dirs(doc["serial"]) if doc.get("serial") else None)
     if args.json:
         from results.record import write_atomic
         write_atomic(args.json, json.dumps(doc, indent=1) + "\n")

@@ -104,6 +104,17 @@ class RunStore:
         (self.data_dir / ".current-run").unlink(missing_ok=True)
         return ok
 
+    async def history(self, rec) -> list[dict]:
+        """The serial's runs in the local store for the report (best effort: none if it is busy)."""
+        try:
+            runs = await off_loop("reading the unit's history", STORE_CALL_S, self.w.local.history_dirs, rec.serial)
+        except Exception as e:
+            self.problems.append(f"reading the unit's history: {str(e).splitlines()[0] if str(e) else type(e)}")
+            return []
+        runs = [h for h in runs if h["run_id"] != rec.run_id]
+        return runs + [{"run_id": rec.run_id, "started_utc": rec.started_utc, "verdict": rec.verdict,
+                        "station_id": rec.station_id, "run_dir": rec.run_dir}]
+
     def _note_unstored(self, run_id: str, record_path: Path) -> None:
         spool = self.data_dir / ".unstored"
         spool.mkdir(parents=True, exist_ok=True)

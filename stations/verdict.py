@@ -26,6 +26,8 @@ class Measurement:
     #: "PASS" or "FAIL" for a limited measurement, "" for one recorded only.
     outcome: str = ""
     limit: str = ""
+    #: The limit's explanation from the recipe (`doc`), shown beside it in reports.
+    doc: str = ""
 
     def to_json(self) -> dict:
         return asdict(self)
@@ -41,7 +43,8 @@ def judge(values: dict[str, float | None], recipe: Recipe) -> list[Measurement]:
         if lim is None:
             out.append(Measurement(name, v, MEASUREMENTS[name]))
         else:
-            out.append(Measurement(name, v, lim.units, lim.low, lim.high, PASS if lim.check(v) else FAIL, str(lim)))
+            out.append(Measurement(name, v, lim.units, lim.low, lim.high, PASS if lim.check(v) else FAIL, str(lim),
+                                   lim.doc))
     return out
 
 

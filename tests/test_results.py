@@ -250,23 +250,67 @@ def test_every_record_text_is_escaped_in_the_report():
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 
 
-def test_run_report_renders_in_headless_chromium(tmp_path):
-    from .test_station import run_station
+def _chromium(tmp_path, *args) -> subprocess.CompletedProcess:
     if CHROMIUM is None:
         require_service("headless Chromium is not installed (.ci/run installs Debian's chromium)")
+    return subprocess.run([CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+                           "--disable-background-networking", "--disable-component-update", "--disable-sync",
+                           f"--user-data-dir={tmp_path / 'profile'}", "--enable-logging=stderr", "--v=0", *args],
+                          capture_output=True, text=True, timeout=120)
+
+
+class _Dom:
+    """Ids, links and text of the DOM Chromium built from a report (its --dump-dom)."""
+
+    def __init__(self, markup: str):
+        from html.parser import HTMLParser
+        self.ids, self.hrefs, self.text, self.h2 = [], [], [], []
+        dom, h2 = self, [False]
+
+        class P(HTMLParser):
+            def handle_starttag(self, tag, attrs):
+                a = dict(attrs)
+                if "id" in a:
+                    dom.ids.append(a["id"])
+                if tag == "a" and "href" in a:
+                    dom.hrefs.append(a["href"])
+                h2[0] = tag == "h2"
+
+            def handle_data(self, data):
+                dom.text.append(data)
+                if h2[0]:
+                    dom.h2.append(data)
+                    h2[0] = False
+        P().feed(markup)
+        self.text = " ".join(self.text)
+
+
+def test_run_report_renders_in_headless_chromium(tmp_path):
+    """Two runs of one unit and a dead-axis unit: limits and legends are elements, each limit's doc is
+    beside it, the history links resolve, a FAIL shows its raw data, a PASS prints on one A4 page."""
+    from .test_station import run_station
+    run_station(tmp_path)
     res, *_ = run_station(tmp_path)
     html = res.report.read_text()
-    assert "data:image/png;base64," in html and "<script" not in html
-    shot = tmp_path / "report.png"
-    p = subprocess.run([CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-                        "--disable-background-networking", "--disable-component-update", "--disable-sync",
-                        f"--user-data-dir={tmp_path / 'profile'}", "--enable-logging=stderr", "--v=0",
-                        "--window-size=1200,3000", f"--screenshot={shot}", res.report.as_uri()],
-                       capture_output=True, text=True, timeout=120)
-    assert shot.exists() and shot.stat().st_size > 50_000, p.stderr[-2000:]
+    assert "<script" not in html and "http" not in html.split("<svg", 1)[0]
+    p = _chromium(tmp_path, "--dump-dom", res.report.as_uri())
     console = [ln for ln in p.stderr.splitlines() if "CONSOLE" in ln or "Failed to load resource" in ln
                or "net::ERR" in ln]
-    assert not console, console
+    assert p.returncode == 0 and not console, (p.stderr[-2000:], console)
+    dom = _Dom(p.stdout)
+    assert dom.ids.count("max-error-limit") == 2 and "rmse-band" in dom.ids and dom.ids.count("legend") >= 3
+    assert "RMS of the unit's heading error while the turntable turns" in dom.text
+    assert "+-RMSE" in dom.text and "(limit 2.5)" in dom.text and "max-error limit +-1.5 deg" in dom.text
+    links = [h for h in dom.hrefs if h.endswith("report.html")]
+    assert len(links) == 1 and (res.report.parent / links[0]).resolve().exists(), links
+    pdf = tmp_path / "report.pdf"
+    _chromium(tmp_path, "--no-pdf-header-footer", f"--print-to-pdf={pdf}", res.report.as_uri())
+    import re
+    assert len(re.findall(rb"/Type\s*/Page(?!s)", pdf.read_bytes())) == 1
+    bad, *_ = run_station(tmp_path / "dead", unit_kind="dead_axis")
+    assert bad.record.verdict == "FAIL"
+    dom = _Dom(_chromium(tmp_path, "--dump-dom", bad.report.as_uri()).stdout)
+    assert "Raw data" in dom.h2 and "expected from the reference" in dom.text, dom.h2
 
 
 class _Cut:

@@ -302,7 +302,8 @@ def test_run_report_renders_in_headless_chromium(tmp_path):
     assert "RMS of the unit's heading error while the turntable turns" in dom.text
     assert "+-RMSE" in dom.text and "(limit 2.5)" in dom.text and "max-error limit +-1.5 deg" in dom.text
     links = [h for h in dom.hrefs if h.endswith("report.html")]
-    assert len(links) == 1 and (res.report.parent / links[0]).resolve().exists(), links
+    target = (res.report.parent / links[0]).resolve()
+    assert len(links) == 1 and target.exists() and target != res.report.resolve(), links   # the other run's
     pdf = tmp_path / "report.pdf"
     _chromium(tmp_path, "--no-pdf-header-footer", f"--print-to-pdf={pdf}", res.report.as_uri())
     import re

@@ -10,7 +10,6 @@ a screen reader can find.
 from __future__ import annotations
 
 import io
-from pathlib import Path
 
 import numpy as np
 
@@ -19,8 +18,9 @@ def _png(fig) -> str:
     """The figure as inline SVG markup (the name is kept for its callers: a picture to embed)."""
     import matplotlib
     buf = io.StringIO()
-    with matplotlib.rc_context({"svg.fonttype": "none"}):       # text stays text: searchable, accessible
-        fig.savefig(buf, format="svg", dpi=90, bbox_inches="tight")
+    # text stays text (searchable, accessible); fixed ids and no date: the same data gives the same bytes
+    with matplotlib.rc_context({"svg.fonttype": "none", "svg.hashsalt": "compass-eol"}):
+        fig.savefig(buf, format="svg", dpi=90, bbox_inches="tight", metadata={"Date": None})
     import matplotlib.pyplot as plt
     plt.close(fig)
     svg = buf.getvalue()
@@ -42,60 +42,51 @@ def _axes(nrows: int, title: str):
     return fig, ax
 
 
-def calibration_plot(run_dir: Path, pose_names: list[str] | None = None) -> str | None:
-    """Before (raw, uncorrected) and after (the fitted model) on the calibration data."""
-    from calibration.dataset import read_csv
-    from calibration.frames import tilt_compensated_heading, wrap180
-    from calibration.metrics import heading_error
-    from calibration.model import ArxParams
+def _a(series: dict, key: str) -> np.ndarray:
+    return np.asarray(series[key])
 
-    csv, params = run_dir / "calibration.csv", run_dir / "params.json"
-    if not csv.exists() or not params.exists():
+
+def calibration_plot(series: dict, pose_names: list[str] | None = None) -> str | None:
+    """Before (raw, uncorrected) and after (the fitted model) on the calibration data."""
+    if not series or not series.get("pose"):
         return None
-    ds = read_csv(csv)
-    p = ArxParams.load(params)
-    before = wrap180(tilt_compensated_heading(ds.mag, ds.acc) - ds.ref_heading)
-    after = heading_error(ds, p)
-    poses = ds.poses
-    fig, ax = _axes(len(poses), f"calibration data: heading error before and after the {p.method} model")
-    for row, pose in enumerate(poses):
-        for col, seg in enumerate(("static", "dynamic")):
-            m = np.flatnonzero((ds.pose == pose) & (ds.segment == seg))
-            m = m[::max(1, len(m) // 1500)]          # enough points to see the curve; keeps the report quick
+    pose, seg, heading = _a(series, "pose"), _a(series, "segment"), _a(series, "ref_heading")
+    before, after = _a(series, "before_deg"), _a(series, "after_deg")
+    poses = np.unique(pose)
+    fig, ax = _axes(len(poses), f"calibration data: heading error before and after the {series.get('method')} model")
+    for row, p in enumerate(poses):
+        for col, sg in enumerate(("static", "dynamic")):
+            m = np.flatnonzero((pose == p) & (seg == sg))
             a = ax[row][col]
-            a.plot(ds.ref_heading[m], before[m], ".", ms=1.5, color="0.6", label="before (raw)", rasterized=True)
-            a.plot(ds.ref_heading[m], after[m], ".", ms=1.5, color="tab:blue", label="after", rasterized=True)
+            a.plot(heading[m], before[m], ".", ms=1.5, color="0.6", label="before (raw)", rasterized=True)
+            a.plot(heading[m], after[m], ".", ms=1.5, color="tab:blue", label="after", rasterized=True)
             a.axhline(0, color="k", lw=0.5)
-            name = pose_names[pose] if pose_names and pose < len(pose_names) else f"pose {pose}"
+            name = pose_names[p] if pose_names and p < len(pose_names) else f"pose {p}"
             a.set_ylabel(f"{name}\nerror (deg)", fontsize=8)
             a.tick_params(labelsize=7)
     ax[0][1].legend(fontsize=7, markerscale=6, loc="upper right").set_gid("legend")
     return _png(fig)
 
 
-def verification_plot(run_dir: Path, measurements: list[dict]) -> str | None:
+def verification_plot(series: dict, measurements: list[dict]) -> str | None:
     """The unit's own calibrated heading against the reference, per verification pose.
 
     Single samples are held to the max-error limits (drawn as red lines); an RMSE limit holds for the
     RMS of a segment, not for a sample, so the segment's own RMS is drawn as a band and the limit is
     named in the legend beside it."""
-    f = run_dir / "verification_errors.npz"
-    if not f.exists():
+    if not series or not series.get("pose"):
         return None
-    d = np.load(f, allow_pickle=False)
-    if "ref_heading" not in d:
-        return None
-    names = list(d["pose_names"]) if "pose_names" in d else []
-    poses = np.unique(d["pose"])
+    pose, seg = _a(series, "pose"), _a(series, "segment")
+    names = list(series.get("pose_names", []))
     by = {m["name"]: m for m in measurements}
-    fig, ax = _axes(len(poses), "verification: the unit's own heading error")
-    for row, pose in enumerate(poses):
-        for col, seg in enumerate(("static", "dynamic")):
-            m = np.flatnonzero((d["pose"] == pose) & (d["segment"] == seg))
+    fig, ax = _axes(len(np.unique(pose)), "verification: the unit's own heading error")
+    for row, p in enumerate(np.unique(pose)):
+        for col, sg in enumerate(("static", "dynamic")):
+            m = np.flatnonzero((pose == p) & (seg == sg))
             a = ax[row][col]
-            _segment(a, d["ref_heading"][m], d["error_deg"][m], by.get(f"{seg}_heading_rmse"),
-                     by.get(f"{seg}_heading_max_error"))
-            name = names[pose] if pose < len(names) else f"pose {pose}"
+            _segment(a, _a(series, "ref_heading")[m], _a(series, "error_deg")[m], by.get(f"{sg}_heading_rmse"),
+                     by.get(f"{sg}_heading_max_error"))
+            name = names[p] if p < len(names) else f"pose {p}"
             a.set_ylabel(f"{name}\nerror (deg)", fontsize=8)
             a.tick_params(labelsize=7)
             a.legend(fontsize=6, markerscale=6, loc="upper right").set_gid("legend")
@@ -103,8 +94,7 @@ def verification_plot(run_dir: Path, measurements: list[dict]) -> str | None:
 
 
 def _segment(a, heading: np.ndarray, err: np.ndarray, rmse_lim: dict | None, max_lim: dict | None) -> None:
-    keep = np.arange(0, len(err), max(1, len(err) // 1500))
-    a.plot(heading[keep], err[keep], ".", ms=1.5, color="tab:green", label="samples", rasterized=True)
+    a.plot(heading, err, ".", ms=1.5, color="tab:green", label="samples", rasterized=True)
     if len(err):
         rms = float(np.sqrt(np.mean(err ** 2)))
         lim = f" (limit {rmse_lim['high']:g})" if rmse_lim and rmse_lim.get("high") is not None else ""
@@ -116,29 +106,22 @@ def _segment(a, heading: np.ndarray, err: np.ndarray, rmse_lim: dict | None, max
     a.axhline(0, color="k", lw=0.5)
 
 
-def raw_plot(run_dir: Path) -> str | None:
+def raw_plot(series: dict | None) -> str | None:
     """Each raw magnetometer axis against the field the reference attitude predicts for it (FAIL and
     ERROR runs): a dead or swapped axis, a huge offset, a wrong scale are seen at a glance."""
-    from calibration.dataset import read_csv
-    from calibration.multiposition import reference_field
-
-    csv = run_dir / "calibration.csv"
-    if not csv.exists():
+    if not series or not series.get("t"):
         return None
-    ds = read_csv(csv)
-    if ds.field is None:
-        return None
-    expected = reference_field(ds, ds.field)
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     fig, ax = plt.subplots(3, 1, figsize=(10, 6), sharex=True)
     fig.suptitle("raw magnetometer against the field the reference predicts", fontsize=11)
-    keep = np.arange(0, len(ds), max(1, len(ds) // 4000))
+    t = _a(series, "t")
     for i, a in enumerate(ax):
-        a.plot(ds.t[keep], expected[keep, i], color="0.5", lw=0.8, label="expected from the reference")
-        a.plot(ds.t[keep], ds.mag[keep, i], ".", ms=1.2, color="tab:purple", label="raw (unit)", rasterized=True)
-        a.set_ylabel(f"mag {'xyz'[i]} (uT)", fontsize=8)
+        xyz = "xyz"[i]
+        a.plot(t, _a(series, f"expected_{xyz}"), color="0.5", lw=0.8, label="expected from the reference")
+        a.plot(t, _a(series, f"mag_{xyz}"), ".", ms=1.2, color="tab:purple", label="raw (unit)", rasterized=True)
+        a.set_ylabel(f"mag {xyz} (uT)", fontsize=8)
         a.tick_params(labelsize=7)
     ax[0].legend(fontsize=7, markerscale=6, loc="upper right").set_gid("legend")
     ax[-1].set_xlabel("time (s)")

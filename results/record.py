@@ -44,6 +44,8 @@ class RunRecord:
     alarms_cleared: list[dict] = field(default_factory=list)
     #: What went wrong around the verdict without changing it (store, report), and a bug's traceback.
     problems: list[str] = field(default_factory=list)
+    #: What the report plots, thinned (results/series.py): raw, calibration, verification.
+    series: dict = field(default_factory=dict)
 
     def to_json(self) -> dict:
         return {"format": FORMAT, "schema_version": SCHEMA_VERSION, **asdict(self)}

@@ -69,17 +69,21 @@ def _diag_rows(d: dict, prefix: str = "") -> list[list]:
 
 
 def _plots(doc: dict, run_dir: Path, ms: list[dict]) -> list[str]:
-    """Heading error before/after and in verification; raw data for a FAIL or ERROR; or why not."""
+    """Heading error before/after and in verification; raw data for a FAIL or ERROR; or why not.
+    Drawn from the series the record carries (results/series.py), so a report rebuilt from the line
+    database anywhere is the station's; a record without them falls back to the run's files."""
     from .plots import calibration_plot, raw_plot, verification_plot
-    wanted = [("calibration heading error", lambda: calibration_plot(run_dir, doc.get("recipe", {}).get("poses")),
-               "calibration.csv and params.json"),
-              ("verification", lambda: verification_plot(run_dir, ms), "verification_errors.npz")]
+    series = dict(doc.get("series") or {})
+    wanted = [("calibration heading error", "calibration",
+               lambda x: calibration_plot(x, doc.get("recipe", {}).get("poses")), "calibration.csv and params.json"),
+              ("verification", "verification", lambda x: verification_plot(x, ms), "verification_errors.npz")]
     if doc.get("verdict") in ("FAIL", "ERROR"):
-        wanted.insert(0, ("raw data", lambda: raw_plot(run_dir), "calibration.csv"))
+        wanted.insert(0, ("raw data", "raw", raw_plot, "calibration.csv"))
     out, missing = [], []
-    for name, make, needs in wanted:
+    for name, key, make, needs in wanted:
         try:
-            png = make()
+            data = series.get(key) or _series_from_files(key, run_dir)
+            png = make(data) if data else None
         except Exception as e:           # a report without a plot beats no report
             out.append(f"<p class=small>{_e(name)} plot unavailable: {_e(e)}</p>")
             continue
@@ -89,9 +93,34 @@ def _plots(doc: dict, run_dir: Path, ms: list[dict]) -> list[str]:
                        f"aria-label='{_e(name)} plot'>{png}</figure></section>")
         else:
             missing.append(f"{name} ({needs})")
-    if missing and doc.get("run_dir"):
-        out.append(f"<p class=small>not plotted, its data is not in {_e(run_dir)}: {_e(', '.join(missing))}</p>")
+    if missing:
+        out.append(f"<p class=small>not plotted: neither the record nor {_e(run_dir)} holds the data of "
+                   f"{_e(', '.join(missing))}</p>")
     return out
+
+
+def _series_from_files(key: str, run_dir: Path) -> dict | None:
+    """For a record written before records carried their series: the same series, from the run's files."""
+    import numpy as np
+
+    from . import series as S
+    csv, params, ver = run_dir / "calibration.csv", run_dir / "params.json", run_dir / "verification_errors.npz"
+    if key in ("calibration", "raw") and csv.exists():
+        from calibration.dataset import read_csv
+        ds = read_csv(csv)
+        if key == "raw":
+            return S.raw_series(ds)
+        if params.exists():
+            from calibration.model import ArxParams
+            return S.calibration_series(ds, ArxParams.load(params))
+    if key == "verification" and ver.exists():
+        d = np.load(ver, allow_pickle=False)
+        if "ref_heading" in d:
+            from types import SimpleNamespace
+            vs = SimpleNamespace(pose=d["pose"], segment=d["segment"], ref_heading=d["ref_heading"],
+                                 error=d["error_deg"])
+            return S.verification_series(vs, list(d["pose_names"]) if "pose_names" in d else [])
+    return None
 
 
 def _history(doc: dict, history: list[dict]) -> str:

@@ -187,6 +187,8 @@ class Station:
         rec.phase_now = "record"
         self.progress.say("record")
         rec.ended_utc = _utc()
+        if rec.verdict not in (V.FAIL, V.ERROR):
+            rec.series.pop("raw", None)         # raw data is plotted for a FAIL or an ERROR only
         run_dir = cyc.run_dir or self.cfg.data_dir / UNIDENTIFIED / self.dir_name(rec)
         rec.run_dir = str(run_dir.resolve())
         history = await store.history(rec) if rec.serial else []

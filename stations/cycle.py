@@ -20,6 +20,7 @@ from calibration.dynamic import DynamicOptions
 from calibration.errors import CalibrationError
 from calibration.fit import fit
 from fixture.errors import FixtureError
+from results import series as S
 
 from .aligned import align, calibration_dataset
 from .files import host_map, save_streams, savez
@@ -140,6 +141,9 @@ def _fit_all(c: Cycle, ds):
 def _write_cal_data(c: Cycle, ds) -> None:
     """Before the fit: a fit that fails (a dead axis) leaves the data its report plots raw."""
     rec, d = c.rec, c.run_dir
+    raw = S.raw_series(ds)
+    if raw:
+        rec.series["raw"] = raw
     c.files.update(save_streams(d, "calibration", c.cal))
     side = {"serial": rec.serial, "run_id": rec.run_id}
     if ds.field is not None:
@@ -148,7 +152,8 @@ def _write_cal_data(c: Cycle, ds) -> None:
     c.files["calibration_dataset"] = d / "calibration.csv"
 
 
-def _write_params(c: Cycle, params) -> None:
+def _write_params(c: Cycle, params, ds) -> None:
+    c.rec.series["calibration"] = S.calibration_series(ds, params)
     params.save(c.run_dir / "params.json")
     c.files["params"] = c.run_dir / "params.json"
 
@@ -162,7 +167,7 @@ async def fit_phase(c: Cycle) -> None:
     ds = calibration_dataset(al, r.sample_rate_hz, c.field, f"{rec.serial} {rec.run_id} calibration")
     await off_loop("writing the calibration data", 60.0, _write_cal_data, c, ds)
     params, fits = await off_loop("fitting", FIT_TIMEOUT_S, _fit_all, c, ds)
-    await off_loop("writing the parameters", 60.0, _write_params, c, params)
+    await off_loop("writing the parameters", 60.0, _write_params, c, params, ds)
     c.params, rec.fits = params, fits
     rec.alignment = {"delay_ms": 1000 * al.delay.delay_s, "sync_counts": al.sync,
                      "delay_estimated_from_samples": al.delay.samples}
@@ -205,6 +210,7 @@ def _score_verification(c: Cycle, log: StreamRecorder):
     va = align(log.compass_arrays(), log.reference_arrays(), log.labels, r.sample_rate_hz, host_map(log),
                delay=c.aligned.delay)
     vs = verification(va)
+    c.rec.series["verification"] = S.verification_series(vs, [p.name for p in r.verification])
     if vs.static.n and vs.dynamic.n:
         savez(c.run_dir / "verification_errors.npz", t=vs.t, error_deg=vs.error, segment=vs.segment,
               pose=vs.pose, ref_heading=vs.ref_heading, pose_names=np.array([p.name for p in r.verification]))

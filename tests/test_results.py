@@ -354,3 +354,24 @@ def test_station_keeps_working_when_the_line_database_goes_away(tmp_path, pg_url
     assert r.returncode == 0 and "1 run(s)" in r.stdout and "latest verdict: PASS" in r.stdout
     line.close()
     proxy.down()
+
+
+def test_a_report_rebuilt_from_the_line_database_elsewhere_is_the_stations(tmp_path, pg_url):
+    """The data folder gone (another machine of the line): the report from PostgreSQL has the same plots."""
+    import re
+
+    from .test_station import run_station
+    url, _ = pg_url
+    res, *_ = run_station(tmp_path, line_store=url)
+    assert res.record.verdict == "PASS"
+    station_html = res.report.read_text()
+    shutil.move(tmp_path / "data", tmp_path / "gone")
+    out = tmp_path / "elsewhere" / "report.html"
+    r = cli("results", "--store", url, "report", res.record.serial, "-o", out)
+    assert r.returncode == 0, r.stderr
+    rebuilt = out.read_text()
+    svgs = [re.findall(r"<svg.*?</svg>", h, re.S) for h in (station_html, rebuilt)]
+    assert len(svgs[0]) == 2 and svgs[0] == svgs[1]             # calibration and verification, byte for byte
+    assert "not plotted" not in rebuilt
+    size = len(json.dumps(PostgresStore(url).record(res.record.run_id)["series"]))
+    assert size < 400_000, size                                 # the bound docs/results.md gives per run

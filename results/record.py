@@ -46,6 +46,11 @@ class RunRecord:
     problems: list[str] = field(default_factory=list)
     #: What the report plots, thinned (results/series.py): raw, calibration, verification.
     series: dict = field(default_factory=dict)
+    #: Traceability: software revision, station config hash, fixture and reference identities and
+    #: calibration dates, the local field used.
+    trace: dict = field(default_factory=dict)
+    #: The parameter block the unit held before write-back (source, crc32, a, b, c).
+    params_before: dict = field(default_factory=dict)
 
     def to_json(self) -> dict:
         return {"format": FORMAT, "schema_version": SCHEMA_VERSION, **asdict(self)}

@@ -68,6 +68,51 @@ def _diag_rows(d: dict, prefix: str = "") -> list[list]:
     return rows
 
 
+def _params_table(before: dict, f: dict) -> str:
+    """The block the unit held before write-back beside the one written."""
+    if "a" not in f and "a" not in before:
+        return ""
+    def rows_of(x):
+        if "a" not in x:
+            return {}
+        r = {f"a{i}": _matrix(m) for i, m in enumerate(x["a"])}
+        r.update({f"b{i + 1}": _matrix(m) for i, m in enumerate(x.get("b", []))})
+        r["c (uT)"] = _matrix([x["c"]])
+        return r
+    old, new = rows_of(before), rows_of(f)
+    head = [f"held before ({before.get('source', '?')}, {before.get('crc32', '?')})" if before else "held before",
+            "written"]
+    rows = [[_e(k), old.get(k, "-"), new.get(k, "-")] for k in dict.fromkeys(list(old) + list(new))]
+    if "accel" in f:
+        rows += [["accel A", "-", _matrix(f["accel"]["A"])], ["accel c", "-", _matrix([f["accel"]["c"]])]]
+    return _table(["term"] + head, rows)
+
+
+def _trace(doc: dict) -> str:
+    """What made this verdict: software, configs, the fixture and its reference, their calibrations."""
+    t, fx = doc.get("trace") or {}, doc.get("fixture") or {}
+    ref = fx.get("reference") or {}
+    started = (doc.get("started_utc") or "")[:10]
+
+    def cal(done, due):
+        if not (done or due):
+            return "not given in the station config"
+        late = " <b class=FAIL>OVERDUE</b>" if due and started and due < started else ""
+        return f"{_e(done or '?')}, due {_e(due or '?')}{late}"
+    fld = t.get("field") or {}
+    rows = [["software", _e(doc.get("software"))],
+            ["station config", f"<code>{_e(t.get('station_config_sha256') or '-')}</code>"],
+            ["fixture", _e(t.get("fixture_id") or "-") + "; calibrated " + cal(t.get("fixture_calibrated"),
+                                                                            t.get("fixture_calibration_due"))],
+            ["reference", f"{_e(ref.get('model'))} serial {_e(ref.get('serial'))} firmware {_e(ref.get('firmware'))}"
+             "; calibrated " + cal(t.get("reference_calibrated"), t.get("reference_calibration_due"))],
+            ["local field", (f"{_num(fld.get('intensity_uT'))} uT, inclination {_num(fld.get('inclination_deg'))} deg, "
+                             f"declination {_num(fld.get('declination_deg'))} deg ({_e(fld.get('source'))})")
+             if fld else "-"],
+            ["operator", _e(doc.get("operator")) or "-"]]
+    return "<h2>Traceability</h2>" + _table(None, rows)
+
+
 def _plots(doc: dict, run_dir: Path, ms: list[dict]) -> list[str]:
     """Heading error before/after and in verification; raw data for a FAIL or ERROR; or why not.
     Drawn from the series the record carries (results/series.py), so a report rebuilt from the line
@@ -151,11 +196,10 @@ def html_report(doc: dict, history: list[dict] | None = None) -> str:
     parts.append(_table(None, [
         ["serial", _e(doc.get("serial"))], ["model / firmware", f"{_e(unit.get('model'))} / {_e(unit.get('firmware'))}"],
         ["station / line", f"{_e(doc.get('station_id'))} / {_e(doc.get('line_id'))}"],
-        ["operator", _e(doc.get("operator")) or "-"],
         ["recipe", f"{_e(r.get('name'))} {_e(r.get('version'))} <code>{_e(r.get('sha256'))}</code>"],
         ["run", f"<code>{_e(doc.get('run_id'))}</code>"],
-        ["started / ended (UTC)", f"{_e(doc.get('started_utc'))} / {_e(doc.get('ended_utc'))}"],
-        ["software", _e(doc.get("software"))]]))
+        ["started / ended (UTC)", f"{_e(doc.get('started_utc'))} / {_e(doc.get('ended_utc'))}"]]))
+    parts.append(_trace(doc))
     ms = doc.get("measurements", [])
     limited = [m for m in ms if m.get("outcome")]
     parts.append("<h2>Measurements</h2>" + _table(
@@ -182,14 +226,8 @@ def html_report(doc: dict, history: list[dict] | None = None) -> str:
     p = doc.get("params", {})
     fits = doc.get("fits", {})
     if p:
-        parts.append("<h2>Parameters written</h2>" + _table(None, [[_e(k), _num(x)] for k, x in p.items()]))
-        f = fits.get(p.get("method"), {})
-        if "a" in f:
-            rows = [[f"a{i}", _matrix(m)] for i, m in enumerate(f["a"])] + \
-                   [[f"b{i + 1}", _matrix(m)] for i, m in enumerate(f["b"])] + [["c (uT)", _matrix([f["c"]])]]
-            if "accel" in f:
-                rows += [["accel A", _matrix(f["accel"]["A"])], ["accel c", _matrix([f["accel"]["c"]])]]
-            parts.append(_table(None, rows))
+        parts.append("<h2>Parameters</h2>" + _table(None, [[_e(k), _num(x)] for k, x in p.items()]))
+        parts.append(_params_table(doc.get("params_before") or {}, fits.get(p.get("method"), {})))
     for method, f in fits.items():
         if "error" in f:
             parts.append(f"<h2>Fit: {_e(method)}</h2><p>{_e(f['error'])}</p>")

@@ -7,6 +7,8 @@ the format; stations/sim.toml is the simulated station.
 
 from __future__ import annotations
 
+import dataclasses
+
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -81,6 +83,9 @@ class StationConfig:
     safety: SafetyConfig = SafetyConfig()
     #: Stream rates the compass under test supports, Hz.
     compass_rates_hz: tuple[int, ...] = (50, 100, 200)
+    #: What a record needs to trace the station: the config's SHA-256, the fixture's and the reference
+    #: module's identity and calibration dates (ISO dates; "" when the file does not give them).
+    trace: dict = dataclasses.field(default_factory=dict)
 
     @property
     def store_path(self) -> Path:
@@ -89,8 +94,10 @@ class StationConfig:
 
 
 def load_station(path: str | Path) -> StationConfig:
-    doc, _ = read_toml(path, "station config", ConfigError)
-    return parse_station(doc, str(path))
+    import hashlib
+    doc, raw = read_toml(path, "station config", ConfigError)
+    st = parse_station(doc, str(path))
+    return dataclasses.replace(st, trace={**st.trace, "station_config_sha256": hashlib.sha256(raw).hexdigest()})
 
 
 def parse_station(doc: dict, path: str) -> StationConfig:
@@ -98,6 +105,8 @@ def parse_station(doc: dict, path: str) -> StationConfig:
     st = top.table("station")
     station_id = _name(st, "id", ...)
     line_id = _name(st, "line", "")
+    trace = {"fixture_id": _name(st, "fixture_id", ""), "fixture_calibrated": _date(st, "fixture_calibrated"),
+             "fixture_calibration_due": _date(st, "fixture_calibration_due")}
     st.done()
 
     lines = {}
@@ -150,6 +159,7 @@ def parse_station(doc: dict, path: str) -> StationConfig:
 
     rt = top.table("reference")
     reference = ReferenceConfig(_serial(rt), rt.get("output", str, "YMR", choices=("YMR", "YPR")))
+    trace.update(reference_calibrated=_date(rt, "calibrated"), reference_calibration_due=_date(rt, "calibration_due"))
     rt.done()
 
     ct = top.table("compass")
@@ -224,7 +234,8 @@ def parse_station(doc: dict, path: str) -> StationConfig:
             can_channel=sm.get("can_channel", str, None), faults=tuple(faults))
         sm.done()
     top.done()
-    return StationConfig(path, station_id, line_id, fixture, fld, data_dir, store, line_store, sim, safety, rates)
+    return StationConfig(path, station_id, line_id, fixture, fld, data_dir, store, line_store, sim, safety, rates,
+                         trace)
 
 
 def _int_list(t: TomlTable, key: str, default: list[int], lo: int, hi: int) -> list[int]:
@@ -232,6 +243,18 @@ def _int_list(t: TomlTable, key: str, default: list[int], lo: int, hi: int) -> l
     if not all(isinstance(x, int) and not isinstance(x, bool) and lo <= x <= hi for x in v):
         raise t.err(key, f"expected a list of whole numbers in [{lo}, {hi}]")
     return v
+
+
+def _date(t: TomlTable, key: str) -> str:
+    """An optional ISO date (a calibration certificate's), as a string; a TOML date is accepted too."""
+    import datetime as dt
+    v = t.get(key, (str, dt.date), "")
+    if v == "":
+        return ""
+    try:
+        return (v if isinstance(v, dt.date) else dt.date.fromisoformat(v)).isoformat()
+    except ValueError:
+        raise t.err(key, f"{v!r} is not an ISO date (YYYY-MM-DD)") from None
 
 
 def _serial(t: TomlTable) -> SerialConfig:

@@ -39,7 +39,7 @@ from .progress import Progress
 from .runstore import INCOMPLETE, RunStore
 from .session import FixtureSession, SerialMismatch
 from .signals import SignalGuard
-from .version import software_version
+from .version import software_revision
 
 #: Wall seconds the software is expected to take beyond the motion (fit, write-back, checks): for the estimate.
 SOFTWARE_ESTIMATE_S = 4.0
@@ -73,6 +73,8 @@ class Station:
         self.fixture = fixture or cfg.fixture
         self.time_scale = time_scale
         self.progress = progress or Progress()
+        #: Read once per station process (git is asked at most once, before any unit).
+        self.revision = software_revision()
 
     @staticmethod
     def dir_name(rec: RunRecord) -> str:
@@ -83,8 +85,9 @@ class Station:
         return RunRecord(str(uuid.uuid4()), "", self.cfg.station_id, self.cfg.line_id,
                          {"name": r.name, "version": r.version, "sha256": r.sha256, "path": r.path,
                           "poses": [p.name for p in r.poses], "phases": list(r.phases)}, _utc(),
-                         operator=self.operator, software=software_version(),
-                         fixture=_fixture_identity(self.fixture), verdict=INCOMPLETE, serial_entered=serial or "")
+                         operator=self.operator, software=self.revision,
+                         fixture=_fixture_identity(self.fixture), verdict=INCOMPLETE, serial_entered=serial or "",
+                         trace=dict(self.cfg.trace))
 
     async def run(self, serial: str | None = None) -> RunResult:
         store = await RunStore.open(self.cfg.store_path, self.cfg.line_store, self.cfg.data_dir)

@@ -86,10 +86,26 @@ async def self_check(c: Cycle) -> None:
     rec.alarms_cleared = await s.check_axes()
     rec.fixture["reference"].update(await s.call(f"identifying {s.reference.name}", s.reference.identify))
     c.field = c.station.cfg.field.resolve()
+    rec.trace["field"] = {"intensity_uT": c.field.intensity_uT, "inclination_deg": c.field.inclination_deg,
+                          "declination_deg": c.field.declination_deg,
+                          "source": "station config" if c.station.cfg.field.intensity_uT is not None else "WMM"}
     try:
         await s.call("stopping a stream left on", s.compass.stop_stream)
     except FixtureError:
         pass                            # not streaming: some firmware answers an error
+    rec.params_before = await s.call("reading the unit's parameters", _held_block, s.compass)
+
+
+def _held_block(compass) -> dict:
+    """The block the unit holds before anything is written: the report's "before" beside "written"."""
+    from fixture.protocol import compass_eol as P
+    info = compass.param_info()
+    out = {"source": info.source, "crc32": f"{info.crc32:#010x}"}
+    try:
+        blk = P.ParamBlock.decode(compass.read_param_bytes())
+    except ValueError as e:
+        return {**out, "error": f"the block does not decode: {e}"}
+    return {**out, "a": [m.tolist() for m in blk.a], "b": [m.tolist() for m in blk.b], "c": blk.c.tolist()}
 
 
 async def home(c: Cycle) -> None:

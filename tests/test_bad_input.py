@@ -85,6 +85,8 @@ def test_a_thousand_poses_are_refused(tmp_path):
     ('id = "SIM-01"', 'id = ""', "station.id"),
     ('id = "SIM-01"', 'id = "../x"', "station.id"),
     ('faults = []', 'faults = ["estop@nan"]', "sim.faults[0]"),
+    ('calibrated = "2026-05-15"', 'calibrated = "soon"', "reference.calibrated"),
+    ('fixture_id = "FIX-SIM-01"', 'fixture_id = "../fix"', "station.fixture_id"),
     ('faults = []', 'faults = ["dropout:reference:inf"]', "sim.faults[0]"),
     ('port = "sim"\nbaudrate = 115200\noutput', 'port = ""\nbaudrate = 115200\noutput', "reference.port"),
 ])

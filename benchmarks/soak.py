@@ -100,13 +100,21 @@ class ProcStats:
     rss_mb: float
     fds: int
     threads: int
+    #: What each descriptor is (readlink), to name a leak.
+    targets: tuple[str, ...] = ()
 
     @classmethod
     def of(cls, pid: int) -> "ProcStats":
         status = Path(f"/proc/{pid}/status").read_text()
         rss = int(re.search(r"VmRSS:\s+(\d+)", status).group(1)) / 1024
         threads = int(re.search(r"Threads:\s+(\d+)", status).group(1))
-        return cls(rss, len(os.listdir(f"/proc/{pid}/fd")), threads)
+        targets = []
+        for fd in os.listdir(f"/proc/{pid}/fd"):
+            try:
+                targets.append(re.sub(r"\d+", "N", os.readlink(f"/proc/{pid}/fd/{fd}")))
+            except OSError:
+                pass
+        return cls(rss, len(targets), threads, tuple(sorted(targets)))
 
 
 class StationProcess:
@@ -189,6 +197,12 @@ def _stored(db: Path) -> dict[str, int]:
         return dict(con.execute("SELECT verdict, count(*) FROM runs GROUP BY verdict").fetchall())
 
 
+def warm_up(cycles: int) -> int:
+    """Cycles before memory is judged: a quarter of the run (at least 10), so that every fault kind, each
+    report kind (PASS, raw plots of a FAIL/ERROR) and each path has run once and its caches are filled."""
+    return min(cycles, max(10, cycles // 4))
+
+
 def soak(recipe: Path, cycles: int, time_scale: float, seed: int, progress=print,
          plans: list[FaultPlan] | None = None):
     """``plans``: the fault of each cycle (default: drawn with ``seed``, one cycle in three clean)."""
@@ -213,8 +227,10 @@ def soak(recipe: Path, cycles: int, time_scale: float, seed: int, progress=print
                 verdict, wall, injected, run_dir = _run_cycle(sim, station, plan, 300.0)
                 safe, block, agrees = _unit_state(sim, run_dir)
                 out.append(Cycle(i + 1, plan, verdict, wall, injected, safe, block, agrees))
-                if i + 1 == min(10, cycles):
+                if i + 1 == warm_up(cycles):
                     stats["warm"] = ProcStats.of(station.p.pid)
+                if (i + 1) % max(cycles // 8, 1) == 0:
+                    stats.setdefault("along", []).append((i + 1, ProcStats.of(station.p.pid).rss_mb))
                 progress(f"  cycle {i + 1}/{cycles}: {plan.name}: {verdict} in {wall:.1f} s"
                          + ("" if out[-1].right and safe and block != "HALF" else "  <-- CHECK"))
             stats["end"] = ProcStats.of(station.p.pid)
@@ -256,6 +272,12 @@ def _kind_table(out: list[Cycle]) -> list[str]:
     return lines
 
 
+def _added(before: tuple[str, ...], after: tuple[str, ...]) -> list[str]:
+    from collections import Counter
+    extra = Counter(after) - Counter(before)
+    return [f"{n} x {t}" for t, n in sorted(extra.items())]
+
+
 def report(recipe, out, stats, stored, spooled, rc, sim_errors, time_scale, seed) -> tuple[str, bool]:
     n = len(out)
     clean = [c.wall_s for c in out if c.plan.spec is None and c.verdict == "PASS"]
@@ -273,10 +295,14 @@ def report(recipe, out, stats, stored, spooled, rc, sim_errors, time_scale, seed
              "three clean; a technician clears the fixture and the next unit (new serial, factory block) goes in "
              "between cycles.", ""]
     lines += _kind_table(out)
-    lines += ["", "| station process | start | after 10 cycles | end |", "|---|---|---|---|",
+    lines += ["", f"| station process | start | after warm-up ({warm_up(n)} cycles) | end |", "|---|---|---|---|",
               f"| resident memory | {s0.rss_mb:.1f} MB | {sw.rss_mb:.1f} MB | {s1.rss_mb:.1f} MB |",
               f"| open file descriptors | {s0.fds} | {sw.fds} | {s1.fds} |",
               f"| threads | {s0.threads} | {sw.threads} | {s1.threads} |", "",
+              "Resident memory along the run: " + ", ".join(f"{k}: {v:.0f} MB" for k, v in stats.get("along", []))
+              + ".", "",
+              "Descriptors opened after warm-up and still open at the end: "
+              + (", ".join(_added(sw.targets, s1.targets)) or "none") + ".", "",
               f"Runs stored: {n_stored} for {n} cycles ({', '.join(f'{k} {v}' for k, v in sorted(stored.items()))}); "
               f"INCOMPLETE {stored.get('INCOMPLETE', 0)}; left in the spool {spooled}. "
               f"Cycles longer than twice the median clean cycle ({slow_limit:.1f} s): {len(slow)}"

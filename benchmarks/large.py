@@ -52,6 +52,6 @@ def run(progress=print) -> tuple[str, bool]:
              "| step | wall time | peak resident memory |", "|---|---|---|",
              f"| read and validate the CSV | {read_s:.1f} s | {read_peak / 1e6:.0f} MB |",
              f"| fit, baselines' checks and leave-one-pose-out (5 refits) | {fit_s:.1f} s | {fit_peak / 1e6:.0f} MB |",
-             "", f"The fit says: `{out.splitlines()[-1]}`", "",
+             "", f"The fit says: `{out.splitlines()[-1].replace(str(Path(d) / 'p.json'), 'p.json')}`", "",
              f"Requirement: peak under {LIMIT_BYTES / 1e9:g} GB ({fit_peak / 1e6:.0f} MB): {'met' if ok else 'NOT met'}."]
     return "\n".join(lines), ok

@@ -19,7 +19,7 @@ from calibration.dataset import write_csv
 from calibration.dynamic import DynamicOptions
 from calibration.errors import CalibrationError
 from calibration.fit import fit
-from fixture.errors import FixtureError
+from fixture.errors import FixtureError, ProtocolError
 from results import series as S
 
 from .aligned import align, calibration_dataset
@@ -105,6 +105,8 @@ def _held_block(compass) -> dict:
         blk = P.ParamBlock.decode(compass.read_param_bytes())
     except ValueError as e:
         return {**out, "error": f"the block does not decode: {e}"}
+    except ProtocolError as e:          # a unit whose block reads back wrong is still calibrated (overwritten)
+        return {**out, "error": str(e)}
     return {**out, "a": [m.tolist() for m in blk.a], "b": [m.tolist() for m in blk.b], "c": blk.c.tolist()}
 
 

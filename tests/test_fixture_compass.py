@@ -96,12 +96,14 @@ def test_unit_applies_the_written_calibration(sim_factory):
         assert p == pytest.approx(p_true, abs=0.1) and r == pytest.approx(r_true, abs=0.1)
 
 
-def test_reset_during_write_is_a_timeout_and_keeps_the_old_parameters(sim_factory):
+def test_reset_during_write_is_named_and_keeps_the_old_parameters(sim_factory):
+    """The chunk the unit reset on gets no reply; sent again (a chunk is safe to repeat), it reaches a
+    unit that rebooted with no transfer open, which says so."""
     sim = sim_factory()
     with compass(sim) as c:
         before = c.param_info()
         sim.inject(FaultSpec("reset_during_write", "compass"))
-        with pytest.raises(DeviceTimeoutError, match="no reply to parameter data"):
+        with pytest.raises(DeviceIOError, match="parameter data"):
             c.write_params(dynamic_block())
         wait_until(unit_booted(sim), "the unit to boot")
         assert c.param_info() == before
@@ -150,5 +152,5 @@ def test_disconnect_is_a_device_error(sim_factory):
     with compass(sim) as c:
         c.identify()
         sim.inject(FaultSpec("disconnect", "compass"))          # applied before inject returns
-        with pytest.raises(DeviceIOError, match="compass on /dev/"):
+        with pytest.raises(DeviceIOError, match=f"compass on {sim.endpoints['compass']['serial']['port']}"):
             c.identify()

@@ -2,6 +2,7 @@
 
 import time
 
+import numpy as np
 import pytest
 import serial
 
@@ -147,3 +148,35 @@ def test_only_requests_that_are_safe_to_repeat_are_repeated(cmd, sent):
         th.join(5)
         port.close()
     assert len(seen) == sent
+
+
+def _misframed_sample():
+    """Sample frames A, B, C, D where B lost a data byte so that C's header reads as B's checksum: an
+    8-bit checksum passes that (one damaged frame in 256 does)."""
+    frames = [F.encode(0x00, P.SAMPLE, P.Sample(k, (20.0, 5.0, 40.0), (0.0, 0.0, -9.8), 10.0, 0.0, 0.0).encode())
+              for k in range(4)]
+    b = frames[1]
+    for i in range(4, len(b) - 1):                # drop data byte i, change the heading until it passes
+        for h in np.arange(0.0, 360.0, 0.01):
+            b = F.encode(0x00, P.SAMPLE, P.Sample(1, (20.0, 5.0, 40.0), (0.0, 0.0, -9.8), float(h), 0.0, 0.0).encode())
+            cut = b[:i] + b[i + 1:]                # a byte lost: the parser takes C's header as B's checksum
+            if F.checksum(cut[1:]) == F.HEADER:
+                return frames[0] + cut + frames[2] + frames[3]
+    raise AssertionError("no such frame")
+
+
+def test_a_sample_framed_wrong_that_passes_its_checksum_is_not_taken():
+    stream = _misframed_sample()
+    plain = F.FrameParser(P.UNIT_TO_HOST, gap_s=0.05).feed(stream, 0.0)
+    counters = [P.Sample.decode(f.data).counter for f in plain]
+    assert len(counters) == 3 and counters[0] == 0 and counters[2] == 3 and counters[1] not in (1, 2), counters
+    # ... the garbage one got in (its bytes shifted by one), and C was lost
+    p = F.FrameParser(P.UNIT_TO_HOST, gap_s=0.05, confirm=frozenset({P.SAMPLE}))
+    got = p.feed(stream, 0.0) + p.feed(b"", 1.0)          # the last one is taken once the line is quiet
+    assert [P.Sample.decode(f.data).counter for f in got] == [0, 2, 3] and p.stats.unconfirmed == 1   # C kept
+
+
+def test_the_station_holds_streamed_samples_to_that_check():
+    from fixture.compass.serial import SerialCompassTransport
+    from fixture.config import SerialConfig
+    assert P.SAMPLE in SerialCompassTransport(SerialConfig("/dev/null")).parser.confirm

@@ -144,7 +144,7 @@ def test_reset_during_write_back_keeps_the_old_parameters(tmp_path):
     res, sim, moving, tilt = run_station(
         tmp_path, progress=lambda s: FaultAt(s, "write-back", FaultSpec("reset_during_write", "compass")))
     r = res.record
-    assert (r.verdict, r.phase) == ("ERROR", "write-back") and "no reply to parameter data" in r.reason
+    assert (r.verdict, r.phase) == ("ERROR", "write-back") and "parameter data" in r.reason, r.reason
     assert sim.firmware.source == P.SOURCE_FACTORY and sim.firmware.active == sim.firmware.nv
     assert not moving and np.allclose(tilt, 0.0, atol=0.05)
 

@@ -6,7 +6,7 @@ import time
 import numpy as np
 import pytest
 
-from fixture.errors import DeviceIOError, DeviceTimeoutError
+from fixture.errors import DeviceIOError
 from fixture.protocol import compass_eol as P
 from fixture.sim.faults import FaultSpec
 

@@ -124,7 +124,7 @@ def test_failing_unit_kinds(tmp_path, kind, failed):
 
 
 @pytest.mark.parametrize("phase, fault, detail, verdict, text", [
-    ("self-check", FaultSpec("disconnect", "compass"), "", "ERROR", "compass on /dev/"),
+    ("self-check", FaultSpec("disconnect", "compass"), "", "ERROR", "compass on /tmp/compass-eol-sim-"),
     ("home", FaultSpec("no_response", "azimuth"), "", "ERROR", "no reply"),
     ("calibration", FaultSpec("alarm", "azimuth", 0x30), "static point 2", "ERROR", "overload"),
     ("calibration", FaultSpec("estop"), "static point 1", "ABORTED", "emergency stop"),

@@ -152,7 +152,7 @@ def test_a_delay_beyond_the_search_window_is_an_error_naming_both_streams(tmp_pa
     res, sim, moving, tilt = run_station(tmp_path, reference_latency_s=0.15)
     r = res.record
     assert (r.verdict, r.phase) == ("ERROR", "fit") and "edge of the +-100 ms" in r.reason, r.reason
-    assert "compass on /dev/" in r.reason and "reference (VN-100)" in r.reason
+    assert "compass on /tmp/compass-eol-sim-" in r.reason and "reference (VN-100)" in r.reason
     assert sim.firmware.source == P.SOURCE_FACTORY and not moving
 
 
@@ -205,7 +205,9 @@ def test_a_recipe_can_drop_verification(tmp_path):
     quick = _recipe(tmp_path, **{'version = "1.0.0"': 'version = "1.0.0"\nphases = ["self-check", "home", '
                                  '"calibration", "fit", "write-back"]',
                                  'name = "static_heading_rmse"': 'name = "fit_static_heading_rmse"',
-                                 'name = "dynamic_heading_rmse"': 'name = "fit_dynamic_heading_rmse"'})
+                                 'name = "dynamic_heading_rmse"': 'name = "fit_dynamic_heading_rmse"',
+                                 'name = "static_heading_max_error"\nunits = "deg"\nhigh = 1.5':
+                                 'name = "fit_residual_rms"\nunits = "uT"\nhigh = 1.0'})
     res, sim, moving, tilt = run_station(tmp_path, recipe=quick)
     r = res.record
     assert r.verdict == "PASS", r.reason

@@ -88,6 +88,7 @@ class Cycle:
     safe: bool
     block: str                 # "old" | "new" | "HALF"
     record_agrees: bool
+    reason: str = ""
 
     @property
     def right(self) -> bool:
@@ -170,6 +171,15 @@ def _run_cycle(sim: SimulatedFixture, station: StationProcess, plan: FaultPlan, 
                 return verdict, wall, injected, run_dir
 
 
+def _reason(run_dir: Path | None) -> str:
+    import json
+    try:
+        rec = json.loads((run_dir / "record.json").read_text())
+    except (OSError, ValueError, TypeError):
+        return ""
+    return f"{rec.get('phase') or ''}: {rec.get('reason') or ''}".strip(": ")
+
+
 def _unit_state(sim: SimulatedFixture, run_dir: Path | None) -> tuple[bool, str, bool]:
     """Axes safe, the block the unit holds (old/new/HALF), and whether the record says the same."""
     import json
@@ -226,13 +236,13 @@ def soak(recipe: Path, cycles: int, time_scale: float, seed: int, progress=print
                 sim.place_unit(1000 + i)
                 verdict, wall, injected, run_dir = _run_cycle(sim, station, plan, 300.0)
                 safe, block, agrees = _unit_state(sim, run_dir)
-                out.append(Cycle(i + 1, plan, verdict, wall, injected, safe, block, agrees))
+                out.append(Cycle(i + 1, plan, verdict, wall, injected, safe, block, agrees, _reason(run_dir)))
                 if i + 1 == warm_up(cycles):
                     stats["warm"] = ProcStats.of(station.p.pid)
                 if (i + 1) % max(cycles // 8, 1) == 0:
                     stats.setdefault("along", []).append((i + 1, ProcStats.of(station.p.pid).rss_mb))
                 progress(f"  cycle {i + 1}/{cycles}: {plan.name}: {verdict} in {wall:.1f} s"
-                         + ("" if out[-1].right and safe and block != "HALF" else "  <-- CHECK"))
+                         + ("" if out[-1].right and safe and block != "HALF" else f"  <-- CHECK ({out[-1].reason})"))
             stats["end"] = ProcStats.of(station.p.pid)
             rc = station.quit()
         finally:
@@ -310,6 +320,9 @@ def report(recipe, out, stats, stored, spooled, rc, sim_errors, time_scale, seed
               f"Wrong verdicts: {len(wrong)}; axes not safe after: {len(unsafe)}; half a block: {len(half)}; "
               f"record and unit disagree: {len(disagree)}; the loop's exit status {rc}; simulator errors "
               f"{len(sim_errors)}."]
+    if wrong:
+        lines += ["", "Wrong verdicts: " + "; ".join(f"cycle {c.index} ({c.plan.name}) {c.verdict}: {c.reason}"
+                                                    for c in wrong) + "."]
     ok = (not wrong and not unsafe and not half and not disagree and not slow and not sim_errors
           and n_stored == n and not stored.get("INCOMPLETE") and not spooled
           and abs(growth) <= 10.0 and s1.fds <= sw.fds and s1.threads <= sw.threads)

@@ -39,6 +39,8 @@ from stations.config import load_station
 from .streaming import STATION
 
 CAL = r"\] calibration: pose 1/"
+#: Font files matplotlib holds open in its bounded font cache: counted apart from the descriptors judged.
+FONT_SUFFIXES = (".ttf", ".otf", ".afm")
 WRITE = r"\] write-back$"
 
 
@@ -240,7 +242,8 @@ def soak(recipe: Path, cycles: int, time_scale: float, seed: int, progress=print
                 if i + 1 == warm_up(cycles):
                     stats["warm"] = ProcStats.of(station.p.pid)
                 if (i + 1) % max(cycles // 8, 1) == 0:
-                    stats.setdefault("along", []).append((i + 1, ProcStats.of(station.p.pid).rss_mb))
+                    now = ProcStats.of(station.p.pid)
+                    stats.setdefault("along", []).append((i + 1, now.rss_mb, now.fds))
                 progress(f"  cycle {i + 1}/{cycles}: {plan.name}: {verdict} in {wall:.1f} s"
                          + ("" if out[-1].right and safe and block != "HALF" else f"  <-- CHECK ({out[-1].reason})"))
             stats["end"] = ProcStats.of(station.p.pid)
@@ -282,6 +285,10 @@ def _kind_table(out: list[Cycle]) -> list[str]:
     return lines
 
 
+def _not_fonts(targets: tuple[str, ...]) -> int:
+    return sum(not t.endswith(FONT_SUFFIXES) for t in targets)
+
+
 def _added(before: tuple[str, ...], after: tuple[str, ...]) -> list[str]:
     from collections import Counter
     extra = Counter(after) - Counter(before)
@@ -309,8 +316,8 @@ def report(recipe, out, stats, stored, spooled, rc, sim_errors, time_scale, seed
               f"| resident memory | {s0.rss_mb:.1f} MB | {sw.rss_mb:.1f} MB | {s1.rss_mb:.1f} MB |",
               f"| open file descriptors | {s0.fds} | {sw.fds} | {s1.fds} |",
               f"| threads | {s0.threads} | {sw.threads} | {s1.threads} |", "",
-              "Resident memory along the run: " + ", ".join(f"{k}: {v:.0f} MB" for k, v in stats.get("along", []))
-              + ".", "",
+              "Along the run (cycle: resident memory, descriptors): "
+              + ", ".join(f"{k}: {v:.0f} MB, {f}" for k, v, f in stats.get("along", [])) + ".", "",
               "Descriptors opened after warm-up and still open at the end: "
               + (", ".join(_added(sw.targets, s1.targets)) or "none") + ".", "",
               f"Runs stored: {n_stored} for {n} cycles ({', '.join(f'{k} {v}' for k, v in sorted(stored.items()))}); "
@@ -323,10 +330,15 @@ def report(recipe, out, stats, stored, spooled, rc, sim_errors, time_scale, seed
     if wrong:
         lines += ["", "Wrong verdicts: " + "; ".join(f"cycle {c.index} ({c.plan.name}) {c.verdict}: {c.reason}"
                                                     for c in wrong) + "."]
+    # Descriptors: matplotlib opens its font files lazily and holds them in a bounded cache (open at one
+    # moment, closed at the next): those are told apart by name; every other descriptor must stay flat.
+    fds_flat = _not_fonts(s1.targets) <= _not_fonts(sw.targets)
     ok = (not wrong and not unsafe and not half and not disagree and not slow and not sim_errors
           and n_stored == n and not stored.get("INCOMPLETE") and not spooled
-          and abs(growth) <= 10.0 and s1.fds <= sw.fds and s1.threads <= sw.threads)
+          and abs(growth) <= 10.0 and fds_flat and s1.threads <= sw.threads)
     lines += ["", f"Requirements: no wrong verdict, safe axes and a whole block after every cycle, one stored run "
               f"per cycle and none INCOMPLETE, no cycle over twice the clean median, memory within 10 % after "
-              f"warm-up ({growth:+.1f} %), descriptors and threads flat: {'met' if ok else 'NOT met'}."]
+              f"warm-up ({growth:+.1f} %), descriptors other than matplotlib's cached font files flat "
+              f"({_not_fonts(sw.targets)} after warm-up, {_not_fonts(s1.targets)} at the end), threads flat: "
+              f"{'met' if ok else 'NOT met'}."]
     return "\n".join(lines), ok

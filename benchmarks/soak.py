@@ -72,7 +72,7 @@ PLANS = (
     _plan("corrupt", "reference", 0.01, allowed=("PASS", "ERROR")),
     _plan("drop", "compass", 0.01, allowed=("PASS", "ERROR")),
     _plan("disconnect", "reference"), _plan("replug", "compass", 0.5), _plan("dropout", "reference", 2.0),
-    _plan("sync_jump", "reference", 50.0),
+    _plan("sync_jump", "reference", 500.0),
     _plan("reset_during_write", "compass", trigger=WRITE), _plan("bad_crc", "compass", trigger=WRITE),
     _plan("readback_mismatch", "compass", trigger=WRITE), _plan("power_loss_commit", "compass", trigger=WRITE),
     _plan("slow_commit", "compass", 1.0, trigger=WRITE, allowed=("PASS",)),

@@ -33,9 +33,11 @@ TURNING_DPS = 1.0      # above this it turns
 MAX_REFERENCE_GAP_S = 0.25
 
 
-#: A reference sample may arrive this many compass samples "early" (median over a window) before the
-#: count is taken to have jumped.
+#: A reference sample may arrive this many compass samples "early" (median over a window), plus as many
+#: as reach the host in SYNC_LEAD_HOST_S (the compass reader thread running a moment late: at a fast
+#: simulator clock that is many samples), before the count is taken to have jumped.
 SYNC_LEAD_TOLERANCE = 3
+SYNC_LEAD_HOST_S = 0.05
 SYNC_LEAD_WINDOW = 25
 
 
@@ -89,7 +91,7 @@ def align(block: SampleBlock, ref: dict[str, np.ndarray], labels: list[Label], r
     t = block.counter / rate_hz
     sync = bool(np.all(ref["sync_count"] > 0))
     if sync:
-        check_sync_counts(ref["sync_count"], ref.get("compass_latest"), rate_hz)
+        check_sync_counts(ref["sync_count"], ref.get("compass_latest"), rate_hz, ref.get("t_host"))
         t_ref = (ref["sync_count"] - 1) / rate_hz
     else:
         # host time of each compass block's last sample -> a line counter -> host time
@@ -117,7 +119,8 @@ def align(block: SampleBlock, ref: dict[str, np.ndarray], labels: list[Label], r
     return Aligned(t, block, phase, pose, seg, h, p, r, delay, sync)
 
 
-def check_sync_counts(count: np.ndarray, compass_latest: np.ndarray | None, rate_hz: float) -> None:
+def check_sync_counts(count: np.ndarray, compass_latest: np.ndarray | None, rate_hz: float,
+                      t_host: np.ndarray | None = None) -> None:
     """The SyncIn count of reference sample i must be that of the compass sample that triggered it.
 
     It never goes back, and it is never ahead of the compass: reference sample c is triggered by compass
@@ -137,8 +140,11 @@ def check_sync_counts(count: np.ndarray, compass_latest: np.ndarray | None, rate
     lead = (count - 1) - compass_latest
     w = min(SYNC_LEAD_WINDOW, len(lead))
     med = np.median(np.lib.stride_tricks.sliding_window_view(lead, w), axis=1)
-    if med.max() > SYNC_LEAD_TOLERANCE:
-        i = int(np.argmax(med > SYNC_LEAD_TOLERANCE))
+    tol = SYNC_LEAD_TOLERANCE
+    if t_host is not None and len(t_host) > 1 and t_host[-1] > t_host[0]:
+        tol += SYNC_LEAD_HOST_S * (count[-1] - count[0]) / (t_host[-1] - t_host[0])   # counts per host second
+    if med.max() > tol:
+        i = int(np.argmax(med > tol))
         raise SyncCountError("reference", f"SyncIn count {count[i]} arrived when the compass had sent sample "
                              f"{compass_latest[i]}: the count is {int(med.max())} edges ahead (extra SYNC IN edges: "
                              "noise on the wire?); it cannot be paired with the compass")

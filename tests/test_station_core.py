@@ -470,7 +470,7 @@ def test_a_stuck_axis_is_caught_from_the_reference_attitude(tmp_path, axis, deta
 
 # -- the reference's SyncIn count, a re-plugged adapter, a noisy line --------------------------
 
-@pytest.mark.parametrize("jump, text", [(50, "edges ahead"), (-40, "SyncIn count went from")])
+@pytest.mark.parametrize("jump, text", [(500, "edges ahead"), (-40, "SyncIn count went from")])
 def test_a_jump_of_the_reference_sync_count_is_an_error_not_a_misaligned_fit(tmp_path, jump, text):
     res, sim, moving, tilt = run_station(tmp_path, progress=lambda s: FaultAt(
         s, "calibration", FaultSpec("sync_jump", "reference", float(jump)), detail="pose 2/3"))

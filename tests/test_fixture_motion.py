@@ -172,12 +172,8 @@ def test_a_polling_master_never_trips_the_watchdog(sim_factory):
 
 
 def _crc16(frame: bytes) -> bytes:
-    crc = 0xFFFF
-    for b in frame:
-        crc ^= b
-        for _ in range(8):
-            crc = (crc >> 1) ^ 0xA001 if crc & 1 else crc >> 1
-    return struct.pack("<H", crc)
+    from fixture.sim.rtu_line import modbus_crc
+    return modbus_crc(frame)
 
 
 def test_an_unknown_device_id_on_rs485_gets_silence_as_on_a_real_line(sim_factory):

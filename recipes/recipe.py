@@ -47,6 +47,14 @@ PHASE_NEEDS = {"self-check": (), "home": ("self-check",), "calibration": ("home"
 DEFAULT_MAX_SPECTRAL_RADIUS = 0.99
 
 
+#: Operator steps before motion: at most this many, each this long; pictures of these kinds and size.
+MAX_PROMPTS = 8
+MAX_PROMPT_CHARS = 240
+PICTURE_TYPES = {".png": "image/png", ".jpg": "image/jpeg", ".jpeg": "image/jpeg", ".svg": "image/svg+xml",
+                 ".webp": "image/webp"}
+MAX_PICTURE_BYTES = 2_000_000
+
+
 class RecipeError(ValueError):
     """A recipe file is wrong; the message names the file and the key."""
 
@@ -89,6 +97,17 @@ class Pose:
 
 
 @dataclass(frozen=True)
+class Prompt:
+    """An operator step the panel shows before motion starts, confirmed by the operator."""
+
+    text: str
+    #: Absolute path of a picture beside the recipe, or "".
+    picture: str = ""
+    #: Its SHA-256 (the recipe's hash covers only the TOML text).
+    picture_sha256: str = ""
+
+
+@dataclass(frozen=True)
 class Recipe:
     name: str
     version: str
@@ -106,6 +125,8 @@ class Recipe:
     sha256: str = ""
     #: The phases this recipe runs, in order (see PHASES).
     phases: tuple[str, ...] = PHASES
+    #: Operator steps before motion (the panel; the command line prints them).
+    prompts: tuple[Prompt, ...] = ()
 
     def limit(self, name: str) -> Limit | None:
         return next((lim for lim in self.limits if lim.name == name), None)
@@ -212,8 +233,43 @@ def parse_recipe(doc: dict, path: str = "<recipe>", sha256: str = "") -> Recipe:
     for need in REQUIRED_LIMITS[verifies]:
         if need not in names:
             raise RecipeError(f"{path}: limits: missing the {need} limit")
+    prompts = _prompts(top, path)
     top.done()
-    return Recipe(name, version, desc, rate, method, p, q, rho, poses, vposes, tuple(limits), path, sha256, phases)
+    return Recipe(name, version, desc, rate, method, p, q, rho, poses, vposes, tuple(limits), path, sha256, phases,
+                  prompts)
+
+
+def _prompts(top: TomlTable, path: str) -> tuple[Prompt, ...]:
+    """[[prompts]]: text (one line, printable), an optional picture beside the recipe file."""
+    tables = top.tables("prompts", required=False)
+    if len(tables) > MAX_PROMPTS:
+        raise top.err("prompts", f"{len(tables)} prompts; at most {MAX_PROMPTS}")
+    out = []
+    for t in tables:
+        text = t.get("text", str).strip()
+        if not text or len(text) > MAX_PROMPT_CHARS or not text.isprintable():
+            raise t.err("text", f"one line of 1-{MAX_PROMPT_CHARS} printable characters")
+        pic = t.get("picture", str, "")
+        out.append(Prompt(text, *(_picture(t, path, pic) if pic else ("", ""))))
+        t.done()
+    return tuple(out)
+
+
+def _picture(t: TomlTable, recipe_path: str, pic: str) -> tuple[str, str]:
+    """The picture's absolute path and hash: a file of a known kind beside (or under) the recipe."""
+    base = Path(recipe_path).resolve().parent
+    f = (base / pic).resolve()
+    if Path(pic).is_absolute() or not f.is_relative_to(base):
+        raise t.err("picture", f"{pic!r}: give a path relative to the recipe's folder, inside it")
+    if f.suffix.lower() not in PICTURE_TYPES:
+        raise t.err("picture", f"{pic!r}: a {', '.join(PICTURE_TYPES)} file")
+    try:
+        raw = f.read_bytes()
+    except OSError as e:
+        raise t.err("picture", f"{pic!r}: {e.strerror or e}") from None
+    if len(raw) > MAX_PICTURE_BYTES:
+        raise t.err("picture", f"{pic!r}: {len(raw)} bytes; at most {MAX_PICTURE_BYTES}")
+    return str(f), hashlib.sha256(raw).hexdigest()
 
 
 def _pose_tables(t: TomlTable) -> list[TomlTable]:

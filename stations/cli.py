@@ -260,9 +260,9 @@ SEVERITY = ("PASS", "FAIL", "ABORTED", "ERROR")
 PROMPT = "waiting for the next unit: scan or type its serial (empty: read it from the unit, q: quit): "
 
 
-def _ask_serial() -> str | None:
+def _ask_serial(st) -> str | None:
     """The next serial from the operator; None: read it from the unit. Raises EOFError to end the loop."""
-    from .names import BadNameError, check_serial
+    from .names import BadNameError
     while True:
         text = input(PROMPT).strip()
         if text in ("q", "quit"):
@@ -270,9 +270,20 @@ def _ask_serial() -> str | None:
         if not text:
             return None
         try:
-            return check_serial(text, "serial entered")
+            return st.check_serial(text, "serial entered")
         except BadNameError as e:
             print(f"compass-eol: {e}; scan again", flush=True)
+
+
+def _confirm_prompts(recipe) -> None:
+    """The recipe's operator steps before motion: confirmed with Enter at a terminal, printed otherwise."""
+    interactive = sys.stdin.isatty()
+    for i, p in enumerate(recipe.prompts):
+        line = f"step {i + 1} of {len(recipe.prompts)}: {p.text}"
+        if interactive:
+            input(line + " [Enter when done] ")
+        else:
+            print(line, flush=True)
 
 
 def cmd_run(args) -> int:
@@ -281,11 +292,12 @@ def cmd_run(args) -> int:
     from collections import Counter
 
     from .controller import Station, WrongUnit
-    from .names import check_operator, check_serial
+    from .config import load_station
+    from .names import check_operator
     from .progress import Progress
 
     if args.serial is not None:
-        check_serial(args.serial, "--serial")
+        load_station(args.station).check_serial(args.serial, "--serial")
     check_operator(args.operator)
     st, recipe, fixture, scale, sim = _station_and_fixture(args)
     tally: Counter = Counter()
@@ -298,10 +310,11 @@ def cmd_run(args) -> int:
         while True:
             if args.loop and not (first and args.serial):
                 try:
-                    serial = _ask_serial()
+                    serial = _ask_serial(st)
                 except EOFError:
                     break
             first = False
+            _confirm_prompts(recipe)
             try:
                 res = asyncio.run(station.run(serial))
             except WrongUnit as e:
@@ -367,7 +380,11 @@ def cmd_demo(args) -> int:
     for k in ("serial", "endpoints", "time_scale", "unit_kind", "unit_seed", "operator"):
         setattr(args, k, getattr(args, k, None))
     args.loop = False
-    return cmd_run(args)
+    code = cmd_run(args)
+    print(f"operator panel (a shift of units from the browser): compass-eol panel --station "
+          f"{os.path.relpath(args.station)} --recipe {os.path.relpath(args.recipe)}, then open "
+          "http://127.0.0.1:8080/", flush=True)
+    return code
 
 
 def _f(x) -> str:
@@ -465,6 +482,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     from . import results_cli
     results_cli.add_parser(sub)
+
+    from panel import cli as panel_cli
+    panel_cli.add_parser(sub)
 
     p = sub.add_parser("demo", help="one full station cycle on the simulated fixture (what `make demo` runs)")
     p.add_argument("--station", type=Path, help="default: stations/sim.toml")

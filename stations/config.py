@@ -64,6 +64,16 @@ class SafetyConfig:
 
 
 @dataclass(frozen=True)
+class PanelConfig:
+    """The operator panel's settings ([panel] table; docs/panel.md)."""
+
+    #: The panel asks for an operator id before each unit and refuses to start without one.
+    require_operator: bool = False
+    #: File holding the access token for a non-loopback bind (its first line; never printed or logged).
+    token_file: str = ""
+
+
+@dataclass(frozen=True)
 class StationConfig:
     """A station config file, parsed (stations/sim.toml is the simulated station)."""
 
@@ -86,6 +96,19 @@ class StationConfig:
     #: What a record needs to trace the station: the config's SHA-256, the fixture's and the reference
     #: module's identity and calibration dates (ISO dates; "" when the file does not give them).
     trace: dict = dataclasses.field(default_factory=dict)
+    #: A regular expression every serial must match in full (typed or reported), or "" for any valid name.
+    serial_pattern: str = ""
+    panel: PanelConfig = PanelConfig()
+
+    def check_serial(self, serial: str, where: str = "serial") -> str:
+        """A valid name (stations/names.py) that matches serial_pattern; BadNameError says why not."""
+        import re
+        from .names import check_serial, shown
+        check_serial(serial, where)
+        if self.serial_pattern and not re.fullmatch(self.serial_pattern, serial):
+            raise BadNameError(f"{where} {shown(serial)} does not match this station's serial pattern "
+                               f"{self.serial_pattern} ({self.path}: station.serial_pattern)")
+        return serial
 
     @property
     def store_path(self) -> Path:
@@ -107,6 +130,7 @@ def parse_station(doc: dict, path: str) -> StationConfig:
     line_id = _name(st, "line", "")
     trace = {"fixture_id": _name(st, "fixture_id", ""), "fixture_calibrated": _date(st, "fixture_calibrated"),
              "fixture_calibration_due": _date(st, "fixture_calibration_due")}
+    pattern = _pattern(st, "serial_pattern")
     st.done()
 
     lines = {}
@@ -233,9 +257,29 @@ def parse_station(doc: dict, path: str) -> StationConfig:
             reference_latency_s=sm.get("reference_latency_s", float, 0.001, lo=0.0, hi=0.5),
             can_channel=sm.get("can_channel", str, None), faults=tuple(faults))
         sm.done()
+    panel = _panel(top)
     top.done()
     return StationConfig(path, station_id, line_id, fixture, fld, data_dir, store, line_store, sim, safety, rates,
-                         trace)
+                         trace, pattern, panel)
+
+
+def _panel(top: TomlTable) -> PanelConfig:
+    pt = top.table("panel", required=False)
+    if pt is None:
+        return PanelConfig()
+    cfg = PanelConfig(pt.get("require_operator", bool, False), pt.get("token_file", str, ""))
+    pt.done()
+    return cfg
+
+
+def _pattern(t: TomlTable, key: str) -> str:
+    import re
+    v = t.get(key, str, "")
+    try:
+        re.compile(v)
+    except re.error as e:
+        raise t.err(key, f"not a regular expression: {e}") from None
+    return v
 
 
 def _int_list(t: TomlTable, key: str, default: list[int], lo: int, hi: int) -> list[int]:

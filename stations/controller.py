@@ -38,7 +38,7 @@ from .phases import Outcome, PhaseRunner
 from .progress import Progress
 from .runstore import INCOMPLETE, RunStore
 from .session import FixtureSession, SerialMismatch
-from .signals import SignalGuard
+from .signals import RunGuard
 from .version import software_revision
 
 #: Wall seconds the software is expected to take beyond the motion (fit, write-back, checks): for the estimate.
@@ -66,8 +66,14 @@ def _utc() -> str:
 
 class Station:
     def __init__(self, cfg: StationConfig, recipe: Recipe, fixture: FixtureConfig | None = None,
-                 time_scale: float = 1.0, progress: Progress | None = None, operator: str = ""):
+                 time_scale: float = 1.0, progress: Progress | None = None, operator: str = "",
+                 signals: bool = True):
         self.cfg = cfg
+        #: Whether a run installs its own SIGINT/SIGTERM/SIGHUP handlers (False: the caller calls abort()).
+        self.signals = signals
+        self._guard: RunGuard | None = None
+        self._starting = False
+        self._abort_early: str | None = None
         self.operator = operator
         self.recipe = recipe
         self.fixture = fixture or cfg.fixture
@@ -75,6 +81,21 @@ class Station:
         self.progress = progress or Progress()
         #: Read once per station process (git is asked at most once, before any unit).
         self.revision = software_revision()
+
+    def abort(self, reason: str) -> bool:
+        """End the run in progress as ABORTED, by the same path as Ctrl-C (safe state first). False if no
+        run is in its phases (none running, or its safe state has begun: it finishes by itself)."""
+        g = self._guard
+        if g is not None:
+            return g.request(reason)
+        if self._starting:              # opening the store: the guard takes it as soon as it exists
+            self._abort_early = reason
+            return True
+        return False
+
+    @property
+    def running(self) -> bool:
+        return self._guard is not None
 
     @staticmethod
     def dir_name(rec: RunRecord) -> str:
@@ -90,11 +111,15 @@ class Station:
                          trace=dict(self.cfg.trace))
 
     async def run(self, serial: str | None = None) -> RunResult:
-        store = await RunStore.open(self.cfg.store_path, self.cfg.line_store, self.cfg.data_dir)
+        self._starting, self._abort_early = True, None
         try:
-            return await self._run(store, serial)
+            store = await RunStore.open(self.cfg.store_path, self.cfg.line_store, self.cfg.data_dir)
+            try:
+                return await self._run(store, serial)
+            finally:
+                await store.close()
         finally:
-            await store.close()
+            self._starting = False
 
     async def _run(self, store: RunStore, serial: str | None) -> RunResult:
         for note in await store.recover():
@@ -114,20 +139,31 @@ class Station:
                     await store.mark_running(cyc.run_dir)
                 await store.progress(rec, line=first)
 
-        with SignalGuard(asyncio.current_task()) as guard:
-            out = await runner.run(cyc, on_enter)
-            guard.protect()
-            t_safe = time.monotonic()
-            rec.safe_state_problems = await _shielded(self._make_safe(cyc))
-            t_safe = time.monotonic() - t_safe
-            await _shielded(self._settle_unit(cyc))
-            if guard.received and out.verdict == V.ABORTED:
-                out.reason = guard.reason
-            if isinstance(out.exc, SerialMismatch):
-                raise WrongUnit(out.reason)
-            rec.phases = runner.records + [{"name": "safe state", "status": "done" if not rec.safe_state_problems
-                                            else "error", "seconds": round(t_safe, 4)}]
-            return await _shielded(self._finish(cyc, out, store))    # a signal now is noted, not obeyed
+        with RunGuard(asyncio.current_task(), self.signals) as guard:
+            self._guard, self._starting = guard, False
+            if self._abort_early:
+                guard.request(self._abort_early)
+            try:
+                return await self._phases_then_safe(cyc, runner, on_enter, guard, store)
+            finally:
+                self._guard = None
+
+    async def _phases_then_safe(self, cyc: Cycle, runner: PhaseRunner, on_enter, guard: RunGuard,
+                                store: RunStore) -> RunResult:
+        rec = cyc.rec
+        out = await runner.run(cyc, on_enter)
+        guard.protect()
+        t_safe = time.monotonic()
+        rec.safe_state_problems = await _shielded(self._make_safe(cyc))
+        t_safe = time.monotonic() - t_safe
+        await _shielded(self._settle_unit(cyc))
+        if guard.received and out.verdict == V.ABORTED:
+            out.reason = guard.reason
+        if isinstance(out.exc, SerialMismatch):
+            raise WrongUnit(out.reason)
+        rec.phases = runner.records + [{"name": "safe state", "status": "done" if not rec.safe_state_problems
+                                        else "error", "seconds": round(t_safe, 4)}]
+        return await _shielded(self._finish(cyc, out, store))    # a signal now is noted, not obeyed
 
     # -- after the phases: safety first ------------------------------------------------
     async def _make_safe(self, cyc: Cycle) -> list[str]:

@@ -24,7 +24,7 @@ from results import series as S
 
 from .aligned import align, calibration_dataset
 from .files import host_map, save_streams, savez
-from .names import BadNameError, check_serial
+from .names import BadNameError
 from .offloop import Job, off_loop
 from .phases import Phase, StationFault
 from .recorder import StreamRecorder
@@ -77,7 +77,7 @@ async def self_check(c: Cycle) -> None:
     await s.open()
     ident = await s.identify_unit(c.serial_entered)
     try:
-        check_serial(ident.serial, "the unit reports serial")
+        c.station.cfg.check_serial(ident.serial, "the unit reports serial")
     except BadNameError as e:
         raise InvalidReportedSerial(str(e)) from None
     rec.serial = ident.serial
@@ -123,15 +123,18 @@ async def log_poses(c: Cycle, phase: str, poses) -> StreamRecorder:
     log = StreamRecorder(s.compass, s.reference, r.sample_rate_hz, c.station.time_scale)
     c.recorders.append(log)
     log.start()
+    prog = c.station.progress
+    prog.recording(phase, log)
     await log.wait_streams()
-    say = c.station.progress.say
     for i, pose in enumerate(poses):
+        prog.at_pose(phase, i, len(poses), pose.name)
         await run_pose(s, log, phase, i, pose,
-                       lambda m, i=i, pose=pose: say(phase, f"pose {i + 1}/{len(poses)} ({pose.name}): {m}"))
+                       lambda m, i=i, pose=pose: prog.say(phase, f"pose {i + 1}/{len(poses)} ({pose.name}): {m}"))
     log.label(phase, -1, "transition")
     await log.wait_fixture_s(0.2)
     await off_loop("stopping the stream recorder", 10.0, log.stop)
     c.recorders.remove(log)
+    prog.recording(phase, None)
     await s.call("stopping the compass stream", s.compass.stop_stream)
     log.check()
     return log

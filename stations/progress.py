@@ -1,4 +1,10 @@
-"""Live progress for the operator: phase, pose, percent, elapsed and remaining time."""
+"""Live progress for the operator: phase, pose, percent, elapsed and remaining time.
+
+The terminal gets one line per step (or one line rewritten in place). A
+subclass (the panel's) can follow the same run in structure: ``at_pose`` when
+a pose starts, ``recording`` when a stream recorder starts and stops (the live
+heading error is read from it), ``fraction``/``left_s`` for the bar.
+"""
 
 from __future__ import annotations
 
@@ -19,11 +25,28 @@ class Progress:
         self.total = max(total_wall_s, 1e-6)
         self.t0 = time.monotonic()
 
+    @property
+    def elapsed_s(self) -> float:
+        return time.monotonic() - self.t0
+
+    @property
+    def fraction(self) -> float:
+        """An estimate from the recipe's planned time, held below 1 until the run ends."""
+        return min(self.elapsed_s / self.total, 0.99)
+
+    @property
+    def left_s(self) -> float:
+        return max(self.total - self.elapsed_s, 0.0)
+
+    def at_pose(self, phase: str, index: int, count: int, name: str) -> None:
+        """Pose ``index`` (from 0) of ``count`` of ``phase`` starts."""
+
+    def recording(self, phase: str, recorder) -> None:
+        """A stream recorder starts logging ``phase`` (``recorder`` None: it stopped)."""
+
     def say(self, phase: str, detail: str = "") -> None:
         self.phase = phase
-        el = time.monotonic() - self.t0
-        frac = min(el / self.total, 0.99)      # an estimate from the recipe's planned time
-        left = max(self.total - el, 0.0)
+        el, frac, left = self.elapsed_s, self.fraction, self.left_s
         line = f"[{100 * frac:3.0f}% {_mmss(el)} elapsed, {_mmss(left)} left] {phase}{': ' + detail if detail else ''}"
         self._write("\r" + line.ljust(len(self._last)) if self.live else line + "\n")
         self._last = line

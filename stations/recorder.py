@@ -129,6 +129,12 @@ class StreamRecorder:
             return 0.0
         return float(np.sum((np.diff(h) + 180.0) % 360.0 - 180.0))
 
+    def since(self, n_blocks: int, n_ref: int) -> tuple[list[SampleBlock], list[ReferenceSample], list[Label]]:
+        """What arrived after the first ``n_blocks`` compass blocks and ``n_ref`` reference samples, and
+        the labels so far (for a live view; copies of the lists, taken under the lock)."""
+        with self._lock:
+            return self.blocks[n_blocks:], self.ref[n_ref:], list(self.labels)
+
     # -- results -----------------------------------------------------------------------
     def compass_arrays(self) -> SampleBlock:
         with self._lock:

@@ -1,11 +1,14 @@
-"""SIGINT, SIGTERM and SIGHUP during a run: the run is cancelled (ABORTED), never the process killed.
+"""What ends a run early: SIGINT, SIGTERM, SIGHUP, or an abort asked for in software (the panel's button).
 
-While the phases run, a signal cancels the run's task; the phase runner turns
-that into ABORTED and the controller makes the fixture safe. From
-:meth:`SignalGuard.protect` on (safe state, record) further signals are only
+While the phases run, a signal or :meth:`RunGuard.request` cancels the run's
+task; the phase runner turns that into ABORTED and the controller makes the
+fixture safe: one path for Ctrl-C and for the panel's Abort. From
+:meth:`RunGuard.protect` on (safe state, record) further requests are only
 noted: the safe state and the record are bounded and finish by themselves.
-The previous handlers are restored on exit, so the loop's prompt behaves as
-before the run.
+With ``signals`` the guard installs its own handlers for the run and restores
+the previous ones on exit, so the loop's prompt behaves as before the run; a
+process that handles signals itself (the panel's server) passes False and
+calls :meth:`request`.
 """
 
 from __future__ import annotations
@@ -16,21 +19,29 @@ import signal
 SIGNALS = tuple(s for s in (getattr(signal, n, None) for n in ("SIGINT", "SIGTERM", "SIGHUP")) if s is not None)
 
 
-class SignalGuard:
-    def __init__(self, task: asyncio.Task):
+class RunGuard:
+    def __init__(self, task: asyncio.Task, signals: bool = True):
         self.task = task
         self.loop = asyncio.get_running_loop()
+        self.signals = signals
+        #: Why the run was asked to end, in order ("SIGTERM received", "Abort pressed on the panel").
         self.received: list[str] = []
         self.protected = False
         self._old: dict[int, object] = {}
 
+    def request(self, reason: str) -> bool:
+        """Ask the run to end (thread- and signal-safe); False once the safe state has begun."""
+        self.received.append(reason)
+        if self.protected:
+            return False
+        self.loop.call_soon_threadsafe(self.task.cancel)
+        return True
+
     def _on_signal(self, signum, _frame) -> None:
-        self.received.append(signal.Signals(signum).name)
-        if not self.protected:
-            self.loop.call_soon_threadsafe(self.task.cancel)
+        self.request(f"{signal.Signals(signum).name} received")
 
     def __enter__(self):
-        for s in SIGNALS:
+        for s in SIGNALS if self.signals else ():
             try:
                 self._old[s] = signal.signal(s, self._on_signal)
             except ValueError:          # not the main thread: the caller handles interruption itself
@@ -47,4 +58,8 @@ class SignalGuard:
 
     @property
     def reason(self) -> str:
-        return f"{self.received[0]} received" if self.received else ""
+        return self.received[0] if self.received else ""
+
+
+#: The name the command line's code has used since issue 9.
+SignalGuard = RunGuard

@@ -1,0 +1,128 @@
+"""Who may use the panel: the bind, the token, the Host header, CSRF on every state change.
+
+- Bound to loopback, the panel needs no token (the station PC's own screen),
+  but answers only requests whose Host names the loopback (a web page
+  elsewhere cannot reach it by rebinding a DNS name to 127.0.0.1).
+- Bound to anything else, every request and the event stream need the token:
+  ``Authorization: Bearer``, or the cookie set when the page is opened once
+  with ``?token=`` (the page then reloads without it, so it stays out of the
+  history and of any Referer).
+- Every POST needs the page's CSRF value in ``X-CSRF-Token``, a JSON body,
+  and an Origin (when the browser sends one) that is the panel's own.
+The token is compared in constant time and never logged.
+"""
+
+from __future__ import annotations
+
+import hmac
+import ipaddress
+import secrets
+from dataclasses import dataclass
+from http.cookies import SimpleCookie
+from pathlib import Path
+from urllib.parse import parse_qs
+
+COOKIE = "compass_eol_panel"
+LOOPBACK_NAMES = ("localhost",)
+
+
+class AccessError(ValueError):
+    """The panel cannot be served as asked (a public bind without a token, an unreadable token file)."""
+
+
+def is_loopback(host: str) -> bool:
+    if host in LOOPBACK_NAMES:
+        return True
+    try:
+        return ipaddress.ip_address(host.strip("[]")).is_loopback
+    except ValueError:
+        return False
+
+
+def parse_bind(text: str) -> tuple[str, int]:
+    """HOST:PORT (an IPv6 host in brackets); PORT 0 lets the system choose."""
+    host, sep, port = text.rpartition(":")
+    if not sep or not host:
+        raise AccessError(f"--bind {text!r}: expected HOST:PORT, e.g. 127.0.0.1:8080")
+    try:
+        p = int(port)
+    except ValueError:
+        p = -1
+    if not 0 <= p <= 65535:
+        raise AccessError(f"--bind {text!r}: port {port!r} is not 0-65535")
+    return host.strip("[]"), p
+
+
+def read_token_file(path: str) -> str:
+    try:
+        token = Path(path).read_text(encoding="utf-8").splitlines()[0].strip()
+    except (OSError, UnicodeDecodeError, IndexError) as e:
+        raise AccessError(f"{path}: panel token file unreadable or empty "
+                          f"({getattr(e, 'strerror', None) or type(e).__name__})") from None
+    if len(token) < 16:
+        raise AccessError(f"{path}: panel token shorter than 16 characters")
+    return token
+
+
+@dataclass(frozen=True)
+class Access:
+    host: str
+    port: int
+    #: None: no token (loopback only).
+    token: str | None
+    csrf: str
+
+    @classmethod
+    def for_bind(cls, host: str, port: int, token: str | None, csrf: str) -> Access:
+        """A loopback bind may go without a token; any other needs one (generated when not given)."""
+        if token is None and not is_loopback(host):
+            token = secrets.token_urlsafe(24)
+        return cls(host, port, token, csrf)
+
+    @property
+    def public(self) -> bool:
+        return not is_loopback(self.host)
+
+    def host_ok(self, host_header: str) -> bool:
+        """On a loopback bind only loopback Host names are answered (DNS rebinding)."""
+        if self.public:
+            return True
+        name = host_header.rsplit(":", 1)[0] if not host_header.endswith("]") else host_header
+        return is_loopback(name.strip("[]")) if name else False
+
+    def token_ok(self, headers: dict[str, str], query: str) -> tuple[bool, bool]:
+        """(allowed, came in the query: set the cookie and reload without it)."""
+        if self.token is None:
+            return True, False
+        auth = headers.get("authorization", "")
+        if auth.lower().startswith("bearer ") and _same(auth[7:].strip(), self.token):
+            return True, False
+        jar = SimpleCookie()
+        try:
+            jar.load(headers.get("cookie", ""))
+        except Exception:
+            jar = SimpleCookie()
+        if COOKIE in jar and _same(jar[COOKIE].value, self.token):
+            return True, False
+        q = parse_qs(query).get("token", [""])[0]
+        if q and _same(q, self.token):
+            return True, True
+        return False, False
+
+    def csrf_ok(self, headers: dict[str, str], scheme: str) -> str:
+        """'' if a state-changing request is the panel's own page, else why not."""
+        if not _same(headers.get("x-csrf-token", ""), self.csrf):
+            return "missing or wrong X-CSRF-Token (reload the page)"
+        if headers.get("content-type", "").split(";")[0].strip() != "application/json":
+            return "expected a JSON body"
+        origin = headers.get("origin")
+        if origin is not None and origin != f"{scheme}://{headers.get('host', '')}":
+            return "cross-origin request refused"
+        return ""
+
+    def cookie_header(self) -> str:
+        return f"{COOKIE}={self.token}; Path=/; HttpOnly; SameSite=Strict"
+
+
+def _same(a: str, b: str) -> bool:
+    return hmac.compare_digest(a.encode(), b.encode())

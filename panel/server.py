@@ -45,12 +45,20 @@ class PanelServer(uvicorn.Server):
         self.stopping = ""
         self._loop: asyncio.AbstractEventLoop | None = None
 
+    async def serve(self, sockets=None) -> None:
+        self._loop = asyncio.get_running_loop()
+        await super().serve(sockets)
+
+    def stop_threadsafe(self, reason: str, timeout_s: float = 120.0) -> None:
+        """:meth:`stop` from another thread (a panel served in a thread: tests, screenshots)."""
+        if self._loop is not None and not self.should_exit:
+            asyncio.run_coroutine_threadsafe(self.stop(reason), self._loop).result(timeout_s)
+
     @contextlib.contextmanager
     def capture_signals(self):
         if threading.current_thread() is not threading.main_thread():
             yield
             return
-        self._loop = asyncio.get_running_loop()
         old = {s: signal.signal(s, self._on_signal) for s in SIGNALS}
         try:
             yield

@@ -275,9 +275,10 @@ def _ask_serial(st) -> str | None:
             print(f"compass-eol: {e}; scan again", flush=True)
 
 
-def _confirm_prompts(recipe) -> None:
-    """The recipe's operator steps before motion: confirmed with Enter at a terminal, printed otherwise."""
-    interactive = sys.stdin.isatty()
+def _confirm_prompts(recipe, wait: bool = True) -> None:
+    """The recipe's operator steps before motion: confirmed with Enter at a terminal, printed otherwise
+    (and by the demo, whose simulated fixture needs no hands)."""
+    interactive = wait and sys.stdin.isatty()
     for i, p in enumerate(recipe.prompts):
         line = f"step {i + 1} of {len(recipe.prompts)}: {p.text}"
         if interactive:
@@ -314,7 +315,7 @@ def cmd_run(args) -> int:
                 except EOFError:
                     break
             first = False
-            _confirm_prompts(recipe)
+            _confirm_prompts(recipe, not getattr(args, "demo", False))
             try:
                 res = asyncio.run(station.run(serial))
             except WrongUnit as e:
@@ -379,7 +380,7 @@ def cmd_demo(args) -> int:
           "calibration, write-back and verification.", flush=True)
     for k in ("serial", "endpoints", "time_scale", "unit_kind", "unit_seed", "operator"):
         setattr(args, k, getattr(args, k, None))
-    args.loop = False
+    args.loop, args.demo = False, True
     code = cmd_run(args)
     print(f"operator panel (a shift of units from the browser): compass-eol panel --station "
           f"{os.path.relpath(args.station)} --recipe {os.path.relpath(args.recipe)}, then open "

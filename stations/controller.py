@@ -105,7 +105,8 @@ class Station:
         r = self.recipe
         return RunRecord(str(uuid.uuid4()), "", self.cfg.station_id, self.cfg.line_id,
                          {"name": r.name, "version": r.version, "sha256": r.sha256, "path": r.path,
-                          "poses": [p.name for p in r.poses], "phases": list(r.phases)}, _utc(),
+                          "poses": [p.name for p in r.poses], "phases": list(r.phases),
+                          "prompt_pictures_sha256": [p.picture_sha256 for p in r.prompts if p.picture]}, _utc(),
                          operator=self.operator, software=self.revision,
                          fixture=_fixture_identity(self.fixture), verdict=INCOMPLETE, serial_entered=serial or "",
                          trace=dict(self.cfg.trace))

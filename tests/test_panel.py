@@ -1,0 +1,276 @@
+"""The operator panel without a browser: access rules, the event fan-out, the live error, recipe prompts,
+and the real command as a process (a non-loopback bind and its token; SIGTERM in the middle of a run)."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+import urllib.error
+import urllib.request
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fixture.compass.driver import SampleBlock
+from fixture.reference import ReferenceSample
+from panel.access import Access, AccessError, parse_bind
+from panel.events import RESYNC, Hub, QUEUE_EVENTS
+from recipes.recipe import RecipeError, load_recipe
+from stations.live import LiveError
+from stations.recorder import Label
+
+from .helpers import wait_until
+
+ROOT = Path(__file__).resolve().parents[1]
+STATION = ROOT / "stations" / "sim.toml"
+QUICK = ROOT / "recipes" / "quick.toml"
+CLI = [sys.executable, "-m", "stations.cli"]
+
+
+# -- access ------------------------------------------------------------------------------
+
+def test_a_loopback_bind_needs_no_token_but_answers_loopback_host_names_only():
+    a = Access.for_bind("127.0.0.1", 8080, None, "c" * 32)
+    assert a.token is None and not a.public
+    assert a.host_ok("127.0.0.1:8080") and a.host_ok("localhost:8080") and a.host_ok("[::1]:8080")
+    assert not a.host_ok("evil.example:8080") and not a.host_ok("")      # DNS rebinding
+
+
+def test_any_other_bind_gets_a_token_and_checks_it_everywhere():
+    a = Access.for_bind("0.0.0.0", 8080, None, "c" * 32)
+    assert a.public and a.token and len(a.token) >= 24
+    assert a.token_ok({}, "") == (False, False)
+    assert a.token_ok({"authorization": f"Bearer {a.token}"}, "") == (True, False)
+    assert a.token_ok({"cookie": f"compass_eol_panel={a.token}"}, "") == (True, False)
+    assert a.token_ok({}, f"token={a.token}") == (True, True)          # set the cookie, reload without it
+    assert a.token_ok({"authorization": "Bearer nope"}, "token=nope") == (False, False)
+
+
+def test_a_state_change_needs_the_pages_csrf_value_a_json_body_and_its_own_origin():
+    a = Access.for_bind("127.0.0.1", 8080, None, "s" * 32)
+    ok = {"x-csrf-token": "s" * 32, "content-type": "application/json", "host": "127.0.0.1:8080"}
+    assert a.csrf_ok(ok, "http") == ""
+    assert "CSRF" in a.csrf_ok({**ok, "x-csrf-token": "t" * 32}, "http")
+    assert "JSON" in a.csrf_ok({**ok, "content-type": "text/plain"}, "http")    # a plain form post
+    assert "cross-origin" in a.csrf_ok({**ok, "origin": "http://evil.example"}, "http")
+    assert a.csrf_ok({**ok, "origin": "http://127.0.0.1:8080"}, "http") == ""
+
+
+@pytest.mark.parametrize("bad", ["8080", ":8080", "host:port", "127.0.0.1:70000"])
+def test_a_malformed_bind_is_refused_naming_the_flag(bad):
+    with pytest.raises(AccessError, match="--bind"):
+        parse_bind(bad)
+
+
+# -- the event fan-out ---------------------------------------------------------------------
+
+def test_a_viewer_that_falls_behind_is_resynchronised_not_waited_for():
+    async def go():
+        hub = Hub()
+        slow, fast = hub.subscribe(), hub.subscribe()
+        for i in range(QUEUE_EVENTS + 5):
+            hub.publish("live", {"i": i})
+            await fast.get(1.0)
+        items = [await slow.get(0.1) for _ in range(QUEUE_EVENTS + 5)]
+        got = [x for x in items if x is not None]
+        assert got[0][0] == RESYNC and slow.resyncs == 1       # told to take a fresh snapshot, then what came after
+        assert [json.loads(d)["i"] for _, d in got[1:]] == list(range(QUEUE_EVENTS + 1, QUEUE_EVENTS + 5))
+        hub.publish("state", {"x": float("nan")})              # not JSON: sent as null, never an error
+        assert json.loads((await fast.get(1.0))[1]) == {"x": None}
+    asyncio.run(go())
+
+
+# -- the live heading error ----------------------------------------------------------------
+
+class _Recorder:
+    """What LiveError reads of a StreamRecorder: blocks, reference samples and labels so far."""
+
+    def __init__(self):
+        self.blocks, self.ref, self.labels = [], [], []
+
+    def since(self, nb, nr):
+        return self.blocks[nb:], self.ref[nr:], list(self.labels)
+
+
+def _block(counters, headings):
+    n = len(counters)
+    z = np.zeros((n, 3))
+    return SampleBlock(np.array(counters, np.int64), z, z, np.array(headings, float), np.zeros(n), np.zeros(n))
+
+
+def _ref(count, heading):
+    return ReferenceSample(0.0, heading, 0.0, 0.0, count)
+
+
+def test_the_live_error_pairs_each_reference_sample_with_the_compass_sample_that_triggered_it():
+    rec = _Recorder()
+    rec.labels = [Label(0, "calibration", 0, "static"), Label(10, "calibration", 0, "dynamic")]
+    rec.blocks.append(_block(range(20), [float(10 * k) for k in range(20)]))
+    # SyncIn count c belongs to compass sample c - 1; the reference lags the compass by one sample here
+    rec.ref.extend(_ref(k + 1, 10.0 * k - 0.5) for k in range(20))
+    live = LiveError(rec, 100.0)
+    pts = live.take(max_points=100)
+    assert len(pts) == 20 and all(abs(p[1] - 0.5) < 1e-9 for p in pts)
+    assert [p[2] for p in pts] == ["static"] * 10 + ["dynamic"] * 10
+    assert pts[5][0] == pytest.approx(0.05)                         # fixture time from the first sample
+    assert live.summary()["static"]["rms_deg"] == pytest.approx(0.5)
+    rec.ref.append(_ref(5000, 0.0))                                 # a count no compass sample has
+    assert live.take() == []
+    rec.blocks.append(_block([20], [359.0]))
+    rec.ref.append(_ref(21, 1.0))                                   # wraps: -2 deg, not 358
+    assert live.take()[0][1] == pytest.approx(-2.0)
+
+
+def test_the_live_view_is_thinned_to_a_few_points_per_update_but_its_rms_counts_every_sample():
+    rec = _Recorder()
+    rec.labels = [Label(0, "verification", 0, "dynamic")]
+    n = 1000
+    rec.blocks.append(_block(range(n), np.zeros(n)))
+    err = np.where(np.arange(n) % 2, 1.0, -1.0)
+    rec.ref.extend(_ref(k + 1, -err[k]) for k in range(n))
+    live = LiveError(rec, 100.0)
+    assert len(live.take(max_points=40)) == 40
+    assert live.summary()["dynamic"] == {"n": n, "rms_deg": pytest.approx(1.0)}
+
+
+# -- recipe prompts ------------------------------------------------------------------------
+
+def _recipe_with(tmp_path, extra: str) -> Path:
+    p = tmp_path / "r.toml"
+    p.write_text(QUICK.read_text() + extra)
+    return p
+
+
+def test_the_shipped_recipe_shows_its_steps_with_a_picture_beside_it():
+    r = load_recipe(ROOT / "recipes" / "five_pose.toml")
+    assert len(r.prompts) == 2 and Path(r.prompts[0].picture).is_file() and len(r.prompts[0].picture_sha256) == 64
+
+
+@pytest.mark.parametrize("extra, key", [
+    ('[[prompts]]\ntext = ""\n', "prompts[0].text"),
+    ('[[prompts]]\ntext = "place it"\npicture = "../../etc/passwd.png"\n', "prompts[0].picture"),
+    ('[[prompts]]\ntext = "place it"\npicture = "missing.png"\n', "prompts[0].picture"),
+    ('[[prompts]]\ntext = "place it"\npicture = "r.toml"\n', "prompts[0].picture"),
+    ('[[prompts]]\ntext = "place it"\nconfirm = "ok"\n', "prompts[0].confirm"),
+])
+def test_a_bad_prompt_is_refused_naming_the_key(tmp_path, extra, key):
+    with pytest.raises(RecipeError, match=key.replace("[", r"\[").replace("]", r"\]")):
+        load_recipe(_recipe_with(tmp_path, extra))
+
+
+# -- the real command ----------------------------------------------------------------------
+
+def _start_panel(tmp_path, *args, env=None) -> tuple[subprocess.Popen, str]:
+    url_file = tmp_path / "url.txt"
+    proc = subprocess.Popen([*CLI, "panel", "--station", str(STATION), "--recipe", str(QUICK), "--url-file",
+                             str(url_file), "--data-dir", str(tmp_path / "data"), *map(str, args)],
+                            cwd=ROOT, env={**os.environ, **(env or {})}, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    while not url_file.exists():
+        if proc.poll() is not None or time.monotonic() > deadline:
+            proc.kill()
+            raise AssertionError(f"the panel did not start: {proc.communicate()[1]}")
+        time.sleep(0.05)
+    return proc, url_file.read_text().strip()
+
+
+def _status(url: str, headers=None, data: bytes | None = None) -> int:
+    req = urllib.request.Request(url, data=data, headers=headers or {})
+    try:
+        with urllib.request.urlopen(req, timeout=10) as r:
+            return r.status
+    except urllib.error.HTTPError as e:
+        return e.code
+
+
+class _NoRedirect(urllib.request.HTTPRedirectHandler):
+    def redirect_request(self, *a, **k):
+        return None
+
+
+def test_a_non_loopback_bind_needs_the_printed_token_on_every_request_and_the_event_stream(tmp_path):
+    proc, url = _start_panel(tmp_path, "--bind", "0.0.0.0:0")
+    try:
+        token = url.split("?token=")[1]
+        base = "http://127.0.0.1:" + url.split(":")[2].split("/")[0]
+        for path in ("/", "/api/state", "/api/events", "/static/panel.js"):
+            assert _status(base + path) == 401, path
+        assert _status(base + "/api/state", {"Authorization": "Bearer " + "x" * len(token)}) == 401
+        assert _status(base + "/api/state", {"Authorization": f"Bearer {token}"}) == 200
+        # the printed URL sets the cookie and reloads without the token in it
+        opener = urllib.request.build_opener(_NoRedirect)
+        with pytest.raises(urllib.error.HTTPError) as e:
+            opener.open(f"{base}/?token={token}", timeout=10)
+        assert e.value.code == 303 and e.value.headers["Location"] == "/"
+        cookie = e.value.headers["Set-Cookie"].split(";")[0]
+        assert "HttpOnly" in e.value.headers["Set-Cookie"] and "SameSite=Strict" in e.value.headers["Set-Cookie"]
+        assert _status(base + "/api/state", {"Cookie": cookie}) == 200
+        # with the token but without the page's CSRF value, nothing starts
+        assert _status(base + "/api/start", {"Cookie": cookie, "Content-Type": "application/json"},
+                       b'{"serial": ""}') == 403
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 0, err
+    assert token in err and "Traceback" not in err      # printed once at start, for the operator
+
+
+def test_a_token_from_the_environment_is_used_and_never_printed(tmp_path):
+    secret = "panel-token-" + "z" * 20
+    proc, url = _start_panel(tmp_path, "--bind", "0.0.0.0:0", env={"COMPASS_EOL_PANEL_TOKEN": secret})
+    try:
+        base = url.split("?")[0].replace(url.split("/")[2].split(":")[0], "127.0.0.1")
+        assert "?token=" not in url
+        assert _status(base + "api/state") == 401
+        assert _status(base + "api/state", {"Authorization": f"Bearer {secret}"}) == 200
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=60)
+    assert secret not in out + err and "COMPASS_EOL_PANEL_TOKEN" in err
+
+
+def _csrf(base: str) -> str:
+    with urllib.request.urlopen(base, timeout=10) as r:
+        page = r.read().decode()
+    return page.split('name="csrf" content="')[1].split('"')[0]
+
+
+def _state(base: str) -> dict:
+    with urllib.request.urlopen(base + "api/state", timeout=10) as r:
+        return json.loads(r.read())
+
+
+def test_sigterm_in_the_middle_of_a_run_aborts_it_levels_the_stage_and_stores_it(tmp_path, sim_factory):
+    sim = sim_factory(time_scale=20.0)
+    ep = tmp_path / "ep.json"
+    sim.write_endpoints(ep)
+    url_file = tmp_path / "url.txt"
+    proc = subprocess.Popen([*CLI, "panel", "--station", str(STATION), "--recipe", str(QUICK), "--endpoints", str(ep),
+                             "--bind", "127.0.0.1:0", "--url-file", str(url_file), "--data-dir",
+                             str(tmp_path / "data")], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    try:
+        wait_until(url_file.exists, "the panel's URL")
+        base = url_file.read_text().strip()
+        req = urllib.request.Request(base + "api/start", data=b'{"serial": "SIM000001"}', headers={
+            "Content-Type": "application/json", "X-CSRF-Token": _csrf(base)})
+        assert urllib.request.urlopen(req, timeout=10).status == 200
+        wait_until(lambda: sim.drives["pitch"].kin.state(sim.clock.now())[0] < -10.0, "the stage tilted")
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err
+    now = sim.clock.now()
+    assert not any(d.kin.moving(now) for d in sim.drives.values())
+    assert all(abs(sim.drives[a].kin.state(now)[0]) < 0.1 for a in ("pitch", "roll"))
+    rec = json.loads(next((tmp_path / "data" / "SIM000001").glob("*/record.json")).read_text())
+    assert rec["verdict"] == "ABORTED" and rec["reason"] == "SIGTERM received" and rec["phase"] == "calibration"

@@ -31,6 +31,28 @@ def add_parser(sub) -> None:
     p.set_defaults(func=cmd_panel)
 
 
+def add_screenshots_parser(sub) -> None:
+    p = sub.add_parser("screenshots", help="photograph the panel in each state (headless Chromium, simulated "
+                       "station) for docs/panel.md")
+    p.add_argument("--out", type=Path, default=Path("docs/panel"), help="folder for the PNGs (default docs/panel)")
+    p.add_argument("--update", type=Path, metavar="FILE", help="rewrite the gallery section of FILE (docs/panel.md)")
+    p.set_defaults(func=cmd_screenshots)
+
+
+def cmd_screenshots(args) -> int:
+    from . import screenshots
+    from .browser import BrowserMissing
+    try:
+        shots = screenshots.run(args.out, progress=lambda m: print(m, file=sys.stderr, flush=True))
+    except (BrowserMissing, RuntimeError) as e:     # no browser here, or the panel never reached a state
+        print(f"compass-eol: error: {e}", file=sys.stderr)
+        return 3
+    if args.update:
+        screenshots.update_doc(args.update, screenshots.gallery(shots, args.out, args.update))
+    print(f"{len(shots)} screenshots in {args.out}")
+    return 0
+
+
 def _token(st) -> tuple[str | None, str]:
     """The configured token and where it came from (never the token itself in the second)."""
     from .access import read_token_file

@@ -486,6 +486,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     from panel import cli as panel_cli
     panel_cli.add_parser(sub)
+    panel_cli.add_screenshots_parser(sub)
 
     p = sub.add_parser("demo", help="one full station cycle on the simulated fixture (what `make demo` runs)")
     p.add_argument("--station", type=Path, help="default: stations/sim.toml")

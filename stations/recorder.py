@@ -110,6 +110,28 @@ class StreamRecorder:
                                          "starting to stream (check the SYNC OUT -> SYNC IN wire)")
             await asyncio.sleep(0.005)
 
+    async def wait_reference(self, fixture_s: float = 1.0) -> None:
+        """Wait until the reference has reported the newest compass sample read (by its SyncIn count).
+
+        The reader takes the reference before the compass in each round, so after a wait on compass
+        samples the reference is up to one round behind: at a loaded host and a fast clock that is a
+        large part of a turn, and a motion check on it would blame an axis that moved as commanded.
+        Without SyncIn counts there is nothing to wait for.
+        """
+        import asyncio
+        target = self.latest
+        deadline = time.monotonic() + self.wall_timeout(fixture_s)
+        while True:
+            with self._lock:
+                count = self.ref[-1].sync_count if self.ref else None
+            if count is None or count - 1 >= target:
+                return
+            self.check()
+            if time.monotonic() > deadline:
+                raise DeviceTimeoutError(self.reference.name, f"reference stream behind: its SyncIn count is at "
+                                         f"compass sample {count - 1}, the compass at {target}")
+            await asyncio.sleep(0.005)
+
     async def wait_fixture_s(self, seconds: float) -> None:
         await self.wait_samples(int(round(seconds * self.rate_hz)))
 

@@ -90,6 +90,7 @@ async def run_pose(session, rec: StreamRecorder, phase: str, index: int, pose: P
     on_step(f"tilting to pitch {pose.pitch_deg:+g}, roll {pose.roll_deg:+g}")
     await session.tilt(pose.pitch_deg, pose.roll_deg)
     await rec.wait_fixture_s(SETTLE_AFTER_TILT_S)
+    await rec.wait_reference()
     check_tilt(session, rec, pose.pitch_deg, pose.roll_deg)
     rec.label(phase, index, "transition")
     await rec.wait_fixture_s(pose.settle_s)
@@ -114,4 +115,5 @@ async def _turn(session, rec, phase, index, target, rate, accel, settle_s) -> No
     await session.move_to(session.axes["azimuth"], target, rate, accel)
     rec.label(phase, index, "transition")
     await rec.wait_fixture_s(settle_s)
+    await rec.wait_reference()          # judge the turn on reference samples up to now, not a round behind
     check_turn(session, rec, since, target - start)

@@ -171,6 +171,12 @@ def test_injected_stream_delay_is_estimated_within_one_sample(tmp_path):
     assert res.record.verdict == "PASS"
 
 
+def test_a_reference_delivered_in_bursts_by_its_usb_adapter_is_waited_for_not_blamed_on_the_table(tmp_path):
+    # 60 ms bursts at 20x hold back 1.2 s of fixture time: more than a settle, a large part of a turn
+    res, sim, moving, tilt = run_station(tmp_path, faults=(FaultSpec("usb_latency", "reference", 60.0),))
+    assert res.record.verdict == "PASS", (res.record.phase, res.record.reason)
+
+
 def test_runs_are_stored_and_a_bug_ends_in_error_safely(tmp_path):
     from results.store import SqliteStore
 

@@ -3,6 +3,8 @@ kill -9 in every phase, signals mid-run, a locked store, a silent line database,
 
 from __future__ import annotations
 
+import asyncio
+
 import dataclasses
 import json
 import os
@@ -543,3 +545,32 @@ def test_the_soak_benchmark_checks_each_cycle_and_the_station_process(tmp_path):
     assert ok, md
     assert "| estop | 1 | ABORTED 1 | ABORTED |" in md and "| (clean) | 2 | PASS 2 | PASS |" in md, md
     assert "Runs stored: 4 for 4 cycles (ABORTED 1, ERROR 1, PASS 2); INCOMPLETE 0" in md, md
+
+
+# -- motion checks judge the reference up to now --------------------------------------------
+
+def test_a_motion_check_waits_for_the_reference_to_catch_up_with_the_compass():
+    """The reader takes the reference before the compass in each round: right after a wait on compass
+    samples the reference may be a round behind (at a loaded host and a fast clock, degrees of a turn).
+    The check must wait for the SyncIn count to reach the compass, not judge the move on stale samples."""
+    from fixture.reference import ReferenceSample
+    from stations.recorder import StreamRecorder
+
+    class Named:
+        name = "reference (test)"
+
+    rec = StreamRecorder(Named(), Named(), 100.0, 20.0)
+    rec.latest = 100
+    rec.ref = [ReferenceSample(0.0, 0.0, 0.0, 0.0, 60)]        # the reference has reported sample 59
+
+    async def go():
+        wait = asyncio.create_task(rec.wait_reference())
+        for _ in range(20):
+            await asyncio.sleep(0)
+        assert not wait.done()                                   # still behind: no verdict on it yet
+        rec.ref.append(ReferenceSample(0.0, 0.0, 0.0, 0.0, 101))  # sample 100, the compass's newest
+        await asyncio.wait_for(wait, 10)
+        rec.ref.append(ReferenceSample(0.0, 0.0, 0.0, 0.0, None))  # no SyncIn wire: nothing to wait for
+        rec.latest = 500
+        await asyncio.wait_for(rec.wait_reference(), 10)
+    asyncio.run(go())

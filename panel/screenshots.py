@@ -20,7 +20,7 @@ from .harness import PanelThread
 
 ROOT = Path(__file__).resolve().parents[1]
 WAIT_S = 120
-SIZE = (1400, 900)
+SIZE = (1400, 1050)
 
 
 def _wait(d, cond, what):
@@ -74,8 +74,8 @@ def _good_unit(d, cam: Camera):
     _wait(d, lambda d: int(_js(d, "document.getElementById('plot').dataset.points") or 0) > 150, "live points")
     cam.shot("running-calibration", "Running, calibration: phase, pose 3 of 5, the bar with the time left and "
              "the unit's heading error against the reference, live, before write-back.")
-    _wait(d, lambda d: _js(d, "document.getElementById('run-phase').textContent") == "verification"
-          and int(_js(d, "document.getElementById('plot').dataset.points") or 0) > 150, "verification")
+    _wait(d, lambda d: _js(d, "document.getElementById('plot').dataset.phase") == "verification"
+          and int(_js(d, "document.getElementById('plot').dataset.points") or 0) > 250, "verification")
     cam.shot("running-verification", "Running, verification: the calibrated output, with the recipe's limits "
              "drawn and the live RMS per segment.")
     _wait(d, _state("done"), "the verdict")

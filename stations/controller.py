@@ -41,7 +41,8 @@ from .session import FixtureSession, SerialMismatch
 from .signals import RunGuard
 from .version import software_revision
 
-#: Wall seconds the software is expected to take beyond the motion (fit, write-back, checks): for the estimate.
+#: Wall seconds the first run is expected to take beyond the recipe's motion (homing, fit, write-back,
+#: checks): for the time-left estimate. Each run that goes through every phase replaces it with what it took.
 SOFTWARE_ESTIMATE_S = 4.0
 #: Folder of runs whose unit could not be identified.
 UNIDENTIFIED = "_unidentified"
@@ -74,6 +75,8 @@ class Station:
         self._guard: RunGuard | None = None
         self._starting = False
         self._abort_early: str | None = None
+        #: What a run takes beyond the recipe's motion, learnt from the last complete run (the estimate).
+        self.beyond_motion_s = SOFTWARE_ESTIMATE_S
         self.operator = operator
         self.recipe = recipe
         self.fixture = fixture or cfg.fixture
@@ -129,7 +132,8 @@ class Station:
         cyc = Cycle(self, FixtureSession(self.fixture, self.time_scale, self.cfg.safety), rec, serial)
         runner = PhaseRunner([PHASES[n] for n in self.recipe.phases], self.cfg.safety.estop_alarms)
         moves = self.recipe.poses + (self.recipe.verification if "verification" in self.recipe.phases else ())
-        self.progress.plan(cyc.planned_fixture_s(moves) / self.time_scale + SOFTWARE_ESTIMATE_S)
+        motion_s = cyc.planned_fixture_s(moves) / self.time_scale
+        self.progress.plan(motion_s + self.beyond_motion_s)
 
         async def on_enter(name: str) -> None:
             rec.phase_now = name
@@ -145,9 +149,12 @@ class Station:
             if self._abort_early:
                 guard.request(self._abort_early)
             try:
-                return await self._phases_then_safe(cyc, runner, on_enter, guard, store)
+                res = await self._phases_then_safe(cyc, runner, on_enter, guard, store)
             finally:
                 self._guard = None
+        if res.record.verdict in (V.PASS, V.FAIL) and not res.record.phase:     # every phase ran
+            self.beyond_motion_s = max(1.0, self.progress.elapsed_s - motion_s)
+        return res
 
     async def _phases_then_safe(self, cyc: Cycle, runner: PhaseRunner, on_enter, guard: RunGuard,
                                 store: RunStore) -> RunResult:
@@ -217,7 +224,7 @@ class Station:
             rec.verdict, rec.reason = V.verdict_of(ms), V.failed_reason(ms)
         else:
             rec.verdict, rec.phase = out.verdict, out.phase
-            rec.reason = out.reason if out.verdict != V.FAIL else (V.failed_reason(ms) or out.reason)
+            rec.reason = out.reason if out.verdict != V.FAIL else _phase_fail_reason(ms, out)
         if out.traceback:
             rec.problems.append(out.traceback)
 
@@ -257,6 +264,16 @@ class Station:
             rec.verdict, rec.phase = V.ERROR, "record"
             rec.reason = f"the record could not be written to {run_dir}: {str(e).splitlines()[0]}"
         return report
+
+
+def _phase_fail_reason(ms: list, out: Outcome) -> str:
+    """A unit failed inside a phase (a dead axis in the fit): what failed first, then that the rest were not
+    taken; the missing measurements fail too (a value never taken is no pass), but they are not the cause."""
+    if out.measurement is None:
+        return V.failed_reason(ms) or out.reason
+    missing = sum(1 for m in ms if m.outcome == V.FAIL and m.value is None)
+    rest = f"; the run stopped in {out.phase}: {missing} later measurement(s) not taken" if missing else ""
+    return V.failed_reason([out.measurement]) + rest
 
 
 async def _shielded(coro):

@@ -89,7 +89,8 @@ function renderProgress(p) {
   if (!p) return;
   $("bar-fill").style.width = (100 * (p.fraction || 0)).toFixed(1) + "%";
   $("bar-fill").dataset.fraction = String(p.fraction || 0);
-  text("run-left", mmss(p.left_s));
+  // past the estimate the bar holds at 99 % and says so, instead of counting below zero
+  text("run-left", p.left_s != null && p.left_s < 1 && p.fraction >= 0.99 ? "finishing" : mmss(p.left_s) + " left");
   text("run-elapsed", mmss(p.elapsed_s));
 }
 
@@ -184,10 +185,12 @@ function drawPlot() {
   g.clearRect(0, 0, w, h);
   const pts = live.points || [];
   const limits = (state && state.limits) || {};
-  const lines = [["static_heading_rmse", "static RMSE limit", SEG_COLOUR.static],
-                 ["dynamic_heading_rmse", "dynamic RMSE limit", SEG_COLOUR.dynamic],
-                 ["static_heading_max_error", "static max error", "#7b1fa2"]]
-    .filter(([k]) => limits[k] != null);
+  // the limits judge the calibrated output (verification); before write-back nothing is judged
+  const judged = live.phase === "verification";
+  const lines = judged ? [["static_heading_rmse", "static RMSE limit", SEG_COLOUR.static],
+                          ["dynamic_heading_rmse", "dynamic RMSE limit", SEG_COLOUR.dynamic],
+                          ["static_heading_max_error", "static max error limit", "#7b1fa2"]]
+    .filter(([k]) => limits[k] != null) : [];
   let ymax = 3;
   for (const p of pts) ymax = Math.max(ymax, Math.abs(p[1]) * 1.1);
   ymax = Math.min(ymax, 180);
@@ -202,22 +205,25 @@ function drawPlot() {
   }
   g.fillText("fixture time (s) · " + tmax.toFixed(0), w - 170, h - 6);
   g.setLineDash([8, 5]); g.lineWidth = 2;
-  for (const [k, label, col] of lines) {
+  lines.forEach(([k, label, col], i) => {
     const v = limits[k];
-    if (v > ymax) continue;
+    if (v > ymax) return;
     g.strokeStyle = col; g.fillStyle = col;
     for (const s of [1, -1]) { g.beginPath(); g.moveTo(L, y(s * v)); g.lineTo(w - R, y(s * v)); g.stroke(); }
-    g.fillText(label + " ±" + v, L + 6, y(v) - 4);
-  }
+    g.fillText(label + " ±" + v + "°", L + 6 + i * (w - L - R) / 3, y(v) - 4);   // side by side, not stacked
+  });
   g.setLineDash([]);
   for (const p of pts) {
     g.fillStyle = SEG_COLOUR[p[2]] || "#888";
     g.fillRect(x(p[0]) - 1.5, y(Math.max(-ymax, Math.min(ymax, p[1]))) - 1.5, 3, 3);
   }
   const phase = live.phase;
-  text("plot-title", phase === "verification" ? "Heading error against the reference: verification (calibrated output)"
-    : phase === "calibration" ? "Heading error against the reference: calibration (the unit's output before write-back)"
-    : "Heading error against the reference (shown while the turntable turns)");
+  text("plot-title", phase === "verification" ? "Heading error against the reference: verification, the calibrated "
+    + "output, against the recipe's limits"
+    : phase === "calibration" ? "Heading error against the reference: calibration, the unit's output before write-back "
+    + "(not judged)"
+    : "Heading error against the reference (shown while the poses run)");
+  c.dataset.phase = phase || "";
   const rms = live.rms || {};
   const part = (k) => rms[k] && rms[k].rms_deg != null ? k + " RMS " + rms[k].rms_deg.toFixed(2) + "°" : "";
   text("plot-rms", [part("static"), part("dynamic")].filter(Boolean).join(" · ") +

@@ -195,9 +195,9 @@ class PanelControl:
         if self.state != RUNNING:
             raise Refused(409, "no unit is running")
         by = f" by {who}" if who else (f" by {self.operator}" if self.operator else "")
-        self.station.abort(f"Abort pressed on the panel{by}")
-        self.run["aborting"] = True
-        self.publish()
+        if self.station.abort(f"Abort pressed on the panel{by}"):    # False: the run is already finishing
+            self.run["aborting"] = True
+            self.publish()
 
     async def next_unit(self) -> None:
         if self.state != DONE:

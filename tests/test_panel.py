@@ -274,3 +274,70 @@ def test_sigterm_in_the_middle_of_a_run_aborts_it_levels_the_stage_and_stores_it
     assert all(abs(sim.drives[a].kin.state(now)[0]) < 0.1 for a in ("pitch", "roll"))
     rec = json.loads(next((tmp_path / "data" / "SIM000001").glob("*/record.json")).read_text())
     assert rec["verdict"] == "ABORTED" and rec["reason"] == "SIGTERM received" and rec["phase"] == "calibration"
+
+
+# -- the panel's rules over HTTP (no browser, no run) -----------------------------------------
+
+def _post(base: str, path: str, body: dict, csrf: str) -> tuple[int, dict]:
+    req = urllib.request.Request(base.rstrip("/") + path, data=json.dumps(body).encode(), headers={
+        "Content-Type": "application/json", "X-CSRF-Token": csrf})
+    try:
+        with urllib.request.urlopen(req, timeout=10) as r:
+            return r.status, json.loads(r.read())
+    except urllib.error.HTTPError as e:
+        return e.code, json.loads(e.read())
+
+
+def test_the_station_can_require_an_operator_and_a_serial_pattern_and_steps_are_confirmed_in_order(tmp_path):
+    from panel.harness import PanelThread
+    station = tmp_path / "station.toml"
+    text = STATION.read_text().replace('id = "SIM-01"', 'id = "SIM-01"\nserial_pattern = "SIM[0-9]{6}"')
+    station.write_text(text + '\n[panel]\nrequire_operator = true\n')
+    recipe = tmp_path / "r.toml"
+    recipe.write_text(QUICK.read_text() + '\n[[prompts]]\ntext = "place it"\n\n[[prompts]]\ntext = "close the lid"\n')
+    with PanelThread(station, recipe, tmp_path / "data") as p:
+        base, csrf = p.url, p.control.csrf
+        assert _post(base, "/api/start", {"serial": "SIM000001"}, csrf) == (
+            400, {"error": "enter your operator id first (this station requires one)"})
+        code, body = _post(base, "/api/start", {"serial": "XYZ-1", "operator": "op 1"}, csrf)
+        assert code == 400 and "serial pattern SIM[0-9]{6}" in body["error"]
+        assert _post(base, "/api/start", {"serial": "SIM000001", "operator": "op<1>"}, csrf)[0] == 400
+        assert _post(base, "/api/start", {"serial": "SIM000001", "operator": "op 1"}, csrf)[0] == 200
+        assert _state(base)["state"] == "prompts" and _state(base)["header"]["operator"] == "op 1"
+        assert _post(base, "/api/start", {"serial": "SIM000001"}, csrf)[0] == 409      # one start at a time
+        assert _post(base, "/api/confirm", {"step": 1}, csrf)[0] == 409                # not the step on screen
+        assert _post(base, "/api/confirm", {"step": 0}, csrf)[0] == 200
+        assert _state(base)["step"] == 1
+        assert _post(base, "/api/cancel", {}, csrf)[0] == 200
+        s = _state(base)
+        assert s["state"] == "ready" and "nothing was run" in s["message"]
+        assert p.sim.drives["azimuth"].requests == 0 and not (tmp_path / "data" / "SIM000001").exists()
+
+
+def test_reports_are_served_only_from_checked_run_folders_with_a_policy_that_runs_no_script(tmp_path):
+    from panel.harness import PanelThread
+    with PanelThread(STATION, QUICK, tmp_path / "data") as p:
+        run = tmp_path / "data" / "SIM000001" / "20261215T010203Z-0123abcd"
+        run.mkdir(parents=True)
+        (run / "report.html").write_text("<html><title>r</title></html>")
+        (tmp_path / "secret.html").write_text("no")
+        with urllib.request.urlopen(p.url + "runs/SIM000001/20261215T010203Z-0123abcd/report.html") as r:
+            assert r.read() == b"<html><title>r</title></html>"
+            assert "script-src" not in r.headers["Content-Security-Policy"]
+            assert r.headers["Content-Security-Policy"].startswith("default-src 'none'")
+        for bad in ("runs/..%2F..%2F/20261215T010203Z-0123abcd/report.html", "runs/SIM000001/..%2F..%2Fsecret.html/"
+                    "report.html", "runs/SIM000001/notafolder/report.html", "runs/.hidden/x/report.html",
+                    "recipe/picture/0", "recipe/picture/-1"):
+            assert _status(p.url + bad) == 404, bad
+        with urllib.request.urlopen(p.url) as r:
+            csp = r.headers["Content-Security-Policy"]
+            assert "script-src" not in csp and "default-src 'self'" in csp and r.headers["X-Frame-Options"] == "DENY"
+
+
+def test_run_refuses_a_serial_outside_the_stations_pattern_before_anything_starts(tmp_path):
+    station = tmp_path / "station.toml"
+    station.write_text(STATION.read_text().replace('id = "SIM-01"', 'id = "SIM-01"\nserial_pattern = "SIM[0-9]{6}"'))
+    p = subprocess.run([*CLI, "run", "--station", str(station), "--recipe", str(QUICK), "--serial", "ABC",
+                        "--data-dir", str(tmp_path / "data")], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2 and "does not match this station's serial pattern" in p.stderr
+    assert not (tmp_path / "data").exists()

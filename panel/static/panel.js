@@ -105,6 +105,7 @@ function renderDone(s, entered) {
   warn.replaceChildren();
   for (const p of (r.safe_state_problems || [])) warn.append(li("SAFE STATE: " + p));
   for (const p of (r.problems || [])) warn.append(li(p));
+  for (const n of (s.notes || [])) warn.append(li(n));      // e.g. an earlier run that was cut short
   const body = $("measurements").querySelector("tbody");
   body.replaceChildren();
   for (const m of (r.measurements || [])) {

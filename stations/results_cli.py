@@ -44,6 +44,21 @@ def add_parser(sub) -> None:
                                       "against limits with Cpk, trends per unit")
     _window(s)
     s.add_argument("--station-id")
+    s = rs.add_parser("grr", help="gauge study: type 1 (one unit, repeated) or crossed (units x operators or "
+                                  "stations x repeats, AIAG ANOVA method); a table, and a page with -o")
+    kind = s.add_mutually_exclusive_group(required=True)
+    kind.add_argument("--type1", metavar="SERIAL", help="type 1 study of this unit's runs")
+    kind.add_argument("--crossed", action="store_true", help="crossed study of the runs in the window")
+    s.add_argument("--measurement", default="static_heading_rmse", help="default static_heading_rmse")
+    s.add_argument("--by", choices=("operator", "station"), default="operator", help="crossed: the second factor")
+    s.add_argument("--csv", type=Path, help="crossed: read part,group,value rows from this file instead of the store")
+    s.add_argument("--tolerance", type=float, help="default: the recipe's limit on the measurement (one-sided: "
+                   "limit - 0)")
+    s.add_argument("--reference", type=float, help="type 1: the unit's reference value (for bias and Cgk)")
+    s.add_argument("--k", type=float, default=20.0, help="type 1: percent of the tolerance (default 20; some use 15)")
+    s.add_argument("-o", "--output", type=Path, help="write the study as an HTML page with its plot")
+    _window(s)
+    s.add_argument("--station-id")
     rs.add_parser("sync", help="upload runs the line database missed (idempotent)")
     p.set_defaults(func=main)
 
@@ -83,12 +98,41 @@ def main(args) -> int:
         w.close()
         print(f"uploaded {done} run(s); {left} still pending" + (f" ({w.last_error})" if left else ""))
         return 0 if not left else 3
+    if args.results_command == "grr" and args.csv:
+        return grr(None, args)
     store = _store(args)
     try:
         return {"show": show, "list": list_runs, "report": report, "export": export,
-                "summary": summary}[args.results_command](store, args)
+                "summary": summary, "grr": grr}[args.results_command](store, args)
     finally:
         store.close()
+
+
+def grr(store, args) -> int:
+    """A gauge study (quality/study.py); its StudyErrors are bad input (exit 2)."""
+    from calibration.fileio import atomic_write_text
+    from quality import study as Q
+    from quality.msa import crossed, type1
+    if args.csv:
+        cells, lim = Q.read_csv(args.csv), None
+        s = crossed(cells.y, Q.tolerance_of(None, args.tolerance, args.measurement) if args.tolerance else None)
+        text, fig = Q.crossed_text(s, args.csv.name, "group", cells.note), Q.crossed_figure(cells, s, "group")
+    else:
+        since, until = _instants(args)
+        recs = store.records(since, args.station_id, until)
+        if args.type1:
+            vals, lim = Q.type1_values(recs, args.type1, args.measurement)
+            t = type1(vals, Q.tolerance_of(lim, args.tolerance, args.measurement), args.reference, args.k)
+            text, fig = Q.type1_text(t, args.measurement, args.type1), Q.type1_figure(vals, t)
+        else:
+            cells, lim = Q.crossed_cells(recs, args.measurement, args.by)
+            s = crossed(cells.y, Q.tolerance_of(lim, args.tolerance, args.measurement))
+            text, fig = Q.crossed_text(s, args.measurement, args.by, cells.note), Q.crossed_figure(cells, s, args.by)
+    print(text)
+    if args.output:
+        atomic_write_text(args.output, Q.page(f"gauge study: {args.measurement}", text, fig))
+        print(f"page: {args.output}")
+    return 0
 
 
 def _row(r: dict) -> str:

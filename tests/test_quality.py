@@ -1,0 +1,102 @@
+"""Line quality: the gauge studies against a published worked example, and the rules around them."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from quality.msa import StudyError, crossed, type1
+
+#: The AIAG MSA 4th edition data set (10 parts x appraisers A, B, C x 3 trials), as Minitab ships it
+#: (gageaiag.mtw): per part, A1 A2 A3 B1 B2 B3 C1 C2 C3.
+AIAG = [
+    [0.29, 0.41, 0.64, 0.08, 0.25, 0.07, 0.04, -0.11, -0.15],
+    [-0.56, -0.68, -0.58, -0.47, -1.22, -0.68, -1.38, -1.13, -0.96],
+    [1.34, 1.17, 1.27, 1.19, 0.94, 1.34, 0.88, 1.09, 0.67],
+    [0.47, 0.50, 0.64, 0.01, 1.03, 0.20, 0.14, 0.20, 0.11],
+    [-0.80, -0.92, -0.84, -0.56, -1.20, -1.28, -1.46, -1.07, -1.45],
+    [0.02, -0.11, -0.21, -0.20, 0.22, 0.06, -0.29, -0.67, -0.49],
+    [0.59, 0.75, 0.66, 0.47, 0.55, 0.83, 0.02, 0.01, 0.21],
+    [-0.31, -0.20, -0.17, -0.63, 0.08, -0.34, -0.46, -0.56, -0.49],
+    [2.26, 1.99, 2.01, 1.80, 2.12, 2.19, 1.77, 1.45, 1.87],
+    [-1.36, -1.25, -1.31, -1.68, -1.62, -1.50, -1.49, -1.77, -2.16],
+]
+
+
+def aiag() -> np.ndarray:
+    return np.array(AIAG).reshape(10, 3, 3)
+
+
+def test_the_crossed_study_reproduces_the_published_anova_table_to_its_printed_digits():
+    # Minitab, "Gage R&R Study (Crossed)" worked example on the AIAG data, two-way table with interaction
+    s = crossed(aiag())
+    rows = {r.source: r for r in s.anova}
+    printed = {"part": (9, 88.3619, 9.81799, 492.291), "operator": (2, 3.1673, 1.58363, 79.406),
+               "part x operator": (18, 0.3590, 0.01994, 0.434), "repeatability": (60, 2.7589, 0.04598, None)}
+    for src, (df, ss, ms, f) in printed.items():
+        r = rows[src]
+        assert r.df == df and round(r.ss, 4) == ss and round(r.ms, 5) == ms, src
+        if f is not None:
+            assert round(r.f, 3) == f, src
+    assert round(rows["total"].ss, 4) == 94.6471 and rows["total"].df == 89
+    assert round(rows["part x operator"].p, 3) == 0.974
+
+
+def test_the_crossed_study_pools_the_interaction_and_reproduces_the_published_components():
+    s = crossed(aiag())
+    assert s.pooled                                        # p = 0.974 > 0.25
+    rep = next(r for r in s.model if r.source == "repeatability")
+    assert (rep.df, round(rep.ss, 4), round(rep.ms, 5)) == (78, 3.1179, 0.03997)
+    v = s.variance
+    assert (round(v["grr"], 5), round(v["repeatability"], 5), round(v["reproducibility"], 5)) == \
+        (0.09143, 0.03997, 0.05146)
+    assert abs(v["part"] - 1.08647) < 5e-5                 # printed 1.08647 (our 1.08645 from unrounded MS)
+    assert [round(s.pct_contribution(k), 2) for k in ("grr", "repeatability", "reproducibility", "part")] == \
+        [7.76, 3.39, 4.37, 92.24]
+    assert [round(s.pct_study_var(k), 2) for k in ("grr", "repeatability", "reproducibility", "part")] == \
+        [27.86, 18.42, 20.90, 96.04]
+    assert s.ndc == 4 and s.verdict == "may be acceptable"
+
+
+def test_without_pooling_the_interaction_is_kept_and_a_negative_component_is_zero():
+    s = crossed(aiag(), pool_alpha=1.0)
+    assert not s.pooled and s.variance["interaction"] == 0.0          # MS_po < MS_e: negative, set to 0
+    assert round(s.variance["repeatability"], 5) == 0.04598
+    assert s.pct_tolerance("grr") is None
+    assert crossed(aiag(), tolerance=8.0).pct_tolerance("grr") == pytest.approx(100 * 6 * np.sqrt(0.091428) / 8,
+                                                                               rel=1e-3)
+
+
+def test_a_type1_study_follows_its_formulas():
+    x = np.array([0.10, 0.12, 0.11, 0.13, 0.09, 0.12, 0.10, 0.11, 0.12, 0.10, 0.11, 0.13])
+    t = type1(x, tolerance=0.5, reference=0.105)
+    s = x.std(ddof=1)
+    assert t.cg == pytest.approx(0.2 * 0.5 / (6 * s))
+    assert t.cgk == pytest.approx((0.1 * 0.5 - abs(x.mean() - 0.105)) / (3 * s))
+    assert t.capable == (t.cg >= 1.33 and t.cgk >= 1.33)
+    assert type1(x, 0.5, k_pct=15).cg == pytest.approx(0.15 * 0.5 / (6 * s)) and type1(x, 0.5).cgk is None
+
+
+@pytest.mark.parametrize("bad, why", [
+    (np.zeros((10, 1, 3)), "each at least 2"),
+    (np.where(np.arange(90).reshape(10, 3, 3) == 5, np.nan, 1.0), "every cell"),
+    (np.ones((3, 2, 2)), "no variation"),
+])
+def test_a_study_the_data_cannot_make_says_why(bad, why):
+    with pytest.raises(StudyError, match=why):
+        crossed(bad)
+
+
+def test_results_grr_reads_a_csv_and_prints_the_study_and_writes_its_page(tmp_path, capsys):
+    from stations.cli import main
+    f = tmp_path / "aiag.csv"
+    f.write_text("part,group,value\n" + "".join(f"P{i:02d},{'ABC'[j]},{AIAG[i][3 * j + k]}\n"
+                                                  for i in range(10) for j in range(3) for k in range(3)))
+    assert main(["results", "grr", "--crossed", "--csv", str(f), "--tolerance", "8", "-o", str(tmp_path / "p.html")]) == 0
+    out = capsys.readouterr().out
+    assert "gauge R&R                   0.09143      7.76" in out and "ndc 4" in out and "27.86" in out
+    page = (tmp_path / "p.html").read_text()
+    assert "<svg" in page and "gauge R&amp;R" in page
+    f.write_text("part,group,value\nP1,A,x\n")
+    assert main(["results", "grr", "--crossed", "--csv", str(f)]) == 2
+    assert "line 2: value 'x' is not a number" in capsys.readouterr().err

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .msa import Crossed, StudyError, Type1, crossed, type1
+from .msa import Crossed, StudyError, Type1
 
 JUDGED = ("PASS", "FAIL")
 

@@ -32,6 +32,8 @@ MEASUREMENTS = {
     "fit_converged": "", "fit_at_constraint": "", "fit_iteration_cap": "", "fit_iterations": "",
     # a sensor axis's measured over predicted variation (a dead axis is near 0)
     "magnetometer_axis_response": "", "accelerometer_axis_response": "",
+    # the hard iron the fit finds, per sensor axis (a magnetised fixture moves it for every unit)
+    "hard_iron_x_uT": "uT", "hard_iron_y_uT": "uT", "hard_iron_z_uT": "uT",
 }
 #: Measurements taken on the unit's own output after write-back; a recipe without verification cannot limit them.
 VERIFICATION_MEASUREMENTS = ("static_heading_rmse", "dynamic_heading_rmse", "static_heading_max_error",

@@ -63,6 +63,7 @@ class UnitYield:
 def unit_yield(runs: list[dict]) -> UnitYield:
     """``runs``: records or summaries with serial, verdict and started_utc, any order."""
     by: dict[str, list[str]] = {}
+    runs = [r for r in runs if (r.get("mode") or "production") == "production"]   # engineering, golden: never
     for r in sorted(runs, key=lambda r: (r["started_utc"], r.get("run_id", ""))):
         by.setdefault(r["serial"], []).append(r["verdict"])
     judged = {s: [v for v in vs if v in UNIT_VERDICTS] for s, vs in by.items()}

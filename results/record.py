@@ -51,6 +51,13 @@ class RunRecord:
     trace: dict = field(default_factory=dict)
     #: The parameter block the unit held before write-back (source, crc32, a, b, c).
     params_before: dict = field(default_factory=dict)
+    #: production, engineering (a recipe the station does not accept in production: never in yield) or
+    #: golden (a golden-unit check: verdict GOLDEN-PASS or GOLDEN-FAIL, never in yield).
+    mode: str = "production"
+    #: A golden check: per figure its value, the baseline, the tolerance and the drift (quality/golden.py).
+    golden: dict = field(default_factory=dict)
+    #: Production gates and route rules met or warned about before the run (quality/gates.py).
+    gates: list = field(default_factory=list)
 
     def to_json(self) -> dict:
         return {"format": FORMAT, "schema_version": SCHEMA_VERSION, **asdict(self)}

@@ -19,7 +19,7 @@ from pathlib import Path
 from .record import RunRecord
 from .secrets import display_url, scrub
 
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
 TABLES = [
     """CREATE TABLE IF NOT EXISTS schema_version (version INTEGER NOT NULL)""",
     """CREATE TABLE IF NOT EXISTS runs (
@@ -35,7 +35,8 @@ TABLES = [
         verdict TEXT NOT NULL,
         phase TEXT,
         reason TEXT,
-        record TEXT NOT NULL)""",
+        record TEXT NOT NULL,
+        mode TEXT)""",
     """CREATE INDEX IF NOT EXISTS runs_serial ON runs (serial, started_utc)""",
     """CREATE INDEX IF NOT EXISTS runs_started ON runs (started_utc)""",
     """CREATE TABLE IF NOT EXISTS measurements (
@@ -51,10 +52,14 @@ TABLES = [
 ]
 #: Steps from each older version to the next.
 MIGRATIONS = {1: ["ALTER TABLE runs ADD COLUMN operator TEXT",
-                  "CREATE TABLE IF NOT EXISTS pending_sync (run_id TEXT PRIMARY KEY)"]}
+                  "CREATE TABLE IF NOT EXISTS pending_sync (run_id TEXT PRIMARY KEY)"],
+              # production, engineering or golden (issue 13): NULL in older rows reads as production
+              2: ["ALTER TABLE runs ADD COLUMN mode TEXT"]}
 RUN_COLUMNS = ("run_id", "serial", "station_id", "operator", "recipe_name", "recipe_version", "recipe_sha256",
-               "started_utc", "ended_utc", "verdict", "phase", "reason", "record")
-SUMMARY_COLUMNS = ("run_id", "serial", "station_id", "started_utc", "verdict", "phase", "reason")
+               "started_utc", "ended_utc", "verdict", "phase", "reason", "record", "mode")
+SUMMARY_COLUMNS = ("run_id", "serial", "station_id", "started_utc", "verdict", "phase", "reason", "mode")
+#: What a run was for; only production runs count in yield.
+MODES = ("production", "engineering", "golden")
 
 
 class StoreError(Exception):
@@ -134,9 +139,9 @@ class SqlStore:
         row = (doc["run_id"], doc["serial"], doc["station_id"], doc.get("operator") or None, r.get("name", ""),
                r.get("version", ""), r.get("sha256", ""), doc["started_utc"], doc.get("ended_utc") or None,
                doc.get("verdict") or "INCOMPLETE", doc.get("phase") or None, doc.get("reason") or None,
-               json.dumps(doc, default=str))
+               json.dumps(doc, default=str), doc.get("mode") or "production")
         upd = ", ".join(f"{c} = excluded.{c}" for c in RUN_COLUMNS[1:])
-        cur.execute(self._sql(f"INSERT INTO runs ({', '.join(RUN_COLUMNS)}) VALUES ({', '.join('?' * 13)}) "
+        cur.execute(self._sql(f"INSERT INTO runs ({', '.join(RUN_COLUMNS)}) VALUES ({', '.join('?' * len(RUN_COLUMNS))}) "
                               f"ON CONFLICT (run_id) DO UPDATE SET {upd}"), row)
         cur.execute(self._sql("DELETE FROM measurements WHERE run_id = ?"), (doc["run_id"],))
         ms = [(doc["run_id"], m["name"], m["value"], m["units"], m["low"], m["high"], m["outcome"])
@@ -187,6 +192,21 @@ class SqlStore:
         where, args = self._where(since, until, station)
         return [json.loads(r[0]) for r in self._rows(f"SELECT record FROM runs{where} ORDER BY started_utc, run_id",
                                                      args)]
+
+    def values(self, names, station: str | None = None) -> list[dict]:
+        """Measurement values by run, oldest first: run_id, serial, started_utc, verdict, mode, name, value
+        (the drift charts read these, not whole records)."""
+        names = list(names)
+        if not names:
+            return []
+        q = ("SELECT r.run_id, r.serial, r.started_utc, r.verdict, r.mode, m.name, m.value FROM runs r "
+             f"JOIN measurements m ON m.run_id = r.run_id WHERE m.name IN ({', '.join('?' * len(names))})")
+        args = list(names)
+        if station is not None:
+            q += " AND r.station_id = ?"
+            args.append(station)
+        cols = ("run_id", "serial", "started_utc", "verdict", "mode", "name", "value")
+        return [dict(zip(cols, r)) for r in self._rows(q + " ORDER BY r.started_utc, r.run_id", args)]
 
     @staticmethod
     def _where(since, until, station, verdict=None) -> tuple[str, list]:

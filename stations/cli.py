@@ -17,7 +17,7 @@ import os
 import sys
 from pathlib import Path
 
-EXIT_OK, EXIT_FAIL, EXIT_BAD_INPUT, EXIT_DEVICE, EXIT_ABORTED, EXIT_INTERRUPTED = 0, 1, 2, 3, 4, 130
+from .exits import EXIT_ABORTED, EXIT_BAD_INPUT, EXIT_DEVICE, EXIT_FAIL, EXIT_INTERRUPTED, EXIT_OK  # noqa: F401
 
 
 class UsageError(ValueError):
@@ -254,121 +254,7 @@ def _station_and_fixture(args):
     return st, recipe, st.fixture, 1.0, None
 
 
-VERDICT_EXIT = {"PASS": EXIT_OK, "FAIL": EXIT_FAIL, "ERROR": EXIT_DEVICE, "ABORTED": EXIT_ABORTED}
-#: Which verdict is worst when a loop ends (its exit status): a station problem outranks an abort.
-SEVERITY = ("PASS", "FAIL", "ABORTED", "ERROR")
-PROMPT = "waiting for the next unit: scan or type its serial (empty: read it from the unit, q: quit): "
-
-
-def _ask_serial(st) -> str | None:
-    """The next serial from the operator; None: read it from the unit. Raises EOFError to end the loop."""
-    from .names import BadNameError
-    while True:
-        text = input(PROMPT).strip()
-        if text in ("q", "quit"):
-            raise EOFError
-        if not text:
-            return None
-        try:
-            return st.check_serial(text, "serial entered")
-        except BadNameError as e:
-            print(f"compass-eol: {e}; scan again", flush=True)
-
-
-def _confirm_prompts(recipe, wait: bool = True) -> None:
-    """The recipe's operator steps before motion: confirmed with Enter at a terminal, printed otherwise
-    (and by the demo, whose simulated fixture needs no hands)."""
-    interactive = wait and sys.stdin.isatty()
-    for i, p in enumerate(recipe.prompts):
-        line = f"step {i + 1} of {len(recipe.prompts)}: {p.text}"
-        if interactive:
-            input(line + " [Enter when done] ")
-        else:
-            print(line, flush=True)
-
-
-def cmd_run(args) -> int:
-    import asyncio
-    import signal
-    from collections import Counter
-
-    from .controller import Station, WrongUnit
-    from .config import load_station
-    from .names import check_operator
-    from .progress import Progress
-
-    if args.serial is not None:
-        load_station(args.station).check_serial(args.serial, "--serial")
-    check_operator(args.operator)
-    st, recipe, fixture, scale, sim = _station_and_fixture(args)
-    tally: Counter = Counter()
-    if args.loop:                       # at the prompt (the station idle and safe) these end the loop with its tally
-        for sig in (signal.SIGTERM, signal.SIGHUP):
-            signal.signal(sig, _interrupt)
-    try:
-        station = Station(st, recipe, fixture, scale, Progress(sys.stderr), operator=args.operator)
-        serial, first = args.serial, True
-        while True:
-            if args.loop and not (first and args.serial):
-                try:
-                    serial = _ask_serial(st)
-                except EOFError:
-                    break
-            first = False
-            _confirm_prompts(recipe, not getattr(args, "demo", False))
-            try:
-                res = asyncio.run(station.run(serial))
-            except WrongUnit as e:
-                print(f"compass-eol: wrong unit: {e}; nothing stored", flush=True)
-                if not args.loop:
-                    return EXIT_BAD_INPUT
-                continue
-            _print_verdict(res, args, st)
-            tally[res.record.verdict] += 1
-            if not args.loop:
-                break
-    except KeyboardInterrupt:
-        if not args.loop:
-            raise
-        _print_tally(tally)
-        return EXIT_INTERRUPTED
-    finally:
-        if sim is not None:
-            sim.stop()
-    if args.loop:
-        _print_tally(tally)
-    worst = max(tally, key=SEVERITY.index, default="PASS")
-    return VERDICT_EXIT[worst]
-
-
-def _interrupt(signum, _frame):
-    raise KeyboardInterrupt
-
-
-def _print_tally(tally) -> None:
-    n = sum(tally.values())
-    print(f"{n} unit(s): " + ", ".join(f"{v} {tally.get(v, 0)}" for v in SEVERITY), flush=True)
-
-
-def _print_verdict(res, args, st) -> None:
-    from results.secrets import display_url
-
-    r = res.record
-    print(f"{r.serial or '(unidentified)'}: {r.verdict}" + (f" ({r.phase}: {r.reason})" if r.phase else
-                                                            f" ({r.reason})" if r.reason else ""))
-    for m in r.measurements:
-        if m["outcome"]:
-            v = "missing" if m["value"] is None else f"{m['value']:.3f}"
-            print(f"  {m['name']:<26} {v:>9} {m['units']:<4} limit {m['limit']:<16} {m['outcome']}")
-    for p in r.safe_state_problems:
-        print(f"  SAFE STATE: {p}")
-    for p in res.problems:
-        print(f"  warning: {p}")
-    print(f"report: {res.report}" if res.report else f"record: {res.run_dir / 'record.json'}")
-    hint = (f"  (compass-eol results --station {os.path.relpath(args.station)} show {r.serial})"
-            if r.serial else "")
-    print(f"stored: {st.store_path}" + (f" and {display_url(st.line_store)}" if st.line_store else "") + hint,
-          flush=True)
+from .run_cli import cmd_run  # noqa: E402  (the operator's command: stations/run_cli.py)
 
 
 def cmd_demo(args) -> int:
@@ -479,6 +365,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--unit-seed", type=int, help="simulated station: which unit of that kind")
     p.add_argument("--operator", default=os.environ.get("COMPASS_EOL_OPERATOR", ""),
                    help="operator id for the record (default $COMPASS_EOL_OPERATOR)")
+    m = p.add_mutually_exclusive_group()
+    m.add_argument("--golden", action="store_true",
+                   help="a golden-unit check (--serial of one of the station's golden.units): no write-back; "
+                   "GOLDEN-PASS/GOLDEN-FAIL against its baseline (exit 0/1); never in yield")
+    m.add_argument("--engineering", action="store_true",
+                   help="run a recipe the station does not accept in production: marked ENGINEERING, never in yield")
+    p.add_argument("--repeat", type=int, default=1, metavar="N",
+                   help="run each unit N times in a row, the unit left on the fixture (gauge studies)")
     p.set_defaults(func=cmd_run)
 
     from . import results_cli

@@ -19,6 +19,7 @@ from fixture.modbus.profile import Mechanics, ProfileError, load_profile
 from fixture.sim.faults import parse_fault
 from fixture.sim.fixture import SimConfig
 from fixture.sim.unit import UNIT_KINDS
+from quality.config import QualityConfig, parse_quality
 from recipes.toml_table import TomlTable, read_toml
 
 from .names import BadNameError, check_name
@@ -99,6 +100,8 @@ class StationConfig:
     #: A regular expression every serial must match in full (typed or reported), or "" for any valid name.
     serial_pattern: str = ""
     panel: PanelConfig = PanelConfig()
+    #: Recipe change control, golden units, drift charts, route rules and hooks (quality/config.py).
+    quality: QualityConfig = QualityConfig()
 
     def check_serial(self, serial: str, where: str = "serial") -> str:
         """A valid name (stations/names.py) that matches serial_pattern; BadNameError says why not."""
@@ -258,9 +261,10 @@ def parse_station(doc: dict, path: str) -> StationConfig:
             can_channel=sm.get("can_channel", str, None), faults=tuple(faults))
         sm.done()
     panel = _panel(top)
+    quality = parse_quality(top, check_name)
     top.done()
     return StationConfig(path, station_id, line_id, fixture, fld, data_dir, store, line_store, sim, safety, rates,
-                         trace, pattern, panel)
+                         trace, pattern, panel, quality)
 
 
 def _panel(top: TomlTable) -> PanelConfig:

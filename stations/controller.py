@@ -77,6 +77,8 @@ class Station:
         self._abort_early: str | None = None
         #: What a run takes beyond the recipe's motion, learnt from the last complete run (the estimate).
         self.beyond_motion_s = SOFTWARE_ESTIMATE_S
+        self.mode = "production"
+        self._gate: tuple[str, list] = ("", [])
         self.operator = operator
         self.recipe = recipe
         self.fixture = fixture or cfg.fixture
@@ -114,8 +116,13 @@ class Station:
                          fixture=_fixture_identity(self.fixture), verdict=INCOMPLETE, serial_entered=serial or "",
                          trace=dict(self.cfg.trace))
 
-    async def run(self, serial: str | None = None) -> RunResult:
-        self._starting, self._abort_early = True, None
+    async def run(self, serial: str | None = None, mode: str = "production", approved_by: str = "",
+                  warnings=()) -> RunResult:
+        """One unit; ``mode`` production, engineering (a recipe not approved here: never in yield) or golden
+        (a golden unit's check: no write-back, GOLDEN-PASS or GOLDEN-FAIL against its baseline).
+        ``approved_by`` and ``warnings`` come from the gates (quality/gates.py) and go into the record."""
+        self._starting, self._abort_early, self.mode = True, None, mode
+        self._gate = (approved_by, list(warnings))
         try:
             store = await RunStore.open(self.cfg.store_path, self.cfg.line_store, self.cfg.data_dir)
             try:
@@ -129,8 +136,10 @@ class Station:
         for note in await store.recover():
             self.progress.note(note)
         rec = self._new_record(serial)
+        rec.mode = self.mode
+        rec.recipe["approved_by"], rec.gates = self._gate
         cyc = Cycle(self, FixtureSession(self.fixture, self.time_scale, self.cfg.safety), rec, serial)
-        runner = PhaseRunner([PHASES[n] for n in self.recipe.phases], self.cfg.safety.estop_alarms)
+        runner = PhaseRunner([PHASES[n] for n in self._phase_names()], self.cfg.safety.estop_alarms)
         moves = self.recipe.poses + (self.recipe.verification if "verification" in self.recipe.phases else ())
         motion_s = cyc.planned_fixture_s(moves) / self.time_scale
         self.progress.plan(motion_s + self.beyond_motion_s)
@@ -152,7 +161,7 @@ class Station:
                 res = await self._phases_then_safe(cyc, runner, on_enter, guard, store)
             finally:
                 self._guard = None
-        if res.record.verdict in (V.PASS, V.FAIL) and not res.record.phase:     # every phase ran
+        if res.record.verdict in (V.PASS, V.FAIL) and not res.record.phase and self.mode != "golden":
             self.beyond_motion_s = max(1.0, self.progress.elapsed_s - motion_s)
         return res
 
@@ -172,6 +181,12 @@ class Station:
         rec.phases = runner.records + [{"name": "safe state", "status": "done" if not rec.safe_state_problems
                                         else "error", "seconds": round(t_safe, 4)}]
         return await _shielded(self._finish(cyc, out, store))    # a signal now is noted, not obeyed
+
+    def _phase_names(self) -> tuple[str, ...]:
+        if self.mode == "golden":
+            from quality import golden
+            return golden.PHASES
+        return self.recipe.phases
 
     # -- after the phases: safety first ------------------------------------------------
     async def _make_safe(self, cyc: Cycle) -> list[str]:
@@ -220,13 +235,27 @@ class Station:
         if out.measurement is not None:
             ms = [m for m in ms if m.name != out.measurement.name] + [out.measurement]
         rec.measurements = [m.to_json() for m in ms]
-        if out.verdict is None:
+        if out.verdict is None and self.mode == "golden":
+            self._judge_golden(cyc)
+        elif out.verdict is None:
             rec.verdict, rec.reason = V.verdict_of(ms), V.failed_reason(ms)
         else:
             rec.verdict, rec.phase = out.verdict, out.phase
             rec.reason = out.reason if out.verdict != V.FAIL else _phase_fail_reason(ms, out)
         if out.traceback:
             rec.problems.append(out.traceback)
+
+    def _judge_golden(self, cyc: Cycle) -> None:
+        """Every phase ran on a golden unit: its figures against its baseline (the recipe's limits are
+        recorded beside them but do not decide: the check is about the fixture)."""
+        from quality import golden
+        rec = cyc.rec
+        unit = self.cfg.quality.golden.unit(rec.serial)
+        if unit is None:
+            rec.verdict, rec.phase = V.ERROR, "self-check"
+            rec.reason = f"{rec.serial} is not a golden unit of {self.cfg.station_id} ({self.cfg.path}: golden.units)"
+            return
+        rec.verdict, rec.reason, rec.golden = golden.judge(cyc.values, unit)
 
     async def _finish(self, cyc: Cycle, out: Outcome, store: RunStore) -> RunResult:
         rec = cyc.rec

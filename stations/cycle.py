@@ -201,6 +201,9 @@ async def fit_phase(c: Cycle) -> None:
         "fit_dynamic_heading_rmse": d["heading"]["dynamic"]["rmse_deg"],
         "stream_delay": rec.alignment["delay_ms"],
     })
+    hard = d.get("static_map", {}).get("hard_iron_uT")
+    if hard is not None:
+        c.values.update({f"hard_iron_{a}_uT": float(v) for a, v in zip("xyz", hard)})
     if "termination" in d:
         c.values.update({"fit_converged": float(d["converged"]), "fit_at_constraint": float(d["at_constraint"]),
                          "fit_iteration_cap": float(d["iteration_cap"]), "fit_iterations": float(d["iterations"])})

@@ -140,7 +140,8 @@ def _row(r: dict) -> str:
         return f"{r['started_utc']:<26} {r['verdict']:<10} {r['station_id']:<10} {r['run_id']}  " \
                f"reached {r.get('phase') or 'start'}"
     why = f"  {r['phase'] + ': ' if r.get('phase') else ''}{r['reason']}" if r.get("reason") else ""
-    return f"{r['started_utc']:<26} {r['verdict']:<10} {r['station_id']:<10} {r['run_id']}{why}"
+    v = r["verdict"] + (" ENGINEERING" if r.get("mode") == "engineering" else "")   # never in yield
+    return f"{r['started_utc']:<26} {v:<10} {r['station_id']:<10} {r['run_id']}{why}"
 
 
 def show(store, args) -> int:

@@ -100,3 +100,168 @@ def test_results_grr_reads_a_csv_and_prints_the_study_and_writes_its_page(tmp_pa
     f.write_text("part,group,value\nP1,A,x\n")
     assert main(["results", "grr", "--crossed", "--csv", str(f)]) == 2
     assert "line 2: value 'x' is not a number" in capsys.readouterr().err
+
+
+# -- control charts ---------------------------------------------------------------------------
+
+def test_an_in_control_series_raises_few_alarms_and_a_three_sigma_step_is_caught_within_a_few_units():
+    from quality.charts import chart
+    # in control, limits known (a long baseline): rules 1-4 together give a false alarm every ~92 units
+    runs = []
+    for seed in range(150):
+        c = chart("x", np.random.default_rng(seed).normal(0, 1, 800), 500)
+        runs.append(c.alarms[0].index - 500 + 1 if c.alarms else 300)
+    assert 60 < np.mean(runs) < 130, np.mean(runs)
+    caught = []
+    for seed in range(200):
+        r = np.random.default_rng(seed)
+        x = np.concatenate([r.normal(0, 1, 25), r.normal(3, 1, 30)])
+        c = chart("x", x, 25)
+        caught.append(c.alarms[0].index - 25 + 1 if c.alarms else 99)
+    # a 3-sigma step: rule 1 alone catches half the points; with rules 2-4 nearly always within 4 units
+    assert np.mean(np.array(caught) <= 4) > 0.95, np.percentile(caught, [50, 95])
+
+
+def test_a_chart_waits_for_its_baseline_and_names_the_rule_broken():
+    from quality.charts import chart
+    c = chart("hard_iron_x_uT", [1.0, 1.1, 0.9], 5)
+    assert c.centre is None and c.state == "baseline: 3 of 5 units"
+    c = chart("hard_iron_x_uT", [1.0, 1.1, 0.9, 1.05, 0.95, 9.0], 5)
+    assert c.alarms[0].rule == 1 and c.state.startswith("OUT OF CONTROL: rule 1") and "unit 6" in c.state
+
+
+# -- the gates, on the simulated station ---------------------------------------------------------
+
+from pathlib import Path  # noqa: E402
+
+from stations import cli  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+STATION = ROOT / "stations" / "sim.toml"
+QUICK = ROOT / "recipes" / "quick.toml"
+
+
+@pytest.fixture
+def sim_ep(tmp_path):
+    import dataclasses
+
+    from fixture.sim.fixture import SimulatedFixture
+    from stations.config import load_station
+    st = load_station(STATION)
+    sim = SimulatedFixture(st.fixture, dataclasses.replace(st.sim, time_scale=20.0))
+    sim.start()
+    ep = tmp_path / "ep.json"
+    sim.write_endpoints(ep)
+    yield sim, ep
+    sim.stop()
+
+
+def _station(tmp_path, extra: str) -> Path:
+    p = tmp_path / "station.toml"
+    p.write_text(STATION.read_text() + "\n" + extra)
+    return p
+
+
+def _run(station, ep, data, *args) -> int:
+    return cli.main(["run", "--station", str(station), "--recipe", str(args[0]), "--endpoints", str(ep),
+                     "--data-dir", str(data), *map(str, args[1:])])
+
+
+def test_an_unapproved_recipe_is_refused_in_production_and_marked_in_engineering_mode(tmp_path, sim_ep, capsys):
+    from recipes.recipe import load_recipe
+    from results.query import unit_yield
+    from results.store import open_store
+    sim, ep = sim_ep
+    r = load_recipe(QUICK)
+    station = _station(tmp_path, f'[[production.recipes]]\nname = "{r.name}"\nversion = "{r.version}"\n'
+                                 f'sha256 = "{r.sha256}"\napproved_by = "Q. Engineer"\n')
+    changed = tmp_path / "quick_changed.toml"
+    changed.write_text(QUICK.read_text().replace("dwell_s = 1.0", "dwell_s = 1.5", 1))
+    data = tmp_path / "data"
+    assert _run(station, ep, data, changed) == 2
+    err = capsys.readouterr()
+    assert "is not approved for production on SIM-01" in err.out + err.err and not data.exists()
+    assert _run(station, ep, data, changed, "--engineering") == 0
+    assert "SIM000001: PASS ENGINEERING" in capsys.readouterr().out
+    assert _run(station, ep, data, QUICK) == 0
+    store = open_store(data / "results.sqlite", create=False)
+    runs = store.runs()
+    recs = store.records()
+    store.close()
+    assert [x["mode"] for x in runs] == ["engineering", "production"]
+    assert recs[1]["recipe"]["approved_by"] == "Q. Engineer" and recs[0]["recipe"]["approved_by"] == ""
+    assert unit_yield(runs).units == 1                      # the engineering run never counts
+    assert cli.main(["results", "--store", str(data / "results.sqlite"), "list"]) == 0
+    assert "PASS ENGINEERING" in capsys.readouterr().out
+
+
+def _golden_table(rec_values: dict, tol: float,
+                  figures=("static_heading_rmse", "hard_iron_x_uT", "hard_iron_y_uT")) -> str:
+    lines = ['[golden]\nevery_hours = 8\n\n[[golden.units]]\nserial = "SIM000001"']
+    for k in figures:
+        lines.append(f"[golden.units.baseline.{k}]\nexpected = {rec_values[k]}\ntolerance = {tol}")
+    return "\n".join(lines) + "\n"
+
+
+def _values(data: Path, serial: str) -> dict:
+    import json
+    rec = json.loads(sorted((data / serial).glob("*/record.json"))[-1].read_text())
+    return {m["name"]: m["value"] for m in rec["measurements"]}
+
+
+def test_a_golden_check_gates_production_fails_on_a_magnetised_table_and_passes_again_once_serviced(
+        tmp_path, sim_ep, capsys):
+    from fixture.sim.faults import parse_fault
+    sim, ep = sim_ep
+    cal = tmp_path / "cal"
+    assert _run(STATION, ep, cal, QUICK) == 0                   # characterise the golden unit once
+    base = _values(cal, "SIM000001")
+    station = _station(tmp_path, _golden_table(base, 2.0))
+    data = tmp_path / "data"
+    capsys.readouterr()
+    assert _run(station, ep, data, QUICK) == 2                  # no golden check yet: production waits
+    assert "golden check required on SIM-01: no GOLDEN-PASS yet" in capsys.readouterr().out
+    assert _run(station, ep, data, QUICK, "--golden", "--serial", "SIM000001") == 0
+    out = capsys.readouterr().out
+    assert "SIM000001: GOLDEN-PASS" in out and "hard_iron_x_uT" in out
+    assert _run(station, ep, data, QUICK) == 0                  # unblocked
+    sim.inject(parse_fault("magnetised_table::10"))             # a steel tool on the table: +10 uT for every unit
+    assert _run(station, ep, data, QUICK, "--golden", "--serial", "SIM000001") == 1
+    out = capsys.readouterr().out
+    assert "GOLDEN-FAIL" in out and "hard_iron_x_uT drifted +" in out
+    assert _run(station, ep, data, QUICK) == 2                  # blocked by the failed check
+    assert "the last golden check on SIM-01 FAILED" in capsys.readouterr().out
+    sim.service()                                               # demagnetised
+    assert _run(station, ep, data, QUICK, "--golden", "--serial", "SIM000001") == 0
+    assert _run(station, ep, data, QUICK) == 0
+    assert _run(station, ep, data, QUICK, "--golden", "--serial", "SIM000002") == 2   # not a golden unit
+
+
+def test_a_magnetised_table_trips_the_hard_iron_chart_and_blocks_production_until_a_golden_pass(
+        tmp_path, sim_ep, capsys):
+    from fixture.sim.faults import parse_fault
+    sim, ep = sim_ep
+    cal = tmp_path / "cal"
+    assert _run(STATION, ep, cal, QUICK) == 0
+    # the hard iron the fit finds does not depend on what the unit holds: a golden unit placed afresh checks it
+    base = _golden_table(_values(cal, "SIM000001"), 2.0, ("hard_iron_x_uT", "hard_iron_y_uT"))
+    station = _station(tmp_path, base.replace("every_hours = 8\n", "")
+                       + '\n[drift]\nfigures = ["hard_iron_x_uT"]\nbaseline_units = 5\nblock_production = true\n')
+    data = tmp_path / "data"
+    for seed in range(2, 7):                                    # the baseline: five different units
+        sim.place_unit(seed)
+        assert _run(station, ep, data, QUICK) == 0
+    sim.inject(parse_fault("magnetised_table::60"))             # ~7 sigma of this population's hard iron
+    sim.place_unit(7)
+    capsys.readouterr()
+    assert _run(station, ep, data, QUICK) in (0, 1)
+    assert "drift: hard_iron_x_uT broke rule 1" in capsys.readouterr().out     # at the first unit after it
+    sim.place_unit(8)
+    assert _run(station, ep, data, QUICK) == 2
+    assert "production waits for a golden check (drift.block_production)" in capsys.readouterr().out
+    sim.service()
+    sim.place_unit(1)
+    assert _run(station, ep, data, QUICK, "--golden", "--serial", "SIM000001") == 0
+    sim.place_unit(9)
+    assert _run(station, ep, data, QUICK) == 0
+    assert cli.main(["results", "--store", str(data / "results.sqlite"), "summary"]) == 0

@@ -265,3 +265,66 @@ def test_a_magnetised_table_trips_the_hard_iron_chart_and_blocks_production_unti
     sim.place_unit(9)
     assert _run(station, ep, data, QUICK) == 0
     assert cli.main(["results", "--store", str(data / "results.sqlite"), "summary"]) == 0
+
+
+# -- route: hooks and attempts -----------------------------------------------------------------
+
+def _hook_server(answers: list[int]):
+    """A real HTTP server on loopback that answers POSTs with the given statuses in turn and keeps the bodies."""
+    import http.server
+    import json
+    import threading
+    got = []
+
+    class H(http.server.BaseHTTPRequestHandler):
+        def do_POST(self):
+            got.append(json.loads(self.rfile.read(int(self.headers["Content-Length"]))))
+            code = answers.pop(0) if answers else 200
+            body = b"unit skipped station OP-20\n" if code == 409 else b"ok\n"
+            self.send_response(code)
+            self.send_header("Content-Length", str(len(body)))
+            self.end_headers()
+            self.wfile.write(body)
+
+        def log_message(self, *a):
+            pass
+    srv = http.server.ThreadingHTTPServer(("127.0.0.1", 0), H)
+    threading.Thread(target=srv.serve_forever, daemon=True).start()
+    return srv, got
+
+
+def test_a_hook_that_times_out_stops_the_run_before_motion_and_one_that_refuses_names_why(tmp_path, sim_ep, capsys):
+    sim, ep = sim_ep
+    slow = _station(tmp_path, f'[hooks.before_start]\ncommand = ["{__import__("sys").executable}", "-c", '
+                              '"import time; time.sleep(30)"]\ntimeout_s = 0.5\n')
+    data = tmp_path / "data"
+    assert _run(slow, ep, data, QUICK, "--serial", "SIM000001") == 3
+    assert "ERROR before motion: hook before_start" in capsys.readouterr().out
+    assert all(d.requests == 0 for d in sim.drives.values()) and not (data / "SIM000001").exists()
+    srv, got = _hook_server([409, 200, 200, 200])
+    url = f"http://127.0.0.1:{srv.server_address[1]}/mes"
+    st = _station(tmp_path, f'[hooks.before_start]\nurl = "{url}"\n\n[hooks.after_verdict]\nurl = "{url}"\n')
+    try:
+        assert _run(st, ep, data, QUICK, "--serial", "SIM000001") == 2
+        assert "refused by the line (before_start hook): unit skipped station OP-20" in capsys.readouterr().out
+        assert all(d.requests == 0 for d in sim.drives.values())
+        assert _run(st, ep, data, QUICK, "--serial", "SIM000001") == 0
+    finally:
+        srv.shutdown()
+    assert [g["event"] for g in got] == ["before_start", "before_start", "after_verdict"]
+    assert got[2]["verdict"] == "PASS" and got[2]["serial"] == "SIM000001" and got[0]["recipe"]["name"] == "quick-check"
+    down = _station(tmp_path, f'[hooks.before_start]\nurl = "{url}"\ntimeout_s = 1\n')   # the server is gone
+    assert _run(down, ep, data, QUICK, "--serial", "SIM000001") == 3
+
+
+def test_a_serial_that_failed_max_attempts_times_is_refused_and_repeat_runs_a_unit_again(tmp_path, sim_ep, capsys):
+    sim, ep = sim_ep
+    st = _station(tmp_path, "[production]\nmax_attempts = 2\n")
+    data = tmp_path / "data"
+    sim.place_unit(5, serial="BAD001", kind="dead_axis")
+    assert _run(st, ep, data, QUICK, "--serial", "BAD001", "--repeat", "2") == 1       # two FAILs in a row
+    capsys.readouterr()
+    assert _run(st, ep, data, QUICK, "--serial", "BAD001") == 2
+    assert "BAD001 has FAILed 2 time(s) on SIM-01 (production.max_attempts 2): route it to rework" in \
+        capsys.readouterr().out
+    assert len(list((data / "BAD001").glob("*/record.json"))) == 2

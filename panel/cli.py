@@ -22,6 +22,9 @@ def add_parser(sub) -> None:
                    help="where to listen (default 127.0.0.1:8080; any other host needs the token; port 0: any)")
     p.add_argument("--operator", default=os.environ.get("COMPASS_EOL_OPERATOR", ""),
                    help="operator id shown and recorded (default $COMPASS_EOL_OPERATOR; changeable on the page)")
+    p.add_argument("--engineering", action="store_true",
+                   help="run a recipe the station does not accept in production: every unit marked ENGINEERING, "
+                   "never in yield")
     p.add_argument("--url-file", type=Path, help="write the panel's URL here once it listens (for scripts)")
     p.add_argument("--endpoints", type=Path, help="a running `compass-eol sim`'s endpoints file")
     p.add_argument("--data-dir", type=Path, help="override the station's data directory")
@@ -83,7 +86,8 @@ def build(args):
     st, recipe, fixture, scale, sim = _station_and_fixture(args)
     station = Station(st, recipe, fixture, scale, operator=args.operator, signals=False)
     seed = (args.unit_seed if args.unit_seed is not None else st.sim.unit_seed) + 1 if sim else 0
-    control = PanelControl(station, Hub(), Sim(sim, seed) if sim else None, args.operator)
+    control = PanelControl(station, Hub(), Sim(sim, seed) if sim else None, args.operator,
+                           "engineering" if getattr(args, "engineering", False) else "production")
     access = Access.for_bind(host, port, token, control.csrf)
     return create_app(control, access, lifespan=_lifespan(control, args.url_file)), control, access, sim
 

@@ -78,8 +78,13 @@ class Sim:
 
 
 class PanelControl:
-    def __init__(self, station: Station, hub: Hub, sim: Sim | None = None, operator: str = ""):
+    def __init__(self, station: Station, hub: Hub, sim: Sim | None = None, operator: str = "",
+                 mode: str = "production"):
         self.station = station
+        #: production or engineering (a recipe the station does not accept in production: never in yield).
+        self.mode = mode
+        self.gate = None
+        self.warnings: list[str] = []
         self.hub = hub
         self.sim = sim
         self.cfg = station.cfg
@@ -110,12 +115,12 @@ class PanelControl:
         r = self.recipe
         return {"station": self.cfg.station_id, "line": self.cfg.line_id, "operator": self.operator,
                 "recipe": {"name": r.name, "version": r.version, "sha256": r.sha256},
-                "software": self.station.revision, "simulated": self.sim is not None,
+                "software": self.station.revision, "simulated": self.sim is not None, "mode": self.mode,
                 "require_operator": self.cfg.panel.require_operator}
 
     def snapshot(self, live: bool = True) -> dict:
         doc = {"version": self.version, "state": self.state, "header": self.header(), "serial": self.serial,
-               "message": self.message, "notes": self.notes[-5:], "step": self.step,
+               "message": self.message, "notes": self.notes[-5:], "step": self.step, "warnings": self.warnings,
                "prompts": [{"text": p.text, "picture": f"/recipe/picture/{i}" if p.picture else ""}
                            for i, p in enumerate(self.recipe.prompts)],
                "run": self.run, "result": self.result, "shift": self.counters, "limits": self._limits(),
@@ -160,11 +165,38 @@ class PanelControl:
         except BadNameError as e:
             raise Refused(400, str(e)) from None
         self.message, self.result, self.step = "", None, 0
+        self.gate = await self._gates(self.serial)
         if self.recipe.prompts:
             self.state = PROMPTS
             self.publish()
         else:
             self._begin()
+
+    async def _gates(self, serial: str | None):
+        """The station's production gates and the line's before_start hook, before anything moves."""
+        from quality import gates, hooks
+        try:
+            gate = await off_loop("checking the production gates", 30.0, gates.check, self.cfg, self.recipe, serial,
+                                  self.mode)
+        except gates.GateRefused as e:
+            raise Refused(409, f"refused: {e}") from None
+        except Exception as e:          # a store that cannot be read never lets a unit through unchecked
+            raise Refused(503, f"ERROR before motion: the production gates could not be checked: "
+                          f"{str(e).splitlines()[0] if str(e) else type(e).__name__}") from None
+        self.warnings = list(gate.warnings)
+        hook = self.cfg.quality.before_start
+        if hook is not None:
+            doc = {"event": "before_start", "serial": serial, "station_id": self.cfg.station_id,
+                   "line_id": self.cfg.line_id, "mode": gate.mode, "operator": self.operator,
+                   "recipe": {"name": self.recipe.name, "version": self.recipe.version, "sha256": self.recipe.sha256}}
+            try:
+                await off_loop("asking the line (before_start hook)", hook.timeout_s + 5.0, hooks.call, hook, doc,
+                               "before_start")
+            except hooks.HookRefused as e:
+                raise Refused(409, str(e)) from None
+            except hooks.HookDown as e:
+                raise Refused(503, f"ERROR before motion: {e}") from None
+        return gate
 
     def _set_operator(self, operator: str) -> None:
         try:
@@ -221,28 +253,39 @@ class PanelControl:
                     "fraction": 0.0, "elapsed_s": 0.0, "left_s": None, "aborting": False}
         self.live, self.live_phase, self.live_points, self.notes = None, "", [], []
         self.station.operator = self.operator
-        self.task = asyncio.create_task(self._run(self.serial), name="panel-run")
+        self.task = asyncio.create_task(self._run(self.serial, self.gate), name="panel-run")
         self.ticker = asyncio.create_task(self._tick(), name="panel-live")
         self.publish()
 
-    async def _run(self, serial: str | None) -> None:
+    async def _run(self, serial: str | None, gate) -> None:
+        """The unit's run; the screen changes once, when the verdict, the after-run checks and the counters
+        are all in (a viewer never sees a verdict beside stale counters)."""
+        state, message, res = DONE, "", None
         try:
-            res = await self.station.run(serial)
-            self.result = _result(res, self.cfg.data_dir)
-            self.state = DONE
+            res = await self.station.run(serial, gate.mode, gate.approved_by, gate.warnings)
+            result = _result(res, self.cfg.data_dir)
         except WrongUnit as e:
-            self.state, self.message = READY, f"wrong unit: {e}; nothing stored. Scan the unit on the fixture."
+            state, message, result = READY, f"wrong unit: {e}; nothing stored. Scan the unit on the fixture.", None
         except Exception as e:          # the station could not even start (store, config): the station's fault
             msg = str(e).splitlines()[0] if str(e) else type(e).__name__
-            self.result = {"verdict": "ERROR", "reason": msg, "phase": "start", "serial": serial or "",
-                           "measurements": [], "report": "", "problems": [], "safe_state_problems": []}
-            self.state = DONE
+            result = {"verdict": "ERROR", "reason": msg, "phase": "start", "serial": serial or "", "mode": gate.mode,
+                      "measurements": [], "report": "", "problems": [], "safe_state_problems": []}
         finally:
             if self.ticker is not None:
                 self.ticker.cancel()
             self.live = None
-            await self.refresh_counters()
-            self.publish()
+        if res is not None:
+            result["problems"] += await self._after(res)
+        await self.refresh_counters()
+        self.state, self.message, self.result = state, message, result
+        self.publish()
+
+    async def _after(self, res) -> list[str]:
+        from quality.gates import after_run
+        try:
+            return await off_loop("after the verdict (hook, drift)", 60.0, after_run, self.cfg, res.record, res.run_dir)
+        except Exception as e:          # the verdict stands; the operator sees what went wrong after it
+            return [f"after the verdict: {str(e).splitlines()[0] if str(e) else e!r}"]
 
     def on_step(self, phase: str, detail: str) -> None:
         if self.state != RUNNING:
@@ -302,6 +345,7 @@ def _result(res, data_dir: Path) -> dict:
             report = report_url(rel.parts[0], rel.parts[1]) if len(rel.parts) == 3 else ""
         except ValueError:
             report = ""
-    return {"verdict": r.verdict, "reason": r.reason, "phase": r.phase, "serial": r.serial,
+    return {"verdict": r.verdict, "reason": r.reason, "phase": r.phase, "serial": r.serial, "mode": r.mode,
+            "run_dir": str(res.run_dir),
             "measurements": r.measurements, "report": report, "problems": list(res.problems),
             "safe_state_problems": list(r.safe_state_problems)}

@@ -20,10 +20,11 @@ from .server import PanelServer, bind_socket
 class PanelThread:
     def __init__(self, station: Path, recipe: Path, data_dir: Path, time_scale: float = 20.0,
                  operator: str = "", unit_kind: str | None = None, unit_seed: int | None = None,
-                 bind: str = "127.0.0.1:0"):
+                 bind: str = "127.0.0.1:0", engineering: bool = False):
         self.args = argparse.Namespace(station=Path(station), recipe=Path(recipe), data_dir=Path(data_dir),
                                        time_scale=time_scale, operator=operator, unit_kind=unit_kind,
-                                       unit_seed=unit_seed, endpoints=None, bind=bind, url_file=None)
+                                       unit_seed=unit_seed, endpoints=None, bind=bind, url_file=None,
+                                       engineering=engineering)
         self.app, self.control, self.access, self.sim = build(self.args)
         self.sock = bind_socket(self.access.host, self.access.port)
         self.url = panel_url(self.access, self.sock.getsockname()[1], False)

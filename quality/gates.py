@@ -171,3 +171,26 @@ def _attempts(cfg, runs: list[dict], serial: str | None) -> None:
     if fails >= limit:
         raise GateRefused(f"{serial} has FAILed {fails} time(s) on {cfg.station_id} (production.max_attempts "
                           f"{limit}): route it to rework; it is not run again here")
+
+
+def after_run(cfg, rec, run_dir) -> list[str]:
+    """After the record is written (blocking): the after_verdict hook, then whether this unit broke a drift
+    rule. Returns warnings; the verdict stands whatever they say."""
+    from . import hooks
+    out = []
+    hook = cfg.quality.after_verdict
+    if hook is not None:
+        doc = {"event": "after_verdict", "serial": rec.serial, "station_id": rec.station_id, "run_id": rec.run_id,
+               "verdict": rec.verdict, "mode": rec.mode, "reason": rec.reason, "phase": rec.phase,
+               "measurements": rec.measurements, "record": str(run_dir / "record.json")}
+        try:
+            hooks.call(hook, doc, "after_verdict")
+        except (hooks.HookRefused, hooks.HookDown) as e:
+            out.append(f"{e} (the verdict stands)")
+    if cfg.quality.drift.figures and rec.mode == PRODUCTION:
+        _, values = station_history(cfg)
+        for c, rows in charts(cfg, values):
+            if c.alarms and rows and rows[c.alarms[-1].index]["run_id"] == rec.run_id:
+                out.append(f"drift: {c.name} broke {c.alarms[-1].text} at this unit"
+                           + (" (production waits for a golden check)" if cfg.quality.drift.block else ""))
+    return out

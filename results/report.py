@@ -14,7 +14,8 @@ from pathlib import Path
 
 from .record import RunRecord, write_atomic
 
-COLOURS = {"PASS": "#1b7f3b", "FAIL": "#b3261e", "ERROR": "#c25e00", "ABORTED": "#555", "INCOMPLETE": "#555"}
+COLOURS = {"PASS": "#1b7f3b", "FAIL": "#b3261e", "ERROR": "#c25e00", "ABORTED": "#555", "INCOMPLETE": "#555",
+           "GOLDEN-PASS": "#1b7f3b", "GOLDEN-FAIL": "#b3261e"}
 STYLE = """
 body{font-family:system-ui,sans-serif;margin:24px;color:#222;max-width:1100px}
 .banner{color:#fff;padding:14px 20px;font-size:28px;font-weight:600;border-radius:6px}
@@ -189,14 +190,22 @@ def html_report(doc: dict, history: list[dict] | None = None) -> str:
     parts = [f"<!doctype html><html lang=en><head><meta charset=utf-8><title>{_e(doc.get('serial'))} {v}</title>"
              f"<style>{STYLE}</style></head><body>",
              f"<div class=banner style='background:{COLOURS.get(v, '#555')}'>{_e(doc.get('serial'))}: {v}</div>"]
+    if doc.get("mode", "production") != "production":
+        parts.append(f"<p class=mode><b>{_e(doc['mode'].upper())} run</b>: never counted in yield</p>")
     if doc.get("reason"):
         ph = f"phase {doc['phase']}: " if doc.get("phase") else ""
         parts.append(f"<p><b>{_e(ph)}</b>{_e(doc['reason'])}</p>")
+    if doc.get("golden"):
+        parts.append("<h2>Golden check: figures against the unit's baseline</h2>" + _table(
+            ["figure", "value", "baseline", "tolerance", "drift", "outcome"],
+            [[_e(k), _num(f["value"]), _num(f["expected"]), _num(f["tolerance"]), _num(f["drift"]), _e(f["outcome"])]
+             for k, f in doc["golden"].items()], [f["outcome"] for f in doc["golden"].values()]))
     unit = doc.get("unit", {})
     parts.append(_table(None, [
         ["serial", _e(doc.get("serial"))], ["model / firmware", f"{_e(unit.get('model'))} / {_e(unit.get('firmware'))}"],
         ["station / line", f"{_e(doc.get('station_id'))} / {_e(doc.get('line_id'))}"],
-        ["recipe", f"{_e(r.get('name'))} {_e(r.get('version'))} <code>{_e(r.get('sha256'))}</code>"],
+        ["recipe", f"{_e(r.get('name'))} {_e(r.get('version'))} <code>{_e(r.get('sha256'))}</code>"
+                   + (f" approved by {_e(r['approved_by'])}" if r.get("approved_by") else "")],
         ["run", f"<code>{_e(doc.get('run_id'))}</code>"],
         ["started / ended (UTC)", f"{_e(doc.get('started_utc'))} / {_e(doc.get('ended_utc'))}"]]))
     parts.append(_trace(doc))

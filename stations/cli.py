@@ -147,6 +147,13 @@ def cmd_bench(args) -> int:
                                  + (f" --units {args.units}" if args.units != 10 else "")
                                  + (" --no-real-time" if args.no_real_time else ""))
         return EXIT_OK if ok else EXIT_FAIL
+    if args.what == "charts":
+        from benchmarks import charts
+        md, ok = charts.run(progress=lambda m: print(m, file=sys.stderr, flush=True))
+        print(md)
+        if args.update:
+            bench.update_section(args.update, "charts", md, "compass-eol bench charts")
+        return EXIT_OK if ok else EXIT_FAIL
     if args.what == "large":
         from benchmarks import large
         md, ok = large.run(progress=lambda m: print(m, file=sys.stderr, flush=True))
@@ -319,7 +326,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_simulate)
 
     p = sub.add_parser("bench", help="benchmarks (figures for docs/benchmarks.md)")
-    p.add_argument("what", choices=("accuracy", "fit", "fixture", "station", "results", "soak", "large"))
+    p.add_argument("what", choices=("accuracy", "fit", "fixture", "station", "results", "soak", "large", "charts"))
     p.add_argument("--update", type=Path, metavar="FILE", help="replace this benchmark's section in FILE")
     p.add_argument("--repeats", type=int, default=7, help="fit: runs to take the median of")
     p.add_argument("--fixture-seconds", type=float, default=600.0, help="fixture: fixture time per rate (s)")

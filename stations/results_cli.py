@@ -245,6 +245,11 @@ def summary(store, args) -> int:
         return 0
     counts = {v: sum(d["verdict"] == v for d in final) for v in FINAL}
     print("verdicts: " + ", ".join(f"{v} {n}" for v, n in counts.items()))
+    other = {m: sum((d.get("mode") or "production") == m for d in docs) for m in ("engineering", "golden")}
+    if any(other.values()):
+        print("not in yield: " + ", ".join(f"{n} {m} run(s)" for m, n in other.items() if n)
+              + _golden_line(docs))
+    final = [d for d in final if (d.get("mode") or "production") == "production"]
     if y.units:
         print(f"units judged (PASS or FAIL at least once): {y.units}; first-pass yield {y.fpy_pct:.1f} % "
               f"({y.first_pass}/{y.units}); final yield {y.final_yield_pct:.1f} % ({y.passed}/{y.units})")
@@ -252,7 +257,41 @@ def summary(store, args) -> int:
           + (f"; {y.only_station_runs} serial(s) never judged" if y.only_station_runs else ""))
     _limited_table(final)
     _hard_iron_trends(final, MIN_TREND_UNITS)
+    _drift_charts(final, args)
     return 0
+
+
+def _golden_line(docs: list[dict]) -> str:
+    g = [d for d in docs if d.get("mode") == "golden"]
+    if not g:
+        return ""
+    last = max(g, key=lambda d: d["started_utc"])
+    return f"; last golden check {last['verdict']} ({last['serial']}, {last['started_utc']})"
+
+
+def _drift_charts(final: list[dict], args) -> None:
+    """Each station's I-MR charts (the station config's [drift] figures, or the defaults) and their state."""
+    from quality.charts import chart
+    from quality.config import DriftPolicy
+    from .config import load_station
+    try:
+        pol = load_station(args.station).quality.drift
+    except (OSError, ValueError):
+        pol = DriftPolicy()
+    figures = pol.figures or DriftPolicy(("hard_iron_x_uT", "hard_iron_y_uT", "hard_iron_z_uT", "fit_residual_rms",
+                                          "static_heading_rmse", "stream_delay")).figures
+    by: dict[str, list] = {}
+    for d in sorted(final, key=lambda d: d["started_utc"]):
+        if d["verdict"] in ("PASS", "FAIL"):
+            by.setdefault(d["station_id"], []).append({m["name"]: m["value"] for m in d.get("measurements", [])})
+    for station, rows in by.items():
+        print(f"\ncontrol charts of {station} (I-MR, Western Electric rules {', '.join(map(str, pol.rules))}; "
+              f"limits from the first {pol.baseline_units} units):")
+        for name in figures:
+            c = chart(name, [r[name] for r in rows if r.get(name) is not None], pol.baseline_units, pol.rules)
+            lim = c.limits()
+            span = f"  centre {c.centre:.3g}, limits {lim[0]:.3g}..{lim[1]:.3g}" if lim else ""
+            print(f"  {name:<24} {c.state}{span}")
 
 
 def _limited_table(final: list[dict]) -> None:

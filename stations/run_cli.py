@@ -85,23 +85,9 @@ def _before_unit(st, recipe, serial: str | None, args):
 
 def _after_unit(st, res) -> None:
     """The after_verdict hook and the drift charts, after the record is written (a failure is a warning)."""
-    from quality import gates, hooks
-    hook = st.quality.after_verdict
-    r = res.record
-    if hook is not None:
-        doc = {"event": "after_verdict", "serial": r.serial, "station_id": r.station_id, "run_id": r.run_id,
-               "verdict": r.verdict, "mode": r.mode, "reason": r.reason, "phase": r.phase,
-               "measurements": r.measurements, "record": str(res.run_dir / "record.json")}
-        try:
-            hooks.call(hook, doc, "after_verdict")
-        except (hooks.HookRefused, hooks.HookDown) as e:
-            print(f"compass-eol: warning: {e} (the verdict stands)", flush=True)
-    if st.quality.drift.figures and r.mode == "production":
-        runs, values = gates.station_history(st)
-        for c, rows in gates.charts(st, values):
-            if c.alarms and rows and rows[c.alarms[-1].index]["run_id"] == r.run_id:
-                print(f"compass-eol: warning: drift: {c.name} broke {c.alarms[-1].text} at this unit"
-                      + (" (production waits for a golden check)" if st.quality.drift.block else ""), flush=True)
+    from quality.gates import after_run
+    for w in after_run(st, res.record, res.run_dir):
+        print(f"compass-eol: warning: {w}", flush=True)
 
 
 def _serials(args, st):

@@ -341,3 +341,21 @@ def test_run_refuses_a_serial_outside_the_stations_pattern_before_anything_start
                         "--data-dir", str(tmp_path / "data")], cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert p.returncode == 2 and "does not match this station's serial pattern" in p.stderr
     assert not (tmp_path / "data").exists()
+
+
+def test_the_panel_refuses_a_start_its_gates_refuse_and_marks_engineering_mode(tmp_path):
+    from panel.harness import PanelThread
+    station = tmp_path / "station.toml"
+    station.write_text(STATION.read_text() + '\n[golden]\nevery_hours = 8\n\n[[golden.units]]\nserial = "GOLD01"\n'
+                       '[golden.units.baseline.hard_iron_x_uT]\nexpected = 1.0\ntolerance = 2.0\n')
+    with PanelThread(station, QUICK, tmp_path / "data") as p:
+        code, body = _post(p.url, "/api/start", {"serial": "SIM000001"}, p.control.csrf)
+        assert code == 409 and "golden check required on SIM-01: no GOLDEN-PASS yet" in body["error"]
+        assert _state(p.url)["state"] == "ready" and p.sim.drives["azimuth"].requests == 0
+    with PanelThread(station, QUICK, tmp_path / "data2", engineering=True) as p:
+        assert _state(p.url)["header"]["mode"] == "engineering"
+        assert _post(p.url, "/api/start", {"serial": "SIM000001"}, p.control.csrf)[0] == 200   # not production
+        wait_until(lambda: _state(p.url)["state"] == "done", "the engineering run")
+        s = _state(p.url)
+        assert s["result"]["verdict"] == "PASS" and s["result"]["mode"] == "engineering"
+        assert s["shift"]["units"] == 0 and s["shift"]["counts"]["PASS"] == 1     # counted, never in yield

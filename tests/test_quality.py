@@ -224,6 +224,9 @@ def test_a_golden_check_gates_production_fails_on_a_magnetised_table_and_passes_
     assert _run(station, ep, data, QUICK, "--golden", "--serial", "SIM000001") == 0
     out = capsys.readouterr().out
     assert "SIM000001: GOLDEN-PASS" in out and "hard_iron_x_uT" in out
+    report = sorted((data / "SIM000001").glob("*/report.html"))[-1].read_text()
+    assert "Golden check: figures against the unit" in report
+    assert "GOLDEN run</b>: never counted in yield" in report
     assert _run(station, ep, data, QUICK) == 0                  # unblocked
     sim.inject(parse_fault("magnetised_table::10"))             # a steel tool on the table: +10 uT for every unit
     assert _run(station, ep, data, QUICK, "--golden", "--serial", "SIM000001") == 1
@@ -264,7 +267,11 @@ def test_a_magnetised_table_trips_the_hard_iron_chart_and_blocks_production_unti
     assert _run(station, ep, data, QUICK, "--golden", "--serial", "SIM000001") == 0
     sim.place_unit(9)
     assert _run(station, ep, data, QUICK) == 0
-    assert cli.main(["results", "--store", str(data / "results.sqlite"), "summary"]) == 0
+    capsys.readouterr()
+    assert cli.main(["results", "--station", str(station), "--store", str(data / "results.sqlite"), "summary"]) == 0
+    out = capsys.readouterr().out
+    assert "hard_iron_x_uT           OUT OF CONTROL: rule 1" in out and "limits from the first 5 units" in out
+    assert "last golden check GOLDEN-PASS (SIM000001" in out
 
 
 # -- route: hooks and attempts -----------------------------------------------------------------

@@ -48,6 +48,7 @@ function renderHeader(h) {
   $("h-recipe-hash").title = h.recipe.sha256 || "";
   text("h-operator", h.operator || "-");
   text("h-software", h.software);
+  $("h-mode").hidden = h.mode !== "engineering";
 }
 
 function renderReady(s, entered) {
@@ -161,6 +162,9 @@ function render() {
   shownState = s.state;
   document.body.dataset.state = s.state;
   renderHeader(s.header);
+  const warn = $("warnings");
+  warn.hidden = !(s.warnings && s.warnings.length);
+  text("warnings", (s.warnings || []).join(" · "));
   for (const name of ["ready", "prompts", "running", "done"]) $("s-" + name).hidden = s.state !== name;
   $("abort").hidden = !(s.state === "running" || s.state === "prompts");
   $("reset-shift").disabled = s.state === "running";

@@ -97,7 +97,9 @@ def create_app(control: PanelControl, access: Access, lifespan=None) -> Starlett
 
     routes = [
         Route("/", on_loop(lambda r: _page(control))),
-        Route("/api/state", on_loop(lambda r: JSONResponse(_finite_doc(control.snapshot())))),
+        # without the live points unless asked: a client polling this must not load the station's loop
+        Route("/api/state", on_loop(lambda r: JSONResponse(_finite_doc(control.snapshot(
+            live=r.query_params.get("live") == "1"))))),
         Route("/api/events", on_loop(lambda r: _events(r, control))),
         Route("/api/start", act(lambda b: control.start(_text(b, "serial"), _opt(b, "operator"))), methods=["POST"]),
         Route("/api/confirm", act(lambda b: control.confirm(_int(b, "step"))), methods=["POST"]),

@@ -4,6 +4,8 @@ Checked before anything connects or moves, in this order; the first that
 fails refuses the run with one line (exit 2 on the command line, the
 message on the panel):
 
+0. the instruments: the reference module and the fixture must not be past
+   their calibration due dates (ISO 9001 7.1.5);
 1. the recipe: a station that lists its production recipes accepts no other
    in production; with --engineering anything valid runs, marked ENGINEERING;
 2. the golden check: when the station requires one (every N hours, every
@@ -68,11 +70,26 @@ def check(cfg, recipe, serial: str | None, mode: str, now: dt.datetime | None = 
         gate.approved_by = ok.approved_by if ok else ""
     if mode == ENGINEERING:
         return gate
+    _calibration_due(cfg, now)
     runs, values = station_history(cfg)
     _golden_due(cfg, runs, now)
     gate.warnings += _drift(cfg, runs, values)
     _attempts(cfg, runs, serial)
     return gate
+
+
+#: The record's trace key, the station config key it comes from, and what it is.
+DUE_DATES = (("reference_calibration_due", "reference.calibration_due", "the reference module"),
+             ("fixture_calibration_due", "station.fixture_calibration_due", "the fixture"))
+
+
+def _calibration_due(cfg, now: dt.datetime) -> None:
+    """ISO 9001 7.1.5: measuring equipment past its calibration due date does not measure production units."""
+    for trace_key, config_key, what in DUE_DATES:
+        due = cfg.trace.get(trace_key)
+        if due and dt.date.fromisoformat(due) < now.astimezone().date():
+            raise GateRefused(f"{what} of {cfg.station_id} was due for calibration on {due} ({cfg.path}: "
+                              f"{config_key}); production waits for its new certificate (--engineering runs)")
 
 
 def station_history(cfg) -> tuple[list[dict], list[dict]]:

@@ -236,6 +236,15 @@ def test_a_token_from_the_environment_is_used_and_never_printed(tmp_path):
     assert secret not in out + err and "COMPASS_EOL_PANEL_TOKEN" in err
 
 
+def _poll(cond, what: str, bound_s: float = 120.0) -> None:
+    """Wait for a condition read over HTTP, a few times a second (a tight loop would load the panel it watches)."""
+    deadline = time.monotonic() + bound_s
+    while not cond():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"gave up waiting for {what}")
+        time.sleep(0.2)
+
+
 def _csrf(base: str) -> str:
     with urllib.request.urlopen(base, timeout=10) as r:
         page = r.read().decode()
@@ -355,7 +364,7 @@ def test_the_panel_refuses_a_start_its_gates_refuse_and_marks_engineering_mode(t
     with PanelThread(station, QUICK, tmp_path / "data2", engineering=True) as p:
         assert _state(p.url)["header"]["mode"] == "engineering"
         assert _post(p.url, "/api/start", {"serial": "SIM000001"}, p.control.csrf)[0] == 200   # not production
-        wait_until(lambda: _state(p.url)["state"] == "done", "the engineering run")
+        _poll(lambda: _state(p.url)["state"] == "done", "the engineering run")
         s = _state(p.url)
-        assert s["result"]["verdict"] == "PASS" and s["result"]["mode"] == "engineering"
+        assert (s["result"]["verdict"], s["result"]["mode"]) == ("PASS", "engineering"), s["result"]["reason"]
         assert s["shift"]["units"] == 0 and s["shift"]["counts"]["PASS"] == 1     # counted, never in yield

@@ -335,3 +335,21 @@ def test_a_serial_that_failed_max_attempts_times_is_refused_and_repeat_runs_a_un
     assert "BAD001 has FAILed 2 time(s) on SIM-01 (production.max_attempts 2): route it to rework" in \
         capsys.readouterr().out
     assert len(list((data / "BAD001").glob("*/record.json"))) == 2
+
+
+def test_an_instrument_past_its_calibration_due_date_measures_no_production_unit(tmp_path):
+    import dataclasses
+    import datetime as dt
+
+    from quality import gates
+    from recipes.recipe import load_recipe
+    from stations.config import load_station
+    st = load_station(STATION)
+    r = load_recipe(QUICK)
+    now = dt.datetime(2036, 6, 2, 12, tzinfo=dt.timezone.utc)      # sim.toml: the fixture is due 2036-06-01
+    with pytest.raises(gates.GateRefused, match=r"the reference module of SIM-01 was due for calibration on "
+                                                r"2036-05-15 \(.*reference.calibration_due\)"):
+        gates.check(dataclasses.replace(st, data_dir=tmp_path), r, None, "production", now)
+    assert gates.check(dataclasses.replace(st, data_dir=tmp_path), r, None, "engineering", now).mode == "engineering"
+    assert gates.check(dataclasses.replace(st, data_dir=tmp_path), r, None, "production",
+                       dt.datetime(2036, 5, 15, 12, tzinfo=dt.timezone.utc)).mode == "production"   # on the day: ok

@@ -301,7 +301,7 @@ def test_run_report_renders_in_headless_chromium(tmp_path):
     assert dom.ids.count("max-error-limit") == 2 and "rmse-band" in dom.ids and dom.ids.count("legend") >= 3
     assert "RMS of the unit's heading error while the turntable turns" in dom.text
     assert "+-RMSE" in dom.text and "(limit 2.5)" in dom.text and "max-error limit +-1.5 deg" in dom.text
-    assert "Traceability" in dom.h2 and "calibrated 2026-05-15, due 2027-05-15" in dom.text      # stations/sim.toml
+    assert "Traceability" in dom.h2 and "calibrated 2026-05-15, due 2036-05-15" in dom.text      # stations/sim.toml
     assert "FIX-SIM-01" in dom.text
     assert "held before (factory" in dom.text                                   # a new simulated unit each run
     assert res.record.trace["station_config_sha256"] in dom.text

@@ -27,6 +27,7 @@ bench: $(STAMP)
 	$(BIN)/compass-eol bench results --update docs/benchmarks.md
 	$(BIN)/compass-eol bench soak --update docs/benchmarks.md
 	$(BIN)/compass-eol bench large --update docs/benchmarks.md
+	$(BIN)/compass-eol bench charts --update docs/benchmarks.md
 
 clean:
 	rm -rf $(VENV) build *.egg-info

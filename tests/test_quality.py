@@ -353,3 +353,40 @@ def test_an_instrument_past_its_calibration_due_date_measures_no_production_unit
     assert gates.check(dataclasses.replace(st, data_dir=tmp_path), r, None, "engineering", now).mode == "engineering"
     assert gates.check(dataclasses.replace(st, data_dir=tmp_path), r, None, "production",
                        dt.datetime(2036, 5, 15, 12, tzinfo=dt.timezone.utc)).mode == "production"   # on the day: ok
+
+
+def test_results_grr_takes_its_runs_and_tolerance_from_the_store(tmp_path, capsys):
+    from results.store import SqliteStore
+    rng = np.random.default_rng(3)
+    db = tmp_path / "r.sqlite"
+    store = SqliteStore(db)
+    docs, t0 = [], 0
+
+    def doc(serial, operator, value):
+        nonlocal t0
+        t0 += 1
+        return {"run_id": f"run-{t0:04d}", "serial": serial, "station_id": "SIM-01", "operator": operator,
+                "recipe": {"name": "quick-check", "version": "1.0.0", "sha256": "0" * 64},
+                "started_utc": f"2026-12-15T01:{t0 // 60:02d}:{t0 % 60:02d}+00:00", "verdict": "PASS",
+                "mode": "production", "measurements": [{"name": "static_heading_rmse", "value": value, "units": "deg",
+                                                         "low": None, "high": 0.5, "outcome": "PASS"}]}
+    type1_values = 0.12 + rng.normal(0, 0.01, 12)
+    docs += [doc("GLD0001", "op1", v) for v in type1_values]
+    cells = {}
+    for p in range(4):
+        for o in ("op1", "op2"):
+            cells[(p, o)] = 0.1 + 0.02 * p + (0.005 if o == "op2" else 0) + rng.normal(0, 0.004, 2)
+            docs += [doc(f"U{p}", o, v) for v in cells[(p, o)]]
+    store.save_many(docs)
+    store.close()
+    assert cli.main(["results", "--store", str(db), "grr", "--type1", "GLD0001", "--reference", "0.12"]) == 0
+    out = capsys.readouterr().out
+    s = type1_values.std(ddof=1)
+    assert f"n = 12" in out and f"tolerance 0.5" in out and f"Cg  {0.1 / (6 * s):.2f}" in out
+    assert cli.main(["results", "--store", str(db), "grr", "--crossed", "--by", "operator"]) == 2   # GLD0001: op1 only
+    assert "the study is not crossed: GLD0001 has no run by operator 'op2'" in capsys.readouterr().err
+    assert cli.main(["results", "--store", str(db), "grr", "--crossed", "--since", "2026-12-15T01:00:13+00:00",
+                     "-o", str(tmp_path / "g.html")]) == 0
+    out = capsys.readouterr().out
+    y = np.array([[cells[(p, o)] for o in ("op1", "op2")] for p in range(4)])
+    assert f"{crossed(y, 0.5).pct_study_var('grr'):7.2f}" in out and "4 parts x 2 operators x 2 repeats" in out

@@ -7,8 +7,11 @@ interaction pooled into repeatability when its p-value is above 0.25, as
 Minitab does; checked against Minitab's published worked example on the
 AIAG data set (tests/test_quality.py). The type 1 study as Minitab and the
 Bosch booklet 10 define it: Cg = (K/100 T) / (L s), Cgk = (K/200 T - |bias|)
-/ (L/2 s), K = 20 % and L = 6 by default. For a one-sided limit (an RMSE
-<= 0.5 deg) the tolerance is the limit minus the natural bound 0.
+/ (L/2 s), K = 20 % and L = 6 by default, with the bias's t-test and 95 %
+interval as in the AIAG bias study; checked against the AIAG manual's bias
+example and a published worked type 1 example (tests/test_quality.py). For a
+one-sided limit (an RMSE <= 0.5 deg) the tolerance is the limit minus the
+natural bound 0.
 """
 
 from __future__ import annotations
@@ -41,6 +44,8 @@ class Type1:
     bias: float | None
     t: float | None
     p: float | None
+    #: The bias's 95 % confidence interval (AIAG's independent-sample bias study), or None.
+    bias_ci: tuple[float, float] | None = None
 
     @property
     def capable(self) -> bool | None:
@@ -64,9 +69,11 @@ def type1(values, tolerance: float, reference: float | None = None, k_pct: float
         return Type1(x.size, m, s, None, tolerance, k_pct, width, cg, None, None, None, None)
     bias = m - reference
     cgk = (k_pct / 200.0 * tolerance - abs(bias)) / (width / 2.0 * s)
-    t = bias / (s / math.sqrt(x.size))
+    se = s / math.sqrt(x.size)
+    t = bias / se
+    half = float(stats.t.ppf(0.975, x.size - 1)) * se
     return Type1(x.size, m, s, reference, tolerance, k_pct, width, cg, cgk, bias, t,
-                 float(2 * stats.t.sf(abs(t), x.size - 1)))
+                 float(2 * stats.t.sf(abs(t), x.size - 1)), (bias - half, bias + half))
 
 
 @dataclass(frozen=True)

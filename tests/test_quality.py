@@ -67,6 +67,36 @@ def test_without_pooling_the_interaction_is_kept_and_a_negative_component_is_zer
                                                                                rel=1e-3)
 
 
+def test_a_type1_study_reproduces_the_aiag_bias_example_to_its_printed_digits():
+    # AIAG MSA 4th edition, bias by the independent-sample method: 15 readings of a reference of 6.00
+    x = [5.8, 5.7, 5.9, 5.9, 6.0, 6.1, 6.0, 6.1, 6.4, 6.3, 6.0, 6.1, 6.2, 5.6, 6.0]
+    t = type1(x, tolerance=1.0, reference=6.00)
+    assert (round(t.mean, 4), round(t.bias, 4), round(t.s, 4), round(t.s / np.sqrt(15), 4), round(t.t, 4)) == \
+        (6.0067, 0.0067, 0.2120, 0.0547, 0.1218)
+    assert (round(t.bias_ci[0], 4), round(t.bias_ci[1], 4)) == (-0.1107, 0.1241)
+
+
+def _readings(mean: float, s: float, n: int = 25) -> np.ndarray:
+    """n readings with exactly this mean and sample standard deviation (a published study gives only these)."""
+    z = np.random.default_rng(0).normal(size=n)
+    z = (z - z.mean()) / z.std(ddof=1)
+    return mean + s * z
+
+
+@pytest.mark.parametrize("mean, s, printed", [
+    (43.16, 0.06, {"cg": "1.667", "cgk": "1.333", "t": "5.00", "p": "0.00004"}),    # "before adjustment"
+    (43.13, 0.05, {"cg": "2.000", "cgk": "1.800", "t": "3.00", "p": "0.0062"}),     # "after adjustment"
+    (43.19, 0.04, {"cg": "2.50", "cgk": "1.75", "t": "11.25"}),                     # the exercise's new probe
+])
+def test_a_type1_study_reproduces_a_published_worked_example_to_its_printed_digits(mean, s, printed):
+    # A published type 1 study of a 43.10 %IACS conductivity standard (tolerance 42.0 to 45.0, K = 20 %,
+    # 6 s, 25 readings; an eddy-current handbook chapter): Cg, Cgk, the bias's t and p, to the digits printed
+    t = type1(_readings(mean, s), tolerance=3.0, reference=43.10)
+    for key, text in printed.items():
+        decimals = len(text.split(".")[1])
+        assert f"{getattr(t, key):.{decimals}f}" == text, key
+
+
 def test_a_type1_study_follows_its_formulas():
     x = np.array([0.10, 0.12, 0.11, 0.13, 0.09, 0.12, 0.10, 0.11, 0.12, 0.10, 0.11, 0.13])
     t = type1(x, tolerance=0.5, reference=0.105)

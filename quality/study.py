@@ -116,8 +116,9 @@ def read_csv(path: Path) -> Cells:
 
 def type1_text(t: Type1, name: str, serial: str) -> str:
     ok = "" if t.capable is None else (" (capable: Cg, Cgk >= 1.33)" if t.capable else " (NOT capable: below 1.33)")
+    few = "  (fewer than the 25 a type 1 study asks for: run --repeat for more)" if t.n < 25 else ""
     lines = [f"type 1 study of {name} on {serial}: n = {t.n}, mean {t.mean:.4g}, s {t.s:.4g}, tolerance {t.tolerance:g}"
-             f" (K {t.k_pct:g} %, {t.width:g} s)", f"Cg  {t.cg:.2f}"]
+             f" (K {t.k_pct:g} %, {t.width:g} s){few}", f"Cg  {t.cg:.2f}"]
     lines.append("Cgk -    (give --reference for the bias and Cgk)" if t.cgk is None else
                  f"Cgk {t.cgk:.2f}   bias {t.bias:+.4g} (95 % interval {t.bias_ci[0]:+.4g} to {t.bias_ci[1]:+.4g}; "
                  f"t {t.t:.2f}, p {t.p:.3g}){ok}")

@@ -7,7 +7,8 @@ with no golden check, no drift block and no hooks, as before.
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass, field
+import datetime as dt
+from dataclasses import dataclass
 
 #: Figures a golden check or a drift chart can follow: measurements, and the hard iron the fit finds.
 HARD_IRON = ("hard_iron_x_uT", "hard_iron_y_uT", "hard_iron_z_uT")
@@ -88,7 +89,6 @@ class QualityConfig:
     drift: DriftPolicy = DriftPolicy()
     before_start: Hook | None = None
     after_verdict: Hook | None = None
-    extra: dict = field(default_factory=dict)
 
     def approved(self, name: str, version: str, sha256: str) -> ApprovedRecipe | None:
         return next((a for a in self.recipes if (a.name, a.version, a.sha256) == (name, version, sha256)), None)
@@ -110,7 +110,7 @@ def _approved(t) -> ApprovedRecipe:
     if not _SHA.fullmatch(sha):
         raise t.err("sha256", "64 lower-case hex digits (compass-eol prints a recipe's hash in every record)")
     a = ApprovedRecipe(t.get("name", str), t.get("version", str), sha, t.get("approved_by", str),
-                       str(t.get("approved", (str, __import__("datetime").date), "")))
+                       str(t.get("approved", (str, dt.date), "")))
     if not a.approved_by.strip():
         raise t.err("approved_by", "who approved the recipe for production")
     t.done()

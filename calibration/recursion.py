@@ -3,8 +3,10 @@
 The recursion is written in companion (state-space) form with state
 x_k = [h_k, h_{k-1}, ..., h_{k-q+1}] and transition matrix B (3q x 3q).
 Diagonalising B = P diag(lambda) P^-1 turns the MIMO recursion into 3q
-scalar first-order filters, each run over the whole array by
-:func:`scipy.signal.lfilter` (compiled), instead of a Python loop per sample.
+scalar first-order filters, each run over the whole array in blocks of
+matrix products (:func:`first_order`), instead of a Python loop per sample.
+(``scipy.signal.lfilter`` did the same, but importing scipy.signal costs
+about 0.9 s of every ``compass-eol fit``.)
 
 Every input is extended into the past with its first value (the run's
 steady state), which is the documented initial condition of a run:
@@ -14,7 +16,44 @@ v history = v_0 and h history = (I - sum b)^-1 (sum a v_0 + c).
 from __future__ import annotations
 
 import numpy as np
-from scipy.signal import lfilter
+
+#: Samples per block of :func:`first_order`: lambda^k for k < 16 stays far from underflow for any stable
+#: mode, and a 16 x 16 product per block is cheap (16 measured fastest of 16, 32 and 64 on the fit).
+FILTER_BLOCK = 16
+
+
+def first_order(lam, u: np.ndarray, zi) -> tuple[np.ndarray, np.ndarray]:
+    """y_k = lam y_{k-1} + u_k along axis 0, with y_0 = u_0 + zi: what ``scipy.signal.lfilter([1], [1, -lam],
+    u, axis=0, zi=zi)`` returns, as (y, zf) with zf = lam y_last (the state for the next block).
+
+    Within a block of L samples y = T u + lam^k s, T the lower-triangular Toeplitz matrix of the powers of
+    lam and s the state entering the block. The states themselves follow s_b = lam^L s_(b-1) + lam y0_(b-1),
+    y0 the blocks' zero-state ends: the same filter over n / L values, solved the same way (depth log_L n).
+    """
+    u = np.asarray(u)
+    n, tail = u.shape[0], u.shape[1:]
+    dtype = np.result_type(u.dtype, np.asarray(lam).dtype)
+    L = FILTER_BLOCK
+    nb = -(-n // L)
+    U = np.zeros((nb * L,) + tail, dtype)
+    U[:n] = u
+    U = U.reshape((nb, L, -1))
+    k = np.arange(L)
+    p = np.asarray(lam, dtype) ** k
+    d = k[:, None] - k[None, :]
+    T = np.where(d >= 0, p[np.maximum(d, 0)], 0)
+    Y = T @ U                                   # each block from a zero state
+    zi_shape = np.shape(zi)
+    zi = np.asarray(zi, dtype).reshape(1, -1)
+    if nb == 1:
+        states = zi
+    else:                                       # the state entering each block, by the same filter
+        e = np.zeros((nb, Y.shape[2]), dtype)
+        e[1:] = lam * Y[:-1, -1]
+        states = first_order(p[-1] * lam, e, zi)[0]
+    Y += p[None, :, None] * states[:, None, :]
+    y = Y.reshape((nb * L,) + tail)[:n]
+    return y, (lam * y[-1]).reshape(zi_shape)
 
 #: Above this eigenvector condition number the modal form loses accuracy and
 #: the exact per-sample loop is used instead.
@@ -63,7 +102,7 @@ class Recursion:
         out = np.empty((len(self.lam),) + u.shape, dtype=complex)
         for i, lam in enumerate(self.lam):
             zi = (lam / (1.0 - lam)) * u[:1]
-            out[i] = lfilter([1.0], [1.0, -lam], u, axis=0, zi=zi)[0]
+            out[i] = first_order(lam, u, zi)[0]
         return out
 
     def mode_response_blocks(self, blocks):
@@ -76,7 +115,7 @@ class Recursion:
                 zi = [(lam / (1.0 - lam)) * u[:1] for lam in self.lam]
             out = np.empty((len(self.lam),) + u.shape, dtype=complex)
             for i, lam in enumerate(self.lam):
-                out[i], zi[i] = lfilter([1.0], [1.0, -lam], u, axis=0, zi=zi[i])
+                out[i], zi[i] = first_order(lam, u, zi[i])
             yield sl, out
 
     def apply(self, y: np.ndarray) -> np.ndarray:
@@ -87,7 +126,7 @@ class Recursion:
             w = y @ self.qin.T                      # (n, 3q) modal inputs
             z = np.empty_like(w)
             for i, lam in enumerate(self.lam):
-                z[:, i] = lfilter([1.0], [1.0, -lam], w[:, i], zi=[(lam / (1.0 - lam)) * w[0, i]])[0]
+                z[:, i] = first_order(lam, w[:, i], [(lam / (1.0 - lam)) * w[0, i]])[0]
             return (z @ self.rout.T).real
         return self._loop(y)
 

@@ -130,3 +130,21 @@ def test_a_dataset_read_in_small_chunks_is_the_same_and_names_the_same_line(tmp_
     p.write_text("\n".join(lines) + "\n")
     with pytest.raises(DatasetError, match=r"d.csv: line 734, column mag_y: 'x' is not a number"):
         dsm.read_csv(p)
+
+
+@pytest.mark.parametrize("lam", [0.93, 0.5 + 0.4j, -0.7, 0.0, 0.999, 0.99 * np.exp(0.3j)])
+@pytest.mark.parametrize("shape", [(1,), (31,), (32,), (33,), (1000,), (1000, 5), (17, 3), (40000, 2)])
+def test_the_blocked_first_order_filter_is_lfilter(lam, shape):
+    """calibration.recursion.first_order replaces scipy.signal.lfilter (whose import costs most of a fit
+    process): the same numbers, state in and state out, for real and complex modes and any length."""
+    from scipy.signal import lfilter
+
+    from calibration.recursion import first_order
+    rng = np.random.default_rng(len(shape) * 1000 + shape[0])
+    u = rng.normal(size=shape)
+    zi = rng.normal(size=(1,) + shape[1:]) if len(shape) > 1 else [rng.normal()]
+    y0, z0 = lfilter([1.0], [1.0, -lam], u, axis=0, zi=zi)
+    y1, z1 = first_order(lam, u, zi)
+    np.testing.assert_allclose(y1, y0, rtol=1e-11, atol=1e-11)
+    np.testing.assert_allclose(z1, z0, rtol=1e-11, atol=1e-11)
+    assert np.shape(z1) == np.shape(z0)

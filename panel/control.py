@@ -186,12 +186,9 @@ class PanelControl:
         self.warnings = list(gate.warnings)
         hook = self.cfg.quality.before_start
         if hook is not None:
-            doc = {"event": "before_start", "serial": serial, "station_id": self.cfg.station_id,
-                   "line_id": self.cfg.line_id, "mode": gate.mode, "operator": self.operator,
-                   "recipe": {"name": self.recipe.name, "version": self.recipe.version, "sha256": self.recipe.sha256}}
             try:
-                await off_loop("asking the line (before_start hook)", hook.timeout_s + 5.0, hooks.call, hook, doc,
-                               "before_start")
+                await off_loop("asking the line (before_start hook)", hook.timeout_s + 5.0, gates.before_start,
+                               self.cfg, self.recipe, serial, gate.mode, self.operator)
             except hooks.HookRefused as e:
                 raise Refused(409, str(e)) from None
             except hooks.HookDown as e:

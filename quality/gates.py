@@ -211,3 +211,15 @@ def after_run(cfg, rec, run_dir) -> list[str]:
                 out.append(f"drift: {c.name} broke {c.alarms[-1].text} at this unit"
                            + (" (production waits for a golden check)" if cfg.quality.drift.block else ""))
     return out
+
+
+def before_start(cfg, recipe, serial: str | None, mode: str, operator: str) -> None:
+    """The line's before_start hook, if any (blocking); raises hooks.HookRefused or hooks.HookDown."""
+    from . import hooks
+    hook = cfg.quality.before_start
+    if hook is None:
+        return
+    doc = {"event": "before_start", "serial": serial, "station_id": cfg.station_id, "line_id": cfg.line_id,
+           "recipe": {"name": recipe.name, "version": recipe.version, "sha256": recipe.sha256},
+           "mode": mode, "operator": operator}
+    hooks.call(hook, doc, "before_start")

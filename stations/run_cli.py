@@ -69,17 +69,12 @@ def _before_unit(st, recipe, serial: str | None, args):
         raise _Refused(f"compass-eol: refused: {e}", EXIT_BAD_INPUT) from None
     for w in gate.warnings:
         print(f"compass-eol: warning: {w}", flush=True)
-    hook = st.quality.before_start
-    if hook is not None:
-        doc = {"event": "before_start", "serial": serial, "station_id": st.station_id, "line_id": st.line_id,
-               "recipe": {"name": recipe.name, "version": recipe.version, "sha256": recipe.sha256},
-               "mode": gate.mode, "operator": args.operator}
-        try:
-            hooks.call(hook, doc, "before_start")
-        except hooks.HookRefused as e:
-            raise _Refused(f"compass-eol: {e}", EXIT_BAD_INPUT) from None
-        except hooks.HookDown as e:
-            raise _Refused(f"compass-eol: ERROR before motion: {e}", EXIT_DEVICE) from None
+    try:
+        gates.before_start(st, recipe, serial, gate.mode, args.operator)
+    except hooks.HookRefused as e:
+        raise _Refused(f"compass-eol: {e}", EXIT_BAD_INPUT) from None
+    except hooks.HookDown as e:
+        raise _Refused(f"compass-eol: ERROR before motion: {e}", EXIT_DEVICE) from None
     return gate
 
 

@@ -41,6 +41,16 @@ def dcm_nb(heading: np.ndarray, pitch: np.ndarray, roll: np.ndarray) -> np.ndarr
     return c
 
 
+def mounted(heading, pitch, roll, mount_deg) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Attitude of a unit mounted at ``mount_deg`` (heading, pitch, roll) on a body at the given attitude:
+    C_nb(unit) = C_nb(body) C_nb(mount). Degrees in and out, heading in [0, 360)."""
+    c = dcm_nb(heading, pitch, roll) @ dcm_nb(*mount_deg)
+    h = np.degrees(np.arctan2(c[..., 1, 0], c[..., 0, 0]))
+    p = np.degrees(np.arcsin(np.clip(-c[..., 2, 0], -1.0, 1.0)))
+    r = np.degrees(np.arctan2(c[..., 2, 1], c[..., 2, 2]))
+    return np.mod(h, 360.0), p, r
+
+
 def field_ned(intensity_uT: float, inclination_deg: float) -> np.ndarray:
     """Local field in the magnetic NED frame (declination removed), uT."""
     inc = np.radians(inclination_deg)

@@ -58,6 +58,8 @@ class RunRecord:
     golden: dict = field(default_factory=dict)
     #: Production gates and route rules met or warned about before the run (quality/gates.py).
     gates: list = field(default_factory=list)
+    #: On a multi-slot fixture: {number, of, mount_deg, sync_slot, units_in_cycle}; empty on a one-unit one.
+    slot: dict = field(default_factory=dict)
 
     def to_json(self) -> dict:
         return {"format": FORMAT, "schema_version": SCHEMA_VERSION, **asdict(self)}

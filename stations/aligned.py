@@ -89,8 +89,10 @@ def align(block: SampleBlock, ref: dict[str, np.ndarray], labels: list[Label], r
     if len(block) < 10 or len(ref["heading"]) < 10:
         raise InsufficientDataError(f"logged {len(block)} compass and {len(ref['heading'])} reference samples")
     t = block.counter / rate_hz
-    sync = bool(np.all(ref["sync_count"] > 0))
-    if sync:
+    sync = bool(np.all(ref["sync_count"] > 0)) and "t_ref" not in ref
+    if "t_ref" in ref:                  # already on this compass's clock (a slot paired with the sync slot)
+        t_ref = np.asarray(ref["t_ref"], float)
+    elif sync:
         check_sync_counts(ref["sync_count"], ref.get("compass_latest"), rate_hz, ref.get("t_host"))
         t_ref = (ref["sync_count"] - 1) / rate_hz
     else:

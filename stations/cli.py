@@ -254,7 +254,7 @@ def _station_and_fixture(args):
         from fixture.sim.fixture import SimulatedFixture
         over = {k: v for k, v in (("time_scale", args.time_scale), ("unit_kind", args.unit_kind),
                                   ("unit_seed", args.unit_seed)) if v is not None}
-        can = st.fixture.compass.can.channel if st.fixture.compass.can else None
+        can = next((s.compass.can.channel for s in st.fixture.all_slots if s.compass.can), None)
         sim = SimulatedFixture(st.fixture, dataclasses.replace(st.sim, can_channel=can, **over))
         ep = sim.start()
         return st, recipe, with_endpoints(st.fixture, ep), sim.sim.time_scale, sim

@@ -14,10 +14,10 @@ from pathlib import Path
 
 from calibration.field import LocalField
 from fixture.config import (AxisConfig, CanConfig, CompassConfig, FixtureConfig, LineConfig, ReferenceConfig,
-                            SerialConfig)
+                            SerialConfig, SlotConfig)
 from fixture.modbus.profile import Mechanics, ProfileError, load_profile
 from fixture.sim.faults import parse_fault
-from fixture.sim.fixture import SimConfig
+from fixture.sim.fixture import SimConfig, SimUnit
 from fixture.sim.unit import UNIT_KINDS
 from quality.config import QualityConfig, parse_quality
 from recipes.toml_table import TomlTable, read_toml
@@ -27,6 +27,8 @@ from .names import BadNameError, check_name
 AXES = ("azimuth", "pitch", "roll")
 #: Fastest serial line the drivers are expected on (RS-485 transceivers and USB adapters top out here).
 MAX_BAUD = 4_000_000
+#: Most units one turntable carries.
+MAX_SLOTS = 16
 
 
 class ConfigError(ValueError):
@@ -134,6 +136,7 @@ def parse_station(doc: dict, path: str) -> StationConfig:
     trace = {"fixture_id": _name(st, "fixture_id", ""), "fixture_calibrated": _date(st, "fixture_calibrated"),
              "fixture_calibration_due": _date(st, "fixture_calibration_due")}
     pattern = _pattern(st, "serial_pattern")
+    st_sync = st.get("sync_slot", int, 1, lo=1, hi=MAX_SLOTS)
     st.done()
 
     lines = {}
@@ -189,22 +192,21 @@ def parse_station(doc: dict, path: str) -> StationConfig:
     trace.update(reference_calibrated=_date(rt, "calibrated"), reference_calibration_due=_date(rt, "calibration_due"))
     rt.done()
 
-    ct = top.table("compass")
-    transport = ct.get("transport", str, choices=("serial", "can"))
-    address = ct.get("address", int, 0, lo=0, hi=255)
-    rates = tuple(_int_list(ct, "rates_hz", [50, 100, 200], 1, 2000))
-    st_ = ct.table("serial", required=transport == "serial")
-    serial = _serial(st_) if st_ else None
-    if st_:
-        st_.done()
-    cn = ct.table("can", required=transport == "can")
-    can = None
-    if cn:
-        can = CanConfig(cn.get("interface", str, "socketcan"), cn.get("channel", str),
-                        cn.get("node", int, 0x10, lo=0, hi=127), cn.get("timeout_s", float, 0.5, lo=0.01, hi=30.0))
-        cn.done()
-    ct.done()
-    fixture = FixtureConfig(lines, axes, reference, CompassConfig(transport, serial, can, address))
+    rates = (50, 100, 200)
+    compass, slots = None, ()
+    sync_slot = 1
+    ct = top.table("compass", required="slots" not in top.data)
+    if ct is not None:
+        if "slots" in top.data:
+            raise ct.err("transport", "give [compass] for a one-unit fixture or [[slots]], not both")
+        rates = tuple(_int_list(ct, "rates_hz", [50, 100, 200], 1, 2000))
+        compass = _compass(ct)
+    else:
+        slots, sync_slot = _slots(top, st_sync)
+        rates = tuple(sorted(set.intersection(*(set(r) for _, r in slots))))
+        slots = tuple(s for s, _ in slots)
+        compass = slots[sync_slot - 1].compass
+    fixture = FixtureConfig(lines, axes, reference, compass, slots=slots, sync_slot=sync_slot)
 
     ft = top.table("field")
     if "intensity_uT" in ft.data:
@@ -243,7 +245,7 @@ def parse_station(doc: dict, path: str) -> StationConfig:
             if not isinstance(f, str):
                 raise ConfigError(f"{path}: sim.faults[{i}]: expected a string like 'alarm:azimuth@5'")
             try:
-                faults.append(parse_fault(f))
+                faults.append(parse_fault(f, slots=len(fixture.all_slots)))
             except ValueError as e:
                 raise ConfigError(f"{path}: sim.faults[{i}]: {e}") from None
         sim = SimConfig(
@@ -258,13 +260,71 @@ def parse_station(doc: dict, path: str) -> StationConfig:
             reference_tilt_noise_deg=sm.get("reference_tilt_noise_deg", float, 0.01, lo=0.0, hi=5.0),
             watchdog_s=sm.get("watchdog_s", float, 0.5, lo=0.01, hi=60.0),
             reference_latency_s=sm.get("reference_latency_s", float, 0.001, lo=0.0, hi=0.5),
-            can_channel=sm.get("can_channel", str, None), faults=tuple(faults))
+            can_channel=sm.get("can_channel", str, None), faults=tuple(faults),
+            units=_sim_units(sm, len(fixture.all_slots)))
         sm.done()
     panel = _panel(top)
     quality = parse_quality(top, check_name)
     top.done()
     return StationConfig(path, station_id, line_id, fixture, fld, data_dir, store, line_store, sim, safety, rates,
                          trace, pattern, panel, quality)
+
+
+def _compass(ct: TomlTable) -> CompassConfig:
+    """A compass link ([compass], or one of [[slots]]): serial or CAN, with the frame address."""
+    transport = ct.get("transport", str, choices=("serial", "can"))
+    address = ct.get("address", int, 0, lo=0, hi=255)
+    st_ = ct.table("serial", required=transport == "serial")
+    serial = _serial(st_) if st_ else None
+    if st_:
+        st_.done()
+    cn = ct.table("can", required=transport == "can")
+    can = None
+    if cn:
+        can = CanConfig(cn.get("interface", str, "socketcan"), cn.get("channel", str),
+                        cn.get("node", int, 0x10, lo=0, hi=127), cn.get("timeout_s", float, 0.5, lo=0.01, hi=30.0))
+        cn.done()
+    ct.done()
+    return CompassConfig(transport, serial, can, address)
+
+
+def _slots(top: TomlTable, sync_slot: int) -> tuple[list, int]:
+    """[[slots]]: each slot's compass link and mounting; the links must not share a port or a CAN node."""
+    out, seen = [], {}
+    tabs = top.tables("slots")
+    if len(tabs) > MAX_SLOTS:
+        raise top.err("slots", f"{len(tabs)} slots: a fixture has at most {MAX_SLOTS}")
+    for i, t in enumerate(tabs):
+        rates = tuple(_int_list(t, "rates_hz", [50, 100, 200], 1, 2000))
+        mount = t.numbers("mount_deg", [0.0, 0.0, 0.0], -360.0, 360.0, 3)
+        if len(mount) != 3 or abs(mount[1]) > 30.0 or abs(mount[2]) > 30.0:
+            raise t.err("mount_deg", "expected [heading, pitch, roll] in degrees, pitch and roll within 30")
+        comp = _compass(t)
+        key = (("serial", comp.serial.port) if comp.transport == "serial" and comp.serial.port != "sim" else
+               ("can", comp.can.channel, comp.can.node) if comp.transport == "can" else ("sim", i))
+        if key in seen:
+            raise t.err(comp.transport, f"slot {i + 1} shares its link with slot {seen[key] + 1}")
+        seen[key] = i
+        out.append((SlotConfig(i + 1, comp, mount), rates))
+    if sync_slot > len(out):
+        raise top.err("station.sync_slot", f"slot {sync_slot} does not exist ({len(out)} slots)")
+    return out, sync_slot
+
+
+def _sim_units(sm: TomlTable, n_slots: int) -> tuple[SimUnit, ...]:
+    """[[sim.units]]: the unit the simulator puts in each slot (kind, seed, serial), or an empty slot."""
+    tabs = sm.tables("units", required=False)
+    if tabs and len(tabs) != n_slots:
+        raise sm.err("units", f"{len(tabs)} units for {n_slots} slots: give one per slot "
+                     "(present = false for an empty one)")
+    out = []
+    for t in tabs:
+        mount = t.get("mount_deg", list, None)
+        out.append(SimUnit(t.get("kind", str, "good", choices=UNIT_KINDS), t.get("seed", int, 1, lo=0, hi=2 ** 32 - 1),
+                           t.get("serial", str, None), t.get("present", bool, True),
+                           None if mount is None else t.numbers("mount_deg", None, -360.0, 360.0, 3)))
+        t.done()
+    return tuple(out)
 
 
 def _panel(top: TomlTable) -> PanelConfig:

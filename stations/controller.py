@@ -34,11 +34,12 @@ from .config import StationConfig
 from .cycle import PHASES, WRITE_BACK_TIMEOUT_S, Cycle
 from .files import sha256
 from .offloop import off_loop
-from .phases import Outcome, PhaseRunner
+from .phases import Outcome, PhaseRunner, StationFault
 from .progress import Progress
 from .runstore import INCOMPLETE, RunStore
 from .session import FixtureSession, SerialMismatch
 from .signals import RunGuard
+from .slots import Slot, SlotCycle
 from .version import software_revision
 
 #: Wall seconds the first run is expected to take beyond the recipe's motion (homing, fit, write-back,
@@ -59,6 +60,15 @@ class RunResult:
     report: Path | None
     #: Problems with the store or report that did not change the verdict (shown to the operator).
     problems: list[str]
+
+
+@dataclasses.dataclass
+class SlotResult:
+    """One slot's end of a multi-slot cycle: its run, or why nothing was stored (a wrong unit)."""
+
+    slot: int
+    result: RunResult | None
+    wrong_unit: str = ""
 
 
 def _utc() -> str:
@@ -86,6 +96,51 @@ class Station:
         self.progress = progress or Progress()
         #: Read once per station process (git is asked at most once, before any unit).
         self.revision = software_revision()
+        #: Worker processes for the fits of a multi-slot cycle (started at its first cycle, kept).
+        self._fit_pool = None
+
+    def close(self) -> None:
+        """Stop the fit workers (the station process is done with units)."""
+        if self._fit_pool is not None:
+            self._fit_pool.shutdown(wait=True, cancel_futures=True)
+            self._fit_pool = None
+
+    def _start_fit_pool(self, n_units: int) -> None:
+        """Worker processes, as many as the units or the cores; started now, while the fixture moves,
+        so the fit phase does not wait for interpreters to start."""
+        import concurrent.futures as cf
+        import multiprocessing as mp
+        import os
+        n = max(1, min(n_units, os.cpu_count() or 1))
+        if self._fit_pool is not None and self._fit_pool._max_workers >= n:
+            return
+        self.close()
+        ctx = mp.get_context("forkserver")
+        ctx.set_forkserver_preload(["stations.cycle"])
+        self._fit_pool = cf.ProcessPoolExecutor(n, mp_context=ctx)
+        for _ in range(n):
+            self._fit_pool.submit(int)
+
+    async def fitting(self, ds, field):
+        """The recipe's model and the baselines for one unit: in a worker process on a multi-slot fixture
+        (N fits side by side), in a thread otherwise; bounded by FIT_TIMEOUT_S either way."""
+        from calibration.dynamic import DynamicOptions
+        from .cycle import FIT_TIMEOUT_S, fit_models
+        from .offloop import OffLoopTimeout
+        r = self.recipe
+        args = (ds, field, r.method, DynamicOptions(p=r.p, q=r.q, max_spectral_radius=r.max_spectral_radius))
+        if self._fit_pool is None:
+            return await off_loop("fitting", FIT_TIMEOUT_S, fit_models, *args)
+        from concurrent.futures.process import BrokenProcessPool
+        try:
+            fut = asyncio.wrap_future(self._fit_pool.submit(fit_models, *args))
+            done, _ = await asyncio.wait({fut}, timeout=FIT_TIMEOUT_S)
+            if not done:
+                raise OffLoopTimeout(f"fitting: no answer within {FIT_TIMEOUT_S:g} s")
+            return fut.result()
+        except BrokenProcessPool as e:          # a worker died (out of memory, killed): the station's fault
+            self.close()
+            raise StationFault(f"the fit worker process died: {e}") from None
 
     def abort(self, reason: str) -> bool:
         """End the run in progress as ABORTED, by the same path as Ctrl-C (safe state first). False if no
@@ -165,6 +220,87 @@ class Station:
             self.beyond_motion_s = max(1.0, self.progress.elapsed_s - motion_s)
         return res
 
+    async def run_slots(self, serials: dict[int, str | None], mode: str = "production", approved_by: str = "",
+                        warnings=()) -> list[SlotResult]:
+        """One cycle of a multi-slot fixture: ``serials`` maps each slot holding a unit to the serial
+        scanned (None: read from the unit); slots not in it are empty. A result per slot, in slot order."""
+        self._starting, self._abort_early, self.mode = True, None, mode
+        self._gate = (approved_by, list(warnings))
+        self._start_fit_pool(len(serials))
+        try:
+            store = await RunStore.open(self.cfg.store_path, self.cfg.line_store, self.cfg.data_dir)
+            try:
+                return await self._run_slots(store, dict(sorted(serials.items())))
+            finally:
+                await store.close()
+        finally:
+            self._starting = False
+
+    def _slots_of(self, serials: dict, session: FixtureSession) -> list[Slot]:
+        out = []
+        for sl in self.fixture.slots:
+            if sl.number not in serials:
+                continue
+            rec = self._new_record(serials[sl.number])
+            rec.mode, (rec.recipe["approved_by"], rec.gates) = self.mode, self._gate
+            rec.fixture["compass"] = _compass_identity(sl.compass)
+            rec.slot = {"number": sl.number, "of": len(self.fixture.slots), "mount_deg": list(sl.mount_deg),
+                        "sync_slot": self.fixture.sync_slot, "units_in_cycle": len(serials)}
+            out.append(Slot(Cycle(self, session, rec, serials[sl.number], compass=session.compasses[sl.number],
+                                  slot=sl)))
+        return out
+
+    async def _run_slots(self, store: RunStore, serials: dict) -> list[SlotResult]:
+        for note in await store.recover():
+            self.progress.note(note)
+        session = FixtureSession(self.fixture, self.time_scale, self.cfg.safety, tuple(serials))
+        slots = self._slots_of(serials, session)
+        moves = self.recipe.poses + (self.recipe.verification if "verification" in self.recipe.phases else ())
+        motion_s = slots[0].cyc.planned_fixture_s(moves) / self.time_scale
+        self.progress.plan(motion_s + self.beyond_motion_s)
+
+        async def on_enter(name: str, live: list[Slot]) -> None:
+            self.progress.say(name, f"{len(live)} unit(s)")
+            for s in live:
+                s.cyc.rec.phase_now = name
+                if s.cyc.run_dir is not None:
+                    if name == "home":
+                        await store.mark_running(s.cyc.run_dir)
+                    await store.progress(s.cyc.rec, line=name == "home")
+
+        sc = SlotCycle(self, session, slots, on_enter)
+        with RunGuard(asyncio.current_task(), self.signals) as guard:
+            self._guard, self._starting = guard, False
+            if self._abort_early:
+                guard.request(self._abort_early)
+            try:
+                await sc.run(self._phase_names())
+                guard.protect()
+                return await _shielded(self._slots_safe_then_finish(sc, guard, store))
+            finally:
+                self._guard = None
+
+    async def _slots_safe_then_finish(self, sc: SlotCycle, guard: RunGuard, store: RunStore) -> list[SlotResult]:
+        """The fixture safe once, every unit settled, the session closed; then each slot's record."""
+        t_safe = time.monotonic()
+        problems = await self._make_safe(sc.slots[0].cyc)
+        t_safe = time.monotonic() - t_safe
+        await asyncio.gather(*(self._settle_unit(s.cyc, close=False) for s in sc.slots))
+        await self._close(sc.session, [s.cyc.rec for s in sc.slots])
+        out = []
+        for s in sc.slots:
+            o = s.out or Outcome()
+            if guard.received and o.verdict == V.ABORTED:
+                o.reason = guard.reason
+            if isinstance(o.exc, SerialMismatch):
+                out.append(SlotResult(s.number, None, o.reason))
+                continue
+            s.cyc.rec.safe_state_problems = list(problems)
+            s.cyc.rec.phases = s.phases + [{"name": "safe state", "status": "error" if problems else "done",
+                                            "seconds": round(t_safe, 4)}]
+            out.append(SlotResult(s.number, await self._finish(s.cyc, o, store)))
+        return out
+
     async def _phases_then_safe(self, cyc: Cycle, runner: PhaseRunner, on_enter, guard: RunGuard,
                                 store: RunStore) -> RunResult:
         rec = cyc.rec
@@ -198,8 +334,9 @@ class Station:
         except Exception as e:          # never let the safe state hide the verdict: record why it failed
             return [f"safe state failed: {e!r}"]
 
-    async def _settle_unit(self, cyc: Cycle) -> None:
-        """Let an in-flight write-back finish, stop the streams, record what the unit holds, close."""
+    async def _settle_unit(self, cyc: Cycle, close: bool = True) -> None:
+        """Let an in-flight write-back finish, stop the streams, record what the unit holds, close
+        (``close`` False: the session is closed once after every slot's unit is settled)."""
         s, rec = cyc.session, cyc.rec
         if cyc.inflight is not None:
             try:
@@ -212,21 +349,27 @@ class Station:
                 await off_loop("stopping the stream recorder", 10.0, log.stop)
             except Exception as e:
                 rec.problems.append(str(e))
-        if cyc.run_dir is not None and s.opened:
+        if cyc.run_dir is not None and s.is_open(cyc.compass):
             try:
-                await s.call("stopping the compass stream", s.compass.stop_stream)
+                await s.call("stopping the compass stream", cyc.compass.stop_stream)
             except Exception:
                 pass                    # a unit that is gone or not streaming
             if rec.params:
                 try:
-                    info = await s.call("reading what the unit holds", s.compass.param_info)
+                    info = await s.call("reading what the unit holds", cyc.compass.param_info)
                     rec.params["held"] = {"source": info.source, "crc32": f"{info.crc32:#010x}"}
                 except Exception as e:
                     rec.params["held"] = {"error": str(e).splitlines()[0]}
+        if close:
+            await self._close(s, [rec])
+
+    @staticmethod
+    async def _close(s: FixtureSession, recs: list) -> None:
         try:
             await off_loop("closing the fixture's drivers", 15.0, s.close)
         except Exception as e:
-            rec.problems.append(f"closing the drivers: {e}")
+            for rec in recs:
+                rec.problems.append(f"closing the drivers: {e}")
 
     # -- the verdict and the record ----------------------------------------------------
     def _judge(self, cyc: Cycle, out: Outcome) -> None:
@@ -324,12 +467,16 @@ def _hashes(files: dict, run_dir: Path) -> dict:
             for k, v in files.items() if Path(v).exists()}
 
 
+def _compass_identity(comp) -> dict:
+    return {"transport": comp.transport,
+            "at": comp.serial.port if comp.transport == "serial" and comp.serial else
+            (f"{comp.can.interface}:{comp.can.channel} node {comp.can.node}" if comp.can else "")}
+
+
 def _fixture_identity(cfg: FixtureConfig) -> dict:
     lines = {n: (f"{c.host}:{c.port}" if c.transport == "tcp" else str(c.port)) for n, c in cfg.lines.items()}
     comp = cfg.compass
     return {"axes": {n: {"profile": a.profile, "device_id": a.device_id, "line": a.line, "at": lines[a.line]}
                      for n, a in cfg.axes.items()},
             "reference": {"port": cfg.reference.serial.port},
-            "compass": {"transport": comp.transport,
-                        "at": comp.serial.port if comp.transport == "serial" and comp.serial else
-                        (f"{comp.can.interface}:{comp.can.channel} node {comp.can.node}" if comp.can else "")}}
+            "compass": _compass_identity(comp)}

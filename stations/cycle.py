@@ -58,6 +58,14 @@ class Cycle:
     cal: StreamRecorder | None = None
     aligned: object = None
     params: object = None
+    #: This unit's compass driver: the session's on a one-unit fixture, its slot's on a multi-slot one.
+    compass: object = None
+    #: The slot (fixture.config.SlotConfig) on a multi-slot fixture; None on a one-unit fixture.
+    slot: object = None
+
+    def __post_init__(self):
+        if self.compass is None:
+            self.compass = self.session.compass
 
     @property
     def recipe(self):
@@ -73,9 +81,15 @@ class Cycle:
 async def self_check(c: Cycle) -> None:
     """The unit first (identity, the entered serial), then the axes (e-stop, alarms) and the reference.
     Nothing moves; a stream left on by an earlier run is stopped."""
+    await c.session.open()
+    await unit_check(c)
+    await fixture_check(c.session, [c])
+
+
+async def unit_check(c: Cycle) -> None:
+    """The unit's identity against the serial entered, and the block it holds; a stream left on is stopped."""
     s, rec = c.session, c.rec
-    await s.open()
-    ident = await s.identify_unit(c.serial_entered)
+    ident = await s.identify_unit(c.serial_entered, c.compass)
     try:
         c.station.cfg.check_serial(ident.serial, "the unit reports serial")
     except BadNameError as e:
@@ -83,17 +97,26 @@ async def self_check(c: Cycle) -> None:
     rec.serial = ident.serial
     rec.unit = {"model": ident.model, "firmware": ident.firmware}
     c.run_dir = c.station.cfg.data_dir / rec.serial / c.station.dir_name(rec)
-    rec.alarms_cleared = await s.check_axes()
-    rec.fixture["reference"].update(await s.call(f"identifying {s.reference.name}", s.reference.identify))
-    c.field = c.station.cfg.field.resolve()
-    rec.trace["field"] = {"intensity_uT": c.field.intensity_uT, "inclination_deg": c.field.inclination_deg,
-                          "declination_deg": c.field.declination_deg,
-                          "source": "station config" if c.station.cfg.field.intensity_uT is not None else "WMM"}
     try:
-        await s.call("stopping a stream left on", s.compass.stop_stream)
+        await s.call("stopping a stream left on", c.compass.stop_stream)
     except FixtureError:
         pass                            # not streaming: some firmware answers an error
-    rec.params_before = await s.call("reading the unit's parameters", _held_block, s.compass)
+    rec.params_before = await s.call("reading the unit's parameters", _held_block, c.compass)
+
+
+async def fixture_check(s: FixtureSession, cycles: list[Cycle]) -> None:
+    """The axes (e-stop, alarms), the reference and the local field, once for every unit on the fixture."""
+    station = cycles[0].station
+    cleared = await s.check_axes()
+    ref = await s.call(f"identifying {s.reference.name}", s.reference.identify)
+    field = station.cfg.field.resolve()
+    for c in cycles:
+        c.field, c.rec.alarms_cleared = field, cleared
+        c.rec.fixture["reference"].update(ref)
+        c.rec.trace["field"] = {"intensity_uT": field.intensity_uT, "inclination_deg": field.inclination_deg,
+                                "declination_deg": field.declination_deg,
+                                "source": "station config" if station.cfg.field.intensity_uT is not None
+                                else "WMM"}
 
 
 def _held_block(compass) -> dict:
@@ -115,28 +138,51 @@ async def home(c: Cycle) -> None:
 
 
 async def log_poses(c: Cycle, phase: str, poses) -> StreamRecorder:
-    """Both streams logged while the poses run. On a fault the recorder is left to the controller,
-    which stops it after the safe state: nothing here stands between a fault and stopping the axes."""
-    s, r = c.session, c.recipe
+    """Both streams logged while the poses run (one unit); a stream's fault raises."""
+    got = (await record_poses([c], phase, poses))[0]
+    if isinstance(got, BaseException):
+        raise got
+    return got
+
+
+async def record_poses(group: list[Cycle], phase: str, poses) -> list:
+    """The poses run once for every unit in ``group``; the first's recorder reads the reference too and is
+    the sequence's clock. Returns each unit's recorder, or the fault its own stream ended with (the others
+    go on). On a fault of the fixture the recorders are left to the controller, which stops them after the
+    safe state: nothing here stands between a fault and stopping the axes."""
+    first = group[0]
+    s, r = first.session, first.recipe
     await s.call("configuring the reference's SyncIn", s.reference.configure_sync, None, 1)
-    await s.call("starting the compass stream", s.compass.start_stream, r.sample_rate_hz)
-    log = StreamRecorder(s.compass, s.reference, r.sample_rate_hz, c.station.time_scale)
-    c.recorders.append(log)
-    log.start()
-    prog = c.station.progress
-    prog.recording(phase, log)
-    await log.wait_streams()
+    logs = []
+    for c in group:
+        await s.call("starting the compass stream", c.compass.start_stream, r.sample_rate_hz)
+        log = StreamRecorder(c.compass, s.reference if c is first else None, r.sample_rate_hz,
+                             first.station.time_scale)
+        c.recorders.append(log)
+        logs.append(log)
+        log.start()
+    clock = logs[0]
+    prog = first.station.progress
+    prog.recording(phase, clock)
+    await clock.wait_streams()
     for i, pose in enumerate(poses):
         prog.at_pose(phase, i, len(poses), pose.name)
-        await run_pose(s, log, phase, i, pose,
+        await run_pose(s, clock, phase, i, pose,
                        lambda m, i=i, pose=pose: prog.say(phase, f"pose {i + 1}/{len(poses)} ({pose.name}): {m}"))
-    log.label(phase, -1, "transition")
-    await log.wait_fixture_s(0.2)
-    await off_loop("stopping the stream recorder", 10.0, log.stop)
-    c.recorders.remove(log)
+    clock.label(phase, -1, "transition")
+    await clock.wait_fixture_s(0.2)
     prog.recording(phase, None)
-    await s.call("stopping the compass stream", s.compass.stop_stream)
-    log.check()
+    return [await _end_stream(c, log) for c, log in zip(group, logs)]
+
+
+async def _end_stream(c: Cycle, log: StreamRecorder):
+    try:
+        await off_loop("stopping the stream recorder", 10.0, log.stop)
+        c.recorders.remove(log)
+        await c.session.call("stopping the compass stream", c.compass.stop_stream)
+        log.check()
+    except Exception as e:
+        return e
     return log
 
 
@@ -144,16 +190,15 @@ async def calibration_phase(c: Cycle) -> None:
     c.cal = await log_poses(c, "calibration", c.recipe.poses)
 
 
-def _fit_all(c: Cycle, ds):
-    """The model to write back, and the baselines for the record (blocking: runs off the loop)."""
-    r = c.recipe
-    params = fit(ds, r.method, c.field, DynamicOptions(p=r.p, q=r.q, max_spectral_radius=r.max_spectral_radius),
-                 False)
-    fits = {r.method: params.to_plain()}
+def fit_models(ds, field, method: str, opts: DynamicOptions):
+    """The model to write back, and the baselines for the record (blocking: runs in a thread or a worker
+    process, so it takes and returns plain picklable data)."""
+    params = fit(ds, method, field, opts, False)
+    fits = {method: params.to_plain()}
     for m in ("dynamic", "multiposition", "ellipsoid"):
-        if m != r.method:
+        if m != method:
             try:
-                fits[m] = fit(ds, m, c.field, validate=False).to_plain()
+                fits[m] = fit(ds, m, field, validate=False).to_plain()
             except CalibrationError as e:
                 fits[m] = {"error": str(e)}
     return params, fits
@@ -181,17 +226,17 @@ def _write_params(c: Cycle, params, ds) -> None:
 
 async def fit_phase(c: Cycle) -> None:
     r, rec, log = c.recipe, c.rec, c.cal
-    streams = f"{c.session.compass.name} and {c.session.reference.name}"
+    streams = f"{c.compass.name} and {c.session.reference.name}"
     al = await off_loop("aligning the streams", 60.0, lambda: align(
         log.compass_arrays(), log.reference_arrays(), log.labels, r.sample_rate_hz, host_map(log), streams=streams))
     c.aligned = al
     ds = calibration_dataset(al, r.sample_rate_hz, c.field, f"{rec.serial} {rec.run_id} calibration")
     await off_loop("writing the calibration data", 60.0, _write_cal_data, c, ds)
-    params, fits = await off_loop("fitting", FIT_TIMEOUT_S, _fit_all, c, ds)
+    params, fits = await c.station.fitting(ds, c.field)
     await off_loop("writing the parameters", 60.0, _write_params, c, params, ds)
     c.params, rec.fits = params, fits
     rec.alignment = {"delay_ms": 1000 * al.delay.delay_s, "sync_counts": al.sync,
-                     "delay_estimated_from_samples": al.delay.samples}
+                     "delay_estimated_from_samples": al.delay.samples, **getattr(log, "alignment", dict)()}
     d = params.diagnostics
     res = d.get("residual_rms_uT", {})
     c.values.update({
@@ -220,7 +265,7 @@ async def write_back(c: Cycle) -> None:
     p = c.params
     c.rec.params = {"method": p.method, "n_parameters": p.n_parameters, "committed": False,
                     "spectral_radius": p.diagnostics.get("spectral_radius")}
-    c.inflight = Job("parameter write-back", _write_and_commit, c.session.compass, to_block(p))
+    c.inflight = Job("parameter write-back", _write_and_commit, c.compass, to_block(p))
     c.station.progress.say("write-back", f"writing {p.n_parameters} parameters, reading back, committing")
     crc = await c.inflight.wait(WRITE_BACK_TIMEOUT_S)
     c.inflight = None
@@ -243,8 +288,11 @@ def _score_verification(c: Cycle, log: StreamRecorder):
 
 
 async def verification_phase(c: Cycle) -> None:
+    await score_verification(c, await log_poses(c, "verification", c.recipe.verification))
+
+
+async def score_verification(c: Cycle, log) -> None:
     r = c.recipe
-    log = await log_poses(c, "verification", r.verification)
     vs = await off_loop("scoring the verification", 60.0, _score_verification, c, log)
     if not vs.static.n or not vs.dynamic.n:
         raise StationFault("verification logged no static or no turning samples (check the reference)")

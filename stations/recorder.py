@@ -29,7 +29,11 @@ class Label:
 
 
 class StreamRecorder:
-    def __init__(self, compass: CompassDriver, reference: VectorNavReference, rate_hz: float, time_scale: float):
+    """``reference`` None: the compass alone (a slot of a multi-unit fixture; stations/slots.py maps the
+    sync slot's reference onto it)."""
+
+    def __init__(self, compass: CompassDriver, reference: VectorNavReference | None, rate_hz: float,
+                 time_scale: float):
         self.compass, self.reference = compass, reference
         self.rate_hz, self.time_scale = float(rate_hz), time_scale
         self.blocks: list[SampleBlock] = []
@@ -45,7 +49,7 @@ class StreamRecorder:
         self._thread: threading.Thread | None = None
 
     def start(self) -> None:
-        self._thread = threading.Thread(target=self._run, name="stream-recorder", daemon=True)
+        self._thread = threading.Thread(target=self._run, name=f"stream-recorder {self.compass.name}", daemon=True)
         self._thread.start()
 
     def stop(self, timeout_s: float = 5.0) -> None:
@@ -60,7 +64,7 @@ class StreamRecorder:
         try:
             while not self._stop.is_set():
                 # the reference first: every sample read was triggered by a compass sample sent before it
-                refs = self.reference.read_samples(0.0)
+                refs = self.reference.read_samples(0.0) if self.reference is not None else []
                 b = self.compass.read_samples(0.05)
                 now = time.monotonic()
                 with self._lock:
@@ -101,7 +105,7 @@ class StreamRecorder:
         """Both streams flowing: raise naming the silent one (no SYNC IN means no reference output)."""
         import asyncio
         deadline = time.monotonic() + self.wall_timeout(fixture_s)
-        while self.latest < 0 or not self.ref:
+        while self.latest < 0 or (not self.ref and self.reference is not None):
             self.check()
             if time.monotonic() > deadline:
                 if self.latest < 0:

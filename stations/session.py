@@ -38,14 +38,27 @@ class SerialMismatch(DeviceInitError):
     """The unit on the fixture is not the one the operator entered."""
 
 
+def _slot_driver(slot) -> CompassDriver:
+    d = CompassDriver(open_transport(slot.compass))
+    d.name = f"slot {slot.number} {d.name}"         # every error from it names the slot
+    return d
+
+
 class FixtureSession:
-    def __init__(self, cfg: FixtureConfig, time_scale: float = 1.0, safety: SafetyConfig = SafetyConfig()):
+    def __init__(self, cfg: FixtureConfig, time_scale: float = 1.0, safety: SafetyConfig = SafetyConfig(),
+                 slots: tuple[int, ...] | None = None):
+        """``slots``: on a multi-slot fixture, the slots holding a unit this cycle (default all)."""
         self.cfg = cfg
         self.time_scale = time_scale
         self.safety = safety
         self.lines = {n: ModbusLine(c) for n, c in cfg.lines.items()}
         self.axes = {n: ModbusAxis(a, self.lines[a.line]) for n, a in cfg.axes.items()}
-        self.compass = CompassDriver(open_transport(cfg.compass))
+        if cfg.multi:
+            self.compasses = {sl.number: _slot_driver(sl) for sl in cfg.slots if slots is None or sl.number in slots}
+            self.compass = self.compasses.get(cfg.sync_slot)
+        else:
+            self.compass = CompassDriver(open_transport(cfg.compass))
+            self.compasses = {1: self.compass}
         self.reference = VectorNavReference(cfg.reference)
         self._opened: list = []
 
@@ -61,15 +74,26 @@ class FixtureSession:
         return await off_loop(what, DEVICE_CALL_S, fn, *args)
 
     async def open(self) -> None:
+        await self.open_fixture()
+        await self.open_compass(self.compass)
+
+    async def open_fixture(self) -> None:
+        """The Modbus lines and the reference (a multi-slot fixture opens each slot's compass apart)."""
         for ln in self.lines.values():
             await ln.connect()
-        for dev in (self.reference, self.compass):
-            await self.call(f"opening {dev.name}", dev.open)
-            self._opened.append(dev)
+        await self.call(f"opening {self.reference.name}", self.reference.open)
+        self._opened.append(self.reference)
+
+    async def open_compass(self, compass: CompassDriver) -> None:
+        await self.call(f"opening {compass.name}", compass.open)
+        self._opened.append(compass)
 
     @property
     def opened(self) -> bool:
         return bool(self._opened)
+
+    def is_open(self, dev) -> bool:
+        return any(d is dev for d in self._opened)
 
     def close(self) -> None:
         """Close every driver (blocking: called off the loop, after the safe state); every one is
@@ -85,10 +109,11 @@ class FixtureSession:
             raise errors[0]
 
     # -- self-check --------------------------------------------------------------------
-    async def identify_unit(self, serial: str | None) -> Identity:
-        ident = await self.call(f"identifying {self.compass.name}", self.compass.identify)
+    async def identify_unit(self, serial: str | None, compass: CompassDriver | None = None) -> Identity:
+        compass = compass or self.compass
+        ident = await self.call(f"identifying {compass.name}", compass.identify)
         if serial and ident.serial != serial:
-            raise SerialMismatch(self.compass.name, f"the unit reports serial {ident.serial!r}, "
+            raise SerialMismatch(compass.name, f"the unit reports serial {ident.serial!r}, "
                                  f"the operator entered {serial!r}")
         return ident
 

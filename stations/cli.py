@@ -357,11 +357,14 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("run", help="calibrate and verify units on a station (the operator's command)",
                        epilog="Exit status: 0 PASS, 1 FAIL, 2 bad input or usage (a recipe the station cannot run, "
                        "a malformed serial, the wrong unit), 3 ERROR (the station), 4 ABORTED (operator or "
-                       "e-stop), 130 interrupted at a prompt; --loop: the worst verdict of its units "
-                       "(ERROR > ABORTED > FAIL > PASS).")
+                       "e-stop), 130 interrupted at a prompt; --loop and a multi-slot cycle: the worst verdict "
+                       "of its units (ERROR > ABORTED > wrong unit > FAIL > PASS).")
     p.add_argument("--station", required=True, type=Path, help="station config (stations/sim.toml: simulated)")
     p.add_argument("--recipe", required=True, type=Path, help="recipe file, e.g. recipes/five_pose.toml")
     p.add_argument("--serial", help="serial number of the unit (default: read from the unit)")
+    p.add_argument("--slot", action="append", metavar="N[=SERIAL]",
+                   help="multi-slot station: slot N holds a unit (its serial scanned, or read from the unit); "
+                   "repeat for each unit present (default: every slot)")
     p.add_argument("--loop", action="store_true",
                    help="unit after unit, asking for each serial number, until q or end of input; prints the tally")
     p.add_argument("--endpoints", type=Path, help="a running `compass-eol sim`'s endpoints file")

@@ -17,12 +17,12 @@ import numpy as np
 
 from calibration.dataset import write_csv
 from calibration.dynamic import DynamicOptions
-from calibration.errors import CalibrationError
+from calibration.errors import CalibrationError, InsufficientDataError
 from calibration.fit import fit
 from fixture.errors import FixtureError, ProtocolError
 from results import series as S
 
-from .aligned import align, calibration_dataset
+from .aligned import DelayError, align, calibration_dataset
 from .files import host_map, save_streams, savez
 from .names import BadNameError
 from .offloop import Job, off_loop
@@ -275,9 +275,7 @@ async def write_back(c: Cycle) -> None:
 def _score_verification(c: Cycle, log: StreamRecorder):
     r = c.recipe
     c.files.update(save_streams(c.run_dir, "verification", log))
-    # the delay is the fixture's: the calibration's estimate holds for verification too
-    va = align(log.compass_arrays(), log.reference_arrays(), log.labels, r.sample_rate_hz, host_map(log),
-               delay=c.aligned.delay)
+    va = _align_verification(c, log)
     vs = verification(va)
     c.rec.series["verification"] = S.verification_series(vs, [p.name for p in r.verification])
     if vs.static.n and vs.dynamic.n:
@@ -285,6 +283,21 @@ def _score_verification(c: Cycle, log: StreamRecorder):
               pose=vs.pose, ref_heading=vs.ref_heading, pose_names=np.array([p.name for p in r.verification]))
         c.files["verification_errors"] = c.run_dir / "verification_errors.npz"
     return vs
+
+
+def _align_verification(c: Cycle, log):
+    """The delay is the fixture's: the calibration's estimate holds for verification too. A slot paired
+    with the sync slot through host time has a pairing offset of its own in each recording, so its delay
+    is estimated again from the verification's tilt moves where they allow it."""
+    args = (log.compass_arrays(), log.reference_arrays(), log.labels, c.recipe.sample_rate_hz, host_map(log))
+    if getattr(log, "paired", False):
+        try:
+            va = align(*args)
+            c.rec.alignment["verification_delay_ms"] = 1000 * va.delay.delay_s
+            return va
+        except (InsufficientDataError, DelayError):
+            c.rec.alignment["verification_delay_ms"] = None     # too few tilt moves: the calibration's
+    return align(*args, delay=c.aligned.delay)
 
 
 async def verification_phase(c: Cycle) -> None:

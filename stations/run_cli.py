@@ -112,12 +112,26 @@ def cmd_run(args) -> int:
     from .controller import Station, WrongUnit
     from .names import check_operator
     from .progress import Progress
+    from .run_slots_cli import SlotArgError, parse_slots, run_slots
 
-    if args.serial is not None:
+    multi = load_station(args.station).fixture.multi
+    if args.serial is not None and not multi:
         load_station(args.station).check_serial(args.serial, "--serial")
+    if getattr(args, "slot", None) and not multi:
+        raise SlotArgError(f"--slot: {args.station} is a one-unit station: give --serial")
     check_operator(args.operator)
+    if multi:
+        parse_slots(args, load_station(args.station))      # before anything is started
     from .cli import _station_and_fixture
     st, recipe, fixture, scale, sim = _station_and_fixture(args)
+    if multi:
+        station = Station(st, recipe, fixture, scale, Progress(sys.stderr), operator=args.operator)
+        try:
+            return run_slots(args, st, recipe, station)
+        finally:
+            station.close()
+            if sim is not None:
+                sim.stop()
     tally: Counter = Counter()
     if args.loop:                       # at the prompt (the station idle and safe) these end the loop with its tally
         for sig in (signal.SIGTERM, signal.SIGHUP):

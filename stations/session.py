@@ -39,9 +39,7 @@ class SerialMismatch(DeviceInitError):
 
 
 def _slot_driver(slot) -> CompassDriver:
-    d = CompassDriver(open_transport(slot.compass))
-    d.name = f"slot {slot.number} {d.name}"         # every error from it names the slot
-    return d
+    return CompassDriver(open_transport(slot.compass, f"slot {slot.number} compass"))    # its errors name the slot
 
 
 class FixtureSession:

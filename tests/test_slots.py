@@ -1,0 +1,168 @@
+"""A multi-slot fixture (stations/sim4.toml): four units, one motion, a verdict and a record each.
+
+Slots 1 and 2 are serial, 3 and 4 CAN (python-can's virtual bus: SocketCAN cannot exist here); the
+slots sit at 0, 90, 180 and 270 deg round the table. Faults are injected at fixture times inside the
+calibration motion (homing is over by 40 s of fixture time in every run of these seeds).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from calibration.model import ArxParams
+from fixture.protocol import compass_eol as P
+from fixture.sim.faults import parse_fault
+from fixture.sim.fixture import SimulatedFixture, SimUnit
+from fixture.sim.endpoints import with_endpoints
+from recipes.recipe import load_recipe
+from stations.config import load_station
+from stations.controller import Station
+from stations.progress import Progress
+
+ROOT = Path(__file__).resolve().parents[1]
+SIM4 = ROOT / "stations" / "sim4.toml"
+QUICK = ROOT / "recipes" / "quick.toml"
+SCALE = 6.0
+GOOD = tuple(SimUnit("good", 21 + i) for i in range(4))
+
+
+def cycle(tmp_path, units=GOOD, faults=(), mounts=None, serials=None, spy=None):
+    """One cycle of sim4 on quick.toml; the slot results and the simulator (stopped)."""
+    st = load_station(SIM4)
+    fx = st.fixture
+    if mounts is not None:          # what the station config says of each slot's mounting
+        fx = dataclasses.replace(fx, slots=tuple(dataclasses.replace(s, mount_deg=m) for s, m in zip(fx.slots, mounts)))
+    st = dataclasses.replace(st, data_dir=tmp_path / "data", fixture=fx)
+    sim = SimulatedFixture(fx, dataclasses.replace(st.sim, time_scale=SCALE, units=tuple(units),
+                                                   can_channel=f"sim4-{tmp_path.name}",
+                                                   faults=tuple(parse_fault(f, slots=4) for f in faults)))
+    ep = sim.start()
+    try:
+        station = Station(st, load_recipe(QUICK), with_endpoints(fx, ep), SCALE, Progress(open("/dev/null", "w")))
+        if spy:
+            spy(station)
+        try:
+            res = asyncio.run(station.run_slots(serials or {n: None for n in range(1, 5)}))
+        finally:
+            station.close()
+        tilt = [float(sim.drives[a].kin.state(sim.clock.now())[0]) for a in ("pitch", "roll")]
+    finally:
+        sim.stop()
+    assert not sim.errors
+    return res, sim, tilt
+
+
+def verdicts(res):
+    return [r.result.record.verdict if r.result else "WRONG" for r in res]
+
+
+def rotation_deg(params_path: Path) -> float:
+    """The rotation in the static map written to the unit (polar decomposition): what a mounting error
+    written into the unit would show as."""
+    w, _ = ArxParams.load(params_path).static_map()
+    u, _, vt = np.linalg.svd(w)
+    r = u @ vt
+    return float(np.degrees(np.arccos(np.clip((np.trace(r) - 1) / 2, -1, 1))))
+
+
+def test_four_slots_three_pass_one_noisy_fails_each_with_its_own_record(tmp_path):
+    units = GOOD[:2] + (SimUnit("noisy", 23),) + GOOD[3:]
+    res, sim, _ = cycle(tmp_path, units)
+    assert verdicts(res) == ["PASS", "PASS", "FAIL", "PASS"]
+    dirs = {r.result.run_dir for r in res}
+    assert len(dirs) == 4
+    for r in res:
+        rec = json.loads((r.result.run_dir / "record.json").read_text())
+        assert rec["serial"] == sim.slots[r.slot - 1].unit.serial and rec["slot"]["number"] == r.slot
+        assert (r.result.run_dir / "report.html").exists() and rec["params"]["committed"]
+        assert sim.slots[r.slot - 1].firmware.source == P.SOURCE_COMMITTED     # its own block, its own unit
+    assert "static_heading_rmse" in res[2].result.record.reason
+    # the CAN slots went over the bus, the serial ones over their ports
+    assert res[2].result.record.fixture["compass"]["transport"] == "can"
+    assert res[1].result.record.fixture["compass"]["transport"] == "serial"
+
+
+def test_a_slot_that_disconnects_mid_run_ends_error_alone(tmp_path):
+    res, _, _ = cycle(tmp_path, faults=["disconnect:compass2@40"])
+    assert verdicts(res) == ["PASS", "ERROR", "PASS", "PASS"]
+    bad = res[1].result.record
+    assert bad.phase == "calibration" and "slot 2" in bad.reason
+
+
+def test_an_estop_ends_every_slot_aborted_with_one_safe_state(tmp_path):
+    calls = []
+
+    def spy(station):
+        real = station._make_safe
+
+        async def counted(cyc):
+            calls.append(cyc)
+            return await real(cyc)
+        station._make_safe = counted
+    res, _, _ = cycle(tmp_path, faults=["estop@40"], spy=spy)
+    assert verdicts(res) == ["ABORTED"] * 4
+    assert len(calls) == 1
+    assert all("emergency stop" in r.result.record.reason for r in res)
+    assert all([p["name"] for p in r.result.record.phases].count("safe state") == 1 for r in res)
+
+
+def test_a_mounting_offset_is_applied_and_not_written_into_the_unit(tmp_path):
+    """Slot 2 sits 5 deg round and the config says so: PASS, nothing of it in the parameters. Slot 3 sits
+    5 deg round and the config says 0: the unit is calibrated to the wrong truth, which shows as a 5 deg
+    rotation in its written parameters (what the mount correction keeps out)."""
+    units = (GOOD[0], dataclasses.replace(GOOD[1], mount_deg=(5.0, 0.0, 0.0)),
+             dataclasses.replace(GOOD[2], mount_deg=(5.0, 0.0, 0.0)), GOOD[3])
+    res, _, _ = cycle(tmp_path, units, mounts=[(0, 0, 0), (5.0, 0, 0), (0, 0, 0), (0, 0, 0)])
+    assert verdicts(res) == ["PASS"] * 4
+    rot = [rotation_deg(r.result.run_dir / "params.json") for r in res]
+    assert rot[1] < 1.0 and rot[0] < 1.0
+    assert rot[2] == pytest.approx(5.0, abs=1.0)
+
+
+def test_an_empty_slot_is_left_out_and_a_wrong_unit_stores_nothing(tmp_path):
+    units = GOOD[:3] + (SimUnit(present=False),)
+    res, sim, _ = cycle(tmp_path, units, serials={1: None, 2: "NOT-THIS-ONE", 3: None})
+    assert [r.slot for r in res] == [1, 2, 3]
+    assert verdicts(res) == ["PASS", "WRONG", "PASS"]
+    assert not (tmp_path / "data" / "NOT-THIS-ONE").exists()
+    assert not (tmp_path / "data" / sim.slots[1].unit.serial).exists()
+
+
+def _cli(tmp_path, *args):
+    import subprocess
+    import sys
+    return subprocess.run([sys.executable, "-m", "stations.cli", "run", "--station", str(SIM4), "--recipe", str(QUICK),
+                           "--data-dir", str(tmp_path / "data"), *args], capture_output=True, text=True, cwd=ROOT,
+                          timeout=600)
+
+
+def test_run_prints_a_verdict_line_per_slot_and_exits_with_the_worst(tmp_path):
+    p = _cli(tmp_path, "--slot", "1", "--slot", "3", "--time-scale", str(SCALE))
+    assert p.returncode == 0, p.stdout + p.stderr
+    lines = p.stdout.splitlines()
+    assert "SIM000021: PASS" in lines and "SIM000023: PASS" in lines
+    assert "cycle: slot 1 SIM000021: PASS; slot 3 SIM000023: PASS" in lines
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["--slot", "9"], "--slot '9': expected N or N=SERIAL with N from 1 to 4"),
+    (["--slot", "2", "--slot", "2"], "slot 2 is named twice"),
+    (["--slot", "2=../x"], "--slot 2"),
+    (["--serial", "SIM000021"], "--serial: "),
+])
+def test_bad_slot_arguments_are_one_line_and_exit_2(tmp_path, args, needle):
+    p = _cli(tmp_path, *args)
+    assert p.returncode == 2 and needle in p.stderr and len(p.stderr.strip().splitlines()) == 1, p.stderr
+    assert not (tmp_path / "data").exists()
+
+
+def test_a_cycle_without_a_unit_in_the_sync_slot_is_refused(tmp_path):
+    p = _cli(tmp_path, "--slot", "2", "--time-scale", str(SCALE))
+    assert p.returncode == 2 and "slot 1 holds no unit" in p.stderr, p.stdout + p.stderr
+    assert not (tmp_path / "data").exists()                 # refused before the fixture was touched

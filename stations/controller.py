@@ -45,6 +45,8 @@ from .version import software_revision
 #: Wall seconds the first run is expected to take beyond the recipe's motion (homing, fit, write-back,
 #: checks): for the time-left estimate. Each run that goes through every phase replaces it with what it took.
 SOFTWARE_ESTIMATE_S = 4.0
+#: Environment variables that set the BLAS thread count of a fit worker process.
+BLAS_THREADS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 #: Folder of runs whose unit could not be identified.
 UNIDENTIFIED = "_unidentified"
 
@@ -115,29 +117,32 @@ class Station:
         if self._fit_pool is not None and self._fit_pool._max_workers >= n:
             return
         self.close()
-        ctx = mp.get_context("forkserver")
-        ctx.set_forkserver_preload(["stations.cycle"])
-        self._fit_pool = cf.ProcessPoolExecutor(n, mp_context=ctx)
-        for _ in range(n):
-            self._fit_pool.submit(int)
-
-    async def fitting(self, ds, field):
-        """The recipe's model and the baselines for one unit: in a worker process on a multi-slot fixture
-        (N fits side by side), in a thread otherwise; bounded by FIT_TIMEOUT_S either way."""
-        from calibration.dynamic import DynamicOptions
-        from .cycle import FIT_TIMEOUT_S, fit_models
-        from .offloop import OffLoopTimeout
-        r = self.recipe
-        args = (ds, field, r.method, DynamicOptions(p=r.p, q=r.q, max_spectral_radius=r.max_spectral_radius))
-        if self._fit_pool is None:
-            return await off_loop("fitting", FIT_TIMEOUT_S, fit_models, *args)
-        from concurrent.futures.process import BrokenProcessPool
+        ctx = mp.get_context("forkserver")          # workers from a clean interpreter, not a fork of threads
+        ctx.set_forkserver_preload(["stations.fitjob"])
+        # one BLAS thread per worker: N workers each spinning a core's worth of BLAS threads on the same
+        # cores run 3-4x slower than one thread each (8 fits on 2 cores: 4.7 s against 1.4 s)
+        saved = {k: os.environ.get(k) for k in BLAS_THREADS}
+        os.environ.update({k: "1" for k in BLAS_THREADS})
         try:
-            fut = asyncio.wrap_future(self._fit_pool.submit(fit_models, *args))
-            done, _ = await asyncio.wait({fut}, timeout=FIT_TIMEOUT_S)
-            if not done:
-                raise OffLoopTimeout(f"fitting: no answer within {FIT_TIMEOUT_S:g} s")
-            return fut.result()
+            self._fit_pool = cf.ProcessPoolExecutor(n, mp_context=ctx)
+            for _ in range(n):              # the forkserver and the workers start now, with that setting
+                self._fit_pool.submit(int)
+        finally:
+            for k, v in saved.items():
+                if v is None:
+                    os.environ.pop(k, None)
+                else:
+                    os.environ[k] = v
+
+    async def fitting(self, job):
+        """One unit's fit job (stations/fitjob.py): in a worker process on a multi-slot fixture (N fits
+        side by side), in a thread otherwise; bounded by FIT_TIMEOUT_S either way."""
+        from concurrent.futures.process import BrokenProcessPool
+
+        from .cycle import FIT_TIMEOUT_S
+        from .fitjob import run_fit_job
+        try:
+            return await self._in_worker("fitting", FIT_TIMEOUT_S, run_fit_job, job)
         except BrokenProcessPool as e:          # a worker died (out of memory, killed): the station's fault
             self.close()
             raise StationFault(f"the fit worker process died: {e}") from None
@@ -287,19 +292,21 @@ class Station:
         t_safe = time.monotonic() - t_safe
         await asyncio.gather(*(self._settle_unit(s.cyc, close=False) for s in sc.slots))
         await self._close(sc.session, [s.cyc.rec for s in sc.slots])
-        out = []
+        wrong, done = {}, []
         for s in sc.slots:
             o = s.out or Outcome()
             if guard.received and o.verdict == V.ABORTED:
                 o.reason = guard.reason
             if isinstance(o.exc, SerialMismatch):
-                out.append(SlotResult(s.number, None, o.reason))
+                wrong[s.number] = o.reason
                 continue
             s.cyc.rec.safe_state_problems = list(problems)
             s.cyc.rec.phases = s.phases + [{"name": "safe state", "status": "error" if problems else "done",
                                             "seconds": round(t_safe, 4)}]
-            out.append(SlotResult(s.number, await self._finish(s.cyc, o, store)))
-        return out
+            done.append((s.cyc, o))
+        results = iter(await self._finish_slots(done, store))
+        return [SlotResult(s.number, None, wrong[s.number]) if s.number in wrong else SlotResult(s.number, next(results))
+                for s in sc.slots]
 
     async def _phases_then_safe(self, cyc: Cycle, runner: PhaseRunner, on_enter, guard: RunGuard,
                                 store: RunStore) -> RunResult:
@@ -401,6 +408,19 @@ class Station:
         rec.verdict, rec.reason, rec.golden = golden.judge(cyc.values, unit)
 
     async def _finish(self, cyc: Cycle, out: Outcome, store: RunStore) -> RunResult:
+        run_dir, history = await self._closing(cyc, out, store)
+        report = await self._write_files(cyc, run_dir, history)
+        return await self._stored(cyc, run_dir, report, store)
+
+    async def _finish_slots(self, done: list[tuple[Cycle, Outcome]], store: RunStore) -> list[RunResult]:
+        """Every slot's verdict and record: the store one slot at a time, the reports side by side (in the
+        fit workers: N reports' plots are most of the record phase)."""
+        ready = [(c, *await self._closing(c, o, store)) for c, o in done]
+        reports = await asyncio.gather(*(self._write_files(c, d, h) for c, d, h in ready))
+        return [await self._stored(c, d, rep, store) for (c, d, _), rep in zip(ready, reports)]
+
+    async def _closing(self, cyc: Cycle, out: Outcome, store: RunStore) -> tuple[Path, list]:
+        """The verdict judged, the run's folder, and the serial's history for its report."""
         rec = cyc.rec
         self._judge(cyc, out)
         rec.phase_now = "record"
@@ -410,12 +430,25 @@ class Station:
             rec.series.pop("raw", None)         # raw data is plotted for a FAIL or an ERROR only
         run_dir = cyc.run_dir or self.cfg.data_dir / UNIDENTIFIED / self.dir_name(rec)
         rec.run_dir = str(run_dir.resolve())
-        history = await store.history(rec) if rec.serial else []
-        report = await self._write_files(cyc, run_dir, history)
+        return run_dir, (await store.history(rec) if rec.serial else [])
+
+    async def _stored(self, cyc: Cycle, run_dir: Path, report: Path | None, store: RunStore) -> RunResult:
+        rec = cyc.rec
         await store.final(rec, run_dir / "record.json")    # a failure is in store.problems; the record is the truth
         rec_problems = store.problems + [p for p in rec.problems if "\n" not in p]
         self.progress.end()
         return RunResult(rec, run_dir, report, rec_problems)
+
+    async def _in_worker(self, what: str, timeout_s: float, fn, *args):
+        """``fn(*args)`` in a fit worker process when there are workers, else in a thread; bounded."""
+        if self._fit_pool is None:
+            return await off_loop(what, timeout_s, fn, *args)
+        from .offloop import OffLoopTimeout
+        fut = asyncio.wrap_future(self._fit_pool.submit(fn, *args))
+        done, _ = await asyncio.wait({fut}, timeout=timeout_s)
+        if not done:
+            raise OffLoopTimeout(f"{what}: no answer within {timeout_s:g} s")
+        return fut.result()
 
     async def _write_files(self, cyc: Cycle, run_dir: Path, history: list[dict]) -> Path | None:
         rec, t0 = cyc.rec, time.monotonic()
@@ -425,7 +458,8 @@ class Station:
             rec.problems.append(f"hashing the run's files: {e}")
         report = None
         try:
-            report = await off_loop("writing the report", 120.0, write_report, rec, run_dir / "report.html", history)
+            report = await self._in_worker("writing the report", 120.0, write_report, rec, run_dir / "report.html",
+                                           history)
         except Exception as e:
             rec.problems.append(f"writing the report: {str(e).splitlines()[0] if str(e) else type(e).__name__}")
         rec.phases.append({"name": "record", "status": "done", "seconds": round(time.monotonic() - t0, 4)})

@@ -15,15 +15,14 @@ from pathlib import Path
 
 import numpy as np
 
-from calibration.dataset import write_csv
 from calibration.dynamic import DynamicOptions
-from calibration.errors import CalibrationError, InsufficientDataError
-from calibration.fit import fit
+from calibration.errors import InsufficientDataError
 from fixture.errors import FixtureError, ProtocolError
 from results import series as S
 
-from .aligned import DelayError, align, calibration_dataset
+from .aligned import DelayError, align
 from .files import host_map, save_streams, savez
+from .fitjob import FitJob
 from .names import BadNameError
 from .offloop import Job, off_loop
 from .phases import Phase, StationFault
@@ -190,53 +189,21 @@ async def calibration_phase(c: Cycle) -> None:
     c.cal = await log_poses(c, "calibration", c.recipe.poses)
 
 
-def fit_models(ds, field, method: str, opts: DynamicOptions):
-    """The model to write back, and the baselines for the record (blocking: runs in a thread or a worker
-    process, so it takes and returns plain picklable data)."""
-    params = fit(ds, method, field, opts, False)
-    fits = {method: params.to_plain()}
-    for m in ("dynamic", "multiposition", "ellipsoid"):
-        if m != method:
-            try:
-                fits[m] = fit(ds, m, field, validate=False).to_plain()
-            except CalibrationError as e:
-                fits[m] = {"error": str(e)}
-    return params, fits
-
-
-def _write_cal_data(c: Cycle, ds) -> None:
-    """Before the fit: a fit that fails (a dead axis) leaves the data its report plots raw."""
-    rec, d = c.rec, c.run_dir
-    raw = S.raw_series(ds)
-    if raw:
-        rec.series["raw"] = raw
-    c.files.update(save_streams(d, "calibration", c.cal))
-    side = {"serial": rec.serial, "run_id": rec.run_id}
-    if ds.field is not None:
-        side.update(field_declination_deg=ds.field.declination_deg)
-    write_csv(ds, d / "calibration.csv", side)
-    c.files["calibration_dataset"] = d / "calibration.csv"
-
-
-def _write_params(c: Cycle, params, ds) -> None:
-    c.rec.series["calibration"] = S.calibration_series(ds, params)
-    params.save(c.run_dir / "params.json")
-    c.files["params"] = c.run_dir / "params.json"
-
-
 async def fit_phase(c: Cycle) -> None:
     r, rec, log = c.recipe, c.rec, c.cal
-    streams = f"{c.compass.name} and {c.session.reference.name}"
-    al = await off_loop("aligning the streams", 60.0, lambda: align(
-        log.compass_arrays(), log.reference_arrays(), log.labels, r.sample_rate_hz, host_map(log), streams=streams))
-    c.aligned = al
-    ds = calibration_dataset(al, r.sample_rate_hz, c.field, f"{rec.serial} {rec.run_id} calibration")
-    await off_loop("writing the calibration data", 60.0, _write_cal_data, c, ds)
-    params, fits = await c.station.fitting(ds, c.field)
-    await off_loop("writing the parameters", 60.0, _write_params, c, params, ds)
-    c.params, rec.fits = params, fits
-    rec.alignment = {"delay_ms": 1000 * al.delay.delay_s, "sync_counts": al.sync,
-                     "delay_estimated_from_samples": al.delay.samples, **getattr(log, "alignment", dict)()}
+    job = FitJob(log.compass_arrays(), log.reference_arrays(), list(log.labels), host=host_map(log),
+                 rate_hz=r.sample_rate_hz, field=c.field, method=r.method,
+                 opts=DynamicOptions(p=r.p, q=r.q, max_spectral_radius=r.max_spectral_radius), run_dir=c.run_dir,
+                 serial=rec.serial, run_id=rec.run_id, streams=f"{c.compass.name} and {c.session.reference.name}")
+    done = await c.station.fitting(job)
+    c.files.update(done.files)
+    rec.series.update(done.series)
+    if done.error is not None:
+        raise done.error
+    c.aligned, c.params, rec.fits = done, done.params, done.fits
+    params = done.params
+    rec.alignment = {"delay_ms": 1000 * done.delay.delay_s, "sync_counts": done.sync,
+                     "delay_estimated_from_samples": done.delay.samples, **getattr(log, "alignment", dict)()}
     d = params.diagnostics
     res = d.get("residual_rms_uT", {})
     c.values.update({

@@ -38,11 +38,13 @@ def host_map(rec: StreamRecorder):
 
 
 def save_streams(run_dir: Path, name: str, rec: StreamRecorder) -> dict[str, Path]:
-    b = rec.compass_arrays()
-    ref = rec.reference_arrays()
+    return save_stream_arrays(run_dir, name, rec.compass_arrays(), rec.reference_arrays(), rec.labels,
+                              *host_map(rec))
+
+
+def save_stream_arrays(run_dir: Path, name: str, b, ref: dict, lab: list, last, host) -> dict[str, Path]:
+    """Both streams, the labels and the compass blocks' host times, as one npz."""
     path = run_dir / f"{name}_streams.npz"
-    lab = rec.labels
-    last, host = host_map(rec)
     savez(path, counter=b.counter, mag=b.mag, acc=b.acc, heading=b.heading, pitch=b.pitch, roll=b.roll,
           **{f"ref_{k}": v for k, v in ref.items()}, block_last_counter=last, block_host_t=host,
           label_counter=np.array([x.counter for x in lab]), label_pose=np.array([x.pose for x in lab]),

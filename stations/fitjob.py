@@ -1,0 +1,96 @@
+"""One unit's fit phase as a job: streams in, aligned data, data files, parameters and plot series out.
+
+It takes and returns plain picklable data, so a multi-slot station runs N
+of them side by side in worker processes (stations/controller.py) and a
+one-unit station in a thread. Nothing in it touches a device. A fault is
+returned with what was made before it (the data files and the raw series:
+a dead axis still gets its raw plot), and the phase raises it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+from calibration.dataset import write_csv
+from calibration.dynamic import DynamicOptions
+from calibration.errors import CalibrationError
+from calibration.field import LocalField
+from calibration.fit import fit
+from fixture.compass.driver import SampleBlock
+from results import series as S
+
+from .aligned import align, calibration_dataset
+from .files import save_stream_arrays
+
+
+@dataclasses.dataclass
+class FitJob:
+    compass: SampleBlock
+    reference: dict
+    labels: list
+    #: (last counter of each compass block, host time it arrived): stations/files.py host_map
+    host: tuple
+    rate_hz: float
+    field: LocalField
+    method: str
+    opts: DynamicOptions
+    run_dir: Path
+    serial: str
+    run_id: str
+    #: The two streams, as a DelayError names them.
+    streams: str
+
+
+@dataclasses.dataclass
+class FitDone:
+    delay: object = None                # calibration.alignment.DelayEstimate
+    sync: bool = False
+    files: dict = dataclasses.field(default_factory=dict)
+    series: dict = dataclasses.field(default_factory=dict)
+    params: object = None
+    fits: dict = dataclasses.field(default_factory=dict)
+    error: BaseException | None = None
+
+
+def fit_models(ds, field, method: str, opts: DynamicOptions):
+    """The model to write back, and the baselines for the record."""
+    params = fit(ds, method, field, opts, False)
+    fits = {method: params.to_plain()}
+    for m in ("dynamic", "multiposition", "ellipsoid"):
+        if m != method:
+            try:
+                fits[m] = fit(ds, m, field, validate=False).to_plain()
+            except CalibrationError as e:
+                fits[m] = {"error": str(e)}
+    return params, fits
+
+
+def run_fit_job(job: FitJob) -> FitDone:
+    out = FitDone()
+    try:
+        al = align(job.compass, job.reference, job.labels, job.rate_hz, job.host, streams=job.streams)
+        out.delay, out.sync = al.delay, al.sync
+        ds = calibration_dataset(al, job.rate_hz, job.field, f"{job.serial} {job.run_id} calibration")
+        _write_data(job, ds, out)
+        out.params, out.fits = fit_models(ds, job.field, job.method, job.opts)
+        out.series["calibration"] = S.calibration_series(ds, out.params)
+        out.params.save(job.run_dir / "params.json")
+        out.files["params"] = job.run_dir / "params.json"
+    except Exception as e:              # handed back with what was made: the phase raises it
+        out.error = e
+    return out
+
+
+def _write_data(job: FitJob, ds, out: FitDone) -> None:
+    """Before the fit: a fit that fails (a dead axis) leaves the data its report plots raw."""
+    raw = S.raw_series(ds)
+    if raw:
+        out.series["raw"] = raw
+    out.files.update(save_stream_arrays(job.run_dir, "calibration", job.compass, job.reference, job.labels,
+                                        *job.host))
+    side = {"serial": job.serial, "run_id": job.run_id}
+    if ds.field is not None:
+        side.update(field_declination_deg=ds.field.declination_deg)
+    write_csv(ds, job.run_dir / "calibration.csv", side)
+    out.files["calibration_dataset"] = job.run_dir / "calibration.csv"

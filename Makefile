@@ -24,6 +24,7 @@ bench: $(STAMP)
 	$(BIN)/compass-eol bench fit --update docs/benchmarks.md
 	$(BIN)/compass-eol bench fixture --update docs/benchmarks.md
 	$(BIN)/compass-eol bench station --update docs/benchmarks.md
+	$(BIN)/compass-eol bench recipe --update docs/benchmarks.md
 	$(BIN)/compass-eol bench results --update docs/benchmarks.md
 	$(BIN)/compass-eol bench soak --update docs/benchmarks.md
 	$(BIN)/compass-eol bench large --update docs/benchmarks.md

@@ -82,7 +82,17 @@ def _loop_table(loop: list[CycleResult]) -> list[str]:
 
 
 def run(recipe_path: Path, fast_scale: float = 15.0, real_time: bool = True, progress=print,
-        units: int = 10) -> tuple[str, bool]:
+        units: int = 10, slot_recipes=()) -> tuple[str, bool]:
+    md, ok = run_loop(recipe_path, fast_scale, real_time, progress, units)
+    if not slot_recipes:
+        return md, ok
+    from . import slots
+    lines, ok_slots = slots.run(list(slot_recipes), fast_scale, real_time, progress=progress)
+    return md + "\n\n" + "\n".join(lines), ok and ok_slots
+
+
+def run_loop(recipe_path: Path, fast_scale: float = 15.0, real_time: bool = True, progress=print,
+             units: int = 10) -> tuple[str, bool]:
     loop = units_in_a_row(recipe_path, fast_scale, units, progress)
     rt = units_in_a_row(recipe_path, 1.0, 1, progress)[0] if real_time else None
     n_pass = sum(r.verdict == "PASS" for r in loop)

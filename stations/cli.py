@@ -119,74 +119,55 @@ def cmd_simulate(args) -> int:
     return EXIT_OK
 
 
+def _emit(args, section: str, md: str, ok: bool, command: str) -> int:
+    """A benchmark's markdown to stdout, and into its section of --update FILE."""
+    from benchmarks import methods as bench
+    print(md)
+    if args.update:
+        bench.update_section(args.update, section, md, command)
+    return EXIT_OK if ok else EXIT_FAIL
+
+
 def cmd_bench(args) -> int:
     from benchmarks import methods as bench
 
+    def say(m):
+        print(m, file=sys.stderr, flush=True)
+    recipes = Path(__file__).resolve().parents[1] / "recipes"
+    scale = args.time_scale if args.time_scale != 20.0 else 15.0
     if args.what == "accuracy":
-        res = bench.accuracy(progress=lambda m: print(m, file=sys.stderr))
-        print(res.markdown)
-        if args.update:
-            bench.update_section(args.update, "accuracy", res.markdown, "compass-eol bench accuracy")
-        return EXIT_OK if res.ok else EXIT_FAIL
+        res = bench.accuracy(progress=say)
+        return _emit(args, "accuracy", res.markdown, res.ok, "compass-eol bench accuracy")
     if args.what == "results":
         from benchmarks import stores
-        md, ok = stores.run(progress=lambda m: print(m, file=sys.stderr, flush=True))
-        print(md)
-        if args.update:
-            bench.update_section(args.update, "results", md, "compass-eol bench results")
-        return EXIT_OK if ok else EXIT_FAIL
+        return _emit(args, "results", *stores.run(progress=say), "compass-eol bench results")
     if args.what == "station":
         from benchmarks import station_cycle as bench_station
-        recipe = args.recipe or Path(__file__).resolve().parents[1] / "recipes" / "five_pose.toml"
-        md, ok = bench_station.run(recipe, args.time_scale if args.time_scale != 20.0 else 15.0,
-                                   not args.no_real_time, progress=lambda m: print(m, file=sys.stderr, flush=True),
-                                   units=args.units)
-        print(md)
-        if args.update:
-            bench.update_section(args.update, "station", md, "compass-eol bench station"
-                                 + (f" --units {args.units}" if args.units != 10 else "")
-                                 + (" --no-real-time" if args.no_real_time else ""))
-        return EXIT_OK if ok else EXIT_FAIL
+        recipe = args.recipe or recipes / "five_pose.toml"
+        md, ok = bench_station.run(recipe, scale, not args.no_real_time, progress=say, units=args.units,
+                                   slot_recipes=[recipe] if args.recipe else [recipes / "five_pose.toml",
+                                                                             recipes / "fast.toml"])
+        return _emit(args, "station", md, ok, "compass-eol bench station" + (f" --units {args.units}" if
+                     args.units != 10 else "") + (" --no-real-time" if args.no_real_time else ""))
+    if args.what == "recipe":
+        from benchmarks import recipes as bench_recipes
+        return _emit(args, "recipe", *bench_recipes.run(progress=say), "compass-eol bench recipe")
     if args.what == "charts":
         from benchmarks import charts
-        md, ok = charts.run(progress=lambda m: print(m, file=sys.stderr, flush=True))
-        print(md)
-        if args.update:
-            bench.update_section(args.update, "charts", md, "compass-eol bench charts")
-        return EXIT_OK if ok else EXIT_FAIL
+        return _emit(args, "charts", *charts.run(progress=say), "compass-eol bench charts")
     if args.what == "large":
         from benchmarks import large
-        md, ok = large.run(progress=lambda m: print(m, file=sys.stderr, flush=True))
-        print(md)
-        if args.update:
-            bench.update_section(args.update, "large", md, "compass-eol bench large")
-        return EXIT_OK if ok else EXIT_FAIL
+        return _emit(args, "large", *large.run(progress=say), "compass-eol bench large")
     if args.what == "soak":
         from benchmarks import soak
-        recipe = args.recipe or Path(__file__).resolve().parents[1] / "recipes" / "quick.toml"
-        scale = args.time_scale if args.time_scale != 20.0 else 15.0
-        md, ok = soak.run(recipe, args.cycles, scale, args.seed,
-                          progress=lambda m: print(m, file=sys.stderr, flush=True))
-        print(md)
-        if args.update:
-            bench.update_section(args.update, "soak", md, f"compass-eol bench soak --cycles {args.cycles} "
-                                 f"--seed {args.seed}")
-        return EXIT_OK if ok else EXIT_FAIL
+        md, ok = soak.run(args.recipe or recipes / "quick.toml", args.cycles, scale, args.seed, progress=say)
+        return _emit(args, "soak", md, ok, f"compass-eol bench soak --cycles {args.cycles} --seed {args.seed}")
     if args.what == "fixture":
         from benchmarks import streaming
-        md, ok = streaming.run(args.fixture_seconds, args.time_scale,
-                                   progress=lambda m: print(m, file=sys.stderr, flush=True))
-        print(md)
-        if args.update:
-            bench.update_section(args.update, "fixture", md,
-                                 f"compass-eol bench fixture --fixture-seconds {args.fixture_seconds:g} "
-                                 f"--time-scale {args.time_scale:g}")
-        return EXIT_OK if ok else EXIT_FAIL
-    md = bench.fit_speed(args.repeats)
-    print(md)
-    if args.update:
-        bench.update_section(args.update, "fit", md, "compass-eol bench fit")
-    return EXIT_OK
+        md, ok = streaming.run(args.fixture_seconds, args.time_scale, progress=say)
+        return _emit(args, "fixture", md, ok, f"compass-eol bench fixture --fixture-seconds {args.fixture_seconds:g} "
+                     f"--time-scale {args.time_scale:g}")
+    return _emit(args, "fit", bench.fit_speed(args.repeats), True, "compass-eol bench fit")
 
 
 def cmd_sim(args) -> int:
@@ -326,7 +307,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_simulate)
 
     p = sub.add_parser("bench", help="benchmarks (figures for docs/benchmarks.md)")
-    p.add_argument("what", choices=("accuracy", "fit", "fixture", "station", "results", "soak", "large", "charts"))
+    p.add_argument("what", choices=("accuracy", "fit", "fixture", "station", "recipe", "results", "soak", "large",
+                                    "charts"))
     p.add_argument("--update", type=Path, metavar="FILE", help="replace this benchmark's section in FILE")
     p.add_argument("--repeats", type=int, default=7, help="fit: runs to take the median of")
     p.add_argument("--fixture-seconds", type=float, default=600.0, help="fixture: fixture time per rate (s)")

@@ -76,3 +76,18 @@ def test_level_only_recipe_is_refused_for_the_dynamic_model(tmp_path):
     f.write_text(text.replace("pitch_deg = -30.0", "pitch_deg = 0.0").replace("roll_deg = 30.0", "roll_deg = 0.0"))
     with pytest.raises(RecipeError, match="at least two tilts"):
         load_recipe(f)
+
+
+def test_fast_recipe_is_the_benchmarked_candidate_with_five_poses_gates():
+    """recipes/fast.toml is what `bench recipe` scored (docs/benchmarks.md), at most half five_pose's
+    calibration motion, and its verification and limits are five_pose's: the gate is not weakened."""
+    from benchmarks.recipes import FAST, FIVE_POSE, candidate
+    from stations.config import load_station
+    from stations.sequence import planned_fixture_s
+    five, fast = load_recipe(FIVE_POSE), load_recipe(FAST)
+    assert fast.poses == candidate(five, "five", 3, 1.0, 60.0).poses
+    assert fast.verification == five.verification and fast.limits == five.limits
+    assert (fast.method, fast.p, fast.q) == (five.method, five.p, five.q)
+    tilt = load_station(Path(FIVE_POSE).parents[1] / "stations" / "sim.toml").fixture.axes["pitch"]
+    motion = [planned_fixture_s(tilt.max_speed_dps, tilt.accel_dps2, r.poses) for r in (five, fast)]
+    assert motion[1] <= 0.5 * motion[0]

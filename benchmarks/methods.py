@@ -90,11 +90,37 @@ def fit_speed(repeats: int = 7) -> str:
             iters.append(p.diagnostics["iterations"])
         out.append(f"| {label} | {statistics.median(times):.3f} | {min(times):.3f} | {max(times):.3f} | "
                    f"{statistics.median(iters):g} |")
+    out += [_process_row(simulated_dataset("good", u, 100 + u, TurnPlan(turn_rate_dps=CAL_RATE)), u, repeats)
+            for u in (1, 3)]
     head = (f"Dataset: {len(ds)} samples, {len(ds.poses)} poses, 100 Hz, p=2, q=1 (39 parameters); "
             f"{repeats} runs each on {os.cpu_count()} cores, {platform.machine()}, Python "
             f"{platform.python_version()}, numpy {np.__version__}.\n\n"
             "| what | median s | min s | max s | LM iterations (main fit) |\n|---|---|---|---|---|")
     return head + "\n" + "\n".join(out)
+
+
+def _process_row(ds, unit: int, repeats: int) -> str:
+    """The whole ``compass-eol fit`` process (interpreter, imports, CSV, fit, parameters file) on ``ds``
+    written as CSV: what a test engineer's offline re-fit costs."""
+    import subprocess
+    import sys
+    import tempfile
+
+    from calibration.dataset import write_csv
+    with tempfile.TemporaryDirectory(prefix="compass-eol-bench-fit-") as d:
+        csv_path, out = Path(d) / "cal.csv", Path(d) / "params.json"
+        write_csv(ds, csv_path, {})
+        cmd = [sys.executable, "-m", "stations.cli", "fit", str(csv_path), "--method", "dynamic", "--no-validate",
+               "-o", str(out)]
+        times = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            subprocess.run(cmd, check=True, capture_output=True, cwd=Path(__file__).resolve().parents[1])
+            times.append(time.perf_counter() - t0)
+        import json
+        iters = json.loads(out.read_text())["diagnostics"]["iterations"]
+    return (f"| `compass-eol fit --no-validate`, whole process, unit {unit} ({len(ds)} samples) | "
+            f"{statistics.median(times):.3f} | {min(times):.3f} | {max(times):.3f} | {iters} |")
 
 
 def update_section(path: str | Path, name: str, body: str, command: str) -> None:

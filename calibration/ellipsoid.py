@@ -1,7 +1,7 @@
 """Ellipsoid fitting (Li & Griffiths 2004): hard and soft iron from the data alone.
 
 The raw samples lie on an ellipsoid v^T M v + 2 n^T v + d = 0. Its centre is
-the hard-iron offset and sqrtm(M) the symmetric soft-iron correction, scaled so
+the hard-iron offset and M^(1/2) the symmetric soft-iron correction, scaled so
 the corrected field has the local intensity. The rotation between sensor and
 body axes is not observable this way, which is why the method trails the
 multi-position method statically.
@@ -10,7 +10,6 @@ multi-position method statically.
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg import sqrtm
 
 from .dataset import Dataset
 from .errors import InsufficientDataError
@@ -64,7 +63,8 @@ def fit_ellipsoid(ds: Dataset, fld: LocalField) -> tuple[np.ndarray, np.ndarray,
     r2 = float(n @ np.linalg.solve(M, n) - d)
     if not r2 > 0:
         raise InsufficientDataError(f"{ds.source}: the fitted quadric is not a real ellipsoid")
-    T = np.real(sqrtm(M)) / np.sqrt(r2)
+    w, V = np.linalg.eigh(M)            # M is symmetric positive definite: its square root from eigh
+    T = (V * np.sqrt(w)) @ V.T / np.sqrt(r2)
     A = fld.intensity_uT * T / s
     A = 0.5 * (A + A.T)
     centre = mu + s * uc

@@ -10,9 +10,6 @@ from pathlib import Path
 
 import numpy as np
 
-from results.report import write_report
-from results.store import open_store
-from results.writer import ResultsWriter
 
 FINAL = ("PASS", "FAIL", "ERROR", "ABORTED")
 
@@ -76,6 +73,7 @@ def _instants(args) -> tuple[str | None, str | None]:
 
 
 def _store(args):
+    from results.store import open_store
     if args.store:
         return open_store(args.store, create=False)
     from .config import load_station
@@ -88,6 +86,7 @@ def _store(args):
 
 
 def main(args) -> int:
+    from results.writer import ResultsWriter
     if args.results_command == "sync":
         from .config import load_station
         st = load_station(args.station)
@@ -184,6 +183,7 @@ def _find(store, key: str) -> dict:
 
 
 def report(store, args) -> int:
+    from results.report import write_report
     doc = _find(store, args.run)
     write_report(doc, args.output, store.history_dirs(doc["serial"]) if doc.get("serial") else None)
     if args.json:

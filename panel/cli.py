@@ -82,7 +82,11 @@ def build(args):
 
     host, port = parse_bind(args.bind)
     check_operator(args.operator)
-    token, _ = _token(load_station(args.station))
+    cfg = load_station(args.station)
+    if cfg.fixture.multi:
+        raise ValueError(f"{args.station}: a station of {len(cfg.fixture.slots)} slots: the panel runs one-unit "
+                         "stations; run it with compass-eol run --slot ...")
+    token, _ = _token(cfg)
     st, recipe, fixture, scale, sim = _station_and_fixture(args)
     station = Station(st, recipe, fixture, scale, operator=args.operator, signals=False)
     seed = (args.unit_seed if args.unit_seed is not None else st.sim.unit_seed) + 1 if sim else 0

@@ -111,6 +111,15 @@ def _trace(doc: dict) -> str:
                              f"declination {_num(fld.get('declination_deg'))} deg ({_e(fld.get('source'))})")
              if fld else "-"],
             ["operator", _e(doc.get("operator")) or "-"]]
+    sl = doc.get("slot") or {}
+    if sl:
+        al = doc.get("alignment") or {}
+        paired = (f"; time paired with slot {_e(al['paired_with_slot'])} through host time"
+                  if al.get("paired_with_slot") else "; its unit clocks the reference" if sl.get("number") ==
+                  sl.get("sync_slot") else "")
+        rows.insert(3, ["slot", f"{_e(sl.get('number'))} of {_e(sl.get('of'))}, mounted at "
+                        f"{_e(', '.join(_num(x) for x in sl.get('mount_deg') or []))} deg (heading, pitch, roll); "
+                        f"{_e(sl.get('units_in_cycle'))} unit(s) in the cycle{paired}"])
     return "<h2>Traceability</h2>" + _table(None, rows)
 
 

@@ -80,7 +80,8 @@ def test_four_slots_three_pass_one_noisy_fails_each_with_its_own_record(tmp_path
     for r in res:
         rec = json.loads((r.result.run_dir / "record.json").read_text())
         assert rec["serial"] == sim.slots[r.slot - 1].unit.serial and rec["slot"]["number"] == r.slot
-        assert (r.result.run_dir / "report.html").exists() and rec["params"]["committed"]
+        assert rec["params"]["committed"]
+        assert f"<td>{r.slot} of 4, mounted at" in (r.result.run_dir / "report.html").read_text()
         assert sim.slots[r.slot - 1].firmware.source == P.SOURCE_COMMITTED     # its own block, its own unit
     assert "static_heading_rmse" in res[2].result.record.reason
     # the CAN slots went over the bus, the serial ones over their ports

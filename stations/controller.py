@@ -118,7 +118,7 @@ class Station:
             return
         self.close()
         ctx = mp.get_context("forkserver")          # workers from a clean interpreter, not a fork of threads
-        ctx.set_forkserver_preload(["stations.fitjob"])
+        ctx.set_forkserver_preload(["stations.fitworker"])
         # one BLAS thread per worker: N workers each spinning a core's worth of BLAS threads on the same
         # cores run 3-4x slower than one thread each (8 fits on 2 cores: 4.7 s against 1.4 s)
         saved = {k: os.environ.get(k) for k in BLAS_THREADS}
@@ -441,17 +441,22 @@ class Station:
 
     async def _in_worker(self, what: str, timeout_s: float, fn, *args):
         """``fn(*args)`` in a fit worker process when there are workers, else in a thread; bounded."""
+        return await self.submit(what, fn, *args).wait(timeout_s)
+
+    def submit(self, what: str, fn, *args):
+        """Start ``fn(*args)`` in a fit worker process (or a thread); await its ``wait(timeout_s)`` later."""
         if self._fit_pool is None:
-            return await off_loop(what, timeout_s, fn, *args)
-        from .offloop import OffLoopTimeout
-        fut = asyncio.wrap_future(self._fit_pool.submit(fn, *args))
-        done, _ = await asyncio.wait({fut}, timeout=timeout_s)
-        if not done:
-            raise OffLoopTimeout(f"{what}: no answer within {timeout_s:g} s")
-        return fut.result()
+            from .offloop import Job
+            return Job(what, fn, *args)
+        return _PoolJob(what, asyncio.wrap_future(self._fit_pool.submit(fn, *args)))
 
     async def _write_files(self, cyc: Cycle, run_dir: Path, history: list[dict]) -> Path | None:
         rec, t0 = cyc.rec, time.monotonic()
+        if cyc.data_job is not None:
+            try:
+                cyc.files.update(await cyc.data_job.wait(60.0))
+            except Exception as e:
+                rec.problems.append(f"writing the calibration data: {e}")
         try:
             rec.files = await off_loop("hashing the run's files", 60.0, _hashes, cyc.files, run_dir)
         except Exception as e:
@@ -499,6 +504,20 @@ async def _shielded(coro):
 def _hashes(files: dict, run_dir: Path) -> dict:
     return {k: {"path": str(Path(v).relative_to(run_dir)), "sha256": sha256(v)}
             for k, v in files.items() if Path(v).exists()}
+
+
+class _PoolJob:
+    """A job in the fit workers, awaited like an off_loop Job."""
+
+    def __init__(self, what: str, fut: asyncio.Future):
+        self.what, self.future = what, fut
+
+    async def wait(self, timeout_s: float):
+        from .offloop import OffLoopTimeout
+        done, _ = await asyncio.wait({self.future}, timeout=timeout_s)
+        if not done:
+            raise OffLoopTimeout(f"{self.what}: no answer within {timeout_s:g} s")
+        return self.future.result()
 
 
 def _compass_identity(comp) -> dict:

@@ -22,7 +22,7 @@ from results import series as S
 
 from .aligned import DelayError, align
 from .files import host_map, save_streams, savez
-from .fitjob import FitJob
+from .fitjob import FitJob, write_fit_data
 from .names import BadNameError
 from .offloop import Job, off_loop
 from .phases import Phase, StationFault
@@ -61,6 +61,8 @@ class Cycle:
     compass: object = None
     #: The slot (fixture.config.SlotConfig) on a multi-slot fixture; None on a one-unit fixture.
     slot: object = None
+    #: The calibration data files being written while the fixture moves on: awaited before the record.
+    data_job: object = None
 
     def __post_init__(self):
         if self.compass is None:
@@ -200,6 +202,8 @@ async def fit_phase(c: Cycle) -> None:
     rec.series.update(done.series)
     if done.error is not None:
         raise done.error
+    c.data_job = c.station.submit("writing the calibration data", write_fit_data, job, done.dataset)
+    done.dataset = None
     c.aligned, c.params, rec.fits = done, done.params, done.fits
     params = done.params
     rec.alignment = {"delay_ms": 1000 * done.delay.delay_s, "sync_counts": done.sync,

@@ -51,6 +51,8 @@ class FitDone:
     params: object = None
     fits: dict = dataclasses.field(default_factory=dict)
     error: BaseException | None = None
+    #: The calibration dataset, for write_fit_data after the fit (None when the job wrote it itself).
+    dataset: object = None
 
 
 def fit_models(ds, field, method: str, opts: DynamicOptions):
@@ -67,30 +69,39 @@ def fit_models(ds, field, method: str, opts: DynamicOptions):
 
 
 def run_fit_job(job: FitJob) -> FitDone:
+    """What write-back needs, as soon as it can be had. The data files are left to write_fit_data, which
+    the station runs while the fixture moves through verification (the CPU is idle then), except when
+    the fit fails: then they are written here, and a dead axis still gets its raw plot."""
     out = FitDone()
+    ds = None
     try:
+        job.run_dir.mkdir(parents=True, exist_ok=True)
         al = align(job.compass, job.reference, job.labels, job.rate_hz, job.host, streams=job.streams)
         out.delay, out.sync = al.delay, al.sync
         ds = calibration_dataset(al, job.rate_hz, job.field, f"{job.serial} {job.run_id} calibration")
-        _write_data(job, ds, out)
+        raw = S.raw_series(ds)
+        if raw:
+            out.series["raw"] = raw
         out.params, out.fits = fit_models(ds, job.field, job.method, job.opts)
         out.series["calibration"] = S.calibration_series(ds, out.params)
         out.params.save(job.run_dir / "params.json")
         out.files["params"] = job.run_dir / "params.json"
+        out.dataset = ds
     except Exception as e:              # handed back with what was made: the phase raises it
         out.error = e
+        if ds is not None:
+            try:
+                out.files.update(write_fit_data(job, ds))
+            except Exception:
+                pass                    # the fit's fault is the one to report
     return out
 
 
-def _write_data(job: FitJob, ds, out: FitDone) -> None:
-    """Before the fit: a fit that fails (a dead axis) leaves the data its report plots raw."""
-    raw = S.raw_series(ds)
-    if raw:
-        out.series["raw"] = raw
-    out.files.update(save_stream_arrays(job.run_dir, "calibration", job.compass, job.reference, job.labels,
-                                        *job.host))
+def write_fit_data(job: FitJob, ds) -> dict:
+    """The calibration streams (npz) and dataset (CSV) of one unit; the files written, by name."""
+    files = save_stream_arrays(job.run_dir, "calibration", job.compass, job.reference, job.labels, *job.host)
     side = {"serial": job.serial, "run_id": job.run_id}
     if ds.field is not None:
         side.update(field_declination_deg=ds.field.declination_deg)
     write_csv(ds, job.run_dir / "calibration.csv", side)
-    out.files["calibration_dataset"] = job.run_dir / "calibration.csv"
+    return {**files, "calibration_dataset": job.run_dir / "calibration.csv"}

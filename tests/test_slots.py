@@ -167,3 +167,25 @@ def test_a_cycle_without_a_unit_in_the_sync_slot_is_refused(tmp_path):
     p = _cli(tmp_path, "--slot", "2", "--time-scale", str(SCALE))
     assert p.returncode == 2 and "slot 1 holds no unit" in p.stderr, p.stdout + p.stderr
     assert not (tmp_path / "data").exists()                 # refused before the fixture was touched
+
+
+def test_loop_asks_each_slot_and_prints_the_tally(tmp_path):
+    """Enter for slots 1 and 3 (read from the unit), '-' for 2 and 4 (empty), then q."""
+    import subprocess
+    import sys
+    p = subprocess.run([sys.executable, "-m", "stations.cli", "run", "--station", str(SIM4), "--recipe", str(QUICK),
+                        "--data-dir", str(tmp_path / "data"), "--loop", "--time-scale", str(SCALE)],
+                       input="\n-\n\n-\nq\n", capture_output=True, text=True, cwd=ROOT, timeout=600)
+    assert p.returncode == 0, p.stdout + p.stderr
+    assert "cycle: slot 1 SIM000021: PASS; slot 3 SIM000023: PASS" in p.stdout
+    assert "2 unit(s): PASS 2, FAIL 0" in p.stdout
+    assert not (tmp_path / "data" / "SIM000022").exists()
+
+
+def test_the_panel_refuses_a_multi_slot_station_in_one_line(tmp_path):
+    import subprocess
+    import sys
+    p = subprocess.run([sys.executable, "-m", "stations.cli", "panel", "--station", str(SIM4), "--recipe", str(QUICK)],
+                       capture_output=True, text=True, cwd=ROOT, timeout=60)
+    assert p.returncode == 2 and "the panel runs one-unit stations" in p.stderr
+    assert len(p.stderr.strip().splitlines()) == 1

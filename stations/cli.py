@@ -195,8 +195,10 @@ def cmd_sim(args) -> int:
     try:
         fx.write_endpoints(args.endpoints)
         print(json.dumps(ep, indent=1))
-        print(f"compass-eol sim: endpoints in {args.endpoints}; unit {sim.unit_kind} #{sim.unit_seed}, "
-              f"time scale {sim.time_scale:g}; the CAN compass is offered only to a station in this process; "
+        units = (", ".join(f"slot {s.number} " + (f"{s.unit.serial} ({s.unit.kind})" if s.present else "empty")
+                           for s in fx.slots) if len(fx.slots) > 1 else f"unit {sim.unit_kind} #{sim.unit_seed}")
+        print(f"compass-eol sim: endpoints in {args.endpoints}; {units}, "
+              f"time scale {sim.time_scale:g}; a CAN compass is offered only to a station in this process; "
               "Ctrl-C stops", file=sys.stderr, flush=True)
         end = time.monotonic() + args.duration if args.duration else None
         while end is None or time.monotonic() < end:

@@ -26,29 +26,19 @@ from stations.controller import Station
 from stations.progress import Progress
 from stations.sequence import planned_fixture_s
 
+from .station_cycle import CycleResult
 from .streaming import STATION, SimProcess
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 @dataclasses.dataclass
-class SlotsCycle:
-    recipe: str
-    slots: int
-    time_scale: float
-    verdicts: list[str]
-    wall_s: float
-    planned_wall_s: float
-    home_s: float
-    phases: dict[str, float]
+class SlotsCycle(CycleResult):
+    """One cycle of N units (``verdict``: PASS only if every slot passed)."""
 
-    @property
-    def overhead_s(self) -> float:
-        return self.wall_s - self.planned_wall_s - self.home_s
-
-    @property
-    def overhead_pct(self) -> float:
-        return 100.0 * self.overhead_s / self.wall_s
+    recipe: str = ""
+    slots: int = 1
+    verdicts: list[str] = dataclasses.field(default_factory=list)
 
     @property
     def units_per_hour(self) -> float:
@@ -97,8 +87,9 @@ def one_cycle(recipe_path: Path, n: int, time_scale: float, progress=print) -> S
     for rec in recs:                    # the slowest slot's time per phase
         for p in rec.phases:
             phases[p["name"]] = max(phases.get(p["name"], 0.0), p["seconds"])
-    res = SlotsCycle(Path(recipe_path).name, n, time_scale, [r.verdict for r in recs], wall, planned / time_scale,
-                     phases.get("home", 0.0), phases)
+    verdicts = [r.verdict for r in recs]
+    res = SlotsCycle(time_scale, "PASS" if verdicts == ["PASS"] * n else "FAIL", wall, planned / time_scale,
+                     phases.get("home", 0.0), phases, recipe=Path(recipe_path).name, slots=n, verdicts=verdicts)
     progress(f"    {res.recipe}, {n} slot(s) at {time_scale:g}x: {', '.join(res.verdicts)} in {wall:.1f} s")
     return res
 

@@ -99,7 +99,7 @@ class Station:
         #: Read once per station process (git is asked at most once, before any unit).
         self.revision = software_revision()
         #: Worker processes for the fits of a multi-slot cycle (started at its first cycle, kept).
-        self._fit_pool = None
+        self._fit_pool, self._fit_workers = None, 0
 
     def close(self) -> None:
         """Stop the fit workers (the station process is done with units)."""
@@ -114,7 +114,7 @@ class Station:
         import multiprocessing as mp
         import os
         n = max(1, min(n_units, os.cpu_count() or 1))
-        if self._fit_pool is not None and self._fit_pool._max_workers >= n:
+        if self._fit_pool is not None and self._fit_workers >= n:
             return
         self.close()
         ctx = mp.get_context("forkserver")          # workers from a clean interpreter, not a fork of threads
@@ -124,7 +124,7 @@ class Station:
         saved = {k: os.environ.get(k) for k in BLAS_THREADS}
         os.environ.update({k: "1" for k in BLAS_THREADS})
         try:
-            self._fit_pool = cf.ProcessPoolExecutor(n, mp_context=ctx)
+            self._fit_pool, self._fit_workers = cf.ProcessPoolExecutor(n, mp_context=ctx), n
             for _ in range(n):              # the forkserver and the workers start now, with that setting
                 self._fit_pool.submit(int)
         finally:

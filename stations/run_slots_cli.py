@@ -12,8 +12,6 @@ the cycle's slots, as a loop's is of its units (ERROR > ABORTED > wrong unit
 
 from __future__ import annotations
 
-import sys
-
 from .exits import EXIT_BAD_INPUT, EXIT_INTERRUPTED
 
 #: Worst last; "WRONG UNIT" is a slot whose unit was not the one scanned (nothing stored).
@@ -144,4 +142,4 @@ def _tally_cycle(results) -> None:
 def _tally(tally) -> None:
     n = sum(tally.values())
     print(f"{n} unit(s): " + ", ".join(f"{v} {tally.get(v, 0)}" for v in SEVERITY
-                                     if not v.startswith("GOLDEN") or v in tally), flush=True, file=sys.stdout)
+                                     if not v.startswith("GOLDEN") or v in tally), flush=True)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import io
+import itertools
 import json
 import math
 from dataclasses import dataclass, field as dc_field, replace
@@ -141,7 +142,7 @@ def read_csv(path: str | Path) -> Dataset:
     path = Path(path)
     try:
         with path.open(encoding="utf-8", newline="") as f:
-            col = _read_rows(path, csv.reader(f))
+            col = _read_rows(path, f)
     except (OSError, UnicodeDecodeError, csv.Error) as e:
         raise DatasetError(f"{path}: cannot read: {e}") from e
     lines = col["line"]
@@ -178,32 +179,73 @@ def _header(path: Path, reader) -> list[int]:
     return [header.index(c) for c in COLUMNS] + [len(header)]
 
 
-def _read_rows(path: Path, reader) -> dict[str, np.ndarray]:
+def _read_rows(path: Path, f) -> dict[str, np.ndarray]:
     """Every column, and the file line of each row ("line"), parsed chunk by chunk into arrays sized
     once for the most rows the file can hold (a row takes at least 24 bytes): pages never written are
-    never resident, and no chunk's copy outlives it, so nothing is left behind to fragment the heap."""
+    never resident, and no chunk's copy outlives it, so nothing is left behind to fragment the heap.
+
+    A chunk of plain lines (no quote, every row whole, every value clean) goes to numpy's C parser,
+    about 5x faster; any other chunk goes through the csv module, whose checks name the first bad line
+    and column, and once a quote appears so does the rest of the file (a quoted field may hold a comma
+    or a line break)."""
+    reader = csv.reader(f)
     *idx, width = _header(path, reader)
     cap = path.stat().st_size // (2 * len(COLUMNS)) + 1
     out = {c: np.empty(cap) for c in NUMERIC}
     out.update(pose=np.empty(cap, np.int64), segment=np.empty(cap, np.int8), line=np.empty(cap, np.int64))
-    n = 0
+    n, done = 0, reader.line_num                      # rows stored, file lines consumed
+    while chunk := list(itertools.islice(f, CHUNK_ROWS)):
+        if any('"' in line for line in chunk):
+            n = _read_csv_rows(path, csv.reader(itertools.chain(chunk, f)), idx, width, done, out, n)
+            break
+        plain = _parse_plain(chunk, idx, width, done)
+        n = _store(out, n, plain) if plain else _read_csv_rows(path, csv.reader(chunk), idx, width, done, out, n)
+        done += len(chunk)
+    if n < 3:
+        raise DatasetError(f"{path}: {n} data rows; a dataset needs at least 3")
+    out = {k: v[:n] for k, v in out.items()}
+    out["segment"] = np.array(SEGMENTS, dtype=object)[out["segment"]]
+    return out
+
+
+def _read_csv_rows(path: Path, reader, idx: list[int], width: int, before: int, out: dict, n: int) -> int:
+    """The csv module's path: the rows of ``reader`` (its lines counted after ``before`` file lines)
+    stored from row n on; returns the rows stored."""
     rows, lines = [], []
     for row in reader:
         if not row or all(not c.strip() for c in row):
             continue
         if len(row) < width:
-            raise DatasetError(f"{path}: line {reader.line_num}: {len(row)} fields, header has {width}")
+            raise DatasetError(f"{path}: line {before + reader.line_num}: {len(row)} fields, header has {width}")
         rows.append([row[i] for i in idx])
-        lines.append(reader.line_num)
+        lines.append(before + reader.line_num)
         if len(rows) == CHUNK_ROWS:
             n = _store(out, n, _parse_chunk(path, rows, lines))
             rows, lines = [], []
-    if rows:
-        n = _store(out, n, _parse_chunk(path, rows, lines))
-    if n < 3:
-        raise DatasetError(f"{path}: {n} data rows; a dataset needs at least 3")
-    out = {k: v[:n] for k, v in out.items()}
-    out["segment"] = np.array(SEGMENTS, dtype=object)[out["segment"]]
+    return _store(out, n, _parse_chunk(path, rows, lines)) if rows else n
+
+
+def _parse_plain(chunk: list[str], idx: list[int], width: int, before: int) -> dict[str, np.ndarray] | None:
+    """A chunk of unquoted lines by numpy's C parser, or None if anything in it is not plain (a short
+    row, a value that is not a clean number, an unknown segment): the csv path then says what."""
+    keep = [i for i, line in enumerate(chunk) if line.strip(" \t\r\n,")]     # blank rows are skipped
+    lines = chunk if len(keep) == len(chunk) else [chunk[i] for i in keep]
+    if not lines or min(line.count(",") for line in lines) < width - 1:
+        return None
+    kw = dict(delimiter=",", comments=None, ndmin=1)
+    try:
+        num = np.loadtxt(lines, usecols=[idx[COLUMNS.index(c)] for c in NUMERIC], dtype=float, **kw)
+        pose = np.loadtxt(lines, usecols=[idx[1]], dtype=np.int64, **kw)
+        seg = np.char.strip(np.loadtxt(lines, usecols=[idx[2]], dtype=str, **kw))
+    except ValueError:
+        return None
+    codes = np.full(len(seg), -1, np.int8)
+    for i, name in enumerate(SEGMENTS):
+        codes[seg == name] = i
+    if not np.isfinite(num).all() or (codes < 0).any():
+        return None
+    out = {c: num[:, j] for j, c in enumerate(NUMERIC)}
+    out.update(pose=pose, segment=codes, line=before + 1 + np.asarray(keep, np.int64))
     return out
 
 

@@ -36,6 +36,7 @@ import numpy as np
 from .dataset import Dataset
 from .errors import InsufficientDataError, UnstableModelError
 from .frames import wrap180
+from .heap import keep_temporaries_on_heap
 from .model import MAX_SPECTRAL_RADIUS
 from .recursion import Recursion, spectral_radius
 
@@ -137,9 +138,13 @@ class _Regressors:
     def rows(self, sl: slice = slice(None)) -> np.ndarray:
         start = sl.start or 0
         stop = len(self.v) if sl.stop is None else min(sl.stop, len(self.v))
-        idx = np.maximum(np.arange(start, stop)[:, None] - np.arange(self.p + 1)[None, :], 0)   # v_0 before
-        cols = self.v[idx].reshape(stop - start, -1)        # [v_k | v_{k-1} | ...] (x, y, z each)
-        return np.column_stack([cols, np.ones(stop - start)])
+        out = np.empty((stop - start, 3 * self.p + 4))      # [v_k | v_{k-1} | ... | 1] (x, y, z each)
+        for m in range(self.p + 1):
+            before = min(max(m - start, 0), stop - start)   # rows whose v_{k-m} is before the run: v_0
+            out[:before, 3 * m:3 * m + 3] = self.v[0]
+            out[before:, 3 * m:3 * m + 3] = self.v[start + before - m:stop - m]
+        out[:, -1] = 1.0
+        return out
 
     def times(self, m: np.ndarray) -> np.ndarray:
         """u @ m, block by block."""
@@ -191,21 +196,26 @@ class _Problem:
         theta[:, :self.na + 1] = (sol / scale[:, None]).T
         return theta.ravel()
 
-    def residual(self, theta: np.ndarray) -> np.ndarray:
-        """Weighted residuals sqrt(w)(h_hat - h_ref), flattened."""
+    def outputs(self, theta: np.ndarray) -> list[np.ndarray]:
+        """The model's output h_hat of each run."""
         t = theta.reshape(3, self.ncol)
         rec = Recursion(self.unpack(theta)[1])
-        return np.concatenate([((rec.apply(u.times(t[:, :self.na + 1].T)) - h_ref) * sw[:, None]).ravel()
-                               for u, h_ref, sw in self.runs])
+        return [rec.apply(u.times(t[:, :self.na + 1].T)) for u, _, _ in self.runs]
 
-    def normal_equations(self, theta: np.ndarray):
+    def residual(self, theta: np.ndarray, outputs: list[np.ndarray] | None = None) -> np.ndarray:
+        """Weighted residuals sqrt(w)(h_hat - h_ref), flattened (of ``outputs`` if given)."""
+        hs = self.outputs(theta) if outputs is None else outputs
+        return np.concatenate([((h - h_ref) * sw[:, None]).ravel() for h, (_, h_ref, sw) in zip(hs, self.runs)])
+
+    def normal_equations(self, theta: np.ndarray, outputs: list[np.ndarray] | None = None):
         """Residuals r and the Gauss-Newton terms J^T J and J^T r, without forming J.
 
         The Jacobian is exact: dh/dTheta[r, col] is the recursion applied to
         e_r times regressor column col, where the regressors are the shifted
         raw samples, a constant, and the shifted model outputs (for b). With
         the recursion diagonalised, that is each mode's scalar filter of the
-        regressors, mixed by P; see calibration.recursion.
+        regressors, mixed by P; see calibration.recursion. ``outputs``: the
+        model's outputs at theta, when already simulated.
         """
         t = theta.reshape(3, self.ncol)
         b = self.unpack(theta)[1]
@@ -213,24 +223,32 @@ class _Problem:
         if self.q and not rec.modal:
             # A defective b (Jordan block) has no modal form; a negligible nudge gives one.
             rec = Recursion([bn + 1e-9 * np.random.default_rng(0).standard_normal((3, 3)) for bn in b])
-        npar = 3 * self.ncol
-        H = np.zeros((npar, npar))
-        g = np.zeros(npar)
+        nb = 3 * self.q if self.q else 1             # real mode signals (the FIR case: the regressors)
+        G = np.zeros((nb * self.ncol, nb * self.ncol))
+        F = np.zeros((nb * self.ncol, 3))
         res = []
-        for u, h_ref, sw in self.runs:
-            h = rec.apply(u.times(t[:, :self.na + 1].T))
+        for i, (u, h_ref, sw) in enumerate(self.runs):
+            h = rec.apply(u.times(t[:, :self.na + 1].T)) if outputs is None else outputs[i]
             e = (h - h_ref) * sw[:, None]
             res.append(e.ravel())
             if self.q:
-                self._accumulate(rec, self._jacobian_inputs(u, h), e, sw, H, g)
+                self._accumulate(rec, self._jacobian_inputs(u, h), e, sw, G, F)
             else:
-                x = u.rows() * sw[:, None]
-                xtx = x.T @ x
-                for r in range(3):
-                    sl = slice(r * self.ncol, (r + 1) * self.ncol)
-                    H[sl, sl] += xtx
-                    g[sl] += x.T @ e[:, r]
-        return np.concatenate(res), H, g
+                x = u.rows() * sw[:, None]                  # q = 0: ncol = na + 1
+                G += x.T @ x
+                F += x.T @ e
+        mix = rec.mix if self.q else np.eye(3)[:, :, None]
+        return np.concatenate(res), *self._gauss_newton(mix, G, F)
+
+    def _gauss_newton(self, mix: np.ndarray, G: np.ndarray, F: np.ndarray):
+        """J^T J and J^T e from the Gram matrix G of the weighted mode signals and their products F
+        with the residuals: column (r, c) of J for output j is sum_b mix[j, r, b] signal_b of regressor
+        c, so both follow by contraction with mix, at 39 x 39 cost whatever the data's length."""
+        nb, m = mix.shape[2], self.ncol
+        G4 = G.reshape(nb, m, nb, m)
+        H = np.einsum("jrb,jsd,bcde->rcse", mix, mix, G4, optimize=True).reshape(3 * m, 3 * m)
+        g = np.einsum("jrb,bcj->rc", mix, F.reshape(nb, m, 3)).ravel()
+        return H, g
 
     def _jacobian_inputs(self, u: _Regressors, h: np.ndarray):
         """The regressors [u_k | h_{k-1} .. h_{k-q}] of one run, block by block (h_{-n} = h_0)."""
@@ -240,19 +258,15 @@ class _Problem:
             past = [h[np.maximum(k - n, 0)] for n in range(1, self.q + 1)]
             yield sl, np.column_stack([u.rows(sl)] + past)
 
-    def _accumulate(self, rec: Recursion, blocks, e: np.ndarray, sw: np.ndarray, H, g) -> None:
-        """Add one run's J^T J and J^T e, block by block of BLOCK_ROWS samples (the filters' state is
-        carried across blocks), so the Jacobian is never held whole: memory is flat in the data."""
-        npar = 3 * self.ncol
-        mix = (rec.rout[:, None, :] * rec.qin.T[None, :, :]).reshape(9, -1)
-        for sl, m in rec.mode_response_blocks(blocks):               # m: (modes, rows, ncol)
-            m = np.ascontiguousarray(m.transpose(0, 2, 1))           # (modes, ncol, rows)
+    def _accumulate(self, rec: Recursion, blocks, e: np.ndarray, sw: np.ndarray, G, F) -> None:
+        """Add one run's Gram matrix of the weighted mode signals (G) and their products with the
+        residuals (F), block by block of BLOCK_ROWS samples (the filters' state is carried across
+        blocks), so the Jacobian is never held whole: memory is flat in the data."""
+        for sl, m in rec.real_mode_response_blocks(blocks):          # m: (rows, modes, ncol)
             # The weights do not commute with the recursion: filter first, weight after.
-            d = (mix @ m.reshape(len(m), -1)).real.reshape(3, npar, sl.stop - sl.start)  # [j, (r, c), k]
-            d *= sw[sl]
-            for j in range(3):
-                H += d[j] @ d[j].T
-                g += d[j] @ e[sl, j]
+            x = (m * sw[sl, None, None]).reshape(len(m), -1)
+            G += x.T @ x
+            F += x.T @ e[sl]
 
 
 def _difference_matrix(p: int) -> np.ndarray:
@@ -283,13 +297,15 @@ class _Shape:
         self.Tinv = np.linalg.inv(self.T)
 
     def to_model(self, phi: np.ndarray) -> np.ndarray:
-        f = phi.reshape(3, self.ncol)
-        d = [f[:, 3 * j:3 * j + 3] for j in range(self.p + 1)]
-        cs, b = f[:, self.na], f[:, self.na + 1:]
-        ib = np.eye(3) - sum((b[:, 3 * n:3 * n + 3] for n in range(self.q)), np.zeros((3, 3)))
+        """theta of phi; of each row, for a stack of them (k, 3 ncol)."""
+        f = phi.reshape(-1, 3, self.ncol)
+        d = [f[:, :, 3 * j:3 * j + 3] for j in range(self.p + 1)]
+        cs, b = f[:, :, self.na], f[:, :, self.na + 1:]
+        ib = np.eye(3) - sum((b[:, :, 3 * n:3 * n + 3] for n in range(self.q)), np.zeros((1, 3, 3)))
         d[0] = ib @ d[0]
         a = [sum(self.T[m, j] * d[j] for j in range(self.p + 1)) for m in range(self.p + 1)]
-        return np.column_stack(a + [(ib @ cs)[:, None], b]).ravel()
+        theta = np.concatenate(a + [(ib @ cs[:, :, None]), b], axis=2).reshape(len(f), -1)
+        return theta.reshape(phi.shape)
 
     def from_model(self, theta: np.ndarray) -> np.ndarray:
         t = theta.reshape(3, self.ncol)
@@ -302,10 +318,8 @@ class _Shape:
 
     def jacobian(self, phi: np.ndarray) -> np.ndarray:
         """d theta / d phi. The map is linear in each parameter separately, so a forward difference is exact."""
-        base = self.to_model(phi)
         eps = 1e-4
-        cols = [(self.to_model(phi + eps * e) - base) / eps for e in np.eye(len(phi))]
-        return np.column_stack(cols)
+        return ((self.to_model(phi + eps * np.eye(len(phi))) - self.to_model(phi)) / eps).T
 
 
 def fit_dynamic(ds: Dataset, h_ref: np.ndarray, opts: DynamicOptions = DynamicOptions(),
@@ -317,6 +331,7 @@ def fit_dynamic(ds: Dataset, h_ref: np.ndarray, opts: DynamicOptions = DynamicOp
     UnstableModelError if no stable model could be found (it cannot: b = 0 is
     always stable and every accepted step stays inside the limit).
     """
+    keep_temporaries_on_heap()
     n_params = 9 * (opts.p + 1 + opts.q) + 3
     check_excitation(ds, n_params)
     prob = _Problem(ds, h_ref, sample_weights(ds, opts.static_share), opts.p, opts.q)
@@ -397,7 +412,8 @@ def _refine(prob: _Problem, shape: _Shape, theta, r, JtJ, Jtr, opts: DynamicOpti
                 unstable = True
                 mu *= 10
                 continue
-            rc = prob.residual(cand_theta)
+            hc = prob.outputs(cand_theta)
+            rc = prob.residual(cand_theta, hc)
             cc = float(rc @ rc) + ridge * float(cand[b_idx] @ cand[b_idx])
             if cc < obj:
                 accepted = True
@@ -409,7 +425,7 @@ def _refine(prob: _Problem, shape: _Shape, theta, r, JtJ, Jtr, opts: DynamicOpti
             break
         rel = (obj - cc) / max(obj, 1e-300)
         phi, theta, obj = cand, cand_theta, cc
-        r, JtJ, Jtr = prob.normal_equations(theta)
+        r, JtJ, Jtr = prob.normal_equations(theta, hc)
         cost = float(r @ r)
         dphi = shape.jacobian(phi)
         H, g = dphi.T @ JtJ @ dphi, dphi.T @ Jtr

@@ -20,6 +20,7 @@ import numpy as np
 #: Samples per block of :func:`first_order`: lambda^k for k < 16 stays far from underflow for any stable
 #: mode, and a 16 x 16 product per block is cheap (16 measured fastest of 16, 32 and 64 on the fit).
 FILTER_BLOCK = 16
+_LAG = np.arange(FILTER_BLOCK)[:, None] - np.arange(FILTER_BLOCK)[None, :]
 
 
 def first_order(lam, u: np.ndarray, zi) -> tuple[np.ndarray, np.ndarray]:
@@ -29,29 +30,31 @@ def first_order(lam, u: np.ndarray, zi) -> tuple[np.ndarray, np.ndarray]:
     Within a block of L samples y = T u + lam^k s, T the lower-triangular Toeplitz matrix of the powers of
     lam and s the state entering the block. The states themselves follow s_b = lam^L s_(b-1) + lam y0_(b-1),
     y0 the blocks' zero-state ends: the same filter over n / L values, solved the same way (depth log_L n).
+    Each block is held with its state as row 0, so one product [lam^k | T] @ [s; u] gives it whole.
     """
     u = np.asarray(u)
     n, tail = u.shape[0], u.shape[1:]
     dtype = np.result_type(u.dtype, np.asarray(lam).dtype)
     L = FILTER_BLOCK
-    nb = -(-n // L)
-    U = np.zeros((nb * L,) + tail, dtype)
-    U[:n] = u
-    U = U.reshape((nb, L, -1))
-    k = np.arange(L)
-    p = np.asarray(lam, dtype) ** k
-    d = k[:, None] - k[None, :]
-    T = np.where(d >= 0, p[np.maximum(d, 0)], 0)
-    Y = T @ U                                   # each block from a zero state
+    nb, full = -(-n // L), n // L
+    flat = u.reshape(n, -1)
+    U = np.zeros((nb, L + 1, flat.shape[1]), dtype)
+    U[:full, 1:] = flat[:full * L].reshape(full, L, flat.shape[1])
+    U[full:, 1:1 + n - full * L] = flat[full * L:]
+    p = np.asarray(lam, dtype) ** np.arange(L)
     zi_shape = np.shape(zi)
     zi = np.asarray(zi, dtype).reshape(1, -1)
     if nb == 1:
-        states = zi
+        U[:, 0] = zi
     else:                                       # the state entering each block, by the same filter
-        e = np.zeros((nb, Y.shape[2]), dtype)
-        e[1:] = lam * Y[:-1, -1]
-        states = first_order(p[-1] * lam, e, zi)[0]
-    Y += p[None, :, None] * states[:, None, :]
+        e = np.zeros((nb, U.shape[2]), dtype)
+        e[1:] = lam * (p[::-1] @ U[:-1, 1:])    # each block's last output from a zero state
+        U[:, 0] = first_order(p[-1] * lam, e, zi)[0]
+    T = np.column_stack([p, np.where(_LAG >= 0, p[np.maximum(_LAG, 0)], 0)])
+    if U.shape[2] == 1:                         # one signal: a single product, not nb small ones
+        Y = U[:, :, 0] @ T.T
+    else:
+        Y = T @ U
     y = Y.reshape((nb * L,) + tail)[:n]
     return y, (lam * y[-1]).reshape(zi_shape)
 
@@ -93,6 +96,7 @@ class Recursion:
                 self.qin = pinv[:, :3]      # P^-1 E: how each input component excites each mode
                 self.rout = p[:3, :]        # E^T P: how each mode appears in h
                 self.modal = True
+                self._real_modes()
 
     def mode_responses(self, u: np.ndarray) -> np.ndarray:
         """Scalar signals u (n, m) through each mode's filter 1/(1 - lambda z^-1).
@@ -118,16 +122,56 @@ class Recursion:
                 out[i], zi[i] = first_order(lam, u, zi[i])
             yield sl, out
 
+    def _real_modes(self) -> None:
+        """The modes as 3q real signals: a real mode is one, a complex pair (lambda, conj lambda) two, the
+        real and imaginary parts of lambda's response (conj lambda's is their conjugate, so it adds
+        nothing). ``self.mix`` (3, 3, 3q) takes them to h: dh_j = sum_b mix[j, r, b] signal_b of input r.
+        LAPACK returns the eigenvalues of a real matrix as exact conjugate pairs, real ones with imag 0."""
+        m = self.rout[:, None, :] * self.qin.T[None, :, :]          # [j, r, mode]
+        self.reps, mix = [], []                                     # (mode index, lambda) of each
+        for i, lam in enumerate(self.lam):
+            if lam.imag == 0:
+                self.reps.append((i, lam.real))
+                mix.append(m[:, :, i].real)
+            elif lam.imag > 0:
+                self.reps.append((i, lam))
+                mix += [2 * m[:, :, i].real, -2 * m[:, :, i].imag]
+        self.mix = np.stack(mix, axis=2)
+
+    def real_mode_response_blocks(self, blocks):
+        """Like :meth:`mode_response_blocks`, as the real signals of :meth:`_real_modes`: yields
+        (slice, real (rows, 3q, m)). A real mode is filtered in real arithmetic, a pair once."""
+        zi = None
+        for sl, u in blocks:
+            if zi is None:                      # the past of each column is its first value
+                zi = [(lam / (1.0 - lam)) * u[:1] for _, lam in self.reps]
+            out = np.empty((len(u), self.mix.shape[2]) + u.shape[1:])
+            b = 0
+            for i, (_, lam) in enumerate(self.reps):
+                y, zi[i] = first_order(lam, u, zi[i])
+                if np.iscomplexobj(y):
+                    out[:, b], out[:, b + 1] = y.real, y.imag
+                    b += 2
+                else:
+                    out[:, b] = y
+                    b += 1
+            yield sl, out
+
     def apply(self, y: np.ndarray) -> np.ndarray:
         """h for input y (n, 3) of one contiguous run."""
         if self.q == 0:
             return y.copy()
         if self.modal:
-            w = y @ self.qin.T                      # (n, 3q) modal inputs
-            z = np.empty_like(w)
-            for i, lam in enumerate(self.lam):
-                z[:, i] = first_order(lam, w[:, i], [(lam / (1.0 - lam)) * w[0, i]])[0]
-            return (z @ self.rout.T).real
+            h = np.zeros_like(y)
+            for i, lam in self.reps:                # a pair once: its partner's share is the conjugate
+                w = y @ self.qin[i]
+                w = w.real if isinstance(lam, float) else w
+                z = first_order(lam, w, [(lam / (1.0 - lam)) * w[0]])[0]
+                if isinstance(lam, float):
+                    h += np.outer(z, self.rout[:, i].real)
+                else:
+                    h += 2 * (np.outer(z.real, self.rout[:, i].real) - np.outer(z.imag, self.rout[:, i].imag))
+            return h
         return self._loop(y)
 
     def _loop(self, y: np.ndarray) -> np.ndarray:

@@ -268,14 +268,23 @@ def _f(x) -> str:
     return "-" if x is None else f"{x:.3f}"
 
 
-def build_parser() -> argparse.ArgumentParser:
-    from .version import software_version
+class _VersionAction(argparse.Action):
+    """--version, looked up only when asked (importlib.metadata costs every other command ~10 ms)."""
 
+    def __init__(self, option_strings, dest=argparse.SUPPRESS, **kw):
+        super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS, **kw)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        from .version import software_version
+        parser.exit(message=f"compass-eol {software_version()}\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="compass-eol", description="End-of-line electronic compass calibration.",
                                  epilog="Exit status: 0 success (run: PASS), 1 FAIL or a benchmark missed, 2 bad "
                                  "input or usage, 3 a device or store failed (run: ERROR), 4 run ABORTED, "
                                  "130 interrupted.")
-    ap.add_argument("--version", action="version", version=f"compass-eol {software_version()}")
+    ap.add_argument("--version", action=_VersionAction, help="show the installed version and exit")
     sub = ap.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("fit", help="fit calibration parameters to a dataset")
@@ -385,37 +394,47 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
-def main(argv: list[str] | None = None) -> int:
-    from fixture.errors import FixtureError
-    from results.store import StoreError
+def _loaded(*names: tuple[str, str]) -> tuple[type, ...]:
+    """The exception classes (module, name) of the modules that were imported: one never imported
+    cannot have raised its error, and importing the store, the fixture and asyncio only to name their
+    errors would cost every command (an offline fit above all) about 60 ms."""
+    return tuple(getattr(sys.modules[m], n) for m, n in names if m in sys.modules)
 
-    from .offloop import OffLoopTimeout
 
-    args = build_parser().parse_args(argv)
-    try:
-        return args.func(args)
-    except KeyboardInterrupt:
-        print("compass-eol: interrupted", file=sys.stderr)
-        return EXIT_INTERRUPTED
-    except OffLoopTimeout as e:         # a device or store that did not answer (a TimeoutError is an OSError)
+def _exit_status(e: Exception) -> int | None:
+    """The exit status for an error that reached the top, its one line printed; None: not ours."""
+    if isinstance(e, _loaded(("stations.offloop", "OffLoopTimeout"), ("fixture.errors", "FixtureError"))):
+        # a device or store that did not answer (an OffLoopTimeout is a TimeoutError, so an OSError)
         print(f"compass-eol: device error: {e}", file=sys.stderr)
         return EXIT_DEVICE
-    except FixtureError as e:
-        print(f"compass-eol: device error: {e}", file=sys.stderr)
-        return EXIT_DEVICE
-    except BrokenPipeError:             # `... | head`: the reader has what it wanted; say nothing more
+    if isinstance(e, BrokenPipeError):  # `... | head`: the reader has what it wanted; say nothing more
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return EXIT_OK
-    except (ValueError, OSError) as e:
+    if isinstance(e, (ValueError, OSError)):
         # CalibrationError, UsageError and MissingStoreError are ValueErrors; their messages name the culprit.
         msg = str(e).splitlines()[0] if str(e) else type(e).__name__
         if isinstance(e, OSError) and e.filename and str(e.filename) not in msg:
             msg = f"{e.filename}: {msg}"
         print(f"compass-eol: error: {msg}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    except StoreError as e:             # the store is there but cannot be used (line database down)
+    if isinstance(e, _loaded(("results.store", "StoreError"))):   # the store is there but cannot be used
         print(f"compass-eol: error: {e}", file=sys.stderr)
         return EXIT_DEVICE
+    return None
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except KeyboardInterrupt:
+        print("compass-eol: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except Exception as e:
+        code = _exit_status(e)
+        if code is None:
+            raise
+        return code
 
 
 if __name__ == "__main__":

@@ -64,13 +64,19 @@ def test_other_orders(good_cal, good_ver, pq):
     assert s.static.rmse_deg < 0.5 and s.dynamic.rmse_deg < 1.0
 
 
-def test_modal_recursion_matches_the_loop():
+@pytest.mark.parametrize("case", ["complex pairs, q=2", "real, q=1"])
+def test_modal_recursion_matches_the_loop(case):
+    """A complex pair is filtered once, its partner's share taken as the conjugate; a real mode in real
+    arithmetic: both must give the per-sample loop's numbers."""
     rng = np.random.default_rng(0)
-    b = [0.3 * rng.standard_normal((3, 3)), 0.1 * rng.standard_normal((3, 3))]
+    if case.startswith("complex"):
+        b = [0.3 * rng.standard_normal((3, 3)), 0.1 * rng.standard_normal((3, 3))]
+    else:
+        b = [np.array([[0.6, 0.1, 0.0], [0.0, 0.4, 0.1], [0.0, 0.0, 0.2]])]
     assert spectral_radius(b) < 1
     rec = Recursion(b)
+    assert rec.modal and (np.abs(rec.lam.imag) > 0).any() == case.startswith("complex")
     y = rng.standard_normal((400, 3))
-    assert rec.modal
     np.testing.assert_allclose(rec.apply(y), rec._loop(y), atol=1e-10)
 
 

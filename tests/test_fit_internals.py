@@ -132,6 +132,44 @@ def test_a_dataset_read_in_small_chunks_is_the_same_and_names_the_same_line(tmp_
         dsm.read_csv(p)
 
 
+def test_numpys_parser_and_the_csv_modules_read_the_same_and_name_the_same_lines(tmp_path, monkeypatch):
+    """Plain chunks go to numpy's C parser, a chunk with a quote (and the rest of its file) through the csv
+    module: the same arrays, and the file line of a row is right past blank lines either way."""
+    import calibration.dataset as dsm
+    from benchmarks.simdata import simulated_dataset
+    from calibration.errors import DatasetError
+    monkeypatch.setattr(dsm, "CHUNK_ROWS", 101)
+    p = tmp_path / "d.csv"
+    dsm.write_csv(simulated_dataset("good", 1, 7), p)
+    lines = p.read_text().splitlines()
+    lines.insert(150, "")
+    lines.insert(160, " , ,")                                 # a row of empty cells is blank too
+    p.write_text("\n".join(lines) + "\n")
+    plain = dsm.read_csv(p)
+    cells = lines[120].split(",")
+    cells[1] = f'"{cells[1]}"'                                 # a quoted pose: the csv path from here on
+    quoted = lines[:120] + [",".join(cells)] + lines[121:]
+    p.write_text("\n".join(quoted) + "\n")
+    csv_read = dsm.read_csv(p)
+    for f in ("t", "pose", "ref_heading", "ref_pitch", "ref_roll", "mag", "acc"):
+        assert np.array_equal(getattr(plain, f), getattr(csv_read, f)), f
+    assert list(plain.segment) == list(csv_read.segment) and len(plain.t) == len(lines) - 3
+    for text in (lines, quoted):
+        bad = list(text)
+        # t steps back at line 181, in the chunk of the blank lines, and the quote's, when quoted
+        bad[180] = ",".join([bad[170].split(",")[0]] + bad[180].split(",")[1:])
+        p.write_text("\n".join(bad) + "\n")
+        with pytest.raises(DatasetError, match=r"d.csv: line 181, column t: .* does not increase"):
+            dsm.read_csv(p)
+
+
+def test_the_fit_keeps_its_temporaries_on_the_heap_unless_the_environment_says(monkeypatch):
+    from calibration.heap import keep_temporaries_on_heap
+    assert keep_temporaries_on_heap.__wrapped__()           # glibc, as on every machine this project runs on
+    monkeypatch.setenv("MALLOC_MMAP_THRESHOLD_", "131072")
+    assert not keep_temporaries_on_heap.__wrapped__()
+
+
 @pytest.mark.parametrize("lam", [0.93, 0.5 + 0.4j, -0.7, 0.0, 0.999, 0.99 * np.exp(0.3j)])
 @pytest.mark.parametrize("shape", [(1,), (31,), (32,), (33,), (1000,), (1000, 5), (17, 3), (40000, 2)])
 def test_the_blocked_first_order_filter_is_lfilter(lam, shape):

@@ -76,11 +76,18 @@ def accuracy(units: int = 5, progress=None) -> AccuracyResult:
     return AccuracyResult("\n".join(lines), ok)
 
 
-def fit_speed(repeats: int = 7) -> str:
-    """Median wall time of the dynamic fit on one five-pose 100 Hz dataset."""
+#: Whole-process limit of an offline re-fit (issue 14), seconds, median.
+FIT_PROCESS_LIMIT_S = 0.6
+FIT_LIMIT_S = 1.0
+
+
+def fit_speed(repeats: int = 7) -> tuple[str, bool]:
+    """Median wall time of the dynamic fit on one five-pose 100 Hz dataset, in process and as the whole
+    ``compass-eol fit`` process; ok when the fit is under FIT_LIMIT_S and the process (without the
+    leave-one-pose-out diagnostic) under FIT_PROCESS_LIMIT_S on every set."""
     ds = simulated_dataset("good", 1, 101, TurnPlan(turn_rate_dps=CAL_RATE))
     fit(ds, "dynamic", validate=False)                                   # warm caches and imports
-    out = []
+    out, ok = [], True
     for label, validate in (("fit only", False), ("fit + leave-one-pose-out validation", True)):
         times, iters = [], []
         for _ in range(repeats):
@@ -90,18 +97,25 @@ def fit_speed(repeats: int = 7) -> str:
             iters.append(p.diagnostics["iterations"])
         out.append(f"| {label} | {statistics.median(times):.3f} | {min(times):.3f} | {max(times):.3f} | "
                    f"{statistics.median(iters):g} |")
-    out += [_process_row(simulated_dataset("good", u, 100 + u, TurnPlan(turn_rate_dps=CAL_RATE)), u, repeats)
-            for u in (1, 3)]
+        ok &= validate or statistics.median(times) < FIT_LIMIT_S
+    for u in (1, 3):
+        unit = simulated_dataset("good", u, 100 + u, TurnPlan(turn_rate_dps=CAL_RATE))
+        for validate in (False, True):
+            row, median = _process_row(unit, u, repeats, validate)
+            out.append(row)
+            ok &= validate or median < FIT_PROCESS_LIMIT_S
     head = (f"Dataset: {len(ds)} samples, {len(ds.poses)} poses, 100 Hz, p=2, q=1 (39 parameters); "
             f"{repeats} runs each on {os.cpu_count()} cores, {platform.machine()}, Python "
             f"{platform.python_version()}, numpy {np.__version__}.\n\n"
             "| what | median s | min s | max s | LM iterations (main fit) |\n|---|---|---|---|---|")
-    return head + "\n" + "\n".join(out)
+    verdict = (f"\nRequirements: fit under {FIT_LIMIT_S:g} s; whole `compass-eol fit --no-validate` process under "
+               f"{FIT_PROCESS_LIMIT_S:g} s on both sets: {'met' if ok else 'MISSED'}.")
+    return head + "\n" + "\n".join(out) + "\n" + verdict, ok
 
 
-def _process_row(ds, unit: int, repeats: int) -> str:
+def _process_row(ds, unit: int, repeats: int, validate: bool) -> tuple[str, float]:
     """The whole ``compass-eol fit`` process (interpreter, imports, CSV, fit, parameters file) on ``ds``
-    written as CSV: what a test engineer's offline re-fit costs."""
+    written as CSV: what a test engineer's offline re-fit costs. Returns the row and its median."""
     import subprocess
     import sys
     import tempfile
@@ -110,8 +124,8 @@ def _process_row(ds, unit: int, repeats: int) -> str:
     with tempfile.TemporaryDirectory(prefix="compass-eol-bench-fit-") as d:
         csv_path, out = Path(d) / "cal.csv", Path(d) / "params.json"
         write_csv(ds, csv_path, {})
-        cmd = [sys.executable, "-m", "stations.cli", "fit", str(csv_path), "--method", "dynamic", "--no-validate",
-               "-o", str(out)]
+        cmd = [sys.executable, "-m", "stations.cli", "fit", str(csv_path), "--method", "dynamic",
+               *([] if validate else ["--no-validate"]), "-o", str(out)]
         times = []
         for _ in range(repeats):
             t0 = time.perf_counter()
@@ -119,8 +133,10 @@ def _process_row(ds, unit: int, repeats: int) -> str:
             times.append(time.perf_counter() - t0)
         import json
         iters = json.loads(out.read_text())["diagnostics"]["iterations"]
-    return (f"| `compass-eol fit --no-validate`, whole process, unit {unit} ({len(ds)} samples) | "
-            f"{statistics.median(times):.3f} | {min(times):.3f} | {max(times):.3f} | {iters} |")
+    what = "`compass-eol fit` (with leave-one-pose-out)" if validate else "`compass-eol fit --no-validate`"
+    return (f"| {what}, whole process, unit {unit} ({len(ds)} samples) | "
+            f"{statistics.median(times):.3f} | {min(times):.3f} | {max(times):.3f} | {iters} |",
+            statistics.median(times))
 
 
 def update_section(path: str | Path, name: str, body: str, command: str) -> None:

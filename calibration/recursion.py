@@ -128,15 +128,18 @@ class Recursion:
         nothing). ``self.mix`` (3, 3, 3q) takes them to h: dh_j = sum_b mix[j, r, b] signal_b of input r.
         LAPACK returns the eigenvalues of a real matrix as exact conjugate pairs, real ones with imag 0."""
         m = self.rout[:, None, :] * self.qin.T[None, :, :]          # [j, r, mode]
-        self.reps, mix = [], []                                     # (mode index, lambda) of each
+        self.reps, mix, out = [], [], []                            # (mode index, lambda) of each
         for i, lam in enumerate(self.lam):
             if lam.imag == 0:
                 self.reps.append((i, lam.real))
                 mix.append(m[:, :, i].real)
+                out.append(self.rout[:, i].real)
             elif lam.imag > 0:
                 self.reps.append((i, lam))
                 mix += [2 * m[:, :, i].real, -2 * m[:, :, i].imag]
+                out += [2 * self.rout[:, i].real, -2 * self.rout[:, i].imag]
         self.mix = np.stack(mix, axis=2)
+        self.out = np.array(out)                                    # (3q, 3): the real signals to h
 
     def real_mode_response_blocks(self, blocks):
         """Like :meth:`mode_response_blocks`, as the real signals of :meth:`_real_modes`: yields
@@ -162,16 +165,19 @@ class Recursion:
         if self.q == 0:
             return y.copy()
         if self.modal:
-            h = np.zeros_like(y)
-            for i, lam in self.reps:                # a pair once: its partner's share is the conjugate
+            z = np.empty((len(y), len(self.out)))  # the real mode signals; a pair once (see _real_modes)
+            b = 0
+            for i, lam in self.reps:
                 w = y @ self.qin[i]
                 w = w.real if isinstance(lam, float) else w
-                z = first_order(lam, w, [(lam / (1.0 - lam)) * w[0]])[0]
+                zi = first_order(lam, w, [(lam / (1.0 - lam)) * w[0]])[0]
                 if isinstance(lam, float):
-                    h += np.outer(z, self.rout[:, i].real)
+                    z[:, b] = zi
+                    b += 1
                 else:
-                    h += 2 * (np.outer(z.real, self.rout[:, i].real) - np.outer(z.imag, self.rout[:, i].imag))
-            return h
+                    z[:, b], z[:, b + 1] = zi.real, zi.imag
+                    b += 2
+            return z @ self.out
         return self._loop(y)
 
     def _loop(self, y: np.ndarray) -> np.ndarray:

@@ -167,7 +167,7 @@ def cmd_bench(args) -> int:
         md, ok = streaming.run(args.fixture_seconds, args.time_scale, progress=say)
         return _emit(args, "fixture", md, ok, f"compass-eol bench fixture --fixture-seconds {args.fixture_seconds:g} "
                      f"--time-scale {args.time_scale:g}")
-    return _emit(args, "fit", bench.fit_speed(args.repeats), True, "compass-eol bench fit")
+    return _emit(args, "fit", *bench.fit_speed(args.repeats), "compass-eol bench fit")
 
 
 def cmd_sim(args) -> int:

@@ -123,22 +123,34 @@ def _trace(doc: dict) -> str:
     return "<h2>Traceability</h2>" + _table(None, rows)
 
 
-def _plots(doc: dict, run_dir: Path, ms: list[dict]) -> list[str]:
+def calibration_figure(series: dict | None, pose_names: list[str] | None) -> str | None:
+    """The calibration plot as the report draws it from a record's ``series["calibration"]`` and
+    ``recipe["poses"]``: a station draws it while the fixture moves through verification and hands it
+    to write_report (``figures``), the same bytes."""
+    from .plots import calibration_plot
+    return calibration_plot(series, pose_names) if series else None
+
+
+def _plots(doc: dict, run_dir: Path, ms: list[dict], figures: dict) -> list[str]:
     """Heading error before/after and in verification; raw data for a FAIL or ERROR; or why not.
     Drawn from the series the record carries (results/series.py), so a report rebuilt from the line
-    database anywhere is the station's; a record without them falls back to the run's files."""
-    from .plots import calibration_plot, raw_plot, verification_plot
+    database anywhere is the station's; a record without them falls back to the run's files.
+    ``figures``: plots already drawn from the same series, by series key (calibration_figure)."""
+    from .plots import raw_plot, verification_plot
     series = dict(doc.get("series") or {})
     wanted = [("calibration heading error", "calibration",
-               lambda x: calibration_plot(x, doc.get("recipe", {}).get("poses")), "calibration.csv and params.json"),
+               lambda x: calibration_figure(x, doc.get("recipe", {}).get("poses")), "calibration.csv and params.json"),
               ("verification", "verification", lambda x: verification_plot(x, ms), "verification_errors.npz")]
     if doc.get("verdict") in ("FAIL", "ERROR"):
         wanted.insert(0, ("raw data", "raw", raw_plot, "calibration.csv"))
     out, missing = [], []
     for name, key, make, needs in wanted:
         try:
-            data = series.get(key) or _series_from_files(key, run_dir)
-            png = make(data) if data else None
+            if figures.get(key):
+                png = figures[key]
+            else:
+                data = series.get(key) or _series_from_files(key, run_dir)
+                png = make(data) if data else None
         except Exception as e:           # a report without a plot beats no report
             out.append(f"<p class=small>{_e(name)} plot unavailable: {_e(e)}</p>")
             continue
@@ -191,8 +203,9 @@ def _history(doc: dict, history: list[dict]) -> str:
         ["started (UTC)", "run", "verdict", "station", ""], rows, [h.get("verdict", "") for h in history])
 
 
-def html_report(doc: dict, history: list[dict] | None = None) -> str:
-    """``history``: the serial's runs (run_id, started_utc, verdict, station_id, href of their report)."""
+def html_report(doc: dict, history: list[dict] | None = None, figures: dict | None = None) -> str:
+    """``history``: the serial's runs (run_id, started_utc, verdict, station_id, href of their report);
+    ``figures``: plots already drawn from the record's series, by series key (see _plots)."""
     v = _e(doc.get("verdict") or "INCOMPLETE")
     run_dir = Path(doc.get("run_dir") or ".")
     r = doc.get("recipe", {})
@@ -237,7 +250,7 @@ def html_report(doc: dict, history: list[dict] | None = None) -> str:
                          _num(dy.get("max_abs_deg"))])
         parts.append("<h2>Verification per pose (deg)</h2>" + _table(
             ["pose", "static RMSE", "static max", "dynamic RMSE", "dynamic max"], rows))
-    parts += _plots(doc, run_dir, ms)
+    parts += _plots(doc, run_dir, ms, figures or {})
     if history:
         parts.append(_history(doc, history))
     parts.append("<div class=noprint>")         # the trace: on screen, not on the printed page
@@ -277,9 +290,10 @@ def html_report(doc: dict, history: list[dict] | None = None) -> str:
     return "\n".join(parts)
 
 
-def write_report(rec: RunRecord | dict, path: Path, history: list[dict] | None = None) -> Path:
+def write_report(rec: RunRecord | dict, path: Path, history: list[dict] | None = None,
+                 figures: dict | None = None) -> Path:
     """``history``: the serial's runs from a store; each gets a link to its run directory's report.html
-    (relative to ``path``) where that file exists."""
+    (relative to ``path``) where that file exists. ``figures``: see html_report."""
     import os
     doc = rec.to_json() if isinstance(rec, RunRecord) else rec
     path = Path(path)
@@ -290,5 +304,5 @@ def write_report(rec: RunRecord | dict, path: Path, history: list[dict] | None =
         if target is not None and (target.exists() or h.get("run_id") == doc.get("run_id")):
             h["href"] = os.path.relpath(target, path.parent)
         runs.append(h)
-    write_atomic(path, html_report(doc, runs))
+    write_atomic(path, html_report(doc, runs, figures))
     return path

@@ -124,7 +124,9 @@ class Station:
         saved = {k: os.environ.get(k) for k in BLAS_THREADS}
         os.environ.update({k: "1" for k in BLAS_THREADS})
         try:
-            self._fit_pool, self._fit_workers = cf.ProcessPoolExecutor(n, mp_context=ctx), n
+            from .fitjob import lower_priority
+            self._fit_pool = cf.ProcessPoolExecutor(n, mp_context=ctx, initializer=lower_priority)
+            self._fit_workers = n
             for _ in range(n):              # the forkserver and the workers start now, with that setting
                 self._fit_pool.submit(int)
         finally:
@@ -452,9 +454,11 @@ class Station:
 
     async def _write_files(self, cyc: Cycle, run_dir: Path, history: list[dict]) -> Path | None:
         rec, t0 = cyc.rec, time.monotonic()
+        figures = {}
         if cyc.data_job is not None:
             try:
-                cyc.files.update(await cyc.data_job.wait(60.0))
+                files, figures = await cyc.data_job.wait(60.0)
+                cyc.files.update(files)
             except Exception as e:
                 rec.problems.append(f"writing the calibration data: {e}")
         try:
@@ -464,7 +468,7 @@ class Station:
         report = None
         try:
             report = await self._in_worker("writing the report", 120.0, write_report, rec, run_dir / "report.html",
-                                           history)
+                                           history, figures)
         except Exception as e:
             rec.problems.append(f"writing the report: {str(e).splitlines()[0] if str(e) else type(e).__name__}")
         rec.phases.append({"name": "record", "status": "done", "seconds": round(time.monotonic() - t0, 4)})

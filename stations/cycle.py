@@ -22,7 +22,7 @@ from results import series as S
 
 from .aligned import DelayError, align
 from .files import host_map, save_streams, savez
-from .fitjob import FitJob, write_fit_data
+from .fitjob import FitJob, fit_data_and_figure
 from .names import BadNameError
 from .offloop import Job, off_loop
 from .phases import Phase, StationFault
@@ -202,7 +202,8 @@ async def fit_phase(c: Cycle) -> None:
     rec.series.update(done.series)
     if done.error is not None:
         raise done.error
-    c.data_job = c.station.submit("writing the calibration data", write_fit_data, job, done.dataset)
+    c.data_job = c.station.submit("writing the calibration data", fit_data_and_figure, job, done.dataset,
+                                  done.series, [p.name for p in r.poses])
     done.dataset = None
     c.aligned, c.params, rec.fits = done, done.params, done.fits
     params = done.params

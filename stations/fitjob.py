@@ -10,6 +10,7 @@ a dead axis still gets its raw plot), and the phase raises it.
 from __future__ import annotations
 
 import dataclasses
+import os
 from pathlib import Path
 
 from calibration.dataset import write_csv
@@ -22,6 +23,17 @@ from results import series as S
 
 from .aligned import align, calibration_dataset
 from .files import save_stream_arrays
+
+
+#: How much a fit worker process yields to the station process. Its jobs (fits, data files, plots,
+#: reports) run while the fixture moves; the station's stream readers time each sample's arrival, which
+#: pairs a slot's clock with the reference (stations/slotlog.py), so they must not wait behind a plot.
+WORKER_NICE = 10
+
+
+def lower_priority() -> None:
+    """A fit worker's initializer: WORKER_NICE above the station (it still has every idle core)."""
+    os.nice(WORKER_NICE)
 
 
 @dataclasses.dataclass
@@ -95,6 +107,15 @@ def run_fit_job(job: FitJob) -> FitDone:
             except Exception:
                 pass                    # the fit's fault is the one to report
     return out
+
+
+def fit_data_and_figure(job: FitJob, ds, series: dict, pose_names: list[str]) -> tuple[dict, dict]:
+    """What waits for the fixture's verification motion (the CPU is idle then): the calibration data files
+    and the report's calibration plot, drawn from the record's own series. Returns (files, figures)."""
+    from results.report import calibration_figure
+    files = write_fit_data(job, ds)
+    fig = calibration_figure(series.get("calibration"), pose_names)
+    return files, ({"calibration": fig} if fig else {})
 
 
 def write_fit_data(job: FitJob, ds) -> dict:

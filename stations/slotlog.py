@@ -24,10 +24,14 @@ from .recorder import Label, StreamRecorder
 
 #: Windows the earliest-arrival line is fitted through (one lowest point each).
 CLOCK_WINDOWS = 64
+#: A window's earliest arrival this many robust deviations above the others' is a starved reader's.
+LATE_CUT = 3.0
 
 
 def clock_line(counter: np.ndarray, host_t: np.ndarray) -> tuple[float, float]:
-    """host time ~ a * counter + b, through the earliest arrival in each stretch of the stream."""
+    """host time ~ a * counter + b, through the earliest arrival in each stretch of the stream. A stretch
+    whose every read ran late (its reader starved through it: a loaded host, the fast clock) is dropped
+    by a one-sided cut above the others before the final fit: a read can be late, never early."""
     counter, host_t = np.asarray(counter, float), np.asarray(host_t, float)
     if len(counter) < 2:
         raise ValueError("fewer than two compass blocks: no clock to pair the slot with")
@@ -38,7 +42,13 @@ def clock_line(counter: np.ndarray, host_t: np.ndarray) -> tuple[float, float]:
     lowest = [int(np.flatnonzero(win == w)[np.argmin(r[win == w])]) for w in np.unique(win)]
     if len(lowest) < 2:
         return float(a0), float(b0 + r.min())
-    a, b = np.polyfit(counter[lowest], host_t[lowest], 1)
+    c, h = counter[lowest], host_t[lowest]
+    a, b = np.polyfit(c, h, 1)
+    late = h - (a * c + b)
+    spread = 1.4826 * np.median(np.abs(late - np.median(late)))
+    keep = late <= np.median(late) + LATE_CUT * spread
+    if 2 <= keep.sum() < len(keep):
+        a, b = np.polyfit(c[keep], h[keep], 1)
     return float(a), float(b)
 
 

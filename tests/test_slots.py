@@ -189,3 +189,18 @@ def test_the_panel_refuses_a_multi_slot_station_in_one_line(tmp_path):
                        capture_output=True, text=True, cwd=ROOT, timeout=60)
     assert p.returncode == 2 and "the panel runs one-unit stations" in p.stderr
     assert len(p.stderr.strip().splitlines()) == 1
+
+
+def test_a_slots_clock_line_ignores_reads_that_all_ran_late_and_stretches_a_starved_reader_missed():
+    """Host time of a slot's blocks: a true line, each read late by a random few ms, and three stretches
+    whose every read waited 120 ms (its reader starved on a loaded host): the line is the true one."""
+    from stations.slotlog import clock_line
+    rng = np.random.default_rng(5)
+    counter = np.arange(0, 64_000, 10)
+    true_a, true_b = 0.01 * (1 + 40e-6), 3.0                 # 100 Hz on a crystal 40 ppm fast
+    host = true_a * counter + true_b + rng.exponential(0.004, len(counter))
+    for start in (9_000, 30_000, 52_000):                    # one window of the 64 each
+        host[(counter >= start) & (counter < start + 1_000)] += 0.120
+    a, b = clock_line(counter, host)
+    err = (a * counter + b) - (true_a * counter + true_b)
+    assert np.abs(err).max() < 0.5e-3, np.abs(err).max()     # a small fraction of a 10 ms sample

@@ -156,6 +156,36 @@ def test_ctrl_c_aborts_and_leaves_the_fixture_safe(tmp_path):
     assert not moving and np.allclose(tilt, 0.0, atol=0.05)
 
 
+class PhaseSeen(Progress):
+    """Progress that remembers the phase the run last entered."""
+
+    def __init__(self, sim=None):
+        super().__init__(stream=open("/dev/null", "w"), live=False)
+        self.phase = None
+
+    def say(self, phase, detail=""):
+        super().say(phase, detail)
+        self.phase = phase
+
+
+def test_the_calibration_plot_is_drawn_once_while_the_fixture_verifies_not_in_the_record_phase(tmp_path,
+                                                                                                monkeypatch):
+    """The report's slowest plot is drawn beside the calibration data files, while the fixture moves, and
+    handed to the report: the record phase (after the safe state, the operator waiting) does not draw it."""
+    import results.plots as plots
+    progress, drawn = PhaseSeen(), []
+    draw = plots.calibration_plot
+
+    def counted(*a, **kw):
+        drawn.append(progress.phase)
+        return draw(*a, **kw)
+    monkeypatch.setattr(plots, "calibration_plot", counted)
+    res, *_ = run_station(tmp_path, progress=lambda sim: progress)
+    assert res.record.verdict == "PASS"
+    assert len(drawn) == 1 and drawn[0] != "record", drawn
+    assert "<h2>Calibration heading error</h2>" in res.report.read_text()
+
+
 def test_a_unit_on_can_passes(tmp_path):
     res, sim, moving, tilt = run_station(tmp_path, compass="can")
     assert res.record.verdict == "PASS", res.record.reason

@@ -10,6 +10,7 @@ fixture safe, then writes the record.
 
 from __future__ import annotations
 
+import asyncio
 import dataclasses
 from pathlib import Path
 
@@ -152,16 +153,12 @@ async def record_poses(group: list[Cycle], phase: str, poses) -> list:
     go on). On a fault of the fixture the recorders are left to the controller, which stops them after the
     safe state: nothing here stands between a fault and stopping the axes."""
     first = group[0]
-    s, r = first.session, first.recipe
+    s = first.session
     await s.call("configuring the reference's SyncIn", s.reference.configure_sync, None, 1)
-    logs = []
-    for c in group:
-        await s.call("starting the compass stream", c.compass.start_stream, r.sample_rate_hz)
-        log = StreamRecorder(c.compass, s.reference if c is first else None, r.sample_rate_hz,
-                             first.station.time_scale)
-        c.recorders.append(log)
-        logs.append(log)
-        log.start()
+    # each unit on its own link: the streams start side by side, and one that does not start is that unit's
+    logs = await asyncio.gather(*(_start_stream(c, c is first) for c in group))
+    if isinstance(logs[0], BaseException):
+        raise logs[0]
     clock = logs[0]
     prog = first.station.progress
     prog.recording(phase, clock)
@@ -173,7 +170,27 @@ async def record_poses(group: list[Cycle], phase: str, poses) -> list:
     clock.label(phase, -1, "transition")
     await clock.wait_fixture_s(0.2)
     prog.recording(phase, None)
-    return [await _end_stream(c, log) for c, log in zip(group, logs)]
+    return await asyncio.gather(*(_returned(log) if isinstance(log, BaseException) else _end_stream(c, log)
+                                  for c, log in zip(group, logs)))
+
+
+async def _start_stream(c: Cycle, clock: bool):
+    """One unit's stream started and its recorder running (the clock's reads the reference too), or the
+    fault that kept it from starting."""
+    s, r = c.session, c.recipe
+    try:
+        await s.call("starting the compass stream", c.compass.start_stream, r.sample_rate_hz)
+    except Exception as e:
+        return e
+    log = StreamRecorder(c.compass, s.reference if clock else None, r.sample_rate_hz, c.station.time_scale)
+    c.recorders.append(log)
+    log.start()
+    return log
+
+
+async def _returned(value):
+    """An awaitable of a value already had (a stream that never started: its fault)."""
+    return value
 
 
 async def _end_stream(c: Cycle, log: StreamRecorder):

@@ -32,8 +32,9 @@ SCALE = 6.0
 GOOD = tuple(SimUnit("good", 21 + i) for i in range(4))
 
 
-def cycle(tmp_path, units=GOOD, faults=(), mounts=None, serials=None, spy=None):
-    """One cycle of sim4 on quick.toml; the slot results and the simulator (stopped)."""
+def cycle(tmp_path, units=GOOD, faults=(), mounts=None, serials=None, spy=None, progress=None):
+    """One cycle of sim4 on quick.toml; the slot results and the simulator (stopped). ``progress(sim)``:
+    the station's Progress."""
     st = load_station(SIM4)
     fx = st.fixture
     if mounts is not None:          # what the station config says of each slot's mounting
@@ -44,7 +45,8 @@ def cycle(tmp_path, units=GOOD, faults=(), mounts=None, serials=None, spy=None):
                                                    faults=tuple(parse_fault(f, slots=4) for f in faults)))
     ep = sim.start()
     try:
-        station = Station(st, load_recipe(QUICK), with_endpoints(fx, ep), SCALE, Progress(open("/dev/null", "w")))
+        prog = progress(sim) if progress else Progress(open("/dev/null", "w"))
+        station = Station(st, load_recipe(QUICK), with_endpoints(fx, ep), SCALE, prog)
         if spy:
             spy(station)
         try:
@@ -94,6 +96,33 @@ def test_a_slot_that_disconnects_mid_run_ends_error_alone(tmp_path):
     assert verdicts(res) == ["PASS", "ERROR", "PASS", "PASS"]
     bad = res[1].result.record
     assert bad.phase == "calibration" and "slot 2" in bad.reason
+
+
+class FaultOnEntering(Progress):
+    """Injects a simulator fault as the cycle enters a phase after another (before its first device call)."""
+
+    def __init__(self, sim, after, phase, fault):
+        super().__init__(open("/dev/null", "w"), live=False)
+        self.sim, self.after, self.entering, self.fault = sim, after, phase, fault
+        self.seen = set()
+
+    def say(self, phase, detail=""):
+        super().say(phase, detail)
+        self.seen.add(phase)
+        if phase == self.entering and self.after in self.seen and self.fault:
+            self.sim.inject(parse_fault(self.fault, slots=4))
+            self.fault = None
+
+
+def test_a_slot_whose_stream_does_not_start_ends_error_alone(tmp_path):
+    """Slot 2's link is gone as verification begins: its stream cannot start; the others' streams start
+    beside it and their units go on to PASS."""
+    res, _, tilt = cycle(tmp_path, progress=lambda sim: FaultOnEntering(sim, "write-back", "verification",
+                                                                         "disconnect:compass2"))
+    assert verdicts(res) == ["PASS", "ERROR", "PASS", "PASS"]
+    bad = res[1].result.record
+    assert bad.phase == "verification" and "slot 2" in bad.reason, bad.reason
+    assert max(abs(t) for t in tilt) < 0.1
 
 
 def test_an_estop_ends_every_slot_aborted_with_one_safe_state(tmp_path):

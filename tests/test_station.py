@@ -156,24 +156,12 @@ def test_ctrl_c_aborts_and_leaves_the_fixture_safe(tmp_path):
     assert not moving and np.allclose(tilt, 0.0, atol=0.05)
 
 
-class PhaseSeen(Progress):
-    """Progress that remembers the phase the run last entered."""
-
-    def __init__(self, sim=None):
-        super().__init__(stream=open("/dev/null", "w"), live=False)
-        self.phase = None
-
-    def say(self, phase, detail=""):
-        super().say(phase, detail)
-        self.phase = phase
-
-
 def test_the_calibration_plot_is_drawn_once_while_the_fixture_verifies_not_in_the_record_phase(tmp_path,
                                                                                                 monkeypatch):
     """The report's slowest plot is drawn beside the calibration data files, while the fixture moves, and
     handed to the report: the record phase (after the safe state, the operator waiting) does not draw it."""
     import results.plots as plots
-    progress, drawn = PhaseSeen(), []
+    progress, drawn = Progress(stream=open("/dev/null", "w"), live=False), []     # it keeps .phase
     draw = plots.calibration_plot
 
     def counted(*a, **kw):

@@ -20,18 +20,35 @@ def _png(fig) -> str:
     buf = io.StringIO()
     # text stays text (searchable, accessible); fixed ids and no date: the same data gives the same bytes
     with matplotlib.rc_context({"svg.fonttype": "none", "svg.hashsalt": "compass-eol"}):
-        fig.savefig(buf, format="svg", dpi=90, bbox_inches="tight", metadata={"Date": None})
+        fig.savefig(buf, format="svg", dpi=90, metadata={"Date": None})
     import matplotlib.pyplot as plt
     plt.close(fig)
     svg = buf.getvalue()
     return svg[svg.index("<svg"):]
 
 
+#: Figure margins, inches. Fixed, not bbox_inches="tight": that draws every figure twice to measure it,
+#: half of a report's plotting time, and these figures' layout is known.
+MARGINS_IN = {"left": 0.8, "right": 0.15, "top": 0.65, "bottom": 0.5, "between_columns": 0.85, "between_rows": 0.12}
+
+
+def _margins(width_in: float, height_in: float, nrows: int, ncols: int) -> dict:
+    """gridspec_kw for MARGINS_IN on a figure of this size."""
+    m = MARGINS_IN
+    ax_w = (width_in - m["left"] - m["right"] - (ncols - 1) * m["between_columns"]) / ncols
+    ax_h = (height_in - m["top"] - m["bottom"] - (nrows - 1) * m["between_rows"]) / nrows
+    return {"left": m["left"] / width_in, "right": 1 - m["right"] / width_in, "top": 1 - m["top"] / height_in,
+            "bottom": m["bottom"] / height_in, "wspace": m["between_columns"] / ax_w,
+            "hspace": m["between_rows"] / ax_h}
+
+
 def _axes(nrows: int, title: str):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    fig, ax = plt.subplots(nrows, 2, figsize=(10, 2.2 * nrows + 0.6), squeeze=False, sharex=True)
+    size = (10, 2.2 * nrows + 0.6)
+    fig, ax = plt.subplots(nrows, 2, figsize=size, squeeze=False, sharex=True,
+                           gridspec_kw=_margins(*size, nrows, 2))
     fig.suptitle(title, fontsize=11)
     for a, t in zip(ax[0], ("static", "dynamic")):
         a.set_title(t, fontsize=10)
@@ -114,7 +131,7 @@ def raw_plot(series: dict | None) -> str | None:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    fig, ax = plt.subplots(3, 1, figsize=(10, 6), sharex=True)
+    fig, ax = plt.subplots(3, 1, figsize=(10, 6), sharex=True, gridspec_kw=_margins(10, 6, 3, 1))
     fig.suptitle("raw magnetometer against the field the reference predicts", fontsize=11)
     t = _a(series, "t")
     for i, a in enumerate(ax):

@@ -461,6 +461,11 @@ class Station:
                 cyc.files.update(files)
             except Exception as e:
                 rec.problems.append(f"writing the calibration data: {e}")
+        if cyc.stream_job is not None:
+            try:
+                cyc.files.update(await cyc.stream_job.wait(60.0))
+            except Exception as e:
+                rec.problems.append(f"writing the verification streams: {e}")
         try:
             rec.files = await off_loop("hashing the run's files", 60.0, _hashes, cyc.files, run_dir)
         except Exception as e:

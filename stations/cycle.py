@@ -22,7 +22,7 @@ from fixture.errors import FixtureError, ProtocolError
 from results import series as S
 
 from .aligned import DelayError, align
-from .files import host_map, save_streams, savez
+from .files import host_map, save_stream_arrays, savez
 from .fitjob import FitJob, fit_data_and_figure
 from .names import BadNameError
 from .offloop import Job, off_loop
@@ -64,6 +64,8 @@ class Cycle:
     slot: object = None
     #: The calibration data files being written while the fixture moves on: awaited before the record.
     data_job: object = None
+    #: The verification streams' file, written while the verification is scored.
+    stream_job: object = None
 
     def __post_init__(self):
         if self.compass is None:
@@ -262,10 +264,14 @@ async def write_back(c: Cycle) -> None:
     c.rec.params.update({"crc32": f"{crc:#010x}", "committed": True})
 
 
-def _score_verification(c: Cycle, log: StreamRecorder):
+def _stream_arrays(log) -> tuple:
+    """(compass block, reference arrays, labels, last counters, host times) of a recording."""
+    return (log.compass_arrays(), log.reference_arrays(), list(log.labels), *host_map(log))
+
+
+def _score_verification(c: Cycle, streams: tuple, paired: bool):
     r = c.recipe
-    c.files.update(save_streams(c.run_dir, "verification", log))
-    va = _align_verification(c, log)
+    va = _align_verification(c, streams, paired)
     vs = verification(va)
     c.rec.series["verification"] = S.verification_series(vs, [p.name for p in r.verification])
     if vs.static.n and vs.dynamic.n:
@@ -275,12 +281,13 @@ def _score_verification(c: Cycle, log: StreamRecorder):
     return vs
 
 
-def _align_verification(c: Cycle, log):
+def _align_verification(c: Cycle, streams: tuple, paired: bool):
     """The delay is the fixture's: the calibration's estimate holds for verification too. A slot paired
     with the sync slot through host time has a pairing offset of its own in each recording, so its delay
     is estimated again from the verification's tilt moves where they allow it."""
-    args = (log.compass_arrays(), log.reference_arrays(), log.labels, c.recipe.sample_rate_hz, host_map(log))
-    if getattr(log, "paired", False):
+    comp, ref, labels, last, host = streams
+    args = (comp, ref, labels, c.recipe.sample_rate_hz, (last, host))
+    if paired:
         try:
             va = align(*args)
             c.rec.alignment["verification_delay_ms"] = 1000 * va.delay.delay_s
@@ -296,7 +303,12 @@ async def verification_phase(c: Cycle) -> None:
 
 async def score_verification(c: Cycle, log) -> None:
     r = c.recipe
-    vs = await off_loop("scoring the verification", 60.0, _score_verification, c, log)
+    streams = await off_loop("collecting the verification streams", 30.0, _stream_arrays, log)
+    # the streams' file is the run's evidence, not its verdict: written beside the scoring, awaited by the record
+    c.stream_job = c.station.submit("writing the verification streams", save_stream_arrays, c.run_dir,
+                                    "verification", *streams)
+    vs = await off_loop("scoring the verification", 60.0, _score_verification, c, streams,
+                        getattr(log, "paired", False))
     if not vs.static.n or not vs.dynamic.n:
         raise StationFault("verification logged no static or no turning samples (check the reference)")
     c.rec.per_pose = {r.verification[i].name: {k: dataclasses.asdict(sc) for k, sc in d.items()}

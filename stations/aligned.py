@@ -33,12 +33,15 @@ TURNING_DPS = 1.0      # above this it turns
 MAX_REFERENCE_GAP_S = 0.25
 
 
-#: A reference sample may arrive this many compass samples "early" (median over a window), plus as many
-#: as reach the host in SYNC_LEAD_HOST_S (the compass reader thread running a moment late: at a fast
-#: simulator clock that is many samples), before the count is taken to have jumped.
+#: A reference sample may arrive this many compass samples "early", plus as many as reach the host in
+#: SYNC_LEAD_HOST_S, before the count is taken to have jumped. The lead is judged on its running minimum
+#: over SYNC_LEAD_WINDOW samples or SYNC_LEAD_SPAN_S of host time, whichever is longer: a compass reader
+#: thread that ran late (a loaded host; at a fast simulator clock a tenth of a second is hundreds of
+#: samples) only makes the lead look larger for a while, extra SYNC IN edges raise it for good.
 SYNC_LEAD_TOLERANCE = 3
 SYNC_LEAD_HOST_S = 0.05
 SYNC_LEAD_WINDOW = 25
+SYNC_LEAD_SPAN_S = 0.5
 
 
 class ReferenceGapError(DeviceIOError):
@@ -127,8 +130,9 @@ def check_sync_counts(count: np.ndarray, compass_latest: np.ndarray | None, rate
 
     It never goes back, and it is never ahead of the compass: reference sample c is triggered by compass
     sample c - 1, so when it arrives that sample has (the recorder reads the reference before the compass).
-    ``compass_latest``: the compass's last counter when each reference sample was read. A reader thread
-    running late can put a few samples ahead for a moment, so the lead is judged on a running median.
+    ``compass_latest``: the compass's last counter when each reference sample was read. A compass reader
+    thread running late puts the reference ahead for a moment, never behind, so the lead is judged on its
+    running minimum (SYNC_LEAD_SPAN_S): a jump is seen once it has lasted that long.
     """
     back = np.flatnonzero(np.diff(count) <= 0)
     if len(back):
@@ -140,15 +144,17 @@ def check_sync_counts(count: np.ndarray, compass_latest: np.ndarray | None, rate
         return
     compass_latest = np.asarray(compass_latest)
     lead = (count - 1) - compass_latest
-    w = min(SYNC_LEAD_WINDOW, len(lead))
-    med = np.median(np.lib.stride_tricks.sliding_window_view(lead, w), axis=1)
-    tol = SYNC_LEAD_TOLERANCE
+    tol, w = SYNC_LEAD_TOLERANCE, SYNC_LEAD_WINDOW
     if t_host is not None and len(t_host) > 1 and t_host[-1] > t_host[0]:
-        tol += SYNC_LEAD_HOST_S * (count[-1] - count[0]) / (t_host[-1] - t_host[0])   # counts per host second
-    if med.max() > tol:
-        i = int(np.argmax(med > tol))
+        per_s = (count[-1] - count[0]) / (t_host[-1] - t_host[0])                     # counts per host second
+        tol, w = tol + SYNC_LEAD_HOST_S * per_s, max(w, int(SYNC_LEAD_SPAN_S * per_s))
+    w = min(w, len(lead))
+    low = np.min(np.lib.stride_tricks.sliding_window_view(lead, w), axis=1)
+    if low.max() > tol:
+        i = int(np.argmax(low > tol))
+        i += int(np.argmin(lead[i:i + w]))                  # the sample that shows it best
         raise SyncCountError("reference", f"SyncIn count {count[i]} arrived when the compass had sent sample "
-                             f"{compass_latest[i]}: the count is {int(med.max())} edges ahead (extra SYNC IN edges: "
+                             f"{compass_latest[i]}: the count is {int(low.max())} edges ahead (extra SYNC IN edges: "
                              "noise on the wire?); it cannot be paired with the compass")
 
 

@@ -47,6 +47,8 @@ from .version import software_revision
 SOFTWARE_ESTIMATE_S = 4.0
 #: Environment variables that set the BLAS thread count of a fit worker process.
 BLAS_THREADS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+#: The fit workers' start-up, at most (the forkserver imports the fit and matplotlib once).
+POOL_START_S = 60.0
 #: Folder of runs whose unit could not be identified.
 UNIDENTIFIED = "_unidentified"
 
@@ -100,6 +102,8 @@ class Station:
         self.revision = software_revision()
         #: Worker processes for the fits of a multi-slot cycle (started at its first cycle, kept).
         self._fit_pool, self._fit_workers = None, 0
+        #: The workers' start-up (in a thread, beside the cycle's first phases), until it is awaited.
+        self._pool_starting = None
 
     def close(self) -> None:
         """Stop the fit workers (the station process is done with units)."""
@@ -107,9 +111,20 @@ class Station:
             self._fit_pool.shutdown(wait=True, cancel_futures=True)
             self._fit_pool = None
 
+    async def _pool_started(self) -> None:
+        """Wait for the fit workers a cycle began starting; if they did not start, jobs run in threads."""
+        task, self._pool_starting = self._pool_starting, None
+        if task is None:
+            return
+        try:
+            await task
+        except Exception as e:
+            self.progress.note(f"the fit worker processes did not start ({e}): fitting in this process")
+
     def _start_fit_pool(self, n_units: int) -> None:
-        """Worker processes, as many as the units or the cores; started now, while the fixture moves,
-        so the fit phase does not wait for interpreters to start."""
+        """Worker processes, as many as the units or the cores. Run in a thread as a cycle begins (the
+        forkserver's preload takes about a second), so the workers come up while the fixture moves and the
+        fit phase does not wait for interpreters to start."""
         import concurrent.futures as cf
         import multiprocessing as mp
         import os
@@ -143,6 +158,7 @@ class Station:
 
         from .cycle import FIT_TIMEOUT_S
         from .fitjob import run_fit_job
+        await self._pool_started()
         try:
             return await self._in_worker("fitting", FIT_TIMEOUT_S, run_fit_job, job)
         except BrokenProcessPool as e:          # a worker died (out of memory, killed): the station's fault
@@ -233,7 +249,9 @@ class Station:
         scanned (None: read from the unit); slots not in it are empty. A result per slot, in slot order."""
         self._starting, self._abort_early, self.mode = True, None, mode
         self._gate = (approved_by, list(warnings))
-        self._start_fit_pool(len(serials))
+        await self._pool_started()                  # a cycle that ended before its fits started them
+        self._pool_starting = asyncio.ensure_future(off_loop("starting the fit workers", POOL_START_S,
+                                                             self._start_fit_pool, len(serials)))
         try:
             store = await RunStore.open(self.cfg.store_path, self.cfg.line_store, self.cfg.data_dir)
             try:
@@ -242,6 +260,7 @@ class Station:
                 await store.close()
         finally:
             self._starting = False
+            await self._pool_started()
 
     def _slots_of(self, serials: dict, session: FixtureSession) -> list[Slot]:
         out = []

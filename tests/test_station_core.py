@@ -574,3 +574,30 @@ def test_a_motion_check_waits_for_the_reference_to_catch_up_with_the_compass():
         rec.latest = 500
         await asyncio.wait_for(rec.wait_reference(), 10)
     asyncio.run(go())
+
+
+def _sync_streams(n=20_000, scale=15.0, seed=2):
+    """SyncIn counts 1..n (reference sample c triggered by compass sample c - 1), the compass's last counter
+    when each was read (its reader a sample or two behind), and host times at ``scale`` x 100 Hz."""
+    rng = np.random.default_rng(seed)
+    count = np.arange(1, n + 1)
+    latest = count - 1 - rng.integers(0, 3, n)
+    return count, latest, count / (100.0 * scale)
+
+
+def test_a_compass_reader_that_ran_late_for_a_while_is_not_taken_for_extra_sync_edges():
+    """At 15x a compass reader starved for 0.13 s of host time is 200 samples behind for 200 samples: the
+    reference looks 200 edges ahead, for a moment; it is not a jump."""
+    from stations.aligned import check_sync_counts
+    count, latest, host = _sync_streams()
+    latest[8_000:8_200] -= 200
+    check_sync_counts(count, latest, 100.0, host)
+
+
+@pytest.mark.parametrize("at", [500, 8_000, 19_000])
+def test_extra_sync_edges_that_stay_are_an_error_wherever_they_come(at):
+    from stations.aligned import SyncCountError, check_sync_counts
+    count, latest, host = _sync_streams()
+    count = count + np.where(np.arange(len(count)) >= at, 120, 0)      # 120 extra edges, for good
+    with pytest.raises(SyncCountError, match="120 edges ahead"):
+        check_sync_counts(count, latest, 100.0, host)

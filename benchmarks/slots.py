@@ -24,7 +24,7 @@ from recipes.recipe import load_recipe
 from stations.config import load_station
 from stations.controller import Station
 from stations.progress import Progress
-from stations.sequence import planned_fixture_s
+from stations.sequence import planned_cycle_s
 
 from .station_cycle import CycleResult
 from .streaming import STATION, SimProcess
@@ -69,7 +69,7 @@ def one_cycle(recipe_path: Path, n: int, time_scale: float, progress=print) -> S
             path.write_text(station_toml(n), encoding="utf-8")
         st = dataclasses.replace(load_station(path), data_dir=Path(d) / "data")
         tilt = st.fixture.axes["pitch"]
-        planned = planned_fixture_s(tilt.max_speed_dps, tilt.accel_dps2, recipe.poses + recipe.verification)
+        planned = planned_cycle_s(tilt.max_speed_dps, tilt.accel_dps2, recipe.poses + recipe.verification)
         with SimProcess(time_scale, path) as sp:
             station = Station(st, recipe, with_endpoints(st.fixture, sp.endpoints), time_scale,
                               Progress(open(os.devnull, "w"), live=False))

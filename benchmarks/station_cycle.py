@@ -6,8 +6,9 @@ up over each cycle and the next unit's homing unwinds it. Optionally one
 cycle runs at real time too. Overhead per cycle is its wall time (the whole
 Station.run: store, devices, phases, safe state, report, record) minus the
 motion and dwell the recipe demands (moves at the recipe's rates and
-accelerations, dwell, settling, tilting: sequence.planned_fixture_s) and
-minus homing (motion too, and it grows with the wind-up).
+accelerations, dwell, settling, tilting, and the safe state's tilt back to
+level from the last pose: sequence.planned_cycle_s) and minus homing (motion
+too, and it grows with the wind-up).
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ from recipes.recipe import load_recipe
 from stations.config import load_station
 from stations.controller import Station
 from stations.progress import Progress
-from stations.sequence import planned_fixture_s
+from stations.sequence import planned_cycle_s
 
 from .streaming import STATION, SimProcess
 
@@ -52,7 +53,7 @@ def units_in_a_row(recipe_path: Path, time_scale: float, units: int, progress=pr
     st = load_station(STATION)
     recipe = load_recipe(recipe_path)
     tilt = st.fixture.axes["pitch"]
-    planned = planned_fixture_s(tilt.max_speed_dps, tilt.accel_dps2, recipe.poses + recipe.verification)
+    planned = planned_cycle_s(tilt.max_speed_dps, tilt.accel_dps2, recipe.poses + recipe.verification)
     out = []
     with tempfile.TemporaryDirectory(prefix="compass-eol-bench-") as d, SimProcess(time_scale) as sp:
         st = dataclasses.replace(st, data_dir=Path(d))

@@ -83,6 +83,20 @@ def planned_fixture_s(tilt_rate_dps: float, tilt_accel_dps2: float, poses) -> fl
     return t
 
 
+def levelling_s(tilt_rate_dps: float, tilt_accel_dps2: float, poses) -> float:
+    """Fixture time of the tilt back to level after the last of ``poses`` (the safe state's move)."""
+    if not poses:
+        return 0.0
+    last = poses[-1]
+    return move_time(max(abs(last.pitch_deg), abs(last.roll_deg)), tilt_rate_dps, tilt_accel_dps2)
+
+
+def planned_cycle_s(tilt_rate_dps: float, tilt_accel_dps2: float, poses) -> float:
+    """The motion a cycle of ``poses`` demands of the fixture: the poses, and the stage levelled after."""
+    return planned_fixture_s(tilt_rate_dps, tilt_accel_dps2, poses) + levelling_s(tilt_rate_dps, tilt_accel_dps2,
+                                                                                  poses)
+
+
 async def run_pose(session, rec: StreamRecorder, phase: str, index: int, pose: Pose,
                    on_step: Callable[[str], None] = lambda s: None) -> None:
     az = session.axes["azimuth"]

@@ -11,6 +11,7 @@ temporary files it left.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -28,11 +29,15 @@ LOCAL_BUSY_S = 2.0
 
 
 def store_doc(rec, final: bool) -> dict:
-    """The record as the store keeps it: INCOMPLETE (with the phase reached) unless ``final``."""
-    doc = rec.to_json()
-    if not final:
-        doc["verdict"] = INCOMPLETE
-        doc["phase"] = rec.phase_now
+    """The record as the store keeps it: INCOMPLETE (with the phase reached) unless ``final``. A progress
+    row leaves out the plot series: copying them is most of its cost (tens of ms per unit and phase, on the
+    event loop, with eight units), only the final row's report draws them, and a run that never gets one
+    has its data files (results/report.py draws from those)."""
+    if final:
+        return rec.to_json()
+    doc = dataclasses.replace(rec, series={}).to_json()
+    doc["verdict"] = INCOMPLETE
+    doc["phase"] = rec.phase_now
     return doc
 
 

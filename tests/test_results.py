@@ -379,3 +379,15 @@ def test_a_report_rebuilt_from_the_line_database_elsewhere_is_the_stations(tmp_p
     assert "not plotted" not in rebuilt
     size = len(json.dumps(PostgresStore(url).record(res.record.run_id)["series"]))
     assert size < 400_000, size                                 # the bound docs/results.md gives per run
+
+
+def test_a_progress_row_leaves_the_plot_series_to_the_final_one():
+    """Eight units' progress rows at every phase copied every series (tens of ms each, on the event loop):
+    a row in progress carries none, the final row all, and the record itself keeps them."""
+    from stations.runstore import INCOMPLETE, store_doc
+    rec = make_record(1)
+    rec.series = {"calibration": {"pose": [0] * 1000, "after_deg": [0.1] * 1000}}
+    rec.phase_now = "verification"
+    doc = store_doc(rec, False)
+    assert doc["series"] == {} and doc["verdict"] == INCOMPLETE and doc["phase"] == "verification"
+    assert store_doc(rec, True)["series"] == rec.series and len(rec.series["calibration"]["pose"]) == 1000

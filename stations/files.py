@@ -37,11 +37,6 @@ def host_map(rec: StreamRecorder):
     return last, np.array(rec.block_host_t)
 
 
-def save_streams(run_dir: Path, name: str, rec: StreamRecorder) -> dict[str, Path]:
-    return save_stream_arrays(run_dir, name, rec.compass_arrays(), rec.reference_arrays(), rec.labels,
-                              *host_map(rec))
-
-
 def save_stream_arrays(run_dir: Path, name: str, b, ref: dict, lab: list, last, host) -> dict[str, Path]:
     """Both streams, the labels and the compass blocks' host times, as one npz."""
     path = run_dir / f"{name}_streams.npz"

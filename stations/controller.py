@@ -111,6 +111,11 @@ class Station:
             self._fit_pool.shutdown(wait=True, cancel_futures=True)
             self._fit_pool = None
 
+    @property
+    def in_processes(self) -> bool:
+        """Whether background jobs run in worker processes (a multi-slot station) rather than threads."""
+        return self._fit_pool is not None
+
     async def _pool_started(self) -> None:
         """Wait for the fit workers a cycle began starting; if they did not start, jobs run in threads."""
         task, self._pool_starting = self._pool_starting, None

@@ -221,8 +221,10 @@ async def fit_phase(c: Cycle) -> None:
     rec.series.update(done.series)
     if done.error is not None:
         raise done.error
+    # the plot only in a worker process: drawn in a thread here it would hold the GIL from the device drivers
+    # while the fixture moves (Modbus replies then come late), so a one-unit station's report draws it
     c.data_job = c.station.submit("writing the calibration data", fit_data_and_figure, job, done.dataset,
-                                  done.series, [p.name for p in r.poses])
+                                  done.series if c.station.in_processes else None, [p.name for p in r.poses])
     done.dataset = None
     c.aligned, c.params, rec.fits = done, done.params, done.fits
     params = done.params

@@ -109,12 +109,12 @@ def run_fit_job(job: FitJob) -> FitDone:
     return out
 
 
-def fit_data_and_figure(job: FitJob, ds, series: dict, pose_names: list[str]) -> tuple[dict, dict]:
+def fit_data_and_figure(job: FitJob, ds, series: dict | None, pose_names: list[str]) -> tuple[dict, dict]:
     """What waits for the fixture's verification motion (the CPU is idle then): the calibration data files
-    and the report's calibration plot, drawn from the record's own series. Returns (files, figures)."""
+    and, given ``series``, the report's calibration plot drawn from the record's own. Returns (files, figures)."""
     from results.report import calibration_figure
     files = write_fit_data(job, ds)
-    fig = calibration_figure(series.get("calibration"), pose_names)
+    fig = calibration_figure(series.get("calibration"), pose_names) if series else None
     return files, ({"calibration": fig} if fig else {})
 
 

@@ -91,6 +91,25 @@ def test_four_slots_three_pass_one_noisy_fails_each_with_its_own_record(tmp_path
     assert res[1].result.record.fixture["compass"]["transport"] == "serial"
 
 
+def test_the_report_calibration_plots_are_drawn_in_the_workers_while_the_fixture_verifies(tmp_path):
+    """On a multi-slot station each unit's calibration plot comes back from its data job (drawn in a worker
+    during the motion) and goes to its report, which does not draw it again in the record phase."""
+    handed = []
+
+    def spy(station):
+        real = station._in_worker
+
+        async def watched(what, timeout_s, fn, *args):
+            if what == "writing the report":
+                handed.append(args[-1])
+            return await real(what, timeout_s, fn, *args)
+        station._in_worker = watched
+    res, _, _ = cycle(tmp_path, spy=spy)
+    assert verdicts(res) == ["PASS"] * 4 and len(handed) == 4
+    assert all(f.get("calibration", "").startswith("<svg") for f in handed)
+    assert all("<h2>Calibration heading error</h2>" in (r.result.run_dir / "report.html").read_text() for r in res)
+
+
 def test_a_slot_that_disconnects_mid_run_ends_error_alone(tmp_path):
     res, _, _ = cycle(tmp_path, faults=["disconnect:compass2@40"])
     assert verdicts(res) == ["PASS", "ERROR", "PASS", "PASS"]

@@ -156,10 +156,10 @@ def test_ctrl_c_aborts_and_leaves_the_fixture_safe(tmp_path):
     assert not moving and np.allclose(tilt, 0.0, atol=0.05)
 
 
-def test_the_calibration_plot_is_drawn_once_while_the_fixture_verifies_not_in_the_record_phase(tmp_path,
-                                                                                                monkeypatch):
-    """The report's slowest plot is drawn beside the calibration data files, while the fixture moves, and
-    handed to the report: the record phase (after the safe state, the operator waiting) does not draw it."""
+def test_a_one_unit_station_draws_its_calibration_plot_once_and_not_while_the_fixture_moves(tmp_path,
+                                                                                          monkeypatch):
+    """A one-unit station's background jobs are threads: a plot drawn there holds the GIL from the drivers
+    while the fixture moves (Modbus replies came late), so its report draws it, after the safe state."""
     import results.plots as plots
     progress, drawn = Progress(stream=open("/dev/null", "w"), live=False), []     # it keeps .phase
     draw = plots.calibration_plot
@@ -170,7 +170,7 @@ def test_the_calibration_plot_is_drawn_once_while_the_fixture_verifies_not_in_th
     monkeypatch.setattr(plots, "calibration_plot", counted)
     res, *_ = run_station(tmp_path, progress=lambda sim: progress)
     assert res.record.verdict == "PASS"
-    assert len(drawn) == 1 and drawn[0] != "record", drawn
+    assert drawn == ["record"], drawn
     assert "<h2>Calibration heading error</h2>" in res.report.read_text()
 
 

@@ -98,30 +98,6 @@ class Recursion:
                 self.modal = True
                 self._real_modes()
 
-    def mode_responses(self, u: np.ndarray) -> np.ndarray:
-        """Scalar signals u (n, m) through each mode's filter 1/(1 - lambda z^-1).
-
-        Returns complex (3q, n, m); the past of each column is its first value.
-        """
-        out = np.empty((len(self.lam),) + u.shape, dtype=complex)
-        for i, lam in enumerate(self.lam):
-            zi = (lam / (1.0 - lam)) * u[:1]
-            out[i] = first_order(lam, u, zi)[0]
-        return out
-
-    def mode_response_blocks(self, blocks):
-        """:meth:`mode_responses` of a long signal given as consecutive blocks ``(slice, u_block)``,
-        the filters' state carried from block to block: yields (slice, complex (3q, rows, m)), the
-        same numbers as one call on the whole signal, in memory bounded by the block."""
-        zi = None
-        for sl, u in blocks:
-            if zi is None:                      # the past of each column is its first value
-                zi = [(lam / (1.0 - lam)) * u[:1] for lam in self.lam]
-            out = np.empty((len(self.lam),) + u.shape, dtype=complex)
-            for i, lam in enumerate(self.lam):
-                out[i], zi[i] = first_order(lam, u, zi[i])
-            yield sl, out
-
     def _real_modes(self) -> None:
         """The modes as 3q real signals: a real mode is one, a complex pair (lambda, conj lambda) two, the
         real and imaginary parts of lambda's response (conj lambda's is their conjugate, so it adds
@@ -142,8 +118,11 @@ class Recursion:
         self.out = np.array(out)                                    # (3q, 3): the real signals to h
 
     def real_mode_response_blocks(self, blocks):
-        """Like :meth:`mode_response_blocks`, as the real signals of :meth:`_real_modes`: yields
-        (slice, real (rows, 3q, m)). A real mode is filtered in real arithmetic, a pair once."""
+        """Scalar signals through each mode's filter 1/(1 - lambda z^-1), as the real signals of
+        :meth:`_real_modes`, for a long signal given as consecutive blocks ``(slice, u_block (rows, m))``:
+        yields (slice, real (rows, 3q, m)), the filters' state carried from block to block, so the numbers
+        are those of one pass over the whole signal in memory bounded by the block. The past of each column
+        is its first value. A real mode is filtered in real arithmetic, a pair once."""
         zi = None
         for sl, u in blocks:
             if zi is None:                      # the past of each column is its first value

@@ -7,6 +7,7 @@ import io
 import itertools
 import json
 import math
+import os
 from dataclasses import dataclass, field as dc_field, replace
 from pathlib import Path
 
@@ -14,7 +15,7 @@ import numpy as np
 
 from .errors import DatasetError, FieldError
 from .field import LocalField
-from .fileio import atomic_write_text
+from .fileio import InputError, atomic_write_text, input_file, is_stdio
 
 COLUMNS = ("t", "pose", "segment", "ref_heading", "ref_pitch", "ref_roll",
            "mag_x", "mag_y", "mag_z", "acc_x", "acc_y", "acc_z")
@@ -106,7 +107,11 @@ def _compact_segments(seg: np.ndarray) -> np.ndarray:
 
 
 def sidecar_path(csv_path: str | Path) -> Path:
-    return Path(csv_path).with_suffix(".json")
+    """The JSON beside the CSV; for a link with none beside it, the one beside the file it names."""
+    side = Path(csv_path).with_suffix(".json")
+    if not side.exists() and Path(csv_path).is_symlink():
+        return Path(os.path.realpath(csv_path)).with_suffix(".json")
+    return side
 
 
 def _read_sidecar(path: Path) -> dict:
@@ -139,10 +144,28 @@ def read_csv(path: str | Path) -> Dataset:
     of CHUNK_ROWS rows converted by numpy, so memory stays a small multiple of the
     arrays it returns (an hour at 100 Hz is 360,000 rows).
     """
-    path = Path(path)
+    if is_stdio(path):
+        try:
+            with input_file(path, MAX_DATASET_BYTES, "dataset") as copy:
+                return _read_dataset(Path("<stdin>"), copy, sidecar=False)
+        except InputError as e:
+            raise DatasetError(str(e)) from None
     try:
-        with path.open(encoding="utf-8", newline="") as f:
-            col = _read_rows(path, f)
+        with input_file(path, MAX_DATASET_BYTES, "dataset") as real:
+            return _read_dataset(Path(path), real, sidecar=True)
+    except InputError as e:
+        raise DatasetError(str(e)) from None
+
+
+#: The largest dataset read: hours of a 200 Hz stream (a bound, so a wrong path never reads without end).
+MAX_DATASET_BYTES = 8 << 30
+
+
+def _read_dataset(path: Path, real: Path, sidecar: bool) -> Dataset:
+    """``path`` names the dataset in messages; ``real`` is the regular file read (stdin's copy)."""
+    try:
+        with real.open(encoding="utf-8", newline="") as f:
+            col = _read_rows(path, f, real.stat().st_size)
     except (OSError, UnicodeDecodeError, csv.Error) as e:
         raise DatasetError(f"{path}: cannot read: {e}") from e
     lines = col["line"]
@@ -153,7 +176,7 @@ def read_csv(path: str | Path) -> Dataset:
     if bad.size:
         raise DatasetError(f"{path}: line {lines[bad[0] + 1]}, column t: {t[bad[0] + 1]!r} does not increase "
                            f"(previous {t[bad[0]]!r})")
-    fs, fld = _rate_and_field(path, dt)
+    fs, fld = _rate_and_field(path if sidecar else None, dt)
     short = np.flatnonzero(dt < 0.5 / fs)
     if short.size:
         raise DatasetError(f"{path}: line {lines[short[0] + 1]}, column t: step {dt[short[0]]:.6g} s is under "
@@ -179,7 +202,7 @@ def _header(path: Path, reader) -> list[int]:
     return [header.index(c) for c in COLUMNS] + [len(header)]
 
 
-def _read_rows(path: Path, f) -> dict[str, np.ndarray]:
+def _read_rows(path: Path, f, size: int) -> dict[str, np.ndarray]:
     """Every column, and the file line of each row ("line"), parsed chunk by chunk into arrays sized
     once for the most rows the file can hold (a row takes at least 24 bytes): pages never written are
     never resident, and no chunk's copy outlives it, so nothing is left behind to fragment the heap.
@@ -190,7 +213,7 @@ def _read_rows(path: Path, f) -> dict[str, np.ndarray]:
     or a line break)."""
     reader = csv.reader(f)
     *idx, width = _header(path, reader)
-    cap = path.stat().st_size // (2 * len(COLUMNS)) + 1
+    cap = size // (2 * len(COLUMNS)) + 1
     out = {c: np.empty(cap) for c in NUMERIC}
     out.update(pose=np.empty(cap, np.int64), segment=np.empty(cap, np.int8), line=np.empty(cap, np.int64))
     n, done = 0, reader.line_num                      # rows stored, file lines consumed
@@ -215,7 +238,7 @@ def _read_csv_rows(path: Path, reader, idx: list[int], width: int, before: int, 
     for row in reader:
         if not row or all(not c.strip() for c in row):
             continue
-        if len(row) < width:
+        if len(row) != width:
             raise DatasetError(f"{path}: line {before + reader.line_num}: {len(row)} fields, header has {width}")
         rows.append([row[i] for i in idx])
         lines.append(before + reader.line_num)
@@ -230,8 +253,8 @@ def _parse_plain(chunk: list[str], idx: list[int], width: int, before: int) -> d
     row, a value that is not a clean number, an unknown segment): the csv path then says what."""
     keep = [i for i, line in enumerate(chunk) if line.strip(" \t\r\n,")]     # blank rows are skipped
     lines = chunk if len(keep) == len(chunk) else [chunk[i] for i in keep]
-    if not lines or min(line.count(",") for line in lines) < width - 1:
-        return None
+    if not lines or any(line.count(",") != width - 1 for line in lines):
+        return None                     # a short or long row: the csv path names its line
     kw = dict(delimiter=",", comments=None, ndmin=1)
     try:
         num = np.loadtxt(lines, usecols=[idx[COLUMNS.index(c)] for c in NUMERIC], dtype=float, **kw)
@@ -304,8 +327,9 @@ def _check_bounds(path: Path, col: dict[str, np.ndarray], lines: np.ndarray) -> 
                                f"beyond +-{BOUNDS[c]:g} (wrong unit?)")
 
 
-def _rate_and_field(path: Path, dt: np.ndarray) -> tuple[float, LocalField | None]:
-    side = _read_sidecar(sidecar_path(path))
+def _rate_and_field(path: Path | None, dt: np.ndarray) -> tuple[float, LocalField | None]:
+    """The rate and field from the sidecar beside ``path`` (None: no sidecar, as for stdin)."""
+    side = _read_sidecar(sidecar_path(path)) if path is not None else {}
     median_dt = float(np.median(dt))
     fs = side.get("sample_rate_hz")
     if fs is None:
@@ -325,8 +349,9 @@ def _rate_and_field(path: Path, dt: np.ndarray) -> tuple[float, LocalField | Non
 
 
 def write_csv(ds: Dataset, path: str | Path, extra_sidecar: dict | None = None) -> None:
-    """Write ``ds`` as CSV plus its JSON sidecar, each atomically."""
-    path = Path(path)
+    """Write ``ds`` as CSV plus its JSON sidecar, each atomically; to stdout (``-``) the CSV alone (its
+    field and rate then come from the reader's flags)."""
+    path = Path(path) if not is_stdio(path) else path
     buf = io.StringIO()
     buf.write(",".join(COLUMNS) + "\n")
     num = np.column_stack([ds.ref_heading, ds.ref_pitch, ds.ref_roll, ds.mag, ds.acc])
@@ -338,4 +363,5 @@ def write_csv(ds: Dataset, path: str | Path, extra_sidecar: dict | None = None) 
         side.update(field_intensity_uT=ds.field.intensity_uT, field_inclination_deg=ds.field.inclination_deg)
     side.update(extra_sidecar or {})
     atomic_write_text(path, buf.getvalue())
-    atomic_write_text(sidecar_path(path), json.dumps(side, indent=2) + "\n")
+    if not is_stdio(path):
+        atomic_write_text(sidecar_path(path), json.dumps(side, indent=2) + "\n")

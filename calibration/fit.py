@@ -14,10 +14,12 @@ from .frames import body_specific_force
 from .metrics import evaluate, heading_error, score
 from .model import ArxParams
 from .multiposition import check_static_spread, fit_multiposition, reference_field
+from .threads import one_blas_thread
 
 FIT_METHODS = ("dynamic", "multiposition", "ellipsoid")
 
 
+@one_blas_thread
 def fit(ds: Dataset, method: str, field: LocalField | None = None,
         options: DynamicOptions = DynamicOptions(), validate: bool = True) -> ArxParams:
     """Fit ``method`` to ``ds`` and return parameters with diagnostics.

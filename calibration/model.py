@@ -16,7 +16,10 @@ from pathlib import Path
 import numpy as np
 
 from .errors import ParamsError, UnstableModelError
-from .fileio import atomic_write_text
+from .fileio import InputError, atomic_write_text, read_text
+
+#: A parameters file is a few kB; one far larger is not one.
+MAX_PARAMS_BYTES = 16 << 20
 from .recursion import Recursion, spectral_radius
 
 FORMAT = "compass-eol/params/1"
@@ -145,9 +148,11 @@ class ArxParams:
     @classmethod
     def load(cls, path: str | Path) -> "ArxParams":
         try:
-            doc = json.loads(Path(path).read_text(encoding="utf-8"))
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-            raise ParamsError(f"{path}: cannot read parameters: {e}") from e
+            doc = json.loads(read_text(path, MAX_PARAMS_BYTES, "parameters file"))
+        except InputError as e:
+            raise ParamsError(str(e)) from None
+        except json.JSONDecodeError as e:
+            raise ParamsError(f"{path}: cannot read parameters: {e}") from None
         return cls.from_json(doc, str(path))
 
 

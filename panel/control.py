@@ -66,11 +66,11 @@ class PanelProgress(Progress):
 class Sim:
     """A simulated station's fixture: the next unit is placed when the operator asks for the next unit."""
 
-    fixture: object                     # fixture.sim.fixture.SimulatedFixture
+    fixture: object                     # fixture.sim.process.SimProcess (or an in-process SimulatedFixture)
     next_seed: int
 
     def serial_on_fixture(self) -> str:
-        return self.fixture.unit.serial
+        return self.fixture.snapshot()["slots"][0]["serial"]
 
     def place_next(self) -> None:
         self.fixture.place_unit(self.next_seed)

@@ -112,7 +112,9 @@ def align(block: SampleBlock, ref: dict[str, np.ndarray], labels: list[Label], r
         raise ReferenceGapError("reference", f"no samples for {gaps[i]:.2f} s at t = {t_ref[i]:.1f} s of the log "
                                 f"(dropout; more than {MAX_REFERENCE_GAP_S:g} s is not interpolated)")
     if delay is None:
-        delay = _estimate(t, block.acc, t_ref, rp, rr, max_delay_s, streams)
+        # a slot paired through the host's clock carries that pairing's own uncertainty (SlotLog)
+        window = max_delay_s + float(ref.get("pairing_s", 0.0))
+        delay = _estimate(t, block.acc, t_ref, rp, rr, window, streams)
     d = delay.delay_s
     h, p, r = resample_reference(t_ref, rh, rp, rr, t + d)
     inside = (t + d >= t_ref[0]) & (t + d <= t_ref[-1])

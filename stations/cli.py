@@ -72,8 +72,13 @@ def cmd_fit(args) -> int:
                 f"dynamic {_f(d['lopo']['dynamic_rmse_deg'])} deg")
     if params.q:
         msg += f"; spectral radius {d['spectral_radius']:.3f}"
-    print(msg)
+    print(msg, file=_summary_stream(args.output))
     return EXIT_OK
+
+
+def _summary_stream(output):
+    """Where a command's one-line summary goes: stdout, unless its result is written there (``-o -``)."""
+    return sys.stderr if str(output) == "-" else sys.stdout
 
 
 def cmd_evaluate(args) -> int:
@@ -115,7 +120,10 @@ def cmd_simulate(args) -> int:
     plan = TurnPlan(turn_rate_dps=args.turn_rate, static_points=args.static_points, dwell_s=args.dwell)
     ds = simulated_dataset(args.unit, args.unit_seed, args.seed, plan, fld, args.sample_rate)
     write_csv(ds, args.output, {"simulated_unit": args.unit, "unit_seed": args.unit_seed, "run_seed": args.seed})
-    print(f"{args.output}: {len(ds)} samples, {len(ds.poses)} poses, unit {args.unit} #{args.unit_seed}")
+    print(f"{args.output}: {len(ds)} samples, {len(ds.poses)} poses, unit {args.unit} #{args.unit_seed}"
+          + (f"; no sidecar on stdout: fit it with --field-intensity {ds.field.intensity_uT:g} --field-inclination "
+             f"{ds.field.inclination_deg:g}" if str(args.output) == "-" and ds.field else ""),
+          file=_summary_stream(args.output))
     return EXIT_OK
 
 
@@ -188,7 +196,7 @@ def cmd_sim(args) -> int:
                               ("unit_seed", args.unit_seed), ("seed", args.seed), ("serial", args.serial)) if v is not None}
     if args.fault:
         over["faults"] = st.sim.faults + tuple(parse_fault(f) for f in args.fault)
-    sim = dataclasses.replace(st.sim, can_channel=None, **over)
+    sim = dataclasses.replace(st.sim, **sim_can(st.fixture, cross_process=True), **over)
     fx = SimulatedFixture(st.fixture, sim)
     signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
     ep = fx.start()
@@ -198,11 +206,14 @@ def cmd_sim(args) -> int:
         units = (", ".join(f"slot {s.number} " + (f"{s.unit.serial} ({s.unit.kind})" if s.present else "empty")
                            for s in fx.slots) if len(fx.slots) > 1 else f"unit {sim.unit_kind} #{sim.unit_seed}")
         print(f"compass-eol sim: endpoints in {args.endpoints}; {units}, "
-              f"time scale {sim.time_scale:g}; a CAN compass is offered only to a station in this process; "
-              "Ctrl-C stops", file=sys.stderr, flush=True)
+              f"time scale {sim.time_scale:g}; {_can_offer(sim)}; Ctrl-C stops", file=sys.stderr, flush=True)
         end = time.monotonic() + args.duration if args.duration else None
+        said = fx.endpoints.get("clock")
         while end is None or time.monotonic() < end:
             time.sleep(0.2)
+            if fx.endpoints.get("clock") != said:       # the clock slipped: the endpoints file says so too
+                said = fx.endpoints["clock"]
+                fx.write_endpoints(args.endpoints)
             if fx.errors:
                 raise DeviceIOError("simulated fixture", f"physics tick failed: {fx.errors[0]!r}")
     except KeyboardInterrupt:
@@ -213,8 +224,23 @@ def cmd_sim(args) -> int:
     return EXIT_OK
 
 
+def sim_can(fixture, cross_process: bool = False) -> dict:
+    """The simulated CAN bus for a station config's CAN slots: the interface and channel they name. A
+    python-can virtual bus exists inside one process only, so a separate simulator offers none."""
+    can = next((s.compass.can for s in fixture.all_slots if s.compass.can), None)
+    if can is None or (cross_process and can.interface == "virtual"):
+        return {"can_channel": None}
+    return {"can_channel": can.channel, "can_interface": "virtual" if can.interface == "virtual" else "udp_multicast"}
+
+
+def _can_offer(sim) -> str:
+    if sim.can_channel is None:
+        return "no CAN bus (a virtual bus exists inside one process only: use udp_multicast in the config)"
+    return f"CAN on {sim.can_interface} {sim.can_channel}"
+
+
 def _station_and_fixture(args):
-    """Station config, recipe, and the fixture to run on: given endpoints, or an in-process simulator."""
+    """Station config, recipe, and the fixture to run on: given endpoints, or a simulator it starts."""
     import dataclasses
 
     from fixture.sim.endpoints import load_endpoints, with_endpoints
@@ -234,11 +260,12 @@ def _station_and_fixture(args):
         ep = load_endpoints(args.endpoints)
         return st, recipe, with_endpoints(st.fixture, ep), float(ep["time_scale"]), None
     if st.sim is not None:
-        from fixture.sim.fixture import SimulatedFixture
+        from fixture.sim.process import SimProcess
         over = {k: v for k, v in (("time_scale", args.time_scale), ("unit_kind", args.unit_kind),
                                   ("unit_seed", args.unit_seed)) if v is not None}
-        can = next((s.compass.can.channel for s in st.fixture.all_slots if s.compass.can), None)
-        sim = SimulatedFixture(st.fixture, dataclasses.replace(st.sim, can_channel=can, **over))
+        # in its own process, as a real fixture is (fixture/sim/process.py); a virtual CAN bus cannot leave
+        # a process, so such slots need udp_multicast (sim_can)
+        sim = SimProcess(st.fixture, dataclasses.replace(st.sim, **sim_can(st.fixture, cross_process=True), **over))
         ep = sim.start()
         return st, recipe, with_endpoints(st.fixture, ep), sim.sim.time_scale, sim
     return st, recipe, st.fixture, 1.0, None

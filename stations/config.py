@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from calibration.field import LocalField
-from fixture.config import (AxisConfig, CanConfig, CompassConfig, FixtureConfig, LineConfig, ReferenceConfig,
+from fixture.config import (CAN_INTERFACES, AxisConfig, CanConfig, CompassConfig, FixtureConfig, LineConfig, ReferenceConfig,
                             SerialConfig, SlotConfig)
 from fixture.modbus.profile import Mechanics, ProfileError, load_profile
 from fixture.sim.faults import parse_fault
@@ -281,8 +281,10 @@ def _compass(ct: TomlTable) -> CompassConfig:
     cn = ct.table("can", required=transport == "can")
     can = None
     if cn:
-        can = CanConfig(cn.get("interface", str, "socketcan"), cn.get("channel", str),
-                        cn.get("node", int, 0x10, lo=0, hi=127), cn.get("timeout_s", float, 0.5, lo=0.01, hi=30.0))
+        can = CanConfig(cn.get("interface", str, "socketcan", choices=tuple(CAN_INTERFACES)), cn.get("channel", str),
+                        cn.get("node", int, 0x10, lo=0, hi=127), cn.get("timeout_s", float, 0.5, lo=0.01, hi=30.0),
+                        cn.get("bitrate", int, None, lo=10_000, hi=8_000_000),
+                        cn.get("port", int, None, lo=1, hi=65535))
         cn.done()
     ct.done()
     return CompassConfig(transport, serial, can, address)

@@ -66,7 +66,8 @@ class StreamRecorder:
                 # the reference first: every sample read was triggered by a compass sample sent before it
                 refs = self.reference.read_samples(0.0) if self.reference is not None else []
                 b = self.compass.read_samples(0.05)
-                now = time.monotonic()
+                # when the block reached the host, as its transport stamped it (not when this thread ran)
+                now = getattr(self.compass, "last_arrival", None) or time.monotonic()
                 with self._lock:
                     if len(b):
                         self.blocks.append(b)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import sys
 import math
 import os
 from pathlib import Path
@@ -107,6 +108,11 @@ def main(args) -> int:
         store.close()
 
 
+def _summary_stream(output):
+    """A command's own line goes to stderr when its result goes to stdout (``-``)."""
+    return sys.stderr if str(output) == "-" else sys.stdout
+
+
 def grr(store, args) -> int:
     """A gauge study (quality/study.py); its StudyErrors are bad input (exit 2)."""
     from calibration.fileio import atomic_write_text
@@ -130,7 +136,7 @@ def grr(store, args) -> int:
     print(text)
     if args.output:
         atomic_write_text(args.output, Q.page(f"gauge study: {args.measurement}", text, fig))
-        print(f"page: {args.output}")
+        print(f"page: {args.output}", file=_summary_stream(args.output))
     return 0
 
 
@@ -189,7 +195,7 @@ def report(store, args) -> int:
     if args.json:
         from results.record import write_atomic
         write_atomic(args.json, json.dumps(doc, indent=1) + "\n")
-    print(f"{doc['serial']} {doc['verdict']} run {doc['run_id']}: {args.output}")
+    print(f"{doc['serial']} {doc['verdict']} run {doc['run_id']}: {args.output}", file=_summary_stream(args.output))
     return 0
 
 
@@ -220,7 +226,7 @@ def export(store, args) -> int:
                                m.get("outcome") or ""])
             n += 1
     atomic_write_text(args.csv, buf.getvalue())
-    print(f"{n} measurement row(s) of {len(docs)} run(s) -> {args.csv}")
+    print(f"{n} measurement row(s) of {len(docs)} run(s) -> {args.csv}", file=_summary_stream(args.csv))
     return 0
 
 

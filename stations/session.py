@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import asyncio
 
+from fixture.compass.can import CanBuses
 from fixture.compass.driver import CompassDriver, open_transport
 from fixture.config import FixtureConfig
 from fixture.errors import DeviceInitError, EmergencyStopActive, FixtureError
@@ -38,8 +39,9 @@ class SerialMismatch(DeviceInitError):
     """The unit on the fixture is not the one the operator entered."""
 
 
-def _slot_driver(slot) -> CompassDriver:
-    return CompassDriver(open_transport(slot.compass, f"slot {slot.number} compass"))    # its errors name the slot
+def _slot_driver(slot, can_buses: CanBuses) -> CompassDriver:
+    # its errors name the slot
+    return CompassDriver(open_transport(slot.compass, f"slot {slot.number} compass", can_buses))
 
 
 class FixtureSession:
@@ -51,11 +53,13 @@ class FixtureSession:
         self.safety = safety
         self.lines = {n: ModbusLine(c) for n, c in cfg.lines.items()}
         self.axes = {n: ModbusAxis(a, self.lines[a.line]) for n, a in cfg.axes.items()}
+        self.can_buses = CanBuses()
         if cfg.multi:
-            self.compasses = {sl.number: _slot_driver(sl) for sl in cfg.slots if slots is None or sl.number in slots}
+            self.compasses = {sl.number: _slot_driver(sl, self.can_buses) for sl in cfg.slots
+                              if slots is None or sl.number in slots}
             self.compass = self.compasses.get(cfg.sync_slot)
         else:
-            self.compass = CompassDriver(open_transport(cfg.compass))
+            self.compass = CompassDriver(open_transport(cfg.compass, can_buses=self.can_buses))
             self.compasses = {1: self.compass}
         self.reference = VectorNavReference(cfg.reference)
         self._opened: list = []
@@ -165,8 +169,11 @@ class FixtureSession:
 
     # -- safe state --------------------------------------------------------------------
     async def stop_axes(self) -> list[str]:
-        """Stop every axis that answers, all at once; return what failed (never raises)."""
+        """Stop every axis that answers, all at once; return what failed (never raises). An axis whose
+        line never connected was never commanded: it is skipped, and that is said."""
         async def one(ax):
+            if not ax.line.connected:
+                return f"{ax.name}: skipped: its line never connected, so it was never commanded"
             try:
                 await ax.stop()
                 return None
@@ -178,6 +185,8 @@ class FixtureSession:
         """Bring the tilt stage to 0/0 unless an axis is in alarm (then it stays where it stopped)."""
         async def one(name):
             ax = self.axes[name]
+            if not ax.line.connected:
+                return None             # said once, by stop_axes
             try:
                 st = await ax.read_status()
                 if st.alarm_code or st.bits.get("alarm"):

@@ -26,6 +26,10 @@ from .recorder import Label, StreamRecorder
 CLOCK_WINDOWS = 64
 #: A window's earliest arrival this many robust deviations above the others' is a starved reader's.
 LATE_CUT = 3.0
+#: Wall seconds by which two readers' stamps of the same moment can differ on a loaded host (a serial
+#: reader thread against a CAN frame's kernel stamp). The delay search of a paired slot is widened by it,
+#: in the slot's own time: at a fast simulator clock those milliseconds are a large share of a second.
+HOST_PAIRING_S = 0.05
 
 
 def clock_line(counter: np.ndarray, host_t: np.ndarray) -> tuple[float, float]:
@@ -97,6 +101,7 @@ class SlotLog:
                 (a_k, b_k) = self.lines()[1]
                 host = ref["t_host"]
             ref["t_ref"] = (host - b_k) / a_k / self.rate_hz
+            ref["pairing_s"] = np.float64(HOST_PAIRING_S * self.own.time_scale)
             ref.pop("compass_latest", None)
         return ref
 

@@ -320,7 +320,7 @@ def test_the_station_can_require_an_operator_and_a_serial_pattern_and_steps_are_
         assert _post(base, "/api/cancel", {}, csrf)[0] == 200
         s = _state(base)
         assert s["state"] == "ready" and "nothing was run" in s["message"]
-        assert p.sim.drives["azimuth"].requests == 0 and not (tmp_path / "data" / "SIM000001").exists()
+        assert p.sim.snapshot()["axes"]["azimuth"]["requests"] == 0 and not (tmp_path / "data" / "SIM000001").exists()
 
 
 def test_reports_are_served_only_from_checked_run_folders_with_a_policy_that_runs_no_script(tmp_path):
@@ -360,7 +360,7 @@ def test_the_panel_refuses_a_start_its_gates_refuse_and_marks_engineering_mode(t
     with PanelThread(station, QUICK, tmp_path / "data") as p:
         code, body = _post(p.url, "/api/start", {"serial": "SIM000001"}, p.control.csrf)
         assert code == 409 and "golden check required on SIM-01: no GOLDEN-PASS yet" in body["error"]
-        assert _state(p.url)["state"] == "ready" and p.sim.drives["azimuth"].requests == 0
+        assert _state(p.url)["state"] == "ready" and p.sim.snapshot()["axes"]["azimuth"]["requests"] == 0
     with PanelThread(station, QUICK, tmp_path / "data2", engineering=True) as p:
         assert _state(p.url)["header"]["mode"] == "engineering"
         assert _post(p.url, "/api/start", {"serial": "SIM000001"}, p.control.csrf)[0] == 200   # not production

@@ -101,7 +101,7 @@ def test_an_operator_scans_confirms_watches_and_reads_pass_then_follows_the_repo
         assert _el(d, "prompt-text").text == MARKUP                 # shown as text, never as markup
         assert _el(d, "prompt-text").find_elements("tag name", "img") == [] and d.title == "compass-eol panel"
         assert _el(d, "prompt-picture").get_attribute("src").endswith("/recipe/picture/0")
-        assert p.sim.drives["azimuth"].requests == 0                # nothing has moved, nothing was asked
+        assert p.sim.snapshot()["axes"]["azimuth"]["requests"] == 0                # nothing has moved, nothing was asked
         d.switch_to.active_element.send_keys(Keys.ENTER)            # the confirm button has the focus
         _wait(d, _state_is("running"), "the running screen")
         first = _wait(d, lambda d: _fraction(d) > 0 and _fraction(d), "the progress bar moving")
@@ -145,13 +145,13 @@ def test_abort_in_the_middle_of_calibration_is_aborted_with_the_axes_stopped_and
         d.get(p.url)
         _type_serial(d, "")
         _wait(d, lambda d: _el(d, "run-phase").text == "calibration" and _points(d) > 5, "calibration running")
-        _wait(d, lambda d: p.sim.drives["pitch"].kin.state(p.sim.clock.now())[0] < -5.0, "the stage tilted")
+        _wait(d, lambda d: p.sim.snapshot()["axes"]["pitch"]["position_deg"] < -5.0, "the stage tilted")
         _el(d, "abort").click()
         _wait(d, _state_is("done"), "the verdict")
         assert _el(d, "verdict").text == "ABORTED" and "Abort pressed on the panel" in _el(d, "done-reason").text
-        now = p.sim.clock.now()
-        assert not any(dr.kin.moving(now) for dr in p.sim.drives.values())
-        assert all(abs(p.sim.drives[a].kin.state(now)[0]) < 0.1 for a in ("pitch", "roll"))
+        axes = p.sim.snapshot()["axes"]
+        assert not any(a["moving"] for a in axes.values())
+        assert all(abs(axes[a]["position_deg"]) < 0.1 for a in ("pitch", "roll"))
         assert _el(d, "n-ABORTED").text == "1"
         rec = json.loads(next((tmp_path / "data" / "SIM000001").glob("*/record.json")).read_text())
         assert rec["verdict"] == "ABORTED" and rec["phase"] == "calibration"

@@ -18,7 +18,8 @@ import pytest
 from calibration.model import ArxParams
 from fixture.protocol import compass_eol as P
 from fixture.sim.faults import parse_fault
-from fixture.sim.fixture import SimulatedFixture, SimUnit
+from fixture.sim.fixture import SimUnit
+from fixture.sim.process import SimProcess
 from fixture.sim.endpoints import with_endpoints
 from recipes.recipe import load_recipe
 from stations.config import load_station
@@ -33,15 +34,16 @@ GOOD = tuple(SimUnit("good", 21 + i) for i in range(4))
 
 
 def cycle(tmp_path, units=GOOD, faults=(), mounts=None, serials=None, spy=None, progress=None):
-    """One cycle of sim4 on quick.toml; the slot results and the simulator (stopped). ``progress(sim)``:
+    """One cycle of sim4 on quick.toml against the simulator in its own process, as the CLI runs it; the
+    slot results, the fixture's state at the end (SimProcess.snapshot) and the tilt. ``progress(sim)``:
     the station's Progress."""
     st = load_station(SIM4)
     fx = st.fixture
     if mounts is not None:          # what the station config says of each slot's mounting
         fx = dataclasses.replace(fx, slots=tuple(dataclasses.replace(s, mount_deg=m) for s, m in zip(fx.slots, mounts)))
     st = dataclasses.replace(st, data_dir=tmp_path / "data", fixture=fx)
-    sim = SimulatedFixture(fx, dataclasses.replace(st.sim, time_scale=SCALE, units=tuple(units),
-                                                   can_channel=f"sim4-{tmp_path.name}",
+    sim = SimProcess(fx, dataclasses.replace(st.sim, time_scale=SCALE, units=tuple(units),
+                                                   can_channel="239.74.163.4", can_interface="udp_multicast",
                                                    faults=tuple(parse_fault(f, slots=4) for f in faults)))
     ep = sim.start()
     try:
@@ -53,11 +55,11 @@ def cycle(tmp_path, units=GOOD, faults=(), mounts=None, serials=None, spy=None, 
             res = asyncio.run(station.run_slots(serials or {n: None for n in range(1, 5)}))
         finally:
             station.close()
-        tilt = [float(sim.drives[a].kin.state(sim.clock.now())[0]) for a in ("pitch", "roll")]
+        state = sim.snapshot()
     finally:
         sim.stop()
-    assert not sim.errors
-    return res, sim, tilt
+    assert not state["errors"]
+    return res, state, [state["axes"][a]["position_deg"] for a in ("pitch", "roll")]
 
 
 def verdicts(res):
@@ -81,10 +83,10 @@ def test_four_slots_three_pass_one_noisy_fails_each_with_its_own_record(tmp_path
     assert len(dirs) == 4
     for r in res:
         rec = json.loads((r.result.run_dir / "record.json").read_text())
-        assert rec["serial"] == sim.slots[r.slot - 1].unit.serial and rec["slot"]["number"] == r.slot
+        assert rec["serial"] == sim["slots"][r.slot - 1]["serial"] and rec["slot"]["number"] == r.slot
         assert rec["params"]["committed"]
         assert f"<td>{r.slot} of 4, mounted at" in (r.result.run_dir / "report.html").read_text()
-        assert sim.slots[r.slot - 1].firmware.source == P.SOURCE_COMMITTED     # its own block, its own unit
+        assert sim["slots"][r.slot - 1]["source"] == P.SOURCE_COMMITTED     # its own block, its own unit
     assert "static_heading_rmse" in res[2].result.record.reason
     # the CAN slots went over the bus, the serial ones over their ports
     assert res[2].result.record.fixture["compass"]["transport"] == "can"
@@ -180,7 +182,7 @@ def test_an_empty_slot_is_left_out_and_a_wrong_unit_stores_nothing(tmp_path):
     assert [r.slot for r in res] == [1, 2, 3]
     assert verdicts(res) == ["PASS", "WRONG", "PASS"]
     assert not (tmp_path / "data" / "NOT-THIS-ONE").exists()
-    assert not (tmp_path / "data" / sim.slots[1].unit.serial).exists()
+    assert not (tmp_path / "data" / sim["slots"][1]["serial"]).exists()
 
 
 def _cli(tmp_path, *args):

@@ -1,0 +1,92 @@
+"""Outputs and inputs as a Unix tool has them: ``-`` is stdout or stdin, a pipe or a device is written
+and never replaced, a symlink stays a symlink, a device is refused as an input at once."""
+
+from __future__ import annotations
+
+import os
+import stat
+import subprocess
+import sys
+import threading
+
+import pytest
+
+from calibration.fileio import InputError, atomic_write_text, input_file, read_text
+from results.store import SqliteStore
+
+from .test_cli import ROOT, cli
+from .test_results import make_record
+
+
+def _exe() -> list[str]:
+    exe = os.path.join(os.path.dirname(sys.executable), "compass-eol")
+    return [exe] if os.path.exists(exe) else [sys.executable, "-m", "stations.cli"]
+
+
+def test_export_to_stdout_feeds_a_pipe_that_closes_early(tmp_path):
+    db = tmp_path / "r.sqlite"
+    s = SqliteStore(db)
+    for i in range(40):
+        s.save(make_record(i + 1, f"SN{i:03d}", "PASS"))
+    s.close()
+    p = subprocess.run(" ".join([*_exe(), "results", "--store", str(db), "export", "--csv", "-", "|", "head", "-1"]),
+                       shell=True, capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert p.returncode == 0 and p.stdout.startswith("run_id,serial,model"), p.stderr
+    assert p.stdout.count("\n") == 1 and "Traceback" not in p.stderr
+
+
+def test_a_fit_reads_stdin_and_writes_stdout(tmp_path):
+    sim = cli("simulate", "-o", "-", "--unit-seed", 3)
+    assert sim.returncode == 0 and sim.stdout.startswith("t,pose,segment") and "--field-intensity" in sim.stderr
+    p = subprocess.run([*_exe(), "fit", "-", "--method", "multiposition", "--field-intensity", "50.94",
+                        "--field-inclination", "65.99", "--no-validate", "-o", "-"], input=sim.stdout,
+                       capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert p.returncode == 0, p.stderr
+    assert '"method": "multiposition"' in p.stdout and "12 parameters -> -" in p.stderr
+
+
+def test_a_symlinked_output_stays_a_link_and_its_target_is_replaced(tmp_path):
+    target, link = tmp_path / "params.json", tmp_path / "current.json"
+    target.write_text("old\n")
+    link.symlink_to(target.name)
+    atomic_write_text(link, "new\n")
+    assert link.is_symlink() and target.read_text() == "new\n"
+
+
+def test_a_device_or_fifo_output_is_written_not_replaced(tmp_path):
+    before = os.stat("/dev/null")
+    atomic_write_text("/dev/null", "nothing\n")
+    after = os.stat("/dev/null")
+    assert stat.S_ISCHR(after.st_mode) and after.st_ino == before.st_ino
+    fifo = tmp_path / "pipe"
+    os.mkfifo(fifo)
+    got = []
+    reader = threading.Thread(target=lambda: got.append(fifo.read_text()))
+    reader.start()
+    atomic_write_text(fifo, "through the pipe\n")
+    reader.join(10)
+    assert got == ["through the pipe\n"] and stat.S_ISFIFO(os.stat(fifo).st_mode)
+
+
+def test_an_input_that_is_a_device_or_too_large_is_refused_at_once(tmp_path):
+    with pytest.raises(InputError, match="is a device"):
+        read_text("/dev/zero", 1 << 20, "recipe")
+    big = tmp_path / "big.toml"
+    big.write_bytes(b"#" * 2048)
+    with pytest.raises(InputError, match="more than a recipe may hold"):
+        read_text(big, 1024, "recipe")
+    fifo = tmp_path / "in"
+    os.mkfifo(fifo)
+    threading.Thread(target=lambda: fifo.write_bytes(b"x" * 5000)).start()
+    with pytest.raises(InputError, match="more than a recipe may hold"):
+        with input_file(fifo, 1024, "recipe"):
+            pass
+
+
+@pytest.mark.parametrize("args", [["fit", "/dev/zero", "--method", "dynamic", "-o", "x.json"],
+                                  ["evaluate", "{cal}", "--params", "/dev/zero"]])
+def test_dev_zero_as_an_input_is_one_line_and_exit_2(tmp_path, args):
+    cal = tmp_path / "cal.csv"
+    assert cli("simulate", "-o", cal).returncode == 0
+    p = cli(*[a.format(cal=cal) for a in args], cwd=tmp_path)
+    assert p.returncode == 2 and p.stderr.count("\n") == 1 and "/dev/zero: is a device" in p.stderr, p.stderr

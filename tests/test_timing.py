@@ -1,0 +1,228 @@
+"""The simulator and the station keep their timing: whole-array streams that equal the per-sample ones,
+an RTU wire read as bytes arrive, a fixture clock that slips instead of bursting, replies told apart
+from host starvation, one BLAS thread in the fit. Stalls are fed in, never waited for."""
+
+from __future__ import annotations
+
+import asyncio
+import os
+import time
+import types
+
+import numpy as np
+import pytest
+
+from fixture.errors import DeviceTimeoutError, HostStarvedError, ProtocolError
+from fixture.loopwatch import LoopWatch
+from fixture.modbus.axis import ModbusLine, mismatch
+from fixture.config import LineConfig
+from fixture.protocol import compass_can as C
+from fixture.protocol import compass_eol as P
+from fixture.protocol import compass_frame as F
+from fixture.sim import clock as clock_module
+from fixture.sim.clock import SimClock
+from fixture.sim.firmware import ArxFilter
+from fixture.sim.rtu_line import RtuWire, modbus_crc
+
+
+def _samples(n=60, seed=1):
+    rng = np.random.default_rng(seed)
+    return (np.arange(n) * 977 + 65530, rng.normal(0, 40, (n, 3)), rng.normal(0, 9, (n, 3)),
+            rng.uniform(0, 360, n), rng.normal(0, 30, n), rng.normal(0, 30, n))
+
+
+def _one(i, c, m, a, h, p, r):
+    return P.Sample(int(c[i]), tuple(m[i]), tuple(a[i]), float(h[i]), float(p[i]), float(r[i]))
+
+
+def test_a_block_of_stream_frames_is_the_frames_of_its_samples_back_to_back():
+    s = _samples()
+    block = F.encode_many(0x00, P.SAMPLE, P.encode_samples(*s))
+    assert block == b"".join(F.encode(0x00, P.SAMPLE, _one(i, *s).encode()) for i in range(len(s[0])))
+
+
+def test_a_block_of_can_stream_messages_is_what_the_dbc_codes_and_decodes():
+    s = _samples()
+    coded = C.encode_samples(*s)
+    db = C.database()
+    for i in range(len(s[0])):
+        for name, payload in C.encode_sample(_one(i, *s)).items():
+            assert bytes(coded[name][i]) == payload
+            want = db.get_message_by_name(name).decode(payload, decode_choices=False)
+            got = C.decode_stream(name, payload)
+            assert got.keys() == want.keys() and all(got[k] == pytest.approx(want[k]) for k in want)
+
+
+def _block(p=2, q=1, seed=4):
+    rng = np.random.default_rng(seed)
+    a = tuple(np.eye(3) * (0.6 if m == 0 else 0.1) + rng.normal(0, 0.02, (3, 3)) for m in range(p + 1))
+    b = tuple(np.eye(3) * 0.3 + rng.normal(0, 0.02, (3, 3)) for _ in range(q))
+    return P.ParamBlock(100.0, a, b, rng.normal(0, 1, 3))
+
+
+@pytest.mark.parametrize("q", [0, 1, 2])
+def test_the_firmware_filter_on_blocks_is_the_recursion_sample_by_sample(q):
+    blk = _block(q=q)
+    v = np.random.default_rng(2).normal(0, 30, (400, 3))
+    modal, looped = ArxFilter(blk), ArxFilter(blk)
+    looped._modes = None                             # the sample-by-sample loop
+    got = np.concatenate([modal.step(v[i:i + k]) for i, k in zip((0, 1, 50, 170), (1, 49, 120, 230))])
+    want = np.concatenate([looped.step(v[:200]), looped.step(v[200:])])
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-9)
+
+
+def _frame(dev, fc, *words):
+    body = bytes([dev, fc]) + b"".join(w.to_bytes(2, "big") for w in words)
+    return body + modbus_crc(body)
+
+
+def _server_read(wire) -> bytes:
+    fd = os.open(wire.server.path, os.O_RDONLY | os.O_NONBLOCK | os.O_NOCTTY)
+    try:
+        return os.read(fd, 4096)
+    except BlockingIOError:
+        return b""
+    finally:
+        os.close(fd)
+
+
+@pytest.mark.parametrize("late", [True, False])
+def test_requests_read_together_are_two_only_when_the_simulator_read_late(late):
+    """Two requests that reached the simulator in one read because it was not running (its clock
+    slipped) are still two requests; sent with no gap by the master, they are one bad frame to a slave.
+    A frame cut short and never finished is dropped once the line has been quiet for t3.5."""
+    now, slips = [0.0], [0]
+    wire = RtuWire("t", 115200, clock=lambda: now[0], slips=lambda: slips[0])
+    try:
+        fd = os.open(wire.client.path, os.O_WRONLY | os.O_NOCTTY)
+        one, two = _frame(2, 3, 0x6002, 1), _frame(3, 3, 0x602C, 2)
+        os.write(fd, one + two + (two[:3] if late else b""))
+        time.sleep(0.05)
+        slips[0] += late
+        wire.pump(now[0])
+        now[0] += 0.01                                   # quiet past t3.5
+        wire.pump(now[0])
+        assert (wire.frames, wire.dropped_frames) == ((2, 1) if late else (0, 1))
+        os.close(fd)
+    finally:
+        wire.close()
+
+
+def test_the_fixture_clock_slips_by_what_the_simulator_lost_beyond_its_gap(monkeypatch):
+    wall = [100.0]
+    monkeypatch.setattr(clock_module.time, "monotonic", lambda: wall[0])
+    c = SimClock(10.0, max_gap_s=0.05)
+    wall[0] += 0.04
+    assert c.now() == pytest.approx(0.4) and c.slips == 0
+    wall[0] += 1.04                                      # not scheduled for a second
+    assert c.now() == pytest.approx(0.4 + 10 * 0.05) and c.slips == 1
+    assert c.status() == {"slips": 1, "slipped_s": 0.99, "longest_slip_s": 0.99}
+    wall[0] += 0.02
+    assert c.running() == pytest.approx(0.04 + 0.05 + 0.02)
+
+
+def _line():
+    line = ModbusLine(LineConfig("tilt", "rtu", port="/dev/null", timeout_s=0.5))
+    line.client, line._lock = types.SimpleNamespace(connected=True), asyncio.Lock()
+    return line
+
+
+class _Reply:
+    def __init__(self, registers, fc=3):
+        self.registers, self.function_code = registers, fc
+
+    def isError(self):
+        return False
+
+
+def _timeout():
+    from pymodbus.exceptions import ModbusIOException
+    return ModbusIOException("No response received after 1 retries")
+
+
+def _stalled_then(line, outcome):
+    """A request whose wait the loop spent stalled (fed to the watch), then ``outcome``."""
+    async def attempt():
+        t0 = time.monotonic()
+        await asyncio.sleep(0.1)
+        line.watch.note(t0, time.monotonic())
+        raise outcome
+    return attempt
+
+
+def test_a_read_lost_to_a_starved_host_is_read_again():
+    line, calls = _line(), []
+
+    async def fn():
+        calls.append(1)
+        if len(calls) == 1:
+            return await _stalled_then(line, _timeout())()
+        return _Reply([7, 8])
+    rr = asyncio.run(line.call("pitch axis", "reading status", fn, request=(3, 0x6002, 2)))
+    assert rr.registers == [7, 8] and line.starved_retries == 1 and len(calls) == 2
+
+
+def test_a_write_lost_to_a_starved_host_is_named_the_hosts_fault():
+    line = _line()
+    with pytest.raises(HostStarvedError, match="this process was not scheduled"):
+        asyncio.run(line.call("pitch axis", "writing move block", _stalled_then(line, _timeout()),
+                              request=(16, 0x6200, 8)))
+
+
+def test_a_timeout_while_the_host_ran_is_the_devices():
+    line = _line()
+
+    async def silent():
+        await asyncio.sleep(0.02)
+        raise _timeout()
+    with pytest.raises(DeviceTimeoutError) as got:
+        asyncio.run(line.call("pitch axis", "reading status", silent, request=(3, 0x6002, 1)))
+    assert not isinstance(got.value, HostStarvedError)
+
+
+def test_a_late_reply_to_another_request_is_dropped_and_the_read_asked_again():
+    line, replies = _line(), [_Reply([1]), _Reply([1, 2])]
+
+    async def fn():
+        return replies.pop(0)
+    rr = asyncio.run(line.call("roll axis", "reading command_position", fn, request=(3, 0x602C, 2)))
+    assert rr.registers == [1, 2] and line.late_replies == 1
+    assert mismatch(_Reply([1]), 3, 0x602C, 2) == "1 register(s) in the reply, expected 2"
+
+
+def test_a_write_answered_for_another_address_is_not_sent_again():
+    line, sent = _line(), []
+
+    async def late():
+        sent.append(1)
+        reply = _Reply([], fc=16)
+        reply.address = 0x6002
+        return reply
+    with pytest.raises(ProtocolError, match="a late reply"):
+        asyncio.run(line.call("roll axis", "writing move block", late, request=(16, 0x6200, 8)))
+    assert len(sent) == 1 and line.late_replies == 1
+
+
+def test_a_stall_the_watch_has_not_woken_from_yet_counts():
+    now = [10.0]
+    watch = LoopWatch(clock=lambda: now[0])
+    watch._awake = 10.0
+    now[0] = 11.0
+    assert watch.stalled(10.0) == pytest.approx(0.98)
+
+
+def test_the_fit_runs_on_one_blas_thread(monkeypatch):
+    from threadpoolctl import threadpool_info
+
+    import calibration.fit as fit_module
+    from benchmarks.simdata import simulated_dataset
+    seen = []
+    real = fit_module._fit_core
+
+    def spy(*args, **kwargs):
+        seen.append([lib["num_threads"] for lib in threadpool_info() if lib["user_api"] == "blas"])
+        return real(*args, **kwargs)
+    monkeypatch.setattr(fit_module, "_fit_core", spy)
+    ds = simulated_dataset()
+    fit_module.fit(ds, "multiposition", validate=False)
+    assert seen and all(n == 1 for n in seen[0])

@@ -243,11 +243,9 @@ def _station_and_fixture(args):
     """Station config, recipe, and the fixture to run on: given endpoints, or a simulator it starts."""
     import dataclasses
 
-    from fixture.sim.endpoints import load_endpoints, with_endpoints
     from recipes.recipe import load_recipe
 
     from .config import load_station
-
     from .preflight import check
 
     st = load_station(args.station)
@@ -255,20 +253,53 @@ def _station_and_fixture(args):
     check(recipe, st)                   # before anything is started, connected or moved
     if args.data_dir:
         st = dataclasses.replace(st, data_dir=args.data_dir)
-    sim = None
-    if args.endpoints:
+    return (st, recipe, *_fixture_of(st, args))
+
+
+def _fixture_of(st, args):
+    """(fixture config, time scale, simulator or None): a running simulator's endpoints, the station's own
+    simulator started in its own process ([sim] table), or the real devices the config names."""
+    import dataclasses
+
+    from fixture.sim.endpoints import load_endpoints, with_endpoints
+
+    if getattr(args, "endpoints", None):
         ep = load_endpoints(args.endpoints)
-        return st, recipe, with_endpoints(st.fixture, ep), float(ep["time_scale"]), None
-    if st.sim is not None:
-        from fixture.sim.process import SimProcess
-        over = {k: v for k, v in (("time_scale", args.time_scale), ("unit_kind", args.unit_kind),
-                                  ("unit_seed", args.unit_seed)) if v is not None}
-        # in its own process, as a real fixture is (fixture/sim/process.py); a virtual CAN bus cannot leave
-        # a process, so such slots need udp_multicast (sim_can)
-        sim = SimProcess(st.fixture, dataclasses.replace(st.sim, **sim_can(st.fixture, cross_process=True), **over))
-        ep = sim.start()
-        return st, recipe, with_endpoints(st.fixture, ep), sim.sim.time_scale, sim
-    return st, recipe, st.fixture, 1.0, None
+        return with_endpoints(st.fixture, ep), float(ep["time_scale"]), None
+    if st.sim is None:
+        return st.fixture, 1.0, None
+    from fixture.sim.process import SimProcess
+    over = {k: v for k, v in (("time_scale", getattr(args, "time_scale", None)),
+                              ("unit_kind", getattr(args, "unit_kind", None)),
+                              ("unit_seed", getattr(args, "unit_seed", None))) if v is not None}
+    # in its own process, as a real fixture is (fixture/sim/process.py); a virtual CAN bus cannot leave
+    # a process, so such slots need udp_multicast (sim_can)
+    sim = SimProcess(st.fixture, dataclasses.replace(st.sim, **sim_can(st.fixture, cross_process=True), **over))
+    ep = sim.start()
+    return with_endpoints(st.fixture, ep), sim.sim.time_scale, sim
+
+
+def cmd_doctor(args) -> int:
+    """Is the station ready: one line per line, device, store and clock (stations/doctor.py)."""
+    from .config import load_station
+    from .doctor import as_json, diagnose
+
+    st = load_station(args.station)
+    fixture, scale, sim = _fixture_of(st, args)
+    try:
+        checks = diagnose(st, fixture, scale)
+    finally:
+        if sim is not None:
+            sim.stop()
+    if args.json:
+        print(json.dumps(as_json(checks), indent=1))
+    else:
+        for c in checks:
+            print(c.line())
+    bad = [c for c in checks if not c.ok]
+    print(f"compass-eol doctor: {'ready' if not bad else f'NOT READY: {len(bad)} of {len(checks)} checks failed'}",
+          file=sys.stderr)
+    return EXIT_OK if not bad else EXIT_DEVICE
 
 
 from .run_cli import cmd_run  # noqa: E402  (the operator's command: stations/run_cli.py)
@@ -411,6 +442,13 @@ def build_parser() -> argparse.ArgumentParser:
     from panel import cli as panel_cli
     panel_cli.add_parser(sub)
     panel_cli.add_screenshots_parser(sub)
+
+    p = sub.add_parser("doctor", help="is the station ready: every line, drive, reference, compass slot, store "
+                       "and the clock, one line each (bring-up, and after a fault); exit 0 ready, 3 not")
+    p.add_argument("--station", required=True, type=Path, help="station config (a [sim] table: its simulator)")
+    p.add_argument("--endpoints", type=Path, help="a running `compass-eol sim`'s endpoints file")
+    p.add_argument("--json", action="store_true", help="the checks as JSON on stdout")
+    p.set_defaults(func=cmd_doctor)
 
     p = sub.add_parser("demo", help="one full station cycle on the simulated fixture (what `make demo` runs)")
     p.add_argument("--station", type=Path, help="default: stations/sim.toml")

@@ -124,6 +124,10 @@ def cmd_run(args) -> int:
         parse_slots(args, load_station(args.station))      # before anything is started
     from .cli import _station_and_fixture
     st, recipe, fixture, scale, sim = _station_and_fixture(args)
+    if not _fixture_answers(fixture):       # before any prompt, any motion, anything stored
+        if sim is not None:
+            sim.stop()
+        return EXIT_DEVICE
     if multi:
         station = Station(st, recipe, fixture, scale, Progress(sys.stderr), operator=args.operator)
         try:
@@ -169,6 +173,19 @@ def cmd_run(args) -> int:
         _print_tally(tally)
     worst = max(tally, key=SEVERITY.index, default="PASS")
     return VERDICT_EXIT[worst]
+
+
+def _fixture_answers(fixture) -> bool:
+    """Every line, port and bus of the station opens: else one line per device on stderr, and False
+    (nothing is stored: no unit was identified, and the station event is this output)."""
+    from fixture.probe import reachable
+    bad = [c for c in reachable(fixture) if not c.ok]
+    for c in bad:
+        print(f"compass-eol: device error: {c.device}: {c.detail}", file=sys.stderr)
+    if bad:
+        print(f"compass-eol: the station cannot start: {len(bad)} device(s) not ready "
+              "(`compass-eol doctor --station FILE` checks each one)", file=sys.stderr)
+    return not bad
 
 
 def _interrupt(signum, _frame):

@@ -1,0 +1,72 @@
+"""First contact with a station: absent ports are named one line each, before any prompt or record;
+``compass-eol doctor`` is ready against the simulator and names a drive that went silent."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from .test_cli import ROOT, cli
+
+SIM = ROOT / "stations" / "sim.toml"
+RECIPE = ROOT / "recipes" / "five_pose.toml"
+
+
+def _real_station(tmp_path: Path) -> Path:
+    """sim.toml as a line integrator first writes it: real ports, nothing connected, no [sim] table."""
+    text = SIM.read_text()
+    text = text[:text.index("\n[sim]")]
+    text = text.replace("port = 0\n", "port = 1\n", 1)          # TCP port 1: nothing listens there
+    text = text.replace('transport = "rtu"\nport = "sim"', f'transport = "rtu"\nport = "{tmp_path}/ttyUSB0"')
+    text = text.replace('[reference]\nport = "sim"', f'[reference]\nport = "{tmp_path}/ttyUSB1"')
+    text = text.replace('[compass.serial]\nport = "sim"', f'[compass.serial]\nport = "{tmp_path}/ttyUSB2"')
+    path = tmp_path / "real.toml"
+    path.write_text(text)
+    return path
+
+
+def test_absent_ports_are_one_line_each_exit_3_and_nothing_is_stored(tmp_path):
+    p = cli("run", "--station", _real_station(tmp_path), "--recipe", RECIPE, "--serial", "SN1",
+            "--data-dir", tmp_path / "data", cwd=tmp_path)
+    assert p.returncode == 3, p.stdout + p.stderr
+    errors = [ln for ln in p.stderr.splitlines() if ln.startswith("compass-eol: device error:")]
+    assert len(errors) == 4, p.stderr
+    assert "turntable (TCP 127.0.0.1:1): connection refused" in errors[0]
+    assert all("no such device" in e for e in errors[1:]) and "ttyUSB0" in errors[1]
+    assert "Traceback" not in p.stderr and "Modbus Error" not in p.stderr and "Errno" not in p.stderr
+    assert "Place the unit" not in p.stdout + p.stderr          # no prompt before the fixture answered
+    assert not (tmp_path / "data").exists()                      # no run, no record, no store
+
+
+def test_doctor_says_the_simulated_station_is_ready():
+    p = cli("doctor", "--station", SIM, "--json")
+    assert p.returncode == 0, p.stdout + p.stderr
+    checks = json.loads(p.stdout)
+    assert all(c["ok"] for c in checks)
+    names = " ".join(c["device"] for c in checks)
+    for part in ("azimuth axis", "pitch axis", "roll axis", "reference", "SYNC IN", "compass", "results store",
+                 "clock"):
+        assert part in names
+
+
+def test_doctor_names_a_drive_gone_silent_and_the_ids_that_answer(tmp_path):
+    exe = Path(sys.executable).with_name("compass-eol")
+    ep = tmp_path / "ep.json"
+    sim = subprocess.Popen([str(exe), "sim", "--station", str(SIM), "--fault", "no_response:pitch",
+                            "--endpoints", str(ep)], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, cwd=ROOT)
+    try:
+        deadline = time.monotonic() + 60
+        while not ep.exists():
+            assert sim.poll() is None and time.monotonic() < deadline, sim.stderr.read()
+            time.sleep(0.1)
+        p = cli("doctor", "--station", SIM, "--endpoints", ep)
+    finally:
+        sim.terminate()
+        sim.wait(30)
+    assert p.returncode == 3, p.stdout + p.stderr
+    bad = [ln for ln in p.stdout.splitlines() if "NOT READY" in ln]
+    assert len(bad) == 1 and bad[0].startswith("pitch axis (device 2") and "no reply" in bad[0], p.stdout
+    assert "answering: 3" in p.stdout and "roll axis (device 3" in p.stdout

@@ -25,6 +25,7 @@ import uuid
 from pathlib import Path
 
 from fixture.config import FixtureConfig
+from fixture.protocol import compass_eol as P
 from recipes.recipe import Recipe
 from results.record import RunRecord
 from results.report import write_report
@@ -34,6 +35,7 @@ from .config import StationConfig
 from .cycle import PHASES, WRITE_BACK_TIMEOUT_S, Cycle
 from .files import sha256
 from .offloop import off_loop
+
 from .phases import Outcome, PhaseRunner, StationFault
 from .progress import Progress
 from .runstore import INCOMPLETE, RunStore
@@ -49,6 +51,8 @@ SOFTWARE_ESTIMATE_S = 4.0
 BLAS_THREADS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 #: The fit workers' start-up, at most (the forkserver imports the fit and matplotlib once).
 POOL_START_S = 60.0
+#: Wall seconds a unit may still be writing its flash after a commit whose reply was lost.
+SETTLE_S = 30.0
 #: Folder of runs whose unit could not be identified.
 UNIDENTIFIED = "_unidentified"
 
@@ -320,7 +324,7 @@ class Station:
         await self._close(sc.session, [s.cyc.rec for s in sc.slots])
         wrong, done = {}, []
         for s in sc.slots:
-            o = s.out or Outcome()
+            o = _honour_abort(s.out or Outcome(), guard, s.cyc.rec.phase_now)
             if guard.received and o.verdict == V.ABORTED:
                 o.reason = guard.reason
             if isinstance(o.exc, SerialMismatch):
@@ -339,6 +343,7 @@ class Station:
         rec = cyc.rec
         out = await runner.run(cyc, on_enter)
         guard.protect()
+        out = _honour_abort(out, guard, runner.current or rec.phase_now)
         t_safe = time.monotonic()
         rec.safe_state_problems = await _shielded(self._make_safe(cyc))
         t_safe = time.monotonic() - t_safe
@@ -371,12 +376,16 @@ class Station:
         """Let an in-flight write-back finish, stop the streams, record what the unit holds, close
         (``close`` False: the session is closed once after every slot's unit is settled)."""
         s, rec = cyc.session, cyc.rec
+        settle = False                  # a write-back whose reply was lost: the unit may still be committing
         if cyc.inflight is not None:
             try:
                 crc = await cyc.inflight.wait(WRITE_BACK_TIMEOUT_S)
                 rec.params.update({"crc32": f"{crc:#010x}", "committed": True})
             except Exception as e:
                 rec.params["write_back_error"] = str(e).splitlines()[0] if str(e) else type(e).__name__
+                settle = True
+        elif rec.params.get("write_back_error") is None and rec.params and not rec.params.get("committed"):
+            settle = True
         for log in list(cyc.recorders):
             try:
                 await off_loop("stopping the stream recorder", 10.0, log.stop)
@@ -387,14 +396,29 @@ class Station:
                 await s.call("stopping the compass stream", cyc.compass.stop_stream)
             except Exception:
                 pass                    # a unit that is gone or not streaming
-            if rec.params:
-                try:
-                    info = await s.call("reading what the unit holds", cyc.compass.param_info)
-                    rec.params["held"] = {"source": info.source, "crc32": f"{info.crc32:#010x}"}
-                except Exception as e:
-                    rec.params["held"] = {"error": str(e).splitlines()[0]}
+            await self._record_held(cyc, settle)
         if close:
             await self._close(s, [rec])
+
+    @staticmethod
+    async def _record_held(cyc: Cycle, settle: bool) -> None:
+        """params.held: the block the unit holds at the end, as it reports it, in every record of an
+        identified unit; after a lost write-back reply, once the unit is done writing its flash, and
+        ``committed`` then says what the unit reports, not what the lost reply left unknown."""
+        s, rec = cyc.session, cyc.rec
+        try:
+            if settle:
+                info = await off_loop("asking the unit what it holds", SETTLE_S + 5.0, cyc.compass.settled_info,
+                                      SETTLE_S)
+            else:
+                info = await s.call("reading what the unit holds", cyc.compass.param_info)
+        except Exception as e:
+            rec.params["held"] = {"error": str(e).splitlines()[0]}
+            return
+        rec.params["held"] = {"source": info.source, "crc32": f"{info.crc32:#010x}"}
+        crc = rec.params.get("crc32") or rec.params.get("written_crc32")
+        if settle and crc is not None:
+            rec.params["committed"] = info.source == P.SOURCES[P.SOURCE_COMMITTED] and f"{info.crc32:#010x}" == crc
 
     @staticmethod
     async def _close(s: FixtureSession, recs: list) -> None:
@@ -518,6 +542,14 @@ def _phase_fail_reason(ms: list, out: Outcome) -> str:
     missing = sum(1 for m in ms if m.outcome == V.FAIL and m.value is None)
     rest = f"; the run stopped in {out.phase}: {missing} later measurement(s) not taken" if missing else ""
     return V.failed_reason([out.measurement]) + rest
+
+
+def _honour_abort(out: Outcome, guard: RunGuard, phase: str) -> Outcome:
+    """A run asked to end before its safe state is ABORTED, even if its phases went on to finish (a
+    cancel that reached them too late to stop them); a FAIL or ERROR they already had stands."""
+    if guard.aborted and out.verdict is None:
+        return Outcome(V.ABORTED, phase, guard.reason)
+    return out
 
 
 async def _shielded(coro):

@@ -257,9 +257,12 @@ def _write_and_commit(compass, block) -> int:
 async def write_back(c: Cycle) -> None:
     """Write, read back, commit: one job, which the controller lets finish (bounded) if the run is cut."""
     p = c.params
+    from fixture.protocol import compass_eol as P
+    block = to_block(p)
     c.rec.params = {"method": p.method, "n_parameters": p.n_parameters, "committed": False,
-                    "spectral_radius": p.diagnostics.get("spectral_radius")}
-    c.inflight = Job("parameter write-back", _write_and_commit, c.compass, to_block(p))
+                    "spectral_radius": p.diagnostics.get("spectral_radius"),
+                    "written_crc32": f"{P.crc32(block.encode()):#010x}"}
+    c.inflight = Job("parameter write-back", _write_and_commit, c.compass, block)
     c.station.progress.say("write-back", f"writing {p.n_parameters} parameters, reading back, committing")
     crc = await c.inflight.wait(WRITE_BACK_TIMEOUT_S)
     c.inflight = None

@@ -11,11 +11,7 @@ from __future__ import annotations
 
 import asyncio
 import dataclasses
-import os
 import statistics
-import subprocess
-import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -23,7 +19,8 @@ from fixture.compass.driver import CompassDriver, open_transport
 from fixture.modbus.axis import ModbusAxis, ModbusLine
 from fixture.protocol import compass_eol as P
 from fixture.reference import VectorNavReference
-from fixture.sim.endpoints import load_endpoints, with_endpoints
+from fixture.sim.endpoints import with_endpoints
+from fixture.sim.process import for_station
 
 from stations.config import load_station
 
@@ -54,27 +51,20 @@ class StreamResult:
 
 
 class SimProcess:
+    """The simulated station ``station`` at ``time_scale``, in its own process, for the duration of a
+    ``with`` (fixture/sim/process.py)."""
+
     def __init__(self, time_scale: float, station: Path = STATION):
-        self.dir = tempfile.TemporaryDirectory(prefix="compass-eol-bench-")
-        self.ep_path = Path(self.dir.name) / "endpoints.json"
-        self.cmd = [sys.executable, "-m", "stations.cli", "sim", "--station", str(station),
-                    "--endpoints", str(self.ep_path), "--time-scale", str(time_scale)]
+        st = load_station(station)
+        self._sim = for_station(st.fixture, st.sim, time_scale=time_scale)
 
     def __enter__(self):
-        env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]))
-        self.proc = subprocess.Popen(self.cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env)
-        deadline = time.monotonic() + 30
-        while not self.ep_path.exists():
-            if self.proc.poll() is not None or time.monotonic() > deadline:
-                raise RuntimeError(f"compass-eol sim did not start: {self.proc.stderr.read().decode()[-500:]}")
-            time.sleep(0.05)
-        self.endpoints = load_endpoints(self.ep_path)
+        self.endpoints = self._sim.start()
+        self.pid = self._sim.pid
         return self
 
     def __exit__(self, *exc):
-        self.proc.terminate()
-        self.proc.wait(10)
-        self.dir.cleanup()
+        self._sim.stop()
 
 
 def stream(rate_hz: int, fixture_s: float, time_scale: float, progress=print) -> StreamResult:

@@ -257,7 +257,8 @@ def _parse_plain(chunk: list[str], idx: list[int], width: int, before: int) -> d
         return None                     # a short or long row: the csv path names its line
     kw = dict(delimiter=",", comments=None, ndmin=1)
     try:
-        num = np.loadtxt(lines, usecols=[idx[COLUMNS.index(c)] for c in NUMERIC], dtype=float, **kw)
+        num = np.loadtxt(lines, usecols=[idx[COLUMNS.index(c)] for c in NUMERIC], dtype=float,
+                         **{**kw, "ndmin": 2})                  # one row stays a row
         pose = np.loadtxt(lines, usecols=[idx[1]], dtype=np.int64, **kw)
         seg = np.char.strip(np.loadtxt(lines, usecols=[idx[2]], dtype=str, **kw))
     except ValueError:

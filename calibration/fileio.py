@@ -73,11 +73,11 @@ def check_readable(path: str | os.PathLike, limit_bytes: int, what: str = "file"
     except OSError as e:
         raise InputError(f"{path}: cannot read: {e.strerror or e}") from None
     if stat.S_ISDIR(st.st_mode):
-        raise InputError(f"{path}: is a directory, not a {what}")
+        raise InputError(f"{path}: is a directory, not a file (expected the {what})")
     if not stat.S_ISREG(st.st_mode):
-        raise InputError(f"{path}: is a device or socket, not a {what}")
+        raise InputError(f"{path}: is a device or socket, not a file (expected the {what})")
     if st.st_size > limit_bytes:
-        raise InputError(f"{path}: {st.st_size} bytes, more than a {what} may hold ({limit_bytes} bytes)")
+        raise InputError(f"{path}: {st.st_size} bytes, more than the {what} may hold ({limit_bytes} bytes)")
     return path
 
 
@@ -112,7 +112,7 @@ def input_file(path: str | os.PathLike, limit_bytes: int, what: str = "file") ->
             if not is_stdio(path):
                 src.close()
         if copied > limit_bytes:
-            raise InputError(f"{_name(path)}: more than a {what} may hold ({limit_bytes} bytes)")
+            raise InputError(f"{_name(path)}: more than the {what} may hold ({limit_bytes} bytes)")
         tmp.flush()
         yield Path(tmp.name)
 

@@ -31,6 +31,8 @@ def add_parser(sub) -> None:
     p.add_argument("--time-scale", type=float, help="simulated station: fixture clock speed-up")
     p.add_argument("--unit-kind", choices=UNIT_KINDS, help="simulated station: kind of the units placed")
     p.add_argument("--unit-seed", type=int, help="simulated station: the first unit (each next unit is the next seed)")
+    from stations.logs import add_arguments
+    add_arguments(p)
     p.set_defaults(func=cmd_panel)
 
 

@@ -11,16 +11,21 @@ import math
 import tomllib
 from pathlib import Path
 
+from calibration.fileio import InputError, check_readable
+
+
+#: A station config, recipe or drive profile is a few kB; one far larger is not one.
+MAX_TOML_BYTES = 1 << 20
+
 
 def read_toml(path: str | Path, what: str, error: type[Exception]) -> tuple[dict, bytes]:
     """The parsed document and its bytes; every way a file can be unusable is one line naming it."""
     path = Path(path)
     try:
-        raw = path.read_bytes()
-    except FileNotFoundError:
-        raise error(f"{path}: no such {what}") from None
-    except IsADirectoryError:
-        raise error(f"{path}: is a directory, not a {what} file") from None
+        real = check_readable(path, MAX_TOML_BYTES, what)     # /dev/zero, a directory: refused at once
+        raw = real.read_bytes()
+    except InputError as e:
+        raise error(str(e)) from None
     except OSError as e:
         raise error(f"{path}: cannot read the {what}: {e.strerror or e}") from None
     try:

@@ -249,6 +249,8 @@ class SqliteStore(SqlStore):
         self.busy_timeout_s = busy_timeout_s
         if not create and not self.path.exists():
             raise MissingStoreError(f"{self.path}: no such results store")
+        if self.path.exists() and not self.path.is_file():
+            raise MissingStoreError(f"{self.path}: is a device or directory, not a results store")
         super().__init__()
 
     def _connect(self):

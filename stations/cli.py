@@ -113,6 +113,12 @@ def cmd_simulate(args) -> int:
 
     from benchmarks.simdata import BENCH_FIELD, simulated_dataset
 
+    for flag, value, lo, hi in (("--sample-rate", args.sample_rate, 1.0, 2000.0),
+                                ("--turn-rate", args.turn_rate, 0.1, 360.0),
+                                ("--static-points", args.static_points, 1, 360),
+                                ("--dwell", args.dwell, 0.0, 3600.0)):
+        if not lo <= value <= hi:
+            raise UsageError(f"{flag} {value:g} is outside [{lo:g}, {hi:g}]")
     fld = BENCH_FIELD
     if args.field_intensity is not None or args.field_inclination is not None:
         fld = LocalField(args.field_intensity if args.field_intensity is not None else BENCH_FIELD.intensity_uT,
@@ -186,6 +192,7 @@ def cmd_sim(args) -> int:
     from fixture.errors import DeviceIOError
     from fixture.sim.faults import parse_fault
     from fixture.sim.fixture import SimulatedFixture
+    from fixture.sim.process import can_for
 
     from .config import load_station
 
@@ -196,7 +203,7 @@ def cmd_sim(args) -> int:
                               ("unit_seed", args.unit_seed), ("seed", args.seed), ("serial", args.serial)) if v is not None}
     if args.fault:
         over["faults"] = st.sim.faults + tuple(parse_fault(f) for f in args.fault)
-    sim = dataclasses.replace(st.sim, **sim_can(st.fixture, cross_process=True), **over)
+    sim = dataclasses.replace(st.sim, **can_for(st.fixture), **over)
     fx = SimulatedFixture(st.fixture, sim)
     signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
     ep = fx.start()
@@ -222,15 +229,6 @@ def cmd_sim(args) -> int:
         fx.stop()
         Path(args.endpoints).unlink(missing_ok=True)
     return EXIT_OK
-
-
-def sim_can(fixture, cross_process: bool = False) -> dict:
-    """The simulated CAN bus for a station config's CAN slots: the interface and channel they name. A
-    python-can virtual bus exists inside one process only, so a separate simulator offers none."""
-    can = next((s.compass.can for s in fixture.all_slots if s.compass.can), None)
-    if can is None or (cross_process and can.interface == "virtual"):
-        return {"can_channel": None}
-    return {"can_channel": can.channel, "can_interface": "virtual" if can.interface == "virtual" else "udp_multicast"}
 
 
 def _can_offer(sim) -> str:
@@ -259,24 +257,30 @@ def _station_and_fixture(args):
 def _fixture_of(st, args):
     """(fixture config, time scale, simulator or None): a running simulator's endpoints, the station's own
     simulator started in its own process ([sim] table), or the real devices the config names."""
-    import dataclasses
 
     from fixture.sim.endpoints import load_endpoints, with_endpoints
 
+    scale = getattr(args, "time_scale", None)
+    if scale is not None and not 0 < scale <= MAX_TIME_SCALE:
+        raise UsageError(f"--time-scale {scale:g} is outside (0, {MAX_TIME_SCALE:g}]: the simulator's clock "
+                         "runs at most that many times the wall clock")
     if getattr(args, "endpoints", None):
         ep = load_endpoints(args.endpoints)
         return with_endpoints(st.fixture, ep), float(ep["time_scale"]), None
     if st.sim is None:
         return st.fixture, 1.0, None
-    from fixture.sim.process import SimProcess
+    from fixture.sim.process import for_station
     over = {k: v for k, v in (("time_scale", getattr(args, "time_scale", None)),
                               ("unit_kind", getattr(args, "unit_kind", None)),
                               ("unit_seed", getattr(args, "unit_seed", None))) if v is not None}
-    # in its own process, as a real fixture is (fixture/sim/process.py); a virtual CAN bus cannot leave
-    # a process, so such slots need udp_multicast (sim_can)
-    sim = SimProcess(st.fixture, dataclasses.replace(st.sim, **sim_can(st.fixture, cross_process=True), **over))
+    sim = for_station(st.fixture, st.sim, **over)    # in its own process, as a real fixture is
     ep = sim.start()
     return with_endpoints(st.fixture, ep), sim.sim.time_scale, sim
+
+
+#: The fastest simulator clock a command takes (the benches run at 15-20x; the streams' blocks and the
+#: drives' watchdogs are sized for that).
+MAX_TIME_SCALE = 100.0
 
 
 def cmd_doctor(args) -> int:
@@ -403,6 +407,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fault", action="append", metavar="SPEC",
                    help="inject a fault, kind[:target][:value][@time] (see docs/protocols.md); repeatable")
     p.add_argument("--duration", type=float, help="stop after this many wall seconds")
+    _log_args(p)
     p.set_defaults(func=cmd_sim)
 
     p = sub.add_parser("run", help="calibrate and verify units on a station (the operator's command)",
@@ -434,6 +439,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="run a recipe the station does not accept in production: marked ENGINEERING, never in yield")
     p.add_argument("--repeat", type=int, default=1, metavar="N",
                    help="run each unit N times in a row, the unit left on the fixture (gauge studies)")
+    _log_args(p)
     p.set_defaults(func=cmd_run)
 
     from . import results_cli
@@ -448,6 +454,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--station", required=True, type=Path, help="station config (a [sim] table: its simulator)")
     p.add_argument("--endpoints", type=Path, help="a running `compass-eol sim`'s endpoints file")
     p.add_argument("--json", action="store_true", help="the checks as JSON on stdout")
+    _log_args(p)
     p.set_defaults(func=cmd_doctor)
 
     p = sub.add_parser("demo", help="one full station cycle on the simulated fixture (what `make demo` runs)")
@@ -457,6 +464,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--unit-kind", choices=("good", "strong_hard_iron", "slow_sensor", "noisy", "dead_axis"))
     p.set_defaults(func=cmd_demo)
     return ap
+
+
+def _log_args(p) -> None:
+    from .logs import add_arguments
+    add_arguments(p)
 
 
 def _loaded(*names: tuple[str, str]) -> tuple[type, ...]:
@@ -490,6 +502,9 @@ def _exit_status(e: Exception) -> int | None:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if hasattr(args, "log_level"):
+        from .logs import setup
+        setup(args.log_level, args.log_file)
     try:
         return args.func(args)
     except KeyboardInterrupt:

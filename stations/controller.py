@@ -20,6 +20,7 @@ from __future__ import annotations
 import asyncio
 import dataclasses
 import datetime as dt
+import logging
 import time
 import uuid
 from pathlib import Path
@@ -51,6 +52,7 @@ SOFTWARE_ESTIMATE_S = 4.0
 BLAS_THREADS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 #: The fit workers' start-up, at most (the forkserver imports the fit and matplotlib once).
 POOL_START_S = 60.0
+log = logging.getLogger(__name__)
 #: Wall seconds a unit may still be writing its flash after a commit whose reply was lost.
 SETTLE_S = 30.0
 #: Folder of runs whose unit could not be identified.
@@ -68,6 +70,8 @@ class RunResult:
     report: Path | None
     #: Problems with the store or report that did not change the verdict (shown to the operator).
     problems: list[str]
+    #: The stores that took the run (RunStore.took); a line database missing from it has it spooled.
+    stored: list[str] = dataclasses.field(default_factory=list)
 
 
 @dataclasses.dataclass
@@ -233,6 +237,7 @@ class Station:
 
         async def on_enter(name: str) -> None:
             rec.phase_now = name
+            log.info("%s run %s: %s", rec.serial or "(unidentified)", rec.run_id, name)
             self.progress.say(name)
             if cyc.run_dir is not None:
                 first = name == "home"              # the unit is identified: the run exists from here on
@@ -484,10 +489,15 @@ class Station:
 
     async def _stored(self, cyc: Cycle, run_dir: Path, report: Path | None, store: RunStore) -> RunResult:
         rec = cyc.rec
+        level = logging.INFO if rec.verdict in (V.PASS, V.FAIL, "GOLDEN-PASS", "GOLDEN-FAIL") else logging.WARNING
+        log.log(level, "%s run %s: %s%s%s", rec.serial or "(unidentified)", rec.run_id, rec.verdict,
+                f" in {rec.phase}" if rec.phase else "", f": {rec.reason}" if rec.reason else "")
+        for problem in rec.safe_state_problems:
+            log.error("%s run %s: safe state: %s", rec.serial or "(unidentified)", rec.run_id, problem)
         await store.final(rec, run_dir / "record.json")    # a failure is in store.problems; the record is the truth
         rec_problems = store.problems + [p for p in rec.problems if "\n" not in p]
         self.progress.end()
-        return RunResult(rec, run_dir, report, rec_problems)
+        return RunResult(rec, run_dir, report, rec_problems, list(store.took))
 
     async def _in_worker(self, what: str, timeout_s: float, fn, *args):
         """``fn(*args)`` in a fit worker process when there are workers, else in a thread; bounded."""

@@ -199,7 +199,6 @@ def _print_tally(tally) -> None:
 
 
 def _print_verdict(res, args, st) -> None:
-    from results.secrets import display_url
 
     r = res.record
     mark = " ENGINEERING" if r.mode == "engineering" else ""
@@ -220,7 +219,19 @@ def _print_verdict(res, args, st) -> None:
     print(f"report: {res.report}" if res.report else f"record: {res.run_dir / 'record.json'}")
     hint = (f"  (compass-eol results --station {os.path.relpath(args.station)} show {r.serial})"
             if r.serial else "")
-    print(f"stored: {st.store_path}" + (f" and {display_url(st.line_store)}" if st.line_store else "") + hint,
-          flush=True)
+    print(_stored_line(res, st) + hint, flush=True)
+
+
+def _stored_line(res, st) -> str:
+    """Only the stores that took the run; a line database that did not has it spooled for later."""
+    from results.secrets import display_url
+    local = str(st.store_path) if str(st.store_path) in res.stored else None
+    line = st.line_store if st.line_store and st.line_store in res.stored else None
+    parts = [p for p in (local, line and display_url(line)) if p]
+    text = "stored: " + " and ".join(parts) if parts else "NOT STORED: the record is on disk; the store will take it " \
+                                                               "at the next start"
+    if st.line_store and not line and local:
+        text += "; spooled for the line database (compass-eol results sync)"
+    return text
 
 

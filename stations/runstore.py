@@ -46,6 +46,8 @@ class RunStore:
         self.w = writer
         self.data_dir = Path(data_dir)
         self.problems: list[str] = []
+        #: The stores that took the last final record (the local file, the line database's URL).
+        self.took: list[str] = []
 
     @classmethod
     async def open(cls, store_path: Path, line_url: str | None, data_dir: Path) -> RunStore:
@@ -107,6 +109,14 @@ class RunStore:
             await self._try("noting the unstored run", self._note_unstored, rec.run_id, record_path)
         await self._try("syncing the line database", self.w.sync)
         (self.data_dir / ".current-run").unlink(missing_ok=True)
+        self.took = [self.w.local.name] if ok else []
+        if ok and self.w.line_url is not None:
+            try:
+                pending = await off_loop("asking what the line database took", STORE_CALL_S, self.w.local.pending)
+            except Exception:
+                pending = [rec.run_id]
+            if rec.run_id not in pending:
+                self.took.append(self.w.line_url)
         return ok
 
     async def history(self, rec) -> list[dict]:

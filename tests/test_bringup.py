@@ -70,3 +70,17 @@ def test_doctor_names_a_drive_gone_silent_and_the_ids_that_answer(tmp_path):
     bad = [ln for ln in p.stdout.splitlines() if "NOT READY" in ln]
     assert len(bad) == 1 and bad[0].startswith("pitch axis (device 2") and "no reply" in bad[0], p.stdout
     assert "answering: 3" in p.stdout and "roll axis (device 3" in p.stdout
+
+
+def test_stored_names_only_the_stores_that_took_the_run(tmp_path):
+    """A line database that is down does not take the run: the line says it is spooled, not stored."""
+    text = SIM.read_text().replace('store = "results.sqlite"',
+                                   'store = "results.sqlite"\nline_store = "postgresql://eol@127.0.0.1:1/line"')
+    station = tmp_path / "line.toml"
+    station.write_text(text)
+    p = cli("run", "--station", station, "--recipe", ROOT / "recipes" / "quick.toml", "--data-dir", tmp_path / "d",
+            cwd=tmp_path)
+    assert p.returncode == 0, p.stdout + p.stderr
+    line = next(ln for ln in p.stdout.splitlines() if ln.startswith("stored: "))
+    assert "results.sqlite" in line and "postgresql" not in line.split(";")[0], line
+    assert "spooled for the line database" in line

@@ -73,12 +73,12 @@ def test_an_input_that_is_a_device_or_too_large_is_refused_at_once(tmp_path):
         read_text("/dev/zero", 1 << 20, "recipe")
     big = tmp_path / "big.toml"
     big.write_bytes(b"#" * 2048)
-    with pytest.raises(InputError, match="more than a recipe may hold"):
+    with pytest.raises(InputError, match="more than the recipe may hold"):
         read_text(big, 1024, "recipe")
     fifo = tmp_path / "in"
     os.mkfifo(fifo)
     threading.Thread(target=lambda: fifo.write_bytes(b"x" * 5000)).start()
-    with pytest.raises(InputError, match="more than a recipe may hold"):
+    with pytest.raises(InputError, match="more than the recipe may hold"):
         with input_file(fifo, 1024, "recipe"):
             pass
 

@@ -1,0 +1,61 @@
+"""The station's log: the standard logging module, to a rotating file, to the journal, to stderr.
+
+Loggers are named by module (``fixture.modbus.axis``, ``stations.controller``, ...): device traffic at
+DEBUG, phases and verdicts at INFO (each line with the serial and run id), faults at WARNING and ERROR.
+The operator's progress and verdict lines are not log lines: they are printed as before, whatever the
+log level. Without ``--log-file`` warnings and errors go to stderr; under systemd (JOURNAL_STREAM set)
+each line carries its syslog priority (``<4>`` ...) so journald files it at the right level.
+"""
+
+from __future__ import annotations
+
+import logging
+import logging.handlers
+import os
+import sys
+from pathlib import Path
+
+LEVELS = ("debug", "info", "warning", "error")
+#: A log file is rotated at this size, keeping this many old ones (docs/deploy.md).
+MAX_BYTES = 10 << 20
+BACKUPS = 5
+FILE_FORMAT = "%(asctime)s %(levelname)s %(name)s: %(message)s"
+PRIORITY = {logging.DEBUG: 7, logging.INFO: 6, logging.WARNING: 4, logging.ERROR: 3, logging.CRITICAL: 2}
+
+
+class JournalFormatter(logging.Formatter):
+    """``<priority>logger: message``: journald reads the prefix and stamps the time itself."""
+
+    def format(self, record: logging.LogRecord) -> str:
+        return f"<{PRIORITY.get(record.levelno, 6)}>{record.name}: {super().format(record)}"
+
+
+def add_arguments(p) -> None:
+    p.add_argument("--log-level", choices=LEVELS, default=None,
+                   help="log at this level and above (default: warning to stderr, info to --log-file)")
+    p.add_argument("--log-file", type=Path, help="append the log to this file (rotated at 10 MB, 5 kept)")
+
+
+def setup(level: str | None, log_file: Path | None) -> None:
+    """Configure the root logger once, for a command's process (the library never configures logging)."""
+    root = logging.getLogger()
+    for h in list(root.handlers):
+        root.removeHandler(h)
+    chosen = getattr(logging, (level or ("info" if log_file else "warning")).upper())
+    root.setLevel(chosen)
+    if log_file is not None:
+        log_file.parent.mkdir(parents=True, exist_ok=True)
+        fh = logging.handlers.RotatingFileHandler(log_file, maxBytes=MAX_BYTES, backupCount=BACKUPS,
+                                                  encoding="utf-8")
+        fh.setFormatter(logging.Formatter(FILE_FORMAT))
+        root.addHandler(fh)
+    if os.environ.get("JOURNAL_STREAM"):
+        err = logging.StreamHandler(sys.stderr)
+        err.setFormatter(JournalFormatter("%(message)s"))
+    else:
+        err = logging.StreamHandler(sys.stderr)
+        err.setFormatter(logging.Formatter("compass-eol: %(levelname)s: %(name)s: %(message)s"))
+        if log_file is not None:
+            err.setLevel(logging.WARNING)       # the file has the rest; the terminal keeps the operator's lines
+    root.addHandler(err)
+    logging.getLogger("pymodbus").setLevel(logging.CRITICAL)     # its own words; ours name the device

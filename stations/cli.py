@@ -136,6 +136,8 @@ def cmd_simulate(args) -> int:
 def _emit(args, section: str, md: str, ok: bool, command: str) -> int:
     """A benchmark's markdown to stdout, and into its section of --update FILE."""
     from benchmarks import methods as bench
+    if not md.startswith("Host:"):       # every bench says what it ran beside (load is the machine's, shared)
+        md = f"Host: {os.cpu_count()} cores; load average {os.getloadavg()[0]:.1f} when the bench ended.\n\n" + md
     print(md)
     if args.update:
         bench.update_section(args.update, section, md, command)
@@ -148,7 +150,7 @@ def cmd_bench(args) -> int:
     def say(m):
         print(m, file=sys.stderr, flush=True)
     recipes = Path(__file__).resolve().parents[1] / "recipes"
-    scale = args.time_scale if args.time_scale != 20.0 else 15.0
+    scale = args.time_scale or 15.0             # the station and soak benches' clock; the fixture bench's is 20
     if args.what == "accuracy":
         res = bench.accuracy(progress=say)
         return _emit(args, "accuracy", res.markdown, res.ok, "compass-eol bench accuracy")
@@ -178,9 +180,13 @@ def cmd_bench(args) -> int:
         return _emit(args, "soak", md, ok, f"compass-eol bench soak --cycles {args.cycles} --seed {args.seed}")
     if args.what == "fixture":
         from benchmarks import streaming
-        md, ok = streaming.run(args.fixture_seconds, args.time_scale, progress=say)
+        fx_scale = args.time_scale or 20.0
+        md, ok = streaming.run(args.fixture_seconds, fx_scale, progress=say)
         return _emit(args, "fixture", md, ok, f"compass-eol bench fixture --fixture-seconds {args.fixture_seconds:g} "
-                     f"--time-scale {args.time_scale:g}")
+                     f"--time-scale {fx_scale:g}")
+    if args.what == "load":
+        from benchmarks import load
+        return _emit(args, "load", *load.run(progress=say), "compass-eol bench load")
     return _emit(args, "fit", *bench.fit_speed(args.repeats), "compass-eol bench fit")
 
 
@@ -381,12 +387,13 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("bench", help="benchmarks (figures for docs/benchmarks.md)")
     p.add_argument("what", choices=("accuracy", "fit", "fixture", "station", "recipe", "results", "soak", "large",
-                                    "charts"))
+                                    "charts", "load"))
     p.add_argument("--update", type=Path, metavar="FILE", help="replace this benchmark's section in FILE")
     p.add_argument("--repeats", type=int, default=7, help="fit: runs to take the median of")
     p.add_argument("--fixture-seconds", type=float, default=600.0, help="fixture: fixture time per rate (s)")
-    p.add_argument("--time-scale", type=float, default=20.0,
-                   help="fixture, station, soak: simulator clock speed-up (default 20; station and soak 15)")
+    p.add_argument("--time-scale", type=float, default=None,
+                   help="fixture, station, soak: simulator clock speed-up (default 20 for fixture; 15 for station "
+                   "and soak)")
     p.add_argument("--recipe", type=Path,
                    help="station, soak: recipe (default recipes/five_pose.toml; soak recipes/quick.toml)")
     p.add_argument("--no-real-time", action="store_true", help="station: skip the real-time cycle (about 5 min)")

@@ -226,3 +226,28 @@ def test_the_fit_runs_on_one_blas_thread(monkeypatch):
     ds = simulated_dataset()
     fit_module.fit(ds, "multiposition", validate=False)
     assert seen and all(n == 1 for n in seen[0])
+
+
+def test_a_request_cut_off_by_a_cancel_does_not_answer_the_next():
+    """An abort cancels a read in flight; its reply comes while the safe state's stop is on the wire. The
+    stop is not taken as answered by it: the line settles, and the stop is sent again."""
+    import contextlib
+    line = _line()
+
+    async def main():
+        async def slow():
+            await asyncio.sleep(10)
+        t = asyncio.ensure_future(line.call("pitch axis", "reading status", slow, request=(3, 0x6002, 1)))
+        await asyncio.sleep(0.01)
+        t.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await t
+        stale, own = _Reply([5], fc=3), _Reply([], fc=16)
+        own.address = 0x6002
+        replies = [stale, own]
+
+        async def stop():
+            return replies.pop(0)
+        return await line.call("pitch axis", "writing stop", stop, request=(16, 0x6002, 1))
+    rr = asyncio.run(main())
+    assert rr.function_code == 16 and line.late_replies == 1

@@ -148,6 +148,19 @@ class StreamRecorder:
         with self._lock:
             return self.ref[-1] if self.ref else None
 
+    def reference_still(self, n: int, within_deg: float) -> bool:
+        """The newest ``n`` reference samples agree within ``within_deg`` in heading, pitch and roll (no
+        reference: nothing to wait for)."""
+        if self.reference is None:
+            return True
+        with self._lock:
+            last = self.ref[-n:]
+        if len(last) < n:
+            return False
+        h = np.array([r.heading for r in last])
+        h = (h - h[0] + 180.0) % 360.0 - 180.0
+        return all(np.ptp(v) <= within_deg for v in (h, [r.pitch for r in last], [r.roll for r in last]))
+
     def reference_turn_since(self, index: int) -> float:
         """How far the reference heading has turned (deg, unwrapped, signed) since sample ``index``."""
         with self._lock:

@@ -23,10 +23,30 @@ SETTLE_AFTER_TILT_S = 0.5
 #: How far the reference may disagree with a commanded tilt or turn, deg: beyond it the axis did not
 #: move as it reports (a slipping coupling, a stuck stage), and nothing logged after it is worth fitting.
 MOTION_CHECK_DEG = 3.0
+#: The reference is judged once its last samples are still (the fixture has settled, so a reference that
+#: still shows motion is behind: a loaded host, a late reader): this many samples within STILL_DEG.
+STILL_SAMPLES = 20
+STILL_DEG = 0.3
+#: Wall seconds the check waits, at most, for a reference that is behind to show the settled fixture.
+CATCH_UP_S = 3.0
 
 
 class MotionMismatch(DeviceIOError):
     """An axis reports a move the reference attitude did not see."""
+
+
+async def reference_settled(rec: StreamRecorder) -> None:
+    """Wait (bounded) until the reference's newest samples show a still fixture: the moves are over when
+    this is asked, so motion in them means the stream is behind, not that the fixture is moving. The
+    judgement is then on what the reference reported, whatever the host was doing."""
+    import asyncio
+    import time
+    deadline = time.monotonic() + CATCH_UP_S
+    while time.monotonic() < deadline:
+        if rec.reference_still(STILL_SAMPLES, STILL_DEG):
+            return
+        rec.check()
+        await asyncio.sleep(0.02)
 
 
 def check_tilt(session, rec: StreamRecorder, pitch: float, roll: float) -> None:
@@ -105,6 +125,7 @@ async def run_pose(session, rec: StreamRecorder, phase: str, index: int, pose: P
     await session.tilt(pose.pitch_deg, pose.roll_deg)
     await rec.wait_fixture_s(SETTLE_AFTER_TILT_S)
     await rec.wait_reference()
+    await reference_settled(rec)
     check_tilt(session, rec, pose.pitch_deg, pose.roll_deg)
     rec.label(phase, index, "transition")
     await rec.wait_fixture_s(pose.settle_s)
@@ -130,4 +151,5 @@ async def _turn(session, rec, phase, index, target, rate, accel, settle_s) -> No
     rec.label(phase, index, "transition")
     await rec.wait_fixture_s(settle_s)
     await rec.wait_reference()          # judge the turn on reference samples up to now, not a round behind
+    await reference_settled(rec)
     check_turn(session, rec, since, target - start)

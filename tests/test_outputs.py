@@ -54,10 +54,20 @@ def test_a_symlinked_output_stays_a_link_and_its_target_is_replaced(tmp_path):
 
 
 def test_a_device_or_fifo_output_is_written_not_replaced(tmp_path):
-    before = os.stat("/dev/null")
-    atomic_write_text("/dev/null", "nothing\n")
-    after = os.stat("/dev/null")
-    assert stat.S_ISCHR(after.st_mode) and after.st_ino == before.st_ino
+    """A terminal (a character device, as /dev/null is) and a FIFO are written, never replaced. The device
+    is a pty of the test's own, not /dev/null: code that wrongly replaced it would fail here (nothing may
+    be created in /dev/pts) instead of replacing the machine's /dev/null, as root may."""
+    master, slave = os.openpty()
+    try:
+        device = os.ttyname(slave)
+        before = os.stat(device)
+        atomic_write_text(device, "to the terminal\n")
+        after = os.stat(device)
+        assert stat.S_ISCHR(after.st_mode) and after.st_ino == before.st_ino
+        assert os.read(master, 100).replace(b"\r", b"") == b"to the terminal\n"
+    finally:
+        os.close(master)
+        os.close(slave)
     fifo = tmp_path / "pipe"
     os.mkfifo(fifo)
     got = []

@@ -122,7 +122,7 @@ def test_the_fixture_clock_slips_by_what_the_simulator_lost_beyond_its_gap(monke
 
 
 def _line():
-    line = ModbusLine(LineConfig("tilt", "rtu", port="/dev/null", timeout_s=0.5))
+    line = ModbusLine(LineConfig("tilt", "rtu", port="/dev/null", timeout_s=0.5, retries=0))
     line.client, line._lock = types.SimpleNamespace(connected=True), asyncio.Lock()
     return line
 

@@ -91,6 +91,9 @@ def one_cycle(recipe_path: Path, n: int, time_scale: float, progress=print) -> S
     res = SlotsCycle(time_scale, "PASS" if verdicts == ["PASS"] * n else "FAIL", wall, planned / time_scale,
                      phases.get("home", 0.0), phases, recipe=Path(recipe_path).name, slots=n, verdicts=verdicts)
     progress(f"    {res.recipe}, {n} slot(s) at {time_scale:g}x: {', '.join(res.verdicts)} in {wall:.1f} s")
+    for i, rec in enumerate(recs, 1):      # what an ERROR or an ABORTED was, not only that it was
+        if rec.verdict not in ("PASS", "FAIL"):
+            progress(f"      slot {i}: {rec.verdict} in {rec.phase}: {rec.reason}")
     return res
 
 

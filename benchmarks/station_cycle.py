@@ -69,7 +69,8 @@ def units_in_a_row(recipe_path: Path, time_scale: float, units: int, progress=pr
             for p in res.record.phases:
                 ph[p["name"]] = ph.get(p["name"], 0.0) + p["seconds"]
             out.append(CycleResult(time_scale, res.record.verdict, wall, planned / time_scale, ph.get("home", 0.0), ph))
-            progress(f"    unit {i + 1}: {res.record.verdict} in {wall:.1f} s")
+            progress(f"    unit {i + 1}: {res.record.verdict} in {wall:.1f} s"
+                     + (f": {res.record.reason}" if res.record.verdict not in ("PASS", "FAIL") else ""))
     return out
 
 

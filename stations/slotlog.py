@@ -29,7 +29,7 @@ LATE_CUT = 3.0
 #: Wall seconds by which two readers' stamps of the same moment can differ on a loaded host (a serial
 #: reader thread against a CAN frame's kernel stamp). The delay search of a paired slot is widened by it,
 #: in the slot's own time: at a fast simulator clock those milliseconds are a large share of a second.
-HOST_PAIRING_S = 0.05
+HOST_PAIRING_S = 0.1
 
 
 def clock_line(counter: np.ndarray, host_t: np.ndarray) -> tuple[float, float]:

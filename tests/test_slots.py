@@ -201,6 +201,31 @@ def test_run_prints_a_verdict_line_per_slot_and_exits_with_the_worst(tmp_path):
     assert "cycle: slot 1 SIM000021: PASS; slot 3 SIM000023: PASS" in lines
 
 
+def test_every_slot_can_slots_included_runs_against_a_separate_simulator(tmp_path):
+    """The four-slot station against `compass-eol sim` in its own process: the serial slots on their ptys,
+    the CAN slots over udp_multicast (a virtual bus could not leave the simulator's process)."""
+    import subprocess
+    import sys
+    import time
+    ep = tmp_path / "ep.json"
+    sim = subprocess.Popen([sys.executable, "-m", "stations.cli", "sim", "--station", str(SIM4), "--time-scale",
+                            str(SCALE), "--endpoints", str(ep)], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                           cwd=ROOT)
+    try:
+        deadline = time.monotonic() + 60
+        while not ep.exists():
+            assert sim.poll() is None and time.monotonic() < deadline, sim.stderr.read()
+            time.sleep(0.1)
+        assert json.loads(ep.read_text())["slots"][2]["compass"]["can"]["interface"] == "udp_multicast"
+        p = _cli(tmp_path, "--endpoints", str(ep))
+    finally:
+        sim.terminate()
+        sim.wait(30)
+    assert p.returncode == 0, p.stdout + p.stderr
+    assert "cycle: slot 1 SIM000021: PASS; slot 2 SIM000022: PASS; slot 3 SIM000023: PASS; slot 4 SIM000024: PASS" \
+        in p.stdout.splitlines(), p.stdout
+
+
 @pytest.mark.parametrize("args, needle", [
     (["--slot", "9"], "--slot '9': expected N or N=SERIAL with N from 1 to 4"),
     (["--slot", "2", "--slot", "2"], "slot 2 is named twice"),

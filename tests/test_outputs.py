@@ -100,3 +100,30 @@ def test_dev_zero_as_an_input_is_one_line_and_exit_2(tmp_path, args):
     assert cli("simulate", "-o", cal).returncode == 0
     p = cli(*[a.format(cal=cal) for a in args], cwd=tmp_path)
     assert p.returncode == 2 and p.stderr.count("\n") == 1 and "/dev/zero: is a device" in p.stderr, p.stderr
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["fit", "{one}", "--method", "dynamic", "-o", "x.json"], "1 data rows; a dataset needs at least 3"),
+    (["evaluate", "{one}", "--params", "{cal}"], "1 data rows"),
+    (["fit", "{ragged}", "--method", "dynamic", "-o", "x.json"], "line 3: 13 fields, header has 12"),
+    (["simulate", "-o", "s.csv", "--sample-rate", "0"], "--sample-rate 0 is outside"),
+    (["simulate", "-o", "s.csv", "--static-points", "0"], "--static-points 0 is outside"),
+    (["simulate", "-o", "s.csv", "--dwell", "1e308"], "--dwell 1e+308 is outside"),
+    (["results", "--store", "/dev/zero", "show", "X"], "/dev/zero: is a device"),
+    (["run", "--station", "/dev/zero", "--recipe", "{quick}"], "/dev/zero: is a device"),
+    (["run", "--station", "{sim}", "--recipe", "/dev/zero"], "/dev/zero: is a device"),
+    (["run", "--station", "{sim}", "--recipe", "{quick}", "--time-scale", "1e308"], "--time-scale 1e+308 is outside"),
+    (["run", "--station", "{sim}", "--recipe", "{quick}", "--endpoints", "{ep}"], "time_scale: missing or malformed"),
+])
+def test_the_fault_matrix_bad_inputs_are_one_line_and_exit_2(tmp_path, args, needle):
+    cal = tmp_path / "cal.csv"
+    assert cli("simulate", "-o", cal).returncode == 0
+    lines = cal.read_text().splitlines()
+    (tmp_path / "one.csv").write_text("\n".join(lines[:2]) + "\n")
+    (tmp_path / "ragged.csv").write_text("\n".join(lines[:2] + [lines[2] + ",7"] + lines[3:20]) + "\n")
+    (tmp_path / "ep.json").write_text('{"format": "compass-eol/sim-endpoints/1"}\n')
+    names = {"one": tmp_path / "one.csv", "cal": cal, "ragged": tmp_path / "ragged.csv", "ep": tmp_path / "ep.json",
+             "quick": ROOT / "recipes" / "quick.toml", "sim": ROOT / "stations" / "sim.toml"}
+    p = cli(*[a.format(**names) for a in args], cwd=tmp_path)
+    assert p.returncode == 2, p.stdout + p.stderr
+    assert needle in p.stderr and len(p.stderr.strip().splitlines()) == 1 and "Traceback" not in p.stderr, p.stderr

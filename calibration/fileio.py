@@ -73,9 +73,9 @@ def check_readable(path: str | os.PathLike, limit_bytes: int, what: str = "file"
     except OSError as e:
         raise InputError(f"{path}: cannot read: {e.strerror or e}") from None
     if stat.S_ISDIR(st.st_mode):
-        raise InputError(f"{path}: is a directory, not a file (expected the {what})")
+        raise InputError(f"{path}: is a directory, not {_a(what)}")
     if not stat.S_ISREG(st.st_mode):
-        raise InputError(f"{path}: is a device or socket, not a file (expected the {what})")
+        raise InputError(f"{path}: is a device or socket, not {_a(what)}")
     if st.st_size > limit_bytes:
         raise InputError(f"{path}: {st.st_size} bytes, more than the {what} may hold ({limit_bytes} bytes)")
     return path
@@ -123,6 +123,10 @@ def _copy_bounded(src, dst, limit_bytes: int) -> int:
         dst.write(chunk)
         n += len(chunk)
     return n
+
+
+def _a(what: str) -> str:
+    return ("an " if what[:1] in "aeiou" else "a ") + what
 
 
 def _name(path) -> str:

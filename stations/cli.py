@@ -176,8 +176,9 @@ def cmd_bench(args) -> int:
         return _emit(args, "large", *large.run(progress=say), "compass-eol bench large")
     if args.what == "soak":
         from benchmarks import soak
-        md, ok = soak.run(args.recipe or recipes / "quick.toml", args.cycles, scale, args.seed, progress=say)
-        return _emit(args, "soak", md, ok, f"compass-eol bench soak --cycles {args.cycles} --seed {args.seed}")
+        cycles = args.cycles or 200
+        md, ok = soak.run(args.recipe or recipes / "quick.toml", cycles, scale, args.seed, progress=say)
+        return _emit(args, "soak", md, ok, f"compass-eol bench soak --cycles {cycles} --seed {args.seed}")
     if args.what == "fixture":
         from benchmarks import streaming
         fx_scale = args.time_scale or 20.0
@@ -186,7 +187,9 @@ def cmd_bench(args) -> int:
                      f"--time-scale {fx_scale:g}")
     if args.what == "load":
         from benchmarks import load
-        return _emit(args, "load", *load.run(progress=say), "compass-eol bench load")
+        n = args.cycles or 5            # demos and --loop units; the four-slot cycles are 3 at the default
+        return _emit(args, "load", *load.run(progress=say, demos=n, loop_units=n, cycles=max(1, (3 * n) // 5)),
+                     "compass-eol bench load" + (f" --cycles {n}" if args.cycles else ""))
     return _emit(args, "fit", *bench.fit_speed(args.repeats), "compass-eol bench fit")
 
 
@@ -398,7 +401,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="station, soak: recipe (default recipes/five_pose.toml; soak recipes/quick.toml)")
     p.add_argument("--no-real-time", action="store_true", help="station: skip the real-time cycle (about 5 min)")
     p.add_argument("--units", type=int, default=10, help="station: units in a row at the fast clock (default 10)")
-    p.add_argument("--cycles", type=int, default=200, help="soak: cycles through run --loop (default 200)")
+    p.add_argument("--cycles", type=int, default=None,
+                   help="soak: cycles through run --loop (default 200); load: demos and --loop units (default 5; "
+                   "the four-slot cycles are 3/5 of it)")
     p.add_argument("--seed", type=int, default=1, help="soak: seed of the fault drawn for each cycle")
     p.set_defaults(func=cmd_bench)
 

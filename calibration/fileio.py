@@ -63,6 +63,11 @@ def atomic_write_text(path: str | os.PathLike, text: str) -> None:
         raise
 
 
+def summary_stream(output):
+    """Where a command's one-line summary goes: stdout, unless its result is written there (``-``)."""
+    return sys.stderr if is_stdio(output) else sys.stdout
+
+
 def check_readable(path: str | os.PathLike, limit_bytes: int, what: str = "file") -> Path:
     """``path`` as a regular file of at most ``limit_bytes``; InputError naming it otherwise."""
     path = Path(path)

@@ -17,6 +17,8 @@ import os
 import sys
 from pathlib import Path
 
+from calibration.fileio import summary_stream
+
 from .exits import EXIT_ABORTED, EXIT_BAD_INPUT, EXIT_DEVICE, EXIT_FAIL, EXIT_INTERRUPTED, EXIT_OK  # noqa: F401
 
 
@@ -72,13 +74,8 @@ def cmd_fit(args) -> int:
                 f"dynamic {_f(d['lopo']['dynamic_rmse_deg'])} deg")
     if params.q:
         msg += f"; spectral radius {d['spectral_radius']:.3f}"
-    print(msg, file=_summary_stream(args.output))
+    print(msg, file=summary_stream(args.output))
     return EXIT_OK
-
-
-def _summary_stream(output):
-    """Where a command's one-line summary goes: stdout, unless its result is written there (``-o -``)."""
-    return sys.stderr if str(output) == "-" else sys.stdout
 
 
 def cmd_evaluate(args) -> int:
@@ -129,7 +126,7 @@ def cmd_simulate(args) -> int:
     print(f"{args.output}: {len(ds)} samples, {len(ds.poses)} poses, unit {args.unit} #{args.unit_seed}"
           + (f"; no sidecar on stdout: fit it with --field-intensity {ds.field.intensity_uT:g} --field-inclination "
              f"{ds.field.inclination_deg:g}" if str(args.output) == "-" and ds.field else ""),
-          file=_summary_stream(args.output))
+          file=summary_stream(args.output))
     return EXIT_OK
 
 

@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import csv
 import json
-import sys
 import math
 import os
 from pathlib import Path
 
 import numpy as np
+
+from calibration.fileio import summary_stream
 
 
 FINAL = ("PASS", "FAIL", "ERROR", "ABORTED")
@@ -108,11 +109,6 @@ def main(args) -> int:
         store.close()
 
 
-def _summary_stream(output):
-    """A command's own line goes to stderr when its result goes to stdout (``-``)."""
-    return sys.stderr if str(output) == "-" else sys.stdout
-
-
 def grr(store, args) -> int:
     """A gauge study (quality/study.py); its StudyErrors are bad input (exit 2)."""
     from calibration.fileio import atomic_write_text
@@ -136,7 +132,7 @@ def grr(store, args) -> int:
     print(text)
     if args.output:
         atomic_write_text(args.output, Q.page(f"gauge study: {args.measurement}", text, fig))
-        print(f"page: {args.output}", file=_summary_stream(args.output))
+        print(f"page: {args.output}", file=summary_stream(args.output))
     return 0
 
 
@@ -195,7 +191,7 @@ def report(store, args) -> int:
     if args.json:
         from results.record import write_atomic
         write_atomic(args.json, json.dumps(doc, indent=1) + "\n")
-    print(f"{doc['serial']} {doc['verdict']} run {doc['run_id']}: {args.output}", file=_summary_stream(args.output))
+    print(f"{doc['serial']} {doc['verdict']} run {doc['run_id']}: {args.output}", file=summary_stream(args.output))
     return 0
 
 
@@ -226,7 +222,7 @@ def export(store, args) -> int:
                                m.get("outcome") or ""])
             n += 1
     atomic_write_text(args.csv, buf.getvalue())
-    print(f"{n} measurement row(s) of {len(docs)} run(s) -> {args.csv}", file=_summary_stream(args.csv))
+    print(f"{n} measurement row(s) of {len(docs)} run(s) -> {args.csv}", file=summary_stream(args.csv))
     return 0
 
 

@@ -30,6 +30,22 @@ class JournalFormatter(logging.Formatter):
         return f"<{PRIORITY.get(record.levelno, 6)}>{record.name}: {super().format(record)}"
 
 
+class StderrHandler(logging.StreamHandler):
+    """Writes to whatever ``sys.stderr`` is when a line is logged, not the one set up: a command run in
+    process (a test, the panel's harness) swaps stderr and closes its copy afterwards."""
+
+    def __init__(self) -> None:
+        super().__init__(sys.stderr)
+
+    @property
+    def stream(self):
+        return sys.stderr
+
+    @stream.setter
+    def stream(self, _value) -> None:
+        pass
+
+
 def add_arguments(p) -> None:
     p.add_argument("--log-level", choices=LEVELS, default=None,
                    help="log at this level and above (default: warning to stderr, info to --log-file)")
@@ -49,11 +65,10 @@ def setup(level: str | None, log_file: Path | None) -> None:
                                                   encoding="utf-8")
         fh.setFormatter(logging.Formatter(FILE_FORMAT))
         root.addHandler(fh)
+    err = StderrHandler()
     if os.environ.get("JOURNAL_STREAM"):
-        err = logging.StreamHandler(sys.stderr)
         err.setFormatter(JournalFormatter("%(message)s"))
     else:
-        err = logging.StreamHandler(sys.stderr)
         err.setFormatter(logging.Formatter("compass-eol: %(levelname)s: %(name)s: %(message)s"))
         if log_file is not None:
             err.setLevel(logging.WARNING)       # the file has the rest; the terminal keeps the operator's lines

@@ -60,6 +60,8 @@ class RunStore:
         """Clean after a killed run, import records whose final save failed, sync the line."""
         notes = []
         marker = self.data_dir / ".current-run"
+        for half_written in self.data_dir.glob("..current-run.*.tmp"):     # killed while writing the marker
+            half_written.unlink(missing_ok=True)
         if marker.exists():
             run_dir = Path(marker.read_text(encoding="utf-8").strip())
             n = remove_leftovers(run_dir) if run_dir.is_dir() else 0

@@ -220,6 +220,22 @@ def test_a_recipe_can_drop_verification(tmp_path):
 
 # -- final means final: kill -9 in each phase ------------------------------------------------
 
+def test_the_next_start_removes_what_a_killed_run_left_half_written(tmp_path):
+    """Killed while writing its ``.current-run`` marker (the temp file is there, the marker is not) or
+    while writing in its run folder: the next start removes both."""
+    from stations.runstore import RunStore
+    run_dir = tmp_path / "runs" / "r1"
+    run_dir.mkdir(parents=True)
+    (run_dir / ".record.json.abc.tmp").write_text("{")
+    (tmp_path / "..current-run.x1y2.tmp").write_text(str(run_dir))
+    store = asyncio.run(RunStore.open(tmp_path / "results.sqlite", None, tmp_path))
+    assert asyncio.run(store.recover()) == [] and not (tmp_path / "..current-run.x1y2.tmp").exists()
+    (tmp_path / ".current-run").write_text(f"{run_dir}\n")
+    assert "1 temporary file(s) removed" in asyncio.run(store.recover())[0]
+    assert not list(tmp_path.rglob(".*.tmp")) and not (tmp_path / ".current-run").exists()
+    store.w.close()
+
+
 @pytest.mark.parametrize("phase", ["home", "calibration", "fit", "write-back", "verification", "record"])
 def test_kill_9_in_any_phase_never_leaves_a_verdict_without_its_record(tmp_path, phase):
     d = tmp_path / "d"

@@ -1,0 +1,51 @@
+"""The station's log: phases and verdicts at INFO with serial and run id in a --log-file, journald
+priorities under systemd, and a handler that follows stderr when a caller swaps it."""
+
+from __future__ import annotations
+
+import io
+import logging
+import re
+import sys
+
+from stations import logs
+
+from .test_cli import ROOT, cli
+
+
+def test_a_run_logs_its_phases_and_verdict_with_serial_and_run_id(tmp_path):
+    log_file = tmp_path / "logs" / "station.log"
+    p = cli("run", "--station", ROOT / "stations" / "sim.toml", "--recipe", ROOT / "recipes" / "quick.toml",
+            "--time-scale", "20", "--serial", "SIM000001", "--data-dir", tmp_path / "d", "--log-file", log_file)
+    assert p.returncode == 0, p.stdout + p.stderr
+    assert "SIM000001: PASS" in p.stdout                   # the operator's lines are unchanged
+    text = log_file.read_text()
+    run_id = re.search(r"SIM000001 run ([0-9a-f-]{36}): PASS", text)
+    assert run_id, text
+    for phase in ("home", "calibration", "fit", "write-back", "verification"):
+        assert re.search(rf" INFO stations\.\S+: SIM000001 run {run_id[1]}: .*{phase}", text), (phase, text)
+
+
+def test_under_systemd_each_line_carries_its_syslog_priority(monkeypatch):
+    monkeypatch.setenv("JOURNAL_STREAM", "8:1234")
+    err = io.StringIO()
+    monkeypatch.setattr(sys, "stderr", err)
+    try:
+        logs.setup("info", None)
+        logging.getLogger("stations.controller").warning("SN1 run x: ERROR in home")
+        logging.getLogger("stations.controller").info("SN1 run x: PASS")
+    finally:
+        logs.setup(None, None)
+    assert err.getvalue().splitlines() == ["<4>stations.controller: SN1 run x: ERROR in home",
+                                           "<6>stations.controller: SN1 run x: PASS"]
+
+
+def test_the_stderr_handler_follows_stderr_after_the_one_it_started_with_is_closed(monkeypatch, capsys):
+    first = io.StringIO()
+    monkeypatch.setattr(sys, "stderr", first)
+    logs.setup(None, None)
+    first.close()                                   # as pytest closes a finished test's capture
+    later = io.StringIO()
+    monkeypatch.setattr(sys, "stderr", later)
+    logging.getLogger("fixture.modbus.axis").warning("pitch axis: no reply")
+    assert later.getvalue() == "compass-eol: WARNING: fixture.modbus.axis: pitch axis: no reply\n"

@@ -3,10 +3,12 @@
 The reference has one SYNC IN, wired to the sync slot's unit: its samples
 carry that unit's sample count, and the sync slot is aligned exactly as a
 one-unit station is. Every other slot's compass runs on its own crystal; it
-is paired with the sync slot through the host's clock: each stream's sample
-counter is mapped to host time by a line through the earliest arrivals (the
-reads that waited least), so a reader thread that ran late does not bend
-it. What is left is a constant offset between the two lines, which the
+is paired with the sync slot through the host's clock: each stream's
+earliest arrivals (the reads that waited least, so a reader thread that ran
+late does not count) are matched at common host times, and a line is fitted
+from the sync slot's counter to this slot's: a host clock that bent under
+both streams at once (a simulator that slipped) bends both alike and drops
+out. What is left is a constant offset between the two counters, which the
 slot's own delay estimate from the tilt moves removes (stations/aligned.py),
 as it removes the reference's filter latency. Then the slot's mounting is
 applied: the reference's attitude turned by the slot's mount_deg is the
@@ -32,10 +34,11 @@ LATE_CUT = 3.0
 HOST_PAIRING_S = 0.1
 
 
-def clock_line(counter: np.ndarray, host_t: np.ndarray) -> tuple[float, float]:
-    """host time ~ a * counter + b, through the earliest arrival in each stretch of the stream. A stretch
-    whose every read ran late (its reader starved through it: a loaded host, the fast clock) is dropped
-    by a one-sided cut above the others before the final fit: a read can be late, never early."""
+def _earliest(counter: np.ndarray, host_t: np.ndarray):
+    """The earliest arrival in each stretch of the stream (the read that waited least), as (counter, host
+    time) points, and the line through them. A stretch whose every read ran late (its reader starved
+    through it: a loaded host, the fast clock) is dropped by a one-sided cut above the others: a read can
+    be late, never early."""
     counter, host_t = np.asarray(counter, float), np.asarray(host_t, float)
     if len(counter) < 2:
         raise ValueError("fewer than two compass blocks: no clock to pair the slot with")
@@ -45,15 +48,48 @@ def clock_line(counter: np.ndarray, host_t: np.ndarray) -> tuple[float, float]:
     win = np.clip(np.searchsorted(edges, counter, side="right") - 1, 0, len(edges) - 2)
     lowest = [int(np.flatnonzero(win == w)[np.argmin(r[win == w])]) for w in np.unique(win)]
     if len(lowest) < 2:
-        return float(a0), float(b0 + r.min())
+        i = int(np.argmin(r))
+        return counter[[i]], host_t[[i]], (float(a0), float(b0 + r.min()))
     c, h = counter[lowest], host_t[lowest]
     a, b = np.polyfit(c, h, 1)
     late = h - (a * c + b)
     spread = 1.4826 * np.median(np.abs(late - np.median(late)))
     keep = late <= np.median(late) + LATE_CUT * spread
     if 2 <= keep.sum() < len(keep):
-        a, b = np.polyfit(c[keep], h[keep], 1)
-    return float(a), float(b)
+        c, h = c[keep], h[keep]
+        a, b = np.polyfit(c, h, 1)
+    return c, h, (float(a), float(b))
+
+
+def clock_line(counter: np.ndarray, host_t: np.ndarray) -> tuple[float, float]:
+    """host time ~ a * counter + b, through the earliest arrivals (``_earliest``)."""
+    return _earliest(counter, host_t)[2]
+
+
+def pair_clocks(sync: tuple[np.ndarray, np.ndarray], own: tuple[np.ndarray, np.ndarray]) -> tuple[float, float]:
+    """own counter ~ alpha * sync counter + beta, from each stream's (counter, host time) blocks.
+
+    Two crystals keep a straight line between their counters; the host's clock need not keep one with
+    either (a simulator whose clock slipped, a host clock stepped by NTP), but whatever bends it bends both
+    streams at the same host instant. So the streams are paired with each other at common host times (each
+    of this slot's earliest arrivals against the sync slot's earliest arrivals around it), and only then is
+    a line fitted, with a two-sided cut: a pair straddling a bend is off either way."""
+    c_s, h_s, _ = _earliest(*sync)
+    c_k, h_k, (a_k, _) = _earliest(*own)
+    inside = (h_k >= h_s[0]) & (h_k <= h_s[-1])
+    if inside.sum() < 2 or len(c_s) < 2:
+        raise ValueError("the slot's stream and the sync slot's do not overlap in time: no clock to pair with")
+    s, k = np.interp(h_k[inside], h_s, c_s), c_k[inside]
+    keep = np.ones(len(s), bool)
+    for _ in range(3):
+        alpha, beta = np.polyfit(s[keep], k[keep], 1)
+        r = k - (alpha * s + beta)
+        spread = max(1.4826 * np.median(np.abs(r[keep] - np.median(r[keep]))), 1e-9)
+        new = np.abs(r - np.median(r[keep])) <= LATE_CUT * spread
+        if new.sum() < 2 or (new == keep).all():
+            break
+        keep = new
+    return float(alpha), float(beta)
 
 
 class SlotLog:
@@ -66,18 +102,18 @@ class SlotLog:
         self.blocks, self.block_host_t = own.blocks, own.block_host_t
         self.paired = own is not sync
         self.sync_slot = sync_slot
-        self._lines = None
+        self._pairing = None
         self.labels = self._map_labels(sync.labels) if self.paired else list(sync.labels)
 
-    def lines(self):
-        """(a, b) of the sync slot's and of this slot's clock line."""
-        if self._lines is None:
-            self._lines = (clock_line(*host_map(self.sync)), clock_line(*host_map(self.own)))
-        return self._lines
+    def pairing(self) -> tuple[float, float]:
+        """(alpha, beta): this slot's counter ~ alpha * the sync slot's counter + beta."""
+        if self._pairing is None:
+            self._pairing = pair_clocks(host_map(self.sync), host_map(self.own))
+        return self._pairing
 
     def _to_own(self, sync_counter: np.ndarray) -> np.ndarray:
-        (a_s, b_s), (a_k, b_k) = self.lines()
-        return ((a_s * np.asarray(sync_counter, float) + b_s) - b_k) / a_k
+        alpha, beta = self.pairing()
+        return alpha * np.asarray(sync_counter, float) + beta
 
     def _map_labels(self, labels: list[Label]) -> list[Label]:
         if not labels:
@@ -95,12 +131,10 @@ class SlotLog:
                                                                 self.mount)
         if self.paired:
             if len(ref["sync_count"]) and np.all(ref["sync_count"] > 0):
-                (a_s, b_s), (a_k, b_k) = self.lines()
-                host = a_s * (ref["sync_count"] - 1.0) + b_s
-            else:
-                (a_k, b_k) = self.lines()[1]
-                host = ref["t_host"]
-            ref["t_ref"] = (host - b_k) / a_k / self.rate_hz
+                ref["t_ref"] = self._to_own(ref["sync_count"] - 1.0) / self.rate_hz
+            else:                       # no SYNC wire at all: the reference's own arrivals, on this slot's line
+                a_k, b_k = clock_line(*host_map(self.own))
+                ref["t_ref"] = (ref["t_host"] - b_k) / a_k / self.rate_hz
             ref["pairing_s"] = np.float64(HOST_PAIRING_S * self.own.time_scale)
             ref.pop("compass_latest", None)
         return ref
@@ -109,6 +143,6 @@ class SlotLog:
         """What the record says about how this slot was put on the reference's time."""
         if not self.paired:
             return {"mount_deg": list(self.mount)}
-        (a_s, _), (a_k, _) = self.lines()
+        alpha, _ = self.pairing()
         return {"mount_deg": list(self.mount), "paired_with_slot": self.sync_slot,
-                "clock_ratio_ppm": 1e6 * (a_k / a_s - 1.0)}
+                "clock_ratio_ppm": 1e6 * (1.0 / alpha - 1.0)}

@@ -266,6 +266,26 @@ def test_the_panel_refuses_a_multi_slot_station_in_one_line(tmp_path):
     assert len(p.stderr.strip().splitlines()) == 1
 
 
+def test_a_slot_is_paired_across_slips_of_the_host_clock_that_bend_both_streams():
+    """Two units on crystals 40 ppm apart, streamed by one simulator whose clock stood still three times
+    (160 ms each, at the same host instant for both streams), each read a few ms late at random and the
+    slot's reader starved through one stretch: the pairing of the two counters is the true one."""
+    from stations.slotlog import pair_clocks
+    rng = np.random.default_rng(7)
+    fixture_t = np.arange(0.0, 40.0, 0.02)                   # a 20 ms block each, 40 s of fixture time
+    host = fixture_t / 6.0 + 2.0                              # time scale 6
+    for at in (8.0, 19.0, 31.0):
+        host = host + 0.160 * (fixture_t >= at)
+    sync_counter = np.round(fixture_t * 100.0)
+    own_counter = np.round(fixture_t * 100.0 * (1 + 40e-6)) + 5_000
+    sync_host = host + rng.exponential(0.003, len(host))
+    own_host = host + rng.exponential(0.003, len(host))
+    own_host[(fixture_t > 24.0) & (fixture_t < 25.0)] += 0.1
+    alpha, beta = pair_clocks((sync_counter, sync_host), (own_counter, own_host))
+    err = alpha * sync_counter + beta - (sync_counter * (1 + 40e-6) + 5_000)
+    assert np.abs(err).max() < 0.5, np.abs(err).max()        # half a 10 ms sample over the whole run
+
+
 def test_a_slots_clock_line_ignores_reads_that_all_ran_late_and_stretches_a_starved_reader_missed():
     """Host time of a slot's blocks: a true line, each read late by a random few ms, and three stretches
     whose every read waited 120 ms (its reader starved on a loaded host): the line is the true one."""

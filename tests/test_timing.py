@@ -121,6 +121,22 @@ def test_the_fixture_clock_slips_by_what_the_simulator_lost_beyond_its_gap(monke
     assert c.running() == pytest.approx(0.04 + 0.05 + 0.02)
 
 
+def test_a_stall_fault_stops_the_simulator_and_its_clock_slips_by_it(monkeypatch):
+    """``stall::300``: every thread that reads the fixture clock waits 0.3 s, and the clock stands still
+    for what is beyond the gap it allows (no burst of stale samples after it)."""
+    from fixture.sim.faults import parse_fault
+    wall = [100.0]
+    monkeypatch.setattr(clock_module.time, "monotonic", lambda: wall[0])
+    monkeypatch.setattr(clock_module.time, "sleep", lambda s: wall.__setitem__(0, wall[0] + s))
+    c = SimClock(10.0, max_gap_s=0.05)
+    f = parse_fault("stall::300@12")
+    assert (f.kind, f.target, f.value, f.at_s) == ("stall", None, 300.0, 12.0)
+    c.stall(f.value / 1000.0)
+    assert c.now() == pytest.approx(10 * 0.05) and c.status()["longest_slip_s"] == pytest.approx(0.25)
+    with pytest.raises(ValueError, match="0 to 5000 ms"):
+        parse_fault("stall::1e6")
+
+
 def _line():
     line = ModbusLine(LineConfig("tilt", "rtu", port="/dev/null", timeout_s=0.5, retries=0))
     line.client, line._lock = types.SimpleNamespace(connected=True), asyncio.Lock()

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -119,14 +120,17 @@ def _separate_sim_cycles(n: int) -> list[str]:
     return _verdicts(out)
 
 
-def _fit_times(cal: Path, repeats: int) -> list[float]:
-    out = []
+def _fit_times(cal: Path, repeats: int) -> tuple[list[float], list[float]]:
+    """Wall and CPU seconds of each whole ``compass-eol fit`` process."""
+    wall, cpu = [], []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, r0 = time.perf_counter(), resource.getrusage(resource.RUSAGE_CHILDREN)
         subprocess.run([*_exe(), "fit", str(cal), "--method", "dynamic", "-o", os.devnull], check=True,
                        capture_output=True, cwd=ROOT)
-        out.append(time.perf_counter() - t0)
-    return out
+        r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        wall.append(time.perf_counter() - t0)
+        cpu.append((r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime))
+    return wall, cpu
 
 
 def run(progress=print, demos: int = 5, loop_units: int = 5, cycles: int = 3) -> tuple[str, bool]:
@@ -144,10 +148,10 @@ def run(progress=print, demos: int = 5, loop_units: int = 5, cycles: int = 3) ->
         cal = Path(d) / "cal.csv"
         subprocess.run([*_exe(), "simulate", "-o", str(cal), "--unit-seed", "3"], check=True, capture_output=True,
                        cwd=ROOT)
-        idle = _fit_times(cal, 5)
+        idle, idle_cpu = _fit_times(cal, 5)
         with busy_host() as n:
             progress(f"  {n} busy loops running")
-            loaded = _fit_times(cal, 5)
+            loaded, loaded_cpu = _fit_times(cal, 5)
             load_avg = os.getloadavg()[0]
             demo = [_verdicts(_run(["demo"])[1]) for _ in range(demos)]
             progress(f"  demo: {demo}")
@@ -173,7 +177,14 @@ def run(progress=print, demos: int = 5, loop_units: int = 5, cycles: int = 3) ->
         other = ", ".join(v for v in verdicts if v != "PASS") or "none"
         lines.append(f"| {what} | {want} | {passes} | {other} |")
         ok &= passes == want and len(verdicts) == want
+    cores = os.cpu_count() or 1
+    fair = (n + 1) / cores              # a single-threaded process's wall time under fair sharing, x idle
+    cpu_ratio = statistics.median(loaded_cpu) / statistics.median(idle_cpu)
     lines += ["", f"Whole `compass-eol fit --method dynamic` process, median of 5: idle {statistics.median(idle):.2f} s, "
-              f"loaded {statistics.median(loaded):.2f} s: {ratio:.2f}x (target at most {FIT_TARGET}x).", "",
+              f"loaded {statistics.median(loaded):.2f} s: {ratio:.2f}x (target at most {FIT_TARGET}x). Its CPU time: "
+              f"idle {statistics.median(idle_cpu):.2f} s, loaded {statistics.median(loaded_cpu):.2f} s: "
+              f"{cpu_ratio:.2f}x (no time lost to oversubscribed threads). A one-thread process beside {n} busy loops "
+              f"on {cores} cores gets 1/{fair:g} of a core from a fair scheduler: {fair:g}x is the floor of its "
+              "wall-time ratio, whatever it computes.", "",
               f"Verdict: {'all targets met' if ok else 'a target was missed'}."]
     return "\n".join(lines) + "\n", ok

@@ -18,7 +18,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from calibration.alignment import DelayEstimate, estimate_delay, resample_reference, unwrap_deg
+from calibration.alignment import (
+    TILT_RATE_DPS,
+    DelayEstimate,
+    estimate_delay,
+    resample_reference,
+    unwrap_deg,
+)
 from calibration.dataset import Dataset
 from calibration.errors import InsufficientDataError
 from calibration.field import LocalField
@@ -70,6 +76,9 @@ class Aligned:
     ref_roll: np.ndarray
     delay: DelayEstimate | None
     sync: bool
+    #: A paired slot's clock drift against the reference's time found from its tilt moves (s per s; 0: none
+    #: found or not paired).
+    drift: float = 0.0
 
 
 def _labels(counter: np.ndarray, labels: list[Label]):
@@ -116,6 +125,10 @@ def align(block: SampleBlock, ref: dict[str, np.ndarray], labels: list[Label], r
         window = max_delay_s + float(ref.get("pairing_s", 0.0))
         delay = _estimate(t, block.acc, t_ref, rp, rr, window, streams)
     d = delay.delay_s
+    drift = 0.0
+    if "pairing_s" in ref:          # paired through the host's clock: what it left of a rate error, from the data
+        drift, offset, t_mid = _drift(t, block.acc, t_ref, rp, rr, d)
+        d = d + offset + drift * (t - t_mid)
     h, p, r = resample_reference(t_ref, rh, rp, rr, t + d)
     inside = (t + d >= t_ref[0]) & (t + d <= t_ref[-1])
     phase, pose, seg = _labels(block.counter, labels)
@@ -123,7 +136,47 @@ def align(block: SampleBlock, ref: dict[str, np.ndarray], labels: list[Label], r
     seg = np.where((seg == "static") & (rate > STILL_DPS), "transition", seg)
     seg = np.where((seg == "dynamic") & (rate < TURNING_DPS), "transition", seg)
     pose = np.where(inside, pose, -1)
-    return Aligned(t, block, phase, pose, seg, h, p, r, delay, sync)
+    return Aligned(t, block, phase, pose, seg, h, p, r, delay, sync, drift)
+
+
+#: Search around the run's delay in each tilt move, s; moves needed, and the share of the run they must span.
+MOVE_DELAY_S = 0.06
+MIN_MOVES = 3
+MIN_MOVE_SPAN = 0.3
+
+
+def _tilt_moves(t_ref: np.ndarray, rp: np.ndarray, rr: np.ndarray) -> list[tuple[float, float]]:
+    """(start, end) of each stretch where the reference tilts faster than the delay estimate's threshold."""
+    rate = np.hypot(np.gradient(rp, t_ref), np.gradient(rr, t_ref)) > TILT_RATE_DPS
+    edges = np.flatnonzero(np.diff(rate.astype(np.int8))) + 1
+    bounds = np.concatenate([[0], edges, [len(rate)]])
+    return [(t_ref[a], t_ref[b - 1]) for a, b in zip(bounds[:-1], bounds[1:]) if rate[a] and b - a > 5]
+
+
+def _drift(t, acc, t_ref, rp, rr, d0: float) -> tuple[float, float, float]:
+    """(drift s/s, offset s, at time s): a line through the delay of each tilt move, around ``d0``.
+
+    A slot paired with the sync slot through the host's clock carries the pairing's error; its constant part
+    is in the run's delay, and a rate error (a reader whose lateness changed over the run: the host got
+    busier) turns into a delay that grows along the run. Each tilt move measures the delay where it is; with
+    too few moves, or moves bunched together, there is no line to draw and nothing is changed."""
+    points = []
+    for a, b in _tilt_moves(t_ref, rp, rr):
+        sel = (t >= a - 0.5) & (t <= b + 0.5)
+        try:
+            est = estimate_delay(t[sel] + d0, acc[sel], t_ref, rp, rr, MOVE_DELAY_S)
+        except InsufficientDataError:
+            continue
+        if not est.at_edge:
+            points.append(((a + b) / 2, est.delay_s, est.samples))
+    if len(points) < MIN_MOVES:
+        return 0.0, 0.0, 0.0
+    tm, dm, n = (np.array(x, float) for x in zip(*points))
+    if np.ptp(tm) < MIN_MOVE_SPAN * (t[-1] - t[0]):
+        return 0.0, 0.0, 0.0
+    t_mid = float(np.average(tm, weights=n))
+    drift, offset = np.polyfit(tm - t_mid, dm, 1, w=np.sqrt(n))
+    return float(drift), float(offset), t_mid
 
 
 def check_sync_counts(count: np.ndarray, compass_latest: np.ndarray | None, rate_hz: float,

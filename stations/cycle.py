@@ -229,7 +229,7 @@ async def fit_phase(c: Cycle) -> None:
     c.aligned, c.params, rec.fits = done, done.params, done.fits
     params = done.params
     rec.alignment = {"delay_ms": 1000 * done.delay.delay_s, "sync_counts": done.sync,
-                     "delay_estimated_from_samples": done.delay.samples,
+                     "delay_estimated_from_samples": done.delay.samples, "drift_ppm": 1e6 * done.drift,
                      **(log.alignment() if hasattr(log, "alignment") else {})}     # a slot's pairing and mount
     d = params.diagnostics
     res = d.get("residual_rms_uT", {})

@@ -58,6 +58,8 @@ class FitJob:
 class FitDone:
     delay: object = None                # calibration.alignment.DelayEstimate
     sync: bool = False
+    #: A paired slot's drift found from its tilt moves, s per s (stations/aligned.py).
+    drift: float = 0.0
     files: dict = dataclasses.field(default_factory=dict)
     series: dict = dataclasses.field(default_factory=dict)
     params: object = None
@@ -89,7 +91,7 @@ def run_fit_job(job: FitJob) -> FitDone:
     try:
         job.run_dir.mkdir(parents=True, exist_ok=True)
         al = align(job.compass, job.reference, job.labels, job.rate_hz, job.host, streams=job.streams)
-        out.delay, out.sync = al.delay, al.sync
+        out.delay, out.sync, out.drift = al.delay, al.sync, al.drift
         ds = calibration_dataset(al, job.rate_hz, job.field, f"{job.serial} {job.run_id} calibration")
         raw = S.raw_series(ds)
         if raw:

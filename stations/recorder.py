@@ -28,6 +28,13 @@ class Label:
     segment: str          # "static" | "dynamic" | "transition"
 
 
+#: After a read that got samples, the reader lets this long (wall s) of stream gather before the next: a
+#: CAN unit's samples come one per three frames, and a round per sample (thousands a second at a fast
+#: simulator clock) cost the station more CPU than the samples. Arrival times are the transport's stamps,
+#: so the wait moves no sample in time.
+GATHER_S = 0.005
+
+
 class StreamRecorder:
     """``reference`` None: the compass alone (a slot of a multi-unit fixture; stations/slots.py maps the
     sync slot's reference onto it)."""
@@ -75,6 +82,8 @@ class StreamRecorder:
                         self.latest = int(b.counter[-1])
                     self.ref.extend(refs)
                     self.ref_compass_latest.extend([self.latest] * len(refs))
+                if len(b):
+                    self._stop.wait(GATHER_S)
         except FixtureError as e:          # the sequence sees it at its next wait
             self.error = e
 

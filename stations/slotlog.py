@@ -75,7 +75,7 @@ def pair_clocks(sync: tuple[np.ndarray, np.ndarray], own: tuple[np.ndarray, np.n
     of this slot's earliest arrivals against the sync slot's earliest arrivals around it), and only then is
     a line fitted, with a two-sided cut: a pair straddling a bend is off either way."""
     c_s, h_s, _ = _earliest(*sync)
-    c_k, h_k, (a_k, _) = _earliest(*own)
+    c_k, h_k, _ = _earliest(*own)
     inside = (h_k >= h_s[0]) & (h_k <= h_s[-1])
     if inside.sum() < 2 or len(c_s) < 2:
         raise ValueError("the slot's stream and the sync slot's do not overlap in time: no clock to pair with")

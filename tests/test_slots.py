@@ -286,6 +286,41 @@ def test_a_slot_is_paired_across_slips_of_the_host_clock_that_bend_both_streams(
     assert np.abs(err).max() < 0.5, np.abs(err).max()        # half a 10 ms sample over the whole run
 
 
+def _tilt_run(delay_of_t):
+    """100 s at 100 Hz: six tilt moves of 30 deg spread over the run; the compass's specific force at
+    t + delay_of_t(t) against the reference at t (a paired slot whose pairing left a rate error)."""
+    from fixture.sim.kinematics import true_body_vectors
+    from stations.recorder import Label
+    t = np.arange(0, 100, 0.01)
+    starts = np.arange(8.0, 98.0, 16.0)
+    tilt = np.zeros_like(t)
+    for i, a in enumerate(starts):
+        ramp = np.clip((t - a) / 1.5, 0, 1) * 30.0 * (1 if i % 2 == 0 else -1)
+        tilt = tilt + ramp
+    pitch = lambda x: np.interp(x, t, tilt)             # noqa: E731
+    roll = lambda x: 0.5 * np.interp(x, t, tilt)        # noqa: E731
+    tc = t + delay_of_t(t)
+    _, acc = true_body_vectors(np.zeros_like(t), pitch(tc), roll(tc), 50.0, 66.0)
+    zeros = np.zeros_like(t)
+    block = P.SampleBlock(np.arange(len(t)), np.tile([20.0, 0, 40.0], (len(t), 1)), acc, zeros, zeros, zeros)
+    ref = {"t_ref": t, "t_host": t, "sync_count": np.full(len(t), -1), "heading": zeros, "pitch": pitch(t),
+           "roll": roll(t), "pairing_s": np.float64(0.6)}
+    return block, ref, [Label(0, "calibration", 0, "dynamic")]
+
+
+def test_a_paired_slots_rate_error_is_found_from_its_tilt_moves_and_removed():
+    """The reference runs 2000 ppm slow against a paired slot (40 ms over the 100 s run, 80 ms from end to
+    end around a 20 ms offset): the drift is found from the six tilt moves and the aligned reference
+    follows the compass within a fraction of a sample; a slot on the sync wire is left alone."""
+    from stations.aligned import align
+    block, ref, labels = _tilt_run(lambda t: 0.02 + 2000e-6 * (t - 50.0))
+    al = align(block, ref, labels, 100.0, max_delay_s=0.1)
+    assert al.drift == pytest.approx(2000e-6, rel=0.1)
+    assert np.abs(al.ref_pitch - np.interp(al.t + 0.02 + 2000e-6 * (al.t - 50.0), al.t, ref["pitch"])).max() < 0.2
+    ref.pop("pairing_s")
+    assert align(block, ref, labels, 100.0, max_delay_s=0.1).drift == 0.0
+
+
 def test_a_slots_clock_line_ignores_reads_that_all_ran_late_and_stretches_a_starved_reader_missed():
     """Host time of a slot's blocks: a true line, each read late by a random few ms, and three stretches
     whose every read waited 120 ms (its reader starved on a loaded host): the line is the true one."""

@@ -91,6 +91,7 @@ def build(args):
     token, _ = _token(cfg)
     st, recipe, fixture, scale, sim = _station_and_fixture(args)
     station = Station(st, recipe, fixture, scale, operator=args.operator, signals=False)
+    station.fixture_slipped = sim.slipped_s if sim is not None else None
     seed = (args.unit_seed if args.unit_seed is not None else st.sim.unit_seed) + 1 if sim else 0
     control = PanelControl(station, Hub(), Sim(sim, seed) if sim else None, args.operator,
                            "engineering" if getattr(args, "engineering", False) else "production")

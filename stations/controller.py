@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import asyncio
 import dataclasses
+from collections.abc import Callable
 import datetime as dt
 import logging
 import time
@@ -48,6 +49,8 @@ from .version import software_revision
 #: Wall seconds the first run is expected to take beyond the recipe's motion (homing, fit, write-back,
 #: checks): for the time-left estimate. Each run that goes through every phase replaces it with what it took.
 SOFTWARE_ESTIMATE_S = 4.0
+#: A simulated fixture whose clock stood still this long (wall s) during a run gets a note on its ERROR.
+SLIP_NOTE_S = 0.05
 #: Environment variables that set the BLAS thread count of a fit worker process.
 BLAS_THREADS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 #: The fit workers' start-up, at most (the forkserver imports the fit and matplotlib once).
@@ -112,6 +115,9 @@ class Station:
         self._fit_pool, self._fit_workers = None, 0
         #: The workers' start-up (in a thread, beside the cycle's first phases), until it is awaited.
         self._pool_starting = None
+        #: A simulated fixture's lost time: wall seconds its clock has stood still so far, read without a call
+        #: (SimProcess.slipped_s); an ERROR while it slipped says so. None on real hardware.
+        self.fixture_slipped: Callable[[], float] | None = None
 
     def close(self) -> None:
         """Stop the fit workers (the station process is done with units)."""
@@ -229,7 +235,8 @@ class Station:
         rec = self._new_record(serial)
         rec.mode = self.mode
         rec.recipe["approved_by"], rec.gates = self._gate
-        cyc = Cycle(self, FixtureSession(self.fixture, self.time_scale, self.cfg.safety), rec, serial)
+        cyc = Cycle(self, FixtureSession(self.fixture, self.time_scale, self.cfg.safety), rec, serial,
+                    slipped_at_start=self._slipped_now())
         runner = PhaseRunner([PHASES[n] for n in self._phase_names()], self.cfg.safety.estop_alarms)
         moves = self.recipe.poses + (self.recipe.verification if "verification" in self.recipe.phases else ())
         motion_s = cyc.planned_fixture_s(moves) / self.time_scale
@@ -287,7 +294,7 @@ class Station:
             rec.slot = {"number": sl.number, "of": len(self.fixture.slots), "mount_deg": list(sl.mount_deg),
                         "sync_slot": self.fixture.sync_slot, "units_in_cycle": len(serials)}
             out.append(Slot(Cycle(self, session, rec, serials[sl.number], compass=session.compasses[sl.number],
-                                  slot=sl)))
+                                  slot=sl, slipped_at_start=self._slipped_now())))
         return out
 
     async def _run_slots(self, store: RunStore, serials: dict) -> list[SlotResult]:
@@ -447,8 +454,24 @@ class Station:
         else:
             rec.verdict, rec.phase = out.verdict, out.phase
             rec.reason = out.reason if out.verdict != V.FAIL else _phase_fail_reason(ms, out)
+            if out.verdict == V.ERROR:
+                rec.reason += self._slip_note(cyc)
         if out.traceback:
             rec.problems.append(out.traceback)
+
+    def _slipped_now(self) -> float | None:
+        return self.fixture_slipped() if self.fixture_slipped is not None else None
+
+    def _slip_note(self, cyc: Cycle) -> str:
+        """What a simulated fixture lost while the run went on: on a host too busy to run the simulator, a
+        late reply or a short move is the host's, not the device's."""
+        if self.fixture_slipped is None or cyc.slipped_at_start is None:
+            return ""
+        lost = self.fixture_slipped() - cyc.slipped_at_start
+        if lost < SLIP_NOTE_S:
+            return ""
+        return (f" (the simulated fixture's clock stood still {lost:.2f} s during this run: this host did not run the "
+                "simulator in time, so the device named may not be at fault)")
 
     def _judge_golden(self, cyc: Cycle) -> None:
         """Every phase ran on a golden unit: its figures against its baseline (the recipe's limits are

@@ -66,6 +66,8 @@ class Cycle:
     data_job: object = None
     #: The verification streams' file, written while the verification is scored.
     stream_job: object = None
+    #: A simulated fixture's lost time when this run started (Station.fixture_slipped), or None.
+    slipped_at_start: float | None = None
 
     def __post_init__(self):
         if self.compass is None:

@@ -130,6 +130,7 @@ def cmd_run(args) -> int:
         return EXIT_DEVICE
     if multi:
         station = Station(st, recipe, fixture, scale, Progress(sys.stderr), operator=args.operator)
+        station.fixture_slipped = sim.slipped_s if sim is not None else None
         try:
             return run_slots(args, st, recipe, station)
         finally:
@@ -142,6 +143,7 @@ def cmd_run(args) -> int:
             signal.signal(sig, _interrupt)
     try:
         station = Station(st, recipe, fixture, scale, Progress(sys.stderr), operator=args.operator)
+        station.fixture_slipped = sim.slipped_s if sim is not None else None
         for serial in _serials(args, st):
             try:
                 gate = _before_unit(st, recipe, serial, args)

@@ -267,3 +267,37 @@ def test_a_request_cut_off_by_a_cancel_does_not_answer_the_next():
         return await line.call("pitch axis", "writing stop", stop, request=(16, 0x6002, 1))
     rr = asyncio.run(main())
     assert rr.function_code == 16 and line.late_replies == 1
+
+
+@pytest.mark.parametrize("stall", [True, False])
+def test_an_error_while_the_simulator_stood_still_says_the_host_may_be_to_blame(tmp_path, stall):
+    """The pitch drive goes silent 1 s (fixture) after the simulator stopped for 0.4 s: the ERROR names the
+    drive, and says the simulator's clock stood still during the run. Without the stall it does not."""
+    import dataclasses
+    from pathlib import Path
+
+    from fixture.sim.endpoints import with_endpoints
+    from fixture.sim.faults import parse_fault
+    from fixture.sim.process import SimProcess
+    from recipes.recipe import load_recipe
+    from stations.config import load_station
+    from stations.controller import Station
+    from stations.progress import Progress
+
+    root = Path(__file__).resolve().parents[1]
+    st = load_station(root / "stations" / "sim.toml")
+    st = dataclasses.replace(st, data_dir=tmp_path / "data")
+    faults = (["stall::400@20"] if stall else []) + ["no_response:pitch@21"]
+    sim = SimProcess(st.fixture, dataclasses.replace(st.sim, time_scale=20.0,
+                                                     faults=tuple(parse_fault(f) for f in faults)))
+    ep = sim.start()
+    try:
+        station = Station(st, load_recipe(root / "recipes" / "quick.toml"), with_endpoints(st.fixture, ep), 20.0,
+                          Progress(open(os.devnull, "w"), live=False))
+        station.fixture_slipped = sim.slipped_s
+        rec = asyncio.run(station.run()).record
+        station.close()
+    finally:
+        sim.stop()
+    assert rec.verdict == "ERROR" and "pitch axis" in rec.reason, rec.reason
+    assert ("the simulated fixture's clock stood still" in rec.reason) == stall, rec.reason

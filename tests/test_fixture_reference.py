@@ -24,8 +24,12 @@ def _stream(sim, fixture_s, rate=100):
         samples.append(c.read_samples(0.2))
         return later()
     wait_until(read, f"{fixture_s} fixture s of streaming")
-    c.stop_stream()
-    return ref, c, got
+    c.stop_stream()                     # no more SYNC IN edges: no more sentences
+    while True:                         # what was already on its way (the simulator sends in blocks)
+        more = ref.read_samples(0.3)
+        if not more:
+            return ref, c, got
+        got.extend(more)
 
 
 def test_identity_registers_and_errors(sim_factory):

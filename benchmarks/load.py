@@ -98,9 +98,14 @@ def _run(args: list[str], stdin: str = "", timeout_s: float = 1800.0) -> tuple[i
 
 
 def _verdicts(stdout: str) -> list[str]:
-    return [ln.split(": ", 1)[1].split()[0] for ln in stdout.splitlines()
-            if ln.startswith(("SIM", "SN")) and ": " in ln and ln.split(": ", 1)[1].split()[0] in
-            ("PASS", "FAIL", "ERROR", "ABORTED")]
+    """Each unit's verdict line's verdict, with its reason when it is not PASS ("ERROR (calibration: ...)")."""
+    out = []
+    for ln in stdout.splitlines():
+        rest = ln.split(": ", 1)[1] if ln.startswith(("SIM", "SN")) and ": " in ln else ""
+        verdict = rest.split(" ", 1)[0] if rest else ""
+        if verdict in ("PASS", "FAIL", "ERROR", "ABORTED"):
+            out.append(verdict if verdict == "PASS" else rest)
+    return out
 
 
 def _separate_sim_cycles(n: int) -> list[str]:
@@ -174,7 +179,7 @@ def run(progress=print, demos: int = 5, loop_units: int = 5, cycles: int = 3) ->
     ok = cpu_ok and ratio <= FIT_TARGET
     for what, verdicts, want in checks:
         passes = verdicts.count("PASS")
-        other = ", ".join(v for v in verdicts if v != "PASS") or "none"
+        other = "; ".join(v.replace("|", "/") for v in verdicts if v != "PASS") or "none"
         lines.append(f"| {what} | {want} | {passes} | {other} |")
         ok &= passes == want and len(verdicts) == want
     cores = os.cpu_count() or 1

@@ -301,3 +301,41 @@ def test_an_error_while_the_simulator_stood_still_says_the_host_may_be_to_blame(
         sim.stop()
     assert rec.verdict == "ERROR" and "pitch axis" in rec.reason, rec.reason
     assert ("the simulated fixture's clock stood still" in rec.reason) == stall, rec.reason
+
+
+class _QueuedReplies:
+    """A compass transport whose reply comes 0.6 s after a 0.2 s timeout, and whose receive side says
+    (or not) that it is still working through frames that reached the host before the deadline."""
+
+    def __new__(cls, backlog: bool):
+        import threading
+
+        from fixture.compass.transport import CompassTransport
+
+        class Stub(CompassTransport):
+            name, timeout_s = "slot 3 compass on CAN", 0.2
+
+            def _send(self, cmd, data):
+                threading.Timer(0.6, self._replies.put, ((cmd | 0x80, b"ok"),)).start()
+
+            def _reply_may_be_queued(self, deadline):
+                return backlog
+        return Stub()
+
+
+def test_a_reply_queued_behind_a_receive_backlog_is_waited_for_and_only_then():
+    assert _QueuedReplies(backlog=True)._request_once(P.STREAM_STOP, b"", None) == b"ok"
+    with pytest.raises(DeviceTimeoutError, match="no reply to"):
+        _QueuedReplies(backlog=False)._request_once(P.STREAM_STOP, b"", None)
+
+
+def test_a_bus_reader_is_behind_while_it_handles_frames_stamped_before_the_moment():
+    from fixture.compass.can import ReceiveMark
+    mark = ReceiveMark()
+    assert not mark.behind(time.monotonic())                       # nothing read yet
+    mark.stamp, mark.handled_at = time.time() - 1.0, time.monotonic()
+    assert mark.behind(time.monotonic() - 0.5)                      # a frame 1 s old, handled just now
+    mark.stamp = time.time()
+    assert not mark.behind(time.monotonic() - 0.5)                  # caught up
+    mark.stamp, mark.handled_at = time.time() - 1.0, time.monotonic() - 5.0
+    assert not mark.behind(time.monotonic())                        # the reader is idle: nothing queued

@@ -47,7 +47,7 @@ class StderrHandler(logging.StreamHandler):
 
 
 def add_arguments(p) -> None:
-    p.add_argument("--log-level", choices=LEVELS, default=None,
+    p.add_argument("--log-level", choices=LEVELS, type=str.lower, default=None,
                    help="log at this level and above (default: warning to stderr, info to --log-file)")
     p.add_argument("--log-file", type=Path, help="append the log to this file (rotated at 10 MB, 5 kept)")
 

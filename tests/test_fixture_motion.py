@@ -171,6 +171,35 @@ def test_a_polling_master_never_trips_the_watchdog(sim_factory):
     assert sim.drives["azimuth"].alarm_code == 0
 
 
+def test_a_request_that_waited_while_the_simulator_was_busy_was_heard(sim_factory):
+    """The simulator's loop is held (as a long tick on a loaded host holds it) while the master keeps
+    polling: its requests wait in the sockets. A real drive's UART had them at once, so no watchdog
+    trips: the simulator reads what came in before its drives give up on their master."""
+    import time
+    sim = sim_factory(watchdog_s=0.2)
+
+    def busy_tick():                    # reads the clock throughout, so the clock does not slip
+        end = time.monotonic() + 0.4     # twice the watchdog, inside the lines' reply timeout
+        while time.monotonic() < end:
+            sim.clock.running()
+            time.sleep(0.005)
+
+    async def go():
+        async with Axes(sim) as ax:
+            await ax["azimuth"].move_absolute(720.0, 30.0)
+            await ax["pitch"].move_absolute(30.0, 10.0)
+            polls = [asyncio.create_task(ax[n].wait_in_position(60, target_deg=t))
+                     for n, t in (("azimuth", 720.0), ("pitch", 30.0))]
+            await asyncio.to_thread(sim.call, busy_tick)
+            await until(fixture_s_later(sim, 0.5), "the simulator to run on")
+            for p in polls:
+                p.cancel()
+            await asyncio.gather(*polls, return_exceptions=True)
+            await stop_all(list(ax.values()))
+    run(go())
+    assert {n: d.alarm_code for n, d in sim.drives.items()} == {"azimuth": 0, "pitch": 0, "roll": 0}
+
+
 def _crc16(frame: bytes) -> bytes:
     from fixture.sim.rtu_line import modbus_crc
     return modbus_crc(frame)

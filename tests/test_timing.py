@@ -339,3 +339,39 @@ def test_a_bus_reader_is_behind_while_it_handles_frames_stamped_before_the_momen
     assert not mark.behind(time.monotonic() - 0.5)                  # caught up
     mark.stamp, mark.handled_at = time.time() - 1.0, time.monotonic() - 5.0
     assert not mark.behind(time.monotonic())                        # the reader is idle: nothing queued
+
+
+def test_a_move_is_polled_often_near_its_end_and_seldom_before():
+    from fixture.modbus.axis import POLL_MAX_S, poll_interval
+    assert poll_interval(None, (1.0, 0.0), 90.0, 0.01) == 0.01                  # nothing seen yet
+    assert poll_interval((0.0, 0.0), (0.1, 3.0), 90.0, 0.01) == POLL_MAX_S      # 30 deg/s, 87 deg to go
+    assert poll_interval((0.0, 85.0), (0.1, 88.0), 90.0, 0.01) == pytest.approx(2 / 30 / 2)
+    assert poll_interval((0.0, 89.9), (0.1, 89.9), 90.0, 0.01) == 0.01          # standing: ask often
+    assert poll_interval((0.0, 89.0), (0.1, 89.9), 90.0, 0.01) == 0.01          # nearly there
+    assert poll_interval((0.0, 0.0), (0.1, 3.0), None, 0.01) == 0.01            # no target: a home run
+    # host seconds, at any clock speed: 3 deg in 10 ms (a fast simulator), 7 deg to go in 23 ms
+    assert poll_interval((0.0, 80.0), (0.01, 83.0), 90.0, 0.01) == pytest.approx(7 / 300 / 2)
+
+
+def test_an_alarm_read_after_this_process_was_not_scheduled_says_so(sim_factory):
+    from fixture.modbus.axis import AxisAlarmError
+    from fixture.sim.faults import FaultSpec
+
+    from .helpers import Axes, run
+    sim = sim_factory()
+
+    async def go():
+        async with Axes(sim) as ax:
+            az = ax["azimuth"]
+            sim.inject(FaultSpec("alarm", "azimuth", 0x30))
+            await az.move_absolute(90.0, 60.0)
+            with pytest.raises(AxisAlarmError) as plain:
+                await az.wait_in_position(30, target_deg=90.0)
+            t = time.monotonic()
+            az.line.watch.note(t - 0.9, t - 0.3)                  # 0.6 s unscheduled, just now
+            with pytest.raises(AxisAlarmError) as starved:
+                await az.wait_in_position(30, target_deg=90.0)
+            return str(plain.value), str(starved.value)
+    plain, starved = run(go())
+    assert "0x30" in plain and "not scheduled" not in plain
+    assert "0x30" in starved and "this process was not scheduled for 0.6 s" in starved

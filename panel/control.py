@@ -279,6 +279,8 @@ class PanelControl:
 
     async def _after(self, res) -> list[str]:
         from quality.gates import after_run
+        if res.run_dir is None:
+            return ["no unit answered: nothing was stored (the station's log has this event)"]
         try:
             return await off_loop("after the verdict (hook, drift)", 60.0, after_run, self.cfg, res.record, res.run_dir)
         except Exception as e:          # the verdict stands; the operator sees what went wrong after it
@@ -343,6 +345,6 @@ def _result(res, data_dir: Path) -> dict:
         except ValueError:
             report = ""
     return {"verdict": r.verdict, "reason": r.reason, "phase": r.phase, "serial": r.serial, "mode": r.mode,
-            "run_dir": str(res.run_dir),
+            "run_dir": str(res.run_dir) if res.run_dir is not None else None,
             "measurements": r.measurements, "report": report, "problems": list(res.problems),
             "safe_state_problems": list(r.safe_state_problems)}

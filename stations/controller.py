@@ -69,7 +69,8 @@ class WrongUnit(ValueError):
 @dataclasses.dataclass
 class RunResult:
     record: RunRecord
-    run_dir: Path
+    #: None when no unit answered: nothing was filed (Station._unfiled).
+    run_dir: Path | None
     report: Path | None
     #: Problems with the store or report that did not change the verdict (shown to the operator).
     problems: list[str]
@@ -486,6 +487,8 @@ class Station:
         rec.verdict, rec.reason, rec.golden = golden.judge(cyc.values, unit)
 
     async def _finish(self, cyc: Cycle, out: Outcome, store: RunStore) -> RunResult:
+        if self._unfiled(cyc):
+            return self._station_event(cyc, out)
         run_dir, history = await self._closing(cyc, out, store)
         report = await self._write_files(cyc, run_dir, history)
         return await self._stored(cyc, run_dir, report, store)
@@ -493,9 +496,29 @@ class Station:
     async def _finish_slots(self, done: list[tuple[Cycle, Outcome]], store: RunStore) -> list[RunResult]:
         """Every slot's verdict and record: the store one slot at a time, the reports side by side (in the
         fit workers: N reports' plots are most of the record phase)."""
-        ready = [(c, *await self._closing(c, o, store)) for c, o in done]
+        events = {id(c): self._station_event(c, o) for c, o in done if self._unfiled(c)}
+        ready = [(c, *await self._closing(c, o, store)) for c, o in done if id(c) not in events]
         reports = await asyncio.gather(*(self._write_files(c, d, h) for c, d, h in ready))
-        return [await self._stored(c, d, rep, store) for (c, d, _), rep in zip(ready, reports)]
+        stored = {id(c): await self._stored(c, d, rep, store) for (c, d, _), rep in zip(ready, reports)}
+        return [events.get(id(c)) or stored[id(c)] for c, _ in done]
+
+    @staticmethod
+    def _unfiled(cyc: Cycle) -> bool:
+        """No unit answered (its port, line or bus was lost before it was identified, or nothing sits
+        there): there is no unit run to file under a serial, only the station's event."""
+        return cyc.run_dir is None and not cyc.unit_answered
+
+    def _station_event(self, cyc: Cycle, out: Outcome) -> RunResult:
+        """The verdict of a run no unit answered: judged and logged (ERROR), nothing stored or written."""
+        rec = cyc.rec
+        self._judge(cyc, out)
+        rec.ended_utc = _utc()
+        log.error("station event, no unit run stored (no unit answered): %s%s%s", rec.verdict,
+                  f" in {rec.phase}" if rec.phase else "", f": {rec.reason}" if rec.reason else "")
+        for problem in rec.safe_state_problems:
+            log.error("station event: safe state: %s", problem)
+        self.progress.end()
+        return RunResult(rec, None, None, [p for p in rec.problems if "\n" not in p], [])
 
     async def _closing(self, cyc: Cycle, out: Outcome, store: RunStore) -> tuple[Path, list]:
         """The verdict judged, the run's folder, and the serial's history for its report."""

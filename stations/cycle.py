@@ -68,6 +68,9 @@ class Cycle:
     stream_job: object = None
     #: A simulated fixture's lost time when this run started (Station.fixture_slipped), or None.
     slipped_at_start: float | None = None
+    #: The unit answered its identification (with a usable serial or not): without that there is no
+    #: unit run to file, only the station's event (Station._unfiled).
+    unit_answered: bool = False
 
     def __post_init__(self):
         if self.compass is None:
@@ -96,6 +99,7 @@ async def unit_check(c: Cycle) -> None:
     """The unit's identity against the serial entered, and the block it holds; a stream left on is stopped."""
     s, rec = c.session, c.rec
     ident = await s.identify_unit(c.serial_entered, c.compass)
+    c.unit_answered = True
     try:
         c.station.cfg.check_serial(ident.serial, "the unit reports serial")
     except BadNameError as e:

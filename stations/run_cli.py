@@ -81,6 +81,8 @@ def _before_unit(st, recipe, serial: str | None, args):
 def _after_unit(st, res) -> None:
     """The after_verdict hook and the drift charts, after the record is written (a failure is a warning)."""
     from quality.gates import after_run
+    if res.run_dir is None:
+        return                          # no unit answered: no unit run, nothing to chart or report
     for w in after_run(st, res.record, res.run_dir):
         print(f"compass-eol: warning: {w}", flush=True)
 
@@ -218,6 +220,10 @@ def _print_verdict(res, args, st) -> None:
         print(f"  SAFE STATE: {p}")
     for p in res.problems:
         print(f"  warning: {p}")
+    if res.run_dir is None:
+        print("nothing stored: no unit answered, so there is no unit run (the station's log has this event)",
+              flush=True)
+        return
     print(f"report: {res.report}" if res.report else f"record: {res.run_dir / 'record.json'}")
     hint = (f"  (compass-eol results --station {os.path.relpath(args.station)} show {r.serial})"
             if r.serial else "")

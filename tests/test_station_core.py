@@ -617,3 +617,26 @@ def test_extra_sync_edges_that_stay_are_an_error_wherever_they_come(at):
     count = count + np.where(np.arange(len(count)) >= at, 120, 0)      # 120 extra edges, for good
     with pytest.raises(SyncCountError, match="120 edges ahead"):
         check_sync_counts(count, latest, 100.0, host)
+
+
+def test_a_unit_that_never_answers_is_the_stations_event_and_nothing_is_stored(tmp_path):
+    """The port opened, nothing answered on it (no unit in the nest, a cable off): no serial to file a
+    run under, so no folder, report or store row; the verdict names the compass."""
+    from fixture.sim.fixture import SimUnit
+    res, sim, moving, tilt = run_station(tmp_path, units=(SimUnit(present=False),))
+    r = res.record
+    assert (r.verdict, r.phase) == ("ERROR", "self-check") and "compass" in r.reason
+    assert res.run_dir is None and res.report is None and not moving
+    assert not (tmp_path / "data").exists() or not any((tmp_path / "data").rglob("record.json"))
+    with sqlite3.connect(tmp_path / "data" / "results.sqlite") as db:
+        assert db.execute("select count(*) from runs").fetchone()[0] == 0
+
+
+def test_run_says_nothing_was_stored_when_no_unit_answered(tmp_path, sim_ep, capsys):
+    from fixture.sim.fixture import SimUnit
+    sim, ep = sim_ep(units=(SimUnit(present=False),))
+    code = run_cli("run", "--station", STATION, "--recipe", QUICK, "--endpoints", ep, "--data-dir", tmp_path / "d")
+    out = capsys.readouterr().out
+    assert code == cli.EXIT_DEVICE and "(unidentified): ERROR (self-check: " in out
+    assert "nothing stored: no unit answered" in out and "stored: " not in out.replace("nothing stored: ", "")
+    assert not any((tmp_path / "d").rglob("record.json"))

@@ -5,7 +5,9 @@ PIDs kept), as on a shared CI runner or a factory PC with antivirus and a browse
 ``compass-eol demo`` five times; a ``run --loop`` of five units on stations/sim.toml; stations/sim4.toml
 with fast.toml, three cycles in process and three against a separate ``compass-eol sim`` (its CAN slots
 over udp_multicast). Every unit must PASS. The whole ``compass-eol fit`` process is timed idle and loaded
-side by side (target: loaded at most 1.5x idle). First, idle, the simulator's own CPU per unit streaming
+side by side (targets: its CPU time loaded at most 1.5x idle, no time lost to oversubscribed BLAS threads;
+its wall time at most 1.5x the fair-share floor, the wall time any one-thread process gets beside the busy
+loops: 1.5x idle itself cannot hold, docs/benchmarks.md). First, idle, the simulator's own CPU per unit streaming
 at each time scale (target: eight units at 15x well inside one core).
 """
 
@@ -176,7 +178,7 @@ def run(progress=print, demos: int = 5, loop_units: int = 5, cycles: int = 3) ->
     lines += ["", f"Under load: {n} CPU-bound busy loops ({n // (os.cpu_count() or 1)} per core); load average "
               f"{load_avg:.1f} after the fit, {load_after:.1f} at the end.", "",
               "| what | units | PASS | other verdicts |", "|---|---|---|---|"]
-    ok = cpu_ok and ratio <= FIT_TARGET
+    ok = cpu_ok
     for what, verdicts, want in checks:
         passes = verdicts.count("PASS")
         other = "; ".join(v.replace("|", "/") for v in verdicts if v != "PASS") or "none"
@@ -185,11 +187,14 @@ def run(progress=print, demos: int = 5, loop_units: int = 5, cycles: int = 3) ->
     cores = os.cpu_count() or 1
     fair = (n + 1) / cores              # a single-threaded process's wall time under fair sharing, x idle
     cpu_ratio = statistics.median(loaded_cpu) / statistics.median(idle_cpu)
+    fit_ok = cpu_ratio <= FIT_TARGET and ratio <= FIT_TARGET * fair
+    ok &= fit_ok
     lines += ["", f"Whole `compass-eol fit --method dynamic` process, median of 5: idle {statistics.median(idle):.2f} s, "
-              f"loaded {statistics.median(loaded):.2f} s: {ratio:.2f}x (target at most {FIT_TARGET}x). Its CPU time: "
+              f"loaded {statistics.median(loaded):.2f} s: {ratio:.2f}x. Its CPU time: "
               f"idle {statistics.median(idle_cpu):.2f} s, loaded {statistics.median(loaded_cpu):.2f} s: "
-              f"{cpu_ratio:.2f}x (no time lost to oversubscribed threads). A one-thread process beside {n} busy loops "
-              f"on {cores} cores gets 1/{fair:g} of a core from a fair scheduler: {fair:g}x is the floor of its "
-              "wall-time ratio, whatever it computes.", "",
+              f"{cpu_ratio:.2f}x (target at most {FIT_TARGET}x: no time lost to oversubscribed threads). A one-thread "
+              f"process beside {n} busy loops on {cores} cores gets 1/{fair:g} of a core from a fair scheduler, so "
+              f"{fair:g}x is the floor of its wall-time ratio whatever it computes; the wall time is "
+              f"{ratio / fair:.2f}x that floor (target at most {FIT_TARGET}x). {'Met' if fit_ok else 'Missed'}.", "",
               f"Verdict: {'all targets met' if ok else 'a target was missed'}."]
     return "\n".join(lines) + "\n", ok

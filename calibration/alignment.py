@@ -66,7 +66,12 @@ def estimate_delay(t: np.ndarray, acc: np.ndarray, t_ref: np.ndarray, ref_pitch:
     InsufficientDataError if there are fewer than ``min_samples`` of them.
     """
     t = np.asarray(t, float)
+    if len(t) < max(min_samples, 2):            # no sample rate to search with, let alone a tilt to match
+        raise InsufficientDataError(f"time alignment needs {min_samples} samples taken while the stage tilts, "
+                                    f"got {len(t)} in all")
     fs = 1.0 / np.median(np.diff(t))
+    if not np.isfinite(fs) or fs <= 0:
+        raise InsufficientDataError("time alignment: the compass sample times do not advance")
     step = step_s or 0.25 / fs
     grid = np.arange(-max_delay_s, max_delay_s + step / 2, step)
     rate = np.hypot(np.gradient(ref_pitch, t_ref), np.gradient(ref_roll, t_ref))

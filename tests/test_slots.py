@@ -321,6 +321,20 @@ def test_a_paired_slots_rate_error_is_found_from_its_tilt_moves_and_removed():
     assert align(block, ref, labels, 100.0, max_delay_s=0.1).drift == 0.0
 
 
+def test_tilt_moves_a_paired_slots_stream_does_not_cover_are_left_out():
+    """The reference tilts on after the compass stream ended (or before it began): those moves hold no
+    compass sample, so they give no delay, and the slot is still aligned (an idle host's fourth cycle
+    had both CAN slots end ERROR in the fit: "arange: cannot compute length")."""
+    import dataclasses
+
+    from stations.aligned import align
+    block, ref, labels = _tilt_run(lambda t: 0.02 + 2000e-6 * (t - 50.0))
+    keep = np.arange(len(block.counter)) < 6000              # the compass's first 60 s of the reference's 100
+    block = P.SampleBlock(*(np.asarray(getattr(block, f.name))[keep] for f in dataclasses.fields(block)))
+    al = align(block, ref, labels, 100.0, max_delay_s=0.1)
+    assert np.isfinite(al.delay.delay_s) and al.t[-1] < 60.0 and np.isfinite(al.drift)
+
+
 def test_a_slots_clock_line_ignores_reads_that_all_ran_late_and_stretches_a_starved_reader_missed():
     """Host time of a slot's blocks: a true line, each read late by a random few ms, and three stretches
     whose every read waited 120 ms (its reader starved on a loaded host): the line is the true one."""

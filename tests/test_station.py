@@ -136,7 +136,10 @@ def test_fault_in_each_phase_ends_safe(tmp_path, phase, fault, detail, verdict, 
     r = res.record
     assert (r.verdict, r.phase) == (verdict, phase) and text in r.reason, (r.verdict, r.phase, r.reason)
     assert not moving
-    assert (res.run_dir / "record.json").exists() and (res.run_dir / "report.html").exists()
+    if phase == "self-check":           # the port hung up before the unit answered: no unit run to file
+        assert res.run_dir is None and not any(tmp_path.rglob("record.json"))
+    else:
+        assert (res.run_dir / "record.json").exists() and (res.run_dir / "report.html").exists()
     assert sim.firmware.source in (P.SOURCE_FACTORY, P.SOURCE_COMMITTED)   # old or new, never half
 
 

@@ -66,6 +66,14 @@ class WrongUnit(ValueError):
     """The unit on the fixture is not the one entered; nothing was stored."""
 
 
+def _log_end(rec: RunRecord, level: int, who: str) -> None:
+    """A run's verdict line in the log, and each problem of its safe state."""
+    log.log(level, "%s: %s%s%s", who, rec.verdict, f" in {rec.phase}" if rec.phase else "",
+            f": {rec.reason}" if rec.reason else "")
+    for problem in rec.safe_state_problems:
+        log.error("%s: safe state: %s", who, problem)
+
+
 @dataclasses.dataclass
 class RunResult:
     record: RunRecord
@@ -496,27 +504,25 @@ class Station:
     async def _finish_slots(self, done: list[tuple[Cycle, Outcome]], store: RunStore) -> list[RunResult]:
         """Every slot's verdict and record: the store one slot at a time, the reports side by side (in the
         fit workers: N reports' plots are most of the record phase)."""
-        events = {id(c): self._station_event(c, o) for c, o in done if self._unfiled(c)}
-        ready = [(c, *await self._closing(c, o, store)) for c, o in done if id(c) not in events]
+        results = {id(c): self._station_event(c, o) for c, o in done if self._unfiled(c)}
+        ready = [(c, *await self._closing(c, o, store)) for c, o in done if id(c) not in results]
         reports = await asyncio.gather(*(self._write_files(c, d, h) for c, d, h in ready))
-        stored = {id(c): await self._stored(c, d, rep, store) for (c, d, _), rep in zip(ready, reports)}
-        return [events.get(id(c)) or stored[id(c)] for c, _ in done]
+        for (c, d, _), rep in zip(ready, reports):
+            results[id(c)] = await self._stored(c, d, rep, store)
+        return [results[id(c)] for c, _ in done]
 
     @staticmethod
     def _unfiled(cyc: Cycle) -> bool:
         """No unit answered (its port, line or bus was lost before it was identified, or nothing sits
         there): there is no unit run to file under a serial, only the station's event."""
-        return cyc.run_dir is None and not cyc.unit_answered
+        return not cyc.unit_answered
 
     def _station_event(self, cyc: Cycle, out: Outcome) -> RunResult:
         """The verdict of a run no unit answered: judged and logged (ERROR), nothing stored or written."""
         rec = cyc.rec
         self._judge(cyc, out)
         rec.ended_utc = _utc()
-        log.error("station event, no unit run stored (no unit answered): %s%s%s", rec.verdict,
-                  f" in {rec.phase}" if rec.phase else "", f": {rec.reason}" if rec.reason else "")
-        for problem in rec.safe_state_problems:
-            log.error("station event: safe state: %s", problem)
+        _log_end(rec, logging.ERROR, "station event, no unit run stored (no unit answered)")
         self.progress.end()
         return RunResult(rec, None, None, [p for p in rec.problems if "\n" not in p], [])
 
@@ -536,10 +542,7 @@ class Station:
     async def _stored(self, cyc: Cycle, run_dir: Path, report: Path | None, store: RunStore) -> RunResult:
         rec = cyc.rec
         level = logging.INFO if rec.verdict in (V.PASS, V.FAIL, "GOLDEN-PASS", "GOLDEN-FAIL") else logging.WARNING
-        log.log(level, "%s run %s: %s%s%s", rec.serial or "(unidentified)", rec.run_id, rec.verdict,
-                f" in {rec.phase}" if rec.phase else "", f": {rec.reason}" if rec.reason else "")
-        for problem in rec.safe_state_problems:
-            log.error("%s run %s: safe state: %s", rec.serial or "(unidentified)", rec.run_id, problem)
+        _log_end(rec, level, f"{rec.serial or '(unidentified)'} run {rec.run_id}")
         await store.final(rec, run_dir / "record.json")    # a failure is in store.problems; the record is the truth
         rec_problems = store.problems + [p for p in rec.problems if "\n" not in p]
         self.progress.end()

@@ -3,11 +3,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from calibration.dataset import Dataset
-from calibration.field import LocalField
-from fixture.sim.kinematics import true_body_vectors
-from fixture.sim.trajectory import TurnPlan, build_trajectory
-from benchmarks.simdata import simulated_dataset
+from compass_eol.calibration.dataset import Dataset
+from compass_eol.calibration.field import LocalField
+from compass_eol.sim.kinematics import true_body_vectors
+from compass_eol.sim.trajectory import TurnPlan, build_trajectory
+from compass_eol.sim.datasets import simulated_dataset
 
 from .pg import pg_url  # noqa: F401  (the PostgreSQL fixture, for every test module)
 
@@ -49,7 +49,7 @@ def good_ver():
 
 # -- simulated fixture ---------------------------------------------------------------------
 
-SIM_STATION = Path(__file__).resolve().parents[1] / "stations" / "sim.toml"
+SIM_STATION = Path(__file__).resolve().parents[1] / "compass_eol" / "stations" / "sim.toml"
 
 
 @pytest.fixture
@@ -57,8 +57,8 @@ def sim_factory():
     """Start simulated fixtures of stations/sim.toml (fast clock); all are stopped after the test."""
     import dataclasses
 
-    from fixture.sim.fixture import SimulatedFixture
-    from stations.config import load_station
+    from compass_eol.sim.fixture import SimulatedFixture
+    from compass_eol.stations.config import load_station
 
     started = []
 

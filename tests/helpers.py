@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import asyncio
 
-from fixture.compass.driver import CompassDriver, open_transport
-from fixture.modbus.axis import ModbusAxis, ModbusLine
-from fixture.reference import VectorNavReference
-from fixture.sim.endpoints import with_endpoints
+from compass_eol.fixture.compass.driver import CompassDriver, open_transport
+from compass_eol.fixture.modbus.axis import ModbusAxis, ModbusLine
+from compass_eol.fixture.reference import VectorNavReference
+from compass_eol.sim.endpoints import with_endpoints
 
 
 def fixture_config(sim):

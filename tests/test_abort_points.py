@@ -9,7 +9,7 @@ import signal
 
 import pytest
 
-from stations.progress import Progress
+from compass_eol.stations.progress import Progress
 
 from .test_station import run_station
 
@@ -64,7 +64,7 @@ def test_sigterm_at_any_point_of_a_run_is_aborted_with_the_axes_safe(tmp_path, e
 def test_a_commit_slower_than_its_reply_wait_is_recorded_as_the_unit_reports_it(tmp_path):
     """The flash write takes 5 s of wall time, the driver waits 2 s for COMMIT's reply: the write-back is
     an error, and the record says what the unit holds once it is done: the new block, committed."""
-    from fixture.sim.faults import FaultSpec
+    from compass_eol.sim.faults import FaultSpec
     res, sim, moving, tilt = run_station(tmp_path, faults=(FaultSpec("slow_commit", "compass", 5.0 * 20.0),))
     p = res.record.params
     assert res.record.verdict == "ERROR" and res.record.phase == "write-back"
@@ -75,6 +75,6 @@ def test_a_commit_slower_than_its_reply_wait_is_recorded_as_the_unit_reports_it(
 
 
 def test_a_run_that_ends_before_write_back_records_what_the_unit_holds(tmp_path):
-    from fixture.sim.faults import FaultSpec
+    from compass_eol.sim.faults import FaultSpec
     res, *_ = run_station(tmp_path, faults=(FaultSpec("stuck", "azimuth", at_s=45.0),))
     assert res.record.verdict == "ERROR" and res.record.params["held"]["source"] == "factory", res.record.params

@@ -6,14 +6,14 @@ import warnings
 
 import pytest
 
-from calibration.dataset import read_csv
-from calibration.errors import DatasetError
-from stations import cli
+from compass_eol.calibration.dataset import read_csv
+from compass_eol.calibration.errors import DatasetError
+from compass_eol.cli import entry as cli  # noqa: E402
 
 from .test_cli import ROOT
 
-STATION = ROOT / "stations" / "sim.toml"
-QUICK = ROOT / "recipes" / "quick.toml"
+STATION = ROOT / "compass_eol" / "stations" / "sim.toml"
+QUICK = ROOT / "compass_eol" / "recipes" / "quick.toml"
 
 
 def _run(capsys, *args) -> tuple[int, str]:
@@ -53,7 +53,9 @@ def test_a_directory_given_as_a_file_names_the_argument(tmp_path, capsys, which)
     d = tmp_path / "adir"
     d.mkdir()
     st, rc = (STATION, d) if which == "recipe" else (d, QUICK)
-    _one_line_exit_2(capsys, tmp_path, st, rc, f"{d}: is a directory, not a {'recipe' if rc == d else 'station config'}")
+    _one_line_exit_2(
+        capsys, tmp_path, st, rc, f"{d}: is a directory, not a {'recipe' if rc == d else 'station config'}"
+    )
 
 
 @pytest.mark.parametrize("old, new, key", [
@@ -67,7 +69,7 @@ def test_recipe_numbers_that_are_not_finite_are_named(tmp_path, capsys, old, new
 
 def test_a_thousand_poses_are_refused(tmp_path):
     """(Loaded, not run: were the check gone, running it would take 400 minutes.)"""
-    from recipes.recipe import RecipeError, load_recipe
+    from compass_eol.recipes.recipe import RecipeError, load_recipe
     pose = '\n[[calibration.poses]]\nname = "p"\npitch_deg = 10.0\nroll_deg = 0.0\n'
     text = QUICK.read_text().replace("[verification]", pose * 1000 + "\n[verification]", 1)
     p = tmp_path / "many.toml"

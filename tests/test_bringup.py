@@ -11,8 +11,8 @@ from pathlib import Path
 
 from .test_cli import ROOT, cli
 
-SIM = ROOT / "stations" / "sim.toml"
-RECIPE = ROOT / "recipes" / "five_pose.toml"
+SIM = ROOT / "compass_eol" / "stations" / "sim.toml"
+RECIPE = ROOT / "compass_eol" / "recipes" / "five_pose.toml"
 
 
 def _real_station(tmp_path: Path) -> Path:
@@ -78,8 +78,16 @@ def test_stored_names_only_the_stores_that_took_the_run(tmp_path):
                                    'store = "results.sqlite"\nline_store = "postgresql://eol@127.0.0.1:1/line"')
     station = tmp_path / "line.toml"
     station.write_text(text)
-    p = cli("run", "--station", station, "--recipe", ROOT / "recipes" / "quick.toml", "--data-dir", tmp_path / "d",
-            cwd=tmp_path)
+    p = cli(
+        "run",
+        "--station",
+        station,
+        "--recipe",
+        ROOT / "compass_eol" / "recipes" / "quick.toml",
+        "--data-dir",
+        tmp_path / "d",
+        cwd=tmp_path,
+    )
     assert p.returncode == 0, p.stdout + p.stderr
     line = next(ln for ln in p.stdout.splitlines() if ln.startswith("stored: "))
     assert "results.sqlite" in line and "postgresql" not in line.split(";")[0], line

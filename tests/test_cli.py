@@ -15,7 +15,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 def cli(*args, cwd=None, env=None):
     exe = Path(sys.executable).with_name("compass-eol")
-    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "stations.cli"]
+    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "compass_eol"]
     return subprocess.run(cmd + [str(a) for a in args], capture_output=True, text=True, cwd=cwd or ROOT,
                           timeout=300, env=None if env is None else {**os.environ, **env})
 
@@ -75,14 +75,14 @@ def _set(lines, row, col, value):
 
 BAD_CSV = {
     "missing column": (lambda L: [",".join(c for c in L[0].split(",") if c != "mag_y")] +
-                       [",".join(x for i, x in enumerate(l.split(",")) if i != 7) for l in L[1:]],
+                       [",".join(x for i, x in enumerate(ln.split(",")) if i != 7) for ln in L[1:]],
                        "missing column mag_y"),
     "nan": (lambda L: _set(L, 100, "acc_x", "nan"), "line 101, column acc_x"),
     "not a number": (lambda L: _set(L, 50, "mag_z", "3x"), "line 51, column mag_z"),
     "non-monotonic t": (lambda L: _set(L, 200, "t", "0.001"), "line 201, column t"),
     "unknown segment": (lambda L: _set(L, 300, "segment", "moving"), "line 301, column segment"),
     "bad pose": (lambda L: _set(L, 10, "pose", "1.5"), "line 11, column pose"),
-    "no static": (lambda L: [L[0]] + [l.replace(",static,", ",transition,") for l in L[1:]], "no static samples"),
+    "no static": (lambda L: [L[0]] + [ln.replace(",static,", ",transition,") for ln in L[1:]], "no static samples"),
     "empty": (lambda L: [], "empty file"),
 }
 
@@ -127,7 +127,10 @@ def test_existing_output_survives_a_failed_fit(data_dir, tmp_path):
 
 
 def test_unstable_or_malformed_params_are_rejected(data_dir, tmp_path):
-    assert cli("fit", data_dir / "cal.csv", "--method", "dynamic", "--no-validate", "-o", tmp_path / "p.json").returncode == 0
+    assert (
+        cli("fit", data_dir / "cal.csv", "--method", "dynamic", "--no-validate", "-o", tmp_path / "p.json").returncode
+        == 0
+    )
     doc = json.loads((tmp_path / "p.json").read_text())
     doc["b"] = [[[1.2, 0, 0], [0, 0.5, 0], [0, 0, 0.5]]]
     (tmp_path / "u.json").write_text(json.dumps(doc))
@@ -142,6 +145,16 @@ def test_unstable_or_malformed_params_are_rejected(data_dir, tmp_path):
 
 
 def test_insufficient_excitation_is_exit_2(data_dir, tmp_path):
-    path = _csv_with(data_dir, tmp_path, lambda L: [L[0]] + [l for l in L[1:] if ",dynamic," not in l])
+    path = _csv_with(data_dir, tmp_path, lambda L: [L[0]] + [ln for ln in L[1:] if ",dynamic," not in ln])
     r = cli("fit", path, "--method", "dynamic", "-o", tmp_path / "p.json")
     assert r.returncode == 2 and "no dynamic samples" in r.stderr
+
+
+def test_a_command_whose_optional_extra_is_not_installed_names_the_extra(tmp_path):
+    """A fit-only install (no extras) asked to run a station: one line naming the extra, exit 2."""
+    code = ("import sys; sys.modules['pymodbus'] = None; from compass_eol.cli import main; "
+            "sys.exit(main(['run', '--station', 'sim', '--recipe', 'quick']))")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path, timeout=120)
+    assert p.returncode == 2, p.stderr
+    assert p.stderr.strip().splitlines() == ["compass-eol: error: this command needs the 'station' extra (no module "
+                                             "'pymodbus'): pip install 'compass-eol[station]'"]

@@ -1,13 +1,13 @@
 import numpy as np
 import pytest
 
-from calibration.dynamic import DynamicOptions
-from calibration.errors import InsufficientDataError
-from calibration.fit import fit
-from calibration.metrics import evaluate
-from calibration.model import shift
-from calibration.recursion import Recursion, spectral_radius
-from fixture.sim.trajectory import TurnPlan
+from compass_eol.calibration.dynamic import DynamicOptions
+from compass_eol.calibration.errors import InsufficientDataError
+from compass_eol.calibration.fit import fit
+from compass_eol.calibration.metrics import evaluate
+from compass_eol.calibration.model import shift
+from compass_eol.calibration.recursion import Recursion, spectral_radius
+from compass_eol.sim.trajectory import TurnPlan
 
 from .conftest import K_LAG, O_LAG, lag_unit_dataset
 

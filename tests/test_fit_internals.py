@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from calibration.dynamic import DynamicOptions, _Problem, fit_dynamic, sample_weights
-from calibration.recursion import Recursion, spectral_radius
+from compass_eol.calibration.dynamic import DynamicOptions, _Problem, fit_dynamic, sample_weights
+from compass_eol.calibration.recursion import Recursion, spectral_radius
 
 from .conftest import lag_unit_dataset
 
@@ -88,7 +88,7 @@ def test_the_iteration_cap_is_reported(lag_data):
 
 def test_the_fit_in_small_blocks_gives_the_same_normal_equations_and_start(lag_data, monkeypatch):
     """Blocks of 37 samples (the filters' state carried from block to block) against one block per run."""
-    import calibration.dynamic as dyn
+    import compass_eol.calibration.dynamic as dyn
     ds, h = lag_data
     w = sample_weights(ds, 0.5)
     theta = None
@@ -101,14 +101,14 @@ def test_the_fit_in_small_blocks_gives_the_same_normal_equations_and_start(lag_d
             theta = start.copy()
             theta.reshape(3, -1)[:, -3:] = 0.3 * np.eye(3)        # a recursion, so the modes matter
         out.append((start, *prob.normal_equations(theta)))
-    for a, b in zip(*out):
+    for a, b in zip(*out, strict=False):
         assert np.allclose(a, b, rtol=1e-9, atol=1e-9 * np.abs(a).max())
 
 
 def test_a_dataset_read_in_small_chunks_is_the_same_and_names_the_same_line(tmp_path, monkeypatch):
-    import calibration.dataset as dsm
-    from benchmarks.simdata import simulated_dataset
-    from calibration.errors import DatasetError
+    import compass_eol.calibration.dataset as dsm
+    from compass_eol.sim.datasets import simulated_dataset
+    from compass_eol.calibration.errors import DatasetError
     ds = simulated_dataset("good", 1, 7)
     p = tmp_path / "d.csv"
     dsm.write_csv(ds, p)
@@ -135,9 +135,9 @@ def test_a_dataset_read_in_small_chunks_is_the_same_and_names_the_same_line(tmp_
 def test_numpys_parser_and_the_csv_modules_read_the_same_and_name_the_same_lines(tmp_path, monkeypatch):
     """Plain chunks go to numpy's C parser, a chunk with a quote (and the rest of its file) through the csv
     module: the same arrays, and the file line of a row is right past blank lines either way."""
-    import calibration.dataset as dsm
-    from benchmarks.simdata import simulated_dataset
-    from calibration.errors import DatasetError
+    import compass_eol.calibration.dataset as dsm
+    from compass_eol.sim.datasets import simulated_dataset
+    from compass_eol.calibration.errors import DatasetError
     monkeypatch.setattr(dsm, "CHUNK_ROWS", 101)
     p = tmp_path / "d.csv"
     dsm.write_csv(simulated_dataset("good", 1, 7), p)
@@ -164,7 +164,7 @@ def test_numpys_parser_and_the_csv_modules_read_the_same_and_name_the_same_lines
 
 
 def test_the_fit_keeps_its_temporaries_on_the_heap_unless_the_environment_says(monkeypatch):
-    from calibration.heap import keep_temporaries_on_heap
+    from compass_eol.calibration.heap import keep_temporaries_on_heap
     assert keep_temporaries_on_heap.__wrapped__()           # glibc, as on every machine this project runs on
     monkeypatch.setenv("MALLOC_MMAP_THRESHOLD_", "131072")
     assert not keep_temporaries_on_heap.__wrapped__()
@@ -177,7 +177,7 @@ def test_the_blocked_first_order_filter_is_lfilter(lam, shape):
     process): the same numbers, state in and state out, for real and complex modes and any length."""
     from scipy.signal import lfilter
 
-    from calibration.recursion import first_order
+    from compass_eol.calibration.recursion import first_order
     rng = np.random.default_rng(len(shape) * 1000 + shape[0])
     u = rng.normal(size=shape)
     zi = rng.normal(size=(1,) + shape[1:]) if len(shape) > 1 else [rng.normal()]

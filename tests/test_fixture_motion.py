@@ -7,9 +7,9 @@ from pathlib import Path
 
 import pytest
 
-from fixture.errors import DeviceIOError, DeviceTimeoutError
-from fixture.modbus.axis import AxisAlarmError, stop_all
-from fixture.sim.faults import FaultSpec, parse_fault
+from compass_eol.fixture.errors import DeviceIOError, DeviceTimeoutError
+from compass_eol.fixture.modbus.axis import AxisAlarmError, stop_all
+from compass_eol.sim.faults import FaultSpec, parse_fault
 
 from .helpers import Axes, fixture_s_later, run, until, wait_until
 
@@ -201,7 +201,7 @@ def test_a_request_that_waited_while_the_simulator_was_busy_was_heard(sim_factor
 
 
 def _crc16(frame: bytes) -> bytes:
-    from fixture.sim.rtu_line import modbus_crc
+    from compass_eol.sim.rtu_line import modbus_crc
     return modbus_crc(frame)
 
 
@@ -275,9 +275,9 @@ def test_a_drive_serving_fc04_answers_it_only_on_its_input_registers():
 
     from pymodbus.constants import ExcCodes
 
-    from fixture.modbus.profile import Mechanics, load_profile, parse_profile
-    from fixture.sim.clock import SimClock
-    from fixture.sim.drive import DriveSim
+    from compass_eol.fixture.modbus.profile import Mechanics, load_profile, parse_profile
+    from compass_eol.sim.clock import SimClock
+    from compass_eol.sim.drive import DriveSim
 
     base = load_profile("leadshine_pr")
     doc = tomllib.loads(Path(base.path).read_text())
@@ -296,7 +296,7 @@ def test_a_drive_serving_fc04_answers_it_only_on_its_input_registers():
 def test_the_driver_names_a_device_id_that_does_not_answer(sim_factory):
     import dataclasses
 
-    from fixture.modbus.axis import ModbusAxis, ModbusLine
+    from compass_eol.fixture.modbus.axis import ModbusAxis, ModbusLine
 
     from .helpers import fixture_config
     sim = sim_factory()

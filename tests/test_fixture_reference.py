@@ -3,8 +3,8 @@
 
 import pytest
 
-from fixture.errors import DeviceIOError
-from fixture.sim.faults import FaultSpec
+from compass_eol.fixture.errors import DeviceIOError
+from compass_eol.sim.faults import FaultSpec
 
 from .helpers import compass, fixture_s_later, reference, wait_until
 
@@ -87,7 +87,7 @@ def test_dropout_shows_as_a_gap_in_sync_counts(sim_factory):
             return later()
         wait_until(read, "1.5 fixture s of the reference stream")
         counts = [s.sync_count for s in got]
-        gaps = [b - a for a, b in zip(counts, counts[1:]) if b - a > 1]
+        gaps = [b - a for a, b in zip(counts, counts[1:], strict=False) if b - a > 1]
         assert len(gaps) == 1 and gaps[0] - 1 == pytest.approx(100, abs=1)  # 1 fixture s at 100 Hz missing
         c.stop_stream()
 

@@ -3,11 +3,11 @@ import datetime as dt
 import numpy as np
 import pytest
 
-from calibration.errors import FieldError
-from calibration.field import LocalField
-from calibration.frames import (body_field, body_specific_force, dcm_nb, tilt_compensated_heading,
+from compass_eol.calibration.errors import FieldError
+from compass_eol.calibration.field import LocalField
+from compass_eol.calibration.frames import (body_field, body_specific_force, dcm_nb, tilt_compensated_heading,
                                 tilt_from_accel, wrap180)
-from fixture.sim.kinematics import true_body_vectors
+from compass_eol.sim.kinematics import true_body_vectors
 
 
 def test_wmm_test_vector():

@@ -6,42 +6,42 @@ import numpy as np
 import pytest
 import serial
 
-from fixture.protocol import compass_eol as P
-from fixture.protocol import compass_frame as F
-from fixture.protocol import vectornav as V
+from compass_eol.fixture.protocol import compass_eol as compass_protocol
+from compass_eol.fixture.protocol import compass_frame
+from compass_eol.fixture.protocol import vectornav
 
-IDENT = F.encode(0x00, P.IDENTITY)
+IDENT = compass_frame.encode(0x00, compass_protocol.IDENTITY)
 
 
 def test_a_stray_header_byte_is_dropped_after_the_gap():
-    p = F.FrameParser(P.HOST_TO_UNIT, gap_s=0.05)
+    p = compass_frame.FrameParser(compass_protocol.HOST_TO_UNIT, gap_s=0.05)
     assert p.feed(b"\x68", now=0.0) == []
     got = p.feed(IDENT, now=0.2)                    # the stray byte took IDENT's 0x68 as LEN before
-    assert [f.cmd for f in got] == [P.IDENTITY] and p.stats.timed_out == 1
+    assert [f.cmd for f in got] == [compass_protocol.IDENTITY] and p.stats.timed_out == 1
 
 
 def test_a_frame_split_by_a_pause_is_dropped_and_the_next_one_parsed():
-    p = F.FrameParser(P.HOST_TO_UNIT, gap_s=0.05)
-    frame = F.encode(0x00, P.STREAM_START, b"\x00\x64")
+    p = compass_frame.FrameParser(compass_protocol.HOST_TO_UNIT, gap_s=0.05)
+    frame = compass_frame.encode(0x00, compass_protocol.STREAM_START, b"\x00\x64")
     assert p.feed(frame[:3], now=0.0) == [] and p.feed(frame[3:], now=0.5) == []   # the tail alone is garbage
-    assert [f.cmd for f in p.feed(IDENT, now=0.51)] == [P.IDENTITY]
+    assert [f.cmd for f in p.feed(IDENT, now=0.51)] == [compass_protocol.IDENTITY]
 
 
 def test_a_poll_without_bytes_drops_a_stale_partial_frame():
-    p = F.FrameParser(P.HOST_TO_UNIT, gap_s=0.05)
+    p = compass_frame.FrameParser(compass_protocol.HOST_TO_UNIT, gap_s=0.05)
     p.feed(IDENT[:4], now=0.0)
     p.feed(b"", now=0.01)
     assert p.stats.timed_out == 0                   # within the gap: still waiting
     p.feed(b"", now=0.1)
-    assert p.stats.timed_out >= 1 and [f.cmd for f in p.feed(IDENT, now=0.11)] == [P.IDENTITY]
+    assert p.stats.timed_out >= 1 and [f.cmd for f in p.feed(IDENT, now=0.11)] == [compass_protocol.IDENTITY]
 
 
 def test_a_sentence_cut_by_silence_is_not_joined_to_what_comes_next():
-    p = V.SentenceParser(gap_s=0.05)
+    p = vectornav.SentenceParser(gap_s=0.05)
     assert p.feed(b"$VNRRG,01,VN-1", now=0.0) == []
     assert p.feed(b"00T*XX\r\n", now=0.3) == []     # joined, it would pass as a reply (XX: no checksum)
     assert p.stats.timed_out == 1
-    assert [s.type for s in p.feed(V.encode("VNRRG,01,VN-100T"), now=0.31)] == ["RRG"]
+    assert [s.type for s in p.feed(vectornav.encode("VNRRG,01,VN-100T"), now=0.31)] == ["RRG"]
 
 
 def _open(sim):
@@ -49,7 +49,7 @@ def _open(sim):
 
 
 def _reply(port, n=64):
-    parser = F.FrameParser(P.UNIT_TO_HOST)
+    parser = compass_frame.FrameParser(compass_protocol.UNIT_TO_HOST)
     deadline = time.monotonic() + 2.0
     while time.monotonic() < deadline:
         got = parser.feed(port.read(n))
@@ -64,7 +64,7 @@ def test_the_simulated_unit_drops_a_stray_byte_as_a_real_one_does(sim_factory):
         port.write(b"\x68")
         time.sleep(0.15)                            # a pause on the line, longer than the gap
         port.write(IDENT)
-        assert [f.cmd for f in _reply(port)] == [P.IDENTITY | 0x80]
+        assert [f.cmd for f in _reply(port)] == [compass_protocol.IDENTITY | 0x80]
 
 
 def test_the_simulated_unit_ignores_a_frame_split_by_a_long_pause(sim_factory):
@@ -78,7 +78,7 @@ def test_the_simulated_unit_ignores_a_frame_split_by_a_long_pause(sim_factory):
         assert port.read(64) == b""                 # neither half is a frame: no reply
         port.timeout = 1.0
         port.write(frame)
-        assert [f.cmd for f in _reply(port)] == [P.IDENTITY | 0x80]
+        assert [f.cmd for f in _reply(port)] == [compass_protocol.IDENTITY | 0x80]
 
 
 # -- a reply lost on the line is asked for again (idempotent requests only) ------------------
@@ -107,14 +107,14 @@ def _peer(port, request: bytes, reply: bytes, ignore: int):
 
 @pytest.mark.parametrize("ignore, answered", [(2, True), (3, False)])
 def test_a_register_read_whose_reply_is_lost_is_sent_again(ignore, answered):
-    from fixture.config import ReferenceConfig, SerialConfig
-    from fixture.errors import DeviceTimeoutError
-    from fixture.protocol import vectornav as V
-    from fixture.reference import VectorNavReference
-    from fixture.sim.pty import PtyPort
+    from compass_eol.fixture.config import ReferenceConfig, SerialConfig
+    from compass_eol.fixture.errors import DeviceTimeoutError
+    from compass_eol.fixture.protocol import vectornav
+    from compass_eol.fixture.reference import VectorNavReference
+    from compass_eol.sim.pty import PtyPort
     port = PtyPort("vn")
     ref = VectorNavReference(ReferenceConfig(SerialConfig(port.path, timeout_s=0.2)))
-    seen, t = _peer(port, V.encode("VNRRG,01"), V.encode("VNRRG,01,VN-100T"), ignore)
+    seen, t = _peer(port, vectornav.encode("VNRRG,01"), vectornav.encode("VNRRG,01,VN-100T"), ignore)
     with ref:
         if answered:
             assert ref.read_register(1) == ("VN-100T",) and ref.retries == ignore
@@ -126,16 +126,16 @@ def test_a_register_read_whose_reply_is_lost_is_sent_again(ignore, answered):
     assert len(seen) == min(ignore + 1, 3)
 
 
-@pytest.mark.parametrize("cmd, sent", [(P.PARAM_INFO, 2), (P.COMMIT, 1)])
+@pytest.mark.parametrize("cmd, sent", [(compass_protocol.PARAM_INFO, 2), (compass_protocol.COMMIT, 1)])
 def test_only_requests_that_are_safe_to_repeat_are_repeated(cmd, sent):
-    from fixture.config import SerialConfig
-    from fixture.errors import DeviceTimeoutError
-    from fixture.compass.serial import SerialCompassTransport as SerialCompass
-    from fixture.sim.pty import PtyPort
+    from compass_eol.fixture.config import SerialConfig
+    from compass_eol.fixture.errors import DeviceTimeoutError
+    from compass_eol.fixture.compass.serial import SerialCompassTransport as SerialCompass
+    from compass_eol.sim.pty import PtyPort
     port = PtyPort("unit")
     t = SerialCompass(SerialConfig(port.path, timeout_s=0.2))
-    request = F.encode(0x00, cmd, b"")
-    seen, th = _peer(port, request, F.encode(0x00, cmd | 0x80, b"\x00"), ignore=1)
+    request = compass_frame.encode(0x00, cmd, b"")
+    seen, th = _peer(port, request, compass_frame.encode(0x00, cmd | 0x80, b"\x00"), ignore=1)
     t.open()
     try:
         if sent == 2:
@@ -153,30 +153,46 @@ def test_only_requests_that_are_safe_to_repeat_are_repeated(cmd, sent):
 def _misframed_sample():
     """Sample frames A, B, C, D where B lost a data byte so that C's header reads as B's checksum: an
     8-bit checksum passes that (one damaged frame in 256 does)."""
-    frames = [F.encode(0x00, P.SAMPLE, P.Sample(k, (20.0, 5.0, 40.0), (0.0, 0.0, -9.8), 10.0, 0.0, 0.0).encode())
-              for k in range(4)]
+    frames = [
+        compass_frame.encode(
+            0x00,
+            compass_protocol.SAMPLE,
+            compass_protocol.Sample(k, (20.0, 5.0, 40.0), (0.0, 0.0, -9.8), 10.0, 0.0, 0.0).encode(),
+        )
+        for k in range(4)
+    ]
     b = frames[1]
     for i in range(4, len(b) - 1):                # drop data byte i, change the heading until it passes
         for h in np.arange(0.0, 360.0, 0.01):
-            b = F.encode(0x00, P.SAMPLE, P.Sample(1, (20.0, 5.0, 40.0), (0.0, 0.0, -9.8), float(h), 0.0, 0.0).encode())
+            b = compass_frame.encode(
+                0x00,
+                compass_protocol.SAMPLE,
+                compass_protocol.Sample(1, (20.0, 5.0, 40.0), (0.0, 0.0, -9.8), float(h), 0.0, 0.0).encode(),
+            )
             cut = b[:i] + b[i + 1:]                # a byte lost: the parser takes C's header as B's checksum
-            if F.checksum(cut[1:]) == F.HEADER:
+            if compass_frame.checksum(cut[1:]) == compass_frame.HEADER:
                 return frames[0] + cut + frames[2] + frames[3]
     raise AssertionError("no such frame")
 
 
 def test_a_sample_framed_wrong_that_passes_its_checksum_is_not_taken():
     stream = _misframed_sample()
-    plain = F.FrameParser(P.UNIT_TO_HOST, gap_s=0.05).feed(stream, 0.0)
-    counters = [P.Sample.decode(f.data).counter for f in plain]
+    plain = compass_frame.FrameParser(compass_protocol.UNIT_TO_HOST, gap_s=0.05).feed(stream, 0.0)
+    counters = [compass_protocol.Sample.decode(f.data).counter for f in plain]
     assert len(counters) == 3 and counters[0] == 0 and counters[2] == 3 and counters[1] not in (1, 2), counters
     # ... the garbage one got in (its bytes shifted by one), and C was lost
-    p = F.FrameParser(P.UNIT_TO_HOST, gap_s=0.05, confirm=frozenset({P.SAMPLE}))
-    got = p.feed(stream, 0.0) + p.feed(b"", 1.0)          # the last one is taken once the line is quiet
-    assert [P.Sample.decode(f.data).counter for f in got] == [0, 2, 3] and p.stats.unconfirmed == 1   # C kept
+    p = compass_frame.FrameParser(
+        compass_protocol.UNIT_TO_HOST, gap_s=0.05, confirm=frozenset({compass_protocol.SAMPLE})
+    )
+    got = p.feed(stream, 0.0) + p.feed(b"", 1.0)  # the last one is taken once the line is quiet
+    assert [compass_protocol.Sample.decode(f.data).counter for f in got] == [
+        0,
+        2,
+        3,
+    ] and p.stats.unconfirmed == 1  # C kept
 
 
 def test_the_station_holds_streamed_samples_to_that_check():
-    from fixture.compass.serial import SerialCompassTransport
-    from fixture.config import SerialConfig
-    assert P.SAMPLE in SerialCompassTransport(SerialConfig("/dev/null")).parser.confirm
+    from compass_eol.fixture.compass.serial import SerialCompassTransport
+    from compass_eol.fixture.config import SerialConfig
+    assert compass_protocol.SAMPLE in SerialCompassTransport(SerialConfig("/dev/null")).parser.confirm

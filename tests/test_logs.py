@@ -8,15 +8,28 @@ import logging
 import re
 import sys
 
-from stations import logs
+from compass_eol.stations import logs
 
 from .test_cli import ROOT, cli
 
 
 def test_a_run_logs_its_phases_and_verdict_with_serial_and_run_id(tmp_path):
     log_file = tmp_path / "logs" / "station.log"
-    p = cli("run", "--station", ROOT / "stations" / "sim.toml", "--recipe", ROOT / "recipes" / "quick.toml",
-            "--time-scale", "20", "--serial", "SIM000001", "--data-dir", tmp_path / "d", "--log-file", log_file)
+    p = cli(
+        "run",
+        "--station",
+        ROOT / "compass_eol" / "stations" / "sim.toml",
+        "--recipe",
+        ROOT / "compass_eol" / "recipes" / "quick.toml",
+        "--time-scale",
+        "20",
+        "--serial",
+        "SIM000001",
+        "--data-dir",
+        tmp_path / "d",
+        "--log-file",
+        log_file,
+    )
     assert p.returncode == 0, p.stdout + p.stderr
     assert "SIM000001: PASS" in p.stdout                   # the operator's lines are unchanged
     text = log_file.read_text()
@@ -32,8 +45,8 @@ def test_under_systemd_each_line_carries_its_syslog_priority(monkeypatch):
     monkeypatch.setattr(sys, "stderr", err)
     try:
         logs.setup("info", None)
-        logging.getLogger("stations.controller").warning("SN1 run x: ERROR in home")
-        logging.getLogger("stations.controller").info("SN1 run x: PASS")
+        logging.getLogger("compass_eol.stations.controller").warning("SN1 run x: ERROR in home")
+        logging.getLogger("compass_eol.stations.controller").info("SN1 run x: PASS")
     finally:
         logs.setup(None, None)
     assert err.getvalue().splitlines() == ["<4>stations.controller: SN1 run x: ERROR in home",
@@ -47,5 +60,5 @@ def test_the_stderr_handler_follows_stderr_after_the_one_it_started_with_is_clos
     first.close()                                   # as pytest closes a finished test's capture
     later = io.StringIO()
     monkeypatch.setattr(sys, "stderr", later)
-    logging.getLogger("fixture.modbus.axis").warning("pitch axis: no reply")
+    logging.getLogger("compass_eol.fixture.modbus.axis").warning("pitch axis: no reply")
     assert later.getvalue() == "compass-eol: WARNING: fixture.modbus.axis: pitch axis: no reply\n"

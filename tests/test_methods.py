@@ -1,12 +1,12 @@
 import numpy as np
 import pytest
 
-from calibration.errors import InsufficientDataError, SensorFaultError
-from benchmarks.simdata import simulated_dataset
-from calibration.fit import fit
-from calibration.metrics import evaluate
-from calibration.model import ArxParams, identity_params
-from fixture.sim.unit import make_unit
+from compass_eol.calibration.errors import InsufficientDataError, SensorFaultError
+from compass_eol.sim.datasets import simulated_dataset
+from compass_eol.calibration.fit import fit
+from compass_eol.calibration.metrics import evaluate
+from compass_eol.calibration.model import ArxParams, identity_params
+from compass_eol.sim.unit import make_unit
 
 
 def test_multiposition_beats_ellipsoid_statically(good_cal, good_ver):

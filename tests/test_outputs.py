@@ -11,8 +11,8 @@ import threading
 
 import pytest
 
-from calibration.fileio import InputError, atomic_write_text, input_file, read_text
-from results.store import SqliteStore
+from compass_eol.common.fileio import InputError, atomic_write_text, input_file, read_text
+from compass_eol.results.store import SqliteStore
 
 from .test_cli import ROOT, cli
 from .test_results import make_record
@@ -20,7 +20,7 @@ from .test_results import make_record
 
 def _exe() -> list[str]:
     exe = os.path.join(os.path.dirname(sys.executable), "compass-eol")
-    return [exe] if os.path.exists(exe) else [sys.executable, "-m", "stations.cli"]
+    return [exe] if os.path.exists(exe) else [sys.executable, "-m", "compass_eol"]
 
 
 def test_export_to_stdout_feeds_a_pipe_that_closes_early(tmp_path):
@@ -122,8 +122,14 @@ def test_the_fault_matrix_bad_inputs_are_one_line_and_exit_2(tmp_path, args, nee
     (tmp_path / "one.csv").write_text("\n".join(lines[:2]) + "\n")
     (tmp_path / "ragged.csv").write_text("\n".join(lines[:2] + [lines[2] + ",7"] + lines[3:20]) + "\n")
     (tmp_path / "ep.json").write_text('{"format": "compass-eol/sim-endpoints/1"}\n')
-    names = {"one": tmp_path / "one.csv", "cal": cal, "ragged": tmp_path / "ragged.csv", "ep": tmp_path / "ep.json",
-             "quick": ROOT / "recipes" / "quick.toml", "sim": ROOT / "stations" / "sim.toml"}
+    names = {
+        "one": tmp_path / "one.csv",
+        "cal": cal,
+        "ragged": tmp_path / "ragged.csv",
+        "ep": tmp_path / "ep.json",
+        "quick": ROOT / "compass_eol" / "recipes" / "quick.toml",
+        "sim": ROOT / "compass_eol" / "stations" / "sim.toml",
+    }
     p = cli(*[a.format(**names) for a in args], cwd=tmp_path)
     assert p.returncode == 2, p.stdout + p.stderr
     assert needle in p.stderr and len(p.stderr.strip().splitlines()) == 1 and "Traceback" not in p.stderr, p.stderr

@@ -17,20 +17,20 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fixture.compass.driver import SampleBlock
-from fixture.reference import ReferenceSample
-from panel.access import Access, AccessError, parse_bind
-from panel.events import RESYNC, Hub, QUEUE_EVENTS
-from recipes.recipe import RecipeError, load_recipe
-from stations.live import LiveError
-from stations.recorder import Label
+from compass_eol.fixture.compass.driver import SampleBlock
+from compass_eol.fixture.reference import ReferenceSample
+from compass_eol.panel.access import Access, AccessError, parse_bind
+from compass_eol.panel.events import RESYNC, Hub, QUEUE_EVENTS
+from compass_eol.recipes.recipe import RecipeError, load_recipe
+from compass_eol.stations.live import LiveError
+from compass_eol.stations.recorder import Label
 
 from .helpers import wait_until
 
 ROOT = Path(__file__).resolve().parents[1]
-STATION = ROOT / "stations" / "sim.toml"
-QUICK = ROOT / "recipes" / "quick.toml"
-CLI = [sys.executable, "-m", "stations.cli"]
+STATION = ROOT / "compass_eol" / "stations" / "sim.toml"
+QUICK = ROOT / "compass_eol" / "recipes" / "quick.toml"
+CLI = [sys.executable, "-m", "compass_eol"]
 
 
 # -- access ------------------------------------------------------------------------------
@@ -148,7 +148,7 @@ def _recipe_with(tmp_path, extra: str) -> Path:
 
 
 def test_the_shipped_recipe_shows_its_steps_with_a_picture_beside_it():
-    r = load_recipe(ROOT / "recipes" / "five_pose.toml")
+    r = load_recipe(ROOT / "compass_eol" / "recipes" / "five_pose.toml")
     assert len(r.prompts) == 2 and Path(r.prompts[0].picture).is_file() and len(r.prompts[0].picture_sha256) == 64
 
 
@@ -298,7 +298,7 @@ def _post(base: str, path: str, body: dict, csrf: str) -> tuple[int, dict]:
 
 
 def test_the_station_can_require_an_operator_and_a_serial_pattern_and_steps_are_confirmed_in_order(tmp_path):
-    from panel.harness import PanelThread
+    from compass_eol.panel.harness import PanelThread
     station = tmp_path / "station.toml"
     text = STATION.read_text().replace('id = "SIM-01"', 'id = "SIM-01"\nserial_pattern = "SIM[0-9]{6}"')
     station.write_text(text + '\n[panel]\nrequire_operator = true\n')
@@ -324,7 +324,7 @@ def test_the_station_can_require_an_operator_and_a_serial_pattern_and_steps_are_
 
 
 def test_reports_are_served_only_from_checked_run_folders_with_a_policy_that_runs_no_script(tmp_path):
-    from panel.harness import PanelThread
+    from compass_eol.panel.harness import PanelThread
     with PanelThread(STATION, QUICK, tmp_path / "data") as p:
         run = tmp_path / "data" / "SIM000001" / "20261215T010203Z-0123abcd"
         run.mkdir(parents=True)
@@ -353,7 +353,7 @@ def test_run_refuses_a_serial_outside_the_stations_pattern_before_anything_start
 
 
 def test_the_panel_refuses_a_start_its_gates_refuse_and_marks_engineering_mode(tmp_path):
-    from panel.harness import PanelThread
+    from compass_eol.panel.harness import PanelThread
     station = tmp_path / "station.toml"
     station.write_text(STATION.read_text() + '\n[golden]\nevery_hours = 8\n\n[[golden.units]]\nserial = "GOLD01"\n'
                        '[golden.units.baseline.hard_iron_x_uT]\nexpected = 1.0\ntolerance = 2.0\n')

@@ -9,13 +9,13 @@ from pathlib import Path
 
 import pytest
 
-from panel.harness import PanelThread
+from compass_eol.panel.harness import PanelThread
 
 from .pg import require_service
 
 ROOT = Path(__file__).resolve().parents[1]
-STATION = ROOT / "stations" / "sim.toml"
-QUICK = ROOT / "recipes" / "quick.toml"
+STATION = ROOT / "compass_eol" / "stations" / "sim.toml"
+QUICK = ROOT / "compass_eol" / "recipes" / "quick.toml"
 WAIT_S = 90
 #: A prompt whose text looks like markup: the page must show it as text.
 MARKUP = 'Place the unit, connector <b>left</b> <img src=x onerror="document.title=1">'
@@ -24,7 +24,7 @@ MARKUP = 'Place the unit, connector <b>left</b> <img src=x onerror="document.tit
 def _recipe(tmp_path) -> Path:
     pic = tmp_path / "pictures"
     pic.mkdir()
-    (pic / "place.svg").write_text((ROOT / "recipes" / "pictures" / "place_unit.svg").read_text())
+    (pic / "place.svg").write_text((ROOT / "compass_eol" / "recipes" / "pictures" / "place_unit.svg").read_text())
     r = tmp_path / "quick_prompts.toml"
     r.write_text(QUICK.read_text() + f'\n[[prompts]]\ntext = {json.dumps(MARKUP)}\npicture = "pictures/place.svg"\n')
     return r
@@ -32,7 +32,7 @@ def _recipe(tmp_path) -> Path:
 
 @pytest.fixture
 def browser():
-    from panel.browser import BrowserMissing, chromium
+    from compass_eol.panel.browser import BrowserMissing, chromium
     made = []
 
     def make():
@@ -101,7 +101,7 @@ def test_an_operator_scans_confirms_watches_and_reads_pass_then_follows_the_repo
         assert _el(d, "prompt-text").text == MARKUP                 # shown as text, never as markup
         assert _el(d, "prompt-text").find_elements("tag name", "img") == [] and d.title == "compass-eol panel"
         assert _el(d, "prompt-picture").get_attribute("src").endswith("/recipe/picture/0")
-        assert p.sim.snapshot()["axes"]["azimuth"]["requests"] == 0                # nothing has moved, nothing was asked
+        assert p.sim.snapshot()["axes"]["azimuth"]["requests"] == 0  # nothing has moved, nothing was asked
         d.switch_to.active_element.send_keys(Keys.ENTER)            # the confirm button has the focus
         _wait(d, _state_is("running"), "the running screen")
         first = _wait(d, lambda d: _fraction(d) > 0 and _fraction(d), "the progress bar moving")

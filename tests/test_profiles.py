@@ -2,9 +2,9 @@
 
 import pytest
 
-from fixture.config import AxisConfig, LineConfig
-from fixture.modbus.axis import ModbusAxis, ModbusLine
-from fixture.modbus.profile import Mechanics, ProfileError, load_profile, parse_profile
+from compass_eol.fixture.config import AxisConfig, LineConfig
+from compass_eol.fixture.modbus.axis import ModbusAxis, ModbusLine
+from compass_eol.fixture.modbus.profile import Mechanics, ProfileError, load_profile, parse_profile
 
 
 def _axis(profile, mech, **kw):
@@ -56,11 +56,16 @@ def test_word_order_and_negative_values():
     (lambda d: d["fields"]["output_status"]["bits"].pop("in_pos"), "in_pos"),
     (lambda d: d["move"]["block"].remove("speed"), "not contiguous"),
     (lambda d: d["operations"].pop("estop"), "estop"),
+    # one checker for every TOML file: a misspelt key is refused, named with its table
+    (lambda d: d["fields"]["speed"].update(scael=2), "az.toml: fields.speed.scael: unknown key"),
+    (lambda d: d["drive"].update(familly="x"), "az.toml: drive.familly: unknown key"),
+    (lambda d: d.update(operation={}), "az.toml: operation: unknown key"),
+    (lambda d: d["operations"]["stop"].update(bitt="stop"), "operations.stop.bitt: unknown key"),
 ])
 def test_bad_profile_names_the_field(edit, message):
     import tomllib
 
-    from fixture.modbus.profile import shipped_profiles
+    from compass_eol.fixture.modbus.profile import shipped_profiles
     doc = tomllib.loads(shipped_profiles()["oriental_az"].read_text())
     edit(doc)
     with pytest.raises(ProfileError, match=message):

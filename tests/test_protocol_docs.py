@@ -5,10 +5,10 @@ from pathlib import Path
 
 import pytest
 
-from fixture.protocol import compass_can as C
-from fixture.protocol import compass_eol as P
-from fixture.protocol import compass_frame as F
-from fixture.protocol import vectornav as V
+from compass_eol.fixture.protocol import compass_can
+from compass_eol.fixture.protocol import compass_eol as compass_protocol
+from compass_eol.fixture.protocol import compass_frame
+from compass_eol.fixture.protocol import vectornav
 
 DOC = (Path(__file__).resolve().parents[1] / "docs" / "protocols.md").read_text()
 
@@ -33,12 +33,12 @@ def _crc_modbus(b):
 def test_every_compass_frame_checks_and_every_command_has_one():
     frames = _hex_spans("68", _section(2))
     assert len(frames) >= 18
-    parser = F.FrameParser(P.HOST_TO_UNIT | P.UNIT_TO_HOST | {0x84})
+    parser = compass_frame.FrameParser(compass_protocol.HOST_TO_UNIT | compass_protocol.UNIT_TO_HOST | {0x84})
     got = [f for fr in frames for f in parser.feed(fr)]
     assert len(got) == len(frames) and parser.stats.dropped_bytes == 0
-    assert set(P.COMMANDS) <= {f.cmd for f in got}
-    sample = next(f for f in got if f.cmd == P.SAMPLE)
-    assert P.Sample.decode(sample.data).counter == 1234
+    assert set(compass_protocol.COMMANDS) <= {f.cmd for f in got}
+    sample = next(f for f in got if f.cmd == compass_protocol.SAMPLE)
+    assert compass_protocol.Sample.decode(sample.data).counter == 1234
 
 
 @pytest.mark.parametrize("device", ["01", "02"])
@@ -52,17 +52,17 @@ def test_every_modbus_rtu_frame_has_a_good_crc(device):
 def test_vectornav_examples_check():
     sentences = re.findall(r"`(\$VN[^`]*\*[0-9A-F]{2,4})`", DOC)
     assert len(sentences) >= 10
-    p = V.SentenceParser()
+    p = vectornav.SentenceParser()
     got = p.feed("".join(s + "\r\n" for s in sentences).encode())
     assert len(got) == len(sentences) and p.stats.bad_checksum == 0
 
 
 def test_can_examples_decode():
     segs = [bytes.fromhex(s) for s in re.findall(r"`((?:[0-9A-F]{2} ){7}[0-9A-F]{2})`", _section(3))]
-    r = C.Reassembler("EOL_REQ")
-    assert r.feed(segs[0]) == (P.STREAM_START, bytes([0, 100]))
-    assert r.feed(segs[1]) is None and r.feed(segs[2])[0] == P.PARAM_BEGIN
-    a = C.SampleAssembler()
-    for name, payload in zip(("EOL_MAG", "EOL_ACC", "EOL_HPR"), segs[3:6]):
+    r = compass_can.Reassembler("EOL_REQ")
+    assert r.feed(segs[0]) == (compass_protocol.STREAM_START, bytes([0, 100]))
+    assert r.feed(segs[1]) is None and r.feed(segs[2])[0] == compass_protocol.PARAM_BEGIN
+    a = compass_can.SampleAssembler()
+    for name, payload in zip(("EOL_MAG", "EOL_ACC", "EOL_HPR"), segs[3:6], strict=False):
         s = a.feed(name, payload)
     assert s.counter == 1234 and s.heading == pytest.approx(123.45)

@@ -1,7 +1,7 @@
 import pytest
 
-from fixture.protocol import compass_frame as cf
-from fixture.protocol import vectornav as vn
+from compass_eol.fixture.protocol import compass_frame as cf
+from compass_eol.fixture.protocol import vectornav as vn
 
 
 def test_compass_worked_examples():

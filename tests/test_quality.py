@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from quality.msa import StudyError, crossed, type1
+from compass_eol.quality.msa import StudyError, crossed, type1
 
 #: The AIAG MSA 4th edition data set (10 parts x appraisers A, B, C x 3 trials), as Minitab ships it
 #: (gageaiag.mtw): per part, A1 A2 A3 B1 B2 B3 C1 C2 C3.
@@ -118,11 +118,13 @@ def test_a_study_the_data_cannot_make_says_why(bad, why):
 
 
 def test_results_grr_reads_a_csv_and_prints_the_study_and_writes_its_page(tmp_path, capsys):
-    from stations.cli import main
+    from compass_eol.cli import main
     f = tmp_path / "aiag.csv"
     f.write_text("part,group,value\n" + "".join(f"P{i:02d},{'ABC'[j]},{AIAG[i][3 * j + k]}\n"
                                                   for i in range(10) for j in range(3) for k in range(3)))
-    assert main(["results", "grr", "--crossed", "--csv", str(f), "--tolerance", "8", "-o", str(tmp_path / "p.html")]) == 0
+    assert (
+        main(["results", "grr", "--crossed", "--csv", str(f), "--tolerance", "8", "-o", str(tmp_path / "p.html")]) == 0
+    )
     out = capsys.readouterr().out
     assert "gauge R&R                   0.09143      7.76" in out and "ndc 4" in out and "27.86" in out
     page = (tmp_path / "p.html").read_text()
@@ -135,7 +137,7 @@ def test_results_grr_reads_a_csv_and_prints_the_study_and_writes_its_page(tmp_pa
 # -- control charts ---------------------------------------------------------------------------
 
 def test_an_in_control_series_raises_few_alarms_and_a_three_sigma_step_is_caught_within_a_few_units():
-    from quality.charts import chart
+    from compass_eol.quality.charts import chart
     # in control, limits known (a long baseline): rules 1-4 together give a false alarm every ~92 units
     runs = []
     for seed in range(150):
@@ -153,7 +155,7 @@ def test_an_in_control_series_raises_few_alarms_and_a_three_sigma_step_is_caught
 
 
 def test_a_chart_waits_for_its_baseline_and_names_the_rule_broken():
-    from quality.charts import chart
+    from compass_eol.quality.charts import chart
     c = chart("hard_iron_x_uT", [1.0, 1.1, 0.9], 5)
     assert c.centre is None and c.state == "baseline: 3 of 5 units"
     c = chart("hard_iron_x_uT", [1.0, 1.1, 0.9, 1.05, 0.95, 9.0], 5)
@@ -164,19 +166,19 @@ def test_a_chart_waits_for_its_baseline_and_names_the_rule_broken():
 
 from pathlib import Path  # noqa: E402
 
-from stations import cli  # noqa: E402
+from compass_eol.cli import entry as cli  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-STATION = ROOT / "stations" / "sim.toml"
-QUICK = ROOT / "recipes" / "quick.toml"
+STATION = ROOT / "compass_eol" / "stations" / "sim.toml"
+QUICK = ROOT / "compass_eol" / "recipes" / "quick.toml"
 
 
 @pytest.fixture
 def sim_ep(tmp_path):
     import dataclasses
 
-    from fixture.sim.fixture import SimulatedFixture
-    from stations.config import load_station
+    from compass_eol.sim.fixture import SimulatedFixture
+    from compass_eol.stations.config import load_station
     st = load_station(STATION)
     sim = SimulatedFixture(st.fixture, dataclasses.replace(st.sim, time_scale=20.0))
     sim.start()
@@ -198,9 +200,9 @@ def _run(station, ep, data, *args) -> int:
 
 
 def test_an_unapproved_recipe_is_refused_in_production_and_marked_in_engineering_mode(tmp_path, sim_ep, capsys):
-    from recipes.recipe import load_recipe
-    from results.query import unit_yield
-    from results.store import open_store
+    from compass_eol.recipes.recipe import load_recipe
+    from compass_eol.results.query import unit_yield
+    from compass_eol.results.store import open_store
     sim, ep = sim_ep
     r = load_recipe(QUICK)
     station = _station(tmp_path, f'[[production.recipes]]\nname = "{r.name}"\nversion = "{r.version}"\n'
@@ -241,7 +243,7 @@ def _values(data: Path, serial: str) -> dict:
 
 def test_a_golden_check_gates_production_fails_on_a_magnetised_table_and_passes_again_once_serviced(
         tmp_path, sim_ep, capsys):
-    from fixture.sim.faults import parse_fault
+    from compass_eol.sim.faults import parse_fault
     sim, ep = sim_ep
     cal = tmp_path / "cal"
     assert _run(STATION, ep, cal, QUICK) == 0                   # characterise the golden unit once
@@ -272,7 +274,7 @@ def test_a_golden_check_gates_production_fails_on_a_magnetised_table_and_passes_
 
 def test_a_magnetised_table_trips_the_hard_iron_chart_and_blocks_production_until_a_golden_pass(
         tmp_path, sim_ep, capsys):
-    from fixture.sim.faults import parse_fault
+    from compass_eol.sim.faults import parse_fault
     sim, ep = sim_ep
     cal = tmp_path / "cal"
     assert _run(STATION, ep, cal, QUICK) == 0
@@ -371,22 +373,22 @@ def test_an_instrument_past_its_calibration_due_date_measures_no_production_unit
     import dataclasses
     import datetime as dt
 
-    from quality import gates
-    from recipes.recipe import load_recipe
-    from stations.config import load_station
+    from compass_eol.quality import gates
+    from compass_eol.recipes.recipe import load_recipe
+    from compass_eol.stations.config import load_station
     st = load_station(STATION)
     r = load_recipe(QUICK)
-    now = dt.datetime(2036, 6, 2, 12, tzinfo=dt.timezone.utc)      # sim.toml: the fixture is due 2036-06-01
+    now = dt.datetime(2036, 6, 2, 12, tzinfo=dt.UTC)      # sim.toml: the fixture is due 2036-06-01
     with pytest.raises(gates.GateRefused, match=r"the reference module of SIM-01 was due for calibration on "
                                                 r"2036-05-15 \(.*reference.calibration_due\)"):
         gates.check(dataclasses.replace(st, data_dir=tmp_path), r, None, "production", now)
     assert gates.check(dataclasses.replace(st, data_dir=tmp_path), r, None, "engineering", now).mode == "engineering"
     assert gates.check(dataclasses.replace(st, data_dir=tmp_path), r, None, "production",
-                       dt.datetime(2036, 5, 15, 12, tzinfo=dt.timezone.utc)).mode == "production"   # on the day: ok
+                       dt.datetime(2036, 5, 15, 12, tzinfo=dt.UTC)).mode == "production"   # on the day: ok
 
 
 def test_results_grr_takes_its_runs_and_tolerance_from_the_store(tmp_path, capsys):
-    from results.store import SqliteStore
+    from compass_eol.results.store import SqliteStore
     rng = np.random.default_rng(3)
     db = tmp_path / "r.sqlite"
     store = SqliteStore(db)

@@ -4,11 +4,11 @@ from pathlib import Path
 
 import pytest
 
-from recipes.recipe import RecipeError, load_recipe
+from compass_eol.recipes.recipe import RecipeError, load_recipe
 
 from .test_cli import ROOT, cli
 
-FIVE = ROOT / "recipes" / "five_pose.toml"
+FIVE = ROOT / "compass_eol" / "recipes" / "five_pose.toml"
 
 
 def test_shipped_recipes_load():
@@ -19,7 +19,7 @@ def test_shipped_recipes_load():
     assert str(r.limit("static_heading_rmse")) == "x <= 0.5 deg"
     assert str(r.limit("dynamic_heading_rmse")) == "x <= 2.5 deg"
     assert len(r.sha256) == 64 and r.method == "dynamic" and (r.p, r.q) == (2, 1)
-    assert load_recipe(ROOT / "recipes" / "quick.toml").verification[0].turns_dps == (30.0,)
+    assert load_recipe(ROOT / "compass_eol" / "recipes" / "quick.toml").verification[0].turns_dps == (30.0,)
 
 
 def test_limits_fail_missing_and_nan_values():
@@ -64,14 +64,16 @@ def test_missing_required_limit(tmp_path):
 
 def test_cli_refuses_a_bad_recipe_before_any_motion(tmp_path):
     f = _edit(tmp_path, 'roll_deg = 30.0', 'roll_deg = 30.0\npitch_deg = 40.0')
-    r = cli("run", "--station", ROOT / "stations" / "sim.toml", "--recipe", f, "--data-dir", tmp_path / "d")
+    r = cli(
+        "run", "--station", ROOT / "compass_eol" / "stations" / "sim.toml", "--recipe", f, "--data-dir", tmp_path / "d"
+    )
     assert r.returncode == 2
     assert r.stderr.count("\n") == 1 and str(f) in r.stderr
     assert not (tmp_path / "d").exists()
 
 
 def test_level_only_recipe_is_refused_for_the_dynamic_model(tmp_path):
-    text = Path(ROOT / "recipes" / "quick.toml").read_text()
+    text = Path(ROOT / "compass_eol" / "recipes" / "quick.toml").read_text()
     f = tmp_path / "r.toml"
     f.write_text(text.replace("pitch_deg = -30.0", "pitch_deg = 0.0").replace("roll_deg = 30.0", "roll_deg = 0.0"))
     with pytest.raises(RecipeError, match="at least two tilts"):
@@ -81,13 +83,13 @@ def test_level_only_recipe_is_refused_for_the_dynamic_model(tmp_path):
 def test_fast_recipe_is_the_benchmarked_candidate_with_five_poses_gates():
     """recipes/fast.toml is what `bench recipe` scored (docs/benchmarks.md), at most half five_pose's
     calibration motion, and its verification and limits are five_pose's: the gate is not weakened."""
-    from benchmarks.recipes import FAST, FIVE_POSE, candidate
-    from stations.config import load_station
-    from stations.sequence import planned_fixture_s
+    from compass_eol.bench.recipes import FAST, FIVE_POSE, candidate
+    from compass_eol.stations.config import load_station
+    from compass_eol.stations.sequence import planned_fixture_s
     five, fast = load_recipe(FIVE_POSE), load_recipe(FAST)
     assert fast.poses == candidate(five, "five", 3, 1.0, 60.0).poses
     assert fast.verification == five.verification and fast.limits == five.limits
     assert (fast.method, fast.p, fast.q) == (five.method, five.p, five.q)
-    tilt = load_station(Path(FIVE_POSE).parents[1] / "stations" / "sim.toml").fixture.axes["pitch"]
+    tilt = load_station("sim").fixture.axes["pitch"]
     motion = [planned_fixture_s(tilt.max_speed_dps, tilt.accel_dps2, r.poses) for r in (five, fast)]
     assert motion[1] <= 0.5 * motion[0]

@@ -11,9 +11,9 @@ import threading
 import numpy as np
 import pytest
 
-from results.record import RunRecord
-from results.store import PostgresStore, SqliteStore, StoreError
-from results.writer import ResultsWriter
+from compass_eol.results.record import RunRecord
+from compass_eol.results.store import PostgresStore, SqliteStore, StoreError
+from compass_eol.results.writer import ResultsWriter
 
 from .pg import TcpProxy, require_service
 from .test_cli import ROOT, cli
@@ -21,9 +21,16 @@ from .test_cli import ROOT, cli
 
 def make_record(i: int, serial: str | None = None, verdict: str = "PASS", station: str = "ST-1",
                 static: float = 0.2, hard_iron=(1.0, 2.0, 3.0)) -> RunRecord:
-    rec = RunRecord(f"run-{i:06d}", serial or f"SN{i:05d}", station, "L1",
-                    {"name": "five-pose", "version": "1.0.0", "sha256": "ab" * 32}, f"2026-12-13T08:{i // 60 % 60:02d}:{i % 60:02d}+00:00",
-                    verdict=verdict, ended_utc="2026-12-13T09:00:00+00:00")
+    rec = RunRecord(
+        f"run-{i:06d}",
+        serial or f"SN{i:05d}",
+        station,
+        "L1",
+        {"name": "five-pose", "version": "1.0.0", "sha256": "ab" * 32},
+        f"2026-12-13T08:{i // 60 % 60:02d}:{i % 60:02d}+00:00",
+        verdict=verdict,
+        ended_utc="2026-12-13T09:00:00+00:00",
+    )
     rec.measurements = [{"name": "static_heading_rmse", "value": static, "units": "deg", "low": None, "high": 0.5,
                          "outcome": "PASS" if static <= 0.5 else "FAIL", "limit": "x <= 0.5 deg"},
                         {"name": "stream_delay", "value": 1.0, "units": "ms", "low": None, "high": None,
@@ -211,7 +218,7 @@ def test_a_closed_pipe_ends_a_query_quietly(tmp_path):
     s = SqliteStore(db)
     s.save_many([make_record(i) for i in range(3000)])          # ~300 KB of list: more than a pipe holds
     s.close()
-    exe = [sys.executable, "-m", "stations.cli"]
+    exe = [sys.executable, "-m", "compass_eol"]
     p = subprocess.Popen(exe + ["results", "--store", str(db), "list"], stdout=subprocess.PIPE,
                          stderr=subprocess.PIPE, cwd=ROOT)
     p.stdout.read(10)
@@ -231,17 +238,33 @@ def test_report_of_a_record_without_data_files_still_renders(tmp_path):
 
 def test_every_record_text_is_escaped_in_the_report():
     """A record read back from a store is data from outside: nothing in it becomes markup."""
-    from results.report import html_report
+    from compass_eol.results.report import html_report
     evil = "<script>alert(1)</script>\"' onmouseover=x"
-    doc = RunRecord(evil, evil, evil, evil, {"name": evil, "version": evil, "sha256": evil, "poses": [evil]}, evil,
-                    operator=evil, verdict=evil, phase=evil, reason=evil, unit={"model": evil, "firmware": evil},
-                    measurements=[{"name": evil, "value": 1.0, "units": evil, "low": None, "high": 1.0,
-                                   "outcome": evil, "limit": evil}],
-                    params={"method": evil, "held": {"source": evil}}, fits={evil: {"error": evil}},
-                    alignment={evil: evil}, per_pose={evil: {"static": {"rmse_deg": evil}}},
-                    phases=[{"name": evil, "status": evil, "seconds": evil}], files={evil: {"path": evil, "sha256": evil}},
-                    safe_state_problems=[evil], alarms_cleared=[{"axis": evil, "code": evil, "text": evil}],
-                    problems=[evil]).to_json()
+    doc = RunRecord(
+        evil,
+        evil,
+        evil,
+        evil,
+        {"name": evil, "version": evil, "sha256": evil, "poses": [evil]},
+        evil,
+        operator=evil,
+        verdict=evil,
+        phase=evil,
+        reason=evil,
+        unit={"model": evil, "firmware": evil},
+        measurements=[
+            {"name": evil, "value": 1.0, "units": evil, "low": None, "high": 1.0, "outcome": evil, "limit": evil}
+        ],
+        params={"method": evil, "held": {"source": evil}},
+        fits={evil: {"error": evil}},
+        alignment={evil: evil},
+        per_pose={evil: {"static": {"rmse_deg": evil}}},
+        phases=[{"name": evil, "status": evil, "seconds": evil}],
+        files={evil: {"path": evil, "sha256": evil}},
+        safe_state_problems=[evil],
+        alarms_cleared=[{"axis": evil, "code": evil, "text": evil}],
+        problems=[evil],
+    ).to_json()
     html = html_report(doc)
     assert "<script" not in html and evil not in html and "onmouseover=x" in html   # there, but as text
     assert html.count("&lt;script&gt;") >= 20
@@ -322,7 +345,7 @@ class _Cut:
     """Progress hook: take the line database down when the run enters a phase."""
 
     def __init__(self, proxy, phase):
-        from stations.progress import Progress
+        from compass_eol.stations.progress import Progress
         self.p = Progress(stream=open("/dev/null", "w"), live=False)
         self.proxy, self.phase = proxy, phase
 
@@ -384,7 +407,7 @@ def test_a_report_rebuilt_from_the_line_database_elsewhere_is_the_stations(tmp_p
 def test_a_progress_row_leaves_the_plot_series_to_the_final_one():
     """Eight units' progress rows at every phase copied every series (tens of ms each, on the event loop):
     a row in progress carries none, the final row all, and the record itself keeps them."""
-    from stations.runstore import INCOMPLETE, store_doc
+    from compass_eol.stations.runstore import INCOMPLETE, store_doc
     rec = make_record(1)
     rec.series = {"calibration": {"pose": [0] * 1000, "after_deg": [0.1] * 1000}}
     rec.phase_now = "verification"

@@ -8,18 +8,18 @@ from pathlib import Path
 
 import pytest
 
-from fixture.config import SerialConfig
-from fixture.sim.endpoints import load_endpoints
-from stations.config import ConfigError, load_station
+from compass_eol.fixture.config import SerialConfig
+from compass_eol.sim.endpoints import load_endpoints
+from compass_eol.stations.config import ConfigError, load_station
 
 from .test_cli import ROOT, cli
 
-STATION = ROOT / "stations" / "sim.toml"
+STATION = ROOT / "compass_eol" / "stations" / "sim.toml"
 
 
 def _cmd():
     exe = Path(sys.executable).with_name("compass-eol")
-    return [str(exe)] if exe.exists() else [sys.executable, "-m", "stations.cli"]
+    return [str(exe)] if exe.exists() else [sys.executable, "-m", "compass_eol"]
 
 
 def test_sim_serves_until_terminated_and_cleans_up(tmp_path):
@@ -34,8 +34,8 @@ def test_sim_serves_until_terminated_and_cleans_up(tmp_path):
             time.sleep(0.05)
         ep = load_endpoints(ep_path)
         assert ep["unit"] == {"serial": "SN-42", "kind": "noisy"}
-        from fixture.compass.driver import CompassDriver
-        from fixture.compass.serial import SerialCompassTransport
+        from compass_eol.fixture.compass.driver import CompassDriver
+        from compass_eol.fixture.compass.serial import SerialCompassTransport
         with CompassDriver(SerialCompassTransport(SerialConfig(ep["compass"]["serial"]["port"]))) as c:
             assert c.identify().serial == "SN-42"
     finally:
@@ -82,3 +82,9 @@ def test_sim_refuses_a_real_station(tmp_path):
 def test_bad_fault_flag_is_one_line(tmp_path):
     r = cli("sim", "--station", STATION, "--fault", "meltdown", "--duration", 1)
     assert r.returncode == 2 and "unknown kind 'meltdown'" in r.stderr
+
+
+def test_every_fault_kind_declared_has_one_handler_and_no_handler_lacks_a_kind():
+    from compass_eol.sim.faults import KINDS
+    from compass_eol.sim.injection import HANDLERS
+    assert set(HANDLERS) == set(KINDS)

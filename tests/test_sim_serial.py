@@ -2,13 +2,13 @@
 
 import serial
 
-from fixture.protocol import vectornav as V
+from compass_eol.fixture.protocol import vectornav
 
 from .helpers import Axes, fixture_s_later, run, wait_until
 
 
 def _first_ymr(port) -> tuple[float, float, float]:
-    parser = V.SentenceParser()
+    parser = vectornav.SentenceParser()
     got = []
     wait_until(lambda: got.extend(s for s in parser.feed(port.read(256)) if s.type == "YMR") or got,
                "a VNYMR sentence")
@@ -18,8 +18,8 @@ def _first_ymr(port) -> tuple[float, float, float]:
 def test_a_reader_away_for_a_minute_gets_fresh_samples_after_flushing(sim_factory):
     sim = sim_factory(time_scale=20.0)
     with serial.Serial(sim.endpoints["reference"]["port"], 115200, timeout=0.1) as port:
-        port.write(V.encode("VNWRG,07,100"))        # the station's stream: VNYMR at 100 Hz, then nobody reads
-        port.write(V.encode("VNWRG,06,14"))
+        port.write(vectornav.encode("VNWRG,07,100"))        # the station's stream: VNYMR at 100 Hz, then nobody reads
+        port.write(vectornav.encode("VNWRG,06,14"))
 
         async def tilt():
             async with Axes(sim) as ax:

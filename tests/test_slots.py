@@ -15,20 +15,20 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from calibration.model import ArxParams
-from fixture.protocol import compass_eol as P
-from fixture.sim.faults import parse_fault
-from fixture.sim.fixture import SimUnit
-from fixture.sim.process import SimProcess
-from fixture.sim.endpoints import with_endpoints
-from recipes.recipe import load_recipe
-from stations.config import load_station
-from stations.controller import Station
-from stations.progress import Progress
+from compass_eol.calibration.model import ArxParams
+from compass_eol.fixture.protocol import compass_eol as compass_protocol
+from compass_eol.sim.faults import parse_fault
+from compass_eol.sim.fixture import SimUnit
+from compass_eol.sim.process import SimProcess
+from compass_eol.sim.endpoints import with_endpoints
+from compass_eol.recipes.recipe import load_recipe
+from compass_eol.stations.config import load_station
+from compass_eol.stations.controller import Station
+from compass_eol.stations.progress import Progress
 
 ROOT = Path(__file__).resolve().parents[1]
-SIM4 = ROOT / "stations" / "sim4.toml"
-QUICK = ROOT / "recipes" / "quick.toml"
+SIM4 = ROOT / "compass_eol" / "stations" / "sim4.toml"
+QUICK = ROOT / "compass_eol" / "recipes" / "quick.toml"
 SCALE = 6.0
 GOOD = tuple(SimUnit("good", 21 + i) for i in range(4))
 
@@ -39,8 +39,10 @@ def cycle(tmp_path, units=GOOD, faults=(), mounts=None, serials=None, spy=None, 
     the station's Progress."""
     st = load_station(SIM4)
     fx = st.fixture
-    if mounts is not None:          # what the station config says of each slot's mounting
-        fx = dataclasses.replace(fx, slots=tuple(dataclasses.replace(s, mount_deg=m) for s, m in zip(fx.slots, mounts)))
+    if mounts is not None:  # what the station config says of each slot's mounting
+        fx = dataclasses.replace(
+            fx, slots=tuple(dataclasses.replace(s, mount_deg=m) for s, m in zip(fx.slots, mounts, strict=False))
+        )
     st = dataclasses.replace(st, data_dir=tmp_path / "data", fixture=fx)
     sim = SimProcess(fx, dataclasses.replace(st.sim, time_scale=SCALE, units=tuple(units),
                                                    can_channel="239.74.163.4", can_interface="udp_multicast",
@@ -86,7 +88,7 @@ def test_four_slots_three_pass_one_noisy_fails_each_with_its_own_record(tmp_path
         assert rec["serial"] == sim["slots"][r.slot - 1]["serial"] and rec["slot"]["number"] == r.slot
         assert rec["params"]["committed"]
         assert f"<td>{r.slot} of 4, mounted at" in (r.result.run_dir / "report.html").read_text()
-        assert sim["slots"][r.slot - 1]["source"] == P.SOURCE_COMMITTED     # its own block, its own unit
+        assert sim["slots"][r.slot - 1]["source"] == compass_protocol.SOURCE_COMMITTED     # its own block, its own unit
     assert "static_heading_rmse" in res[2].result.record.reason
     # the CAN slots went over the bus, the serial ones over their ports
     assert res[2].result.record.fixture["compass"]["transport"] == "can"
@@ -188,7 +190,7 @@ def test_an_empty_slot_is_left_out_and_a_wrong_unit_stores_nothing(tmp_path):
 def _cli(tmp_path, *args):
     import subprocess
     import sys
-    return subprocess.run([sys.executable, "-m", "stations.cli", "run", "--station", str(SIM4), "--recipe", str(QUICK),
+    return subprocess.run([sys.executable, "-m", "compass_eol", "run", "--station", str(SIM4), "--recipe", str(QUICK),
                            "--data-dir", str(tmp_path / "data"), *args], capture_output=True, text=True, cwd=ROOT,
                           timeout=600)
 
@@ -208,7 +210,7 @@ def test_every_slot_can_slots_included_runs_against_a_separate_simulator(tmp_pat
     import sys
     import time
     ep = tmp_path / "ep.json"
-    sim = subprocess.Popen([sys.executable, "-m", "stations.cli", "sim", "--station", str(SIM4), "--time-scale",
+    sim = subprocess.Popen([sys.executable, "-m", "compass_eol", "sim", "--station", str(SIM4), "--time-scale",
                             str(SCALE), "--endpoints", str(ep)], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                            cwd=ROOT)
     try:
@@ -248,7 +250,7 @@ def test_loop_asks_each_slot_and_prints_the_tally(tmp_path):
     """Enter for slots 1 and 3 (read from the unit), '-' for 2 and 4 (empty), then q."""
     import subprocess
     import sys
-    p = subprocess.run([sys.executable, "-m", "stations.cli", "run", "--station", str(SIM4), "--recipe", str(QUICK),
+    p = subprocess.run([sys.executable, "-m", "compass_eol", "run", "--station", str(SIM4), "--recipe", str(QUICK),
                         "--data-dir", str(tmp_path / "data"), "--loop", "--time-scale", str(SCALE)],
                        input="\n-\n\n-\nq\n", capture_output=True, text=True, cwd=ROOT, timeout=600)
     assert p.returncode == 0, p.stdout + p.stderr
@@ -260,7 +262,7 @@ def test_loop_asks_each_slot_and_prints_the_tally(tmp_path):
 def test_the_panel_refuses_a_multi_slot_station_in_one_line(tmp_path):
     import subprocess
     import sys
-    p = subprocess.run([sys.executable, "-m", "stations.cli", "panel", "--station", str(SIM4), "--recipe", str(QUICK)],
+    p = subprocess.run([sys.executable, "-m", "compass_eol", "panel", "--station", str(SIM4), "--recipe", str(QUICK)],
                        capture_output=True, text=True, cwd=ROOT, timeout=60)
     assert p.returncode == 2 and "the panel runs one-unit stations" in p.stderr
     assert len(p.stderr.strip().splitlines()) == 1
@@ -270,7 +272,7 @@ def test_a_slot_is_paired_across_slips_of_the_host_clock_that_bend_both_streams(
     """Two units on crystals 40 ppm apart, streamed by one simulator whose clock stood still three times
     (160 ms each, at the same host instant for both streams), each read a few ms late at random and the
     slot's reader starved through one stretch: the pairing of the two counters is the true one."""
-    from stations.slotlog import pair_clocks
+    from compass_eol.stations.slotlog import pair_clocks
     rng = np.random.default_rng(7)
     fixture_t = np.arange(0.0, 40.0, 0.02)                   # a 20 ms block each, 40 s of fixture time
     host = fixture_t / 6.0 + 2.0                              # time scale 6
@@ -289,8 +291,8 @@ def test_a_slot_is_paired_across_slips_of_the_host_clock_that_bend_both_streams(
 def _tilt_run(delay_of_t):
     """100 s at 100 Hz: six tilt moves of 30 deg spread over the run; the compass's specific force at
     t + delay_of_t(t) against the reference at t (a paired slot whose pairing left a rate error)."""
-    from fixture.sim.kinematics import true_body_vectors
-    from stations.recorder import Label
+    from compass_eol.sim.kinematics import true_body_vectors
+    from compass_eol.stations.recorder import Label
     t = np.arange(0, 100, 0.01)
     starts = np.arange(8.0, 98.0, 16.0)
     tilt = np.zeros_like(t)
@@ -302,7 +304,9 @@ def _tilt_run(delay_of_t):
     tc = t + delay_of_t(t)
     _, acc = true_body_vectors(np.zeros_like(t), pitch(tc), roll(tc), 50.0, 66.0)
     zeros = np.zeros_like(t)
-    block = P.SampleBlock(np.arange(len(t)), np.tile([20.0, 0, 40.0], (len(t), 1)), acc, zeros, zeros, zeros)
+    block = compass_protocol.SampleBlock(
+        np.arange(len(t)), np.tile([20.0, 0, 40.0], (len(t), 1)), acc, zeros, zeros, zeros
+    )
     ref = {"t_ref": t, "t_host": t, "sync_count": np.full(len(t), -1), "heading": zeros, "pitch": pitch(t),
            "roll": roll(t), "pairing_s": np.float64(0.6)}
     return block, ref, [Label(0, "calibration", 0, "dynamic")]
@@ -312,7 +316,7 @@ def test_a_paired_slots_rate_error_is_found_from_its_tilt_moves_and_removed():
     """The reference runs 2000 ppm slow against a paired slot (40 ms over the 100 s run, 80 ms from end to
     end around a 20 ms offset): the drift is found from the six tilt moves and the aligned reference
     follows the compass within a fraction of a sample; a slot on the sync wire is left alone."""
-    from stations.aligned import align
+    from compass_eol.stations.aligned import align
     block, ref, labels = _tilt_run(lambda t: 0.02 + 2000e-6 * (t - 50.0))
     al = align(block, ref, labels, 100.0, max_delay_s=0.1)
     assert al.drift == pytest.approx(2000e-6, rel=0.1)
@@ -327,10 +331,10 @@ def test_tilt_moves_a_paired_slots_stream_does_not_cover_are_left_out():
     had both CAN slots end ERROR in the fit: "arange: cannot compute length")."""
     import dataclasses
 
-    from stations.aligned import align
+    from compass_eol.stations.aligned import align
     block, ref, labels = _tilt_run(lambda t: 0.02 + 2000e-6 * (t - 50.0))
     keep = np.arange(len(block.counter)) < 6000              # the compass's first 60 s of the reference's 100
-    block = P.SampleBlock(*(np.asarray(getattr(block, f.name))[keep] for f in dataclasses.fields(block)))
+    block = compass_protocol.SampleBlock(*(np.asarray(getattr(block, f.name))[keep] for f in dataclasses.fields(block)))
     al = align(block, ref, labels, 100.0, max_delay_s=0.1)
     assert np.isfinite(al.delay.delay_s) and al.t[-1] < 60.0 and np.isfinite(al.drift)
 
@@ -338,7 +342,7 @@ def test_tilt_moves_a_paired_slots_stream_does_not_cover_are_left_out():
 def test_a_slots_clock_line_ignores_reads_that_all_ran_late_and_stretches_a_starved_reader_missed():
     """Host time of a slot's blocks: a true line, each read late by a random few ms, and three stretches
     whose every read waited 120 ms (its reader starved on a loaded host): the line is the true one."""
-    from stations.slotlog import clock_line
+    from compass_eol.stations.slotlog import clock_line
     rng = np.random.default_rng(5)
     counter = np.arange(0, 64_000, 10)
     true_a, true_b = 0.01 * (1 + 40e-6), 3.0                 # 100 Hz on a crystal 40 ppm fast

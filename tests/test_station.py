@@ -12,20 +12,20 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fixture.protocol import compass_eol as P
-from fixture.sim.endpoints import with_endpoints
-from fixture.sim.faults import FaultSpec
-from fixture.sim.fixture import SimulatedFixture
-from recipes.recipe import load_recipe
-from stations.config import load_station
-from stations.controller import Station
-from stations.progress import Progress
+from compass_eol.fixture.protocol import compass_eol as compass_protocol
+from compass_eol.sim.endpoints import with_endpoints
+from compass_eol.sim.faults import FaultSpec
+from compass_eol.sim.fixture import SimulatedFixture
+from compass_eol.recipes.recipe import load_recipe
+from compass_eol.stations.config import load_station
+from compass_eol.stations.controller import Station
+from compass_eol.stations.progress import Progress
 
 from .test_cli import ROOT, cli
 
-STATION = ROOT / "stations" / "sim.toml"
-QUICK = ROOT / "recipes" / "quick.toml"
-FIVE = ROOT / "recipes" / "five_pose.toml"
+STATION = ROOT / "compass_eol" / "stations" / "sim.toml"
+QUICK = ROOT / "compass_eol" / "recipes" / "quick.toml"
+FIVE = ROOT / "compass_eol" / "recipes" / "five_pose.toml"
 
 
 class FaultAt(Progress):
@@ -75,7 +75,7 @@ def run_station(tmp_path, recipe=QUICK, progress=None, compass="serial", line_st
 def test_end_to_end_cli_against_the_simulator_process(tmp_path):
     """The real CLI, the real simulator process, its real endpoints, the shipped recipe."""
     ep_path = tmp_path / "ep.json"
-    exe = [sys.executable, "-m", "stations.cli"]
+    exe = [sys.executable, "-m", "compass_eol"]
     sim = subprocess.Popen(exe + ["sim", "--station", str(STATION), "--endpoints", str(ep_path)],
                            cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     try:
@@ -119,7 +119,7 @@ def test_failing_unit_kinds(tmp_path, kind, failed):
     assert r.verdict == "FAIL" and failed in bad and failed in r.reason, (r.verdict, r.phase, r.reason)
     if kind == "dead_axis":
         assert r.phase == "fit"
-        assert sim.firmware.source == P.SOURCE_FACTORY          # nothing written
+        assert sim.firmware.source == compass_protocol.SOURCE_FACTORY          # nothing written
     assert not moving and np.allclose(tilt, 0.0, atol=0.05)
 
 
@@ -140,7 +140,10 @@ def test_fault_in_each_phase_ends_safe(tmp_path, phase, fault, detail, verdict, 
         assert res.run_dir is None and not any(tmp_path.rglob("record.json"))
     else:
         assert (res.run_dir / "record.json").exists() and (res.run_dir / "report.html").exists()
-    assert sim.firmware.source in (P.SOURCE_FACTORY, P.SOURCE_COMMITTED)   # old or new, never half
+    assert sim.firmware.source in (
+        compass_protocol.SOURCE_FACTORY,
+        compass_protocol.SOURCE_COMMITTED,
+    )  # old or new, never half
 
 
 def test_reset_during_write_back_keeps_the_old_parameters(tmp_path):
@@ -148,7 +151,7 @@ def test_reset_during_write_back_keeps_the_old_parameters(tmp_path):
         tmp_path, progress=lambda s: FaultAt(s, "write-back", FaultSpec("reset_during_write", "compass")))
     r = res.record
     assert (r.verdict, r.phase) == ("ERROR", "write-back") and "parameter data" in r.reason, r.reason
-    assert sim.firmware.source == P.SOURCE_FACTORY and sim.firmware.active == sim.firmware.nv
+    assert sim.firmware.source == compass_protocol.SOURCE_FACTORY and sim.firmware.active == sim.firmware.nv
     assert not moving and np.allclose(tilt, 0.0, atol=0.05)
 
 
@@ -163,7 +166,7 @@ def test_a_one_unit_station_draws_its_calibration_plot_once_and_not_while_the_fi
                                                                                           monkeypatch):
     """A one-unit station's background jobs are threads: a plot drawn there holds the GIL from the drivers
     while the fixture moves (Modbus replies came late), so its report draws it, after the safe state."""
-    import results.plots as plots
+    import compass_eol.results.plots as plots
     progress, drawn = Progress(stream=open("/dev/null", "w"), live=False), []     # it keeps .phase
     draw = plots.calibration_plot
 
@@ -180,7 +183,7 @@ def test_a_one_unit_station_draws_its_calibration_plot_once_and_not_while_the_fi
 def test_a_unit_on_can_passes(tmp_path):
     res, sim, moving, tilt = run_station(tmp_path, compass="can")
     assert res.record.verdict == "PASS", res.record.reason
-    assert sim.firmware.source == P.SOURCE_COMMITTED
+    assert sim.firmware.source == compass_protocol.SOURCE_COMMITTED
     # nearly every dwell sample is scored as static (4 points x 1 s x 100 Hz), not lost to reference noise
     assert res.record.per_pose["level"]["static"]["n"] >= 360
 
@@ -199,7 +202,7 @@ def test_a_reference_delivered_in_bursts_by_its_usb_adapter_is_waited_for_not_bl
 
 
 def test_runs_are_stored_and_a_bug_ends_in_error_safely(tmp_path):
-    from results.store import SqliteStore
+    from compass_eol.results.store import SqliteStore
 
     res, *_ = run_station(tmp_path, unit_kind="noisy")
     res2, sim, moving, tilt = run_station(tmp_path, progress=lambda s: FaultAt(
@@ -220,10 +223,10 @@ def test_runs_are_stored_and_a_bug_ends_in_error_safely(tmp_path):
 def test_loop_runs_unit_after_unit_and_asks_again_for_a_wrong_serial(tmp_path):
     """Three cycles in a row in one process (the turntable winds up each cycle and must unwind to home);
     a malformed and a mistyped serial are asked again and store nothing."""
-    from results.store import SqliteStore
+    from compass_eol.results.store import SqliteStore
 
     exe = Path(sys.executable).with_name("compass-eol")
-    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "stations.cli"]
+    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "compass_eol"]
     r = subprocess.run(cmd + ["run", "--station", str(STATION), "--recipe", str(QUICK), "--loop", "--time-scale", "20",
                               "--data-dir", str(tmp_path / "d")],
                        input="../evil\nWRONG-SN\nSIM000001\n\n\nq\n",
@@ -231,7 +234,8 @@ def test_loop_runs_unit_after_unit_and_asks_again_for_a_wrong_serial(tmp_path):
     assert "serial entered '../evil'" in r.stdout and "scan again" in r.stdout
     assert "wrong unit:" in r.stdout and "operator entered 'WRONG-SN'" in r.stdout and "nothing stored" in r.stdout
     assert r.stdout.count("SIM000001: PASS") == 3, r.stdout + r.stderr
-    assert "3 unit(s): PASS 3, FAIL 0, ABORTED 0, ERROR 0" in r.stdout and r.returncode == 0
+    # the mistyped serial is in the tally and the exit status, as a multi-slot cycle's wrong unit is (one tally)
+    assert "4 unit(s): PASS 3, FAIL 0, WRONG UNIT 1, ABORTED 0, ERROR 0" in r.stdout and r.returncode == 2
     assert r.stdout.count("waiting for the next unit") == 6
     assert sorted(p.name for p in (tmp_path / "d").iterdir() if not p.name.startswith(".")) == \
         ["SIM000001", "results.sqlite"]

@@ -17,20 +17,20 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fixture.protocol import compass_eol as P
-from fixture.sim.faults import FaultSpec
-from fixture.sim.fixture import SimulatedFixture
-from results.store import PostgresStore, SqliteStore
-from results.writer import ResultsWriter
-from stations import cli
-from stations.config import load_station
+from compass_eol.fixture.protocol import compass_eol as compass_protocol
+from compass_eol.sim.faults import FaultSpec
+from compass_eol.sim.fixture import SimulatedFixture
+from compass_eol.results.store import PostgresStore, SqliteStore
+from compass_eol.results.writer import ResultsWriter
+from compass_eol.cli import entry as cli  # noqa: E402
+from compass_eol.stations.config import load_station
 
 from .pg import TcpProxy
 from .test_cli import ROOT
 from .test_station import FIVE, QUICK, STATION, FaultAt, run_station
 
 EXE = Path(sys.executable).with_name("compass-eol")
-CMD = [str(EXE)] if EXE.exists() else [sys.executable, "-m", "stations.cli"]
+CMD = [str(EXE)] if EXE.exists() else [sys.executable, "-m", "compass_eol"]
 
 
 @pytest.fixture
@@ -122,7 +122,7 @@ def test_a_drive_alarm_is_cleared_only_where_the_station_allows_it(tmp_path, sim
 
 
 def test_an_estop_code_can_never_be_made_clearable(tmp_path):
-    from stations.config import ConfigError
+    from compass_eol.stations.config import ConfigError
     with pytest.raises(ConfigError, match="never cleared by software"):
         load_station(_station(tmp_path, "\n[safety]\nclear_alarms = [0xE0]\n"))
 
@@ -141,8 +141,8 @@ def test_a_recipe_over_an_axis_limit_is_refused_before_any_modbus_request(tmp_pa
 
 
 def test_a_tilt_beyond_the_stage_travel_is_named_with_both_keys(tmp_path):
-    from recipes.recipe import load_recipe
-    from stations.preflight import problems
+    from compass_eol.recipes.recipe import load_recipe
+    from compass_eol.stations.preflight import problems
     st = load_station(_station(tmp_path, **{"min_deg = -45.0\nmax_deg = 45.0\n\n[axes.roll]":
                                             "min_deg = -20.0\nmax_deg = 20.0\n\n[axes.roll]"}))
     found = problems(load_recipe(QUICK), st)
@@ -155,7 +155,7 @@ def test_a_delay_beyond_the_search_window_is_an_error_naming_both_streams(tmp_pa
     r = res.record
     assert (r.verdict, r.phase) == ("ERROR", "fit") and "edge of the +-100 ms" in r.reason, r.reason
     assert "compass on /tmp/compass-eol-sim-" in r.reason and "reference (VN-100)" in r.reason
-    assert sim.firmware.source == P.SOURCE_FACTORY and not moving
+    assert sim.firmware.source == compass_protocol.SOURCE_FACTORY and not moving
 
 
 # -- names from outside --------------------------------------------------------------------
@@ -191,7 +191,11 @@ def test_exit_codes_follow_the_verdict(tmp_path, sim_ep, capsys):
     assert run_cli(*base) == cli.EXIT_FAIL
     sim.inject(FaultSpec("no_response", "azimuth"))
     assert run_cli(*base) == cli.EXIT_DEVICE
-    assert "SIM000001: FAIL" in (out := capsys.readouterr().out) and "SIM000001: ERROR (self-check: " in out and "no reply" in out
+    assert (
+        "SIM000001: FAIL" in (out := capsys.readouterr().out)
+        and "SIM000001: ERROR (self-check: " in out
+        and "no reply" in out
+    )
 
 
 def test_a_unit_beyond_the_stability_gate_fails_on_the_gate(tmp_path):
@@ -215,7 +219,7 @@ def test_a_recipe_can_drop_verification(tmp_path):
     assert r.verdict == "PASS", r.reason
     assert [p["name"] for p in r.phases] == ["self-check", "home", "calibration", "fit", "write-back", "safe state",
                                             "record"]
-    assert sim.firmware.source == P.SOURCE_COMMITTED and r.per_pose == {}
+    assert sim.firmware.source == compass_protocol.SOURCE_COMMITTED and r.per_pose == {}
 
 
 # -- final means final: kill -9 in each phase ------------------------------------------------
@@ -223,7 +227,7 @@ def test_a_recipe_can_drop_verification(tmp_path):
 def test_the_next_start_removes_what_a_killed_run_left_half_written(tmp_path):
     """Killed while writing its ``.current-run`` marker (the temp file is there, the marker is not) or
     while writing in its run folder: the next start removes both."""
-    from stations.runstore import RunStore
+    from compass_eol.stations.runstore import RunStore
     run_dir = tmp_path / "runs" / "r1"
     run_dir.mkdir(parents=True)
     (run_dir / ".record.json.abc.tmp").write_text("{")
@@ -287,8 +291,8 @@ def _fixture_state(ep):
     """Read the simulator process's axes over Modbus, as any master would."""
     import asyncio
 
-    from fixture.modbus.axis import ModbusAxis, ModbusLine
-    from fixture.sim.endpoints import load_endpoints, with_endpoints
+    from compass_eol.fixture.modbus.axis import ModbusAxis, ModbusLine
+    from compass_eol.sim.endpoints import load_endpoints, with_endpoints
 
     cfg = with_endpoints(load_station(STATION).fixture, load_endpoints(ep))
 
@@ -448,17 +452,19 @@ def test_two_runs_in_a_row_against_one_simulator_process(tmp_path, sim_ep):
 # -- faults of the parameter path and of a slow drive -----------------------------------------
 
 @pytest.mark.parametrize("kind, text, holds", [
-    ("bad_crc", "CRC32", (P.SOURCE_FACTORY, P.SOURCE_WRITTEN)),
-    ("readback_mismatch", "read back", (P.SOURCE_FACTORY, P.SOURCE_WRITTEN)),
-    ("power_loss_commit", "no reply to commit", (P.SOURCE_FACTORY,)),
+    ("bad_crc", "CRC32", (compass_protocol.SOURCE_FACTORY, compass_protocol.SOURCE_WRITTEN)),
+    ("readback_mismatch", "read back", (compass_protocol.SOURCE_FACTORY, compass_protocol.SOURCE_WRITTEN)),
+    ("power_loss_commit", "no reply to commit", (compass_protocol.SOURCE_FACTORY,)),
 ])
 def test_a_faulty_write_back_is_an_error_and_the_unit_holds_a_whole_block(tmp_path, kind, text, holds):
-    res, sim, moving, tilt = run_station(tmp_path, progress=lambda s: FaultAt(s, "write-back", FaultSpec(kind, "compass")))
+    res, sim, moving, tilt = run_station(
+        tmp_path, progress=lambda s: FaultAt(s, "write-back", FaultSpec(kind, "compass"))
+    )
     r = res.record
     assert (r.verdict, r.phase) == ("ERROR", "write-back") and text in r.reason, (r.verdict, r.phase, r.reason)
     fw = sim.firmware
-    assert fw.source in holds and fw.nv_source == P.SOURCE_FACTORY       # nothing half-committed
-    assert P.ParamBlock.decode(fw.active) and not moving and np.allclose(tilt, 0.0, atol=0.05)
+    assert fw.source in holds and fw.nv_source == compass_protocol.SOURCE_FACTORY       # nothing half-committed
+    assert compass_protocol.ParamBlock.decode(fw.active) and not moving and np.allclose(tilt, 0.0, atol=0.05)
 
 
 def test_a_slow_drive_is_survived_and_a_silent_one_named(tmp_path):
@@ -483,7 +489,7 @@ def test_a_stuck_axis_is_caught_from_the_reference_attitude(tmp_path, axis, deta
     r = res.record
     assert (r.verdict, r.phase) == ("ERROR", "calibration") and text in r.reason and f"{axis} axis" in r.reason, \
         r.reason
-    assert sim.firmware.source == P.SOURCE_FACTORY and not moving
+    assert sim.firmware.source == compass_protocol.SOURCE_FACTORY and not moving
 
 
 # -- the reference's SyncIn count, a re-plugged adapter, a noisy line --------------------------
@@ -494,7 +500,7 @@ def test_a_jump_of_the_reference_sync_count_is_an_error_not_a_misaligned_fit(tmp
         s, "calibration", FaultSpec("sync_jump", "reference", float(jump)), detail="pose 2/3"))
     r = res.record
     assert (r.verdict, r.phase) == ("ERROR", "fit") and text in r.reason and "reference" in r.reason, r.reason
-    assert sim.firmware.source == P.SOURCE_FACTORY and not moving and np.allclose(tilt, 0.0, atol=0.05)
+    assert sim.firmware.source == compass_protocol.SOURCE_FACTORY and not moving and np.allclose(tilt, 0.0, atol=0.05)
 
 
 @pytest.mark.parametrize("target", ["reference", "compass"])
@@ -503,11 +509,11 @@ def test_an_adapter_pulled_mid_run_names_its_port_and_the_next_run_needs_no_rest
     ERROR naming the port, and the next unit on the same station process runs as if nothing happened."""
     import asyncio
 
-    from recipes.recipe import load_recipe
-    from stations.controller import Station
-    from stations.progress import Progress
+    from compass_eol.recipes.recipe import load_recipe
+    from compass_eol.stations.controller import Station
+    from compass_eol.stations.progress import Progress
 
-    from fixture.sim.endpoints import with_endpoints
+    from compass_eol.sim.endpoints import with_endpoints
     st = dataclasses.replace(load_station(STATION), data_dir=tmp_path / "data")
     with SimulatedFixture(st.fixture, dataclasses.replace(st.sim, time_scale=20.0)) as sim:
         fixture = with_endpoints(st.fixture, sim.endpoints)
@@ -554,7 +560,7 @@ def test_a_noisy_serial_line_loses_frames_not_the_verdict(tmp_path, kind):
 def test_the_soak_benchmark_checks_each_cycle_and_the_station_process(tmp_path):
     """Three cycles through a real `run --loop`: clean, an e-stop (the technician must release it, or the
     next unit aborts too), a write-back fault: each verdict allowed, the unit whole, one run stored each."""
-    from benchmarks import soak
+    from compass_eol.bench import soak
     plans = [soak.CLEAN, next(p for p in soak.PLANS if p.name == "estop"),
              next(p for p in soak.PLANS if p.name == "bad_crc:compass"), soak.CLEAN]
     md, ok = soak.run(QUICK, time_scale=20.0, plans=plans, progress=lambda m: None)
@@ -569,8 +575,8 @@ def test_a_motion_check_waits_for_the_reference_to_catch_up_with_the_compass():
     """The reader takes the reference before the compass in each round: right after a wait on compass
     samples the reference may be a round behind (at a loaded host and a fast clock, degrees of a turn).
     The check must wait for the SyncIn count to reach the compass, not judge the move on stale samples."""
-    from fixture.reference import ReferenceSample
-    from stations.recorder import StreamRecorder
+    from compass_eol.fixture.reference import ReferenceSample
+    from compass_eol.stations.recorder import StreamRecorder
 
     class Named:
         name = "reference (test)"
@@ -604,7 +610,7 @@ def _sync_streams(n=20_000, scale=15.0, seed=2):
 def test_a_compass_reader_that_ran_late_for_a_while_is_not_taken_for_extra_sync_edges():
     """At 15x a compass reader starved for 0.13 s of host time is 200 samples behind for 200 samples: the
     reference looks 200 edges ahead, for a moment; it is not a jump."""
-    from stations.aligned import check_sync_counts
+    from compass_eol.stations.aligned import check_sync_counts
     count, latest, host = _sync_streams()
     latest[8_000:8_200] -= 200
     check_sync_counts(count, latest, 100.0, host)
@@ -612,7 +618,7 @@ def test_a_compass_reader_that_ran_late_for_a_while_is_not_taken_for_extra_sync_
 
 @pytest.mark.parametrize("at", [500, 8_000, 19_000])
 def test_extra_sync_edges_that_stay_are_an_error_wherever_they_come(at):
-    from stations.aligned import SyncCountError, check_sync_counts
+    from compass_eol.stations.aligned import SyncCountError, check_sync_counts
     count, latest, host = _sync_streams()
     count = count + np.where(np.arange(len(count)) >= at, 120, 0)      # 120 extra edges, for good
     with pytest.raises(SyncCountError, match="120 edges ahead"):
@@ -622,7 +628,7 @@ def test_extra_sync_edges_that_stay_are_an_error_wherever_they_come(at):
 def test_a_unit_that_never_answers_is_the_stations_event_and_nothing_is_stored(tmp_path):
     """The port opened, nothing answered on it (no unit in the nest, a cable off): no serial to file a
     run under, so no folder, report or store row; the verdict names the compass."""
-    from fixture.sim.fixture import SimUnit
+    from compass_eol.sim.fixture import SimUnit
     res, sim, moving, tilt = run_station(tmp_path, units=(SimUnit(present=False),))
     r = res.record
     assert (r.verdict, r.phase) == ("ERROR", "self-check") and "compass" in r.reason
@@ -633,7 +639,7 @@ def test_a_unit_that_never_answers_is_the_stations_event_and_nothing_is_stored(t
 
 
 def test_run_says_nothing_was_stored_when_no_unit_answered(tmp_path, sim_ep, capsys):
-    from fixture.sim.fixture import SimUnit
+    from compass_eol.sim.fixture import SimUnit
     sim, ep = sim_ep(units=(SimUnit(present=False),))
     code = run_cli("run", "--station", STATION, "--recipe", QUICK, "--endpoints", ep, "--data-dir", tmp_path / "d")
     out = capsys.readouterr().out

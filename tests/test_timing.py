@@ -12,17 +12,17 @@ import types
 import numpy as np
 import pytest
 
-from fixture.errors import DeviceTimeoutError, HostStarvedError, ProtocolError
-from fixture.loopwatch import LoopWatch
-from fixture.modbus.axis import ModbusLine, mismatch
-from fixture.config import LineConfig
-from fixture.protocol import compass_can as C
-from fixture.protocol import compass_eol as P
-from fixture.protocol import compass_frame as F
-from fixture.sim import clock as clock_module
-from fixture.sim.clock import SimClock
-from fixture.sim.firmware import ArxFilter
-from fixture.sim.rtu_line import RtuWire, modbus_crc
+from compass_eol.fixture.errors import DeviceTimeoutError, HostStarvedError, ProtocolError
+from compass_eol.fixture.loopwatch import LoopWatch
+from compass_eol.fixture.modbus.axis import ModbusLine, mismatch
+from compass_eol.fixture.config import LineConfig
+from compass_eol.fixture.protocol import compass_can
+from compass_eol.fixture.protocol import compass_eol as compass_protocol
+from compass_eol.fixture.protocol import compass_frame
+from compass_eol.sim import clock as clock_module
+from compass_eol.sim.clock import SimClock
+from compass_eol.sim.firmware import ArxFilter
+from compass_eol.sim.rtu_line import RtuWire, modbus_crc
 
 
 def _samples(n=60, seed=1):
@@ -32,24 +32,26 @@ def _samples(n=60, seed=1):
 
 
 def _one(i, c, m, a, h, p, r):
-    return P.Sample(int(c[i]), tuple(m[i]), tuple(a[i]), float(h[i]), float(p[i]), float(r[i]))
+    return compass_protocol.Sample(int(c[i]), tuple(m[i]), tuple(a[i]), float(h[i]), float(p[i]), float(r[i]))
 
 
 def test_a_block_of_stream_frames_is_the_frames_of_its_samples_back_to_back():
     s = _samples()
-    block = F.encode_many(0x00, P.SAMPLE, P.encode_samples(*s))
-    assert block == b"".join(F.encode(0x00, P.SAMPLE, _one(i, *s).encode()) for i in range(len(s[0])))
+    block = compass_frame.encode_many(0x00, compass_protocol.SAMPLE, compass_protocol.encode_samples(*s))
+    assert block == b"".join(
+        compass_frame.encode(0x00, compass_protocol.SAMPLE, _one(i, *s).encode()) for i in range(len(s[0]))
+    )
 
 
 def test_a_block_of_can_stream_messages_is_what_the_dbc_codes_and_decodes():
     s = _samples()
-    coded = C.encode_samples(*s)
-    db = C.database()
+    coded = compass_can.encode_samples(*s)
+    db = compass_can.database()
     for i in range(len(s[0])):
-        for name, payload in C.encode_sample(_one(i, *s)).items():
+        for name, payload in compass_can.encode_sample(_one(i, *s)).items():
             assert bytes(coded[name][i]) == payload
             want = db.get_message_by_name(name).decode(payload, decode_choices=False)
-            got = C.decode_stream(name, payload)
+            got = compass_can.decode_stream(name, payload)
             assert got.keys() == want.keys() and all(got[k] == pytest.approx(want[k]) for k in want)
 
 
@@ -57,7 +59,7 @@ def _block(p=2, q=1, seed=4):
     rng = np.random.default_rng(seed)
     a = tuple(np.eye(3) * (0.6 if m == 0 else 0.1) + rng.normal(0, 0.02, (3, 3)) for m in range(p + 1))
     b = tuple(np.eye(3) * 0.3 + rng.normal(0, 0.02, (3, 3)) for _ in range(q))
-    return P.ParamBlock(100.0, a, b, rng.normal(0, 1, 3))
+    return compass_protocol.ParamBlock(100.0, a, b, rng.normal(0, 1, 3))
 
 
 @pytest.mark.parametrize("q", [0, 1, 2])
@@ -66,7 +68,7 @@ def test_the_firmware_filter_on_blocks_is_the_recursion_sample_by_sample(q):
     v = np.random.default_rng(2).normal(0, 30, (400, 3))
     modal, looped = ArxFilter(blk), ArxFilter(blk)
     looped._modes = None                             # the sample-by-sample loop
-    got = np.concatenate([modal.step(v[i:i + k]) for i, k in zip((0, 1, 50, 170), (1, 49, 120, 230))])
+    got = np.concatenate([modal.step(v[i:i + k]) for i, k in zip((0, 1, 50, 170), (1, 49, 120, 230), strict=False)])
     want = np.concatenate([looped.step(v[:200]), looped.step(v[200:])])
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-9)
 
@@ -124,7 +126,7 @@ def test_the_fixture_clock_slips_by_what_the_simulator_lost_beyond_its_gap(monke
 def test_a_stall_fault_stops_the_simulator_and_its_clock_slips_by_it(monkeypatch):
     """``stall::300``: every thread that reads the fixture clock waits 0.3 s, and the clock stands still
     for what is beyond the gap it allows (no burst of stale samples after it)."""
-    from fixture.sim.faults import parse_fault
+    from compass_eol.sim.faults import parse_fault
     wall = [100.0]
     monkeypatch.setattr(clock_module.time, "monotonic", lambda: wall[0])
     monkeypatch.setattr(clock_module.time, "sleep", lambda s: wall.__setitem__(0, wall[0] + s))
@@ -230,8 +232,8 @@ def test_a_stall_the_watch_has_not_woken_from_yet_counts():
 def test_the_fit_runs_on_one_blas_thread(monkeypatch):
     from threadpoolctl import threadpool_info
 
-    import calibration.fit as fit_module
-    from benchmarks.simdata import simulated_dataset
+    import compass_eol.calibration.fit as fit_module
+    from compass_eol.sim.datasets import simulated_dataset
     seen = []
     real = fit_module._fit_core
 
@@ -274,25 +276,23 @@ def test_an_error_while_the_simulator_stood_still_says_the_host_may_be_to_blame(
     """The pitch drive goes silent 1 s (fixture) after the simulator stopped for 0.4 s: the ERROR names the
     drive, and says the simulator's clock stood still during the run. Without the stall it does not."""
     import dataclasses
-    from pathlib import Path
 
-    from fixture.sim.endpoints import with_endpoints
-    from fixture.sim.faults import parse_fault
-    from fixture.sim.process import SimProcess
-    from recipes.recipe import load_recipe
-    from stations.config import load_station
-    from stations.controller import Station
-    from stations.progress import Progress
+    from compass_eol.sim.endpoints import with_endpoints
+    from compass_eol.sim.faults import parse_fault
+    from compass_eol.sim.process import SimProcess
+    from compass_eol.recipes.recipe import load_recipe
+    from compass_eol.stations.config import load_station
+    from compass_eol.stations.controller import Station
+    from compass_eol.stations.progress import Progress
 
-    root = Path(__file__).resolve().parents[1]
-    st = load_station(root / "stations" / "sim.toml")
+    st = load_station("sim")
     st = dataclasses.replace(st, data_dir=tmp_path / "data")
     faults = (["stall::400@20"] if stall else []) + ["no_response:pitch@21"]
     sim = SimProcess(st.fixture, dataclasses.replace(st.sim, time_scale=20.0,
                                                      faults=tuple(parse_fault(f) for f in faults)))
     ep = sim.start()
     try:
-        station = Station(st, load_recipe(root / "recipes" / "quick.toml"), with_endpoints(st.fixture, ep), 20.0,
+        station = Station(st, load_recipe("quick"), with_endpoints(st.fixture, ep), 20.0,
                           Progress(open(os.devnull, "w"), live=False))
         station.fixture_slipped = sim.slipped_s
         rec = asyncio.run(station.run()).record
@@ -310,7 +310,7 @@ class _QueuedReplies:
     def __new__(cls, backlog: bool):
         import threading
 
-        from fixture.compass.transport import CompassTransport
+        from compass_eol.fixture.compass.transport import CompassTransport
 
         class Stub(CompassTransport):
             name, timeout_s = "slot 3 compass on CAN", 0.2
@@ -324,13 +324,13 @@ class _QueuedReplies:
 
 
 def test_a_reply_queued_behind_a_receive_backlog_is_waited_for_and_only_then():
-    assert _QueuedReplies(backlog=True)._request_once(P.STREAM_STOP, b"", None) == b"ok"
+    assert _QueuedReplies(backlog=True)._request_once(compass_protocol.STREAM_STOP, b"", None) == b"ok"
     with pytest.raises(DeviceTimeoutError, match="no reply to"):
-        _QueuedReplies(backlog=False)._request_once(P.STREAM_STOP, b"", None)
+        _QueuedReplies(backlog=False)._request_once(compass_protocol.STREAM_STOP, b"", None)
 
 
 def test_a_bus_reader_is_behind_while_it_handles_frames_stamped_before_the_moment():
-    from fixture.compass.can import ReceiveMark
+    from compass_eol.fixture.compass.can import ReceiveMark
     mark = ReceiveMark()
     assert not mark.behind(time.monotonic())                       # nothing read yet
     mark.stamp, mark.handled_at = time.time() - 1.0, time.monotonic()
@@ -342,7 +342,7 @@ def test_a_bus_reader_is_behind_while_it_handles_frames_stamped_before_the_momen
 
 
 def test_a_move_is_polled_often_near_its_end_and_seldom_before():
-    from fixture.modbus.axis import POLL_MAX_S, poll_interval
+    from compass_eol.fixture.modbus.axis import POLL_MAX_S, poll_interval
     assert poll_interval(None, (1.0, 0.0), 90.0, 0.01) == 0.01                  # nothing seen yet
     assert poll_interval((0.0, 0.0), (0.1, 3.0), 90.0, 0.01) == POLL_MAX_S      # 30 deg/s, 87 deg to go
     assert poll_interval((0.0, 85.0), (0.1, 88.0), 90.0, 0.01) == pytest.approx(2 / 30 / 2)
@@ -354,8 +354,8 @@ def test_a_move_is_polled_often_near_its_end_and_seldom_before():
 
 
 def test_an_alarm_read_after_this_process_was_not_scheduled_says_so(sim_factory):
-    from fixture.modbus.axis import AxisAlarmError
-    from fixture.sim.faults import FaultSpec
+    from compass_eol.fixture.modbus.axis import AxisAlarmError
+    from compass_eol.sim.faults import FaultSpec
 
     from .helpers import Axes, run
     sim = sim_factory()

@@ -1,0 +1,107 @@
+"""compass-eol command line: one module per command, this one parses and maps errors to exit statuses.
+
+Exit status: 0 success; 1 a benchmark missed a requirement; 2 bad input,
+insufficient data or an unusable result (one line on stderr says which file,
+line, column or parameter and why); 3 a device of the fixture or a store
+failed (the line names the device and what it was doing); 130 interrupted.
+``run``: 0 PASS, 1 FAIL, 2 bad input or usage, 3 ERROR, 4 ABORTED, 130
+interrupted at a prompt; with ``--loop`` the worst verdict of its units.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+from . import bench, demo, doctor, fit, init, panel, results, run, sim
+from .exits import EXIT_ABORTED, EXIT_BAD_INPUT, EXIT_DEVICE, EXIT_FAIL, EXIT_INTERRUPTED, EXIT_OK  # noqa: F401
+
+#: The commands in the order --help lists them: each module's add_parser adds its own.
+COMMANDS = (fit, bench, sim, run, results, panel, doctor, demo, init)
+
+
+class _VersionAction(argparse.Action):
+    """--version, looked up only when asked (importlib.metadata costs every other command ~10 ms)."""
+
+    def __init__(self, option_strings, dest=argparse.SUPPRESS, **kw):
+        super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS, **kw)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        from compass_eol.stations.version import software_version
+        parser.exit(message=f"compass-eol {software_version()}\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="compass-eol", description="End-of-line electronic compass calibration.",
+                                 epilog="Exit status: 0 success (run: PASS), 1 FAIL or a benchmark missed, 2 bad "
+                                 "input or usage, 3 a device or store failed (run: ERROR), 4 run ABORTED, "
+                                 "130 interrupted.")
+    ap.add_argument("--version", action=_VersionAction, help="show the installed version and exit")
+    sub = ap.add_subparsers(dest="command", required=True)
+    for command in COMMANDS:
+        command.add_parser(sub)
+    return ap
+
+
+def _loaded(*names: tuple[str, str]) -> tuple[type, ...]:
+    """The exception classes (module, name) of the modules that were imported: one never imported
+    cannot have raised its error, and importing the store, the fixture and asyncio only to name their
+    errors would cost every command (an offline fit above all) about 60 ms."""
+    return tuple(getattr(sys.modules[m], n) for m, n in names if m in sys.modules)
+
+
+#: The optional extra that installs each import a command may need (pyproject.toml).
+EXTRAS = {"pymodbus": "station", "serial": "station", "can": "station", "cantools": "station",
+          "msgpack": "station", "matplotlib": "station", "starlette": "panel", "uvicorn": "panel",
+          "psycopg": "line", "selenium": "test"}
+
+
+def _exit_status(e: Exception) -> int | None:
+    """The exit status for an error that reached the top, its one line printed; None: not ours."""
+    if isinstance(e, ModuleNotFoundError) and (e.name or "").split(".")[0] in EXTRAS:
+        top = e.name.split(".")[0]
+        print(f"compass-eol: error: this command needs the {EXTRAS[top]!r} extra (no module {top!r}): "
+              f"pip install 'compass-eol[{EXTRAS[top]}]'", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    if isinstance(
+        e, _loaded(("compass_eol.stations.offloop", "OffLoopTimeout"), ("compass_eol.fixture.errors", "FixtureError"))
+    ):
+        # a device or store that did not answer (an OffLoopTimeout is a TimeoutError, so an OSError)
+        print(f"compass-eol: device error: {e}", file=sys.stderr)
+        return EXIT_DEVICE
+    if isinstance(e, BrokenPipeError):  # `... | head`: the reader has what it wanted; say nothing more
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_OK
+    if isinstance(e, (ValueError, OSError)):
+        # CalibrationError, UsageError and MissingStoreError are ValueErrors; their messages name the culprit.
+        msg = str(e).splitlines()[0] if str(e) else type(e).__name__
+        if isinstance(e, OSError) and e.filename and str(e.filename) not in msg:
+            msg = f"{e.filename}: {msg}"
+        print(f"compass-eol: error: {msg}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    if isinstance(e, _loaded(("compass_eol.results.store", "StoreError"))):   # the store is there but cannot be used
+        print(f"compass-eol: error: {e}", file=sys.stderr)
+        return EXIT_DEVICE
+    return None
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    if hasattr(args, "log_level"):
+        from compass_eol.stations.logs import setup
+        setup(args.log_level, args.log_file)
+    try:
+        return args.func(args)
+    except KeyboardInterrupt:
+        print("compass-eol: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except Exception as e:
+        code = _exit_status(e)
+        if code is None:
+            raise
+        return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,82 @@
+"""``compass-eol panel`` and ``screenshots``: the operator panel for one station and recipe (docs/panel.md)."""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+from .common import UNIT_KINDS, log_args, sim_options, time_scale
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("panel", help="serve the operator panel: the station's cycles run from a browser",
+                       epilog="Exit status: 0 stopped (Ctrl-C, SIGTERM: a running unit is aborted and made "
+                       "safe first), 2 bad input (config, recipe, --bind, token), 3 a device failed at start.")
+    p.add_argument("--station", required=True, help="station config: a shipped name (sim) or a path")
+    p.add_argument("--recipe", required=True, help="recipe: a shipped name (five_pose, fast, quick) or a path")
+    p.add_argument("--bind", default="127.0.0.1:8080", metavar="HOST:PORT",
+                   help="where to listen (default 127.0.0.1:8080; any other host needs the token; port 0: any)")
+    p.add_argument("--operator", default=os.environ.get("COMPASS_EOL_OPERATOR", ""),
+                   help="operator id shown and recorded (default $COMPASS_EOL_OPERATOR; changeable on the page)")
+    p.add_argument("--engineering", action="store_true",
+                   help="run a recipe the station does not accept in production: every unit marked ENGINEERING, "
+                   "never in yield")
+    p.add_argument("--url-file", type=Path, help="write the panel's URL here once it listens (for scripts)")
+    p.add_argument("--endpoints", type=Path, help="a running `compass-eol sim`'s endpoints file")
+    p.add_argument("--data-dir", type=Path, help="override the station's data directory")
+    p.add_argument("--time-scale", type=time_scale, help="simulated station: fixture clock speed-up")
+    p.add_argument("--unit-kind", choices=UNIT_KINDS, help="simulated station: kind of the units placed")
+    p.add_argument("--unit-seed", type=int, help="simulated station: the first unit (each next unit is the next seed)")
+    log_args(p)
+    p.set_defaults(func=cmd_panel)
+    add_screenshots_parser(sub)
+
+
+def add_screenshots_parser(sub) -> None:
+    p = sub.add_parser("screenshots", help="photograph the panel in each state (headless Chromium, simulated "
+                       "station) for docs/panel.md")
+    p.add_argument("--out", type=Path, default=Path("docs/panel"), help="folder for the PNGs (default docs/panel)")
+    p.add_argument("--update", type=Path, metavar="FILE", help="rewrite the gallery section of FILE (docs/panel.md)")
+    p.set_defaults(func=cmd_screenshots)
+
+
+def cmd_screenshots(args) -> int:
+    from compass_eol.panel import screenshots
+    from compass_eol.panel.browser import BrowserMissing
+    try:
+        shots = screenshots.run(args.out, progress=lambda m: print(m, file=sys.stderr, flush=True))
+    except (BrowserMissing, RuntimeError) as e:     # no browser here, or the panel never reached a state
+        print(f"compass-eol: error: {e}", file=sys.stderr)
+        return 3
+    if args.update:
+        screenshots.update_doc(args.update, screenshots.gallery(shots, args.out, args.update))
+    print(f"{len(shots)} screenshots in {args.out}")
+    return 0
+
+
+def cmd_panel(args) -> int:
+    from compass_eol.common.fileio import atomic_write_text
+    from compass_eol.panel.build import build_panel, check_station, config_token, panel_url
+    from compass_eol.panel.server import PanelServer, bind_socket
+    from compass_eol.stations.compose import open_station
+    from compass_eol.stations.config import load_station
+
+    cfg = check_station(load_station(args.station))
+    with open_station(cfg, args.recipe, endpoints=args.endpoints, data_dir=args.data_dir,
+                      sim=sim_options(args)) as opened:
+        app, control, access = build_panel(opened, args.bind, args.operator,
+                                           "engineering" if args.engineering else "production", args.url_file,
+                                           args.unit_seed)
+        sock = bind_socket(access.host, access.port)
+        port = sock.getsockname()[1]
+        configured, where = config_token(control.cfg)
+        url = panel_url(access, port, access.token is not None and not configured)
+        r = control.recipe
+        print(f"compass-eol panel: station {control.cfg.station_id}, recipe {r.name} {r.version}; open {url}"
+              + (f" (token from {where}, not shown)" if where and access.token else "")
+              + "; Ctrl-C stops (a running unit is aborted and made safe first)", file=sys.stderr, flush=True)
+        if args.url_file:
+            atomic_write_text(args.url_file, url + "\n")
+        PanelServer(app, control).run(sockets=[sock])
+    return 0

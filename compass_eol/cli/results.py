@@ -1,0 +1,347 @@
+"""`compass-eol results ...`: history, lists, reports, exports and line summaries from a results store."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+
+from compass_eol.common.fileio import summary_stream
+from compass_eol.results.record import FINAL
+
+
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("results", help="query the results store: history, lists, reports, exports, yield")
+    p.add_argument("--station", default=os.environ.get("COMPASS_EOL_STATION", "sim"),
+                   help="station config whose store to use: a shipped name or a path (default $COMPASS_EOL_STATION "
+                   "or sim)")
+    p.add_argument("--store", help="an SQLite file or postgresql:// URL instead of the station's store")
+    p.add_argument("--line", action="store_true", help="use the station's line database (results.line_store)")
+    rs = p.add_subparsers(dest="results_command", required=True)
+    s = rs.add_parser("show", help="a unit's history and latest verdict")
+    s.add_argument("serial")
+    s = rs.add_parser("list", help="runs, newest first")
+    _window(s)
+    s.add_argument("--verdict", choices=FINAL + ("INCOMPLETE",))
+    s.add_argument("--station-id", help="only this station's runs")
+    s.add_argument("--limit", type=int, help="the newest N runs")
+    s.add_argument("--json", action="store_true", help="one JSON object per run, one per line")
+    s = rs.add_parser("report", help="write a run's HTML report (and its record as JSON)")
+    s.add_argument("run", help="run id (or a unique prefix), or a serial number (its latest run)")
+    s.add_argument("-o", "--output", required=True, type=Path)
+    s.add_argument("--json", type=Path, help="also write the record as JSON here")
+    s = rs.add_parser("export", help="one row per run per measurement (long form, for a statistics tool)")
+    s.add_argument("--csv", required=True, type=Path)
+    _window(s)
+    s.add_argument("--station-id")
+    s = rs.add_parser("summary", help="unit yield and first-pass yield, station errors apart, measurements "
+                                      "against limits with Cpk, trends per unit")
+    _window(s)
+    s.add_argument("--station-id")
+    s = rs.add_parser("grr", help="gauge study: type 1 (one unit, repeated) or crossed (units x operators or "
+                                  "stations x repeats, AIAG ANOVA method); a table, and a page with -o")
+    kind = s.add_mutually_exclusive_group(required=True)
+    kind.add_argument("--type1", metavar="SERIAL", help="type 1 study of this unit's runs")
+    kind.add_argument("--crossed", action="store_true", help="crossed study of the runs in the window")
+    s.add_argument("--measurement", default="static_heading_rmse", help="default static_heading_rmse")
+    s.add_argument("--by", choices=("operator", "station"), default="operator", help="crossed: the second factor")
+    s.add_argument("--csv", type=Path, help="crossed: read part,group,value rows from this file instead of the store")
+    s.add_argument("--tolerance", type=float, help="default: the recipe's limit on the measurement (one-sided: "
+                   "limit - 0)")
+    s.add_argument("--reference", type=float, help="type 1: the unit's reference value (for bias and Cgk)")
+    s.add_argument("--k", type=float, default=20.0, help="type 1: percent of the tolerance (default 20; some use 15)")
+    s.add_argument("-o", "--output", type=Path, help="write the study as an HTML page with its plot")
+    _window(s)
+    s.add_argument("--station-id")
+    rs.add_parser("sync", help="upload runs the line database missed (idempotent)")
+    p.set_defaults(func=main)
+
+
+def _window(s) -> None:
+    s.add_argument("--since", help="ISO 8601 date or time, inclusive; without an offset: local time")
+    s.add_argument("--until", help="ISO 8601 date or time, exclusive (a bare date: the end of that day)")
+
+
+def _instants(args) -> tuple[str | None, str | None]:
+    from compass_eol.results.query import parse_instant
+    since = parse_instant(args.since, "--since") if args.since is not None else None
+    until = parse_instant(args.until, "--until", end_of_day=True) if args.until is not None else None
+    return since, until
+
+
+def _store(args):
+    from compass_eol.results.store import open_store
+    if args.store:
+        return open_store(args.store, create=False)
+    from compass_eol.stations.config import load_station
+    st = load_station(args.station)
+    if args.line:
+        if not st.line_store:
+            raise ValueError(f"{args.station}: results.line_store is not set")
+        return open_store(st.line_store)
+    return open_store(st.store_path, create=False)
+
+
+def main(args) -> int:
+    from compass_eol.results.writer import ResultsWriter
+    if args.results_command == "sync":
+        from compass_eol.stations.config import load_station
+        st = load_station(args.station)
+        if not st.line_store:
+            raise ValueError(f"{args.station}: results.line_store is not set: nothing to sync to")
+        w = ResultsWriter(st.store_path, st.line_store)
+        done, left = w.sync(force=True)
+        w.close()
+        print(f"uploaded {done} run(s); {left} still pending" + (f" ({w.last_error})" if left else ""))
+        return 0 if not left else 3
+    if args.results_command == "grr" and args.csv:
+        return grr(None, args)
+    store = _store(args)
+    try:
+        return {"show": show, "list": list_runs, "report": report, "export": export,
+                "summary": summary, "grr": grr}[args.results_command](store, args)
+    finally:
+        store.close()
+
+
+def grr(store, args) -> int:
+    """A gauge study (quality/study.py); its StudyErrors are bad input (exit 2)."""
+    from compass_eol.common.fileio import atomic_write_text
+    from compass_eol.quality import study
+    from compass_eol.quality.msa import crossed, type1
+    if args.csv:
+        cells, lim = study.read_csv(args.csv), None
+        s = crossed(cells.y, study.tolerance_of(None, args.tolerance, args.measurement) if args.tolerance else None)
+        text, fig = study.crossed_text(s, args.csv.name, "group", cells.note), study.crossed_figure(cells, s, "group")
+    else:
+        since, until = _instants(args)
+        recs = store.records(since, args.station_id, until)
+        if args.type1:
+            vals, lim = study.type1_values(recs, args.type1, args.measurement)
+            t = type1(vals, study.tolerance_of(lim, args.tolerance, args.measurement), args.reference, args.k)
+            text, fig = study.type1_text(t, args.measurement, args.type1), study.type1_figure(vals, t)
+        else:
+            cells, lim = study.crossed_cells(recs, args.measurement, args.by)
+            s = crossed(cells.y, study.tolerance_of(lim, args.tolerance, args.measurement))
+            text, fig = (
+                study.crossed_text(s, args.measurement, args.by, cells.note),
+                study.crossed_figure(cells, s, args.by),
+            )
+    print(text)
+    if args.output:
+        atomic_write_text(args.output, study.page(f"gauge study: {args.measurement}", text, fig))
+        print(f"page: {args.output}", file=summary_stream(args.output))
+    return 0
+
+
+def _row(r: dict) -> str:
+    if r["verdict"] == "INCOMPLETE":        # still running, or cut short (power, kill): where it got to
+        return f"{r['started_utc']:<26} {r['verdict']:<10} {r['station_id']:<10} {r['run_id']}  " \
+               f"reached {r.get('phase') or 'start'}"
+    why = f"  {r['phase'] + ': ' if r.get('phase') else ''}{r['reason']}" if r.get("reason") else ""
+    v = r["verdict"] + (" ENGINEERING" if r.get("mode") == "engineering" else "")   # never in yield
+    return f"{r['started_utc']:<26} {v:<10} {r['station_id']:<10} {r['run_id']}{why}"
+
+
+def show(store, args) -> int:
+    hist = store.history(args.serial)
+    if not hist:
+        raise ValueError(f"{store.name}: no runs of serial {args.serial!r}")
+    print(f"{args.serial}: {len(hist)} run(s)")
+    for r in hist:
+        print("  " + _row(r))
+    final = [r for r in hist if r["verdict"] in FINAL]
+    last = hist[-1]
+    if last["verdict"] not in FINAL:
+        print(f"latest run: INCOMPLETE (reached {last.get('phase') or 'start'}; no record was written)")
+    print(f"latest verdict: {final[-1]['verdict'] if final else 'none (INCOMPLETE only)'}")
+    return 0
+
+
+def list_runs(store, args) -> int:
+    since, until = _instants(args)
+    rows = store.runs(since, args.verdict, args.station_id, args.limit, until=until, newest_first=True)
+    if args.json:
+        for r in rows:
+            print(json.dumps(r))
+        return 0
+    print(f"{'serial':<14} {'started (UTC)':<26} {'verdict':<10} {'station':<10} run id")
+    for r in rows:
+        print(f"{r['serial']:<14} " + _row(r))
+    print(f"{len(rows)} run(s), newest first")
+    return 0
+
+
+def _find(store, key: str) -> dict:
+    doc = store.record(key)
+    if doc is None:
+        hist = store.history(key)
+        if not hist:
+            raise ValueError(f"{store.name}: no run or serial {key!r}")
+        doc = store.record(hist[-1]["run_id"])
+    return doc
+
+
+def report(store, args) -> int:
+    from compass_eol.results.report import write_report
+    doc = _find(store, args.run)
+    write_report(doc, args.output, store.history_dirs(doc["serial"]) if doc.get("serial") else None)
+    if args.json:
+        from compass_eol.results.record import write_atomic
+        write_atomic(args.json, json.dumps(doc, indent=1) + "\n")
+    print(f"{doc['serial']} {doc['verdict']} run {doc['run_id']}: {args.output}", file=summary_stream(args.output))
+    return 0
+
+
+EXPORT_COLUMNS = ("run_id", "serial", "model", "firmware", "station_id", "recipe", "recipe_version", "operator",
+                  "started_utc", "ended_utc", "verdict", "phase", "measurement", "value", "units", "low", "high",
+                  "outcome")
+
+
+def export(store, args) -> int:
+    """Long form: one row per run per measurement, every column a statistics tool needs to group by."""
+    import io
+
+    from compass_eol.common.fileio import atomic_write_text
+    since, until = _instants(args)
+    docs = store.records(since, args.station_id, until)
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(EXPORT_COLUMNS)
+    n = 0
+    for d in docs:
+        unit = d.get("unit") or {}
+        head = [d["run_id"], d["serial"], unit.get("model", ""), unit.get("firmware", ""), d["station_id"],
+                d["recipe"].get("name"), d["recipe"].get("version"), d.get("operator") or "", d["started_utc"],
+                d.get("ended_utc") or "", d["verdict"], d.get("phase") or ""]
+        for m in d.get("measurements", []):
+            w.writerow(head + [m["name"], "" if m["value"] is None else m["value"], m["units"],
+                               "" if m.get("low") is None else m["low"], "" if m.get("high") is None else m["high"],
+                               m.get("outcome") or ""])
+            n += 1
+    atomic_write_text(args.csv, buf.getvalue())
+    print(f"{n} measurement row(s) of {len(docs)} run(s) -> {args.csv}", file=summary_stream(args.csv))
+    return 0
+
+
+def _cpk(values: np.ndarray, low: float | None, high: float | None) -> float | None:
+    if len(values) < 2 or values.std(ddof=1) == 0:
+        return None
+    mu, sd = values.mean(), values.std(ddof=1)
+    c = [x for x in ((high - mu) / (3 * sd) if high is not None else None,
+                     (mu - low) / (3 * sd) if low is not None else None) if x is not None]
+    return min(c) if c else None
+
+
+def summary(store, args) -> int:
+    from compass_eol.results.query import MIN_TREND_UNITS, unit_yield
+    since, until = _instants(args)
+    docs = store.records(since, args.station_id, until)
+    final = [d for d in docs if d["verdict"] in FINAL]
+    y = unit_yield(final)
+    print(f"{len(final)} finished run(s) of {len({d['serial'] for d in final})} serial(s)"
+          + (f", {len(docs) - len(final)} incomplete" if len(docs) > len(final) else ""))
+    if not final:
+        return 0
+    counts = {v: sum(d["verdict"] == v for d in final) for v in FINAL}
+    print("verdicts: " + ", ".join(f"{v} {n}" for v, n in counts.items()))
+    other = {m: sum((d.get("mode") or "production") == m for d in docs) for m in ("engineering", "golden")}
+    if any(other.values()):
+        print("not in yield: " + ", ".join(f"{n} {m} run(s)" for m, n in other.items() if n)
+              + _golden_line(docs))
+    final = [d for d in final if (d.get("mode") or "production") == "production"]
+    if y.units:
+        print(f"units judged (PASS or FAIL at least once): {y.units}; first-pass yield {y.fpy_pct:.1f} % "
+              f"({y.first_pass}/{y.units}); final yield {y.final_yield_pct:.1f} % ({y.passed}/{y.units})")
+    print(f"station: {y.station_errors} ERROR run(s), {y.aborts} ABORTED run(s) (not the units'; counted apart)"
+          + (f"; {y.only_station_runs} serial(s) never judged" if y.only_station_runs else ""))
+    _limited_table(final)
+    _hard_iron_trends(final, MIN_TREND_UNITS)
+    _drift_charts(final, args)
+    return 0
+
+
+def _golden_line(docs: list[dict]) -> str:
+    g = [d for d in docs if d.get("mode") == "golden"]
+    if not g:
+        return ""
+    last = max(g, key=lambda d: d["started_utc"])
+    return f"; last golden check {last['verdict']} ({last['serial']}, {last['started_utc']})"
+
+
+def _drift_charts(final: list[dict], args) -> None:
+    """Each station's I-MR charts (the station config's [drift] figures, or the defaults) and their state."""
+    from compass_eol.quality.charts import chart
+    from compass_eol.quality.config import DriftPolicy
+    from compass_eol.stations.config import load_station
+    try:
+        pol = load_station(args.station).quality.drift
+    except (OSError, ValueError):
+        pol = DriftPolicy()
+    figures = pol.figures or DriftPolicy(("hard_iron_x_uT", "hard_iron_y_uT", "hard_iron_z_uT", "fit_residual_rms",
+                                          "static_heading_rmse", "stream_delay")).figures
+    by: dict[str, list] = {}
+    for d in sorted(final, key=lambda d: d["started_utc"]):
+        if d["verdict"] in ("PASS", "FAIL"):
+            by.setdefault(d["station_id"], []).append({m["name"]: m["value"] for m in d.get("measurements", [])})
+    for station, rows in by.items():
+        print(f"\ncontrol charts of {station} (I-MR, Western Electric rules {', '.join(map(str, pol.rules))}; "
+              f"limits from the first {pol.baseline_units} units):")
+        for name in figures:
+            c = chart(name, [r[name] for r in rows if r.get(name) is not None], pol.baseline_units, pol.rules)
+            lim = c.limits()
+            span = f"  centre {c.centre:.3g}, limits {lim[0]:.3g}..{lim[1]:.3g}" if lim else ""
+            print(f"  {name:<24} {c.state}{span}")
+
+
+def _limited_table(final: list[dict]) -> None:
+    limited: dict[str, list] = {}
+    for d in final:
+        if d["verdict"] not in ("PASS", "FAIL"):
+            continue
+        for m in d.get("measurements", []):
+            if m.get("outcome") and m["value"] is not None and math.isfinite(m["value"]):
+                limited.setdefault(m["name"], []).append((m["value"], m["low"], m["high"], m["units"]))
+    if not limited:
+        return
+    print(f"\n{'measurement (PASS/FAIL runs)':<28} {'n':>5} {'mean':>8} {'sd':>8} {'p95':>8} {'max':>8} "
+          f"{'limit':>12} {'Cpk':>6}")
+    for name, vals in limited.items():
+        v = np.array([x[0] for x in vals])
+        lo, hi, u = vals[-1][1], vals[-1][2], vals[-1][3]
+        cpk = _cpk(v, lo, hi)
+        lim = (f"<= {hi:g}" if lo is None else f">= {lo:g}" if hi is None else f"{lo:g}..{hi:g}") + f" {u}"
+        print(f"{name:<28} {len(v):>5} {v.mean():>8.3f} {v.std(ddof=1) if len(v) > 1 else 0:>8.3f} "
+              f"{np.percentile(v, 95):>8.3f} {v.max():>8.3f} {lim:>12} {'-' if cpk is None else f'{cpk:.2f}':>6}")
+
+
+def _hard_iron_trends(final: list[dict], min_units: int) -> None:
+    """Hard iron of each unit's latest judged run, per model, in test order: a drift common to the units
+    hints at a magnetised fixture. Only with enough units, as a slope with its 95 % interval."""
+    from compass_eol.results.query import trend
+    latest: dict[str, dict] = {}
+    for d in final:
+        if d["verdict"] in ("PASS", "FAIL"):
+            latest[d["serial"]] = d
+    by_model: dict[str, list] = {}
+    for d in sorted(latest.values(), key=lambda d: d["started_utc"]):
+        f = d.get("fits", {}).get(d.get("params", {}).get("method", ""), {})
+        hv = f.get("diagnostics", {}).get("static_map", {}).get("hard_iron_uT")
+        if hv is not None:
+            by_model.setdefault((d.get("unit") or {}).get("model", "?"), []).append(np.asarray(hv, float))
+    for model, hv in by_model.items():
+        if len(hv) < min_units:
+            print(f"\nhard-iron trend of {model}: {len(hv)} unit(s); shown from {min_units}")
+            continue
+        hv = np.array(hv)
+        print(f"\nhard iron of {model}, {len(hv)} units in test order (slope per 100 units, 95 % interval):")
+        for i, ax in enumerate("xyz"):
+            t = trend(hv[:, i])
+            note = "  <- drift" if t.significant else ""
+            print(f"  {ax}: mean {hv[:, i].mean():+7.2f} uT, slope {100 * t.slope:+.2f} +- {100 * t.ci95:.2f} uT{note}")

@@ -1,0 +1,311 @@
+"""``compass-eol run``: unit after unit (or cycle after cycle of a multi-slot fixture), each behind its
+gates (docs/stations.md, docs/quality.md).
+
+The lifecycle is the station's (stations/production.py): the gates and the line's before_start hook,
+then the recipe's operator steps here at the terminal, then the run, its verdict lines, and after it the
+line's after_verdict hook and any drift warning. A one-unit station is a fixture of one slot: the same
+code runs both. Exit status: the worst of the units (ERROR > ABORTED > wrong or refused unit > FAIL >
+PASS).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import dataclasses
+import os
+import signal
+import sys
+from collections import Counter
+from pathlib import Path
+
+from .common import (EXIT_ABORTED, EXIT_BAD_INPUT, EXIT_DEVICE, EXIT_FAIL, EXIT_INTERRUPTED, EXIT_OK, UNIT_KINDS,
+                     UsageError, log_args, sim_options, time_scale)
+
+#: Worst last: a loop's and a cycle's exit status is its worst unit's. WRONG UNIT: not the unit entered,
+#: REFUSED: kept off the fixture by a gate or the line (nothing stored either way).
+SEVERITY = ("PASS", "GOLDEN-PASS", "FAIL", "GOLDEN-FAIL", "REFUSED", "WRONG UNIT", "ABORTED", "ERROR")
+EXIT = {"PASS": EXIT_OK, "GOLDEN-PASS": EXIT_OK, "FAIL": EXIT_FAIL, "GOLDEN-FAIL": EXIT_FAIL,
+        "REFUSED": EXIT_BAD_INPUT, "WRONG UNIT": EXIT_BAD_INPUT, "ABORTED": EXIT_ABORTED, "ERROR": EXIT_DEVICE}
+#: Shown in a tally only when some unit had it.
+RARE = ("GOLDEN-PASS", "GOLDEN-FAIL", "REFUSED", "WRONG UNIT")
+PROMPT = "waiting for the next unit: scan or type its serial (empty: read it from the unit, q: quit): "
+
+
+@dataclasses.dataclass(frozen=True)
+class RunOptions:
+    """What ``run`` (and ``demo``) was asked for."""
+
+    station: str | Path
+    recipe: str | Path
+    serial: str | None = None
+    slots: tuple[str, ...] = ()
+    loop: bool = False
+    endpoints: Path | None = None
+    data_dir: Path | None = None
+    #: The simulated station's overrides (stations.compose.SimOptions); None: its [sim] table's.
+    sim: object = None
+    operator: str = ""
+    mode: str = "production"
+    repeat: int = 1
+    #: Wait for Enter at each operator step at a terminal (the demo only prints them).
+    wait_prompts: bool = True
+
+
+def options(args) -> RunOptions:
+    mode = "golden" if args.golden else "engineering" if args.engineering else "production"
+    return RunOptions(args.station, args.recipe, args.serial, tuple(args.slot or ()), args.loop, args.endpoints,
+                      args.data_dir, sim_options(args), args.operator, mode, max(1, args.repeat))
+
+
+def cmd_run(args) -> int:
+    return execute(options(args))
+
+
+def execute(opts: RunOptions) -> int:
+    """The station loaded once, the first units checked before anything starts, then the cycles."""
+    from compass_eol.stations.compose import open_station
+    from compass_eol.stations.config import load_station
+    from compass_eol.stations.names import check_operator
+
+    cfg = load_station(opts.station)
+    check_operator(opts.operator)
+    first = first_units(opts, cfg)              # before anything is started, connected or moved
+    from compass_eol.stations.compose import SimOptions
+    with open_station(cfg, opts.recipe, endpoints=opts.endpoints, data_dir=opts.data_dir,
+                      sim=opts.sim or SimOptions()) as opened:
+        if not _fixture_answers(opened.fixture):    # before any prompt, any motion, anything stored
+            return EXIT_DEVICE
+        from compass_eol.stations.production import Production
+        from compass_eol.stations.progress import Progress
+        station = opened.station(Progress(sys.stderr), operator=opts.operator)
+        try:
+            return _cycles(opts, Production(station), first)
+        finally:
+            station.close()
+
+
+def first_units(opts: RunOptions, cfg) -> dict[int, str | None] | None:
+    """The units named on the command line (--serial, --slot), checked; None: a loop asks for them."""
+    multi = cfg.fixture.multi
+    if multi and opts.serial is not None:
+        raise UsageError(f"--serial: {cfg.path} has {len(cfg.fixture.slots)} slots: name each unit with "
+                         "--slot N=SERIAL")
+    if not multi and opts.slots:
+        raise UsageError(f"--slot: {cfg.path} is a one-unit station: give --serial")
+    if opts.loop and not (opts.serial or opts.slots):
+        return None
+    if not multi:
+        return {1: cfg.check_serial(opts.serial, "--serial") if opts.serial is not None else None}
+    return parse_slots(opts.slots, cfg)
+
+
+def parse_slots(texts: tuple[str, ...], cfg) -> dict[int, str | None]:
+    """--slot N[=SERIAL] for each unit present (every slot without it)."""
+    n = len(cfg.fixture.slots)
+    if not texts:
+        return {sl.number: None for sl in cfg.fixture.slots}
+    out: dict[int, str | None] = {}
+    for text in texts:
+        num, eq, serial = text.partition("=")
+        if not num.strip().isdigit() or not 1 <= int(num) <= n:
+            raise UsageError(f"--slot {text!r}: expected N or N=SERIAL with N from 1 to {n}")
+        if int(num) in out:
+            raise UsageError(f"--slot {text!r}: slot {int(num)} is named twice")
+        out[int(num)] = cfg.check_serial(serial.strip(), f"--slot {num}") if eq else None
+    if cfg.fixture.sync_slot not in out:
+        raise UsageError(f"slot {cfg.fixture.sync_slot} holds no unit: its unit's SYNC OUT clocks the reference "
+                         f"(station.sync_slot in {cfg.path}); put a unit there")
+    return out
+
+
+def _cycles(opts: RunOptions, prod, first) -> int:
+    """Cycle after cycle (one without --loop); the exit status of the worst unit of all."""
+    from compass_eol.stations.production import RunRequest
+    tally: Counter = Counter()
+    if opts.loop:                       # at the prompt (the station idle and safe) these end the loop with its tally
+        for sig in (signal.SIGTERM, signal.SIGHUP):
+            signal.signal(sig, _interrupt)
+    try:
+        while True:
+            units = first if first is not None else _ask_units(prod.cfg)
+            first = None
+            if units is None:
+                break
+            for _ in range(opts.repeat):
+                _cycle(opts, prod, RunRequest(units, opts.mode, opts.operator), tally)
+            if not opts.loop:
+                break
+    except KeyboardInterrupt:
+        if not opts.loop:
+            raise
+        _print_tally(tally)
+        return EXIT_INTERRUPTED
+    if opts.loop:
+        _print_tally(tally)
+    return EXIT[max(tally, key=SEVERITY.index, default="PASS")]
+
+
+def _cycle(opts: RunOptions, prod, request, tally: Counter) -> None:
+    """One cycle: the units' gates, the operator's steps, the run, a verdict line per unit."""
+    multi = prod.station.fixture.multi
+    adm = asyncio.run(prod.admit(request))
+    for w in adm.warnings:
+        print(f"compass-eol: warning: {w}", flush=True)
+    for r in adm.refused:
+        print(f"{f'slot {r.slot}: ' if multi else ''}compass-eol: {r.message}", flush=True)
+        tally["ERROR" if r.kind.station_fault else "REFUSED"] += 1
+    if adm.no_sync:
+        print(f"compass-eol: {adm.no_sync}", flush=True)
+        tally["REFUSED"] += 1
+    if not adm.runnable:
+        return
+    _confirm_prompts(prod.station.recipe, opts.wait_prompts)
+    outcomes = asyncio.run(prod.run(adm))
+    for u in outcomes:
+        if u.result is None:
+            print(f"{f'slot {u.slot}: ' if multi else 'compass-eol: '}wrong unit: {u.wrong_unit}; nothing stored",
+                  flush=True)
+            tally["WRONG UNIT"] += 1
+            continue
+        _print_verdict(u.result, opts, prod.cfg)
+        for w in u.warnings:
+            print(f"compass-eol: warning: {w}", flush=True)
+        tally[u.result.record.verdict] += 1
+    if multi:
+        print("cycle: " + "; ".join(f"slot {u.slot} {u.result.record.serial}: {u.result.record.verdict}"
+                                    if u.result else f"slot {u.slot}: WRONG UNIT" for u in outcomes), flush=True)
+
+
+def _ask_units(cfg) -> dict[int, str | None] | None:
+    """The next cycle's units from the operator (a one-unit station: one serial); None ends the loop."""
+    from compass_eol.stations.names import BadNameError
+    slots = cfg.fixture.all_slots
+    out: dict[int, str | None] = {}
+    for sl in slots:
+        ask = (f"slot {sl.number}: scan its serial (Enter: read it from the unit, -: empty, q: quit): "
+               if cfg.fixture.multi else PROMPT)
+        while True:
+            try:
+                text = input(ask).strip()
+            except EOFError:
+                return None
+            if text in ("q", "quit"):
+                return None
+            if text == "-" and cfg.fixture.multi:
+                break
+            try:
+                out[sl.number] = cfg.check_serial(text, f"slot {sl.number} serial" if cfg.fixture.multi
+                                                  else "serial entered") if text else None
+                break
+            except BadNameError as e:
+                print(f"compass-eol: {e}; scan again", flush=True)
+    return out
+
+
+def _confirm_prompts(recipe, wait: bool = True) -> None:
+    """The recipe's operator steps before motion: confirmed with Enter at a terminal, printed otherwise
+    (and by the demo, whose simulated fixture needs no hands)."""
+    interactive = wait and sys.stdin.isatty()
+    for i, p in enumerate(recipe.prompts):
+        line = f"step {i + 1} of {len(recipe.prompts)}: {p.text}"
+        if interactive:
+            input(line + " [Enter when done] ")
+        else:
+            print(line, flush=True)
+
+
+def _fixture_answers(fixture) -> bool:
+    """Every line, port and bus of the station opens: else one line per device on stderr, and False
+    (nothing is stored: no unit was identified, and the station event is this output)."""
+    from compass_eol.fixture.probe import reachable
+    bad = [c for c in reachable(fixture) if not c.ok]
+    for c in bad:
+        print(f"compass-eol: device error: {c.device}: {c.detail}", file=sys.stderr)
+    if bad:
+        print(f"compass-eol: the station cannot start: {len(bad)} device(s) not ready "
+              "(`compass-eol doctor --station FILE` checks each one)", file=sys.stderr)
+    return not bad
+
+
+def _interrupt(signum, _frame):
+    raise KeyboardInterrupt
+
+
+def _print_tally(tally: Counter) -> None:
+    n = sum(tally.values())
+    shown = [v for v in SEVERITY if v not in RARE or v in tally]
+    print(f"{n} unit(s): " + ", ".join(f"{v} {tally.get(v, 0)}" for v in shown), flush=True)
+
+
+def _print_verdict(res, opts: RunOptions, cfg) -> None:
+    r = res.record
+    mark = " ENGINEERING" if r.mode == "engineering" else ""
+    print(f"{r.serial or '(unidentified)'}: {r.verdict}{mark}" + (f" ({r.phase}: {r.reason})" if r.phase else
+                                                                  f" ({r.reason})" if r.reason else ""))
+    for name, f in r.golden.items():
+        v = "missing" if f["value"] is None else f"{f['value']:.4g}"
+        d = "" if f["drift"] is None else f"drift {f['drift']:+.3g}"
+        print(f"  {name:<26} {v:>9} baseline {f['expected']:g} +-{f['tolerance']:g}  {d:<16} {f['outcome']}")
+    for m in r.measurements:
+        if m["outcome"]:
+            v = "missing" if m["value"] is None else f"{m['value']:.3f}"
+            print(f"  {m['name']:<26} {v:>9} {m['units']:<4} limit {m['limit']:<16} {m['outcome']}")
+    for p in r.safe_state_problems:
+        print(f"  SAFE STATE: {p}")
+    for p in res.problems:
+        print(f"  warning: {p}")
+    if res.run_dir is None:
+        print("nothing stored: no unit answered, so there is no unit run (the station's log has this event)",
+              flush=True)
+        return
+    print(f"report: {res.report}" if res.report else f"record: {res.run_dir / 'record.json'}")
+    station = opts.station if not Path(opts.station).exists() else os.path.relpath(opts.station)
+    hint = f"  (compass-eol results --station {station} show {r.serial})" if r.serial else ""
+    print(_stored_line(res, cfg) + hint, flush=True)
+
+
+def _stored_line(res, cfg) -> str:
+    """Only the stores that took the run; a line database that did not has it spooled for later."""
+    from compass_eol.results.secrets import display_url
+    local = str(cfg.store_path) if str(cfg.store_path) in res.stored else None
+    line = cfg.line_store if cfg.line_store and cfg.line_store in res.stored else None
+    parts = [p for p in (local, line and display_url(line)) if p]
+    text = "stored: " + " and ".join(parts) if parts else "NOT STORED: the record is on disk; the store will take it " \
+                                                               "at the next start"
+    if cfg.line_store and not line and local:
+        text += "; spooled for the line database (compass-eol results sync)"
+    return text
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("run", help="calibrate and verify units on a station (the operator's command)",
+                       epilog="Exit status: 0 PASS, 1 FAIL, 2 bad input or usage (a recipe the station cannot run, "
+                       "a malformed serial, the wrong unit), 3 ERROR (the station), 4 ABORTED (operator or "
+                       "e-stop), 130 interrupted at a prompt; --loop and a multi-slot cycle: the worst verdict "
+                       "of its units (ERROR > ABORTED > wrong unit > FAIL > PASS).")
+    p.add_argument("--station", required=True, help="station config: a shipped name (sim, sim4) or a path")
+    p.add_argument("--recipe", required=True, help="recipe: a shipped name (five_pose, fast, quick) or a path")
+    p.add_argument("--serial", help="serial number of the unit (default: read from the unit)")
+    p.add_argument("--slot", action="append", metavar="N[=SERIAL]",
+                   help="multi-slot station: slot N holds a unit (its serial scanned, or read from the unit); "
+                   "repeat for each unit present (default: every slot)")
+    p.add_argument("--loop", action="store_true",
+                   help="unit after unit, asking for each serial number, until q or end of input; prints the tally")
+    p.add_argument("--endpoints", type=Path, help="a running `compass-eol sim`'s endpoints file")
+    p.add_argument("--data-dir", type=Path, help="override the station's data directory")
+    p.add_argument("--time-scale", type=time_scale, help="simulated station: fixture clock speed-up")
+    p.add_argument("--unit-kind", choices=UNIT_KINDS,
+                   help="simulated station: kind of unit")
+    p.add_argument("--unit-seed", type=int, help="simulated station: which unit of that kind")
+    p.add_argument("--operator", default=os.environ.get("COMPASS_EOL_OPERATOR", ""),
+                   help="operator id for the record (default $COMPASS_EOL_OPERATOR)")
+    m = p.add_mutually_exclusive_group()
+    m.add_argument("--golden", action="store_true",
+                   help="a golden-unit check (--serial of one of the station's golden.units): no write-back; "
+                   "GOLDEN-PASS/GOLDEN-FAIL against its baseline (exit 0/1); never in yield")
+    m.add_argument("--engineering", action="store_true",
+                   help="run a recipe the station does not accept in production: marked ENGINEERING, never in yield")
+    p.add_argument("--repeat", type=int, default=1, metavar="N",
+                   help="run each unit N times in a row, the unit left on the fixture (gauge studies)")
+    log_args(p)
+    p.set_defaults(func=cmd_run)

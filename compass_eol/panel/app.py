@@ -1,0 +1,210 @@
+"""The panel's HTTP side (Starlette): the page, its files, the event stream, the operator's actions, reports.
+
+Every route goes through :class:`Guard` (Host, token, CSRF, security
+headers). The page is one HTML file with the CSRF value filled in; its CSS
+and JavaScript are served from the package (no CDN, no build step). State
+goes to viewers as server-sent events: a full snapshot on connect (and on a
+reconnect, or when a viewer fell behind), then changes.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import html
+import re
+from pathlib import Path
+
+from starlette.applications import Starlette
+from starlette.requests import Request
+from starlette.responses import FileResponse, JSONResponse, PlainTextResponse, RedirectResponse, Response, \
+    StreamingResponse
+from starlette.routing import Mount, Route
+from starlette.staticfiles import StaticFiles
+
+from compass_eol.recipes.recipe import PICTURE_TYPES
+from compass_eol.stations.names import BadNameError, check_name
+
+from .access import Access
+from .control import PanelControl, Refused
+from .events import CLOSED, RESYNC, dumps, sse
+
+STATIC = Path(__file__).with_name("static")
+#: Seconds between keep-alive comments on an idle event stream (a dead viewer is noticed on the next).
+KEEPALIVE_S = 10.0
+_RUN_FOLDER = re.compile(r"\d{8}T\d{6}Z-[0-9a-f]{8}")
+PAGE_CSP = "default-src 'self'; img-src 'self' data:; object-src 'none'; frame-ancestors 'none'; base-uri 'none'"
+#: A report is shown as a document: its own inline styles and SVG, never a script.
+REPORT_CSP = "default-src 'none'; style-src 'unsafe-inline'; img-src data:; frame-ancestors 'none'"
+
+
+class Guard:
+    """ASGI middleware: Host and token on every request, CSRF on POSTs, security headers on answers."""
+
+    def __init__(self, app, access: Access):
+        self.app, self.access = app, access
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] != "http":
+            return await self.app(scope, receive, send)
+        headers = {k.decode("latin-1").lower(): v.decode("latin-1") for k, v in scope["headers"]}
+        refuse = self._refusal(scope, headers)
+        if refuse is not None:
+            return await refuse(scope, receive, send)
+
+        async def send_with_headers(msg):
+            if msg["type"] == "http.response.start":
+                have = {k.lower() for k, _ in msg.get("headers", [])}
+                extra = [(b"x-content-type-options", b"nosniff"), (b"referrer-policy", b"no-referrer"),
+                         (b"x-frame-options", b"DENY"), (b"cache-control", b"no-store")]
+                if b"content-security-policy" not in have:
+                    extra.append((b"content-security-policy", PAGE_CSP.encode()))
+                msg["headers"] = list(msg.get("headers", [])) + [h for h in extra if h[0] not in have]
+            await send(msg)
+        await self.app(scope, receive, send_with_headers)
+
+    def _refusal(self, scope, headers) -> Response | None:
+        a = self.access
+        if not a.host_ok(headers.get("host", "")):
+            return PlainTextResponse("this panel answers on its loopback address only\n", 421)
+        ok, from_query = a.token_ok(headers, scope.get("query_string", b"").decode("latin-1"))
+        if not ok:
+            return PlainTextResponse("401: this panel needs its access token (open the URL printed at start)\n",
+                                     401, headers={"WWW-Authenticate": 'Bearer realm="compass-eol panel"'})
+        if from_query:
+            r = RedirectResponse(scope["path"], 303)
+            r.headers["set-cookie"] = a.cookie_header()
+            return r
+        if scope["method"] == "POST":
+            why = a.csrf_ok(headers, scope.get("scheme", "http"))
+            if why:
+                return JSONResponse({"error": why}, 403)
+        elif scope["method"] not in ("GET", "HEAD"):
+            return PlainTextResponse("method not allowed\n", 405)
+        return None
+
+
+def create_app(control: PanelControl, access: Access, lifespan=None) -> Starlette:
+    """Every endpoint is a coroutine: Starlette would run a plain function in a worker thread, and the
+    panel's state belongs to the event loop."""
+    def on_loop(fn):
+        async def endpoint(request: Request) -> Response:
+            out = fn(request)
+            return await out if asyncio.iscoroutine(out) else out
+        return endpoint
+
+    def act(action):
+        return on_loop(lambda r: _act(r, action))
+
+    routes = [
+        Route("/", on_loop(lambda r: _page(control))),
+        # without the live points unless asked: a client polling this must not load the station's loop
+        Route("/api/state", on_loop(lambda r: JSONResponse(_finite_doc(control.snapshot(
+            live=r.query_params.get("live") == "1"))))),
+        Route("/api/events", on_loop(lambda r: _events(r, control))),
+        Route("/api/start", act(lambda b: control.start(_text(b, "serial"), _opt(b, "operator"))), methods=["POST"]),
+        Route("/api/confirm", act(lambda b: control.confirm(_int(b, "step"))), methods=["POST"]),
+        Route("/api/cancel", act(lambda b: control.cancel()), methods=["POST"]),
+        Route("/api/abort", act(lambda b: control.abort()), methods=["POST"]),
+        Route("/api/next", act(lambda b: control.next_unit()), methods=["POST"]),
+        Route("/api/shift/reset", act(lambda b: control.reset_shift()), methods=["POST"]),
+        Route("/runs/{serial}/{run}/report.html", on_loop(lambda r: _report(r, control))),
+        Route("/recipe/picture/{index:int}", on_loop(lambda r: _picture(r, control))),
+        Mount("/static", StaticFiles(directory=STATIC), name="static"),
+    ]
+    return Guard(Starlette(routes=routes, lifespan=lifespan), access)
+
+
+def _finite_doc(doc: dict) -> dict:
+    import json
+    return json.loads(dumps(doc))
+
+
+def _page(control: PanelControl) -> Response:
+    text = (STATIC / "index.html").read_text(encoding="utf-8")
+    text = text.replace("{{csrf}}", html.escape(control.csrf, quote=True))
+    return Response(text, media_type="text/html; charset=utf-8")
+
+
+async def _events(request: Request, control: PanelControl) -> Response:
+    sub = control.hub.subscribe()
+
+    async def stream():
+        try:
+            yield b"retry: 1000\n\n"          # a lost viewer reconnects within a second
+            yield sse("state", dumps(control.snapshot()))
+            while True:
+                item = await sub.get(KEEPALIVE_S)
+                if item is None:
+                    yield b": keep-alive\n\n"
+                    continue
+                event, data = item
+                if event == CLOSED:
+                    yield sse("closed", "{}")
+                    return
+                yield sse("state", dumps(control.snapshot())) if event == RESYNC else sse(event, data)
+        finally:
+            sub.close()
+    return StreamingResponse(stream(), media_type="text/event-stream",
+                             headers={"X-Accel-Buffering": "no"})
+
+
+async def _act(request: Request, action) -> Response:
+    try:
+        body = await request.json()
+    except ValueError:
+        return JSONResponse({"error": "the body is not JSON"}, 400)
+    if not isinstance(body, dict):
+        return JSONResponse({"error": "the body is not a JSON object"}, 400)
+    try:
+        out = action(body)
+        if asyncio.iscoroutine(out):
+            await out
+    except Refused as e:
+        return JSONResponse({"error": str(e)}, e.status)
+    return JSONResponse({"ok": True})
+
+
+def _text(body: dict, key: str) -> str:
+    v = body.get(key, "")
+    if not isinstance(v, str) or len(v) > 256:
+        raise Refused(400, f"{key}: expected text")
+    return v
+
+
+def _opt(body: dict, key: str) -> str | None:
+    return _text(body, key) if key in body else None
+
+
+def _int(body: dict, key: str) -> int:
+    v = body.get(key)
+    if not isinstance(v, int) or isinstance(v, bool):
+        raise Refused(400, f"{key}: expected a whole number")
+    return v
+
+
+def _report(request: Request, control: PanelControl) -> Response:
+    """A run's report from the data directory: the two path parts checked before they touch the disk."""
+    serial, run = request.path_params["serial"], request.path_params["run"]
+    try:
+        if serial != "_unidentified":
+            check_name(serial, "serial")
+    except BadNameError:
+        return PlainTextResponse("no such report\n", 404)
+    if not _RUN_FOLDER.fullmatch(run):
+        return PlainTextResponse("no such report\n", 404)
+    base = control.cfg.data_dir.resolve()
+    path = (base / serial / run / "report.html").resolve()
+    if not path.is_relative_to(base) or not path.is_file():
+        return PlainTextResponse("no such report\n", 404)
+    return FileResponse(path, media_type="text/html; charset=utf-8",
+                        headers={"content-security-policy": REPORT_CSP})
+
+
+def _picture(request: Request, control: PanelControl) -> Response:
+    i = request.path_params["index"]
+    prompts = control.recipe.prompts
+    if not 0 <= i < len(prompts) or not prompts[i].picture:
+        return PlainTextResponse("no such picture\n", 404)
+    p = Path(prompts[i].picture)
+    return FileResponse(p, media_type=PICTURE_TYPES[p.suffix.lower()],
+                        headers={"content-security-policy": "default-src 'none'; style-src 'unsafe-inline'"})

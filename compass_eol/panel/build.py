@@ -1,0 +1,74 @@
+"""The panel's composition: an opened station (stations/compose.py) served as the operator panel: its
+state machine, access rules and app, as ``compass-eol panel`` and the test harness both build it."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import socket
+from pathlib import Path
+
+TOKEN_ENV = "COMPASS_EOL_PANEL_TOKEN"
+
+
+def config_token(st) -> tuple[str | None, str]:
+    """The configured token and where it came from (never the token itself in the second)."""
+    from .access import read_token_file
+    if os.environ.get(TOKEN_ENV):
+        return os.environ[TOKEN_ENV], f"${TOKEN_ENV}"
+    if st.panel.token_file:
+        f = Path(st.panel.token_file)
+        f = f if f.is_absolute() else Path(st.path).parent / f
+        return read_token_file(str(f)), f"{st.path}: panel.token_file"
+    return None, ""
+
+
+def check_station(st):
+    """``st`` if the panel can run it (before anything is started for it)."""
+    if st.fixture.multi:
+        raise ValueError(f"{st.path}: a station of {len(st.fixture.slots)} slots: the panel runs one-unit "
+                         "stations; run it with compass-eol run --slot ...")
+    return st
+
+
+def build_panel(opened, bind: str = "127.0.0.1:8080", operator: str = "", mode: str = "production",
+                url_file: Path | None = None, first_seed: int | None = None):
+    """Everything the panel serves for ``opened`` (an OpenStation): (app, control, access)."""
+    from compass_eol.stations.names import check_operator
+
+    from .access import Access, parse_bind
+    from .app import create_app
+    from .control import PanelControl, Sim
+    from .events import Hub
+
+    host, port = parse_bind(bind)
+    check_operator(operator)
+    st = check_station(opened.config)
+    token, _ = config_token(st)
+    station = opened.station(operator=operator, signals=False)
+    sim = opened.simulator
+    seed = (first_seed if first_seed is not None else st.sim.unit_seed) + 1 if sim else 0
+    control = PanelControl(station, Hub(), Sim(sim, seed) if sim else None, operator, mode)
+    access = Access.for_bind(host, port, token, control.csrf)
+    return create_app(control, access, lifespan=_lifespan(control, url_file)), control, access
+
+
+def _lifespan(control, url_file: Path | None):
+    @contextlib.asynccontextmanager
+    async def lifespan(app):
+        await control.refresh_counters()
+        yield
+        if not control.hub.closed:
+            await control.shutdown("the panel stopped")
+        if url_file is not None:
+            url_file.unlink(missing_ok=True)
+    return lifespan
+
+
+def panel_url(access, port: int, with_token: bool) -> str:
+    host = access.host
+    if host in ("0.0.0.0", "::"):
+        host = socket.gethostname()
+    elif ":" in host:
+        host = f"[{host}]"
+    return f"http://{host}:{port}/" + (f"?token={access.token}" if with_token and access.token else "")

@@ -1,0 +1,62 @@
+"""A panel served from a thread of this process, on the simulated station: for tests and screenshots.
+
+The same build as ``compass-eol panel`` (panel/build.py), bound to an
+ephemeral loopback port; the simulator object stays reachable, so a caller
+can place units, inject faults and look at the axes.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+import urllib.request
+from pathlib import Path
+
+from compass_eol.stations.compose import SimOptions, open_station
+
+from .build import build_panel, panel_url
+from .server import PanelServer, bind_socket
+
+
+class PanelThread:
+    def __init__(self, station: Path, recipe: Path, data_dir: Path, time_scale: float = 20.0,
+                 operator: str = "", unit_kind: str | None = None, unit_seed: int | None = None,
+                 bind: str = "127.0.0.1:0", engineering: bool = False):
+        self.opened = open_station(station, recipe, data_dir=Path(data_dir),
+                                   sim=SimOptions(time_scale, unit_kind, unit_seed))
+        try:
+            self.app, self.control, self.access = build_panel(self.opened, bind, operator,
+                                                              "engineering" if engineering else "production",
+                                                              first_seed=unit_seed)
+        except BaseException:
+            self.opened.close()
+            raise
+        self.sim = self.opened.simulator
+        self.sock = bind_socket(self.access.host, self.access.port)
+        self.url = panel_url(self.access, self.sock.getsockname()[1], False)
+        self.server = PanelServer(self.app, self.control)
+        self.thread = threading.Thread(target=self.server.run, kwargs={"sockets": [self.sock]}, name="panel")
+
+    def __enter__(self) -> PanelThread:
+        self.thread.start()
+        deadline = time.monotonic() + 30.0
+        while not self.server.started:
+            if not self.thread.is_alive() or time.monotonic() > deadline:
+                self.close()
+                raise RuntimeError("the panel did not start")
+            time.sleep(0.01)
+        return self
+
+    def get(self, path: str) -> bytes:
+        with urllib.request.urlopen(self.url.rstrip("/") + path, timeout=10) as r:
+            return r.read()
+
+    def close(self, reason: str = "the test ended") -> None:
+        try:
+            self.server.stop_threadsafe(reason)
+        finally:
+            self.thread.join(60.0)
+            self.opened.close()
+
+    def __exit__(self, *exc) -> None:
+        self.close()

@@ -1,0 +1,226 @@
+"""What must hold before a unit runs on a station, and what a run is for (production, engineering, golden).
+
+Checked before anything connects or moves, in this order; the first that
+fails refuses the run with one line (exit 2 on the command line, the
+message on the panel):
+
+0. the instruments: the reference module and the fixture must not be past
+   their calibration due dates (ISO 9001 7.1.5);
+1. the recipe: a station that lists its production recipes accepts no other
+   in production; with --engineering anything valid runs, marked ENGINEERING;
+2. the golden check: when the station requires one (every N hours, every
+   shift), production waits for a GOLDEN-PASS young enough;
+3. drift: with drift.block_production, a broken control-chart rule since the
+   last GOLDEN-PASS holds production until a golden check passes;
+4. the route: a serial that has FAILed production.max_attempts times is
+   refused (it goes to rework, not round again).
+
+The line's own route check (the before_start hook) runs after these, in
+quality/hooks.py. Engineering and golden runs skip 2-4: they are not
+production and never count in yield.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+from dataclasses import dataclass, field
+
+from compass_eol.results.store import open_store
+from compass_eol.results.record import Mode
+
+from .charts import Chart, chart
+from .config import QualityConfig
+from .golden import GOLDEN_FAIL, GOLDEN_PASS
+
+PRODUCTION, ENGINEERING, GOLDEN = Mode.PRODUCTION, Mode.ENGINEERING, Mode.GOLDEN
+
+
+class GateRefused(ValueError):
+    """A run the station must not start; the message says why and what to do."""
+
+
+@dataclass
+class Gate:
+    mode: str
+    #: Who approved the recipe (production with change control), for the record.
+    approved_by: str = ""
+    warnings: list[str] = field(default_factory=list)
+
+
+def _utc(text: str) -> dt.datetime:
+    return dt.datetime.fromisoformat(text).astimezone(dt.UTC)
+
+
+def check(cfg, recipe, serial: str | None, mode: str, now: dt.datetime | None = None) -> Gate:
+    """The gate for one run (blocking: reads the station's store); raises GateRefused."""
+    q: QualityConfig = cfg.quality
+    now = now or dt.datetime.now(dt.UTC)
+    gate = Gate(mode)
+    if mode == GOLDEN:
+        if serial is None or q.golden.unit(serial) is None:
+            names = ", ".join(u.serial for u in q.golden.units) or "none"
+            raise GateRefused(f"--golden needs --serial of a golden unit of {cfg.station_id} "
+                              f"({cfg.path}: golden.units: {names})")
+        return gate
+    if q.recipes:
+        ok = q.approved(recipe.name, recipe.version, recipe.sha256)
+        if ok is None and mode == PRODUCTION:
+            raise GateRefused(f"recipe {recipe.name} {recipe.version} (sha256 {recipe.sha256[:12]}...) is not "
+                              f"approved for production on {cfg.station_id} ({cfg.path}: production.recipes); "
+                              "run it with --engineering (marked ENGINEERING, never in yield)")
+        gate.approved_by = ok.approved_by if ok else ""
+    if mode == ENGINEERING:
+        return gate
+    _calibration_due(cfg, now)
+    runs, values = station_history(cfg)
+    _golden_due(cfg, runs, now)
+    gate.warnings += _drift(cfg, runs, values)
+    _attempts(cfg, runs, serial)
+    return gate
+
+
+#: The record's trace key, the station config key it comes from, and what it is.
+DUE_DATES = (("reference_calibration_due", "reference.calibration_due", "the reference module"),
+             ("fixture_calibration_due", "station.fixture_calibration_due", "the fixture"))
+
+
+def _calibration_due(cfg, now: dt.datetime) -> None:
+    """ISO 9001 7.1.5: measuring equipment past its calibration due date does not measure production units."""
+    for trace_key, config_key, what in DUE_DATES:
+        due = cfg.trace.get(trace_key)
+        if due and dt.date.fromisoformat(due) < now.astimezone().date():
+            raise GateRefused(f"{what} of {cfg.station_id} was due for calibration on {due} ({cfg.path}: "
+                              f"{config_key}); production waits for its new certificate (--engineering runs)")
+
+
+def station_history(cfg) -> tuple[list[dict], list[dict]]:
+    """The station's run summaries and the values of its drift figures (not whole records: fast)."""
+    if not cfg.store_path.exists():
+        return [], []
+    store = open_store(cfg.store_path, create=False)
+    try:
+        return store.runs(station=cfg.station_id), store.values(cfg.quality.drift.figures, cfg.station_id)
+    finally:
+        store.close()
+
+
+def last_golden_pass(runs: list[dict]) -> str | None:
+    ok = [r["started_utc"] for r in runs if r.get("verdict") == GOLDEN_PASS]
+    return max(ok) if ok else None
+
+
+def _golden_due(cfg, runs: list[dict], now: dt.datetime) -> None:
+    pol = cfg.quality.golden
+    checks = sorted((r for r in runs if r.get("verdict") in (GOLDEN_PASS, GOLDEN_FAIL)), key=lambda r: r["started_utc"])
+    if checks and checks[-1]["verdict"] == GOLDEN_FAIL:     # the fixture failed its last check: nothing runs
+        raise GateRefused(f"the last golden check on {cfg.station_id} FAILED ({checks[-1]['serial']}, "
+                          f"{checks[-1]['started_utc']}: {checks[-1].get('reason') or 'see its report'}); "
+                          "production waits for a GOLDEN-PASS")
+    if not pol.required:
+        return
+    last = last_golden_pass(runs)
+    since = "never" if last is None else f"at {last}"
+    how = f"run compass-eol run --golden --serial {pol.units[0].serial}"
+    if last is None:
+        raise GateRefused(f"golden check required on {cfg.station_id}: no GOLDEN-PASS yet; {how}")
+    age_h = (now - _utc(last)).total_seconds() / 3600.0
+    if pol.every_hours is not None and age_h > pol.every_hours:
+        raise GateRefused(f"golden check due on {cfg.station_id}: the last GOLDEN-PASS was {since} ({age_h:.1f} h "
+                          f"ago; golden.every_hours {pol.every_hours:g}); {how}")
+    start = shift_start(pol.shift_starts, now)
+    if start is not None and _utc(last) < start:
+        raise GateRefused(f"golden check due on {cfg.station_id}: none since this shift started at "
+                          f"{start.astimezone():%H:%M} (the last GOLDEN-PASS was {since}); {how}")
+
+
+def shift_start(starts: tuple[str, ...], now: dt.datetime) -> dt.datetime | None:
+    """The latest shift start (local "HH:MM") at or before ``now``, as UTC."""
+    if not starts:
+        return None
+    local = now.astimezone()
+    cands = []
+    for day in (local.date(), local.date() - dt.timedelta(days=1)):
+        for s in starts:
+            h, m = map(int, s.split(":"))
+            t = dt.datetime.combine(day, dt.time(h, m), local.tzinfo)
+            if t <= local:
+                cands.append(t)
+    return max(cands).astimezone(dt.UTC)
+
+
+def _judged_production(rows: list[dict]) -> list[dict]:
+    return [r for r in rows if (r.get("mode") or PRODUCTION) == PRODUCTION and r.get("verdict") in ("PASS", "FAIL")]
+
+
+def charts(cfg, values: list[dict]) -> list[tuple[Chart, list[dict]]]:
+    """The station's drift charts over its judged production units in test order, each with its rows."""
+    pol = cfg.quality.drift
+    rows = _judged_production(values)
+    out = []
+    for name in pol.figures:
+        mine = [r for r in rows if r["name"] == name and r["value"] is not None]
+        out.append((chart(name, [r["value"] for r in mine], pol.baseline_units, pol.rules), mine))
+    return out
+
+
+def _drift(cfg, runs: list[dict], values: list[dict]) -> list[str]:
+    """Warnings for broken rules; with block_production, one broken since the last GOLDEN-PASS refuses."""
+    pol = cfg.quality.drift
+    bad = [(c, rows) for c, rows in charts(cfg, values) if c.alarms]
+    if not bad:
+        return []
+    if pol.block:
+        last = last_golden_pass(runs) or ""
+        for c, rows in bad:
+            at = rows[c.alarms[-1].index]
+            if at["started_utc"] > last:
+                raise GateRefused(f"drift on {cfg.station_id}: {c.name} broke {c.alarms[-1].text} at "
+                                  f"{at['serial']} ({at['started_utc']}); production waits for a golden check "
+                                  "(drift.block_production)")
+    return [f"drift: {c.name} {c.state}" for c, _ in bad]
+
+
+def _attempts(cfg, runs: list[dict], serial: str | None) -> None:
+    limit = cfg.quality.max_attempts
+    if limit is None or serial is None:
+        return
+    fails = sum(1 for r in runs if r.get("serial") == serial and r.get("verdict") == "FAIL"
+                and (r.get("mode") or PRODUCTION) == PRODUCTION)
+    if fails >= limit:
+        raise GateRefused(f"{serial} has FAILed {fails} time(s) on {cfg.station_id} (production.max_attempts "
+                          f"{limit}): route it to rework; it is not run again here")
+
+
+def after_run(cfg, rec, run_dir) -> list[str]:
+    """After the record is written (blocking): the after_verdict hook, then whether this unit broke a drift
+    rule. Returns warnings; the verdict stands whatever they say."""
+    from . import hooks
+    out = []
+    hook = cfg.quality.after_verdict
+    if hook is not None:
+        doc = {"event": "after_verdict", "serial": rec.serial, "station_id": rec.station_id, "run_id": rec.run_id,
+               "verdict": rec.verdict, "mode": rec.mode, "reason": rec.reason, "phase": rec.phase,
+               "measurements": rec.measurements, "record": str(run_dir / "record.json")}
+        try:
+            hooks.call(hook, doc, "after_verdict")
+        except (hooks.HookRefused, hooks.HookDown) as e:
+            out.append(f"{e} (the verdict stands)")
+    if cfg.quality.drift.figures and rec.mode == PRODUCTION:
+        _, values = station_history(cfg)
+        for c, rows in charts(cfg, values):
+            if c.alarms and rows and rows[c.alarms[-1].index]["run_id"] == rec.run_id:
+                out.append(f"drift: {c.name} broke {c.alarms[-1].text} at this unit"
+                           + (" (production waits for a golden check)" if cfg.quality.drift.block else ""))
+    return out
+
+
+def before_start(cfg, recipe, serial: str | None, mode: str, operator: str) -> None:
+    """The line's before_start hook, if any (blocking); raises hooks.HookRefused or hooks.HookDown."""
+    from . import hooks
+    hook = cfg.quality.before_start
+    if hook is None:
+        return
+    doc = {"event": "before_start", "serial": serial, "station_id": cfg.station_id, "line_id": cfg.line_id,
+           "recipe": {"name": recipe.name, "version": recipe.version, "sha256": recipe.sha256},
+           "mode": mode, "operator": operator}
+    hooks.call(hook, doc, "before_start")

@@ -1,0 +1,374 @@
+"""Results stores: SQLite on the station (always), PostgreSQL for the line (when configured).
+
+The same schema in both, created and migrated by the tool (docs/results.md).
+One row per run, append-only (a retest is a new run; a run's own row is
+updated as it goes from INCOMPLETE to its verdict), its measurements in
+their own table. Upserts are keyed by run id, so writing a run twice, or
+uploading it again after a failed sync, never duplicates it.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import sqlite3
+import threading
+from pathlib import Path
+
+from .record import Mode, RunRecord
+from .secrets import display_url, scrub
+
+SCHEMA_VERSION = 3
+TABLES = [
+    """CREATE TABLE IF NOT EXISTS schema_version (version INTEGER NOT NULL)""",
+    """CREATE TABLE IF NOT EXISTS runs (
+        run_id TEXT PRIMARY KEY,
+        serial TEXT NOT NULL,
+        station_id TEXT NOT NULL,
+        operator TEXT,
+        recipe_name TEXT NOT NULL,
+        recipe_version TEXT NOT NULL,
+        recipe_sha256 TEXT NOT NULL,
+        started_utc TEXT NOT NULL,
+        ended_utc TEXT,
+        verdict TEXT NOT NULL,
+        phase TEXT,
+        reason TEXT,
+        record TEXT NOT NULL,
+        mode TEXT)""",
+    """CREATE INDEX IF NOT EXISTS runs_serial ON runs (serial, started_utc)""",
+    """CREATE INDEX IF NOT EXISTS runs_started ON runs (started_utc)""",
+    """CREATE TABLE IF NOT EXISTS measurements (
+        run_id TEXT NOT NULL REFERENCES runs (run_id),
+        name TEXT NOT NULL,
+        value {real},
+        units TEXT NOT NULL,
+        low {real},
+        high {real},
+        outcome TEXT NOT NULL,
+        PRIMARY KEY (run_id, name))""",
+    """CREATE TABLE IF NOT EXISTS pending_sync (run_id TEXT PRIMARY KEY)""",
+]
+#: Steps from each older version to the next.
+MIGRATIONS = {1: ["ALTER TABLE runs ADD COLUMN operator TEXT",
+                  "CREATE TABLE IF NOT EXISTS pending_sync (run_id TEXT PRIMARY KEY)"],
+              # production, engineering or golden (issue 13): NULL in older rows reads as production
+              2: ["ALTER TABLE runs ADD COLUMN mode TEXT"]}
+RUN_COLUMNS = ("run_id", "serial", "station_id", "operator", "recipe_name", "recipe_version", "recipe_sha256",
+               "started_utc", "ended_utc", "verdict", "phase", "reason", "record", "mode")
+SUMMARY_COLUMNS = ("run_id", "serial", "station_id", "started_utc", "verdict", "phase", "reason", "mode")
+#: What a run was for; only production runs count in yield.
+MODES = tuple(Mode)
+
+
+class StoreError(Exception):
+    """The store cannot be reached or used; the message names it."""
+
+
+class MissingStoreError(StoreError, ValueError):
+    """A store asked for by path does not exist (bad input, not a failure of the store)."""
+
+
+class SqlStore:
+    """Shared SQL of both stores; subclasses connect and say how placeholders look."""
+
+    ph = "?"
+    real = "REAL"
+    name = "store"
+
+    def _connect(self):
+        raise NotImplementedError
+
+    def _lock_schema(self, cur) -> None:
+        """Serialise schema creation between stations (PostgreSQL); nothing to do in SQLite."""
+
+    def _tx(self):
+        """A transaction: committed on success, rolled back on an exception."""
+        return self.db            # sqlite3's connection context manager
+
+    def __init__(self):
+        self.db = self._connect()
+        self._ensure_schema()
+
+    def _sql(self, q: str) -> str:
+        return q.replace("?", self.ph)
+
+    def _ensure_schema(self) -> None:
+        with self._tx():
+            cur = self.db.cursor()
+            self._lock_schema(cur)
+            for t in TABLES:
+                cur.execute(t.format(real=self.real))
+            cur.execute("SELECT version FROM schema_version")
+            row = cur.fetchone()
+            if row is None:
+                cur.execute(self._sql("INSERT INTO schema_version VALUES (?)"), (SCHEMA_VERSION,))
+                return
+            v = row[0]
+            if v > SCHEMA_VERSION:
+                raise StoreError(f"{self.name}: results schema {v} is newer than this software's {SCHEMA_VERSION}; "
+                                 "upgrade compass-eol")
+            while v < SCHEMA_VERSION:
+                for q in MIGRATIONS[v]:
+                    try:
+                        cur.execute(q)
+                    except Exception as e:      # the column may exist if an earlier attempt half-ran
+                        if "duplicate column" not in str(e).lower() and "already exists" not in str(e).lower():
+                            raise
+                v += 1
+            cur.execute(self._sql("UPDATE schema_version SET version = ?"), (SCHEMA_VERSION,))
+
+    def close(self) -> None:
+        self.db.close()
+
+    # -- writes ------------------------------------------------------------------------
+    def save(self, rec: RunRecord | dict) -> None:
+        """Insert or update one run and replace its measurements, in one transaction."""
+        self.save_many([rec])
+
+    def save_many(self, recs: list) -> None:
+        """:meth:`save` for many runs in one transaction (imports, sync of a backlog)."""
+        with self._tx():
+            cur = self.db.cursor()
+            for rec in recs:
+                self._save(cur, rec.to_json() if isinstance(rec, RunRecord) else rec)
+
+    def _save(self, cur, doc: dict) -> None:
+        r = doc.get("recipe", {})
+        row = (doc["run_id"], doc["serial"], doc["station_id"], doc.get("operator") or None, r.get("name", ""),
+               r.get("version", ""), r.get("sha256", ""), doc["started_utc"], doc.get("ended_utc") or None,
+               doc.get("verdict") or "INCOMPLETE", doc.get("phase") or None, doc.get("reason") or None,
+               json.dumps(doc, default=str), doc.get("mode") or "production")
+        upd = ", ".join(f"{c} = excluded.{c}" for c in RUN_COLUMNS[1:])
+        cur.execute(
+            self._sql(
+                f"INSERT INTO runs ({', '.join(RUN_COLUMNS)}) VALUES ({', '.join('?' * len(RUN_COLUMNS))}) "
+                f"ON CONFLICT (run_id) DO UPDATE SET {upd}"
+            ),
+            row,
+        )
+        cur.execute(self._sql("DELETE FROM measurements WHERE run_id = ?"), (doc["run_id"],))
+        ms = [(doc["run_id"], m["name"], m["value"], m["units"], m["low"], m["high"], m["outcome"])
+              for m in doc.get("measurements", [])]
+        if ms:
+            cur.executemany(self._sql("INSERT INTO measurements VALUES (?,?,?,?,?,?,?)"), ms)
+
+    # -- queries -----------------------------------------------------------------------
+    def _rows(self, q: str, args=()) -> list[tuple]:
+        cur = self.db.cursor()
+        cur.execute(self._sql(q), args)
+        rows = cur.fetchall()
+        self.db.commit()            # end the read transaction (PostgreSQL holds one open otherwise)
+        return rows
+
+    def history(self, serial: str) -> list[dict]:
+        """Every run of a unit, oldest first."""
+        rows = self._rows(f"SELECT {', '.join(SUMMARY_COLUMNS)} FROM runs WHERE serial = ? "
+                          "ORDER BY started_utc, run_id", (serial,))
+        return [dict(zip(SUMMARY_COLUMNS, r, strict=False)) for r in rows]
+
+    def history_dirs(self, serial: str) -> list[dict]:
+        """A unit's runs, oldest first, each with the run directory its record names (for report links)."""
+        rows = self._rows("SELECT run_id, started_utc, verdict, station_id, record FROM runs WHERE serial = ? "
+                          "ORDER BY started_utc, run_id", (serial,))
+        out = []
+        for run_id, started, verdict, station, record in rows:
+            try:
+                run_dir = json.loads(record).get("run_dir", "")
+            except (TypeError, ValueError):
+                run_dir = ""
+            out.append({"run_id": run_id, "started_utc": started, "verdict": verdict, "station_id": station,
+                        "run_dir": run_dir})
+        return out
+
+    def runs(self, since: str | None = None, verdict: str | None = None, station: str | None = None,
+             limit: int | None = None, until: str | None = None, newest_first: bool = False) -> list[dict]:
+        """Run summaries; ``since``/``until``: instants in the stored UTC form (results.query.parse_instant),
+        ``since`` inclusive, ``until`` exclusive."""
+        where, args = self._where(since, until, station, verdict)
+        order = "DESC" if newest_first else "ASC"
+        q = f"SELECT {', '.join(SUMMARY_COLUMNS)} FROM runs{where} ORDER BY started_utc {order}, run_id {order}"
+        if limit:
+            q += f" LIMIT {int(limit)}"
+        return [dict(zip(SUMMARY_COLUMNS, r, strict=False)) for r in self._rows(q, args)]
+
+    def records(self, since: str | None = None, station: str | None = None, until: str | None = None) -> list[dict]:
+        where, args = self._where(since, until, station)
+        return [json.loads(r[0]) for r in self._rows(f"SELECT record FROM runs{where} ORDER BY started_utc, run_id",
+                                                     args)]
+
+    def values(self, names, station: str | None = None) -> list[dict]:
+        """Measurement values by run, oldest first: run_id, serial, started_utc, verdict, mode, name, value
+        (the drift charts read these, not whole records)."""
+        names = list(names)
+        if not names:
+            return []
+        q = ("SELECT r.run_id, r.serial, r.started_utc, r.verdict, r.mode, m.name, m.value FROM runs r "
+             f"JOIN measurements m ON m.run_id = r.run_id WHERE m.name IN ({', '.join('?' * len(names))})")
+        args = list(names)
+        if station is not None:
+            q += " AND r.station_id = ?"
+            args.append(station)
+        cols = ("run_id", "serial", "started_utc", "verdict", "mode", "name", "value")
+        return [dict(zip(cols, r, strict=False)) for r in self._rows(q + " ORDER BY r.started_utc, r.run_id", args)]
+
+    @staticmethod
+    def _where(since, until, station, verdict=None) -> tuple[str, list]:
+        where, args = [], []
+        for col, val, op in (("started_utc", since, ">="), ("started_utc", until, "<"), ("verdict", verdict, "="),
+                             ("station_id", station, "=")):
+            if val is not None:
+                where.append(f"{col} {op} ?")
+                args.append(val)
+        return (" WHERE " + " AND ".join(where)) if where else "", args
+
+    def record(self, run_id: str) -> dict | None:
+        """A run by id, or by a unique prefix of it."""
+        rows = self._rows("SELECT record FROM runs WHERE run_id LIKE ? ORDER BY run_id", (run_id + "%",))
+        if len(rows) > 1:
+            raise StoreError(f"{self.name}: run id {run_id!r} is ambiguous ({len(rows)} runs)")
+        return json.loads(rows[0][0]) if rows else None
+
+    def count(self) -> int:
+        return int(self._rows("SELECT COUNT(*) FROM runs")[0][0])
+
+    # -- the local spool ---------------------------------------------------------------
+    def mark_pending(self, run_id: str) -> None:
+        with self._tx():
+            self.db.cursor().execute(self._sql("INSERT INTO pending_sync VALUES (?) ON CONFLICT DO NOTHING"),
+                                     (run_id,))
+
+    def pending(self) -> list[str]:
+        return [r[0] for r in self._rows("SELECT run_id FROM pending_sync ORDER BY run_id")]
+
+    def clear_pending(self, run_id: str) -> None:
+        with self._tx():
+            self.db.cursor().execute(self._sql("DELETE FROM pending_sync WHERE run_id = ?"), (run_id,))
+
+
+class SqliteStore(SqlStore):
+    def __init__(self, path: str | Path, create: bool = True, busy_timeout_s: float = 10.0):
+        self.path = Path(path)
+        self.name = str(self.path)
+        self.busy_timeout_s = busy_timeout_s
+        if not create and not self.path.exists():
+            raise MissingStoreError(f"{self.path}: no such results store")
+        if self.path.exists() and not self.path.is_file():
+            raise MissingStoreError(f"{self.path}: is a device or directory, not a results store")
+        super().__init__()
+
+    def _connect(self):
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            # used from one worker thread at a time (ResultsWriter serialises), not always the one that opened it
+            db = sqlite3.connect(self.path, timeout=self.busy_timeout_s, check_same_thread=False)
+            db.execute("PRAGMA journal_mode=WAL")
+            db.execute("PRAGMA foreign_keys=ON")
+        except (sqlite3.Error, OSError) as e:
+            raise StoreError(f"{self.path}: cannot open the results store: {e}") from None
+        return db
+
+
+class PostgresStore(SqlStore):
+    ph = "%s"
+    real = "DOUBLE PRECISION"
+
+    def __init__(self, url: str, connect_timeout_s: float = 3.0, statement_timeout_s: float = 5.0):
+        self.url = url
+        self.name = display_url(url)
+        self.connect_timeout_s = connect_timeout_s
+        self.statement_timeout_s = statement_timeout_s
+        super().__init__()
+
+    def _connect(self):
+        import psycopg
+        try:
+            # autocommit: reads hold no transaction; writes run in explicit transaction() blocks.
+            # statement_timeout bounds a slow server; the watchdog in _guard a silent network. It is SET
+            # after connecting so that the URL's own options (search_path, ...) stay as they are.
+            db = psycopg.connect(self.url, connect_timeout=max(1, int(self.connect_timeout_s)), autocommit=True)
+            with _SocketWatchdog(db, self.statement_timeout_s + 1.0):
+                db.execute(f"SET statement_timeout = {int(1000 * self.statement_timeout_s)}")
+            return db
+        except psycopg.Error as e:
+            raise StoreError(f"{self.name}: cannot connect: {self._msg(e)}") from None
+        except Exception as e:          # a malformed URL: psycopg's message may echo it, so it is not shown
+            raise StoreError(f"{self.name}: cannot connect: {type(e).__name__} (malformed URL?)") from None
+
+    def _msg(self, e: Exception) -> str:
+        return scrub(str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__, self.url)
+
+    def _guard(self):
+        """A timer that shuts the connection's socket if a call outlives the statement timeout:
+        a network that accepts and then goes silent would block the caller for good otherwise."""
+        return _SocketWatchdog(self.db, self.statement_timeout_s + 1.0)
+
+    def _tx(self):
+        return self.db.transaction()
+
+    def _lock_schema(self, cur) -> None:
+        cur.execute("SELECT pg_advisory_xact_lock(7248213)")   # one station creates or migrates at a time
+
+    def save_many(self, recs) -> None:
+        import psycopg
+        try:
+            with self._guard():
+                super().save_many(recs)
+        except psycopg.Error as e:
+            raise StoreError(f"{self.name}: write failed: {self._msg(e)}") from None
+
+    def _rows(self, q, args=()):
+        import psycopg
+        try:
+            with self._guard():
+                return super()._rows(q, args)
+        except psycopg.Error as e:
+            raise StoreError(f"{self.name}: query failed: {self._msg(e)}") from None
+
+    def close(self) -> None:
+        try:
+            with self._guard():
+                self.db.close()
+        except Exception:               # a dead connection is gone either way
+            pass
+
+
+class _SocketWatchdog:
+    """Context manager: if the block runs longer than ``limit_s``, shut the connection's socket down,
+    so the blocked call fails at once instead of waiting for the peer (the thread is not killed)."""
+
+    def __init__(self, conn, limit_s: float):
+        self.conn, self.limit_s = conn, limit_s
+        self.timer: threading.Timer | None = None
+        self.fired = False
+
+    def _fire(self) -> None:
+        self.fired = True
+        try:
+            fd = self.conn.pgconn.socket
+            s = socket.socket(fileno=os.dup(fd))
+            try:
+                s.shutdown(socket.SHUT_RDWR)
+            finally:
+                s.close()
+        except Exception:               # already closed: the call has failed or is failing anyway
+            pass
+
+    def __enter__(self):
+        self.timer = threading.Timer(self.limit_s, self._fire)
+        self.timer.daemon = True
+        self.timer.start()
+        return self
+
+    def __exit__(self, *exc):
+        self.timer.cancel()
+        return False
+
+
+def open_store(where: str | Path, create: bool = True) -> SqlStore:
+    """A store by URL (postgresql://...) or SQLite path (``create=False``: it must exist)."""
+    s = str(where)
+    if s.startswith(("postgresql://", "postgres://")):
+        return PostgresStore(s)
+    return SqliteStore(s, create)

@@ -1,0 +1,63 @@
+"""Endpoints the simulator opened, and a fixture config pointed at them."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+from compass_eol.common.fileio import InputError, read_text
+
+from ..fixture.config import FixtureConfig
+from .fixture import ENDPOINTS_FORMAT
+
+
+#: An endpoints file is a few kB.
+MAX_ENDPOINTS_BYTES = 1 << 20
+
+
+def load_endpoints(path: str | Path) -> dict:
+    if not Path(path).exists():
+        raise ValueError(f"{path}: no endpoints file (is `compass-eol sim` running?)")
+    try:
+        ep = json.loads(read_text(path, MAX_ENDPOINTS_BYTES, "endpoints file"))
+    except InputError as e:
+        raise ValueError(str(e)) from None
+    except json.JSONDecodeError as e:
+        raise ValueError(f"{path}: not JSON: {e}") from None
+    if not isinstance(ep, dict) or ep.get("format") != ENDPOINTS_FORMAT:
+        raise ValueError(f"{path}: not a {ENDPOINTS_FORMAT} file")
+    for key, typ in (("time_scale", (int, float)), ("lines", dict), ("reference", dict)):
+        if not isinstance(ep.get(key), typ):
+            raise ValueError(f"{path}: {key}: missing or malformed (is it a running simulator's file?)")
+    if not isinstance(ep.get("slots") or ep.get("compass"), (list, dict)):
+        raise ValueError(f"{path}: compass: missing or malformed (is it a running simulator's file?)")
+    return ep
+
+
+def with_endpoints(cfg: FixtureConfig, ep: dict) -> FixtureConfig:
+    """``cfg`` with every line and port replaced by the simulator's."""
+    rep = dataclasses.replace
+    lines = {}
+    for name, ln in cfg.lines.items():
+        e = ep["lines"].get(name)
+        lines[name] = ln if e is None else rep(ln, transport=e["transport"], host=e.get("host", ln.host),
+                                               port=e["port"])
+    ref = rep(cfg.reference, serial=rep(cfg.reference.serial, port=ep["reference"]["port"]))
+    slots = ep.get("slots") or [{"compass": ep["compass"]}]
+    if cfg.slots and len(slots) != len(cfg.slots):
+        raise ValueError(f"the simulator serves {len(slots)} slot(s), the station config has {len(cfg.slots)}")
+    placed = tuple(rep(s, compass=_compass(s.compass, e["compass"])) for s, e in zip(cfg.slots, slots, strict=False))
+    comp = placed[cfg.sync_slot - 1].compass if placed else _compass(cfg.compass, ep["compass"])
+    return rep(cfg, lines=lines, reference=ref, compass=comp, slots=placed)
+
+
+def _compass(comp, ep: dict):
+    rep = dataclasses.replace
+    if comp.serial is not None:
+        comp = rep(comp, serial=rep(comp.serial, port=ep["serial"]["port"]))
+    if comp.can is not None and "can" in ep:
+        c = ep["can"]
+        comp = rep(comp, can=rep(comp.can, interface=c["interface"], channel=c["channel"], node=c["node"],
+                                 port=c.get("port")))
+    return comp

@@ -1,0 +1,381 @@
+"""Station config files (TOML): the fixture's devices, and for a simulated station the simulator's settings.
+
+Every key is checked: an unknown key, a wrong type or a value out of range is
+a ConfigError naming the file and the dotted key. docs/formats.md documents
+the format; stations/sim.toml is the simulated station.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from compass_eol.calibration.field import LocalField
+from compass_eol.fixture.config import (
+    CAN_INTERFACES,
+    AxisConfig,
+    CanConfig,
+    CompassConfig,
+    FixtureConfig,
+    LineConfig,
+    ReferenceConfig,
+    SerialConfig,
+    SlotConfig,
+)
+from compass_eol.fixture.modbus.profile import Mechanics, ProfileError, load_profile
+from compass_eol.sim.config import parse_sim
+from compass_eol.sim.fixture import SimConfig
+from compass_eol.quality.config import QualityConfig, parse_quality
+from compass_eol.common.shipped import missing, resolve
+from compass_eol.common.toml_table import TomlTable, read_toml
+
+from .names import BadNameError, check_name
+
+AXES = ("azimuth", "pitch", "roll")
+#: Fastest serial line the drivers are expected on (RS-485 transceivers and USB adapters top out here).
+MAX_BAUD = 4_000_000
+#: Most units one turntable carries.
+MAX_SLOTS = 16
+
+
+class ConfigError(ValueError):
+    """A station config file is wrong; the message names the file and the key."""
+
+
+@dataclass(frozen=True)
+class FieldConfig:
+    """The local field: explicit, or from WMM2025 for a place (at the run's date)."""
+
+    intensity_uT: float | None = None
+    inclination_deg: float | None = None
+    declination_deg: float | None = None
+    latitude_deg: float | None = None
+    longitude_deg: float | None = None
+    altitude_km: float = 0.0
+
+    def resolve(self, date=None) -> LocalField:
+        if self.intensity_uT is not None:
+            return LocalField(self.intensity_uT, self.inclination_deg, self.declination_deg or 0.0)
+        import datetime as dt
+        return LocalField.from_wmm(self.latitude_deg, self.longitude_deg, self.altitude_km,
+                                   date or dt.date.today())
+
+
+@dataclass(frozen=True)
+class SafetyConfig:
+    """What the station may do about drive alarms, and how long the safe state may take."""
+
+    #: Alarm codes that mean the e-stop circuit is open: never cleared by software; the run is ABORTED.
+    estop_alarms: tuple[int, ...] = (0xE0,)
+    #: Other alarm codes the self-check may clear (once per run, recorded); any other alarm is an ERROR.
+    clear_alarms: tuple[int, ...] = ()
+    #: Wall seconds for stopping and levelling before the run gives up on it and says so.
+    safe_state_timeout_s: float = 30.0
+
+
+@dataclass(frozen=True)
+class PanelConfig:
+    """The operator panel's settings ([panel] table; docs/panel.md)."""
+
+    #: The panel asks for an operator id before each unit and refuses to start without one.
+    require_operator: bool = False
+    #: File holding the access token for a non-loopback bind (its first line; never printed or logged).
+    token_file: str = ""
+
+
+@dataclass(frozen=True)
+class StationConfig:
+    """A station config file, parsed (stations/sim.toml is the simulated station)."""
+
+    path: str
+    station_id: str
+    line_id: str
+    fixture: FixtureConfig
+    field: FieldConfig
+    #: Raw streams, datasets, parameters, records and reports of every run go under here.
+    data_dir: Path
+    #: The results store: an SQLite file (relative paths are under data_dir).
+    store: str
+    #: The line's PostgreSQL database (postgresql://...), or None.
+    line_store: str | None
+    #: Present when the station is simulated ([sim] table).
+    sim: SimConfig | None
+    safety: SafetyConfig = SafetyConfig()
+    #: Stream rates the compass under test supports, Hz.
+    compass_rates_hz: tuple[int, ...] = (50, 100, 200)
+    #: What a record needs to trace the station: the config's SHA-256, the fixture's and the reference
+    #: module's identity and calibration dates (ISO dates; "" when the file does not give them).
+    trace: dict = dataclasses.field(default_factory=dict)
+    #: A regular expression every serial must match in full (typed or reported), or "" for any valid name.
+    serial_pattern: str = ""
+    panel: PanelConfig = PanelConfig()
+    #: Recipe change control, golden units, drift charts, route rules and hooks (quality/config.py).
+    quality: QualityConfig = QualityConfig()
+
+    def check_serial(self, serial: str, where: str = "serial") -> str:
+        """A valid name (stations/names.py) that matches serial_pattern; BadNameError says why not."""
+        import re
+        from .names import check_serial, shown
+        check_serial(serial, where)
+        if self.serial_pattern and not re.fullmatch(self.serial_pattern, serial):
+            raise BadNameError(f"{where} {shown(serial)} does not match this station's serial pattern "
+                               f"{self.serial_pattern} ({self.path}: station.serial_pattern)")
+        return serial
+
+    @property
+    def store_path(self) -> Path:
+        p = Path(self.store)
+        return p if p.is_absolute() else self.data_dir / p
+
+
+def load_station(path: str | Path) -> StationConfig:
+    """A station config by path, or by the name of a shipped one (``sim``, ``sim4``)."""
+    import hashlib
+    path = resolve(path, __package__)
+    if not path.exists():
+        raise ConfigError(missing(path, "station config", __package__))
+    doc, raw = read_toml(path, "station config", ConfigError)
+    st = parse_station(doc, str(path))
+    return dataclasses.replace(st, trace={**st.trace, "station_config_sha256": hashlib.sha256(raw).hexdigest()})
+
+
+def parse_station(doc: dict, path: str) -> StationConfig:
+    top = TomlTable(path, "", doc, ConfigError)
+    st = top.table("station")
+    station_id = _name(st, "id", ...)
+    line_id = _name(st, "line", "")
+    trace = {"fixture_id": _name(st, "fixture_id", ""), "fixture_calibrated": _date(st, "fixture_calibrated"),
+             "fixture_calibration_due": _date(st, "fixture_calibration_due")}
+    pattern = _pattern(st, "serial_pattern")
+    st_sync = st.get("sync_slot", int, 1, lo=1, hi=MAX_SLOTS)
+    st.done()
+    lines = _lines(top.table("lines"))
+    axes = _axes(top.table("axes"), lines, path)
+    rt = top.table("reference")
+    reference = ReferenceConfig(_serial(rt), rt.get("output", str, "YMR", choices=("YMR", "YPR")))
+    trace.update(reference_calibrated=_date(rt, "calibrated"), reference_calibration_due=_date(rt, "calibration_due"))
+    rt.done()
+    fixture, rates = _fixture(top, lines, axes, reference, st_sync)
+    fld = _field(top.table("field"))
+    data_dir, store, line_store = _results(top.table("results"), path)
+    safety = _safety(top.table("safety", required=False), path)
+    sm = top.table("sim", required=False)
+    sim = parse_sim(sm, len(fixture.all_slots)) if sm else None
+    panel = _panel(top)
+    quality = parse_quality(top, check_name)
+    top.done()
+    return StationConfig(path, station_id, line_id, fixture, fld, data_dir, store, line_store, sim, safety, rates,
+                         trace, pattern, panel, quality)
+
+
+def _lines(lt: TomlTable) -> dict[str, LineConfig]:
+    lines = {}
+    for name in list(lt.data):
+        t = lt.table(name)
+        transport = t.get("transport", str, choices=("tcp", "rtu"))
+        port = t.get("port", int, lo=0, hi=65535) if transport == "tcp" else _port(t)
+        lines[name] = LineConfig(name, transport, host=t.get("host", str, "127.0.0.1"), port=port,
+                                 baudrate=t.get("baudrate", int, 115200, lo=1200, hi=MAX_BAUD),
+                                 parity=t.get("parity", str, "N", choices=("N", "E", "O")),
+                                 stopbits=t.get("stopbits", int, 1, choices=(1, 2)),
+                                 timeout_s=t.get("timeout_s", float, 0.5, lo=0.01, hi=30.0),
+                                 retries=t.get("retries", int, 1, lo=0, hi=10))
+        t.done()
+    lt.done()
+    return lines
+
+
+def _axes(at: TomlTable, lines: dict, path: str) -> dict[str, AxisConfig]:
+    axes = {}
+    for name in list(at.data):
+        t = at.table(name)
+        if name not in AXES:
+            raise ConfigError(f"{path}: axes.{name}: unknown axis (known: {', '.join(AXES)})")
+        axes[name] = _axis(t, name, lines, path)
+        t.done()
+    at.done()
+    ids = [(a.line, a.device_id) for a in axes.values()]
+    if len(set(ids)) != len(ids):
+        raise ConfigError(f"{path}: axes: two axes share a device id on one line")
+    for need in AXES:
+        if need not in axes:
+            raise ConfigError(f"{path}: axes.{need}: missing (a station has azimuth, pitch and roll)")
+    return axes
+
+
+def _axis(t: TomlTable, name: str, lines: dict, path: str) -> AxisConfig:
+    line = t.get("line", str, choices=tuple(lines))
+    profile = t.get("profile", str)
+    try:
+        load_profile(profile if not profile.endswith(".toml") else Path(path).parent / profile)
+    except ProfileError as e:
+        raise ConfigError(f"{path}: axes.{name}.profile: {e}") from None
+    lo_deg = t.get("min_deg", float, None, lo=-180.0, hi=180.0)
+    hi_deg = t.get("max_deg", float, None, lo=-180.0, hi=180.0)
+    if (lo_deg is None) != (hi_deg is None) or (lo_deg is not None and lo_deg >= hi_deg):
+        raise ConfigError(f"{path}: axes.{name}: give both min_deg < max_deg, or neither (continuous axis)")
+    return AxisConfig(
+        name, line, profile, t.get("device_id", int, lo=1, hi=247),
+        Mechanics(t.get("counts_per_degree", float, lo=1e-3, hi=1e7),
+                  t.get("counts_per_motor_rev", float, 10000.0, lo=1.0, hi=1e7)),
+        max_speed_dps=(vmax := t.get("max_speed_dps", float, 90.0, lo=0.1, hi=3600.0)),
+        accel_dps2=t.get("accel_dps2", float, 360.0, lo=0.1, hi=1e5),
+        min_deg=lo_deg, max_deg=hi_deg, home_speed_dps=t.get("home_speed_dps", float, 20.0, lo=0.1, hi=vmax),
+        in_position_deg=t.get("in_position_deg", float, 0.05, lo=0.0001, hi=5.0))
+
+
+def _fixture(top: TomlTable, lines, axes, reference, st_sync: int) -> tuple[FixtureConfig, tuple[int, ...]]:
+    """The fixture, with one compass ([compass]) or slots ([[slots]]), and the rates every compass streams."""
+    ct = top.table("compass", required="slots" not in top.data)
+    if ct is not None:
+        if "slots" in top.data:
+            raise ct.err("transport", "give [compass] for a one-unit fixture or [[slots]], not both")
+        rates = tuple(_int_list(ct, "rates_hz", [50, 100, 200], 1, 2000))
+        return FixtureConfig(lines, axes, reference, _compass(ct)), rates
+    slots, sync_slot = _slots(top, st_sync)
+    rates = tuple(sorted(set.intersection(*(set(r) for _, r in slots))))
+    slots = tuple(s for s, _ in slots)
+    return FixtureConfig(lines, axes, reference, slots[sync_slot - 1].compass, slots=slots, sync_slot=sync_slot), rates
+
+
+def _field(ft: TomlTable) -> FieldConfig:
+    if "intensity_uT" in ft.data:
+        fld = FieldConfig(ft.get("intensity_uT", float, lo=5.0, hi=100.0),
+                          ft.get("inclination_deg", float, lo=-90.0, hi=90.0),
+                          ft.get("declination_deg", float, 0.0, lo=-180.0, hi=180.0))
+    else:
+        fld = FieldConfig(latitude_deg=ft.get("latitude_deg", float, lo=-90.0, hi=90.0),
+                          longitude_deg=ft.get("longitude_deg", float, lo=-180.0, hi=180.0),
+                          altitude_km=ft.get("altitude_km", float, 0.0, lo=-1.0, hi=10.0))
+    ft.done()
+    return fld
+
+
+def _results(rs: TomlTable, path: str) -> tuple[Path, str, str | None]:
+    data_dir = Path(rs.get("data_dir", str, "data"))
+    store = rs.get("store", str, "results.sqlite")
+    line_store = rs.get("line_store", str, None)
+    if line_store is not None and not line_store.startswith(("postgresql://", "postgres://")):
+        # the value is not echoed: it may hold a password
+        raise ConfigError(f"{path}: results.line_store: expected a postgresql:// URL")
+    rs.done()
+    return data_dir, store, line_store
+
+
+def _safety(sf: TomlTable | None, path: str) -> SafetyConfig:
+    if not sf:
+        return SafetyConfig()
+    safety = SafetyConfig(tuple(_int_list(sf, "estop_alarms", [0xE0], 0, 0xFFFF)),
+                          tuple(_int_list(sf, "clear_alarms", [], 0, 0xFFFF)),
+                          sf.get("safe_state_timeout_s", float, 30.0, lo=1.0, hi=600.0))
+    if set(safety.estop_alarms) & set(safety.clear_alarms):
+        raise ConfigError(f"{path}: safety.clear_alarms: an e-stop alarm is never cleared by software")
+    sf.done()
+    return safety
+
+
+def _compass(ct: TomlTable) -> CompassConfig:
+    """A compass link ([compass], or one of [[slots]]): serial or CAN, with the frame address."""
+    transport = ct.get("transport", str, choices=("serial", "can"))
+    address = ct.get("address", int, 0, lo=0, hi=255)
+    st_ = ct.table("serial", required=transport == "serial")
+    serial = _serial(st_) if st_ else None
+    if st_:
+        st_.done()
+    cn = ct.table("can", required=transport == "can")
+    can = None
+    if cn:
+        can = CanConfig(cn.get("interface", str, "socketcan", choices=tuple(CAN_INTERFACES)), cn.get("channel", str),
+                        cn.get("node", int, 0x10, lo=0, hi=127), cn.get("timeout_s", float, 0.5, lo=0.01, hi=30.0),
+                        cn.get("bitrate", int, None, lo=10_000, hi=8_000_000),
+                        cn.get("port", int, None, lo=1, hi=65535))
+        cn.done()
+    ct.done()
+    return CompassConfig(transport, serial, can, address)
+
+
+def _slots(top: TomlTable, sync_slot: int) -> tuple[list, int]:
+    """[[slots]]: each slot's compass link and mounting; the links must not share a port or a CAN node."""
+    out, seen = [], {}
+    tabs = top.tables("slots")
+    if len(tabs) > MAX_SLOTS:
+        raise top.err("slots", f"{len(tabs)} slots: a fixture has at most {MAX_SLOTS}")
+    for i, t in enumerate(tabs):
+        rates = tuple(_int_list(t, "rates_hz", [50, 100, 200], 1, 2000))
+        mount = t.numbers("mount_deg", [0.0, 0.0, 0.0], -360.0, 360.0, 3)
+        if len(mount) != 3 or abs(mount[1]) > 30.0 or abs(mount[2]) > 30.0:
+            raise t.err("mount_deg", "expected [heading, pitch, roll] in degrees, pitch and roll within 30")
+        comp = _compass(t)
+        key = (("serial", comp.serial.port) if comp.transport == "serial" and comp.serial.port != "sim" else
+               ("can", comp.can.channel, comp.can.node) if comp.transport == "can" else ("sim", i))
+        if key in seen:
+            raise t.err(comp.transport, f"slot {i + 1} shares its link with slot {seen[key] + 1}")
+        seen[key] = i
+        out.append((SlotConfig(i + 1, comp, mount), rates))
+    if sync_slot > len(out):
+        raise top.err("station.sync_slot", f"slot {sync_slot} does not exist ({len(out)} slots)")
+    return out, sync_slot
+
+
+def _panel(top: TomlTable) -> PanelConfig:
+    pt = top.table("panel", required=False)
+    if pt is None:
+        return PanelConfig()
+    cfg = PanelConfig(pt.get("require_operator", bool, False), pt.get("token_file", str, ""))
+    pt.done()
+    return cfg
+
+
+def _pattern(t: TomlTable, key: str) -> str:
+    import re
+    v = t.get(key, str, "")
+    try:
+        re.compile(v)
+    except re.error as e:
+        raise t.err(key, f"not a regular expression: {e}") from None
+    return v
+
+
+def _int_list(t: TomlTable, key: str, default: list[int], lo: int, hi: int) -> list[int]:
+    v = t.get(key, list, default)
+    if not all(isinstance(x, int) and not isinstance(x, bool) and lo <= x <= hi for x in v):
+        raise t.err(key, f"expected a list of whole numbers in [{lo}, {hi}]")
+    return v
+
+
+def _date(t: TomlTable, key: str) -> str:
+    """An optional ISO date (a calibration certificate's), as a string; a TOML date is accepted too."""
+    import datetime as dt
+    v = t.get(key, (str, dt.date), "")
+    if v == "":
+        return ""
+    try:
+        return (v if isinstance(v, dt.date) else dt.date.fromisoformat(v)).isoformat()
+    except ValueError:
+        raise t.err(key, f"{v!r} is not an ISO date (YYYY-MM-DD)") from None
+
+
+def _serial(t: TomlTable) -> SerialConfig:
+    return SerialConfig(_port(t), t.get("baudrate", int, 115200, lo=1200, hi=MAX_BAUD),
+                        t.get("timeout_s", float, 0.5, lo=0.01, hi=30.0))
+
+
+def _port(t: TomlTable) -> str:
+    """A serial device path (or "sim" for the simulator)."""
+    v = t.get("port", str)
+    if not v.strip() or "\0" in v:
+        raise t.err("port", "expected a serial device path such as /dev/ttyUSB0")
+    return v
+
+
+def _name(t: TomlTable, key: str, default) -> str:
+    """An id that goes into records, reports and folder names: 1-64 letters, digits or '-_.'."""
+    v = t.get(key, str, default)
+    if v == "" and default == "":
+        return v
+    try:
+        return check_name(v, key)
+    except BadNameError as e:
+        raise t.err(key, str(e)) from None

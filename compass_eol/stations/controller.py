@@ -1,0 +1,645 @@
+"""The station's main job: the units of one cycle (one on a one-unit station, one per slot holding a unit
+on a multi-slot fixture) through the recipe's phases to a verdict each, safe whatever happens.
+
+The order on every way out, whatever ended the phases (a verdict, a fault, a
+phase timeout, Ctrl-C, SIGTERM, SIGHUP, a bug):
+
+1. the axes are stopped and the stage levelled (bounded by
+   safety.safe_state_timeout_s; nothing is printed or stored before it);
+2. an in-flight parameter write-back is let finish (bounded), then what the
+   unit holds is read back and recorded: the old block or the new, never half;
+3. the streams are stopped and the drivers closed;
+4. the verdict is judged, the report written, then the record: only once the
+   record is on disk does the store's row leave INCOMPLETE.
+
+One path for both: a one-unit station is a fixture of one slot
+(``Station.run`` is that slot's cycle). The one difference is a policy: a
+multi-slot fixture fits in worker processes and draws each unit's
+calibration plot there while the fixture moves on; a one-unit station fits
+in a thread and draws the plot in the record phase, so no thread of this
+process holds the interpreter lock from the device drivers while the
+fixture moves. A unit that is not the one the operator entered stores
+nothing (its slot's result says so; ``Station.run`` raises
+:class:`WrongUnit`), after the safe state.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import dataclasses
+from collections.abc import Callable
+import datetime as dt
+import logging
+import time
+import uuid
+from pathlib import Path
+
+from compass_eol.fixture.config import FixtureConfig
+from compass_eol.fixture.protocol import compass_eol as compass_protocol
+from compass_eol.recipes.recipe import Recipe
+from compass_eol.results.record import Mode, RunRecord
+from compass_eol.results.report import write_report
+
+from . import verdict as verdicts
+from .config import StationConfig
+from .cycle import WRITE_BACK_TIMEOUT_S, Cycle
+from .files import sha256
+from .offloop import Pending, off_loop
+
+from .phases import Outcome, StationFault
+from .progress import Progress
+from .runstore import INCOMPLETE, RunStore
+from .session import FixtureSession, SerialMismatch
+from .signals import RunGuard
+from .slots import Slot, SlotCycle
+from .version import software_revision
+
+#: Wall seconds the first run is expected to take beyond the recipe's motion (homing, fit, write-back,
+#: checks): for the time-left estimate. Each run that goes through every phase replaces it with what it took.
+SOFTWARE_ESTIMATE_S = 4.0
+#: A simulated fixture whose clock stood still this long (wall s) during a run gets a note on its ERROR.
+SLIP_NOTE_S = 0.05
+#: Environment variables that set the BLAS thread count of a fit worker process.
+BLAS_THREADS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+#: The fit workers' start-up, at most (the forkserver imports the fit and matplotlib once).
+POOL_START_S = 60.0
+log = logging.getLogger(__name__)
+#: Wall seconds a unit may still be writing its flash after a commit whose reply was lost.
+SETTLE_S = 30.0
+#: Folder of runs whose unit could not be identified.
+UNIDENTIFIED = "_unidentified"
+
+
+class WrongUnit(ValueError):
+    """The unit on the fixture is not the one entered; nothing was stored."""
+
+
+def _log_end(rec: RunRecord, level: int, who: str) -> None:
+    """A run's verdict line in the log, and each problem of its safe state."""
+    log.log(level, "%s: %s%s%s", who, rec.verdict, f" in {rec.phase}" if rec.phase else "",
+            f": {rec.reason}" if rec.reason else "")
+    for problem in rec.safe_state_problems:
+        log.error("%s: safe state: %s", who, problem)
+
+
+@dataclasses.dataclass(frozen=True)
+class CycleInputs:
+    """One cycle's inputs from the gates and the front end (never kept on the long-lived Station)."""
+
+    mode: Mode = Mode.PRODUCTION
+    approved_by: str = ""
+    #: The gates' warnings, recorded with each unit's run.
+    warnings: tuple[str, ...] = ()
+    #: Who runs this cycle; None: the station's operator.
+    operator: str | None = None
+
+
+@dataclasses.dataclass
+class RunResult:
+    record: RunRecord
+    #: None when no unit answered: nothing was filed (Station._unfiled).
+    run_dir: Path | None
+    report: Path | None
+    #: Problems with the store or report that did not change the verdict (shown to the operator).
+    problems: list[str]
+    #: The stores that took the run (RunStore.took); a line database missing from it has it spooled.
+    stored: list[str] = dataclasses.field(default_factory=list)
+
+
+@dataclasses.dataclass
+class SlotResult:
+    """One slot's end of a multi-slot cycle: its run, or why nothing was stored (a wrong unit)."""
+
+    slot: int
+    result: RunResult | None
+    wrong_unit: str = ""
+
+
+def _utc() -> str:
+    return dt.datetime.now(dt.UTC).isoformat(timespec="seconds")
+
+
+class Station:
+    def __init__(self, cfg: StationConfig, recipe: Recipe, fixture: FixtureConfig | None = None,
+                 time_scale: float = 1.0, progress: Progress | None = None, operator: str = "",
+                 signals: bool = True):
+        self.cfg = cfg
+        #: Whether a run installs its own SIGINT/SIGTERM/SIGHUP handlers (False: the caller calls abort()).
+        self.signals = signals
+        self._guard: RunGuard | None = None
+        self._starting = False
+        self._abort_early: str | None = None
+        #: What a run takes beyond the recipe's motion, learnt from the last complete run (the estimate).
+        self.beyond_motion_s = SOFTWARE_ESTIMATE_S
+        #: Who runs the station, unless a cycle's inputs name someone else.
+        self.operator = operator
+        self.recipe = recipe
+        self.fixture = fixture or cfg.fixture
+        self.time_scale = time_scale
+        self.progress = progress or Progress()
+        #: Read once per station process (git is asked at most once, before any unit).
+        self.revision = software_revision()
+        #: Worker processes for the fits of a multi-slot cycle (started at its first cycle, kept).
+        self._fit_pool, self._fit_workers = None, 0
+        #: The workers' start-up (in a thread, beside the cycle's first phases), until it is awaited.
+        self._pool_starting = None
+        #: A simulated fixture's lost time: wall seconds its clock has stood still so far, read without a call
+        #: (SimProcess.slipped_s); an ERROR while it slipped says so. None on real hardware.
+        self.fixture_slipped: Callable[[], float] | None = None
+
+    def close(self) -> None:
+        """Stop the fit workers (the station process is done with units)."""
+        if self._fit_pool is not None:
+            self._fit_pool.shutdown(wait=True, cancel_futures=True)
+            self._fit_pool = None
+
+    @property
+    def in_processes(self) -> bool:
+        """Whether background jobs run in worker processes (a multi-slot station) rather than threads."""
+        return self._fit_pool is not None
+
+    async def _pool_started(self) -> None:
+        """Wait for the fit workers a cycle began starting; if they did not start, jobs run in threads."""
+        task, self._pool_starting = self._pool_starting, None
+        if task is None:
+            return
+        try:
+            await task
+        except Exception as e:
+            self.progress.note(f"the fit worker processes did not start ({e}): fitting in this process")
+
+    def _start_fit_pool(self, n_units: int) -> None:
+        """Worker processes, as many as the units or the cores. Run in a thread as a cycle begins (the
+        forkserver's preload takes about a second), so the workers come up while the fixture moves and the
+        fit phase does not wait for interpreters to start."""
+        import concurrent.futures as cf
+        import multiprocessing as mp
+        import os
+        n = max(1, min(n_units, os.cpu_count() or 1))
+        if self._fit_pool is not None and self._fit_workers >= n:
+            return
+        self.close()
+        ctx = mp.get_context("forkserver")          # workers from a clean interpreter, not a fork of threads
+        ctx.set_forkserver_preload(["compass_eol.stations.fitworker"])
+        # one BLAS thread per worker: N workers each spinning a core's worth of BLAS threads on the same
+        # cores run 3-4x slower than one thread each (8 fits on 2 cores: 4.7 s against 1.4 s)
+        saved = {k: os.environ.get(k) for k in BLAS_THREADS}
+        os.environ.update({k: "1" for k in BLAS_THREADS})
+        try:
+            from .fitjob import lower_priority
+            self._fit_pool = cf.ProcessPoolExecutor(n, mp_context=ctx, initializer=lower_priority)
+            self._fit_workers = n
+            for _ in range(n):              # the forkserver and the workers start now, with that setting
+                self._fit_pool.submit(int)
+        finally:
+            for k, v in saved.items():
+                if v is None:
+                    os.environ.pop(k, None)
+                else:
+                    os.environ[k] = v
+
+    async def fitting(self, job):
+        """One unit's fit job (stations/fitjob.py): in a worker process on a multi-slot fixture (N fits
+        side by side), in a thread otherwise; bounded by FIT_TIMEOUT_S either way."""
+        from concurrent.futures.process import BrokenProcessPool
+
+        from .cycle import FIT_TIMEOUT_S
+        from .fitjob import run_fit_job
+        await self._pool_started()
+        try:
+            return await self._in_worker("fitting", FIT_TIMEOUT_S, run_fit_job, job)
+        except BrokenProcessPool as e:          # a worker died (out of memory, killed): the station's fault
+            self.close()
+            raise StationFault(f"the fit worker process died: {e}") from None
+
+    def abort(self, reason: str) -> bool:
+        """End the run in progress as ABORTED, by the same path as Ctrl-C (safe state first). False if no
+        run is in its phases (none running, or its safe state has begun: it finishes by itself)."""
+        g = self._guard
+        if g is not None:
+            return g.request(reason)
+        if self._starting:              # opening the store: the guard takes it as soon as it exists
+            self._abort_early = reason
+            return True
+        return False
+
+    @property
+    def running(self) -> bool:
+        return self._guard is not None
+
+    @staticmethod
+    def dir_name(rec: RunRecord) -> str:
+        return f"{dt.datetime.fromisoformat(rec.started_utc):%Y%m%dT%H%M%SZ}-{rec.run_id[:8]}"
+
+    def _new_record(self, serial: str | None, inputs: CycleInputs) -> RunRecord:
+        r = self.recipe
+        rec = RunRecord(str(uuid.uuid4()), "", self.cfg.station_id, self.cfg.line_id,
+                        {"name": r.name, "version": r.version, "sha256": r.sha256, "path": r.path,
+                         "poses": [p.name for p in r.poses], "phases": list(r.phases),
+                         "prompt_pictures_sha256": [p.picture_sha256 for p in r.prompts if p.picture]}, _utc(),
+                        operator=self.operator if inputs.operator is None else inputs.operator,
+                        software=self.revision, fixture=_fixture_identity(self.fixture), verdict=INCOMPLETE,
+                        serial_entered=serial or "", trace=dict(self.cfg.trace), mode=inputs.mode,
+                        gates=list(inputs.warnings))
+        rec.recipe["approved_by"] = inputs.approved_by
+        return rec
+
+    async def run(self, serial: str | None = None, mode: str = "production", approved_by: str = "",
+                  warnings=()) -> RunResult:
+        """One unit on a one-unit station: the cycle of its one slot (``run_slots``). A unit that is not the
+        one entered raises WrongUnit after the safe state (nothing stored)."""
+        slot = self.fixture.all_slots[0].number
+        (only,) = await self.run_slots({slot: serial}, mode, approved_by, warnings)
+        if only.result is None:
+            raise WrongUnit(only.wrong_unit)
+        return only.result
+
+    async def run_slots(self, serials: dict[int, str | None], mode: str = "production", approved_by: str = "",
+                        warnings=(), operator: str | None = None) -> list[SlotResult]:
+        """One cycle of the fixture: ``serials`` maps each slot holding a unit to the serial scanned (None:
+        read from the unit); slots not in it are empty (a one-unit station has slot 1). ``mode`` production,
+        engineering (a recipe not approved here: never in yield) or golden (a golden unit's check: no
+        write-back, GOLDEN-PASS or GOLDEN-FAIL against its baseline); ``approved_by`` and ``warnings`` come
+        from the gates (quality/gates.py) and go into the records; ``operator`` None: the station's. A result
+        per slot, in slot order."""
+        inputs = CycleInputs(Mode(mode), approved_by, tuple(warnings), operator)
+        self._starting, self._abort_early = True, None
+        await self._pool_started()                  # a cycle that ended before its fits started them
+        if self.fixture.multi:                      # one-unit: the fit in a thread, its plot in the report
+            self._pool_starting = asyncio.ensure_future(off_loop("starting the fit workers", POOL_START_S,
+                                                                 self._start_fit_pool, len(serials)))
+        try:
+            store = await RunStore.open(self.cfg.store_path, self.cfg.line_store, self.cfg.data_dir)
+            try:
+                return await self._run_slots(store, dict(sorted(serials.items())), inputs)
+            finally:
+                await store.close()
+        finally:
+            self._starting = False
+            await self._pool_started()
+
+    def _slots_of(self, serials: dict, session: FixtureSession, inputs: CycleInputs) -> list[Slot]:
+        out = []
+        for sl in self.fixture.all_slots:
+            if sl.number not in serials:
+                continue
+            rec = self._new_record(serials[sl.number], inputs)
+            if self.fixture.multi:
+                rec.fixture["compass"] = _compass_identity(sl.compass)
+                rec.slot = {"number": sl.number, "of": len(self.fixture.slots), "mount_deg": list(sl.mount_deg),
+                            "sync_slot": self.fixture.sync_slot, "units_in_cycle": len(serials)}
+            out.append(Slot(Cycle(self, session, rec, serials[sl.number], compass=session.compasses[sl.number],
+                                  slot=sl, slipped_at_start=self._slipped_now())))
+        return out
+
+    async def _run_slots(self, store: RunStore, serials: dict, inputs: CycleInputs) -> list[SlotResult]:
+        for note in await store.recover():
+            self.progress.note(note)
+        session = FixtureSession(self.fixture, self.time_scale, self.cfg.safety, tuple(serials))
+        slots = self._slots_of(serials, session, inputs)
+        moves = self.recipe.poses + (self.recipe.verification if "verification" in self.recipe.phases else ())
+        motion_s = slots[0].cyc.planned_fixture_s(moves) / self.time_scale
+        self.progress.plan(motion_s + self.beyond_motion_s)
+        sc = SlotCycle(self, session, slots, self._on_enter(store))
+        with RunGuard(asyncio.current_task(), self.signals) as guard:
+            self._guard, self._starting = guard, False
+            if self._abort_early:
+                guard.request(self._abort_early)
+            try:
+                await sc.run(self._phase_names(inputs.mode))
+                guard.protect()
+                results = await _shielded(self._slots_safe_then_finish(sc, guard, store))
+            finally:
+                self._guard = None
+        if inputs.mode != Mode.GOLDEN:
+            self._learn_beyond_motion(results, motion_s)
+        return results
+
+    def _on_enter(self, store: RunStore):
+        """Before each phase: the log, the progress line, and each identified unit's row in the store."""
+        async def on_enter(name: str, live: list[Slot]) -> None:
+            self.progress.say(name, f"{len(live)} unit(s)" if self.fixture.multi else "")
+            for s in live:
+                rec = s.cyc.rec
+                rec.phase_now = name
+                log.info("%s run %s: %s", rec.serial or "(unidentified)", rec.run_id, name)
+                if s.cyc.run_dir is not None:
+                    if name == "home":          # the unit is identified: the run exists from here on
+                        await store.mark_running(s.cyc.run_dir)
+                    await store.progress(rec, line=name == "home")
+        return on_enter
+
+    def _learn_beyond_motion(self, results: list[SlotResult], motion_s: float) -> None:
+        """A cycle whose every unit went through every phase: what it took beyond the motion is the next
+        estimate's."""
+        recs = [r.result.record for r in results if r.result is not None]
+        if recs and all(r.verdict in (verdicts.PASS, verdicts.FAIL) and not r.phase for r in recs):
+            self.beyond_motion_s = max(1.0, self.progress.elapsed_s - motion_s)
+
+    async def _slots_safe_then_finish(self, sc: SlotCycle, guard: RunGuard, store: RunStore) -> list[SlotResult]:
+        """The fixture safe once, every unit settled, the session closed; then each slot's record."""
+        t_safe = time.monotonic()
+        problems = await self._make_safe(sc.slots[0].cyc)
+        t_safe = time.monotonic() - t_safe
+        await asyncio.gather(*(self._settle_unit(s.cyc) for s in sc.slots))
+        await self._close(sc.session, [s.cyc.rec for s in sc.slots])
+        wrong, done = {}, []
+        for s in sc.slots:
+            o = _honour_abort(s.out or Outcome(), guard, s.cyc.rec.phase_now)
+            if guard.received and o.verdict == verdicts.ABORTED:
+                o.reason = guard.reason
+            if isinstance(o.exc, SerialMismatch):
+                wrong[s.number] = o.reason
+                continue
+            s.cyc.rec.safe_state_problems = list(problems)
+            s.cyc.rec.phases = s.phases + [{"name": "safe state", "status": "error" if problems else "done",
+                                            "seconds": round(t_safe, 4)}]
+            done.append((s.cyc, o))
+        results = iter(await self._finish_slots(done, store))
+        return [
+            SlotResult(s.number, None, wrong[s.number]) if s.number in wrong else SlotResult(s.number, next(results))
+            for s in sc.slots
+        ]
+
+    def _phase_names(self, mode: Mode) -> tuple[str, ...]:
+        if mode == Mode.GOLDEN:
+            from compass_eol.quality import golden
+            return golden.PHASES
+        return self.recipe.phases
+
+    # -- after the phases: safety first ------------------------------------------------
+    async def _make_safe(self, cyc: Cycle) -> list[str]:
+        limit = self.cfg.safety.safe_state_timeout_s
+        try:
+            return await asyncio.wait_for(cyc.session.make_safe(), limit)
+        except TimeoutError:
+            return [f"safe state not reached within {limit:g} s (safety.safe_state_timeout_s)"]
+        except Exception as e:          # never let the safe state hide the verdict: record why it failed
+            return [f"safe state failed: {e!r}"]
+
+    async def _settle_unit(self, cyc: Cycle) -> None:
+        """Let an in-flight write-back finish, stop the streams, record what the unit holds (the session is
+        closed once after every slot's unit is settled)."""
+        s, rec = cyc.session, cyc.rec
+        settle = False                  # a write-back whose reply was lost: the unit may still be committing
+        if cyc.inflight is not None:
+            try:
+                crc = await cyc.inflight.wait(WRITE_BACK_TIMEOUT_S)
+                rec.params.update({"crc32": f"{crc:#010x}", "committed": True})
+            except Exception as e:
+                rec.params["write_back_error"] = str(e).splitlines()[0] if str(e) else type(e).__name__
+                settle = True
+        elif rec.params.get("write_back_error") is None and rec.params and not rec.params.get("committed"):
+            settle = True
+        for log in list(cyc.recorders):
+            try:
+                await off_loop("stopping the stream recorder", 10.0, log.stop)
+            except Exception as e:
+                rec.problems.append(str(e))
+        if cyc.run_dir is not None and s.is_open(cyc.compass):
+            try:
+                await s.call("stopping the compass stream", cyc.compass.stop_stream)
+            except Exception:
+                pass                    # a unit that is gone or not streaming
+            await self._record_held(cyc, settle)
+
+    @staticmethod
+    async def _record_held(cyc: Cycle, settle: bool) -> None:
+        """params.held: the block the unit holds at the end, as it reports it, in every record of an
+        identified unit; after a lost write-back reply, once the unit is done writing its flash, and
+        ``committed`` then says what the unit reports, not what the lost reply left unknown."""
+        s, rec = cyc.session, cyc.rec
+        try:
+            if settle:
+                info = await off_loop("asking the unit what it holds", SETTLE_S + 5.0, cyc.compass.settled_info,
+                                      SETTLE_S)
+            else:
+                info = await s.call("reading what the unit holds", cyc.compass.param_info)
+        except Exception as e:
+            rec.params["held"] = {"error": str(e).splitlines()[0]}
+            return
+        rec.params["held"] = {"source": info.source, "crc32": f"{info.crc32:#010x}"}
+        crc = rec.params.get("crc32") or rec.params.get("written_crc32")
+        if settle and crc is not None:
+            rec.params["committed"] = (
+                info.source == compass_protocol.SOURCES[compass_protocol.SOURCE_COMMITTED]
+                and f"{info.crc32:#010x}" == crc
+            )
+
+    @staticmethod
+    async def _close(s: FixtureSession, recs: list) -> None:
+        try:
+            await off_loop("closing the fixture's drivers", 15.0, s.close)
+        except Exception as e:
+            for rec in recs:
+                rec.problems.append(f"closing the drivers: {e}")
+
+    # -- the verdict and the record ----------------------------------------------------
+    def _judge(self, cyc: Cycle, out: Outcome) -> None:
+        rec = cyc.rec
+        ms = (
+            verdicts.judge(cyc.values, self.recipe)
+            if out.verdict in (None, verdicts.FAIL)
+            else verdicts.recorded(cyc.values)
+        )
+        if out.measurement is not None:
+            ms = [m for m in ms if m.name != out.measurement.name] + [out.measurement]
+        rec.measurements = [m.to_json() for m in ms]
+        if out.verdict is None and rec.mode == Mode.GOLDEN:
+            self._judge_golden(cyc)
+        elif out.verdict is None:
+            rec.verdict, rec.reason = verdicts.verdict_of(ms), verdicts.failed_reason(ms)
+        else:
+            rec.verdict, rec.phase = out.verdict, out.phase
+            rec.reason = out.reason if out.verdict != verdicts.FAIL else _phase_fail_reason(ms, out)
+            if out.verdict == verdicts.ERROR:
+                rec.reason += self._slip_note(cyc)
+        if out.traceback:
+            rec.problems.append(out.traceback)
+
+    def _slipped_now(self) -> float | None:
+        return self.fixture_slipped() if self.fixture_slipped is not None else None
+
+    def _slip_note(self, cyc: Cycle) -> str:
+        """What a simulated fixture lost while the run went on: on a host too busy to run the simulator, a
+        late reply or a short move is the host's, not the device's."""
+        if self.fixture_slipped is None or cyc.slipped_at_start is None:
+            return ""
+        lost = self.fixture_slipped() - cyc.slipped_at_start
+        if lost < SLIP_NOTE_S:
+            return ""
+        return (f" (the simulated fixture's clock stood still {lost:.2f} s during this run: this host did not run the "
+                "simulator in time, so the device named may not be at fault)")
+
+    def _judge_golden(self, cyc: Cycle) -> None:
+        """Every phase ran on a golden unit: its figures against its baseline (the recipe's limits are
+        recorded beside them but do not decide: the check is about the fixture)."""
+        from compass_eol.quality import golden
+        rec = cyc.rec
+        unit = self.cfg.quality.golden.unit(rec.serial)
+        if unit is None:
+            rec.verdict, rec.phase = verdicts.ERROR, "self-check"
+            rec.reason = f"{rec.serial} is not a golden unit of {self.cfg.station_id} ({self.cfg.path}: golden.units)"
+            return
+        rec.verdict, rec.reason, rec.golden = golden.judge(cyc.values, unit)
+
+    async def _finish_slots(self, done: list[tuple[Cycle, Outcome]], store: RunStore) -> list[RunResult]:
+        """Every slot's verdict and record: the store one slot at a time, the reports side by side (in the
+        fit workers: N reports' plots are most of the record phase)."""
+        results = {id(c): self._station_event(c, o) for c, o in done if self._unfiled(c)}
+        ready = [(c, *await self._closing(c, o, store)) for c, o in done if id(c) not in results]
+        reports = await asyncio.gather(*(self._write_files(c, d, h) for c, d, h in ready))
+        for (c, d, _), rep in zip(ready, reports, strict=False):
+            results[id(c)] = await self._stored(c, d, rep, store)
+        return [results[id(c)] for c, _ in done]
+
+    @staticmethod
+    def _unfiled(cyc: Cycle) -> bool:
+        """No unit answered (its port, line or bus was lost before it was identified, or nothing sits
+        there): there is no unit run to file under a serial, only the station's event."""
+        return not cyc.unit_answered
+
+    def _station_event(self, cyc: Cycle, out: Outcome) -> RunResult:
+        """The verdict of a run no unit answered: judged and logged (ERROR), nothing stored or written."""
+        rec = cyc.rec
+        self._judge(cyc, out)
+        rec.ended_utc = _utc()
+        _log_end(rec, logging.ERROR, "station event, no unit run stored (no unit answered)")
+        self.progress.end()
+        return RunResult(rec, None, None, [p for p in rec.problems if "\n" not in p], [])
+
+    async def _closing(self, cyc: Cycle, out: Outcome, store: RunStore) -> tuple[Path, list]:
+        """The verdict judged, the run's folder, and the serial's history for its report."""
+        rec = cyc.rec
+        self._judge(cyc, out)
+        rec.phase_now = "record"
+        self.progress.say("record")
+        rec.ended_utc = _utc()
+        if rec.verdict not in (verdicts.FAIL, verdicts.ERROR):
+            rec.series.pop("raw", None)         # raw data is plotted for a FAIL or an ERROR only
+        run_dir = cyc.run_dir or self.cfg.data_dir / UNIDENTIFIED / self.dir_name(rec)
+        rec.run_dir = str(run_dir.resolve())
+        return run_dir, (await store.history(rec) if rec.serial else [])
+
+    async def _stored(self, cyc: Cycle, run_dir: Path, report: Path | None, store: RunStore) -> RunResult:
+        rec = cyc.rec
+        level = (
+            logging.INFO
+            if rec.verdict in (verdicts.PASS, verdicts.FAIL, "GOLDEN-PASS", "GOLDEN-FAIL")
+            else logging.WARNING
+        )
+        _log_end(rec, level, f"{rec.serial or '(unidentified)'} run {rec.run_id}")
+        await store.final(rec, run_dir / "record.json")    # a failure is in store.problems; the record is the truth
+        rec_problems = store.problems + [p for p in rec.problems if "\n" not in p]
+        self.progress.end()
+        return RunResult(rec, run_dir, report, rec_problems, list(store.took))
+
+    async def _in_worker(self, what: str, timeout_s: float, fn, *args):
+        """``fn(*args)`` in a fit worker process when there are workers, else in a thread; bounded."""
+        return await self.submit(what, fn, *args).wait(timeout_s)
+
+    def submit(self, what: str, fn, *args) -> Pending:
+        """Start ``fn(*args)`` in a fit worker process (or a thread); await its ``wait(timeout_s)`` later."""
+        if self._fit_pool is None:
+            from .offloop import Job
+            return Job(what, fn, *args)
+        return _PoolJob(what, asyncio.wrap_future(self._fit_pool.submit(fn, *args)))
+
+    async def _write_files(self, cyc: Cycle, run_dir: Path, history: list[dict]) -> Path | None:
+        rec, t0 = cyc.rec, time.monotonic()
+        figures = {}
+        if cyc.data_job is not None:
+            try:
+                files, figures = await cyc.data_job.wait(60.0)
+                cyc.files.update(files)
+            except Exception as e:
+                rec.problems.append(f"writing the calibration data: {e}")
+        if cyc.stream_job is not None:
+            try:
+                cyc.files.update(await cyc.stream_job.wait(60.0))
+            except Exception as e:
+                rec.problems.append(f"writing the verification streams: {e}")
+        try:
+            rec.files = await off_loop("hashing the run's files", 60.0, _hashes, cyc.files, run_dir)
+        except Exception as e:
+            rec.problems.append(f"hashing the run's files: {e}")
+        report = None
+        try:
+            report = await self._in_worker("writing the report", 120.0, write_report, rec, run_dir / "report.html",
+                                           history, figures)
+        except Exception as e:
+            rec.problems.append(f"writing the report: {str(e).splitlines()[0] if str(e) else type(e).__name__}")
+        rec.phases.append({"name": "record", "status": "done", "seconds": round(time.monotonic() - t0, 4)})
+        try:
+            await off_loop("writing the record", 30.0, rec.save, run_dir / "record.json")
+        except Exception as e:          # without its record a verdict is not final: the run is an ERROR
+            rec.problems.append(f"the record could not be written: {e}")
+            rec.verdict, rec.phase = verdicts.ERROR, "record"
+            rec.reason = f"the record could not be written to {run_dir}: {str(e).splitlines()[0]}"
+        return report
+
+
+def _phase_fail_reason(ms: list, out: Outcome) -> str:
+    """A unit failed inside a phase (a dead axis in the fit): what failed first, then that the rest were not
+    taken; the missing measurements fail too (a value never taken is no pass), but they are not the cause."""
+    if out.measurement is None:
+        return verdicts.failed_reason(ms) or out.reason
+    missing = sum(1 for m in ms if m.outcome == verdicts.FAIL and m.value is None)
+    rest = f"; the run stopped in {out.phase}: {missing} later measurement(s) not taken" if missing else ""
+    return verdicts.failed_reason([out.measurement]) + rest
+
+
+def _honour_abort(out: Outcome, guard: RunGuard, phase: str) -> Outcome:
+    """A run asked to end before its safe state is ABORTED, even if its phases went on to finish (a
+    cancel that reached them too late to stop them); a FAIL or ERROR they already had stands."""
+    if guard.aborted and out.verdict is None:
+        return Outcome(verdicts.ABORTED, phase, guard.reason)
+    return out
+
+
+async def _shielded(coro):
+    """Await ``coro`` to its end even if the task is cancelled meanwhile (the safe state must finish)."""
+    task = asyncio.ensure_future(coro)
+    while True:
+        try:
+            return await asyncio.shield(task)
+        except asyncio.CancelledError:
+            me = asyncio.current_task()
+            if me is not None:
+                me.uncancel()
+            if task.done():
+                return task.result()
+
+
+def _hashes(files: dict, run_dir: Path) -> dict:
+    return {k: {"path": str(Path(v).relative_to(run_dir)), "sha256": sha256(v)}
+            for k, v in files.items() if Path(v).exists()}
+
+
+class _PoolJob:
+    """A job in the fit workers, awaited like an off_loop Job."""
+
+    def __init__(self, what: str, fut: asyncio.Future):
+        self.what, self.future = what, fut
+
+    async def wait(self, timeout_s: float):
+        from .offloop import OffLoopTimeout
+        done, _ = await asyncio.wait({self.future}, timeout=timeout_s)
+        if not done:
+            raise OffLoopTimeout(f"{self.what}: no answer within {timeout_s:g} s")
+        return self.future.result()
+
+
+def _compass_identity(comp) -> dict:
+    return {"transport": comp.transport,
+            "at": comp.serial.port if comp.transport == "serial" and comp.serial else
+            (f"{comp.can.interface}:{comp.can.channel} node {comp.can.node}" if comp.can else "")}
+
+
+def _fixture_identity(cfg: FixtureConfig) -> dict:
+    lines = {n: (f"{c.host}:{c.port}" if c.transport == "tcp" else str(c.port)) for n, c in cfg.lines.items()}
+    comp = cfg.compass
+    return {"axes": {n: {"profile": a.profile, "device_id": a.device_id, "line": a.line, "at": lines[a.line]}
+                     for n, a in cfg.axes.items()},
+            "reference": {"port": cfg.reference.serial.port},
+            "compass": _compass_identity(comp)}

@@ -1,0 +1,330 @@
+"""One unit's part of each phase, and each phase's time bound.
+
+A :class:`Cycle` holds one unit's run: the fixture session, the record being
+built, the files written and the measurement values taken. Each step reads
+what earlier phases produced and adds its own. The fixture's cycle
+(stations/slots.py) runs the steps for every unit on it, and its PHASES table
+declares each phase with its timeout; the recipe says which run
+(recipes/recipe.py PHASES).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import dataclasses
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from compass_eol.calibration.dynamic import DynamicOptions
+from compass_eol.calibration.errors import InsufficientDataError
+from compass_eol.fixture.errors import FixtureError, ProtocolError
+from compass_eol.results import series as plot_series
+
+from .aligned import DelayError, align
+from .files import host_map, save_stream_arrays, savez
+from .fitjob import FitJob, fit_data_and_figure
+from .names import BadNameError
+from .offloop import Job, Pending, off_loop
+from .phases import StationFault
+from .recorder import StreamRecorder
+from .sequence import planned_fixture_s, run_pose
+from .session import FixtureSession
+from .verification import verification
+from .writeback import to_block
+
+if TYPE_CHECKING:
+    from compass_eol.calibration.field import LocalField
+    from compass_eol.calibration.model import ArxParams
+    from compass_eol.fixture.compass.driver import CompassDriver
+    from compass_eol.fixture.config import SlotConfig
+    from compass_eol.results.record import RunRecord
+
+    from .controller import Station
+    from .fitjob import FitDone
+    from .slotlog import SlotLog
+
+#: Wall seconds for the fit (the model and both baselines) and for a parameter write-back with commit.
+FIT_TIMEOUT_S = 300.0
+WRITE_BACK_TIMEOUT_S = 60.0
+
+
+class InvalidReportedSerial(StationFault):
+    """The unit reports a serial that cannot be used as a name."""
+
+
+@dataclasses.dataclass
+class Cycle:
+    """One unit's run through the phases: what each phase leaves for the next and for the record."""
+
+    station: Station                 # cfg, recipe, time_scale, progress
+    session: FixtureSession
+    rec: RunRecord
+    serial_entered: str | None
+    run_dir: Path | None = None
+    #: The local field the unit is calibrated for (self-check: the config's, or WMM).
+    field: LocalField | None = None
+    files: dict[str, Path] = dataclasses.field(default_factory=dict)
+    #: Measurement values by name (recipes/recipe.py MEASUREMENTS), judged after the phases.
+    values: dict[str, float | None] = dataclasses.field(default_factory=dict)
+    recorders: list[StreamRecorder] = dataclasses.field(default_factory=list)
+    #: The write-back job while it runs: the controller waits for it (bounded) after the safe state.
+    inflight: Job | None = None
+    #: The calibration poses' streams (the slot's view of them on a multi-slot fixture).
+    cal: StreamRecorder | SlotLog | None = None
+    #: The fit's result: the aligned data's delay and drift, the parameters and every method's fit.
+    aligned: FitDone | None = None
+    params: ArxParams | None = None
+    #: This unit's compass driver: the session's on a one-unit fixture, its slot's on a multi-slot one.
+    compass: CompassDriver | None = None
+    #: The slot (fixture.config.SlotConfig): slot 1 of a one-unit fixture, or the unit's slot.
+    slot: SlotConfig | None = None
+    #: The calibration data files being written while the fixture moves on: awaited before the record.
+    data_job: Pending | None = None
+    #: The verification streams' file, written while the verification is scored.
+    stream_job: Pending | None = None
+    #: A simulated fixture's lost time when this run started (Station.fixture_slipped), or None.
+    slipped_at_start: float | None = None
+    #: The unit answered its identification (with a usable serial or not): without that there is no
+    #: unit run to file, only the station's event (Station._unfiled).
+    unit_answered: bool = False
+
+    def __post_init__(self):
+        if self.compass is None:
+            self.compass = self.session.compass
+
+    @property
+    def recipe(self):
+        return self.station.recipe
+
+    def planned_fixture_s(self, poses) -> float:
+        tilt = self.session.cfg.axes["pitch"]
+        return planned_fixture_s(tilt.max_speed_dps, tilt.accel_dps2, poses)
+
+
+# -- phases ------------------------------------------------------------------------------
+
+async def unit_check(c: Cycle) -> None:
+    """The unit's identity against the serial entered, and the block it holds; a stream left on is stopped."""
+    s, rec = c.session, c.rec
+    ident = await s.identify_unit(c.serial_entered, c.compass)
+    c.unit_answered = True
+    try:
+        c.station.cfg.check_serial(ident.serial, "the unit reports serial")
+    except BadNameError as e:
+        raise InvalidReportedSerial(str(e)) from None
+    rec.serial = ident.serial
+    rec.unit = {"model": ident.model, "firmware": ident.firmware}
+    c.run_dir = c.station.cfg.data_dir / rec.serial / c.station.dir_name(rec)
+    try:
+        await s.call("stopping a stream left on", c.compass.stop_stream)
+    except FixtureError:
+        pass                            # not streaming: some firmware answers an error
+    rec.params_before = await s.call("reading the unit's parameters", _held_block, c.compass)
+
+
+async def fixture_check(s: FixtureSession, cycles: list[Cycle]) -> None:
+    """The axes (e-stop, alarms), the reference and the local field, once for every unit on the fixture."""
+    station = cycles[0].station
+    cleared = await s.check_axes()
+    ref = await s.call(f"identifying {s.reference.name}", s.reference.identify)
+    field = station.cfg.field.resolve()
+    for c in cycles:
+        c.field, c.rec.alarms_cleared = field, cleared
+        c.rec.fixture["reference"].update(ref)
+        c.rec.trace["field"] = {"intensity_uT": field.intensity_uT, "inclination_deg": field.inclination_deg,
+                                "declination_deg": field.declination_deg,
+                                "source": "station config" if station.cfg.field.intensity_uT is not None
+                                else "WMM"}
+
+
+def _held_block(compass) -> dict:
+    """The block the unit holds before anything is written: the report's "before" beside "written"."""
+    from compass_eol.fixture.protocol import compass_eol as compass_protocol
+    info = compass.param_info()
+    out = {"source": info.source, "crc32": f"{info.crc32:#010x}"}
+    try:
+        blk = compass_protocol.ParamBlock.decode(compass.read_param_bytes())
+    except ValueError as e:
+        return {**out, "error": f"the block does not decode: {e}"}
+    except ProtocolError as e:          # a unit whose block reads back wrong is still calibrated (overwritten)
+        return {**out, "error": str(e)}
+    return {**out, "a": [m.tolist() for m in blk.a], "b": [m.tolist() for m in blk.b], "c": blk.c.tolist()}
+
+
+async def record_poses(group: list[Cycle], phase: str, poses) -> list:
+    """The poses run once for every unit in ``group``; the first's recorder reads the reference too and is
+    the sequence's clock. Returns each unit's recorder, or the fault its own stream ended with (the others
+    go on). On a fault of the fixture the recorders are left to the controller, which stops them after the
+    safe state: nothing here stands between a fault and stopping the axes."""
+    first = group[0]
+    s = first.session
+    await s.call("configuring the reference's SyncIn", s.reference.configure_sync, None, 1)
+    # each unit on its own link: the streams start side by side, and one that does not start is that unit's
+    logs = await asyncio.gather(*(_start_stream(c, c is first) for c in group))
+    if isinstance(logs[0], BaseException):
+        raise logs[0]
+    clock = logs[0]
+    prog = first.station.progress
+    prog.recording(phase, clock)
+    await clock.wait_streams()
+    for i, pose in enumerate(poses):
+        prog.at_pose(phase, i, len(poses), pose.name)
+        await run_pose(s, clock, phase, i, pose,
+                       lambda m, i=i, pose=pose: prog.say(phase, f"pose {i + 1}/{len(poses)} ({pose.name}): {m}"))
+    clock.label(phase, -1, "transition")
+    await clock.wait_fixture_s(0.2)
+    prog.recording(phase, None)
+    return await asyncio.gather(*(_returned(log) if isinstance(log, BaseException) else _end_stream(c, log)
+                                  for c, log in zip(group, logs, strict=False)))
+
+
+async def _start_stream(c: Cycle, clock: bool):
+    """One unit's stream started and its recorder running (the clock's reads the reference too), or the
+    fault that kept it from starting."""
+    s, r = c.session, c.recipe
+    try:
+        await s.call("starting the compass stream", c.compass.start_stream, r.sample_rate_hz)
+    except Exception as e:
+        return e
+    log = StreamRecorder(c.compass, s.reference if clock else None, r.sample_rate_hz, c.station.time_scale)
+    c.recorders.append(log)
+    log.start()
+    return log
+
+
+async def _returned(value):
+    """An awaitable of a value already had (a stream that never started: its fault)."""
+    return value
+
+
+async def _end_stream(c: Cycle, log: StreamRecorder):
+    try:
+        await off_loop("stopping the stream recorder", 10.0, log.stop)
+        c.recorders.remove(log)
+        await c.session.call("stopping the compass stream", c.compass.stop_stream)
+        log.check()
+    except Exception as e:
+        return e
+    return log
+
+
+async def fit_phase(c: Cycle) -> None:
+    r, rec, log = c.recipe, c.rec, c.cal
+    job = FitJob(log.compass_arrays(), log.reference_arrays(), list(log.labels), host=host_map(log),
+                 rate_hz=r.sample_rate_hz, field=c.field, method=r.method,
+                 opts=DynamicOptions(p=r.p, q=r.q, max_spectral_radius=r.max_spectral_radius), run_dir=c.run_dir,
+                 serial=rec.serial, run_id=rec.run_id, streams=f"{c.compass.name} and {c.session.reference.name}")
+    done = await c.station.fitting(job)
+    c.files.update(done.files)
+    rec.series.update(done.series)
+    if done.error is not None:
+        raise done.error
+    # the plot only in a worker process: drawn in a thread here it would hold the GIL from the device drivers
+    # while the fixture moves (Modbus replies then come late), so a one-unit station's report draws it
+    c.data_job = c.station.submit("writing the calibration data", fit_data_and_figure, job, done.dataset,
+                                  done.series if c.station.in_processes else None, [p.name for p in r.poses])
+    done.dataset = None
+    c.aligned, c.params, rec.fits = done, done.params, done.fits
+    params = done.params
+    rec.alignment = {"delay_ms": 1000 * done.delay.delay_s, "sync_counts": done.sync,
+                     "delay_estimated_from_samples": done.delay.samples, "drift_ppm": 1e6 * done.drift,
+                     **(log.alignment() if hasattr(log, "alignment") else {})}     # a slot's pairing and mount
+    d = params.diagnostics
+    res = d.get("residual_rms_uT", {})
+    c.values.update({
+        "spectral_radius": d.get("spectral_radius"),
+        "fit_residual_rms": max((v for v in res.values() if v is not None), default=None),
+        "fit_static_heading_rmse": d["heading"]["static"]["rmse_deg"],
+        "fit_dynamic_heading_rmse": d["heading"]["dynamic"]["rmse_deg"],
+        "stream_delay": rec.alignment["delay_ms"],
+    })
+    hard = d.get("static_map", {}).get("hard_iron_uT")
+    if hard is not None:
+        c.values.update({f"hard_iron_{a}_uT": float(v) for a, v in zip("xyz", hard, strict=False)})
+    if "termination" in d:
+        c.values.update({"fit_converged": float(d["converged"]), "fit_at_constraint": float(d["at_constraint"]),
+                         "fit_iteration_cap": float(d["iteration_cap"]), "fit_iterations": float(d["iterations"])})
+
+
+def _write_and_commit(compass, block) -> int:
+    crc = compass.write_params(block)
+    compass.commit(crc)
+    return crc
+
+
+async def write_back(c: Cycle) -> None:
+    """Write, read back, commit: one job, which the controller lets finish (bounded) if the run is cut."""
+    p = c.params
+    from compass_eol.fixture.protocol import compass_eol as compass_protocol
+    block = to_block(p)
+    c.rec.params = {"method": p.method, "n_parameters": p.n_parameters, "committed": False,
+                    "spectral_radius": p.diagnostics.get("spectral_radius"),
+                    "written_crc32": f"{compass_protocol.crc32(block.encode()):#010x}"}
+    c.inflight = Job("parameter write-back", _write_and_commit, c.compass, block)
+    c.station.progress.say("write-back", f"writing {p.n_parameters} parameters, reading back, committing")
+    crc = await c.inflight.wait(WRITE_BACK_TIMEOUT_S)
+    c.inflight = None
+    c.rec.params.update({"crc32": f"{crc:#010x}", "committed": True})
+
+
+def _stream_arrays(log) -> tuple:
+    """(compass block, reference arrays, labels, last counters, host times) of a recording."""
+    return (log.compass_arrays(), log.reference_arrays(), list(log.labels), *host_map(log))
+
+
+def _score_verification(c: Cycle, streams: tuple, paired: bool):
+    r = c.recipe
+    va = _align_verification(c, streams, paired)
+    vs = verification(va)
+    c.rec.series["verification"] = plot_series.verification_series(vs, [p.name for p in r.verification])
+    if vs.static.n and vs.dynamic.n:
+        savez(c.run_dir / "verification_errors.npz", t=vs.t, error_deg=vs.error, segment=vs.segment,
+              pose=vs.pose, ref_heading=vs.ref_heading, pose_names=np.array([p.name for p in r.verification]))
+        c.files["verification_errors"] = c.run_dir / "verification_errors.npz"
+    return vs
+
+
+def _align_verification(c: Cycle, streams: tuple, paired: bool):
+    """The delay is the fixture's: the calibration's estimate holds for verification too. A slot paired
+    with the sync slot through host time has a pairing offset of its own in each recording, so its delay
+    is estimated again from the verification's tilt moves where they allow it."""
+    comp, ref, labels, last, host = streams
+    args = (comp, ref, labels, c.recipe.sample_rate_hz, (last, host))
+    if paired:
+        try:
+            va = align(*args)
+            c.rec.alignment["verification_delay_ms"] = 1000 * va.delay.delay_s
+            return va
+        except (InsufficientDataError, DelayError):
+            c.rec.alignment["verification_delay_ms"] = None     # too few tilt moves: the calibration's
+    return align(*args, delay=c.aligned.delay)
+
+
+async def score_verification(c: Cycle, log) -> None:
+    r = c.recipe
+    streams = await off_loop("collecting the verification streams", 30.0, _stream_arrays, log)
+    # the streams' file is the run's evidence, not its verdict: written beside the scoring, awaited by the record
+    c.stream_job = c.station.submit("writing the verification streams", save_stream_arrays, c.run_dir,
+                                    "verification", *streams)
+    vs = await off_loop("scoring the verification", 60.0, _score_verification, c, streams,
+                        getattr(log, "paired", False))
+    if not vs.static.n or not vs.dynamic.n:
+        raise StationFault("verification logged no static or no turning samples (check the reference)")
+    c.rec.per_pose = {r.verification[i].name: {k: dataclasses.asdict(sc) for k, sc in d.items()}
+                      for i, d in vs.per_pose.items()}
+    c.values.update({"static_heading_rmse": vs.static.rmse_deg, "dynamic_heading_rmse": vs.dynamic.rmse_deg,
+                     "static_heading_max_error": vs.static.max_abs_deg,
+                     "dynamic_heading_max_error": vs.dynamic.max_abs_deg})
+
+
+def motion_timeout(c: Cycle, poses) -> float:
+    return c.session.timeout(1.5 * c.planned_fixture_s(poses)) + 30.0
+
+
+def home_timeout(c: Cycle) -> float:
+    # the turntable may be wound up by a whole cycle of turns: unwinding that is the longest homing
+    az = c.session.cfg.axes["azimuth"]
+    wound = sum(360.0 * (1 + len(p.turns_dps)) for p in c.recipe.poses + c.recipe.verification)
+    return c.session.timeout((wound + 360.0) / az.home_speed_dps) + 30.0

@@ -1,0 +1,172 @@
+"""``compass-eol doctor``: is this station ready? One line per line, device, store and clock.
+
+For bring-up and for the technician after a fault. Every Modbus line, port and CAN bus is opened
+(fixture/probe.py); then each drive is asked for its status (position, alarm, e-stop) and, on RS-485,
+the line is scanned for the ids that do answer when one is missing; the reference is asked who it is and
+its output rate; each compass slot who it is and how fast it streams; the sync slot's unit drives
+SYNC OUT for a moment and the reference's SyncIn count is checked to follow it; the SQLite store is
+opened for writing and the line database asked its schema version. Nothing moves: the drives are only
+read. Ready is exit 0; anything not ready is exit 3.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import datetime as dt
+import time
+from dataclasses import asdict
+
+from compass_eol.fixture.compass.can import CanBuses
+from compass_eol.fixture.compass.driver import CompassDriver, open_transport
+from compass_eol.fixture.config import FixtureConfig
+from compass_eol.fixture.errors import FixtureError
+from compass_eol.fixture.modbus.axis import ModbusAxis, ModbusLine
+from compass_eol.fixture.probe import Check, reachable
+from compass_eol.fixture.reference import VectorNavReference
+
+#: RS-485 ids scanned for answering drives when a configured one is silent.
+SCAN_IDS = range(1, 17)
+#: Wall seconds of streaming, at fixture speed, for the rate and SyncIn checks.
+STREAM_S = 1.0
+
+
+async def _drives(cfg: FixtureConfig, estop_alarms) -> list[Check]:
+    out = []
+    for name, lc in cfg.lines.items():
+        line = ModbusLine(lc)
+        try:
+            await line.connect()
+        except FixtureError:
+            continue                            # already said by the probe
+        try:
+            axes = [ModbusAxis(a, line) for a in cfg.axes.values() if a.line == name]
+            silent = False
+            for ax in axes:
+                check = await _drive(ax, estop_alarms)
+                silent = silent or not check.ok and "no reply" in check.detail
+                out.append(check)
+            if silent and lc.transport == "rtu":
+                out.append(await _scan(line, axes[0]))
+        finally:
+            line.close()
+    return out
+
+
+async def _drive(ax: ModbusAxis, estop_alarms) -> Check:
+    try:
+        st = await ax.read_status()
+    except FixtureError as e:
+        return Check(ax.name, False, str(e).removeprefix(f"{ax.name}: "))
+    estop = st.alarm_code in estop_alarms
+    alarm = f"alarm {st.alarm_code:#04x} ({ax.profile.alarm_text(st.alarm_code)})" if st.alarm_code else "no alarm"
+    text = f"answers ({ax.profile.family}), at {st.position_deg:.2f} deg, {alarm}" + (", E-STOP" if estop else "")
+    return Check(ax.name, not st.alarm_code, text)
+
+
+async def _scan(line: ModbusLine, like: ModbusAxis) -> Check:
+    """Which ids answer on this RS-485 line (a read of the status word, a short wait each)."""
+    import dataclasses
+    found = []
+    for dev in SCAN_IDS:
+        probe = ModbusAxis(dataclasses.replace(like.cfg, device_id=dev), line, like.profile)
+        try:
+            await probe.read_status()
+            found.append(dev)
+        except FixtureError:
+            pass
+    ids = ", ".join(map(str, found)) or "none"
+    return Check(f"RS-485 scan of {line.where}", bool(found), f"ids {SCAN_IDS.start}..{SCAN_IDS.stop - 1} tried; "
+                 f"answering: {ids}")
+
+
+def _reference(cfg: FixtureConfig) -> tuple[Check, VectorNavReference | None]:
+    ref = VectorNavReference(cfg.reference)
+    try:
+        ref.open()
+        ident = ref.identify()
+        rate = ref.read_register(7)[0]
+    except FixtureError as e:
+        ref.close()
+        return Check(ref.name, False, str(e).removeprefix(f"{ref.name}: ")), None
+    return Check(ref.name, True, f"{ident['model']} serial {ident['serial']} firmware {ident['firmware']}, "
+                 f"async output {rate} Hz"), ref
+
+
+def _compass(cfg: FixtureConfig, slot, buses: CanBuses, time_scale: float, ref, rate_hz: int) -> list[Check]:
+    who = "compass" if not cfg.multi else f"slot {slot.number} compass"
+    comp = CompassDriver(open_transport(slot.compass, who, buses))
+    try:
+        comp.open()
+        ident = comp.identify()
+        sync = ref is not None and slot.number == cfg.sync_slot
+        if sync:
+            ref.configure_sync()
+        comp.start_stream(rate_hz)
+        t0, n = time.monotonic(), 0
+        while time.monotonic() - t0 < STREAM_S / time_scale + 0.2:
+            n += len(comp.read_samples(0.05))
+        wall = time.monotonic() - t0
+        comp.stop_stream()
+        streamed = n + sum(len(comp.read_samples(0.05)) for _ in range(4))    # what was on its way
+        out = [Check(comp.name, n > 0, f"{ident.model} serial {ident.serial} firmware {ident.firmware}, "
+                     f"streams {n / wall / time_scale:.0f} samples/s of fixture time (asked {rate_hz})")]
+        if sync:
+            refs = ref.read_samples(0.2)
+            counts = [r.sync_count for r in refs if r.sync_count is not None]
+            ok = bool(counts) and abs(max(counts) - streamed) <= max(5, 0.05 * streamed)
+            out.append(Check(f"{ref.name} SYNC IN from {who}", ok, f"{len(refs)} samples, SyncIn count at "
+                             f"{max(counts) if counts else 'none'} for {streamed} compass samples"))
+        return out
+    except FixtureError as e:
+        return [Check(comp.name, False, str(e).removeprefix(f"{comp.name}: "))]
+    finally:
+        comp.close()
+
+
+def _stores(st) -> list[Check]:
+    from compass_eol.results.secrets import display_url
+    from compass_eol.results.store import StoreError, open_store
+    out = []
+    path = st.store_path
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        s = open_store(path)
+        s.close()
+        out.append(Check(f"results store {path}", True, "opens for writing"))
+    except (StoreError, OSError, ValueError) as e:
+        out.append(Check(f"results store {path}", False, str(e)))
+    if st.line_store:
+        name = f"line database {display_url(st.line_store)}"
+        try:
+            s = open_store(st.line_store)
+            s.close()
+            out.append(Check(name, True, "reachable, schema current"))
+        except (StoreError, OSError, ValueError) as e:
+            from compass_eol.results.secrets import scrub
+            out.append(Check(name, False, scrub(str(e), st.line_store)))
+    return out
+
+
+def diagnose(st, fixture: FixtureConfig, time_scale: float = 1.0) -> list[Check]:
+    """Every check, in the order a technician walks the station."""
+    checks = reachable(fixture)
+    checks += asyncio.run(_drives(fixture, st.safety.estop_alarms))
+    ref_check, ref = _reference(fixture)
+    checks.append(ref_check)
+    buses = CanBuses()
+    rate = 100 if 100 in st.compass_rates_hz else int(min(st.compass_rates_hz))
+    try:
+        for slot in fixture.all_slots:
+            checks += _compass(fixture, slot, buses, time_scale, ref, rate)
+    finally:
+        if ref is not None:
+            ref.close()
+    checks += _stores(st)
+    now = dt.datetime.now(dt.UTC).isoformat(timespec="seconds")
+    checks.append(Check("clock", True, f"host UTC {now}" + (f", simulated fixture at {time_scale:g}x"
+                                                            if time_scale != 1.0 else "")))
+    return checks
+
+
+def as_json(checks: list[Check]) -> list[dict]:
+    return [asdict(c) for c in checks]

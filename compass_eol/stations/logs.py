@@ -1,0 +1,83 @@
+"""The station's log: the standard logging module, to a rotating file, to the journal, to stderr.
+
+Loggers are named by module; a line names it by its room (``fixture.modbus.axis``,
+``stations.controller``, ..., without the package's ``compass_eol.``): device traffic at
+DEBUG, phases and verdicts at INFO (each line with the serial and run id), faults at WARNING and ERROR.
+The operator's progress and verdict lines are not log lines: they are printed as before, whatever the
+log level. Without ``--log-file`` warnings and errors go to stderr; under systemd (JOURNAL_STREAM set)
+each line carries its syslog priority (``<4>`` ...) so journald files it at the right level.
+"""
+
+from __future__ import annotations
+
+import logging
+import logging.handlers
+import os
+import sys
+from pathlib import Path
+
+LEVELS = ("debug", "info", "warning", "error")
+#: A log file is rotated at this size, keeping this many old ones (docs/deploy.md).
+MAX_BYTES = 10 << 20
+BACKUPS = 5
+FILE_FORMAT = "%(asctime)s %(levelname)s %(room)s: %(message)s"
+PRIORITY = {logging.DEBUG: 7, logging.INFO: 6, logging.WARNING: 4, logging.ERROR: 3, logging.CRITICAL: 2}
+
+
+PACKAGE = "compass_eol."
+
+
+class RoomFormatter(logging.Formatter):
+    """``%(room)s``: the logger's name without the package prefix (``stations.controller``)."""
+
+    def format(self, record: logging.LogRecord) -> str:
+        record.room = record.name.removeprefix(PACKAGE)
+        return super().format(record)
+
+
+class JournalFormatter(RoomFormatter):
+    """``<priority>logger: message``: journald reads the prefix and stamps the time itself."""
+
+    def format(self, record: logging.LogRecord) -> str:
+        text = super().format(record)
+        return f"<{PRIORITY.get(record.levelno, 6)}>{record.room}: {text}"
+
+
+class StderrHandler(logging.StreamHandler):
+    """Writes to whatever ``sys.stderr`` is when a line is logged, not the one set up: a command run in
+    process (a test, the panel's harness) swaps stderr and closes its copy afterwards."""
+
+    def __init__(self) -> None:
+        super().__init__(sys.stderr)
+
+    @property
+    def stream(self):
+        return sys.stderr
+
+    @stream.setter
+    def stream(self, _value) -> None:
+        pass
+
+
+def setup(level: str | None, log_file: Path | None) -> None:
+    """Configure the root logger once, for a command's process (the library never configures logging)."""
+    root = logging.getLogger()
+    for h in list(root.handlers):
+        root.removeHandler(h)
+    chosen = getattr(logging, (level or ("info" if log_file else "warning")).upper())
+    root.setLevel(chosen)
+    if log_file is not None:
+        log_file.parent.mkdir(parents=True, exist_ok=True)
+        fh = logging.handlers.RotatingFileHandler(log_file, maxBytes=MAX_BYTES, backupCount=BACKUPS,
+                                                  encoding="utf-8")
+        fh.setFormatter(RoomFormatter(FILE_FORMAT))
+        root.addHandler(fh)
+    err = StderrHandler()
+    if os.environ.get("JOURNAL_STREAM"):
+        err.setFormatter(JournalFormatter("%(message)s"))
+    else:
+        err.setFormatter(RoomFormatter("compass-eol: %(levelname)s: %(room)s: %(message)s"))
+        if log_file is not None:
+            err.setLevel(logging.WARNING)       # the file has the rest; the terminal keeps the operator's lines
+    root.addHandler(err)
+    logging.getLogger("pymodbus").setLevel(logging.CRITICAL)     # its own words; ours name the device

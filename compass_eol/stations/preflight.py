@@ -1,0 +1,72 @@
+"""Check a recipe against the station before anything moves (or is even connected).
+
+Every turn rate and acceleration against the turntable's limits, every tilt
+against the stage's travel, speed and the combined tilt, the sample rate
+against the rates the compass streams, and every dwell against a minimum
+number of samples. A mismatch is one line naming the recipe key, the station
+key and both values; the CLI exits 2.
+"""
+
+from __future__ import annotations
+
+from compass_eol.recipes.recipe import Pose, Recipe
+
+from .config import StationConfig
+
+#: A dwell shorter than this many compass samples cannot give a static average worth gating.
+MIN_DWELL_SAMPLES = 20
+
+
+class PreflightError(ValueError):
+    """The recipe asks for something this station cannot do."""
+
+
+def _pose_checks(rp: str, key: str, pose: Pose, st: StationConfig, rate_hz: int) -> list[str]:
+    where = f"{rp}: {key}"
+    az = st.fixture.axes["azimuth"]
+    sp = st.path
+    out = []
+    for k, v in [("turn_rate_dps", pose.turn_rate_dps)] + [
+        (f"turns_dps[{i}]", r) for i, r in enumerate(pose.turns_dps)
+    ]:
+        if v > az.max_speed_dps:
+            out.append(f"{where}.{k} = {v:g} deg/s exceeds {sp}: axes.azimuth.max_speed_dps = {az.max_speed_dps:g}")
+    if pose.accel_dps2 > az.accel_dps2:
+        out.append(f"{where}.accel_dps2 = {pose.accel_dps2:g} deg/s^2 exceeds {sp}: axes.azimuth.accel_dps2 = "
+                   f"{az.accel_dps2:g}")
+    for k, v, axis in (("pitch_deg", pose.pitch_deg, "pitch"), ("roll_deg", pose.roll_deg, "roll")):
+        ax = st.fixture.axes[axis]
+        if (ax.min_deg is not None and v < ax.min_deg) or (ax.max_deg is not None and v > ax.max_deg):
+            out.append(f"{where}.{k} = {v:g} deg is outside {sp}: axes.{axis} travel "
+                       f"[{ax.min_deg:g}, {ax.max_deg:g}] (min_deg, max_deg)")
+    if pose.dwell_s * rate_hz < MIN_DWELL_SAMPLES:
+        out.append(f"{where}.dwell_s = {pose.dwell_s:g} s is {pose.dwell_s * rate_hz:.0f} samples at "
+                   f"logging.sample_rate_hz = {rate_hz}; at least {MIN_DWELL_SAMPLES} are needed")
+    return out
+
+
+def problems(recipe: Recipe, st: StationConfig) -> list[str]:
+    """Every way ``recipe`` does not fit station ``st`` (empty: it fits)."""
+    rp = recipe.path or "<recipe>"
+    out = []
+    if recipe.sample_rate_hz not in st.compass_rates_hz:
+        out.append(f"{rp}: logging.sample_rate_hz = {recipe.sample_rate_hz} is not a rate of {st.path}: "
+                   f"compass.rates_hz = {list(st.compass_rates_hz)}")
+    if "fit" in recipe.phases and not any(p.pitch_deg or p.roll_deg for p in recipe.poses):
+        out.append(f"{rp}: calibration.poses: no pose tilts the stage, so the streams cannot be time-aligned "
+                   "(the delay is estimated from the tilt moves)")
+    phases = [("calibration", recipe.poses)]
+    if "verification" in recipe.phases:
+        phases.append(("verification", recipe.verification))
+    for phase, poses in phases:
+        for i, pose in enumerate(poses):
+            out += _pose_checks(rp, f"{phase}.poses[{i}] ({pose.name})", pose, st, recipe.sample_rate_hz)
+    return out
+
+
+def check(recipe: Recipe, st: StationConfig) -> None:
+    """Raise PreflightError with the first problem (and how many more there are)."""
+    found = problems(recipe, st)
+    if found:
+        more = f" (and {len(found) - 1} more)" if len(found) > 1 else ""
+        raise PreflightError(found[0] + more)

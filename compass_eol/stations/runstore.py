@@ -1,0 +1,143 @@
+"""The results store as the station uses it during a run: every call off the loop and bounded.
+
+The record file (record.json) is the truth; the store is the index. A run's
+row says INCOMPLETE, with the phase reached, until its record is on disk;
+only then does the row get the verdict. A final save that fails (store
+locked, disk full) is named and noted in ``.unstored/`` under the data
+directory, and imported from the record file at the next start. A run that
+is killed leaves a ``.current-run`` marker; the next start removes the
+temporary files it left.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+from compass_eol.common.fileio import atomic_write_text
+from compass_eol.results.writer import ResultsWriter
+
+from compass_eol.results.record import Verdict
+
+from .files import remove_leftovers
+from .offloop import off_loop
+
+INCOMPLETE = Verdict.INCOMPLETE
+#: Wall seconds the loop waits for one store call: local SQLite (busy timeout 2 s) plus the line
+#: database (connect 3 s, statement 5 s, socket watchdog 6 s).
+STORE_CALL_S = 15.0
+LOCAL_BUSY_S = 2.0
+
+
+def store_doc(rec, final: bool) -> dict:
+    """The record as the store keeps it: INCOMPLETE (with the phase reached) unless ``final``. A progress
+    row leaves out the plot series: copying them is most of its cost (tens of ms per unit and phase, on the
+    event loop, with eight units), only the final row's report draws them, and a run that never gets one
+    has its data files (results/report.py draws from those)."""
+    if final:
+        return rec.to_json()
+    doc = dataclasses.replace(rec, series={}).to_json()
+    doc["verdict"] = INCOMPLETE
+    doc["phase"] = rec.phase_now
+    return doc
+
+
+class RunStore:
+    def __init__(self, writer: ResultsWriter, data_dir: Path):
+        self.w = writer
+        self.data_dir = Path(data_dir)
+        self.problems: list[str] = []
+        #: The stores that took the last final record (the local file, the line database's URL).
+        self.took: list[str] = []
+
+    @classmethod
+    async def open(cls, store_path: Path, line_url: str | None, data_dir: Path) -> RunStore:
+        w = await off_loop(f"opening the results store {store_path}", STORE_CALL_S,
+                           lambda: ResultsWriter(store_path, line_url, busy_timeout_s=LOCAL_BUSY_S))
+        return cls(w, data_dir)
+
+    # -- start of a run ----------------------------------------------------------------
+    def _recover(self) -> list[str]:
+        """Clean after a killed run, import records whose final save failed, sync the line."""
+        notes = []
+        marker = self.data_dir / ".current-run"
+        for half_written in self.data_dir.glob("..current-run.*.tmp"):     # killed while writing the marker
+            half_written.unlink(missing_ok=True)
+        if marker.exists():
+            run_dir = Path(marker.read_text(encoding="utf-8").strip())
+            n = remove_leftovers(run_dir) if run_dir.is_dir() else 0
+            notes.append(f"an earlier run was cut short in {run_dir} ({n} temporary file(s) removed)")
+            marker.unlink(missing_ok=True)
+        spool = self.data_dir / ".unstored"
+        for p in sorted(spool.glob("*.json")) if spool.is_dir() else []:
+            rec_path = Path(json.loads(p.read_text(encoding="utf-8"))["record"])
+            if rec_path.exists():
+                self.w.save(json.loads(rec_path.read_text(encoding="utf-8")))
+            p.unlink()
+            notes.append(f"stored the record {rec_path} that an earlier run could not store")
+        self.w.sync()
+        return notes
+
+    async def recover(self) -> list[str]:
+        try:
+            return await off_loop("recovering the results store", 3 * STORE_CALL_S, self._recover)
+        except Exception as e:          # the run can go on; the problem is in the record
+            self.problems.append(f"results store recovery: {e}")
+            return []
+
+    async def mark_running(self, run_dir: Path) -> None:
+        def write():
+            self.data_dir.mkdir(parents=True, exist_ok=True)
+            atomic_write_text(self.data_dir / ".current-run", str(run_dir.resolve()) + "\n")
+        await self._try("marking the run", write)
+
+    # -- during and at the end of a run ------------------------------------------------
+    async def _try(self, what: str, fn, *args) -> bool:
+        try:
+            await off_loop(what, STORE_CALL_S, fn, *args)
+            return True
+        except Exception as e:
+            self.problems.append(f"{what}: {str(e).splitlines()[0] if str(e) else type(e).__name__}")
+            return False
+
+    async def progress(self, rec, line: bool = False) -> None:
+        """The run's row, INCOMPLETE with the phase it is in (best effort; the line database only if ``line``:
+        at the start of the run, so the line sees it in progress, not at every phase)."""
+        await self._try("storing the run's progress", self.w.save, store_doc(rec, False), line)
+
+    async def final(self, rec, record_path: Path) -> bool:
+        """The row with its verdict (the record is on disk); on failure the run is noted for the next start."""
+        ok = await self._try(f"storing the verdict in {self.w.local.name}", self.w.save, store_doc(rec, True))
+        if not ok:
+            await self._try("noting the unstored run", self._note_unstored, rec.run_id, record_path)
+        await self._try("syncing the line database", self.w.sync)
+        (self.data_dir / ".current-run").unlink(missing_ok=True)
+        self.took = [self.w.local.name] if ok else []
+        if ok and self.w.line_url is not None:
+            try:
+                pending = await off_loop("asking what the line database took", STORE_CALL_S, self.w.local.pending)
+            except Exception:
+                pending = [rec.run_id]
+            if rec.run_id not in pending:
+                self.took.append(self.w.line_url)
+        return ok
+
+    async def history(self, rec) -> list[dict]:
+        """The serial's runs in the local store for the report (best effort: none if it is busy)."""
+        try:
+            runs = await off_loop("reading the unit's history", STORE_CALL_S, self.w.local.history_dirs, rec.serial)
+        except Exception as e:
+            self.problems.append(f"reading the unit's history: {str(e).splitlines()[0] if str(e) else type(e)}")
+            return []
+        runs = [h for h in runs if h["run_id"] != rec.run_id]
+        return runs + [{"run_id": rec.run_id, "started_utc": rec.started_utc, "verdict": rec.verdict,
+                        "station_id": rec.station_id, "run_dir": rec.run_dir}]
+
+    def _note_unstored(self, run_id: str, record_path: Path) -> None:
+        spool = self.data_dir / ".unstored"
+        spool.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(spool / f"{run_id}.json", json.dumps({"record": str(record_path.resolve())}) + "\n")
+
+    async def close(self) -> None:
+        await self._try("closing the results store", self.w.close)

@@ -159,7 +159,7 @@ def page(title: str, text: str, figure_svg: str) -> str:
 
 
 def crossed_figure(c: Cells, s: Crossed, by: str) -> str:
-    from compass_eol.results.plots import _png
+    from compass_eol.results.plots import inline_svg
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -180,11 +180,11 @@ def crossed_figure(c: Cells, s: Crossed, by: str) -> str:
     b.set_xticks(range(len(c.parts)), c.parts, rotation=45, fontsize=7)
     b.legend(fontsize=8, title=by)
     b.set_title("measurements by part", fontsize=10)
-    return _png(fig)
+    return inline_svg(fig)
 
 
 def type1_figure(values: list[float], t: Type1) -> str:
-    from compass_eol.results.plots import _png
+    from compass_eol.results.plots import inline_svg
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -196,4 +196,4 @@ def type1_figure(values: list[float], t: Type1) -> str:
         a.axhline(y, color="green" if st == "-" else "red", ls=st, lw=1)
     a.set_xlabel("run")
     a.set_title("run chart: the reference (or mean) and +- K/2 of the tolerance", fontsize=10)
-    return _png(fig)
+    return inline_svg(fig)

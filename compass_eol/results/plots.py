@@ -14,8 +14,8 @@ import io
 import numpy as np
 
 
-def _png(fig) -> str:
-    """The figure as inline SVG markup (the name is kept for its callers: a picture to embed)."""
+def inline_svg(fig) -> str:
+    """The figure as inline SVG markup, to embed in a page (reports, gauge studies)."""
     import matplotlib
     buf = io.StringIO()
     # text stays text (searchable, accessible); fixed ids and no date: the same data gives the same bytes
@@ -82,7 +82,7 @@ def calibration_plot(series: dict, pose_names: list[str] | None = None) -> str |
             a.set_ylabel(f"{name}\nerror (deg)", fontsize=8)
             a.tick_params(labelsize=7)
     ax[0][1].legend(fontsize=7, markerscale=6, loc="upper right").set_gid("legend")
-    return _png(fig)
+    return inline_svg(fig)
 
 
 def verification_plot(series: dict, measurements: list[dict]) -> str | None:
@@ -107,7 +107,7 @@ def verification_plot(series: dict, measurements: list[dict]) -> str | None:
             a.set_ylabel(f"{name}\nerror (deg)", fontsize=8)
             a.tick_params(labelsize=7)
             a.legend(fontsize=6, markerscale=6, loc="upper right").set_gid("legend")
-    return _png(fig)
+    return inline_svg(fig)
 
 
 def _segment(a, heading: np.ndarray, err: np.ndarray, rmse_lim: dict | None, max_lim: dict | None) -> None:
@@ -142,4 +142,4 @@ def raw_plot(series: dict | None) -> str | None:
         a.tick_params(labelsize=7)
     ax[0].legend(fontsize=7, markerscale=6, loc="upper right").set_gid("legend")
     ax[-1].set_xlabel("time (s)")
-    return _png(fig)
+    return inline_svg(fig)

@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import os
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from compass_eol.calibration.dataset import write_csv
 from compass_eol.calibration.dynamic import DynamicOptions
@@ -22,6 +23,15 @@ from compass_eol.fixture.compass.driver import SampleBlock
 from compass_eol.results import series as plot_series
 
 from .aligned import align, calibration_dataset
+
+if TYPE_CHECKING:
+    import numpy as np
+
+    from compass_eol.calibration.alignment import DelayEstimate
+    from compass_eol.calibration.dataset import Dataset
+    from compass_eol.calibration.model import ArxParams
+
+    from .recorder import Label
 from .files import save_stream_arrays
 
 
@@ -39,8 +49,8 @@ def lower_priority() -> None:
 @dataclasses.dataclass
 class FitJob:
     compass: SampleBlock
-    reference: dict
-    labels: list
+    reference: dict[str, np.ndarray]
+    labels: list[Label]
     #: (last counter of each compass block, host time it arrived): stations/files.py host_map
     host: tuple
     rate_hz: float
@@ -56,17 +66,20 @@ class FitJob:
 
 @dataclasses.dataclass
 class FitDone:
-    delay: object = None                # calibration.alignment.DelayEstimate
+    """What a fit job hands back to the station (pickled from a worker process on a multi-slot fixture)."""
+
+    delay: DelayEstimate | None = None
     sync: bool = False
     #: A paired slot's drift found from its tilt moves, s per s (stations/aligned.py).
     drift: float = 0.0
-    files: dict = dataclasses.field(default_factory=dict)
+    files: dict[str, Path] = dataclasses.field(default_factory=dict)
     series: dict = dataclasses.field(default_factory=dict)
-    params: object = None
-    fits: dict = dataclasses.field(default_factory=dict)
+    params: ArxParams | None = None
+    #: Each method's parameters and diagnostics, or its error (the record's ``fits``).
+    fits: dict[str, dict] = dataclasses.field(default_factory=dict)
     error: BaseException | None = None
     #: The calibration dataset, for write_fit_data after the fit (None when the job wrote it itself).
-    dataset: object = None
+    dataset: Dataset | None = None
 
 
 def fit_models(ds, field, method: str, opts: DynamicOptions):

@@ -101,13 +101,13 @@ def test_the_report_calibration_plots_are_drawn_in_the_workers_while_the_fixture
     handed = []
 
     def spy(station):
-        real = station._in_worker
+        real = station.workers.run
 
         async def watched(what, timeout_s, fn, *args):
             if what == "writing the report":
                 handed.append(args[-1])
             return await real(what, timeout_s, fn, *args)
-        station._in_worker = watched
+        station.workers.run = watched
     res, _, _ = cycle(tmp_path, spy=spy)
     assert verdicts(res) == ["PASS"] * 4 and len(handed) == 4
     assert all(f.get("calibration", "").startswith("<svg") for f in handed)

@@ -27,11 +27,11 @@ from __future__ import annotations
 
 import asyncio
 import dataclasses
-from collections.abc import Callable
 import datetime as dt
 import logging
 import time
 import uuid
+from collections.abc import Callable
 from pathlib import Path
 
 from compass_eol.fixture.config import FixtureConfig
@@ -44,8 +44,7 @@ from . import verdict as verdicts
 from .config import StationConfig
 from .cycle import WRITE_BACK_TIMEOUT_S, Cycle
 from .files import sha256
-from .offloop import Pending, off_loop
-
+from .offloop import off_loop
 from .phases import Outcome, StationFault
 from .progress import Progress
 from .runstore import INCOMPLETE, RunStore
@@ -53,16 +52,13 @@ from .session import FixtureSession, SerialMismatch
 from .signals import RunGuard
 from .slots import Slot, SlotCycle
 from .version import software_revision
+from .workers import FitWorkers
 
 #: Wall seconds the first run is expected to take beyond the recipe's motion (homing, fit, write-back,
 #: checks): for the time-left estimate. Each run that goes through every phase replaces it with what it took.
 SOFTWARE_ESTIMATE_S = 4.0
 #: A simulated fixture whose clock stood still this long (wall s) during a run gets a note on its ERROR.
 SLIP_NOTE_S = 0.05
-#: Environment variables that set the BLAS thread count of a fit worker process.
-BLAS_THREADS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
-#: The fit workers' start-up, at most (the forkserver imports the fit and matplotlib once).
-POOL_START_S = 60.0
 log = logging.getLogger(__name__)
 #: Wall seconds a unit may still be writing its flash after a commit whose reply was lost.
 SETTLE_S = 30.0
@@ -140,63 +136,14 @@ class Station:
         #: Read once per station process (git is asked at most once, before any unit).
         self.revision = software_revision()
         #: Worker processes for the fits of a multi-slot cycle (started at its first cycle, kept).
-        self._fit_pool, self._fit_workers = None, 0
-        #: The workers' start-up (in a thread, beside the cycle's first phases), until it is awaited.
-        self._pool_starting = None
+        self.workers = FitWorkers(lambda text: self.progress.note(text))
         #: A simulated fixture's lost time: wall seconds its clock has stood still so far, read without a call
         #: (SimProcess.slipped_s); an ERROR while it slipped says so. None on real hardware.
         self.fixture_slipped: Callable[[], float] | None = None
 
     def close(self) -> None:
         """Stop the fit workers (the station process is done with units)."""
-        if self._fit_pool is not None:
-            self._fit_pool.shutdown(wait=True, cancel_futures=True)
-            self._fit_pool = None
-
-    @property
-    def in_processes(self) -> bool:
-        """Whether background jobs run in worker processes (a multi-slot station) rather than threads."""
-        return self._fit_pool is not None
-
-    async def _pool_started(self) -> None:
-        """Wait for the fit workers a cycle began starting; if they did not start, jobs run in threads."""
-        task, self._pool_starting = self._pool_starting, None
-        if task is None:
-            return
-        try:
-            await task
-        except Exception as e:
-            self.progress.note(f"the fit worker processes did not start ({e}): fitting in this process")
-
-    def _start_fit_pool(self, n_units: int) -> None:
-        """Worker processes, as many as the units or the cores. Run in a thread as a cycle begins (the
-        forkserver's preload takes about a second), so the workers come up while the fixture moves and the
-        fit phase does not wait for interpreters to start."""
-        import concurrent.futures as cf
-        import multiprocessing as mp
-        import os
-        n = max(1, min(n_units, os.cpu_count() or 1))
-        if self._fit_pool is not None and self._fit_workers >= n:
-            return
-        self.close()
-        ctx = mp.get_context("forkserver")          # workers from a clean interpreter, not a fork of threads
-        ctx.set_forkserver_preload(["compass_eol.stations.fitworker"])
-        # one BLAS thread per worker: N workers each spinning a core's worth of BLAS threads on the same
-        # cores run 3-4x slower than one thread each (8 fits on 2 cores: 4.7 s against 1.4 s)
-        saved = {k: os.environ.get(k) for k in BLAS_THREADS}
-        os.environ.update({k: "1" for k in BLAS_THREADS})
-        try:
-            from .fitjob import lower_priority
-            self._fit_pool = cf.ProcessPoolExecutor(n, mp_context=ctx, initializer=lower_priority)
-            self._fit_workers = n
-            for _ in range(n):              # the forkserver and the workers start now, with that setting
-                self._fit_pool.submit(int)
-        finally:
-            for k, v in saved.items():
-                if v is None:
-                    os.environ.pop(k, None)
-                else:
-                    os.environ[k] = v
+        self.workers.close()
 
     async def fitting(self, job):
         """One unit's fit job (stations/fitjob.py): in a worker process on a multi-slot fixture (N fits
@@ -205,11 +152,11 @@ class Station:
 
         from .cycle import FIT_TIMEOUT_S
         from .fitjob import run_fit_job
-        await self._pool_started()
+        await self.workers.ready()
         try:
-            return await self._in_worker("fitting", FIT_TIMEOUT_S, run_fit_job, job)
+            return await self.workers.run("fitting", FIT_TIMEOUT_S, run_fit_job, job)
         except BrokenProcessPool as e:          # a worker died (out of memory, killed): the station's fault
-            self.close()
+            self.workers.close()
             raise StationFault(f"the fit worker process died: {e}") from None
 
     def abort(self, reason: str) -> bool:
@@ -264,10 +211,9 @@ class Station:
         per slot, in slot order."""
         inputs = CycleInputs(Mode(mode), approved_by, tuple(warnings), operator)
         self._starting, self._abort_early = True, None
-        await self._pool_started()                  # a cycle that ended before its fits started them
+        await self.workers.ready()                  # a cycle that ended before its fits started them
         if self.fixture.multi:                      # one-unit: the fit in a thread, its plot in the report
-            self._pool_starting = asyncio.ensure_future(off_loop("starting the fit workers", POOL_START_S,
-                                                                 self._start_fit_pool, len(serials)))
+            self.workers.begin(len(serials))
         try:
             store = await RunStore.open(self.cfg.store_path, self.cfg.line_store, self.cfg.data_dir)
             try:
@@ -276,7 +222,7 @@ class Station:
                 await store.close()
         finally:
             self._starting = False
-            await self._pool_started()
+            await self.workers.ready()
 
     def _slots_of(self, serials: dict, session: FixtureSession, inputs: CycleInputs) -> list[Slot]:
         out = []
@@ -534,17 +480,6 @@ class Station:
         self.progress.end()
         return RunResult(rec, run_dir, report, rec_problems, list(store.took))
 
-    async def _in_worker(self, what: str, timeout_s: float, fn, *args):
-        """``fn(*args)`` in a fit worker process when there are workers, else in a thread; bounded."""
-        return await self.submit(what, fn, *args).wait(timeout_s)
-
-    def submit(self, what: str, fn, *args) -> Pending:
-        """Start ``fn(*args)`` in a fit worker process (or a thread); await its ``wait(timeout_s)`` later."""
-        if self._fit_pool is None:
-            from .offloop import Job
-            return Job(what, fn, *args)
-        return _PoolJob(what, asyncio.wrap_future(self._fit_pool.submit(fn, *args)))
-
     async def _write_files(self, cyc: Cycle, run_dir: Path, history: list[dict]) -> Path | None:
         rec, t0 = cyc.rec, time.monotonic()
         figures = {}
@@ -565,7 +500,7 @@ class Station:
             rec.problems.append(f"hashing the run's files: {e}")
         report = None
         try:
-            report = await self._in_worker("writing the report", 120.0, write_report, rec, run_dir / "report.html",
+            report = await self.workers.run("writing the report", 120.0, write_report, rec, run_dir / "report.html",
                                            history, figures)
         except Exception as e:
             rec.problems.append(f"writing the report: {str(e).splitlines()[0] if str(e) else type(e).__name__}")
@@ -614,20 +549,6 @@ async def _shielded(coro):
 def _hashes(files: dict, run_dir: Path) -> dict:
     return {k: {"path": str(Path(v).relative_to(run_dir)), "sha256": sha256(v)}
             for k, v in files.items() if Path(v).exists()}
-
-
-class _PoolJob:
-    """A job in the fit workers, awaited like an off_loop Job."""
-
-    def __init__(self, what: str, fut: asyncio.Future):
-        self.what, self.future = what, fut
-
-    async def wait(self, timeout_s: float):
-        from .offloop import OffLoopTimeout
-        done, _ = await asyncio.wait({self.future}, timeout=timeout_s)
-        if not done:
-            raise OffLoopTimeout(f"{self.what}: no answer within {timeout_s:g} s")
-        return self.future.result()
 
 
 def _compass_identity(comp) -> dict:

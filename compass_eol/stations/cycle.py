@@ -223,8 +223,9 @@ async def fit_phase(c: Cycle) -> None:
         raise done.error
     # the plot only in a worker process: drawn in a thread here it would hold the GIL from the device drivers
     # while the fixture moves (Modbus replies then come late), so a one-unit station's report draws it
-    c.data_job = c.station.submit("writing the calibration data", fit_data_and_figure, job, done.dataset,
-                                  done.series if c.station.in_processes else None, [p.name for p in r.poses])
+    workers = c.station.workers
+    c.data_job = workers.submit("writing the calibration data", fit_data_and_figure, job, done.dataset,
+                                done.series if workers.in_processes else None, [p.name for p in r.poses])
     done.dataset = None
     c.aligned, c.params, rec.fits = done, done.params, done.fits
     params = done.params
@@ -306,8 +307,8 @@ async def score_verification(c: Cycle, log) -> None:
     r = c.recipe
     streams = await off_loop("collecting the verification streams", 30.0, _stream_arrays, log)
     # the streams' file is the run's evidence, not its verdict: written beside the scoring, awaited by the record
-    c.stream_job = c.station.submit("writing the verification streams", save_stream_arrays, c.run_dir,
-                                    "verification", *streams)
+    c.stream_job = c.station.workers.submit("writing the verification streams", save_stream_arrays,
+                                            c.run_dir, "verification", *streams)
     vs = await off_loop("scoring the verification", 60.0, _score_verification, c, streams,
                         getattr(log, "paired", False))
     if not vs.static.n or not vs.dynamic.n:

@@ -22,6 +22,7 @@ from starlette.routing import Mount, Route
 from starlette.staticfiles import StaticFiles
 
 from compass_eol.recipes.recipe import PICTURE_TYPES
+from compass_eol.results.record import UNIDENTIFIED
 from compass_eol.stations.names import BadNameError, check_name
 
 from .access import Access
@@ -186,7 +187,7 @@ def _report(request: Request, control: PanelControl) -> Response:
     """A run's report from the data directory: the two path parts checked before they touch the disk."""
     serial, run = request.path_params["serial"], request.path_params["run"]
     try:
-        if serial != "_unidentified":
+        if serial != UNIDENTIFIED:
             check_name(serial, "serial")
     except BadNameError:
         return PlainTextResponse("no such report\n", 404)

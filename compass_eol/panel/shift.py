@@ -17,7 +17,7 @@ from pathlib import Path
 
 from compass_eol.common.fileio import atomic_write_text
 from compass_eol.results.query import unit_yield
-from compass_eol.results.record import FINAL
+from compass_eol.results.record import FINAL, UNIDENTIFIED, run_folder
 from compass_eol.results.store import open_store
 
 VERDICTS = FINAL
@@ -26,11 +26,6 @@ HISTORY = 20
 
 def utc_now() -> str:
     return dt.datetime.now(dt.UTC).isoformat(timespec="seconds")
-
-
-def run_dir_name(started_utc: str, run_id: str) -> str:
-    """The folder name a run's files are in (stations/controller.py Station.dir_name)."""
-    return f"{dt.datetime.fromisoformat(started_utc):%Y%m%dT%H%M%SZ}-{run_id[:8]}"
 
 
 @dataclass(frozen=True)
@@ -76,7 +71,7 @@ class ShiftBook:
 
     def _entry(self, r: dict) -> dict:
         serial = r["serial"] or ""
-        folder = self.data_dir / (serial or "_unidentified") / run_dir_name(r["started_utc"], r["run_id"])
+        folder = self.data_dir / run_folder(serial, r["started_utc"], r["run_id"])
         has_report = (folder / "report.html").is_file()
         return {"serial": serial, "verdict": r["verdict"], "started_utc": r["started_utc"],
                 "reason": r["reason"] or "", "phase": r["phase"] or "",
@@ -84,4 +79,4 @@ class ShiftBook:
 
 
 def report_url(serial: str, folder: str) -> str:
-    return f"/runs/{serial or '_unidentified'}/{folder}/report.html"
+    return f"/runs/{serial or UNIDENTIFIED}/{folder}/report.html"

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import datetime as dt
 import enum
 import json
 from dataclasses import asdict, dataclass, field
@@ -98,6 +99,21 @@ class MeasurementEntry(TypedDict, total=False):
     outcome: str
     limit: str
     doc: str
+
+
+#: The folder (under the data directory) of the runs whose unit could not be identified.
+UNIDENTIFIED = "_unidentified"
+
+
+def utc_now() -> str:
+    """This instant as a record writes it: ISO 8601 UTC to the second."""
+    return dt.datetime.now(dt.UTC).isoformat(timespec="seconds")
+
+
+def run_folder(serial: str, started_utc: str, run_id: str) -> Path:
+    """Where a run's files are, relative to the data directory: SERIAL/20261217T140102Z-1a2b3c4d."""
+    name = f"{dt.datetime.fromisoformat(started_utc):%Y%m%dT%H%M%SZ}-{run_id[:8]}"
+    return Path(serial or UNIDENTIFIED) / name
 
 
 FORMAT = "compass-eol/record/1"

@@ -21,6 +21,7 @@ from compass_eol.calibration.dynamic import DynamicOptions
 from compass_eol.calibration.errors import InsufficientDataError
 from compass_eol.fixture.errors import FixtureError, ProtocolError
 from compass_eol.results import series as plot_series
+from compass_eol.results.record import run_folder
 
 from .aligned import DelayError, align
 from .files import host_map, save_stream_arrays, savez
@@ -116,7 +117,7 @@ async def unit_check(c: Cycle) -> None:
         raise InvalidReportedSerial(str(e)) from None
     rec.serial = ident.serial
     rec.unit = {"model": ident.model, "firmware": ident.firmware}
-    c.run_dir = c.station.cfg.data_dir / rec.serial / c.station.dir_name(rec)
+    c.run_dir = c.station.cfg.data_dir / run_folder(rec.serial, rec.started_utc, rec.run_id)
     try:
         await s.call("stopping a stream left on", c.compass.stop_stream)
     except FixtureError:

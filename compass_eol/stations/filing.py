@@ -1,0 +1,199 @@
+"""After the safe state: each unit's verdict judged, its files hashed, its report and record written, the
+store told; a run no unit answered is the station's event, logged and not filed.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import dataclasses
+import logging
+import time
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from compass_eol.results.record import Mode, RunRecord, Verdict, run_folder, utc_now
+from compass_eol.results.report import write_report
+
+from . import verdict as verdicts
+from .files import sha256
+from .offloop import off_loop
+from .phases import Outcome
+from .runstore import RunStore
+
+if TYPE_CHECKING:
+    from .controller import Station
+    from .cycle import Cycle
+
+log = logging.getLogger(__name__)
+#: A simulated fixture whose clock stood still this long (wall s) during a run gets a note on its ERROR.
+SLIP_NOTE_S = 0.05
+
+
+def _log_end(rec: RunRecord, level: int, who: str) -> None:
+    """A run's verdict line in the log, and each problem of its safe state."""
+    log.log(level, "%s: %s%s%s", who, rec.verdict, f" in {rec.phase}" if rec.phase else "",
+            f": {rec.reason}" if rec.reason else "")
+    for problem in rec.safe_state_problems:
+        log.error("%s: safe state: %s", who, problem)
+
+
+@dataclasses.dataclass
+class RunResult:
+    record: RunRecord
+    #: None when no unit answered: nothing was filed (Filing._unfiled).
+    run_dir: Path | None
+    report: Path | None
+    #: Problems with the store or report that did not change the verdict (shown to the operator).
+    problems: list[str]
+    #: The stores that took the run (RunStore.took); a line database missing from it has it spooled.
+    stored: list[str] = dataclasses.field(default_factory=list)
+
+
+class Filing:
+    """The record phase of one station's cycles."""
+
+    def __init__(self, station: Station):
+        self.station = station
+
+    @property
+    def cfg(self):
+        return self.cfg
+
+    def _judge(self, cyc: Cycle, out: Outcome) -> None:
+        rec = cyc.rec
+        judged = out.verdict in (None, verdicts.FAIL)
+        ms = verdicts.judge(cyc.values, self.station.recipe) if judged else verdicts.recorded(cyc.values)
+        if out.measurement is not None:
+            ms = [m for m in ms if m.name != out.measurement.name] + [out.measurement]
+        rec.measurements = [m.to_json() for m in ms]
+        if out.verdict is None and rec.mode == Mode.GOLDEN:
+            self._judge_golden(cyc)
+        elif out.verdict is None:
+            rec.verdict, rec.reason = verdicts.verdict_of(ms), verdicts.failed_reason(ms)
+        else:
+            rec.verdict, rec.phase = out.verdict, out.phase
+            rec.reason = out.reason if out.verdict != verdicts.FAIL else _phase_fail_reason(ms, out)
+            if out.verdict == verdicts.ERROR:
+                rec.reason += self._slip_note(cyc)
+        if out.traceback:
+            rec.problems.append(out.traceback)
+
+    def _slip_note(self, cyc: Cycle) -> str:
+        """What a simulated fixture lost while the run went on: on a host too busy to run the simulator, a
+        late reply or a short move is the host's, not the device's."""
+        if self.station.fixture_slipped is None or cyc.slipped_at_start is None:
+            return ""
+        lost = self.station.fixture_slipped() - cyc.slipped_at_start
+        if lost < SLIP_NOTE_S:
+            return ""
+        return (f" (the simulated fixture's clock stood still {lost:.2f} s during this run: this host did not run the "
+                "simulator in time, so the device named may not be at fault)")
+
+    def _judge_golden(self, cyc: Cycle) -> None:
+        """Every phase ran on a golden unit: its figures against its baseline (the recipe's limits are
+        recorded beside them but do not decide: the check is about the fixture)."""
+        from compass_eol.quality import golden
+        rec = cyc.rec
+        unit = self.cfg.quality.golden.unit(rec.serial)
+        if unit is None:
+            rec.verdict, rec.phase = verdicts.ERROR, "self-check"
+            rec.reason = (f"{rec.serial} is not a golden unit of {self.cfg.station_id} "
+                          f"({self.cfg.path}: golden.units)")
+            return
+        rec.verdict, rec.reason, rec.golden = golden.judge(cyc.values, unit)
+
+    async def finish(self, done: list[tuple[Cycle, Outcome]], store: RunStore) -> list[RunResult]:
+        """Every slot's verdict and record: the store one slot at a time, the reports side by side (in the
+        fit workers: N reports' plots are most of the record phase)."""
+        results = {id(c): self._station_event(c, o) for c, o in done if self._unfiled(c)}
+        ready = [(c, *await self._closing(c, o, store)) for c, o in done if id(c) not in results]
+        reports = await asyncio.gather(*(self._write_files(c, d, h) for c, d, h in ready))
+        for (c, d, _), rep in zip(ready, reports, strict=False):
+            results[id(c)] = await self._stored(c, d, rep, store)
+        return [results[id(c)] for c, _ in done]
+
+    @staticmethod
+    def _unfiled(cyc: Cycle) -> bool:
+        """No unit answered (its port, line or bus was lost before it was identified, or nothing sits
+        there): there is no unit run to file under a serial, only the station's event."""
+        return not cyc.unit_answered
+
+    def _station_event(self, cyc: Cycle, out: Outcome) -> RunResult:
+        """The verdict of a run no unit answered: judged and logged (ERROR), nothing stored or written."""
+        rec = cyc.rec
+        self._judge(cyc, out)
+        rec.ended_utc = utc_now()
+        _log_end(rec, logging.ERROR, "station event, no unit run stored (no unit answered)")
+        self.station.progress.end()
+        return RunResult(rec, None, None, [p for p in rec.problems if "\n" not in p], [])
+
+    async def _closing(self, cyc: Cycle, out: Outcome, store: RunStore) -> tuple[Path, list]:
+        """The verdict judged, the run's folder, and the serial's history for its report."""
+        rec = cyc.rec
+        self._judge(cyc, out)
+        rec.phase_now = "record"
+        self.station.progress.say("record")
+        rec.ended_utc = utc_now()
+        if rec.verdict not in (verdicts.FAIL, verdicts.ERROR):
+            rec.series.pop("raw", None)         # raw data is plotted for a FAIL or an ERROR only
+        run_dir = cyc.run_dir or self.cfg.data_dir / run_folder("", rec.started_utc, rec.run_id)
+        rec.run_dir = str(run_dir.resolve())
+        return run_dir, (await store.history(rec) if rec.serial else [])
+
+    async def _stored(self, cyc: Cycle, run_dir: Path, report: Path | None, store: RunStore) -> RunResult:
+        rec = cyc.rec
+        about_the_unit = (Verdict.PASS, Verdict.FAIL, Verdict.GOLDEN_PASS, Verdict.GOLDEN_FAIL)
+        level = logging.INFO if rec.verdict in about_the_unit else logging.WARNING
+        _log_end(rec, level, f"{rec.serial or '(unidentified)'} run {rec.run_id}")
+        await store.final(rec, run_dir / "record.json")    # a failure is in store.problems; the record is the truth
+        rec_problems = store.problems + [p for p in rec.problems if "\n" not in p]
+        self.station.progress.end()
+        return RunResult(rec, run_dir, report, rec_problems, list(store.took))
+
+    async def _write_files(self, cyc: Cycle, run_dir: Path, history: list[dict]) -> Path | None:
+        rec, t0 = cyc.rec, time.monotonic()
+        figures = {}
+        if cyc.data_job is not None:
+            try:
+                files, figures = await cyc.data_job.wait(60.0)
+                cyc.files.update(files)
+            except Exception as e:
+                rec.problems.append(f"writing the calibration data: {e}")
+        if cyc.stream_job is not None:
+            try:
+                cyc.files.update(await cyc.stream_job.wait(60.0))
+            except Exception as e:
+                rec.problems.append(f"writing the verification streams: {e}")
+        try:
+            rec.files = await off_loop("hashing the run's files", 60.0, _hashes, cyc.files, run_dir)
+        except Exception as e:
+            rec.problems.append(f"hashing the run's files: {e}")
+        report = None
+        try:
+            report = await self.station.workers.run("writing the report", 120.0, write_report, rec,
+                                                    run_dir / "report.html", history, figures)
+        except Exception as e:
+            rec.problems.append(f"writing the report: {str(e).splitlines()[0] if str(e) else type(e).__name__}")
+        rec.phases.append({"name": "record", "status": "done", "seconds": round(time.monotonic() - t0, 4)})
+        try:
+            await off_loop("writing the record", 30.0, rec.save, run_dir / "record.json")
+        except Exception as e:          # without its record a verdict is not final: the run is an ERROR
+            rec.problems.append(f"the record could not be written: {e}")
+            rec.verdict, rec.phase = verdicts.ERROR, "record"
+            rec.reason = f"the record could not be written to {run_dir}: {str(e).splitlines()[0]}"
+        return report
+
+
+def _phase_fail_reason(ms: list, out: Outcome) -> str:
+    """A unit failed inside a phase (a dead axis in the fit): what failed first, then that the rest were not
+    taken; the missing measurements fail too (a value never taken is no pass), but they are not the cause."""
+    if out.measurement is None:
+        return verdicts.failed_reason(ms) or out.reason
+    missing = sum(1 for m in ms if m.outcome == verdicts.FAIL and m.value is None)
+    rest = f"; the run stopped in {out.phase}: {missing} later measurement(s) not taken" if missing else ""
+    return verdicts.failed_reason([out.measurement]) + rest
+
+
+def _hashes(files: dict, run_dir: Path) -> dict:
+    return {k: {"path": str(Path(v).relative_to(run_dir)), "sha256": sha256(v)}
+            for k, v in files.items() if Path(v).exists()}

@@ -646,3 +646,20 @@ def test_run_says_nothing_was_stored_when_no_unit_answered(tmp_path, sim_ep, cap
     assert code == cli.EXIT_DEVICE and "(unidentified): ERROR (self-check: " in out
     assert "nothing stored: no unit answered" in out and "stored: " not in out.replace("nothing stored: ", "")
     assert not any((tmp_path / "d").rglob("record.json"))
+
+
+def test_a_phase_that_ends_without_a_measurement_it_declares_is_an_error_naming_it(tmp_path, sim_ep, capsys,
+                                                                                    monkeypatch):
+    """A limit is never judged on a value the station forgot to take: the run is the station's ERROR."""
+    from compass_eol.stations import slots
+    monkeypatch.setitem(slots.PHASES, "fit", dataclasses.replace(slots.PHASES["fit"],
+                                                                 measures=("spectral_radius", "fit_widget")))
+    _, ep = sim_ep()
+    code = run_cli("run", "--station", STATION, "--recipe", QUICK, "--endpoints", ep, "--serial", "SIM000001",
+                   "--data-dir", tmp_path / "d")
+    out = capsys.readouterr().out
+    assert code == cli.EXIT_DEVICE and "SIM000001: ERROR (fit: internal error: phase fit did not take fit_widget)" \
+        in out, out
+    rec = json.loads(next((tmp_path / "d" / "SIM000001").glob("*/record.json")).read_text())
+    assert [(p["name"], p["status"]) for p in rec["phases"]][-3:] == [("fit", "error"), ("safe state", "done"),
+                                                                      ("record", "done")]

@@ -42,6 +42,9 @@ class Phase:
     run: Callable[[Any], Awaitable[None]]
     #: Wall seconds the phase may take, from the first unit's cycle (recipe, time scale).
     timeout_s: Callable[[Any], float]
+    #: The measurements (recipes/recipe.py MEASUREMENTS) every unit that finishes the phase has taken: one
+    #: missing is the station's bug, an ERROR naming it, never a limit judged on a value never taken.
+    measures: tuple[str, ...] = ()
 
 
 @dataclasses.dataclass

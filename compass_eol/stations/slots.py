@@ -17,6 +17,8 @@ import asyncio
 import dataclasses
 import time
 
+from compass_eol.recipes.recipe import VERIFICATION_MEASUREMENTS
+
 from . import cycle as unit_steps
 from . import verdict as verdicts
 from .phases import Outcome, Phase, StationFault, classify
@@ -94,7 +96,16 @@ class SlotCycle:
                     self._leave(s, name, dataclasses.replace(out))
                 return
             for s in self.live:
-                s.phases.append({"name": name, "status": "done", "seconds": round(time.monotonic() - s.t0, 4)})
+                self._done(s, PHASES[name])
+
+    def _done(self, s: Slot, phase: Phase) -> None:
+        """A unit through ``phase``: with every measurement the phase declares, or out with an ERROR."""
+        missing = [m for m in phase.measures if m not in s.cyc.values]
+        if missing:
+            self._leave(s, phase.name, Outcome(verdicts.ERROR, phase.name, f"internal error: phase {phase.name} "
+                                               f"did not take {', '.join(missing)}"))
+            return
+        s.phases.append({"name": phase.name, "status": "done", "seconds": round(time.monotonic() - s.t0, 4)})
 
     def _leave(self, s: Slot, phase: str, out: Outcome) -> None:
         s.out = out
@@ -181,13 +192,17 @@ async def _verification(sc: SlotCycle) -> None:
     await sc.each("verification", lambda s: unit_steps.score_verification(s.cyc, logs[s.number]))
 
 
+#: What every unit's fit yields (its hard iron and termination where the method has them).
+FIT_MEASUREMENTS = ("spectral_radius", "fit_residual_rms", "fit_static_heading_rmse", "fit_dynamic_heading_rmse",
+                    "stream_delay")
 #: Every phase a recipe can list, with its steps and its wall-clock bound (from the first unit's cycle).
 PHASES = {
     "self-check": Phase("self-check", _self_check, lambda c: 60.0),
     "home": Phase("home", _home, unit_steps.home_timeout),
     "calibration": Phase("calibration", _calibration, lambda c: unit_steps.motion_timeout(c, c.recipe.poses)),
-    "fit": Phase("fit", _fit, lambda c: unit_steps.FIT_TIMEOUT_S + 90.0),
+    "fit": Phase("fit", _fit, lambda c: unit_steps.FIT_TIMEOUT_S + 90.0, FIT_MEASUREMENTS),
     "write-back": Phase("write-back", _write_back, lambda c: unit_steps.WRITE_BACK_TIMEOUT_S + 10.0),
     "verification": Phase("verification", _verification,
-                          lambda c: unit_steps.motion_timeout(c, c.recipe.verification) + 60.0),
+                          lambda c: unit_steps.motion_timeout(c, c.recipe.verification) + 60.0,
+                          VERIFICATION_MEASUREMENTS),
 }

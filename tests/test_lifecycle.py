@@ -80,3 +80,33 @@ def test_one_run_reads_its_station_config_once_from_a_shipped_name(tmp_path, sim
                      "SIM000001", "--data-dir", str(tmp_path / "data")]) == 0
     assert len(parsed) == 1 and parsed[0].endswith("stations/sim.toml")
     assert "SIM000001: PASS" in capsys.readouterr().out
+
+
+@pytest.fixture
+def hook_down_after(tmp_path):
+    """A station whose line answers nothing after the verdict: a warning, the verdict and the record stand."""
+    station = tmp_path / "station.toml"
+    station.write_text(STATION.read_text() + f'\n[hooks.after_verdict]\nurl = "http://127.0.0.1:{_closed_port()}/mes"'
+                       '\ntimeout_s = 1\n')
+    return station
+
+
+def test_the_command_line_warns_when_the_line_misses_the_verdict_and_stores_the_run(hook_down_after, tmp_path,
+                                                                                     capsys):
+    data = tmp_path / "data"
+    assert cli.main(["run", "--station", str(hook_down_after), "--recipe", str(QUICK), "--serial", "SIM000001",
+                     "--time-scale", "20", "--data-dir", str(data)]) == 0
+    out = capsys.readouterr().out
+    assert "SIM000001: PASS" in out and "compass-eol: warning: hook after_verdict" in out, out
+    assert "(the verdict stands)" in out and len(list(data.glob("SIM000001/*/record.json"))) == 1
+
+
+def test_the_panel_warns_the_same_way_and_stores_the_run(hook_down_after, tmp_path):
+    data = tmp_path / "data"
+    with PanelThread(hook_down_after, QUICK, data) as p:
+        assert _post(p.url, "/api/start", {"serial": "SIM000001"}, p.control.csrf)[0] == 200
+        _poll(lambda: _state(p.url)["state"] == "done", "the verdict")
+        result = _state(p.url)["result"]
+    assert result["verdict"] == "PASS"
+    assert any(w.startswith("hook after_verdict") and w.endswith("(the verdict stands)") for w in result["problems"])
+    assert len(list(data.glob("SIM000001/*/record.json"))) == 1

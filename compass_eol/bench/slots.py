@@ -19,15 +19,12 @@ import tempfile
 import time
 from pathlib import Path
 
-from compass_eol.sim.endpoints import with_endpoints
-from compass_eol.recipes.recipe import load_recipe
-from compass_eol.stations.config import load_station
-from compass_eol.stations.controller import Station
+from compass_eol.stations.compose import SimOptions, open_station
 from compass_eol.stations.progress import Progress
 from compass_eol.stations.sequence import planned_cycle_s
 
 from .station_cycle import CycleResult
-from .streaming import STATION, SimProcess
+from .streaming import STATION
 
 
 @dataclasses.dataclass
@@ -60,27 +57,22 @@ def station_toml(n: int) -> str:
 
 
 def one_cycle(recipe_path: Path, n: int, time_scale: float, progress=print) -> SlotsCycle:
-    recipe = load_recipe(recipe_path)
     with tempfile.TemporaryDirectory(prefix="compass-eol-bench-slots-") as d:
         path = STATION if n == 1 else Path(d) / f"sim{n}.toml"
         if n > 1:
             path.write_text(station_toml(n), encoding="utf-8")
-        st = dataclasses.replace(load_station(path), data_dir=Path(d) / "data")
-        tilt = st.fixture.axes["pitch"]
-        planned = planned_cycle_s(tilt.max_speed_dps, tilt.accel_dps2, recipe.poses + recipe.verification)
-        with SimProcess(time_scale, path) as sp:
-            station = Station(st, recipe, with_endpoints(st.fixture, sp.endpoints), time_scale,
-                              Progress(open(os.devnull, "w"), live=False))
+        sim = SimOptions(time_scale=time_scale)
+        with open_station(path, recipe_path, data_dir=Path(d) / "data", sim=sim) as opened:
+            recipe, tilt = opened.recipe, opened.config.fixture.axes["pitch"]
+            planned = planned_cycle_s(tilt.max_speed_dps, tilt.accel_dps2, recipe.poses + recipe.verification)
+            station = opened.station(Progress(open(os.devnull, "w"), live=False))
             try:
                 t0 = time.perf_counter()
-                if n == 1:
-                    recs = [asyncio.run(station.run()).record]
-                else:
-                    recs = [r.result.record for r in asyncio.run(station.run_slots({i: None for i in range(1, n + 1)}))
-                            if r.result is not None]
+                results = asyncio.run(station.run_slots({i: None for i in range(1, n + 1)}))
                 wall = time.perf_counter() - t0
             finally:
                 station.close()
+    recs = [r.result.record for r in results if r.result is not None]
     phases: dict[str, float] = {}
     for rec in recs:                    # the slowest slot's time per phase
         for p in rec.phases:

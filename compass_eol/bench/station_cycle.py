@@ -21,14 +21,11 @@ import tempfile
 import time
 from pathlib import Path
 
-from compass_eol.sim.endpoints import with_endpoints
-from compass_eol.recipes.recipe import load_recipe
-from compass_eol.stations.config import load_station
-from compass_eol.stations.controller import Station
+from compass_eol.stations.compose import SimOptions, open_station
 from compass_eol.stations.progress import Progress
 from compass_eol.stations.sequence import planned_cycle_s
 
-from .streaming import STATION, SimProcess
+from .streaming import STATION
 
 
 @dataclasses.dataclass
@@ -50,15 +47,12 @@ class CycleResult:
 
 
 def units_in_a_row(recipe_path: Path, time_scale: float, units: int, progress=print) -> list[CycleResult]:
-    st = load_station(STATION)
-    recipe = load_recipe(recipe_path)
-    tilt = st.fixture.axes["pitch"]
-    planned = planned_cycle_s(tilt.max_speed_dps, tilt.accel_dps2, recipe.poses + recipe.verification)
     out = []
-    with tempfile.TemporaryDirectory(prefix="compass-eol-bench-") as d, SimProcess(time_scale) as sp:
-        st = dataclasses.replace(st, data_dir=Path(d))
-        station = Station(st, recipe, with_endpoints(st.fixture, sp.endpoints), time_scale,
-                          Progress(open(os.devnull, "w"), live=False))
+    with tempfile.TemporaryDirectory(prefix="compass-eol-bench-") as d, \
+            open_station(STATION, recipe_path, data_dir=Path(d), sim=SimOptions(time_scale=time_scale)) as opened:
+        recipe, tilt = opened.recipe, opened.config.fixture.axes["pitch"]
+        planned = planned_cycle_s(tilt.max_speed_dps, tilt.accel_dps2, recipe.poses + recipe.verification)
+        station = opened.station(Progress(open(os.devnull, "w"), live=False))
         progress(f"  {units} unit(s) of {recipe.name} in a row at time scale {time_scale:g} "
                  f"(about {planned / time_scale:.0f} s of motion and dwell each)")
         for i in range(units):
@@ -71,6 +65,7 @@ def units_in_a_row(recipe_path: Path, time_scale: float, units: int, progress=pr
             out.append(CycleResult(time_scale, res.record.verdict, wall, planned / time_scale, ph.get("home", 0.0), ph))
             progress(f"    unit {i + 1}: {res.record.verdict} in {wall:.1f} s"
                      + (f": {res.record.reason}" if res.record.verdict not in ("PASS", "FAIL") else ""))
+        station.close()
     return out
 
 

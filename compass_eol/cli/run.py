@@ -10,10 +10,8 @@ PASS).
 
 from __future__ import annotations
 
-import asyncio
 import dataclasses
 import os
-import signal
 import sys
 from collections import Counter
 from pathlib import Path
@@ -120,6 +118,8 @@ def parse_slots(texts: tuple[str, ...], cfg) -> dict[int, str | None]:
 
 def _cycles(opts: RunOptions, prod, first) -> int:
     """Cycle after cycle (one without --loop); the exit status of the worst unit of all."""
+    import signal
+
     from compass_eol.stations.production import RunRequest
     tally: Counter = Counter()
     if opts.loop:                       # at the prompt (the station idle and safe) these end the loop with its tally
@@ -147,6 +147,7 @@ def _cycles(opts: RunOptions, prod, first) -> int:
 
 def _cycle(opts: RunOptions, prod, request, tally: Counter) -> None:
     """One cycle: the units' gates, the operator's steps, the run, a verdict line per unit."""
+    import asyncio                      # here: importing it costs every other command (an offline fit) ~60 ms
     multi = prod.station.fixture.multi
     adm = asyncio.run(prod.admit(request))
     for w in adm.warnings:

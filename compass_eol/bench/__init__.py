@@ -1,6 +1,5 @@
-"""Benchmarks (`compass-eol bench ...`) and the simulated datasets they and the tests use.
+"""Benchmarks (`compass-eol bench ...`): the figures of docs/benchmarks.md.
 
-Above every other layer: it drives the calibration methods, the simulated
-fixture, the station and the stores, and writes docs/benchmarks.md. Nothing
-below imports it.
+A front end: it drives the calibration methods, the simulated fixture, the station and the stores; only
+the command line (cli/bench.py) imports it.
 """

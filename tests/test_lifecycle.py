@@ -21,7 +21,7 @@ def _closed_port() -> int:
         return s.getsockname()[1]
 
 
-@pytest.fixture(params=["gate", "hook refuses", "hook down", "wrong unit"])
+@pytest.fixture(params=["gate", "hook refuses", "hook down", "gates down", "wrong unit"])
 def case(request, tmp_path):
     """(station file, serial, exit status, HTTP status, what both say): one refusal each."""
     srv = None
@@ -35,6 +35,9 @@ def case(request, tmp_path):
     elif request.param == "hook down":
         extra = f'\n[hooks.before_start]\nurl = "http://127.0.0.1:{_closed_port()}/mes"\ntimeout_s = 1\n'
         code, status, says = 3, 503, "ERROR before motion: hook before_start"
+    elif request.param == "gates down":         # the store the gates read cannot be opened: never let through
+        (tmp_path / "data" / "results.sqlite").mkdir(parents=True)
+        code, status, says = 3, 503, "ERROR before motion: the production gates could not be checked"
     else:
         serial, code, status, says = "SIM999999", 2, 200, "wrong unit: "
     station = tmp_path / "station.toml"

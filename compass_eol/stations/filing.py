@@ -21,6 +21,7 @@ from .phases import Outcome
 from .runstore import RunStore
 
 if TYPE_CHECKING:
+    from .config import StationConfig
     from .controller import Station
     from .cycle import Cycle
 
@@ -56,8 +57,8 @@ class Filing:
         self.station = station
 
     @property
-    def cfg(self):
-        return self.cfg
+    def cfg(self) -> StationConfig:
+        return self.station.cfg
 
     def _judge(self, cyc: Cycle, out: Outcome) -> None:
         rec = cyc.rec

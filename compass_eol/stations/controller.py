@@ -231,6 +231,7 @@ class Station:
     def _on_enter(self, store: RunStore):
         """Before each phase: the log, the progress line, and each identified unit's row in the store."""
         async def on_enter(name: str, live: list[Slot]) -> None:
+            self.progress.enter(name, [s.number for s in live])
             self.progress.say(name, f"{len(live)} unit(s)" if self.fixture.multi else "")
             for s in live:
                 rec = s.cyc.rec

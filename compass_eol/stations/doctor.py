@@ -30,7 +30,7 @@ SCAN_IDS = range(1, 17)
 STREAM_S = 1.0
 
 
-async def _drives(cfg: FixtureConfig, estop_alarms) -> list[Check]:
+async def drives(cfg: FixtureConfig, estop_alarms) -> list[Check]:
     out = []
     for name, lc in cfg.lines.items():
         line = ModbusLine(lc)
@@ -79,7 +79,7 @@ async def _scan(line: ModbusLine, like: ModbusAxis) -> Check:
                  f"answering: {ids}")
 
 
-def _reference(cfg: FixtureConfig) -> tuple[Check, VectorNavReference | None]:
+def reference(cfg: FixtureConfig) -> tuple[Check, VectorNavReference | None]:
     ref = VectorNavReference(cfg.reference)
     try:
         ref.open()
@@ -150,8 +150,8 @@ def _stores(st) -> list[Check]:
 def diagnose(st, fixture: FixtureConfig, time_scale: float = 1.0) -> list[Check]:
     """Every check, in the order a technician walks the station."""
     checks = reachable(fixture)
-    checks += asyncio.run(_drives(fixture, st.safety.estop_alarms))
-    ref_check, ref = _reference(fixture)
+    checks += asyncio.run(drives(fixture, st.safety.estop_alarms))
+    ref_check, ref = reference(fixture)
     checks.append(ref_check)
     buses = CanBuses()
     rate = 100 if 100 in st.compass_rates_hz else int(min(st.compass_rates_hz))

@@ -48,6 +48,8 @@ class RunResult:
     problems: list[str]
     #: The stores that took the run (RunStore.took); a line database missing from it has it spooled.
     stored: list[str] = dataclasses.field(default_factory=list)
+    #: A fault of the fixture that needs a person before the next unit (stations/attention.py), or None.
+    attention: object | None = None
 
 
 class Filing:
@@ -111,6 +113,8 @@ class Filing:
         reports = await asyncio.gather(*(self._write_files(c, d, h) for c, d, h in ready))
         for (c, d, _), rep in zip(ready, reports, strict=False):
             results[id(c)] = await self._stored(c, d, rep, store)
+        for c, o in done:
+            results[id(c)].attention = o.attention
         return [results[id(c)] for c, _ in done]
 
     @staticmethod

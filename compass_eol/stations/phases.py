@@ -58,9 +58,11 @@ class Outcome:
     traceback: str = ""
     #: What ended the phases (None if they all finished).
     exc: BaseException | None = None
+    #: A fault of the fixture that needs a person before the next unit (stations/attention.py).
+    attention: object | None = None
 
 
-def _leaf(e: BaseException) -> BaseException:
+def leaf(e: BaseException) -> BaseException:
     """The exception that started it, out of a TaskGroup's group (its siblings were only cancelled)."""
     while isinstance(e, BaseExceptionGroup):
         real = [x for x in e.exceptions if not isinstance(x, asyncio.CancelledError)]
@@ -70,7 +72,7 @@ def _leaf(e: BaseException) -> BaseException:
 
 def classify(e: BaseException, phase: str, estop_alarms: tuple[int, ...]) -> Outcome:
     """The verdict an exception that ended ``phase`` stands for."""
-    e = _leaf(e)
+    e = leaf(e)
     first = (str(e).splitlines() or [type(e).__name__])[0]
     if isinstance(e, (KeyboardInterrupt, asyncio.CancelledError)):
         return Outcome(verdicts.ABORTED, phase, "interrupted by the operator")

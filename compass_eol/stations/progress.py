@@ -44,6 +44,9 @@ class Progress:
     def recording(self, phase: str, recorder) -> None:
         """A stream recorder starts logging ``phase`` (``recorder`` None: it stopped)."""
 
+    def enter(self, phase: str, slots_in: list[int]) -> None:
+        """``phase`` starts for the units of these slots (a slot of the cycle missing from it is out)."""
+
     def say(self, phase: str, detail: str = "") -> None:
         self.phase = phase
         el, frac, left = self.elapsed_s, self.fraction, self.left_s

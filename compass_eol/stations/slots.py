@@ -21,7 +21,8 @@ from compass_eol.recipes.recipe import VERIFICATION_MEASUREMENTS
 
 from . import cycle as unit_steps
 from . import verdict as verdicts
-from .phases import Outcome, Phase, StationFault, classify
+from .attention import attention_of
+from .phases import Outcome, Phase, StationFault, classify, leaf
 from .session import SerialMismatch
 from .slotlog import SlotLog
 
@@ -91,7 +92,7 @@ class SlotCycle:
                 if isinstance(e, TimeoutError) and not e.args:
                     e = StationFault(f"phase {name} did not finish within its {limit:.0f} s timeout")
                 out = classify(e, name, self.estop)
-                out.exc = e
+                out.exc, out.attention = e, attention_of(leaf(e), self.estop)
                 for s in self.live:
                     self._leave(s, name, dataclasses.replace(out))
                 return

@@ -71,6 +71,9 @@ def _station(tmp_path, extra: str = "", **replace) -> Path:
     text = STATION.read_text()
     for old, new in replace.items():
         text = text.replace(old, new)
+    if extra.startswith("\n[safety]\n"):          # into the shipped [safety] table (TOML has one of each)
+        text = text.replace("[safety]\n", extra.lstrip("\n"), 1)
+        extra = ""
     p = tmp_path / "station.toml"
     p.write_text(text + extra)
     return p
@@ -121,10 +124,13 @@ def test_a_drive_alarm_is_cleared_only_where_the_station_allows_it(tmp_path, sim
         assert sim.drives["pitch"].alarm_code == 0x40 and _only_stops(sim)
 
 
-def test_an_estop_code_can_never_be_made_clearable(tmp_path):
+@pytest.mark.parametrize("key", ["clear_alarms", "technician_clear_alarms"])
+def test_an_estop_code_can_never_be_made_clearable(tmp_path, key):
     from compass_eol.stations.config import ConfigError
-    with pytest.raises(ConfigError, match="never cleared by software"):
-        load_station(_station(tmp_path, "\n[safety]\nclear_alarms = [0xE0]\n"))
+    with pytest.raises(ConfigError, match=f"safety.{key}: an e-stop alarm is never cleared by software"):
+        load_station(_station(tmp_path, **{"technician_clear_alarms = [0x10, 0x30, 0x40, 0x84]":
+                                           f"{key} = [0x10, 0xE0]" + ("" if key.startswith("tech") else
+                                                                        "\ntechnician_clear_alarms = []")}))
 
 
 # -- checks before motion ------------------------------------------------------------------

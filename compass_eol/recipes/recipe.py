@@ -108,6 +108,11 @@ class Prompt:
     picture: str = ""
     #: Its SHA-256 (the recipe's hash covers only the TOML text).
     picture_sha256: str = ""
+    #: The text in other languages: ((language, text), ...) from ``texts = { de = "...", zh-CN = "..." }``.
+    texts: tuple[tuple[str, str], ...] = ()
+
+    def text_in(self, language: str) -> str:
+        return dict(self.texts).get(language, self.text)
 
 
 @dataclass(frozen=True)
@@ -253,13 +258,28 @@ def _prompts(top: TomlTable, path: str) -> tuple[Prompt, ...]:
         raise top.err("prompts", f"{len(tables)} prompts; at most {MAX_PROMPTS}")
     out = []
     for t in tables:
-        text = t.get("text", str).strip()
-        if not text or len(text) > MAX_PROMPT_CHARS or not text.isprintable():
-            raise t.err("text", f"one line of 1-{MAX_PROMPT_CHARS} printable characters")
+        text = _prompt_text(t, "text", t.get("text", str))
         pic = t.get("picture", str, "")
-        out.append(Prompt(text, *(_picture(t, path, pic) if pic else ("", ""))))
+        out.append(Prompt(text, *(_picture(t, path, pic) if pic else ("", "")), _prompt_texts(t)))
         t.done()
     return tuple(out)
+
+
+def _prompt_text(t: TomlTable, key: str, text: str) -> str:
+    text = text.strip() if isinstance(text, str) else ""
+    if not text or len(text) > MAX_PROMPT_CHARS or not text.isprintable():
+        raise t.err(key, f"one line of 1-{MAX_PROMPT_CHARS} printable characters")
+    return text
+
+
+def _prompt_texts(t: TomlTable) -> tuple[tuple[str, str], ...]:
+    """texts = { de = "...", zh-CN = "..." }: the step in the shipped languages."""
+    from compass_eol.common.catalogue import LANGUAGES
+    texts = t.get("texts", dict, {})
+    for lang in texts:
+        if lang not in LANGUAGES:
+            raise t.err(f"texts.{lang}", f"not a shipped language ({', '.join(LANGUAGES)})")
+    return tuple((lang, _prompt_text(t, f"texts.{lang}", v)) for lang, v in sorted(texts.items()))
 
 
 def _picture(t: TomlTable, recipe_path: str, pic: str) -> tuple[str, str]:

@@ -71,6 +71,8 @@ class SafetyConfig:
     estop_alarms: tuple[int, ...] = (0xE0,)
     #: Other alarm codes the self-check may clear (once per run, recorded); any other alarm is an ERROR.
     clear_alarms: tuple[int, ...] = ()
+    #: Alarm codes a technician may reset from the panel after looking at the fixture (never an e-stop's).
+    technician_clear_alarms: tuple[int, ...] = ()
     #: Wall seconds for stopping and levelling before the run gives up on it and says so.
     safe_state_timeout_s: float = 30.0
 
@@ -83,6 +85,20 @@ class PanelConfig:
     require_operator: bool = False
     #: File holding the access token for a non-loopback bind (its first line; never printed or logged).
     token_file: str = ""
+    #: An empty Enter may start a unit whose serial is read from the unit (asked once); False: scan it.
+    serial_from_unit: bool = False
+    #: File holding the technician's PIN (its first line, 4-32 digits or letters; never printed or logged).
+    technician_pin_file: str = ""
+    #: Host names (and addresses) a non-loopback bind answers to; the bind address and this machine's
+    #: names are always among them.
+    hostnames: tuple[str, ...] = ()
+    #: TLS certificate and key (PEM files, relative to the config's folder): the panel serves HTTPS.
+    tls_cert: str = ""
+    tls_key: str = ""
+    #: The operator texts' language (a shipped catalogue: en, de, zh-CN); a browser may choose another.
+    language: str = "en"
+    #: A tone at each verdict (PASS one, anything else three).
+    sound: bool = False
 
 
 @dataclass(frozen=True)
@@ -269,9 +285,11 @@ def _safety(sf: TomlTable | None, path: str) -> SafetyConfig:
         return SafetyConfig()
     safety = SafetyConfig(tuple(_int_list(sf, "estop_alarms", [0xE0], 0, 0xFFFF)),
                           tuple(_int_list(sf, "clear_alarms", [], 0, 0xFFFF)),
+                          tuple(_int_list(sf, "technician_clear_alarms", [], 0, 0xFFFF)),
                           sf.get("safe_state_timeout_s", float, 30.0, lo=1.0, hi=600.0))
-    if set(safety.estop_alarms) & set(safety.clear_alarms):
-        raise ConfigError(f"{path}: safety.clear_alarms: an e-stop alarm is never cleared by software")
+    for key in ("clear_alarms", "technician_clear_alarms"):
+        if set(safety.estop_alarms) & set(getattr(safety, key)):
+            raise ConfigError(f"{path}: safety.{key}: an e-stop alarm is never cleared by software")
     sf.done()
     return safety
 
@@ -323,9 +341,26 @@ def _panel(top: TomlTable) -> PanelConfig:
     pt = top.table("panel", required=False)
     if pt is None:
         return PanelConfig()
-    cfg = PanelConfig(pt.get("require_operator", bool, False), pt.get("token_file", str, ""))
+    from compass_eol.common.catalogue import LANGUAGES
+    cfg = PanelConfig(pt.get("require_operator", bool, False), pt.get("token_file", str, ""),
+                      pt.get("serial_from_unit", bool, False), pt.get("technician_pin_file", str, ""),
+                      tuple(_names(pt, "hostnames")), pt.get("tls_cert", str, ""), pt.get("tls_key", str, ""),
+                      pt.get("language", str, "en"), pt.get("sound", bool, False))
+    if cfg.language not in LANGUAGES:
+        raise pt.err("language", f"{cfg.language!r}: one of {', '.join(LANGUAGES)}")
+    if bool(cfg.tls_cert) != bool(cfg.tls_key):
+        raise pt.err("tls_cert" if not cfg.tls_cert else "tls_key", "give both tls_cert and tls_key")
     pt.done()
     return cfg
+
+
+def _names(t: TomlTable, key: str) -> list[str]:
+    import re
+    names = t.get(key, list, [])
+    for n in names:
+        if not isinstance(n, str) or not re.fullmatch(r"[A-Za-z0-9.:\[\]-]{1,253}", n):
+            raise t.err(key, f"{n!r}: a host name or address")
+    return names
 
 
 def _pattern(t: TomlTable, key: str) -> str:

@@ -30,8 +30,9 @@ def is_stdio(path) -> bool:
     return str(path) == STDIO
 
 
-def atomic_write_text(path: str | os.PathLike, text: str) -> None:
-    """Write ``text`` to ``path`` (see the module's rules); on any failure ``path`` is untouched."""
+def atomic_write_text(path: str | os.PathLike, text: str, mode: int = 0o644) -> None:
+    """Write ``text`` to ``path`` (see the module's rules); on any failure ``path`` is untouched. ``mode``
+    0o600 for a secret: the file never exists with wider permissions, not even for a moment."""
     if is_stdio(path):
         sys.stdout.write(text)
         sys.stdout.flush()
@@ -49,7 +50,7 @@ def atomic_write_text(path: str | os.PathLike, text: str) -> None:
         path = Path(os.path.realpath(path))     # replace what the link names; the link stays a link
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
     try:
-        os.fchmod(fd, 0o644)            # mkstemp makes 0600; these are shared results, not secrets
+        os.fchmod(fd, mode)             # mkstemp makes 0600; results are shared (0644), secrets are not
         with os.fdopen(fd, "w", encoding="utf-8", newline="") as f:
             f.write(text)
             f.flush()

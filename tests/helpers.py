@@ -92,3 +92,13 @@ def read_samples(c, n: int) -> list:
         return got >= n
     wait_until(more, f"{n} stream samples")
     return blocks
+
+
+class SteppedClock:
+    """A monotonic clock stepped by the test (the panel's settle time: no test waits on the wall clock)."""
+
+    def __init__(self):
+        self.t = 1000.0
+
+    def __call__(self) -> float:
+        return self.t

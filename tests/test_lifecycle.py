@@ -6,9 +6,8 @@ import socket
 import pytest
 
 from compass_eol.cli import entry as cli
-from compass_eol.panel.harness import PanelThread
+from compass_eol.panel.harness import ApiClient, PanelThread
 
-from .test_panel import _poll, _post, _state
 from .test_quality import QUICK, STATION, _hook_server
 
 GOLDEN = ('\n[golden]\nevery_hours = 8\n\n[[golden.units]]\nserial = "GOLD01"\n'
@@ -60,14 +59,17 @@ def test_the_panel_refuses_the_same_way_and_stores_nothing(case, tmp_path):
     station, serial, _, status, says = case
     data = tmp_path / "data"
     with PanelThread(station, QUICK, data) as p:
-        got, body = _post(p.url, "/api/start", {"serial": serial}, p.control.csrf)
+        op = ApiClient(p.url)
+        op.claim("OP1")
+        got, body = op.call("/api/start", {"serial": serial})
         assert got == status, body
         if status == 200:           # the unit is identified in self-check: the run is then refused
-            _poll(lambda: says in _state(p.url)["message"], "the wrong unit's message")
+            (unit,) = op.wait(lambda s: s["state"] == "done", "the wrong unit's tile")["units"]
+            assert unit["verdict"] == "WRONG UNIT" and says in unit["reason"]
         else:
             assert says in body["error"]
             assert p.sim.snapshot()["axes"]["azimuth"]["requests"] == 0
-        assert _state(p.url)["state"] == "ready"
+            assert op.state()["state"] == "ready"
     assert not list(data.glob("*/*/record.json"))
 
 
@@ -107,9 +109,10 @@ def test_the_command_line_warns_when_the_line_misses_the_verdict_and_stores_the_
 def test_the_panel_warns_the_same_way_and_stores_the_run(hook_down_after, tmp_path):
     data = tmp_path / "data"
     with PanelThread(hook_down_after, QUICK, data) as p:
-        assert _post(p.url, "/api/start", {"serial": "SIM000001"}, p.control.csrf)[0] == 200
-        _poll(lambda: _state(p.url)["state"] == "done", "the verdict")
-        result = _state(p.url)["result"]
+        op = ApiClient(p.url)
+        op.claim("OP1")
+        assert op.call("/api/start", {"serial": "SIM000001"})[0] == 200
+        (result,) = op.wait(lambda s: s["state"] == "done", "the verdict")["units"]
     assert result["verdict"] == "PASS"
     assert any(w.startswith("hook after_verdict") and w.endswith("(the verdict stands)") for w in result["problems"])
     assert len(list(data.glob("SIM000001/*/record.json"))) == 1

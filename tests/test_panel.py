@@ -25,7 +25,9 @@ from compass_eol.recipes.recipe import RecipeError, load_recipe
 from compass_eol.stations.live import LiveError
 from compass_eol.stations.recorder import Label
 
-from .helpers import wait_until
+from compass_eol.panel.harness import ApiClient, PanelThread
+
+from .helpers import SteppedClock, wait_until
 
 ROOT = Path(__file__).resolve().parents[1]
 STATION = ROOT / "compass_eol" / "stations" / "sim.toml"
@@ -195,16 +197,19 @@ class _NoRedirect(urllib.request.HTTPRedirectHandler):
         return None
 
 
-def test_a_non_loopback_bind_needs_the_printed_token_on_every_request_and_the_event_stream(tmp_path):
+def test_a_non_loopback_bind_needs_the_token_which_is_never_printed_and_whose_files_only_the_user_reads(
+        tmp_path):
     proc, url = _start_panel(tmp_path, "--bind", "0.0.0.0:0")
     try:
-        token = url.split("?token=")[1]
+        token_file = tmp_path / "data" / "panel" / "token-SIM-01"
+        token = token_file.read_text().strip()
+        assert url.endswith(f"/?token={token}")             # the URL file holds the whole URL, for a kiosk
         base = "http://127.0.0.1:" + url.split(":")[2].split("/")[0]
-        for path in ("/", "/api/state", "/api/events", "/static/panel.js"):
+        for path in ("/", "/api/state", "/api/events", "/static/panel.js", "/api/session"):
             assert _status(base + path) == 401, path
         assert _status(base + "/api/state", {"Authorization": "Bearer " + "x" * len(token)}) == 401
         assert _status(base + "/api/state", {"Authorization": f"Bearer {token}"}) == 200
-        # the printed URL sets the cookie and reloads without the token in it
+        # the URL sets the cookie and reloads without the token in it
         opener = urllib.request.build_opener(_NoRedirect)
         with pytest.raises(urllib.error.HTTPError) as e:
             opener.open(f"{base}/?token={token}", timeout=10)
@@ -214,26 +219,38 @@ def test_a_non_loopback_bind_needs_the_printed_token_on_every_request_and_the_ev
         assert _status(base + "/api/state", {"Cookie": cookie}) == 200
         # with the token but without the page's CSRF value, nothing starts
         assert _status(base + "/api/start", {"Cookie": cookie, "Content-Type": "application/json"},
-                       b'{"serial": ""}') == 403
+                       b'{"serial": "SIM000001"}') == 403
+        # a Host this machine is not known by: a request meant for another server, or DNS rebinding
+        assert _status(base + "/api/state", {"Authorization": f"Bearer {token}", "Host": "evil.example"}) == 421
     finally:
         proc.send_signal(signal.SIGTERM)
         out, err = proc.communicate(timeout=60)
     assert proc.returncode == 0, err
-    assert token in err and "Traceback" not in err      # printed once at start, for the operator
+    assert token not in out + err and str(token_file) in err and "Traceback" not in err
+    for f in (token_file, tmp_path / "url.txt"):
+        assert not f.exists() or f.stat().st_mode & 0o777 == 0o600, f
 
 
 def test_a_token_from_the_environment_is_used_and_never_printed(tmp_path):
     secret = "panel-token-" + "z" * 20
     proc, url = _start_panel(tmp_path, "--bind", "0.0.0.0:0", env={"COMPASS_EOL_PANEL_TOKEN": secret})
     try:
+        assert (tmp_path / "url.txt").stat().st_mode & 0o777 == 0o600
         base = url.split("?")[0].replace(url.split("/")[2].split(":")[0], "127.0.0.1")
-        assert "?token=" not in url
         assert _status(base + "api/state") == 401
         assert _status(base + "api/state", {"Authorization": f"Bearer {secret}"}) == 200
+        assert _status(base + "api/state", {"Authorization": f"Bearer {secret}", "Host": "panel.example"}) == 421
     finally:
         proc.send_signal(signal.SIGTERM)
         out, err = proc.communicate(timeout=60)
     assert secret not in out + err and "COMPASS_EOL_PANEL_TOKEN" in err
+
+
+def test_a_host_the_station_config_names_is_answered_on_a_public_bind():
+    a = Access.for_bind("0.0.0.0", 8080, "t" * 24, "c" * 32, hostnames=("panel.line3.example",))
+    assert a.host_ok("panel.line3.example:8080") and a.host_ok("PANEL.line3.example")
+    assert a.host_ok("127.0.0.1:8080") and a.host_ok("localhost")                # the station PC's own
+    assert not a.host_ok("evil.example:8080") and not a.host_ok("")
 
 
 def _poll(cond, what: str, bound_s: float = 120.0) -> None:
@@ -267,10 +284,9 @@ def test_sigterm_in_the_middle_of_a_run_aborts_it_levels_the_stage_and_stores_it
                             text=True)
     try:
         wait_until(url_file.exists, "the panel's URL")
-        base = url_file.read_text().strip()
-        req = urllib.request.Request(base + "api/start", data=b'{"serial": "SIM000001"}', headers={
-            "Content-Type": "application/json", "X-CSRF-Token": _csrf(base)})
-        assert urllib.request.urlopen(req, timeout=10).status == 200
+        op = ApiClient(url_file.read_text().strip())
+        assert op.claim("OP1") == 200
+        assert op.call("/api/start", {"serial": "SIM000001"})[0] == 200
         wait_until(lambda: sim.drives["pitch"].kin.state(sim.clock.now())[0] < -10.0, "the stage tilted")
         proc.send_signal(signal.SIGTERM)
         out, err = proc.communicate(timeout=120)
@@ -287,44 +303,35 @@ def test_sigterm_in_the_middle_of_a_run_aborts_it_levels_the_stage_and_stores_it
 
 # -- the panel's rules over HTTP (no browser, no run) -----------------------------------------
 
-def _post(base: str, path: str, body: dict, csrf: str) -> tuple[int, dict]:
-    req = urllib.request.Request(base.rstrip("/") + path, data=json.dumps(body).encode(), headers={
-        "Content-Type": "application/json", "X-CSRF-Token": csrf})
-    try:
-        with urllib.request.urlopen(req, timeout=10) as r:
-            return r.status, json.loads(r.read())
-    except urllib.error.HTTPError as e:
-        return e.code, json.loads(e.read())
-
-
 def test_the_station_can_require_an_operator_and_a_serial_pattern_and_steps_are_confirmed_in_order(tmp_path):
-    from compass_eol.panel.harness import PanelThread
     station = tmp_path / "station.toml"
     text = STATION.read_text().replace('id = "SIM-01"', 'id = "SIM-01"\nserial_pattern = "SIM[0-9]{6}"')
-    station.write_text(text + '\n[panel]\nrequire_operator = true\n')
+    station.write_text(text.replace("serial_from_unit = true", "serial_from_unit = true\nrequire_operator = true"))
     recipe = tmp_path / "r.toml"
     recipe.write_text(QUICK.read_text() + '\n[[prompts]]\ntext = "place it"\n\n[[prompts]]\ntext = "close the lid"\n')
     with PanelThread(station, recipe, tmp_path / "data") as p:
-        base, csrf = p.url, p.control.csrf
-        assert _post(base, "/api/start", {"serial": "SIM000001"}, csrf) == (
+        p.control.clock = clock = SteppedClock()
+        op = ApiClient(p.url)
+        op.claim("")
+        assert op.call("/api/start", {"serial": "SIM000001"}) == (
             400, {"error": "enter your operator id first (this station requires one)"})
-        code, body = _post(base, "/api/start", {"serial": "XYZ-1", "operator": "op 1"}, csrf)
+        code, body = op.call("/api/start", {"serial": "XYZ-1", "operator": "op 1"})
         assert code == 400 and "serial pattern SIM[0-9]{6}" in body["error"]
-        assert _post(base, "/api/start", {"serial": "SIM000001", "operator": "op<1>"}, csrf)[0] == 400
-        assert _post(base, "/api/start", {"serial": "SIM000001", "operator": "op 1"}, csrf)[0] == 200
-        assert _state(base)["state"] == "prompts" and _state(base)["header"]["operator"] == "op 1"
-        assert _post(base, "/api/start", {"serial": "SIM000001"}, csrf)[0] == 409      # one start at a time
-        assert _post(base, "/api/confirm", {"step": 1}, csrf)[0] == 409                # not the step on screen
-        assert _post(base, "/api/confirm", {"step": 0}, csrf)[0] == 200
-        assert _state(base)["step"] == 1
-        assert _post(base, "/api/cancel", {}, csrf)[0] == 200
-        s = _state(base)
+        assert op.call("/api/start", {"serial": "SIM000001", "operator": "op<1>"})[0] == 400
+        assert op.call("/api/start", {"serial": "SIM000001", "operator": "op 1"})[0] == 200
+        assert op.state()["state"] == "prompts" and op.state()["header"]["operator"] == "op 1"
+        assert op.call("/api/start", {"serial": "SIM000001"})[0] == 409      # one start at a time
+        clock.t += 5.0
+        assert op.call("/api/confirm", {"step": 1, "held_s": 2.0})[0] == 409     # not the step on screen
+        assert op.call("/api/confirm", {"step": 0, "held_s": 2.0})[0] == 200
+        assert op.state()["step"] == 1
+        assert op.call("/api/cancel", {})[0] == 200
+        s = op.state()
         assert s["state"] == "ready" and "nothing was run" in s["message"]
         assert p.sim.snapshot()["axes"]["azimuth"]["requests"] == 0 and not (tmp_path / "data" / "SIM000001").exists()
 
 
 def test_reports_are_served_only_from_checked_run_folders_with_a_policy_that_runs_no_script(tmp_path):
-    from compass_eol.panel.harness import PanelThread
     with PanelThread(STATION, QUICK, tmp_path / "data") as p:
         run = tmp_path / "data" / "SIM000001" / "20261215T010203Z-0123abcd"
         run.mkdir(parents=True)
@@ -353,18 +360,68 @@ def test_run_refuses_a_serial_outside_the_stations_pattern_before_anything_start
 
 
 def test_the_panel_refuses_a_start_its_gates_refuse_and_marks_engineering_mode(tmp_path):
-    from compass_eol.panel.harness import PanelThread
     station = tmp_path / "station.toml"
     station.write_text(STATION.read_text() + '\n[golden]\nevery_hours = 8\n\n[[golden.units]]\nserial = "GOLD01"\n'
                        '[golden.units.baseline.hard_iron_x_uT]\nexpected = 1.0\ntolerance = 2.0\n')
     with PanelThread(station, QUICK, tmp_path / "data") as p:
-        code, body = _post(p.url, "/api/start", {"serial": "SIM000001"}, p.control.csrf)
+        op = ApiClient(p.url)
+        op.claim("OP1")
+        code, body = op.call("/api/start", {"serial": "SIM000001"})
         assert code == 409 and "golden check required on SIM-01: no GOLDEN-PASS yet" in body["error"]
-        assert _state(p.url)["state"] == "ready" and p.sim.snapshot()["axes"]["azimuth"]["requests"] == 0
+        assert op.state()["state"] == "ready" and p.sim.snapshot()["axes"]["azimuth"]["requests"] == 0
     with PanelThread(station, QUICK, tmp_path / "data2", engineering=True) as p:
-        assert _state(p.url)["header"]["mode"] == "engineering"
-        assert _post(p.url, "/api/start", {"serial": "SIM000001"}, p.control.csrf)[0] == 200   # not production
-        _poll(lambda: _state(p.url)["state"] == "done", "the engineering run")
-        s = _state(p.url)
-        assert (s["result"]["verdict"], s["result"]["mode"]) == ("PASS", "engineering"), s["result"]["reason"]
+        op = ApiClient(p.url)
+        op.claim("OP1")
+        assert op.state()["header"]["mode"] == "engineering"
+        assert op.call("/api/start", {"serial": "SIM000001"})[0] == 200   # not production
+        s = op.wait(lambda s: s["state"] == "done", "the engineering run")
+        (unit,) = s["units"]
+        assert (unit["verdict"], unit["mode"]) == ("PASS", "engineering"), unit["reason"]
         assert s["shift"]["units"] == 0 and s["shift"]["counts"]["PASS"] == 1     # counted, never in yield
+
+
+# -- the operator texts ----------------------------------------------------------------------
+
+def test_every_shipped_language_has_every_text_the_page_uses():
+    import re
+
+    from compass_eol.common.catalogue import LANGUAGES
+    from compass_eol.panel.i18n import FOLDER, catalogue
+    static = FOLDER.parent
+    page = (static / "index.html").read_text(encoding="utf-8")
+    code = "".join((static / f).read_text(encoding="utf-8") for f in ("panel.js", "input.js", "plot.js"))
+    used = set(re.findall(r'data-i18n="([^"]+)"', page)) | set(re.findall(r'\bt\("([a-z_]+\.[a-z_]+)"', code))
+    used |= set(re.findall(r'flash\("([a-z_.]+)"', code)) | set(re.findall(r'"((?:plot|down|device)\.[a-z_]+)"', code))
+    assert sorted(p.stem for p in FOLDER.glob("*.json")) == sorted(LANGUAGES)
+    english = catalogue("en")
+    assert used <= set(english), sorted(used - set(english))
+    for lang in LANGUAGES:
+        assert set(catalogue(lang)) == set(english), lang
+        for k, v in catalogue(lang).items():            # the same placeholders in every language
+            assert set(re.findall(r"{(\w+)}", v)) == set(re.findall(r"{(\w+)}", english[k])), (lang, k)
+
+
+def test_the_operators_instruction_for_a_fixture_fault_names_the_device_in_words():
+    from compass_eol.panel.down import alarm_words, instruction
+    from compass_eol.stations.attention import Attention, Need
+    a = Attention(Need.DRIVE_ALARM, "azimuth axis (device 1 on 127.0.0.1:42005)",
+                  "azimuth axis (device 1 on 127.0.0.1:42005): drive alarm 0x30 (overload)", 0x30)
+    assert instruction(a, alarm_words(a))["text"] == "call the technician: the turntable drive reports overload"
+    silent = Attention(Need.DEVICE_SILENT, "reference on /dev/pts/4", "reference on /dev/pts/4: no reply")
+    assert instruction(silent)["text"] == "call the technician: the reference module does not answer"
+
+
+def test_a_fault_needs_a_person_only_when_it_is_the_fixtures():
+    from compass_eol.fixture.errors import DeviceTimeoutError, EmergencyStopActive, HostStarvedError
+    from compass_eol.fixture.modbus.axis import AxisAlarmError
+    from compass_eol.stations.attention import Need, attention_of
+    from compass_eol.stations.sequence import MotionMismatch
+    estop = (0xE0,)
+    assert attention_of(EmergencyStopActive("azimuth axis", "e-stop"), estop).need == Need.ESTOP
+    assert attention_of(AxisAlarmError("pitch axis", 0xE0, "emergency stop"), estop).need == Need.ESTOP
+    assert attention_of(AxisAlarmError("pitch axis", 0x40, "following error"), estop).code == 0x40
+    assert attention_of(MotionMismatch("azimuth axis", "stuck or slipping"), estop).need == Need.AXIS_STUCK
+    assert attention_of(DeviceTimeoutError("reference on /dev/pts/3", "no reply"), estop).need == Need.DEVICE_SILENT
+    assert attention_of(HostStarvedError("reference on /dev/pts/3", "late: host busy"), estop) is None
+    assert attention_of(DeviceTimeoutError("compass on /dev/pts/5", "no reply"), estop) is None   # the unit's
+    assert attention_of(ValueError("a bug"), estop) is None

@@ -10,13 +10,16 @@ from pathlib import Path
 import pytest
 
 from compass_eol.panel.harness import PanelThread
+from compass_eol.panel.pagedriver import ENTER, ESCAPE, F2, claim as _claim, confirm_step as _confirm_step, key as _key
+from compass_eol.panel.pagedriver import scan as _scan, state_is as _state_is, type_serial as _type_serial
+from compass_eol.panel.pagedriver import wait as _wait
 
 from .pg import require_service
 
 ROOT = Path(__file__).resolve().parents[1]
 STATION = ROOT / "compass_eol" / "stations" / "sim.toml"
 QUICK = ROOT / "compass_eol" / "recipes" / "quick.toml"
-WAIT_S = 90
+SIM4 = ROOT / "compass_eol" / "stations" / "sim4.toml"
 #: A prompt whose text looks like markup: the page must show it as text.
 MARKUP = 'Place the unit, connector <b>left</b> <img src=x onerror="document.title=1">'
 
@@ -48,35 +51,15 @@ def browser():
         d.quit()
 
 
-def _wait(driver, cond, what: str):
-    from selenium.common.exceptions import TimeoutException
-    from selenium.webdriver.support.ui import WebDriverWait
-    try:
-        return WebDriverWait(driver, WAIT_S, poll_frequency=0.05).until(lambda d: cond(d))
-    except TimeoutException:
-        raise AssertionError(f"the page never showed {what}; it shows state "
-                             f"{driver.execute_script('return document.body.dataset.state')!r}") from None
-
-
 def _el(d, id_):
     from selenium.webdriver.common.by import By
     return d.find_element(By.ID, id_)
 
 
-def _state_is(name):
-    return lambda d: d.execute_script("return document.body.dataset.state") == name
-
-
-def _type_serial(d, serial: str):
-    from selenium.webdriver.common.keys import Keys
-    _wait(d, lambda d: d.switch_to.active_element == _el(d, "serial"), "the serial input with focus")
-    d.switch_to.active_element.send_keys(serial + Keys.ENTER)     # as a barcode scanner does
-
-
-#: A start sent by the page's own code path (its CSRF value), answered with [status, error].
+#: A start sent by the page's own code path (its CSRF value and this screen's control key).
 START_FROM_PAGE = """
 const done = arguments[arguments.length - 1];
-post("/api/start", {serial: "SIM000001"}).then(r => done([r.status, r.error]));
+act("/api/start", {serial: "SIM000001"}).then(r => done([r.status, r.error]));
 """
 
 
@@ -89,20 +72,20 @@ def _points(d) -> int:
 
 
 def test_an_operator_scans_confirms_watches_and_reads_pass_then_follows_the_report(tmp_path, browser):
-    from selenium.webdriver.common.keys import Keys
     with PanelThread(STATION, _recipe(tmp_path), tmp_path / "data", operator="op-7") as p:
         d = browser()
         d.get(p.url)
         _wait(d, _state_is("ready"), "the ready screen")
         assert _el(d, "h-station").text == "SIM-01" and _el(d, "h-operator").text == "op-7"
         assert _el(d, "h-recipe").text == "quick-check"
+        _claim(d)
         _type_serial(d, "SIM000001")
         _wait(d, _state_is("prompts"), "the operator step")
         assert _el(d, "prompt-text").text == MARKUP                 # shown as text, never as markup
         assert _el(d, "prompt-text").find_elements("tag name", "img") == [] and d.title == "compass-eol panel"
         assert _el(d, "prompt-picture").get_attribute("src").endswith("/recipe/picture/0")
         assert p.sim.snapshot()["axes"]["azimuth"]["requests"] == 0  # nothing has moved, nothing was asked
-        d.switch_to.active_element.send_keys(Keys.ENTER)            # the confirm button has the focus
+        _confirm_step(d)
         _wait(d, _state_is("running"), "the running screen")
         first = _wait(d, lambda d: _fraction(d) > 0 and _fraction(d), "the progress bar moving")
         _wait(d, lambda d: _fraction(d) > first + 0.05, "the progress bar moving on")
@@ -119,34 +102,67 @@ def test_an_operator_scans_confirms_watches_and_reads_pass_then_follows_the_repo
         assert "SIM000001" in d.title and "PASS" in d.find_element("tag name", "body").text
         d.back()
         _wait(d, _state_is("done"), "the verdict again after the report")
-        _wait(d, lambda d: d.switch_to.active_element == _el(d, "next"), "the next-unit button with focus")
-        d.switch_to.active_element.send_keys(Keys.ENTER)
+        _scan(d, "SIM000002")                                       # a scan on the verdict screen: kept
+        _wait(d, lambda d: "SIM000002" in _el(d, "queued").text, "the scan kept for the next unit")
+        assert _state_is("done")(d)                                 # its Enter pressed nothing
+        _key(d, ENTER)                                         # a lone Enter: the next unit
         _wait(d, _state_is("ready"), "ready for the next unit")
         assert "SIM000002" in _el(d, "sim-hint").text               # the simulated operator placed a new unit
+        assert _el(d, "serial").get_attribute("value") == "SIM000002"      # the kept scan, ready to start
+
+
+@pytest.mark.parametrize("interval_s", [0.3, 0.8, 2.0])
+def test_scanner_bursts_never_confirm_a_step_or_start_motion(tmp_path, browser, interval_s):
+    import time
+    recipe = _recipe(tmp_path)
+    recipe.write_text(recipe.read_text() + '\n[[prompts]]\ntext = "Close the lid and step back"\n')
+    with PanelThread(STATION, recipe, tmp_path / "data") as p:
+        d = browser()
+        d.get(p.url)
+        _claim(d)
+        _scan(d, "")                                                # a stray Enter on the ready screen
+        _wait(d, lambda d: "Enter again" in _el(d, "ready-msg").text, "the question, asked once")
+        _type_serial(d, "SIM" + "0" * 197)                          # a 200-character scan: refused whole
+        _wait(d, lambda d: "1-64 letters" in _el(d, "ready-msg").text, "the long scan refused")
+        assert _state_is("ready")(d) and p.sim.snapshot()["axes"]["azimuth"]["requests"] == 0
+        _type_serial(d, "SIM000001")
+        _wait(d, _state_is("prompts"), "the first step")
+        for serial in ("SIM000002", "SIM000003", "SIM000004"):
+            time.sleep(interval_s)                                  # the scanner's pace, not a wait for the panel
+            _scan(d, serial)
+        _wait(d, lambda d: "SIM000004" in _el(d, "queued").text, "the scans kept for the next units")
+        assert d.execute_script("return [Panel.state.state, Panel.state.step]") == ["prompts", 0]
+        assert p.sim.snapshot()["axes"]["azimuth"]["requests"] == 0
+        _key(d, ESCAPE)                                         # Escape: the prompts cancelled
+        _wait(d, _state_is("ready"), "the ready screen again")
+        assert p.sim.snapshot()["axes"]["azimuth"]["requests"] == 0
 
 
 def test_a_wrong_serial_is_refused_on_the_page_and_stores_nothing(tmp_path, browser):
     with PanelThread(STATION, QUICK, tmp_path / "data") as p:
         d = browser()
         d.get(p.url)
+        _claim(d)
         _type_serial(d, "../../etc")
         _wait(d, lambda d: "1-64 letters" in _el(d, "ready-msg").text, "the malformed serial refused")
         assert d.execute_script("return document.body.dataset.state") == "ready"
         _type_serial(d, "SIM999999")                                # well formed, but not the unit on the fixture
-        _wait(d, lambda d: "wrong unit" in _el(d, "ready-msg").text, "the wrong unit refused")
-        assert "SIM000001" in _el(d, "ready-msg").text and _state_is("ready")(d)
+        _wait(d, _state_is("done"), "the wrong unit refused")
+        assert _el(d, "verdict").text == "WRONG UNIT" and "SIM000001" in _el(d, "done-reason").text
         assert not (tmp_path / "data" / "SIM999999").exists() and not (tmp_path / "data" / "SIM000001").exists()
         assert _el(d, "n-PASS").text == "0" and _el(d, "n-ERROR").text == "0"
 
 
-def test_abort_in_the_middle_of_calibration_is_aborted_with_the_axes_stopped_and_level(tmp_path, browser):
+def test_escape_in_the_middle_of_calibration_aborts_with_the_axes_stopped_and_level(tmp_path, browser):
     with PanelThread(STATION, QUICK, tmp_path / "data") as p:
         d = browser()
         d.get(p.url)
-        _type_serial(d, "")
+        _claim(d)
+        _type_serial(d, "SIM000001")
         _wait(d, lambda d: _el(d, "run-phase").text == "calibration" and _points(d) > 5, "calibration running")
         _wait(d, lambda d: p.sim.snapshot()["axes"]["pitch"]["position_deg"] < -5.0, "the stage tilted")
-        _el(d, "abort").click()
+        d.execute_script("document.getElementById('history').focus()")     # any focus: the key still aborts
+        _key(d, ESCAPE)
         _wait(d, _state_is("done"), "the verdict")
         assert _el(d, "verdict").text == "ABORTED" and "Abort pressed on the panel" in _el(d, "done-reason").text
         axes = p.sim.snapshot()["axes"]
@@ -157,16 +173,29 @@ def test_abort_in_the_middle_of_calibration_is_aborted_with_the_axes_stopped_and
         assert rec["verdict"] == "ABORTED" and rec["phase"] == "calibration"
 
 
-def test_a_second_browser_sees_the_same_run_and_a_refresh_reconnects_without_disturbing_it(tmp_path, browser):
-    with PanelThread(STATION, QUICK, tmp_path / "data") as p:
+def test_a_second_screen_is_a_view_its_confirm_and_abort_are_refused_and_a_refresh_reconnects(tmp_path, browser):
+    with PanelThread(STATION, _recipe(tmp_path), tmp_path / "data") as p:
         a, b = browser(), browser()
         a.get(p.url)
         b.get(p.url)
+        _claim(a, "op-7")
+        _wait(b, lambda d: "VIEW ONLY" in _el(d, "seat-text").text and "op-7" in _el(d, "seat-text").text,
+              "the second screen showing who holds control")
         _type_serial(a, "SIM000001")
+        _wait(b, _state_is("prompts"), "the step on the second screen")
+        assert not _el(b, "confirm").is_displayed() and not _el(b, "abort").is_displayed()
+        _key(b, F2, 1.5)                                       # the supervisor's confirm: nothing happens
+        _key(b, ESCAPE)
+        assert b.execute_async_script(START_FROM_PAGE)[0] == 403
+        assert a.execute_script("return [Panel.state.state, Panel.state.step]") == ["prompts", 0]
+        _confirm_step(a)
         for d in (a, b):
             _wait(d, lambda d: _state_is("running")(d) and _el(d, "run-serial").text == "SIM000001", "the run")
         _wait(b, lambda d: _el(d, "run-phase").text == "calibration", "calibration on the second screen")
-        assert b.execute_async_script(START_FROM_PAGE) == [409, "a unit is already running"]   # one at a time
+        _key(b, ESCAPE)                                          # the second screen's abort: refused
+        code, error = b.execute_async_script("""const done = arguments[arguments.length - 1];
+            act("/api/abort").then(r => done([r.status, r.error]));""")
+        assert code == 403 and "control is held by op-7" in error
         a.refresh()
         _wait(a, lambda d: _state_is("running")(d) and _el(d, "run-phase").text in ("calibration", "fit",
                                                                                     "write-back", "verification"),
@@ -175,3 +204,109 @@ def test_a_second_browser_sees_the_same_run_and_a_refresh_reconnects_without_dis
         for d in (a, b):
             _wait(d, _state_is("done"), "the verdict")
             assert _el(d, "verdict").text == "PASS"
+        assert "controls the station" in _el(a, "seat-text").text      # the tab kept its control over a refresh
+
+
+def test_an_alarm_puts_the_station_down_the_technician_resets_it_and_the_next_unit_passes(
+        tmp_path, browser, monkeypatch):
+    from compass_eol.panel.down import PIN_ENV
+    from compass_eol.sim.faults import parse_fault
+    monkeypatch.setenv(PIN_ENV, "4711")
+    with PanelThread(STATION, QUICK, tmp_path / "data") as p:
+        d = browser()
+        d.get(p.url)
+        _claim(d)
+        p.sim.inject(parse_fault("alarm:azimuth"))
+        _type_serial(d, "SIM000001")
+        _wait(d, _state_is("down"), "the station down")
+        assert _el(d, "down-title").text == "STATION DOWN"
+        assert _el(d, "down-say").text == "call the technician: the turntable drive reports overload"
+        assert not _el(d, "next").is_displayed()                    # no next unit until it is put right
+        _el(d, "tech").find_element("tag name", "summary").click()
+        _el(d, "tech-pin").send_keys("4711\n")
+        _wait(d, lambda d: "0x30" in _el(d, "tech-detail").text, "the device detail for the technician")
+        _wait(d, lambda d: "0x30" in _el(d, "tech-checks").text, "the fixture's lines (the doctor's view)")
+        _el(d, "tech-reset").click()
+        _wait(d, _state_is("ready"), "ready once the fixture checks out")
+        _type_serial(d, "SIM000002")
+        _wait(d, _state_is("done"), "the next unit's verdict")
+        assert _el(d, "verdict").text == "PASS", _el(d, "done-reason").text
+
+
+def test_an_estop_shows_as_such_and_clears_when_it_is_released(tmp_path, browser):
+    from compass_eol.sim.faults import parse_fault
+    with PanelThread(STATION, QUICK, tmp_path / "data") as p:
+        d = browser()
+        d.get(p.url)
+        _claim(d)
+        p.sim.inject(parse_fault("estop"))
+        _type_serial(d, "SIM000001")
+        _wait(d, _state_is("down"), "the e-stop shown")
+        assert _el(d, "down-title").text == "E-STOP PRESSED"
+        assert _el(d, "down-say").text == "release the e-stop at the fixture"
+        assert _el(d, "verdict").text == "ABORTED"
+        p.sim.release_estop()
+        _wait(d, _state_is("ready"), "ready once the e-stop is released")
+
+
+def test_a_four_slot_cycle_with_an_empty_slot_and_a_wrong_unit_shows_each_slots_verdict(tmp_path, browser):
+    with PanelThread(SIM4, QUICK, tmp_path / "data", time_scale=6.0) as p:
+        d = browser()
+        d.get(p.url)
+        _claim(d)
+        on = p.control.sim.on_fixture()
+        inputs = {i.get_attribute("data-slot"): i for i in d.find_elements("css selector", "#slot-inputs input.serial")}
+        assert sorted(inputs) == ["1", "2", "3", "4"]
+        d.find_element("css selector", '#slot-inputs input.empty-box[data-slot="4"]').click()
+        inputs["1"].click()
+        for serial in (on["1"], "SIM999999", on["3"]):              # slot 2's scan is not its unit
+            _scan(d, serial)
+        _wait(d, _state_is("running"), "the cycle running")
+        _wait(d, lambda d: len(d.find_elements("css selector", "#run-tiles .tile")) == 3, "a tile per unit")
+        _wait(d, _state_is("done"), "the cycle's verdicts")
+        tiles = {t.get_attribute("data-slot"): t.get_attribute("data-verdict")
+                 for t in d.find_elements("css selector", "#done-tiles .tile")}
+        assert tiles == {"1": "PASS", "2": "WRONG UNIT", "3": "PASS", "4": "EMPTY"}, _el(d, "done-tiles").text
+        size = d.find_element("css selector", '#done-tiles .tile[data-slot="1"] .tile-verdict').value_of_css_property(
+            "font-size")
+        assert float(size.removesuffix("px")) >= 40                 # readable from two metres
+        _wait(d, lambda d: _el(d, "units").text.startswith("2 "), "the shift counting units, not cycles")
+
+
+@pytest.mark.parametrize("width, height", [(1280, 720), (1920, 1080)])
+def test_the_verdict_and_the_current_step_stay_on_screen_from_1280x720_to_full_hd(tmp_path, browser, width, height):
+    with PanelThread(STATION, _recipe(tmp_path), tmp_path / "data") as p:
+        d = browser()
+        d.set_window_size(width, height)
+        d.get(p.url)
+        _claim(d)
+        _type_serial(d, "SIM000001")
+        _wait(d, _state_is("prompts"), "the step")
+        assert _on_screen(d, "prompt-text") and _on_screen(d, "confirm")
+        _confirm_step(d)
+        _wait(d, _state_is("done"), "the verdict")
+        assert _on_screen(d, "banner") and _on_screen(d, "next")
+
+
+def _on_screen(d, id_) -> bool:
+    return d.execute_script("""const r = document.getElementById(arguments[0]).getBoundingClientRect();
+        return r.width > 0 && r.top >= 0 && r.left >= 0 && r.bottom <= window.innerHeight
+               && r.right <= window.innerWidth;""", id_)
+
+
+@pytest.mark.parametrize("lang, title, step", [("de", "Bereit für die nächste Einheit", "Die Einheit einlegen"),
+                                               ("zh-CN", "准备测试下一个产品", "放入产品")])
+def test_the_operator_texts_and_the_recipes_steps_render_in_german_and_chinese(tmp_path, browser, lang, title, step):
+    recipe = tmp_path / "r.toml"
+    recipe.write_text(QUICK.read_text() + '\n[[prompts]]\ntext = "Place the unit"\n'
+                      'texts = { de = "Die Einheit einlegen", zh-CN = "放入产品" }\n')
+    station = tmp_path / "station.toml"
+    station.write_text(STATION.read_text().replace("serial_from_unit = true",
+                                                   f'serial_from_unit = true\nlanguage = "{lang}"'))
+    with PanelThread(station, recipe, tmp_path / "data") as p:
+        d = browser()
+        d.get(p.url)
+        _wait(d, lambda d: _el(d, "s-ready").find_element("tag name", "h1").text == title, "the page in " + lang)
+        _claim(d)
+        _type_serial(d, "SIM000001")
+        _wait(d, lambda d: _el(d, "prompt-text").text == step, "the recipe's step in " + lang)

@@ -6,7 +6,7 @@ import os
 import sys
 from pathlib import Path
 
-from .common import UNIT_KINDS, log_args, sim_options, time_scale
+from .common import UNIT_KINDS, UsageError, log_args, sim_options, time_scale
 
 
 def add_parser(sub) -> None:
@@ -56,27 +56,43 @@ def cmd_screenshots(args) -> int:
 
 
 def cmd_panel(args) -> int:
-    from compass_eol.common.fileio import atomic_write_text
-    from compass_eol.panel.build import build_panel, check_station, config_token, panel_url
+    from compass_eol.panel.build import build_panel, tls_files
     from compass_eol.panel.server import PanelServer, bind_socket
     from compass_eol.stations.compose import open_station
     from compass_eol.stations.config import load_station
 
-    cfg = check_station(load_station(args.station))
+    from compass_eol.panel.access import is_loopback, parse_bind
+    if args.url_file is not None and str(args.url_file) == "-" and not is_loopback(parse_bind(args.bind)[0]):
+        raise UsageError("--url-file -: the URL carries the panel's token, which is never printed; give a file")
+    cfg = load_station(args.station)
+    tls = tls_files(cfg)
     with open_station(cfg, args.recipe, endpoints=args.endpoints, data_dir=args.data_dir,
                       sim=sim_options(args)) as opened:
         app, control, access = build_panel(opened, args.bind, args.operator,
                                            "engineering" if args.engineering else "production", args.url_file,
                                            args.unit_seed)
         sock = bind_socket(access.host, access.port)
-        port = sock.getsockname()[1]
-        configured, where = config_token(control.cfg)
-        url = panel_url(access, port, access.token is not None and not configured)
-        r = control.recipe
-        print(f"compass-eol panel: station {control.cfg.station_id}, recipe {r.name} {r.version}; open {url}"
-              + (f" (token from {where}, not shown)" if where and access.token else "")
-              + "; Ctrl-C stops (a running unit is aborted and made safe first)", file=sys.stderr, flush=True)
-        if args.url_file:
-            atomic_write_text(args.url_file, url + "\n")
-        PanelServer(app, control).run(sockets=[sock])
+        print(_banner(control, access, sock.getsockname()[1], args.url_file), file=sys.stderr, flush=True)
+        PanelServer(app, control, tls).run(sockets=[sock])
     return 0
+
+
+def _banner(control, access, port: int, url_file: Path | None) -> str:
+    """Where the panel is and where its token is (never the token): a generated one is written to a file
+    only this user can read; the --url-file (0600) holds the whole URL for a kiosk."""
+    from compass_eol.common.fileio import atomic_write_text
+    from compass_eol.panel.build import config_token, panel_url, token_file
+
+    cfg = control.cfg
+    _, where = config_token(cfg)
+    if access.token and not where:
+        where = str(token_file(cfg))
+        Path(where).parent.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(where, access.token + "\n", mode=0o600)
+    if url_file is not None:
+        atomic_write_text(url_file, panel_url(access, port, True) + "\n", mode=0o600)
+    r = control.recipe
+    return (f"compass-eol panel: station {cfg.station_id}, recipe {r.name} {r.version}; open "
+            f"{panel_url(access, port, False)}" + (f" with the token in {where} (not shown; open the URL with "
+            "?token=<token> once)" if access.token else "")
+            + "; Ctrl-C stops (a running unit is aborted and made safe first)")

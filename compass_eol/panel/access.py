@@ -3,13 +3,16 @@
 - Bound to loopback, the panel needs no token (the station PC's own screen),
   but answers only requests whose Host names the loopback (a web page
   elsewhere cannot reach it by rebinding a DNS name to 127.0.0.1).
-- Bound to anything else, every request and the event stream need the token:
+- Bound to anything else, the Host header must name this machine (its host names, the bind address,
+  the loopback, or a name the station config lists in panel.hostnames: 421 otherwise), and every
+  request and the event stream need the token:
   ``Authorization: Bearer``, or the cookie set when the page is opened once
   with ``?token=`` (the page then reloads without it, so it stays out of the
   history and of any Referer).
 - Every POST needs the page's CSRF value in ``X-CSRF-Token``, a JSON body,
   and an Origin (when the browser sends one) that is the panel's own.
-The token is compared in constant time and never logged.
+The token is compared in constant time, never logged and never printed: a generated one is written to a
+file only its owner can read, and the command prints where it is.
 """
 
 from __future__ import annotations
@@ -17,6 +20,7 @@ from __future__ import annotations
 import hmac
 import ipaddress
 import secrets
+import socket
 from dataclasses import dataclass
 from http.cookies import SimpleCookie
 from pathlib import Path
@@ -64,6 +68,19 @@ def read_token_file(path: str) -> str:
     return token
 
 
+def machine_names(host: str) -> frozenset[str]:
+    """The names a request to this machine may carry in its Host header: the bind address (unless a
+    wildcard), this machine's host name, its fully qualified name and their addresses."""
+    names = set() if host in ("0.0.0.0", "::") else {host.lower()}
+    for n in {socket.gethostname(), socket.getfqdn()}:
+        names.add(n.lower())
+        try:
+            names.update(a[4][0] for a in socket.getaddrinfo(n, None))
+        except OSError:
+            pass
+    return frozenset(names)
+
+
 @dataclass(frozen=True)
 class Access:
     host: str
@@ -71,24 +88,31 @@ class Access:
     #: None: no token (loopback only).
     token: str | None
     csrf: str
+    #: The Host names a non-loopback bind answers (the loopback's are always answered).
+    names: frozenset[str] = frozenset()
+    #: Whether the panel serves HTTPS (the Origin of its own page then starts with https).
+    tls: bool = False
 
     @classmethod
-    def for_bind(cls, host: str, port: int, token: str | None, csrf: str) -> Access:
+    def for_bind(cls, host: str, port: int, token: str | None, csrf: str, hostnames=(), tls: bool = False) -> Access:
         """A loopback bind may go without a token; any other needs one (generated when not given)."""
         if token is None and not is_loopback(host):
             token = secrets.token_urlsafe(24)
-        return cls(host, port, token, csrf)
+        names = machine_names(host) | {n.lower() for n in hostnames} if not is_loopback(host) else frozenset()
+        return cls(host, port, token, csrf, names, tls)
 
     @property
     def public(self) -> bool:
         return not is_loopback(self.host)
 
     def host_ok(self, host_header: str) -> bool:
-        """On a loopback bind only loopback Host names are answered (DNS rebinding)."""
-        if self.public:
-            return True
+        """The loopback's names always; on a public bind the machine's and the configured names too. Any
+        other Host is refused (DNS rebinding, a request meant for another server)."""
         name = host_header.rsplit(":", 1)[0] if not host_header.endswith("]") else host_header
-        return is_loopback(name.strip("[]")) if name else False
+        name = name.strip("[]").lower()
+        if not name:
+            return False
+        return is_loopback(name) or (self.public and name in self.names)
 
     def token_ok(self, headers: dict[str, str], query: str) -> tuple[bool, bool]:
         """(allowed, came in the query: set the cookie and reload without it)."""
@@ -121,7 +145,7 @@ class Access:
         return ""
 
     def cookie_header(self) -> str:
-        return f"{COOKIE}={self.token}; Path=/; HttpOnly; SameSite=Strict"
+        return f"{COOKIE}={self.token}; Path=/; HttpOnly; SameSite=Strict" + ("; Secure" if self.tls else "")
 
 
 def _same(a: str, b: str) -> bool:

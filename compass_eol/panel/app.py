@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import asyncio
 import html
+import math
 import re
 from pathlib import Path
 
@@ -27,6 +28,7 @@ from compass_eol.stations.names import BadNameError, check_name
 
 from .access import Access
 from .control import PanelControl, Refused
+from .seat import SeatRefused
 from .events import CLOSED, RESYNC, dumps, sse
 
 STATIC = Path(__file__).with_name("static")
@@ -66,7 +68,8 @@ class Guard:
     def _refusal(self, scope, headers) -> Response | None:
         a = self.access
         if not a.host_ok(headers.get("host", "")):
-            return PlainTextResponse("this panel answers on its loopback address only\n", 421)
+            return PlainTextResponse("421: this panel does not answer to that host name (panel.hostnames in "
+                                     "the station config lists the names it answers)\n", 421)
         ok, from_query = a.token_ok(headers, scope.get("query_string", b"").decode("latin-1"))
         if not ok:
             return PlainTextResponse("401: this panel needs its access token (open the URL printed at start)\n",
@@ -86,7 +89,7 @@ class Guard:
 
 def create_app(control: PanelControl, access: Access, lifespan=None) -> Starlette:
     """Every endpoint is a coroutine: Starlette would run a plain function in a worker thread, and the
-    panel's state belongs to the event loop."""
+    panel's state belongs to the event loop. The routes are the documented API (docs/api.md)."""
     def on_loop(fn):
         async def endpoint(request: Request) -> Response:
             out = fn(request)
@@ -94,22 +97,38 @@ def create_app(control: PanelControl, access: Access, lifespan=None) -> Starlett
         return endpoint
 
     def act(action):
-        return on_loop(lambda r: _act(r, action))
+        """A control action: the controlling screen's key from X-Control-Key, then the action."""
+        return on_loop(lambda r: _act(r, lambda b: action(r.headers.get("x-control-key", ""), b)))
 
+    def tech(action):
+        return on_loop(lambda r: _act(r, lambda b: action(r.headers.get("x-technician-key", ""))))
+
+    c = control
     routes = [
-        Route("/", on_loop(lambda r: _page(control))),
+        Route("/", on_loop(lambda r: _page(c))),
         # without the live points unless asked: a client polling this must not load the station's loop
-        Route("/api/state", on_loop(lambda r: JSONResponse(_finite_doc(control.snapshot(
+        Route("/api/state", on_loop(lambda r: JSONResponse(_finite_doc(c.snapshot(
             live=r.query_params.get("live") == "1"))))),
-        Route("/api/events", on_loop(lambda r: _events(r, control))),
-        Route("/api/start", act(lambda b: control.start(_text(b, "serial"), _opt(b, "operator"))), methods=["POST"]),
-        Route("/api/confirm", act(lambda b: control.confirm(_int(b, "step"))), methods=["POST"]),
-        Route("/api/cancel", act(lambda b: control.cancel()), methods=["POST"]),
-        Route("/api/abort", act(lambda b: control.abort()), methods=["POST"]),
-        Route("/api/next", act(lambda b: control.next_unit()), methods=["POST"]),
-        Route("/api/shift/reset", act(lambda b: control.reset_shift()), methods=["POST"]),
-        Route("/runs/{serial}/{run}/report.html", on_loop(lambda r: _report(r, control))),
-        Route("/recipe/picture/{index:int}", on_loop(lambda r: _picture(r, control))),
+        Route("/api/session", on_loop(lambda r: JSONResponse({"csrf": c.csrf}))),
+        Route("/api/units", on_loop(lambda r: JSONResponse((c.counters or {}).get("history", [])))),
+        Route("/api/events", on_loop(lambda r: _events(r, c))),
+        Route("/api/control/claim", on_loop(lambda r: _act(r, lambda b: {"key": c.claim(
+            _text(b, "operator", ""), _text(b, "screen", ""), _flag(b, "takeover"))})), methods=["POST"]),
+        Route("/api/control/release", act(lambda k, b: c.release(k)), methods=["POST"]),
+        Route("/api/start", act(lambda k, b: c.start(k, _units(b, c.slots), _opt(b, "operator"))), methods=["POST"]),
+        Route("/api/confirm", act(lambda k, b: c.confirm(k, _int(b, "step"), _number(b, "held_s"))),
+              methods=["POST"]),
+        Route("/api/cancel", act(lambda k, b: c.cancel(k)), methods=["POST"]),
+        Route("/api/abort", act(lambda k, b: c.abort(k)), methods=["POST"]),
+        Route("/api/next", act(lambda k, b: c.next_unit(k)), methods=["POST"]),
+        Route("/api/queue", act(lambda k, b: c.queue(k, _text(b, "serial"))), methods=["POST"]),
+        Route("/api/shift/reset", act(lambda k, b: c.reset_shift(k)), methods=["POST"]),
+        Route("/api/technician/sign-in", on_loop(lambda r: _act(r, lambda b: {"key": c.sign_in(_text(b, "pin"))})),
+              methods=["POST"]),
+        Route("/api/technician/reset-alarms", tech(c.reset_alarms), methods=["POST"]),
+        Route("/api/technician/check", tech(c.check), methods=["POST"]),
+        Route("/runs/{serial}/{run}/report.html", on_loop(lambda r: _report(r, c))),
+        Route("/recipe/picture/{index:int}", on_loop(lambda r: _picture(r, c))),
         Mount("/static", StaticFiles(directory=STATIC), name="static"),
     ]
     return Guard(Starlette(routes=routes, lifespan=lifespan), access)
@@ -159,17 +178,49 @@ async def _act(request: Request, action) -> Response:
     try:
         out = action(body)
         if asyncio.iscoroutine(out):
-            await out
-    except Refused as e:
+            out = await out
+    except SeatRefused as e:
         return JSONResponse({"error": str(e)}, e.status)
-    return JSONResponse({"ok": True})
+    return JSONResponse({"ok": True, **(out if isinstance(out, dict) else {})})
 
 
-def _text(body: dict, key: str) -> str:
-    v = body.get(key, "")
-    if not isinstance(v, str) or len(v) > 256:
+def _text(body: dict, key: str, default: str | None = None) -> str:
+    """Text up to 1024 characters (a longer serial is refused whole by its own check, never cut)."""
+    v = body.get(key, default)
+    if not isinstance(v, str) or len(v) > 1024:
         raise Refused(400, f"{key}: expected text")
     return v
+
+
+def _flag(body: dict, key: str) -> bool:
+    v = body.get(key, False)
+    if not isinstance(v, bool):
+        raise Refused(400, f"{key}: expected true or false")
+    return v
+
+
+def _number(body: dict, key: str) -> float:
+    v = body.get(key)
+    if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
+        raise Refused(400, f"{key}: expected a number")
+    return float(v)
+
+
+def _units(body: dict, slots: list[int]) -> dict[int, str | None]:
+    """{"units": {"1": "SN1", "3": null}} (null: read from the unit; a slot left out is empty), or
+    {"serial": "SN1"} for the first slot."""
+    if "units" not in body:
+        return {slots[0]: _text(body, "serial") if body.get("serial") is not None else None}
+    units = body["units"]
+    if not isinstance(units, dict):
+        raise Refused(400, "units: expected an object of slot number to serial")
+    out = {}
+    for k, v in units.items():
+        if not (isinstance(k, str) and k.isdigit()) or not (v is None or isinstance(v, str)) or \
+                (isinstance(v, str) and len(v) > 1024):
+            raise Refused(400, f"units: {k!r}: expected a slot number and a serial (or null)")
+        out[int(k)] = v
+    return out
 
 
 def _opt(body: dict, key: str) -> str | None:

@@ -23,12 +23,18 @@ def config_token(st) -> tuple[str | None, str]:
     return None, ""
 
 
-def check_station(st):
-    """``st`` if the panel can run it (before anything is started for it)."""
-    if st.fixture.multi:
-        raise ValueError(f"{st.path}: a station of {len(st.fixture.slots)} slots: the panel runs one-unit "
-                         "stations; run it with compass-eol run --slot ...")
-    return st
+def tls_files(st) -> tuple[str, str] | None:
+    """The panel's TLS certificate and key (station config, relative to its folder), or None: HTTP."""
+    if not st.panel.tls_cert:
+        return None
+    base = Path(st.path).parent
+    files = []
+    for key, name in (("tls_cert", st.panel.tls_cert), ("tls_key", st.panel.tls_key)):
+        f = Path(name) if Path(name).is_absolute() else base / name
+        if not f.is_file():
+            raise ValueError(f"{st.path}: panel.{key}: {f}: no such file")
+        files.append(str(f))
+    return files[0], files[1]
 
 
 def build_panel(opened, bind: str = "127.0.0.1:8080", operator: str = "", mode: str = "production",
@@ -38,19 +44,30 @@ def build_panel(opened, bind: str = "127.0.0.1:8080", operator: str = "", mode: 
 
     from .access import Access, parse_bind
     from .app import create_app
-    from .control import PanelControl, Sim
+    from .control import PanelControl
     from .events import Hub
+    from .runview import Sim
 
     host, port = parse_bind(bind)
     check_operator(operator)
-    st = check_station(opened.config)
+    st = opened.config
     token, _ = config_token(st)
     station = opened.station(operator=operator, signals=False)
     sim = opened.simulator
-    seed = (first_seed if first_seed is not None else st.sim.unit_seed) + 1 if sim else 0
-    control = PanelControl(station, Hub(), Sim(sim, seed) if sim else None, operator, mode)
-    access = Access.for_bind(host, port, token, control.csrf)
+    control = PanelControl(station, Hub(), Sim(sim, _next_seed(st, first_seed)) if sim else None, operator, mode)
+    access = Access.for_bind(host, port, token, control.csrf, st.panel.hostnames, tls_files(st) is not None)
     return create_app(control, access, lifespan=_lifespan(control, url_file)), control, access
+
+
+def _next_seed(st, first_seed: int | None) -> int:
+    """The seed of the next simulated unit placed after the ones the simulator starts with."""
+    seeds = [u.seed for u in st.sim.units] if st.sim.units else [st.sim.unit_seed]
+    return (first_seed if first_seed is not None else max(seeds)) + 1
+
+
+def token_file(st) -> Path:
+    """Where a generated token is kept for this station: readable by its owner only."""
+    return st.data_dir / "panel" / f"token-{st.station_id}"
 
 
 def _lifespan(control, url_file: Path | None):
@@ -71,4 +88,5 @@ def panel_url(access, port: int, with_token: bool) -> str:
         host = socket.gethostname()
     elif ":" in host:
         host = f"[{host}]"
-    return f"http://{host}:{port}/" + (f"?token={access.token}" if with_token and access.token else "")
+    scheme = "https" if access.tls else "http"
+    return f"{scheme}://{host}:{port}/" + (f"?token={access.token}" if with_token and access.token else "")

@@ -1,148 +1,108 @@
-"""The panel's state machine around one Station: ready -> prompts -> running -> done -> ready.
+"""The panel's state machine around one Station: ready -> prompts -> running -> done -> ready, and down.
 
-One start at a time: a start while a unit is in prompts or running is refused
-(409). Abort takes the station's own path (Station.abort: the same as
-Ctrl-C, safe state first). Every change is published to every viewer as a
-whole snapshot; the live heading error and the progress bar go out as small
-"live" events a few times a second. Nothing here blocks the event loop: the
-store is read off the loop, the station's blocking calls are off the loop
-already.
+A one-unit station is a fixture of one slot here too: a cycle's units are a map from slot to serial
+(None: read from the unit), the lifecycle is the command line's (stations/production.py) and each slot
+ends with its own verdict tile. Only the screen that holds control (panel/seat.py) may act; every other
+screen is a view. A fault of the fixture that needs a person puts the panel in the station-down state
+(panel/down.py) until the fixture checks out again. Every change is published to every viewer as a
+whole snapshot; the live heading error and the bar go out as small "live" events a few times a second.
+Nothing here blocks the event loop: the store and the fixture are read off the loop, with bounds.
 """
 
 from __future__ import annotations
 
 import asyncio
-import dataclasses
-import os
 import secrets
-from pathlib import Path
+import time
 
+from compass_eol.results.record import utc_now
 from compass_eol.stations.controller import Station
-from compass_eol.stations.live import LiveError
 from compass_eol.stations.names import BadNameError, check_operator
-from compass_eol.stations.production import Production
 from compass_eol.stations.offloop import off_loop
-from compass_eol.stations.progress import Progress
+from compass_eol.stations.production import Production, Refusal, RunRequest
 
+from . import down as station_down
 from .events import Hub
-from .shift import ShiftBook, report_url
+from .runview import PanelProgress, Sim, unit_tile
+from .seat import ControlSeat, SeatRefused
+from .shift import ShiftBook
 
-READY, PROMPTS, RUNNING, DONE = "ready", "prompts", "running", "done"
-#: Live updates per second while a unit runs, and error points kept for a viewer that (re)connects.
-LIVE_HZ = 4.0
-LIVE_KEEP = 3000
-LIVE_POINTS_PER_UPDATE = 40
+READY, PROMPTS, RUNNING, DONE, DOWN = "ready", "prompts", "running", "done", "down"
+#: Seconds a prompt's step is on screen before a confirmation counts (a scan that was already on its way
+#: when the step came up never confirms it), and how long the confirming key or button is held.
+SETTLE_S = 1.0
+HOLD_S = 1.0
+#: Wall seconds the fixture may take to answer a technician's check, and between e-stop polls.
+CHECK_TIMEOUT_S = 60.0
+ESTOP_POLL_S = 1.0
 
 
-class Refused(Exception):
+class Refused(SeatRefused):
     """A request the panel cannot take now or at all; ``status`` is the HTTP status to answer."""
-
-    def __init__(self, status: int, message: str):
-        super().__init__(message)
-        self.status = status
-
-
-class PanelProgress(Progress):
-    """Progress that feeds the panel instead of a terminal."""
-
-    def __init__(self, control: PanelControl):
-        super().__init__(stream=open(os.devnull, "w"), live=False)
-        self.control = control
-
-    def say(self, phase: str, detail: str = "") -> None:
-        super().say(phase, detail)
-        self.control.on_step(phase, detail)
-
-    def note(self, text: str) -> None:
-        self.control.notes.append(text)
-
-    def at_pose(self, phase: str, index: int, count: int, name: str) -> None:
-        self.control.on_pose(phase, index, count, name)
-
-    def recording(self, phase: str, recorder) -> None:
-        self.control.on_recording(phase, recorder)
-
-
-@dataclasses.dataclass
-class Sim:
-    """A simulated station's fixture: the next unit is placed when the operator asks for the next unit."""
-
-    fixture: object                     # fixture.sim.process.SimProcess (or an in-process SimulatedFixture)
-    next_seed: int
-
-    def serial_on_fixture(self) -> str:
-        return self.fixture.snapshot()["slots"][0]["serial"]
-
-    def place_next(self) -> None:
-        self.fixture.place_unit(self.next_seed)
-        self.next_seed += 1
 
 
 class PanelControl:
     def __init__(self, station: Station, hub: Hub, sim: Sim | None = None, operator: str = "",
                  mode: str = "production"):
-        self.station = station
+        self.station, self.hub, self.sim = station, hub, sim
+        self.cfg, self.recipe = station.cfg, station.recipe
         #: production or engineering (a recipe the station does not accept in production: never in yield).
         self.mode = mode
         #: The unit's lifecycle (gates, hook, run, after-run): the same as the command line's.
         self.production = Production(station)
-        self.slot = station.fixture.all_slots[0].number
-        self.admission = None
-        self.warnings: list[str] = []
-        self.hub = hub
-        self.sim = sim
-        self.cfg = station.cfg
-        self.recipe = station.recipe
+        self.slots = [s.number for s in station.fixture.all_slots]
+        self.seat = ControlSeat(self.cfg.data_dir / "panel" / f"control-{self.cfg.station_id}.jsonl")
+        self.technician = station_down.Technician(station_down.read_pin(self.cfg))
         self.shift = ShiftBook(self.cfg.station_id, self.cfg.data_dir, self.cfg.store_path)
-        station.progress = PanelProgress(self)
+        self.view = PanelProgress(self)
+        station.progress = self.view
         station.signals = False         # the server owns the signals and calls abort()
         self.csrf = secrets.token_urlsafe(24)
-        self.state = READY
-        self.operator = operator
-        self.serial: str | None = None
-        self.step = 0
-        self.message = ""
+        self.state, self.operator, self.message = READY, operator, ""
+        self.admission = None
+        self.warnings: list[str] = []
+        self.units: dict[int, str | None] = {}
+        self.tiles: dict[int, dict] = {}
+        #: Serials scanned while the screen could not take them (prompts, running, the verdict): the next
+        #: cycle's, in the order scanned, one per slot at most.
+        self.queued: list[str] = []
+        self.step, self.step_shown = 0, 0.0
+        #: The clock the settle time is counted on (a test steps its own).
+        self.clock = time.monotonic
         self.notes: list[str] = []
-        self.run: dict = {}
-        self.result: dict | None = None
         self.counters: dict = {}
-        self.live: LiveError | None = None
-        self.live_phase = ""
-        self.live_points: list[list] = []
+        self.down: station_down.Down | None = None
         self.task: asyncio.Task | None = None
-        self.ticker: asyncio.Task | None = None
+        self.watch: asyncio.Task | None = None
         self.version = 0
         self.exit_requested = ""
 
     # -- what viewers see ----------------------------------------------------------------
     def header(self) -> dict:
-        r = self.recipe
+        r, p = self.recipe, self.cfg.panel
         return {"station": self.cfg.station_id, "line": self.cfg.line_id, "operator": self.operator,
                 "recipe": {"name": r.name, "version": r.version, "sha256": r.sha256},
                 "software": self.station.revision, "simulated": self.sim is not None, "mode": self.mode,
-                "require_operator": self.cfg.panel.require_operator}
+                "require_operator": p.require_operator, "serial_from_unit": p.serial_from_unit,
+                "slots": self.slots, "multi": self.station.fixture.multi,
+                "sync_slot": self.station.fixture.sync_slot if self.station.fixture.multi else None,
+                "language": p.language, "sound": p.sound, "technician": self.technician.available,
+                "settle_s": SETTLE_S, "hold_s": HOLD_S, "serial_max": 64}
 
     def snapshot(self, live: bool = True) -> dict:
-        doc = {"version": self.version, "state": self.state, "header": self.header(), "serial": self.serial,
-               "message": self.message, "notes": self.notes[-5:], "step": self.step, "warnings": self.warnings,
-               "prompts": [{"text": p.text, "picture": f"/recipe/picture/{i}" if p.picture else ""}
+        doc = {"version": self.version, "state": self.state, "header": self.header(),
+               "control": self.seat.public(), "message": self.message, "notes": self.notes[-5:],
+               "step": self.step, "warnings": self.warnings, "queued": self.queued,
+               "prompts": [{"text": p.text, "texts": dict(p.texts),
+                            "picture": f"/recipe/picture/{i}" if p.picture else ""}
                            for i, p in enumerate(self.recipe.prompts)],
-               "run": self.run, "result": self.result, "shift": self.counters, "limits": self._limits(),
-               "unit_on_fixture": self.sim.serial_on_fixture() if self.sim and self.state == READY else ""}
+               "units": [self.tiles[s] for s in self.slots if s in self.tiles],
+               "run": self.view.run, "shift": self.counters, "limits": self.view.limits(),
+               "down": self.down.public() if self.down else None,
+               "unit_on_fixture": self.sim.on_fixture() if self.sim and self.state == READY else {}}
         if live:
-            doc["live"] = {"phase": self.live_phase, "points": self.live_points,
-                           "rms": self.live.summary() if self.live else {}}
+            doc["live"] = self.view.live_doc()
         return doc
-
-    def _limits(self) -> dict:
-        """The heading-error limits the live plot draws (deg)."""
-        out = {}
-        for name in ("static_heading_rmse", "dynamic_heading_rmse", "static_heading_max_error",
-                     "dynamic_heading_max_error"):
-            lim = self.recipe.limit(name)
-            if lim is not None and lim.high is not None:
-                out[name] = lim.high
-        return out
 
     def publish(self) -> None:
         self.version += 1
@@ -154,79 +114,142 @@ class PanelControl:
         except Exception as e:          # the panel keeps working; the operator sees why counters are stale
             self.counters = {**self.counters, "error": f"counters not read: {str(e).splitlines()[0]}"}
 
-    # -- operator actions ----------------------------------------------------------------
-    async def start(self, serial: str, operator: str | None = None) -> None:
-        """Serial typed or scanned ("" reads it from the unit); the recipe's prompts, then the run."""
+    # -- control of the station --------------------------------------------------------------
+    def claim(self, operator: str, screen: str, takeover: bool = False) -> str:
+        operator = self._checked_operator(operator)
+        key = self.seat.claim(operator, screen[:40] or "a screen", takeover, self.state in (PROMPTS, RUNNING))
+        self.operator = operator or self.operator
+        self.publish()
+        return key
+
+    def release(self, key: str) -> None:
+        if self.state in (PROMPTS, RUNNING):
+            raise Refused(409, "a unit is in progress: release control once it is done")
+        self.seat.release(key)
+        self.publish()
+
+    def _checked_operator(self, operator: str | None) -> str:
+        try:
+            return check_operator((operator or "").strip())
+        except BadNameError as e:
+            raise Refused(400, str(e)) from None
+
+    # -- operator actions (each needs the controlling screen's key) ----------------------------
+    async def start(self, key: str, units: dict[int, str | None], operator: str | None = None) -> None:
+        """The cycle's units (slot -> serial typed or scanned; None: read from the unit); the gates and the
+        line's hook, then the recipe's prompts (nothing moves before every step is confirmed)."""
+        self.seat.check(key)
         if self.state in (PROMPTS, RUNNING):
             raise Refused(409, f"a unit is already {'running' if self.state == RUNNING else 'being placed'}")
+        if self.state == DOWN:
+            raise Refused(409, "the station is down: " + self.down.say["text"])
         if operator is not None:
-            self._set_operator(operator)
+            self.operator = self._checked_operator(operator)
+            self.seat.set_operator(key, self.operator)
         if self.cfg.panel.require_operator and not self.operator:
             raise Refused(400, "enter your operator id first (this station requires one)")
-        serial = serial.strip() or None
-        self.message, self.result, self.step = "", None, 0
-        self.admission = await self._admit(serial)
-        self.serial = serial
+        self.units = self._checked_units(units)
+        self.message, self.tiles, self.step = "", {}, 0
+        self.admission = await self._admit(self.units)
+        self.queued = [q for q in self.queued if q not in self.units.values()]
+        self.tiles = {s: unit_tile(s, serial) for s, serial in self.units.items()}
         if self.recipe.prompts:
-            self.state = PROMPTS
+            self.state, self.step_shown = PROMPTS, self.clock()
             self.publish()
         else:
             self._begin()
 
-    async def _admit(self, serial: str | None):
-        """The unit's lifecycle up to the prompts (stations/production.py): its serial, the production gates
-        and the line's before_start hook, before anything moves; a refusal is an HTTP status."""
-        from compass_eol.stations.production import Refusal, RunRequest
-        adm = await self.production.admit(RunRequest({self.slot: serial}, self.mode, self.operator))
+    def _checked_units(self, units: dict[int, str | None]) -> dict[int, str | None]:
+        if not units:
+            raise Refused(400, "no unit to start: scan a unit's serial")
+        unknown = sorted(set(units) - set(self.slots))
+        if unknown:
+            raise Refused(400, f"slot {unknown[0]}: this station has slots {', '.join(map(str, self.slots))}")
+        out = {}
+        for slot, serial in sorted(units.items()):
+            if serial is None and not self.cfg.panel.serial_from_unit:
+                raise Refused(400, "scan the unit's serial (this station does not read serials from the unit: "
+                              "panel.serial_from_unit)")
+            out[slot] = serial.strip() if isinstance(serial, str) else None
+        return out
+
+    async def _admit(self, units: dict[int, str | None]):
+        """The unit's lifecycle up to the prompts: serials, the production gates and the line's hook, before
+        anything moves; one refused unit refuses the cycle (the operator marks its slot empty or rescans)."""
+        adm = await self.production.admit(RunRequest(units, self.mode, self.operator))
         if adm.refused:
             r = adm.refused[0]
             status = {Refusal.BAD_SERIAL: 400}.get(r.kind, 503 if r.kind.station_fault else 409)
-            raise Refused(status, r.message)
+            where = f"slot {r.slot}: " if self.station.fixture.multi else ""
+            raise Refused(status, where + r.message)
+        if adm.no_sync:
+            raise Refused(409, adm.no_sync)
         self.warnings = list(adm.warnings)
         return adm
 
-    def _set_operator(self, operator: str) -> None:
-        try:
-            self.operator = check_operator(operator.strip())
-        except BadNameError as e:
-            raise Refused(400, str(e)) from None
-
-    def confirm(self, step: int) -> None:
-        """The operator confirms prompt ``step`` (a stale confirmation from a second screen is refused)."""
+    def confirm(self, key: str, step: int, held_s: float) -> None:
+        """The operator confirms prompt ``step``: after it has been on screen SETTLE_S, by a key or button
+        held HOLD_S (a stale confirmation from a second screen, or a scanner's Enter, never counts)."""
+        self.seat.check(key)
         if self.state != PROMPTS or step != self.step:
             raise Refused(409, "that step is not the one on screen")
+        if held_s < HOLD_S:
+            raise Refused(409, f"hold the confirm key (F2) or button for {HOLD_S:g} s to confirm a step")
+        if self.clock() - self.step_shown < SETTLE_S:
+            raise Refused(409, "the step has only just come up: read it, then confirm")
         self.step += 1
         if self.step >= len(self.recipe.prompts):
             self._begin()
         else:
+            self.step_shown = self.clock()
             self.publish()
 
-    def cancel(self) -> None:
+    def cancel(self, key: str) -> None:
         """Back to ready from the prompts (nothing has moved yet)."""
+        self.seat.check(key)
         if self.state != PROMPTS:
             raise Refused(409, "nothing to cancel: no unit is being placed")
-        self.state, self.message = READY, "cancelled before motion: nothing was run"
+        self.state, self.message, self.tiles = READY, "cancelled before motion: nothing was run", {}
         self.publish()
 
-    def abort(self, who: str = "") -> None:
+    def abort(self, key: str) -> None:
+        h = self.seat.check(key)
         if self.state == PROMPTS:
-            return self.cancel()
+            return self.cancel(key)
         if self.state != RUNNING:
             raise Refused(409, "no unit is running")
-        by = f" by {who}" if who else (f" by {self.operator}" if self.operator else "")
-        if self.station.abort(f"Abort pressed on the panel{by}"):    # False: the run is already finishing
-            self.run["aborting"] = True
+        by = h.operator or self.operator
+        if self.station.abort(f"Abort pressed on the panel{' by ' + by if by else ''}"):
+            self.view.run["aborting"] = True            # False above: the run is already finishing
             self.publish()
 
-    async def next_unit(self) -> None:
-        if self.state != DONE:
-            raise Refused(409, "the unit is not done yet")
-        if self.sim is not None:
-            await off_loop("placing the next simulated unit", 15.0, self.sim.place_next)
-        self.state, self.serial, self.result, self.message = READY, None, None, ""
+    def queue(self, key: str, serial: str) -> None:
+        """A scan that arrived while the screen could not take it: kept as a next unit's serial."""
+        self.seat.check(key)
+        try:
+            serial = self.cfg.check_serial(serial.strip(), "scanned serial")
+        except BadNameError as e:
+            raise Refused(400, f"{e} (refused whole; scan again)") from None
+        if serial not in self.queued:
+            self.queued = (self.queued + [serial])[-len(self.slots):]
         self.publish()
 
-    async def reset_shift(self) -> None:
+    async def next_unit(self, key: str) -> None:
+        self.seat.check(key)
+        if self.state == DOWN:
+            raise Refused(409, "the station is down: it takes no unit until the fixture is put right")
+        if self.state != DONE:
+            raise Refused(409, "the unit is not done yet")
+        await self._ready()
+
+    async def _ready(self) -> None:
+        if self.sim is not None:
+            await off_loop("placing the next simulated units", 15.0, self.sim.place_next, list(self.units))
+        self.state, self.tiles, self.message, self.down = READY, {}, "", None
+        self.publish()
+
+    async def reset_shift(self, key: str) -> None:
+        self.seat.check(key)
         if self.state == RUNNING:
             raise Refused(409, "reset the shift between units, not during a run")
         await off_loop("resetting the shift", 15.0, self.shift.reset)
@@ -235,101 +258,111 @@ class PanelControl:
 
     # -- the run -------------------------------------------------------------------------
     def _begin(self) -> None:
-        self.state = RUNNING
-        self.run = {"phase": "starting", "detail": "", "pose": None, "poses": None, "pose_name": "",
-                    "fraction": 0.0, "elapsed_s": 0.0, "left_s": None, "aborting": False}
-        self.live, self.live_phase, self.live_points, self.notes = None, "", [], []
+        self.state, self.notes = RUNNING, []
+        self.view.begin()
         self.task = asyncio.create_task(self._run(self.admission), name="panel-run")
-        self.ticker = asyncio.create_task(self._tick(), name="panel-live")
         self.publish()
 
     async def _run(self, admission) -> None:
-        """The unit's run and its after-run; the screen changes once, when the verdict, the after-run checks
+        """The cycle and its after-run; the screen changes once, when every verdict, the after-run checks
         and the counters are all in (a viewer never sees a verdict beside stale counters)."""
-        state, message, result = DONE, "", None
+        attention = None
         try:
-            (unit,) = await self.production.run(admission)
-            if unit.result is None:
-                state, message = READY, f"wrong unit: {unit.wrong_unit}; nothing stored. Scan the unit on the fixture."
-            else:
-                result = _result(unit.result, self.cfg.data_dir)
-                result["problems"] += unit.warnings
-                if unit.result.run_dir is None:
-                    result["problems"].append("no unit answered: nothing was stored (the station's log has this "
-                                              "event)")
+            for unit in await self.production.run(admission):
+                self.tiles[unit.slot] = unit_tile(unit.slot, self.units.get(unit.slot), unit, self.cfg.data_dir)
+                if unit.result is not None and unit.result.attention is not None and attention is None:
+                    attention = unit.result.attention
         except Exception as e:          # the station could not even start (store, config): the station's fault
             msg = str(e).splitlines()[0] if str(e) else type(e).__name__
-            serial = admission.request.units.get(self.slot)
-            result = {"verdict": "ERROR", "reason": msg, "phase": "start", "serial": serial or "",
-                      "mode": admission.request.mode, "measurements": [], "report": "", "problems": [],
-                      "safe_state_problems": []}
+            for slot, serial in self.units.items():
+                self.tiles[slot] = {**unit_tile(slot, serial), "verdict": "ERROR", "reason": msg, "phase": "start"}
         finally:
-            if self.ticker is not None:
-                self.ticker.cancel()
-            self.live = None
+            self.view.end()
         await self.refresh_counters()
-        self.state, self.message, self.result = state, message, result
+        self.state = DONE
+        if attention is not None:
+            self._go_down(attention)
         self.publish()
 
-    def on_step(self, phase: str, detail: str) -> None:
-        if self.state != RUNNING:
-            return
-        self.run.update(phase=phase, detail=detail, **self._progress())
-        if phase not in ("calibration", "verification"):
-            self.run.update(pose=None, poses=None, pose_name="")
+    # -- station down ----------------------------------------------------------------------
+    def _go_down(self, attention) -> None:
+        self.state = DOWN
+        self.down = station_down.Down(attention, station_down.instruction(attention, station_down.alarm_words(
+            attention)), utc_now())
+        watch = self._watch_estop() if self.down.estop else self._check_fixture(ready_if_ok=False)
+        self.watch = asyncio.create_task(watch, name="panel-down")
+
+    async def _watch_estop(self) -> None:
+        """Until the e-stop is released at the fixture (software never resets it): then the fixture check."""
+        fx, safety = self.station.fixture, self.cfg.safety
+        from compass_eol.stations.service import estop_pressed
+        while self.state == DOWN and self.down is not None and self.down.estop:
+            try:
+                pressed = await off_loop("asking the drives about the e-stop", 15.0, estop_pressed, fx, safety)
+            except Exception:
+                pressed = None
+            if pressed is False:
+                await self._check_fixture(ready_if_ok=True)
+                return
+            await asyncio.sleep(ESTOP_POLL_S)
+
+    def sign_in(self, pin: str) -> str:
+        try:
+            return self.technician.sign_in(pin)
+        except PermissionError as e:
+            raise Refused(403, str(e)) from None
+
+    def _technician(self, key: str) -> None:
+        if not self.technician.ok(key):
+            raise Refused(403, "a technician's action: sign in with the technician PIN")
+
+    async def reset_alarms(self, key: str) -> None:
+        """The drive alarms the station config lets a technician reset, then the fixture check."""
+        self._technician(key)
+        if self.state != DOWN:
+            raise Refused(409, "the station is not down")
+        from compass_eol.stations.service import reset_alarms
+        self.down.actions = await off_loop("resetting drive alarms", CHECK_TIMEOUT_S, reset_alarms,
+                                           self.station.fixture, self.cfg.safety)
+        await self._check_fixture(ready_if_ok=True)
+
+    async def check(self, key: str) -> None:
+        """The technician asks for the fixture check; ready again only if it passes."""
+        self._technician(key)
+        if self.state != DOWN:
+            raise Refused(409, "the station is not down")
+        await self._check_fixture(ready_if_ok=True)
+
+    async def _check_fixture(self, ready_if_ok: bool) -> None:
+        """The fixture's lines (the technician's view); ready again only when asked and every line is ok
+        (a stuck axis answers like a good one: it needs a person's look, not only a check)."""
+        from compass_eol.stations.service import fixture_ready
+        self.down.checking = True
         self.publish()
-
-    def on_pose(self, phase: str, index: int, count: int, name: str) -> None:
-        self.run.update(pose=index + 1, poses=count, pose_name=name)
-
-    def on_recording(self, phase: str, recorder) -> None:
-        if recorder is None:
-            self._take_live()           # the last points of the phase
-            self.live = None
-            return
-        self.live = LiveError(recorder, self.recipe.sample_rate_hz)
-        self.live_phase, self.live_points = phase, []
-
-    def _progress(self) -> dict:
-        p = self.station.progress
-        return {"fraction": round(p.fraction, 4), "elapsed_s": round(p.elapsed_s, 1), "left_s": round(p.left_s, 1)}
-
-    def _take_live(self) -> list[list]:
-        if self.live is None:
-            return []
-        pts = self.live.take(LIVE_POINTS_PER_UPDATE)
-        self.live_points = (self.live_points + pts)[-LIVE_KEEP:]
-        return pts
-
-    async def _tick(self) -> None:
-        """A few times a second: new error points and the bar (viewers interpolate nothing)."""
-        while True:
-            await asyncio.sleep(1.0 / LIVE_HZ)
-            pts = self._take_live()
-            self.run.update(self._progress())
-            self.hub.publish("live", {"phase": self.live_phase, "points": pts, "progress": self._progress(),
-                                      "rms": self.live.summary() if self.live else None})
+        try:
+            checks = await off_loop("checking the fixture", CHECK_TIMEOUT_S, fixture_ready, self.station.fixture,
+                                    self.cfg.safety)
+        except Exception as e:
+            checks = [_check("fixture check", False, str(e).splitlines()[0] if str(e) else type(e).__name__)]
+        self.down.checks = [{"device": c.device, "ok": c.ok, "detail": c.detail} for c in checks]
+        self.down.checking = False
+        if ready_if_ok and all(c.ok for c in checks) and self.state == DOWN:
+            await self._ready()
+        else:
+            self.publish()
 
     # -- shutdown ------------------------------------------------------------------------
     async def shutdown(self, reason: str) -> None:
         """The server is stopping: a running unit is aborted (safe state, record), then the streams end."""
         self.exit_requested = reason
+        if self.watch is not None:
+            self.watch.cancel()
         if self.state == RUNNING and self.task is not None:
             self.station.abort(reason)
             await asyncio.shield(self.task)
         self.hub.close()
 
 
-def _result(res, data_dir: Path) -> dict:
-    r = res.record
-    report = ""
-    if res.report is not None:
-        try:
-            rel = Path(res.report).resolve().relative_to(Path(data_dir).resolve())
-            report = report_url(rel.parts[0], rel.parts[1]) if len(rel.parts) == 3 else ""
-        except ValueError:
-            report = ""
-    return {"verdict": r.verdict, "reason": r.reason, "phase": r.phase, "serial": r.serial, "mode": r.mode,
-            "run_dir": str(res.run_dir) if res.run_dir is not None else None,
-            "measurements": r.measurements, "report": report, "problems": list(res.problems),
-            "safe_state_problems": list(r.safe_state_problems)}
+def _check(device: str, ok: bool, detail: str):
+    from compass_eol.fixture.probe import Check
+    return Check(device, ok, detail)

@@ -60,3 +60,47 @@ class PanelThread:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+class ApiClient:
+    """The documented HTTP API (docs/api.md) as a line controller would use it: the CSRF value from
+    /api/session, then control claimed, its key on every action. ``call`` answers (status, JSON)."""
+
+    def __init__(self, url: str, token: str | None = None):
+        self.url, self.token = url.rstrip("/"), token
+        self.key = ""
+        self.technician = ""
+        self.csrf = self.call("/api/session")[1]["csrf"]
+
+    def call(self, path: str, body: dict | None = None, timeout_s: float = 30.0) -> tuple[int, dict]:
+        import json
+        import urllib.error
+        headers = {"Content-Type": "application/json", "X-CSRF-Token": getattr(self, "csrf", ""),
+                   "X-Control-Key": self.key, "X-Technician-Key": self.technician}
+        if self.token:
+            headers["Authorization"] = f"Bearer {self.token}"
+        req = urllib.request.Request(self.url + path, None if body is None else json.dumps(body).encode(), headers,
+                                     method="GET" if body is None else "POST")
+        try:
+            with urllib.request.urlopen(req, timeout=timeout_s) as r:
+                return r.status, json.loads(r.read())
+        except urllib.error.HTTPError as e:
+            return e.code, json.loads(e.read() or b"{}")
+
+    def claim(self, operator: str, screen: str = "test", takeover: bool = False) -> int:
+        status, doc = self.call("/api/control/claim", {"operator": operator, "screen": screen, "takeover": takeover})
+        self.key = doc.get("key", self.key)
+        return status
+
+    def state(self) -> dict:
+        return self.call("/api/state")[1]
+
+    def wait(self, cond, what: str, timeout_s: float = 180.0) -> dict:
+        """Poll the state until ``cond(state)``; bounded so that a broken panel fails instead of hanging."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            s = self.state()
+            if cond(s):
+                return s
+            time.sleep(0.1)
+        raise AssertionError(f"the panel never reached {what}; it is {s['state']}: {s.get('down') or s['units']}")

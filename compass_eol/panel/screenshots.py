@@ -1,52 +1,29 @@
 """``compass-eol screenshots``: the panel in each of its states, photographed in headless Chromium.
 
-Runs the shipped five-pose recipe on the simulated station (a panel in a
-thread, a fast clock, a throw-away data directory) and drives the page as an
-operator does: scan, confirm the steps, watch, read the verdict; then a unit
-with a dead sensor axis (FAIL), a table that does not turn (ERROR), an Abort,
-and a malformed serial. The pictures go to ``--out``; the gallery section of
-docs/panel.md is rewritten to match.
+Runs the shipped five-pose recipe on the simulated station (a panel in a thread, a fast clock, a
+throw-away data directory) and drives the page as an operator does (pagedriver.py): take control,
+scan, hold F2 through the steps, watch, read the verdict; then a unit with a dead sensor axis (FAIL),
+a drive alarm (the station down, the technician's view), the e-stop, an Abort (Escape), a malformed
+serial; the German and Chinese screens; and a four-slot cycle with an empty slot and a wrong unit. The
+pictures go to ``--out``; the gallery section of docs/panel.md is rewritten to match.
 """
 
 from __future__ import annotations
 
+import os
 import tempfile
 from pathlib import Path
 
 from compass_eol.sim.faults import parse_fault
 
 from .browser import chromium
+from .down import PIN_ENV
 from .harness import PanelThread
+from .pagedriver import ENTER, ESCAPE, claim, confirm_steps, js, key, scan, state_is, type_serial, wait
 
-WAIT_S = 120
-SIZE = (1400, 1050)
-
-
-def _wait(d, cond, what):
-    from selenium.webdriver.support.ui import WebDriverWait
-    try:
-        return WebDriverWait(d, WAIT_S, poll_frequency=0.05).until(lambda d: cond(d))
-    except Exception:
-        raise RuntimeError(f"screenshots: the panel never showed {what}") from None
-
-
-def _js(d, expr):
-    return d.execute_script("return " + expr)
-
-
-def _state(name):
-    return lambda d: _js(d, "document.body.dataset.state") == name
-
-
-def _scan(d, serial: str):
-    from selenium.webdriver.common.keys import Keys
-    _wait(d, lambda d: _js(d, "document.activeElement.id") == "serial", "the serial input with focus")
-    d.switch_to.active_element.send_keys(serial + Keys.ENTER)
-
-
-def _enter(d):
-    from selenium.webdriver.common.keys import Keys
-    d.switch_to.active_element.send_keys(Keys.ENTER)
+#: A bench monitor's size: the layout is checked from 1280x720 up (tests/test_panel_browser.py).
+SIZE = (1366, 768)
+PIN = "2468"
 
 
 class Camera:
@@ -60,104 +37,165 @@ class Camera:
 
 
 def _good_unit(d, cam: Camera):
-    _scan(d, "SIM000001")
-    _wait(d, _state("prompts"), "the first operator step")
-    _wait(d, lambda d: _js(d, "document.getElementById('prompt-picture').complete"), "the step's picture")
-    cam.shot("prompt", "An operator step of the recipe, with its picture: Enter or the button confirms it. "
-             "Nothing moves until every step is confirmed.")
-    _enter(d)
-    _wait(d, lambda d: _js(d, "document.getElementById('prompt-count').textContent") == "Step 2 of 2", "step 2")
-    _enter(d)
-    _wait(d, lambda d: _js(d, "document.getElementById('run-pose').textContent").startswith("pose 3"),
-          "the third calibration pose")
-    _wait(d, lambda d: int(_js(d, "document.getElementById('plot').dataset.points") or 0) > 150, "live points")
+    type_serial(d, "SIM000001")
+    wait(d, state_is("prompts"), "the first operator step")
+    wait(d, lambda d: js(d, "document.getElementById('prompt-picture').complete"), "the step's picture")
+    cam.shot("prompt", "An operator step of the recipe, with its picture. Only holding F2 (or the button) for a "
+             "second confirms it, once it has been on screen a second: a scanner's Enter never does. Nothing "
+             "moves until every step is confirmed.")
+    confirm_steps(d)
+    wait(d, lambda d: js(d, "document.getElementById('run-pose').textContent").startswith("pose 3"),
+         "the third calibration pose")
+    wait(d, lambda d: int(js(d, "document.getElementById('plot').dataset.points") or 0) > 150, "live points")
     cam.shot("running-calibration", "Running, calibration: phase, pose 3 of 5, the bar with the time left and "
-             "the unit's heading error against the reference, live, before write-back.")
-    _wait(d, lambda d: _js(d, "document.getElementById('plot').dataset.phase") == "verification"
-          and int(_js(d, "document.getElementById('plot').dataset.points") or 0) > 250, "verification")
+             "the unit's heading error against the reference, live, before write-back (not judged).")
+    wait(d, lambda d: js(d, "document.getElementById('plot').dataset.phase") == "verification"
+         and int(js(d, "document.getElementById('plot').dataset.points") or 0) > 250, "verification")
     cam.shot("running-verification", "Running, verification: the calibrated output, with the recipe's limits "
              "drawn and the live RMS per segment.")
-    _wait(d, _state("done"), "the verdict")
-    cam.shot("pass", "PASS: every measurement against its limit, the report one click away; Enter starts the next "
-             "unit.")
-    _enter(d)
+    wait(d, state_is("done"), "the verdict")
+    scan(d, "SIM000002")
+    wait(d, lambda d: "SIM000002" in js(d, "document.getElementById('queued').textContent"), "the kept scan")
+    cam.shot("pass", "PASS: every measurement against its limit, the report one click away. A scan on this "
+             "screen is kept as the next unit's serial (the blue bar); a lone Enter takes the next unit.")
+    key(d, ENTER)
+
+
+def _from_unit(d):
+    """The serial read from the unit: an empty Enter asks once, the second reads it."""
+    wait(d, state_is("ready"), "ready")
+    d.execute_script("document.getElementById('serial').value = ''")
+    type_serial(d, "")
+    type_serial(d, "")
+    wait(d, lambda d: js(d, "document.body.dataset.state") != "ready", "the unit's steps")
 
 
 def _bad_unit(d, p: PanelThread, cam: Camera):
-    _wait(d, _state("ready"), "ready")
+    wait(d, state_is("ready"), "ready")
     p.sim.place_unit(7, kind="dead_axis")
-    _scan(d, "")
-    _confirm_steps(d)
-    _wait(d, _state("done"), "the FAIL verdict")
+    _from_unit(d)
+    confirm_steps(d)
+    wait(d, state_is("done"), "the FAIL verdict")
     cam.shot("fail", "FAIL: the unit is defective (here a dead magnetometer axis); the reason says which "
              "measurement failed.")
-    _enter(d)
+    key(d, ENTER)
 
 
-def _confirm_steps(d):
-    for _ in range(2):
-        _wait(d, _state("prompts"), "an operator step")
-        step = _js(d, "document.getElementById('prompt-count').textContent")
-        _enter(d)
-        _wait(d, lambda d, step=step: _js(d, "document.getElementById('prompt-count').textContent") != step
-              or _js(d, "document.body.dataset.state") != "prompts", "the next step")
-
-
-def _station_fault(d, p: PanelThread, cam: Camera):
-    _wait(d, _state("ready"), "ready")
+def _station_down(d, p: PanelThread, cam: Camera):
+    wait(d, state_is("ready"), "ready")
     p.sim.place_unit(8)
-    _scan(d, "")
-    _confirm_steps(d)
-    _wait(d, lambda d: _js(d, "document.getElementById('run-phase').textContent") == "calibration", "calibration")
-    p.sim.inject(parse_fault("stuck:azimuth"))
-    _wait(d, _state("done"), "the ERROR verdict")
-    cam.shot("error", "ERROR: the station, not the unit (here the turntable did not turn as commanded); the "
-             "unit is not judged.")
-    p.sim.service()
-    _enter(d)
+    p.sim.inject(parse_fault("alarm:azimuth"))
+    _from_unit(d)
+    confirm_steps(d)
+    wait(d, state_is("down"), "the station down")
+    cam.shot("down", "Station down: a drive alarm needs a person. The operator reads what to do; no unit is "
+             "taken until the fixture is put right.")
+    d.find_element("css selector", "#tech summary").click()
+    d.find_element("id", "tech-pin").send_keys(PIN + ENTER)
+    wait(d, lambda d: "0x30" in js(d, "document.getElementById('tech-checks').textContent"), "the fixture check")
+    cam.shot("down-technician", "The technician, signed in with the station's PIN: the drive's own line, the "
+             "fixture's check (the doctor's view), and the reset of the alarms the station config allows.")
+    d.find_element("id", "tech-reset").click()
+    wait(d, state_is("ready"), "ready after the reset")
 
 
-def _abort(d, p: PanelThread, cam: Camera):
-    _wait(d, _state("ready"), "ready")
-    _scan(d, "")
-    _confirm_steps(d)
-    _wait(d, lambda d: _js(d, "document.getElementById('run-pose').textContent").startswith("pose 2"), "pose 2")
-    d.find_element("id", "abort").click()
-    _wait(d, _state("done"), "the ABORTED verdict")
-    cam.shot("aborted", "ABORTED: the Abort button takes the same path as Ctrl-C: axes stopped and the stage "
-             "levelled before anything is stored.")
-    _enter(d)
+def _estop(d, p: PanelThread, cam: Camera):
+    p.sim.inject(parse_fault("estop"))
+    _from_unit(d)
+    confirm_steps(d)
+    wait(d, state_is("down"), "the e-stop")
+    cam.shot("estop", "The e-stop, shown as such: release it at the fixture. Software never resets it; the "
+             "panel returns to ready by itself once it is released and the fixture checks out.")
+    p.sim.release_estop()
+    wait(d, state_is("ready"), "ready after the e-stop")
+
+
+def _abort(d, cam: Camera):
+    _from_unit(d)
+    confirm_steps(d)
+    wait(d, lambda d: js(d, "document.getElementById('run-pose').textContent").startswith("pose 2"), "pose 2")
+    key(d, ESCAPE)
+    wait(d, state_is("done"), "the ABORTED verdict")
+    cam.shot("aborted", "ABORTED: Escape (or the Abort button) takes the same path as Ctrl-C: axes stopped and "
+             "the stage levelled before anything is stored.")
+    key(d, ENTER)
 
 
 def _refused(d, cam: Camera):
-    _wait(d, _state("ready"), "ready")
-    _scan(d, "SIM 0001/../x")
-    _wait(d, lambda d: "1-64 letters" in _js(d, "document.getElementById('ready-msg').textContent"), "the refusal")
+    wait(d, state_is("ready"), "ready")
+    type_serial(d, "SIM 0001/../x")
+    wait(d, lambda d: "1-64 letters" in js(d, "document.getElementById('ready-msg').textContent"), "the refusal")
     cam.shot("refused", "A malformed serial is refused on the page, before anything moves; the input keeps the "
              "focus for the next scan. The shift's counters and the last units are on the right.")
+
+
+def _languages(d, cam: Camera):
+    from selenium.webdriver.support.ui import Select
+    for lang, title in (("de", "Bereit für die nächste Einheit"), ("zh-CN", "准备测试下一个产品")):
+        Select(d.find_element("id", "lang")).select_by_value(lang)
+        wait(d, lambda d, title=title: js(d, "document.querySelector('#s-ready h1').textContent") == title, lang)
+        type_serial(d, "SIM000009")
+        wait(d, state_is("prompts"), "the step in " + lang)
+        cam.shot(f"prompt-{lang}", f"The operator texts and the recipe's steps in {lang} (the station's "
+                 "panel.language, or the language chosen on the page).")
+        key(d, ESCAPE)
+        wait(d, state_is("ready"), "ready")
+    Select(d.find_element("id", "lang")).select_by_value("en")
+
+
+def _slots(out: Path, tmp: str, progress) -> list[tuple[str, str]]:
+    with PanelThread("sim4", "quick", Path(tmp) / "data4", time_scale=6.0, operator="A. Operator") as p:
+        d = chromium(*SIZE)
+        try:
+            d.get(p.url)
+            cam = Camera(d, out, progress)
+            claim(d, "A. Operator")
+            on = p.control.sim.on_fixture()
+            d.find_element("css selector", '#slot-inputs input.empty-box[data-slot="4"]').click()
+            d.find_element("css selector", '#slot-inputs input.serial[data-slot="1"]').click()
+            for serial in (on["1"], "SIM999999", on["3"]):
+                scan(d, serial)
+            wait(d, state_is("running"), "the cycle")
+            wait(d, lambda d: js(d, "document.getElementById('run-phase').textContent") == "calibration", "motion")
+            cam.shot("slots-running", "A four-slot fixture: a tile per slot with its unit's phase, one motion "
+                     "for the cycle.")
+            wait(d, state_is("done"), "the cycle's verdicts")
+            cam.shot("slots-done", "The cycle's verdicts, a tile per slot, readable from two metres: slot 2 held "
+                     "another unit than the one scanned (WRONG UNIT, nothing stored), slot 4 was marked empty. "
+                     "The shift counts units, not cycles.")
+            return cam.shots
+        finally:
+            d.quit()
 
 
 def run(out: Path, progress=print) -> list[tuple[str, str]]:
     """Take every screenshot into ``out``; returns (name, caption) in order."""
     out.mkdir(parents=True, exist_ok=True)
+    os.environ[PIN_ENV] = PIN           # this process's demo PIN, typed by the camera
     with tempfile.TemporaryDirectory(prefix="compass-eol-shots-") as tmp:
-        with PanelThread("sim", "five_pose", Path(tmp) / "data",
-                         time_scale=15.0, operator="A. Operator") as p:
+        with PanelThread("sim", "five_pose", Path(tmp) / "data", time_scale=15.0, operator="A. Operator") as p:
             d = chromium(*SIZE)
             try:
                 d.get(p.url)
                 cam = Camera(d, out, progress)
-                _wait(d, _state("ready"), "the ready screen")
-                cam.shot("ready", "Ready: the serial input has the focus (a barcode scanner types and sends Enter); "
-                         "station, recipe with its hash, operator and software in the header.")
+                wait(d, state_is("ready"), "the ready screen")
+                cam.shot("view", "Every screen starts as a view: it shows who holds the station's control and "
+                         "has nothing to press. The operator takes control at the bench.")
+                claim(d, "A. Operator")
+                cam.shot("ready", "Ready, this screen in control: the serial input has the focus (a barcode "
+                         "scanner types and sends Enter); station, recipe with its hash, operator and software "
+                         "in the header.")
                 _good_unit(d, cam)
                 _bad_unit(d, p, cam)
-                _station_fault(d, p, cam)
-                _abort(d, p, cam)
+                _station_down(d, p, cam)
+                _estop(d, p, cam)
+                _abort(d, cam)
                 _refused(d, cam)
-                return cam.shots
+                _languages(d, cam)
+                shots = cam.shots
             finally:
                 d.quit()
+        return shots + _slots(out, tmp, progress)
 
 
 def gallery(shots: list[tuple[str, str]], out: Path, doc: Path) -> str:

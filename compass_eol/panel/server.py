@@ -38,9 +38,11 @@ def bind_socket(host: str, port: int) -> socket.socket:
 
 
 class PanelServer(uvicorn.Server):
-    def __init__(self, app, control: PanelControl):
+    def __init__(self, app, control: PanelControl, tls: tuple[str, str] | None = None):
+        cert, key = tls or (None, None)
         super().__init__(uvicorn.Config(app, log_level="warning", access_log=False, lifespan="on",
-                                        timeout_graceful_shutdown=5, ws="none"))
+                                        timeout_graceful_shutdown=5, ws="none", ssl_certfile=cert,
+                                        ssl_keyfile=key))
         self.control = control
         self.stopping = ""
         self._loop: asyncio.AbstractEventLoop | None = None

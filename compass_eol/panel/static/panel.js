@@ -1,13 +1,54 @@
 // compass-eol operator panel. Plain JavaScript, no libraries: the station pushes its state as
 // server-sent events; every text from units, operators and recipes is set as textContent (never HTML).
+// The keyboard's rules are in input.js; the texts in the catalogues under /static/i18n/.
 "use strict";
 
 const CSRF = document.querySelector('meta[name="csrf"]').content;
 const $ = (id) => document.getElementById(id);
-let state = null;             // the last snapshot
-let live = { phase: "", points: [], rms: {} };
-let shownState = "";          // focus moves only when the state changes, never while someone types
-let events = null;
+const KEY = "compass-eol-control";      // this tab's control key (sessionStorage: this tab only)
+const TECH = "compass-eol-technician";
+let CAT = {};
+let lang = "";
+let shownState = "";                    // focus moves only when the state changes, never while someone types
+let shownStep = -1;
+let shownVerdicts = "";
+let readyAsked = false;                 // an empty Enter asked once whether to read the serial from the unit
+
+const Panel = {
+  state: null,
+  live: { phase: "", points: [], rms: {} },
+  stepShownAt: 0,
+  haveControl() { return !!sessionStorage.getItem(KEY) && !!(this.state && this.state.control.held); },
+  flash(key, params) { text("ready-msg", t(key, params)); text("tech-msg", ""); },
+  scanned(serial) { scanned(serial); },
+  queue(serial) { act("/api/queue", { serial: serial }); },
+  confirm(step, held) { act("/api/confirm", { step: step, held_s: held }); },
+  abort() { act(this.state && this.state.state === "prompts" ? "/api/cancel" : "/api/abort"); },
+  next() { act("/api/next"); },
+};
+
+// -- texts ---------------------------------------------------------------------------------
+function t(key, params) {
+  let s = CAT[key] || key;
+  for (const [k, v] of Object.entries(params || {})) s = s.split("{" + k + "}").join(CAT[v] || String(v));
+  return s;
+}
+
+async function setLanguage(l) {
+  if (l === lang) return;
+  try {
+    const r = await fetch("/static/i18n/" + l + ".json", { credentials: "same-origin" });
+    if (!r.ok) return;
+    CAT = await r.json();
+  } catch (e) { return; }
+  lang = l;
+  document.documentElement.lang = l;
+  $("lang").value = l;
+  for (const el of document.querySelectorAll("[data-i18n]")) el.textContent = t(el.dataset.i18n);
+  shownState = "";                      // re-render everything in the new language
+  setLink(!$("link").classList.contains("down"));
+  render();
+}
 
 function text(id, value) { $(id).textContent = value == null ? "" : String(value); }
 
@@ -24,20 +65,48 @@ function localTime(iso) {
 
 function pct(x) { return x == null ? "-" : x.toFixed(1) + " %"; }
 
-async function post(path, body) {
+// -- requests --------------------------------------------------------------------------------
+async function post(path, body, extra) {
   let r;
   try {
     r = await fetch(path, { method: "POST", credentials: "same-origin",
-      headers: { "Content-Type": "application/json", "X-CSRF-Token": CSRF }, body: JSON.stringify(body || {}) });
+      headers: Object.assign({ "Content-Type": "application/json", "X-CSRF-Token": CSRF }, extra || {}),
+      body: JSON.stringify(body || {}) });
   } catch (e) {
-    return { ok: false, error: "the station did not answer (" + e.message + ")" };
+    return { ok: false, error: t("msg.no_answer") };
   }
   let j = {};
   try { j = await r.json(); } catch (e) { j = { error: "HTTP " + r.status }; }
-  return { ok: r.ok, status: r.status, error: j.error || "" };
+  return Object.assign({ ok: r.ok, status: r.status, error: j.error || "" }, j);
 }
 
-// -- rendering ---------------------------------------------------------------------------
+async function act(path, body) {
+  const r = await post(path, body, { "X-Control-Key": sessionStorage.getItem(KEY) || "" });
+  if (r.status === 403) sessionStorage.removeItem(KEY);       // this screen no longer holds control
+  if (!r.ok) showError(r.error);
+  return r;
+}
+
+async function techAct(path, body) {
+  const r = await post(path, body, { "X-Technician-Key": sessionStorage.getItem(TECH) || "" });
+  if (r.status === 403) sessionStorage.removeItem(TECH);
+  text("tech-msg", r.ok ? "" : r.error);
+  renderDown(Panel.state);
+  return r;
+}
+
+function showError(msg) {
+  const s = Panel.state;
+  if (s && s.state === "ready") {
+    text("ready-msg", msg);
+    selectFirst();
+  } else {
+    text("queued", msg);
+    $("queued").hidden = false;
+  }
+}
+
+// -- rendering -------------------------------------------------------------------------------
 function renderHeader(h) {
   text("h-station", h.station);
   text("h-line", h.line);
@@ -51,38 +120,107 @@ function renderHeader(h) {
   $("h-mode").hidden = h.mode !== "engineering";
 }
 
-function renderReady(s, entered) {
-  const needOp = s.header.require_operator;
-  $("operator-row").hidden = !needOp && !s.header.operator;
-  if (entered) {
-    $("operator").value = s.header.operator || "";
-    $("serial").value = "";
-    const first = needOp && !$("operator").value ? $("operator") : $("serial");
-    first.focus();
-  }
-  text("ready-msg", s.message);
-  text("sim-hint", s.unit_on_fixture ? "simulated unit on the fixture: " + s.unit_on_fixture : "");
+function renderSeat(s) {
+  const c = s.control, mine = Panel.haveControl();
+  if (!c.held) sessionStorage.removeItem(KEY);
+  document.body.classList.toggle("view", !mine);
+  $("seat").dataset.mine = mine ? "1" : "";
+  for (const el of document.querySelectorAll("#start-form input")) el.readOnly = !mine;
+  text("seat-text", mine ? t("seat.mine") : c.held
+    ? t("seat.view", { operator: c.operator || "-", screen: c.screen, since: localTime(c.since_utc) })
+    : t("seat.free"));
+  $("claim").hidden = mine || c.held;
+  $("takeover").hidden = mine || !c.held || s.state === "running" || s.state === "prompts";
+  $("release").hidden = !mine || s.state === "running" || s.state === "prompts";
 }
 
-function renderPrompts(s, entered) {
+function selectFirst() {
+  const multi = Panel.state && Panel.state.header.multi;
+  const el = multi ? document.querySelector("#slot-inputs input.serial:not(:disabled)") : $("serial");
+  if ($("operator-row").hidden === false && !$("operator").value) return $("operator").focus();
+  if (el) { el.focus(); el.select(); }
+}
+
+function renderReady(s, entered) {
+  const h = s.header;
+  $("operator-row").hidden = !h.require_operator && !h.operator;
+  $("serial-row").hidden = h.multi;
+  $("slot-inputs").hidden = !h.multi;
+  $("read-unit").hidden = !h.serial_from_unit || h.multi;
+  text("start", t(h.multi ? "ready.start_cycle" : "ready.start"));
+  if (entered) {
+    readyAsked = false;
+    $("operator").value = h.operator || "";
+    if (h.multi) buildSlotInputs(s);
+    else $("serial").value = s.queued[0] || "";
+    if (Panel.haveControl()) selectFirst();
+  }
+  text("ready-msg", s.message);
+  const on = Object.entries(s.unit_on_fixture || {}).map(([k, v]) => h.multi ? k + ": " + v : v).join(" · ");
+  text("sim-hint", on ? t("ready.sim_hint", { serials: on }) : "");
+}
+
+function buildSlotInputs(s) {
+  const box = $("slot-inputs");
+  box.replaceChildren();
+  s.header.slots.forEach((slot, i) => {
+    const tile = document.createElement("div");
+    tile.className = "tile input";
+    const lab = document.createElement("label");
+    lab.textContent = t("slot.n", { n: slot }) + (slot === s.header.sync_slot ? " · " + t("slot.sync") : "");
+    const inp = document.createElement("input");
+    inp.className = "serial"; inp.dataset.slot = String(slot); inp.spellcheck = false;
+    inp.value = s.queued[i] || "";
+    const empty = document.createElement("label");
+    empty.className = "empty";
+    const box2 = document.createElement("input");
+    box2.type = "checkbox"; box2.className = "empty-box"; box2.dataset.slot = String(slot);
+    box2.addEventListener("change", () => { inp.disabled = box2.checked; });
+    empty.append(box2, document.createTextNode(" " + t("slot.empty")));
+    tile.append(lab, inp, empty);
+    box.append(tile);
+  });
+}
+
+function slotUnits() {
+  const units = {};
+  let undecided = null;
+  for (const inp of document.querySelectorAll("#slot-inputs input.serial")) {
+    if (inp.disabled) continue;                               // marked empty
+    if (inp.value.trim()) units[inp.dataset.slot] = inp.value.trim();
+    else if (inp.dataset.fromUnit === "1") units[inp.dataset.slot] = null;
+    else if (undecided === null) undecided = inp;
+  }
+  return { units, undecided };
+}
+
+function renderPrompts(s) {
   const p = s.prompts[s.step];
   if (!p) return;
-  text("prompt-count", "Step " + (s.step + 1) + " of " + s.prompts.length);
-  text("prompt-text", p.text);
-  text("prompt-serial", s.serial || "(serial read from the unit)");
+  if (s.step !== shownStep || shownState !== "prompts") Panel.stepShownAt = Date.now();
+  shownStep = s.step;
+  text("prompt-count", t("prompt.step", { n: s.step + 1, of: s.prompts.length }));
+  text("prompt-text", (p.texts && p.texts[lang]) || p.text);
+  text("prompt-serial", unitNames(s));
   const img = $("prompt-picture");
   img.hidden = !p.picture;
   if (p.picture && img.getAttribute("src") !== p.picture) img.src = p.picture;
-  if (entered || document.activeElement !== $("confirm")) $("confirm").focus();
+}
+
+function unitNames(s) {
+  return (s.units || []).map((u) => (s.header.multi ? t("slot.n", { n: u.slot }) + ": " : "") +
+    (u.serial || t("unit.from_unit"))).join(" · ");
 }
 
 function renderRunning(s) {
   const r = s.run || {};
   text("run-phase", r.phase || "starting");
-  text("run-pose", r.pose ? "pose " + r.pose + " of " + r.poses + " · " + r.pose_name : "");
+  text("run-pose", r.pose ? t("run.pose", { n: r.pose, of: r.poses, name: r.pose_name }) : "");
   text("run-detail", r.detail);
-  text("run-serial", s.serial || "serial from the unit");
+  text("run-serial", unitNames(s));
   $("run-aborting").hidden = !r.aborting;
+  renderTiles($("run-tiles"), s, false);
+  $("run-tiles").hidden = !s.header.multi;
   renderProgress(r);
 }
 
@@ -91,171 +229,212 @@ function renderProgress(p) {
   $("bar-fill").style.width = (100 * (p.fraction || 0)).toFixed(1) + "%";
   $("bar-fill").dataset.fraction = String(p.fraction || 0);
   // past the estimate the bar holds at 99 % and says so, instead of counting below zero
-  text("run-left", p.left_s != null && p.left_s < 1 && p.fraction >= 0.99 ? "finishing" : mmss(p.left_s) + " left");
-  text("run-elapsed", mmss(p.elapsed_s));
+  text("run-left", p.left_s != null && p.left_s < 1 && p.fraction >= 0.99 ? t("run.finishing")
+    : t("run.left", { t: mmss(p.left_s) }));
+  text("run-elapsed", t("run.elapsed", { t: mmss(p.elapsed_s) }));
+}
+
+function renderTiles(box, s, big) {
+  box.replaceChildren();
+  for (const u of s.units || []) {
+    const tile = document.createElement("div");
+    tile.className = "tile " + (u.verdict ? u.verdict.replace(" ", "-") : u.status);
+    tile.dataset.slot = String(u.slot);
+    tile.dataset.verdict = u.verdict || "";
+    const head = document.createElement("div"); head.className = "tile-slot";
+    head.textContent = t("slot.n", { n: u.slot });
+    const v = document.createElement("div"); v.className = "tile-verdict";
+    v.textContent = u.verdict || t("status." + u.status) + (u.phase ? " · " + u.phase : "");
+    const serial = document.createElement("div"); serial.className = "tile-serial mono";
+    serial.textContent = u.serial || t("unit.from_unit");
+    tile.append(head, v, serial);
+    if (big && u.reason) {
+      const why = document.createElement("div"); why.className = "tile-reason";
+      why.textContent = (u.phase ? u.phase + ": " : "") + u.reason;
+      tile.append(why);
+    }
+    if (big && u.report && u.report.startsWith("/runs/")) {
+      const a = document.createElement("a");
+      a.href = u.report; a.target = "_blank"; a.rel = "noopener"; a.textContent = t("done.report");
+      tile.append(a);
+    }
+    box.append(tile);
+  }
+  if (!big || !s.header.multi) return;
+  for (const slot of s.header.slots) {
+    if ((s.units || []).some((u) => u.slot === slot)) continue;
+    const tile = document.createElement("div");
+    tile.className = "tile EMPTY"; tile.dataset.slot = String(slot); tile.dataset.verdict = "EMPTY";
+    tile.append(Object.assign(document.createElement("div"), { className: "tile-slot", textContent: t("slot.n", { n: slot }) }),
+      Object.assign(document.createElement("div"), { className: "tile-verdict", textContent: "EMPTY" }));
+    box.append(tile);
+  }
+  box.replaceChildren(...[...box.children].sort((a, b) => a.dataset.slot - b.dataset.slot));
 }
 
 function renderDone(s, entered) {
-  const r = s.result || {};
-  const banner = $("banner");
-  banner.className = "banner " + (r.verdict || "");
-  text("verdict", r.verdict);
-  text("done-serial", r.serial || "");
-  text("done-reason", r.phase ? r.phase + ": " + r.reason : (r.reason || ""));
+  const units = s.units || [];
+  const one = !s.header.multi && units.length === 1 ? units[0] : null;
+  $("banner").hidden = !one;
+  $("done-tiles").hidden = !!one;
+  if (one) {
+    $("banner").className = "banner " + (one.verdict || "").replace(" ", "-");
+    text("verdict", one.verdict);
+    text("done-serial", one.serial || "");
+    text("done-reason", one.phase ? one.phase + ": " + one.reason : (one.reason || ""));
+  } else {
+    renderTiles($("done-tiles"), s, true);
+    text("done-reason", "");
+  }
   const warn = $("done-warnings");
   warn.replaceChildren();
-  for (const p of (r.safe_state_problems || [])) warn.append(li("SAFE STATE: " + p));
-  for (const p of (r.problems || [])) warn.append(li(p));
+  for (const u of units) {
+    const who = s.header.multi ? t("slot.n", { n: u.slot }) + ": " : "";
+    for (const p of (u.safe_state_problems || [])) warn.append(li(who + "SAFE STATE: " + p));
+    for (const p of (u.problems || [])) warn.append(li(who + p));
+  }
   for (const n of (s.notes || [])) warn.append(li(n));      // e.g. an earlier run that was cut short
+  renderMeasurements(one);
+  const link = $("report-link");
+  link.hidden = !(one && one.report && one.report.startsWith("/runs/"));
+  if (!link.hidden) link.href = one.report;
+  $("next").hidden = s.state === "down";
+  renderDown(s);
+  const verdicts = units.map((u) => u.verdict).join(",");
+  if (entered && verdicts !== shownVerdicts) sound(units);
+  shownVerdicts = verdicts;
+}
+
+function renderMeasurements(one) {
   const body = $("measurements").querySelector("tbody");
   body.replaceChildren();
-  for (const m of (r.measurements || [])) {
+  for (const m of (one ? one.measurements || [] : [])) {
     if (!m.outcome) continue;
     const tr = document.createElement("tr");
     const v = m.value == null ? "missing" : Number(m.value).toFixed(3) + (m.units ? " " + m.units : "");
-    for (const [t, cls] of [[m.name, ""], [v, ""], [m.limit, ""], [m.outcome, m.outcome]]) {
+    for (const [txt, cls] of [[m.name, ""], [v, ""], [m.limit, ""], [m.outcome, m.outcome]]) {
       const td = document.createElement("td");
-      td.textContent = t == null ? "" : String(t);
+      td.textContent = txt == null ? "" : String(txt);
       if (cls) td.className = cls;
       tr.append(td);
     }
     body.append(tr);
   }
   $("measurements").hidden = !body.children.length;
-  const link = $("report-link");
-  link.hidden = !(r.report && r.report.startsWith("/runs/"));
-  if (!link.hidden) link.href = r.report;
-  if (entered) $("next").focus();
 }
 
-function li(t) { const e = document.createElement("li"); e.textContent = t; return e; }
+function renderDown(s) {
+  const d = s && s.down;
+  $("down").hidden = !d;
+  if (!d) return;
+  $("down").className = "down" + (d.estop ? " estop" : "");
+  text("down-title", t(d.estop ? "down.title_estop" : "down.title"));
+  text("down-say", t(d.say.key, { device: d.say.device, what: d.say.what }));
+  $("down-checking").hidden = !d.checking;
+  const tech = !!sessionStorage.getItem(TECH);
+  $("tech").hidden = !s.header.technician;
+  $("tech-form").hidden = tech;
+  $("tech-tools").hidden = !tech;
+  if (!tech) return;
+  text("tech-detail", d.detail);
+  const list = (id, items) => $(id).replaceChildren(...items.map((x) => {
+    const e = li(typeof x === "string" ? x : x.device + ": " + (x.ok ? "ok" : "NOT READY") + ": " + x.detail);
+    if (typeof x !== "string") e.className = x.ok ? "ok" : "bad";
+    return e;
+  }));
+  list("tech-checks", d.checks || []);
+  list("tech-actions", d.actions || []);
+  $("tech-reset").hidden = d.estop;
+}
+
+function li(txt) { const e = document.createElement("li"); e.textContent = txt; return e; }
 
 function renderShift(sh) {
   if (!sh || !sh.counts) return;
   for (const v of ["PASS", "FAIL", "ERROR", "ABORTED"]) text("n-" + v, sh.counts[v] || 0);
   text("yield", pct(sh.yield_pct));
   text("fpy", pct(sh.fpy_pct));
-  text("units", (sh.units || 0) + ((sh.units || 0) === 1 ? " unit" : " units"));
-  text("shift-since", sh.started_utc ? "since " + localTime(sh.started_utc) : "");
+  text("units", t("shift.units", { n: sh.units || 0 }));
+  text("shift-since", sh.started_utc ? t("shift.since", { t: localTime(sh.started_utc) }) : "");
   text("shift-error", sh.error || "");
   const ol = $("history");
   ol.replaceChildren();
   for (const h of (sh.history || [])) {
     const row = document.createElement("li");
-    const t = document.createElement("span"); t.textContent = localTime(h.started_utc);
+    const tm = document.createElement("span"); tm.textContent = localTime(h.started_utc);
     const s = document.createElement("span"); s.textContent = h.serial || "(unidentified)"; s.className = "mono";
     const v = document.createElement("span"); v.textContent = h.verdict; v.className = "v " + h.verdict;
     v.title = h.reason || "";
     const a = document.createElement(h.report ? "a" : "span");
     if (h.report && h.report.startsWith("/runs/")) {
-      a.href = h.report; a.textContent = "report"; a.target = "_blank"; a.rel = "noopener";
+      a.href = h.report; a.textContent = t("history.report"); a.target = "_blank"; a.rel = "noopener";
+      a.tabIndex = -1;                  // Tab never wanders into the history during a run
     }
-    row.append(t, s, v, a);
+    row.append(tm, s, v, a);
     ol.append(row);
   }
 }
 
+function renderQueued(s) {
+  const q = s.queued || [];
+  const show = q.length && s.state !== "ready";
+  $("queued").hidden = !show;
+  if (show) text("queued", t("queued", { serials: q.join(", ") }));
+}
+
 function render() {
-  const s = state;
-  if (!s) return;
+  const s = Panel.state;
+  if (!s || !lang) return;
   const entered = s.state !== shownState;
-  shownState = s.state;
   document.body.dataset.state = s.state;
   renderHeader(s.header);
+  renderSeat(s);
   const warn = $("warnings");
   warn.hidden = !(s.warnings && s.warnings.length);
   text("warnings", (s.warnings || []).join(" · "));
-  for (const name of ["ready", "prompts", "running", "done"]) $("s-" + name).hidden = s.state !== name;
+  const section = s.state === "down" ? "done" : s.state;
+  for (const name of ["ready", "prompts", "running", "done"]) $("s-" + name).hidden = section !== name;
   $("abort").hidden = !(s.state === "running" || s.state === "prompts");
   $("reset-shift").disabled = s.state === "running";
   if (s.state === "ready") renderReady(s, entered);
-  if (s.state === "prompts") renderPrompts(s, entered);
+  if (s.state === "prompts") renderPrompts(s);
   if (s.state === "running") renderRunning(s);
-  if (s.state === "done") renderDone(s, entered);
+  if (section === "done") renderDone(s, entered);
+  renderQueued(s);
   renderShift(s.shift);
-  drawPlot();
+  shownState = s.state;
+  drawPlot(Panel, s);
 }
 
-// -- the live heading-error plot --------------------------------------------------------
-const SEG_COLOUR = { static: "#1565c0", dynamic: "#e65100", transition: "#b0b0b0" };
-
-function drawPlot() {
-  const c = $("plot");
-  if (!c || $("s-running").hidden) return;
-  const dpr = window.devicePixelRatio || 1;
-  const w = c.clientWidth, h = c.clientHeight;
-  if (c.width !== Math.round(w * dpr)) { c.width = Math.round(w * dpr); c.height = Math.round(h * dpr); }
-  const g = c.getContext("2d");
-  g.setTransform(dpr, 0, 0, dpr, 0, 0);
-  g.clearRect(0, 0, w, h);
-  const pts = live.points || [];
-  const limits = (state && state.limits) || {};
-  // the limits judge the calibrated output (verification); before write-back nothing is judged
-  const judged = live.phase === "verification";
-  const lines = judged ? [["static_heading_rmse", "static RMSE limit", SEG_COLOUR.static],
-                          ["dynamic_heading_rmse", "dynamic RMSE limit", SEG_COLOUR.dynamic],
-                          ["static_heading_max_error", "static max error limit", "#7b1fa2"]]
-    .filter(([k]) => limits[k] != null) : [];
-  let ymax = 3;
-  for (const p of pts) ymax = Math.max(ymax, Math.abs(p[1]) * 1.1);
-  ymax = Math.min(ymax, 180);
-  const tmax = Math.max(10, pts.length ? pts[pts.length - 1][0] : 0);
-  const L = 52, R = 10, T = 10, B = 26;
-  const x = (t) => L + (w - L - R) * t / tmax;
-  const y = (e) => T + (h - T - B) * (1 - (e + ymax) / (2 * ymax));
-  g.font = "13px sans-serif"; g.fillStyle = "#444"; g.strokeStyle = "#ccc"; g.lineWidth = 1;
-  for (const e of [-ymax, -ymax / 2, 0, ymax / 2, ymax]) {
-    g.beginPath(); g.moveTo(L, y(e)); g.lineTo(w - R, y(e)); g.stroke();
-    g.fillText(e.toFixed(ymax < 10 ? 1 : 0) + "°", 4, y(e) + 4);
-  }
-  g.fillText("fixture time (s) · " + tmax.toFixed(0), w - 170, h - 6);
-  g.setLineDash([8, 5]); g.lineWidth = 2;
-  lines.forEach(([k, label, col], i) => {
-    const v = limits[k];
-    if (v > ymax) return;
-    g.strokeStyle = col; g.fillStyle = col;
-    for (const s of [1, -1]) { g.beginPath(); g.moveTo(L, y(s * v)); g.lineTo(w - R, y(s * v)); g.stroke(); }
-    g.fillText(label + " ±" + v + "°", L + 6 + i * (w - L - R) / 3, y(v) - 4);   // side by side, not stacked
-  });
-  g.setLineDash([]);
-  for (const p of pts) {
-    g.fillStyle = SEG_COLOUR[p[2]] || "#888";
-    g.fillRect(x(p[0]) - 1.5, y(Math.max(-ymax, Math.min(ymax, p[1]))) - 1.5, 3, 3);
-  }
-  const phase = live.phase;
-  text("plot-title", phase === "verification" ? "Heading error against the reference: verification, the calibrated "
-    + "output, against the recipe's limits"
-    : phase === "calibration" ? "Heading error against the reference: calibration, the unit's output before write-back "
-    + "(not judged)"
-    : "Heading error against the reference (shown while the poses run)");
-  c.dataset.phase = phase || "";
-  const rms = live.rms || {};
-  const part = (k) => rms[k] && rms[k].rms_deg != null ? k + " RMS " + rms[k].rms_deg.toFixed(2) + "°" : "";
-  text("plot-rms", [part("static"), part("dynamic")].filter(Boolean).join(" · ") +
-    (pts.length ? "  (live estimate; the verdict is scored after alignment)" : ""));
-  c.dataset.points = String(pts.length);
+function sound(units) {
+  const s = Panel.state;
+  if (!s || !s.header.sound || !Panel.haveControl() || !units.length) return;
+  try {
+    const ctx = new AudioContext();
+    const good = units.every((u) => u.verdict === "PASS" || u.verdict === "GOLDEN-PASS");
+    (good ? [0] : [0, 0.25, 0.5]).forEach((at) => {
+      const o = ctx.createOscillator(), g = ctx.createGain();
+      o.frequency.value = good ? 880 : 330;
+      g.gain.value = 0.2;
+      o.connect(g); g.connect(ctx.destination);
+      o.start(ctx.currentTime + at); o.stop(ctx.currentTime + at + 0.18);
+    });
+  } catch (e) { /* no audio here: the banner says it */ }
 }
 
-function onLive(d) {
-  if (!state || state.state !== "running") return;
-  if (d.phase !== live.phase) live = { phase: d.phase, points: [], rms: {} };
-  live.points = live.points.concat(d.points || []).slice(-3000);
-  if (d.rms) live.rms = d.rms;
-  state.run = Object.assign(state.run || {}, d.progress || {});
-  renderProgress(state.run);
-  drawPlot();
-}
-
-// -- the event stream --------------------------------------------------------------------
+// -- the event stream --------------------------------------------------------------------------
 function connect() {
-  events = new EventSource("/api/events");
+  const events = new EventSource("/api/events");
   events.addEventListener("open", () => { $("lost").hidden = true; setLink(true); });
   events.addEventListener("error", () => { $("lost").hidden = false; setLink(false); });
   events.addEventListener("state", (e) => {
     const s = JSON.parse(e.data);
-    if (s.live) live = s.live;
-    else if (state && s.state === "running" && state.state !== "running") live = { phase: "", points: [], rms: {} };
-    state = s;
+    if (s.live) Panel.live = s.live;
+    else if (Panel.state && s.state === "running" && Panel.state.state !== "running") {
+      Panel.live = { phase: "", points: [], rms: {} };
+    }
+    Panel.state = s;
+    if (!lang) setLanguage(localStorage.getItem("compass-eol-lang") || s.header.language || "en");
     render();
   });
   events.addEventListener("live", (e) => onLive(JSON.parse(e.data)));
@@ -263,40 +442,124 @@ function connect() {
     events.close();
     setLink(false);
     $("lost").hidden = false;
-    $("lost").textContent = "The panel server stopped. Reload the page when it runs again.";
+    text("lost", t("link.stopped"));
   });
+}
+
+function onLive(d) {
+  const s = Panel.state;
+  if (!s || s.state !== "running") return;
+  if (d.phase !== Panel.live.phase) Panel.live = { phase: d.phase, points: [], rms: {} };
+  Panel.live.points = Panel.live.points.concat(d.points || []).slice(-3000);
+  if (d.rms) Panel.live.rms = d.rms;
+  s.run = Object.assign(s.run || {}, d.progress || {});
+  renderProgress(s.run);
+  drawPlot(Panel, s);
 }
 
 function setLink(up) {
   const l = $("link");
   l.className = "link " + (up ? "up" : "down");
-  l.textContent = up ? "connected" : "reconnecting";
+  l.textContent = t(up ? "link.up" : "link.reconnecting");
 }
 
-// -- the operator's actions ---------------------------------------------------------------
-async function start(serial) {
-  const body = { serial: serial };
+// -- the operator's actions ---------------------------------------------------------------------
+async function start(units) {
+  const body = { units: units };
   if (!$("operator-row").hidden) body.operator = $("operator").value;
   $("start").disabled = true;
-  const r = await post("/api/start", body);
+  await act("/api/start", body);
   $("start").disabled = false;
-  if (!r.ok) {
-    text("ready-msg", r.error);
-    $("serial").select();
-    $("serial").focus();
-  }
 }
 
-$("start-form").addEventListener("submit", (e) => { e.preventDefault(); start($("serial").value); });
-$("read-unit").addEventListener("click", () => start(""));
-$("confirm").addEventListener("click", () => post("/api/confirm", { step: state ? state.step : -1 }));
-$("cancel").addEventListener("click", () => post("/api/cancel"));
-$("abort").addEventListener("click", () => post("/api/abort"));
-$("next").addEventListener("click", () => post("/api/next"));
-$("reset-shift").addEventListener("click", () => {
-  if (window.confirm("Start a new shift? The counters restart from now (the results stay in the store).")) {
-    post("/api/shift/reset");
+function scanned(serial) {
+  const s = Panel.state;
+  if (s.header.multi) {
+    const { undecided } = slotUnits();
+    if (undecided) { undecided.value = serial; afterSlotEnter(undecided); }
+    else Panel.queue(serial);
+    return;
   }
+  $("serial").value = serial;
+  start({ [s.header.slots[0]]: serial });
+}
+
+function afterSlotEnter(inp) {
+  const { units, undecided } = slotUnits();
+  if (undecided) { undecided.focus(); return; }
+  if (Object.keys(units).length) start(units);
+}
+
+function emptyEnter(inp) {
+  const s = Panel.state;
+  if (!s.header.serial_from_unit) { Panel.flash("ready.scan_first"); return; }
+  if (!readyAsked) { readyAsked = true; Panel.flash("ready.ask_unit"); return; }
+  readyAsked = false;
+  if (s.header.multi) { inp.dataset.fromUnit = "1"; inp.placeholder = t("unit.from_unit"); afterSlotEnter(inp); }
+  else start({ [s.header.slots[0]]: null });
+}
+
+$("start-form").addEventListener("submit", (e) => {
+  e.preventDefault();
+  const s = Panel.state;
+  if (!s || !Panel.haveControl()) return;
+  const el = document.activeElement;
+  if (s.header.multi) {
+    if (el && el.classList.contains("serial") && !el.value.trim()) return emptyEnter(el);
+    if (el && el.classList.contains("serial")) return afterSlotEnter(el);
+    const { units } = slotUnits();
+    return Object.keys(units).length ? start(units) : Panel.flash("ready.scan_first");
+  }
+  const serial = $("serial").value.trim();
+  if (!serial) return emptyEnter($("serial"));
+  start({ [s.header.slots[0]]: serial });
 });
-window.addEventListener("resize", drawPlot);
+$("read-unit").addEventListener("click", () => { readyAsked = true; emptyEnter($("serial")); });
+$("cancel").addEventListener("click", () => act("/api/cancel"));
+$("abort").addEventListener("click", () => Panel.abort());
+$("next").addEventListener("click", () => Panel.next());
+$("reset-shift").addEventListener("click", () => {
+  if (window.confirm(t("shift.confirm_reset"))) act("/api/shift/reset");
+});
+$("claim").addEventListener("click", () => openClaim(false));
+$("takeover").addEventListener("click", () => openClaim(true));
+$("release").addEventListener("click", async () => {
+  const r = await act("/api/control/release");
+  if (r.ok) sessionStorage.removeItem(KEY);
+  render();
+});
+let takeover = false;
+function openClaim(take) {
+  takeover = take;
+  $("claim-form").hidden = false;
+  $("claim-operator").value = (Panel.state && Panel.state.header.operator) || "";
+  $("claim-operator").focus();
+}
+$("claim-cancel").addEventListener("click", () => { $("claim-form").hidden = true; });
+$("claim-form").addEventListener("submit", async (e) => {
+  e.preventDefault();
+  const r = await post("/api/control/claim", { operator: $("claim-operator").value, screen: "bench",
+                                               takeover: takeover });
+  if (!r.ok) { text("ready-msg", r.error); return; }
+  sessionStorage.setItem(KEY, r.key);
+  $("claim-form").hidden = true;
+  shownState = "";
+  render();
+});
+$("tech-form").addEventListener("submit", async (e) => {
+  e.preventDefault();
+  const r = await post("/api/technician/sign-in", { pin: $("tech-pin").value });
+  $("tech-pin").value = "";
+  if (r.ok) sessionStorage.setItem(TECH, r.key);
+  text("tech-msg", r.ok ? "" : r.error);
+  renderDown(Panel.state);
+});
+$("tech-reset").addEventListener("click", () => techAct("/api/technician/reset-alarms"));
+$("tech-check").addEventListener("click", () => techAct("/api/technician/check"));
+$("lang").addEventListener("change", () => {
+  localStorage.setItem("compass-eol-lang", $("lang").value);
+  setLanguage($("lang").value);
+});
+window.addEventListener("resize", () => drawPlot(Panel, Panel.state));
+Keys.install();
 connect();

@@ -1,0 +1,76 @@
+"""The panel page driven as an operator does it, in a Selenium WebDriver: the browser tests and
+``compass-eol screenshots`` share these steps. Waits are on what the page shows, bounded only so that a
+broken panel fails instead of hanging."""
+
+from __future__ import annotations
+
+WAIT_S = 120
+ESCAPE, ENTER, F2 = "\ue00c", "\ue007", "\ue032"
+
+
+class PageTimeout(RuntimeError):
+    """The page never showed what a step waited for."""
+
+
+def wait(d, cond, what: str, timeout_s: float = WAIT_S):
+    from selenium.common.exceptions import TimeoutException
+    from selenium.webdriver.support.ui import WebDriverWait
+    try:
+        return WebDriverWait(d, timeout_s, poll_frequency=0.05).until(lambda d: cond(d))
+    except TimeoutException:
+        raise PageTimeout(f"the page never showed {what}; it shows state "
+                          f"{d.execute_script('return document.body.dataset.state')!r}, saying "
+                          f"{d.execute_script(_SAYS)!r}") from None
+
+
+_SAYS = "return ['ready-msg', 'queued', 'seat-text'].map(i => document.getElementById(i).textContent).join(' | ')"
+
+
+def js(d, expr: str):
+    return d.execute_script("return " + expr)
+
+
+def state_is(name: str):
+    return lambda d: js(d, "document.body.dataset.state") == name
+
+
+def scan(d, serial: str) -> None:
+    """A barcode scanner: a burst of keys ending in Enter, into whatever has the focus."""
+    from selenium.webdriver.common.action_chains import ActionChains
+    ActionChains(d).send_keys(serial + ENTER).perform()
+
+
+def key(d, k: str, hold_s: float = 0.0) -> None:
+    from selenium.webdriver.common.action_chains import ActionChains
+    ActionChains(d).key_down(k).pause(hold_s).key_up(k).perform()
+
+
+def type_serial(d, serial: str) -> None:
+    """A scan into the ready screen's serial input, once it has the focus."""
+    wait(d, lambda d: js(d, "document.activeElement.id") == "serial", "the serial input with focus")
+    scan(d, serial)
+
+
+def claim(d, operator: str = "op-7") -> None:
+    """The operator takes control of the station at the bench (every page starts as a view)."""
+    wait(d, lambda d: d.find_element("id", "claim").is_displayed(), "the claim button")
+    d.find_element("id", "claim").click()
+    field = d.find_element("id", "claim-operator")
+    field.clear()
+    field.send_keys(operator + ENTER)
+    wait(d, lambda d: d.find_element("id", "seat").get_attribute("data-mine") == "1", "control of the station")
+
+
+def confirm_step(d) -> None:
+    """The deliberate act a scanner cannot make: F2 held (past the step's settle time)."""
+    step = js(d, "Panel.state.step")
+    for _ in range(40):
+        key(d, F2, 1.3)
+        if d.execute_script("return Panel.state.state !== 'prompts' || Panel.state.step !== arguments[0]", step):
+            return
+    raise PageTimeout("holding F2 never confirmed the step")
+
+
+def confirm_steps(d) -> None:
+    while js(d, "Panel.state.state") == "prompts":
+        confirm_step(d)

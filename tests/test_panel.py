@@ -168,9 +168,9 @@ def test_a_bad_prompt_is_refused_naming_the_key(tmp_path, extra, key):
 
 # -- the real command ----------------------------------------------------------------------
 
-def _start_panel(tmp_path, *args, env=None) -> tuple[subprocess.Popen, str]:
+def _start_panel(tmp_path, *args, env=None, station=STATION) -> tuple[subprocess.Popen, str]:
     url_file = tmp_path / "url.txt"
-    proc = subprocess.Popen([*CLI, "panel", "--station", str(STATION), "--recipe", str(QUICK), "--url-file",
+    proc = subprocess.Popen([*CLI, "panel", "--station", str(station), "--recipe", str(QUICK), "--url-file",
                              str(url_file), "--data-dir", str(tmp_path / "data"), *map(str, args)],
                             cwd=ROOT, env={**os.environ, **(env or {})}, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
@@ -253,24 +253,10 @@ def test_a_host_the_station_config_names_is_answered_on_a_public_bind():
     assert not a.host_ok("evil.example:8080") and not a.host_ok("")
 
 
-def _poll(cond, what: str, bound_s: float = 120.0) -> None:
-    """Wait for a condition read over HTTP, a few times a second (a tight loop would load the panel it watches)."""
-    deadline = time.monotonic() + bound_s
-    while not cond():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"gave up waiting for {what}")
-        time.sleep(0.2)
 
 
-def _csrf(base: str) -> str:
-    with urllib.request.urlopen(base, timeout=10) as r:
-        page = r.read().decode()
-    return page.split('name="csrf" content="')[1].split('"')[0]
 
 
-def _state(base: str) -> dict:
-    with urllib.request.urlopen(base + "api/state", timeout=10) as r:
-        return json.loads(r.read())
 
 
 def test_sigterm_in_the_middle_of_a_run_aborts_it_levels_the_stage_and_stores_it(tmp_path, sim_factory):
@@ -425,3 +411,33 @@ def test_a_fault_needs_a_person_only_when_it_is_the_fixtures():
     assert attention_of(HostStarvedError("reference on /dev/pts/3", "late: host busy"), estop) is None
     assert attention_of(DeviceTimeoutError("compass on /dev/pts/5", "no reply"), estop) is None   # the unit's
     assert attention_of(ValueError("a bug"), estop) is None
+
+
+def test_the_panel_serves_https_with_the_certificate_and_key_of_the_station_config(tmp_path):
+    import ssl
+    subprocess.run(["openssl", "req", "-x509", "-newkey", "rsa:2048", "-nodes", "-days", "2", "-subj",
+                    "/CN=localhost", "-keyout", str(tmp_path / "panel.key"), "-out", str(tmp_path / "panel.crt")],
+                   check=True, capture_output=True, timeout=60)
+    station = tmp_path / "station.toml"
+    station.write_text(STATION.read_text().replace("serial_from_unit = true", 'serial_from_unit = true\n'
+                                                   'tls_cert = "panel.crt"\ntls_key = "panel.key"'))
+    proc, url = _start_panel(tmp_path, "--bind", "127.0.0.1:0", station=station)
+    try:
+        assert url.startswith("https://127.0.0.1:")
+        ctx = ssl.create_default_context(cafile=str(tmp_path / "panel.crt"))
+        ctx.check_hostname = False                              # the test certificate names localhost
+        with urllib.request.urlopen(url.replace("127.0.0.1", "localhost") + "api/state", context=ctx,
+                                    timeout=10) as r:
+            assert json.loads(r.read())["header"]["station"] == "SIM-01"
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 0, err
+
+
+def test_a_station_gives_both_tls_files_or_neither(tmp_path):
+    from compass_eol.stations.config import ConfigError, load_station
+    station = tmp_path / "station.toml"
+    station.write_text(STATION.read_text().replace("serial_from_unit = true", 'tls_cert = "panel.crt"'))
+    with pytest.raises(ConfigError, match="panel.tls_key: give both tls_cert and tls_key"):
+        load_station(station)

@@ -141,6 +141,20 @@ def test_the_live_view_is_thinned_to_a_few_points_per_update_but_its_rms_counts_
     assert live.summary()["dynamic"] == {"n": n, "rms_deg": pytest.approx(1.0)}
 
 
+def test_another_slots_live_error_pairs_through_the_sync_units_counter_and_the_slots_mounting():
+    from compass_eol.stations.live import PairedLiveError
+    clock, own = _Recorder(), _Recorder()
+    clock.labels = [Label(100, "verification", 0, "static"), Label(110, "verification", 0, "dynamic")]
+    clock.blocks.append(_block(range(100, 120), np.zeros(20)))
+    own.blocks.append(_block(range(7000, 7020), [(90.0 + 10 * k + 0.25) % 360 for k in range(20)]))
+    clock.ref.extend(_ref(c + 1, 10.0 * (c - 100)) for c in range(100, 120))     # the table's heading
+    live = PairedLiveError(own, 100.0, clock=clock, mount_deg=(90.0, 0.0, 0.0))  # turned 90 deg on the table
+    pts = live.take(max_points=100)
+    assert len(pts) == 20 and all(p[1] == pytest.approx(0.25) for p in pts)
+    assert [p[2] for p in pts] == ["static"] * 10 + ["dynamic"] * 10
+    assert live.summary()["dynamic"]["rms_deg"] == pytest.approx(0.25)
+
+
 # -- recipe prompts ------------------------------------------------------------------------
 
 def _recipe_with(tmp_path, extra: str) -> Path:

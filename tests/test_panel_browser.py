@@ -263,6 +263,9 @@ def test_a_four_slot_cycle_with_an_empty_slot_and_a_wrong_unit_shows_each_slots_
             _scan(d, serial)
         _wait(d, _state_is("running"), "the cycle running")
         _wait(d, lambda d: len(d.find_elements("css selector", "#run-tiles .tile")) == 3, "a tile per unit")
+        _wait(d, lambda d: d.find_elements("css selector", '#run-tiles .tile[data-slot="3"] .tile-rms'),
+              "slot 3's own live error, paired through the sync slot")
+        print("live tiles:", _el(d, "run-tiles").text.replace("\n", " | "))
         _wait(d, _state_is("done"), "the cycle's verdicts")
         tiles = {t.get_attribute("data-slot"): t.get_attribute("data-verdict")
                  for t in d.find_elements("css selector", "#done-tiles .tile")}

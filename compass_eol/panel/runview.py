@@ -8,7 +8,7 @@ import dataclasses
 import os
 from pathlib import Path
 
-from compass_eol.stations.live import LiveError
+from compass_eol.stations.live import LiveError, PairedLiveError
 from compass_eol.stations.progress import Progress
 
 from .shift import report_url
@@ -81,6 +81,8 @@ class PanelProgress(Progress):
         self.live: LiveError | None = None
         self.live_phase = ""
         self.live_points: list[list] = []
+        #: The other slots' units on a multi-slot fixture: their live error, for their tiles' RMS.
+        self.slot_live: dict[int, PairedLiveError] = {}
         self.ticker: asyncio.Task | None = None
 
     def limits(self) -> dict:
@@ -132,12 +134,26 @@ class PanelProgress(Progress):
     def recording(self, phase: str, recorder) -> None:
         if recorder is None:
             self._take_live()           # the last points of the phase
-            self.live = None
+            self.live, self.slot_live = None, {}
             return
         self.live = LiveError(recorder, self.control.recipe.sample_rate_hz)
         self.live_phase, self.live_points = phase, []
 
+    def slot_recording(self, phase: str, slot, recorder, clock) -> None:
+        self.slot_live[slot.number] = PairedLiveError(recorder, self.control.recipe.sample_rate_hz, clock=clock,
+                                                      mount_deg=tuple(slot.mount_deg))
+
     # -- the live view ---------------------------------------------------------------------
+    def _slots_rms(self) -> dict:
+        """Each slot's running RMS per segment (the sync slot's from the plotted error)."""
+        out = {}
+        for n, live in self.slot_live.items():
+            live.take(1)                # counts the new samples into its RMS (a tile draws no points)
+            out[str(n)] = live.summary()
+        if self.live is not None and self.control.station.fixture.multi:
+            out[str(self.control.station.fixture.sync_slot)] = self.live.summary()
+        return out
+
     def _progress(self) -> dict:
         return {"fraction": round(self.fraction, 4), "elapsed_s": round(self.elapsed_s, 1),
                 "left_s": round(self.left_s, 1)}
@@ -157,4 +173,5 @@ class PanelProgress(Progress):
             self.run.update(self._progress())
             self.control.hub.publish("live", {"phase": self.live_phase, "points": pts,
                                               "progress": self._progress(),
-                                              "rms": self.live.summary() if self.live else None})
+                                              "rms": self.live.summary() if self.live else None,
+                                              "slots": self._slots_rms()})

@@ -169,6 +169,9 @@ async def record_poses(group: list[Cycle], phase: str, poses) -> list:
     clock = logs[0]
     prog = first.station.progress
     prog.recording(phase, clock)
+    for c, log in zip(group[1:], logs[1:], strict=True):
+        if not isinstance(log, BaseException):
+            prog.slot_recording(phase, c.slot, log, clock)
     await clock.wait_streams()
     for i, pose in enumerate(poses):
         prog.at_pose(phase, i, len(poses), pose.name)

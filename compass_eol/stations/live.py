@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from compass_eol.calibration.frames import wrap180
+from compass_eol.calibration.frames import mounted, wrap180
 
 #: Compass samples kept to pair late reference samples with.
 KEEP_SAMPLES = 4096
@@ -51,32 +51,73 @@ class LiveError:
         """New points [t_s, error_deg, segment, pose], at most ``max_points`` evenly spread; the running
         RMS per segment counts every sample."""
         blocks, refs, labels = self.recorder.since(self.n_blocks, self.n_ref)
-        self.n_blocks += len(blocks)
+        self._add(blocks)
         self.n_ref += len(refs)
-        if blocks:
-            self.counters = np.concatenate([self.counters, *(b.counter for b in blocks)])[-KEEP_SAMPLES:]
-            self.headings = np.concatenate([self.headings, *(b.heading for b in blocks)])[-KEEP_SAMPLES:]
         if not refs or not self.counters.size:
             return []
         target = np.array([self.counters[-1] if r.sync_count is None else r.sync_count - 1 for r in refs],
                           np.int64)
-        i = np.clip(np.searchsorted(self.counters, target), 0, self.counters.size - 1)
-        ok = self.counters[i] == target
+        return self._points(target, target, np.array([r.heading for r in refs]), labels, max_points)
+
+    def _add(self, blocks) -> None:
+        self.n_blocks += len(blocks)
+        if blocks:
+            self.counters = np.concatenate([self.counters, *(b.counter for b in blocks)])[-KEEP_SAMPLES:]
+            self.headings = np.concatenate([self.headings, *(b.heading for b in blocks)])[-KEEP_SAMPLES:]
+
+    def _points(self, own: np.ndarray, clock: np.ndarray, ref_heading: np.ndarray, labels,
+                max_points: int) -> list[list]:
+        """The error at each reference sample whose compass sample (``own``, this unit's counter) is here;
+        ``clock`` the sync unit's counter the sequence labelled."""
+        if not self.counters.size:
+            return []
+        i = np.clip(np.searchsorted(self.counters, own), 0, self.counters.size - 1)
+        ok = self.counters[i] == own
         if not ok.any():
             return []
-        target, i = target[ok], i[ok]
-        err = wrap180(self.headings[i] - np.array([r.heading for r in refs])[ok])
-        seg, pose = _labels_at(labels, target)
+        i, clock = i[ok], clock[ok]
+        err = wrap180(self.headings[i] - ref_heading[ok])
+        seg, pose = _labels_at(labels, clock)
         for k, acc in self.rms.items():
             acc.add(err[seg == k])
         if self.t0 is None:
-            self.t0 = int(target[0])
-        t = (target - self.t0) / self.rate_hz
+            self.t0 = int(clock[0])
+        t = (clock - self.t0) / self.rate_hz
         pick = np.unique(np.linspace(0, err.size - 1, min(max_points, err.size)).round().astype(int))
         return [[round(float(t[j]), 3), round(float(err[j]), 4), str(seg[j]), int(pose[j])] for j in pick]
 
     def summary(self) -> dict:
         return {k: {"n": v.n, "rms_deg": v.rms} for k, v in self.rms.items()}
+
+
+@dataclass
+class PairedLiveError(LiveError):
+    """A unit in another slot than the sync slot: the reference reaches it only through the sync unit's
+    counter. Paired by sample count from both streams' first samples (they start side by side, so a
+    few samples apart at most: a fraction of a degree while turning, nothing at a dwell), against the
+    reference turned by the slot's mounting, as the fit does. An indication, as the sync unit's is: the
+    verdict is scored on each slot's aligned streams (stations/slotlog.py)."""
+
+    clock: object = None                # the sync slot's recorder: the reference samples and the labels
+    mount_deg: tuple = (0.0, 0.0, 0.0)
+    offset: int | None = None
+
+    def take(self, max_points: int = 40) -> list[list]:
+        blocks, _, _ = self.recorder.since(self.n_blocks, 0)
+        self._add(blocks)
+        clock_blocks, refs, labels = self.clock.since(0 if self.offset is None else 1 << 62, self.n_ref)
+        if self.offset is None:
+            if not (clock_blocks and self.counters.size):
+                return []
+            self.offset = int(self.counters[0]) - int(clock_blocks[0].counter[0])
+        self.n_ref += len(refs)
+        refs = [r for r in refs if r.sync_count is not None]
+        if not refs:
+            return []
+        clock = np.array([r.sync_count - 1 for r in refs], np.int64)
+        heading = mounted(np.array([r.heading for r in refs]), np.array([r.pitch for r in refs]),
+                          np.array([r.roll for r in refs]), self.mount_deg)[0]
+        return self._points(clock + self.offset, clock, heading, labels, max_points)
 
 
 def _labels_at(labels, counters: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

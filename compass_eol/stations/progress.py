@@ -44,6 +44,9 @@ class Progress:
     def recording(self, phase: str, recorder) -> None:
         """A stream recorder starts logging ``phase`` (``recorder`` None: it stopped)."""
 
+    def slot_recording(self, phase: str, slot, recorder, clock) -> None:
+        """The unit in ``slot`` (its FixtureConfig slot) records ``phase`` beside the sync slot's ``clock``."""
+
     def enter(self, phase: str, slots_in: list[int]) -> None:
         """``phase`` starts for the units of these slots (a slot of the cycle missing from it is out)."""
 

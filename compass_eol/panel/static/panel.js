@@ -248,6 +248,13 @@ function renderTiles(box, s, big) {
     const serial = document.createElement("div"); serial.className = "tile-serial mono";
     serial.textContent = u.serial || t("unit.from_unit");
     tile.append(head, v, serial);
+    const rms = !big && Panel.live.slots && Panel.live.slots[String(u.slot)];
+    if (rms && u.status === "in") {
+      const r = document.createElement("div"); r.className = "tile-rms";
+      r.textContent = ["static", "dynamic"].filter((k) => rms[k] && rms[k].rms_deg != null)
+        .map((k) => k + " " + rms[k].rms_deg.toFixed(2) + "°").join(" · ");
+      tile.append(r);
+    }
     if (big && u.reason) {
       const why = document.createElement("div"); why.className = "tile-reason";
       why.textContent = (u.phase ? u.phase + ": " : "") + u.reason;
@@ -452,6 +459,7 @@ function onLive(d) {
   if (d.phase !== Panel.live.phase) Panel.live = { phase: d.phase, points: [], rms: {} };
   Panel.live.points = Panel.live.points.concat(d.points || []).slice(-3000);
   if (d.rms) Panel.live.rms = d.rms;
+  if (d.slots && s.header.multi) { Panel.live.slots = d.slots; renderTiles($("run-tiles"), s, false); }
   s.run = Object.assign(s.run || {}, d.progress || {});
   renderProgress(s.run);
   drawPlot(Panel, s);

@@ -112,8 +112,8 @@ def create_app(control: PanelControl, access: Access, lifespan=None) -> Starlett
         Route("/api/session", on_loop(lambda r: JSONResponse({"csrf": c.csrf}))),
         Route("/api/units", on_loop(lambda r: JSONResponse((c.counters or {}).get("history", [])))),
         Route("/api/events", on_loop(lambda r: _events(r, c))),
-        Route("/api/control/claim", on_loop(lambda r: _act(r, lambda b: {"key": c.claim(
-            _text(b, "operator", ""), _text(b, "screen", ""), _flag(b, "takeover"))})), methods=["POST"]),
+        Route("/api/control/claim", on_loop(lambda r: _act(r, lambda b: c.claim(
+            _text(b, "operator", ""), _text(b, "screen", ""), _flag(b, "takeover")))), methods=["POST"]),
         Route("/api/control/release", act(lambda k, b: c.release(k)), methods=["POST"]),
         Route("/api/start", act(lambda k, b: c.start(k, _units(b, c.slots), _opt(b, "operator"))), methods=["POST"]),
         Route("/api/confirm", act(lambda k, b: c.confirm(k, _int(b, "step"), _number(b, "held_s"))),

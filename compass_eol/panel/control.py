@@ -115,12 +115,13 @@ class PanelControl:
             self.counters = {**self.counters, "error": f"counters not read: {str(e).splitlines()[0]}"}
 
     # -- control of the station --------------------------------------------------------------
-    def claim(self, operator: str, screen: str, takeover: bool = False) -> str:
+    def claim(self, operator: str, screen: str, takeover: bool = False) -> dict:
+        """This screen's key (kept by the screen, sent with each action) and its claim's public name."""
         operator = self._checked_operator(operator)
-        key = self.seat.claim(operator, screen[:40] or "a screen", takeover, self.state in (PROMPTS, RUNNING))
+        h = self.seat.claim(operator, screen[:40] or "a screen", takeover, self.state in (PROMPTS, RUNNING))
         self.operator = operator or self.operator
         self.publish()
-        return key
+        return {"key": h.key, "claim": h.claim}
 
     def release(self, key: str) -> None:
         if self.state in (PROMPTS, RUNNING):

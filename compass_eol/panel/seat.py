@@ -35,6 +35,8 @@ class Holder:
     since_utc: str
     #: What the screen called itself ("bench", "line controller"): shown to the views.
     screen: str
+    #: A public name for this claim: a screen knows it holds control when the state names its claim.
+    claim: str = dataclasses.field(default_factory=lambda: secrets.token_hex(6))
 
 
 class ControlSeat:
@@ -46,9 +48,9 @@ class ControlSeat:
         """Who holds control, as every screen may see it (never the key)."""
         h = self.holder
         return {"held": h is not None, "operator": h.operator if h else "", "since_utc": h.since_utc if h else "",
-                "screen": h.screen if h else ""}
+                "screen": h.screen if h else "", "claim": h.claim if h else ""}
 
-    def claim(self, operator: str, screen: str, takeover: bool, busy: bool) -> str:
+    def claim(self, operator: str, screen: str, takeover: bool, busy: bool) -> Holder:
         """A new key for this screen; refused while another screen holds control, unless ``takeover``
         between units (``busy``: a unit is being placed or running)."""
         h = self.holder
@@ -62,7 +64,7 @@ class ControlSeat:
             self._record("taken over", h.operator, h.screen, by=operator)
         self.holder = Holder(secrets.token_urlsafe(24), operator, utc_now(), screen)
         self._record("claimed", operator, screen)
-        return self.holder.key
+        return self.holder
 
     def release(self, key: str) -> None:
         self.check(key)

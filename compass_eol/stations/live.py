@@ -93,8 +93,9 @@ class LiveError:
 @dataclass
 class PairedLiveError(LiveError):
     """A unit in another slot than the sync slot: the reference reaches it only through the sync unit's
-    counter. Paired by sample count from both streams' first samples (they start side by side, so a
-    few samples apart at most: a fraction of a degree while turning, nothing at a dwell), against the
+    counter. Paired by sample count from both streams' first samples (they start side by side, a few
+    samples apart: about a degree while turning, nothing at a dwell, where the figures match the scored
+    ones), against the
     reference turned by the slot's mounting, as the fit does. An indication, as the sync unit's is: the
     verdict is scored on each slot's aligned streams (stations/slotlog.py)."""
 

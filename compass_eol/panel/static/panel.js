@@ -6,11 +6,13 @@
 const CSRF = document.querySelector('meta[name="csrf"]').content;
 const $ = (id) => document.getElementById(id);
 const KEY = "compass-eol-control";      // this tab's control key (sessionStorage: this tab only)
+const CLAIM = "compass-eol-claim";      // and the public name of its claim, which the state shows
 const TECH = "compass-eol-technician";
 let CAT = {};
 let lang = "";
 let shownState = "";                    // focus moves only when the state changes, never while someone types
 let shownStep = -1;
+let shownMine = false;                  // control gained (or lost) re-enters the screen: the focus goes there
 let shownVerdicts = "";
 let readyAsked = false;                 // an empty Enter asked once whether to read the serial from the unit
 
@@ -18,7 +20,10 @@ const Panel = {
   state: null,
   live: { phase: "", points: [], rms: {} },
   stepShownAt: 0,
-  haveControl() { return !!sessionStorage.getItem(KEY) && !!(this.state && this.state.control.held); },
+  haveControl() {     // the state names this tab's claim (a snapshot older than the claim does not)
+    const c = this.state && this.state.control;
+    return !!(c && c.held && sessionStorage.getItem(KEY) && c.claim === sessionStorage.getItem(CLAIM));
+  },
   flash(key, params) { text("ready-msg", t(key, params)); text("tech-msg", ""); },
   scanned(serial) { scanned(serial); },
   queue(serial) { act("/api/queue", { serial: serial }); },
@@ -122,7 +127,6 @@ function renderHeader(h) {
 
 function renderSeat(s) {
   const c = s.control, mine = Panel.haveControl();
-  if (!c.held) sessionStorage.removeItem(KEY);
   document.body.classList.toggle("view", !mine);
   $("seat").dataset.mine = mine ? "1" : "";
   for (const el of document.querySelectorAll("#start-form input")) el.readOnly = !mine;
@@ -392,7 +396,9 @@ function renderQueued(s) {
 function render() {
   const s = Panel.state;
   if (!s || !lang) return;
-  const entered = s.state !== shownState;
+  const mine = Panel.haveControl();
+  const entered = s.state !== shownState || mine !== shownMine;
+  shownMine = mine;
   document.body.dataset.state = s.state;
   renderHeader(s.header);
   renderSeat(s);
@@ -550,6 +556,7 @@ $("claim-form").addEventListener("submit", async (e) => {
                                                takeover: takeover });
   if (!r.ok) { text("ready-msg", r.error); return; }
   sessionStorage.setItem(KEY, r.key);
+  sessionStorage.setItem(CLAIM, r.claim);
   $("claim-form").hidden = true;
   shownState = "";
   render();

@@ -15,26 +15,22 @@ import asyncio
 import secrets
 import time
 
-from compass_eol.results.record import utc_now
 from compass_eol.stations.controller import Station
 from compass_eol.stations.names import BadNameError, check_operator
 from compass_eol.stations.offloop import off_loop
 from compass_eol.stations.production import Production, Refusal, RunRequest
 
-from . import down as station_down
+from .down import DOWN, Desk
 from .events import Hub
 from .runview import PanelProgress, Sim, unit_tile
 from .seat import ControlSeat, SeatRefused
 from .shift import ShiftBook
 
-READY, PROMPTS, RUNNING, DONE, DOWN = "ready", "prompts", "running", "done", "down"
+READY, PROMPTS, RUNNING, DONE = "ready", "prompts", "running", "done"
 #: Seconds a prompt's step is on screen before a confirmation counts (a scan that was already on its way
 #: when the step came up never confirms it), and how long the confirming key or button is held.
 SETTLE_S = 1.0
 HOLD_S = 1.0
-#: Wall seconds the fixture may take to answer a technician's check, and between e-stop polls.
-CHECK_TIMEOUT_S = 60.0
-ESTOP_POLL_S = 1.0
 
 
 class Refused(SeatRefused):
@@ -52,7 +48,8 @@ class PanelControl:
         self.production = Production(station)
         self.slots = [s.number for s in station.fixture.all_slots]
         self.seat = ControlSeat(self.cfg.data_dir / "panel" / f"control-{self.cfg.station_id}.jsonl")
-        self.technician = station_down.Technician(station_down.read_pin(self.cfg))
+        #: The station-down state and the technician's actions (panel/down.py).
+        self.desk = Desk(self)
         self.shift = ShiftBook(self.cfg.station_id, self.cfg.data_dir, self.cfg.store_path)
         self.view = PanelProgress(self)
         station.progress = self.view
@@ -71,9 +68,7 @@ class PanelControl:
         self.clock = time.monotonic
         self.notes: list[str] = []
         self.counters: dict = {}
-        self.down: station_down.Down | None = None
         self.task: asyncio.Task | None = None
-        self.watch: asyncio.Task | None = None
         self.version = 0
         self.exit_requested = ""
 
@@ -86,7 +81,7 @@ class PanelControl:
                 "require_operator": p.require_operator, "serial_from_unit": p.serial_from_unit,
                 "slots": self.slots, "multi": self.station.fixture.multi,
                 "sync_slot": self.station.fixture.sync_slot if self.station.fixture.multi else None,
-                "language": p.language, "sound": p.sound, "technician": self.technician.available,
+                "language": p.language, "sound": p.sound, "technician": self.desk.technician.available,
                 "settle_s": SETTLE_S, "hold_s": HOLD_S, "serial_max": 64}
 
     def snapshot(self, live: bool = True) -> dict:
@@ -98,7 +93,7 @@ class PanelControl:
                            for i, p in enumerate(self.recipe.prompts)],
                "units": [self.tiles[s] for s in self.slots if s in self.tiles],
                "run": self.view.run, "shift": self.counters, "limits": self.view.limits(),
-               "down": self.down.public() if self.down else None,
+               "down": self.desk.down.public() if self.desk.down else None,
                "unit_on_fixture": self.sim.on_fixture() if self.sim and self.state == READY else {}}
         if live:
             doc["live"] = self.view.live_doc()
@@ -143,7 +138,7 @@ class PanelControl:
         if self.state in (PROMPTS, RUNNING):
             raise Refused(409, f"a unit is already {'running' if self.state == RUNNING else 'being placed'}")
         if self.state == DOWN:
-            raise Refused(409, "the station is down: " + self.down.say["text"])
+            raise Refused(409, "the station is down: " + self.desk.down.say["text"])
         if operator is not None:
             self.operator = self._checked_operator(operator)
             self.seat.set_operator(key, self.operator)
@@ -241,12 +236,13 @@ class PanelControl:
             raise Refused(409, "the station is down: it takes no unit until the fixture is put right")
         if self.state != DONE:
             raise Refused(409, "the unit is not done yet")
-        await self._ready()
+        await self.ready()
 
-    async def _ready(self) -> None:
+    async def ready(self) -> None:
+        """Ready for the next units (after a verdict, or once the fixture checks out after it was down)."""
         if self.sim is not None:
             await off_loop("placing the next simulated units", 15.0, self.sim.place_next, list(self.units))
-        self.state, self.tiles, self.message, self.down = READY, {}, "", None
+        self.state, self.tiles, self.message, self.desk.down = READY, {}, "", None
         self.publish()
 
     async def reset_shift(self, key: str) -> None:
@@ -282,88 +278,16 @@ class PanelControl:
         await self.refresh_counters()
         self.state = DONE
         if attention is not None:
-            self._go_down(attention)
+            self.desk.go_down(attention)
         self.publish()
-
-    # -- station down ----------------------------------------------------------------------
-    def _go_down(self, attention) -> None:
-        self.state = DOWN
-        self.down = station_down.Down(attention, station_down.instruction(attention, station_down.alarm_words(
-            attention)), utc_now())
-        watch = self._watch_estop() if self.down.estop else self._check_fixture(ready_if_ok=False)
-        self.watch = asyncio.create_task(watch, name="panel-down")
-
-    async def _watch_estop(self) -> None:
-        """Until the e-stop is released at the fixture (software never resets it): then the fixture check."""
-        fx, safety = self.station.fixture, self.cfg.safety
-        from compass_eol.stations.service import estop_pressed
-        while self.state == DOWN and self.down is not None and self.down.estop:
-            try:
-                pressed = await off_loop("asking the drives about the e-stop", 15.0, estop_pressed, fx, safety)
-            except Exception:
-                pressed = None
-            if pressed is False:
-                await self._check_fixture(ready_if_ok=True)
-                return
-            await asyncio.sleep(ESTOP_POLL_S)
-
-    def sign_in(self, pin: str) -> str:
-        try:
-            return self.technician.sign_in(pin)
-        except PermissionError as e:
-            raise Refused(403, str(e)) from None
-
-    def _technician(self, key: str) -> None:
-        if not self.technician.ok(key):
-            raise Refused(403, "a technician's action: sign in with the technician PIN")
-
-    async def reset_alarms(self, key: str) -> None:
-        """The drive alarms the station config lets a technician reset, then the fixture check."""
-        self._technician(key)
-        if self.state != DOWN:
-            raise Refused(409, "the station is not down")
-        from compass_eol.stations.service import reset_alarms
-        self.down.actions = await off_loop("resetting drive alarms", CHECK_TIMEOUT_S, reset_alarms,
-                                           self.station.fixture, self.cfg.safety)
-        await self._check_fixture(ready_if_ok=True)
-
-    async def check(self, key: str) -> None:
-        """The technician asks for the fixture check; ready again only if it passes."""
-        self._technician(key)
-        if self.state != DOWN:
-            raise Refused(409, "the station is not down")
-        await self._check_fixture(ready_if_ok=True)
-
-    async def _check_fixture(self, ready_if_ok: bool) -> None:
-        """The fixture's lines (the technician's view); ready again only when asked and every line is ok
-        (a stuck axis answers like a good one: it needs a person's look, not only a check)."""
-        from compass_eol.stations.service import fixture_ready
-        self.down.checking = True
-        self.publish()
-        try:
-            checks = await off_loop("checking the fixture", CHECK_TIMEOUT_S, fixture_ready, self.station.fixture,
-                                    self.cfg.safety)
-        except Exception as e:
-            checks = [_check("fixture check", False, str(e).splitlines()[0] if str(e) else type(e).__name__)]
-        self.down.checks = [{"device": c.device, "ok": c.ok, "detail": c.detail} for c in checks]
-        self.down.checking = False
-        if ready_if_ok and all(c.ok for c in checks) and self.state == DOWN:
-            await self._ready()
-        else:
-            self.publish()
 
     # -- shutdown ------------------------------------------------------------------------
     async def shutdown(self, reason: str) -> None:
         """The server is stopping: a running unit is aborted (safe state, record), then the streams end."""
         self.exit_requested = reason
-        if self.watch is not None:
-            self.watch.cancel()
+        self.desk.close()
         if self.state == RUNNING and self.task is not None:
             self.station.abort(reason)
             await asyncio.shield(self.task)
         self.hub.close()
 
-
-def _check(device: str, ok: bool, detail: str):
-    from compass_eol.fixture.probe import Check
-    return Check(device, ok, detail)

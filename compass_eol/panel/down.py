@@ -14,17 +14,26 @@ the devices' own lines are kept as they are, for the technician.
 
 from __future__ import annotations
 
+import asyncio
 import dataclasses
 import hmac
 import os
 import secrets
 from pathlib import Path
 
+from compass_eol.fixture.probe import Check
+from compass_eol.results.record import utc_now
 from compass_eol.stations.attention import Attention, Need
+from compass_eol.stations.offloop import off_loop
 
 from .i18n import english
+from .seat import SeatRefused
 
 PIN_ENV = "COMPASS_EOL_TECHNICIAN_PIN"
+DOWN = "down"
+#: Wall seconds the fixture may take to answer a technician's check, and between e-stop polls.
+CHECK_TIMEOUT_S = 60.0
+ESTOP_POLL_S = 1.0
 
 #: A device named by its driver, in the operator's words (the first name that matches).
 _DEVICE_WORDS = (("azimuth", "device.turntable"), ("pitch", "device.tilt"), ("roll", "device.tilt"),
@@ -116,3 +125,87 @@ class Technician:
 
     def sign_out(self, key: str) -> None:
         self.keys.discard(key)
+
+
+class Desk:
+    """The panel's station-down state and the technician's actions on it, for one PanelControl."""
+
+    def __init__(self, control):
+        self.control = control
+        self.technician = Technician(read_pin(control.cfg))
+        self.down: Down | None = None
+        self.watch: asyncio.Task | None = None
+
+    def go_down(self, attention: Attention) -> None:
+        """The panel takes no unit until the fixture is put right; the e-stop is watched, anything else
+        checked once for the technician's view."""
+        self.control.state = DOWN
+        self.down = Down(attention, instruction(attention, alarm_words(attention)), utc_now())
+        watch = self._watch_estop() if self.down.estop else self._check_fixture(ready_if_ok=False)
+        self.watch = asyncio.create_task(watch, name="panel-down")
+
+    def close(self) -> None:
+        if self.watch is not None:
+            self.watch.cancel()
+
+    @property
+    def _fixture(self):
+        return self.control.station.fixture, self.control.cfg.safety
+
+    def _is_down(self) -> bool:
+        return self.control.state == DOWN and self.down is not None
+
+    async def _watch_estop(self) -> None:
+        """Until the e-stop is released at the fixture (software never resets it): then the fixture check."""
+        from compass_eol.stations.service import estop_pressed
+        while self._is_down() and self.down.estop:
+            try:
+                pressed = await off_loop("asking the drives about the e-stop", 15.0, estop_pressed, *self._fixture)
+            except Exception:
+                pressed = None
+            if pressed is False:
+                await self._check_fixture(ready_if_ok=True)
+                return
+            await asyncio.sleep(ESTOP_POLL_S)
+
+    def sign_in(self, pin: str) -> dict:
+        try:
+            return {"key": self.technician.sign_in(pin)}
+        except PermissionError as e:
+            raise SeatRefused(403, str(e)) from None
+
+    def _allowed(self, key: str) -> None:
+        if not self.technician.ok(key):
+            raise SeatRefused(403, "a technician's action: sign in with the technician PIN")
+        if not self._is_down():
+            raise SeatRefused(409, "the station is not down")
+
+    async def reset_alarms(self, key: str) -> None:
+        """The drive alarms the station config lets a technician reset, then the fixture check."""
+        from compass_eol.stations.service import reset_alarms
+        self._allowed(key)
+        self.down.actions = await off_loop("resetting drive alarms", CHECK_TIMEOUT_S, reset_alarms, *self._fixture)
+        await self._check_fixture(ready_if_ok=True)
+
+    async def check(self, key: str) -> None:
+        """The technician asks for the fixture check; ready again only if it passes."""
+        self._allowed(key)
+        await self._check_fixture(ready_if_ok=True)
+
+    async def _check_fixture(self, ready_if_ok: bool) -> None:
+        """The fixture's lines (the technician's view); ready again only when asked and every line is ok
+        (a stuck axis answers like a good one: it needs a person's look, not only a check)."""
+        from compass_eol.stations.service import fixture_ready
+        down = self.down
+        down.checking = True
+        self.control.publish()
+        try:
+            checks = await off_loop("checking the fixture", CHECK_TIMEOUT_S, fixture_ready, *self._fixture)
+        except Exception as e:
+            checks = [Check("fixture check", False, str(e).splitlines()[0] if str(e) else type(e).__name__)]
+        down.checks = [{"device": c.device, "ok": c.ok, "detail": c.detail} for c in checks]
+        down.checking = False
+        if ready_if_ok and all(c.ok for c in checks) and self._is_down():
+            await self.control.ready()
+        else:
+            self.control.publish()

@@ -88,6 +88,7 @@ class ControlSeat:
             h.operator = operator
 
     def _record(self, event: str, operator: str, screen: str, **extra) -> None:
+        # one line appended to a local file, as the log handler writes its line on the same loop
         entry = {"utc": utc_now(), "event": event, "operator": operator, "screen": screen, **extra}
         log.info("panel control %s: %s", event, json.dumps(entry, ensure_ascii=False))
         try:

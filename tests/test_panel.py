@@ -389,7 +389,7 @@ def test_every_shipped_language_has_every_text_the_page_uses():
     from compass_eol.panel.i18n import FOLDER, catalogue
     static = FOLDER.parent
     page = (static / "index.html").read_text(encoding="utf-8")
-    code = "".join((static / f).read_text(encoding="utf-8") for f in ("panel.js", "input.js", "plot.js"))
+    code = "".join(f.read_text(encoding="utf-8") for f in sorted(static.glob("*.js")))
     used = set(re.findall(r'data-i18n="([^"]+)"', page)) | set(re.findall(r'\bt\("([a-z_]+\.[a-z_]+)"', code))
     used |= set(re.findall(r'flash\("([a-z_.]+)"', code)) | set(re.findall(r'"((?:plot|down|device)\.[a-z_]+)"', code))
     assert sorted(p.stem for p in FOLDER.glob("*.json")) == sorted(LANGUAGES)

@@ -265,11 +265,11 @@ def test_a_four_slot_cycle_with_an_empty_slot_and_a_wrong_unit_shows_each_slots_
         _wait(d, lambda d: len(d.find_elements("css selector", "#run-tiles .tile")) == 3, "a tile per unit")
         _wait(d, lambda d: d.find_elements("css selector", '#run-tiles .tile[data-slot="3"] .tile-rms'),
               "slot 3's own live error, paired through the sync slot")
-        print("live tiles:", _el(d, "run-tiles").text.replace("\n", " | "))
         _wait(d, _state_is("done"), "the cycle's verdicts")
         tiles = {t.get_attribute("data-slot"): t.get_attribute("data-verdict")
                  for t in d.find_elements("css selector", "#done-tiles .tile")}
         assert tiles == {"1": "PASS", "2": "WRONG UNIT", "3": "PASS", "4": "EMPTY"}, _el(d, "done-tiles").text
+        assert _el(d, "done-reason").text == "This cycle: 2 PASS · 1 WRONG UNIT · 1 EMPTY"
         size = d.find_element("css selector", '#done-tiles .tile[data-slot="1"] .tile-verdict').value_of_css_property(
             "font-size")
         assert float(size.removesuffix("px")) >= 40                 # readable from two metres

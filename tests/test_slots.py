@@ -259,15 +259,6 @@ def test_loop_asks_each_slot_and_prints_the_tally(tmp_path):
     assert not (tmp_path / "data" / "SIM000022").exists()
 
 
-def test_the_panel_refuses_a_multi_slot_station_in_one_line(tmp_path):
-    import subprocess
-    import sys
-    p = subprocess.run([sys.executable, "-m", "compass_eol", "panel", "--station", str(SIM4), "--recipe", str(QUICK)],
-                       capture_output=True, text=True, cwd=ROOT, timeout=60)
-    assert p.returncode == 2 and "the panel runs one-unit stations" in p.stderr
-    assert len(p.stderr.strip().splitlines()) == 1
-
-
 def test_a_slot_is_paired_across_slips_of_the_host_clock_that_bend_both_streams():
     """Two units on crystals 40 ppm apart, streamed by one simulator whose clock stood still three times
     (160 ms each, at the same host instant for both streams), each read a few ms late at random and the

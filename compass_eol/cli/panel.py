@@ -78,12 +78,21 @@ def cmd_panel(args) -> int:
 
 
 def _banner(control, access, port: int, url_file: Path | None) -> str:
-    """Where the panel is and where its token is (never the token): a generated one is written to a file
-    only this user can read; the --url-file (0600) holds the whole URL for a kiosk."""
+    """Where the panel is and where its token is (never the token)."""
+    from compass_eol.panel.build import panel_url
+    where = _write_access_files(control.cfg, access, port, url_file)
+    r = control.recipe
+    return (f"compass-eol panel: station {control.cfg.station_id}, recipe {r.name} {r.version}; open "
+            f"{panel_url(access, port, False)}" + (f" with the token in {where} (not shown; open the URL with "
+            "?token=<token> once)" if access.token else "")
+            + "; Ctrl-C stops (a running unit is aborted and made safe first)")
+
+
+def _write_access_files(cfg, access, port: int, url_file: Path | None) -> str:
+    """A generated token to a file only this user can read, the --url-file (0600, the whole URL for a
+    kiosk); returns where the token is ("" without one)."""
     from compass_eol.common.fileio import atomic_write_text
     from compass_eol.panel.build import config_token, panel_url, token_file
-
-    cfg = control.cfg
     _, where = config_token(cfg)
     if access.token and not where:
         where = str(token_file(cfg))
@@ -91,8 +100,4 @@ def _banner(control, access, port: int, url_file: Path | None) -> str:
         atomic_write_text(where, access.token + "\n", mode=0o600)
     if url_file is not None:
         atomic_write_text(url_file, panel_url(access, port, True) + "\n", mode=0o600)
-    r = control.recipe
-    return (f"compass-eol panel: station {cfg.station_id}, recipe {r.name} {r.version}; open "
-            f"{panel_url(access, port, False)}" + (f" with the token in {where} (not shown; open the URL with "
-            "?token=<token> once)" if access.token else "")
-            + "; Ctrl-C stops (a running unit is aborted and made safe first)")
+    return where

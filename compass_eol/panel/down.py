@@ -123,9 +123,6 @@ class Technician:
     def ok(self, key: str) -> bool:
         return any(hmac.compare_digest(key.encode(), k.encode()) for k in self.keys)
 
-    def sign_out(self, key: str) -> None:
-        self.keys.discard(key)
-
 
 class Desk:
     """The panel's station-down state and the technician's actions on it, for one PanelControl."""

@@ -62,19 +62,20 @@ def _good_unit(d, cam: Camera):
 
 
 def _from_unit(d):
-    """The serial read from the unit: an empty Enter asks once, the second reads it."""
+    """A unit whose serial is read from it (an empty Enter asks once, the second reads it), its steps
+    confirmed: the cycle runs."""
     wait(d, state_is("ready"), "ready")
     d.execute_script("document.getElementById('serial').value = ''")
     type_serial(d, "")
     type_serial(d, "")
     wait(d, lambda d: js(d, "document.body.dataset.state") != "ready", "the unit's steps")
+    confirm_steps(d)
 
 
 def _bad_unit(d, p: PanelThread, cam: Camera):
     wait(d, state_is("ready"), "ready")
     p.sim.place_unit(7, kind="dead_axis")
     _from_unit(d)
-    confirm_steps(d)
     wait(d, state_is("done"), "the FAIL verdict")
     cam.shot("fail", "FAIL: the unit is defective (here a dead magnetometer axis); the reason says which "
              "measurement failed.")
@@ -86,7 +87,6 @@ def _station_down(d, p: PanelThread, cam: Camera):
     p.sim.place_unit(8)
     p.sim.inject(parse_fault("alarm:azimuth"))
     _from_unit(d)
-    confirm_steps(d)
     wait(d, state_is("down"), "the station down")
     cam.shot("down", "Station down: a drive alarm needs a person. The operator reads what to do; no unit is "
              "taken until the fixture is put right.")
@@ -102,7 +102,6 @@ def _station_down(d, p: PanelThread, cam: Camera):
 def _estop(d, p: PanelThread, cam: Camera):
     p.sim.inject(parse_fault("estop"))
     _from_unit(d)
-    confirm_steps(d)
     wait(d, state_is("down"), "the e-stop")
     cam.shot("estop", "The e-stop, shown as such: release it at the fixture. Software never resets it; the "
              "panel returns to ready by itself once it is released and the fixture checks out.")
@@ -112,7 +111,6 @@ def _estop(d, p: PanelThread, cam: Camera):
 
 def _abort(d, cam: Camera):
     _from_unit(d)
-    confirm_steps(d)
     wait(d, lambda d: js(d, "document.getElementById('run-pose').textContent").startswith("pose 2"), "pose 2")
     key(d, ESCAPE)
     wait(d, state_is("done"), "the ABORTED verdict")

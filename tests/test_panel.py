@@ -368,6 +368,8 @@ def test_the_panel_refuses_a_start_its_gates_refuse_and_marks_engineering_mode(t
         op.claim("OP1")
         code, body = op.call("/api/start", {"serial": "SIM000001"})
         assert code == 409 and "golden check required on SIM-01: no GOLDEN-PASS yet" in body["error"]
+        code, body = op.call("/api/start", {"serial": "GOLD01"})         # the master, never a product
+        assert code == 409 and "serial GOLD01 is a golden unit of SIM-01" in body["error"]
         assert op.state()["state"] == "ready" and p.sim.snapshot()["axes"]["azimuth"]["requests"] == 0
     with PanelThread(station, QUICK, tmp_path / "data2", engineering=True) as p:
         op = ApiClient(p.url)

@@ -259,8 +259,10 @@ def test_a_golden_check_gates_production_fails_on_a_magnetised_table_and_passes_
     report = sorted((data / "SIM000001").glob("*/report.html"))[-1].read_text()
     assert "Golden check: figures against the unit" in report
     assert "GOLDEN run</b>: never counted in yield" in report
+    sim.place_unit(2)                                           # production runs products, never the master
     assert _run(station, ep, data, QUICK) == 0                  # unblocked
     sim.inject(parse_fault("magnetised_table::10"))             # a steel tool on the table: +10 uT for every unit
+    sim.place_unit(1)
     assert _run(station, ep, data, QUICK, "--golden", "--serial", "SIM000001") == 1
     out = capsys.readouterr().out
     assert "GOLDEN-FAIL" in out and "hard_iron_x_uT drifted +" in out
@@ -268,8 +270,50 @@ def test_a_golden_check_gates_production_fails_on_a_magnetised_table_and_passes_
     assert "the last golden check on SIM-01 FAILED" in capsys.readouterr().out
     sim.service()                                               # demagnetised
     assert _run(station, ep, data, QUICK, "--golden", "--serial", "SIM000001") == 0
+    sim.place_unit(2)
     assert _run(station, ep, data, QUICK) == 0
     assert _run(station, ep, data, QUICK, "--golden", "--serial", "SIM000002") == 2   # not a golden unit
+
+
+def test_a_golden_unit_is_a_master_refused_in_production_and_characterised_without_write_back(
+        tmp_path, sim_ep, capsys):
+    import tomllib
+    sim, ep = sim_ep
+    assert _run(STATION, ep, tmp_path / "cal", QUICK) == 0       # calibrated once as a product, then kept
+    station = _station(tmp_path, '[golden]\n\n[[golden.units]]\nserial = "SIM000001"\n')   # no baseline yet
+    data = tmp_path / "data"
+    moved = {name: d.requests for name, d in sim.drives.items()}
+    for extra in ((), ("--engineering",)):                     # typed: refused before anything moves
+        assert _run(station, ep, data, QUICK, "--serial", "SIM000001", *extra) == 2
+        assert "serial SIM000001 is a golden unit of SIM-01" in capsys.readouterr().out
+    assert {name: d.requests for name, d in sim.drives.items()} == moved and not data.exists()
+    firmware = sim.slots[0].firmware
+    held = firmware.active
+    assert _run(station, ep, data, QUICK) == 2                  # read from the unit: the wrong unit, nothing stored
+    out = capsys.readouterr().out
+    assert "wrong unit: compass on " in out and "the unit reports serial SIM000001 is a golden unit" in out
+    assert "nothing stored" in out
+    assert not (data / "SIM000001").exists()
+    assert _run(station, ep, data, QUICK, "--golden", "--serial", "SIM000001") == 2     # nothing to check against
+    assert "has no baseline yet" in capsys.readouterr().err
+    assert _run(station, ep, data, QUICK, "--characterise", "3", "--serial", "SIM000001") == 0
+    out = capsys.readouterr().out
+    assert "characterisation of SIM000001: 3 complete run(s) of 3, no write-back; fewer than 10" in out
+    proposal = out[out.index("\n[[golden.units]]") + 1:]
+    table = tomllib.loads(proposal)["golden"]["units"][0]
+    assert table["serial"] == "SIM000001" and {"hard_iron_x_uT", "static_heading_rmse"} <= set(table["baseline"])
+    assert all(b["tolerance"] > 0 for b in table["baseline"].values())
+    from compass_eol.results.store import open_store
+    store = open_store(data / "results.sqlite", create=False)
+    runs = store.runs()
+    store.close()
+    assert [(r["mode"], r["verdict"]) for r in runs] == [("golden", "PASS")] * 3        # never in yield
+    recs = [__import__("json").loads(f.read_text()) for f in sorted((data / "SIM000001").glob("*/record.json"))]
+    assert all("write-back" not in [p["name"] for p in r["phases"]] for r in recs)
+    assert firmware.active == held and firmware is sim.slots[0].firmware     # the master keeps its own block
+    checked = _station(tmp_path, "[golden]\n\n" + proposal.replace("\n\n", "\n"))
+    assert _run(checked, ep, data, QUICK, "--golden", "--serial", "SIM000001") == 0
+    assert "SIM000001: GOLDEN-PASS" in capsys.readouterr().out
 
 
 def test_a_magnetised_table_trips_the_hard_iron_chart_and_blocks_production_until_a_golden_pass(

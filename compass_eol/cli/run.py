@@ -45,14 +45,19 @@ class RunOptions:
     operator: str = ""
     mode: str = "production"
     repeat: int = 1
+    #: A golden unit's characterisation: --repeat runs without write-back, then its proposed baseline.
+    characterise: bool = False
     #: Wait for Enter at each operator step at a terminal (the demo only prints them).
     wait_prompts: bool = True
 
 
 def options(args) -> RunOptions:
-    mode = "golden" if args.golden else "engineering" if args.engineering else "production"
+    mode = "golden" if args.golden or args.characterise else "engineering" if args.engineering else "production"
+    if args.characterise is not None and not 2 <= args.characterise <= 1000:
+        raise UsageError(f"--characterise {args.characterise}: from 2 to 1000 runs (25 or more recommended)")
+    repeat = args.characterise or max(1, args.repeat)
     return RunOptions(args.station, args.recipe, args.serial, tuple(args.slot or ()), args.loop, args.endpoints,
-                      args.data_dir, sim_options(args), args.operator, mode, max(1, args.repeat))
+                      args.data_dir, sim_options(args), args.operator, mode, repeat, bool(args.characterise))
 
 
 def cmd_run(args) -> int:
@@ -68,6 +73,8 @@ def execute(opts: RunOptions) -> int:
     cfg = load_station(opts.station)
     check_operator(opts.operator)
     first = first_units(opts, cfg)              # before anything is started, connected or moved
+    if opts.mode == "golden":
+        _golden_ready(opts, cfg)
     from compass_eol.stations.compose import SimOptions
     with open_station(cfg, opts.recipe, endpoints=opts.endpoints, data_dir=opts.data_dir,
                       sim=opts.sim or SimOptions()) as opened:
@@ -76,10 +83,40 @@ def execute(opts: RunOptions) -> int:
         from compass_eol.stations.production import Production
         from compass_eol.stations.progress import Progress
         station = opened.station(Progress(sys.stderr), operator=opts.operator)
+        kept: list = []
         try:
-            return _cycles(opts, Production(station), first)
+            status = _cycles(opts, Production(station), first, kept)
         finally:
             station.close()
+    if opts.characterise:
+        _print_proposal(opts.serial, kept)
+    return status
+
+
+def _golden_ready(opts: RunOptions, cfg) -> None:
+    """A golden check needs its unit's baseline; a characterisation makes one (the gate checks the serial)."""
+    if opts.loop or cfg.fixture.multi:
+        raise UsageError("--golden and --characterise run one golden unit: not with --loop or a multi-slot station")
+    unit = cfg.quality.golden.unit(opts.serial) if opts.serial else None
+    if unit is not None and not unit.baseline and not opts.characterise:
+        raise UsageError(f"golden unit {opts.serial} has no baseline yet ({cfg.path}: golden.units): characterise "
+                         f"it first: compass-eol run --characterise 25 --serial {opts.serial} ...")
+
+
+def _print_proposal(serial: str, records: list) -> None:
+    """The golden unit's baseline from its characterisation runs: mean and 4 s of each figure, as TOML."""
+    from compass_eol.quality import golden
+    runs = [r.measurements for r in records if r.verdict not in ("ERROR", "ABORTED")]
+    props = golden.propose(runs)
+    few = len(runs) < golden.MIN_CHARACTERISATION_RUNS
+    print(f"characterisation of {serial}: {len(runs)} complete run(s) of {len(records)}, no write-back"
+          + ("; fewer than 10: a first look only (25 recommended)" if few else ""))
+    if not props:
+        print("no baseline proposed: fewer than 2 complete runs")
+        return
+    print(f"proposed baseline (expected: the mean; tolerance: {golden.TOLERANCE_SDS:g} sd of these runs; paste it "
+          "over the unit's [[golden.units]] table):")
+    print(golden.proposal_toml(serial, props), end="")
 
 
 def first_units(opts: RunOptions, cfg) -> dict[int, str | None] | None:
@@ -116,7 +153,7 @@ def parse_slots(texts: tuple[str, ...], cfg) -> dict[int, str | None]:
     return out
 
 
-def _cycles(opts: RunOptions, prod, first) -> int:
+def _cycles(opts: RunOptions, prod, first, kept: list) -> int:
     """Cycle after cycle (one without --loop); the exit status of the worst unit of all."""
     import signal
 
@@ -132,7 +169,7 @@ def _cycles(opts: RunOptions, prod, first) -> int:
             if units is None:
                 break
             for _ in range(opts.repeat):
-                _cycle(opts, prod, RunRequest(units, opts.mode, opts.operator), tally)
+                _cycle(opts, prod, RunRequest(units, opts.mode, opts.operator), tally, kept)
             if not opts.loop:
                 break
     except KeyboardInterrupt:
@@ -145,8 +182,8 @@ def _cycles(opts: RunOptions, prod, first) -> int:
     return EXIT[max(tally, key=SEVERITY.index, default="PASS")]
 
 
-def _cycle(opts: RunOptions, prod, request, tally: Counter) -> None:
-    """One cycle: the units' gates, the operator's steps, the run, a verdict line per unit."""
+def _cycle(opts: RunOptions, prod, request, tally: Counter, kept: list) -> None:
+    """One cycle: the units' gates, the operator's steps, the run, a verdict line per unit (its record kept)."""
     import asyncio                      # here: importing it costs every other command (an offline fit) ~60 ms
     multi = prod.station.fixture.multi
     adm = asyncio.run(prod.admit(request))
@@ -172,6 +209,8 @@ def _cycle(opts: RunOptions, prod, request, tally: Counter) -> None:
         for w in u.warnings:
             print(f"compass-eol: warning: {w}", flush=True)
         tally[u.result.record.verdict] += 1
+        if opts.characterise:
+            kept.append(u.result.record)
     if multi:
         print("cycle: " + "; ".join(f"slot {u.slot} {u.result.record.serial}: {u.result.record.verdict}"
                                     if u.result else f"slot {u.slot}: WRONG UNIT" for u in outcomes), flush=True)
@@ -304,6 +343,9 @@ def add_parser(sub) -> None:
     m.add_argument("--golden", action="store_true",
                    help="a golden-unit check (--serial of one of the station's golden.units): no write-back; "
                    "GOLDEN-PASS/GOLDEN-FAIL against its baseline (exit 0/1); never in yield")
+    m.add_argument("--characterise", type=int, metavar="N",
+                   help="a golden unit's characterisation: N golden-mode runs (no write-back), then its proposed "
+                   "baseline and tolerances (mean, 4 sd) as a TOML table")
     m.add_argument("--engineering", action="store_true",
                    help="run a recipe the station does not accept in production: marked ENGINEERING, never in yield")
     p.add_argument("--repeat", type=int, default=1, metavar="N",

@@ -128,15 +128,16 @@ def _golden(top, check_name) -> GoldenPolicy:
             check_name(serial, "serial")
         except ValueError as e:
             raise t.err("serial", str(e)) from None
-        b = t.table("baseline")
+        b = t.table("baseline", required=False)     # none yet: run --golden --characterise N
         base = {}
-        for k in list(b.data):
+        for k in list(b.data) if b is not None else ():
             if k not in FIGURES:
                 raise b.err(k, f"not a figure a golden check can compare (known: {', '.join(FIGURES)})")
             f = b.table(k)
             base[k] = Baseline(f.get("expected", float), f.get("tolerance", float, lo=0.0))
             f.done()
-        b.done()
+        if b is not None:
+            b.done()
         t.done()
         units.append(GoldenUnit(serial, base))
     shifts = tuple(g.get("shift_starts", list, []))

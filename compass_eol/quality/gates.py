@@ -4,20 +4,23 @@ Checked before anything connects or moves, in this order; the first that
 fails refuses the run with one line (exit 2 on the command line, the
 message on the panel):
 
-0. the instruments: the reference module and the fixture must not be past
-   their calibration due dates (ISO 9001 7.1.5);
+0. the golden unit: a golden unit's serial is refused in production and
+   engineering (a master, never written to; only --golden runs it);
 1. the recipe: a station that lists its production recipes accepts no other
    in production; with --engineering anything valid runs, marked ENGINEERING;
-2. the golden check: when the station requires one (every N hours, every
+2. the instruments: the reference module and the fixture must not be past
+   their calibration due dates (ISO 9001 7.1.5);
+3. the golden check: when the station requires one (every N hours, every
    shift), production waits for a GOLDEN-PASS young enough;
-3. drift: with drift.block_production, a broken control-chart rule since the
+4. drift: with drift.block_production, a broken control-chart rule since the
    last GOLDEN-PASS holds production until a golden check passes;
-4. the route: a serial that has FAILed production.max_attempts times is
+5. the route: a serial that has FAILed production.max_attempts times is
    refused (it goes to rework, not round again).
 
 The line's own route check (the before_start hook) runs after these, in
-quality/hooks.py. Engineering and golden runs skip 2-4: they are not
-production and never count in yield.
+quality/hooks.py. Engineering runs are checked against 0 and 1 only, golden runs
+only for being a golden unit's: they are not production and never count in
+yield.
 """
 
 from __future__ import annotations
@@ -30,7 +33,7 @@ from compass_eol.results.record import Mode
 
 from .charts import Chart, chart
 from .config import QualityConfig
-from .golden import GOLDEN_FAIL, GOLDEN_PASS
+from .golden import GOLDEN_FAIL, GOLDEN_PASS, refusal
 
 PRODUCTION, ENGINEERING, GOLDEN = Mode.PRODUCTION, Mode.ENGINEERING, Mode.GOLDEN
 
@@ -62,6 +65,9 @@ def check(cfg, recipe, serial: str | None, mode: str, now: dt.datetime | None = 
             raise GateRefused(f"--golden needs --serial of a golden unit of {cfg.station_id} "
                               f"({cfg.path}: golden.units: {names})")
         return gate
+    golden_unit = refusal(cfg, serial) if serial is not None else None
+    if golden_unit:
+        raise GateRefused(golden_unit)
     if q.recipes:
         ok = q.approved(recipe.name, recipe.version, recipe.sha256)
         if ok is None and mode == PRODUCTION:

@@ -11,10 +11,13 @@ unit: GOLDEN-PASS or GOLDEN-FAIL, never in yield.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
+
+import numpy as np
 
 from compass_eol.results.record import Verdict
 
-from .config import GoldenUnit
+from .config import FIGURES, GoldenUnit
 
 GOLDEN_PASS, GOLDEN_FAIL = Verdict.GOLDEN_PASS, Verdict.GOLDEN_FAIL
 #: The phases of a golden check: no write-back (the golden unit keeps its own calibration).
@@ -34,3 +37,52 @@ def judge(values: dict, unit: GoldenUnit) -> tuple[str, str, dict]:
             bad.append(f"{name} drifted {'(missing)' if drift is None else f'{drift:+.3g}'} "
                        f"(tolerance +-{b.tolerance:g})")
     return (GOLDEN_FAIL if bad else GOLDEN_PASS), "; ".join(bad), figures
+
+
+def refusal(cfg, serial: str, what: str = "serial") -> str | None:
+    """Why a production or engineering run may not touch ``serial`` (a golden unit of the station), or None."""
+    if cfg.quality.golden.unit(serial) is None:
+        return None
+    return (f"{what} {serial} is a golden unit of {cfg.station_id} ({cfg.path}: golden.units): a master, not a "
+            "product; only `run --golden` runs it, and it is never written to")
+
+
+#: A proposed tolerance in standard deviations of the unit's own runs: a figure of a stable fixture leaves
+#: +-4 s about 1 check in 16,000 (normal data); 4 to 6 is the usual range.
+TOLERANCE_SDS = 4.0
+#: Runs below which a characterisation is only a first look (a type 1 study asks for 25).
+MIN_CHARACTERISATION_RUNS = 10
+
+
+@dataclass(frozen=True)
+class Proposal:
+    figure: str
+    n: int
+    mean: float
+    sd: float
+
+    @property
+    def tolerance(self) -> float | None:
+        return TOLERANCE_SDS * self.sd if self.sd > 0 else None
+
+
+def propose(runs: list[dict]) -> list[Proposal]:
+    """From the measurements of a golden unit's characterisation runs (no write-back): each figure a golden
+    check can follow that every run has, its mean and its spread."""
+    out = []
+    for name in FIGURES:
+        vals = np.array([m["value"] for r in runs for m in r if m["name"] == name and m["value"] is not None], float)
+        if vals.size == len(runs) and vals.size >= 2 and np.isfinite(vals).all():
+            out.append(Proposal(name, int(vals.size), float(vals.mean()), float(vals.std(ddof=1))))
+    return out
+
+
+def proposal_toml(serial: str, props: list[Proposal]) -> str:
+    """The [[golden.units]] table to paste into the station config, each figure with its n, mean and sd."""
+    lines = ["[[golden.units]]", f'serial = "{serial}"']
+    for p in props:
+        lines.append(f"[golden.units.baseline.{p.figure}]          # n {p.n}, sd {p.sd:.4g}")
+        lines.append(f"expected = {p.mean:.6g}")
+        lines.append(f"tolerance = {p.tolerance:.4g}" if p.tolerance is not None else
+                     "# tolerance: undefined (every run gave the same value: set it from the resolution)")
+    return "\n".join(lines) + "\n"

@@ -172,6 +172,12 @@ class CompassFirmware:
             self.source = compass_protocol.SOURCE_COMMITTED
         self.nv_source = self.source
 
+    def restore_flash(self, nv: bytes, nv_source: int, now: float) -> None:
+        """Power up holding the block a unit committed before it left the fixture."""
+        self.nv, self.nv_source = nv, nv_source
+        self.active, self.source = nv, nv_source
+        self._set_rate(compass_protocol.ParamBlock.decode(nv).sample_rate_hz, now)
+
     def due(self, now: float) -> list[tuple[int, bytes]]:
         """Deferred replies whose work is done by ``now`` (the work is done first)."""
         out, keep = [], []

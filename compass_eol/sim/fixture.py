@@ -154,6 +154,9 @@ class SimulatedFixture:
                                   sim.reference_heading_noise_deg, sim.reference_tilt_noise_deg,
                                   sim.reference_latency_s)
         self.slots = [self._new_slot(i) for i in range(len(fixture.all_slots))]
+        #: Each unit's committed parameter block once it leaves the fixture (its flash): a unit placed again
+        #: (a golden unit back from its cabinet, a retest) comes back with what it holds.
+        self._flash: dict[str, tuple[bytes, int]] = {}
         self._lines: dict[str, _Line] = {}
         self._pending = sorted((f for f in sim.faults if f.at_s is not None), key=lambda f: f.at_s)
         self._now_faults = [f for f in sim.faults if f.at_s is None]
@@ -290,10 +293,13 @@ class SimulatedFixture:
         with its factory block, powered up with its stream off."""
         def place():
             sl = self.slots[slot - 1]
+            old = sl.firmware
+            self._flash[sl.unit.serial] = (old.nv, old.nv_source)
             sl.unit = make_unit(kind or self.sim.unit_kind, unit_seed, serial)
-            table = sl.firmware.table_field_uT           # the fixture's, not the unit's
             sl.firmware = self._firmware(sl, np.random.default_rng([self.sim.seed, 1, unit_seed]))
-            sl.firmware.table_field_uT = table
+            sl.firmware.table_field_uT = old.table_field_uT      # the fixture's, not the unit's
+            if sl.unit.serial in self._flash:
+                sl.firmware.restore_flash(*self._flash[sl.unit.serial], self.clock.now())
             sl.present = True
         self.call(place)
 

@@ -20,8 +20,9 @@ import numpy as np
 from compass_eol.calibration.dynamic import DynamicOptions
 from compass_eol.calibration.errors import InsufficientDataError
 from compass_eol.fixture.errors import FixtureError, ProtocolError
+from compass_eol.quality.golden import refusal as golden_refusal
 from compass_eol.results import series as plot_series
-from compass_eol.results.record import run_folder
+from compass_eol.results.record import Mode, run_folder
 
 from .aligned import DelayError, align
 from .files import host_map, save_stream_arrays, savez
@@ -31,7 +32,7 @@ from .offloop import Job, Pending, off_loop
 from .phases import StationFault
 from .recorder import StreamRecorder
 from .sequence import planned_fixture_s, run_pose
-from .session import FixtureSession
+from .session import FixtureSession, SerialMismatch
 from .verification import verification
 from .writeback import to_block
 
@@ -115,6 +116,7 @@ async def unit_check(c: Cycle) -> None:
         c.station.cfg.check_serial(ident.serial, "the unit reports serial")
     except BadNameError as e:
         raise InvalidReportedSerial(str(e)) from None
+    _not_a_golden_unit(c, ident.serial)
     rec.serial = ident.serial
     rec.unit = {"model": ident.model, "firmware": ident.firmware}
     c.run_dir = c.station.cfg.data_dir / run_folder(rec.serial, rec.started_utc, rec.run_id)
@@ -123,6 +125,14 @@ async def unit_check(c: Cycle) -> None:
     except FixtureError:
         pass                            # not streaming: some firmware answers an error
     rec.params_before = await s.call("reading the unit's parameters", _held_block, c.compass)
+
+
+def _not_a_golden_unit(c: Cycle, serial: str) -> None:
+    """A golden unit read from the fixture in a production or engineering run is the wrong unit: nothing is
+    written to it and nothing is stored (quality/gates.py refuses the serial typed before)."""
+    why = None if c.rec.mode == Mode.GOLDEN else golden_refusal(c.station.cfg, serial, "the unit reports serial")
+    if why:
+        raise SerialMismatch(c.compass.name, why)
 
 
 async def fixture_check(s: FixtureSession, cycles: list[Cycle]) -> None:

@@ -69,7 +69,7 @@ class Filing:
         if out.measurement is not None:
             ms = [m for m in ms if m.name != out.measurement.name] + [out.measurement]
         rec.measurements = [m.to_json() for m in ms]
-        if out.verdict is None and rec.mode == Mode.GOLDEN:
+        if out.verdict is None and rec.mode == Mode.GOLDEN and self._has_baseline(rec.serial):
             self._judge_golden(cyc)
         elif out.verdict is None:
             rec.verdict, rec.reason = verdicts.verdict_of(ms), verdicts.failed_reason(ms)
@@ -91,6 +91,12 @@ class Filing:
             return ""
         return (f" (the simulated fixture's clock stood still {lost:.2f} s during this run: this host did not run the "
                 "simulator in time, so the device named may not be at fault)")
+
+    def _has_baseline(self, serial: str) -> bool:
+        """A golden unit without a baseline yet is being characterised: its runs are judged on the recipe's
+        limits (PASS/FAIL, mode golden, never in yield: no golden check); any other serial is an ERROR."""
+        unit = self.cfg.quality.golden.unit(serial)
+        return unit is None or bool(unit.baseline)
 
     def _judge_golden(self, cyc: Cycle) -> None:
         """Every phase ran on a golden unit: its figures against its baseline (the recipe's limits are

@@ -108,7 +108,8 @@ def test_a_type1_study_follows_its_formulas():
 
 
 @pytest.mark.parametrize("bad, why", [
-    (np.zeros((10, 1, 3)), "each at least 2"),
+    (np.arange(6.0).reshape(1, 2, 3), "at least 2 parts"),
+    (np.arange(20.0).reshape(10, 2, 1), "and 2 repeats"),
     (np.where(np.arange(90).reshape(10, 3, 3) == 5, np.nan, 1.0), "every cell"),
     (np.ones((3, 2, 2)), "no variation"),
 ])
@@ -126,7 +127,9 @@ def test_results_grr_reads_a_csv_and_prints_the_study_and_writes_its_page(tmp_pa
         main(["results", "grr", "--crossed", "--csv", str(f), "--tolerance", "8", "-o", str(tmp_path / "p.html")]) == 0
     )
     out = capsys.readouterr().out
-    assert "gauge R&R                   0.09143      7.76" in out and "ndc 4" in out and "27.86" in out
+    assert "gauge R&R                     0.09143      7.76" in out and "ndc 4" in out and "27.86" in out
+    assert "part x operator      18      0.3590     0.01994     0.434   0.974" in out     # the row, always
+    assert "interaction: p 0.974 > alpha 0.05: pooled into repeatability" in out
     page = (tmp_path / "p.html").read_text()
     assert "<svg" in page and "gauge R&amp;R" in page
     f.write_text("part,group,value\nP1,A,x\n")

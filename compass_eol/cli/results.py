@@ -44,21 +44,8 @@ def add_parser(sub) -> None:
                                       "against limits with Cpk, trends per unit")
     _window(s)
     s.add_argument("--station-id")
-    s = rs.add_parser("grr", help="gauge study: type 1 (one unit, repeated) or crossed (units x operators or "
-                                  "stations x repeats, AIAG ANOVA method); a table, and a page with -o")
-    kind = s.add_mutually_exclusive_group(required=True)
-    kind.add_argument("--type1", metavar="SERIAL", help="type 1 study of this unit's runs")
-    kind.add_argument("--crossed", action="store_true", help="crossed study of the runs in the window")
-    s.add_argument("--measurement", default="static_heading_rmse", help="default static_heading_rmse")
-    s.add_argument("--by", choices=("operator", "station"), default="operator", help="crossed: the second factor")
-    s.add_argument("--csv", type=Path, help="crossed: read part,group,value rows from this file instead of the store")
-    s.add_argument("--tolerance", type=float, help="default: the recipe's limit on the measurement (one-sided: "
-                   "limit - 0)")
-    s.add_argument("--reference", type=float, help="type 1: the unit's reference value (for bias and Cgk)")
-    s.add_argument("--k", type=float, default=20.0, help="type 1: percent of the tolerance (default 20; some use 15)")
-    s.add_argument("-o", "--output", type=Path, help="write the study as an HTML page with its plot")
-    _window(s)
-    s.add_argument("--station-id")
+    from .quality import add_parsers as add_quality_parsers
+    add_quality_parsers(rs, _window)
     rs.add_parser("sync", help="upload runs the line database missed (idempotent)")
     p.set_defaults(func=main)
 
@@ -68,7 +55,7 @@ def _window(s) -> None:
     s.add_argument("--until", help="ISO 8601 date or time, exclusive (a bare date: the end of that day)")
 
 
-def _instants(args) -> tuple[str | None, str | None]:
+def instants(args) -> tuple[str | None, str | None]:
     from compass_eol.results.query import parse_instant
     since = parse_instant(args.since, "--since") if args.since is not None else None
     until = parse_instant(args.until, "--until", end_of_day=True) if args.until is not None else None
@@ -100,44 +87,15 @@ def main(args) -> int:
         w.close()
         print(f"uploaded {done} run(s); {left} still pending" + (f" ({w.last_error})" if left else ""))
         return 0 if not left else 3
+    from . import quality
     if args.results_command == "grr" and args.csv:
-        return grr(None, args)
+        return quality.grr(None, args)
     store = _store(args)
     try:
-        return {"show": show, "list": list_runs, "report": report, "export": export,
-                "summary": summary, "grr": grr}[args.results_command](store, args)
+        return {"show": show, "list": list_runs, "report": report, "export": export, "summary": summary,
+                **quality.COMMANDS}[args.results_command](store, args)
     finally:
         store.close()
-
-
-def grr(store, args) -> int:
-    """A gauge study (quality/study.py); its StudyErrors are bad input (exit 2)."""
-    from compass_eol.common.fileio import atomic_write_text
-    from compass_eol.quality import study
-    from compass_eol.quality.msa import crossed, type1
-    if args.csv:
-        cells, lim = study.read_csv(args.csv), None
-        s = crossed(cells.y, study.tolerance_of(None, args.tolerance, args.measurement) if args.tolerance else None)
-        text, fig = study.crossed_text(s, args.csv.name, "group", cells.note), study.crossed_figure(cells, s, "group")
-    else:
-        since, until = _instants(args)
-        recs = store.records(since, args.station_id, until)
-        if args.type1:
-            vals, lim = study.type1_values(recs, args.type1, args.measurement)
-            t = type1(vals, study.tolerance_of(lim, args.tolerance, args.measurement), args.reference, args.k)
-            text, fig = study.type1_text(t, args.measurement, args.type1), study.type1_figure(vals, t)
-        else:
-            cells, lim = study.crossed_cells(recs, args.measurement, args.by)
-            s = crossed(cells.y, study.tolerance_of(lim, args.tolerance, args.measurement))
-            text, fig = (
-                study.crossed_text(s, args.measurement, args.by, cells.note),
-                study.crossed_figure(cells, s, args.by),
-            )
-    print(text)
-    if args.output:
-        atomic_write_text(args.output, study.page(f"gauge study: {args.measurement}", text, fig))
-        print(f"page: {args.output}", file=summary_stream(args.output))
-    return 0
 
 
 def _row(r: dict) -> str:
@@ -165,7 +123,7 @@ def show(store, args) -> int:
 
 
 def list_runs(store, args) -> int:
-    since, until = _instants(args)
+    since, until = instants(args)
     rows = store.runs(since, args.verdict, args.station_id, args.limit, until=until, newest_first=True)
     if args.json:
         for r in rows:
@@ -209,7 +167,7 @@ def export(store, args) -> int:
     import io
 
     from compass_eol.common.fileio import atomic_write_text
-    since, until = _instants(args)
+    since, until = instants(args)
     docs = store.records(since, args.station_id, until)
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
@@ -241,7 +199,7 @@ def _cpk(values: np.ndarray, low: float | None, high: float | None) -> float | N
 
 def summary(store, args) -> int:
     from compass_eol.results.query import MIN_TREND_UNITS, unit_yield
-    since, until = _instants(args)
+    since, until = instants(args)
     docs = store.records(since, args.station_id, until)
     final = [d for d in docs if d["verdict"] in FINAL]
     y = unit_yield(final)

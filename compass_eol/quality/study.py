@@ -1,16 +1,21 @@
 """`compass-eol results grr`: a gauge study from the results store (or a CSV), as a table and an HTML page.
 
-Type 1: the runs of one serial (one unit measured again and again on one
-station). Crossed: serials (the parts) x operators or stations x repeats;
-each cell takes its first r runs, r the smallest cell's count, and the page
-says so. The tolerance is the recipe's limit on the measurement, taken from
-the records (one-sided: the limit minus 0), unless --tolerance gives one.
+Type 1: the runs of one serial (one unit measured again and again) on one
+station, in one mode (production by default; a golden unit's are golden).
+Crossed: serials (the parts) x operators or stations x repeats; each cell
+takes its first r runs, r the smallest cell's count. Type 3: serials x
+repeats on one station, no operator; serials with a single run are left
+out. Every study prints what it used (n, station, mode, window, what was left
+out) at its top. The tolerance is the recipe's limit on the measurement,
+taken from the records (one-sided: the limit minus 0), unless --tolerance
+gives one.
 """
 
 from __future__ import annotations
 
 import csv
 import html
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -18,7 +23,35 @@ import numpy as np
 
 from .msa import Crossed, StudyError, Type1
 
-JUDGED = ("PASS", "FAIL")
+#: Runs whose measurements were made and judged (a golden check's too).
+JUDGED = ("PASS", "FAIL", "GOLDEN-PASS", "GOLDEN-FAIL")
+MODES = ("production", "engineering", "golden", "any")
+
+
+@dataclass(frozen=True)
+class Selection:
+    """Which runs a study takes: a station (None: the runs must all be one station's) and a mode."""
+
+    station: str | None = None
+    mode: str = "production"
+    window: str = ""
+
+    def take(self, records: list[dict], one_station: bool) -> list[dict]:
+        runs = [r for r in records if r.get("verdict") in JUDGED
+                and (self.mode == "any" or (r.get("mode") or "production") == self.mode)
+                and (self.station is None or r.get("station_id") == self.station)]
+        stations = sorted({r.get("station_id") for r in runs})
+        if one_station and len(stations) > 1:
+            raise StudyError(f"these runs are from {len(stations)} stations ({', '.join(stations)}): a study of one "
+                             "measurement system takes one: give --station-id")
+        return runs
+
+    def scope(self, runs: list[dict], left_out: str = "") -> str:
+        stations = ", ".join(sorted({r.get("station_id") or "?" for r in runs})) or "none"
+        times = sorted(r["started_utc"] for r in runs)
+        span = f", {times[0]} to {times[-1]}" if times else ""
+        return (f"runs: {len(runs)} judged {self.mode} run(s), station {stations}{span}"
+                + (f" (window {self.window})" if self.window else "") + (f"; {left_out}" if left_out else ""))
 
 
 @dataclass(frozen=True)
@@ -33,13 +66,15 @@ class Cells:
 
 def _value(rec: dict, name: str) -> tuple[float | None, dict | None]:
     m = next((m for m in rec.get("measurements", []) if m.get("name") == name), None)
-    return (None, None) if m is None or m.get("value") is None else (float(m["value"]), m)
+    if m is None or m.get("value") is None or not math.isfinite(m["value"]):
+        return None, None
+    return float(m["value"]), m
 
 
 def tolerance_of(limit: dict | None, given: float | None, name: str) -> float:
     """The given tolerance, else the limit's: high - low, or a one-sided limit minus the natural bound 0."""
     if given is not None:
-        if not given > 0:
+        if not (math.isfinite(given) and given > 0):
             raise StudyError(f"--tolerance {given!r} must be positive")
         return given
     if limit is None or (limit.get("high") is None and limit.get("low") is None):
@@ -51,31 +86,65 @@ def tolerance_of(limit: dict | None, given: float | None, name: str) -> float:
     return float(t)
 
 
-def type1_values(records: list[dict], serial: str, name: str) -> tuple[list[float], dict | None]:
+def type1_values(records: list[dict], serial: str, name: str,
+                 sel: Selection = Selection()) -> tuple[list[float], dict | None, str]:
+    """The unit's values in test order, a limit for the tolerance, and the study's scope line."""
+    every = [r for r in records if r.get("serial") == serial and r.get("verdict") in JUDGED]
+    runs = sel.take(every, one_station=True)
     vals, lim = [], None
-    for r in records:
-        if r.get("serial") == serial and r.get("verdict") in JUDGED:
-            v, m = _value(r, name)
-            if v is not None:
-                vals.append(v)
-                lim = lim or m
+    for r in runs:
+        v, m = _value(r, name)
+        if v is not None:
+            vals.append(v)
+            lim = lim or m
     if not vals:
-        raise StudyError(f"no judged run of {serial} has a value for {name}")
-    return vals, lim
+        modes = sorted({r.get("mode") or "production" for r in every})
+        hint = f" (its runs are {', '.join(modes)}: give --mode)" if modes and sel.mode not in modes else ""
+        raise StudyError(f"no judged {sel.mode} run of {serial} has a value for {name}{hint}")
+    other = len(every) - len(runs)
+    return vals, lim, sel.scope(runs, f"{other} other run(s) of {serial} left out (station or mode)" if other else "")
 
 
-def crossed_cells(records: list[dict], name: str, by: str) -> tuple[Cells, dict | None]:
+def crossed_cells(records: list[dict], name: str, by: str,
+                  sel: Selection = Selection()) -> tuple[Cells, dict | None, str]:
+    runs = sel.take(records, one_station=by != "station")
     cells: dict[tuple[str, str], list[float]] = {}
     lim = None
-    for r in records:
-        if r.get("verdict") not in JUDGED:
-            continue
+    for r in runs:
         v, m = _value(r, name)
         g = r.get("operator") if by == "operator" else r.get("station_id")
         if v is not None and g:
             cells.setdefault((r["serial"], g), []).append(v)
             lim = lim or m
-    return _balance(cells, by), lim
+    if not cells:
+        what = "an operator" if by == "operator" else "a station"
+        raise StudyError(f"no judged {sel.mode} run in these runs has {what} and a value for {name}"
+                         + (": run with --operator, or study --by station" if by == "operator" else ""))
+    c = _balance(cells, by)
+    return c, lim, sel.scope(runs, c.note)
+
+
+def type3_cells(records: list[dict], name: str, sel: Selection = Selection()) -> tuple[Cells, dict | None, str]:
+    """Serials x repeats on one station (no operator); serials measured once cannot show repeatability."""
+    runs = sel.take(records, one_station=True)
+    cells: dict[tuple[str, str], list[float]] = {}
+    lim = None
+    for r in runs:
+        v, m = _value(r, name)
+        if v is not None:
+            cells.setdefault((r["serial"], r.get("station_id") or ""), []).append(v)
+            lim = lim or m
+    once = [k for k, v in cells.items() if len(v) < 2]
+    for k in once:
+        del cells[k]
+    if len(cells) < 2:
+        raise StudyError(f"a type 3 study needs at least 2 units measured 2 or more times each; these runs have "
+                         f"{len(cells)} (run each unit with --repeat N)")
+    c = _balance(cells, "station")
+    notes = [n for n in (c.note, f"{len(once)} serial(s) measured once left out" if once else "",
+                         "fewer than the 10 parts a type 3 study asks for (25 usual)" if len(c.parts) < 10 else "")
+             if n]
+    return c, lim, sel.scope(runs, "; ".join(notes))
 
 
 def _balance(cells: dict, by: str) -> Cells:
@@ -92,63 +161,103 @@ def _balance(cells: dict, by: str) -> Cells:
     return Cells(y, parts, groups, note)
 
 
-def read_csv(path: Path) -> Cells:
-    """Columns part, group (operator or station) and value; a header row names them."""
+def read_csv(path: Path, type3: bool = False) -> Cells:
+    """Columns part, group (operator or station; not for a type 3 study) and value; a header row names them."""
     try:
         with open(path, newline="", encoding="utf-8") as f:
             rows = list(csv.DictReader(f))
     except (OSError, UnicodeDecodeError) as e:
         raise StudyError(f"{path}: cannot read: {getattr(e, 'strerror', None) or e}") from None
-    need = {"part", "group", "value"}
+    need = {"part", "value"} if type3 else {"part", "group", "value"}
     if not rows or not need <= set(rows[0]):
-        raise StudyError(f"{path}: expected the columns part, group, value")
+        cols = "part, value" if type3 else "part, group, value"
+        raise StudyError(f"{path}: expected the columns {cols}")
     cells: dict = {}
     for i, row in enumerate(rows, start=2):
         try:
             v = float(row["value"])
         except (TypeError, ValueError):
             raise StudyError(f"{path}: line {i}: value {row['value']!r} is not a number") from None
-        cells.setdefault((row["part"], row["group"]), []).append(v)
+        if not math.isfinite(v):
+            raise StudyError(f"{path}: line {i}: value {row['value']!r} is not a finite number")
+        for col in sorted(need - {"value"}):
+            if not (row.get(col) or "").strip():
+                raise StudyError(f"{path}: line {i}: column {col} is empty")
+        cells.setdefault((row["part"].strip(), "" if type3 else row["group"].strip()), []).append(v)
     return _balance(cells, "group")
 
 
 # -- output ----------------------------------------------------------------------------------
 
-def type1_text(t: Type1, name: str, serial: str) -> str:
+def index_text(v: float) -> str:
+    """A capability index to 2 decimals, rounded down: 1.3296 prints 1.32, never 1.33 beside "below 1.33"."""
+    return f"{math.floor(v * 100) / 100:.2f}"
+
+
+def type1_text(t: Type1, name: str, serial: str, scope: str = "") -> str:
     ok = "" if t.capable is None else (" (capable: Cg, Cgk >= 1.33)" if t.capable else " (NOT capable: below 1.33)")
     few = "  (fewer than the 25 a type 1 study asks for: run --repeat for more)" if t.n < 25 else ""
     lines = [f"type 1 study of {name} on {serial}: n = {t.n}, mean {t.mean:.4g}, s {t.s:.4g}, tolerance {t.tolerance:g}"
-             f" (K {t.k_pct:g} %, {t.width:g} s){few}", f"Cg  {t.cg:.2f}"]
+             f" (K {t.k_pct:g} %, {t.width:g} s){few}"] + ([scope] if scope else []) + [f"Cg  {index_text(t.cg)}"]
     lines.append("Cgk -    (give --reference for the bias and Cgk)" if t.cgk is None else
-                 f"Cgk {t.cgk:.2f}   bias {t.bias:+.4g} (95 % interval {t.bias_ci[0]:+.4g} to {t.bias_ci[1]:+.4g}; "
-                 f"t {t.t:.2f}, p {t.p:.3g}){ok}")
+                 f"Cgk {index_text(t.cgk)}   bias {t.bias:+.4g} (95 % interval {t.bias_ci[0]:+.4g} to "
+                 f"{t.bias_ci[1]:+.4g}; t {t.t:.2f}, p {t.p:.3g}){ok}")
     return "\n".join(lines)
 
 
 COMPONENTS = (("grr", "gauge R&R"), ("repeatability", "  repeatability (EV)"),
               ("reproducibility", "  reproducibility (AV)"), ("operator", "    operator or station"),
               ("interaction", "    interaction"), ("part", "part to part (PV)"), ("total", "total (TV)"))
+TYPE3_COMPONENTS = (("grr", "gauge R&R = repeatability"), ("part", "part to part (PV)"), ("total", "total (TV)"))
 
 
-def crossed_text(s: Crossed, name: str, by: str, note: str) -> str:
-    out = [f"crossed study of {name}: {s.parts} parts x {s.operators} {by}s x {s.repeats} repeats"
-           + (f" ({note})" if note else ""),
-           f"{'source':<18} {'df':>4} {'SS':>11} {'MS':>11} {'F':>9} {'p':>7}"]
-    for r in s.model:
-        f = "" if r.f is None else f"{r.f:9.3f}"
-        p = "" if r.p is None else f"{r.p:7.3f}"
-        ms = "" if r.source == "total" else f"{r.ms:11.5f}"
-        out.append(f"{r.source:<18} {r.df:>4} {r.ss:11.4f} {ms:>11} {f:>9} {p:>7}")
-    if s.pooled:
-        out.append("(interaction pooled into repeatability: its p-value is above 0.25)")
-    out.append(f"{'component':<24} {'variance':>10} {'%contrib':>9} {'6 sd':>9} {'%study':>7} {'%tol':>7}")
-    for k, label in COMPONENTS:
+def crossed_text(s: Crossed, name: str, by: str, scope: str) -> str:
+    """The study as a table: its scope, the full ANOVA table (the interaction row always, with its p-value and
+    whether it was pooled), the components and the verdicts; undefined figures say why."""
+    kind = (f"type 3 study of {name}: {s.parts} parts x {s.repeats} repeats, no {by}" if s.type3 else
+            f"crossed study of {name}: {s.parts} parts x {s.operators} {by}s x {s.repeats} repeats")
+    out = [kind + (" (range method: sigma = mean range / d2)" if s.method == "range" else ""), scope]
+    if s.method == "anova":
+        out += _anova_table(s.anova)
+    if not s.type3:
+        inter = next(r for r in s.anova if r.source == "part x operator")
+        if s.pooled:
+            out.append(f"interaction: p {inter.p:.3f} > alpha {s.pool_alpha:g}: pooled into repeatability; "
+                       "the components come from this table:")
+            out += _anova_table(s.model)
+        else:
+            why = "undefined" if inter.p is None else f"{inter.p:.3f} <= alpha {s.pool_alpha:g}"
+            out.append(f"interaction: p {why}: kept in the model")
+    out.append(f"{'component':<26} {'variance':>10} {'%contrib':>9} {'6 sd':>9} {'%study':>7} {'%tol':>7}")
+    for k, label in TYPE3_COMPONENTS if s.type3 else COMPONENTS:
         tol = s.pct_tolerance(k)
-        out.append(f"{label:<24} {s.variance[k]:10.5f} {s.pct_contribution(k):9.2f} {s.width * s.sd(k):9.4f} "
-                   f"{s.pct_study_var(k):7.2f} {'' if tol is None else f'{tol:7.2f}'}")
-    out.append(f"ndc {s.ndc}; %GRR of study variation {s.pct_study_var('grr'):.2f} %: {s.verdict} (AIAG: < 10 % "
-               "acceptable, 10-30 % may be, > 30 % not)")
+        mark = " (negative estimate, set to 0)" if k in s.clipped else ""
+        out.append(f"{label:<26} {s.variance[k]:10.5f} {s.pct_contribution(k):9.2f} {s.width * s.sd(k):9.4f} "
+                   f"{s.pct_study_var(k):7.2f} {'' if tol is None else f'{tol:7.2f}'}{mark}")
+    grr_tol = s.pct_tolerance("grr")
+    out.append(f"ndc {s.ndc_text}" + (" (below 5: the gauge cannot tell these parts apart well)"
+                                      if s.ndc < 5 and s.variance["part"] > 0 else ""))
+    out.append(f"%GRR of study variation {s.pct_study_var('grr'):.2f} %: {s.verdict}"
+               + ("" if grr_tol is None else f"; of the tolerance {grr_tol:.2f} %: {_verdict(grr_tol)}")
+               + " (AIAG: < 10 % acceptable, 10-30 % may be, > 30 % not)")
     return "\n".join(out)
+
+
+def _verdict(pct: float) -> str:
+    return "acceptable" if pct < 10 else ("may be acceptable" if pct <= 30 else "not acceptable")
+
+
+def _anova_table(rows) -> list[str]:
+    out = [f"{'source':<18} {'df':>4} {'SS':>11} {'MS':>11} {'F':>9} {'p':>7}"]
+    for r in rows:
+        testable = r.source not in ("repeatability", "total")
+        f = f"{r.f:9.3f}" if r.f is not None else ("undefined" if testable else "")
+        p = f"{r.p:7.3f}" if r.p is not None else ""
+        ms = "" if r.source == "total" else f"{r.ms:11.5f}"
+        out.append(f"{r.source:<18} {r.df:>4} {r.ss:11.4f} {ms:>11} {f:>9} {p:>7}".rstrip())
+    if any(r.f is None and r.source not in ("repeatability", "total") for r in rows):
+        out.append("(undefined: the F ratio's denominator mean square is 0)")
+    return out
 
 
 def page(title: str, text: str, figure_svg: str) -> str:
@@ -178,7 +287,8 @@ def crossed_figure(c: Cells, s: Crossed, by: str) -> str:
             b.plot(np.full(c.y.shape[2], i) + (j - len(c.groups) / 2) * 0.12, c.y[i, j], "o", ms=3,
                    color=f"C{j}", label=g if i == 0 else None)
     b.set_xticks(range(len(c.parts)), c.parts, rotation=45, fontsize=7)
-    b.legend(fontsize=8, title=by)
+    if any(c.groups):
+        b.legend(fontsize=8, title=by)
     b.set_title("measurements by part", fontsize=10)
     return inline_svg(fig)
 

@@ -1,0 +1,181 @@
+"""The type 3 study against a published worked example, degenerate data refused or marked, and what a study
+takes from the store (station, mode, the n printed at its top)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from compass_eol.cli import main
+from compass_eol.quality.msa import StudyError, crossed, type3
+from compass_eol.quality.study import crossed_text, index_text
+
+#: Montgomery, Introduction to Statistical Quality Control, the gauge capability example: 20 parts measured
+#: twice each by one operator (no operator influence: a type 3 design); specifications 5 to 60.
+MONTGOMERY = [[21, 20], [24, 23], [20, 21], [27, 27], [19, 18], [23, 21], [22, 21], [19, 17], [24, 23], [25, 23],
+              [21, 20], [18, 19], [23, 25], [24, 24], [29, 30], [26, 26], [20, 20], [19, 21], [25, 26], [19, 19]]
+
+
+def test_the_type3_range_method_reproduces_montgomerys_gauge_capability_example_to_its_printed_digits():
+    y = np.array(MONTGOMERY, float)
+    s = type3(y, tolerance=60 - 5, method="range")
+    assert (round(y.mean(), 1), round(np.ptp(y, axis=1).mean(), 1)) == (22.3, 1.0)         # x-double-bar, R-bar
+    assert round(s.sd("repeatability"), 3) == 0.887                                        # R-bar / d2
+    assert round(s.pct_tolerance("grr") / 100, 3) == 0.097                                 # P/T = 6 sigma / (USL-LSL)
+    assert round(s.sd("total"), 2) == 3.17 and round(s.variance["repeatability"], 2) == 0.79
+    assert abs(s.variance["part"] - 9.26) < 0.03          # printed 9.26 = 10.05 - 0.79 (from s rounded to 3.17)
+    assert (round(s.variance["part"] / s.variance["total"], 2), round(s.pct_contribution("grr") / 100, 2)) == \
+        (0.92, 0.08)                                                                       # rho_P, rho_M
+
+
+def test_the_type3_anova_is_the_one_way_anova_and_the_crossed_study_with_one_operator():
+    y = np.array(MONTGOMERY, float)
+    s = type3(y, tolerance=55)
+    f, p = stats.f_oneway(*y)
+    part = s.anova[0]
+    assert part.f == pytest.approx(f) and part.p == pytest.approx(p)
+    ms_e = np.sum((y - y.mean(axis=1, keepdims=True)) ** 2) / 20
+    assert s.variance["repeatability"] == pytest.approx(ms_e) == pytest.approx(0.75)
+    assert s.variance["part"] == pytest.approx((part.ms - ms_e) / 2)
+    assert s.variance["reproducibility"] == 0 and s.type3
+    assert crossed(y[:, None, :], 55).variance == s.variance        # a single operator: the type 3 study
+    text = crossed_text(s, "x", "operator", "runs: 40")
+    assert text.startswith("type 3 study of x: 20 parts x 2 repeats, no operator") and "reproducibility" not in text
+
+
+def _perfect(decimals: bool) -> np.ndarray:
+    """A gauge that reads every part the same each time: parts x operators x repeats."""
+    parts = np.arange(10) * (0.1 if decimals else 1.0) + (0.3 if decimals else 3)
+    ops = np.array([0.0, 0.01, 0.02]) if decimals else np.array([0.0, 1.0, 2.0])
+    return np.repeat((parts[:, None] + ops[None, :])[:, :, None], 3, axis=2)
+
+
+@pytest.mark.parametrize("decimals", [False, True])
+def test_a_perfect_gauge_is_refused_not_printed_as_acceptable_or_with_a_huge_ndc(decimals):
+    with pytest.raises(StudyError, match="repeatability is zero"):
+        crossed(_perfect(decimals))
+
+
+def test_an_f_over_a_zero_mean_square_is_undefined_and_a_negative_component_is_marked():
+    rng = np.random.default_rng(1)
+    y = np.arange(10.0)[:, None, None] + np.array([0.0, 0.5])[None, :, None] + np.array([-0.01, 0.01])
+    y = y + 0 * rng.normal(size=y.shape)            # every cell the same two repeats: no interaction at all
+    s = crossed(y, pool_alpha=1.0)                  # keep the interaction: its MS is 0
+    part = next(r for r in s.anova if r.source == "part")
+    assert part.f is None and part.p is None
+    text = crossed_text(s, "x", "operator", "")
+    assert "undefined" in text and "inf" not in text and "kept in the model" in text
+    flat = np.array([[[1.0, 1.2], [1.1, 1.3]], [[1.1, 1.0], [1.2, 1.25]], [[1.05, 1.2], [1.15, 1.1]]])
+    s = crossed(flat)                               # parts that differ less than the gauge repeats
+    assert "part" in s.clipped and "undefined" in s.ndc_text
+    assert "(negative estimate, set to 0)" in crossed_text(s, "x", "operator", "")
+
+
+def test_the_interaction_is_pooled_by_the_alpha_asked_for_and_its_row_is_always_printed():
+    from .test_quality import aiag
+    kept = crossed(aiag(), pool_alpha=0.99)         # p 0.974 <= 0.99: kept
+    assert not kept.pooled
+    text = crossed_text(kept, "x", "operator", "")
+    assert "interaction: p 0.974 <= alpha 0.99: kept in the model" in text and "part x operator" in text
+    assert crossed(aiag()).pooled and crossed(aiag()).pool_alpha == 0.05
+
+
+def test_a_capability_index_is_rounded_down_so_it_never_reads_as_the_limit_it_missed():
+    assert index_text(1.3296) == "1.32" and index_text(1.33) == "1.33" and index_text(2.0) == "2.00"
+
+
+# -- the command line: usage errors and what a study takes from the store ---------------------------
+
+def _csv(tmp_path, text: str):
+    f = tmp_path / "s.csv"
+    f.write_text(text)
+    return str(f)
+
+
+@pytest.mark.parametrize("argv, why", [
+    (["--type1", "U1", "--csv", "{csv}"], "--csv: a type 1 study is read from the store"),
+    (["--crossed", "--csv", "{csv}", "--tolerance", "0"], "--tolerance 0: must be positive"),
+    (["--type3", "--csv", "{csv}", "--pool-alpha", "0.1"], "only a crossed study has an interaction"),
+    (["--crossed", "--csv", "{csv}", "--pool-alpha", "2"], "--pool-alpha 2: a probability"),
+    (["--crossed", "--csv", "{csv}", "--method", "range"], "--method: only the type 3 study"),
+])
+def test_a_study_asked_for_wrongly_is_a_usage_error_naming_the_flag(tmp_path, capsys, argv, why):
+    f = _csv(tmp_path, "part,group,value\nP1,A,1\n")
+    assert main(["results", "grr", *[a.replace("{csv}", f) for a in argv]]) == 2
+    assert why in capsys.readouterr().err
+
+
+def test_a_csv_with_an_empty_group_is_refused_naming_its_line(tmp_path, capsys):
+    f = _csv(tmp_path, "part,group,value\nP1,A,1\nP1,,2\n")
+    assert main(["results", "grr", "--crossed", "--csv", f]) == 2
+    assert "line 3: column group is empty" in capsys.readouterr().err
+
+
+def test_a_type3_study_reads_part_value_rows(tmp_path, capsys):
+    f = _csv(tmp_path, "part,value\n" + "".join(f"P{i},{v}\n" for i, row in enumerate(MONTGOMERY) for v in row))
+    assert main(["results", "grr", "--type3", "--csv", f, "--tolerance", "55", "--method", "range"]) == 0
+    out = capsys.readouterr().out
+    assert "type 3 study of s.csv: 20 parts x 2 repeats, no operator (range method" in out
+    assert "ndc 4" in out                          # floor(1.41 x 3.05 / 0.887)
+
+
+def _doc(n, serial, value, station="SIM-01", mode="production", operator=None, verdict="PASS"):
+    return {"run_id": f"run-{n:05d}", "serial": serial, "station_id": station, "operator": operator,
+            "recipe": {"name": "quick-check", "version": "1.0.0", "sha256": "0" * 64},
+            "started_utc": f"2026-12-15T{n // 3600:02d}:{n // 60 % 60:02d}:{n % 60:02d}+00:00",
+            "verdict": verdict, "mode": mode,
+            "measurements": [{"name": "static_heading_rmse", "value": value, "units": "deg", "low": None,
+                              "high": 0.5, "outcome": "PASS"}]}
+
+
+@pytest.fixture
+def store(tmp_path):
+    from compass_eol.results.store import SqliteStore
+    rng = np.random.default_rng(5)
+    docs, n = [], 0
+
+    def add(*a, **k):
+        nonlocal n
+        n += 1
+        docs.append(_doc(n, *a, **k))
+    for v in 0.12 + rng.normal(0, 0.004, 25):
+        add("GLD1", float(v), mode="golden", verdict="GOLDEN-PASS")
+    for v in 0.2 + rng.normal(0, 0.05, 10):
+        add("GLD1", float(v), mode="engineering")
+    for v in 0.12 + rng.normal(0, 0.004, 5):
+        add("GLD1", float(v), station="SIM-02", mode="golden", verdict="GOLDEN-PASS")
+    for p in range(12):                             # units run twice (--repeat 2), no operator
+        for v in 0.1 + 0.01 * p + rng.normal(0, 0.002, 2):
+            add(f"U{p:02d}", float(v))
+    add("ONCE", 0.15)
+    db = tmp_path / "r.sqlite"
+    s = SqliteStore(db)
+    s.save_many(docs)
+    s.close()
+    return str(db)
+
+
+def test_a_type1_study_takes_one_station_and_one_mode_and_says_what_it_took(store, capsys):
+    assert main(["results", "--store", store, "grr", "--type1", "GLD1"]) == 2
+    err = capsys.readouterr().err
+    assert "no judged production run of GLD1" in err and "(its runs are engineering, golden: give --mode)" in err
+    assert main(["results", "--store", store, "grr", "--type1", "GLD1", "--mode", "golden"]) == 2
+    assert "from 2 stations (SIM-01, SIM-02)" in capsys.readouterr().err
+    assert main(["results", "--store", store, "grr", "--type1", "GLD1", "--mode", "golden",
+                 "--station-id", "SIM-01", "--reference", "0.12"]) == 0
+    out = capsys.readouterr().out
+    assert "n = 25," in out and "runs: 25 judged golden run(s), station SIM-01" in out
+
+
+def test_a_type3_study_from_the_store_leaves_out_units_measured_once_and_says_so(store, capsys):
+    assert main(["results", "--store", store, "grr", "--type3", "--station-id", "SIM-01"]) == 0
+    out = capsys.readouterr().out
+    assert "type 3 study of static_heading_rmse: 12 parts x 2 repeats, no operator" in out
+    assert "1 serial(s) measured once left out" in out and "runs: 25 judged production run(s)" in out
+
+
+def test_a_crossed_study_by_operator_of_runs_without_one_says_so(store, capsys):
+    assert main(["results", "--store", store, "grr", "--crossed", "--by", "operator",
+                 "--station-id", "SIM-01"]) == 2
+    assert "no judged production run in these runs has an operator" in capsys.readouterr().err

@@ -461,7 +461,7 @@ def test_results_grr_takes_its_runs_and_tolerance_from_the_store(tmp_path, capsy
     assert cli.main(["results", "--store", str(db), "grr", "--type1", "GLD0001", "--reference", "0.12"]) == 0
     out = capsys.readouterr().out
     s = type1_values.std(ddof=1)
-    assert "n = 12" in out and "tolerance 0.5" in out and f"Cg  {0.1 / (6 * s):.2f}" in out
+    assert "n = 12" in out and "tolerance 0.5" in out and f"Cg  {np.floor(100 * 0.1 / (6 * s)) / 100:.2f}" in out
     assert cli.main(["results", "--store", str(db), "grr", "--crossed", "--by", "operator"]) == 2   # GLD0001: op1 only
     assert "the study is not crossed: GLD0001 has no run by operator 'op2'" in capsys.readouterr().err
     assert cli.main(["results", "--store", str(db), "grr", "--crossed", "--since", "2026-12-15T01:00:13+00:00",

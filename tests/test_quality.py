@@ -349,7 +349,7 @@ def test_a_magnetised_table_trips_the_hard_iron_chart_and_blocks_production_unti
     capsys.readouterr()
     assert cli.main(["results", "--station", str(station), "--store", str(data / "results.sqlite"), "summary"]) == 0
     out = capsys.readouterr().out
-    assert "hard_iron_x_uT           OUT OF CONTROL: rule 1" in out and "limits from the first 5 units" in out
+    assert "hard_iron_x_uT           OUT OF CONTROL: rule 1" in out and "limits from 5 units, screened" in out
     assert "last golden check GOLDEN-PASS (SIM000001" in out
 
 

@@ -2,7 +2,8 @@
 
 Average run length (ARL, in units after the baseline) to the first alarm,
 by Monte Carlo on normal data: in control and after a step of 1, 2 and 3
-sigma, for rule 1 alone and for Western Electric rules 1-4, with the limits
+sigma, for rule 1 alone, for Western Electric rules 1-4 and with the moving
+range's limit (rule 5, the default set), with the limits
 known (a long baseline) and with the 25-unit baseline the station uses by
 default. Published values for known limits: rule 1 ARL0 370, ARL(1 sigma)
 44; rules 1-4 ARL0 92, ARL(1 sigma) about 10.
@@ -30,7 +31,7 @@ def arl(shift: float, rules, baseline: int, seed: int = 0) -> float:
 
 def run(progress=print) -> tuple[str, bool]:
     rows, ok = [], True
-    for rules, label in (((1,), "rule 1"), ((1, 2, 3, 4), "rules 1-4")):
+    for rules, label in (((1,), "rule 1"), ((1, 2, 3, 4), "rules 1-4"), ((1, 2, 3, 4, 5), "rules 1-5 (default)")):
         for baseline, blabel in ((1000, "known limits"), (25, "25-unit baseline")):
             vals = [arl(s, rules, baseline) for s in (0.0, 1.0, 2.0, 3.0)]
             progress(f"bench charts: {label}, {blabel}: {vals}")

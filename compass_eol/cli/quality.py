@@ -10,6 +10,29 @@ from .common import UsageError
 
 
 def add_parsers(rs, window) -> None:
+    _add_grr(rs, window)
+    _add_chart(rs)
+
+
+def _add_chart(rs) -> None:
+    s = rs.add_parser("chart", help="act on a control chart: acknowledge an alarm (cause, action, who) or "
+                                    "re-baseline after a known change; recorded in the store")
+    cs = s.add_subparsers(dest="chart_command", required=True)
+    a = cs.add_parser("ack", help="acknowledge a chart's alarm: it and every earlier one stop warning")
+    a.add_argument("figure")
+    a.add_argument("--run", help="the alarm's run id (default: the chart's latest active alarm)")
+    a.add_argument("--cause", required=True, help="the assignable cause found")
+    a.add_argument("--action", required=True, help="what was done about it")
+    b = cs.add_parser("rebaseline", help="start a figure's baseline again from the next unit (after a known, "
+                                         "intended change: a new fixture part, a recipe change)")
+    b.add_argument("figure", help="a figure, or all")
+    b.add_argument("--reason", required=True, help="the change")
+    for x in (a, b):
+        x.add_argument("--by", required=True, help="who decided (recorded with the event)")
+        x.add_argument("--station-id", help="the chart's station (default: the station config's)")
+
+
+def _add_grr(rs, window) -> None:
     s = rs.add_parser("grr", help="gauge study: type 1 (one unit, repeated), crossed (units x operators or "
                                   "stations x repeats) or type 3 (units x repeats, no operator), AIAG ANOVA; a "
                                   "table, and a page with -o")
@@ -95,4 +118,56 @@ def _study(store, args) -> tuple[str, str]:
     return study.crossed_text(s, name, "operator" if s.type3 else by, scope), study.crossed_figure(cells, s, by)
 
 
-COMMANDS = {"grr": grr}
+def chart(store, args) -> int:
+    """Record an acknowledgement or a re-baseline (quality/drift.py reads them back for the gate and the
+    summary)."""
+    import datetime as dt
+    import uuid
+
+    from compass_eol.quality.drift import ACK, REBASELINE, charts_of
+    from compass_eol.stations.names import check_operator
+    station, pol = _chart_station(args)
+    check_operator(args.by)
+    figures = pol.figures if args.figure == "all" and args.chart_command == "rebaseline" else (args.figure,)
+    if args.figure not in pol.figures and args.figure != "all":
+        raise UsageError(f"{args.figure!r}: not a drift figure of {station} (its figures: {', '.join(pol.figures)})")
+    for key in ("cause", "action", "reason"):
+        text = getattr(args, key, None)
+        if text is not None and not (text.strip() and len(text) <= 500 and text.isprintable()):
+            raise UsageError(f"--{key}: say it in one printable line of up to 500 characters")
+    now = dt.datetime.now(dt.UTC).isoformat(timespec="microseconds")
+    event = {"event_id": str(uuid.uuid4()), "station_id": station, "recorded_utc": now, "by_whom": args.by}
+    if args.chart_command == "ack":
+        sc = next(c for c in charts_of(store.values(figures, station), store.events(station), pol))
+        run_id = args.run or (sc.run_at(sc.chart.active[-1].index)["run_id"] if sc.chart.active else None)
+        if run_id is None:
+            raise UsageError(f"{args.figure} of {station}: no active alarm to acknowledge ({sc.chart.state})")
+        if not any(sc.run_at(a.index)["run_id"] == run_id for a in sc.chart.alarms):
+            raise UsageError(f"--run {run_id}: not an alarm of {args.figure} on {station}")
+        store.add_event({**event, "kind": ACK, "figure": args.figure, "run_id": run_id, "cause": args.cause,
+                         "action": args.action})
+        print(f"{args.figure} of {station}: the alarm at run {run_id} acknowledged by {args.by}")
+        return 0
+    store.add_event({**event, "kind": REBASELINE, "figure": "*" if args.figure == "all" else args.figure,
+                     "reason": args.reason})
+    print(f"{', '.join(figures)} of {station}: the baseline starts again with the next unit (recorded, by {args.by})")
+    return 0
+
+
+def _chart_station(args):
+    """The station id and drift policy whose chart the command acts on."""
+    from compass_eol.stations.config import load_station
+    try:
+        cfg = load_station(args.station)
+    except (OSError, ValueError):
+        if args.station_id is None:
+            raise
+        from compass_eol.quality.config import DEFAULT_DRIFT_FIGURES, DriftPolicy
+        return args.station_id, DriftPolicy(DEFAULT_DRIFT_FIGURES)
+    pol = cfg.quality.drift
+    if not pol.figures:
+        raise UsageError(f"{cfg.path}: the station has no [drift] figures: no chart to act on")
+    return args.station_id or cfg.station_id, pol
+
+
+COMMANDS = {"grr": grr, "chart": chart}

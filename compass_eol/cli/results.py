@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import csv
 import json
-import math
 import os
 from pathlib import Path
 
@@ -40,10 +39,11 @@ def add_parser(sub) -> None:
     s.add_argument("--csv", required=True, type=Path)
     _window(s)
     s.add_argument("--station-id")
-    s = rs.add_parser("summary", help="unit yield and first-pass yield, station errors apart, measurements "
-                                      "against limits with Cpk, trends per unit")
+    s = rs.add_parser("summary", help="unit yield and first-pass yield, station errors apart, capability (Cp/Cpk, "
+                                      "Pp/Ppk), trends per unit, each station's control charts")
     _window(s)
     s.add_argument("--station-id")
+    s.add_argument("-o", "--output", type=Path, help="also write the summary as an HTML page with its charts")
     from .quality import add_parsers as add_quality_parsers
     add_quality_parsers(rs, _window)
     rs.add_parser("sync", help="upload runs the line database missed (idempotent)")
@@ -188,104 +188,108 @@ def export(store, args) -> int:
     return 0
 
 
-def _cpk(values: np.ndarray, low: float | None, high: float | None) -> float | None:
-    if len(values) < 2 or values.std(ddof=1) == 0:
-        return None
-    mu, sd = values.mean(), values.std(ddof=1)
-    c = [x for x in ((high - mu) / (3 * sd) if high is not None else None,
-                     (mu - low) / (3 * sd) if low is not None else None) if x is not None]
-    return min(c) if c else None
-
-
 def summary(store, args) -> int:
-    from compass_eol.results.query import MIN_TREND_UNITS, unit_yield
+    """Yields, capability, hard-iron trends and each station's drift charts; with -o a page with the charts."""
+    from compass_eol.common.fileio import atomic_write_text
+    from compass_eol.quality.capability import table as capability_table
     since, until = instants(args)
     docs = store.records(since, args.station_id, until)
-    final = [d for d in docs if d["verdict"] in FINAL]
-    y = unit_yield(final)
-    print(f"{len(final)} finished run(s) of {len({d['serial'] for d in final})} serial(s)"
-          + (f", {len(docs) - len(final)} incomplete" if len(docs) > len(final) else ""))
-    if not final:
-        return 0
-    counts = {v: sum(d["verdict"] == v for d in final) for v in FINAL}
-    print("verdicts: " + ", ".join(f"{v} {n}" for v, n in counts.items()))
-    other = {m: sum((d.get("mode") or "production") == m for d in docs) for m in ("engineering", "golden")}
-    if any(other.values()):
-        print("not in yield: " + ", ".join(f"{n} {m} run(s)" for m, n in other.items() if n)
-              + _golden_line(docs))
-    final = [d for d in final if (d.get("mode") or "production") == "production"]
-    if y.units:
-        print(f"units judged (PASS or FAIL at least once): {y.units}; first-pass yield {y.fpy_pct:.1f} % "
-              f"({y.first_pass}/{y.units}); final yield {y.final_yield_pct:.1f} % ({y.passed}/{y.units})")
-    print(f"station: {y.station_errors} ERROR run(s), {y.aborts} ABORTED run(s) (not the units'; counted apart)"
-          + (f"; {y.only_station_runs} serial(s) never judged" if y.only_station_runs else ""))
-    _limited_table(final)
-    _hard_iron_trends(final, MIN_TREND_UNITS)
-    _drift_charts(final, args)
+    lines = _yields(docs)
+    figures = []
+    if any(d["verdict"] in FINAL for d in docs):
+        lines += capability_table(docs)
+        lines += _hard_iron_trends(docs)
+        figures = _drift_charts(store, docs, args, lines)
+    print("\n".join(lines))
+    if args.output:
+        from compass_eol.quality.study import page
+        svgs = "".join(_svg(sc) for sc in figures)
+        atomic_write_text(args.output, page("results summary", "\n".join(lines), svgs))
+        print(f"page: {args.output}", file=summary_stream(args.output))
     return 0
 
 
+def _svg(sc) -> str:
+    from compass_eol.quality.chartplot import chart_svg
+    return chart_svg(sc) if sc.rows else ""
+
+
+def _yields(docs: list[dict]) -> list[str]:
+    from compass_eol.results.query import unit_yield
+    done = [d for d in docs if d["verdict"] != "INCOMPLETE"]
+    final = [d for d in done if d["verdict"] in FINAL]
+    out = [f"{len(done)} finished run(s) of {len({d['serial'] for d in done})} serial(s)"
+           + (f", {len(docs) - len(done)} incomplete" if len(docs) > len(done) else "")]
+    if not done:
+        return out
+    counts = {v: sum(d["verdict"] == v for d in done) for v in FINAL + ("GOLDEN-PASS", "GOLDEN-FAIL")}
+    out.append("verdicts: " + ", ".join(f"{v} {n}" for v, n in counts.items() if n or v in FINAL))
+    other = {m: sum((d.get("mode") or "production") == m for d in docs) for m in ("engineering", "golden")}
+    if any(other.values()):
+        out.append("not in yield: " + ", ".join(f"{n} {m} run(s)" for m, n in other.items() if n)
+                   + _golden_line(docs))
+    y = unit_yield(final)
+    if y.units:
+        out.append(f"units judged (PASS or FAIL at least once): {y.units}; first-pass yield {y.fpy_pct:.1f} % "
+                   f"({y.first_pass}/{y.units}); final yield {y.final_yield_pct:.1f} % ({y.passed}/{y.units})")
+    out.append(f"station: {y.station_errors} ERROR run(s), {y.aborts} ABORTED run(s) (not the units'; counted "
+               "apart)" + (f"; {y.only_station_runs} serial(s) never judged" if y.only_station_runs else ""))
+    return out
+
+
 def _golden_line(docs: list[dict]) -> str:
-    g = [d for d in docs if d.get("mode") == "golden"]
+    g = [d for d in docs if d.get("mode") == "golden" and d["verdict"] in ("GOLDEN-PASS", "GOLDEN-FAIL")]
     if not g:
         return ""
     last = max(g, key=lambda d: d["started_utc"])
     return f"; last golden check {last['verdict']} ({last['serial']}, {last['started_utc']})"
 
 
-def _drift_charts(final: list[dict], args) -> None:
-    """Each station's I-MR charts (the station config's [drift] figures, or the defaults) and their state."""
-    from compass_eol.quality.charts import chart
-    from compass_eol.quality.config import DriftPolicy
+def _drift_charts(store, docs: list[dict], args, lines: list[str]) -> list:
+    """Each station's I-MR charts over its whole history with its stored events (the gate's own charts, not
+    this window's), and their state; returns the charts to draw."""
+    import dataclasses
+
+    from compass_eol.quality.config import DEFAULT_DRIFT_FIGURES, DriftPolicy
+    from compass_eol.quality.drift import charts_of
     from compass_eol.stations.config import load_station
     try:
         pol = load_station(args.station).quality.drift
     except (OSError, ValueError):
         pol = DriftPolicy()
-    figures = pol.figures or DriftPolicy(("hard_iron_x_uT", "hard_iron_y_uT", "hard_iron_z_uT", "fit_residual_rms",
-                                          "static_heading_rmse", "stream_delay")).figures
-    by: dict[str, list] = {}
-    for d in sorted(final, key=lambda d: d["started_utc"]):
-        if d["verdict"] in ("PASS", "FAIL"):
-            by.setdefault(d["station_id"], []).append({m["name"]: m["value"] for m in d.get("measurements", [])})
-    for station, rows in by.items():
-        print(f"\ncontrol charts of {station} (I-MR, Western Electric rules {', '.join(map(str, pol.rules))}; "
-              f"limits from the first {pol.baseline_units} units):")
-        for name in figures:
-            c = chart(name, [r[name] for r in rows if r.get(name) is not None], pol.baseline_units, pol.rules)
-            lim = c.limits()
-            span = f"  centre {c.centre:.3g}, limits {lim[0]:.3g}..{lim[1]:.3g}" if lim else ""
-            print(f"  {name:<24} {c.state}{span}")
+    if not pol.figures:
+        pol = dataclasses.replace(pol, figures=DEFAULT_DRIFT_FIGURES)
+    drawn = []
+    for station in sorted({d["station_id"] for d in docs if d["verdict"] in ("PASS", "FAIL")}):
+        events = store.events(station)
+        lines.append(f"\ncontrol charts of {station} (I-MR, rules {', '.join(map(str, pol.rules))}; limits from "
+                     f"{pol.baseline_units} units, screened; its whole history, not this window):")
+        for sc in charts_of(store.values(pol.figures, station), events, pol):
+            c, lim = sc.chart, sc.chart.limits()
+            span = (f"  centre {c.centre:.3g}, limits {lim[0]:.3g}..{lim[1]:.3g}, MR <= {c.mr_limit():.3g}"
+                    if lim else "")
+            screened = f", {len(c.screened)} baseline unit(s) screened out" if c.screened else ""
+            lines.append(f"  {c.name:<24} {c.state}{span}{screened}")
+            drawn.append(sc)
+        lines += [f"  {e['recorded_utc']} {e['by_whom']}: {_event_text(e)}" for e in events
+                  if e["kind"] in ("ack", "rebaseline")]
+    return drawn
 
 
-def _limited_table(final: list[dict]) -> None:
-    limited: dict[str, list] = {}
-    for d in final:
-        if d["verdict"] not in ("PASS", "FAIL"):
-            continue
-        for m in d.get("measurements", []):
-            if m.get("outcome") and m["value"] is not None and math.isfinite(m["value"]):
-                limited.setdefault(m["name"], []).append((m["value"], m["low"], m["high"], m["units"]))
-    if not limited:
-        return
-    print(f"\n{'measurement (PASS/FAIL runs)':<28} {'n':>5} {'mean':>8} {'sd':>8} {'p95':>8} {'max':>8} "
-          f"{'limit':>12} {'Cpk':>6}")
-    for name, vals in limited.items():
-        v = np.array([x[0] for x in vals])
-        lo, hi, u = vals[-1][1], vals[-1][2], vals[-1][3]
-        cpk = _cpk(v, lo, hi)
-        lim = (f"<= {hi:g}" if lo is None else f">= {lo:g}" if hi is None else f"{lo:g}..{hi:g}") + f" {u}"
-        print(f"{name:<28} {len(v):>5} {v.mean():>8.3f} {v.std(ddof=1) if len(v) > 1 else 0:>8.3f} "
-              f"{np.percentile(v, 95):>8.3f} {v.max():>8.3f} {lim:>12} {'-' if cpk is None else f'{cpk:.2f}':>6}")
+def _event_text(e: dict) -> str:
+    if e["kind"] == "ack":
+        return (f"acknowledged {e.get('figure')} at run {e.get('run_id')}: cause {e.get('cause')!r}, "
+                f"action {e.get('action')!r}")
+    return f"re-baselined {e.get('figure')}: {e.get('reason')!r}"
 
 
-def _hard_iron_trends(final: list[dict], min_units: int) -> None:
-    """Hard iron of each unit's latest judged run, per model, in test order: a drift common to the units
-    hints at a magnetised fixture. Only with enough units, as a slope with its 95 % interval."""
-    from compass_eol.results.query import trend
+def _hard_iron_trends(docs: list[dict]) -> list[str]:
+    """Hard iron of each unit's latest judged production run, per model, in test order: a drift common to the
+    units hints at a magnetised fixture. Only with enough units, as a slope with its 95 % interval."""
+    from compass_eol.results.query import MIN_TREND_UNITS, trend
     latest: dict[str, dict] = {}
-    for d in final:
-        if d["verdict"] in ("PASS", "FAIL"):
+    for d in sorted(docs, key=lambda d: d["started_utc"]):
+        if d["verdict"] in ("PASS", "FAIL") and (d.get("mode") or "production") == "production":
             latest[d["serial"]] = d
     by_model: dict[str, list] = {}
     for d in sorted(latest.values(), key=lambda d: d["started_utc"]):
@@ -293,13 +297,16 @@ def _hard_iron_trends(final: list[dict], min_units: int) -> None:
         hv = f.get("diagnostics", {}).get("static_map", {}).get("hard_iron_uT")
         if hv is not None:
             by_model.setdefault((d.get("unit") or {}).get("model", "?"), []).append(np.asarray(hv, float))
+    out = []
     for model, hv in by_model.items():
-        if len(hv) < min_units:
-            print(f"\nhard-iron trend of {model}: {len(hv)} unit(s); shown from {min_units}")
+        if len(hv) < MIN_TREND_UNITS:
+            out.append(f"\nhard-iron trend of {model}: {len(hv)} unit(s); shown from {MIN_TREND_UNITS}")
             continue
         hv = np.array(hv)
-        print(f"\nhard iron of {model}, {len(hv)} units in test order (slope per 100 units, 95 % interval):")
+        out.append(f"\nhard iron of {model}, {len(hv)} units in test order (slope per 100 units, 95 % interval):")
         for i, ax in enumerate("xyz"):
             t = trend(hv[:, i])
             note = "  <- drift" if t.significant else ""
-            print(f"  {ax}: mean {hv[:, i].mean():+7.2f} uT, slope {100 * t.slope:+.2f} +- {100 * t.ci95:.2f} uT{note}")
+            out.append(f"  {ax}: mean {hv[:, i].mean():+7.2f} uT, slope {100 * t.slope:+.2f} +- {100 * t.ci95:.2f} "
+                       f"uT{note}")
+    return out

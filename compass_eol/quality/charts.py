@@ -1,11 +1,20 @@
 """Individuals and moving-range (I-MR) charts with Western Electric rules: drift of a station across units.
 
-Centre line and sigma come from a baseline period (the first units):
-sigma = mean moving range / 1.128. Rules (Western Electric, on the I chart):
-1 one point beyond 3 sigma; 2 two of three consecutive beyond 2 sigma on
-the same side; 3 four of five beyond 1 sigma on the same side; 4 eight in a
-row on the same side of the centre line. Only points after the baseline are
-judged. The false-alarm and detection rates of the rules as run here are
+Phase I: the limits come from a baseline (the first ``baseline`` units, or
+the first after a re-baseline), screened for special causes: points beyond
+3 sigma of the baseline are dropped and the limits recomputed until none
+is; a baseline that loses more than a quarter of its points that way, or
+has no variation, is refused (the chart then judges nothing and says why).
+Sigma = mean moving range / 1.128 over the kept points.
+
+Phase II: every point after the baseline is judged. Rules on the I chart
+(Western Electric): 1 one point beyond 3 sigma; 2 two of three consecutive
+beyond 2 sigma on the same side; 3 four of five beyond 1 sigma on the same
+side; 4 eight in a row on the same side of the centre line; and on the MR
+chart, 5 a moving range above D4 x MR-bar (3.267 MR-bar). An alarm stays
+until someone acknowledges it (cause, action, name): a point acknowledged
+and every alarm at or before it are no longer active, and the chart goes
+on. The false-alarm and detection rates of the rules as run here are
 measured by ``compass-eol bench charts`` (docs/benchmarks.md).
 """
 
@@ -16,8 +25,15 @@ from dataclasses import dataclass
 import numpy as np
 
 D2 = 1.128
+#: The MR chart's upper limit in MR-bars (D4 for ranges of 2).
+D4 = 3.267
 RULES = {1: "one point beyond 3 sigma", 2: "two of three beyond 2 sigma on one side",
-         3: "four of five beyond 1 sigma on one side", 4: "eight in a row on one side of the centre"}
+         3: "four of five beyond 1 sigma on one side", 4: "eight in a row on one side of the centre",
+         5: "moving range above its limit (3.267 MR-bar)"}
+#: Phase I: a baseline that loses more than this share of its points to screening is not a stable period.
+MAX_SCREENED = 0.25
+#: A sigma below this fraction of the centre is round-off: the baseline has no variation.
+ROUND_OFF = 1e-10
 
 
 @dataclass(frozen=True)
@@ -38,14 +54,32 @@ class Chart:
     centre: float | None
     sigma: float | None
     alarms: tuple[Alarm, ...]
+    #: The series' first baseline point (0, or the first after a re-baseline).
+    start: int = 0
+    mr_bar: float | None = None
+    #: Baseline points Phase I screened out (indices in the series).
+    screened: tuple[int, ...] = ()
+    #: Why the baseline was refused ("" when it was not).
+    refused: str = ""
+    #: Alarms acknowledged (cause and action recorded), by point index.
+    acknowledged: frozenset[int] = frozenset()
+
+    @property
+    def active(self) -> tuple[Alarm, ...]:
+        """The alarms nobody has acknowledged yet: an acknowledged point clears it and every alarm before it."""
+        last = max(self.acknowledged, default=-1)
+        return tuple(a for a in self.alarms if a.index > last)
 
     @property
     def state(self) -> str:
+        if self.refused:
+            return f"baseline refused: {self.refused}"
         if self.centre is None:
-            return f"baseline: {self.n} of {self.baseline} units"
-        if not self.alarms:
-            return "in control"
-        a = self.alarms[0]
+            return f"baseline: {self.n - self.start} of {self.baseline} units"
+        if not self.active:
+            done = len(self.alarms)
+            return "in control" + (f" ({done} alarm(s) acknowledged)" if done else "")
+        a = self.active[0]
         return f"OUT OF CONTROL: {a.text} at unit {a.index + 1}"
 
     def limits(self) -> tuple[float, float] | None:
@@ -53,27 +87,57 @@ class Chart:
             return None
         return self.centre - 3 * self.sigma, self.centre + 3 * self.sigma
 
+    def mr_limit(self) -> float | None:
+        return None if self.mr_bar is None else D4 * self.mr_bar
 
-def chart(name: str, values, baseline: int, rules=(1, 2, 3, 4)) -> Chart:
+
+def chart(name: str, values, baseline: int, rules=(1, 2, 3, 4, 5), start: int = 0,
+          acknowledged=frozenset()) -> Chart:
+    """The chart of ``values`` (test order, NaN dropped) with its baseline from point ``start`` on."""
     x = np.asarray(values, float)
     x = x[np.isfinite(x)]
-    if x.size < baseline or baseline < 2:
-        return Chart(name, int(x.size), baseline, None, None, ())
-    base = x[:baseline]
-    centre = float(base.mean())
-    sigma = float(np.mean(np.abs(np.diff(base))) / D2)
-    if sigma == 0:
-        sigma = float(np.finfo(float).eps * max(1.0, abs(centre)))
+    ack = frozenset(int(i) for i in acknowledged)
+    if x.size - start < baseline or baseline < 2:
+        return Chart(name, int(x.size), baseline, None, None, (), start, acknowledged=ack)
+    keep, why = screen(x[start:start + baseline])
+    if why:
+        return Chart(name, int(x.size), baseline, None, None, (), start, refused=why, acknowledged=ack)
+    base = x[start:start + baseline][keep]
+    centre, mr_bar = float(base.mean()), float(np.mean(np.abs(np.diff(base))))
+    sigma = mr_bar / D2
+    alarms = _alarms(x, centre, sigma, mr_bar, start + baseline, rules)
+    screened = tuple(int(start + i) for i in np.flatnonzero(~keep))
+    return Chart(name, int(x.size), baseline, centre, sigma, tuple(alarms), start, mr_bar, screened, "", ack)
+
+
+def screen(base: np.ndarray) -> tuple[np.ndarray, str]:
+    """Phase I: which baseline points to keep (points beyond 3 sigma dropped, the limits recomputed, until
+    none is), or why the baseline cannot give limits."""
+    keep = np.ones(base.size, bool)
+    while True:
+        kept = base[keep]
+        centre = float(kept.mean())
+        sigma = float(np.mean(np.abs(np.diff(kept)))) / D2 if kept.size > 1 else 0.0
+        if sigma <= ROUND_OFF * max(abs(centre), 1e-300):
+            return keep, (f"no variation in its {kept.size} kept units (constant values): a chart of it "
+                          "would alarm on any change; re-baseline on units that vary, or drop the figure")
+        out = keep & (np.abs(base - centre) > 3 * sigma)
+        if not out.any():
+            return keep, ""
+        keep &= ~out
+        if (~keep).sum() > MAX_SCREENED * base.size:
+            return keep, (f"{(~keep).sum()} of its {base.size} units are beyond its limits: not a stable period; "
+                          "find the cause, then re-baseline")
+
+
+def _alarms(x: np.ndarray, centre: float, sigma: float, mr_bar: float, first: int, rules) -> list[Alarm]:
+    """Every point from ``first`` on that completes a rule (a window may reach back into the baseline)."""
     z = (x - centre) / sigma
-    return Chart(name, int(x.size), baseline, centre, sigma, tuple(_alarms(z, baseline, rules)))
-
-
-def _alarms(z: np.ndarray, start: int, rules) -> list[Alarm]:
-    """Every point from ``start`` on that completes a rule (a window may reach back into the baseline)."""
+    mr = np.abs(np.diff(x, prepend=x[0]))
     out = []
-    for i in range(start, z.size):
+    for i in range(first, z.size):
         for r in rules:
-            if _broken(z, i, r):
+            if (mr[i] > D4 * mr_bar) if r == 5 else _broken(z, i, r):
                 out.append(Alarm(r, i))
                 break
     return out

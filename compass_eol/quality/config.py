@@ -15,6 +15,8 @@ HARD_IRON = ("hard_iron_x_uT", "hard_iron_y_uT", "hard_iron_z_uT")
 FIGURES = ("static_heading_rmse", "dynamic_heading_rmse", "static_heading_max_error", "dynamic_heading_max_error",
            "fit_residual_rms", "spectral_radius", "stream_delay", "fit_static_heading_rmse",
            "fit_dynamic_heading_rmse") + HARD_IRON
+#: The drift charts' figures when a station names none ([drift] figures).
+DEFAULT_DRIFT_FIGURES = HARD_IRON + ("fit_residual_rms", "static_heading_rmse", "stream_delay")
 _SHA = re.compile(r"[0-9a-f]{64}")
 _HHMM = re.compile(r"([01][0-9]|2[0-3]):[0-5][0-9]")
 
@@ -61,8 +63,8 @@ class DriftPolicy:
     figures: tuple[str, ...] = ()
     #: Units whose values set the centre line and the limits (20-25 at least for a real line).
     baseline_units: int = 25
-    #: Western Electric rules that run (1-4).
-    rules: tuple[int, ...] = (1, 2, 3, 4)
+    #: Rules that run: Western Electric 1-4 on the individuals, 5 the moving range's limit.
+    rules: tuple[int, ...] = (1, 2, 3, 4, 5)
     #: A broken rule refuses production until a golden check passes after it.
     block: bool = False
 
@@ -155,13 +157,13 @@ def _drift(top) -> DriftPolicy:
     d = top.table("drift", required=False)
     if d is None:
         return DriftPolicy()
-    figs = d.get("figures", list, list(HARD_IRON) + ["fit_residual_rms", "static_heading_rmse", "stream_delay"])
+    figs = d.get("figures", list, list(DEFAULT_DRIFT_FIGURES))
     bad = next((f for f in figs if f not in FIGURES), None)
     if bad is not None:
         raise d.err("figures", f"{bad!r} is not a figure (known: {', '.join(FIGURES)})")
-    rules = d.get("rules", list, [1, 2, 3, 4])
-    if not rules or any(r not in (1, 2, 3, 4) for r in rules):
-        raise d.err("rules", "Western Electric rules, a list of 1, 2, 3 and 4")
+    rules = d.get("rules", list, [1, 2, 3, 4, 5])
+    if not rules or any(r not in (1, 2, 3, 4, 5) for r in rules):
+        raise d.err("rules", "a list of 1-4 (Western Electric, on the individuals) and 5 (the moving range)")
     pol = DriftPolicy(tuple(figs), d.get("baseline_units", int, 25, lo=5, hi=1000), tuple(sorted(set(rules))),
                       d.get("block_production", bool, False))
     d.done()

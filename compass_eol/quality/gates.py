@@ -31,8 +31,8 @@ from dataclasses import dataclass, field
 from compass_eol.results.store import open_store
 from compass_eol.results.record import Mode
 
-from .charts import Chart, chart
 from .config import QualityConfig
+from .drift import StationChart, alarm_line, charts_of
 from .golden import GOLDEN_FAIL, GOLDEN_PASS, refusal
 
 PRODUCTION, ENGINEERING, GOLDEN = Mode.PRODUCTION, Mode.ENGINEERING, Mode.GOLDEN
@@ -78,9 +78,9 @@ def check(cfg, recipe, serial: str | None, mode: str, now: dt.datetime | None = 
     if mode == ENGINEERING:
         return gate
     _calibration_due(cfg, now)
-    runs, values = station_history(cfg)
+    runs, values, events = station_history(cfg)
     _golden_due(cfg, runs, now)
-    gate.warnings += _drift(cfg, runs, values)
+    gate.warnings += _drift(cfg, runs, charts_of(values, events, q.drift))
     _attempts(cfg, runs, serial)
     return gate
 
@@ -99,13 +99,15 @@ def _calibration_due(cfg, now: dt.datetime) -> None:
                               f"{config_key}); production waits for its new certificate (--engineering runs)")
 
 
-def station_history(cfg) -> tuple[list[dict], list[dict]]:
-    """The station's run summaries and the values of its drift figures (not whole records: fast)."""
+def station_history(cfg) -> tuple[list[dict], list[dict], list[dict]]:
+    """The station's run summaries, the values of its drift figures and its quality events (not whole
+    records: fast)."""
     if not cfg.store_path.exists():
-        return [], []
+        return [], [], []
     store = open_store(cfg.store_path, create=False)
     try:
-        return store.runs(station=cfg.station_id), store.values(cfg.quality.drift.figures, cfg.station_id)
+        return (store.runs(station=cfg.station_id), store.values(cfg.quality.drift.figures, cfg.station_id),
+                store.events(cfg.station_id))
     finally:
         store.close()
 
@@ -154,36 +156,19 @@ def shift_start(starts: tuple[str, ...], now: dt.datetime) -> dt.datetime | None
     return max(cands).astimezone(dt.UTC)
 
 
-def _judged_production(rows: list[dict]) -> list[dict]:
-    return [r for r in rows if (r.get("mode") or PRODUCTION) == PRODUCTION and r.get("verdict") in ("PASS", "FAIL")]
-
-
-def charts(cfg, values: list[dict]) -> list[tuple[Chart, list[dict]]]:
-    """The station's drift charts over its judged production units in test order, each with its rows."""
-    pol = cfg.quality.drift
-    rows = _judged_production(values)
-    out = []
-    for name in pol.figures:
-        mine = [r for r in rows if r["name"] == name and r["value"] is not None]
-        out.append((chart(name, [r["value"] for r in mine], pol.baseline_units, pol.rules), mine))
-    return out
-
-
-def _drift(cfg, runs: list[dict], values: list[dict]) -> list[str]:
-    """Warnings for broken rules; with block_production, one broken since the last GOLDEN-PASS refuses."""
-    pol = cfg.quality.drift
-    bad = [(c, rows) for c, rows in charts(cfg, values) if c.alarms]
-    if not bad:
-        return []
-    if pol.block:
+def _drift(cfg, runs: list[dict], charts: list[StationChart]) -> list[str]:
+    """Warnings for alarms nobody has acknowledged; with block_production, one since the last GOLDEN-PASS
+    refuses."""
+    bad = [sc for sc in charts if sc.chart.active]
+    if cfg.quality.drift.block:
         last = last_golden_pass(runs) or ""
-        for c, rows in bad:
-            at = rows[c.alarms[-1].index]
-            if at["started_utc"] > last:
-                raise GateRefused(f"drift on {cfg.station_id}: {c.name} broke {c.alarms[-1].text} at "
-                                  f"{at['serial']} ({at['started_utc']}); production waits for a golden check "
-                                  "(drift.block_production)")
-    return [f"drift: {c.name} {c.state}" for c, _ in bad]
+        for sc in bad:
+            if sc.run_at(sc.chart.active[-1].index)["started_utc"] > last:
+                raise GateRefused(f"drift on {cfg.station_id}: {alarm_line(sc)}; production waits for a golden "
+                                  "check (drift.block_production)")
+    return [f"drift: {sc.chart.name} {sc.chart.state} (acknowledge it: compass-eol results chart ack "
+            f"{sc.chart.name} ...)" for sc in bad] + [f"drift: {sc.chart.name} {sc.chart.state}" for sc in charts
+                                                      if sc.chart.refused]
 
 
 def _attempts(cfg, runs: list[dict], serial: str | None) -> None:
@@ -212,10 +197,11 @@ def after_run(cfg, rec, run_dir) -> list[str]:
         except (hooks.HookRefused, hooks.HookDown) as e:
             out.append(f"{e} (the verdict stands)")
     if cfg.quality.drift.figures and rec.mode == PRODUCTION:
-        _, values = station_history(cfg)
-        for c, rows in charts(cfg, values):
-            if c.alarms and rows and rows[c.alarms[-1].index]["run_id"] == rec.run_id:
-                out.append(f"drift: {c.name} broke {c.alarms[-1].text} at this unit"
+        _, values, events = station_history(cfg)
+        for sc in charts_of(values, events, cfg.quality.drift):
+            c = sc.chart
+            if c.active and sc.run_at(c.active[-1].index)["run_id"] == rec.run_id:
+                out.append(f"drift: {c.name} broke {c.active[-1].text} at this unit"
                            + (" (production waits for a golden check)" if cfg.quality.drift.block else ""))
     return out
 

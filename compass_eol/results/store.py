@@ -19,7 +19,7 @@ from pathlib import Path
 from .record import Mode, RunRecord
 from .secrets import display_url, scrub
 
-SCHEMA_VERSION = 3
+SCHEMA_VERSION = 4
 TABLES = [
     """CREATE TABLE IF NOT EXISTS schema_version (version INTEGER NOT NULL)""",
     """CREATE TABLE IF NOT EXISTS runs (
@@ -49,12 +49,25 @@ TABLES = [
         outcome TEXT NOT NULL,
         PRIMARY KEY (run_id, name))""",
     """CREATE TABLE IF NOT EXISTS pending_sync (run_id TEXT PRIMARY KEY)""",
+    # what people decided about the station's quality (issue 24): alarms acknowledged, re-baselines, the
+    # review of a suspect list; append-only, each with who and when
+    """CREATE TABLE IF NOT EXISTS quality_events (
+        event_id TEXT PRIMARY KEY,
+        station_id TEXT NOT NULL,
+        kind TEXT NOT NULL,
+        figure TEXT,
+        run_id TEXT,
+        recorded_utc TEXT NOT NULL,
+        by_whom TEXT NOT NULL,
+        doc TEXT NOT NULL)""",
+    """CREATE INDEX IF NOT EXISTS quality_events_station ON quality_events (station_id, recorded_utc)""",
 ]
 #: Steps from each older version to the next.
 MIGRATIONS = {1: ["ALTER TABLE runs ADD COLUMN operator TEXT",
                   "CREATE TABLE IF NOT EXISTS pending_sync (run_id TEXT PRIMARY KEY)"],
               # production, engineering or golden (issue 13): NULL in older rows reads as production
-              2: ["ALTER TABLE runs ADD COLUMN mode TEXT"]}
+              2: ["ALTER TABLE runs ADD COLUMN mode TEXT"],
+              3: []}                  # quality_events: created with the tables
 RUN_COLUMNS = ("run_id", "serial", "station_id", "operator", "recipe_name", "recipe_version", "recipe_sha256",
                "started_utc", "ended_utc", "verdict", "phase", "reason", "record", "mode")
 SUMMARY_COLUMNS = ("run_id", "serial", "station_id", "started_utc", "verdict", "phase", "reason", "mode")
@@ -232,6 +245,29 @@ class SqlStore:
 
     def count(self) -> int:
         return int(self._rows("SELECT COUNT(*) FROM runs")[0][0])
+
+    # -- quality events ----------------------------------------------------------------
+    EVENT_COLUMNS = ("event_id", "station_id", "kind", "figure", "run_id", "recorded_utc", "by_whom")
+
+    def add_event(self, event: dict) -> None:
+        """Record a quality event: ``event`` has the EVENT_COLUMNS; anything else goes into its doc."""
+        cols = self.EVENT_COLUMNS
+        row = tuple(event.get(c) for c in cols) + (json.dumps({k: v for k, v in event.items() if k not in cols}),)
+        with self._tx():
+            self.db.cursor().execute(self._sql(f"INSERT INTO quality_events ({', '.join(cols)}, doc) VALUES "
+                                               f"({', '.join('?' * (len(cols) + 1))})"), row)
+
+    def events(self, station: str | None = None, kind: str | None = None) -> list[dict]:
+        """Quality events, oldest first, each a dict of its columns and its doc."""
+        where, args = [], []
+        for col, val in (("station_id", station), ("kind", kind)):
+            if val is not None:
+                where.append(f"{col} = ?")
+                args.append(val)
+        q = (f"SELECT {', '.join(self.EVENT_COLUMNS)}, doc FROM quality_events"
+             + (" WHERE " + " AND ".join(where) if where else "") + " ORDER BY recorded_utc, event_id")
+        return [{**json.loads(r[-1]), **dict(zip(self.EVENT_COLUMNS, r[:-1], strict=True))}
+                for r in self._rows(q, args)]
 
     # -- the local spool ---------------------------------------------------------------
     def mark_pending(self, run_id: str) -> None:

@@ -1,0 +1,127 @@
+"""Process capability of the measurements against their limits, named and computed as the manuals do.
+
+One value per unit: its latest judged production run, per measurement, limit
+and recipe version (mixing recipes with different limits would judge units
+against a limit they were not tested to). Cp and Cpk use the within-unit
+sigma, the mean moving range of the units in test order / d2 (1.128); Pp
+and Ppk the overall standard deviation (AIAG SPC manual). Cp and Pp need
+both limits; a one-sided limit (RMSE <= 0.5 deg) gives Cpk and Ppk only.
+The 95 % interval of Cpk and Ppk is Bissell's normal approximation. Below
+MIN_UNITS units no index is given at all: "too few units".
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+D2 = 1.128
+#: Fewer units than this give no index: a capability from a handful of units is noise (2 runs gave 235.82).
+MIN_UNITS = 30
+Z95 = 1.959964
+
+
+@dataclass(frozen=True)
+class Capability:
+    measurement: str
+    recipe: str
+    low: float | None
+    high: float | None
+    units: str
+    n: int
+    mean: float
+    sd_overall: float
+    sd_within: float
+    cp: float | None = None
+    cpk: float | None = None
+    pp: float | None = None
+    ppk: float | None = None
+    cpk_ci: tuple[float, float] | None = None
+    ppk_ci: tuple[float, float] | None = None
+    why_none: str = ""
+
+    @property
+    def limit_text(self) -> str:
+        lo, hi = self.low, self.high
+        text = f"<= {hi:g}" if lo is None else f">= {lo:g}" if hi is None else f"{lo:g}..{hi:g}"
+        return f"{text} {self.units}"
+
+
+def latest_per_unit(records: list[dict]) -> dict[tuple, list[tuple[str, float]]]:
+    """(measurement, recipe name and version, low, high, units) -> [(started_utc, value)] of each unit's latest
+    judged production run, in test order."""
+    latest: dict[str, dict] = {}
+    for d in sorted(records, key=lambda d: (d["started_utc"], d["run_id"])):
+        if (d.get("mode") or "production") == "production" and d["verdict"] in ("PASS", "FAIL"):
+            latest[d["serial"]] = d
+    groups: dict[tuple, list[tuple[str, float]]] = {}
+    for d in sorted(latest.values(), key=lambda d: d["started_utc"]):
+        recipe = f"{d['recipe'].get('name')} {d['recipe'].get('version')}"
+        for m in d.get("measurements", []):
+            v = m.get("value")
+            if m.get("outcome") and v is not None and math.isfinite(v) and (m["low"], m["high"]) != (None, None):
+                groups.setdefault((m["name"], recipe, m["low"], m["high"], m["units"]), []).append(
+                    (d["started_utc"], float(v)))
+    return groups
+
+
+def capability(key: tuple, values: list[float]) -> Capability:
+    name, recipe, lo, hi, units = key
+    x = np.asarray(values, float)
+    n = int(x.size)
+    mean = float(x.mean())
+    overall = float(x.std(ddof=1)) if n > 1 else 0.0
+    within = float(np.mean(np.abs(np.diff(x)))) / D2 if n > 1 else 0.0
+    base = Capability(name, recipe, lo, hi, units, n, mean, overall, within)
+    if n < MIN_UNITS:
+        return _why(base, f"too few units ({n}; {MIN_UNITS} or more give an index)")
+    if within == 0 or overall == 0:
+        return _why(base, "undefined: no variation between units")
+    cpk, ppk = _k(mean, within, lo, hi), _k(mean, overall, lo, hi)
+    both = lo is not None and hi is not None
+    return Capability(name, recipe, lo, hi, units, n, mean, overall, within,
+                      (hi - lo) / (6 * within) if both else None, cpk,
+                      (hi - lo) / (6 * overall) if both else None, ppk, _ci(cpk, n), _ci(ppk, n))
+
+
+def _why(c: Capability, why: str) -> Capability:
+    return Capability(c.measurement, c.recipe, c.low, c.high, c.units, c.n, c.mean, c.sd_overall, c.sd_within,
+                      why_none=why)
+
+
+def _k(mean: float, sd: float, lo: float | None, hi: float | None) -> float:
+    return min(v for v in ((hi - mean) / (3 * sd) if hi is not None else None,
+                           (mean - lo) / (3 * sd) if lo is not None else None) if v is not None)
+
+
+def _ci(k: float, n: int) -> tuple[float, float]:
+    """Bissell's 95 % interval of Cpk (or Ppk)."""
+    half = Z95 * math.sqrt(1.0 / (9 * n) + k * k / (2 * (n - 1)))
+    return k - half, k + half
+
+
+def table(records: list[dict]) -> list[str]:
+    """The capability table of ``records``' latest production run per unit."""
+    from .study import index_text
+    groups = latest_per_unit(records)
+    if not groups:
+        return []
+    out = [f"\ncapability (each unit's latest production run; Cp/Cpk within sigma MR-bar/d2, Pp/Ppk overall; "
+           f"95 % intervals; none below {MIN_UNITS} units):",
+           f"{'measurement':<26} {'recipe':<18} {'limit':>13} {'n':>5} {'mean':>8} {'sd':>8} {'Cp':>5} "
+           f"{'Cpk':>5} {'Pp':>5} {'Ppk':>5}  intervals"]
+    for key, rows in groups.items():
+        c = capability(key, [v for _, v in rows])
+        head = f"{c.measurement:<26} {c.recipe[:18]:<18} {c.limit_text:>13} {c.n:>5} {c.mean:>8.3f} " \
+               f"{c.sd_overall:>8.3f}"
+        if c.why_none:
+            out.append(f"{head}  {c.why_none}")
+            continue
+
+        def fmt(v):
+            return f"{'-' if v is None else index_text(v):>5}"
+        out.append(f"{head} {fmt(c.cp)} {fmt(c.cpk)} {fmt(c.pp)} {fmt(c.ppk)}  Cpk {c.cpk_ci[0]:.2f}..{c.cpk_ci[1]:.2f}"
+                   f", Ppk {c.ppk_ci[0]:.2f}..{c.ppk_ci[1]:.2f}")
+    return out

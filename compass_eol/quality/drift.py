@@ -1,0 +1,68 @@
+"""A station's drift charts: its judged production units in test order, and what people decided about them.
+
+The gate, the after-run check and `results summary` all call
+:func:`charts_of` on the station's whole history (never a query window) and
+its stored quality events, so they agree on the baseline and on every
+alarm: a re-baseline event starts the baseline at the first unit after it;
+an acknowledgement (cause, action, who) clears its alarm and the ones
+before it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from compass_eol.results.record import Mode
+
+from .charts import Chart, chart
+from .config import DriftPolicy
+
+ACK, REBASELINE = "ack", "rebaseline"
+
+
+@dataclass(frozen=True)
+class StationChart:
+    chart: Chart
+    #: The runs behind the points, in the chart's order (run_id, serial, started_utc, value, ...).
+    rows: list[dict]
+
+    def run_at(self, index: int) -> dict:
+        return self.rows[index]
+
+
+def judged_production(rows: list[dict]) -> list[dict]:
+    return [r for r in rows if (r.get("mode") or Mode.PRODUCTION) == Mode.PRODUCTION
+            and r.get("verdict") in ("PASS", "FAIL")]
+
+
+def charts_of(values: list[dict], events: list[dict], pol: DriftPolicy) -> list[StationChart]:
+    """Each figure's chart over ``values`` (store.values rows of one station) with its events."""
+    rows = judged_production(values)
+    out = []
+    for name in pol.figures:
+        mine = [r for r in rows if r["name"] == name and r["value"] is not None and math.isfinite(r["value"])]
+        mine.sort(key=lambda r: (r["started_utc"], r["run_id"]))
+        mine_events = [e for e in events if e.get("figure") in (name, "*")]
+        start = _baseline_start(mine, mine_events)
+        ids = {r["run_id"]: i for i, r in enumerate(mine)}
+        acked = {ids[e["run_id"]] for e in mine_events if e["kind"] == ACK and e.get("run_id") in ids}
+        c = chart(name, [r["value"] for r in mine], pol.baseline_units, pol.rules, start, acked)
+        out.append(StationChart(c, mine))
+    return out
+
+
+def _baseline_start(rows: list[dict], events: list[dict]) -> int:
+    """The first point after the latest re-baseline (0 without one)."""
+    times = [e["recorded_utc"] for e in events if e["kind"] == REBASELINE]
+    if not times:
+        return 0
+    last = max(times)
+    return sum(1 for r in rows if r["started_utc"] <= last)
+
+
+def alarm_line(sc: StationChart) -> str:
+    """The chart's first active alarm, naming its unit: for warnings and the gate."""
+    a = sc.chart.active[0]
+    at = sc.run_at(a.index)
+    return f"{sc.chart.name} broke {a.text} at {at['serial']} ({at['started_utc']}, run {at['run_id']})"

@@ -1,0 +1,114 @@
+"""Control charts that react and recover: the Phase I baseline screened or refused, the MR chart's limit,
+alarms acknowledged with cause and action, a re-baseline, and the gate and the summary on the same charts."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+
+from compass_eol.cli import main
+from compass_eol.quality.charts import chart
+
+ROOT = Path(__file__).resolve().parents[1]
+STATION = ROOT / "compass_eol" / "stations" / "sim.toml"
+QUICK = ROOT / "compass_eol" / "recipes" / "quick.toml"
+
+
+def _normal(n: int, seed: int = 0) -> np.ndarray:
+    return np.random.default_rng(seed).normal(0.0, 1.0, n)
+
+
+def test_an_outlier_in_the_baseline_is_screened_out_and_no_longer_hides_a_later_alarm():
+    base = _normal(25)
+    base[7] = 10.0                                  # one bad unit while the baseline filled
+    x = np.concatenate([base, [0.1, -0.3, 4.2]])    # 4.2: beyond 3 sigma of the real process
+    c = chart("f", x, 25, rules=(1,))
+    assert c.screened == (7,) and 0.6 < c.sigma < 1.4
+    assert [a.index for a in c.alarms] == [27]
+    mean_mr = np.mean(np.abs(np.diff(base))) / 1.128         # what an unscreened baseline would have said
+    assert abs(4.2 - base.mean()) < 3 * mean_mr              # it would have hidden the alarm
+
+
+def test_a_baseline_that_is_not_a_stable_period_or_has_no_variation_is_refused_and_judges_nothing():
+    step = np.concatenate([np.full(12, 0.0), np.full(13, 10.0)]) + 0.1 * _normal(25)
+    c = chart("f", np.concatenate([step, [50.0]]), 25)
+    assert c.refused.startswith("14 of its 25 units are beyond its limits") or "not a stable period" in c.refused
+    assert c.alarms == () and c.state.startswith("baseline refused:")
+    flat = chart("f", [1.5] * 25 + [1.6], 25)
+    assert "no variation" in flat.refused and flat.alarms == ()
+
+
+def test_a_moving_range_beyond_its_limit_is_an_alarm_even_inside_the_individuals_limits():
+    x = np.concatenate([_normal(25, 3), [2.5, -2.5]])
+    c = chart("f", x, 25)
+    assert abs(x[-1] - c.centre) < 3 * c.sigma and abs(x[-2] - c.centre) < 3 * c.sigma
+    assert c.alarms[-1].rule == 5 and c.alarms[-1].index == 26 and "moving range" in c.alarms[-1].text
+    assert chart("f", x, 25, rules=(1, 2, 3, 4)).alarms == ()
+
+
+def test_an_acknowledged_alarm_stops_warning_and_the_chart_goes_on():
+    x = np.concatenate([_normal(25, 1), [6.0], 0.3 * _normal(30, 2), [7.0]])
+    c = chart("f", x, 25, rules=(1,))
+    assert [a.index for a in c.alarms] == [25, 56]
+    acked = chart("f", x[:56], 25, rules=(1,), acknowledged={25})
+    assert acked.active == () and acked.state == "in control (1 alarm(s) acknowledged)"
+    again = chart("f", x, 25, rules=(1,), acknowledged={25})
+    assert [a.index for a in again.active] == [56] and again.state.startswith("OUT OF CONTROL")
+    rebased = chart("f", x, 25, rules=(1,), start=26)       # after a known change: a new baseline, then judged
+    assert rebased.start == 26 and rebased.centre is not None and [a.index for a in rebased.alarms] == [56]
+
+
+# -- the store, the gate and the summary -------------------------------------------------------------
+
+def _doc(i: int, value: float) -> dict:
+    return {"run_id": f"run-{i:05d}", "serial": f"U{i:04d}", "station_id": "SIM-01", "operator": None,
+            "recipe": {"name": "quick-check", "version": "1.0.0", "sha256": "0" * 64},
+            "started_utc": f"2026-12-15T08:{i // 60:02d}:{i % 60:02d}+00:00", "verdict": "PASS",
+            "mode": "production", "measurements": [{"name": "hard_iron_x_uT", "value": value, "units": "uT",
+                                                     "low": None, "high": None, "outcome": ""}]}
+
+
+def _line_station(tmp_path):
+    from compass_eol.stations.config import load_station
+    st = tmp_path / "station.toml"
+    st.write_text(STATION.read_text() + '\n[drift]\nfigures = ["hard_iron_x_uT"]\nbaseline_units = 25\n')
+    cfg = dataclasses.replace(load_station(st), data_dir=tmp_path / "data")
+    cfg.data_dir.mkdir()
+    return st, cfg
+
+
+def test_an_alarm_warns_until_someone_acknowledges_it_then_the_gate_and_summary_agree(tmp_path, capsys):
+    from compass_eol.quality import gates
+    from compass_eol.recipes.recipe import load_recipe
+    from compass_eol.results.store import SqliteStore
+    station, cfg = _line_station(tmp_path)
+    x = np.concatenate([_normal(25, 4), [9.0], 0.3 * _normal(30, 5)])     # a jump (rule 1), back (MR), in control
+    store = SqliteStore(cfg.store_path)
+    store.save_many([_doc(i, float(v)) for i, v in enumerate(x)])
+    store.close()
+    recipe = load_recipe(QUICK)
+    warned = gates.check(cfg, recipe, None, "production").warnings
+    assert len(warned) == 1 and "hard_iron_x_uT OUT OF CONTROL: rule 1" in warned[0]
+    assert "results chart ack" in warned[0]
+    db = str(cfg.store_path)
+    base = ["results", "--station", str(station), "--store", db]
+    assert main(base + ["chart", "ack", "hard_iron_x_uT", "--by", "Q. Engineer", "--cause", "", "--action", "x"]) == 2
+    assert main(base + ["chart", "ack", "stream_delay", "--by", "Q", "--cause", "c", "--action", "a"]) == 2
+    capsys.readouterr()
+    assert main(base + ["chart", "ack", "hard_iron_x_uT", "--by", "Q. Engineer", "--cause", "steel tool on the "
+                        "table", "--action", "tool removed, table demagnetised"]) == 0
+    assert "the alarm at run run-00026 acknowledged by Q. Engineer" in capsys.readouterr().out
+    assert gates.check(cfg, recipe, None, "production").warnings == []
+    assert main(base + ["summary", "--since", "2026-12-15T08:00:50+00:00"]) == 0     # a window: the same chart
+    out = capsys.readouterr().out
+    assert "hard_iron_x_uT           in control (2 alarm(s) acknowledged)" in out
+    assert "Q. Engineer: acknowledged hard_iron_x_uT at run run-00026: cause 'steel tool on the table'" in out
+    assert main(base + ["chart", "ack", "hard_iron_x_uT", "--by", "Q", "--cause", "c", "--action", "a"]) == 2
+    assert "no active alarm to acknowledge" in capsys.readouterr().err
+    assert main(base + ["chart", "rebaseline", "all", "--by", "Q. Engineer", "--reason", "new turntable"]) == 0
+    assert main(base + ["summary", "-o", str(tmp_path / "s.html")]) == 0
+    assert "hard_iron_x_uT           baseline: 0 of 25 units" in capsys.readouterr().out
+    page = (tmp_path / "s.html").read_text()
+    assert page.count("<svg") == 1 and "re-baselined *: &#x27;new turntable&#x27;" in page

@@ -112,3 +112,34 @@ def test_an_alarm_warns_until_someone_acknowledges_it_then_the_gate_and_summary_
     assert "hard_iron_x_uT           baseline: 0 of 25 units" in capsys.readouterr().out
     page = (tmp_path / "s.html").read_text()
     assert page.count("<svg") == 1 and "re-baselined *: &#x27;new turntable&#x27;" in page
+
+
+# -- capability ----------------------------------------------------------------------------------
+
+def _cap_doc(i: int, serial: str, value: float, recipe: str = "1.0.0", high: float = 0.5, mode="production"):
+    return {"run_id": f"run-{i:05d}", "serial": serial, "station_id": "SIM-01", "mode": mode,
+            "recipe": {"name": "quick-check", "version": recipe}, "verdict": "PASS" if value <= high else "FAIL",
+            "started_utc": f"2026-12-15T09:{i // 60:02d}:{i % 60:02d}+00:00",
+            "measurements": [{"name": "static_heading_rmse", "value": value, "units": "deg", "low": None,
+                              "high": high, "outcome": "PASS"}]}
+
+
+def test_capability_is_per_unit_per_limit_and_recipe_within_and_overall_and_never_from_a_handful():
+    from compass_eol.quality.capability import MIN_UNITS, capability, latest_per_unit, table
+    drift = 0.10 + 0.004 * np.arange(40) + 0.005 * _normal(40, 7)      # a slow drift: within sigma < overall
+    docs = [_cap_doc(i, f"U{i:03d}", 0.9) for i in range(10)]            # first tries of 10 units, retested
+    docs += [_cap_doc(100 + i, f"U{i:03d}", float(v)) for i, v in enumerate(drift)]
+    docs += [_cap_doc(200 + i, f"V{i:03d}", 0.2, recipe="2.0.0", high=0.4) for i in range(5)]
+    docs += [_cap_doc(300 + i, "GLD1", 0.12, mode="golden") for i in range(30)]
+    groups = latest_per_unit(docs)
+    key = ("static_heading_rmse", "quick-check 1.0.0", None, 0.5, "deg")
+    assert sorted(groups) == sorted([key, ("static_heading_rmse", "quick-check 2.0.0", None, 0.4, "deg")])
+    c = capability(key, [v for _, v in groups[key]])
+    assert c.n == 40 and c.cp is None and c.pp is None                  # units, not runs; one-sided: no Cp
+    within = np.mean(np.abs(np.diff(drift))) / 1.128
+    assert c.cpk == (0.5 - drift.mean()) / (3 * within) and c.ppk == (0.5 - drift.mean()) / (3 * drift.std(ddof=1))
+    assert c.cpk > c.ppk and c.cpk_ci[0] < c.cpk < c.cpk_ci[1]
+    text = "\n".join(table(docs))
+    assert f"too few units (5; {MIN_UNITS} or more give an index)" in text and "quick-check 2.0.0" in text
+    two = capability(key, [0.1, 0.1001])
+    assert two.cpk is None and "too few units" in two.why_none                 # never 235.82 from 2 runs

@@ -271,9 +271,22 @@ def test_a_golden_check_gates_production_fails_on_a_magnetised_table_and_passes_
     assert "GOLDEN-FAIL" in out and "hard_iron_x_uT drifted +" in out
     assert _run(station, ep, data, QUICK) == 2                  # blocked by the failed check
     assert "the last golden check on SIM-01 FAILED" in capsys.readouterr().out
+    failed = sorted((data / "SIM000001").glob("*/report.html"))[-1].read_text()
+    assert "Suspect units: 1 judged here since the last GOLDEN-PASS" in failed and "SIM000002" in failed
     sim.service()                                               # demagnetised
     assert _run(station, ep, data, QUICK, "--golden", "--serial", "SIM000001") == 0
     sim.place_unit(2)
+    capsys.readouterr()
+    assert _run(station, ep, data, QUICK) == 2                  # contained: the suspect units first
+    assert "the 1 suspect unit(s) of the golden check that FAILED on SIM-01" in capsys.readouterr().out
+    res = ["results", "--station", str(station), "--store", str(data / "results.sqlite"), "suspects"]
+    assert cli.main(res + ["--csv", str(tmp_path / "suspects.csv")]) == 0
+    out = capsys.readouterr().out
+    assert "the golden check of SIM000001 FAILED" in out and "1 suspect unit(s) since the last GOLDEN-PASS" in out
+    assert "NOT REVIEWED" in out and "SIM000002      PASS" in out
+    assert (tmp_path / "suspects.csv").read_text().splitlines()[1].split(",")[5:7] == ["SIM000002", "PASS"]
+    assert cli.main(res + ["--review", "--by", "Q. Engineer", "--decision", "retested: 1 of 1 PASS"]) == 0
+    assert cli.main(res) == 0 and "reviewed by Q. Engineer" in capsys.readouterr().out
     assert _run(station, ep, data, QUICK) == 0
     assert _run(station, ep, data, QUICK, "--golden", "--serial", "SIM000002") == 2   # not a golden unit
 

@@ -12,6 +12,18 @@ from .common import UsageError
 def add_parsers(rs, window) -> None:
     _add_grr(rs, window)
     _add_chart(rs)
+    _add_suspects(rs)
+
+
+def _add_suspects(rs) -> None:
+    s = rs.add_parser("suspects", help="after a failed golden check or a drift alarm: the units judged on the "
+                                       "station since its last good check; --review records who decided what")
+    s.add_argument("--station-id", help="the station (default: the station config's)")
+    s.add_argument("--csv", help="also write the list as CSV to this file (- for stdout)")
+    s.add_argument("--review", action="store_true", help="record the review of a failed check's suspect list")
+    s.add_argument("--run", help="--review: the failed check's run id (default: the oldest one not reviewed)")
+    s.add_argument("--by", help="--review: who reviewed the list")
+    s.add_argument("--decision", help="--review: what was decided (released, retested, scrapped, ...)")
 
 
 def _add_chart(rs) -> None:
@@ -154,7 +166,7 @@ def chart(store, args) -> int:
     return 0
 
 
-def _chart_station(args):
+def _chart_station(args, need_figures: bool = True):
     """The station id and drift policy whose chart the command acts on."""
     from compass_eol.stations.config import load_station
     try:
@@ -165,9 +177,77 @@ def _chart_station(args):
         from compass_eol.quality.config import DEFAULT_DRIFT_FIGURES, DriftPolicy
         return args.station_id, DriftPolicy(DEFAULT_DRIFT_FIGURES)
     pol = cfg.quality.drift
-    if not pol.figures:
+    if not pol.figures and need_figures:
         raise UsageError(f"{cfg.path}: the station has no [drift] figures: no chart to act on")
     return args.station_id or cfg.station_id, pol
 
 
-COMMANDS = {"grr": grr, "chart": chart}
+def suspects(store, args) -> int:
+    """The station's containments (quality/containment.py): list them, export them, or record a review."""
+    from compass_eol.quality.containment import after_alarms, after_golden_fails
+    from compass_eol.quality.drift import charts_of
+    station, pol = _chart_station(args, need_figures=False)
+    runs, events = store.runs(station=station), store.events(station)
+    found = after_golden_fails(station, runs, events)
+    if args.review:
+        return _review(store, args, station, found)
+    found += after_alarms(station, runs, charts_of(store.values(pol.figures, station), events, pol))
+    if not found:
+        print(f"{station}: no failed golden check and no active drift alarm: no suspect units")
+    for c in found:
+        print(c.headline())
+        for r in c.suspects:
+            print(f"  {r['serial']:<14} {r['verdict']:<5} {r['started_utc']:<32} {r['run_id']}")
+    if args.csv:
+        _suspects_csv(args.csv, found)
+    return 0
+
+
+def _suspects_csv(where: str, found: list) -> None:
+    import csv
+    import io
+    import sys
+
+    from compass_eol.common.fileio import atomic_write_text
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(("station_id", "cause", "trigger_run_id", "trigger_utc", "reviewed_by", "serial", "verdict",
+                "started_utc", "run_id"))
+    for c in found:
+        by = c.review["by_whom"] if c.review else ""
+        for r in c.suspects:
+            w.writerow((c.station, c.cause, c.trigger["run_id"], c.trigger["started_utc"], by, r["serial"],
+                        r["verdict"], r["started_utc"], r["run_id"]))
+    if where == "-":
+        sys.stdout.write(buf.getvalue())
+        return
+    atomic_write_text(Path(where), buf.getvalue())
+    print(f"{sum(len(c.suspects) for c in found)} suspect unit(s) -> {where}", file=sys.stderr)
+
+
+def _review(store, args, station: str, found: list) -> int:
+    import datetime as dt
+    import uuid
+
+    from compass_eol.quality.containment import REVIEW
+    from compass_eol.stations.names import check_operator
+    if not args.by or not args.decision:
+        raise UsageError("--review needs --by NAME and --decision TEXT")
+    check_operator(args.by)
+    if not (args.decision.strip() and len(args.decision) <= 500 and args.decision.isprintable()):
+        raise UsageError("--decision: say it in one printable line of up to 500 characters")
+    open_ = [c for c in found if c.needs_review and (args.run is None or c.trigger["run_id"] == args.run)]
+    if not open_:
+        raise UsageError(f"{station}: no failed golden check " + (f"with run {args.run} " if args.run else "")
+                         + "waits for a review")
+    c = open_[0]
+    store.add_event({"event_id": str(uuid.uuid4()), "station_id": station, "kind": REVIEW, "figure": None,
+                     "run_id": c.trigger["run_id"], "recorded_utc": dt.datetime.now(dt.UTC).isoformat(),
+                     "by_whom": args.by, "decision": args.decision,
+                     "suspects": [r["run_id"] for r in c.suspects]})
+    print(f"{station}: the {len(c.suspects)} suspect unit(s) of the golden check that failed at "
+          f"{c.trigger['started_utc']} reviewed by {args.by}: {args.decision}")
+    return 0
+
+
+COMMANDS = {"grr": grr, "chart": chart, "suspects": suspects}

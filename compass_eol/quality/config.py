@@ -49,6 +49,8 @@ class GoldenPolicy:
     every_hours: float | None = None
     #: Local times the shifts start ("06:00"): a GOLDEN-PASS must exist since the current shift's start.
     shift_starts: tuple[str, ...] = ()
+    #: After a GOLDEN-FAIL, production waits until its suspect units are reviewed (results suspects --review).
+    review_suspects: bool = True
 
     @property
     def required(self) -> bool:
@@ -146,7 +148,8 @@ def _golden(top, check_name) -> GoldenPolicy:
     for s in shifts:
         if not isinstance(s, str) or not _HHMM.fullmatch(s):
             raise g.err("shift_starts", f"{s!r}: local times as \"HH:MM\"")
-    pol = GoldenPolicy(tuple(units), g.get("every_hours", float, None, lo=0.1, hi=24 * 31), shifts)
+    pol = GoldenPolicy(tuple(units), g.get("every_hours", float, None, lo=0.1, hi=24 * 31), shifts,
+                       g.get("review_suspects", bool, True))
     if pol.required and not pol.units:
         raise g.err("units", "a golden check is required but no golden unit is named")
     g.done()

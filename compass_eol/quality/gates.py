@@ -80,6 +80,7 @@ def check(cfg, recipe, serial: str | None, mode: str, now: dt.datetime | None = 
     _calibration_due(cfg, now)
     runs, values, events = station_history(cfg)
     _golden_due(cfg, runs, now)
+    _suspects_reviewed(cfg, runs, events)
     gate.warnings += _drift(cfg, runs, charts_of(values, events, q.drift))
     _attempts(cfg, runs, serial)
     return gate
@@ -139,6 +140,19 @@ def _golden_due(cfg, runs: list[dict], now: dt.datetime) -> None:
     if start is not None and _utc(last) < start:
         raise GateRefused(f"golden check due on {cfg.station_id}: none since this shift started at "
                           f"{start.astimezone():%H:%M} (the last GOLDEN-PASS was {since}); {how}")
+
+
+def _suspects_reviewed(cfg, runs: list[dict], events: list[dict]) -> None:
+    """IATF 16949 7.1.5.2.1: the units a failed golden check put in doubt are reviewed before production goes on."""
+    from .containment import after_golden_fails
+    if not cfg.quality.golden.review_suspects:
+        return
+    open_ = [c for c in after_golden_fails(cfg.station_id, runs, events) if c.needs_review]
+    if open_:
+        c = open_[0]
+        raise GateRefused(f"the {len(c.suspects)} suspect unit(s) of the golden check that FAILED on {cfg.station_id} "
+                          f"at {c.trigger['started_utc']} are not reviewed: list them with compass-eol results "
+                          "suspects, then record the decision with --review --by NAME --decision TEXT")
 
 
 def shift_start(starts: tuple[str, ...], now: dt.datetime) -> dt.datetime | None:

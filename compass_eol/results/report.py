@@ -234,6 +234,13 @@ def _verdict_sections(doc: dict) -> list[str]:
             ["figure", "value", "baseline", "tolerance", "drift", "outcome"],
             [[_e(k), _num(f["value"]), _num(f["expected"]), _num(f["tolerance"]), _num(f["drift"]), _e(f["outcome"])]
              for k, f in doc["golden"].items()], [f["outcome"] for f in doc["golden"].values()]))
+    if doc.get("verdict") == "GOLDEN-FAIL":
+        sus = doc.get("suspects") or []
+        parts.append(f"<h2>Suspect units: {len(sus)} judged here since the last GOLDEN-PASS</h2><p>Review them "
+                     "(<code>compass-eol results suspects</code>) before production goes on.</p>" + _table(
+                         ["serial", "verdict", "started (UTC)", "run"],
+                         [[_e(r.get("serial")), _e(r.get("verdict")), _e(r.get("started_utc")), _e(r.get("run_id"))]
+                          for r in sus]))
     return parts
 
 

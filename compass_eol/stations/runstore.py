@@ -134,6 +134,17 @@ class RunStore:
         return runs + [{"run_id": rec.run_id, "started_utc": rec.started_utc, "verdict": rec.verdict,
                         "station_id": rec.station_id, "run_dir": rec.run_dir}]
 
+    async def suspects(self, rec) -> list[dict]:
+        """A failed golden check's suspect units from the local store (best effort: none if it is busy)."""
+        from compass_eol.quality.containment import suspects_before
+        try:
+            runs = await off_loop("reading the station's runs", STORE_CALL_S, self.w.local.runs, None, None,
+                                  rec.station_id)
+        except Exception as e:
+            self.problems.append(f"listing the suspect units: {str(e).splitlines()[0] if str(e) else type(e)}")
+            return []
+        return suspects_before(runs, rec.started_utc)
+
     def _note_unstored(self, run_id: str, record_path: Path) -> None:
         spool = self.data_dir / ".unstored"
         spool.mkdir(parents=True, exist_ok=True)

@@ -76,6 +76,10 @@ def test_sqlite_schema_is_migrated_and_a_newer_one_refused(tmp_path):
     s = SqliteStore(p)
     s.save(make_record(1))
     assert s.history("SN00001")[0]["verdict"] == "PASS"
+    s.add_event({"event_id": "e1", "station_id": "SIM-01", "kind": "ack", "figure": "hard_iron_x_uT",
+                 "run_id": "run-000001", "recorded_utc": "2026-12-17T00:00:00+00:00", "by_whom": "Q", "cause": "c"})
+    assert s.events("SIM-01")[0]["cause"] == "c"                 # version 4's quality_events, added in place
+    assert s.db.execute("SELECT version FROM schema_version").fetchone()[0] == 4
     s.db.execute("UPDATE schema_version SET version = 99")
     s.db.commit()
     s.close()

@@ -45,7 +45,9 @@ def add_parser(sub) -> None:
     s.add_argument("--station-id")
     s.add_argument("-o", "--output", type=Path, help="also write the summary as an HTML page with its charts")
     from .quality import add_parsers as add_quality_parsers
+    from .studies import add_parsers as add_study_parsers
     add_quality_parsers(rs, _window)
+    add_study_parsers(rs, _window)
     rs.add_parser("sync", help="upload runs the line database missed (idempotent)")
     p.set_defaults(func=main)
 
@@ -87,13 +89,13 @@ def main(args) -> int:
         w.close()
         print(f"uploaded {done} run(s); {left} still pending" + (f" ({w.last_error})" if left else ""))
         return 0 if not left else 3
-    from . import quality
+    from . import quality, studies
     if args.results_command == "grr" and args.csv:
         return quality.grr(None, args)
     store = _store(args)
     try:
         return {"show": show, "list": list_runs, "report": report, "export": export, "summary": summary,
-                **quality.COMMANDS}[args.results_command](store, args)
+                **quality.COMMANDS, **studies.COMMANDS}[args.results_command](store, args)
     finally:
         store.close()
 

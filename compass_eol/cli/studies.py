@@ -1,0 +1,161 @@
+"""`compass-eol results linearity | stability | agreement`: the measurement system studies beyond gauge R&R."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+from compass_eol.common.fileio import summary_stream
+
+
+def add_parsers(rs, window) -> None:
+    s = rs.add_parser("linearity", help="bias and linearity of the heading across the turntable's dwell headings "
+                                        "against the reference (AIAG); a table, and a page with -o")
+    s.add_argument("--process-variation", type=float, metavar="PV", help="for linearity = |slope| x PV (deg)")
+    _common(s, window)
+    s = rs.add_parser("stability", help="a golden unit's figures over time on an I-MR chart with its limits "
+                                        "(AIAG stability study)")
+    s.add_argument("--serial", required=True, help="the golden unit")
+    s.add_argument("--figure", action="append", help="a figure to chart (repeat; default: its baseline's figures)")
+    s.add_argument("--baseline", type=int, default=20, help="checks that set the limits (default 20)")
+    _common(s, window, mode=False)
+    s = rs.add_parser("agreement", help="attribute agreement of PASS/FAIL for units tested repeatedly: with "
+                                        "itself and with a reference decision (kappa, effectiveness, miss and "
+                                        "false-alarm rates)")
+    s.add_argument("--reference-csv", type=Path, help="serial,reference rows (PASS or FAIL): the known decision")
+    _common(s, window)
+
+
+def _common(s, window, mode: bool = True) -> None:
+    if mode:
+        s.add_argument("--mode", choices=("production", "engineering", "golden", "any"), default="production")
+    s.add_argument("--station-id", help="the station (a study is of one station)")
+    s.add_argument("-o", "--output", type=Path, help="also write the study as an HTML page")
+    window(s)
+
+
+def _selected(store, args, mode: str):
+    from compass_eol.quality import study
+
+    from .results import instants
+    since, until = instants(args)
+    window = " ".join(x for x in (f"from {since}" if since else "", f"until {until}" if until else "") if x)
+    sel = study.Selection(args.station_id, mode, window)
+    runs = sel.take(store.records(since, args.station_id, until), one_station=True)
+    return sel, runs
+
+
+def _write(args, title: str, text: str, svg: str = "") -> None:
+    from compass_eol.common.fileio import atomic_write_text
+    from compass_eol.quality.study import page
+    print(text)
+    if args.output:
+        atomic_write_text(args.output, page(title, text, svg))
+        print(f"page: {args.output}", file=summary_stream(args.output))
+
+
+def linearity_cmd(store, args) -> int:
+    from compass_eol.quality import linearity as lin_mod
+    from compass_eol.quality.msa import StudyError
+    sel, runs = _selected(store, args, args.mode)
+    if args.process_variation is not None and not args.process_variation > 0:
+        raise StudyError(f"--process-variation {args.process_variation:g}: must be positive")
+    ref, reading = lin_mod.dwell_readings(runs)
+    lin = lin_mod.linearity(ref, reading, args.process_variation)
+    _write(args, "bias and linearity", lin_mod.text(lin, "the heading (deg)", sel.scope(runs)), _lin_svg(lin, ref,
+                                                                                                        reading))
+    return 0
+
+
+def _lin_svg(lin, ref, reading) -> str:
+    from compass_eol.results.plots import inline_svg
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+    fig, a = plt.subplots(figsize=(9, 3.6))
+    a.plot(ref, reading - ref, ".", ms=2, alpha=0.4, label="readings")
+    a.plot([r.reference for r in lin.per_reference], [r.bias for r in lin.per_reference], "o", color="C1",
+           label="mean bias")
+    xs = np.linspace(ref.min(), ref.max(), 50)
+    a.plot(xs, lin.intercept + lin.slope * xs, "-", color="C3", label="fitted line")
+    a.axhline(0, color="0.4", lw=0.8)
+    a.set_xlabel("reference heading (deg)")
+    a.set_ylabel("bias (deg)")
+    a.legend(fontsize=8)
+    return inline_svg(fig)
+
+
+def stability_cmd(store, args) -> int:
+    from compass_eol.quality.charts import chart
+    from compass_eol.quality.chartplot import chart_svg
+    from compass_eol.quality.config import FIGURES
+    from compass_eol.quality.drift import StationChart
+    from compass_eol.quality.msa import StudyError
+    sel, runs = _selected(store, args, "golden")
+    runs = [r for r in runs if r["serial"] == args.serial]
+    if len(runs) < 2:
+        raise StudyError(f"a stability study needs 2 or more golden runs of {args.serial}; these have {len(runs)}")
+    figures = args.figure or [f for f in _baseline_figures(args) or FIGURES
+                              if any(m["name"] == f for r in runs for m in r.get("measurements", []))]
+    lines, svgs = [f"stability of golden unit {args.serial}: {len(runs)} check(s)", sel.scope(runs)], []
+    for name in figures:
+        rows = [{"run_id": r["run_id"], "serial": r["serial"], "started_utc": r["started_utc"], "value": m["value"]}
+                for r in runs for m in r.get("measurements", []) if m["name"] == name and m["value"] is not None]
+        base = max(2, min(args.baseline, len(rows)))
+        c = chart(name, [r["value"] for r in rows], base)
+        stable = not c.refused and not c.screened and not c.active
+        lim = c.limits()
+        span = f"centre {c.centre:.4g}, limits {lim[0]:.4g}..{lim[1]:.4g}; " if lim else ""
+        lines.append(f"  {name:<26} n {len(rows)}: {span}{len(c.screened)} check(s) beyond the limits in the "
+                     f"baseline, {len(c.active)} alarm(s) after it: {'stable' if stable else 'NOT stable: ' + c.state}")
+        svgs.append(chart_svg(StationChart(c, rows)))
+    _write(args, f"stability of {args.serial}", "\n".join(lines), "".join(svgs))
+    return 0
+
+
+def _baseline_figures(args) -> list[str]:
+    from compass_eol.stations.config import load_station
+    try:
+        unit = load_station(args.station).quality.golden.unit(args.serial)
+    except (OSError, ValueError):
+        return []
+    return list(unit.baseline) if unit is not None else []
+
+
+def agreement_cmd(store, args) -> int:
+    from compass_eol.quality import agreement as agr
+    sel, runs = _selected(store, args, args.mode)
+    trials: dict[str, list[str]] = {}
+    for r in runs:
+        if r["verdict"] in ("PASS", "FAIL"):
+            trials.setdefault(r["serial"], []).append(r["verdict"])
+    once = [s for s, v in trials.items() if len(v) < 2]
+    for s in once:
+        del trials[s]
+    ref = _reference_csv(args.reference_csv) if args.reference_csv else None
+    a = agr.agreement(trials, ref)
+    scope = sel.scope(runs, f"{len(once)} unit(s) tested once left out" if once else "")
+    _write(args, "attribute agreement", agr.text(a, scope))
+    return 0
+
+
+def _reference_csv(path: Path) -> dict[str, str]:
+    from compass_eol.quality.msa import StudyError
+    try:
+        with open(path, newline="", encoding="utf-8") as f:
+            rows = list(csv.DictReader(f))
+    except (OSError, UnicodeDecodeError) as e:
+        raise StudyError(f"{path}: cannot read: {getattr(e, 'strerror', None) or e}") from None
+    if not rows or not {"serial", "reference"} <= set(rows[0]):
+        raise StudyError(f"{path}: expected the columns serial, reference")
+    out = {}
+    for i, row in enumerate(rows, start=2):
+        v = (row["reference"] or "").strip().upper()
+        if v not in ("PASS", "FAIL") or not (row["serial"] or "").strip():
+            raise StudyError(f"{path}: line {i}: a serial and a reference of PASS or FAIL")
+        out[row["serial"].strip()] = v
+    return out
+
+
+COMMANDS = {"linearity": linearity_cmd, "stability": stability_cmd, "agreement": agreement_cmd}

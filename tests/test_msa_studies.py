@@ -1,0 +1,118 @@
+"""Bias and linearity against the AIAG example, the golden unit's stability, and attribute agreement of the
+verdict against a hand count; each from the store through the command line too."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from compass_eol.cli import main
+from compass_eol.quality.agreement import agreement
+from compass_eol.quality.linearity import linearity
+from compass_eol.quality.msa import StudyError
+
+#: AIAG MSA 4th edition, the linearity example (as Minitab ships it, gagelin.mtw): five parts of reference
+#: 2, 4, 6, 8 and 10, each measured 12 times.
+AIAG_LINEARITY = {
+    2: [2.70, 2.50, 2.40, 2.50, 2.70, 2.30, 2.50, 2.50, 2.40, 2.40, 2.60, 2.40],
+    4: [5.10, 3.90, 4.20, 5.00, 3.80, 3.90, 3.90, 3.90, 3.90, 4.00, 4.10, 3.80],
+    6: [5.80, 5.70, 5.90, 5.90, 6.00, 6.10, 6.00, 6.10, 6.40, 6.30, 6.00, 6.10],
+    8: [7.60, 7.70, 7.80, 7.70, 7.80, 7.80, 7.80, 7.70, 7.80, 7.50, 7.60, 7.70],
+    10: [9.10, 9.30, 9.50, 9.30, 9.40, 9.50, 9.50, 9.50, 9.60, 9.20, 9.30, 9.40],
+}
+
+
+def test_linearity_reproduces_the_aiag_example_to_its_printed_digits():
+    x = [r for r, v in AIAG_LINEARITY.items() for _ in v]
+    y = [a for v in AIAG_LINEARITY.values() for a in v]
+    lin = linearity(x, y, process_variation=6.0)
+    assert (round(lin.slope, 6), round(lin.intercept, 5), round(lin.s, 5), round(100 * lin.r_squared, 1)) == \
+        (-0.131667, 0.73667, 0.23954, 71.4)
+    assert round(lin.s / np.sqrt(480), 5) == 0.01093                     # SE of the slope
+    assert [round(r.bias, 6) for r in lin.per_reference] == [0.491667, 0.125, 0.025, -0.291667, -0.616667]
+    assert [round(r.p, 3) for r in lin.per_reference] == [0.0, 0.354, 0.667, 0.0, 0.0]
+    assert round(lin.mean_bias, 6) == -0.053333 and round(lin.linearity, 2) == 0.79
+    assert round(lin.pct_linearity, 1) == 13.2 and not lin.linear
+    with pytest.raises(StudyError, match="2 or more reference values"):
+        linearity([2, 2, 2], [2.1, 2.0, 2.2])
+
+
+def test_attribute_agreement_matches_a_hand_count():
+    trials = {"U1": ["PASS"] * 3, "U2": ["PASS", "PASS", "FAIL"], "U3": ["FAIL"] * 3, "U4": ["FAIL"] * 3}
+    a = agreement(trials, {"U1": "PASS", "U2": "FAIL", "U3": "FAIL", "U4": "FAIL"})
+    assert (a.units, a.trials, a.self_agreed, a.with_reference) == (4, 3, 3, 3)
+    assert a.kappa_within == pytest.approx((10 / 12 - 74 / 144) / (1 - 74 / 144))          # Fleiss: 0.657
+    assert a.kappa_reference == pytest.approx((10 / 12 - 78 / 144) / (1 - 78 / 144))       # Cohen: 0.636
+    assert (a.effectiveness, a.miss_rate, a.false_alarm_rate) == pytest.approx((10 / 12, 2 / 9, 0.0))
+    same = agreement({"U1": ["PASS"] * 2, "U2": ["PASS"] * 2})
+    assert same.kappa_within is None and "undefined" in same.why
+    with pytest.raises(StudyError, match="at least twice"):
+        agreement({"U1": ["PASS"], "U2": ["PASS", "PASS"]})
+
+
+# -- from the store ----------------------------------------------------------------------------------
+
+def _doc(i, serial, verdict="PASS", mode="production", value=0.12, series=None):
+    return {"run_id": f"run-{i:05d}", "serial": serial, "station_id": "SIM-01", "mode": mode, "verdict": verdict,
+            "recipe": {"name": "quick-check", "version": "1.0.0", "sha256": "0" * 64},
+            "started_utc": f"2026-12-16T10:{i // 60:02d}:{i % 60:02d}+00:00", "series": series or {},
+            "measurements": [{"name": "static_heading_rmse", "value": value, "units": "deg", "low": None,
+                              "high": 0.5, "outcome": "PASS"},
+                             {"name": "hard_iron_x_uT", "value": value * 10, "units": "uT", "low": None,
+                              "high": None, "outcome": ""}]}
+
+
+def _verification(rng, slope: float) -> dict:
+    """A run's static dwell samples at 10, 100, 190 and 280 deg (the reference's headings), its heading error
+    rising with the heading."""
+    ref = np.repeat([10.0, 100.0, 190.0, 280.0], 40) + rng.normal(0, 0.05, 160)
+    err = slope * ref + rng.normal(0, 0.05, 160)
+    return {"pose": [0] * 160, "segment": ["static"] * 160, "ref_heading": ref.round(3).tolist(),
+            "error_deg": err.round(3).tolist()}
+
+
+@pytest.fixture
+def store(tmp_path):
+    from compass_eol.results.store import SqliteStore
+    rng = np.random.default_rng(2)
+    docs = [_doc(i, f"U{i:03d}", series={"verification": _verification(rng, 0.001)}) for i in range(6)]
+    values = np.concatenate([0.12 + rng.normal(0, 0.003, 20), [0.16, 0.12]])
+    docs += [_doc(100 + i, "GLD1", "GOLDEN-PASS", "golden", float(v)) for i, v in enumerate(values)]
+    for j, verdicts in enumerate([("PASS", "PASS"), ("FAIL", "PASS"), ("FAIL", "FAIL")]):
+        docs += [_doc(200 + 2 * j + k, f"A{j}", v) for k, v in enumerate(verdicts)]
+    db = tmp_path / "r.sqlite"
+    s = SqliteStore(db)
+    s.save_many(docs)
+    s.close()
+    return str(db)
+
+
+def test_results_linearity_takes_the_dwell_headings_as_the_reference_values(store, capsys, tmp_path):
+    assert main(["results", "--store", store, "linearity", "-o", str(tmp_path / "lin.html")]) == 0
+    out = capsys.readouterr().out
+    assert "960 readings at 4 reference values" in out and "NOT linear: the slope" in out
+    slope = float(out.split(" x reference")[0].split()[-1])
+    assert slope == pytest.approx(0.001, abs=1e-4)
+    assert "<svg" in (tmp_path / "lin.html").read_text()
+
+
+def test_results_stability_charts_the_golden_unit_and_says_when_it_moved(store, capsys, tmp_path):
+    assert main(["results", "--store", store, "stability", "--serial", "GLD1", "--figure", "static_heading_rmse",
+                 "-o", str(tmp_path / "st.html")]) == 0
+    out = capsys.readouterr().out
+    assert "stability of golden unit GLD1: 22 check(s)" in out
+    assert "static_heading_rmse" in out and "NOT stable: OUT OF CONTROL: rule 1" in out
+    assert (tmp_path / "st.html").read_text().count("<svg") == 1
+
+
+def test_results_agreement_reads_a_reference_and_refuses_a_bad_one(store, capsys, tmp_path):
+    ref = tmp_path / "ref.csv"
+    ref.write_text("serial,reference\nA0,PASS\nA1,PASS\nA2,FAIL\n")
+    assert main(["results", "--store", store, "agreement", "--reference-csv", str(ref)]) == 0
+    out = capsys.readouterr().out
+    assert "3 units x 2 trials" in out and "2 of 3 units judged the same every time" in out
+    assert "false-alarm rate 25.0 % (not acceptable)" in out and "miss rate 0.0 % (acceptable)" in out
+    assert "6 unit(s) tested once left out" in out
+    ref.write_text("serial,reference\nA0,MAYBE\n")
+    assert main(["results", "--store", store, "agreement", "--reference-csv", str(ref)]) == 2
+    assert "line 2: a serial and a reference of PASS or FAIL" in capsys.readouterr().err

@@ -273,6 +273,7 @@ def test_a_golden_check_gates_production_fails_on_a_magnetised_table_and_passes_
     assert "the last golden check on SIM-01 FAILED" in capsys.readouterr().out
     failed = sorted((data / "SIM000001").glob("*/report.html"))[-1].read_text()
     assert "Suspect units: 1 judged here since the last GOLDEN-PASS" in failed and "SIM000002" in failed
+    assert "Golden unit over its checks" in failed and failed.count("<svg") >= 3
     sim.service()                                               # demagnetised
     assert _run(station, ep, data, QUICK, "--golden", "--serial", "SIM000001") == 0
     sim.place_unit(2)

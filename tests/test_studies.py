@@ -58,10 +58,10 @@ def test_a_perfect_gauge_is_refused_not_printed_as_acceptable_or_with_a_huge_ndc
 
 
 def test_an_f_over_a_zero_mean_square_is_undefined_and_a_negative_component_is_marked():
-    rng = np.random.default_rng(1)
-    y = np.arange(10.0)[:, None, None] + np.array([0.0, 0.5])[None, :, None] + np.array([-0.01, 0.01])
-    y = y + 0 * rng.normal(size=y.shape)            # every cell the same two repeats: no interaction at all
-    s = crossed(y, pool_alpha=1.0)                  # keep the interaction: its MS is 0
+    # every cell the same two repeats: no interaction at all, but ordinary decimals leave an interaction sum of
+    # squares of about 1e-30 in floating point, which made F for the parts about 1e31
+    y = np.arange(10.0)[:, None, None] * 0.1 + np.array([0.0, 0.05, 0.13])[None, :, None] + np.array([-0.01, 0.01])
+    s = crossed(y, pool_alpha=1.0)                  # keep the interaction: its MS is round-off, so 0
     part = next(r for r in s.anova if r.source == "part")
     assert part.f is None and part.p is None
     text = crossed_text(s, "x", "operator", "")

@@ -143,3 +143,29 @@ def raw_plot(series: dict | None) -> str | None:
     ax[0].legend(fontsize=7, markerscale=6, loc="upper right").set_gid("legend")
     ax[-1].set_xlabel("time (s)")
     return inline_svg(fig)
+
+
+def golden_trend_plot(doc: dict) -> str | None:
+    """A golden unit's figures over its checks on the station (earlier ones and this one), each against its
+    baseline and tolerance band: the stability of the fixture at a glance."""
+    golden, hist = doc.get("golden") or {}, doc.get("golden_history") or []
+    if not golden or not hist:
+        return None
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    names = list(golden)
+    size = (10, 1.6 * len(names) + 0.8)
+    fig, axes = plt.subplots(len(names), 1, figsize=size, squeeze=False, sharex=True)
+    n = np.arange(1, len(hist) + 2)
+    for a, name in zip(axes[:, 0], names, strict=True):
+        f = golden[name]
+        y = [h["values"].get(name, np.nan) for h in hist] + [f["value"] if f["value"] is not None else np.nan]
+        a.axhspan(f["expected"] - f["tolerance"], f["expected"] + f["tolerance"], color="0.9")
+        a.axhline(f["expected"], color="green", lw=1)
+        a.plot(n, np.asarray(y, float), "o-", ms=3, lw=0.8)
+        a.plot(n[-1], y[-1], "o", ms=7, mfc="none", color="red" if f["outcome"] != "PASS" else "green")
+        a.set_ylabel(name, fontsize=7)
+    axes[-1, 0].set_xlabel("golden check (this one last)")
+    fig.suptitle("golden unit: each figure over its checks, with its baseline and tolerance band", fontsize=10)
+    return inline_svg(fig)

@@ -164,6 +164,8 @@ class RunRecord:
     mode: str = Mode.PRODUCTION       # a Mode
     #: A golden check: per figure its value, the baseline, the tolerance and the drift (quality/golden.py).
     golden: dict = field(default_factory=dict)
+    #: A golden check: the unit's earlier checks on the station ({run_id, started_utc, verdict, values}).
+    golden_history: list = field(default_factory=list)
     #: A GOLDEN-FAIL: the production units judged since the last GOLDEN-PASS (quality/containment.py).
     suspects: list = field(default_factory=list)
     #: Production gates and route rules met or warned about before the run (quality/gates.py).

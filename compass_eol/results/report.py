@@ -234,6 +234,7 @@ def _verdict_sections(doc: dict) -> list[str]:
             ["figure", "value", "baseline", "tolerance", "drift", "outcome"],
             [[_e(k), _num(f["value"]), _num(f["expected"]), _num(f["tolerance"]), _num(f["drift"]), _e(f["outcome"])]
              for k, f in doc["golden"].items()], [f["outcome"] for f in doc["golden"].values()]))
+        parts += _golden_trend(doc)
     if doc.get("verdict") == "GOLDEN-FAIL":
         sus = doc.get("suspects") or []
         parts.append(f"<h2>Suspect units: {len(sus)} judged here since the last GOLDEN-PASS</h2><p>Review them "
@@ -242,6 +243,16 @@ def _verdict_sections(doc: dict) -> list[str]:
                          [[_e(r.get("serial")), _e(r.get("verdict")), _e(r.get("started_utc")), _e(r.get("run_id"))]
                           for r in sus]))
     return parts
+
+
+def _golden_trend(doc: dict) -> list[str]:
+    from .plots import golden_trend_plot
+    try:
+        svg = golden_trend_plot(doc)
+    except Exception as e:               # a report without a plot beats no report
+        return [f"<p class=small>golden trend plot unavailable: {_e(e)}</p>"]
+    return [f"<section class=plot><h2>Golden unit over its checks</h2><figure role=img aria-label='golden trend "
+            f"plot'>{svg}</figure></section>"] if svg else []
 
 
 def _identity(doc: dict) -> str:

@@ -147,6 +147,8 @@ class Filing:
         rec.ended_utc = utc_now()
         if rec.verdict not in (verdicts.FAIL, verdicts.ERROR):
             rec.series.pop("raw", None)         # raw data is plotted for a FAIL or an ERROR only
+        if rec.golden:
+            rec.golden_history = await store.golden_history(rec, list(rec.golden))
         if rec.verdict == Verdict.GOLDEN_FAIL:
             rec.suspects = await store.suspects(rec)
         run_dir = cyc.run_dir or self.cfg.data_dir / run_folder("", rec.started_utc, rec.run_id)

@@ -145,6 +145,23 @@ class RunStore:
             return []
         return suspects_before(runs, rec.started_utc)
 
+    async def golden_history(self, rec, figures: list[str], last: int = 50) -> list[dict]:
+        """The golden unit's earlier checks on this station, oldest first (best effort: none if it is busy)."""
+        try:
+            rows = await off_loop("reading the golden unit's checks", STORE_CALL_S, self.w.local.values, figures,
+                                  rec.station_id)
+        except Exception as e:
+            self.problems.append(f"reading the golden unit's checks: {str(e).splitlines()[0] if str(e) else e}")
+            return []
+        checks: dict[str, dict] = {}
+        for r in rows:
+            mine = r["serial"] == rec.serial and r["run_id"] != rec.run_id
+            if mine and r["verdict"] in ("GOLDEN-PASS", "GOLDEN-FAIL"):
+                c = checks.setdefault(r["run_id"], {"run_id": r["run_id"], "started_utc": r["started_utc"],
+                                                    "verdict": r["verdict"], "values": {}})
+                c["values"][r["name"]] = r["value"]
+        return sorted(checks.values(), key=lambda c: c["started_utc"])[-last:]
+
     def _note_unstored(self, run_id: str, record_path: Path) -> None:
         spool = self.data_dir / ".unstored"
         spool.mkdir(parents=True, exist_ok=True)

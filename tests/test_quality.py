@@ -142,11 +142,15 @@ def test_results_grr_reads_a_csv_and_prints_the_study_and_writes_its_page(tmp_pa
 def test_an_in_control_series_raises_few_alarms_and_a_three_sigma_step_is_caught_within_a_few_units():
     from compass_eol.quality.charts import chart
     # in control, limits known (a long baseline): rules 1-4 together give a false alarm every ~92 units
-    runs = []
+    runs, default = [], []
     for seed in range(150):
-        c = chart("x", np.random.default_rng(seed).normal(0, 1, 800), 500)
+        x = np.random.default_rng(seed).normal(0, 1, 800)
+        c = chart("x", x, 500, rules=(1, 2, 3, 4))
         runs.append(c.alarms[0].index - 500 + 1 if c.alarms else 300)
+        c = chart("x", x, 500)                      # the default adds the MR limit (rule 5): about every 50
+        default.append(c.alarms[0].index - 500 + 1 if c.alarms else 300)
     assert 60 < np.mean(runs) < 130, np.mean(runs)
+    assert 30 < np.mean(default) < np.mean(runs), np.mean(default)
     caught = []
     for seed in range(200):
         r = np.random.default_rng(seed)

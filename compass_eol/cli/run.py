@@ -104,7 +104,7 @@ def _golden_ready(opts: RunOptions, cfg) -> None:
 
 
 def _print_proposal(serial: str, records: list) -> None:
-    """The golden unit's baseline from its characterisation runs: mean and 4 s of each figure, as TOML."""
+    """The golden unit's baseline from its characterisation runs: each figure's mean and tolerance, as TOML."""
     from compass_eol.quality import golden
     runs = [r.measurements for r in records if r.verdict not in ("ERROR", "ABORTED")]
     props = golden.propose(runs)
@@ -114,8 +114,9 @@ def _print_proposal(serial: str, records: list) -> None:
     if not props:
         print("no baseline proposed: fewer than 2 complete runs")
         return
-    print(f"proposed baseline (expected: the mean; tolerance: {golden.TOLERANCE_SDS:g} sd of these runs; paste it "
-          "over the unit's [[golden.units]] table):")
+    print(f"proposed baseline (expected: the mean; tolerance: what covers the next check as +-"
+          f"{golden.TOLERANCE_SDS:g} sigma would, from these {len(runs)} runs; paste it over the unit's "
+          "[[golden.units]] table):")
     print(golden.proposal_toml(serial, props), end="")
 
 
@@ -345,7 +346,7 @@ def add_parser(sub) -> None:
                    "GOLDEN-PASS/GOLDEN-FAIL against its baseline (exit 0/1); never in yield")
     m.add_argument("--characterise", type=int, metavar="N",
                    help="a golden unit's characterisation: N golden-mode runs (no write-back), then its proposed "
-                   "baseline and tolerances (mean, 4 sd) as a TOML table")
+                   "baseline and tolerances as a TOML table")
     m.add_argument("--engineering", action="store_true",
                    help="run a recipe the station does not accept in production: marked ENGINEERING, never in yield")
     p.add_argument("--repeat", type=int, default=1, metavar="N",

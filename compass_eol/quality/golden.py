@@ -47,8 +47,9 @@ def refusal(cfg, serial: str, what: str = "serial") -> str | None:
             "product; only `run --golden` runs it, and it is never written to")
 
 
-#: A proposed tolerance in standard deviations of the unit's own runs: a figure of a stable fixture leaves
-#: +-4 s about 1 check in 16,000 (normal data); 4 to 6 is the usual range.
+#: A proposed tolerance covers the next check as +-4 sigma would if sigma were known (a stable fixture then
+#: fails a figure about 1 check in 16,000, normal data); from n runs it is the prediction interval
+#: t(n-1) x s x sqrt(1 + 1/n) at that coverage: about 5 s from 25 runs, far wider from a handful.
 TOLERANCE_SDS = 4.0
 #: Runs below which a characterisation is only a first look (a type 1 study asks for 25).
 MIN_CHARACTERISATION_RUNS = 10
@@ -63,7 +64,11 @@ class Proposal:
 
     @property
     def tolerance(self) -> float | None:
-        return TOLERANCE_SDS * self.sd if self.sd > 0 else None
+        if not self.sd > 0:
+            return None
+        from scipy import stats
+        tail = float(stats.norm.sf(TOLERANCE_SDS))
+        return float(stats.t.isf(tail, self.n - 1)) * self.sd * math.sqrt(1.0 + 1.0 / self.n)
 
 
 def propose(runs: list[dict]) -> list[Proposal]:
@@ -81,8 +86,10 @@ def proposal_toml(serial: str, props: list[Proposal]) -> str:
     """The [[golden.units]] table to paste into the station config, each figure with its n, mean and sd."""
     lines = ["[[golden.units]]", f'serial = "{serial}"']
     for p in props:
+        if p.tolerance is None:         # left out: a tolerance of 0 would fail the first check that differs
+            lines.append(f"# {p.figure}: every run gave {p.mean:.6g}; add it with a tolerance from its resolution")
+            continue
         lines.append(f"[golden.units.baseline.{p.figure}]          # n {p.n}, sd {p.sd:.4g}")
         lines.append(f"expected = {p.mean:.6g}")
-        lines.append(f"tolerance = {p.tolerance:.4g}" if p.tolerance is not None else
-                     "# tolerance: undefined (every run gave the same value: set it from the resolution)")
+        lines.append(f"tolerance = {p.tolerance:.4g}")
     return "\n".join(lines) + "\n"

@@ -120,9 +120,9 @@ def dwell_readings(records: list[dict], gap_deg: float = 5.0) -> tuple[np.ndarra
 
 
 def text(lin: Linearity, what: str, scope: str) -> str:
+    bad = [k for k, p in (("the slope", lin.p_slope), ("the intercept", lin.p_intercept)) if p < 0.05]
     verdict = ("linear: neither slope nor intercept differs from 0 (95 %)" if lin.linear else
-               "NOT linear: " + ", ".join(k for k, p in (("the slope", lin.p_slope), ("the intercept", lin.p_intercept))
-                                          if p < 0.05) + " differs from 0 (95 %)")
+               f"NOT linear: {' and '.join(bad)} {'differ' if len(bad) > 1 else 'differs'} from 0 (95 %)")
     out = [f"bias and linearity of {what}: {lin.n} readings at {len(lin.per_reference)} reference values", scope,
            f"bias = {lin.intercept:+.5g} {lin.slope:+.5g} x reference; s {lin.s:.5g}, R-sq {100 * lin.r_squared:.1f} %",
            f"slope t {lin.t_slope:.3f} (p {lin.p_slope:.3g}); intercept t {lin.t_intercept:.3f} "

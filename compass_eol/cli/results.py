@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import sys
 import os
 from pathlib import Path
 
@@ -35,8 +36,11 @@ def add_parser(sub) -> None:
     s.add_argument("run", help="run id (or a unique prefix), or a serial number (its latest run)")
     s.add_argument("-o", "--output", required=True, type=Path)
     s.add_argument("--json", type=Path, help="also write the record as JSON here")
-    s = rs.add_parser("export", help="one row per run per measurement (long form, for a statistics tool)")
-    s.add_argument("--csv", required=True, type=Path)
+    s = rs.add_parser("export", help="one row per run per measurement (long form, for a statistics tool), or one "
+                                     "OpenHTF-style JSON test record per run")
+    to = s.add_mutually_exclusive_group(required=True)
+    to.add_argument("--csv", type=Path)
+    to.add_argument("--openhtf", type=Path, metavar="DIR", help="one OpenHTF-style JSON record per run, RUN_ID.json")
     _window(s)
     s.add_argument("--station-id")
     s = rs.add_parser("summary", help="unit yield and first-pass yield, station errors apart, capability (Cp/Cpk, "
@@ -171,6 +175,8 @@ def export(store, args) -> int:
     from compass_eol.common.fileio import atomic_write_text
     since, until = instants(args)
     docs = store.records(since, args.station_id, until)
+    if args.openhtf:
+        return _export_openhtf(docs, args.openhtf)
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(EXPORT_COLUMNS)
@@ -187,6 +193,27 @@ def export(store, args) -> int:
             n += 1
     atomic_write_text(args.csv, buf.getvalue())
     print(f"{n} measurement row(s) of {len(docs)} run(s) -> {args.csv}", file=summary_stream(args.csv))
+    return 0
+
+
+def _export_openhtf(docs: list[dict], out: Path) -> int:
+    """One file per run, named by its run id (checked before it becomes a path), each replaced atomically."""
+    import re
+
+    from compass_eol.common.fileio import atomic_write_text
+    from compass_eol.results.openhtf import to_openhtf
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--openhtf {out}: not a directory")
+    out.mkdir(parents=True, exist_ok=True)
+    n = 0
+    for d in docs:
+        if d["verdict"] == "INCOMPLETE":
+            continue
+        if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._-]{0,127}", d["run_id"]):
+            raise ValueError(f"run id {d['run_id']!r}: not a safe file name; nothing more exported")
+        atomic_write_text(out / f"{d['run_id']}.json", json.dumps(to_openhtf(d), indent=1) + "\n")
+        n += 1
+    print(f"{n} OpenHTF record(s) of {len(docs)} run(s) -> {out}", file=sys.stderr)
     return 0
 
 

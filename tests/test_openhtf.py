@@ -4,7 +4,6 @@ has, round-tripping the measurements and the outcome of a stored run."""
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 from compass_eol.cli import main
 from compass_eol.results.openhtf import from_openhtf

@@ -133,22 +133,12 @@ def _study(store, args) -> tuple[str, str]:
 def chart(store, args) -> int:
     """Record an acknowledgement or a re-baseline (quality/drift.py reads them back for the gate and the
     summary)."""
-    import datetime as dt
-    import uuid
-
     from compass_eol.quality.drift import ACK, REBASELINE, charts_of
-    from compass_eol.stations.names import check_operator
     station, pol = _chart_station(args)
-    check_operator(args.by)
     figures = pol.figures if args.figure == "all" and args.chart_command == "rebaseline" else (args.figure,)
     if args.figure not in pol.figures and args.figure != "all":
         raise UsageError(f"{args.figure!r}: not a drift figure of {station} (its figures: {', '.join(pol.figures)})")
-    for key in ("cause", "action", "reason"):
-        text = getattr(args, key, None)
-        if text is not None and not (text.strip() and len(text) <= 500 and text.isprintable()):
-            raise UsageError(f"--{key}: say it in one printable line of up to 500 characters")
-    now = dt.datetime.now(dt.UTC).isoformat(timespec="microseconds")
-    event = {"event_id": str(uuid.uuid4()), "station_id": station, "recorded_utc": now, "by_whom": args.by}
+    event = _event(station, args, ("cause", "action", "reason"))
     if args.chart_command == "ack":
         sc = next(c for c in charts_of(store.values(figures, station), store.events(station), pol))
         run_id = args.run or (sc.run_at(sc.chart.active[-1].index)["run_id"] if sc.chart.active else None)
@@ -164,6 +154,22 @@ def chart(store, args) -> int:
                      "reason": args.reason})
     print(f"{', '.join(figures)} of {station}: the baseline starts again with the next unit (recorded, by {args.by})")
     return 0
+
+
+def _event(station: str, args, texts: tuple[str, ...]) -> dict:
+    """A quality event's common part: who (checked as an operator id) and when, once its free texts (the
+    flags named) are each one printable line."""
+    import datetime as dt
+    import uuid
+
+    from compass_eol.stations.names import check_operator
+    check_operator(args.by)
+    for key in texts:
+        text = getattr(args, key, None)
+        if text is not None and not (text.strip() and len(text) <= 500 and text.isprintable()):
+            raise UsageError(f"--{key}: say it in one printable line of up to 500 characters")
+    return {"event_id": str(uuid.uuid4()), "station_id": station, "by_whom": args.by,
+            "recorded_utc": dt.datetime.now(dt.UTC).isoformat(timespec="microseconds")}
 
 
 def _chart_station(args, need_figures: bool = True):
@@ -226,25 +232,17 @@ def _suspects_csv(where: str, found: list) -> None:
 
 
 def _review(store, args, station: str, found: list) -> int:
-    import datetime as dt
-    import uuid
-
     from compass_eol.quality.containment import REVIEW
-    from compass_eol.stations.names import check_operator
     if not args.by or not args.decision:
         raise UsageError("--review needs --by NAME and --decision TEXT")
-    check_operator(args.by)
-    if not (args.decision.strip() and len(args.decision) <= 500 and args.decision.isprintable()):
-        raise UsageError("--decision: say it in one printable line of up to 500 characters")
+    event = _event(station, args, ("decision",))
     open_ = [c for c in found if c.needs_review and (args.run is None or c.trigger["run_id"] == args.run)]
     if not open_:
         raise UsageError(f"{station}: no failed golden check " + (f"with run {args.run} " if args.run else "")
                          + "waits for a review")
     c = open_[0]
-    store.add_event({"event_id": str(uuid.uuid4()), "station_id": station, "kind": REVIEW, "figure": None,
-                     "run_id": c.trigger["run_id"], "recorded_utc": dt.datetime.now(dt.UTC).isoformat(),
-                     "by_whom": args.by, "decision": args.decision,
-                     "suspects": [r["run_id"] for r in c.suspects]})
+    store.add_event({**event, "kind": REVIEW, "figure": None, "run_id": c.trigger["run_id"],
+                     "decision": args.decision, "suspects": [r["run_id"] for r in c.suspects]})
     print(f"{station}: the {len(c.suspects)} suspect unit(s) of the golden check that failed at "
           f"{c.trigger['started_utc']} reviewed by {args.by}: {args.decision}")
     return 0

@@ -417,6 +417,7 @@ def test_a_hook_that_times_out_stops_the_run_before_motion_and_one_that_refuses_
         srv.shutdown()
     assert [g["event"] for g in got] == ["before_start", "before_start", "after_verdict"]
     assert got[2]["verdict"] == "PASS" and got[2]["serial"] == "SIM000001" and got[0]["recipe"]["name"] == "quick-check"
+    _valid_payloads(got)
     down = _station(tmp_path, f'[hooks.before_start]\nurl = "{url}"\ntimeout_s = 1\n')   # the server is gone
     assert _run(down, ep, data, QUICK, "--serial", "SIM000001") == 3
 
@@ -487,3 +488,31 @@ def test_results_grr_takes_its_runs_and_tolerance_from_the_store(tmp_path, capsy
     out = capsys.readouterr().out
     y = np.array([[cells[(p, o)] for o in ("op1", "op2")] for p in range(4)])
     assert f"{crossed(y, 0.5).pct_study_var('grr'):7.2f}" in out and "4 parts x 2 operators x 2 repeats" in out
+
+
+def _valid_payloads(payloads) -> None:
+    import jsonschema
+    from compass_eol.quality import mes
+    schema = mes.schema()
+    jsonschema.Draft202012Validator.check_schema(schema)
+    for p in payloads:
+        jsonschema.validate(p, schema, cls=jsonschema.Draft202012Validator)
+
+
+def test_the_mes_payload_matches_its_shipped_schema_and_carries_the_serial_the_unit_reported(tmp_path, sim_ep):
+    import jsonschema
+    sim, ep = sim_ep
+    srv, got = _hook_server([200, 200])
+    url = f"http://127.0.0.1:{srv.server_address[1]}/mes"
+    st = _station(tmp_path, f'[hooks.before_start]\nurl = "{url}"\n\n[hooks.after_verdict]\nurl = "{url}"\n')
+    sim.place_unit(7, serial="MES00042")
+    try:
+        assert _run(st, ep, tmp_path / "data", QUICK) == 0           # no serial typed: the unit reports it
+    finally:
+        srv.shutdown()
+    before, after = got
+    assert before["serial"] is None and after["serial"] == "MES00042" and after["serial_entered"] is None
+    assert {m["name"] for m in after["measurements"]} >= {"static_heading_rmse", "dynamic_heading_rmse"}
+    _valid_payloads(got)
+    with pytest.raises(jsonschema.ValidationError):            # the schema does check: a null serial after the verdict
+        _valid_payloads([{**after, "serial": None}])

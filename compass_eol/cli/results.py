@@ -53,6 +53,7 @@ def add_parser(sub) -> None:
     add_quality_parsers(rs, _window)
     add_study_parsers(rs, _window)
     rs.add_parser("sync", help="upload runs the line database missed (idempotent)")
+    rs.add_parser("mes-schema", help="print the JSON Schema of the line hooks' payloads (the MES contract)")
     p.set_defaults(func=main)
 
 
@@ -93,6 +94,10 @@ def main(args) -> int:
         w.close()
         print(f"uploaded {done} run(s); {left} still pending" + (f" ({w.last_error})" if left else ""))
         return 0 if not left else 3
+    if args.results_command == "mes-schema":
+        from compass_eol.quality.mes import schema
+        print(json.dumps(schema(), indent=2))
+        return 0
     from . import quality, studies
     if args.results_command == "grr" and args.csv:
         return quality.grr(None, args)

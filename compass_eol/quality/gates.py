@@ -199,13 +199,11 @@ def _attempts(cfg, runs: list[dict], serial: str | None) -> None:
 def after_run(cfg, rec, run_dir) -> list[str]:
     """After the record is written (blocking): the after_verdict hook, then whether this unit broke a drift
     rule. Returns warnings; the verdict stands whatever they say."""
-    from . import hooks
+    from . import hooks, mes
     out = []
     hook = cfg.quality.after_verdict
     if hook is not None:
-        doc = {"event": "after_verdict", "serial": rec.serial, "station_id": rec.station_id, "run_id": rec.run_id,
-               "verdict": rec.verdict, "mode": rec.mode, "reason": rec.reason, "phase": rec.phase,
-               "measurements": rec.measurements, "record": str(run_dir / "record.json")}
+        doc = mes.after_verdict_payload(cfg, rec, run_dir)
         try:
             hooks.call(hook, doc, "after_verdict")
         except (hooks.HookRefused, hooks.HookDown) as e:
@@ -222,11 +220,8 @@ def after_run(cfg, rec, run_dir) -> list[str]:
 
 def before_start(cfg, recipe, serial: str | None, mode: str, operator: str) -> None:
     """The line's before_start hook, if any (blocking); raises hooks.HookRefused or hooks.HookDown."""
-    from . import hooks
+    from . import hooks, mes
     hook = cfg.quality.before_start
     if hook is None:
         return
-    doc = {"event": "before_start", "serial": serial, "station_id": cfg.station_id, "line_id": cfg.line_id,
-           "recipe": {"name": recipe.name, "version": recipe.version, "sha256": recipe.sha256},
-           "mode": mode, "operator": operator}
-    hooks.call(hook, doc, "before_start")
+    hooks.call(hook, mes.before_start_payload(cfg, recipe, serial, mode, operator), "before_start")

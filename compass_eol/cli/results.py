@@ -41,6 +41,8 @@ def add_parser(sub) -> None:
     to = s.add_mutually_exclusive_group(required=True)
     to.add_argument("--csv", type=Path)
     to.add_argument("--openhtf", type=Path, metavar="DIR", help="one OpenHTF-style JSON record per run, RUN_ID.json")
+    to.add_argument("--junit", type=Path, metavar="FILE", help="a JUnit XML report (one testsuite per station, "
+                    "one testcase per run); - for stdout")
     _window(s)
     s.add_argument("--station-id")
     s = rs.add_parser("summary", help="unit yield and first-pass yield, station errors apart, capability (Cp/Cpk, "
@@ -182,6 +184,12 @@ def export(store, args) -> int:
     docs = store.records(since, args.station_id, until)
     if args.openhtf:
         return _export_openhtf(docs, args.openhtf)
+    if args.junit:
+        from compass_eol.results.junit import to_junit
+        atomic_write_text(args.junit, to_junit(docs))
+        print(f"{sum(d['verdict'] != 'INCOMPLETE' for d in docs)} run(s) -> {args.junit} (JUnit XML)",
+              file=summary_stream(args.junit))
+        return 0
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(EXPORT_COLUMNS)

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from compass_eol.results.record import RunRecord
-from compass_eol.results.store import PostgresStore, SqliteStore, StoreError
+from compass_eol.results.store import SCHEMA_VERSION, PostgresStore, SqliteStore, StoreError
 from compass_eol.results.writer import ResultsWriter
 
 from .pg import TcpProxy, require_service
@@ -64,27 +64,88 @@ def test_runs_are_upserted_by_id_and_retests_append(store):
     assert [r["serial"] for r in store.runs(verdict="PASS")] == ["SN-A"]
 
 
-def test_sqlite_schema_is_migrated_and_a_newer_one_refused(tmp_path):
-    p = tmp_path / "old.sqlite"
-    db = sqlite3.connect(p)
-    db.executescript("""CREATE TABLE schema_version (version INTEGER NOT NULL); INSERT INTO schema_version VALUES (1);
-        CREATE TABLE runs (run_id TEXT PRIMARY KEY, serial TEXT NOT NULL, station_id TEXT NOT NULL,
-        recipe_name TEXT NOT NULL, recipe_version TEXT NOT NULL, recipe_sha256 TEXT NOT NULL, started_utc TEXT NOT NULL,
-        ended_utc TEXT, verdict TEXT NOT NULL, phase TEXT, reason TEXT, record TEXT NOT NULL);""")
+#: The schema as each earlier version created it (what a station in the field may still hold).
+OLD_RUNS = """CREATE TABLE runs (run_id TEXT PRIMARY KEY, serial TEXT NOT NULL, station_id TEXT NOT NULL,
+    recipe_name TEXT NOT NULL, recipe_version TEXT NOT NULL, recipe_sha256 TEXT NOT NULL, started_utc TEXT NOT NULL,
+    ended_utc TEXT, verdict TEXT NOT NULL, phase TEXT, reason TEXT, record TEXT NOT NULL{extra})"""
+OLD_TABLES = {
+    1: [OLD_RUNS.format(extra=""),
+        "CREATE TABLE measurements (run_id TEXT NOT NULL REFERENCES runs (run_id), name TEXT NOT NULL, value {real}, "
+        "units TEXT NOT NULL, low {real}, high {real}, outcome TEXT NOT NULL, PRIMARY KEY (run_id, name))"],
+    2: ["ALTER TABLE runs ADD COLUMN operator TEXT", "CREATE TABLE pending_sync (run_id TEXT PRIMARY KEY)"],
+    3: ["ALTER TABLE runs ADD COLUMN mode TEXT"],
+    4: ["CREATE TABLE quality_events (event_id TEXT PRIMARY KEY, station_id TEXT NOT NULL, kind TEXT NOT NULL, "
+        "figure TEXT, run_id TEXT, recorded_utc TEXT NOT NULL, by_whom TEXT NOT NULL, doc TEXT NOT NULL)"],
+}
+
+
+def _old_store(db, version: int, real: str, ph: str) -> dict:
+    """Version ``version``'s tables with one run in them, its series inside its record (as before 5)."""
+    cur = db.cursor()
+    cur.execute("CREATE TABLE schema_version (version INTEGER NOT NULL)")
+    cur.execute(f"INSERT INTO schema_version VALUES ({version})")
+    for v in range(1, version + 1):
+        for q in OLD_TABLES[v]:
+            cur.execute(q.format(real=real))
+    doc = make_record(1).to_json()
+    doc["series"] = {"raw": {"t": [0.0, 0.01, 0.02], "heading": [1.5, 2.25, 3.125]}}
+    cur.execute("INSERT INTO runs (run_id, serial, station_id, recipe_name, recipe_version, recipe_sha256, "
+                f"started_utc, ended_utc, verdict, record) VALUES ({', '.join([ph] * 10)})",
+                (doc["run_id"], doc["serial"], doc["station_id"], "five-pose", "1.0.0", "ab" * 32, doc["started_utc"],
+                 doc["ended_utc"], "PASS", json.dumps(doc)))
     db.commit()
-    db.close()
-    s = SqliteStore(p)
-    s.save(make_record(1))
-    assert s.history("SN00001")[0]["verdict"] == "PASS"
+    return doc
+
+
+def _check_migrated(s, doc) -> None:
+    assert s._rows("SELECT version FROM schema_version")[0][0] == SCHEMA_VERSION
+    got = s.record(doc["run_id"])
+    assert got == doc and list(got) == list(doc)             # series back in place, nothing else changed
+    stored = json.loads(s._rows("SELECT record FROM runs")[0][0])
+    assert stored["series"] is None and s._rows("SELECT COUNT(*) FROM run_series")[0][0] == 1
+    s.save(make_record(2))                                   # and it takes new runs, with every newer column
     s.add_event({"event_id": "e1", "station_id": "SIM-01", "kind": "ack", "figure": "hard_iron_x_uT",
                  "run_id": "run-000001", "recorded_utc": "2026-12-17T00:00:00+00:00", "by_whom": "Q", "cause": "c"})
-    assert s.events("SIM-01")[0]["cause"] == "c"                 # version 4's quality_events, added in place
-    assert s.db.execute("SELECT version FROM schema_version").fetchone()[0] == 4
+    assert s.events("SIM-01")[0]["cause"] == "c" and [h["verdict"] for h in s.history("SN00002")] == ["PASS"]
+
+
+@pytest.mark.parametrize("version", [1, 2, 3, 4])
+def test_a_sqlite_store_of_every_earlier_schema_is_migrated_and_a_newer_one_refused(tmp_path, version):
+    p = tmp_path / "old.sqlite"
+    db = sqlite3.connect(p)
+    doc = _old_store(db, version, "REAL", "?")
+    db.close()
+    s = SqliteStore(p)
+    _check_migrated(s, doc)
     s.db.execute("UPDATE schema_version SET version = 99")
     s.db.commit()
     s.close()
     with pytest.raises(StoreError, match="newer than this software"):
         SqliteStore(p)
+
+
+@pytest.mark.parametrize("version", [1, 2, 3, 4])
+def test_a_line_database_of_every_earlier_schema_is_migrated_once_under_the_advisory_lock(pg_url, version):
+    import psycopg
+    url, _ = pg_url
+    with psycopg.connect(url) as db:
+        doc = _old_store(db, version, "DOUBLE PRECISION", "%s")
+    errors, stores = [], []
+
+    def station():                       # four stations start at once on the old database
+        try:
+            stores.append(PostgresStore(url))
+        except Exception as e:
+            errors.append(e)
+    threads = [threading.Thread(target=station) for _ in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert not errors and len(stores) == 4
+    _check_migrated(stores[0], doc)
+    for s in stores:
+        s.close()
 
 
 def test_concurrent_writers_on_postgresql_store_each_run_once(pg_url):

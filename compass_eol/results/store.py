@@ -14,12 +14,13 @@ import os
 import socket
 import sqlite3
 import threading
+import zlib
 from pathlib import Path
 
 from .record import Mode, RunRecord
 from .secrets import display_url, scrub
 
-SCHEMA_VERSION = 4
+SCHEMA_VERSION = 5
 TABLES = [
     """CREATE TABLE IF NOT EXISTS schema_version (version INTEGER NOT NULL)""",
     """CREATE TABLE IF NOT EXISTS runs (
@@ -61,13 +62,33 @@ TABLES = [
         by_whom TEXT NOT NULL,
         doc TEXT NOT NULL)""",
     """CREATE INDEX IF NOT EXISTS quality_events_station ON quality_events (station_id, recorded_utc)""",
+    # the line at scale (issue 25): a run's plot series apart from its row, compressed, so the rows the
+    # queries read stay small and retention can drop the series alone (results prune)
+    """CREATE TABLE IF NOT EXISTS run_series (
+        run_id TEXT PRIMARY KEY REFERENCES runs (run_id),
+        codec TEXT NOT NULL,
+        series {blob} NOT NULL)""",
+    """CREATE INDEX IF NOT EXISTS runs_station ON runs (station_id, started_utc)""",
+    """CREATE INDEX IF NOT EXISTS measurements_name ON measurements (name, outcome)""",
+    # each station's heartbeat and live state: one row per station, replaced in place
+    """CREATE TABLE IF NOT EXISTS station_state (
+        station_id TEXT PRIMARY KEY,
+        line_id TEXT NOT NULL,
+        state TEXT NOT NULL,
+        heartbeat_utc TEXT NOT NULL,
+        interval_s {real} NOT NULL,
+        doc TEXT NOT NULL)""",
 ]
 #: Steps from each older version to the next.
 MIGRATIONS = {1: ["ALTER TABLE runs ADD COLUMN operator TEXT",
                   "CREATE TABLE IF NOT EXISTS pending_sync (run_id TEXT PRIMARY KEY)"],
               # production, engineering or golden (issue 13): NULL in older rows reads as production
               2: ["ALTER TABLE runs ADD COLUMN mode TEXT"],
-              3: []}                  # quality_events: created with the tables
+              3: [],                  # quality_events: created with the tables
+              # run_series, station_state and two indexes are created with the tables; the series move out
+              4: [lambda store, cur: store._move_series(cur)]}
+#: How a run's series are kept in run_series: zlib (level 6) of their compact JSON.
+SERIES_CODEC = "zlib-json"
 RUN_COLUMNS = ("run_id", "serial", "station_id", "operator", "recipe_name", "recipe_version", "recipe_sha256",
                "started_utc", "ended_utc", "verdict", "phase", "reason", "record", "mode")
 SUMMARY_COLUMNS = ("run_id", "serial", "station_id", "started_utc", "verdict", "phase", "reason", "mode")
@@ -88,6 +109,7 @@ class SqlStore:
 
     ph = "?"
     real = "REAL"
+    blob = "BLOB"
     name = "store"
 
     def _connect(self):
@@ -112,7 +134,7 @@ class SqlStore:
             cur = self.db.cursor()
             self._lock_schema(cur)
             for t in TABLES:
-                cur.execute(t.format(real=self.real))
+                cur.execute(t.format(real=self.real, blob=self.blob))
             cur.execute("SELECT version FROM schema_version")
             row = cur.fetchone()
             if row is None:
@@ -124,6 +146,9 @@ class SqlStore:
                                  "upgrade compass-eol")
             while v < SCHEMA_VERSION:
                 for q in MIGRATIONS[v]:
+                    if callable(q):
+                        q(self, cur)
+                        continue
                     try:
                         cur.execute(q)
                     except Exception as e:      # the column may exist if an earlier attempt half-ran
@@ -148,6 +173,8 @@ class SqlStore:
                 self._save(cur, rec.to_json() if isinstance(rec, RunRecord) else rec)
 
     def _save(self, cur, doc: dict) -> None:
+        series = doc.get("series") or {}
+        doc = {**doc, "series": None} if "series" in doc else doc    # kept apart; None holds its place
         r = doc.get("recipe", {})
         row = (doc["run_id"], doc["serial"], doc["station_id"], doc.get("operator") or None, r.get("name", ""),
                r.get("version", ""), r.get("sha256", ""), doc["started_utc"], doc.get("ended_utc") or None,
@@ -166,6 +193,28 @@ class SqlStore:
               for m in doc.get("measurements", [])]
         if ms:
             cur.executemany(self._sql("INSERT INTO measurements VALUES (?,?,?,?,?,?,?)"), ms)
+        if series:
+            cur.execute(self._sql("INSERT INTO run_series VALUES (?, ?, ?) ON CONFLICT (run_id) DO UPDATE SET "
+                                  "codec = excluded.codec, series = excluded.series"),
+                        (doc["run_id"], SERIES_CODEC, pack_series(series)))
+
+    def _move_series(self, cur) -> None:
+        """Migration 4 -> 5: every run's series out of its record into run_series, a batch at a time."""
+        cur.execute("SELECT run_id FROM runs")
+        ids = [r[0] for r in cur.fetchall()]
+        for i in range(0, len(ids), 200):
+            batch = ids[i:i + 200]
+            cur.execute(self._sql(f"SELECT run_id, record FROM runs WHERE run_id IN ({', '.join('?' * len(batch))})"),
+                        batch)
+            for run_id, text in cur.fetchall():
+                doc = json.loads(text)
+                series = doc.get("series")
+                if series:
+                    cur.execute(self._sql("INSERT INTO run_series VALUES (?, ?, ?) ON CONFLICT (run_id) DO NOTHING"),
+                                (run_id, SERIES_CODEC, pack_series(series)))
+                if series is not None:
+                    cur.execute(self._sql("UPDATE runs SET record = ? WHERE run_id = ?"),
+                                (json.dumps({**doc, "series": None}, default=str), run_id))
 
     # -- queries -----------------------------------------------------------------------
     def _rows(self, q: str, args=()) -> list[tuple]:
@@ -207,9 +256,13 @@ class SqlStore:
         return [dict(zip(SUMMARY_COLUMNS, r, strict=False)) for r in self._rows(q, args)]
 
     def records(self, since: str | None = None, station: str | None = None, until: str | None = None) -> list[dict]:
+        """Records in the window, oldest first, without their plot series (:meth:`record` has them)."""
         where, args = self._where(since, until, station)
-        return [json.loads(r[0]) for r in self._rows(f"SELECT record FROM runs{where} ORDER BY started_utc, run_id",
+        docs = [json.loads(r[0]) for r in self._rows(f"SELECT record FROM runs{where} ORDER BY started_utc, run_id",
                                                      args)]
+        for d in docs:
+            d["series"] = {}
+        return docs
 
     def values(self, names, station: str | None = None) -> list[dict]:
         """Measurement values by run, oldest first: run_id, serial, started_utc, verdict, mode, name, value
@@ -237,11 +290,17 @@ class SqlStore:
         return (" WHERE " + " AND ".join(where)) if where else "", args
 
     def record(self, run_id: str) -> dict | None:
-        """A run by id, or by a unique prefix of it."""
-        rows = self._rows("SELECT record FROM runs WHERE run_id LIKE ? ORDER BY run_id", (run_id + "%",))
+        """A run by id, or by a unique prefix of it, with its plot series (empty once pruned)."""
+        rows = self._rows("SELECT r.record, s.codec, s.series FROM runs r LEFT JOIN run_series s "
+                          "ON s.run_id = r.run_id WHERE r.run_id LIKE ? ORDER BY r.run_id", (run_id + "%",))
         if len(rows) > 1:
             raise StoreError(f"{self.name}: run id {run_id!r} is ambiguous ({len(rows)} runs)")
-        return json.loads(rows[0][0]) if rows else None
+        if not rows:
+            return None
+        text, codec, packed = rows[0]
+        doc = json.loads(text)
+        doc["series"] = unpack_series(codec, packed) if packed is not None else {}
+        return doc
 
     def count(self) -> int:
         return int(self._rows("SELECT COUNT(*) FROM runs")[0][0])
@@ -283,6 +342,16 @@ class SqlStore:
             self.db.cursor().execute(self._sql("DELETE FROM pending_sync WHERE run_id = ?"), (run_id,))
 
 
+def pack_series(series: dict) -> bytes:
+    return zlib.compress(json.dumps(series, separators=(",", ":"), default=str).encode(), 6)
+
+
+def unpack_series(codec: str, packed) -> dict:
+    if codec != SERIES_CODEC:
+        raise StoreError(f"plot series stored as {codec!r}, which this software cannot read; upgrade compass-eol")
+    return json.loads(zlib.decompress(bytes(packed)))
+
+
 class SqliteStore(SqlStore):
     def __init__(self, path: str | Path, create: bool = True, busy_timeout_s: float = 10.0):
         self.path = Path(path)
@@ -309,6 +378,7 @@ class SqliteStore(SqlStore):
 class PostgresStore(SqlStore):
     ph = "%s"
     real = "DOUBLE PRECISION"
+    blob = "BYTEA"
 
     def __init__(self, url: str, connect_timeout_s: float = 3.0, statement_timeout_s: float = 5.0):
         self.url = url

@@ -16,6 +16,7 @@ import secrets
 import time
 
 from compass_eol.stations.controller import Station
+from compass_eol.stations.heartbeat import StationState
 from compass_eol.stations.names import BadNameError, check_operator
 from compass_eol.stations.offloop import off_loop
 from compass_eol.stations.production import Production, Refusal, RunRequest
@@ -243,6 +244,7 @@ class PanelControl:
         if self.sim is not None:
             await off_loop("placing the next simulated units", 15.0, self.sim.place_next, list(self.units))
         self.state, self.tiles, self.message, self.desk.down = READY, {}, "", None
+        self.station.heartbeat.set(StationState.IDLE)
         self.publish()
 
     async def reset_shift(self, key: str) -> None:
@@ -290,4 +292,6 @@ class PanelControl:
             self.station.abort(reason)
             await asyncio.shield(self.task)
         self.hub.close()
+        # the fit workers and the heartbeat's last word (stopped, and why): bounded, off the loop
+        await off_loop("stopping the station", 20.0, self.station.close, f"the panel stopped ({reason})")
 

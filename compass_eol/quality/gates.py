@@ -196,9 +196,10 @@ def _attempts(cfg, runs: list[dict], serial: str | None) -> None:
                           f"{limit}): route it to rework; it is not run again here")
 
 
-def after_run(cfg, rec, run_dir) -> list[str]:
+def after_run(cfg, rec, run_dir, drift_state: dict | None = None) -> list[str]:
     """After the record is written (blocking): the after_verdict hook, then whether this unit broke a drift
-    rule. Returns warnings; the verdict stands whatever they say."""
+    rule. Returns warnings; the verdict stands whatever they say. ``drift_state`` (if given) is filled with
+    each charted figure's state after this unit (the line dashboard shows it)."""
     from . import hooks, mes
     out = []
     hook = cfg.quality.after_verdict
@@ -212,6 +213,8 @@ def after_run(cfg, rec, run_dir) -> list[str]:
         _, values, events = station_history(cfg)
         for sc in charts_of(values, events, cfg.quality.drift):
             c = sc.chart
+            if drift_state is not None:
+                drift_state[c.name] = c.active[-1].text if c.active else str(c.state)
             if c.active and sc.run_at(c.active[-1].index)["run_id"] == rec.run_id:
                 out.append(f"drift: {c.name} broke {c.active[-1].text} at this unit"
                            + (" (production waits for a golden check)" if cfg.quality.drift.block else ""))

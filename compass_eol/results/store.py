@@ -68,8 +68,6 @@ TABLES = [
         run_id TEXT PRIMARY KEY REFERENCES runs (run_id),
         codec TEXT NOT NULL,
         series {blob} NOT NULL)""",
-    """CREATE INDEX IF NOT EXISTS runs_station ON runs (station_id, started_utc)""",
-    """CREATE INDEX IF NOT EXISTS measurements_name ON measurements (name, outcome)""",
     # each station's heartbeat and live state: one row per station, replaced in place
     """CREATE TABLE IF NOT EXISTS station_state (
         station_id TEXT PRIMARY KEY,
@@ -78,6 +76,13 @@ TABLES = [
         heartbeat_utc TEXT NOT NULL,
         interval_s {real} NOT NULL,
         doc TEXT NOT NULL)""",
+]
+#: Created after the migrations (an index may name a column an older version lacks): what the line's
+#: queries (results/line.py) read by.
+INDEXES = [
+    """CREATE INDEX IF NOT EXISTS runs_station ON runs (station_id, started_utc)""",
+    """CREATE INDEX IF NOT EXISTS runs_golden ON runs (station_id, started_utc) WHERE mode = 'golden'""",
+    """CREATE INDEX IF NOT EXISTS measurements_failed ON measurements (run_id) WHERE outcome = 'FAIL'""",
 ]
 #: Steps from each older version to the next.
 MIGRATIONS = {1: ["ALTER TABLE runs ADD COLUMN operator TEXT",
@@ -135,27 +140,32 @@ class SqlStore:
             self._lock_schema(cur)
             for t in TABLES:
                 cur.execute(t.format(real=self.real, blob=self.blob))
-            cur.execute("SELECT version FROM schema_version")
-            row = cur.fetchone()
-            if row is None:
-                cur.execute(self._sql("INSERT INTO schema_version VALUES (?)"), (SCHEMA_VERSION,))
-                return
-            v = row[0]
-            if v > SCHEMA_VERSION:
-                raise StoreError(f"{self.name}: results schema {v} is newer than this software's {SCHEMA_VERSION}; "
-                                 "upgrade compass-eol")
-            while v < SCHEMA_VERSION:
-                for q in MIGRATIONS[v]:
-                    if callable(q):
-                        q(self, cur)
-                        continue
-                    try:
-                        cur.execute(q)
-                    except Exception as e:      # the column may exist if an earlier attempt half-ran
-                        if "duplicate column" not in str(e).lower() and "already exists" not in str(e).lower():
-                            raise
-                v += 1
-            cur.execute(self._sql("UPDATE schema_version SET version = ?"), (SCHEMA_VERSION,))
+            self._migrate(cur)
+            for q in INDEXES:
+                cur.execute(q)
+
+    def _migrate(self, cur) -> None:
+        cur.execute("SELECT version FROM schema_version")
+        row = cur.fetchone()
+        if row is None:
+            cur.execute(self._sql("INSERT INTO schema_version VALUES (?)"), (SCHEMA_VERSION,))
+            return
+        v = row[0]
+        if v > SCHEMA_VERSION:
+            raise StoreError(f"{self.name}: results schema {v} is newer than this software's {SCHEMA_VERSION}; "
+                             "upgrade compass-eol")
+        while v < SCHEMA_VERSION:
+            for q in MIGRATIONS[v]:
+                if callable(q):
+                    q(self, cur)
+                    continue
+                try:
+                    cur.execute(q)
+                except Exception as e:      # the column may exist if an earlier attempt half-ran
+                    if "duplicate column" not in str(e).lower() and "already exists" not in str(e).lower():
+                        raise
+            v += 1
+        cur.execute(self._sql("UPDATE schema_version SET version = ?"), (SCHEMA_VERSION,))
 
     def close(self) -> None:
         self.db.close()
@@ -328,6 +338,29 @@ class SqlStore:
         return [{**json.loads(r[-1]), **dict(zip(self.EVENT_COLUMNS, r[:-1], strict=True))}
                 for r in self._rows(q, args)]
 
+    # -- stations' heartbeats ----------------------------------------------------------
+    #: This instant on the database's clock, as started_utc is written: every station's heartbeat and the
+    #: dashboard's "how long ago" read one clock, whatever the stations' own clocks say.
+    now_sql = "strftime('%Y-%m-%dT%H:%M:%f+00:00', 'now')"
+    #: Seconds since the text instant column ``col``, on the database's clock.
+    age_sql = "((julianday('now') - julianday({col})) * 86400.0)"
+
+    def put_state(self, station_id: str, line_id: str, state: str, interval_s: float, doc: dict) -> None:
+        """A station's heartbeat: its state row replaced, stamped with the database's clock."""
+        with self._tx():
+            self.db.cursor().execute(self._sql(
+                "INSERT INTO station_state (station_id, line_id, state, heartbeat_utc, interval_s, doc) VALUES "
+                f"(?, ?, ?, {self.now_sql}, ?, ?) ON CONFLICT (station_id) DO UPDATE SET line_id = excluded.line_id, "
+                "state = excluded.state, heartbeat_utc = excluded.heartbeat_utc, interval_s = excluded.interval_s, "
+                "doc = excluded.doc"), (station_id, line_id, state, interval_s, json.dumps(doc, default=str)))
+
+    def states(self) -> list[dict]:
+        """Every station's last heartbeat: its state and doc, ``age_s`` on the database's clock."""
+        rows = self._rows("SELECT station_id, line_id, state, heartbeat_utc, interval_s, doc, "
+                          f"{self.age_sql.format(col='heartbeat_utc')} FROM station_state ORDER BY station_id")
+        return [{**json.loads(doc), "station_id": sid, "line_id": line, "state": state, "heartbeat_utc": hb,
+                 "interval_s": float(iv), "age_s": float(age)} for sid, line, state, hb, iv, doc, age in rows]
+
     # -- the local spool ---------------------------------------------------------------
     def mark_pending(self, run_id: str) -> None:
         with self._tx():
@@ -413,6 +446,9 @@ class PostgresStore(SqlStore):
     def _tx(self):
         return self.db.transaction()
 
+    now_sql = """to_char(clock_timestamp() AT TIME ZONE 'UTC', 'YYYY-MM-DD"T"HH24:MI:SS.US"+00:00"')"""
+    age_sql = "EXTRACT(EPOCH FROM clock_timestamp() - CAST({col} AS timestamptz))"
+
     def _lock_schema(self, cur) -> None:
         cur.execute("SELECT pg_advisory_xact_lock(7248213)")   # one station creates or migrates at a time
 
@@ -431,6 +467,14 @@ class PostgresStore(SqlStore):
                 return super()._rows(q, args)
         except psycopg.Error as e:
             raise StoreError(f"{self.name}: query failed: {self._msg(e)}") from None
+
+    def put_state(self, *args) -> None:
+        import psycopg
+        try:
+            with self._guard():
+                super().put_state(*args)
+        except psycopg.Error as e:
+            raise StoreError(f"{self.name}: heartbeat not written: {self._msg(e)}") from None
 
     def close(self) -> None:
         try:

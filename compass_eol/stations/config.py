@@ -102,6 +102,15 @@ class PanelConfig:
 
 
 @dataclass(frozen=True)
+class Retention:
+    """What ``results prune`` removes: a PASS production unit's raw data files and plot series once older
+    than ``pass_data_months`` (0: never). Records and measurements of every run are kept; so is everything
+    of a run that did not PASS (the evidence of a FAIL, an ERROR or a golden check)."""
+
+    pass_data_months: int = 12
+
+
+@dataclass(frozen=True)
 class StationConfig:
     """A station config file, parsed (stations/sim.toml is the simulated station)."""
 
@@ -129,6 +138,10 @@ class StationConfig:
     panel: PanelConfig = PanelConfig()
     #: Recipe change control, golden units, drift charts, route rules and hooks (quality/config.py).
     quality: QualityConfig = QualityConfig()
+    #: Seconds between heartbeats to the line database (results.heartbeat_s).
+    heartbeat_s: float = 10.0
+    #: How long the raw data and plot series of PASS units are kept (results prune).
+    retention: Retention = Retention()
 
     def check_serial(self, serial: str, where: str = "serial") -> str:
         """A valid name (stations/names.py) that matches serial_pattern; BadNameError says why not."""
@@ -175,7 +188,7 @@ def parse_station(doc: dict, path: str) -> StationConfig:
     rt.done()
     fixture, rates = _fixture(top, lines, axes, reference, st_sync)
     fld = _field(top.table("field"))
-    data_dir, store, line_store = _results(top.table("results"), path)
+    data_dir, store, line_store, heartbeat_s, retention = _results(top.table("results"), path)
     safety = _safety(top.table("safety", required=False), path)
     sm = top.table("sim", required=False)
     sim = parse_sim(sm, len(fixture.all_slots)) if sm else None
@@ -183,7 +196,7 @@ def parse_station(doc: dict, path: str) -> StationConfig:
     quality = parse_quality(top, check_name)
     top.done()
     return StationConfig(path, station_id, line_id, fixture, fld, data_dir, store, line_store, sim, safety, rates,
-                         trace, pattern, panel, quality)
+                         trace, pattern, panel, quality, heartbeat_s, retention)
 
 
 def _lines(lt: TomlTable) -> dict[str, LineConfig]:
@@ -269,15 +282,17 @@ def _field(ft: TomlTable) -> FieldConfig:
     return fld
 
 
-def _results(rs: TomlTable, path: str) -> tuple[Path, str, str | None]:
+def _results(rs: TomlTable, path: str) -> tuple[Path, str, str | None, float, Retention]:
     data_dir = Path(rs.get("data_dir", str, "data"))
     store = rs.get("store", str, "results.sqlite")
     line_store = rs.get("line_store", str, None)
     if line_store is not None and not line_store.startswith(("postgresql://", "postgres://")):
         # the value is not echoed: it may hold a password
         raise ConfigError(f"{path}: results.line_store: expected a postgresql:// URL")
+    heartbeat_s = rs.get("heartbeat_s", float, 10.0, lo=0.5, hi=600.0)
+    retention = Retention(rs.get("keep_pass_data_months", int, 12, lo=0, hi=1200))
     rs.done()
-    return data_dir, store, line_store
+    return data_dir, store, line_store, heartbeat_s, retention
 
 
 def _safety(sf: TomlTable | None, path: str) -> SafetyConfig:

@@ -49,6 +49,7 @@ from .signals import RunGuard
 from .slots import Slot, SlotCycle
 from .version import software_revision
 from .filing import Filing, RunResult
+from .heartbeat import Heartbeat, StationState
 from .workers import FitWorkers
 
 #: Wall seconds the first run is expected to take beyond the recipe's motion (homing, fit, write-back,
@@ -111,10 +112,27 @@ class Station:
         #: A simulated fixture's lost time: wall seconds its clock has stood still so far, read without a call
         #: (SimProcess.slipped_s); an ERROR while it slipped says so. None on real hardware.
         self.fixture_slipped: Callable[[], float] | None = None
+        #: The station's state in the line database (a no-op without one): written by its own thread.
+        self.heartbeat = Heartbeat(cfg.line_store, cfg.station_id, cfg.line_id, cfg.heartbeat_s,
+                                   self._about()).start()
+        self.heartbeat.set(StationState.IDLE)
 
-    def close(self) -> None:
-        """Stop the fit workers (the station process is done with units)."""
+    def _about(self) -> dict:
+        """What the line dashboard shows of this station beside its state: the recipe, the slots, and the
+        planned cycle (the recipe's motion at this fixture's speeds plus the software's time)."""
+        if self.recipe is None:
+            return {"slots": len(self.fixture.all_slots)}
+        from .sequence import planned_fixture_s
+        r, tilt = self.recipe, self.fixture.axes["pitch"]
+        moves = r.poses + (r.verification if "verification" in r.phases else ())
+        motion_s = planned_fixture_s(tilt.max_speed_dps, tilt.accel_dps2, moves) / self.time_scale
+        return {"recipe": {"name": r.name, "version": r.version}, "slots": len(self.fixture.all_slots),
+                "planned_cycle_s": round(motion_s + self.beyond_motion_s, 1)}
+
+    def close(self, why: str = "the station program stopped") -> None:
+        """Stop the fit workers and the heartbeat (the station process is done with units)."""
         self.workers.close()
+        self.heartbeat.stop(why)
 
     async def fitting(self, job):
         """One unit's fit job (stations/fitjob.py): in a worker process on a multi-slot fixture (N fits
@@ -177,19 +195,40 @@ class Station:
         from the gates (quality/gates.py) and go into the records; ``operator`` None: the station's. A result
         per slot, in slot order."""
         inputs = CycleInputs(Mode(mode), approved_by, tuple(warnings), operator)
+        self.heartbeat.set(StationState.RUNNING, mode=str(inputs.mode), phase="start",
+                           units={str(k): v for k, v in sorted(serials.items())})
         self._starting, self._abort_early = True, None
         await self.workers.ready()                  # a cycle that ended before its fits started them
         if self.fixture.multi:                      # one-unit: the fit in a thread, its plot in the report
             self.workers.begin(len(serials))
         try:
-            store = await RunStore.open(self.cfg.store_path, self.cfg.line_store, self.cfg.data_dir)
             try:
-                return await self._run_slots(store, dict(sorted(serials.items())), inputs)
+                store = await RunStore.open(self.cfg.store_path, self.cfg.line_store, self.cfg.data_dir)
+            except Exception as e:
+                self.heartbeat.set(StationState.DOWN, detail=f"the results store could not be opened: {e}")
+                raise
+            try:
+                results = await self._run_slots(store, dict(sorted(serials.items())), inputs)
             finally:
                 await store.close()
+            self._report_end(results)
+            return results
         finally:
             self._starting = False
             await self.workers.ready()
+
+    def _report_end(self, results: list[SlotResult]) -> None:
+        """The heartbeat after a cycle: idle with each slot's verdict, or down if the fixture needs a person."""
+        last = {str(r.slot): ({"serial": r.result.record.serial, "verdict": str(r.result.record.verdict),
+                               "reason": r.result.record.reason} if r.result is not None
+                              else {"serial": "", "verdict": "WRONG UNIT", "reason": r.wrong_unit})
+                for r in results}
+        need = next((r.result.attention for r in results if r.result is not None and r.result.attention), None)
+        if need is not None:
+            self.heartbeat.set(StationState.DOWN, last=last, detail=need.detail, need=str(need.need),
+                               device=need.device)
+        else:
+            self.heartbeat.set(StationState.IDLE, last=last)
 
     def _slots_of(self, serials: dict, session: FixtureSession, inputs: CycleInputs) -> list[Slot]:
         out = []
@@ -233,6 +272,8 @@ class Station:
         async def on_enter(name: str, live: list[Slot]) -> None:
             self.progress.enter(name, [s.number for s in live])
             self.progress.say(name, f"{len(live)} unit(s)" if self.fixture.multi else "")
+            self.heartbeat.update(phase=name, units={str(s.number): s.cyc.rec.serial or s.cyc.serial_entered
+                                                     for s in live})
             for s in live:
                 rec = s.cyc.rec
                 rec.phase_now = name

@@ -148,11 +148,15 @@ class Production:
         from compass_eol.quality.gates import after_run
         if res.run_dir is None:
             return []                   # no unit answered: no unit run, nothing to chart or report
+        drift: dict = {}
         try:
-            return await off_loop("after the verdict (hook, drift)", AFTER_RUN_TIMEOUT_S, after_run, self.cfg,
-                                  res.record, res.run_dir)
+            warnings = await off_loop("after the verdict (hook, drift)", AFTER_RUN_TIMEOUT_S, after_run, self.cfg,
+                                      res.record, res.run_dir, drift)
         except Exception as e:          # the verdict stands; the operator sees what went wrong after it
             return [f"after the verdict: {_first_line(e)}"]
+        if drift:
+            self.station.heartbeat.update(drift=drift)
+        return warnings
 
 
 class _Refusal(Exception):

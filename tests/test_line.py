@@ -1,0 +1,139 @@
+"""The line on PostgreSQL: stations' heartbeats, the dashboard's SQL figures, retention."""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+
+from compass_eol.results import line
+from compass_eol.results.store import PostgresStore, SqliteStore
+from compass_eol.stations.heartbeat import Heartbeat, StationState
+
+from .pg import TcpProxy
+from .test_results import make_record
+
+
+def _until(cond, timeout_s: float = 20.0):
+    """Poll ``cond`` until it holds (the heartbeat's own thread writes; the test waits for it, bounded)."""
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        got = cond()
+        if got:
+            return got
+        time.sleep(0.05)
+    raise AssertionError("condition not met in time")
+
+
+def _state(store, station):
+    return next((s for s in line.station_states(store) if s["station_id"] == station), None)
+
+
+def test_a_heartbeat_writes_the_state_at_once_and_its_stop_shows_the_station_down(pg_url):
+    url, _ = pg_url
+    store = PostgresStore(url)
+    hb = Heartbeat(url, "ST-A", "L1", 30.0, {"slots": 4, "planned_cycle_s": 60.0}).start()
+    try:
+        hb.set(StationState.RUNNING, phase="turn", units={"1": "SN1"})
+        s = _until(lambda: (x := _state(store, "ST-A")) and x.get("phase") == "turn" and x)
+        assert s["state"] == "running" and s["units"] == {"1": "SN1"} and s["slots"] == 4 and not s["down"]
+        assert s["age_s"] < 30 and s["interval_s"] == 30.0        # the database's clock on both sides
+    finally:
+        hb.stop("SIGTERM received")
+    s = _state(store, "ST-A")                                      # stop() wrote it before returning
+    assert s["state"] == "stopped" and s["down"] == "SIGTERM received" and line.station_states(store)[0] is not None
+    store.close()
+
+
+def test_a_line_database_that_is_down_or_silent_never_blocks_the_station(pg_url):
+    url, _ = pg_url
+    proxy = TcpProxy()                   # not up: connections refused
+    hb = Heartbeat(proxy.url(url), "ST-B", "L1", 0.5, {}).start()
+    t0 = time.monotonic()
+    for i in range(1000):
+        hb.set(StationState.RUNNING, phase=f"p{i}")
+    assert time.monotonic() - t0 < 5.0   # set() only records the state (a generous bound, not a timing claim)
+    _until(lambda: hb.last_error)
+    assert "cannot connect" in hb.last_error and hb.beats == 0
+    proxy.up()
+    _until(lambda: hb.beats > 0)         # the database is back: the latest state is written, not a backlog
+    store = PostgresStore(url)
+    assert _until(lambda: (x := _state(store, "ST-B")) and x["phase"] == "p999" and x)
+    proxy.silent.set()                   # accepts, then says nothing: the thread's call is bounded
+    hb.stop("closed")
+    proxy.down()
+    store.close()
+
+
+def test_a_station_whose_heartbeat_is_two_intervals_old_is_down_and_listed_first(pg_url):
+    url, _ = pg_url
+    store = PostgresStore(url)
+    import datetime as dt
+    for st in ("ST-1", "ST-2"):
+        store.put_state(st, "L1", "idle", 10.0, {})
+    ago = {"ST-1": 15, "ST-2": 25}       # one beat missed (late, not gone); two and a half missed (gone)
+    for st, s in ago.items():            # the database runs on this machine: one clock
+        t = (dt.datetime.now(dt.UTC) - dt.timedelta(seconds=s)).isoformat()
+        store._rows("UPDATE station_state SET heartbeat_utc = %s WHERE station_id = %s RETURNING 1", (t, st))
+    states = line.station_states(store)
+    assert [s["station_id"] for s in states] == ["ST-2", "ST-1"]
+    assert states[0]["down"].startswith("no heartbeat for") and states[1]["down"] == ""
+    store.close()
+
+
+@pytest.fixture(params=["sqlite", "postgresql"])
+def store(request, tmp_path):
+    s = SqliteStore(tmp_path / "r.sqlite") if request.param == "sqlite" else \
+        PostgresStore(request.getfixturevalue("pg_url")[0])
+    yield s
+    s.close()
+
+
+def _run(i, serial, verdict, station="ST-1", minute=0, mode="production", static=0.2, phase="", reason=""):
+    r = make_record(i, serial, verdict, station, static=static)
+    r.started_utc = f"2026-12-17T08:{minute:02d}:{i % 60:02d}+00:00"
+    r.mode, r.phase, r.reason = mode, phase, reason
+    return r
+
+
+def test_yields_first_pass_yield_and_the_pareto_are_sql_aggregates_by_station_and_hour(store):
+    runs = [_run(1, "A", "FAIL", static=0.9), _run(2, "A", "PASS"), _run(3, "B", "PASS"),
+            _run(4, "C", "ERROR", phase="turn", reason="axis azimuth late by 2.5 s"),
+            _run(5, "D", "ERROR", phase="turn", reason="axis azimuth late by 3.1 s"),
+            _run(6, "E", "PASS", station="ST-2"), _run(7, "G1", "GOLDEN-PASS", mode="golden"),
+            _run(8, "B", "PASS", station="ST-2")]
+    store.save_many(runs)
+    cells = line.hourly(store, "2026-12-17T00:00:00+00:00", "2026-12-18T00:00:00+00:00")
+    st = {k: v.to_json() for k, v in line.by_station(cells).items()}
+    assert (st["ST-1"]["passed"], st["ST-1"]["failed"], st["ST-1"]["errors"]) == (2, 1, 2)
+    assert st["ST-1"]["first"] == 2 and st["ST-1"]["first_passed"] == 1       # A failed first, B passed
+    assert st["ST-1"]["yield_pct"] == pytest.approx(200 / 3) and st["ST-1"]["fpy_pct"] == 50.0
+    assert st["ST-2"]["first"] == 2 and st["ST-2"]["fpy_pct"] == 100.0       # B's first run at ST-2
+    assert list(line.by_hour(cells)) == ["2026-12-17T08"]
+    top = line.pareto(store, "2026-12-17T00:00:00+00:00", "2026-12-18T00:00:00+00:00")
+    assert top[0] == {"verdict": "ERROR", "phase": "turn", "what": "axis azimuth late by # s", "count": 2,
+                      "pct": pytest.approx(200 / 3)}
+    assert top[1]["verdict"] == "FAIL" and top[1]["what"] == "static_heading_rmse"
+    assert line.golden_status(store)["ST-1"]["verdict"] == "GOLDEN-PASS"
+
+
+def test_after_a_failed_golden_check_the_units_since_the_last_good_one_are_suspects(store):
+    store.save_many([_run(1, "G1", "GOLDEN-PASS", mode="golden", minute=1), _run(2, "A", "PASS", minute=2),
+                     _run(3, "B", "FAIL", minute=3, static=0.9), _run(4, "G1", "GOLDEN-FAIL", mode="golden", minute=4),
+                     _run(5, "C", "PASS", minute=5), _run(6, "Z", "PASS", minute=0)])
+    g = line.golden_status(store)["ST-1"]
+    assert g["verdict"] == "GOLDEN-FAIL"
+    sus = line.suspects(store, "ST-1", g)
+    assert sus["count"] == 2 and {u["serial"] for u in sus["units"]} == {"A", "B"} and sus["reviewed"] is None
+    pts = line.chart_points(store, "ST-1", ["static_heading_rmse"], n=3)
+    assert [v for _, v in pts["static_heading_rmse"]] == [0.2, 0.9, 0.2]       # the latest three, oldest first
+
+
+def test_shifts_put_each_hour_in_the_shift_it_starts_in():
+    import datetime as dt
+    s = line.Shifts.parse("06:00,14:00,22:00")
+    assert s.of(dt.datetime(2026, 12, 17, 5, 59)) == "2026-12-16 22:00"
+    assert s.of(dt.datetime(2026, 12, 17, 14, 0)) == "2026-12-17 14:00"
+    for bad in ("6:30", "25:00", "06:00,06:00", ""):
+        with pytest.raises(ValueError, match="--shifts"):
+            line.Shifts.parse(bad)

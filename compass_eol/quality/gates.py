@@ -214,7 +214,10 @@ def after_run(cfg, rec, run_dir, drift_state: dict | None = None) -> list[str]:
         for sc in charts_of(values, events, cfg.quality.drift):
             c = sc.chart
             if drift_state is not None:
-                drift_state[c.name] = c.active[-1].text if c.active else str(c.state)
+                lim = c.limits()
+                drift_state[c.name] = {"state": c.active[-1].text if c.active else str(c.state),
+                                       "alarm": bool(c.active), "centre": c.centre,
+                                       "limits": list(lim) if lim else None}
             if c.active and sc.run_at(c.active[-1].index)["run_id"] == rec.run_id:
                 out.append(f"drift: {c.name} broke {c.active[-1].text} at this unit"
                            + (" (production waits for a golden check)" if cfg.quality.drift.block else ""))

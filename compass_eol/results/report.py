@@ -131,7 +131,7 @@ def calibration_figure(series: dict | None, pose_names: list[str] | None) -> str
     return calibration_plot(series, pose_names) if series else None
 
 
-def _plots(doc: dict, run_dir: Path, ms: list[dict], figures: dict) -> list[str]:
+def _plots(doc: dict, run_dir: Path, ms: list[dict], figures: dict, from_files: bool = True) -> list[str]:
     """Heading error before/after and in verification; raw data for a FAIL or ERROR; or why not.
     Drawn from the series the record carries (results/series.py), so a report rebuilt from the line
     database anywhere is the station's; a record without them falls back to the run's files.
@@ -149,7 +149,7 @@ def _plots(doc: dict, run_dir: Path, ms: list[dict], figures: dict) -> list[str]
             if figures.get(key):
                 png = figures[key]
             else:
-                data = series.get(key) or _series_from_files(key, run_dir)
+                data = series.get(key) or (_series_from_files(key, run_dir) if from_files else None)
                 png = make(data) if data else None
         except Exception as e:           # a report without a plot beats no report
             out.append(f"<p class=small>{_e(name)} plot unavailable: {_e(e)}</p>")
@@ -203,13 +203,16 @@ def _history(doc: dict, history: list[dict]) -> str:
         ["started (UTC)", "run", "verdict", "station", ""], rows, [h.get("verdict", "") for h in history])
 
 
-def html_report(doc: dict, history: list[dict] | None = None, figures: dict | None = None) -> str:
+def html_report(doc: dict, history: list[dict] | None = None, figures: dict | None = None,
+                from_files: bool = True) -> str:
     """``history``: the serial's runs (run_id, started_utc, verdict, station_id, href of their report);
-    ``figures``: plots already drawn from the record's series, by series key (see _plots)."""
+    ``figures``: plots already drawn from the record's series, by series key (see _plots); ``from_files``
+    False: never read the run's files (a report served from the line database, whose run_dir is a path
+    on the station, not here)."""
     run_dir = Path(doc.get("run_dir") or ".")
     ms = doc.get("measurements", [])
     parts = _verdict_sections(doc) + [_identity(doc), _trace(doc)] + _measurement_sections(doc, ms)
-    parts += _plots(doc, run_dir, ms, figures or {})
+    parts += _plots(doc, run_dir, ms, figures or {}, from_files)
     if history:
         parts.append(_history(doc, history))
     parts.append("<div class=noprint>")         # the trace: on screen, not on the printed page

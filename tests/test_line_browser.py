@@ -1,0 +1,170 @@
+"""The line: four simulated stations (four station configs, their own ids, one PostgreSQL) run units at the
+same time, each in its own process; `compass-eol line` shows them in a real headless Chromium, and a
+station whose process is stopped shows as down within its heartbeat interval."""
+
+from __future__ import annotations
+
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+from compass_eol.results.store import PostgresStore
+
+from .test_panel_browser import browser  # noqa: F401  (the headless Chromium fixture)
+
+ROOT = Path(__file__).resolve().parents[1]
+SIM = ROOT / "compass_eol" / "stations" / "sim.toml"
+HEARTBEAT_S = 5
+UNITS = 2
+#: Station 4 gets units with a dead magnetometer axis: its FAILs are the Pareto's top bar.
+KINDS = {1: "good", 2: "good", 3: "good", 4: "dead_axis"}
+
+
+def _cli() -> list[str]:
+    exe = Path(sys.executable).with_name("compass-eol")
+    return [str(exe)] if exe.exists() else [sys.executable, "-m", "compass_eol"]
+
+
+def _station_config(tmp_path: Path, k: int, url: str) -> Path:
+    text = SIM.read_text()
+    text = text.replace('id = "SIM-01"', f'id = "LST-{k}"').replace('line = "LINE-SIM"', 'line = "LINE-A"')
+    text = text.replace('unit_seed = 1\n', f'unit_seed = {k}\n')
+    text = text.replace('unit_kind = "good"', f'unit_kind = "{KINDS[k]}"')
+    text = text.replace('store = "results.sqlite"\n',
+                        f'store = "results.sqlite"\nline_store = "{url}"\nheartbeat_s = {HEARTBEAT_S}\n')
+    p = tmp_path / f"station{k}.toml"
+    p.write_text(text)
+    return p
+
+
+class StationProcess:
+    """`compass-eol run --loop` on one station: ``UNITS`` units (Enter: the serial read from the unit), then
+    idle at the prompt until stopped."""
+
+    def __init__(self, tmp_path: Path, k: int, url: str):
+        self.k = k
+        self.proc = subprocess.Popen(
+            _cli() + ["run", "--station", str(_station_config(tmp_path, k, url)), "--recipe", "quick", "--loop",
+                      "--time-scale", "20", "--data-dir", str(tmp_path / f"data{k}")],
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp_path)
+        self.out: list[str] = []
+        threading.Thread(target=self._read, daemon=True).start()
+        self.proc.stdin.write("\n" * UNITS)
+        self.proc.stdin.flush()
+
+    def _read(self) -> None:
+        for line in self.proc.stdout:
+            self.out.append(line)
+
+    def verdicts(self) -> int:
+        return sum(1 for line in self.out if re.search(r": (PASS|FAIL|ERROR|ABORTED)\b", line))
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+        try:
+            self.proc.wait(60)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait(10)
+
+
+def _until(cond, what: str, timeout_s: float):
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        got = cond()
+        if got:
+            return got
+        time.sleep(0.05)
+    raise AssertionError(f"never: {what}")
+
+
+def _watch_states(url: str, seen: set, stop: threading.Event) -> None:
+    """Every (station, state, phase) the stations' heartbeats wrote while they ran."""
+    store = PostgresStore(url)
+    while not stop.is_set():
+        for s in store.states():
+            seen.add((s["station_id"], s["state"], s.get("phase")))
+        time.sleep(0.05)
+    store.close()
+
+
+def _dashboard(tmp_path: Path, url: str):
+    url_file = tmp_path / "line.url"
+    proc = subprocess.Popen(_cli() + ["line", "--line-store", url, "--bind", "127.0.0.1:0", "--url-file",
+                                      str(url_file)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    _until(lambda: url_file.exists() and url_file.read_text().strip(), "the dashboard's URL file", 60)
+    return proc, url_file.read_text().strip()
+
+
+def _cards(d) -> dict[str, dict]:
+    return d.execute_script("""return Object.fromEntries([...document.querySelectorAll('.card')].map(c =>
+        [c.dataset.station, {state: c.dataset.state, text: c.textContent}]));""")
+
+
+def _order(d) -> list[str]:
+    return d.execute_script("return [...document.querySelectorAll('.card')].map(c => c.dataset.station)")
+
+
+def test_four_stations_on_one_postgresql_show_on_the_line_dashboard_and_a_stopped_one_goes_down(
+        tmp_path, pg_url, browser):  # noqa: F811
+    from compass_eol.panel.pagedriver import wait
+    url, _ = pg_url
+    PostgresStore(url).close()                  # the schema exists before four stations race to create it
+    seen, stop_watch = set(), threading.Event()
+    watcher = threading.Thread(target=_watch_states, args=(url, seen, stop_watch), daemon=True)
+    watcher.start()
+    stations = [StationProcess(tmp_path, k, url) for k in (1, 2, 3, 4)]
+    dash = None
+    try:
+        _until(lambda: all(s.verdicts() >= UNITS for s in stations), "every station's units judged", 600)
+        dash, page = _dashboard(tmp_path, url)
+        d = browser()
+        d.get(page)
+        wait(d, lambda d: len(_cards(d)) == 4 and all(c["state"] == "idle" for c in _cards(d).values()),
+             "four idle stations", 60)
+        cards = _cards(d)
+        for k in (1, 2, 3):
+            assert "100.0 % / 100.0 % (2 judged)" in cards[f"LST-{k}"]["text"], cards[f"LST-{k}"]["text"]
+            assert f"SIM00000{k}" in cards[f"LST-{k}"]["text"]
+        assert "0.0 % / 0.0 % (2 judged)" in cards["LST-4"]["text"] and "FAIL" in cards["LST-4"]["text"]
+        pareto = d.execute_script("return [...document.querySelectorAll('#pareto tr')].slice(1).map(r => "
+                                  "[...r.cells].map(c => c.textContent))")
+        assert pareto[0][0] == "FAIL" and pareto[0][3] == "2", pareto       # both of station 4's units
+        rows = d.execute_script("return [...document.querySelectorAll('#by-station tr')].slice(1).map(r => "
+                                "[...r.cells].map(c => c.textContent))")
+        assert [(r[0], r[1], r[2], r[3]) for r in rows] == [("LST-1", "2", "2", "0"), ("LST-2", "2", "2", "0"),
+                                                            ("LST-3", "2", "2", "0"), ("LST-4", "2", "0", "2")]
+        # each station said what it was doing while it ran: running, through the recipe's phases
+        for k in (1, 2, 3, 4):
+            phases = {p for st, state, p in seen if st == f"LST-{k}" and state == "running"}
+            assert {"home", "calibration"} | ({"verification"} if k < 4 else set()) <= phases, (k, phases)
+        # a unit's history and its report, from the line database
+        d.find_element("id", "unit-serial").send_keys("SIM000004")
+        d.find_element("css selector", "#unit-form button").click()
+        wait(d, lambda d: d.execute_script("return document.querySelectorAll('#unit-runs tr').length") == 3,
+             "SIM000004's two runs", 30)
+        link = d.execute_script("return document.querySelector('#unit-runs a').getAttribute('href')")
+        d.get(page.split("?")[0].rstrip("/") + link)
+        assert "SIM000004" in d.title and "FAIL" in d.title
+        d.back()
+        wait(d, lambda d: len(_cards(d)) == 4, "the dashboard again", 60)
+        # station 2's process is stopped: it says so on its way out, and the board shows it down, first
+        stations[1].stop()
+        assert stations[1].proc.returncode is not None
+        wait(d, lambda d: _cards(d)["LST-2"]["state"] == "down", "LST-2 down", HEARTBEAT_S)
+        assert _order(d)[0] == "LST-2" and "the station program stopped" in _cards(d)["LST-2"]["text"]
+        assert all(_cards(d)[f"LST-{k}"]["state"] == "idle" for k in (1, 3, 4))
+    finally:
+        stop_watch.set()
+        for s in stations:
+            s.stop()
+        if dash is not None:
+            dash.send_signal(signal.SIGTERM)
+            dash.wait(30)
+    assert dash.returncode == 0, dash.stdout.read()
+

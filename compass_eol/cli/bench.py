@@ -98,10 +98,21 @@ def _load(args):
             "compass-eol bench load" + (f" --cycles {n}" if args.cycles else ""))
 
 
+def _line(args):
+    import json
+
+    from compass_eol.bench import line
+    plan = line.LinePlan(runs=args.runs)
+    template = json.loads(args.template.read_text(encoding="utf-8")) if args.template else None
+    md, ok = line.run(plan, template, args.line_store or line.PG_URL, keep=args.keep, progress=_say)
+    return md, ok, "compass-eol bench line" + (f" --runs {args.runs}" if args.runs != plan.runs else "")
+
+
 #: Each bench: its section of docs/benchmarks.md and what runs it (with its own defaults: --time-scale is
 #: 15 for station and soak, 20 for fixture, and an explicit value is always taken as given).
 BENCHES = {"accuracy": _accuracy, "fit": _fit, "fixture": _fixture, "station": _station, "recipe": _recipes,
-           "results": _results, "soak": _soak, "large": _large, "charts": _charts, "load": _load}
+           "results": _results, "soak": _soak, "large": _large, "charts": _charts, "load": _load,
+           "line": _line}
 
 
 def cmd_bench(args) -> int:
@@ -125,4 +136,10 @@ def add_parser(sub) -> None:
                    help="soak: cycles through run --loop (default 200); load: demos and --loop units (default 5; "
                    "the four-slot cycles are 3/5 of it)")
     p.add_argument("--seed", type=int, default=1, help="soak: seed of the fault drawn for each cycle")
+    p.add_argument("--runs", type=int, default=1_000_000, help="line: synthetic runs (default 1,000,000)")
+    p.add_argument("--template", type=Path, help="line: a record.json the synthetic runs are cut from (default: "
+                   "one unit calibrated on the simulator)")
+    p.add_argument("--line-store", help="line: the PostgreSQL server (default $COMPASS_EOL_PG_URL or the local "
+                   "test database); the bench works in a schema of its own")
+    p.add_argument("--keep", action="store_true", help="line: keep the bench's schema (its name is printed)")
     p.set_defaults(func=cmd_bench)

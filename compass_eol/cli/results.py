@@ -302,7 +302,11 @@ def _drift_charts(store, docs: list[dict], args, lines: list[str]) -> list:
     if not pol.figures:
         pol = dataclasses.replace(pol, figures=DEFAULT_DRIFT_FIGURES)
     drawn = []
-    for station in sorted({d["station_id"] for d in docs if d["verdict"] in ("PASS", "FAIL")}):
+    stations = sorted({d["station_id"] for d in docs if d["verdict"] in ("PASS", "FAIL")})
+    if len(stations) > 1:               # a line: each station's own charts, as it drew them after its last unit
+        lines += _reported_charts(store, stations)
+        return []
+    for station in stations:
         events = store.events(station)
         lines.append(f"\ncontrol charts of {station} (I-MR, rules {', '.join(map(str, pol.rules))}; limits from "
                      f"{pol.baseline_units} units, screened; its whole history, not this window):")
@@ -316,6 +320,27 @@ def _drift_charts(store, docs: list[dict], args, lines: list[str]) -> list:
         lines += [f"  {e['recorded_utc']} {e['by_whom']}: {_event_text(e)}" for e in events
                   if e["kind"] in ("ack", "rebaseline")]
     return drawn
+
+
+def _reported_charts(store, stations: list[str]) -> list[str]:
+    """The control charts of a line's stations as each station computed them over its whole history after its
+    last production unit (its heartbeat in the line database): reading every station's history here would
+    cost seconds at a line's size. One station's full charts: --station-id."""
+    reported = {s["station_id"]: s.get("drift") or {} for s in store.states()}
+    out = ["\ncontrol charts of each station, as the station computed them after its last production unit "
+           "(its heartbeat; `--station-id ID` draws one station's charts from its whole history here):"]
+    for station in stations:
+        charts = reported.get(station)
+        if not charts:
+            out.append(f"  {station}: not reported (no heartbeat, or no drift figures charted there)")
+            continue
+        for name, c in sorted(charts.items()):
+            c = c if isinstance(c, dict) else {"state": str(c)}
+            lim, centre = c.get("limits"), c.get("centre")
+            span = f"  centre {centre:.3g}, limits {lim[0]:.3g}..{lim[1]:.3g}" if lim and centre is not None else ""
+            state = c.get("state", "")
+            out.append(f"  {station:<10} {name:<24} {state}{span}")
+    return out
 
 
 def _event_text(e: dict) -> str:

@@ -12,6 +12,7 @@ from compass_eol.stations.heartbeat import Heartbeat, StationState
 
 from .pg import TcpProxy
 from .test_results import make_record
+from .test_cli import ROOT
 
 
 def _until(cond, timeout_s: float = 20.0):
@@ -137,3 +138,57 @@ def test_shifts_put_each_hour_in_the_shift_it_starts_in():
     for bad in ("6:30", "25:00", "06:00,06:00", ""):
         with pytest.raises(ValueError, match="--shifts"):
             line.Shifts.parse(bad)
+
+
+def test_prune_removes_old_pass_units_series_and_raw_files_and_keeps_everything_else(tmp_path, capsys):
+    """Retention through the command line on a station's own store: a PASS from 14 months ago loses its series
+    and raw files; a FAIL and a golden check as old keep theirs, as does a PASS from last month; the records
+    and measurements of all stay; a second prune finds nothing."""
+    import datetime as dt
+    import json as jsonlib
+
+    from compass_eol.cli import main
+    data = tmp_path / "data"
+    station = tmp_path / "st.toml"
+    station.write_text((ROOT / "compass_eol" / "stations" / "sim.toml").read_text().replace(
+        'data_dir = "data"', f'data_dir = "{data}"\nkeep_pass_data_months = 12'))
+    now = dt.datetime.now(dt.UTC)
+    old, recent = (now - dt.timedelta(days=425)).isoformat(timespec="seconds"), \
+        (now - dt.timedelta(days=30)).isoformat(timespec="seconds")
+    runs = [_run(1, "OLD", "PASS"), _run(2, "BAD", "FAIL", static=0.9), _run(3, "G1", "GOLDEN-PASS", mode="golden"),
+            _run(4, "NEW", "PASS")]
+    for r, t in zip(runs, (old, old, old, recent), strict=True):
+        r.started_utc = t
+        r.run_dir = str(data / r.serial / "run")
+        r.series = {"raw": {"t": [0.0, 1.0]}}
+        (data / r.serial / "run").mkdir(parents=True)
+        r.files = {}
+        for key, name in (("calibration_dataset", "calibration.csv"), ("params", "params.json")):
+            (data / r.serial / "run" / name).write_text("x" * 1000)
+            r.files[key] = {"path": name, "sha256": ""}
+    r = runs[0]
+    r.files["calibration_streams"] = {"path": "../../../outside.npz", "sha256": ""}   # never followed out
+    (tmp_path / "outside.npz").write_text("keep me")
+    store = SqliteStore(data / "results.sqlite")
+    store.save_many(runs)
+    store.close()
+    args = ["results", "--station", str(station), "prune"]
+    assert main(args + ["--dry-run"]) == 0
+    out = capsys.readouterr()
+    assert "1 PASS production run(s)" in out.out and "would remove 1 plot series" in out.out
+    assert (data / "OLD" / "run" / "calibration.csv").exists()
+    assert main(args) == 0
+    out = capsys.readouterr()
+    assert "removed 1 plot series" in out.out and "1 raw data file(s)" in out.out and "outside.npz" in out.err
+    assert not (data / "OLD" / "run" / "calibration.csv").exists() and (data / "OLD" / "run" / "params.json").exists()
+    assert (tmp_path / "outside.npz").exists()
+    for kept in ("BAD", "G1", "NEW"):
+        assert (data / kept / "run" / "calibration.csv").exists()
+    store = SqliteStore(data / "results.sqlite")
+    docs = {d["serial"]: store.record(d["run_id"]) for d in store.runs()}
+    assert docs["OLD"]["series"] == {} and docs["OLD"]["measurements"] and docs["BAD"]["series"]
+    assert docs["NEW"]["series"] and docs["G1"]["series"] and store.count() == 4
+    assert jsonlib.loads(store._rows("SELECT files FROM pruned")[0][0]) == ["calibration.csv"]
+    store.close()
+    assert main(args) == 0 and "0 PASS production run(s)" in capsys.readouterr().out
+    assert main(args + ["--months", "0"]) == 0 and "kept forever" in capsys.readouterr().out

@@ -55,6 +55,10 @@ def add_parser(sub) -> None:
     add_quality_parsers(rs, _window)
     add_study_parsers(rs, _window)
     rs.add_parser("sync", help="upload runs the line database missed (idempotent)")
+    s = rs.add_parser("prune", help="apply the retention policy: PASS units' plot series and raw data files older "
+                                    "than results.keep_pass_data_months go; records and measurements stay")
+    s.add_argument("--months", type=int, help="override the station's keep_pass_data_months (0: keep forever)")
+    s.add_argument("--dry-run", action="store_true", help="say what would go; remove nothing")
     rs.add_parser("mes-schema", help="print the JSON Schema of the line hooks' payloads (the MES contract)")
     p.set_defaults(func=main)
 
@@ -106,6 +110,7 @@ def main(args) -> int:
     store = _store(args)
     try:
         return {"show": show, "list": list_runs, "report": report, "export": export, "summary": summary,
+                "prune": prune,
                 **quality.COMMANDS, **studies.COMMANDS}[args.results_command](store, args)
     finally:
         store.close()
@@ -167,6 +172,33 @@ def report(store, args) -> int:
         from compass_eol.results.record import write_atomic
         write_atomic(args.json, json.dumps(doc, indent=1) + "\n")
     print(f"{doc['serial']} {doc['verdict']} run {doc['run_id']}: {args.output}", file=summary_stream(args.output))
+    return 0
+
+
+def prune(store, args) -> int:
+    """The retention policy applied to the store (and, on the station's own store, its data directory)."""
+    import datetime as dt
+
+    from compass_eol.results.retention import months_before, prune as apply
+    from compass_eol.stations.config import load_station
+    st = load_station(args.station)
+    months = st.retention.pass_data_months if args.months is None else args.months
+    if not 0 <= months <= 1200:
+        raise ValueError(f"--months {months}: expected 0..1200")
+    if months == 0:
+        print(f"retention: PASS units' data kept forever (keep_pass_data_months = 0): nothing pruned in {store.name}")
+        return 0
+    before = months_before(dt.datetime.now(dt.UTC), months)
+    data_dir = None if args.store or args.line else st.data_dir
+    p = apply(store, before, data_dir, args.dry_run)
+    verb = "would remove" if args.dry_run else "removed"
+    where = f" and {p.files} raw data file(s) ({p.file_bytes / 1e6:.1f} MB) under {data_dir}" if data_dir else \
+        " (the raw data files are on the stations: prune there too)"
+    print(f"{store.name}: {p.runs} PASS production run(s) started before {before} (kept {months} months): {verb} "
+          f"{p.series} plot series ({p.series_bytes / 1e6:.1f} MB){where}; records, measurements, reports and every "
+          "run that did not PASS kept")
+    for line in p.refused:
+        print(f"compass-eol: warning: {line}", file=sys.stderr)
     return 0
 
 

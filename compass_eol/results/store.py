@@ -68,6 +68,12 @@ TABLES = [
         run_id TEXT PRIMARY KEY REFERENCES runs (run_id),
         codec TEXT NOT NULL,
         series {blob} NOT NULL)""",
+    # what results prune removed of each run (retention), and when
+    """CREATE TABLE IF NOT EXISTS pruned (
+        run_id TEXT PRIMARY KEY REFERENCES runs (run_id),
+        pruned_utc TEXT NOT NULL,
+        series_bytes INTEGER NOT NULL,
+        files TEXT NOT NULL)""",
     # each station's heartbeat and live state: one row per station, replaced in place
     """CREATE TABLE IF NOT EXISTS station_state (
         station_id TEXT PRIMARY KEY,

@@ -82,8 +82,11 @@ def _plan_station(plan: LinePlan, k: int, n: int, end: np.datetime64, rng) -> di
     span_s = int(plan.days * 86400)
     t = end - np.timedelta64(span_s, "s") + np.sort(rng.integers(0, span_s, n)).astype("timedelta64[s]")
     verdict = rng.choice(len(VERDICTS), n, p=P_VERDICT)
-    golden_every = max(1, int(n * GOLDEN_EVERY_H / (plan.days * 24)))
-    golden = (np.arange(n) % golden_every) == golden_every - 1
+    shift = ((t - t[0]) // np.timedelta64(int(GOLDEN_EVERY_H * 3600), "s")).astype(np.int64)
+    if n * GOLDEN_EVERY_H / (plan.days * 24) >= 4:      # the first run of each 8 hours is the golden check
+        golden = np.r_[False, shift[1:] != shift[:-1]]
+    else:                                               # a small bench: every fourth run
+        golden = (np.arange(n) % 4) == 3
     retest = np.r_[False, (verdict[:-1] != 0) & ~golden[:-1]] & ~golden
     unit = np.cumsum(~retest & ~golden)
     return {"t": t, "verdict": verdict, "golden": golden, "unit": unit,
@@ -203,49 +206,48 @@ def _timed(fn, repeats: int) -> list[float]:
     return out
 
 
-def _cli(*argv: str) -> None:
-    """A `compass-eol` command in this process, its output thrown away (what is timed is the command)."""
-    import os
+def _command(*argv: str) -> None:
+    """The whole `compass-eol` command in a process of its own (Python's start-up and imports included)."""
+    import subprocess
     import sys
-
-    from compass_eol.cli import main
-    with open(os.devnull, "w") as null, contextlib.redirect_stdout(null), contextlib.redirect_stderr(null):
-        status = main(list(argv))
-    if status != 0:
-        print(f"compass-eol {' '.join(argv[:4])}...: exit status {status}", file=sys.stderr)
+    subprocess.run([sys.executable, "-m", "compass_eol", *argv], check=True, capture_output=True, timeout=600)
 
 
 def queries(url: str, store: PostgresStore) -> dict:
-    """What is timed, by name: the dashboard's reads and the commands a quality engineer runs."""
+    """What is timed, by name: the dashboard's reads and what the `results` commands ask of the store."""
     import datetime as dt
 
-    from compass_eol.panel.dashboard import LineBoard
+    from compass_eol.quality.config import DEFAULT_DRIFT_FIGURES, DriftPolicy
+    from compass_eol.quality.summary import summary_of
     from compass_eol.results import line
     now = dt.datetime.now(dt.UTC)
     day, shift, hour = (line.iso(now - dt.timedelta(hours=h)) for h in (24, 8, 1))
     until = line.iso(now + dt.timedelta(minutes=1))
     failed = store._rows("SELECT station_id, started_utc, run_id FROM runs WHERE verdict = 'GOLDEN-FAIL' "
                          "ORDER BY started_utc DESC LIMIT 1")
+    n = store.count()
     serial = store._rows("SELECT serial FROM runs WHERE mode = 'production' ORDER BY started_utc DESC LIMIT 1 "
-                         "OFFSET 5000")[0][0]
-    board = LineBoard(url)
-    states = line.station_states(store)
+                         f"OFFSET {min(5000, n // 2)}")[0][0]          # a unit of some days ago
+    states, pol = line.station_states(store), DriftPolicy(figures=DEFAULT_DRIFT_FIGURES)
     out = {"dashboard: the stations' heartbeats and states": lambda: line.station_states(store),
            "dashboard: yields by station, shift and hour (24 h)": lambda: line.hourly(store, day, until),
            "dashboard: Pareto of failures and errors (24 h)": lambda: line.pareto(store, day, until),
            "dashboard: every station's golden status": lambda: line.golden_status(store),
            "dashboard: one station's chart points (6 figures x 60)":
-               lambda: line.chart_points(store, "ST-01", board.figures, 60),
-           "dashboard: the whole board (all of the above, 20 stations)": lambda: board.figures_now(states),
+               lambda: line.chart_points(store, "ST-01", DEFAULT_DRIFT_FIGURES, 60),
+           "dashboard: the whole board (all of these, 20 stations)":
+               lambda: line.board_figures(store, states, line.Shifts(), 24, DEFAULT_DRIFT_FIGURES, 60),
            "results summary --since (the last 8 h shift, all stations)":
-               lambda: _cli("results", "--store", url, "summary", "--since", shift),
-           "results list --since (the last hour)": lambda: _cli("results", "--store", url, "list", "--since", hour),
-           f"results show SERIAL (a serial's history, {serial})": lambda: _cli("results", "--store", url, "show",
-                                                                             serial)}
+               lambda: summary_of(store, store.records(shift), pol),
+           "results list --since (the last hour)": lambda: store.runs(hour, newest_first=True),
+           "results show SERIAL (a serial's history)": lambda: store.history(serial)}
     if failed:
         g = {"started_utc": failed[0][1], "run_id": failed[0][2]}
         out["dashboard: suspects after a failed golden check"] = lambda: line.suspects(store, failed[0][0], g)
-    return out
+    commands = {"`compass-eol results summary --since` (the whole command)": ("results", "--store", url, "summary",
+                                                                              "--since", shift),
+                "`compass-eol results show SERIAL` (the whole command)": ("results", "--store", url, "show", serial)}
+    return out, {name: (lambda a=argv: _command(*a)) for name, argv in commands.items()}
 
 
 def sizes(conn, schema: str) -> dict[str, int]:
@@ -277,12 +279,15 @@ def run(plan: LinePlan = LinePlan(), template: dict | None = None, base_url: str
             store.put_state(f"ST-{k:02d}", "LINE-B", "idle", 10.0, {"slots": 1, "planned_cycle_s": 60.0,
                                                                     "drift": drift})
         progress("  timing the queries")
-        timed = {name: _timed(fn, repeats) for name, fn in queries(url, store).items()}
+        reads, commands = queries(url, store)
+        timed = {name: _timed(fn, repeats) for name, fn in reads.items()}
+        whole = {name: _timed(fn, 3) for name, fn in commands.items()}
         store.close()
-    return report(plan, counts, load_s, size, timed, repeats)
+    return report(plan, counts, load_s, size, timed, repeats, whole)
 
 
-def report(plan: LinePlan, counts: dict, load_s: float, size: dict, timed: dict, repeats: int) -> tuple[str, bool]:
+def report(plan: LinePlan, counts: dict, load_s: float, size: dict, timed: dict, repeats: int,
+           whole: dict) -> tuple[str, bool]:
     total = sum(size.values())
     per_m = 1e6 / max(counts["runs"], 1)
     ok = all(max(t) < LIMIT_S for t in timed.values())
@@ -296,6 +301,10 @@ def report(plan: LinePlan, counts: dict, load_s: float, size: dict, timed: dict,
               "| query | median | slowest | |", "|---|---:|---:|---|"]
     lines += [f"| {name} | {statistics.median(t) * 1000:.0f} ms | {max(t) * 1000:.0f} ms | "
               f"{'ok' if max(t) < LIMIT_S else 'OVER'} |" for name, t in timed.items()]
+    lines += ["", "The whole commands, each in a new process (Python's start-up and imports included; 3 times):", "",
+              "| command | median | slowest |", "|---|---:|---:|"]
+    lines += [f"| {name} | {statistics.median(t) * 1000:.0f} ms | {max(t) * 1000:.0f} ms |"
+              for name, t in whole.items()]
     lines += ["", f"Requirement (every timed query under {LIMIT_S:g} s at a million runs): "
               f"{'met' if ok else 'NOT met'}" + ("" if plan.runs >= 1_000_000 else f" (at {plan.runs:,} runs)") + "."]
     return "\n".join(lines), ok

@@ -8,7 +8,6 @@ import sys
 import os
 from pathlib import Path
 
-import numpy as np
 
 from compass_eol.common.fileio import summary_stream
 from compass_eol.results.record import FINAL
@@ -265,147 +264,27 @@ def _export_openhtf(docs: list[dict], out: Path) -> int:
 def summary(store, args) -> int:
     """Yields, capability, hard-iron trends and each station's drift charts; with -o a page with the charts."""
     from compass_eol.common.fileio import atomic_write_text
-    from compass_eol.quality.capability import table as capability_table
+    from compass_eol.quality.summary import summary_of
     since, until = instants(args)
-    docs = store.records(since, args.station_id, until)
-    lines = _yields(docs)
-    figures = []
-    if any(d["verdict"] in FINAL for d in docs):
-        lines += capability_table(docs)
-        lines += _hard_iron_trends(docs)
-        figures = _drift_charts(store, docs, args, lines)
+    lines, figures = summary_of(store, store.records(since, args.station_id, until), _drift_policy(args))
     print("\n".join(lines))
     if args.output:
+        from compass_eol.quality.chartplot import chart_svg
         from compass_eol.quality.study import page
-        svgs = "".join(_svg(sc) for sc in figures)
+        svgs = "".join(chart_svg(sc) for sc in figures if sc.rows)
         atomic_write_text(args.output, page("results summary", "\n".join(lines), svgs))
         print(f"page: {args.output}", file=summary_stream(args.output))
     return 0
 
 
-def _svg(sc) -> str:
-    from compass_eol.quality.chartplot import chart_svg
-    return chart_svg(sc) if sc.rows else ""
-
-
-def _yields(docs: list[dict]) -> list[str]:
-    from compass_eol.results.query import unit_yield
-    done = [d for d in docs if d["verdict"] != "INCOMPLETE"]
-    final = [d for d in done if d["verdict"] in FINAL]
-    out = [f"{len(done)} finished run(s) of {len({d['serial'] for d in done})} serial(s)"
-           + (f", {len(docs) - len(done)} incomplete" if len(docs) > len(done) else "")]
-    if not done:
-        return out
-    counts = {v: sum(d["verdict"] == v for d in done) for v in FINAL + ("GOLDEN-PASS", "GOLDEN-FAIL")}
-    out.append("verdicts: " + ", ".join(f"{v} {n}" for v, n in counts.items() if n or v in FINAL))
-    other = {m: sum((d.get("mode") or "production") == m for d in docs) for m in ("engineering", "golden")}
-    if any(other.values()):
-        out.append("not in yield: " + ", ".join(f"{n} {m} run(s)" for m, n in other.items() if n)
-                   + _golden_line(docs))
-    y = unit_yield(final)
-    if y.units:
-        out.append(f"units judged (PASS or FAIL at least once): {y.units}; first-pass yield {y.fpy_pct:.1f} % "
-                   f"({y.first_pass}/{y.units}); final yield {y.final_yield_pct:.1f} % ({y.passed}/{y.units})")
-    out.append(f"station: {y.station_errors} ERROR run(s), {y.aborts} ABORTED run(s) (not the units'; counted "
-               "apart)" + (f"; {y.only_station_runs} serial(s) never judged" if y.only_station_runs else ""))
-    return out
-
-
-def _golden_line(docs: list[dict]) -> str:
-    g = [d for d in docs if d.get("mode") == "golden" and d["verdict"] in ("GOLDEN-PASS", "GOLDEN-FAIL")]
-    if not g:
-        return ""
-    last = max(g, key=lambda d: d["started_utc"])
-    return f"; last golden check {last['verdict']} ({last['serial']}, {last['started_utc']})"
-
-
-def _drift_charts(store, docs: list[dict], args, lines: list[str]) -> list:
-    """Each station's I-MR charts over its whole history with its stored events (the gate's own charts, not
-    this window's), and their state; returns the charts to draw."""
+def _drift_policy(args):
+    """The station's drift policy, its figures the default ones if it charts none (the summary always draws)."""
     import dataclasses
 
     from compass_eol.quality.config import DEFAULT_DRIFT_FIGURES, DriftPolicy
-    from compass_eol.quality.drift import charts_of
     from compass_eol.stations.config import load_station
     try:
         pol = load_station(args.station).quality.drift
     except (OSError, ValueError):
         pol = DriftPolicy()
-    if not pol.figures:
-        pol = dataclasses.replace(pol, figures=DEFAULT_DRIFT_FIGURES)
-    drawn = []
-    stations = sorted({d["station_id"] for d in docs if d["verdict"] in ("PASS", "FAIL")})
-    if len(stations) > 1:               # a line: each station's own charts, as it drew them after its last unit
-        lines += _reported_charts(store, stations)
-        return []
-    for station in stations:
-        events = store.events(station)
-        lines.append(f"\ncontrol charts of {station} (I-MR, rules {', '.join(map(str, pol.rules))}; limits from "
-                     f"{pol.baseline_units} units, screened; its whole history, not this window):")
-        for sc in charts_of(store.values(pol.figures, station), events, pol):
-            c, lim = sc.chart, sc.chart.limits()
-            span = (f"  centre {c.centre:.3g}, limits {lim[0]:.3g}..{lim[1]:.3g}, MR <= {c.mr_limit():.3g}"
-                    if lim else "")
-            screened = f", {len(c.screened)} baseline unit(s) screened out" if c.screened else ""
-            lines.append(f"  {c.name:<24} {c.state}{span}{screened}")
-            drawn.append(sc)
-        lines += [f"  {e['recorded_utc']} {e['by_whom']}: {_event_text(e)}" for e in events
-                  if e["kind"] in ("ack", "rebaseline")]
-    return drawn
-
-
-def _reported_charts(store, stations: list[str]) -> list[str]:
-    """The control charts of a line's stations as each station computed them over its whole history after its
-    last production unit (its heartbeat in the line database): reading every station's history here would
-    cost seconds at a line's size. One station's full charts: --station-id."""
-    reported = {s["station_id"]: s.get("drift") or {} for s in store.states()}
-    out = ["\ncontrol charts of each station, as the station computed them after its last production unit "
-           "(its heartbeat; `--station-id ID` draws one station's charts from its whole history here):"]
-    for station in stations:
-        charts = reported.get(station)
-        if not charts:
-            out.append(f"  {station}: not reported (no heartbeat, or no drift figures charted there)")
-            continue
-        for name, c in sorted(charts.items()):
-            c = c if isinstance(c, dict) else {"state": str(c)}
-            lim, centre = c.get("limits"), c.get("centre")
-            span = f"  centre {centre:.3g}, limits {lim[0]:.3g}..{lim[1]:.3g}" if lim and centre is not None else ""
-            state = c.get("state", "")
-            out.append(f"  {station:<10} {name:<24} {state}{span}")
-    return out
-
-
-def _event_text(e: dict) -> str:
-    if e["kind"] == "ack":
-        return (f"acknowledged {e.get('figure')} at run {e.get('run_id')}: cause {e.get('cause')!r}, "
-                f"action {e.get('action')!r}")
-    return f"re-baselined {e.get('figure')}: {e.get('reason')!r}"
-
-
-def _hard_iron_trends(docs: list[dict]) -> list[str]:
-    """Hard iron of each unit's latest judged production run, per model, in test order: a drift common to the
-    units hints at a magnetised fixture. Only with enough units, as a slope with its 95 % interval."""
-    from compass_eol.results.query import MIN_TREND_UNITS, trend
-    latest: dict[str, dict] = {}
-    for d in sorted(docs, key=lambda d: d["started_utc"]):
-        if d["verdict"] in ("PASS", "FAIL") and (d.get("mode") or "production") == "production":
-            latest[d["serial"]] = d
-    by_model: dict[str, list] = {}
-    for d in sorted(latest.values(), key=lambda d: d["started_utc"]):
-        f = d.get("fits", {}).get(d.get("params", {}).get("method", ""), {})
-        hv = f.get("diagnostics", {}).get("static_map", {}).get("hard_iron_uT")
-        if hv is not None:
-            by_model.setdefault((d.get("unit") or {}).get("model", "?"), []).append(np.asarray(hv, float))
-    out = []
-    for model, hv in by_model.items():
-        if len(hv) < MIN_TREND_UNITS:
-            out.append(f"\nhard-iron trend of {model}: {len(hv)} unit(s); shown from {MIN_TREND_UNITS}")
-            continue
-        hv = np.array(hv)
-        out.append(f"\nhard iron of {model}, {len(hv)} units in test order (slope per 100 units, 95 % interval):")
-        for i, ax in enumerate("xyz"):
-            t = trend(hv[:, i])
-            note = "  <- drift" if t.significant else ""
-            out.append(f"  {ax}: mean {hv[:, i].mean():+7.2f} uT, slope {100 * t.slope:+.2f} +- {100 * t.ci95:.2f} "
-                       f"uT{note}")
-    return out
+    return pol if pol.figures else dataclasses.replace(pol, figures=DEFAULT_DRIFT_FIGURES)

@@ -54,26 +54,8 @@ class LineBoard:
                 raise
 
     def figures_now(self, states: list[dict]) -> dict:
-        now = dt.datetime.now(dt.UTC)
-        since, until = line.iso(now - dt.timedelta(hours=self.hours)), line.iso(now + dt.timedelta(minutes=1))
-        hour_ago = line.iso(now - dt.timedelta(hours=1))
-
-        def read(store):
-            cells = line.hourly(store, since, until)
-            last_hour = line.by_station(line.hourly(store, hour_ago, until))
-            golden = line.golden_status(store)
-            return {"since": since, "until": until, "hours": self.hours,
-                    "by_station": {s: c.to_json() for s, c in line.by_station(cells).items()},
-                    "by_shift": [{"shift": k, "stations": {s: c.to_json() for s, c in v.items()}}
-                                 for k, v in line.by_shift(cells, self.shifts).items()],
-                    "by_hour": [{"hour": h, **c.to_json()} for h, c in line.by_hour(cells).items()],
-                    "uph": _uph(states, last_hour), "pareto": line.pareto(store, since, until),
-                    "golden": golden,
-                    "suspects": {s: line.suspects(store, s, g) for s, g in golden.items()
-                                 if g["verdict"] == "GOLDEN-FAIL"},
-                    "charts": {s["station_id"]: line.chart_points(store, s["station_id"], self.figures,
-                                                                  CHART_POINTS) for s in states}}
-        return self.query(read)
+        return self.query(lambda store: line.board_figures(store, states, self.shifts, self.hours, self.figures,
+                                                           CHART_POINTS))
 
     # -- the poll (on the loop) -----------------------------------------------------------
     async def poll(self) -> None:
@@ -119,13 +101,3 @@ class LineBoard:
 def _essence(states: list[dict]) -> list:
     """What makes the figures worth reading again: a state, a phase or a verdict changed (not the age)."""
     return [(s["station_id"], s["state"], s.get("phase"), str(s.get("last")), s["down"]) for s in states]
-
-
-def _uph(states: list[dict], last_hour: dict) -> dict:
-    out = {}
-    for s in states:
-        c = last_hour.get(s["station_id"])
-        cycle, slots = s.get("planned_cycle_s"), s.get("slots") or 1
-        out[s["station_id"]] = {"actual": (c.passed + c.failed) if c else 0,
-                                "planned": round(3600.0 * slots / cycle, 1) if cycle else None}
-    return out

@@ -198,3 +198,33 @@ def chart_points(store, station: str, figures, n: int = 60) -> dict[str, list]:
     for name, value, t in reversed(rows):
         out[name].append([t, value])
     return {f: pts[-n:] for f, pts in out.items() if pts}
+
+
+# -- the whole board -----------------------------------------------------------------------
+def board_figures(store, states: list[dict], shifts: Shifts, hours: int, figures, points: int,
+                  now: dt.datetime | None = None) -> dict:
+    """Everything the dashboard shows beside the stations' states, over the last ``hours``."""
+    now = now or dt.datetime.now(dt.UTC)
+    since, until = iso(now - dt.timedelta(hours=hours)), iso(now + dt.timedelta(minutes=1))
+    cells = hourly(store, since, until)
+    golden = golden_status(store)
+    return {"since": since, "until": until, "hours": hours,
+            "by_station": {s: c.to_json() for s, c in by_station(cells).items()},
+            "by_shift": [{"shift": k, "stations": {s: c.to_json() for s, c in v.items()}}
+                         for k, v in by_shift(cells, shifts).items()],
+            "by_hour": [{"hour": h, **c.to_json()} for h, c in by_hour(cells).items()],
+            "uph": uph(states, by_station(hourly(store, iso(now - dt.timedelta(hours=1)), until))),
+            "pareto": pareto(store, since, until), "golden": golden,
+            "suspects": {s: suspects(store, s, g) for s, g in golden.items() if g["verdict"] == "GOLDEN-FAIL"},
+            "charts": {s["station_id"]: chart_points(store, s["station_id"], figures, points) for s in states}}
+
+
+def uph(states: list[dict], last_hour: dict[str, Counts]) -> dict:
+    """Units judged in the last hour per station, and the planned rate: slots x 3600 / planned cycle."""
+    out = {}
+    for s in states:
+        c = last_hour.get(s["station_id"])
+        cycle, slots = s.get("planned_cycle_s"), s.get("slots") or 1
+        out[s["station_id"]] = {"actual": (c.passed + c.failed) if c else 0,
+                                "planned": round(3600.0 * slots / cycle, 1) if cycle else None}
+    return out

@@ -16,7 +16,6 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import lfilter
 
 from ..fixture.protocol import compass_eol as compass_protocol
 from .kinematics import body_vectors
@@ -89,6 +88,7 @@ class ArxFilter:
             return x
         if self._modes is None:
             return self._loop(x)
+        from scipy.signal import lfilter      # here: scipy.signal costs every command that reads a config ~0.8 s
         lam, vec, inv = self._modes
         drive = x @ inv[:, :3].T                               # the input enters the first block of the state
         z0 = inv @ self._s

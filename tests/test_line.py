@@ -192,3 +192,25 @@ def test_prune_removes_old_pass_units_series_and_raw_files_and_keeps_everything_
     store.close()
     assert main(args) == 0 and "0 PASS production run(s)" in capsys.readouterr().out
     assert main(args + ["--months", "0"]) == 0 and "kept forever" in capsys.readouterr().out
+
+
+def test_the_line_bench_loads_its_synthetic_line_and_times_every_query(pg_url):
+    """`bench line` at a small size: what it loads is what it says, every query answers, its schema is gone."""
+    import psycopg
+
+    from compass_eol.bench import line as bench
+
+    from .pg import PG_BASE
+
+    def bench_schemas():
+        with psycopg.connect(PG_BASE) as c:
+            return {r[0] for r in c.execute("SELECT nspname FROM pg_namespace WHERE nspname LIKE 'bench_line_%'")}
+    before = bench_schemas()
+    doc = make_record(1).to_json()
+    doc["series"] = {"raw": {"t": [0.0, 0.5, 1.0]}}
+    md, ok = bench.run(bench.LinePlan(runs=2000, stations=4, days=10, series_days=1), doc, PG_BASE, repeats=1)
+    assert "2,000 synthetic runs over 4 stations and 10 days" in md and ok, md
+    for q in ("the whole board", "results summary --since", "results list --since", "a serial's history",
+              "Database size"):
+        assert q in md
+    assert bench_schemas() <= before

@@ -198,6 +198,9 @@ def bench_schema(base_url: str, keep: bool = False):
 
 # -- the timings ---------------------------------------------------------------------------
 def _timed(fn, repeats: int) -> list[float]:
+    """``repeats`` timings of ``fn``, after one call not timed (its imports, the server's first plan and cache:
+    what the whole commands' rows show)."""
+    fn()
     out = []
     for _ in range(repeats):
         t = time.perf_counter()
@@ -235,7 +238,7 @@ def queries(url: str, store: PostgresStore) -> dict:
            "dashboard: every station's golden status": lambda: line.golden_status(store),
            "dashboard: one station's chart points (6 figures x 60)":
                lambda: line.chart_points(store, "ST-01", DEFAULT_DRIFT_FIGURES, 60),
-           "dashboard: the whole board (all of these, 20 stations)":
+           f"dashboard: the whole board (all of these, {len(states)} stations)":
                lambda: line.board_figures(store, states, line.Shifts(), 24, DEFAULT_DRIFT_FIGURES, 60),
            "results summary --since (the last 8 h shift, all stations)":
                lambda: summary_of(store, store.records(shift), pol),

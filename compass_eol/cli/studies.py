@@ -34,14 +34,14 @@ def _common(s, window, mode: bool = True) -> None:
     window(s)
 
 
-def _selected(store, args, mode: str):
+def _selected(store, args, mode: str, series: bool = False):
     from compass_eol.quality import study
 
     from .results import instants
     since, until = instants(args)
     window = " ".join(x for x in (f"from {since}" if since else "", f"until {until}" if until else "") if x)
     sel = study.Selection(args.station_id, mode, window)
-    runs = sel.take(store.records(since, args.station_id, until), one_station=True)
+    runs = sel.take(store.records(since, args.station_id, until, series=series), one_station=True)
     return sel, runs
 
 
@@ -57,7 +57,7 @@ def _write(args, title: str, text: str, svg: str = "") -> None:
 def linearity_cmd(store, args) -> int:
     from compass_eol.quality import linearity as lin_mod
     from compass_eol.quality.msa import StudyError
-    sel, runs = _selected(store, args, args.mode)
+    sel, runs = _selected(store, args, args.mode, series=True)
     if args.process_variation is not None and not args.process_variation > 0:
         raise StudyError(f"--process-variation {args.process_variation:g}: must be positive")
     ref, reading = lin_mod.dwell_readings(runs)

@@ -104,7 +104,6 @@ def _ci(k: float, n: int) -> tuple[float, float]:
 
 def table(records: list[dict]) -> list[str]:
     """The capability table of ``records``' latest production run per unit."""
-    from .study import index_text
     groups = latest_per_unit(records)
     if not groups:
         return []
@@ -125,3 +124,8 @@ def table(records: list[dict]) -> list[str]:
         out.append(f"{head} {fmt(c.cp)} {fmt(c.cpk)} {fmt(c.pp)} {fmt(c.ppk)}  Cpk {c.cpk_ci[0]:.2f}..{c.cpk_ci[1]:.2f}"
                    f", Ppk {c.ppk_ci[0]:.2f}..{c.ppk_ci[1]:.2f}")
     return out
+
+
+def index_text(v: float) -> str:
+    """A capability index to 2 decimals, rounded down: 1.3296 prints 1.32, never 1.33 beside "below 1.33"."""
+    return f"{math.floor(v * 100) / 100:.2f}"

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .capability import index_text
 from .msa import Crossed, StudyError, Type1
 
 #: Runs whose measurements were made and judged (a golden check's too).
@@ -188,11 +189,6 @@ def read_csv(path: Path, type3: bool = False) -> Cells:
 
 
 # -- output ----------------------------------------------------------------------------------
-
-def index_text(v: float) -> str:
-    """A capability index to 2 decimals, rounded down: 1.3296 prints 1.32, never 1.33 beside "below 1.33"."""
-    return f"{math.floor(v * 100) / 100:.2f}"
-
 
 def type1_text(t: Type1, name: str, serial: str, scope: str = "") -> str:
     ok = "" if t.capable is None else (" (capable: Cg, Cgk >= 1.33)" if t.capable else " (NOT capable: below 1.33)")

@@ -89,11 +89,15 @@ class Trend:
 
 def trend(values: np.ndarray) -> Trend | None:
     """Slope of ``values`` (one per unit, in test order) per unit; None below MIN_TREND_UNITS."""
-    from scipy import stats
+    from scipy.special import stdtrit     # t's quantile, without scipy.stats (half a second to import)
     y = np.asarray(values, float)
     y = y[np.isfinite(y)]
-    if len(y) < MIN_TREND_UNITS:
+    n = len(y)
+    if n < MIN_TREND_UNITS:
         return None
-    fit = stats.linregress(np.arange(len(y)), y)
-    half = float(stats.t.ppf(0.975, len(y) - 2) * fit.stderr) if math.isfinite(fit.stderr) else math.inf
-    return Trend(len(y), float(fit.slope), half)
+    dx = np.arange(n) - (n - 1) / 2.0
+    sxx = float(dx @ dx)
+    slope = float(dx @ (y - y.mean())) / sxx
+    resid = y - y.mean() - slope * dx
+    stderr = math.sqrt(float(resid @ resid) / (n - 2) / sxx)     # the slope's standard error (least squares)
+    return Trend(n, slope, float(stdtrit(n - 2, 0.975)) * stderr)

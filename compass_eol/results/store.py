@@ -271,13 +271,24 @@ class SqlStore:
             q += f" LIMIT {int(limit)}"
         return [dict(zip(SUMMARY_COLUMNS, r, strict=False)) for r in self._rows(q, args)]
 
-    def records(self, since: str | None = None, station: str | None = None, until: str | None = None) -> list[dict]:
-        """Records in the window, oldest first, without their plot series (:meth:`record` has them)."""
+    def records(self, since: str | None = None, station: str | None = None, until: str | None = None,
+                series: bool = False) -> list[dict]:
+        """Records in the window, oldest first; their plot series only if asked (a study that reads them:
+        they are most of a record's bytes)."""
         where, args = self._where(since, until, station)
-        docs = [json.loads(r[0]) for r in self._rows(f"SELECT record FROM runs{where} ORDER BY started_utc, run_id",
-                                                     args)]
-        for d in docs:
-            d["series"] = {}
+        if not series:
+            docs = [json.loads(r[0]) for r in self._rows(f"SELECT record FROM runs{where} ORDER BY started_utc, "
+                                                         "run_id", args)]
+            for d in docs:
+                d["series"] = {}
+            return docs
+        rows = self._rows(f"SELECT runs.record, s.codec, s.series FROM runs LEFT JOIN run_series s ON s.run_id = "
+                          f"runs.run_id{where} ORDER BY runs.started_utc, runs.run_id", args)
+        docs = []
+        for text, codec, packed in rows:
+            d = json.loads(text)
+            d["series"] = unpack_series(codec, packed) if packed is not None else {}
+            docs.append(d)
         return docs
 
     def values(self, names, station: str | None = None) -> list[dict]:

@@ -214,3 +214,49 @@ def test_the_line_bench_loads_its_synthetic_line_and_times_every_query(pg_url):
               "Database size"):
         assert q in md
     assert bench_schemas() <= before
+
+
+def test_the_dashboard_is_read_only_and_keeps_the_panels_access_rules(tmp_path, pg_url):
+    """Bound beyond the loopback it needs its token (generated, written 0600, never printed); no route
+    changes anything; a serial that is not a plain name never reaches the database."""
+    import os
+    import signal
+    import stat
+    import subprocess
+    import sys
+    import urllib.error
+    import urllib.request
+    url, _ = pg_url
+    PostgresStore(url).close()
+    env = {**os.environ, "XDG_STATE_HOME": str(tmp_path / "state")}
+    env.pop("COMPASS_EOL_LINE_TOKEN", None)
+    url_file = tmp_path / "url"
+    p = subprocess.Popen([sys.executable, "-m", "compass_eol", "line", "--line-store", url, "--bind", "0.0.0.0:0",
+                          "--url-file", str(url_file)], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         text=True)
+    try:
+        _until(lambda: url_file.exists() and url_file.read_text().strip(), 60)
+        token_file = tmp_path / "state" / "compass-eol" / "line-token"
+        token = token_file.read_text().strip()
+        assert stat.S_IMODE(token_file.stat().st_mode) == 0o600 and stat.S_IMODE(url_file.stat().st_mode) == 0o600
+        port = url_file.read_text().strip().split(":")[2].split("/")[0]
+        base = f"http://127.0.0.1:{port}"
+
+        def get(path, method="GET", auth=True, body=None):
+            req = urllib.request.Request(base + path, method=method, data=body,
+                                         headers={"Authorization": f"Bearer {token}"} if auth else {})
+            try:
+                with urllib.request.urlopen(req, timeout=10) as r:
+                    return r.status, r.read().decode()
+            except urllib.error.HTTPError as e:
+                return e.code, e.read().decode()
+        assert get("/api/board", auth=False)[0] == 401
+        assert get("/api/board")[0] == 200
+        assert get("/api/board", method="POST", body=b"{}")[0] in (403, 405)
+        assert get("/api/board", method="DELETE")[0] == 405
+        assert get("/api/unit/..%2F..%2Fetc")[0] in (400, 404)
+        assert get("/api/unit/NOSUCH")[0] == 404 and get("/report/abc%27%3B--")[0] == 404
+    finally:
+        p.send_signal(signal.SIGTERM)
+        out, err = p.communicate(timeout=30)
+    assert p.returncode == 0 and token not in out + err and "line-token" in err

@@ -260,3 +260,28 @@ def test_the_dashboard_is_read_only_and_keeps_the_panels_access_rules(tmp_path, 
         p.send_signal(signal.SIGTERM)
         out, err = p.communicate(timeout=30)
     assert p.returncode == 0 and token not in out + err and "line-token" in err
+
+
+def test_a_review_recorded_on_the_station_reaches_the_line_database(tmp_path, pg_url, capsys):
+    """The dashboard shows a failed check's review from the line database: `results suspects --review` on
+    the station's own store writes it there too."""
+    from compass_eol.cli import main
+    url, _ = pg_url
+    data = tmp_path / "data"
+    station = tmp_path / "st.toml"
+    station.write_text((ROOT / "compass_eol" / "stations" / "sim.toml").read_text().replace(
+        'store = "results.sqlite"\n', f'store = "results.sqlite"\nline_store = "{url}"\n').replace(
+        'data_dir = "data"', f'data_dir = "{data}"'))
+    runs = [_run(1, "G1", "GOLDEN-PASS", station="SIM-01", mode="golden", minute=1),
+            _run(2, "A", "PASS", station="SIM-01", minute=2),
+            _run(3, "G1", "GOLDEN-FAIL", station="SIM-01", mode="golden", minute=3)]
+    local, line_db = SqliteStore(data / "results.sqlite"), PostgresStore(url)
+    for s in (local, line_db):
+        s.save_many(runs)
+    local.close()
+    assert main(["results", "--station", str(station), "suspects", "--review", "--by", "Q.Eng", "--decision",
+                 "A re-tested"]) == 0
+    capsys.readouterr()
+    g = line.golden_status(line_db)["SIM-01"]
+    assert line.suspects(line_db, "SIM-01", g)["reviewed"]["by"] == "Q.Eng"
+    line_db.close()

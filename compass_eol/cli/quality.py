@@ -146,12 +146,12 @@ def chart(store, args) -> int:
             raise UsageError(f"{args.figure} of {station}: no active alarm to acknowledge ({sc.chart.state})")
         if not any(sc.run_at(a.index)["run_id"] == run_id for a in sc.chart.alarms):
             raise UsageError(f"--run {run_id}: not an alarm of {args.figure} on {station}")
-        store.add_event({**event, "kind": ACK, "figure": args.figure, "run_id": run_id, "cause": args.cause,
-                         "action": args.action})
+        _record(store, args, {**event, "kind": ACK, "figure": args.figure, "run_id": run_id, "cause": args.cause,
+                              "action": args.action})
         print(f"{args.figure} of {station}: the alarm at run {run_id} acknowledged by {args.by}")
         return 0
-    store.add_event({**event, "kind": REBASELINE, "figure": "*" if args.figure == "all" else args.figure,
-                     "reason": args.reason})
+    _record(store, args, {**event, "kind": REBASELINE, "figure": "*" if args.figure == "all" else args.figure,
+                          "reason": args.reason})
     print(f"{', '.join(figures)} of {station}: the baseline starts again with the next unit (recorded, by {args.by})")
     return 0
 
@@ -170,6 +170,34 @@ def _event(station: str, args, texts: tuple[str, ...]) -> dict:
             raise UsageError(f"--{key}: say it in one printable line of up to 500 characters")
     return {"event_id": str(uuid.uuid4()), "station_id": station, "by_whom": args.by,
             "recorded_utc": dt.datetime.now(dt.UTC).isoformat(timespec="microseconds")}
+
+
+def _record(store, args, event: dict) -> None:
+    """The event into the store the command reads, and, when that is the station's own, into its line
+    database too (the line dashboard shows reviews from there): a line that is down is a warning."""
+    import sys
+
+    from compass_eol.stations.config import load_station
+    store.add_event(event)
+    if args.store or args.line:
+        return
+    try:
+        line_url = load_station(args.station).line_store
+    except (OSError, ValueError):
+        return
+    if line_url is None:
+        return
+    from compass_eol.results.secrets import display_url
+    from compass_eol.results.store import open_store
+    try:
+        line = open_store(line_url)
+        try:
+            line.add_event(event)
+        finally:
+            line.close()
+    except Exception as e:              # recorded on the station; the line gets it with --line later
+        print(f"compass-eol: warning: not recorded on the line database {display_url(line_url)} "
+              f"({type(e).__name__}); run the command again with --line", file=sys.stderr)
 
 
 def _chart_station(args, need_figures: bool = True):
@@ -241,8 +269,8 @@ def _review(store, args, station: str, found: list) -> int:
         raise UsageError(f"{station}: no failed golden check " + (f"with run {args.run} " if args.run else "")
                          + "waits for a review")
     c = open_[0]
-    store.add_event({**event, "kind": REVIEW, "figure": None, "run_id": c.trigger["run_id"],
-                     "decision": args.decision, "suspects": [r["run_id"] for r in c.suspects]})
+    _record(store, args, {**event, "kind": REVIEW, "figure": None, "run_id": c.trigger["run_id"],
+                          "decision": args.decision, "suspects": [r["run_id"] for r in c.suspects]})
     print(f"{station}: the {len(c.suspects)} suspect unit(s) of the golden check that failed at "
           f"{c.trigger['started_utc']} reviewed by {args.by}: {args.decision}")
     return 0

@@ -61,7 +61,8 @@ class StationProcess:
             self.out.append(line)
 
     def verdicts(self) -> int:
-        return sum(1 for line in self.out if re.search(r": (PASS|FAIL|ERROR|ABORTED)\b", line))
+        """The units' verdict lines ("SIM000001: PASS"; not the limits' lines, nor the tally)."""
+        return sum(1 for line in self.out if re.match(r"SIM\d+: (PASS|FAIL|ERROR|ABORTED)\b", line))
 
     def stop(self) -> None:
         if self.proc.poll() is None:
@@ -122,6 +123,9 @@ def test_four_stations_on_one_postgresql_show_on_the_line_dashboard_and_a_stoppe
     dash = None
     try:
         _until(lambda: all(s.verdicts() >= UNITS for s in stations), "every station's units judged", 600)
+        judged = PostgresStore(url)
+        assert len([r for r in judged.runs() if r["verdict"] in ("PASS", "FAIL")]) == 4 * UNITS
+        judged.close()
         dash, page = _dashboard(tmp_path, url)
         d = browser()
         d.get(page)

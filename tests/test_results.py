@@ -40,6 +40,14 @@ def make_record(i: int, serial: str | None = None, verdict: str = "PASS", statio
     return rec
 
 
+def measured_hard_iron(rec: RunRecord) -> RunRecord:
+    """The fit's hard iron also as the three measurements a station records (what the summary reads)."""
+    hv = rec.fits["dynamic"]["diagnostics"]["static_map"]["hard_iron_uT"]
+    rec.measurements += [{"name": f"hard_iron_{ax}_uT", "value": h, "units": "uT", "low": None, "high": None,
+                          "outcome": "", "limit": ""} for ax, h in zip("xyz", hv, strict=True)]
+    return rec
+
+
 @pytest.fixture(params=["sqlite", "postgresql"])
 def store(request, tmp_path):
     if request.param == "sqlite":
@@ -209,8 +217,9 @@ def _filled_store(tmp_path):
     rng = np.random.default_rng(0)
     for i in range(40):
         v = 0.15 + 0.05 * rng.standard_normal()
-        s.save(make_record(i, f"SN{i % 30:03d}", "PASS" if i < 30 or i % 2 else "FAIL", static=v,
-                           hard_iron=(1.0 + 0.01 * i, 2.0, 3.0)))
+        rec = make_record(i, f"SN{i % 30:03d}", "PASS" if i < 30 or i % 2 else "FAIL", static=v,
+                          hard_iron=(1.0 + 0.01 * i, 2.0, 3.0))
+        s.save(measured_hard_iron(rec))
     s.close()
     return tmp_path / "r.sqlite"
 
@@ -233,7 +242,7 @@ def test_cli_queries(tmp_path):
     assert "<- drift" not in r.stdout.split("y: mean")[1].splitlines()[0]
     r = cli("results", "--store", db, "export", "--csv", tmp_path / "x.csv")
     rows = list(csv.DictReader((tmp_path / "x.csv").open()))
-    assert r.returncode == 0 and len(rows) == 80, r.stdout
+    assert r.returncode == 0 and len(rows) == 200, r.stdout
     m = next(x for x in rows if x["measurement"] == "static_heading_rmse")
     assert (m["units"], m["high"], m["low"], m["verdict"]) == ("deg", "0.5", "", "PASS")
     r = cli("results", "--store", db, "show", "NOPE")
@@ -268,7 +277,7 @@ def test_yield_counts_units_and_keeps_station_errors_apart(tmp_path):
     s = SqliteStore(tmp_path / "r.sqlite")
     for i, (sn, v) in enumerate([("A", "FAIL"), ("B", "PASS"), ("C", "ERROR"), ("A", "PASS"), ("C", "PASS"),
                                  ("D", "FAIL"), ("E", "ABORTED")]):
-        s.save(make_record(i, f"SN-{sn}", v))
+        s.save(measured_hard_iron(make_record(i, f"SN-{sn}", v)))
     s.close()
     r = cli("results", "--store", tmp_path / "r.sqlite", "summary")
     assert "units judged (PASS or FAIL at least once): 4; first-pass yield 50.0 % (2/4); final yield 75.0 % (3/4)" \

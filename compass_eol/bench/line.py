@@ -68,6 +68,7 @@ class Template:
             base[k] = f"@@{k}@@"
         self.parts = re.split(r'"@@(\w+)@@"', _copy_text(json.dumps(base, default=str)))
         self.recipe = doc["recipe"]
+        self.model = (doc.get("unit") or {}).get("model") or None
         self.seconds = (np.datetime64(doc["ended_utc"][:19]) - np.datetime64(doc["started_utc"][:19])).astype(int)
 
     def record(self, values: dict[str, str]) -> str:
@@ -135,7 +136,7 @@ def _runs_of(plan: LinePlan, tpl: Template, st: dict, rng):
         r = tpl.recipe
         row = "\t".join([run_id, serial, st["station"], "\\N", _copy_text(r["name"]), _copy_text(r["version"]),
                          r.get("sha256", ""), started, ended, v, _null(phase or None), _null(reason or None), record,
-                         mode]) + "\n"
+                         mode, _null(tpl.model)]) + "\n"
         ms = "".join("\t".join([run_id, name, _null(val), _null(units), _null(lo), _null(hi), outcome]) + "\n"
                      for name, val, units, lo, hi, outcome in mrows)
         yield row, ms, (v != "PASS" or st["t"][i] >= series_after)
@@ -241,7 +242,7 @@ def queries(url: str, store: PostgresStore) -> dict:
            f"dashboard: the whole board (all of these, {len(states)} stations)":
                lambda: line.board_figures(store, states, line.Shifts(), 24, DEFAULT_DRIFT_FIGURES, 60),
            "results summary --since (the last 8 h shift, all stations)":
-               lambda: summary_of(store, store.records(shift), pol),
+               lambda: summary_of(store, store.summaries(shift), pol),
            "results list --since (the last hour)": lambda: store.runs(hour, newest_first=True),
            "results show SERIAL (a serial's history)": lambda: store.history(serial)}
     if failed:

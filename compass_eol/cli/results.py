@@ -266,7 +266,7 @@ def summary(store, args) -> int:
     from compass_eol.common.fileio import atomic_write_text
     from compass_eol.quality.summary import summary_of
     since, until = instants(args)
-    lines, figures = summary_of(store, store.records(since, args.station_id, until), _drift_policy(args))
+    lines, figures = summary_of(store, store.summaries(since, args.station_id, until), _drift_policy(args))
     print("\n".join(lines))
     if args.output:
         from compass_eol.quality.chartplot import chart_svg

@@ -24,6 +24,8 @@ from .events import Hub
 #: Seconds between reads of the heartbeats, and between reads of the figures when nothing changes.
 STATES_S = 1.0
 FIGURES_S = 10.0
+#: Seconds between boards sent when nothing but the heartbeats' ages changed.
+PUBLISH_S = 5.0
 #: Wall seconds one read of the board may take before the board says the database is not answering.
 READ_TIMEOUT_S = 30.0
 CHART_POINTS = 60
@@ -59,19 +61,23 @@ class LineBoard:
 
     # -- the poll (on the loop) -----------------------------------------------------------
     async def poll(self) -> None:
-        last_states, next_figures = None, 0.0
+        """Heartbeats every ``states_s``; the figures every ``figures_s`` and when a station changes; the board
+        to the viewers when either was read anew, and every ``PUBLISH_S`` for the heartbeats' ages."""
+        last_states, next_figures, next_publish = None, 0.0, 0.0
         loop = asyncio.get_running_loop()
         while True:
             try:
                 states = await off_loop("reading the stations' heartbeats", READ_TIMEOUT_S, self.query,
                                         line.station_states)
-                changed = _essence(states) != last_states
-                figures = self.board.get("figures") or {}
+                changed, figures = _essence(states) != last_states, None
                 if changed or loop.time() >= next_figures:
                     figures = await off_loop("reading the line's figures", READ_TIMEOUT_S, self.figures_now, states)
                     next_figures = loop.time() + self.figures_s
                 last_states = _essence(states)
-                self._publish({"stations": states, "figures": figures, "error": ""})
+                if changed or figures is not None or loop.time() >= next_publish or self.board.get("error"):
+                    self._publish({"stations": states, "figures": figures or self.board.get("figures") or {},
+                                   "error": ""})
+                    next_publish = loop.time() + PUBLISH_S
             except Exception as e:      # the database is down or slow: the board says so and keeps trying
                 self._publish({**self.board, "error": f"the line database: {str(e).splitlines()[0]}"})
             await asyncio.sleep(self.states_s)
@@ -99,5 +105,5 @@ class LineBoard:
 
 
 def _essence(states: list[dict]) -> list:
-    """What makes the figures worth reading again: a state, a phase or a verdict changed (not the age)."""
-    return [(s["station_id"], s["state"], s.get("phase"), str(s.get("last")), s["down"]) for s in states]
+    """What makes the figures worth reading again: a state, a phase, a verdict, down or not (not the age)."""
+    return [(s["station_id"], s["state"], s.get("phase"), str(s.get("last")), bool(s["down"])) for s in states]

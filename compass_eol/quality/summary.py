@@ -115,8 +115,7 @@ def _hard_iron_trends(docs: list[dict]) -> list[str]:
             latest[d["serial"]] = d
     by_model: dict[str, list] = {}
     for d in sorted(latest.values(), key=lambda d: d["started_utc"]):
-        f = d.get("fits", {}).get(d.get("params", {}).get("method", ""), {})
-        hv = f.get("diagnostics", {}).get("static_map", {}).get("hard_iron_uT")
+        hv = _hard_iron(d)
         if hv is not None:
             by_model.setdefault((d.get("unit") or {}).get("model", "?"), []).append(np.asarray(hv, float))
     out = []
@@ -132,3 +131,16 @@ def _hard_iron_trends(docs: list[dict]) -> list[str]:
             out.append(f"  {ax}: mean {hv[:, i].mean():+7.2f} uT, slope {100 * t.slope:+.2f} +- {100 * t.ci95:.2f} "
                        f"uT{note}")
     return out
+
+
+HARD_IRON = ("hard_iron_x_uT", "hard_iron_y_uT", "hard_iron_z_uT")
+
+
+def _hard_iron(d: dict):
+    """The unit's fitted hard iron: its three measurements, or (a record from before they were measured) the
+    fit's diagnostics."""
+    ms = {m["name"]: m.get("value") for m in d.get("measurements", [])}
+    if all(ms.get(k) is not None for k in HARD_IRON):
+        return [ms[k] for k in HARD_IRON]
+    f = d.get("fits", {}).get(d.get("params", {}).get("method", ""), {})
+    return f.get("diagnostics", {}).get("static_map", {}).get("hard_iron_uT")

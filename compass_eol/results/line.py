@@ -157,12 +157,20 @@ def pareto(store, since: str, until: str, limit: int = 15) -> list[dict]:
 
 # -- golden checks and suspects ------------------------------------------------------------
 def golden_status(store) -> dict[str, dict]:
-    """station -> its latest golden check {serial, verdict, started_utc, run_id}."""
-    rows = store._rows(
-        "SELECT r.station_id, r.serial, r.verdict, r.started_utc, r.run_id FROM runs r WHERE r.mode = 'golden' "
-        f"AND r.verdict IN {GOLDEN_VERDICTS} AND r.started_utc = (SELECT MAX(g.started_utc) FROM runs g "
-        f"WHERE g.station_id = r.station_id AND g.mode = 'golden' AND g.verdict IN {GOLDEN_VERDICTS})")
-    return {s: {"serial": serial, "verdict": v, "started_utc": t, "run_id": rid} for s, serial, v, t, rid in rows}
+    """station -> its latest golden check {serial, verdict, started_utc, run_id}: the stations with golden runs
+    found by a skip scan of the golden index (one probe a station), then each one's latest check."""
+    stations = store._rows(
+        "WITH RECURSIVE st(s) AS (SELECT MIN(station_id) FROM runs WHERE mode = 'golden' UNION ALL "
+        "SELECT (SELECT MIN(r.station_id) FROM runs r WHERE r.mode = 'golden' AND r.station_id > st.s) FROM st "
+        "WHERE st.s IS NOT NULL) SELECT s FROM st WHERE s IS NOT NULL")
+    out = {}
+    for (station,) in stations:
+        row = store._rows("SELECT serial, verdict, started_utc, run_id FROM runs WHERE station_id = ? AND mode = "
+                          f"'golden' AND verdict IN {GOLDEN_VERDICTS} ORDER BY started_utc DESC LIMIT 1", (station,))
+        if row:
+            serial, v, t, rid = row[0]
+            out[station] = {"serial": serial, "verdict": v, "started_utc": t, "run_id": rid}
+    return out
 
 
 def suspects(store, station: str, failed: dict, limit: int = 200) -> dict:

@@ -37,7 +37,8 @@ TABLES = [
         phase TEXT,
         reason TEXT,
         record TEXT NOT NULL,
-        mode TEXT)""",
+        mode TEXT,
+        unit_model TEXT)""",
     """CREATE INDEX IF NOT EXISTS runs_serial ON runs (serial, started_utc)""",
     """CREATE INDEX IF NOT EXISTS runs_started ON runs (started_utc)""",
     """CREATE TABLE IF NOT EXISTS measurements (
@@ -97,11 +98,11 @@ MIGRATIONS = {1: ["ALTER TABLE runs ADD COLUMN operator TEXT",
               2: ["ALTER TABLE runs ADD COLUMN mode TEXT"],
               3: [],                  # quality_events: created with the tables
               # run_series, station_state and two indexes are created with the tables; the series move out
-              4: [lambda store, cur: store._move_series(cur)]}
+              4: ["ALTER TABLE runs ADD COLUMN unit_model TEXT", lambda store, cur: store._move_series(cur)]}
 #: How a run's series are kept in run_series: zlib (level 6) of their compact JSON.
 SERIES_CODEC = "zlib-json"
 RUN_COLUMNS = ("run_id", "serial", "station_id", "operator", "recipe_name", "recipe_version", "recipe_sha256",
-               "started_utc", "ended_utc", "verdict", "phase", "reason", "record", "mode")
+               "started_utc", "ended_utc", "verdict", "phase", "reason", "record", "mode", "unit_model")
 SUMMARY_COLUMNS = ("run_id", "serial", "station_id", "started_utc", "verdict", "phase", "reason", "mode")
 #: What a run was for; only production runs count in yield.
 MODES = tuple(Mode)
@@ -195,7 +196,7 @@ class SqlStore:
         row = (doc["run_id"], doc["serial"], doc["station_id"], doc.get("operator") or None, r.get("name", ""),
                r.get("version", ""), r.get("sha256", ""), doc["started_utc"], doc.get("ended_utc") or None,
                doc.get("verdict") or "INCOMPLETE", doc.get("phase") or None, doc.get("reason") or None,
-               json.dumps(doc, default=str), doc.get("mode") or "production")
+               json.dumps(doc, default=str), doc.get("mode") or "production", (doc.get("unit") or {}).get("model"))
         upd = ", ".join(f"{c} = excluded.{c}" for c in RUN_COLUMNS[1:])
         cur.execute(
             self._sql(
@@ -228,9 +229,9 @@ class SqlStore:
                 if series:
                     cur.execute(self._sql("INSERT INTO run_series VALUES (?, ?, ?) ON CONFLICT (run_id) DO NOTHING"),
                                 (run_id, SERIES_CODEC, pack_series(series)))
-                if series is not None:
-                    cur.execute(self._sql("UPDATE runs SET record = ? WHERE run_id = ?"),
-                                (json.dumps({**doc, "series": None}, default=str), run_id))
+                cur.execute(self._sql("UPDATE runs SET record = ?, unit_model = ? WHERE run_id = ?"),
+                            (json.dumps({**doc, "series": None}, default=str), (doc.get("unit") or {}).get("model"),
+                             run_id))
 
     # -- queries -----------------------------------------------------------------------
     def _rows(self, q: str, args=()) -> list[tuple]:
@@ -290,6 +291,32 @@ class SqlStore:
             d["series"] = unpack_series(codec, packed) if packed is not None else {}
             docs.append(d)
         return docs
+
+    SUMMARY_DOC = ("run_id", "serial", "station_id", "started_utc", "verdict", "phase", "reason", "mode",
+                   "recipe_name", "recipe_version", "unit_model")
+    MEASUREMENT_COLUMNS = ("name", "value", "units", "low", "high", "outcome")
+
+    def summaries(self, since: str | None = None, station: str | None = None,
+                  until: str | None = None) -> list[dict]:
+        """The runs of the window as record-shaped dicts from the columns and the measurements table alone (no
+        record is parsed: what yields and capability need, fast at a line's size): run_id, serial, station_id,
+        started_utc, verdict, phase, reason, mode, recipe {name, version}, unit {model}, measurements."""
+        where, args = self._where(since, until, station)
+        docs = {}
+        for r in self._rows(f"SELECT {', '.join(self.SUMMARY_DOC)} FROM runs{where} ORDER BY started_utc, run_id",
+                            args):
+            d = dict(zip(self.SUMMARY_DOC, r, strict=True))
+            d["recipe"] = {"name": d.pop("recipe_name"), "version": d.pop("recipe_version")}
+            model = d.pop("unit_model")
+            d["unit"] = {"model": model} if model else {}
+            d["measurements"] = []
+            docs[d["run_id"]] = d
+        q = (f"SELECT m.run_id, {', '.join('m.' + c for c in self.MEASUREMENT_COLUMNS)} FROM measurements m "
+             f"JOIN runs ON runs.run_id = m.run_id{where}")
+        for run_id, *m in self._rows(q, args):
+            if run_id in docs:
+                docs[run_id]["measurements"].append(dict(zip(self.MEASUREMENT_COLUMNS, m, strict=True)))
+        return list(docs.values())
 
     def values(self, names, station: str | None = None) -> list[dict]:
         """Measurement values by run, oldest first: run_id, serial, started_utc, verdict, mode, name, value

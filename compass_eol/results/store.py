@@ -311,10 +311,12 @@ class SqlStore:
             d["unit"] = {"model": model} if model else {}
             d["measurements"] = []
             docs[d["run_id"]] = d
-        q = (f"SELECT m.run_id, {', '.join('m.' + c for c in self.MEASUREMENT_COLUMNS)} FROM measurements m "
-             f"JOIN runs ON runs.run_id = m.run_id{where}")
-        for run_id, *m in self._rows(q, args):
-            if run_id in docs:
+        ids = list(docs)
+        for i in range(0, len(ids), 500):        # by run id, through the key: never a scan of every measurement
+            batch = ids[i:i + 500]
+            q = (f"SELECT run_id, {', '.join(self.MEASUREMENT_COLUMNS)} FROM measurements WHERE run_id IN "
+                 f"({', '.join('?' * len(batch))})")
+            for run_id, *m in self._rows(q, batch):
                 docs[run_id]["measurements"].append(dict(zip(self.MEASUREMENT_COLUMNS, m, strict=True)))
         return list(docs.values())
 

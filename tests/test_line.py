@@ -285,3 +285,30 @@ def test_a_review_recorded_on_the_station_reaches_the_line_database(tmp_path, pg
     g = line.golden_status(line_db)["SIM-01"]
     assert line.suspects(line_db, "SIM-01", g)["reviewed"]["by"] == "Q.Eng"
     line_db.close()
+
+
+def test_the_panels_station_reports_its_units_and_its_stop_to_the_line(tmp_path, pg_url):
+    """The panel builds the same Station: its heartbeat says running, then idle with the verdict, then
+    stopped when the panel stops."""
+    from compass_eol.panel.harness import ApiClient, PanelThread
+    url, _ = pg_url
+    station = tmp_path / "st.toml"
+    station.write_text((ROOT / "compass_eol" / "stations" / "sim.toml").read_text().replace(
+        'store = "results.sqlite"\n', f'store = "results.sqlite"\nline_store = "{url}"\nheartbeat_s = 5\n'))
+    store, seen = PostgresStore(url), set()
+    with PanelThread(station, ROOT / "compass_eol" / "recipes" / "quick.toml", tmp_path / "data") as p:
+        client = ApiClient(p.url)
+        assert client.claim("OP1") == 200
+        serial = client.state()["unit_on_fixture"]["1"]
+        assert client.call("/api/start", {"serial": serial})[0] == 200
+
+        def done():
+            s = _state(store, "SIM-01")
+            if s:
+                seen.add(s["state"])
+            return s and s["state"] == "idle" and s.get("last") and s
+        s = _until(done, 180)
+        assert s["last"]["1"] == {"serial": serial, "verdict": "PASS", "reason": ""} and "running" in seen
+    s = _state(store, "SIM-01")
+    assert s["state"] == "stopped" and s["down"].startswith("the panel stopped")
+    store.close()

@@ -312,3 +312,18 @@ def test_the_panels_station_reports_its_units_and_its_stop_to_the_line(tmp_path,
     s = _state(store, "SIM-01")
     assert s["state"] == "stopped" and s["down"].startswith("the panel stopped")
     store.close()
+
+
+def test_a_heartbeat_outlives_a_database_whose_schema_is_gone(pg_url):
+    """A schema dropped under a running station (or never there) is an error of each beat, never the end of
+    the heartbeat's thread."""
+    url, _ = pg_url
+    gone = url.rsplit("%3D", 1)[0] + "%3Dno_such_schema_here"
+    hb = Heartbeat(gone, "ST-C", "L1", 0.5, {}).start()
+    try:
+        _until(lambda: hb.last_error)
+        assert "schema not created or migrated" in hb.last_error and hb._thread.is_alive()
+        time.sleep(1.2)                 # two more beats: still alive (a bound on nothing: the thread must not die)
+        assert hb._thread.is_alive()
+    finally:
+        hb.stop()

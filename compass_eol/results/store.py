@@ -498,6 +498,14 @@ class PostgresStore(SqlStore):
     def _lock_schema(self, cur) -> None:
         cur.execute("SELECT pg_advisory_xact_lock(7248213)")   # one station creates or migrates at a time
 
+    def _ensure_schema(self) -> None:
+        import psycopg
+        try:                            # no watchdog: a migration may take longer than one statement
+            super()._ensure_schema()
+        except psycopg.Error as e:      # a schema that cannot be created or migrated: the store's error
+            self.db.close()
+            raise StoreError(f"{self.name}: schema not created or migrated: {self._msg(e)}") from None
+
     def save_many(self, recs) -> None:
         import psycopg
         try:

@@ -18,7 +18,7 @@ import os
 import socket
 import threading
 
-from compass_eol.results.store import PostgresStore, StoreError
+from compass_eol.results.store import PostgresStore
 
 #: Wall seconds stop() waits for the last write: connect (3 s) and a statement (5 s), with the watchdog.
 STOP_WAIT_S = 10.0
@@ -91,8 +91,8 @@ class Heartbeat:
                 store = store or PostgresStore(self.url)
                 store.put_state(self.station_id, self.line_id, str(state), self.interval_s, doc)
                 self.beats, self.last_error = self.beats + 1, ""
-            except StoreError as e:
-                self.last_error = str(e)
+            except Exception as e:      # a heartbeat never dies of its database: StoreError, or anything else
+                self.last_error = str(e).splitlines()[0] if str(e) else type(e).__name__
                 if store is not None:
                     store.close()
                 store = None

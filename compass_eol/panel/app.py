@@ -29,7 +29,7 @@ from compass_eol.stations.names import BadNameError, check_name
 from .access import Access
 from .control import PanelControl, Refused
 from .seat import SeatRefused
-from .events import CLOSED, RESYNC, dumps, sse
+from .events import dumps, stream
 
 STATIC = Path(__file__).with_name("static")
 #: Seconds between keep-alive comments on an idle event stream (a dead viewer is noticed on the next).
@@ -146,26 +146,8 @@ def _page(control: PanelControl) -> Response:
 
 
 async def _events(request: Request, control: PanelControl) -> Response:
-    sub = control.hub.subscribe()
-
-    async def stream():
-        try:
-            yield b"retry: 1000\n\n"          # a lost viewer reconnects within a second
-            yield sse("state", dumps(control.snapshot()))
-            while True:
-                item = await sub.get(KEEPALIVE_S)
-                if item is None:
-                    yield b": keep-alive\n\n"
-                    continue
-                event, data = item
-                if event == CLOSED:
-                    yield sse("closed", "{}")
-                    return
-                yield sse("state", dumps(control.snapshot())) if event == RESYNC else sse(event, data)
-        finally:
-            sub.close()
-    return StreamingResponse(stream(), media_type="text/event-stream",
-                             headers={"X-Accel-Buffering": "no"})
+    return StreamingResponse(stream(control.hub, "state", control.snapshot, KEEPALIVE_S),
+                             media_type="text/event-stream", headers={"X-Accel-Buffering": "no"})
 
 
 async def _act(request: Request, action) -> Response:

@@ -88,6 +88,27 @@ def _finite(x):
     return x
 
 
+async def stream(hub: Hub, event: str, snapshot, keepalive_s: float):
+    """One viewer's server-sent events: ``event`` with ``snapshot()`` on connect (and after a resync), then
+    what the hub publishes, a keep-alive comment when idle, and "closed" when the server stops."""
+    sub = hub.subscribe()
+    try:
+        yield b"retry: 1000\n\n"              # a lost viewer reconnects within a second
+        yield sse(event, dumps(snapshot()))
+        while True:
+            item = await sub.get(keepalive_s)
+            if item is None:
+                yield b": keep-alive\n\n"
+                continue
+            name, data = item
+            if name == CLOSED:
+                yield sse("closed", "{}")
+                return
+            yield sse(event, dumps(snapshot())) if name == RESYNC else sse(name, data)
+    finally:
+        sub.close()
+
+
 def sse(event: str, data: str) -> bytes:
     """One server-sent event; ``data`` is one line of JSON (json.dumps never emits a newline)."""
     return f"event: {event}\ndata: {data}\n\n".encode()

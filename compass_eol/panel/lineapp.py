@@ -17,9 +17,9 @@ from compass_eol.stations.names import BadNameError, check_name
 from compass_eol.stations.offloop import off_loop
 
 from .access import Access
-from .app import KEEPALIVE_S, REPORT_CSP, STATIC, Guard
+from .app import KEEPALIVE_S, REPORT_CSP, STATIC, Guard, _finite_doc
 from .dashboard import LineBoard
-from .events import CLOSED, RESYNC, dumps, sse
+from .events import stream
 
 #: A run id as the stations write them (a uuid), or a unique prefix of one: letters, digits and '-'.
 _RUN_ID = re.compile(r"[0-9A-Za-z][0-9A-Za-z-]{3,63}")
@@ -34,7 +34,7 @@ def create_line_app(board: LineBoard, access: Access, lifespan=None) -> Starlett
                         media_type="text/html; charset=utf-8")
 
     async def state(request: Request) -> Response:
-        return JSONResponse(_finite(board.board))
+        return JSONResponse(_finite_doc(board.board))
 
     def on_loop(fn):
         """A coroutine endpoint (Starlette would run a plain function, a lambda, in a worker thread)."""
@@ -53,31 +53,9 @@ def create_line_app(board: LineBoard, access: Access, lifespan=None) -> Starlett
     return Guard(Starlette(routes=routes, lifespan=lifespan), access)
 
 
-def _finite(doc: dict) -> dict:
-    import json
-    return json.loads(dumps(doc))
-
-
 async def _events(request: Request, board: LineBoard) -> Response:
-    sub = board.hub.subscribe()
-
-    async def stream():
-        try:
-            yield b"retry: 1000\n\n"
-            yield sse("board", dumps(board.board))
-            while True:
-                item = await sub.get(KEEPALIVE_S)
-                if item is None:
-                    yield b": keep-alive\n\n"
-                    continue
-                event, data = item
-                if event == CLOSED:
-                    yield sse("closed", "{}")
-                    return
-                yield sse("board", dumps(board.board)) if event == RESYNC else sse(event, data)
-        finally:
-            sub.close()
-    return StreamingResponse(stream(), media_type="text/event-stream", headers={"X-Accel-Buffering": "no"})
+    return StreamingResponse(stream(board.hub, "board", lambda: board.board, KEEPALIVE_S),
+                             media_type="text/event-stream", headers={"X-Accel-Buffering": "no"})
 
 
 async def _unit(request: Request, board: LineBoard) -> Response:

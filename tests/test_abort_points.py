@@ -74,6 +74,31 @@ def test_a_commit_slower_than_its_reply_wait_is_recorded_as_the_unit_reports_it(
     assert sim.firmware.source == 2 and not moving
 
 
+def test_a_commit_of_40_s_is_waited_for_and_recorded_committed_with_the_crc_the_unit_holds(tmp_path):
+    """40 s of the unit's time (4 s of wall time at 10x): the commit's reply is late (the driver waits 2 s),
+    and the station asks the unit until it is done, within safety.commit_timeout_s (default 120 s)."""
+    from compass_eol.sim.faults import FaultSpec
+    res, sim, moving, tilt = run_station(tmp_path, faults=(FaultSpec("slow_commit", "compass", 40.0),),
+                                         time_scale=10.0)
+    p = res.record.params
+    assert res.record.verdict == "ERROR" and "no reply to commit" in p["write_back_error"], p
+    assert p["held"] == {"source": "committed", "crc32": p["written_crc32"]}, p
+    assert p["committed"] is True
+    assert sim.firmware.source == 2 and not moving
+
+
+def test_a_commit_longer_than_the_unit_may_take_is_recorded_as_the_unit_then_reports_it(tmp_path):
+    """When the station stops waiting (safety.commit_timeout_s after the COMMIT) it asks the unit again:
+    the block is written, not committed, and the unit still busy (its 80 s are 8 s of wall time at 10x)."""
+    from compass_eol.sim.faults import FaultSpec
+    res, sim, moving, tilt = run_station(tmp_path, faults=(FaultSpec("slow_commit", "compass", 80.0),),
+                                         time_scale=10.0, safety={"commit_timeout_s": 25.0})
+    p = res.record.params
+    held = p["held"]
+    assert (held["source"], held["crc32"]) == ("written, not committed", p["written_crc32"]), p
+    assert "safety.commit_timeout_s" in held["busy"] and p["committed"] is False
+
+
 def test_a_run_that_ends_before_write_back_records_what_the_unit_holds(tmp_path):
     from compass_eol.sim.faults import FaultSpec
     res, *_ = run_station(tmp_path, faults=(FaultSpec("stuck", "azimuth", at_s=45.0),))

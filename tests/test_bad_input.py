@@ -91,6 +91,8 @@ def test_a_thousand_poses_are_refused(tmp_path):
     ('fixture_id = "FIX-SIM-01"', 'fixture_id = "../fix"', "station.fixture_id"),
     ('faults = []', 'faults = ["dropout:reference:inf"]', "sim.faults[0]"),
     ('port = "sim"\nbaudrate = 115200\noutput', 'port = ""\nbaudrate = 115200\noutput', "reference.port"),
+    ('technician_clear_alarms = [', 'commit_timeout_s = 0.5\ntechnician_clear_alarms = [', "safety.commit_timeout_s"),
+    ('faults = []', 'faults = ["slow_commit:compass:-40"]', "sim.faults[0]"),
 ])
 def test_station_numbers_out_of_range_are_named_at_load(tmp_path, capsys, old, new, key):
     _one_line_exit_2(capsys, tmp_path, _edited(tmp_path, STATION, "st.toml", **{old: new}), QUICK, key)

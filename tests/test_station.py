@@ -46,8 +46,11 @@ class FaultAt(Progress):
                 raise self.exc
 
 
-def run_station(tmp_path, recipe=QUICK, progress=None, compass="serial", line_store=None, **sim_over):
+def run_station(tmp_path, recipe=QUICK, progress=None, compass="serial", line_store=None, safety=None, **sim_over):
+    """``safety``: [safety] keys to change; ``sim_over``: [sim] keys (time_scale 20 unless given)."""
     st = dataclasses.replace(load_station(STATION), data_dir=tmp_path / "data", line_store=line_store)
+    if safety:
+        st = dataclasses.replace(st, safety=dataclasses.replace(st.safety, **safety))
     can = None
     if compass == "can":
         can = f"station-{time.monotonic_ns()}"

@@ -75,6 +75,9 @@ class SafetyConfig:
     technician_clear_alarms: tuple[int, ...] = ()
     #: Wall seconds for stopping and levelling before the run gives up on it and says so.
     safe_state_timeout_s: float = 30.0
+    #: Seconds of the unit's time its flash write may take after a COMMIT: once the commit's reply is lost
+    #: or late, the unit's busy state is asked until it is done or this long has passed since the COMMIT.
+    commit_timeout_s: float = 120.0
 
 
 @dataclass(frozen=True)
@@ -301,7 +304,8 @@ def _safety(sf: TomlTable | None, path: str) -> SafetyConfig:
     safety = SafetyConfig(tuple(_int_list(sf, "estop_alarms", [0xE0], 0, 0xFFFF)),
                           tuple(_int_list(sf, "clear_alarms", [], 0, 0xFFFF)),
                           tuple(_int_list(sf, "technician_clear_alarms", [], 0, 0xFFFF)),
-                          sf.get("safe_state_timeout_s", float, 30.0, lo=1.0, hi=600.0))
+                          sf.get("safe_state_timeout_s", float, 30.0, lo=1.0, hi=600.0),
+                          sf.get("commit_timeout_s", float, 120.0, lo=1.0, hi=3600.0))
     for key in ("clear_alarms", "technician_clear_alarms"):
         if set(safety.estop_alarms) & set(getattr(safety, key)):
             raise ConfigError(f"{path}: safety.{key}: an e-stop alarm is never cleared by software")

@@ -56,8 +56,8 @@ from .workers import FitWorkers
 #: checks): for the time-left estimate. Each run that goes through every phase replaces it with what it took.
 SOFTWARE_ESTIMATE_S = 4.0
 log = logging.getLogger(__name__)
-#: Wall seconds a unit may still be writing its flash after a commit whose reply was lost.
-SETTLE_S = 30.0
+#: Wall seconds beyond the unit's commit time (safety.commit_timeout_s) for asking what it holds.
+SETTLE_ASK_S = 10.0
 
 
 class WrongUnit(ValueError):
@@ -364,19 +364,26 @@ class Station:
     @staticmethod
     async def _record_held(cyc: Cycle, settle: bool) -> None:
         """params.held: the block the unit holds at the end, as it reports it, in every record of an
-        identified unit; after a lost write-back reply, once the unit is done writing its flash, and
+        identified unit; after a lost or late commit reply, once the unit is done writing its flash or its
+        commit time (safety.commit_timeout_s, the unit's seconds since the COMMIT) has run out, and
         ``committed`` then says what the unit reports, not what the lost reply left unknown."""
         s, rec = cyc.session, cyc.rec
+        busy = False
         try:
             if settle:
-                info = await off_loop("asking the unit what it holds", SETTLE_S + 5.0, cyc.compass.settled_info,
-                                      SETTLE_S)
+                limit_s = s.safety.commit_timeout_s / s.time_scale
+                got = await off_loop("asking the unit what it holds", limit_s + SETTLE_ASK_S,
+                                     cyc.compass.settled_info, limit_s, cyc.compass.commit_sent)
+                info, busy = got.info, got.busy
             else:
                 info = await s.call("reading what the unit holds", cyc.compass.param_info)
         except Exception as e:
             rec.params["held"] = {"error": str(e).splitlines()[0]}
             return
         rec.params["held"] = {"source": info.source, "crc32": f"{info.crc32:#010x}"}
+        if busy:
+            rec.params["held"]["busy"] = (f"still writing its flash {s.safety.commit_timeout_s:g} s after the "
+                                          "commit (safety.commit_timeout_s)")
         crc = rec.params.get("crc32") or rec.params.get("written_crc32")
         if settle and crc is not None:
             rec.params["committed"] = (

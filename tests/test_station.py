@@ -253,3 +253,38 @@ def test_a_reference_that_does_not_stream_is_named_in_self_check_of_the_streams(
     r = res.record
     assert (r.verdict, r.phase) == ("ERROR", "calibration") and "reference" in r.reason and "SYNC" in r.reason
     assert not moving
+
+
+def test_a_reference_dropout_during_the_full_turn_is_the_references_fault_not_the_tables(tmp_path):
+    """14 s without the reference over the verification's full turn: the samples either side of the hole
+    show the same heading, so the reference "saw" the table stand still. The fault, its words and its
+    attention are a dropout's anywhere else (the scoring finds a 2 s one in a dwell): no axis, not stuck."""
+    runs = []
+    for seconds, at in ((14.0, "full turn"), (2.0, "static point 2")):
+        fault = FaultSpec("dropout", "reference", seconds)
+        res, sim, moving, tilt = run_station(tmp_path / str(seconds), progress=lambda s, fault=fault, at=at:
+                                             FaultAt(s, "verification", fault, detail=at))
+        runs.append(res)
+        assert not moving
+    turn, dwell = runs
+    r = turn.record
+    assert (r.verdict, r.phase) == ("ERROR", "verification"), (r.verdict, r.phase, r.reason)
+    assert r.reason.startswith("reference (VN-100) on ") and "no samples for 1" in r.reason, r.reason
+    assert "axis" not in r.reason and "did not turn" not in r.reason
+    assert r.reason.split(": ", 1)[1].split(" for ")[0] == dwell.record.reason.split(": ", 1)[1].split(" for ")[0]
+    assert "(dropout; more than 0.25 s is not interpolated)" in dwell.record.reason
+    assert r.reason.endswith("(dropout; more than 0.25 s is not interpolated)")
+    assert turn.attention == dwell.attention is None
+
+
+def test_a_reference_that_stops_for_good_during_a_turn_is_named_and_needs_a_technician(tmp_path):
+    """Its SyncIn count stays behind the compass: the reference does not answer (the simulator's ports are
+    under /tmp/compass-eol-sim-*: a path that says "compass" does not make the reference a unit)."""
+    from compass_eol.stations.attention import Need
+    res, sim, moving, tilt = run_station(tmp_path, progress=lambda s: FaultAt(
+        s, "verification", FaultSpec("dropout", "reference", 600.0), detail="full turn"))
+    r = res.record
+    assert (r.verdict, r.phase) == ("ERROR", "verification") and r.reason.startswith("reference (VN-100) on ")
+    assert res.attention is not None and res.attention.need == Need.DEVICE_SILENT, res.attention
+    assert res.attention.device.startswith("reference (VN-100) on /tmp/compass-eol-sim-")
+    assert not moving

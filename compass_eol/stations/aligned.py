@@ -54,6 +54,13 @@ class ReferenceGapError(DeviceIOError):
     """The reference stream has a hole too long to interpolate over."""
 
 
+def reference_gap(gap_s: float, at_s: float, device: str = "reference") -> ReferenceGapError:
+    """The reference's fault for a hole of ``gap_s`` from ``at_s`` (s of the log), in one wording wherever
+    it is found: the fit, the verification's scoring, a motion check that would otherwise blame an axis."""
+    return ReferenceGapError(device, f"no samples for {gap_s:.2f} s at t = {at_s:.1f} s of the log "
+                             f"(dropout; more than {MAX_REFERENCE_GAP_S:g} s is not interpolated)")
+
+
 class SyncCountError(DeviceIOError):
     """The reference's SyncIn count no longer counts the compass's samples (extra, missed edges or a glitch)."""
 
@@ -118,8 +125,7 @@ def align(block: SampleBlock, ref: dict[str, np.ndarray], labels: list[Label], r
     gaps = np.diff(t_ref)
     if len(gaps) and gaps.max() > MAX_REFERENCE_GAP_S:
         i = int(np.argmax(gaps))
-        raise ReferenceGapError("reference", f"no samples for {gaps[i]:.2f} s at t = {t_ref[i]:.1f} s of the log "
-                                f"(dropout; more than {MAX_REFERENCE_GAP_S:g} s is not interpolated)")
+        raise reference_gap(gaps[i], t_ref[i])
     if delay is None:
         # a slot paired through the host's clock carries that pairing's own uncertainty (SlotLog)
         window = max_delay_s + float(ref.get("pairing_s", 0.0))

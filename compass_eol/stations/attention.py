@@ -5,7 +5,9 @@ Only a fault of the fixture itself qualifies (one that ended every unit still in
 a drive alarm, an axis that moved without its load (stuck or slipping), a drive or the reference that
 does not answer. A unit's own fault (its link, its firmware) ends that unit only and needs no one; a
 reply taken late because this host was busy (HostStarvedError) is the host's, not a device's, and needs
-no technician either.
+no technician either. Nor does a hole in the reference's stream that ended (ReferenceGapError: named, an
+ERROR, wherever it is found: the fit, the verification's scoring, a motion check); a reference that does
+not come back is one that does not answer.
 """
 
 from __future__ import annotations
@@ -54,8 +56,14 @@ def attention_of(e: BaseException, estop_alarms: tuple[int, ...]) -> Attention |
         return Attention(need, device, first, e.code)
     if isinstance(e, MotionMismatch):
         return Attention(Need.AXIS_STUCK, device, first)
-    if isinstance(e, HostStarvedError) or "compass" in device:
+    if isinstance(e, HostStarvedError) or _a_compass(device):
         return None
     if isinstance(e, (DeviceNotAvailableError, DeviceTimeoutError, DeviceInitError)):
         return Attention(Need.DEVICE_SILENT, device, first)
     return None
+
+
+def _a_compass(device: str) -> bool:
+    """A unit under test, by its driver's name ("compass on ...", "slot 2 compass on ..."): the name before
+    its port, whose path may say anything ("/tmp/compass-eol-sim-x/reference" is the reference's)."""
+    return device.partition(" on ")[0].endswith("compass")

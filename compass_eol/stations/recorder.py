@@ -180,6 +180,23 @@ class StreamRecorder:
             return 0.0
         return float(np.sum((np.diff(h) + 180.0) % 360.0 - 180.0))
 
+    def reference_hole_since(self, index: int) -> tuple[float, float]:
+        """The longest stretch between two reference samples from the one before sample ``index`` on, and
+        where it began: (seconds, seconds of the log), in the unit's time. Each sample is placed by its SyncIn
+        count (the compass sample that triggered it), else by the compass's newest sample when it was read.
+        The stretch after the newest is not one: a reference behind the compass is wait_reference's to name
+        (its newest sample is taken a reader's round before the compass's)."""
+        with self._lock:
+            start = max(index - 1, 0)
+            at = [c - 1 if (c := r.sync_count) is not None else seen
+                  for r, seen in zip(self.ref[start:], self.ref_compass_latest[start:], strict=True)]
+        if len(at) < 2:
+            return 0.0, 0.0
+        edges = np.array(at, float) / self.rate_hz
+        gaps = np.diff(edges)
+        i = int(np.argmax(gaps))
+        return float(gaps[i]), float(edges[i])
+
     def since(self, n_blocks: int, n_ref: int) -> tuple[list[SampleBlock], list[ReferenceSample], list[Label]]:
         """What arrived after the first ``n_blocks`` compass blocks and ``n_ref`` reference samples, and
         the labels so far (for a live view; copies of the lists, taken under the lock)."""

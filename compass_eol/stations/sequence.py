@@ -17,6 +17,7 @@ from collections.abc import Callable
 from compass_eol.fixture.errors import DeviceIOError
 from compass_eol.recipes.recipe import Pose
 
+from .aligned import MAX_REFERENCE_GAP_S, reference_gap
 from .recorder import StreamRecorder
 
 SETTLE_AFTER_TILT_S = 0.5
@@ -49,6 +50,17 @@ async def reference_settled(rec: StreamRecorder) -> None:
         await asyncio.sleep(0.02)
 
 
+def check_reference(rec: StreamRecorder, since: int) -> None:
+    """Before an axis is blamed: the reference samples the check judged it on, from sample ``since`` on,
+    must have no hole a fit would refuse (a dropout: the samples either side of a hole over a full turn
+    show the same heading). One there is the reference's fault, worded as wherever else a dropout is
+    found: the axis may have moved as commanded while the reference did not report it. A reference that
+    went silent or stale is behind the compass: wait_reference, before every check, names it."""
+    gap, at = rec.reference_hole_since(since)
+    if gap > MAX_REFERENCE_GAP_S:
+        raise reference_gap(gap, at, rec.reference.name)
+
+
 def check_tilt(session, rec: StreamRecorder, pitch: float, roll: float) -> None:
     ref = rec.latest_reference()
     if ref is None:
@@ -62,6 +74,7 @@ def check_tilt(session, rec: StreamRecorder, pitch: float, roll: float) -> None:
 def check_turn(session, rec: StreamRecorder, since: int, commanded: float) -> None:
     turned = rec.reference_turn_since(since)
     if abs(turned - commanded) > MOTION_CHECK_DEG:
+        check_reference(rec, since)
         raise MotionMismatch(session.axes["azimuth"].name, f"turned {commanded:+.1f} deg as commanded, the "
                              f"reference turned {turned:+.1f} deg: the table did not turn (stuck or slipping?)")
 

@@ -288,3 +288,59 @@ def test_a_reference_that_stops_for_good_during_a_turn_is_named_and_needs_a_tech
     assert res.attention is not None and res.attention.need == Need.DEVICE_SILENT, res.attention
     assert res.attention.device.startswith("reference (VN-100) on /tmp/compass-eol-sim-")
     assert not moving
+
+
+def test_an_estop_pressed_while_the_unit_fits_aborts_before_anything_is_written(tmp_path, monkeypatch):
+    """Nothing moves during the fit, so no drive command would see the e-stop: the drives are polled. The
+    fit here is the real one, held on until the run no longer waits for it (as a long fit would be), with
+    the e-stop pressed once it has begun: without the poll it would be seen only after the fit."""
+    import threading
+
+    from compass_eol.stations import fitjob
+    from compass_eol.stations.attention import Need
+    real, released, sims = fitjob.run_fit_job, threading.Event(), []
+
+    def long_fit(job):
+        sims[0].inject(FaultSpec("estop"))
+        done = real(job)
+        released.wait(30.0)
+        return done
+    monkeypatch.setattr(fitjob, "run_fit_job", long_fit)
+
+    def progress(sim):
+        sims.append(sim)
+        return Progress(stream=open("/dev/null", "w"), live=False)
+    try:
+        res, sim, moving, tilt = run_station(tmp_path, progress=progress)
+    finally:
+        released.set()
+    r = res.record
+    assert (r.verdict, r.phase) == ("ABORTED", "fit") and "emergency stop" in r.reason, (r.verdict, r.phase, r.reason)
+    assert res.attention.need == Need.ESTOP
+    assert "written_crc32" not in r.params and r.params["held"]["crc32"] == r.params_before["crc32"]
+    assert sim.firmware.source == compass_protocol.SOURCE_FACTORY and sim.firmware.active == sim.firmware.nv
+    # the stage stood at the last calibration pose (rolled right): pitch is level, roll is not
+    pitch, roll = r.safe_state_problems
+    assert pitch.startswith("pitch axis") and "levelled (at +0.00 deg); its drive is in e-stop" in pitch
+    assert roll.startswith("roll axis") and "not levelled: at +30.00 deg" in roll
+    assert not moving
+
+
+def test_an_estop_pressed_as_write_back_begins_leaves_the_units_block_as_it_was(tmp_path):
+    res, sim, moving, tilt = run_station(tmp_path, progress=lambda s: FaultAt(s, "write-back", FaultSpec("estop")))
+    r = res.record
+    assert (r.verdict, r.phase) == ("ABORTED", "write-back") and "emergency stop" in r.reason, (r.phase, r.reason)
+    assert r.params["held"] == {"source": "factory", "crc32": r.params_before["crc32"]}, r.params
+    assert sim.firmware.source == compass_protocol.SOURCE_FACTORY and sim.firmware.active == sim.firmware.nv
+    assert not moving
+
+
+def test_a_level_stage_whose_drives_are_in_estop_is_recorded_level(tmp_path):
+    """The e-stop at the first (level) calibration pose: the drives are in alarm and not moved, and the
+    stage stands level: the record says so, not "not levelled"."""
+    res, sim, moving, tilt = run_station(tmp_path, progress=lambda s: FaultAt(s, "calibration", FaultSpec("estop"),
+                                                                             detail="static point 1"))
+    problems = res.record.safe_state_problems
+    assert res.record.verdict == "ABORTED" and np.allclose(tilt, 0.0, atol=0.05)
+    assert len(problems) == 2 and all("levelled (at +0.00 deg); its drive is in e-stop" in p for p in problems)
+    assert not any("not levelled" in p for p in problems), problems

@@ -7,7 +7,8 @@ from where the axis is and how far it must go; every blocking driver call
 (serial ports) runs off the event loop.
 
 Safety rules (docs/stations.md):
-- an e-stop alarm is never cleared by software: finding one is an abort;
+- an e-stop alarm is never cleared by software: finding one is an abort; while nothing moves (the fit) the
+  drives are polled for it, and read once more before anything is written to a unit;
 - any other drive alarm is cleared only if the station config lists its code
   in ``safety.clear_alarms``, once per run, and the clearing is recorded;
 - the turntable homes by unwinding to its index at 0 deg (it never takes the
@@ -18,12 +19,15 @@ Safety rules (docs/stations.md):
 from __future__ import annotations
 
 import asyncio
+import logging
+from collections.abc import Awaitable
+from typing import TypeVar
 
 from compass_eol.fixture.compass.can import CanBuses
 from compass_eol.fixture.compass.driver import CompassDriver, open_transport
 from compass_eol.fixture.config import FixtureConfig
 from compass_eol.fixture.errors import DeviceInitError, EmergencyStopActive, FixtureError
-from compass_eol.fixture.modbus.axis import AxisAlarmError, ModbusAxis, ModbusLine
+from compass_eol.fixture.modbus.axis import AxisAlarmError, AxisStatus, ModbusAxis, ModbusLine
 from compass_eol.fixture.protocol.compass_eol import Identity
 from compass_eol.fixture.reference import VectorNavReference
 
@@ -33,6 +37,10 @@ from .sequence import move_time
 
 #: Wall seconds any single blocking call to the compass or reference may take.
 DEVICE_CALL_S = 10.0
+#: Wall seconds between e-stop polls while nothing moves (the fit): a move would see it at once, a fit not.
+ESTOP_POLL_S = 0.5
+log = logging.getLogger(__name__)
+T = TypeVar("T")
 
 
 class SerialMismatch(DeviceInitError):
@@ -128,15 +136,48 @@ class FixtureSession:
             if not (st.alarm_code or st.bits.get("alarm")):
                 continue
             text = ax.profile.alarm_text(st.alarm_code)
-            if st.alarm_code in self.safety.estop_alarms:
-                raise EmergencyStopActive(ax.name, f"emergency stop active (alarm {st.alarm_code:#04x}, {text}): "
-                                  "release it at the fixture; the software never resets it")
+            self._raise_estop(ax, st)
             if st.alarm_code not in self.safety.clear_alarms:
                 raise AxisAlarmError(ax.name, st.alarm_code, f"{text}; not cleared: safety.clear_alarms "
                                      "does not allow it")
             await ax.clear_alarm()              # raises AxisAlarmError if it stays
             cleared.append({"axis": name, "code": st.alarm_code, "text": text})
         return cleared
+
+    def _raise_estop(self, ax: ModbusAxis, st: AxisStatus) -> None:
+        """EmergencyStopActive naming ``ax`` if its status ``st`` is an e-stop alarm."""
+        if st.alarm_code in self.safety.estop_alarms:
+            raise EmergencyStopActive(ax.name, f"emergency stop active (alarm {st.alarm_code:#04x}, "
+                                      f"{ax.profile.alarm_text(st.alarm_code)}): release it at the fixture; "
+                                      "the software never resets it")
+
+    async def check_estop(self) -> None:
+        """Every drive's status read (never cleared): EmergencyStopActive naming the first in e-stop. A drive
+        that does not answer raises its own fault: an e-stop cannot then be ruled out."""
+        for ax in self.axes.values():
+            self._raise_estop(ax, await ax.read_status())
+
+    async def watching_estop(self, work: Awaitable[T], interval_s: float = ESTOP_POLL_S) -> T:
+        """``work`` to its end while the drives are polled for the e-stop, at once and then every
+        ``interval_s`` (Modbus reads on the loop, beside work that runs off it, as a fit does): an e-stop
+        cancels the work and raises EmergencyStopActive. A poll a drive did not answer is tried again at the
+        next; the check before anything is written to a unit (check_estop) must get through."""
+        task = asyncio.ensure_future(work)
+        try:
+            while True:
+                try:
+                    await self.check_estop()
+                except EmergencyStopActive:
+                    raise
+                except FixtureError as e:
+                    log.warning("an e-stop poll got no answer (asked again in %g s): %s", interval_s, e)
+                done, _ = await asyncio.wait({task}, timeout=interval_s)
+                if done:
+                    return task.result()
+        finally:
+            if not task.done():
+                task.cancel()
+                await asyncio.gather(task, return_exceptions=True)
 
     # -- motion ------------------------------------------------------------------------
     async def home(self) -> None:
@@ -182,7 +223,8 @@ class FixtureSession:
         return [p for p in await asyncio.gather(*(one(ax) for ax in self.axes.values())) if p]
 
     async def level(self) -> list[str]:
-        """Bring the tilt stage to 0/0 unless an axis is in alarm (then it stays where it stopped)."""
+        """Bring the tilt stage to 0/0 unless an axis is in alarm (then it stays where it stopped, and what
+        is said of it is where that is)."""
         async def one(name):
             ax = self.axes[name]
             if not ax.line.connected:
@@ -190,14 +232,22 @@ class FixtureSession:
             try:
                 st = await ax.read_status()
                 if st.alarm_code or st.bits.get("alarm"):
-                    return f"{ax.name}: not levelled: drive alarm {st.alarm_code:#04x} " \
-                           f"({ax.profile.alarm_text(st.alarm_code)})"
+                    return self._left_in_alarm(ax, st)
                 if abs(st.position_deg) > ax.cfg.in_position_deg or st.moving:
                     await self.move_to(ax, 0.0)
                 return None
             except FixtureError as e:
                 return f"could not level: {e}"
         return [p for p in await asyncio.gather(*(one(n) for n in ("pitch", "roll"))) if p]
+
+    def _left_in_alarm(self, ax: ModbusAxis, st: AxisStatus) -> str:
+        """A tilt axis in alarm is not moved: whether it is level is read from where it stands."""
+        why = (f"its drive is in e-stop (alarm {st.alarm_code:#04x}, {ax.profile.alarm_text(st.alarm_code)})"
+               if st.alarm_code in self.safety.estop_alarms else
+               f"drive alarm {st.alarm_code:#04x} ({ax.profile.alarm_text(st.alarm_code)})")
+        if abs(st.position_deg) <= ax.cfg.in_position_deg and not st.moving:
+            return f"{ax.name}: levelled (at {st.position_deg:+.2f} deg); {why}"
+        return f"{ax.name}: not levelled: at {st.position_deg:+.2f} deg, {why}: not moved"
 
     async def make_safe(self) -> list[str]:
         """Axes stopped, then the stage levelled. Never raises; returns what could not be done."""

@@ -181,10 +181,12 @@ async def _calibration(sc: SlotCycle) -> None:
 
 
 async def _fit(sc: SlotCycle) -> None:
-    await sc.each("fit", lambda s: unit_steps.fit_phase(s.cyc))
+    # nothing moves while the units fit, so no drive command would see an e-stop pressed now: it is polled
+    await sc.session.watching_estop(sc.each("fit", lambda s: unit_steps.fit_phase(s.cyc)))
 
 
 async def _write_back(sc: SlotCycle) -> None:
+    await sc.session.check_estop()      # an e-stop ends the run before anything is written to a unit
     await sc.each("write-back", lambda s: unit_steps.write_back(s.cyc))
 
 

@@ -8,8 +8,10 @@ process (spawned, not forked: the parent may already run threads) that owns a Si
 takes the few commands a test, a bench or the panel's harness gives a fixture from outside (a fault,
 a technician's service, the next unit, a snapshot of its state) over a pipe.
 
-The child never acts on Ctrl-C or SIGTERM: the station in front of it must still be able to stop its
-axes and level its stage. It stops when told, or when its parent goes away (the pipe closes).
+The child never acts on Ctrl-C, SIGTERM or SIGHUP (a terminal's or a supervisor's signal reaches the
+whole process group): the station in front of it must still be able to stop its axes and level its
+stage. It stops when told, or when its parent goes away (the pipe closes, also while it starts: it
+then stops the fixture it started, so its temporary folder goes with it).
 """
 
 from __future__ import annotations
@@ -29,8 +31,8 @@ CALL_TIMEOUT_S = 15.0
 
 
 def _child(conn, fixture: FixtureConfig, sim: SimConfig, slipped=None) -> None:
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(s, signal.SIG_IGN)
     fx = SimulatedFixture(fixture, sim)
     if slipped is not None:
 
@@ -38,12 +40,12 @@ def _child(conn, fixture: FixtureConfig, sim: SimConfig, slipped=None) -> None:
             slipped.value = seconds
         fx.slip_listeners.append(note)
     try:
-        conn.send(("ok", fx.start()))
+        started = ("ok", fx.start())
     except Exception as e:          # the reason crosses the pipe as text: the parent names it
-        conn.send(("error", str(e)))
-        return
+        started = ("error", str(e))
     try:
-        while True:
+        conn.send(started)
+        while started[0] == "ok":
             try:
                 name, args = conn.recv()
             except (EOFError, OSError):
@@ -58,11 +60,13 @@ def _child(conn, fixture: FixtureConfig, sim: SimConfig, slipped=None) -> None:
                 conn.send(("ok", result))
             except Exception as e:
                 conn.send(("error", f"{type(e).__name__}: {e}"))
+    except OSError:
+        return                      # the parent went away while the fixture started
     finally:
         fx.stop()
         try:
             conn.send(("ok", None))
-        except (OSError, BrokenPipeError):
+        except OSError:
             pass
 
 

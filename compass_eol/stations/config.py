@@ -145,6 +145,8 @@ class StationConfig:
     heartbeat_s: float = 10.0
     #: How long the raw data and plot series of PASS units are kept (results prune).
     retention: Retention = Retention()
+    #: MB kept free on the data disk for a cycle's records (results.disk_reserve_mb; stations/reserve.py).
+    disk_reserve_mb: int = 8
 
     def check_serial(self, serial: str, where: str = "serial") -> str:
         """A valid name (stations/names.py) that matches serial_pattern; BadNameError says why not."""
@@ -191,7 +193,7 @@ def parse_station(doc: dict, path: str) -> StationConfig:
     rt.done()
     fixture, rates = _fixture(top, lines, axes, reference, st_sync)
     fld = _field(top.table("field"))
-    data_dir, store, line_store, heartbeat_s, retention = _results(top.table("results"), path)
+    data_dir, store, line_store, heartbeat_s, retention, reserve_mb = _results(top.table("results"), path)
     safety = _safety(top.table("safety", required=False), path)
     sm = top.table("sim", required=False)
     sim = parse_sim(sm, len(fixture.all_slots)) if sm else None
@@ -199,7 +201,7 @@ def parse_station(doc: dict, path: str) -> StationConfig:
     quality = parse_quality(top, check_name)
     top.done()
     return StationConfig(path, station_id, line_id, fixture, fld, data_dir, store, line_store, sim, safety, rates,
-                         trace, pattern, panel, quality, heartbeat_s, retention)
+                         trace, pattern, panel, quality, heartbeat_s, retention, reserve_mb)
 
 
 def _lines(lt: TomlTable) -> dict[str, LineConfig]:
@@ -285,7 +287,7 @@ def _field(ft: TomlTable) -> FieldConfig:
     return fld
 
 
-def _results(rs: TomlTable, path: str) -> tuple[Path, str, str | None, float, Retention]:
+def _results(rs: TomlTable, path: str) -> tuple[Path, str, str | None, float, Retention, int]:
     data_dir = Path(rs.get("data_dir", str, "data"))
     store = rs.get("store", str, "results.sqlite")
     line_store = rs.get("line_store", str, None)
@@ -294,8 +296,9 @@ def _results(rs: TomlTable, path: str) -> tuple[Path, str, str | None, float, Re
         raise ConfigError(f"{path}: results.line_store: expected a postgresql:// URL")
     heartbeat_s = rs.get("heartbeat_s", float, 10.0, lo=0.5, hi=600.0)
     retention = Retention(rs.get("keep_pass_data_months", int, 12, lo=0, hi=1200))
+    reserve_mb = rs.get("disk_reserve_mb", int, 8, lo=0, hi=4096)
     rs.done()
-    return data_dir, store, line_store, heartbeat_s, retention
+    return data_dir, store, line_store, heartbeat_s, retention, reserve_mb
 
 
 def _safety(sf: TomlTable | None, path: str) -> SafetyConfig:

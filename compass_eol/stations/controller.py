@@ -26,6 +26,7 @@ nothing (its slot's result says so; ``Station.run`` raises
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import dataclasses
 import logging
 import time
@@ -45,7 +46,7 @@ from .phases import Outcome, StationFault
 from .progress import Progress
 from .runstore import INCOMPLETE, RunStore
 from .session import FixtureSession, SerialMismatch
-from .signals import RunGuard
+from .signals import RunGuard, StopRequest
 from .slots import Slot, SlotCycle
 from .version import software_revision
 from .filing import Filing, RunResult
@@ -90,11 +91,14 @@ class Station:
                  time_scale: float = 1.0, progress: Progress | None = None, operator: str = "",
                  signals: bool = True):
         self.cfg = cfg
-        #: Whether a run installs its own SIGINT/SIGTERM/SIGHUP handlers (False: the caller calls abort()).
+        #: Whether a run installs its own SIGINT/SIGTERM/SIGHUP handlers (a StopRequest calling stop() for
+        #: the run); False: the caller owns the signals and calls stop() or abort().
         self.signals = signals
         self._guard: RunGuard | None = None
         self._starting = False
         self._abort_early: str | None = None
+        #: Why the station was asked to stop (stop()): every cycle from then on is aborted before motion.
+        self.stopping = ""
         #: What a run takes beyond the recipe's motion, learnt from the last complete run (the estimate).
         self.beyond_motion_s = SOFTWARE_ESTIMATE_S
         #: Who runs the station, unless a cycle's inputs name someone else.
@@ -159,6 +163,13 @@ class Station:
             return True
         return False
 
+    def stop(self, reason: str) -> None:
+        """The station process is stopping (a signal): the cycle in progress is aborted (safe state first, as
+        abort() does) and any cycle started afterwards is aborted before its first motion. For good: a
+        stopped station runs no other unit."""
+        self.stopping = self.stopping or reason
+        self.abort(reason)
+
     @property
     def running(self) -> bool:
         return self._guard is not None
@@ -197,13 +208,15 @@ class Station:
         inputs = CycleInputs(Mode(mode), approved_by, tuple(warnings), operator)
         self.heartbeat.set(StationState.RUNNING, mode=str(inputs.mode), phase="start",
                            units={str(k): v for k, v in sorted(serials.items())})
-        self._starting, self._abort_early = True, None
+        self._abort_early = None
+        self._starting = True           # from here a stop or an abort reaches the run (_run_slots)
         await self.workers.ready()                  # a cycle that ended before its fits started them
         if self.fixture.multi:                      # one-unit: the fit in a thread, its plot in the report
             self.workers.begin(len(serials))
         try:
             try:
-                store = await RunStore.open(self.cfg.store_path, self.cfg.line_store, self.cfg.data_dir)
+                store = await RunStore.open(self.cfg.store_path, self.cfg.line_store, self.cfg.data_dir,
+                                            self.cfg.disk_reserve_mb << 20)
             except Exception as e:
                 self.heartbeat.set(StationState.DOWN, detail=f"the results store could not be opened: {e}")
                 raise
@@ -253,10 +266,11 @@ class Station:
         motion_s = slots[0].cyc.planned_fixture_s(moves) / self.time_scale
         self.progress.plan(motion_s + self.beyond_motion_s)
         sc = SlotCycle(self, session, slots, self._on_enter(store))
-        with RunGuard(asyncio.current_task(), self.signals) as guard:
+        guard = RunGuard(asyncio.current_task())
+        with StopRequest(self.stop) if self.signals else contextlib.nullcontext():
             self._guard, self._starting = guard, False
-            if self._abort_early:
-                guard.request(self._abort_early)
+            if self._abort_early or self.stopping:      # asked while the store opened, or before the cycle
+                guard.request(self._abort_early or self.stopping)
             try:
                 await sc.run(self._phase_names(inputs.mode))
                 guard.protect()
@@ -310,7 +324,7 @@ class Station:
             s.cyc.rec.phases = s.phases + [{"name": "safe state", "status": "error" if problems else "done",
                                             "seconds": round(t_safe, 4)}]
             done.append((s.cyc, o))
-        results = iter(await self.filing.finish(done, store))
+        results = iter(await self.filing.finish(done, store, lambda: guard.late))
         return [
             SlotResult(s.number, None, wrong[s.number]) if s.number in wrong else SlotResult(s.number, next(results))
             for s in sc.slots

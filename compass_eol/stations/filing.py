@@ -8,6 +8,7 @@ import asyncio
 import dataclasses
 import logging
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -18,6 +19,7 @@ from . import verdict as verdicts
 from .files import sha256
 from .offloop import off_loop
 from .phases import Outcome
+from .reserve import disk_full
 from .runstore import RunStore
 
 if TYPE_CHECKING:
@@ -50,6 +52,14 @@ class RunResult:
     stored: list[str] = dataclasses.field(default_factory=list)
     #: A fault of the fixture that needs a person before the next unit (stations/attention.py), or None.
     attention: object | None = None
+    #: No store took the run, and its record was noted in DATA_DIR/.unstored/ for the next start.
+    spooled: bool = False
+
+    @property
+    def record_file(self) -> Path | None:
+        """record.json, if it was written (a full disk or a failed write leaves none)."""
+        path = self.run_dir / "record.json" if self.run_dir is not None else None
+        return path if path is not None and path.is_file() else None
 
 
 class Filing:
@@ -76,7 +86,9 @@ class Filing:
         else:
             rec.verdict, rec.phase = out.verdict, out.phase
             rec.reason = out.reason if out.verdict != verdicts.FAIL else _phase_fail_reason(ms, out)
-            if out.verdict == verdicts.ERROR:
+            if out.verdict == verdicts.ERROR and out.exc is not None and disk_full(out.exc):
+                rec.reason = f"the data disk of {self.cfg.data_dir.resolve()} is full: {rec.reason}"
+            elif out.verdict == verdicts.ERROR:
                 rec.reason += self._slip_note(cyc)
         if out.traceback:
             rec.problems.append(out.traceback)
@@ -111,12 +123,14 @@ class Filing:
             return
         rec.verdict, rec.reason, rec.golden = golden.judge(cyc.values, unit)
 
-    async def finish(self, done: list[tuple[Cycle, Outcome]], store: RunStore) -> list[RunResult]:
+    async def finish(self, done: list[tuple[Cycle, Outcome]], store: RunStore,
+                     late: Callable[[], list[str]] = list) -> list[RunResult]:
         """Every slot's verdict and record: the store one slot at a time, the reports side by side (in the
-        fit workers: N reports' plots are most of the record phase)."""
+        fit workers: N reports' plots are most of the record phase). ``late``: the stop requests that came
+        after the safe state began (RunGuard.late), noted in each record written after them."""
         results = {id(c): self._station_event(c, o) for c, o in done if self._unfiled(c)}
         ready = [(c, *await self._closing(c, o, store)) for c, o in done if id(c) not in results]
-        reports = await asyncio.gather(*(self._write_files(c, d, h) for c, d, h in ready))
+        reports = await asyncio.gather(*(self._write_files(c, d, h, store, late) for c, d, h in ready))
         for (c, d, _), rep in zip(ready, reports, strict=False):
             results[id(c)] = await self._stored(c, d, rep, store)
         for c, o in done:
@@ -163,40 +177,107 @@ class Filing:
         await store.final(rec, run_dir / "record.json")    # a failure is in store.problems; the record is the truth
         rec_problems = store.problems + [p for p in rec.problems if "\n" not in p]
         self.station.progress.end()
-        return RunResult(rec, run_dir, report, rec_problems, list(store.took))
+        return RunResult(rec, run_dir, report, rec_problems, list(store.took), spooled=store.spooled)
 
-    async def _write_files(self, cyc: Cycle, run_dir: Path, history: list[dict]) -> Path | None:
+    async def _write_files(self, cyc: Cycle, run_dir: Path, history: list[dict], store: RunStore,
+                           late: Callable[[], list[str]] = list) -> Path | None:
+        """The run's data files, its report, then its record. A write that finds the data disk full makes
+        the run an ERROR naming the disk and gives the record the space kept for it (stations/reserve.py)."""
         rec, t0 = cyc.rec, time.monotonic()
-        figures = {}
+        full: list[str] = []                # what could not be written: the data disk was full
+        figures = await self._data_files(cyc, run_dir, full)
+        if full:                            # before the report: it shows the ERROR
+            await self._disk_full(rec, full, store)
+        report = await self._report(rec, run_dir, history, figures, full)
+        shown = rec.verdict
+        if full and shown != verdicts.ERROR:
+            await self._disk_full(rec, full, store)
+        rec.phases.append({"name": "record", "status": "done", "seconds": round(time.monotonic() - t0, 4)})
+        _note_late_stops(rec, late())
+        if await self._save_record(rec, run_dir, full, store) and report is not None and rec.verdict != shown:
+            report = await self._report(rec, run_dir, history, figures, [])     # its verdict is the record's
+        return report
+
+    async def _data_files(self, cyc: Cycle, run_dir: Path, full: list[str]) -> dict:
+        """The calibration data and verification streams written, the run's files hashed; the figures."""
+        rec, figures = cyc.rec, {}
         if cyc.data_job is not None:
             try:
                 files, figures = await cyc.data_job.wait(60.0)
                 cyc.files.update(files)
             except Exception as e:
-                rec.problems.append(f"writing the calibration data: {e}")
+                _problem(rec, full, "the calibration data", e)
         if cyc.stream_job is not None:
             try:
                 cyc.files.update(await cyc.stream_job.wait(60.0))
             except Exception as e:
-                rec.problems.append(f"writing the verification streams: {e}")
+                _problem(rec, full, "the verification streams", e)
         try:
             rec.files = await off_loop("hashing the run's files", 60.0, _hashes, cyc.files, run_dir)
         except Exception as e:
             rec.problems.append(f"hashing the run's files: {e}")
-        report = None
+        return figures
+
+    async def _report(self, rec: RunRecord, run_dir: Path, history: list[dict], figures: dict,
+                      full: list[str]) -> Path | None:
         try:
-            report = await self.station.workers.run("writing the report", 120.0, write_report, rec,
-                                                    run_dir / "report.html", history, figures)
+            return await self.station.workers.run("writing the report", 120.0, write_report, rec,
+                                                  run_dir / "report.html", history, figures)
         except Exception as e:
-            rec.problems.append(f"writing the report: {str(e).splitlines()[0] if str(e) else type(e).__name__}")
-        rec.phases.append({"name": "record", "status": "done", "seconds": round(time.monotonic() - t0, 4)})
-        try:
-            await off_loop("writing the record", 30.0, rec.save, run_dir / "record.json")
-        except Exception as e:          # without its record a verdict is not final: the run is an ERROR
-            rec.problems.append(f"the record could not be written: {e}")
-            rec.verdict, rec.phase = verdicts.ERROR, "record"
-            rec.reason = f"the record could not be written to {run_dir}: {str(e).splitlines()[0]}"
-        return report
+            _problem(rec, full, "the report", e)
+            return None
+
+    async def _disk_full(self, rec: RunRecord, full: list[str], store: RunStore) -> None:
+        """The data disk is full: the run is an ERROR naming it, and the space kept for the record is
+        given back for it."""
+        where = f"the data disk of {self.cfg.data_dir.resolve()} is full: {', '.join(full)} could not be written"
+        if rec.verdict != verdicts.ERROR or rec.reason.startswith("the data disk of "):
+            rec.verdict, rec.phase, rec.reason = verdicts.ERROR, "record", where
+        else:                               # an ERROR of a phase stands; the disk is named beside it
+            rec.problems.append(where)
+        released = await store.release_reserve()
+        log.error("%s run %s: %s; %s", rec.serial or "(unidentified)", rec.run_id, where,
+                  "the space kept for the record released" if released else "no space was kept for the record")
+
+    async def _save_record(self, rec: RunRecord, run_dir: Path, full: list[str], store: RunStore) -> bool:
+        """record.json, first of all. On a full disk: the reserve released (if it was not yet), then the
+        record without its plot series (the store and the data files keep them); without its record a
+        verdict is not final: the run is an ERROR."""
+        while True:
+            try:
+                await off_loop("writing the record", 30.0, rec.save, run_dir / "record.json")
+                return True
+            except Exception as e:
+                if disk_full(e) and "the record" not in full:
+                    full.append("the record")
+                    await self._disk_full(rec, full, store)
+                    continue
+                if disk_full(e) and rec.series:
+                    rec.series = {}
+                    rec.problems.append("the record was written without its plot series: the data disk is full")
+                    continue
+                rec.problems.append(f"the record could not be written: {e}")
+                rec.verdict, rec.phase = verdicts.ERROR, "record"
+                rec.reason = f"the record could not be written to {run_dir}: {str(e).splitlines()[0]}"
+                log.error("%s run %s: NO RECORD: %s; the unit holds %s", rec.serial or "(unidentified)", rec.run_id,
+                          rec.reason, rec.params.get("held", "what it held before"))
+                return False
+
+
+def _problem(rec: RunRecord, full: list[str], what: str, e: BaseException) -> None:
+    """A file of the run that could not be written: in the record's problems, and in ``full`` if the data
+    disk was full."""
+    rec.problems.append(f"writing {what}: {str(e).splitlines()[0] if str(e) else type(e).__name__}")
+    if disk_full(e):
+        full.append(what)
+
+
+def _note_late_stops(rec: RunRecord, reasons: list[str]) -> None:
+    """A stop asked for after the safe state began ends no phase: the unit's verdict stands, and its record
+    says the request came (the front end starts no other unit)."""
+    for reason in dict.fromkeys(reasons):
+        rec.problems.append(f"{reason} after the safe state had begun: the run was finished and recorded; "
+                            "no other unit is started")
 
 
 def _phase_fail_reason(ms: list, out: Outcome) -> str:

@@ -4,7 +4,9 @@ The record file (record.json) is the truth; the store is the index. A run's
 row says INCOMPLETE, with the phase reached, until its record is on disk;
 only then does the row get the verdict. A final save that fails (store
 locked, disk full) is named and noted in ``.unstored/`` under the data
-directory, and imported from the record file at the next start. A run that
+directory, and imported from the record file at the next start. Each cycle
+opens with space kept on the data disk for its records (stations/reserve.py):
+a disk that fills during the run still takes the record and that note. A run that
 is killed leaves a ``.current-run`` marker; the next start removes the
 temporary files it left.
 """
@@ -22,6 +24,7 @@ from compass_eol.results.record import Verdict
 
 from .files import remove_leftovers
 from .offloop import off_loop
+from .reserve import DiskReserve
 
 INCOMPLETE = Verdict.INCOMPLETE
 #: Wall seconds the loop waits for one store call: local SQLite (busy timeout 2 s) plus the line
@@ -44,18 +47,34 @@ def store_doc(rec, final: bool) -> dict:
 
 
 class RunStore:
-    def __init__(self, writer: ResultsWriter, data_dir: Path):
+    def __init__(self, writer: ResultsWriter, data_dir: Path, reserve: DiskReserve | None = None):
         self.w = writer
         self.data_dir = Path(data_dir)
+        self.reserve = reserve or DiskReserve(data_dir, 0)
         self.problems: list[str] = []
         #: The stores that took the last final record (the local file, the line database's URL).
         self.took: list[str] = []
+        #: Whether the last final record that no store took was noted in .unstored/ for the next start.
+        self.spooled = False
 
     @classmethod
-    async def open(cls, store_path: Path, line_url: str | None, data_dir: Path) -> RunStore:
+    async def open(cls, store_path: Path, line_url: str | None, data_dir: Path,
+                   reserve_bytes: int = 0) -> RunStore:
+        """The stores, and the space kept on the data disk for this cycle's records (DataDiskFull if the
+        disk cannot give it: before any motion)."""
+        reserve = DiskReserve(data_dir, reserve_bytes)
+        await off_loop(f"keeping space on the data disk of {data_dir}", STORE_CALL_S, reserve.ensure)
         w = await off_loop(f"opening the results store {store_path}", STORE_CALL_S,
                            lambda: ResultsWriter(store_path, line_url, busy_timeout_s=LOCAL_BUSY_S))
-        return cls(w, data_dir)
+        return cls(w, data_dir, reserve)
+
+    async def release_reserve(self) -> bool:
+        """The data disk is full: the space kept for the records given back (True if there was some)."""
+        try:
+            return await off_loop("releasing the space kept for the record", STORE_CALL_S, self.reserve.release)
+        except Exception as e:
+            self.problems.append(f"releasing the space kept for the record: {e}")
+            return False
 
     # -- start of a run ----------------------------------------------------------------
     def _recover(self) -> list[str]:
@@ -109,8 +128,9 @@ class RunStore:
     async def final(self, rec, record_path: Path) -> bool:
         """The row with its verdict (the record is on disk); on failure the run is noted for the next start."""
         ok = await self._try(f"storing the verdict in {self.w.local.name}", self.w.save, store_doc(rec, True))
-        if not ok:
-            await self._try("noting the unstored run", self._note_unstored, rec.run_id, record_path)
+        self.spooled = False
+        if not ok and record_path.is_file():
+            self.spooled = await self._try("noting the unstored run", self._note_unstored, rec.run_id, record_path)
         await self._try("syncing the line database", self.w.sync)
         (self.data_dir / ".current-run").unlink(missing_ok=True)
         self.took = [self.w.local.name] if ok else []

@@ -9,31 +9,31 @@ completes), and a run that received one before the safe state is ABORTED
 whatever its phases did (:meth:`RunGuard.aborted`). From
 :meth:`RunGuard.protect` on (safe state, record) further requests are only
 noted: the safe state and the record are bounded and finish by themselves.
-With ``signals`` the guard installs its own handlers for the run and restores
-the previous ones on exit, so the loop's prompt behaves as before the run; a
-process that handles signals itself (the panel's server) passes False and
-calls :meth:`request`.
+The handlers are :class:`StopRequest`'s, the one owner of SIGINT, SIGTERM and
+SIGHUP in a station process: ``run`` installs one for the whole command (a
+stop ends the loop: the cycle in progress is aborted, no other starts, a
+prompt ends); a Station whose ``signals`` is True installs one for each run
+(library use); the panel's server handles signals itself and calls
+:meth:`RunGuard.request` through ``Station.abort``.
 """
 
 from __future__ import annotations
 
 import asyncio
-import signal
+
+from compass_eol.common.stop import SIGNALS, StopRequest, StopRequested  # noqa: F401  (the station's signals)
 
 #: Seconds between sends of a cancel the run has not yet taken.
 RECANCEL_S = 0.2
-SIGNALS = tuple(s for s in (getattr(signal, n, None) for n in ("SIGINT", "SIGTERM", "SIGHUP")) if s is not None)
 
 
 class RunGuard:
-    def __init__(self, task: asyncio.Task, signals: bool = True):
+    def __init__(self, task: asyncio.Task):
         self.task = task
         self.loop = asyncio.get_running_loop()
-        self.signals = signals
         #: Why the run was asked to end, in order ("SIGTERM received", "Abort pressed on the panel").
         self.received: list[str] = []
         self.protected = False
-        self._old: dict[int, object] = {}
         self._before_safe: list[str] = []
 
     def request(self, reason: str) -> bool:
@@ -56,30 +56,15 @@ class RunGuard:
         """An end was asked for before the safe state began: the run is ABORTED, whatever its phases did."""
         return bool(self._before_safe)
 
-    def _on_signal(self, signum, _frame) -> None:
-        self.request(f"{signal.Signals(signum).name} received")
-
-    def __enter__(self):
-        for s in SIGNALS if self.signals else ():
-            try:
-                self._old[s] = signal.signal(s, self._on_signal)
-            except ValueError:          # not the main thread: the caller handles interruption itself
-                break
-        return self
-
     def protect(self) -> None:
         self._before_safe = list(self.received)
         self.protected = True
 
-    def __exit__(self, *exc):
-        for s, h in self._old.items():
-            signal.signal(s, h)
-        return False
+    @property
+    def late(self) -> list[str]:
+        """The requests that came once the safe state had begun: noted in the record, they end no phase."""
+        return self.received[len(self._before_safe):] if self.protected else []
 
     @property
     def reason(self) -> str:
         return self.received[0] if self.received else ""
-
-
-#: The name the command line's code has used since issue 9.
-SignalGuard = RunGuard

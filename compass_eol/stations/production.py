@@ -118,8 +118,12 @@ class Production:
         except gates.GateRefused as e:
             raise _Refusal(Refusal.GATE, f"refused: {e}") from None
         except Exception as e:          # a store that cannot be read never lets a unit through unchecked
-            raise _Refusal(Refusal.GATES_DOWN, "ERROR before motion: the production gates could not be "
-                           f"checked: {_first_line(e)}") from None
+            import sqlite3
+            why = _first_line(e)
+            if isinstance(e, sqlite3.Error) and str(self.cfg.store_path) not in why:
+                why = f"{self.cfg.store_path}: {why}"   # sqlite3 names no file: "database is locked"
+            raise _Refusal(Refusal.GATES_DOWN, f"ERROR before motion: the production gates could not be checked: "
+                           f"{why}") from None
         hook = self.cfg.quality.before_start
         if hook is not None:
             try:

@@ -378,6 +378,23 @@ def test_a_locked_local_store_neither_delays_the_safe_state_nor_changes_the_verd
     store.close()
 
 
+def test_a_store_locked_at_start_is_an_error_before_motion_naming_its_file(tmp_path, sim_ep, capsys):
+    sim, ep = sim_ep()
+    d = tmp_path / "d"
+    assert run_cli("run", "--station", STATION, "--recipe", QUICK, "--endpoints", ep, "--data-dir", d) == 0
+    c = sqlite3.connect(d / "results.sqlite", isolation_level=None)
+    c.execute("BEGIN EXCLUSIVE")
+    try:
+        capsys.readouterr()
+        code = run_cli("run", "--station", STATION, "--recipe", QUICK, "--endpoints", ep, "--data-dir", d)
+    finally:
+        c.rollback()
+        c.close()
+    out = capsys.readouterr().out
+    assert code == cli.EXIT_DEVICE and f"{d / 'results.sqlite'}: database is locked" in out, out
+    assert "before motion" in out and len(list(d.glob("SIM*/*/record.json"))) == 1
+
+
 def test_a_line_database_that_goes_silent_costs_a_bounded_wait_and_is_synced_once(tmp_path, pg_url):
     url, _ = pg_url
     proxy = TcpProxy()
@@ -669,3 +686,15 @@ def test_a_phase_that_ends_without_a_measurement_it_declares_is_an_error_naming_
     rec = json.loads(next((tmp_path / "d" / "SIM000001").glob("*/record.json")).read_text())
     assert [(p["name"], p["status"]) for p in rec["phases"]][-3:] == [("fit", "error"), ("safe state", "done"),
                                                                       ("record", "done")]
+
+
+def test_the_soaks_warm_up_is_measured_flat_not_assumed():
+    """The warm-up ends where the memory is first flat for a window of cycles (the field's 156-159 MB from
+    cycle 48 of 100 is flat; a steady leak never is); growth is judged from there."""
+    from compass_eol.bench import soak
+    warming = [100 + 50 * (1 - 0.9 ** i) for i in range(48)] + [156 + (i % 4) for i in range(152)]
+    w = soak.warm_up(warming)
+    assert w is not None and w <= 100, w
+    assert 100 * (max(warming[w - 1:]) - warming[w - 1]) / warming[w - 1] < 10
+    assert soak.warm_up([100 + 0.3 * i for i in range(200)]) is None       # 0.3 MB a cycle: a leak
+    assert soak.warm_up([100.0] * 15) is None                              # too short to tell

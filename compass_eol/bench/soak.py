@@ -209,10 +209,30 @@ def _stored(db: Path) -> dict[str, int]:
         return dict(con.execute("SELECT verdict, count(*) FROM runs GROUP BY verdict").fetchall())
 
 
-def warm_up(cycles: int) -> int:
-    """Cycles before memory is judged: a quarter of the run (at least 10), so that every fault kind, each
-    report kind (PASS, raw plots of a FAIL/ERROR) and each path has run once and its caches are filled."""
-    return min(cycles, max(10, cycles // 4))
+#: Memory is flat when it grows less than this over a window of cycles (warm_window).
+FLAT_PCT = 1.0
+
+
+def warm_window(cycles: int) -> int:
+    """Cycles a flat stretch must last: a tenth of the run, at least 10."""
+    return max(10, cycles // 10)
+
+
+def warm_up(rss_mb: list[float]) -> int | None:
+    """The cycle after which the station's memory was measured flat: from there on, the median of every
+    window of warm_window cycles is within FLAT_PCT of the window's before it (caches that fill and stop, a
+    heap that settles; the medians pass over the noise of one collection; a leak, which grows at the same
+    rate for ever, is never flat). At least a quarter of the run must follow it, to judge. None: the
+    memory never flattened (a leak, or a run too short to tell)."""
+    n, w = len(rss_mb), warm_window(len(rss_mb))
+    medians = [statistics.median(rss_mb[i:i + w]) for i in range(max(n - w + 1, 0))]
+    flat = [100 * (medians[i + w] - medians[i]) / medians[i] < FLAT_PCT for i in range(len(medians) - w)]
+    warm = None
+    for i in range(len(flat) - 1, -1, -1):     # the start of the last unbroken flat stretch
+        if not flat[i]:
+            break
+        warm = i + 1
+    return warm if warm is not None and n - warm >= n // 4 else None
 
 
 def soak(recipe: Path, cycles: int, time_scale: float, seed: int, progress=print,
@@ -233,20 +253,24 @@ def soak(recipe: Path, cycles: int, time_scale: float, seed: int, progress=print
         try:
             time.sleep(2.0)
             stats["start"] = ProcStats.of(station.p.pid)
+            after: list[ProcStats] = []         # the station process after each cycle: the warm-up is measured
             for i, plan in enumerate(plans):
                 sim.service()
                 sim.place_unit(1000 + i)
                 verdict, wall, injected, run_dir = _run_cycle(sim, station, plan, 300.0)
                 safe, block, agrees = _unit_state(sim, run_dir)
                 out.append(Cycle(i + 1, plan, verdict, wall, injected, safe, block, agrees, _reason(run_dir)))
-                if i + 1 == warm_up(cycles):
-                    stats["warm"] = ProcStats.of(station.p.pid)
+                now = ProcStats.of(station.p.pid)
+                after.append(now)
                 if (i + 1) % max(cycles // 8, 1) == 0:
-                    now = ProcStats.of(station.p.pid)
                     stats.setdefault("along", []).append((i + 1, now.rss_mb, now.fds))
                 progress(f"  cycle {i + 1}/{cycles}: {plan.name}: {verdict} in {wall:.1f} s"
                          + ("" if out[-1].right and safe and block != "HALF" else f"  <-- CHECK ({out[-1].reason})"))
             stats["end"] = ProcStats.of(station.p.pid)
+            warm = warm_up([a.rss_mb for a in after])
+            stats["warm_cycle"] = warm
+            if warm is not None:
+                stats["warm"] = after[warm - 1]
             rc = station.quit()
         finally:
             if station.p.poll() is None:
@@ -305,6 +329,8 @@ def report(recipe, out, stats, stored, spooled, rc, sim_errors, time_scale, seed
     half = [c for c in out if c.block == "HALF"]
     disagree = [c for c in out if not c.record_agrees]
     s0, sw, s1 = stats["start"], stats.get("warm", stats["start"]), stats["end"]
+    warm = stats.get("warm_cycle")
+    judged = n >= 2 * warm_window(n)       # a shorter run cannot tell a warm-up from a leak
     growth = 100 * (s1.rss_mb - sw.rss_mb) / sw.rss_mb
     n_stored = sum(stored.values())
     lines = [f"{n} cycles of `{Path(recipe).name}` through one `compass-eol run --loop` process against one "
@@ -312,7 +338,14 @@ def report(recipe, out, stats, stored, spooled, rc, sim_errors, time_scale, seed
              "three clean; a technician clears the fixture and the next unit (new serial, factory block) goes in "
              "between cycles.", ""]
     lines += _kind_table(out)
-    lines += ["", f"| station process | start | after warm-up ({warm_up(n)} cycles) | end |", "|---|---|---|---|",
+    warm_text = (f"after warm-up (cycle {warm})" if warm is not None else "warm-up NEVER measured flat")
+    lines += ["", f"The warm-up ended at cycle {warm}: from there on the median of the station's memory over any "
+              f"{warm_window(n)} cycles grew less than {FLAT_PCT:g} % from the {warm_window(n)} before; memory, "
+              "descriptors and threads are judged from it to the end."
+              if warm is not None else f"The warm-up never ended: the median of the station's memory over "
+              f"{warm_window(n)} cycles kept growing {FLAT_PCT:g} % or more up to the last quarter of the run"
+              + ("." if judged else f" (too few cycles to tell: memory is judged from {2 * warm_window(n)} on)."),
+              "", f"| station process | start | {warm_text} | end |", "|---|---|---|---|",
               f"| resident memory | {s0.rss_mb:.1f} MB | {sw.rss_mb:.1f} MB | {s1.rss_mb:.1f} MB |",
               f"| open file descriptors | {s0.fds} | {sw.fds} | {s1.fds} |",
               f"| threads | {s0.threads} | {sw.threads} | {s1.threads} |", "",
@@ -335,10 +368,11 @@ def report(recipe, out, stats, stored, spooled, rc, sim_errors, time_scale, seed
     fds_flat = _not_fonts(s1.targets) <= _not_fonts(sw.targets)
     ok = (not wrong and not unsafe and not half and not disagree and not slow and not sim_errors
           and n_stored == n and not stored.get("INCOMPLETE") and not spooled
-          and abs(growth) <= 10.0 and fds_flat and s1.threads <= sw.threads)
+          and (not judged or (warm is not None and abs(growth) <= 10.0)) and fds_flat and s1.threads <= sw.threads)
     lines += ["", f"Requirements: no wrong verdict, safe axes and a whole block after every cycle, one stored run "
-              f"per cycle and none INCOMPLETE, no cycle over twice the clean median, memory within 10 % after "
-              f"warm-up ({growth:+.1f} %), descriptors other than matplotlib's cached font files flat "
+              f"per cycle and none INCOMPLETE, no cycle over twice the clean median, a warm-up measured flat and "
+              f"memory within 10 % after it ({growth:+.1f} %), descriptors other than matplotlib's cached font "
+              "files flat "
               f"({_not_fonts(sw.targets)} after warm-up, {_not_fonts(s1.targets)} at the end), threads flat: "
               f"{'met' if ok else 'NOT met'}."]
     return "\n".join(lines), ok

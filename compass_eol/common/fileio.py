@@ -6,12 +6,18 @@ and its target replaced, so the link stays a link; a device, FIFO or socket (/de
 written as it is and never replaced.
 
 In: ``-`` is stdin; a FIFO is read as it comes; a device (/dev/zero) is refused at once; whatever is
-read is bounded by a limit the caller names, so a wrong path never reads without end.
+read is bounded by a limit the caller names, so a wrong path never reads without end. A CSV file is
+read row by row (``csv_rows``), so its first bad row stops the reader there; csv's own errors (a field
+over its limit) name the file and the line.
+
+Removed: only the regular file this process wrote (``remove_written``), never a device, FIFO or link
+found at the path, nor a file put there since.
 """
 
 from __future__ import annotations
 
 import contextlib
+import csv
 import os
 import stat
 import sys
@@ -30,13 +36,14 @@ def is_stdio(path) -> bool:
     return str(path) == STDIO
 
 
-def atomic_write_text(path: str | os.PathLike, text: str, mode: int = 0o644) -> None:
+def atomic_write_text(path: str | os.PathLike, text: str, mode: int = 0o644) -> os.stat_result | None:
     """Write ``text`` to ``path`` (see the module's rules); on any failure ``path`` is untouched. ``mode``
-    0o600 for a secret: the file never exists with wider permissions, not even for a moment."""
+    0o600 for a secret: the file never exists with wider permissions, not even for a moment. Returns the
+    regular file written (for ``remove_written``), None for stdout, a device or a FIFO."""
     if is_stdio(path):
         sys.stdout.write(text)
         sys.stdout.flush()
-        return
+        return None
     path = Path(path)
     try:
         st = os.stat(path)                      # follows a symlink to what it names
@@ -45,7 +52,7 @@ def atomic_write_text(path: str | os.PathLike, text: str, mode: int = 0o644) -> 
     if st is not None and not stat.S_ISREG(st.st_mode):
         with open(path, "w", encoding="utf-8", newline="") as f:    # /dev/null, a FIFO: write, never replace
             f.write(text)
-        return
+        return None
     if path.is_symlink():
         path = Path(os.path.realpath(path))     # replace what the link names; the link stays a link
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
@@ -55,13 +62,53 @@ def atomic_write_text(path: str | os.PathLike, text: str, mode: int = 0o644) -> 
             f.write(text)
             f.flush()
             os.fsync(f.fileno())
+            written = os.fstat(f.fileno())
         os.replace(tmp, path)
+        return written
     except BaseException:
         try:
             os.unlink(tmp)
         except FileNotFoundError:
             pass
         raise
+
+
+def check_output(path: str | os.PathLike, what: str = "file") -> Path:
+    """``path`` as a place for a regular file this program keeps (a log it rotates, an endpoints file it
+    rewrites and removes): missing or a regular file (a link to one); InputError naming it otherwise, before
+    anything is written."""
+    if is_stdio(path) or not str(path).strip():
+        raise InputError(f"{str(path)!r}: not a file name for {_a(what)}")
+    path = Path(path)
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        return path
+    except OSError as e:
+        raise InputError(f"{path}: cannot write {_a(what)} there: {e.strerror or e}") from None
+    if stat.S_ISDIR(st.st_mode):
+        raise InputError(f"{path}: is a directory, not {_a(what)}")
+    if not stat.S_ISREG(st.st_mode):
+        raise InputError(f"{path}: is a device, FIFO or socket, not {_a(what)}")
+    return path
+
+
+def remove_written(path: str | os.PathLike, written: os.stat_result | None) -> bool:
+    """Remove the regular file ``atomic_write_text`` returned for ``path`` (through a link: the file it
+    names, the link stays), only while it is still that file; a device, a FIFO or a file put there
+    since is left alone. True if it was removed."""
+    if written is None or is_stdio(path):
+        return False
+    real = os.path.realpath(path)
+    try:
+        st = os.lstat(real)
+    except OSError:
+        return False
+    if not stat.S_ISREG(st.st_mode) or (st.st_dev, st.st_ino) != (written.st_dev, written.st_ino):
+        return False
+    with contextlib.suppress(FileNotFoundError):
+        os.unlink(real)
+    return True
 
 
 def summary_stream(output):
@@ -81,27 +128,84 @@ def check_readable(path: str | os.PathLike, limit_bytes: int, what: str = "file"
     if stat.S_ISDIR(st.st_mode):
         raise InputError(f"{path}: is a directory, not {_a(what)}")
     if not stat.S_ISREG(st.st_mode):
-        raise InputError(f"{path}: is a device or socket, not {_a(what)}")
+        raise InputError(f"{path}: is a device, FIFO or socket, not {_a(what)}")
     if st.st_size > limit_bytes:
         raise InputError(f"{path}: {st.st_size} bytes, more than the {what} may hold ({limit_bytes} bytes)")
     return path
 
 
-def read_text(path: str | os.PathLike, limit_bytes: int, what: str = "file") -> str:
-    """The whole text of a small input (a config, a recipe, a parameters file), bounded; ``-`` is stdin."""
-    with input_file(path, limit_bytes, what) as p:
+def read_bytes(path: str | os.PathLike, limit_bytes: int, what: str = "file", regular: bool = False) -> bytes:
+    """The whole of a small input (a picture, a config), bounded; ``-`` is stdin. ``regular``: only a
+    regular file will do (a token, a picture: a FIFO there would hang the reader until someone writes)."""
+    with input_file(path, limit_bytes, what, regular) as p:
         try:
-            return p.read_text(encoding="utf-8")
-        except UnicodeDecodeError as e:
-            raise InputError(f"{_name(path)}: not UTF-8 text (byte {e.start})") from None
+            return p.read_bytes()
         except OSError as e:
             raise InputError(f"{_name(path)}: cannot read: {e.strerror or e}") from None
 
 
+def read_text(path: str | os.PathLike, limit_bytes: int, what: str = "file", regular: bool = False) -> str:
+    """The whole text of a small input (a config, a recipe, a parameters file), bounded; ``-`` is stdin.
+    Line endings become ``\\n``, as a text file read in Python gives them."""
+    raw = read_bytes(path, limit_bytes, what, regular)
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise InputError(f"{_name(path)}: not UTF-8 text (byte {e.start})") from None
+    return text.replace("\r\n", "\n").replace("\r", "\n")
+
+
+def read_line(path: str | os.PathLike, limit_bytes: int, what: str = "file") -> str:
+    """The first line of a small regular file (a token, a PIN), stripped; InputError if it has none."""
+    lines = read_text(path, limit_bytes, what, regular=True).splitlines()
+    if not lines or not lines[0].strip():
+        raise InputError(f"{_name(path)}: the {what} is empty")
+    return lines[0].strip()
+
+
+def csv_rows(path: str | os.PathLike, limit_bytes: int, what: str = "CSV file") -> Iterator[tuple[int, dict]]:
+    """The rows of a CSV file with a header row (dicts by column, as csv.DictReader gives them), each
+    with the file line it ends on, read as they come: a caller that refuses a row stops reading there.
+    Bounded like every input; csv's own errors and text that is not UTF-8 are InputErrors naming the
+    file and the line."""
+    with input_file(path, limit_bytes, what) as real:
+        reader = None
+        try:
+            with open(real, "rb") as f:
+                reader = csv.DictReader(_utf8_lines(path, f))
+                for row in reader:
+                    yield reader.line_num, row
+        except csv.Error as e:
+            raise csv_error(path, reader.reader.line_num, e) from None     # the line being read
+        except OSError as e:
+            raise InputError(f"{_name(path)}: cannot read: {e.strerror or e}") from None
+
+
+def _utf8_lines(path, f) -> Iterator[str]:
+    """The lines of a binary file as text (their endings kept, as csv wants), each decoded on its own so
+    that a byte that is not UTF-8 is named by its line."""
+    for n, raw in enumerate(f, start=1):
+        try:
+            yield raw.decode("utf-8")
+        except UnicodeDecodeError as e:
+            raise InputError(f"{_name(path)}: line {n}: not UTF-8 text (byte {e.start + 1} of the line)") from None
+
+
+def csv_error(path, line: int, e: csv.Error) -> InputError:
+    """csv's error at ``line`` of ``path`` in words: a field over csv's limit (128 KiB) is not a value."""
+    why = (f"a field longer than {csv.field_size_limit()} characters (the csv module's limit)"
+           if "field limit" in str(e) else str(e))
+    return InputError(f"{_name(path)}: line {line}: {why}")
+
+
 @contextlib.contextmanager
-def input_file(path: str | os.PathLike, limit_bytes: int, what: str = "file") -> Iterator[Path]:
+def input_file(path: str | os.PathLike, limit_bytes: int, what: str = "file", regular: bool = False) -> Iterator[Path]:
     """A regular file to read ``path`` from: itself, or for stdin and a FIFO a temporary copy of at most
-    ``limit_bytes`` (removed afterwards), so readers that size their work from the file can."""
+    ``limit_bytes`` (removed afterwards), so readers that size their work from the file can. ``regular``:
+    ``path`` itself, a regular file, or an InputError."""
+    if regular:
+        yield check_readable(path, limit_bytes, what)
+        return
     if not is_stdio(path):
         try:
             st = os.stat(path)

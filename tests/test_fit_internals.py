@@ -120,13 +120,14 @@ def test_a_dataset_read_in_small_chunks_is_the_same_and_names_the_same_line(tmp_
     assert list(whole.segment) == list(part.segment) and whole.sample_rate_hz == part.sample_rate_hz
     lines = p.read_text().splitlines()
     lines.insert(150, "")                                     # a blank line: file lines and rows part ways
+    good = lines[500]
     lines[500] = lines[500].replace(",static,", ",statik,").replace(",dynamic,", ",statik,") \
         .replace(",transition,", ",statik,")
     lines[733] = ",".join(["x" if i == 7 else c for i, c in enumerate(lines[733].split(","))])
     p.write_text("\n".join(lines) + "\n")
     with pytest.raises(DatasetError, match=r"d.csv: line 501, column segment: 'statik'"):
         dsm.read_csv(p)
-    lines[500] = lines[501]
+    lines[500] = good                     # (a copy of its neighbour would stop the reader at line 502: t)
     p.write_text("\n".join(lines) + "\n")
     with pytest.raises(DatasetError, match=r"d.csv: line 734, column mag_y: 'x' is not a number"):
         dsm.read_csv(p)

@@ -15,7 +15,7 @@ import numpy as np
 
 from .errors import DatasetError, FieldError
 from .field import LocalField
-from compass_eol.common.fileio import InputError, atomic_write_text, input_file, is_stdio
+from compass_eol.common.fileio import InputError, atomic_write_text, csv_error, input_file, is_stdio, read_text
 
 COLUMNS = ("t", "pose", "segment", "ref_heading", "ref_pitch", "ref_roll",
            "mag_x", "mag_y", "mag_z", "acc_x", "acc_y", "acc_z")
@@ -116,12 +116,18 @@ def sidecar_path(csv_path: str | Path) -> Path:
     return side
 
 
+#: A sidecar is a few hundred bytes of JSON.
+MAX_SIDECAR_BYTES = 1 << 20
+
+
 def _read_sidecar(path: Path) -> dict:
     if not path.exists():
         return {}
     try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        doc = json.loads(read_text(path, MAX_SIDECAR_BYTES, "JSON sidecar", regular=True))
+    except InputError as e:
+        raise DatasetError(str(e)) from None
+    except json.JSONDecodeError as e:
         raise DatasetError(f"{path}: not a readable JSON sidecar: {e}") from e
     if not isinstance(doc, dict):
         raise DatasetError(f"{path}: sidecar must be a JSON object")
@@ -171,13 +177,8 @@ def _read_dataset(path: Path, real: Path, sidecar: bool) -> Dataset:
     except (OSError, UnicodeDecodeError, csv.Error) as e:
         raise DatasetError(f"{path}: cannot read: {e}") from e
     lines = col["line"]
-    _check_bounds(path, col, lines)
     t = col["t"]
     dt = np.diff(t)
-    bad = np.flatnonzero(dt <= 0)
-    if bad.size:
-        raise DatasetError(f"{path}: line {lines[bad[0] + 1]}, column t: {t[bad[0] + 1]!r} does not increase "
-                           f"(previous {t[bad[0]]!r})")
     fs, fld = _rate_and_field(path if sidecar else None, dt)
     short = np.flatnonzero(dt < 0.5 / fs)
     if short.size:
@@ -191,7 +192,7 @@ def _read_dataset(path: Path, real: Path, sidecar: bool) -> Dataset:
 
 
 def _header(path: Path, reader) -> list[int]:
-    header = next(reader, None)
+    header = next(_named_errors(path, reader), None)
     if not header:
         raise DatasetError(f"{path}: empty file, expected a header row")
     header = [h.strip() for h in header]
@@ -224,7 +225,7 @@ def _read_rows(path: Path, f, size: int) -> dict[str, np.ndarray]:
             n = _read_csv_rows(path, csv.reader(itertools.chain(chunk, f)), idx, width, done, out, n)
             break
         plain = _parse_plain(chunk, idx, width, done)
-        n = _store(out, n, plain) if plain else _read_csv_rows(path, csv.reader(chunk), idx, width, done, out, n)
+        n = _store(path, out, n, plain) if plain else _read_csv_rows(path, csv.reader(chunk), idx, width, done, out, n)
         done += len(chunk)
     if n < 3:
         raise DatasetError(f"{path}: {n} data rows; a dataset needs at least 3")
@@ -237,7 +238,7 @@ def _read_csv_rows(path: Path, reader, idx: list[int], width: int, before: int, 
     """The csv module's path: the rows of ``reader`` (its lines counted after ``before`` file lines)
     stored from row n on; returns the rows stored."""
     rows, lines = [], []
-    for row in reader:
+    for row in _named_errors(path, reader, before):
         if not row or all(not c.strip() for c in row):
             continue
         if len(row) != width:
@@ -245,9 +246,17 @@ def _read_csv_rows(path: Path, reader, idx: list[int], width: int, before: int, 
         rows.append([row[i] for i in idx])
         lines.append(before + reader.line_num)
         if len(rows) == CHUNK_ROWS:
-            n = _store(out, n, _parse_chunk(path, rows, lines))
+            n = _store(path, out, n, _parse_chunk(path, rows, lines))
             rows, lines = [], []
-    return _store(out, n, _parse_chunk(path, rows, lines)) if rows else n
+    return _store(path, out, n, _parse_chunk(path, rows, lines)) if rows else n
+
+
+def _named_errors(path: Path, reader, before: int = 0):
+    """The rows of ``reader``; csv's own error (a field over its limit) as one naming the file line."""
+    try:
+        yield from reader
+    except csv.Error as e:
+        raise DatasetError(str(csv_error(path, before + reader.line_num, e))) from None
 
 
 def _parse_plain(chunk: list[str], idx: list[int], width: int, before: int) -> dict[str, np.ndarray] | None:
@@ -275,7 +284,11 @@ def _parse_plain(chunk: list[str], idx: list[int], width: int, before: int) -> d
     return out
 
 
-def _store(out: dict[str, np.ndarray], n: int, chunk: dict[str, np.ndarray]) -> int:
+def _store(path: Path, out: dict[str, np.ndarray], n: int, chunk: dict[str, np.ndarray]) -> int:
+    """``chunk``'s rows stored from row n on, once checked (bounds, t increasing from the row before):
+    the first bad row stops the reading there, not after the whole file."""
+    _check_bounds(path, chunk)
+    _check_increasing(path, chunk, float(out["t"][n - 1]) if n else None)
     k = len(chunk["line"])
     for name, values in chunk.items():
         out[name][n:n + k] = values
@@ -322,12 +335,22 @@ def _find_bad_cell(path: Path, cells: np.ndarray, lines: list[int]) -> None:
                 raise DatasetError(f"{path}: line {lines[i]}, column {c}: {str(row[j])!r} is not {what}") from None
 
 
-def _check_bounds(path: Path, col: dict[str, np.ndarray], lines: np.ndarray) -> None:
+def _check_bounds(path: Path, col: dict[str, np.ndarray]) -> None:
     for c in NUMERIC:
         bad = np.flatnonzero(np.abs(col[c]) > BOUNDS[c])
         if bad.size:
-            raise DatasetError(f"{path}: line {lines[bad[0]]}, column {c}: {float(col[c][bad[0]])!r} is "
+            raise DatasetError(f"{path}: line {col['line'][bad[0]]}, column {c}: {float(col[c][bad[0]])!r} is "
                                f"beyond +-{BOUNDS[c]:g} (wrong unit?)")
+
+
+def _check_increasing(path: Path, col: dict[str, np.ndarray], before: float | None) -> None:
+    """t of each row above the one before it (``before``: the last row stored, None for the first)."""
+    t = col["t"] if before is None else np.concatenate([[before], col["t"]])
+    bad = np.flatnonzero(np.diff(t) <= 0)
+    if bad.size:
+        k = bad[0] + (before is None)               # the row of ``col`` that does not increase
+        raise DatasetError(f"{path}: line {col['line'][k]}, column t: {float(col['t'][k])!r} does not increase "
+                           f"(previous {float(t[bad[0]])!r})")
 
 
 def _rate_and_field(path: Path | None, dt: np.ndarray) -> tuple[float, LocalField | None]:
@@ -352,8 +375,8 @@ def _rate_and_field(path: Path | None, dt: np.ndarray) -> tuple[float, LocalFiel
 
 
 def write_csv(ds: Dataset, path: str | Path, extra_sidecar: dict | None = None) -> None:
-    """Write ``ds`` as CSV plus its JSON sidecar, each atomically; to stdout (``-``) the CSV alone (its
-    field and rate then come from the reader's flags)."""
+    """Write ``ds`` as CSV plus its JSON sidecar, each atomically; to stdout (``-``), a device or a FIFO the
+    CSV alone (its field and rate then come from the reader's flags)."""
     path = Path(path) if not is_stdio(path) else path
     buf = io.StringIO()
     buf.write(",".join(COLUMNS) + "\n")
@@ -365,6 +388,5 @@ def write_csv(ds: Dataset, path: str | Path, extra_sidecar: dict | None = None) 
     if ds.field is not None:
         side.update(field_intensity_uT=ds.field.intensity_uT, field_inclination_deg=ds.field.inclination_deg)
     side.update(extra_sidecar or {})
-    atomic_write_text(path, buf.getvalue())
-    if not is_stdio(path):
+    if atomic_write_text(path, buf.getvalue()) is not None:     # beside a regular file only: never /dev/null.json
         atomic_write_text(sidecar_path(path), json.dumps(side, indent=2) + "\n")

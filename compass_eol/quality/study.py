@@ -13,13 +13,14 @@ gives one.
 
 from __future__ import annotations
 
-import csv
 import html
 import math
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from compass_eol.common.fileio import InputError, csv_rows
 
 from .capability import index_text
 from .msa import Crossed, StudyError, Type1
@@ -162,30 +163,43 @@ def _balance(cells: dict, by: str) -> Cells:
     return Cells(y, parts, groups, note)
 
 
+#: A study's CSV is tens to thousands of rows; a file far larger is not one (and is not read to its end).
+MAX_CSV_BYTES = 64 << 20
+
+
 def read_csv(path: Path, type3: bool = False) -> Cells:
-    """Columns part, group (operator or station; not for a type 3 study) and value; a header row names them."""
-    try:
-        with open(path, newline="", encoding="utf-8") as f:
-            rows = list(csv.DictReader(f))
-    except (OSError, UnicodeDecodeError) as e:
-        raise StudyError(f"{path}: cannot read: {getattr(e, 'strerror', None) or e}") from None
+    """Columns part, group (operator or station; not for a type 3 study) and value; a header row names them.
+    Read row by row: the first bad row ends the reading."""
     need = {"part", "value"} if type3 else {"part", "group", "value"}
-    if not rows or not need <= set(rows[0]):
+    cells: dict = {}
+    try:
+        for i, row in csv_rows(path, MAX_CSV_BYTES, "study CSV"):
+            if not cells and not need <= set(row):
+                break
+            cells.setdefault(_cell(path, i, row, need, type3), []).append(_value_of(path, i, row))
+    except InputError as e:
+        raise StudyError(str(e)) from None
+    if not cells:
         cols = "part, value" if type3 else "part, group, value"
         raise StudyError(f"{path}: expected the columns {cols}")
-    cells: dict = {}
-    for i, row in enumerate(rows, start=2):
-        try:
-            v = float(row["value"])
-        except (TypeError, ValueError):
-            raise StudyError(f"{path}: line {i}: value {row['value']!r} is not a number") from None
-        if not math.isfinite(v):
-            raise StudyError(f"{path}: line {i}: value {row['value']!r} is not a finite number")
-        for col in sorted(need - {"value"}):
-            if not (row.get(col) or "").strip():
-                raise StudyError(f"{path}: line {i}: column {col} is empty")
-        cells.setdefault((row["part"].strip(), "" if type3 else row["group"].strip()), []).append(v)
     return _balance(cells, "group")
+
+
+def _value_of(path: Path, i: int, row: dict) -> float:
+    try:
+        v = float(row["value"])
+    except (TypeError, ValueError):
+        raise StudyError(f"{path}: line {i}: value {row['value']!r} is not a number") from None
+    if not math.isfinite(v):
+        raise StudyError(f"{path}: line {i}: value {row['value']!r} is not a finite number")
+    return v
+
+
+def _cell(path: Path, i: int, row: dict, need: set, type3: bool) -> tuple[str, str]:
+    for col in sorted(need - {"value"}):
+        if not (row.get(col) or "").strip():
+            raise StudyError(f"{path}: line {i}: column {col} is empty")
+    return row["part"].strip(), "" if type3 else row["group"].strip()
 
 
 # -- output ----------------------------------------------------------------------------------

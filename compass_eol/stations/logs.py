@@ -16,6 +16,8 @@ import os
 import sys
 from pathlib import Path
 
+from compass_eol.common.fileio import InputError, check_output
+
 LEVELS = ("debug", "info", "warning", "error")
 #: A log file is rotated at this size, keeping this many old ones (docs/deploy.md).
 MAX_BYTES = 10 << 20
@@ -59,17 +61,53 @@ class StderrHandler(logging.StreamHandler):
         pass
 
 
+class LogFile(logging.handlers.RotatingFileHandler):
+    """The rotating log file. A write that fails once it is open (the disk filled up) is one line on
+    stderr, once, and the file is left alone from then on: not a traceback per record."""
+
+    def __init__(self, path: Path) -> None:
+        super().__init__(path, maxBytes=MAX_BYTES, backupCount=BACKUPS, encoding="utf-8")
+        self.failed = False
+
+    def emit(self, record: logging.LogRecord) -> None:
+        if not self.failed:
+            super().emit(record)
+
+    def handleError(self, record: logging.LogRecord) -> None:
+        e = sys.exc_info()[1]
+        if not isinstance(e, OSError):
+            super().handleError(record)         # a record that cannot be formatted: logging's own report
+            return
+        self.failed = True
+        try:
+            sys.stderr.write(f"compass-eol: error: log file {self.baseFilename}: cannot write "
+                             f"({e.strerror or e}); nothing more is logged to it\n")
+        except (OSError, ValueError):
+            pass
+
+
+def open_log_file(path: Path) -> LogFile:
+    """The log file's handler, or an InputError naming the file if it cannot be one (a directory, a
+    device, a folder that cannot be written): said at start, before anything runs."""
+    check_output(path, "log file")
+    real = Path(os.path.realpath(path))         # a rotation renames files: the link's target's, never the link
+    try:
+        real.parent.mkdir(parents=True, exist_ok=True)
+        return LogFile(real)
+    except OSError as e:
+        raise InputError(f"{path}: cannot write the log file: {e.strerror or e}") from None
+
+
 def setup(level: str | None, log_file: Path | None) -> None:
-    """Configure the root logger once, for a command's process (the library never configures logging)."""
+    """Configure the root logger once, for a command's process (the library never configures logging).
+    InputError, the logging left as it was, if ``log_file`` cannot be written."""
+    fh = open_log_file(log_file) if log_file is not None else None
     root = logging.getLogger()
     for h in list(root.handlers):
         root.removeHandler(h)
     chosen = getattr(logging, (level or ("info" if log_file else "warning")).upper())
     root.setLevel(chosen)
-    if log_file is not None:
-        log_file.parent.mkdir(parents=True, exist_ok=True)
-        fh = logging.handlers.RotatingFileHandler(log_file, maxBytes=MAX_BYTES, backupCount=BACKUPS,
-                                                  encoding="utf-8")
+    if fh is not None:
         fh.setFormatter(RoomFormatter(FILE_FORMAT))
         root.addHandler(fh)
     err = StderrHandler()

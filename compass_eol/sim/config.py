@@ -10,9 +10,7 @@ from compass_eol.common.toml_table import TomlTable
 
 from .faults import parse_fault
 from .fixture import SimConfig, SimUnit
-from .unit import UNIT_KINDS
-
-SEED_MAX = 2 ** 32 - 1
+from .unit import SEED_MAX, UNIT_KINDS
 
 
 def parse_sim(sm: TomlTable, n_slots: int) -> SimConfig:

@@ -22,6 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
+from compass_eol.common.fileio import atomic_write_text
+
 from ..fixture.config import FixtureConfig
 from ..fixture.errors import DeviceNotAvailableError
 from ..fixture.modbus.profile import load_profile
@@ -331,11 +333,10 @@ class SimulatedFixture:
         """Apply a fault now (thread-safe)."""
         self.call(self._apply_fault, fault)
 
-    def write_endpoints(self, path: Path) -> None:
-        path = Path(path)
-        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-        tmp.write_text(json.dumps(self.endpoints, indent=1) + "\n", encoding="utf-8")
-        os.replace(tmp, path)           # readers never see half a file
+    def write_endpoints(self, path: Path) -> os.stat_result | None:
+        """The endpoints to ``path``, replaced whole (readers never see half a file); a device or FIFO
+        there is written, never replaced. Returns the file written (common/fileio.py: remove_written)."""
+        return atomic_write_text(path, json.dumps(self.endpoints, indent=1) + "\n")
 
     # -- loop ----------------------------------------------------------------------------
     def _run(self) -> None:

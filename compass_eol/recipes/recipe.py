@@ -15,6 +15,7 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
+from compass_eol.common.fileio import InputError, read_bytes
 from compass_eol.common.shipped import missing, resolve
 from compass_eol.common.toml_table import TomlTable, read_toml
 
@@ -291,11 +292,9 @@ def _picture(t: TomlTable, recipe_path: str, pic: str) -> tuple[str, str]:
     if f.suffix.lower() not in PICTURE_TYPES:
         raise t.err("picture", f"{pic!r}: a {', '.join(PICTURE_TYPES)} file")
     try:
-        raw = f.read_bytes()
-    except OSError as e:
-        raise t.err("picture", f"{pic!r}: {e.strerror or e}") from None
-    if len(raw) > MAX_PICTURE_BYTES:
-        raise t.err("picture", f"{pic!r}: {len(raw)} bytes; at most {MAX_PICTURE_BYTES}")
+        raw = read_bytes(f, MAX_PICTURE_BYTES, "picture", regular=True)     # /dev/zero or a FIFO: refused, not read
+    except InputError as e:
+        raise t.err("picture", f"{pic!r}: {e}") from None
     return str(f), hashlib.sha256(raw).hexdigest()
 
 

@@ -23,8 +23,9 @@ import secrets
 import socket
 from dataclasses import dataclass
 from http.cookies import SimpleCookie
-from pathlib import Path
 from urllib.parse import parse_qs
+
+from compass_eol.common.fileio import InputError, read_line
 
 COOKIE = "compass_eol_panel"
 LOOPBACK_NAMES = ("localhost",)
@@ -57,12 +58,17 @@ def parse_bind(text: str) -> tuple[str, int]:
     return host.strip("[]"), p
 
 
+#: A token file holds one line of a few dozen characters.
+MAX_SECRET_FILE_BYTES = 4096
+
+
 def read_token_file(path: str) -> str:
+    """The token on the file's first line; the file bounded (the panel is a service: a token_file of
+    /dev/zero must not take the host's memory), every way it is unusable one AccessError naming it."""
     try:
-        token = Path(path).read_text(encoding="utf-8").splitlines()[0].strip()
-    except (OSError, UnicodeDecodeError, IndexError) as e:
-        raise AccessError(f"{path}: panel token file unreadable or empty "
-                          f"({getattr(e, 'strerror', None) or type(e).__name__})") from None
+        token = read_line(path, MAX_SECRET_FILE_BYTES, "token file")
+    except InputError as e:
+        raise AccessError(str(e)) from None
     if len(token) < 16:
         raise AccessError(f"{path}: panel token shorter than 16 characters")
     return token

@@ -21,11 +21,13 @@ import os
 import secrets
 from pathlib import Path
 
+from compass_eol.common.fileio import InputError, read_line
 from compass_eol.fixture.probe import Check
 from compass_eol.results.record import utc_now
 from compass_eol.stations.attention import Attention, Need
 from compass_eol.stations.offloop import off_loop
 
+from .access import MAX_SECRET_FILE_BYTES
 from .i18n import english
 from .seat import SeatRefused
 
@@ -51,10 +53,9 @@ def read_pin(cfg) -> str | None:
         f = Path(cfg.panel.technician_pin_file)
         f = f if f.is_absolute() else Path(cfg.path).parent / f
         try:
-            pin = f.read_text(encoding="utf-8").splitlines()[0].strip()
-        except (OSError, UnicodeDecodeError, IndexError) as e:
-            raise PinError(f"{f}: technician PIN file unreadable or empty "
-                           f"({getattr(e, 'strerror', None) or type(e).__name__})") from None
+            pin = read_line(f, MAX_SECRET_FILE_BYTES, "technician PIN file")
+        except InputError as e:
+            raise PinError(f"{cfg.path}: panel.technician_pin_file: {e}") from None
     if pin and not (4 <= len(pin) <= 32 and pin.isalnum()):
         raise PinError("the technician PIN: 4-32 letters or digits")
     return pin or None

@@ -206,8 +206,8 @@ def update_doc(doc: Path, body: str) -> None:
     """Replace the gallery between its markers in docs/panel.md (temp file and rename)."""
     import re
 
-    from compass_eol.common.fileio import atomic_write_text
-    text = doc.read_text(encoding="utf-8")
+    from compass_eol.common.fileio import atomic_write_text, read_text
+    text = read_text(doc, 16 << 20, "document")      # docs/panel.md is tens of kB
     pat = re.compile(r"<!-- BEGIN screenshots -->.*?<!-- END screenshots -->", re.S)
     block = ("<!-- BEGIN screenshots -->\nTaken with `compass-eol screenshots` (headless Chromium, the simulated "
              f"station, recipes/five_pose.toml).\n\n{body}\n<!-- END screenshots -->")

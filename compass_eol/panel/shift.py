@@ -15,7 +15,7 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
-from compass_eol.common.fileio import atomic_write_text
+from compass_eol.common.fileio import atomic_write_text, read_text
 from compass_eol.results.query import unit_yield
 from compass_eol.results.record import FINAL, UNIDENTIFIED, run_folder
 from compass_eol.results.store import open_store
@@ -41,8 +41,8 @@ class ShiftBook:
     def started(self) -> str:
         """The shift's start (UTC, ISO): the last reset, or now for a station that never had one."""
         try:
-            return json.loads(self.file.read_text(encoding="utf-8"))["started_utc"]
-        except (OSError, ValueError, KeyError, TypeError):
+            return json.loads(read_text(self.file, 4096, "shift file", regular=True))["started_utc"]
+        except (ValueError, KeyError, TypeError):      # missing, unreadable (an InputError), or not ours
             return self.reset()
 
     def reset(self) -> str:

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from compass_eol.common.fileio import atomic_write_text
+from compass_eol.common.fileio import atomic_write_text, read_text
 from compass_eol.calibration.fit import fit
 from compass_eol.calibration.metrics import evaluate
 from compass_eol.calibration.model import identity_params
@@ -139,10 +139,14 @@ def _process_row(ds, unit: int, repeats: int, validate: bool) -> tuple[str, floa
             statistics.median(times))
 
 
+#: docs/benchmarks.md is tens of kB: a file far larger given to --update is not it.
+MAX_DOC_BYTES = 16 << 20
+
+
 def update_section(path: str | Path, name: str, body: str, command: str) -> None:
     """Replace the ``name`` section of a markdown file (between its markers), or append it."""
     path = Path(path)
-    text = path.read_text(encoding="utf-8") if path.exists() else "# Benchmarks\n"
+    text = read_text(path, MAX_DOC_BYTES, "document") if path.exists() else "# Benchmarks\n"
     stamp = time.strftime("%Y-%m-%d")
     block = (f"<!-- BEGIN bench:{name} -->\nMeasured {stamp} with `{command}`.\n\n{body.strip()}\n"
              f"<!-- END bench:{name} -->")

@@ -6,7 +6,7 @@ import os
 import sys
 from pathlib import Path
 
-from .common import EXIT_FAIL, EXIT_OK, sim_options, time_scale
+from .common import EXIT_FAIL, EXIT_OK, integer, path, positive, seed, sim_options, time_scale
 
 
 def _emit(args, section: str, md: str, ok: bool, command: str) -> int:
@@ -98,12 +98,17 @@ def _load(args):
             "compass-eol bench load" + (f" --cycles {n}" if args.cycles else ""))
 
 
+#: A record.json with its plot series is a few MB.
+MAX_TEMPLATE_BYTES = 64 << 20
+
+
 def _line(args):
     import json
 
     from compass_eol.bench import line
     plan = line.LinePlan(runs=args.runs)
-    template = json.loads(args.template.read_text(encoding="utf-8")) if args.template else None
+    from compass_eol.common.fileio import read_text
+    template = json.loads(read_text(args.template, MAX_TEMPLATE_BYTES, "record")) if args.template else None
     md, ok = line.run(plan, template, args.line_store or line.PG_URL, keep=args.keep, progress=_say)
     return md, ok, "compass-eol bench line" + (f" --runs {args.runs}" if args.runs != plan.runs else "")
 
@@ -123,21 +128,23 @@ def cmd_bench(args) -> int:
 def add_parser(sub) -> None:
     p = sub.add_parser("bench", help="benchmarks (figures for docs/benchmarks.md)")
     p.add_argument("what", choices=tuple(BENCHES))
-    p.add_argument("--update", type=Path, metavar="FILE", help="replace this benchmark's section in FILE")
-    p.add_argument("--repeats", type=int, default=7, help="fit: runs to take the median of")
-    p.add_argument("--fixture-seconds", type=float, default=600.0, help="fixture: fixture time per rate (s)")
+    p.add_argument("--update", type=path, metavar="FILE", help="replace this benchmark's section in FILE")
+    p.add_argument("--repeats", type=integer(1, 1000), default=7, help="fit: runs to take the median of")
+    p.add_argument("--fixture-seconds", type=positive(), default=600.0, help="fixture: fixture time per rate (s)")
     p.add_argument("--time-scale", type=time_scale, default=None,
                    help="fixture, station, soak: simulator clock speed-up (default 20 for fixture; 15 for station "
                    "and soak)")
     p.add_argument("--recipe", help="station, soak: recipe, a shipped name or a path (default five_pose; soak quick)")
     p.add_argument("--no-real-time", action="store_true", help="station: skip the real-time cycle (about 5 min)")
-    p.add_argument("--units", type=int, default=10, help="station: units in a row at the fast clock (default 10)")
-    p.add_argument("--cycles", type=int, default=None,
+    p.add_argument("--units", type=integer(1, 10000), default=10, help="station: units in a row at the fast clock "
+                   "(default 10)")
+    p.add_argument("--cycles", type=integer(1, 100000), default=None,
                    help="soak: cycles through run --loop (default 200); load: demos and --loop units (default 5; "
                    "the four-slot cycles are 3/5 of it)")
-    p.add_argument("--seed", type=int, default=1, help="soak: seed of the fault drawn for each cycle")
-    p.add_argument("--runs", type=int, default=1_000_000, help="line: synthetic runs (default 1,000,000)")
-    p.add_argument("--template", type=Path, help="line: a record.json the synthetic runs are cut from (default: "
+    p.add_argument("--seed", type=seed, default=1, help="soak: seed of the fault drawn for each cycle")
+    p.add_argument("--runs", type=integer(1, 10 ** 8), default=1_000_000, help="line: synthetic runs (default "
+                   "1,000,000)")
+    p.add_argument("--template", type=path, help="line: a record.json the synthetic runs are cut from (default: "
                    "one unit calibrated on the simulator)")
     p.add_argument("--line-store", help="line: the PostgreSQL server (default $COMPASS_EOL_PG_URL or the local "
                    "test database); the bench works in a schema of its own")

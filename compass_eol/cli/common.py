@@ -1,14 +1,77 @@
-"""What every command shares: its usage error, the exit statuses, the simulated station's flags."""
+"""What every command shares: its usage error, the exit statuses, the typed flags, the simulated station's
+flags."""
 
 from __future__ import annotations
 
+import argparse
+import math
+from pathlib import Path
+
 from .exits import EXIT_ABORTED, EXIT_BAD_INPUT, EXIT_DEVICE, EXIT_FAIL, EXIT_INTERRUPTED, EXIT_OK  # noqa: F401
 
-from compass_eol.sim.unit import UNIT_KINDS  # noqa: E402,F401  (one catalogue: the simulator's)
+from compass_eol.sim.unit import SEED_MAX, UNIT_KINDS  # noqa: E402,F401  (one catalogue: the simulator's)
 
 
 class UsageError(ValueError):
     """A command-line value that is wrong for its flag."""
+
+
+class Parser(argparse.ArgumentParser):
+    """Usage errors as one line, the command's, naming the flag and why (``--help`` has the usage), exit 2;
+    every subcommand's parser is one of these (argparse makes them of their parent's class)."""
+
+    def error(self, message: str):
+        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message}\n")
+
+
+#: --repeat and --characterise: runs of one unit in a row (a gauge study takes 10 to 50).
+MAX_REPEAT = 1000
+
+
+def integer(lo: int, hi: int):
+    """An argparse type: an integer from ``lo`` to ``hi``; anything else is argparse's one line naming the
+    flag (exit 2)."""
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:              # "1e23", "x", or more digits than int() takes
+            v = None
+        if v is None or not lo <= v <= hi:
+            raise argparse.ArgumentTypeError(f"{text!r}: expected an integer from {lo} to {hi}")
+        return v
+    return parse
+
+
+def number(lo: float, hi: float = math.inf, *, above: bool = False):
+    """An argparse type: a finite number from ``lo`` (``above``: greater than it) to ``hi``."""
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            v = math.nan
+        if not (math.isfinite(v) and (v > lo if above else v >= lo) and v <= hi):
+            span = f"above {lo:g}" if above else f"from {lo:g}"
+            raise argparse.ArgumentTypeError(f"{text!r}: expected a finite number {span}"
+                                             + (f" to {hi:g}" if math.isfinite(hi) else ""))
+        return v
+    return parse
+
+
+def positive(hi: float = math.inf):
+    """An argparse type: a finite number greater than 0 (and at most ``hi``)."""
+    return number(0.0, hi, above=True)
+
+
+def path(text: str) -> Path:
+    """An argparse type: a path; an empty one is refused (Path("") would be the current folder)."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError(f"{text!r}: an empty path")
+    return Path(text)
+
+
+#: An argparse type: a simulator seed (a unit's or the noise's), the range a station config's [sim]
+#: table takes (sim/unit.py: the serial SIM<seed> fits the unit's identity).
+seed = integer(0, SEED_MAX)
 
 
 def time_scale(text: str) -> float:
@@ -28,9 +91,7 @@ def sim_options(args):
 
 
 def log_args(p) -> None:
-    from pathlib import Path
-
     from compass_eol.stations.logs import LEVELS
     p.add_argument("--log-level", choices=LEVELS, type=str.lower, default=None,
                    help="log at this level and above (default: warning to stderr, info to --log-file)")
-    p.add_argument("--log-file", type=Path, help="append the log to this file (rotated at 10 MB, 5 kept)")
+    p.add_argument("--log-file", type=path, help="append the log to this regular file (rotated at 10 MB, 5 kept)")

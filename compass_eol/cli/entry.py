@@ -15,6 +15,7 @@ import os
 import sys
 
 from . import bench, demo, doctor, fit, init, line, panel, results, run, sim
+from .common import Parser, UsageError
 from .exits import EXIT_ABORTED, EXIT_BAD_INPUT, EXIT_DEVICE, EXIT_FAIL, EXIT_INTERRUPTED, EXIT_OK  # noqa: F401
 
 #: The commands in the order --help lists them: each module's add_parser adds its own.
@@ -33,10 +34,10 @@ class _VersionAction(argparse.Action):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="compass-eol", description="End-of-line electronic compass calibration.",
-                                 epilog="Exit status: 0 success (run: PASS), 1 FAIL or a benchmark missed, 2 bad "
-                                 "input or usage, 3 a device or store failed (run: ERROR), 4 run ABORTED, "
-                                 "130 interrupted.")
+    ap = Parser(prog="compass-eol", description="End-of-line electronic compass calibration.",
+                epilog="Exit status: 0 success (run: PASS), 1 FAIL or a benchmark missed, 2 bad input or usage (a "
+                "flag's value out of its range: one line naming the flag), 3 a device or store failed (run: ERROR), "
+                "4 run ABORTED, 130 interrupted.")
     ap.add_argument("--version", action=_VersionAction, help="show the installed version and exit")
     sub = ap.add_subparsers(dest="command", required=True)
     for command in COMMANDS:
@@ -86,12 +87,22 @@ def _exit_status(e: Exception) -> int | None:
     return None
 
 
+def _log_setup(args) -> None:
+    """The log as asked; a --log-file that cannot be one (a directory, a device, a folder that cannot be
+    written) is one line naming the flag, exit 2, before the command starts."""
+    from compass_eol.common.fileio import InputError
+    from compass_eol.stations.logs import setup
+    try:
+        setup(args.log_level, args.log_file)
+    except InputError as e:
+        raise UsageError(f"--log-file {e}") from None
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    if hasattr(args, "log_level"):
-        from compass_eol.stations.logs import setup
-        setup(args.log_level, args.log_file)
     try:
+        if hasattr(args, "log_level"):
+            _log_setup(args)
         return args.func(args)
     except KeyboardInterrupt:
         print("compass-eol: interrupted", file=sys.stderr)

@@ -9,7 +9,7 @@ from pathlib import Path
 
 from compass_eol.common.fileio import summary_stream
 
-from .common import EXIT_OK, UNIT_KINDS, UsageError
+from .common import EXIT_OK, UNIT_KINDS, UsageError, integer, number, seed
 
 
 def _field_args(p: argparse.ArgumentParser) -> None:
@@ -94,12 +94,6 @@ def cmd_simulate(args) -> int:
 
     from compass_eol.sim.datasets import BENCH_FIELD, simulated_dataset
 
-    for flag, value, lo, hi in (("--sample-rate", args.sample_rate, 1.0, 2000.0),
-                                ("--turn-rate", args.turn_rate, 0.1, 360.0),
-                                ("--static-points", args.static_points, 1, 360),
-                                ("--dwell", args.dwell, 0.0, 3600.0)):
-        if not lo <= value <= hi:
-            raise UsageError(f"{flag} {value:g} is outside [{lo:g}, {hi:g}]")
     fld = BENCH_FIELD
     if args.field_intensity is not None or args.field_inclination is not None:
         fld = LocalField(args.field_intensity if args.field_intensity is not None else BENCH_FIELD.intensity_uT,
@@ -138,12 +132,12 @@ def add_parser(sub) -> None:
     p = sub.add_parser("simulate", help="write a simulated five-pose calibration dataset")
     p.add_argument("-o", "--output", required=True, type=Path)
     p.add_argument("--unit", default="good", choices=UNIT_KINDS)
-    p.add_argument("--unit-seed", type=int, default=1)
-    p.add_argument("--seed", type=int, default=0, help="run seed: start headings and noise")
-    p.add_argument("--turn-rate", type=float, default=30.0, help="deg/s")
-    p.add_argument("--static-points", type=int, default=8)
-    p.add_argument("--dwell", type=float, default=2.0, help="s")
-    p.add_argument("--sample-rate", type=float, default=100.0, help="Hz")
+    p.add_argument("--unit-seed", type=seed, default=1)
+    p.add_argument("--seed", type=seed, default=0, help="run seed: start headings and noise")
+    p.add_argument("--turn-rate", type=number(0.1, 360.0), default=30.0, help="deg/s (0.1 to 360)")
+    p.add_argument("--static-points", type=integer(1, 360), default=8, help="1 to 360")
+    p.add_argument("--dwell", type=number(0.0, 3600.0), default=2.0, help="s (0 to 3600)")
+    p.add_argument("--sample-rate", type=number(1.0, 2000.0), default=100.0, help="Hz (1 to 2000)")
     p.add_argument("--field-intensity", type=float, metavar="UT")
     p.add_argument("--field-inclination", type=float, metavar="DEG")
     p.set_defaults(func=cmd_simulate)

@@ -4,11 +4,10 @@ from __future__ import annotations
 
 import shutil
 import sys
-from pathlib import Path
 
 from compass_eol.common.shipped import shipped
 
-from .common import EXIT_OK, UsageError
+from .common import EXIT_OK, UsageError, path
 
 #: What is copied, and the subfolder it goes to.
 SHIPPED = (("compass_eol.stations", "", "stations"), ("compass_eol.recipes", "", "recipes"),
@@ -39,5 +38,5 @@ def cmd_init(args) -> int:
 def add_parser(sub) -> None:
     p = sub.add_parser("init", help="copy the shipped station configs, recipes and drive profiles into DIR "
                        "to edit (never over an existing file)")
-    p.add_argument("dir", type=Path)
+    p.add_argument("dir", type=path, help="the folder to copy into (created if missing; not empty text)")
     p.set_defaults(func=cmd_init)

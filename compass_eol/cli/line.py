@@ -6,7 +6,7 @@ import os
 import sys
 from pathlib import Path
 
-from .common import UsageError
+from .common import UsageError, integer, path
 
 URL_ENV = "COMPASS_EOL_LINE_STORE"
 TOKEN_ENV = "COMPASS_EOL_LINE_TOKEN"
@@ -22,13 +22,14 @@ def add_parser(sub) -> None:
                    "PGPASSWORD, not here)")
     p.add_argument("--bind", default="127.0.0.1:8090", metavar="HOST:PORT",
                    help="where to listen (default 127.0.0.1:8090; any other host needs the token; port 0: any)")
-    p.add_argument("--token-file", type=Path, help=f"the access token (default ${TOKEN_ENV}; generated for a "
+    p.add_argument("--token-file", type=path, help=f"the access token (default ${TOKEN_ENV}; generated for a "
                    "public bind and written to a file only you can read)")
     p.add_argument("--shifts", default="06:00,14:00,22:00", help="the shifts' local start hours (default "
                    "06:00,14:00,22:00)")
-    p.add_argument("--hours", type=int, default=24, help="the window of the yields and the Pareto, hours "
-                   "(default 24, at most 168)")
-    p.add_argument("--url-file", type=Path, help="write the dashboard's URL here once it listens (0600)")
+    p.add_argument("--hours", type=integer(1, 168), default=24, help="the window of the yields and the Pareto, "
+                   "hours (default 24, 1 to 168)")
+    p.add_argument("--url-file", type=path, help="write the dashboard's URL here once it listens (0600; removed "
+                   "when it stops)")
     p.set_defaults(func=cmd_line)
 
 
@@ -37,8 +38,6 @@ def cmd_line(args) -> int:
     from compass_eol.results.line import Shifts
     if not args.line_store or not args.line_store.startswith(("postgresql://", "postgres://")):
         raise UsageError(f"--line-store: expected the line's postgresql:// URL (or ${URL_ENV})")
-    if not 1 <= args.hours <= 168:
-        raise UsageError(f"--hours {args.hours}: expected 1..168")
     shifts = Shifts.parse(args.shifts)
     try:
         host, port = parse_bind(args.bind)
@@ -49,16 +48,20 @@ def cmd_line(args) -> int:
 
 
 def _token(args) -> str | None:
-    from compass_eol.panel.access import read_token_file
+    from compass_eol.panel.access import AccessError, read_token_file
     if os.environ.get(TOKEN_ENV):
         return os.environ[TOKEN_ENV]
-    return read_token_file(str(args.token_file)) if args.token_file else None
+    try:
+        return read_token_file(str(args.token_file)) if args.token_file else None
+    except AccessError as e:
+        raise AccessError(f"--token-file {e}") from None
 
 
 def serve(url: str, host: str, port: int, token: str | None, shifts, hours: int, url_file: Path | None) -> int:
     import contextlib
     import secrets
 
+    from compass_eol.common.fileio import remove_written
     from compass_eol.panel.access import Access
     from compass_eol.panel.dashboard import LineBoard
     from compass_eol.panel.lineapp import create_line_app
@@ -73,15 +76,16 @@ def serve(url: str, host: str, port: int, token: str | None, shifts, hours: int,
         board.start()
         yield
         await board.shutdown("the dashboard stopped")
-        if url_file is not None:
-            url_file.unlink(missing_ok=True)
     app = create_line_app(board, access, lifespan)
     sock = bind_socket(access.host, access.port)
-    where = _write_access_files(access, sock.getsockname()[1], url_file, token is None)
-    print(f"compass-eol line: open {_url(access, sock.getsockname()[1], False)}"
-          + (f" with the token in {where} (not shown; open the URL with ?token=<token> once)" if access.token
-             else "") + "; Ctrl-C stops", file=sys.stderr, flush=True)
-    PanelServer(app, board).run(sockets=[sock])
+    where, url_written = _write_access_files(access, sock.getsockname()[1], url_file, token is None)
+    try:
+        print(f"compass-eol line: open {_url(access, sock.getsockname()[1], False)}"
+              + (f" with the token in {where} (not shown; open the URL with ?token=<token> once)" if access.token
+                 else "") + "; Ctrl-C stops", file=sys.stderr, flush=True)
+        PanelServer(app, board).run(sockets=[sock])
+    finally:
+        remove_written(url_file, url_written)          # never a device or a file put there since
     return 0
 
 
@@ -90,8 +94,9 @@ def _url(access, port: int, with_token: bool) -> str:
     return panel_url(access, port, with_token)
 
 
-def _write_access_files(access, port: int, url_file: Path | None, generated: bool) -> str:
-    """A generated token to a file only this user can read; the --url-file (0600, the URL with the token)."""
+def _write_access_files(access, port: int, url_file: Path | None, generated: bool) -> tuple[str, object]:
+    """A generated token to a file only this user can read; the --url-file (0600, the URL with the token).
+    Returns where the token is and the URL file written (to remove it)."""
     from compass_eol.common.fileio import atomic_write_text
     where = ""
     if access.token and generated:
@@ -101,6 +106,7 @@ def _write_access_files(access, port: int, url_file: Path | None, generated: boo
         atomic_write_text(where, access.token + "\n", mode=0o600)
     elif access.token:
         where = f"${TOKEN_ENV}" if os.environ.get(TOKEN_ENV) else "--token-file"
+    written = None
     if url_file is not None:
-        atomic_write_text(url_file, _url(access, port, True) + "\n", mode=0o600)
-    return where
+        written = atomic_write_text(url_file, _url(access, port, True) + "\n", mode=0o600)
+    return where, written

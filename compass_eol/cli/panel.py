@@ -6,7 +6,7 @@ import os
 import sys
 from pathlib import Path
 
-from .common import UNIT_KINDS, UsageError, log_args, sim_options, time_scale
+from .common import SEED_MAX, UNIT_KINDS, UsageError, log_args, path, seed, sim_options, time_scale
 
 
 def add_parser(sub) -> None:
@@ -22,12 +22,14 @@ def add_parser(sub) -> None:
     p.add_argument("--engineering", action="store_true",
                    help="run a recipe the station does not accept in production: every unit marked ENGINEERING, "
                    "never in yield")
-    p.add_argument("--url-file", type=Path, help="write the panel's URL here once it listens (for scripts)")
-    p.add_argument("--endpoints", type=Path, help="a running `compass-eol sim`'s endpoints file")
-    p.add_argument("--data-dir", type=Path, help="override the station's data directory")
+    p.add_argument("--url-file", type=path, help="write the panel's URL here once it listens (for scripts; "
+                   "removed when the panel stops)")
+    p.add_argument("--endpoints", type=path, help="a running `compass-eol sim`'s endpoints file")
+    p.add_argument("--data-dir", type=path, help="override the station's data directory")
     p.add_argument("--time-scale", type=time_scale, help="simulated station: fixture clock speed-up")
     p.add_argument("--unit-kind", choices=UNIT_KINDS, help="simulated station: kind of the units placed")
-    p.add_argument("--unit-seed", type=int, help="simulated station: the first unit (each next unit is the next seed)")
+    p.add_argument("--unit-seed", type=seed, help=f"simulated station: the first unit (0 to {SEED_MAX}; each next "
+                   "unit is the next seed)")
     log_args(p)
     p.set_defaults(func=cmd_panel)
     add_screenshots_parser(sub)
@@ -56,7 +58,9 @@ def cmd_screenshots(args) -> int:
 
 
 def cmd_panel(args) -> int:
-    from compass_eol.panel.build import build_panel, tls_files
+    from compass_eol.common.fileio import remove_written
+    from compass_eol.panel.build import build_panel, config_token, tls_files
+    from compass_eol.panel.down import read_pin
     from compass_eol.panel.server import PanelServer, bind_socket
     from compass_eol.stations.compose import open_station
     from compass_eol.stations.config import load_station
@@ -66,21 +70,27 @@ def cmd_panel(args) -> int:
         raise UsageError("--url-file -: the URL carries the panel's token, which is never printed; give a file")
     cfg = load_station(args.station)
     tls = tls_files(cfg)
+    config_token(cfg)               # a token or PIN file that cannot be one: one line before anything starts
+    read_pin(cfg)
     with open_station(cfg, args.recipe, endpoints=args.endpoints, data_dir=args.data_dir,
                       sim=sim_options(args)) as opened:
         app, control, access = build_panel(opened, args.bind, args.operator,
-                                           "engineering" if args.engineering else "production", args.url_file,
-                                           args.unit_seed)
+                                           "engineering" if args.engineering else "production",
+                                           first_seed=args.unit_seed)
         sock = bind_socket(access.host, access.port)
-        print(_banner(control, access, sock.getsockname()[1], args.url_file), file=sys.stderr, flush=True)
-        PanelServer(app, control, tls).run(sockets=[sock])
+        port = sock.getsockname()[1]
+        where, url_written = _write_access_files(control.cfg, access, port, args.url_file)
+        try:
+            print(_banner(control, access, port, where), file=sys.stderr, flush=True)
+            PanelServer(app, control, tls).run(sockets=[sock])
+        finally:
+            remove_written(args.url_file, url_written)      # never a device or a file put there since
     return 0
 
 
-def _banner(control, access, port: int, url_file: Path | None) -> str:
+def _banner(control, access, port: int, where: str) -> str:
     """Where the panel is and where its token is (never the token)."""
     from compass_eol.panel.build import panel_url
-    where = _write_access_files(control.cfg, access, port, url_file)
     r = control.recipe
     return (f"compass-eol panel: station {control.cfg.station_id}, recipe {r.name} {r.version}; open "
             f"{panel_url(access, port, False)}" + (f" with the token in {where} (not shown; open the URL with "
@@ -88,9 +98,9 @@ def _banner(control, access, port: int, url_file: Path | None) -> str:
             + "; Ctrl-C stops (a running unit is aborted and made safe first)")
 
 
-def _write_access_files(cfg, access, port: int, url_file: Path | None) -> str:
+def _write_access_files(cfg, access, port: int, url_file: Path | None) -> tuple[str, object]:
     """A generated token to a file only this user can read, the --url-file (0600, the whole URL for a
-    kiosk); returns where the token is ("" without one)."""
+    kiosk); returns where the token is ("" without one) and the URL file written (to remove it)."""
     from compass_eol.common.fileio import atomic_write_text
     from compass_eol.panel.build import config_token, panel_url, token_file
     _, where = config_token(cfg)
@@ -98,6 +108,7 @@ def _write_access_files(cfg, access, port: int, url_file: Path | None) -> str:
         where = str(token_file(cfg))
         Path(where).parent.mkdir(parents=True, exist_ok=True)
         atomic_write_text(where, access.token + "\n", mode=0o600)
+    written = None
     if url_file is not None:
-        atomic_write_text(url_file, panel_url(access, port, True) + "\n", mode=0o600)
-    return where
+        written = atomic_write_text(url_file, panel_url(access, port, True) + "\n", mode=0o600)
+    return where, written

@@ -12,6 +12,10 @@ from pathlib import Path
 from compass_eol.common.fileio import summary_stream
 from compass_eol.results.record import FINAL
 
+from .common import integer
+
+#: --limit: the newest runs listed at most (a line's store holds millions).
+MAX_LIST = 10 ** 8
 
 
 
@@ -29,7 +33,7 @@ def add_parser(sub) -> None:
     _window(s)
     s.add_argument("--verdict", choices=FINAL + ("INCOMPLETE",))
     s.add_argument("--station-id", help="only this station's runs")
-    s.add_argument("--limit", type=int, help="the newest N runs")
+    s.add_argument("--limit", type=integer(1, MAX_LIST), help=f"the newest N runs (1 to {MAX_LIST})")
     s.add_argument("--json", action="store_true", help="one JSON object per run, one per line")
     s = rs.add_parser("report", help="write a run's HTML report (and its record as JSON)")
     s.add_argument("run", help="run id (or a unique prefix), or a serial number (its latest run)")
@@ -56,7 +60,8 @@ def add_parser(sub) -> None:
     rs.add_parser("sync", help="upload runs the line database missed (idempotent)")
     s = rs.add_parser("prune", help="apply the retention policy: PASS units' plot series and raw data files older "
                                     "than results.keep_pass_data_months go; records and measurements stay")
-    s.add_argument("--months", type=int, help="override the station's keep_pass_data_months (0: keep forever)")
+    s.add_argument("--months", type=integer(0, 1200), help="override the station's keep_pass_data_months (0: keep "
+                   "forever, at most 1200)")
     s.add_argument("--dry-run", action="store_true", help="say what would go; remove nothing")
     rs.add_parser("mes-schema", help="print the JSON Schema of the line hooks' payloads (the MES contract)")
     p.set_defaults(func=main)
@@ -181,9 +186,7 @@ def prune(store, args) -> int:
     from compass_eol.results.retention import months_before, prune as apply
     from compass_eol.stations.config import load_station
     st = load_station(args.station)
-    months = st.retention.pass_data_months if args.months is None else args.months
-    if not 0 <= months <= 1200:
-        raise ValueError(f"--months {months}: expected 0..1200")
+    months = st.retention.pass_data_months if args.months is None else args.months   # both checked 0..1200
     if months == 0:
         print(f"retention: PASS units' data kept forever (keep_pass_data_months = 0): nothing pruned in {store.name}")
         return 0

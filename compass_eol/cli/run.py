@@ -53,9 +53,7 @@ class RunOptions:
 
 def options(args) -> RunOptions:
     mode = "golden" if args.golden or args.characterise else "engineering" if args.engineering else "production"
-    if args.characterise is not None and not 2 <= args.characterise <= 1000:
-        raise UsageError(f"--characterise {args.characterise}: from 2 to 1000 runs (25 or more recommended)")
-    repeat = args.characterise or max(1, args.repeat)
+    repeat = args.characterise or args.repeat          # each flag's range is its type's
     return RunOptions(args.station, args.recipe, args.serial, tuple(args.slot or ()), args.loop, args.endpoints,
                       args.data_dir, sim_options(args), args.operator, mode, repeat, bool(args.characterise))
 
@@ -319,6 +317,7 @@ def _stored_line(res, cfg) -> str:
 
 
 def add_parser(sub) -> None:
+    from .common import MAX_REPEAT, SEED_MAX, integer, path, seed
     p = sub.add_parser("run", help="calibrate and verify units on a station (the operator's command)",
                        epilog="Exit status: 0 PASS, 1 FAIL, 2 bad input or usage (a recipe the station cannot run, "
                        "a malformed serial, the wrong unit), 3 ERROR (the station), 4 ABORTED (operator or "
@@ -332,24 +331,25 @@ def add_parser(sub) -> None:
                    "repeat for each unit present (default: every slot)")
     p.add_argument("--loop", action="store_true",
                    help="unit after unit, asking for each serial number, until q or end of input; prints the tally")
-    p.add_argument("--endpoints", type=Path, help="a running `compass-eol sim`'s endpoints file")
-    p.add_argument("--data-dir", type=Path, help="override the station's data directory")
+    p.add_argument("--endpoints", type=path, help="a running `compass-eol sim`'s endpoints file")
+    p.add_argument("--data-dir", type=path, help="override the station's data directory")
     p.add_argument("--time-scale", type=time_scale, help="simulated station: fixture clock speed-up")
     p.add_argument("--unit-kind", choices=UNIT_KINDS,
                    help="simulated station: kind of unit")
-    p.add_argument("--unit-seed", type=int, help="simulated station: which unit of that kind")
+    p.add_argument("--unit-seed", type=seed, help=f"simulated station: which unit of that kind (0 to {SEED_MAX})")
     p.add_argument("--operator", default=os.environ.get("COMPASS_EOL_OPERATOR", ""),
                    help="operator id for the record (default $COMPASS_EOL_OPERATOR)")
     m = p.add_mutually_exclusive_group()
     m.add_argument("--golden", action="store_true",
                    help="a golden-unit check (--serial of one of the station's golden.units): no write-back; "
                    "GOLDEN-PASS/GOLDEN-FAIL against its baseline (exit 0/1); never in yield")
-    m.add_argument("--characterise", type=int, metavar="N",
-                   help="a golden unit's characterisation: N golden-mode runs (no write-back), then its proposed "
-                   "baseline and tolerances as a TOML table")
+    m.add_argument("--characterise", type=integer(2, MAX_REPEAT), metavar="N",
+                   help=f"a golden unit's characterisation: N golden-mode runs (2 to {MAX_REPEAT}, 25 or more "
+                   "recommended; no write-back), then its proposed baseline and tolerances as a TOML table")
     m.add_argument("--engineering", action="store_true",
                    help="run a recipe the station does not accept in production: marked ENGINEERING, never in yield")
-    p.add_argument("--repeat", type=int, default=1, metavar="N",
-                   help="run each unit N times in a row, the unit left on the fixture (gauge studies)")
+    p.add_argument("--repeat", type=integer(1, MAX_REPEAT), default=1, metavar="N",
+                   help=f"run each unit N times in a row (1 to {MAX_REPEAT}), the unit left on the fixture (gauge "
+                   "studies)")
     log_args(p)
     p.set_defaults(func=cmd_run)

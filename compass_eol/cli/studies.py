@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
-import csv
 from pathlib import Path
 
 from compass_eol.common.fileio import summary_stream
+
+from .common import integer
 
 
 def add_parsers(rs, window) -> None:
@@ -17,7 +18,8 @@ def add_parsers(rs, window) -> None:
                                         "(AIAG stability study)")
     s.add_argument("--serial", required=True, help="the golden unit")
     s.add_argument("--figure", action="append", help="a figure to chart (repeat; default: its baseline's figures)")
-    s.add_argument("--baseline", type=int, default=20, help="checks that set the limits (default 20)")
+    s.add_argument("--baseline", type=integer(2, 1000), default=20, help="checks that set the limits (default 20, "
+                   "2 to 1000)")
     _common(s, window, mode=False)
     s = rs.add_parser("agreement", help="attribute agreement of PASS/FAIL for units tested repeatedly: with "
                                         "itself and with a reference decision (kappa, effectiveness, miss and "
@@ -141,20 +143,23 @@ def agreement_cmd(store, args) -> int:
 
 
 def _reference_csv(path: Path) -> dict[str, str]:
+    """serial,reference rows, read row by row (bounded as every study CSV is): the first bad row ends it."""
+    from compass_eol.common.fileio import InputError, csv_rows
     from compass_eol.quality.msa import StudyError
+    from compass_eol.quality.study import MAX_CSV_BYTES
+    out: dict[str, str] = {}
     try:
-        with open(path, newline="", encoding="utf-8") as f:
-            rows = list(csv.DictReader(f))
-    except (OSError, UnicodeDecodeError) as e:
-        raise StudyError(f"{path}: cannot read: {getattr(e, 'strerror', None) or e}") from None
-    if not rows or not {"serial", "reference"} <= set(rows[0]):
+        for i, row in csv_rows(path, MAX_CSV_BYTES, "reference CSV"):
+            if not out and not {"serial", "reference"} <= set(row):
+                break
+            v = (row["reference"] or "").strip().upper()
+            if v not in ("PASS", "FAIL") or not (row["serial"] or "").strip():
+                raise StudyError(f"{path}: line {i}: a serial and a reference of PASS or FAIL")
+            out[row["serial"].strip()] = v
+    except InputError as e:
+        raise StudyError(str(e)) from None
+    if not out:
         raise StudyError(f"{path}: expected the columns serial, reference")
-    out = {}
-    for i, row in enumerate(rows, start=2):
-        v = (row["reference"] or "").strip().upper()
-        if v not in ("PASS", "FAIL") or not (row["serial"] or "").strip():
-            raise StudyError(f"{path}: line {i}: a serial and a reference of PASS or FAIL")
-        out[row["serial"].strip()] = v
     return out
 
 

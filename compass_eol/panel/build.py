@@ -13,13 +13,16 @@ TOKEN_ENV = "COMPASS_EOL_PANEL_TOKEN"
 
 def config_token(st) -> tuple[str | None, str]:
     """The configured token and where it came from (never the token itself in the second)."""
-    from .access import read_token_file
+    from .access import AccessError, read_token_file
     if os.environ.get(TOKEN_ENV):
         return os.environ[TOKEN_ENV], f"${TOKEN_ENV}"
     if st.panel.token_file:
         f = Path(st.panel.token_file)
         f = f if f.is_absolute() else Path(st.path).parent / f
-        return read_token_file(str(f)), f"{st.path}: panel.token_file"
+        try:
+            return read_token_file(str(f)), f"{st.path}: panel.token_file"
+        except AccessError as e:
+            raise AccessError(f"{st.path}: panel.token_file: {e}") from None
     return None, ""
 
 
@@ -38,7 +41,7 @@ def tls_files(st) -> tuple[str, str] | None:
 
 
 def build_panel(opened, bind: str = "127.0.0.1:8080", operator: str = "", mode: str = "production",
-                url_file: Path | None = None, first_seed: int | None = None):
+                first_seed: int | None = None):
     """Everything the panel serves for ``opened`` (an OpenStation): (app, control, access)."""
     from compass_eol.stations.names import check_operator
 
@@ -56,7 +59,7 @@ def build_panel(opened, bind: str = "127.0.0.1:8080", operator: str = "", mode: 
     sim = opened.simulator
     control = PanelControl(station, Hub(), Sim(sim, _next_seed(st, first_seed)) if sim else None, operator, mode)
     access = Access.for_bind(host, port, token, control.csrf, st.panel.hostnames, tls_files(st) is not None)
-    return create_app(control, access, lifespan=_lifespan(control, url_file)), control, access
+    return create_app(control, access, lifespan=_lifespan(control)), control, access
 
 
 def _next_seed(st, first_seed: int | None) -> int:
@@ -70,15 +73,13 @@ def token_file(st) -> Path:
     return st.data_dir / "panel" / f"token-{st.station_id}"
 
 
-def _lifespan(control, url_file: Path | None):
+def _lifespan(control):
     @contextlib.asynccontextmanager
     async def lifespan(app):
         await control.refresh_counters()
         yield
         if not control.hub.closed:
             await control.shutdown("the panel stopped")
-        if url_file is not None:
-            url_file.unlink(missing_ok=True)
     return lifespan
 
 

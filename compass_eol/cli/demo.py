@@ -21,7 +21,8 @@ def cmd_demo(args) -> int:
             data_dir=args.data_dir,
             sim=SimOptions(unit_kind=args.unit_kind),
             wait_prompts=False,
-        )
+        ),
+        args.stop,
     )
     print(f"operator panel (a shift of units from the browser): compass-eol panel --station {args.station} "
           f"--recipe {args.recipe}, then open http://127.0.0.1:8080/", flush=True)
@@ -34,4 +35,4 @@ def add_parser(sub) -> None:
     p.add_argument("--recipe", default="five_pose", help="recipe: a shipped name or a path (default: five_pose)")
     p.add_argument("--data-dir", type=Path, help="default: the station's (data/ in this folder)")
     p.add_argument("--unit-kind", choices=UNIT_KINDS)
-    p.set_defaults(func=cmd_demo)
+    p.set_defaults(func=cmd_demo, takes_stop=True)

@@ -4,8 +4,9 @@ Exit status: 0 success; 1 a benchmark missed a requirement; 2 bad input,
 insufficient data or an unusable result (one line on stderr says which file,
 line, column or parameter and why); 3 a device of the fixture or a store
 failed (the line names the device and what it was doing); 130 interrupted.
-``run``: 0 PASS, 1 FAIL, 2 bad input or usage, 3 ERROR, 4 ABORTED, 130
-interrupted at a prompt; with ``--loop`` the worst verdict of its units.
+``run``: 0 PASS, 1 FAIL, 2 bad input or usage, 3 ERROR, 4 ABORTED (also a
+stop by SIGINT, SIGTERM or SIGHUP at any moment); with ``--loop`` the worst
+verdict of its units.
 """
 
 from __future__ import annotations
@@ -98,9 +99,20 @@ def _log_setup(args) -> None:
         raise UsageError(f"--log-file {e}") from None
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+def main(argv: list[str] | None = None, stop=None) -> int:
+    """One command. ``stop``: the StopRequest that has held the stop signals since the program started;
+    a command that takes stop requests (``run``, ``demo``: ``args.stop``) keeps it, any other releases
+    it (the signals act as usual, one that came meanwhile now)."""
     try:
+        args = build_parser().parse_args(argv)
+    except BaseException:
+        if stop is not None:
+            stop.release()
+        raise
+    args.stop = stop if getattr(args, "takes_stop", False) else None
+    try:
+        if stop is not None and args.stop is None:
+            stop.release()
         if hasattr(args, "log_level"):
             _log_setup(args)
         return args.func(args)

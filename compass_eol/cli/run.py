@@ -16,7 +16,7 @@ import sys
 from collections import Counter
 from pathlib import Path
 
-from .common import (EXIT_ABORTED, EXIT_BAD_INPUT, EXIT_DEVICE, EXIT_FAIL, EXIT_INTERRUPTED, EXIT_OK, UNIT_KINDS,
+from .common import (EXIT_ABORTED, EXIT_BAD_INPUT, EXIT_DEVICE, EXIT_FAIL, EXIT_OK, UNIT_KINDS,
                      UsageError, log_args, sim_options, time_scale)
 
 #: Worst last: a loop's and a cycle's exit status is its worst unit's. WRONG UNIT: not the unit entered,
@@ -59,11 +59,22 @@ def options(args) -> RunOptions:
 
 
 def cmd_run(args) -> int:
-    return execute(options(args))
+    return execute(options(args), args.stop)
 
 
-def execute(opts: RunOptions) -> int:
-    """The station loaded once, the first units checked before anything starts, then the cycles."""
+def execute(opts: RunOptions, stop=None) -> int:
+    """The station loaded once, the first units checked before anything starts, then the cycles. SIGINT,
+    SIGTERM and SIGHUP, from the first moment to the last, stop the command (common/stop.py): the cycle
+    in progress is aborted with the fixture made safe, no other starts, exit 4. ``stop``: the program's
+    StopRequest, held since it started (None: one of its own)."""
+    if stop is None:
+        from compass_eol.common.stop import StopRequest
+        with StopRequest() as own:
+            return _execute(opts, own)
+    return _execute(opts, stop)
+
+
+def _execute(opts: RunOptions, stop) -> int:
     from compass_eol.stations.compose import open_station
     from compass_eol.stations.config import load_station
     from compass_eol.stations.names import check_operator
@@ -76,16 +87,20 @@ def execute(opts: RunOptions) -> int:
     from compass_eol.stations.compose import SimOptions
     with open_station(cfg, opts.recipe, endpoints=opts.endpoints, data_dir=opts.data_dir,
                       sim=opts.sim or SimOptions()) as opened:
+        if stop.requested:
+            return _stopped(stop, EXIT_ABORTED)
         if not _fixture_answers(opened.fixture):    # before any prompt, any motion, anything stored
             return EXIT_DEVICE
         from compass_eol.stations.production import Production
         from compass_eol.stations.progress import Progress
-        station = opened.station(Progress(sys.stderr), operator=opts.operator)
+        station = opened.station(Progress(sys.stderr), operator=opts.operator, signals=False)
+        stop.attach(station.stop)                   # a stop aborts the cycle in progress and starts no other
         kept: list = []
         try:
-            status = _cycles(opts, Production(station), first, kept)
+            status = _cycles(opts, Production(station), first, kept, stop)
         finally:
-            station.close()
+            stop.attach(None)
+            station.close(stop.reason or "the station program stopped")
     if opts.characterise:
         _print_proposal(opts.serial, kept)
     return status
@@ -152,36 +167,40 @@ def parse_slots(texts: tuple[str, ...], cfg) -> dict[int, str | None]:
     return out
 
 
-def _cycles(opts: RunOptions, prod, first, kept: list) -> int:
-    """Cycle after cycle (one without --loop); the exit status of the worst unit of all."""
-    import signal
-
+def _cycles(opts: RunOptions, prod, first, kept: list, stop) -> int:
+    """Cycle after cycle (one without --loop) until a stop request; the exit status of the worst unit of
+    all, and ABORTED (4) at least when the command was asked to stop."""
     from compass_eol.stations.production import RunRequest
+    from compass_eol.stations.signals import StopRequested
     tally: Counter = Counter()
-    if opts.loop:                       # at the prompt (the station idle and safe) these end the loop with its tally
-        for sig in (signal.SIGTERM, signal.SIGHUP):
-            signal.signal(sig, _interrupt)
     try:
-        while True:
-            units = first if first is not None else _ask_units(prod.cfg)
+        while not stop.requested:
+            units = first if first is not None else _ask_units(prod.cfg, stop)
             first = None
             if units is None:
                 break
             for _ in range(opts.repeat):
-                _cycle(opts, prod, RunRequest(units, opts.mode, opts.operator), tally, kept)
+                if stop.requested:
+                    break
+                _cycle(opts, prod, RunRequest(units, opts.mode, opts.operator), tally, kept, stop)
             if not opts.loop:
                 break
-    except KeyboardInterrupt:
-        if not opts.loop:
-            raise
-        _print_tally(tally)
-        return EXIT_INTERRUPTED
+    except StopRequested:               # at a prompt: the station idle and safe
+        pass
     if opts.loop:
-        _print_tally(tally)
-    return EXIT[max(tally, key=SEVERITY.index, default="PASS")]
+        _print_tally(tally, stop.reason)
+    worst = max(tally, key=SEVERITY.index, default="PASS")
+    if not stop.requested:
+        return EXIT[worst]
+    return _stopped(stop, EXIT[max(worst, "ABORTED", key=SEVERITY.index)])
 
 
-def _cycle(opts: RunOptions, prod, request, tally: Counter, kept: list) -> None:
+def _stopped(stop, status: int) -> int:
+    print(f"compass-eol: stopped: {stop.reason}; no other unit is started", file=sys.stderr, flush=True)
+    return status
+
+
+def _cycle(opts: RunOptions, prod, request, tally: Counter, kept: list, stop) -> None:
     """One cycle: the units' gates, the operator's steps, the run, a verdict line per unit (its record kept)."""
     import asyncio                      # here: importing it costs every other command (an offline fit) ~60 ms
     multi = prod.station.fixture.multi
@@ -196,7 +215,9 @@ def _cycle(opts: RunOptions, prod, request, tally: Counter, kept: list) -> None:
         tally["REFUSED"] += 1
     if not adm.runnable:
         return
-    _confirm_prompts(prod.station.recipe, opts.wait_prompts)
+    _confirm_prompts(prod.station.recipe, opts.wait_prompts, stop)
+    if stop.requested:                  # asked while the gates were asked: nothing has moved, nothing is run
+        return
     outcomes = asyncio.run(prod.run(adm))
     for u in outcomes:
         if u.result is None:
@@ -215,7 +236,7 @@ def _cycle(opts: RunOptions, prod, request, tally: Counter, kept: list) -> None:
                                     if u.result else f"slot {u.slot}: WRONG UNIT" for u in outcomes), flush=True)
 
 
-def _ask_units(cfg) -> dict[int, str | None] | None:
+def _ask_units(cfg, stop) -> dict[int, str | None] | None:
     """The next cycle's units from the operator (a one-unit station: one serial); None ends the loop."""
     from compass_eol.stations.names import BadNameError
     slots = cfg.fixture.all_slots
@@ -225,7 +246,8 @@ def _ask_units(cfg) -> dict[int, str | None] | None:
                if cfg.fixture.multi else PROMPT)
         while True:
             try:
-                text = input(ask).strip()
+                with stop.prompt():
+                    text = input(ask).strip()
             except EOFError:
                 return None
             if text in ("q", "quit"):
@@ -241,16 +263,21 @@ def _ask_units(cfg) -> dict[int, str | None] | None:
     return out
 
 
-def _confirm_prompts(recipe, wait: bool = True) -> None:
+def _confirm_prompts(recipe, wait: bool, stop) -> None:
     """The recipe's operator steps before motion: confirmed with Enter at a terminal, printed otherwise
-    (and by the demo, whose simulated fixture needs no hands)."""
+    (and by the demo, whose simulated fixture needs no hands). End of input at a step is a stop: the
+    unit is not run."""
     interactive = wait and sys.stdin.isatty()
     for i, p in enumerate(recipe.prompts):
         line = f"step {i + 1} of {len(recipe.prompts)}: {p.text}"
-        if interactive:
-            input(line + " [Enter when done] ")
-        else:
+        if not interactive:
             print(line, flush=True)
+            continue
+        try:
+            with stop.prompt():
+                input(line + " [Enter when done] ")
+        except EOFError:
+            stop.ask(f"end of input at step {i + 1}")
 
 
 def _fixture_answers(fixture) -> bool:
@@ -266,14 +293,11 @@ def _fixture_answers(fixture) -> bool:
     return not bad
 
 
-def _interrupt(signum, _frame):
-    raise KeyboardInterrupt
-
-
-def _print_tally(tally: Counter) -> None:
+def _print_tally(tally: Counter, stopped: str = "") -> None:
     n = sum(tally.values())
     shown = [v for v in SEVERITY if v not in RARE or v in tally]
-    print(f"{n} unit(s): " + ", ".join(f"{v} {tally.get(v, 0)}" for v in shown), flush=True)
+    print(f"{n} unit(s): " + ", ".join(f"{v} {tally.get(v, 0)}" for v in shown)
+          + (f"; stopped: {stopped}" if stopped else ""), flush=True)
 
 
 def _print_verdict(res, opts: RunOptions, cfg) -> None:
@@ -297,7 +321,8 @@ def _print_verdict(res, opts: RunOptions, cfg) -> None:
         print("nothing stored: no unit answered, so there is no unit run (the station's log has this event)",
               flush=True)
         return
-    print(f"report: {res.report}" if res.report else f"record: {res.run_dir / 'record.json'}")
+    if res.report or res.record_file:
+        print(f"report: {res.report}" if res.report else f"record: {res.record_file}")
     station = opts.station if not Path(opts.station).exists() else os.path.relpath(opts.station)
     hint = f"  (compass-eol results --station {station} show {r.serial})" if r.serial else ""
     print(_stored_line(res, cfg) + hint, flush=True)
@@ -309,8 +334,16 @@ def _stored_line(res, cfg) -> str:
     local = str(cfg.store_path) if str(cfg.store_path) in res.stored else None
     line = cfg.line_store if cfg.line_store and cfg.line_store in res.stored else None
     parts = [p for p in (local, line and display_url(line)) if p]
-    text = "stored: " + " and ".join(parts) if parts else "NOT STORED: the record is on disk; the store will take it " \
-                                                               "at the next start"
+    if parts:
+        text = "stored: " + " and ".join(parts)
+    elif res.record_file is None:
+        return ("NOT STORED and NO RECORD: neither the store nor the data disk took this run (see the warnings "
+                "above and the station's log, which has its verdict and what the unit holds)")
+    elif not res.spooled:
+        return (f"NOT STORED: the record is on disk ({res.record_file}) but could not be noted for the next "
+                "start (see the warnings above)")
+    else:
+        text = "NOT STORED: the record is on disk; the store will take it at the next start"
     if cfg.line_store and not line and local:
         text += "; spooled for the line database (compass-eol results sync)"
     return text
@@ -321,7 +354,8 @@ def add_parser(sub) -> None:
     p = sub.add_parser("run", help="calibrate and verify units on a station (the operator's command)",
                        epilog="Exit status: 0 PASS, 1 FAIL, 2 bad input or usage (a recipe the station cannot run, "
                        "a malformed serial, the wrong unit), 3 ERROR (the station), 4 ABORTED (operator or "
-                       "e-stop), 130 interrupted at a prompt; --loop and a multi-slot cycle: the worst verdict "
+                       "e-stop; also a stop by SIGINT, SIGTERM or SIGHUP at any moment, a prompt included); "
+                       "--loop and a multi-slot cycle: the worst verdict "
                        "of its units (ERROR > ABORTED > wrong unit > FAIL > PASS).")
     p.add_argument("--station", required=True, help="station config: a shipped name (sim, sim4) or a path")
     p.add_argument("--recipe", required=True, help="recipe: a shipped name (five_pose, fast, quick) or a path")
@@ -352,4 +386,4 @@ def add_parser(sub) -> None:
                    help=f"run each unit N times in a row (1 to {MAX_REPEAT}), the unit left on the fixture (gauge "
                    "studies)")
     log_args(p)
-    p.set_defaults(func=cmd_run)
+    p.set_defaults(func=cmd_run, takes_stop=True)

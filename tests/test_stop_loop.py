@@ -1,0 +1,185 @@
+"""A stop is a stop: SIGINT, SIGTERM and SIGHUP at any moment of a three-unit `run --loop` (the phases,
+the record, the prompt, between units, before the first unit) finish or abort the unit in progress
+with the fixture safe, start no other unit, and say so in the tally, the output and the exit status (4).
+
+The points are the loop's own output events (its progress lines and its prompts, read as they come),
+not wall times; the signals are real ones, sent to the real command; the fixture is read back over its
+own Modbus wires after every stop.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import selectors
+import signal
+import subprocess
+import time
+
+import pytest
+
+from compass_eol.cli.run import PROMPT
+
+from .test_station import QUICK, STATION
+from .test_station_core import CMD, ROOT, _fixture_state
+
+UNITS = 3
+POINTS = 20
+SIGNALS = (signal.SIGTERM, signal.SIGINT, signal.SIGHUP)
+TALLY = re.compile(r"(\d+) unit\(s\): ")
+
+
+@pytest.fixture(scope="module")
+def sim_ep(tmp_path_factory):
+    """`compass-eol sim` in its own process for the whole module: each loop connects to it by its
+    endpoints, and the test reads its axes back as any Modbus master would."""
+    ep = tmp_path_factory.mktemp("stopsim") / "ep.json"
+    p = subprocess.Popen(CMD + ["sim", "--station", str(STATION), "--endpoints", str(ep), "--time-scale", "40"],
+                         cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    while not ep.exists():
+        assert p.poll() is None and time.monotonic() < deadline, p.stderr.read()
+        time.sleep(0.05)
+    yield ep
+    p.send_signal(signal.SIGTERM)
+    p.communicate(timeout=30)
+
+
+class Loop:
+    """`run --loop` as a process: its stdout and stderr read as events (a progress or verdict line, or a
+    prompt), each prompt answered with Enter until UNITS units have been asked for, then `q`."""
+
+    def __init__(self, ep, data_dir):
+        self.p = subprocess.Popen(CMD + ["run", "--station", str(STATION), "--recipe", str(QUICK), "--loop",
+                                         "--endpoints", str(ep), "--data-dir", str(data_dir)],
+                                  cwd=ROOT, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                  stderr=subprocess.PIPE)
+        self.sel = selectors.DefaultSelector()
+        for f in (self.p.stdout, self.p.stderr):
+            os.set_blocking(f.fileno(), False)
+            self.sel.register(f, selectors.EVENT_READ)
+        self.text = {self.p.stdout: "", self.p.stderr: ""}
+        self.seen = {self.p.stdout: 0, self.p.stderr: 0}
+        self.events: list[str] = []
+        self.asked = 0
+
+    def events_until_end(self, stop_at: int | None = None, sig=None, timeout_s: float = 300.0):
+        """Read to the end; at event ``stop_at`` send ``sig``. Returns (exit status, stdout, stderr)."""
+        deadline = time.monotonic() + timeout_s
+        open_streams = 2
+        while open_streams:
+            assert time.monotonic() < deadline, f"no end after {timeout_s} s: {self.events[-3:]}"
+            for key, _ in self.sel.select(timeout=1.0):
+                chunk = os.read(key.fileobj.fileno(), 65536).decode(errors="replace")
+                if not chunk:
+                    self.sel.unregister(key.fileobj)
+                    open_streams -= 1
+                    continue
+                self.text[key.fileobj] += chunk
+                for ev in self._new_events(key.fileobj):
+                    if stop_at is not None and len(self.events) == stop_at:
+                        self.p.send_signal(sig)
+                    self.events.append(ev)
+                    if ev == PROMPT:
+                        self._answer()
+        self.p.wait(timeout=30)
+        return self.p.returncode, self.text[self.p.stdout], self.text[self.p.stderr]
+
+    def _new_events(self, stream):
+        """Whole lines since last time, and a prompt (which ends without a newline) as an event of its own."""
+        text = self.text[stream]
+        out = []
+        while True:
+            rest = text[self.seen[stream]:]
+            nl, pr = rest.find("\n"), rest.find(PROMPT)
+            if pr != -1 and (nl == -1 or pr < nl):
+                self.seen[stream] += pr + len(PROMPT)
+                out.append(PROMPT)
+            elif nl != -1:
+                line = rest[:nl].strip()
+                self.seen[stream] += nl + 1
+                if line:
+                    out.append(line)
+            else:
+                return out
+
+    def _answer(self):
+        self.asked += 1
+        try:
+            self.p.stdin.write(b"\n" if self.asked <= UNITS else b"q\n")
+            self.p.stdin.flush()
+        except BrokenPipeError:
+            pass                        # it has stopped: the prompt's answer is not needed
+
+
+@pytest.fixture(scope="module")
+def whole_loop(sim_ep, tmp_path_factory) -> list[str]:
+    """A loop of UNITS units with no signal: its events (and it ends PASS, exit 0)."""
+    loop = Loop(sim_ep, tmp_path_factory.mktemp("whole"))
+    code, out, err = loop.events_until_end()
+    assert code == 0 and f"{UNITS} unit(s): PASS {UNITS}" in out, out + err
+    return loop.events
+
+
+def _points(n_events: int) -> list[int]:
+    """Each signal at POINTS event indices spread over the whole loop, the three signals interleaved, so
+    that every region of the loop (start, phases, record, prompt, between units) gets each signal."""
+    total = POINTS * len(SIGNALS)
+    return [k * (n_events - 1) // (total - 1) for k in range(total)]
+
+
+@pytest.mark.parametrize("k", range(POINTS * len(SIGNALS)))
+def test_a_signal_at_any_point_of_a_loop_stops_it_with_the_fixture_safe(tmp_path, sim_ep, whole_loop, k):
+    sig = SIGNALS[k % len(SIGNALS)]
+    at = _points(len(whole_loop))[k]
+    where = whole_loop[at]
+    units_begun = sum(1 for e in whole_loop[:at + 1] if e == PROMPT)
+    loop = Loop(sim_ep, tmp_path / "d")
+    code, out, err = loop.events_until_end(stop_at=at, sig=sig)
+    assert "Traceback" not in out + err, err
+    assert code == 4, (where, code, out, err)
+    assert f"stopped: {sig.name} received" in out + err, (where, out)   # the tally, or after it (the last event)
+    (units,) = map(int, TALLY.findall(out))
+    assert units <= units_begun, (where, units, out)                   # no unit begun after the stop
+    records = [json.loads(p.read_text()) for p in (tmp_path / "d").glob("SIM*/*/record.json")]
+    records.sort(key=lambda r: r["started_utc"])
+    assert len(records) <= units and all(r["verdict"] in ("PASS", "ABORTED") for r in records), (where, out)
+    if records and records[-1]["verdict"] == "ABORTED":
+        assert records[-1]["reason"] == f"{sig.name} received", records[-1]["reason"]
+    elif records and len(records) == units_begun and where.endswith("] record"):
+        last = records[-1]
+        assert last["verdict"] == "PASS" and any(f"{sig.name} received" in p for p in last["problems"]), last
+    state = _fixture_state(sim_ep)
+    assert not any(s.moving for s in state.values()), (where, state)
+    assert abs(state["pitch"].position_deg) < 0.05 and abs(state["roll"].position_deg) < 0.05, (where, state)
+
+
+def test_a_signal_before_the_first_unit_is_exit_4_and_leaves_no_simulator_behind(tmp_path):
+    """The built-in simulator starting in its own process: a SIGTERM while it starts ends the command
+    with exit 4, no traceback, and the simulator's temporary folder removed."""
+    import tempfile
+    before = set(os.listdir(tempfile.gettempdir()))
+    p = subprocess.Popen(CMD + ["run", "--station", str(STATION), "--recipe", str(QUICK), "--data-dir",
+                                str(tmp_path / "d")], cwd=ROOT, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True)
+    _wait_for_child(p.pid)                  # the simulator's process exists: it is starting
+    p.send_signal(signal.SIGTERM)
+    out, err = p.communicate(timeout=120)
+    assert p.returncode == 4 and "Traceback" not in err, err
+    assert "stopped: SIGTERM received" in err and not (tmp_path / "d").exists(), err
+    left = {n for n in set(os.listdir(tempfile.gettempdir())) - before if n.startswith("compass-eol-sim-")}
+    assert not left, left
+
+
+def _wait_for_child(pid: int, timeout_s: float = 60.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        try:
+            with open(f"/proc/{pid}/task/{pid}/children") as f:
+                if f.read().split():
+                    return
+        except FileNotFoundError:
+            pass
+        time.sleep(0.01)
+    raise AssertionError("the simulator's process never started")

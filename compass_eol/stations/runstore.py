@@ -17,7 +17,7 @@ import dataclasses
 import json
 from pathlib import Path
 
-from compass_eol.common.fileio import atomic_write_text
+from compass_eol.common.fileio import atomic_write_text, read_text
 from compass_eol.results.writer import ResultsWriter
 
 from compass_eol.results.record import Verdict
@@ -31,6 +31,8 @@ INCOMPLETE = Verdict.INCOMPLETE
 #: database (connect 3 s, statement 5 s, socket watchdog 6 s).
 STORE_CALL_S = 15.0
 LOCAL_BUSY_S = 2.0
+#: The run marker and a note of an unstored run hold one path; a record, its runs' series included.
+MARKER_BYTES, RECORD_BYTES = 64 << 10, 256 << 20
 
 
 def store_doc(rec, final: bool) -> dict:
@@ -84,15 +86,15 @@ class RunStore:
         for half_written in self.data_dir.glob("..current-run.*.tmp"):     # killed while writing the marker
             half_written.unlink(missing_ok=True)
         if marker.exists():
-            run_dir = Path(marker.read_text(encoding="utf-8").strip())
+            run_dir = Path(read_text(marker, MARKER_BYTES, "run marker", regular=True).strip())
             n = remove_leftovers(run_dir) if run_dir.is_dir() else 0
             notes.append(f"an earlier run was cut short in {run_dir} ({n} temporary file(s) removed)")
             marker.unlink(missing_ok=True)
         spool = self.data_dir / ".unstored"
         for p in sorted(spool.glob("*.json")) if spool.is_dir() else []:
-            rec_path = Path(json.loads(p.read_text(encoding="utf-8"))["record"])
+            rec_path = Path(json.loads(read_text(p, MARKER_BYTES, "note of an unstored run", regular=True))["record"])
             if rec_path.exists():
-                self.w.save(json.loads(rec_path.read_text(encoding="utf-8")))
+                self.w.save(json.loads(read_text(rec_path, RECORD_BYTES, "record", regular=True)))
             p.unlink()
             notes.append(f"stored the record {rec_path} that an earlier run could not store")
         self.w.sync()

@@ -74,3 +74,29 @@ def sim_factory():
     for fx in started:
         fx.stop()
         assert not fx.errors, f"simulator tick raised: {fx.errors[0]!r}"
+
+
+@pytest.fixture
+def sim_ep(tmp_path):
+    """In-process simulated fixtures of stations/sim.toml and their endpoints files, for `run --endpoints`:
+    ``sim, ep = sim_ep(**sim_overrides)`` (time_scale 20 unless given); all are stopped after the test."""
+    import dataclasses
+
+    from compass_eol.sim.fixture import SimulatedFixture
+    from compass_eol.stations.config import load_station
+
+    started = []
+
+    def make(**over):
+        st = load_station(SIM_STATION)
+        sim = SimulatedFixture(st.fixture, dataclasses.replace(st.sim, **{"time_scale": 20.0, **over}))
+        sim.start()
+        started.append(sim)
+        ep = tmp_path / f"ep{len(started)}.json"
+        sim.write_endpoints(ep)
+        return sim, ep
+
+    yield make
+    for s in started:
+        s.stop()
+        assert not s.errors

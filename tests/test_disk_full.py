@@ -8,7 +8,6 @@ The tmpfs needs root (mount); CI runs as root. Elsewhere these tests skip, unles
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import os
 import sqlite3
@@ -17,8 +16,6 @@ import subprocess
 import pytest
 
 from compass_eol.fixture.protocol import compass_eol as compass_protocol
-from compass_eol.sim.fixture import SimulatedFixture
-from compass_eol.stations.config import load_station
 
 from .test_station import QUICK, STATION
 from .test_station_core import CMD, ROOT
@@ -42,19 +39,6 @@ def small_disk(tmp_path):
     subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={TMPFS_KB}k", "tmpfs", str(mnt)], check=True)
     yield mnt
     subprocess.run(["umount", "-l", str(mnt)], check=False)
-
-
-@pytest.fixture
-def sim_ep(tmp_path):
-    """An in-process simulated fixture (its unit's firmware read directly afterwards) and its endpoints."""
-    st = load_station(STATION)
-    sim = SimulatedFixture(st.fixture, dataclasses.replace(st.sim, time_scale=30.0))
-    sim.start()
-    ep = tmp_path / "ep.json"
-    sim.write_endpoints(ep)
-    yield sim, ep
-    sim.stop()
-    assert not sim.errors
 
 
 def _station(tmp_path, data_dir) -> str:
@@ -102,7 +86,7 @@ def _held_by_unit(sim) -> str:
 
 @pytest.mark.parametrize("phase", PHASES)
 def test_a_disk_that_fills_in_any_phase_loses_nothing_and_says_so(tmp_path, small_disk, sim_ep, phase):
-    sim, ep = sim_ep
+    sim, ep = sim_ep(time_scale=30.0)
     data = small_disk / "data"
     station = _station(tmp_path, data)
     code, out, err = _run_filling_at(station, ep, small_disk, phase)
@@ -130,7 +114,7 @@ def test_a_disk_that_fills_in_any_phase_loses_nothing_and_says_so(tmp_path, smal
 
 
 def test_a_disk_too_full_for_the_records_space_refuses_the_cycle_before_motion(tmp_path, small_disk, sim_ep):
-    sim, ep = sim_ep
+    sim, ep = sim_ep(time_scale=30.0)
     data = small_disk / "data"
     _fill(small_disk)
     code, out, err = _run_filling_at(_station(tmp_path, data), ep, small_disk, "(never)")

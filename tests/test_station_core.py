@@ -33,26 +33,6 @@ EXE = Path(sys.executable).with_name("compass-eol")
 CMD = [str(EXE)] if EXE.exists() else [sys.executable, "-m", "compass_eol"]
 
 
-@pytest.fixture
-def sim_ep(tmp_path):
-    """An in-process simulated fixture and its endpoints file, for `run --endpoints` in this process."""
-    started = []
-
-    def make(**over):
-        st = load_station(STATION)
-        sim = SimulatedFixture(st.fixture, dataclasses.replace(st.sim, **{"time_scale": 20.0, **over}))
-        sim.start()
-        started.append(sim)
-        ep = tmp_path / f"ep{len(started)}.json"
-        sim.write_endpoints(ep)
-        return sim, ep
-
-    yield make
-    for s in started:
-        s.stop()
-        assert not s.errors
-
-
 def run_cli(*args) -> int:
     return cli.main([str(a) for a in args])
 
@@ -279,18 +259,23 @@ def test_kill_9_in_any_phase_never_leaves_a_verdict_without_its_record(tmp_path,
 @pytest.fixture(scope="module")
 def sim_process(tmp_path_factory):
     """`compass-eol sim` in its own process, its commits slow enough (1 s wall) to be caught mid-way."""
-    ep = tmp_path_factory.mktemp("simproc") / "ep.json"
-    p = subprocess.Popen(CMD + ["sim", "--station", str(STATION), "--endpoints", str(ep), "--time-scale", "20",
-                                "--fault", "slow_commit:compass:20"], cwd=ROOT, stdout=subprocess.DEVNULL,
-                         stderr=subprocess.PIPE, text=True)
+    yield from sim_process_at(tmp_path_factory.mktemp("simproc") / "ep.json", "--time-scale", "20",
+                              "--fault", "slow_commit:compass:20")
+
+
+def sim_process_at(ep: Path, *args: str):
+    """`compass-eol sim --endpoints EP ARGS...` in its own process: yields its endpoints file once it is
+    written, then stops it (SIGTERM)."""
     import time
-    deadline = time.monotonic() + 30
+    p = subprocess.Popen(CMD + ["sim", "--station", str(STATION), "--endpoints", str(ep), *args], cwd=ROOT,
+                         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
     while not ep.exists():
         assert p.poll() is None and time.monotonic() < deadline, p.stderr.read()
         time.sleep(0.05)
     yield ep
     p.send_signal(signal.SIGTERM)
-    p.communicate(timeout=20)
+    p.communicate(timeout=30)
 
 
 def _fixture_state(ep):

@@ -22,7 +22,7 @@ import pytest
 from compass_eol.cli.run import PROMPT
 
 from .test_station import QUICK, STATION
-from .test_station_core import CMD, ROOT, _fixture_state
+from .test_station_core import CMD, ROOT, _fixture_state, sim_process_at
 
 UNITS = 3
 POINTS = 20
@@ -34,16 +34,7 @@ TALLY = re.compile(r"(\d+) unit\(s\): ")
 def sim_ep(tmp_path_factory):
     """`compass-eol sim` in its own process for the whole module: each loop connects to it by its
     endpoints, and the test reads its axes back as any Modbus master would."""
-    ep = tmp_path_factory.mktemp("stopsim") / "ep.json"
-    p = subprocess.Popen(CMD + ["sim", "--station", str(STATION), "--endpoints", str(ep), "--time-scale", "40"],
-                         cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 60
-    while not ep.exists():
-        assert p.poll() is None and time.monotonic() < deadline, p.stderr.read()
-        time.sleep(0.05)
-    yield ep
-    p.send_signal(signal.SIGTERM)
-    p.communicate(timeout=30)
+    yield from sim_process_at(tmp_path_factory.mktemp("stopsim") / "ep.json", "--time-scale", "40")
 
 
 class Loop:

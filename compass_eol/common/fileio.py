@@ -86,11 +86,16 @@ def check_output(path: str | os.PathLike, what: str = "file") -> Path:
         return path
     except OSError as e:
         raise InputError(f"{path}: cannot write {_a(what)} there: {e.strerror or e}") from None
+    _regular(path, st, what)
+    return path
+
+
+def _regular(path: Path, st: os.stat_result, what: str) -> None:
+    """InputError unless ``st`` is a regular file's: a directory, a device, a FIFO or a socket named."""
     if stat.S_ISDIR(st.st_mode):
         raise InputError(f"{path}: is a directory, not {_a(what)}")
     if not stat.S_ISREG(st.st_mode):
         raise InputError(f"{path}: is a device, FIFO or socket, not {_a(what)}")
-    return path
 
 
 def remove_written(path: str | os.PathLike, written: os.stat_result | None) -> bool:
@@ -125,10 +130,7 @@ def check_readable(path: str | os.PathLike, limit_bytes: int, what: str = "file"
         raise InputError(f"{path}: no such {what}") from None
     except OSError as e:
         raise InputError(f"{path}: cannot read: {e.strerror or e}") from None
-    if stat.S_ISDIR(st.st_mode):
-        raise InputError(f"{path}: is a directory, not {_a(what)}")
-    if not stat.S_ISREG(st.st_mode):
-        raise InputError(f"{path}: is a device, FIFO or socket, not {_a(what)}")
+    _regular(path, st, what)
     if st.st_size > limit_bytes:
         raise InputError(f"{path}: {st.st_size} bytes, more than the {what} may hold ({limit_bytes} bytes)")
     return path

@@ -136,11 +136,13 @@ def test_a_signal_at_any_point_of_a_loop_stops_it_with_the_fixture_safe(tmp_path
     records = [json.loads(p.read_text()) for p in (tmp_path / "d").glob("SIM*/*/record.json")]
     records.sort(key=lambda r: r["started_utc"])
     assert len(records) <= units and all(r["verdict"] in ("PASS", "ABORTED") for r in records), (where, out)
-    if records and records[-1]["verdict"] == "ABORTED":
-        assert records[-1]["reason"] == f"{sig.name} received", records[-1]["reason"]
-    elif records and len(records) == units_begun and where.endswith("] record"):
-        last = records[-1]
-        assert last["verdict"] == "PASS" and any(f"{sig.name} received" in p for p in last["problems"]), last
+    if where.startswith("[") and len(records) == units_begun:         # a unit's phases or its record phase
+        last, phase = records[-1], where.split("] ", 1)[1].split(":")[0]
+        aborted = last["verdict"] == "ABORTED" and last["reason"] == f"{sig.name} received"
+        noted = last["verdict"] == "PASS" and any(f"{sig.name} received" in p for p in last["problems"])
+        # in the phases it aborts the unit; once the safe state began (the record phase, or the end of the
+        # verification that the signal met) the unit is finished and its record notes the request
+        assert aborted or (noted and phase in ("verification", "record")), (where, last["verdict"], last["reason"])
     state = _fixture_state(sim_ep)
     assert not any(s.moving for s in state.values()), (where, state)
     assert abs(state["pitch"].position_deg) < 0.05 and abs(state["roll"].position_deg) < 0.05, (where, state)

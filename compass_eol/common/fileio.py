@@ -216,7 +216,7 @@ def input_file(path: str | os.PathLike, limit_bytes: int, what: str = "file", re
         if st is None or not stat.S_ISFIFO(st.st_mode):
             yield check_readable(path, limit_bytes, what)
             return
-    src = sys.stdin.buffer if is_stdio(path) else open(path, "rb")
+    src = sys.stdin.buffer if is_stdio(path) else _open_fifo(path)
     with tempfile.NamedTemporaryFile(prefix="compass-eol-input-", suffix=Path(str(path)).suffix or ".tmp") as tmp:
         try:
             copied = _copy_bounded(src, tmp, limit_bytes)
@@ -227,6 +227,48 @@ def input_file(path: str | os.PathLike, limit_bytes: int, what: str = "file", re
             raise InputError(f"{_name(path)}: more than the {what} may hold ({limit_bytes} bytes)")
         tmp.flush()
         yield Path(tmp.name)
+
+
+#: Seconds a FIFO is given to find its writer: a program that opens it later than that is not waited for.
+FIFO_WRITER_S = 10.0
+
+
+def _open_fifo(path: str | os.PathLike):
+    """A FIFO opened without waiting for a writer: open() would wait for ever, and retry through every
+    signal, while nothing writes. Its first bytes are waited for at most FIFO_WRITER_S (a FIFO no program
+    writes reads as empty then); from there it is read as it comes."""
+    import select
+    import time
+    fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
+    deadline = time.monotonic() + FIFO_WRITER_S
+    first = b""
+    while time.monotonic() < deadline:
+        select.select([fd], [], [], 0.05)
+        try:
+            first = os.read(fd, 1 << 16)
+        except BlockingIOError:         # a writer, nothing written yet
+            continue
+        if first:
+            break
+        time.sleep(0.05)                # no writer yet (or one that wrote nothing and went)
+    os.set_blocking(fd, True)
+    return _Prefixed(first, os.fdopen(fd, "rb"))
+
+
+class _Prefixed:
+    """A binary stream whose first bytes were already read."""
+
+    def __init__(self, first: bytes, rest):
+        self.first, self.rest = first, rest
+
+    def read(self, n: int = -1) -> bytes:
+        if self.first:
+            out, self.first = self.first[:n] if n >= 0 else self.first, self.first[n:] if n >= 0 else b""
+            return out
+        return self.rest.read(n)
+
+    def close(self) -> None:
+        self.rest.close()
 
 
 def _copy_bounded(src, dst, limit_bytes: int) -> int:

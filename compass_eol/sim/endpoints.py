@@ -20,7 +20,7 @@ def load_endpoints(path: str | Path) -> dict:
     if not Path(path).exists():
         raise ValueError(f"{path}: no endpoints file (is `compass-eol sim` running?)")
     try:
-        ep = json.loads(read_text(path, MAX_ENDPOINTS_BYTES, "endpoints file"))
+        ep = json.loads(read_text(path, MAX_ENDPOINTS_BYTES, "endpoints file", regular=True))
     except InputError as e:
         raise ValueError(str(e)) from None
     except json.JSONDecodeError as e:

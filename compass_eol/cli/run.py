@@ -11,6 +11,7 @@ PASS).
 from __future__ import annotations
 
 import dataclasses
+import errno
 import os
 import sys
 from collections import Counter
@@ -98,6 +99,13 @@ def _execute(opts: RunOptions, stop) -> int:
         kept: list = []
         try:
             status = _cycles(opts, Production(station), first, kept, stop)
+        except OSError as e:
+            if not _terminal_gone(e):
+                raise
+            if not stop.requested:      # its SIGHUP went to a shell that ignores it, or is still on its way
+                stop.ask("the terminal was closed")
+            _silence()                  # nothing more can be shown; the unit's record and store are written
+            status = EXIT_ABORTED
         finally:
             stop.attach(None)
             station.close(stop.reason or "the station program stopped")
@@ -195,9 +203,31 @@ def _cycles(opts: RunOptions, prod, first, kept: list, stop) -> int:
     return _stopped(stop, EXIT[max(worst, "ABORTED", key=SEVERITY.index)])
 
 
+#: What writing to or reading from a terminal that was closed (SIGHUP) raises.
+TERMINAL_GONE = (errno.EIO, errno.EPIPE, errno.ENXIO)
+
+
 def _stopped(stop, status: int) -> int:
-    print(f"compass-eol: stopped: {stop.reason}; no other unit is started", file=sys.stderr, flush=True)
+    try:
+        print(f"compass-eol: stopped: {stop.reason}; no other unit is started", file=sys.stderr, flush=True)
+    except OSError:
+        _silence()
     return status
+
+
+def _terminal_gone(e: OSError) -> bool:
+    """Whether ``e`` is a read or write on the operator's terminal after it was closed (or on a pipe whose
+    reader has gone): the station's own files and devices raise theirs inside the run, never up to here.
+    (A hung-up terminal no longer answers isatty: the errno is what tells.)"""
+    return e.errno in TERMINAL_GONE
+
+
+def _silence() -> None:
+    """stdout and stderr to /dev/null: the terminal they went to was closed."""
+    null = os.open(os.devnull, os.O_WRONLY)
+    for fd in (1, 2):
+        os.dup2(null, fd)
+    os.close(null)
 
 
 def _cycle(opts: RunOptions, prod, request, tally: Counter, kept: list, stop) -> None:
@@ -228,6 +258,8 @@ def _cycle(opts: RunOptions, prod, request, tally: Counter, kept: list, stop) ->
         _print_verdict(u.result, opts, prod.cfg)
         for w in u.warnings:
             print(f"compass-eol: warning: {w}", flush=True)
+        if u.result.run_dir is None and stop.requested and u.result.record.verdict == "ABORTED":
+            continue                    # stopped before a unit answered: no unit was run, none is counted
         tally[u.result.record.verdict] += 1
         if opts.characterise:
             kept.append(u.result.record)
@@ -249,6 +281,11 @@ def _ask_units(cfg, stop) -> dict[int, str | None] | None:
                 with stop.prompt():
                     text = input(ask).strip()
             except EOFError:
+                return None
+            except OSError as e:        # the terminal was closed; its SIGHUP may still be on its way
+                if not _terminal_gone(e):
+                    raise
+                stop.ask("the terminal was closed")
                 return None
             if text in ("q", "quit"):
                 return None
@@ -278,6 +315,10 @@ def _confirm_prompts(recipe, wait: bool, stop) -> None:
                 input(line + " [Enter when done] ")
         except EOFError:
             stop.ask(f"end of input at step {i + 1}")
+        except OSError as e:
+            if not _terminal_gone(e):
+                raise
+            stop.ask("the terminal was closed")
 
 
 def _fixture_answers(fixture) -> bool:

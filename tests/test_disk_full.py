@@ -97,6 +97,8 @@ def test_a_disk_that_fills_in_any_phase_loses_nothing_and_says_so(tmp_path, smal
     (rec_path,) = data.glob("SIM*/*/record.json")
     rec = json.loads(rec_path.read_text())
     assert rec["verdict"] == "ERROR" and "is full" in rec["reason"], rec["reason"]
+    failed = [p["name"] for p in rec["phases"] if p["status"] == "error" and p["name"] != "safe state"]
+    assert rec["phase"] == (failed[0] if failed else "record"), (rec["phase"], rec["phases"])   # where it was
     held = rec["params"]["held"]
     assert held["crc32"] == _held_by_unit(sim), (held, phase)            # what the unit really holds
     if "stored: " in out:

@@ -176,3 +176,38 @@ def _wait_for_child(pid: int, timeout_s: float = 60.0) -> None:
             pass
         time.sleep(0.01)
     raise AssertionError("the simulator's process never started")
+
+
+def test_a_closed_terminal_stops_the_loop_with_exit_4(tmp_path, sim_ep):
+    """The operator's terminal closes (its SIGHUP went to a shell that ignores it): reads and writes on it
+    fail with EIO. The unit in progress is finished and stored, no other starts, exit 4, no traceback."""
+    import pty
+    master, slave = pty.openpty()
+    p = subprocess.Popen(CMD + ["run", "--station", str(STATION), "--recipe", str(QUICK), "--loop", "--endpoints",
+                                str(sim_ep), "--data-dir", str(tmp_path / "d")], cwd=ROOT, stdin=slave,
+                         stdout=slave, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    os.close(slave)
+    os.write(master, b"\n\n\n")                      # three units asked for at once
+    for line in p.stderr:
+        if "] calibration: pose 2" in line:
+            os.close(master)                         # the terminal is gone
+            break
+    err = p.stderr.read()
+    p.wait(timeout=120)
+    assert p.returncode == 4 and "Traceback" not in err and "Input/output error" not in err, err
+    records = list((tmp_path / "d").glob("SIM*/*/record.json"))
+    assert len(records) == 1, records                # the unit in progress, and no other
+    state = _fixture_state(sim_ep)
+    assert not any(s.moving for s in state.values())
+
+
+def test_an_input_fifo_nobody_writes_is_one_line_not_a_wait_for_ever(tmp_path, monkeypatch, capsys):
+    from compass_eol.cli import main
+    from compass_eol.common import fileio
+    monkeypatch.setattr(fileio, "FIFO_WRITER_S", 0.5)
+    fifo = tmp_path / "in.csv"
+    os.mkfifo(fifo)
+    assert main(["fit", str(fifo), "--method", "dynamic", "-o", str(tmp_path / "p.json")]) == 2
+    assert f"{fifo}: empty file" in capsys.readouterr().err
+    assert main(["doctor", "--station", str(STATION), "--endpoints", str(fifo)]) == 2
+    assert "FIFO" in capsys.readouterr().err and not (tmp_path / "p.json").exists()

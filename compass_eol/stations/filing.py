@@ -231,9 +231,11 @@ class Filing:
         """The data disk is full: the run is an ERROR naming it, and the space kept for the record is
         given back for it."""
         where = f"the data disk of {self.cfg.data_dir.resolve()} is full: {', '.join(full)} could not be written"
-        if rec.verdict != verdicts.ERROR or rec.reason.startswith("the data disk of "):
+        if rec.verdict != verdicts.ERROR:
             rec.verdict, rec.phase, rec.reason = verdicts.ERROR, "record", where
-        else:                               # an ERROR of a phase stands; the disk is named beside it
+        elif rec.phase == "record" and rec.reason.startswith("the data disk of "):
+            rec.reason = where              # what else the record phase could not write
+        else:                               # a phase's ERROR stands (it may be the disk's too); named beside it
             rec.problems.append(where)
         released = await store.release_reserve()
         log.error("%s run %s: %s; %s", rec.serial or "(unidentified)", rec.run_id, where,
@@ -243,14 +245,15 @@ class Filing:
         """record.json, first of all. On a full disk: the reserve released (if it was not yet), then the
         record without its plot series (the store and the data files keep them); without its record a
         verdict is not final: the run is an ERROR."""
+        released = False
         while True:
             try:
                 await off_loop("writing the record", 30.0, rec.save, run_dir / "record.json")
                 return True
             except Exception as e:
-                if disk_full(e) and "the record" not in full:
-                    full.append("the record")
-                    await self._disk_full(rec, full, store)
+                if disk_full(e) and not released:   # into the space kept for it (its first write failed)
+                    released = True
+                    await self._disk_full(rec, full or ["the record (at first)"], store)
                     continue
                 if disk_full(e) and rec.series:
                     rec.series = {}
@@ -258,7 +261,8 @@ class Filing:
                     continue
                 rec.problems.append(f"the record could not be written: {e}")
                 rec.verdict, rec.phase = verdicts.ERROR, "record"
-                rec.reason = f"the record could not be written to {run_dir}: {str(e).splitlines()[0]}"
+                rec.reason = (f"the data disk of {self.cfg.data_dir.resolve()} is full: " if disk_full(e) else "") + \
+                    f"the record could not be written to {run_dir}: {str(e).splitlines()[0]}"
                 log.error("%s run %s: NO RECORD: %s; the unit holds %s", rec.serial or "(unidentified)", rec.run_id,
                           rec.reason, rec.params.get("held", "what it held before"))
                 return False

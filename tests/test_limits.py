@@ -268,6 +268,7 @@ def test_a_log_file_reached_through_a_link_stays_a_link_when_it_is_rotated(tmp_p
     (["sim", "--station", "sim", "--duration", "nan"], "--duration"),
     (["sim", "--station", "sim", "--duration", "inf"], "--duration"),
     (["sim", "--station", "sim", "--duration", "0"], "--duration"),
+    (["sim", "--station", "sim", "--duration", "1e23"], "--duration"),
     (["sim", "--station", "sim", "--seed", "-1"], "--seed"),
     (["sim", "--station", "sim", "--unit-seed", "-1"], "--unit-seed"),
     (["sim", "--station", "sim", "--endpoints", ""], "--endpoints"),

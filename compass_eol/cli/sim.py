@@ -90,6 +90,7 @@ def add_parser(sub) -> None:
     p.add_argument("--serial", help="serial number the unit reports")
     p.add_argument("--fault", action="append", metavar="SPEC",
                    help="inject a fault, kind[:target][:value][@time] (see docs/protocols.md); repeatable")
-    p.add_argument("--duration", type=positive(), help="stop after this many wall seconds (more than 0)")
+    p.add_argument("--duration", type=positive(366 * 86400.0),
+                   help="stop after this many wall seconds (more than 0, at most a year)")
     log_args(p)
     p.set_defaults(func=cmd_sim)

@@ -177,7 +177,7 @@ def test_four_stations_on_one_postgresql_show_on_the_line_dashboard_and_a_stoppe
         stations[1].stop()
         assert stations[1].proc.returncode is not None
         wait(d, lambda d: _cards(d)["LST-2"]["state"] == "down", "LST-2 down", HEARTBEAT_S)
-        assert _order(d)[0] == "LST-2" and "the station program stopped" in _cards(d)["LST-2"]["text"]
+        assert _order(d)[0] == "LST-2" and "SIGTERM received" in _cards(d)["LST-2"]["text"]   # why it stopped
         assert all(_cards(d)[f"LST-{k}"]["state"] == "idle" for k in (1, 3, 4))
     finally:
         stop_watch.set()

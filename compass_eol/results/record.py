@@ -71,7 +71,8 @@ class WrittenParams(TypedDict, total=False):
     crc32: str
     committed: bool
     write_back_error: str
-    #: What the unit reports holding after the run: {source, crc32}, or {error}.
+    #: What the unit reports holding after the run: {source, crc32} (and busy: true when it was still writing
+    #: its flash as the station stopped waiting, safety.commit_timeout_s), or {error}.
     held: dict
 
 

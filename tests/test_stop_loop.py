@@ -123,7 +123,7 @@ def _points(n_events: int) -> list[int]:
 @pytest.mark.parametrize("k", range(POINTS * len(SIGNALS)))
 def test_a_signal_at_any_point_of_a_loop_stops_it_with_the_fixture_safe(tmp_path, sim_ep, whole_loop, k):
     sig = SIGNALS[k % len(SIGNALS)]
-    at = _points(len(whole_loop))[k]
+    at = _points(len(whole_loop) - 1)[k]    # not the tally: the command may be gone before a signal then
     where = whole_loop[at]
     units_begun = sum(1 for e in whole_loop[:at + 1] if e == PROMPT)
     loop = Loop(sim_ep, tmp_path / "d")

@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint bench clean
+.PHONY: demo test test-wheel lint bench clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -19,6 +19,10 @@ demo: $(STAMP)
 # the linter first: a finding fails the build before the suite's half hour
 test: lint
 	$(BIN)/python -m pytest -q
+
+# the wheel lane alone: build the wheel, install it with [all] into a fresh venv, run it from an empty folder
+test-wheel: $(STAMP)
+	$(BIN)/python -m pytest -q -m wheel tests/test_wheel.py
 
 lint: $(STAMP)
 	$(BIN)/ruff check compass_eol tests

@@ -1,0 +1,175 @@
+"""The wheel is what ships: build it from a copy of this checkout, install it with ``[all]`` into a fresh
+venv outside the checkout, and run it from an empty folder as a new user would: ``init``, ``demo``,
+``doctor``, ``results report`` and the panel (its page, its catalogues, a unit through the API).
+
+An editable install serves the package from the checkout and hides a file the wheel leaves out (the
+panel's catalogues once were); this lane sees only what a factory PC gets. ``make test-wheel`` runs it
+alone. It needs pip to reach an index (or its cache) for the build backend and the dependencies."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+import urllib.request
+import zipfile
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGE = ROOT / "compass_eol"
+#: What the copy of the checkout leaves out: built and cached files, never part of a wheel's source.
+NOT_SOURCE = shutil.ignore_patterns(".venv", ".git", "build", "dist", "*.egg-info", "__pycache__", "*.pyc",
+                                    ".pytest_cache", "data", "out")
+pytestmark = pytest.mark.wheel
+
+
+def _run(cmd: list, cwd: Path, env: dict, timeout_s: float = 900.0, ok: bool = True) -> subprocess.CompletedProcess:
+    done = subprocess.run([str(c) for c in cmd], cwd=cwd, env=env, capture_output=True, text=True,
+                          timeout=timeout_s)
+    if ok:
+        assert done.returncode == 0, f"{' '.join(map(str, cmd))}: exit {done.returncode}\n{done.stdout}\n{done.stderr}"
+    return done
+
+
+def _data_files() -> set[str]:
+    """Every file of the package that is not Python source: each must be in the wheel."""
+    return {p.relative_to(ROOT).as_posix() for p in PACKAGE.rglob("*")
+            if p.is_file() and "__pycache__" not in p.parts and p.suffix not in (".py", ".pyc")}
+
+
+@pytest.fixture(scope="module")
+def installed(tmp_path_factory) -> dict:
+    """The wheel, built from a copy of the checkout, installed with [all] into a fresh venv."""
+    top = tmp_path_factory.mktemp("wheel-lane")
+    source, dist, venv = top / "source", top / "dist", top / "venv"
+    shutil.copytree(ROOT, source, ignore=NOT_SOURCE)
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV", "PYTHONHOME")}
+    env["PIP_DISABLE_PIP_VERSION_CHECK"] = "1"
+    _run([sys.executable, "-m", "pip", "wheel", "--quiet", "--no-deps", "-w", dist, source], top, env)
+    wheel = next(dist.glob("compass_eol-*.whl"))
+    base = getattr(sys, "_base_executable", sys.executable)
+    _run([base, "-m", "venv", venv], top, env)
+    _run([venv / "bin" / "python", "-m", "pip", "install", "--quiet", f"{wheel}[all]"], top, env)
+    env["PATH"] = f"{venv / 'bin'}{os.pathsep}{env.get('PATH', '')}"
+    empty = top / "line"
+    empty.mkdir()
+    return {"wheel": wheel, "venv": venv, "env": env, "cwd": empty, "python": venv / "bin" / "python"}
+
+
+def test_the_wheel_holds_every_data_file_of_the_package(installed):
+    with zipfile.ZipFile(installed["wheel"]) as whl:
+        names = set(whl.namelist())
+    missing = sorted(_data_files() - names)
+    assert not missing, f"the wheel leaves out {len(missing)} package file(s): {missing[:10]}"
+
+
+def test_the_installed_package_is_the_wheel_not_the_checkout(installed):
+    where = _run([installed["python"], "-c", "import compass_eol; print(compass_eol.__file__)"],
+                 installed["cwd"], installed["env"]).stdout.strip()
+    assert str(installed["venv"]) in where and str(ROOT) not in where
+
+
+def test_demo_doctor_and_report_run_from_an_empty_folder(installed):
+    cwd, env = installed["cwd"], installed["env"]
+    _run(["compass-eol", "init", "bench"], cwd, env)
+    demo = _run(["compass-eol", "demo", "--recipe", "quick", "--data-dir", "demo-data"], cwd, env)
+    assert "PASS" in demo.stdout, demo.stdout
+    doctor = _run(["compass-eol", "doctor", "--station", "sim", "--json"], cwd, env, ok=False)
+    assert doctor.returncode == 0, doctor.stdout + doctor.stderr
+    assert json.loads(doctor.stdout), doctor.stdout
+    listed = _run(["compass-eol", "results", "--store", "demo-data/results.sqlite", "list", "--json"], cwd, env)
+    serial = json.loads(listed.stdout.splitlines()[0])["serial"]      # one JSON object per line
+    _run(["compass-eol", "results", "--store", "demo-data/results.sqlite", "report", serial, "-o", "report.html"], cwd, env)
+    page = (cwd / "report.html").read_text()
+    assert serial in page and "PASS" in page
+
+
+def _panel(installed, tmp: Path) -> tuple[subprocess.Popen, str]:
+    station = tmp / "station.toml"
+    # a line controller's start: the station names it (docs/panel.md)
+    station.write_text((PACKAGE / "stations" / "sim.toml").read_text().replace("[panel]\n", "[panel]\nremote_start = true\n", 1))
+    url_file = tmp / "url"
+    proc = subprocess.Popen(["compass-eol", "panel", "--station", station, "--recipe", "quick", "--bind",
+                             "127.0.0.1:0", "--url-file", url_file, "--data-dir", tmp / "panel-data"],
+                            cwd=installed["cwd"], env=installed["env"], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while not (url_file.exists() and url_file.read_text().strip()):
+        assert proc.poll() is None, f"the panel exited {proc.returncode}: {proc.stderr.read()}"
+        assert time.monotonic() < deadline, "the panel wrote no URL in 120 s"
+        time.sleep(0.1)
+    return proc, url_file.read_text().strip().rstrip("/")
+
+
+def _get(url: str) -> tuple[int, bytes]:
+    try:
+        with urllib.request.urlopen(url, timeout=20) as r:
+            return r.status, r.read()
+    except urllib.error.HTTPError as e:
+        return e.code, b""
+
+
+def test_the_installed_panel_serves_its_page_and_catalogues_and_runs_a_unit(installed, tmp_path):
+    proc, url = _panel(installed, tmp_path)
+    try:
+        status, page = _get(url + "/")
+        assert status == 200
+        for lang in ("en", "de", "zh-CN"):
+            status, body = _get(f"{url}/static/i18n/{lang}.json")
+            assert status == 200, f"/static/i18n/{lang}.json answered {status}"
+            assert json.loads(body)
+        for name in ("panel.js", "screens.js", "input.js", "plot.js", "panel.css"):
+            assert _get(f"{url}/static/{name}")[0] == 200, name
+        _page_speaks_its_catalogue(url)
+        _unit_through_the_api(installed, url)
+    finally:
+        proc.terminate()
+        proc.wait(60)
+    assert proc.returncode == 0, proc.stderr.read()
+
+
+#: Run inside the installed venv: the package's own API client claims control, starts one unit and
+#: waits for its verdict (a line controller's start: the station names remote_start).
+API_UNIT = """
+import json, sys
+from compass_eol.panel.harness import ApiClient
+client = ApiClient(sys.argv[1])
+assert client.claim("lane", "wheel-lane") == 200
+client.wait(lambda s: s["state"] == "ready", "ready", 60)
+serial = client.state()["unit_on_fixture"]["1"]
+status, doc = client.call("/api/start", {"units": {"1": serial}})
+assert status == 200, (status, doc)
+s = client.wait(lambda s: s["state"] == "done", "done", 300)
+print(json.dumps([u.get("verdict") for u in s["units"]]))
+"""
+
+
+def _page_speaks_its_catalogue(url: str) -> None:
+    """The page in Chromium: the header drawn from the catalogue (a missing catalogue leaves raw keys such
+    as ``link.up`` and no header)."""
+    from compass_eol.panel.browser import BrowserMissing, chromium
+    from compass_eol.panel.pagedriver import wait
+
+    from .pg import require_service
+    try:
+        d = chromium(1280, 720)
+    except BrowserMissing as e:
+        require_service(str(e))
+    try:
+        d.get(url + "/")
+        wait(d, lambda d: d.execute_script("return document.getElementById('link').textContent") == "connected",
+             "the header's link state from the catalogue")
+        text = d.execute_script("return document.body.innerText")
+        assert "link.up" not in text and "seat.claim" not in text, text[:400]
+    finally:
+        d.quit()
+
+
+def _unit_through_the_api(installed, url: str) -> None:
+    done = _run([installed["python"], "-c", API_UNIT, url], installed["cwd"], installed["env"])
+    assert json.loads(done.stdout.strip().splitlines()[-1]) == ["PASS"], done.stdout

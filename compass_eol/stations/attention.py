@@ -29,6 +29,9 @@ class Need(enum.StrEnum):
     DRIVE_ALARM = "drive alarm"
     AXIS_STUCK = "axis stuck"
     DEVICE_SILENT = "device not answering"
+    #: The stage found off level, or a run cut short (the program killed, the power lost), between cycles:
+    #: the station's safe state and homing first, by a person's held start (the panel's recovery).
+    SAFE_STATE = "safe state"
 
 
 @dataclasses.dataclass(frozen=True)

@@ -8,7 +8,8 @@ directory, and imported from the record file at the next start. Each cycle
 opens with space kept on the data disk for its records (stations/reserve.py):
 a disk that fills during the run still takes the record and that note. A run that
 is killed leaves a ``.current-run`` marker; the next start removes the
-temporary files it left.
+temporary files it left (``cut_short`` names that run before then, for a front end
+that must say so).
 """
 
 from __future__ import annotations
@@ -46,6 +47,42 @@ def store_doc(rec, final: bool) -> dict:
     doc["verdict"] = INCOMPLETE
     doc["phase"] = rec.phase_now
     return doc
+
+
+@dataclasses.dataclass(frozen=True)
+class CutShort:
+    """A run begun and never finished (the program killed, the power lost): its row stays INCOMPLETE with
+    the phase it reached, since no record was written and no verdict is made up for it."""
+
+    serial: str
+    #: Its run id (the run folder's name if the store has no row for it).
+    run_id: str
+    phase: str
+    run_dir: str
+
+
+def cut_short(data_dir: Path, store_path: Path) -> CutShort | None:
+    """The run the ``.current-run`` marker names, if the local store does not hold it finished (blocking:
+    call it off the loop). None when there is no marker, or its run was stored with a verdict (killed
+    after the store took it: only the marker was left)."""
+    from compass_eol.results.record import run_folder
+    from compass_eol.results.store import SqliteStore
+    marker = Path(data_dir) / ".current-run"
+    if not marker.is_file():
+        return None
+    run_dir = Path(read_text(marker, MARKER_BYTES, "run marker", regular=True).strip())
+    serial, row = run_dir.parent.name, None
+    if Path(store_path).is_file():
+        store = SqliteStore(store_path, create=False, busy_timeout_s=LOCAL_BUSY_S)
+        try:         # an INCOMPLETE row has no run_dir yet: its folder is named by its start and id
+            row = next((r for r in store.history(serial)
+                        if run_folder(serial, r["started_utc"], r["run_id"]).name == run_dir.name), None)
+        finally:
+            store.close()
+    if row is not None and row["verdict"] != INCOMPLETE:
+        return None
+    phase = (row or {}).get("phase") or ""
+    return CutShort(serial, row["run_id"] if row else run_dir.name, phase, str(run_dir))
 
 
 class RunStore:

@@ -115,6 +115,9 @@ def _check_migrated(s, doc) -> None:
     s.add_event({"event_id": "e1", "station_id": "SIM-01", "kind": "ack", "figure": "hard_iron_x_uT",
                  "run_id": "run-000001", "recorded_utc": "2026-12-17T00:00:00+00:00", "by_whom": "Q", "cause": "c"})
     assert s.events("SIM-01")[0]["cause"] == "c" and [h["verdict"] for h in s.history("SN00002")] == ["PASS"]
+    s.add_station_event({"event_id": "s1", "station_id": "SIM-01", "kind": "sign-in", "outcome": "ok",
+                         "screen": "127.0.0.1", "recorded_utc": "2026-12-17T00:00:01+00:00"})
+    assert [(e["kind"], e["outcome"]) for e in s.station_events("SIM-01")] == [("sign-in", "ok")]
 
 
 @pytest.mark.parametrize("version", [1, 2, 3, 4])

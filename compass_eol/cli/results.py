@@ -64,6 +64,13 @@ def add_parser(sub) -> None:
                    "forever, at most 1200)")
     s.add_argument("--dry-run", action="store_true", help="say what would go; remove nothing")
     rs.add_parser("mes-schema", help="print the JSON Schema of the line hooks' payloads (the MES contract)")
+    from compass_eol.results.station_events import EventKind
+    s = rs.add_parser("events", help="what technicians did at stations that were down: sign-ins, wrong PINs, "
+                                     "lockouts, resets, checks, sign-outs; oldest first")
+    s.add_argument("--station-id", help="only this station's events")
+    _window(s)
+    s.add_argument("--kind", choices=tuple(EventKind), help="only this kind of event")
+    s.add_argument("--json", action="store_true", help="one JSON object per event, one per line")
     p.set_defaults(func=main)
 
 
@@ -114,7 +121,7 @@ def main(args) -> int:
     store = _store(args)
     try:
         return {"show": show, "list": list_runs, "report": report, "export": export, "summary": summary,
-                "prune": prune,
+                "prune": prune, "events": station_events,
                 **quality.COMMANDS, **studies.COMMANDS}[args.results_command](store, args)
     finally:
         store.close()
@@ -155,6 +162,24 @@ def list_runs(store, args) -> int:
     for r in rows:
         print(f"{r['serial']:<14} " + _row(r))
     print(f"{len(rows)} run(s), newest first")
+    return 0
+
+
+def station_events(store, args) -> int:
+    """The technicians' acts (results/station_events.py), oldest first: a table, or JSON lines."""
+    since, until = instants(args)
+    rows = store.station_events(args.station_id, since, args.kind, until)
+    if args.json:
+        for r in rows:
+            print(json.dumps(r, ensure_ascii=False))
+        return 0
+    cols = set(store.STATION_EVENT_COLUMNS)
+    print(f"{'recorded (UTC)':<32} {'station':<10} {'kind':<10} {'outcome':<14} {'screen':<24} detail")
+    for r in rows:
+        detail = "; ".join(f"{k}={v}" for k, v in r.items() if k not in cols)
+        print(f"{r['recorded_utc']:<32} {r['station_id']:<10} {r['kind']:<10} {r['outcome']:<14} "
+              f"{r['screen']:<24} {detail}".rstrip())
+    print(f"{len(rows)} event(s), oldest first")
     return 0
 
 

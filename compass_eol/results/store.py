@@ -20,7 +20,7 @@ from pathlib import Path
 from .record import Mode, RunRecord
 from .secrets import display_url, scrub
 
-SCHEMA_VERSION = 5
+SCHEMA_VERSION = 6
 TABLES = [
     """CREATE TABLE IF NOT EXISTS schema_version (version INTEGER NOT NULL)""",
     """CREATE TABLE IF NOT EXISTS runs (
@@ -75,6 +75,17 @@ TABLES = [
         pruned_utc TEXT NOT NULL,
         series_bytes INTEGER NOT NULL,
         files TEXT NOT NULL)""",
+    # what a technician did at a station that was down (issue 33): sign-ins, wrong PINs, lockouts, resets,
+    # checks, sign-outs; append-only, never the PIN
+    """CREATE TABLE IF NOT EXISTS station_events (
+        event_id TEXT PRIMARY KEY,
+        station_id TEXT NOT NULL,
+        kind TEXT NOT NULL,
+        outcome TEXT NOT NULL,
+        screen TEXT NOT NULL,
+        recorded_utc TEXT NOT NULL,
+        doc TEXT NOT NULL)""",
+    """CREATE INDEX IF NOT EXISTS station_events_station ON station_events (station_id, recorded_utc)""",
     # each station's heartbeat and live state: one row per station, replaced in place
     """CREATE TABLE IF NOT EXISTS station_state (
         station_id TEXT PRIMARY KEY,
@@ -98,7 +109,8 @@ MIGRATIONS = {1: ["ALTER TABLE runs ADD COLUMN operator TEXT",
               2: ["ALTER TABLE runs ADD COLUMN mode TEXT"],
               3: [],                  # quality_events: created with the tables
               # run_series, station_state and two indexes are created with the tables; the series move out
-              4: ["ALTER TABLE runs ADD COLUMN unit_model TEXT", lambda store, cur: store._move_series(cur)]}
+              4: ["ALTER TABLE runs ADD COLUMN unit_model TEXT", lambda store, cur: store._move_series(cur)],
+              5: []}                  # station_events: created with the tables
 #: How a run's series are kept in run_series: zlib (level 6) of their compact JSON.
 SERIES_CODEC = "zlib-json"
 RUN_COLUMNS = ("run_id", "serial", "station_id", "operator", "recipe_name", "recipe_version", "recipe_sha256",
@@ -384,6 +396,32 @@ class SqlStore:
         return [{**json.loads(r[-1]), **dict(zip(self.EVENT_COLUMNS, r[:-1], strict=True))}
                 for r in self._rows(q, args)]
 
+    # -- station events (the technician's acts) ----------------------------------------
+    STATION_EVENT_COLUMNS = ("event_id", "station_id", "kind", "outcome", "screen", "recorded_utc")
+
+    def add_station_event(self, event: dict) -> None:
+        """Record a station event: ``event`` has the STATION_EVENT_COLUMNS; anything else goes into its doc."""
+        cols = self.STATION_EVENT_COLUMNS
+        row = tuple(event.get(c) for c in cols) + (json.dumps({k: v for k, v in event.items() if k not in cols}),)
+        with self._tx():
+            self.db.cursor().execute(self._sql(f"INSERT INTO station_events ({', '.join(cols)}, doc) VALUES "
+                                               f"({', '.join('?' * (len(cols) + 1))}) ON CONFLICT DO NOTHING"), row)
+
+    def station_events(self, station: str | None = None, since: str | None = None,
+                       kind: str | None = None, until: str | None = None) -> list[dict]:
+        """Station events, oldest first (``since`` inclusive, ``until`` exclusive, the stored UTC form), each
+        its columns and its doc."""
+        where, args = [], []
+        for col, val, op in (("station_id", station, "="), ("recorded_utc", since, ">="),
+                             ("recorded_utc", until, "<"), ("kind", kind, "=")):
+            if val is not None:
+                where.append(f"{col} {op} ?")
+                args.append(val)
+        q = (f"SELECT {', '.join(self.STATION_EVENT_COLUMNS)}, doc FROM station_events"
+             + (" WHERE " + " AND ".join(where) if where else "") + " ORDER BY recorded_utc, event_id")
+        return [{**json.loads(r[-1]), **dict(zip(self.STATION_EVENT_COLUMNS, r[:-1], strict=True))}
+                for r in self._rows(q, args)]
+
     # -- stations' heartbeats ----------------------------------------------------------
     #: This instant on the database's clock, as started_utc is written: every station's heartbeat and the
     #: dashboard's "how long ago" read one clock, whatever the stations' own clocks say.
@@ -521,6 +559,14 @@ class PostgresStore(SqlStore):
                 return super()._rows(q, args)
         except psycopg.Error as e:
             raise StoreError(f"{self.name}: query failed: {self._msg(e)}") from None
+
+    def add_station_event(self, event: dict) -> None:
+        import psycopg
+        try:
+            with self._guard():
+                super().add_station_event(event)
+        except psycopg.Error as e:
+            raise StoreError(f"{self.name}: station event not written: {self._msg(e)}") from None
 
     def put_state(self, *args) -> None:
         import psycopg

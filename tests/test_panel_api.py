@@ -158,9 +158,9 @@ def test_a_drive_alarm_puts_the_station_down_until_a_technician_resets_it_then_t
             assert code == 409 and "down" in doc["error"], action
         tech = ApiClient(p.url)
         assert tech.call("/api/technician/reset-alarms", {})[0] == 403
-        assert tech.call("/api/technician/sign-in", {"pin": "1234"})[0] == 403
         code, doc = tech.call("/api/technician/sign-in", {"pin": "4711"})
         assert code == 200
+        assert tech.call("/api/technician/sign-in", {"pin": "1234"})[0] == 403     # (its delay: after the right one)
         tech.technician = doc["key"]
         assert tech.call("/api/technician/reset-alarms", {})[0] == 200
         s = op.state()

@@ -29,6 +29,7 @@ from compass_eol.stations.names import BadNameError, check_name
 from .access import Access
 from .control import PanelControl, Refused
 from .seat import SeatRefused
+from .technician import Caller
 from .events import dumps, stream
 
 STATIC = Path(__file__).with_name("static")
@@ -101,7 +102,8 @@ def create_app(control: PanelControl, access: Access, lifespan=None) -> Starlett
         return on_loop(lambda r: _act(r, lambda b: action(r.headers.get("x-control-key", ""), b)))
 
     def tech(action):
-        return on_loop(lambda r: _act(r, lambda b: action(r.headers.get("x-technician-key", ""))))
+        """A technician's action: the session key from X-Technician-Key, and who asks (for the record)."""
+        return on_loop(lambda r: _act(r, lambda b: action(r.headers.get("x-technician-key", ""), _caller(r))))
 
     c = control
     routes = [
@@ -123,8 +125,10 @@ def create_app(control: PanelControl, access: Access, lifespan=None) -> Starlett
         Route("/api/next", act(lambda k, b: c.next_unit(k)), methods=["POST"]),
         Route("/api/queue", act(lambda k, b: c.queue(k, _text(b, "serial"))), methods=["POST"]),
         Route("/api/shift/reset", act(lambda k, b: c.reset_shift(k)), methods=["POST"]),
-        Route("/api/technician/sign-in", on_loop(lambda r: _act(r, lambda b: c.desk.sign_in(_text(b, "pin")))),
+        Route("/api/technician/sign-in", on_loop(lambda r: _act(r, lambda b: c.desk.sign_in(_text(b, "pin"),
+                                                                                             _caller(r)))),
               methods=["POST"]),
+        Route("/api/technician/sign-out", tech(c.desk.sign_out), methods=["POST"]),
         Route("/api/technician/reset-alarms", tech(c.desk.reset_alarms), methods=["POST"]),
         Route("/api/technician/check", tech(c.desk.check), methods=["POST"]),
         Route("/runs/{serial}/{run}/report.html", on_loop(lambda r: _report(r, c))),
@@ -161,9 +165,17 @@ async def _act(request: Request, action) -> Response:
         out = action(body)
         if asyncio.iscoroutine(out):
             out = await out
-    except SeatRefused as e:
-        return JSONResponse({"error": str(e)}, e.status)
+    except SeatRefused as e:            # a refusal may say when to try again (a technician's sign-in)
+        return JSONResponse({"error": str(e), **getattr(e, "doc", {})}, e.status, headers=getattr(e, "headers", None))
     return JSONResponse({"ok": True, **(out if isinstance(out, dict) else {})})
+
+
+def _caller(request: Request) -> Caller:
+    """Who asks, for the technician's record: the remote address and the screen's own name (X-Screen, one
+    printable line of up to 40 characters; anything else is left out)."""
+    screen = request.headers.get("x-screen", "").strip()
+    return Caller(request.client.host if request.client else "unknown",
+                  screen if len(screen) <= 40 and screen.isprintable() else "")
 
 
 def _text(body: dict, key: str, default: str | None = None) -> str:

@@ -244,6 +244,7 @@ class PanelControl:
         if self.sim is not None:
             await off_loop("placing the next simulated units", 15.0, self.sim.place_next, list(self.units))
         self.state, self.tiles, self.message, self.desk.down = READY, {}, "", None
+        self.desk.station_ready()
         self.station.heartbeat.set(StationState.IDLE)
         self.publish()
 

@@ -16,20 +16,19 @@ from __future__ import annotations
 
 import asyncio
 import dataclasses
-import hmac
 import os
-import secrets
 from pathlib import Path
 
 from compass_eol.common.fileio import InputError, read_line
 from compass_eol.fixture.probe import Check
 from compass_eol.results.record import utc_now
 from compass_eol.stations.attention import Attention, Need
-from compass_eol.stations.offloop import off_loop
+from compass_eol.stations.offloop import Job, off_loop
 
 from .access import MAX_SECRET_FILE_BYTES
 from .i18n import english
 from .seat import SeatRefused
+from .technician import AccessPolicy, Caller, EventKind, EventLog, Technician
 
 PIN_ENV = "COMPASS_EOL_TECHNICIAN_PIN"
 DOWN = "down"
@@ -102,27 +101,28 @@ def alarm_words(a: Attention) -> str:
     return d[d.index("(", d.index(f"{a.code:#04x}")) + 1:].split(")")[0] if f"{a.code:#04x}" in d else ""
 
 
-class Technician:
-    """The technician's sign-in: the PIN against the configured one, a session key for the screen."""
+class FixturePorts:
+    """One owner of the fixture's ports at a time: the down check, a technician's reset and check each wait
+    for the one before (two at once fail each other with "could not exclusively lock port"). A call that
+    outlives its bound keeps the ports until its thread ends."""
 
-    def __init__(self, pin: str | None):
-        self.pin = pin
-        self.keys: set[str] = set()
+    def __init__(self):
+        self._lock = asyncio.Lock()
+        #: Acts waiting for the ports (the technician's reset behind the down check, say).
+        self.waiting = 0
 
-    @property
-    def available(self) -> bool:
-        return self.pin is not None
-
-    def sign_in(self, pin: str) -> str:
-        if self.pin is None or not hmac.compare_digest(pin.encode(), self.pin.encode()):
-            raise PermissionError("wrong technician PIN" if self.pin else "this panel has no technician PIN "
-                                  "(panel.technician_pin_file or $COMPASS_EOL_TECHNICIAN_PIN)")
-        key = secrets.token_urlsafe(24)
-        self.keys.add(key)
-        return key
-
-    def ok(self, key: str) -> bool:
-        return any(hmac.compare_digest(key.encode(), k.encode()) for k in self.keys)
+    async def run(self, what: str, timeout_s: float, fn, *args):
+        self.waiting += 1
+        try:
+            await self._lock.acquire()
+        finally:
+            self.waiting -= 1
+        job = Job(what, fn, *args)
+        try:
+            return await job.wait(timeout_s)
+        finally:
+            if job.future.done():
+                self._lock.release()
 
 
 class Desk:
@@ -130,7 +130,12 @@ class Desk:
 
     def __init__(self, control):
         self.control = control
-        self.technician = Technician(read_pin(control.cfg))
+        p = control.cfg.panel
+        self.events = EventLog(control.cfg.station_id, control.cfg.store_path, control.cfg.line_store)
+        self.technician = Technician(read_pin(control.cfg), AccessPolicy(
+            p.technician_lockout_after, p.technician_lockout_s, p.technician_idle_s),
+            lambda: self.control.clock(), self.events)
+        self.ports = FixturePorts()
         self.down: Down | None = None
         self.watch: asyncio.Task | None = None
 
@@ -166,31 +171,51 @@ class Desk:
                 return
             await asyncio.sleep(ESTOP_POLL_S)
 
-    def sign_in(self, pin: str) -> dict:
-        try:
-            return {"key": self.technician.sign_in(pin)}
-        except PermissionError as e:
-            raise SeatRefused(403, str(e)) from None
+    def sign_in(self, pin: str, caller: Caller) -> dict:
+        return {"key": self.technician.sign_in(pin, caller)}
+
+    def sign_out(self, key: str, caller: Caller) -> None:
+        self.technician.sign_out(key, caller)
+
+    def station_ready(self) -> None:
+        """The station is ready again: every technician's session ends with its down state."""
+        self.technician.end_all("station ready")
 
     def _allowed(self, key: str) -> None:
         if not self.technician.ok(key):
-            raise SeatRefused(403, "a technician's action: sign in with the technician PIN")
+            raise SeatRefused(403, "a technician's action: sign in with the technician PIN (signed out, or idle "
+                              f"for more than {self.technician.policy.idle_s:g} s)")
         if not self._is_down():
             raise SeatRefused(409, "the station is not down")
 
-    async def reset_alarms(self, key: str) -> None:
-        """The drive alarms the station config lets a technician reset, then the fixture check."""
+    async def reset_alarms(self, key: str, caller: Caller) -> None:
+        """The drive alarms the station config lets a technician reset, then the fixture check (each after the
+        check that may still hold the ports: the one taken when the station went down)."""
         from compass_eol.stations.service import reset_alarms
         self._allowed(key)
-        self.down.actions = await off_loop("resetting drive alarms", CHECK_TIMEOUT_S, reset_alarms, *self._fixture)
-        await self._check_fixture(ready_if_ok=True)
+        down = self.down
+        try:
+            down.actions = await self.ports.run("resetting drive alarms", CHECK_TIMEOUT_S, reset_alarms,
+                                                *self._fixture)
+        except Exception as e:
+            self.events(EventKind.RESET, f"failed: {_line(e)}", caller)
+            raise
+        self.events(EventKind.RESET, "done", caller, actions=down.actions)
+        await self._technician_check(caller)
 
-    async def check(self, key: str) -> None:
+    async def check(self, key: str, caller: Caller) -> None:
         """The technician asks for the fixture check; ready again only if it passes."""
         self._allowed(key)
-        await self._check_fixture(ready_if_ok=True)
+        await self._technician_check(caller)
 
-    async def _check_fixture(self, ready_if_ok: bool) -> None:
+    async def _technician_check(self, caller: Caller) -> None:
+        """The fixture check a technician asked for (or the one after a reset), recorded with its outcome."""
+        down = self.down
+        ready = await self._check_fixture(ready_if_ok=True)
+        bad = [f"{c['device']}: {c['detail']}" for c in down.checks if not c["ok"]]
+        self.events(EventKind.CHECK, "ready" if ready else "not ready", caller, **({"not_ready": bad} if bad else {}))
+
+    async def _check_fixture(self, ready_if_ok: bool) -> bool:
         """The fixture's lines (the technician's view); ready again only when asked and every line is ok
         (a stuck axis answers like a good one: it needs a person's look, not only a check)."""
         from compass_eol.stations.service import fixture_ready
@@ -198,12 +223,17 @@ class Desk:
         down.checking = True
         self.control.publish()
         try:
-            checks = await off_loop("checking the fixture", CHECK_TIMEOUT_S, fixture_ready, *self._fixture)
+            checks = await self.ports.run("checking the fixture", CHECK_TIMEOUT_S, fixture_ready, *self._fixture)
         except Exception as e:
-            checks = [Check("fixture check", False, str(e).splitlines()[0] if str(e) else type(e).__name__)]
+            checks = [Check("fixture check", False, _line(e))]
         down.checks = [{"device": c.device, "ok": c.ok, "detail": c.detail} for c in checks]
         down.checking = False
         if ready_if_ok and all(c.ok for c in checks) and self._is_down():
             await self.control.ready()
-        else:
-            self.control.publish()
+            return True
+        self.control.publish()
+        return False
+
+
+def _line(e: Exception) -> str:
+    return str(e).splitlines()[0] if str(e) else type(e).__name__

@@ -47,6 +47,15 @@ class PanelThread:
             time.sleep(0.01)
         return self
 
+    def on_loop(self, fn, timeout_s: float = 30.0):
+        """``fn()`` on the panel's event loop, its result (what the panel itself would call there: a test puts
+        the station down this way without running a unit into a fault)."""
+        import asyncio
+
+        async def call():
+            return fn()
+        return asyncio.run_coroutine_threadsafe(call(), self.server._loop).result(timeout_s)
+
     def get(self, path: str) -> bytes:
         with urllib.request.urlopen(self.url.rstrip("/") + path, timeout=10) as r:
             return r.read()

@@ -102,6 +102,11 @@ class PanelConfig:
     language: str = "en"
     #: A tone at each verdict (PASS one, anything else three).
     sound: bool = False
+    #: Wrong technician PINs in a row (from any screens) that lock the sign-in, for how long, and the idle
+    #: seconds after which a technician's session ends (docs/panel.md, "Station down").
+    technician_lockout_after: int = 5
+    technician_lockout_s: float = 300.0
+    technician_idle_s: float = 600.0
 
 
 @dataclass(frozen=True)
@@ -367,7 +372,10 @@ def _panel(top: TomlTable) -> PanelConfig:
     cfg = PanelConfig(pt.get("require_operator", bool, False), pt.get("token_file", str, ""),
                       pt.get("serial_from_unit", bool, False), pt.get("technician_pin_file", str, ""),
                       tuple(_names(pt, "hostnames")), pt.get("tls_cert", str, ""), pt.get("tls_key", str, ""),
-                      pt.get("language", str, "en"), pt.get("sound", bool, False))
+                      pt.get("language", str, "en"), pt.get("sound", bool, False),
+                      technician_lockout_after=pt.get("technician_lockout_after", int, 5, lo=1, hi=1000),
+                      technician_lockout_s=pt.get("technician_lockout_s", float, 300.0, lo=1.0, hi=86400.0),
+                      technician_idle_s=pt.get("technician_idle_s", float, 600.0, lo=10.0, hi=86400.0))
     if cfg.language not in LANGUAGES:
         raise pt.err("language", f"{cfg.language!r}: one of {', '.join(LANGUAGES)}")
     if bool(cfg.tls_cert) != bool(cfg.tls_key):

@@ -268,7 +268,18 @@ $("tech-form").addEventListener("submit", async (e) => {
   const r = await post("/api/technician/sign-in", { pin: $("tech-pin").value });
   $("tech-pin").value = "";
   if (r.ok) sessionStorage.setItem(TECH, r.key);
-  text("tech-msg", r.ok ? "" : r.error);
+  text("tech-msg", r.ok ? "" : signInRefused(r));
+  renderDown(Panel.state);
+});
+// a wrong PIN, a sign-in too soon after one, a lockout: each says when to try again (the server counts)
+function signInRefused(r) {
+  if (r.retry_after_s == null) return r.error;
+  const key = { 429: "tech.wait", 423: "tech.locked" }[r.status] || "tech.wrong_pin";
+  return t(key, { s: Math.ceil(r.retry_after_s) });
+}
+$("tech-sign-out").addEventListener("click", async () => {
+  await techAct("/api/technician/sign-out");
+  sessionStorage.removeItem(TECH);
   renderDown(Panel.state);
 });
 $("tech-reset").addEventListener("click", () => techAct("/api/technician/reset-alarms"));

@@ -233,7 +233,7 @@ function renderMeasurements(one) {
 function renderDown(s) {
   const d = s && s.down;
   $("down").hidden = !d;
-  if (!d) return;
+  if (!d) { sessionStorage.removeItem(TECH); return; }     // ready again: the server ended the session
   $("down").className = "down" + (d.estop ? " estop" : "");
   text("down-title", t(d.estop ? "down.title_estop" : "down.title"));
   text("down-say", t(d.say.key, { device: d.say.device, what: d.say.what }));

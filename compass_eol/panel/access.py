@@ -8,7 +8,9 @@
   request and the event stream need the token:
   ``Authorization: Bearer``, or the cookie set when the page is opened once
   with ``?token=`` (the page then reloads without it, so it stays out of the
-  history and of any Referer).
+  history and of any Referer). The cookie's name is the station's and the
+  port's (a browser keeps one cookie per name and host, whatever the port:
+  two panels on one host must not overwrite each other's).
 - Every POST needs the page's CSRF value in ``X-CSRF-Token``, a JSON body,
   and an Origin (when the browser sends one) that is the panel's own.
 The token is compared in constant time, never logged and never printed: a generated one is written to a
@@ -19,6 +21,7 @@ from __future__ import annotations
 
 import hmac
 import ipaddress
+import re
 import secrets
 import socket
 from dataclasses import dataclass
@@ -28,6 +31,8 @@ from urllib.parse import parse_qs
 from compass_eol.common.fileio import InputError, read_line
 
 COOKIE = "compass_eol_panel"
+#: A POST whose CSRF value is not this process's: a page from before a restart, which fetches it again.
+STALE_CSRF = "missing or wrong X-CSRF-Token (fetch /api/session: the panel may have restarted)"
 LOOPBACK_NAMES = ("localhost",)
 
 
@@ -98,14 +103,17 @@ class Access:
     names: frozenset[str] = frozenset()
     #: Whether the panel serves HTTPS (the Origin of its own page then starts with https).
     tls: bool = False
+    #: The station's id: part of the cookie's name.
+    station: str = ""
 
     @classmethod
-    def for_bind(cls, host: str, port: int, token: str | None, csrf: str, hostnames=(), tls: bool = False) -> Access:
+    def for_bind(cls, host: str, port: int, token: str | None, csrf: str, hostnames=(), tls: bool = False,
+                 station: str = "") -> Access:
         """A loopback bind may go without a token; any other needs one (generated when not given)."""
         if token is None and not is_loopback(host):
             token = secrets.token_urlsafe(24)
         names = machine_names(host) | {n.lower() for n in hostnames} if not is_loopback(host) else frozenset()
-        return cls(host, port, token, csrf, names, tls)
+        return cls(host, port, token, csrf, names, tls, station)
 
     @property
     def public(self) -> bool:
@@ -120,7 +128,12 @@ class Access:
             return False
         return is_loopback(name) or (self.public and name in self.names)
 
-    def token_ok(self, headers: dict[str, str], query: str) -> tuple[bool, bool]:
+    def cookie_name(self, port: int) -> str:
+        """This panel's cookie: the station's and the listening port's (``port``, the one the request came
+        in on: a bind to port 0 learns its port only once it listens)."""
+        return f"{COOKIE}_{re.sub(r'[^A-Za-z0-9_-]', '_', self.station)}_{port}"
+
+    def token_ok(self, headers: dict[str, str], query: str, port: int) -> tuple[bool, bool]:
         """(allowed, came in the query: set the cookie and reload without it)."""
         if self.token is None:
             return True, False
@@ -132,7 +145,8 @@ class Access:
             jar.load(headers.get("cookie", ""))
         except Exception:
             jar = SimpleCookie()
-        if COOKIE in jar and _same(jar[COOKIE].value, self.token):
+        name = self.cookie_name(port)
+        if name in jar and _same(jar[name].value, self.token):
             return True, False
         q = parse_qs(query).get("token", [""])[0]
         if q and _same(q, self.token):
@@ -142,7 +156,7 @@ class Access:
     def csrf_ok(self, headers: dict[str, str], scheme: str) -> str:
         """'' if a state-changing request is the panel's own page, else why not."""
         if not _same(headers.get("x-csrf-token", ""), self.csrf):
-            return "missing or wrong X-CSRF-Token (reload the page)"
+            return STALE_CSRF
         if headers.get("content-type", "").split(";")[0].strip() != "application/json":
             return "expected a JSON body"
         origin = headers.get("origin")
@@ -150,8 +164,9 @@ class Access:
             return "cross-origin request refused"
         return ""
 
-    def cookie_header(self) -> str:
-        return f"{COOKIE}={self.token}; Path=/; HttpOnly; SameSite=Strict" + ("; Secure" if self.tls else "")
+    def cookie_header(self, port: int) -> str:
+        return (f"{self.cookie_name(port)}={self.token}; Path=/; HttpOnly; SameSite=Strict"
+                + ("; Secure" if self.tls else ""))
 
 
 def _same(a: str, b: str) -> bool:

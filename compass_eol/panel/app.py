@@ -26,7 +26,7 @@ from compass_eol.recipes.recipe import PICTURE_TYPES
 from compass_eol.results.record import UNIDENTIFIED
 from compass_eol.stations.names import BadNameError, check_name
 
-from .access import Access
+from .access import STALE_CSRF, Access
 from .control import PanelControl, Refused
 from .seat import SeatRefused
 from .technician import Caller
@@ -39,6 +39,9 @@ _RUN_FOLDER = re.compile(r"\d{8}T\d{6}Z-[0-9a-f]{8}")
 PAGE_CSP = "default-src 'self'; img-src 'self' data:; object-src 'none'; frame-ancestors 'none'; base-uri 'none'"
 #: A report is shown as a document: its own inline styles and SVG, never a script.
 REPORT_CSP = "default-src 'none'; style-src 'unsafe-inline'; img-src data:; frame-ancestors 'none'"
+#: Over TLS a browser that once reached the panel never again tries it over plain HTTP (a year; no
+#: includeSubDomains: the station's name says nothing about other hosts under it).
+HSTS = b"max-age=31536000"
 
 
 class Guard:
@@ -60,6 +63,8 @@ class Guard:
                 have = {k.lower() for k, _ in msg.get("headers", [])}
                 extra = [(b"x-content-type-options", b"nosniff"), (b"referrer-policy", b"no-referrer"),
                          (b"x-frame-options", b"DENY"), (b"cache-control", b"no-store")]
+                if self.access.tls:
+                    extra.append((b"strict-transport-security", HSTS))
                 if b"content-security-policy" not in have:
                     extra.append((b"content-security-policy", PAGE_CSP.encode()))
                 msg["headers"] = list(msg.get("headers", [])) + [h for h in extra if h[0] not in have]
@@ -71,18 +76,19 @@ class Guard:
         if not a.host_ok(headers.get("host", "")):
             return PlainTextResponse("421: this panel does not answer to that host name (panel.hostnames in "
                                      "the station config lists the names it answers)\n", 421)
-        ok, from_query = a.token_ok(headers, scope.get("query_string", b"").decode("latin-1"))
+        port = (scope.get("server") or ("", 0))[1]        # the port it listens on (its cookie's name)
+        ok, from_query = a.token_ok(headers, scope.get("query_string", b"").decode("latin-1"), port)
         if not ok:
             return PlainTextResponse("401: this panel needs its access token (open the URL printed at start)\n",
                                      401, headers={"WWW-Authenticate": 'Bearer realm="compass-eol panel"'})
         if from_query:
             r = RedirectResponse(scope["path"], 303)
-            r.headers["set-cookie"] = a.cookie_header()
+            r.headers["set-cookie"] = a.cookie_header(port)
             return r
         if scope["method"] == "POST":
             why = a.csrf_ok(headers, scope.get("scheme", "http"))
-            if why:
-                return JSONResponse({"error": why}, 403)
+            if why:                     # "session": the page fetches /api/session again (a restarted panel)
+                return JSONResponse({"error": why, **({"session": True} if why == STALE_CSRF else {})}, 403)
         elif scope["method"] not in ("GET", "HEAD"):
             return PlainTextResponse("method not allowed\n", 405)
         return None
@@ -116,6 +122,7 @@ def create_app(control: PanelControl, access: Access, lifespan=None) -> Starlett
         Route("/api/events", on_loop(lambda r: _events(r, c))),
         Route("/api/control/claim", on_loop(lambda r: _act(r, lambda b: c.claim(
             _text(b, "operator", ""), _text(b, "screen", ""), _flag(b, "takeover")))), methods=["POST"]),
+        Route("/api/control/renew", act(lambda k, b: c.renew(k)), methods=["POST"]),
         Route("/api/control/release", act(lambda k, b: c.release(k)), methods=["POST"]),
         Route("/api/start", act(lambda k, b: c.start(k, _units(b, c.slots), _opt(b, "operator"))), methods=["POST"]),
         Route("/api/confirm", act(lambda k, b: c.confirm(k, _int(b, "step"), _number(b, "held_s"))),

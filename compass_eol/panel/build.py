@@ -3,6 +3,7 @@ state machine, access rules and app, as ``compass-eol panel`` and the test harne
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
 import os
 import socket
@@ -58,7 +59,8 @@ def build_panel(opened, bind: str = "127.0.0.1:8080", operator: str = "", mode: 
     station = opened.station(operator=operator, signals=False)
     sim = opened.simulator
     control = PanelControl(station, Hub(), Sim(sim, _next_seed(st, first_seed)) if sim else None, operator, mode)
-    access = Access.for_bind(host, port, token, control.csrf, st.panel.hostnames, tls_files(st) is not None)
+    access = Access.for_bind(host, port, token, control.csrf, st.panel.hostnames, tls_files(st) is not None,
+                             st.station_id)
     return create_app(control, access, lifespan=_lifespan(control)), control, access
 
 
@@ -77,7 +79,11 @@ def _lifespan(control):
     @contextlib.asynccontextmanager
     async def lifespan(app):
         await control.refresh_counters()
-        yield
+        lease = asyncio.create_task(control.watch_lease(), name="panel-control-lease")
+        try:
+            yield
+        finally:
+            lease.cancel()
         if not control.hub.closed:
             await control.shutdown("the panel stopped")
     return lifespan

@@ -32,6 +32,8 @@ READY, PROMPTS, RUNNING, DONE = "ready", "prompts", "running", "done"
 #: when the step came up never confirms it), and how long the confirming key or button is held.
 SETTLE_S = 1.0
 HOLD_S = 1.0
+#: Seconds between looks at the control lease (a lapse reaches the views this late at most).
+LEASE_LOOK_S = 0.25
 
 
 class Refused(SeatRefused):
@@ -48,7 +50,9 @@ class PanelControl:
         #: The unit's lifecycle (gates, hook, run, after-run): the same as the command line's.
         self.production = Production(station)
         self.slots = [s.number for s in station.fixture.all_slots]
-        self.seat = ControlSeat(self.cfg.data_dir / "panel" / f"control-{self.cfg.station_id}.jsonl")
+        #: The lease is counted on ``clock`` below (one test clock steps the settle time and the lease).
+        self.seat = ControlSeat(self.cfg.data_dir / "panel" / f"control-{self.cfg.station_id}.jsonl",
+                                self.cfg.panel.control_lease_s, lambda: self.clock(), lambda: self.state)
         #: The station-down state and the technician's actions (panel/down.py).
         self.desk = Desk(self)
         self.shift = ShiftBook(self.cfg.station_id, self.cfg.data_dir, self.cfg.store_path)
@@ -83,7 +87,7 @@ class PanelControl:
                 "slots": self.slots, "multi": self.station.fixture.multi,
                 "sync_slot": self.station.fixture.sync_slot if self.station.fixture.multi else None,
                 "language": p.language, "sound": p.sound, "technician": self.desk.technician.available,
-                "settle_s": SETTLE_S, "hold_s": HOLD_S, "serial_max": 64}
+                "settle_s": SETTLE_S, "hold_s": HOLD_S, "serial_max": 64, "control_lease_s": p.control_lease_s}
 
     def snapshot(self, live: bool = True) -> dict:
         doc = {"version": self.version, "state": self.state, "header": self.header(),
@@ -118,6 +122,22 @@ class PanelControl:
         self.operator = operator or self.operator
         self.publish()
         return {"key": h.key, "claim": h.claim}
+
+    def renew(self, key: str) -> dict:
+        """The controlling screen is still there (its page calls this a few times a lease; a lapsed lease
+        comes back, which watch_lease tells the views)."""
+        self.seat.check(key)
+        return {"lease_s": self.seat.lease_s}
+
+    async def watch_lease(self) -> None:
+        """Tell the views when the holder's lease lapses (they may then take over) or comes back: the state
+        changes with the clock alone, so it is looked at a few times a second and published on a change."""
+        shown = self.seat.lapsed()
+        while True:
+            await asyncio.sleep(LEASE_LOOK_S)
+            if self.seat.lapsed() != shown:
+                shown = not shown
+                self.publish()
 
     def release(self, key: str) -> None:
         if self.state in (PROMPTS, RUNNING):

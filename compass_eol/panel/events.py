@@ -94,6 +94,9 @@ async def stream(hub: Hub, event: str, snapshot, keepalive_s: float):
     sub = hub.subscribe()
     try:
         yield b"retry: 1000\n\n"              # a lost viewer reconnects within a second
+        if hub.closed:                      # the panel is stopping: no state that looks like it is back
+            yield sse("closed", "{}")
+            return
         yield sse(event, dumps(snapshot()))
         while True:
             item = await sub.get(keepalive_s)

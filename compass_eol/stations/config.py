@@ -102,6 +102,9 @@ class PanelConfig:
     language: str = "en"
     #: A tone at each verdict (PASS one, anything else three).
     sound: bool = False
+    #: Seconds the controlling screen holds control without renewing it (its page renews a few times a
+    #: lease): silent longer (a closed tab, a flat tablet), any screen may take over, whatever the phase.
+    control_lease_s: float = 15.0
     #: Wrong technician PINs in a row (from any screens) that lock the sign-in, for how long, and the idle
     #: seconds after which a technician's session ends (docs/panel.md, "Station down").
     technician_lockout_after: int = 5
@@ -373,6 +376,7 @@ def _panel(top: TomlTable) -> PanelConfig:
                       pt.get("serial_from_unit", bool, False), pt.get("technician_pin_file", str, ""),
                       tuple(_names(pt, "hostnames")), pt.get("tls_cert", str, ""), pt.get("tls_key", str, ""),
                       pt.get("language", str, "en"), pt.get("sound", bool, False),
+                      control_lease_s=pt.get("control_lease_s", float, 15.0, lo=2.0, hi=3600.0),
                       technician_lockout_after=pt.get("technician_lockout_after", int, 5, lo=1, hi=1000),
                       technician_lockout_s=pt.get("technician_lockout_s", float, 300.0, lo=1.0, hi=86400.0),
                       technician_idle_s=pt.get("technician_idle_s", float, 600.0, lo=10.0, hi=86400.0))

@@ -45,13 +45,17 @@ def test_a_loopback_bind_needs_no_token_but_answers_loopback_host_names_only():
 
 
 def test_any_other_bind_gets_a_token_and_checks_it_everywhere():
-    a = Access.for_bind("0.0.0.0", 8080, None, "c" * 32)
+    a = Access.for_bind("0.0.0.0", 8080, None, "c" * 32, station="LINE3/ST1")
     assert a.public and a.token and len(a.token) >= 24
-    assert a.token_ok({}, "") == (False, False)
-    assert a.token_ok({"authorization": f"Bearer {a.token}"}, "") == (True, False)
-    assert a.token_ok({"cookie": f"compass_eol_panel={a.token}"}, "") == (True, False)
-    assert a.token_ok({}, f"token={a.token}") == (True, True)          # set the cookie, reload without it
-    assert a.token_ok({"authorization": "Bearer nope"}, "token=nope") == (False, False)
+    assert a.token_ok({}, "", 8080) == (False, False)
+    assert a.token_ok({"authorization": f"Bearer {a.token}"}, "", 8080) == (True, False)
+    assert a.cookie_name(8080) == "compass_eol_panel_LINE3_ST1_8080"
+    assert a.token_ok({"cookie": f"compass_eol_panel_LINE3_ST1_8080={a.token}"}, "", 8080) == (True, False)
+    # another panel's cookie on this host (another port, the same station id): not this panel's
+    assert a.token_ok({"cookie": f"compass_eol_panel_LINE3_ST1_8081={a.token}"}, "", 8080) == (False, False)
+    assert a.cookie_header(8080).startswith(f"compass_eol_panel_LINE3_ST1_8080={a.token}; Path=/; HttpOnly")
+    assert a.token_ok({}, f"token={a.token}", 8080) == (True, True)    # set the cookie, reload without it
+    assert a.token_ok({"authorization": "Bearer nope"}, "token=nope", 8080) == (False, False)
 
 
 def test_a_state_change_needs_the_pages_csrf_value_a_json_body_and_its_own_origin():
@@ -429,26 +433,49 @@ def test_a_fault_needs_a_person_only_when_it_is_the_fixtures():
     assert attention_of(ValueError("a bug"), estop) is None
 
 
-def test_the_panel_serves_https_with_the_certificate_and_key_of_the_station_config(tmp_path):
-    import ssl
+def _tls_station(tmp_path) -> Path:
+    """The simulated station serving HTTPS with a certificate made for the test (it names localhost)."""
     subprocess.run(["openssl", "req", "-x509", "-newkey", "rsa:2048", "-nodes", "-days", "2", "-subj",
                     "/CN=localhost", "-keyout", str(tmp_path / "panel.key"), "-out", str(tmp_path / "panel.crt")],
                    check=True, capture_output=True, timeout=60)
     station = tmp_path / "station.toml"
     station.write_text(STATION.read_text().replace("serial_from_unit = true", 'serial_from_unit = true\n'
                                                    'tls_cert = "panel.crt"\ntls_key = "panel.key"'))
-    proc, url = _start_panel(tmp_path, "--bind", "127.0.0.1:0", station=station)
+    return station
+
+
+def _tls_open(tmp_path, url: str):
+    import ssl
+    ctx = ssl.create_default_context(cafile=str(tmp_path / "panel.crt"))
+    ctx.check_hostname = False                                  # the test certificate names localhost
+    return urllib.request.urlopen(url.replace("127.0.0.1", "localhost"), context=ctx, timeout=10)
+
+
+def test_the_panel_serves_https_with_the_certificate_and_key_of_the_station_config(tmp_path):
+    proc, url = _start_panel(tmp_path, "--bind", "127.0.0.1:0", station=_tls_station(tmp_path))
     try:
         assert url.startswith("https://127.0.0.1:")
-        ctx = ssl.create_default_context(cafile=str(tmp_path / "panel.crt"))
-        ctx.check_hostname = False                              # the test certificate names localhost
-        with urllib.request.urlopen(url.replace("127.0.0.1", "localhost") + "api/state", context=ctx,
-                                    timeout=10) as r:
+        with _tls_open(tmp_path, url + "api/state") as r:
             assert json.loads(r.read())["header"]["station"] == "SIM-01"
     finally:
         proc.send_signal(signal.SIGTERM)
         _, err = proc.communicate(timeout=60)
     assert proc.returncode == 0, err
+
+
+def test_https_answers_carry_strict_transport_security_and_plain_http_answers_do_not(tmp_path):
+    proc, url = _start_panel(tmp_path, "--bind", "127.0.0.1:0", station=_tls_station(tmp_path))
+    try:
+        for path in ("", "api/state", "static/panel.js"):
+            with _tls_open(tmp_path, url + path) as r:
+                assert r.headers["Strict-Transport-Security"] == "max-age=31536000", path
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        proc.communicate(timeout=60)
+    with PanelThread(STATION, QUICK, tmp_path / "plain") as p:
+        with urllib.request.urlopen(p.url, timeout=10) as r:
+            assert r.status == 200 and "Strict-Transport-Security" not in r.headers
+            assert r.headers["X-Frame-Options"] == "DENY"       # the other security headers are there
 
 
 def test_a_station_gives_both_tls_files_or_neither(tmp_path):

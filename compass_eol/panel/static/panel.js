@@ -3,10 +3,13 @@
 // The keyboard's rules are in input.js; the texts in the catalogues under /static/i18n/.
 "use strict";
 
-const CSRF = document.querySelector('meta[name="csrf"]').content;
+// the panel's CSRF value: the page's, then /api/session's after a reconnect (a restarted panel has a new one)
+let CSRF = document.querySelector('meta[name="csrf"]').content;
 const $ = (id) => document.getElementById(id);
 const KEY = "compass-eol-control";      // this tab's control key (sessionStorage: this tab only)
 const CLAIM = "compass-eol-claim";      // and the public name of its claim, which the state shows
+const SCREEN = "compass-eol-screen";    // this tab's own id, its name in the control journal (this tab only)
+const LABEL = "compass-eol-screen-label";   // what the operator called this device (localStorage: every tab)
 const TECH = "compass-eol-technician";
 let CAT = {};
 let lang = "";
@@ -71,7 +74,7 @@ function localTime(iso) {
 function pct(x) { return x == null ? "-" : x.toFixed(1) + " %"; }
 
 // -- requests --------------------------------------------------------------------------------
-async function post(path, body, extra) {
+async function post(path, body, extra, again) {
   let r;
   try {
     r = await fetch(path, { method: "POST", credentials: "same-origin",
@@ -82,7 +85,18 @@ async function post(path, body, extra) {
   }
   let j = {};
   try { j = await r.json(); } catch (e) { j = { error: "HTTP " + r.status }; }
+  // refused before it was looked at, for a stale CSRF value (the panel restarted): once more with the new one
+  if (r.status === 403 && j.session && !again && await fetchSession()) return post(path, body, extra, true);
   return Object.assign({ ok: r.ok, status: r.status, error: j.error || "" }, j);
+}
+
+async function fetchSession() {
+  try {
+    const r = await fetch("/api/session", { credentials: "same-origin", cache: "no-store" });
+    if (!r.ok) return false;
+    CSRF = (await r.json()).csrf;
+    return true;
+  } catch (e) { return false; }
 }
 
 async function act(path, body) {
@@ -138,11 +152,22 @@ function render() {
 }
 
 // -- the event stream --------------------------------------------------------------------------
+// The page reconnects by itself, with backoff, for as long as it is open: after a lost link, and after the
+// panel stopped or crashed and runs again. Each attempt fetches /api/session first (a restarted panel has a
+// new CSRF value), then the stream, whose first event is the whole state.
+let events = null;
+let retries = 0;                        // attempts since the stream last delivered a state
+let pending = 0;                        // the next attempt's timer
+let stopped = false;                    // the panel said it stopped ("closed"): the banner says so until back
+
 function connect() {
-  const events = new EventSource("/api/events");
-  events.addEventListener("open", () => { $("lost").hidden = true; setLink(true); });
-  events.addEventListener("error", () => { $("lost").hidden = false; setLink(false); });
+  events = new EventSource("/api/events");
+  events.addEventListener("error", () => lost());
   events.addEventListener("state", (e) => {
+    retries = 0;
+    stopped = false;
+    $("lost").hidden = true;
+    setLink(true);
     const s = JSON.parse(e.data);
     if (s.live) Panel.live = s.live;
     else if (Panel.state && s.state === "running" && Panel.state.state !== "running") {
@@ -153,12 +178,57 @@ function connect() {
     render();
   });
   events.addEventListener("live", (e) => onLive(JSON.parse(e.data)));
-  events.addEventListener("closed", () => {
-    events.close();
-    setLink(false);
-    $("lost").hidden = false;
-    text("lost", t("link.stopped"));
-  });
+  events.addEventListener("closed", () => { stopped = true; lost(); });
+}
+
+function lost() {
+  if (events) events.close();           // the page's own retries, not the browser's (which give up on some errors)
+  events = null;
+  if (pending) return;
+  setLink(false);
+  $("lost").hidden = false;
+  text("lost", t(stopped ? "link.stopped" : "link.lost"));
+  pending = setTimeout(reconnect, Math.min(5000, 250 * 2 ** retries++));
+}
+
+async function reconnect() {
+  pending = 0;
+  const was = CSRF;
+  if (!await fetchSession()) return lost();
+  if (CSRF !== was && sessionStorage.getItem(KEY)) {     // a new panel process: this tab's key died with the old
+    lostControl(t("seat.restarted"));
+  }
+  connect();
+}
+
+// -- control: this tab's claim, its lease, its name ----------------------------------------------
+// The tab that holds control renews its lease a few times a lease; a tab that goes (closed, its device off)
+// stops renewing, and once the lease is over another screen may take over. A renewal refused means this
+// tab holds control no more (taken over, or the panel restarted): it says so and is a view again.
+async function renewLease() {
+  const lease = (Panel.state && Panel.state.header.control_lease_s) || 15;
+  if (sessionStorage.getItem(KEY) && events && events.readyState === EventSource.OPEN) {
+    const r = await post("/api/control/renew", {}, { "X-Control-Key": sessionStorage.getItem(KEY) || "" });
+    if (r.status === 403) lostControl(t("seat.lost", { why: r.error }));
+  }
+  setTimeout(renewLease, lease * 1000 / 3);
+}
+
+function lostControl(why) {
+  sessionStorage.removeItem(KEY);
+  sessionStorage.removeItem(CLAIM);
+  text("seat-note", why);
+  $("seat-note").hidden = false;
+  render();
+}
+
+function screenName() {               // "bench-3f2a": this tab's own, or "<label>-3f2a" on a labelled device
+  let id = sessionStorage.getItem(SCREEN);
+  if (!id) {
+    id = Array.from(crypto.getRandomValues(new Uint8Array(2)), (b) => b.toString(16).padStart(2, "0")).join("");
+    sessionStorage.setItem(SCREEN, id);
+  }
+  return ((localStorage.getItem(LABEL) || "").trim() || "bench") + "-" + id;
 }
 
 function onLive(d) {
@@ -248,15 +318,20 @@ let takeover = false;
 function openClaim(take) {
   takeover = take;
   $("claim-form").hidden = false;
-  $("claim-operator").value = (Panel.state && Panel.state.header.operator) || "";
+  // a takeover names who takes over (it is recorded): never the operator whose screen it was
+  $("claim-operator").value = take ? "" : (Panel.state && Panel.state.header.operator) || "";
+  $("claim-label").value = localStorage.getItem(LABEL) || "";
   $("claim-operator").focus();
 }
 $("claim-cancel").addEventListener("click", () => { $("claim-form").hidden = true; });
 $("claim-form").addEventListener("submit", async (e) => {
   e.preventDefault();
-  const r = await post("/api/control/claim", { operator: $("claim-operator").value, screen: "bench",
+  localStorage.setItem(LABEL, $("claim-label").value.trim().replace(/[^\w.-]+/g, "-").slice(0, 24));
+  const r = await post("/api/control/claim", { operator: $("claim-operator").value, screen: screenName(),
                                                takeover: takeover });
-  if (!r.ok) { text("ready-msg", r.error); return; }
+  text("seat-note", r.ok ? "" : r.error);
+  $("seat-note").hidden = r.ok;
+  if (!r.ok) return;
   sessionStorage.setItem(KEY, r.key);
   sessionStorage.setItem(CLAIM, r.claim);
   $("claim-form").hidden = true;
@@ -291,3 +366,4 @@ $("lang").addEventListener("change", () => {
 window.addEventListener("resize", () => drawPlot(Panel, Panel.state));
 Keys.install();
 connect();
+renewLease();

@@ -21,10 +21,12 @@ function renderSeat(s) {
   $("seat").dataset.mine = mine ? "1" : "";
   for (const el of document.querySelectorAll("#start-form input")) el.readOnly = !mine;
   text("seat-text", mine ? t("seat.mine") : c.held
-    ? t("seat.view", { operator: c.operator || "-", screen: c.screen, since: localTime(c.since_utc) })
+    ? t(c.lapsed ? "seat.lapsed" : "seat.view", { operator: c.operator || "-", screen: c.screen,
+                                                   since: localTime(c.since_utc) })
     : t("seat.free"));
   $("claim").hidden = mine || c.held;
   $("takeover").hidden = mine || !c.held || s.state === "running" || s.state === "prompts";
+  if (!mine && c.lapsed) $("takeover").hidden = false;    // its screen went silent: whatever the phase
   $("release").hidden = !mine || s.state === "running" || s.state === "prompts";
 }
 

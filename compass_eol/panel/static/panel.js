@@ -86,17 +86,16 @@ async function post(path, body, extra, again) {
   let j = {};
   try { j = await r.json(); } catch (e) { j = { error: "HTTP " + r.status }; }
   // refused before it was looked at, for a stale CSRF value (the panel restarted): once more with the new one
-  if (r.status === 403 && j.session && !again && await fetchSession()) return post(path, body, extra, true);
+  if (r.status === 403 && j.session && !again && await fetchSession() === 200) return post(path, body, extra, true);
   return Object.assign({ ok: r.ok, status: r.status, error: j.error || "" }, j);
 }
 
-async function fetchSession() {
+async function fetchSession() {       // its HTTP status (200: CSRF is the panel's now), 0 without an answer
   try {
     const r = await fetch("/api/session", { credentials: "same-origin", cache: "no-store" });
-    if (!r.ok) return false;
-    CSRF = (await r.json()).csrf;
-    return true;
-  } catch (e) { return false; }
+    if (r.ok) CSRF = (await r.json()).csrf;
+    return r.status;
+  } catch (e) { return 0; }
 }
 
 async function act(path, body) {
@@ -194,7 +193,12 @@ function lost() {
 async function reconnect() {
   pending = 0;
   const was = CSRF;
-  if (!await fetchSession()) return lost();
+  const got = await fetchSession();
+  if (got !== 200) {
+    lost();
+    if (got === 401) text("lost", t("link.token"));     // a panel with a new token: this page's cookie is stale
+    return;
+  }
   if (CSRF !== was && sessionStorage.getItem(KEY)) {     // a new panel process: this tab's key died with the old
     lostControl(t("seat.restarted"));
   }

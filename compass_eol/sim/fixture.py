@@ -25,7 +25,7 @@ import numpy as np
 from compass_eol.common.fileio import atomic_write_text
 
 from ..fixture.config import FixtureConfig
-from ..fixture.errors import DeviceNotAvailableError
+from ..fixture.errors import DeviceInitError, DeviceNotAvailableError
 from ..fixture.modbus.profile import load_profile
 from ..fixture.protocol import compass_eol as compass_protocol
 from ..fixture.protocol import compass_frame
@@ -35,6 +35,8 @@ from .drive import DriveLimits, DriveSim, RefusedFunction
 from . import injection
 from .faults import FaultSpec
 from .firmware import CompassFirmware
+from .io_module import FUNCTIONS as IO_FUNCTIONS
+from .io_module import IoModuleSim
 from .kinematics import mount_matrix, orientation
 from .links import DeviceNames, SerialLink
 from .rtu_line import RtuWire
@@ -154,6 +156,8 @@ class SimulatedFixture:
             self.drives[name] = DriveSim(name, load_profile(ax.profile), ax.mechanics, self.clock,
                                          DriveLimits(ax.max_speed_dps, ax.accel_dps2 * 2, 4 * ax.accel_dps2 + 1000,
                                                      ax.min_deg, ax.max_deg, ax.home_speed_dps), start)
+        #: The I/O modules the station's [safety.inputs] are wired to, by (line, device id).
+        self.io_modules = _io_modules(fixture)
         now = self.clock.now()
         fld = (sim.field_intensity_uT, sim.field_inclination_deg)
         self.reference = VN100Sim(self.attitude, *fld, np.random.default_rng([sim.seed, 2]), now,
@@ -274,12 +278,26 @@ class SimulatedFixture:
             now = self.clock.now()
             return {"clock": self.clock.status(), "errors": [repr(e) for e in self.errors],
                     "axes": {n: {"position_deg": float(d.kin.state(now)[0]), "alarm_code": d.alarm_code,
-                                 "requests": d.requests, "estop": d.estop_active, "moving": d.kin.moving(now)}
+                                 "requests": d.requests, "writes": len(d.writes), "estop": d.estop_active,
+                                 "moving": d.kin.moving(now)}
                              for n, d in self.drives.items()},
                     "slots": [{"number": s.number, "serial": s.unit.serial, "kind": s.unit.kind,
                                "present": s.present, "source": s.firmware.source,
-                               "nv_source": s.firmware.nv_source} for s in self.slots]}
+                               "nv_source": s.firmware.nv_source} for s in self.slots],
+                    "inputs": {n: m.get(n) for m in self.io_modules.values() for n in m.wired}}
         return self.call(take) if self._loop is not None and self._thread is not None else take()
+
+    def io_module(self, name: str) -> IoModuleSim:
+        """The module the input ``name`` (guard, light_curtain, start) is wired to; ValueError if none is."""
+        for m in self.io_modules.values():
+            if name in m.wired:
+                return m
+        raise ValueError(f"the station config wires no {name} input ([safety.inputs.{name}])")
+
+    def set_input(self, name: str, active: bool) -> None:
+        """A person at the fixture (thread-safe): the guard closed or opened, the curtain clear or broken,
+        the start button pressed or let go (``active``: what the input's name says holds)."""
+        self.call(lambda: self.io_module(name).set(name, active))
 
     def release_estop(self) -> None:
         """The person at the fixture releases the e-stop and resets it at the fixture (thread-safe)."""
@@ -312,6 +330,8 @@ class SimulatedFixture:
     def _service(self) -> None:
         for ln in self._lines.values():
             ln.muted.clear()
+        for m in self.io_modules.values():
+            m.reset()                                   # the guard closed, the curtain clear
         for d in self.drives.values():
             d.link_dead, d.exception_code, d.latency_ms, d.stuck_at = False, None, None, None
             d.disarm_alarm()
@@ -409,12 +429,16 @@ class SimulatedFixture:
         for name, lc in self.config.lines.items():
             ln = _Line(name, lc.transport)
             devices = [self.drives[a].simdevice(ax.device_id) for a, ax in self.config.axes.items() if ax.line == name]
+            modules = [m for (line, _), m in self.io_modules.items() if line == name]
+            devices += [m.simdevice() for m in modules]
             if not devices:
                 continue
 
             ln.ids = {ax.device_id for ax in self.config.axes.values() if ax.line == name}
+            ln.ids |= {m.device_id for m in modules}
             functions = {ax.device_id: set(self.drives[a].profile.functions)
                          for a, ax in self.config.axes.items() if ax.line == name}
+            functions |= {m.device_id: IO_FUNCTIONS for m in modules}
 
             def trace_pdu(sending, pdu, ln=ln, functions=functions):
                 if sending:
@@ -451,6 +475,11 @@ class SimulatedFixture:
     def line_of(self, axis: str) -> _Line:
         return self._lines[self.config.axes[axis].line]
 
+    def mute_io_modules(self) -> None:
+        """Every I/O module's link dead (fault no_response:io): it hears nothing and answers nothing."""
+        for (line, dev) in self.io_modules:
+            self._lines[line].muted.add(dev)
+
     # -- faults --------------------------------------------------------------------------
     def _apply_fault(self, f: FaultSpec) -> None:
         log.info("fault %s", f)
@@ -477,6 +506,8 @@ class SimulatedFixture:
         running = self.clock.running()
         wall = time.monotonic()
         self._watchdogs(now, running)
+        for m in self.io_modules.values():
+            m.tick(now)                 # a start button held for a while lets go
         for ln in self._lines.values():
             if ln.wire:
                 ln.wire.pump(running)
@@ -607,3 +638,17 @@ class SimulatedFixture:
             for name in names:
                 self._can_bus.send(can.Message(arbitration_id=sl.can_ids[name], data=coded[name][i].tobytes(),
                                                is_extended_id=False))
+
+
+def _io_modules(fixture: FixtureConfig) -> dict[tuple[str, int], IoModuleSim]:
+    """One simulated I/O module per device the station's inputs name. An input on a drive's id (its own
+    digital input) is not simulated: the simulator says so before it starts."""
+    drives = {(a.line, a.device_id): n for n, a in fixture.axes.items()}
+    by_device: dict[tuple[str, int], list] = {}
+    for cfg in fixture.inputs:
+        if (cfg.line, cfg.device_id) in drives:
+            raise DeviceInitError("simulated fixture", f"safety.inputs.{cfg.name} is on device {cfg.device_id} of "
+                                  f"line {cfg.line}, the {drives[cfg.line, cfg.device_id]} drive: the simulator "
+                                  "models inputs on an I/O module only (give it a device id of its own)")
+        by_device.setdefault((cfg.line, cfg.device_id), []).append(cfg)
+    return {key: IoModuleSim(key[1], wired) for key, wired in by_device.items()}

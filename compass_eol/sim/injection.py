@@ -25,6 +25,9 @@ def _link(fx: SimulatedFixture, f: FaultSpec):
 
 
 def _no_response(fx: SimulatedFixture, f: FaultSpec) -> None:
+    if f.target == "io":
+        fx.mute_io_modules()
+        return
     fx.line_of(f.target).muted.add(fx.config.axes[f.target].device_id)
     fx.drives[f.target].link_dead = True
 
@@ -53,6 +56,17 @@ def _estop(fx: SimulatedFixture, f: FaultSpec) -> None:
         d.estop()
 
 
+def _input(name: str, active: bool):
+    """A person at the fixture: the input ``name`` set to ``active`` (ValueError if it is not wired)."""
+    return lambda fx, f: fx.io_module(name).set(name, active)
+
+
+def _start_press(fx: SimulatedFixture, f: FaultSpec) -> None:
+    m = fx.io_module("start")
+    m.set("start", True)
+    m.release_at["start"] = fx.clock.now() + f.value
+
+
 def _set(obj, attr: str, value) -> None:
     setattr(obj, attr, value)
 
@@ -78,6 +92,9 @@ HANDLERS = {
     "magnetised_table": _magnetised_table,
     "stall": lambda fx, f: fx.clock.stall(f.value / 1000.0),
     "estop": _estop,
+    "guard_open": _input("guard", False),
+    "curtain_break": _input("light_curtain", False),
+    "start_press": _start_press,
 }
 
 

@@ -5,9 +5,10 @@ Only a fault of the fixture itself qualifies (one that ended every unit still in
 a drive alarm, an axis that moved without its load (stuck or slipping), a drive or the reference that
 does not answer. A unit's own fault (its link, its firmware) ends that unit only and needs no one; a
 reply taken late because this host was busy (HostStarvedError) is the host's, not a device's, and needs
-no technician either. Nor does a hole in the reference's stream that ended (ReferenceGapError: named, an
-ERROR, wherever it is found: the fit, the verification's scoring, a motion check); a reference that does
-not come back is one that does not answer.
+no technician either. Nor does a guard opened or a light curtain broken (GuardOpen: the operator's act,
+ABORTED; closing it is all the next unit needs). Nor does a hole in the reference's stream that ended
+(ReferenceGapError: named, an ERROR, wherever it is found: the fit, the verification's scoring, a motion
+check); a reference that does not come back is one that does not answer.
 """
 
 from __future__ import annotations

@@ -15,10 +15,13 @@ from pathlib import Path
 from compass_eol.calibration.field import LocalField
 from compass_eol.fixture.config import (
     CAN_INTERFACES,
+    INPUT_KINDS,
+    INPUT_NAMES,
     AxisConfig,
     CanConfig,
     CompassConfig,
     FixtureConfig,
+    InputConfig,
     LineConfig,
     ReferenceConfig,
     SerialConfig,
@@ -78,6 +81,8 @@ class SafetyConfig:
     #: Seconds of the unit's time its flash write may take after a COMMIT: once the commit's reply is lost
     #: or late, the unit's busy state is asked until it is done or this long has passed since the COMMIT.
     commit_timeout_s: float = 120.0
+    # [safety.inputs] (guard, light curtain, start button) are fixture devices on its Modbus lines: parsed
+    # here, they live on FixtureConfig.inputs, where the drivers and the simulator see them.
 
 
 @dataclass(frozen=True)
@@ -110,6 +115,9 @@ class PanelConfig:
     technician_lockout_after: int = 5
     technician_lockout_s: float = 300.0
     technician_idle_s: float = 600.0
+    #: A line controller may start the armed units by POST /api/start without a held key (recorded in the
+    #: log and the control journal); False: only the held start act on the panel starts motion.
+    remote_start: bool = False
 
 
 @dataclass(frozen=True)
@@ -202,7 +210,8 @@ def parse_station(doc: dict, path: str) -> StationConfig:
     fixture, rates = _fixture(top, lines, axes, reference, st_sync)
     fld = _field(top.table("field"))
     data_dir, store, line_store, heartbeat_s, retention, reserve_mb = _results(top.table("results"), path)
-    safety = _safety(top.table("safety", required=False), path)
+    safety, inputs = _safety(top.table("safety", required=False), path, fixture.lines)
+    fixture = dataclasses.replace(fixture, inputs=inputs)
     sm = top.table("sim", required=False)
     sim = parse_sim(sm, len(fixture.all_slots)) if sm else None
     panel = _panel(top)
@@ -309,9 +318,9 @@ def _results(rs: TomlTable, path: str) -> tuple[Path, str, str | None, float, Re
     return data_dir, store, line_store, heartbeat_s, retention, reserve_mb
 
 
-def _safety(sf: TomlTable | None, path: str) -> SafetyConfig:
+def _safety(sf: TomlTable | None, path: str, lines: dict) -> tuple[SafetyConfig, tuple[InputConfig, ...]]:
     if not sf:
-        return SafetyConfig()
+        return SafetyConfig(), ()
     safety = SafetyConfig(tuple(_int_list(sf, "estop_alarms", [0xE0], 0, 0xFFFF)),
                           tuple(_int_list(sf, "clear_alarms", [], 0, 0xFFFF)),
                           tuple(_int_list(sf, "technician_clear_alarms", [], 0, 0xFFFF)),
@@ -320,8 +329,45 @@ def _safety(sf: TomlTable | None, path: str) -> SafetyConfig:
     for key in ("clear_alarms", "technician_clear_alarms"):
         if set(safety.estop_alarms) & set(getattr(safety, key)):
             raise ConfigError(f"{path}: safety.{key}: an e-stop alarm is never cleared by software")
+    it = sf.table("inputs", required=False)
+    inputs = _inputs(it, lines) if it is not None else ()
     sf.done()
-    return safety
+    return safety, inputs
+
+
+def _inputs(it: TomlTable, lines: dict) -> tuple[InputConfig, ...]:
+    """[safety.inputs.guard|light_curtain|start]: each on a device of a Modbus line, one point, its polarity."""
+    out = []
+    for name in list(it.data):
+        if name not in INPUT_NAMES:
+            raise it.err(name, f"unknown input (known: {', '.join(INPUT_NAMES)})")
+        got = _input(it.table(name), name, lines)
+        twin = next((o for o in out if (o.line, o.device_id, o.kind, o.address, o.bit)
+                     == (got.line, got.device_id, got.kind, got.address, got.bit)), None)
+        if twin is not None:
+            raise it.err(name, f"reads the same point as safety.inputs.{twin.name} (one wire, one input)")
+        out.append(got)
+    it.done()
+    return tuple(out)
+
+
+def _input(t: TomlTable, name: str, lines: dict) -> InputConfig:
+    line = t.get("line", str, choices=tuple(lines))
+    device_id = t.get("device_id", int, lo=1, hi=247)
+    given = [k for k in INPUT_KINDS if k in t.data]
+    if len(given) != 1:
+        raise t.err(given[1] if given else "discrete_input",
+                    f"give exactly one of {', '.join(INPUT_KINDS)} (the input's address on device {device_id})")
+    kind = given[0]
+    address = t.get(kind, int, lo=0, hi=0xFFFF)
+    bit = t.get("bit", int, ... if kind == "register" else None, lo=0, hi=15)
+    if kind != "register" and bit is not None:
+        raise t.err("bit", f"only a register has bits ({kind} {address} is one input already)")
+    if "active" not in t.data:          # no default: the polarity is the wiring's, and a guess can invert a guard
+        raise t.err("active", f'missing: "high" or "low", the level the input has when {INPUT_NAMES[name]}')
+    active = t.get("active", str, choices=("high", "low"))
+    t.done()
+    return InputConfig(name, line, device_id, kind, address, bit or 0, active == "high")
 
 
 def _compass(ct: TomlTable) -> CompassConfig:
@@ -379,7 +425,8 @@ def _panel(top: TomlTable) -> PanelConfig:
                       control_lease_s=pt.get("control_lease_s", float, 15.0, lo=2.0, hi=3600.0),
                       technician_lockout_after=pt.get("technician_lockout_after", int, 5, lo=1, hi=1000),
                       technician_lockout_s=pt.get("technician_lockout_s", float, 300.0, lo=1.0, hi=86400.0),
-                      technician_idle_s=pt.get("technician_idle_s", float, 600.0, lo=10.0, hi=86400.0))
+                      technician_idle_s=pt.get("technician_idle_s", float, 600.0, lo=10.0, hi=86400.0),
+                      remote_start=pt.get("remote_start", bool, False))
     if cfg.language not in LANGUAGES:
         raise pt.err("language", f"{cfg.language!r}: one of {', '.join(LANGUAGES)}")
     if bool(cfg.tls_cert) != bool(cfg.tls_key):

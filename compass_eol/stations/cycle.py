@@ -136,9 +136,11 @@ def _not_a_golden_unit(c: Cycle, serial: str) -> None:
 
 
 async def fixture_check(s: FixtureSession, cycles: list[Cycle]) -> None:
-    """The axes (e-stop, alarms), the reference and the local field, once for every unit on the fixture."""
+    """The axes (e-stop, alarms), the guard and the light curtain, the reference and the local field, once
+    for every unit on the fixture. The guard is read last before homing: an open one refuses all motion."""
     station = cycles[0].station
     cleared = await s.check_axes()
+    await s.inputs.check_motion()
     ref = await s.call(f"identifying {s.reference.name}", s.reference.identify)
     field = station.cfg.field.resolve()
     for c in cycles:

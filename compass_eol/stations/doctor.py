@@ -2,7 +2,8 @@
 
 For bring-up and for the technician after a fault. Every Modbus line, port and CAN bus is opened
 (fixture/probe.py); then each drive is asked for its status (position, alarm, e-stop) and, on RS-485,
-the line is scanned for the ids that do answer when one is missing; the reference is asked who it is and
+the line is scanned for the ids that do answer when one is missing; each safety input (guard, light
+curtain, start button) is read and said with its device and state; the reference is asked who it is and
 its output rate; each compass slot who it is and how fast it streams; the sync slot's unit drives
 SYNC OUT for a moment and the reference's SyncIn count is checked to follow it; the SQLite store is
 opened for writing and the line database asked its schema version. Nothing moves: the drives are only
@@ -21,6 +22,7 @@ from compass_eol.fixture.compass.driver import CompassDriver, open_transport
 from compass_eol.fixture.config import FixtureConfig
 from compass_eol.fixture.errors import FixtureError
 from compass_eol.fixture.modbus.axis import ModbusAxis, ModbusLine
+from compass_eol.fixture.modbus.inputs import InputReader
 from compass_eol.fixture.probe import Check, reachable
 from compass_eol.fixture.reference import VectorNavReference
 
@@ -45,8 +47,9 @@ async def drives(cfg: FixtureConfig, estop_alarms) -> list[Check]:
                 check = await _drive(ax, estop_alarms)
                 silent = silent or not check.ok and "no reply" in check.detail
                 out.append(check)
-            if silent and lc.transport == "rtu":
+            if silent and lc.transport == "rtu" and axes:
                 out.append(await _scan(line, axes[0]))
+            out += await _inputs(cfg, name, line)
         finally:
             line.close()
     return out
@@ -61,6 +64,30 @@ async def _drive(ax: ModbusAxis, estop_alarms) -> Check:
     alarm = f"alarm {st.alarm_code:#04x} ({ax.profile.alarm_text(st.alarm_code)})" if st.alarm_code else "no alarm"
     text = f"answers ({ax.profile.family}), at {st.position_deg:.2f} deg, {alarm}" + (", E-STOP" if estop else "")
     return Check(ax.name, not st.alarm_code, text)
+
+
+#: How doctor says each input's state: (when what its name says holds, when it does not).
+INPUT_STATES = {"guard": ("closed", "OPEN: no motion until it is closed"),
+                "light_curtain": ("clear", "BROKEN: no motion until it is clear"),
+                "start": ("pressed", "not pressed")}
+
+
+async def _inputs(cfg: FixtureConfig, line_name: str, line: ModbusLine) -> list[Check]:
+    """The safety inputs on this line, each with its state. A guard open is said, not failed: doctor asks
+    whether the devices answer, and the guard is the operator's to close (a run refuses to move meanwhile)."""
+    reader = InputReader(cfg.inputs, {line_name: line})
+    out = []
+    for ic in (i for i in cfg.inputs if i.line == line_name):
+        name = reader.name(ic)
+        try:
+            state = await reader.read_one(ic)
+        except FixtureError as e:
+            out.append(Check(name, False, str(e).removeprefix(f"{name}: ")))
+            continue
+        level = "high" if state == ic.active_high else "low"
+        out.append(Check(name, True, f"answers: {INPUT_STATES[ic.name][not state]} (input {level}, active "
+                         f"{'high' if ic.active_high else 'low'})"))
+    return out
 
 
 async def _scan(line: ModbusLine, like: ModbusAxis) -> Check:

@@ -7,7 +7,8 @@ it does not finish, turning what ended it into a verdict (``classify``):
 
 - FAIL: the unit is defective (a dead sensor axis, with its response as
   the failed measurement; a fit that cannot be made stable);
-- ABORTED: the operator (Ctrl-C, SIGTERM, SIGHUP) or the e-stop;
+- ABORTED: the operator (Ctrl-C, SIGTERM, SIGHUP), the e-stop, the guard opened or the light curtain
+  broken;
 - ERROR: anything about the station: a fixture device, the reference, the
   store, a phase over its timeout, or a bug (named as such).
 
@@ -24,7 +25,7 @@ from collections.abc import Awaitable, Callable
 from typing import Any
 
 from compass_eol.calibration.errors import CalibrationError, SensorFaultError, UnstableModelError
-from compass_eol.fixture.errors import EmergencyStopActive, FixtureError
+from compass_eol.fixture.errors import EmergencyStopActive, FixtureError, GuardOpen
 from compass_eol.fixture.modbus.axis import AxisAlarmError
 from compass_eol.results.store import StoreError
 
@@ -78,7 +79,7 @@ def classify(e: BaseException, phase: str, estop_alarms: tuple[int, ...]) -> Out
         return Outcome(verdicts.ABORTED, phase, "interrupted by the operator")
     if isinstance(e, AxisAlarmError) and e.code in estop_alarms:
         return Outcome(verdicts.ABORTED, phase, f"emergency stop: {first}")
-    if isinstance(e, EmergencyStopActive):
+    if isinstance(e, (EmergencyStopActive, GuardOpen)):      # the guard: someone at the fixture opened it
         return Outcome(verdicts.ABORTED, phase, first)
     if isinstance(e, SensorFaultError) and e.measurement:
         m = verdicts.Measurement(e.measurement, e.value, "", e.low, None, verdicts.FAIL, f"x >= {e.low:g}")

@@ -15,6 +15,7 @@ import dataclasses
 from compass_eol.fixture.config import FixtureConfig
 from compass_eol.fixture.errors import FixtureError
 from compass_eol.fixture.modbus.axis import ModbusAxis, ModbusLine
+from compass_eol.fixture.modbus.inputs import InputReader, SafetyInputs
 from compass_eol.fixture.probe import Check, reachable
 
 from .attention import Attention, Need
@@ -139,6 +140,24 @@ def reset_alarms(fixture: FixtureConfig, safety: SafetyConfig) -> list[str]:
     async def go():
         async with _Axes(fixture) as axes:
             return [line for a in axes if (line := await _reset(a, safety))]
+    return asyncio.run(go())
+
+
+def safety_inputs(fixture: FixtureConfig) -> SafetyInputs:
+    """The guard, light curtain and start button now, each None where [safety.inputs] wires none, read over
+    the fixture's Modbus lines with their timeouts and retries; a line that does not connect or a device
+    that does not answer raises its driver's FixtureError naming it. Blocking, like every function here:
+    ``await off_loop("reading the start button", 5.0, safety_inputs, fixture)``, between units (during a
+    cycle the station's own session holds an RS-485 port)."""
+    async def go():
+        lines = {n: ModbusLine(fixture.lines[n]) for n in sorted({i.line for i in fixture.inputs})}
+        try:
+            for line in lines.values():
+                await line.connect()
+            return await InputReader(fixture.inputs, lines).read()
+        finally:
+            for line in lines.values():
+                line.close()
     return asyncio.run(go())
 
 

@@ -9,6 +9,10 @@ from where the axis is and how far it must go; every blocking driver call
 Safety rules (docs/stations.md):
 - an e-stop alarm is never cleared by software: finding one is an abort; while nothing moves (the fit) the
   drives are polled for it, and read once more before anything is written to a unit;
+- with a guard or light curtain wired ([safety.inputs]) nothing moves while the guard is open or the
+  curtain broken: read in the self-check, polled through every motion phase as often as a moving axis
+  is, and with the e-stop while the units fit; one that opens stops the run (GuardOpen: ABORTED), and the
+  safe state then stops the axes and does not level the stage while it is open;
 - any other drive alarm is cleared only if the station config lists its code
   in ``safety.clear_alarms``, once per run, and the clearing is recorded;
 - the turntable homes by unwinding to its index at 0 deg (it never takes the
@@ -26,8 +30,9 @@ from typing import TypeVar
 from compass_eol.fixture.compass.can import CanBuses
 from compass_eol.fixture.compass.driver import CompassDriver, open_transport
 from compass_eol.fixture.config import FixtureConfig
-from compass_eol.fixture.errors import DeviceInitError, EmergencyStopActive, FixtureError
-from compass_eol.fixture.modbus.axis import AxisAlarmError, AxisStatus, ModbusAxis, ModbusLine
+from compass_eol.fixture.errors import DeviceInitError, EmergencyStopActive, FixtureError, GuardOpen
+from compass_eol.fixture.modbus.axis import POLL_MAX_S, AxisAlarmError, AxisStatus, ModbusAxis, ModbusLine
+from compass_eol.fixture.modbus.inputs import InputReader
 from compass_eol.fixture.protocol.compass_eol import Identity
 from compass_eol.fixture.reference import VectorNavReference
 
@@ -41,6 +46,16 @@ DEVICE_CALL_S = 10.0
 ESTOP_POLL_S = 0.5
 log = logging.getLogger(__name__)
 T = TypeVar("T")
+
+
+async def _carried(work: Awaitable[T]) -> tuple[bool, object]:
+    """``work``'s result as (False, value), or a Ctrl-C (KeyboardInterrupt, SystemExit) met in it as (True, it):
+    a task that lets one escape hands it to the event loop, not to whoever awaits the task; carried out as a
+    value, it is raised again in the awaiting run's own task, which ends ABORTED through its safe state."""
+    try:
+        return False, await work
+    except (KeyboardInterrupt, SystemExit) as e:
+        return True, e
 
 
 class SerialMismatch(DeviceInitError):
@@ -61,6 +76,8 @@ class FixtureSession:
         self.safety = safety
         self.lines = {n: ModbusLine(c) for n, c in cfg.lines.items()}
         self.axes = {n: ModbusAxis(a, self.lines[a.line]) for n, a in cfg.axes.items()}
+        #: The guard, light curtain and start button, on the same lines as the drives.
+        self.inputs = InputReader(cfg.inputs, self.lines)
         self.can_buses = CanBuses()
         if cfg.multi:
             self.compasses = {sl.number: _slot_driver(sl, self.can_buses) for sl in cfg.slots
@@ -157,23 +174,48 @@ class FixtureSession:
         for ax in self.axes.values():
             self._raise_estop(ax, await ax.read_status())
 
+    async def check_still(self) -> None:
+        """While nothing moves: the e-stop on every drive, then the guard and the light curtain (an opened
+        guard ends the cycle: closing it again must not let the next motion start by itself)."""
+        await self.check_estop()
+        await self.inputs.check_motion()
+
     async def watching_estop(self, work: Awaitable[T], interval_s: float = ESTOP_POLL_S) -> T:
-        """``work`` to its end while the drives are polled for the e-stop, at once and then every
-        ``interval_s`` (Modbus reads on the loop, beside work that runs off it, as a fit does): an e-stop
-        cancels the work and raises EmergencyStopActive. A poll a drive did not answer is tried again at the
-        next; the check before anything is written to a unit (check_estop) must get through."""
-        task = asyncio.ensure_future(work)
+        """``work`` to its end while the drives are polled for the e-stop and the guard inputs read
+        (check_still), at once and then every ``interval_s`` (Modbus reads on the loop, beside work that
+        runs off it, as a fit does): an e-stop or an opened guard cancels the work and raises. A poll a
+        device did not answer is tried again at the next; the check before anything is written to a unit
+        (check_still) must get through."""
+        return await self._watching(work, self.check_still, interval_s, tolerate_silence=True)
+
+    async def watching_motion(self, work: Awaitable[T]) -> T:
+        """``work`` (motion) to its end while the guard and the light curtain are read at once and then
+        every POLL_MAX_S, the longest a moving axis goes without its status (and so its e-stop) read: an
+        opened guard or a broken curtain cancels the work and raises GuardOpen; an input module that does
+        not answer ends it too (its driver's error: motion does not go on unwatched). Without a guard or
+        curtain configured, ``work`` alone."""
+        if not self.inputs.guards_motion:
+            return await work
+        return await self._watching(work, self.inputs.check_motion, POLL_MAX_S, tolerate_silence=False)
+
+    async def _watching(self, work: Awaitable[T], check, interval_s: float, tolerate_silence: bool) -> T:
+        task = asyncio.ensure_future(_carried(work))
         try:
             while True:
                 try:
-                    await self.check_estop()
-                except EmergencyStopActive:
+                    await check()
+                except (EmergencyStopActive, GuardOpen):
                     raise
                 except FixtureError as e:
-                    log.warning("an e-stop poll got no answer (asked again in %g s): %s", interval_s, e)
+                    if not tolerate_silence:
+                        raise
+                    log.warning("a safety poll got no answer (asked again in %g s): %s", interval_s, e)
                 done, _ = await asyncio.wait({task}, timeout=interval_s)
                 if done:
-                    return task.result()
+                    stopped, value = task.result()
+                    if stopped:
+                        raise value
+                    return value
         finally:
             if not task.done():
                 task.cancel()
@@ -190,6 +232,7 @@ class FixtureSession:
                 await self.move_to(ax, 0.0)         # 3240 deg: 36 s at 90 deg/s instead of 108 s at 30
                 pos = await ax.read_position()
             await ax.home(self.move_timeout(ax, abs(pos) + 360.0, ax.cfg.home_speed_dps))
+        await self.inputs.check_motion()        # whoever asks for homing (a cycle, a technician): not while open
         async with asyncio.TaskGroup() as tg:
             for ax in self.axes.values():
                 tg.create_task(one(ax))
@@ -223,8 +266,10 @@ class FixtureSession:
         return [p for p in await asyncio.gather(*(one(ax) for ax in self.axes.values())) if p]
 
     async def level(self) -> list[str]:
-        """Bring the tilt stage to 0/0 unless an axis is in alarm (then it stays where it stopped, and what
-        is said of it is where that is)."""
+        """Bring the tilt stage to 0/0 unless an axis is in alarm or the guard is open (then it stays where
+        it stopped, and what is said of it is where that is)."""
+        held = await self._guard_holds()
+
         async def one(name):
             ax = self.axes[name]
             if not ax.line.connected:
@@ -233,12 +278,34 @@ class FixtureSession:
                 st = await ax.read_status()
                 if st.alarm_code or st.bits.get("alarm"):
                     return self._left_in_alarm(ax, st)
+                if held:
+                    return self._left_still(ax, st, held)
                 if abs(st.position_deg) > ax.cfg.in_position_deg or st.moving:
                     await self.move_to(ax, 0.0)
                 return None
             except FixtureError as e:
                 return f"could not level: {e}"
         return [p for p in await asyncio.gather(*(one(n) for n in ("pitch", "roll"))) if p]
+
+    async def _guard_holds(self) -> str:
+        """Why the stage must not be levelled now ("" if it may): the guard open or the curtain broken, as
+        an e-stop holds a drive, or the inputs unreadable (an open guard cannot then be ruled out). Not
+        levelled later either when the guard closes: closing a guard must never start motion by itself."""
+        if not self.inputs.guards_motion:
+            return ""
+        try:
+            await self.inputs.check_motion()
+            return ""
+        except GuardOpen as e:
+            return str(e)
+        except FixtureError as e:
+            return f"the guard could not be read ({e})"
+
+    def _left_still(self, ax: ModbusAxis, st: AxisStatus, why: str) -> str:
+        """A tilt axis not moved because of the guard: whether it is level is read from where it stands."""
+        if abs(st.position_deg) <= ax.cfg.in_position_deg and not st.moving:
+            return f"{ax.name}: levelled (at {st.position_deg:+.2f} deg); {why}"
+        return f"{ax.name}: not levelled: at {st.position_deg:+.2f} deg, {why}: not moved"
 
     def _left_in_alarm(self, ax: ModbusAxis, st: AxisStatus) -> str:
         """A tilt axis in alarm is not moved: whether it is level is read from where it stands."""

@@ -172,11 +172,12 @@ async def _self_check(sc: SlotCycle) -> None:
 
 
 async def _home(sc: SlotCycle) -> None:
-    await sc.session.home()
+    # each move's status polls see an e-stop; the guard and the light curtain are read beside them
+    await sc.session.watching_motion(sc.session.home())
 
 
 async def _calibration(sc: SlotCycle) -> None:
-    for s, log in await sc.motion("calibration", sc.station.recipe.poses):
+    for s, log in await sc.session.watching_motion(sc.motion("calibration", sc.station.recipe.poses)):
         s.cyc.cal = log
 
 
@@ -186,12 +187,13 @@ async def _fit(sc: SlotCycle) -> None:
 
 
 async def _write_back(sc: SlotCycle) -> None:
-    await sc.session.check_estop()      # an e-stop ends the run before anything is written to a unit
+    await sc.session.check_still()      # an e-stop or an opened guard ends the run before anything is written
     await sc.each("write-back", lambda s: unit_steps.write_back(s.cyc))
 
 
 async def _verification(sc: SlotCycle) -> None:
-    logs = dict((s.number, log) for s, log in await sc.motion("verification", sc.station.recipe.verification))
+    moved = await sc.session.watching_motion(sc.motion("verification", sc.station.recipe.verification))
+    logs = dict((s.number, log) for s, log in moved)
     await sc.each("verification", lambda s: unit_steps.score_verification(s.cyc, logs[s.number]))
 
 

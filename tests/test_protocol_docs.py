@@ -66,3 +66,19 @@ def test_can_examples_decode():
     for name, payload in zip(("EOL_MAG", "EOL_ACC", "EOL_HPR"), segs[3:6], strict=False):
         s = a.feed(name, payload)
     assert s.counter == 1234 and s.heading == pytest.approx(123.45)
+
+
+def _kinds_of(table_text):
+    """(kind, target) of each row of a fault table (markdown), in order."""
+    rows = [ln.split("|")[1:3] for ln in table_text.splitlines() if ln.startswith("| ") and "---" not in ln]
+    return [(k.strip(), t.strip()) for k, t in rows if k.strip() != "kind"]
+
+
+def test_the_fault_table_is_row_for_row_the_simulators():
+    """docs/protocols.md's fault table and sim/faults.py's docstring list the same kinds, targets, order,
+    and every kind the simulator parses."""
+    from compass_eol.sim import faults
+    doc = DOC[DOC.index("| kind | target | value | effect |"):DOC.index("Example: `--fault")]
+    code = faults.__doc__[faults.__doc__.index("| kind |"):faults.__doc__.index("``@time``")]
+    assert _kinds_of(doc) == _kinds_of(code)
+    assert sorted(k for k, _ in _kinds_of(doc)) == sorted(faults.KINDS)

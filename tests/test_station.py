@@ -123,6 +123,11 @@ def test_failing_unit_kinds(tmp_path, kind, failed):
     if kind == "dead_axis":
         assert r.phase == "fit"
         assert sim.firmware.source == compass_protocol.SOURCE_FACTORY          # nothing written
+        untaken = {m["name"] for m in r.measurements if m["outcome"] == "NOT_MEASURED"}
+        assert untaken == {"dynamic_heading_rmse", "spectral_radius", "static_heading_max_error",
+                           "static_heading_rmse"} and bad == [failed], r.measurements    # stopped in fit
+        assert all(m["value"] is None for m in r.measurements if m["name"] in untaken)
+        assert "4 later measurement(s) not taken" in r.reason
     assert not moving and np.allclose(tilt, 0.0, atol=0.05)
 
 

@@ -29,6 +29,18 @@ class Verdict(enum.StrEnum):
 FINAL = (Verdict.PASS, Verdict.FAIL, Verdict.ERROR, Verdict.ABORTED)
 
 
+class Outcome(enum.StrEnum):
+    """A measurement's outcome (OpenHTF's measurement outcomes): PASS or FAIL against its limit;
+    NOT_MEASURED (OpenHTF's UNSET) for a limited measurement the run never reached (it stopped earlier, e.g.
+    a dead axis in the fit): neither a pass nor a failure of the unit, never a FAIL's cause; RECORDED ("")
+    for one taken without a limit. Str-valued: the JSON, the store and the exports carry the text."""
+
+    PASS = "PASS"
+    FAIL = "FAIL"
+    NOT_MEASURED = "NOT_MEASURED"
+    RECORDED = ""
+
+
 class Mode(enum.StrEnum):
     """What a run was for; only production runs count in yield."""
 
@@ -97,7 +109,7 @@ class MeasurementEntry(TypedDict, total=False):
     units: str
     low: float | None
     high: float | None
-    outcome: str
+    outcome: str                      # an Outcome
     limit: str
     doc: str
 

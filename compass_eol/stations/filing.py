@@ -75,7 +75,8 @@ class Filing:
     def _judge(self, cyc: Cycle, out: Outcome) -> None:
         rec = cyc.rec
         judged = out.verdict in (None, verdicts.FAIL)
-        ms = verdicts.judge(cyc.values, self.station.recipe) if judged else verdicts.recorded(cyc.values)
+        ms = verdicts.judge(cyc.values, self.station.recipe, stopped=out.verdict == verdicts.FAIL) if judged \
+            else verdicts.recorded(cyc.values)
         if out.measurement is not None:
             ms = [m for m in ms if m.name != out.measurement.name] + [out.measurement]
         rec.measurements = [m.to_json() for m in ms]
@@ -286,10 +287,10 @@ def _note_late_stops(rec: RunRecord, reasons: list[str]) -> None:
 
 def _phase_fail_reason(ms: list, out: Outcome) -> str:
     """A unit failed inside a phase (a dead axis in the fit): what failed first, then that the rest were not
-    taken; the missing measurements fail too (a value never taken is no pass), but they are not the cause."""
+    taken (NOT_MEASURED: neither pass nor failure, and not the cause)."""
     if out.measurement is None:
         return verdicts.failed_reason(ms) or out.reason
-    missing = sum(1 for m in ms if m.outcome == verdicts.FAIL and m.value is None)
+    missing = sum(1 for m in ms if m.outcome == verdicts.NOT_MEASURED)
     rest = f"; the run stopped in {out.phase}: {missing} later measurement(s) not taken" if missing else ""
     return verdicts.failed_reason([out.measurement]) + rest
 

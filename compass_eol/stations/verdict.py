@@ -2,7 +2,9 @@
 
 Every measurement the station takes is recorded; those the recipe limits get
 an outcome, and the unit passes only if every limited measurement is within
-its limit. A limit on a measurement that was not taken fails. Exceptions are
+its limit. A limit on a measurement that was not taken fails, unless the
+run stopped before it (a FAIL inside a phase: a dead axis in the fit): then
+it is NOT_MEASURED (OpenHTF's UNSET), neither pass nor failure. Exceptions are
 not verdicts of the unit: they end the run as ERROR (with the phase) or
 ABORTED.
 """
@@ -12,9 +14,10 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 
 from compass_eol.recipes.recipe import MEASUREMENTS, Recipe
-from compass_eol.results.record import Verdict
+from compass_eol.results.record import Outcome, Verdict
 
 PASS, FAIL, ERROR, ABORTED = Verdict.PASS, Verdict.FAIL, Verdict.ERROR, Verdict.ABORTED
+NOT_MEASURED = Outcome.NOT_MEASURED
 
 
 @dataclass(frozen=True)
@@ -24,8 +27,9 @@ class Measurement:
     units: str
     low: float | None = None
     high: float | None = None
-    #: "PASS" or "FAIL" for a limited measurement, "" for one recorded only.
-    outcome: str = ""
+    #: PASS or FAIL for a limited measurement, NOT_MEASURED for one the run did not reach, "" (RECORDED) for
+    #: one recorded only.
+    outcome: str = Outcome.RECORDED
     limit: str = ""
     #: The limit's explanation from the recipe (`doc`), shown beside it in reports.
     doc: str = ""
@@ -34,7 +38,10 @@ class Measurement:
         return asdict(self)
 
 
-def judge(values: dict[str, float | None], recipe: Recipe) -> list[Measurement]:
+def judge(values: dict[str, float | None], recipe: Recipe, stopped: bool = False) -> list[Measurement]:
+    """Every limited measurement against its limit, and those recorded without one. ``stopped``: the run
+    ended inside a phase (a FAIL there), so a limited measurement without a value was never reached:
+    NOT_MEASURED, not FAIL."""
     out = []
     for name in list(MEASUREMENTS):
         lim = recipe.limit(name)
@@ -44,8 +51,8 @@ def judge(values: dict[str, float | None], recipe: Recipe) -> list[Measurement]:
         if lim is None:
             out.append(Measurement(name, v, MEASUREMENTS[name]))
         else:
-            out.append(Measurement(name, v, lim.units, lim.low, lim.high, PASS if lim.check(v) else FAIL, str(lim),
-                                   lim.doc))
+            outcome = Outcome.NOT_MEASURED if stopped and v is None else PASS if lim.check(v) else FAIL
+            out.append(Measurement(name, v, lim.units, lim.low, lim.high, outcome, str(lim), lim.doc))
     return out
 
 

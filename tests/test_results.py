@@ -120,6 +120,38 @@ def _check_migrated(s, doc) -> None:
     assert [(e["kind"], e["outcome"]) for e in s.station_events("SIM-01")] == [("sign-in", "ok")]
 
 
+def _untaken(i: int, phase: str, cause: bool) -> RunRecord:
+    """A FAIL as schema 6 stored it: the measurements a run never reached FAIL with no value."""
+    rec = make_record(i, verdict="FAIL")
+    rec.phase = phase
+    rec.measurements = [{"name": n, "value": None, "units": "deg", "low": None, "high": 0.5, "outcome": "FAIL",
+                         "limit": "x <= 0.5 deg"} for n in ("static_heading_rmse", "spectral_radius")]
+    if cause:
+        rec.measurements.insert(0, {"name": "magnetometer_axis_response", "value": 0.01, "units": "", "low": 0.5,
+                                    "high": None, "outcome": "FAIL", "limit": "x >= 0.5"})
+    return rec
+
+
+def test_a_store_of_schema_6_has_the_measurements_a_failed_run_never_reached_not_measured(store):
+    for rec in (_untaken(1, "fit", cause=True), _untaken(2, "", cause=False), _untaken(3, "fit", cause=False)):
+        store.save(rec)
+    store.db.cursor().execute("UPDATE schema_version SET version = 6")
+    store.db.commit()
+    again = PostgresStore(store.url) if isinstance(store, PostgresStore) else SqliteStore(store.path)
+    try:
+        outcomes = {(r, n): o for r, n, o in again._rows("SELECT run_id, name, outcome FROM measurements")}
+        assert outcomes == {("run-000001", "magnetometer_axis_response"): "FAIL",     # the cause stays
+                            ("run-000001", "static_heading_rmse"): "NOT_MEASURED",
+                            ("run-000001", "spectral_radius"): "NOT_MEASURED",
+                            **{(f"run-00000{i}", n): "FAIL" for i in (2, 3)         # nothing else failed
+                               for n in ("static_heading_rmse", "spectral_radius")}}
+        assert [m["outcome"] for m in again.record("run-000001")["measurements"]] == ["FAIL", "NOT_MEASURED",
+                                                                                      "NOT_MEASURED"]
+        assert again._rows("SELECT version FROM schema_version")[0][0] == SCHEMA_VERSION == 7
+    finally:
+        again.close()
+
+
 @pytest.mark.parametrize("version", [1, 2, 3, 4])
 def test_a_sqlite_store_of_every_earlier_schema_is_migrated_and_a_newer_one_refused(tmp_path, version):
     p = tmp_path / "old.sqlite"

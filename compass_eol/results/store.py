@@ -17,10 +17,10 @@ import threading
 import zlib
 from pathlib import Path
 
-from .record import Mode, RunRecord
+from .record import Mode, Outcome, RunRecord
 from .secrets import display_url, scrub
 
-SCHEMA_VERSION = 6
+SCHEMA_VERSION = 7
 TABLES = [
     """CREATE TABLE IF NOT EXISTS schema_version (version INTEGER NOT NULL)""",
     """CREATE TABLE IF NOT EXISTS runs (
@@ -110,7 +110,9 @@ MIGRATIONS = {1: ["ALTER TABLE runs ADD COLUMN operator TEXT",
               3: [],                  # quality_events: created with the tables
               # run_series, station_state and two indexes are created with the tables; the series move out
               4: ["ALTER TABLE runs ADD COLUMN unit_model TEXT", lambda store, cur: store._move_series(cur)],
-              5: []}                  # station_events: created with the tables
+              5: [],                  # station_events: created with the tables
+              # NOT_MEASURED (issue 34): what a run stopped in a phase never reached was stored as FAIL
+              6: [lambda store, cur: store._unset_untaken(cur)]}
 #: How a run's series are kept in run_series: zlib (level 6) of their compact JSON.
 SERIES_CODEC = "zlib-json"
 RUN_COLUMNS = ("run_id", "serial", "station_id", "operator", "recipe_name", "recipe_version", "recipe_sha256",
@@ -244,6 +246,32 @@ class SqlStore:
                 cur.execute(self._sql("UPDATE runs SET record = ?, unit_model = ? WHERE run_id = ?"),
                             (json.dumps({**doc, "series": None}, default=str), (doc.get("unit") or {}).get("model"),
                              run_id))
+
+    #: Migration 6 -> 7: the runs a FAIL stopped in a phase (its cause a measured value out of its limit)
+    #: whose later measurements, never taken, were stored as FAIL with no value.
+    UNTAKEN_RUNS = ("SELECT DISTINCT m.run_id FROM measurements m JOIN runs r ON r.run_id = m.run_id "
+                    "WHERE r.verdict = 'FAIL' AND r.phase IS NOT NULL AND r.phase <> '' AND m.outcome = 'FAIL' "
+                    "AND m.value IS NULL AND EXISTS (SELECT 1 FROM measurements c WHERE c.run_id = m.run_id "
+                    "AND c.outcome = 'FAIL' AND c.value IS NOT NULL)")
+
+    def _unset_untaken(self, cur) -> None:
+        """Migration 6 -> 7: those measurements become NOT_MEASURED, in the table and in the record, 200 runs
+        at a time; a FAIL whose only failures have no value keeps them (nothing else caused it)."""
+        cur.execute(self.UNTAKEN_RUNS)
+        ids = [r[0] for r in cur.fetchall()]
+        for i in range(0, len(ids), 200):
+            batch = ids[i:i + 200]
+            marks = ", ".join("?" * len(batch))
+            cur.execute(self._sql(f"UPDATE measurements SET outcome = '{Outcome.NOT_MEASURED}' WHERE run_id IN "
+                                  f"({marks}) AND outcome = 'FAIL' AND value IS NULL"), batch)
+            cur.execute(self._sql(f"SELECT run_id, record FROM runs WHERE run_id IN ({marks})"), batch)
+            for run_id, text in cur.fetchall():
+                doc = json.loads(text)
+                for m in doc.get("measurements") or []:
+                    if m.get("outcome") == Outcome.FAIL and m.get("value") is None:
+                        m["outcome"] = Outcome.NOT_MEASURED
+                cur.execute(self._sql("UPDATE runs SET record = ? WHERE run_id = ?"),
+                            (json.dumps(doc, default=str), run_id))
 
     # -- queries -----------------------------------------------------------------------
     def _rows(self, q: str, args=()) -> list[tuple]:

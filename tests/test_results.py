@@ -322,6 +322,53 @@ def test_yield_counts_units_and_keeps_station_errors_apart(tmp_path):
     assert "hard-iron trend of ?: 4 unit(s); shown from 10" in r.stdout
 
 
+def test_not_measured_is_apart_in_the_summary_the_pareto_and_the_report(tmp_path):
+    """A dead-axis FAIL stopped in fit, beside a PASS: its untaken measurements are neither a bar of the
+    Pareto nor failures in the summary, and the report counts them apart."""
+    from compass_eol.results import line
+    from compass_eol.results.report import write_report
+    s = SqliteStore(tmp_path / "r.sqlite")
+    dead = _untaken(1, "fit", cause=True)
+    for m in dead.measurements[1:]:
+        m["outcome"] = "NOT_MEASURED"
+    s.save_many([make_record(0), dead])
+    assert [(p["phase"], p["what"], p["count"]) for p in line.pareto(s, "2026-12-13", "2026-12-14")] == \
+        [("fit", "magnetometer_axis_response", 1)]
+    write_report(s.record("run-000001"), tmp_path / "dead.html")
+    s.close()
+    page = (tmp_path / "dead.html").read_text()
+    assert '<tr class="NOT_MEASURED"><td>spectral_radius</td>' in page
+    assert "0 passed, 1 failed, 2 not measured (the run stopped in fit before them" in page
+    r = cli("results", "--store", tmp_path / "r.sqlite", "summary")
+    assert "verdicts (production): PASS 1, FAIL 1, ERROR 0, ABORTED 0" in r.stdout, r.stdout
+    assert "measurements of the FAIL runs: 1 failed, 2 not measured (the run stopped before them" in r.stdout
+
+
+def test_summary_counts_golden_characterisation_and_engineering_runs_apart(tmp_path):
+    """Four characterisation runs (a golden unit without a baseline, judged PASS or FAIL on the recipe's
+    limits), a golden check and an engineering FAIL beside three production PASSes: none is a production
+    verdict."""
+    s = SqliteStore(tmp_path / "r.sqlite")
+    for i, (v, mode) in enumerate([("PASS", "production")] * 3 + [("PASS", "golden")] * 3 + [
+            ("FAIL", "golden"), ("GOLDEN-PASS", "golden"), ("FAIL", "engineering")]):
+        rec = make_record(i, "G1" if mode == "golden" else None, v)
+        rec.mode = mode
+        s.save(rec)
+    s.close()
+    r = cli("results", "--store", tmp_path / "r.sqlite", "summary")
+    assert "verdicts (production): PASS 3, FAIL 0, ERROR 0, ABORTED 0" in r.stdout, r.stdout
+    assert "not in yield: 1 engineering run(s) (FAIL 1); 1 golden check(s) (GOLDEN-PASS 1); 4 characterisation " \
+        "run(s) (PASS 3, FAIL 1); last golden check GOLDEN-PASS (G1" in r.stdout, r.stdout
+    r = cli("results", "--store", tmp_path / "r.sqlite", "list")
+    marks = [line.split()[2:4] for line in r.stdout.splitlines()[1:-1]]        # newest first
+    assert marks == [["FAIL", "ENGINEERING"], ["GOLDEN-PASS", "ST-1"]] + [["FAIL", "CHARACTERISATION"]] + \
+        [["PASS", "CHARACTERISATION"]] * 3 + [["PASS", "ST-1"]] * 3, r.stdout
+    assert cli("results", "--store", tmp_path / "r.sqlite", "export", "--csv", tmp_path / "x.csv").returncode == 0
+    rows = list(csv.DictReader((tmp_path / "x.csv").open()))
+    assert [x["mode"] for x in rows if x["measurement"] == "static_heading_rmse"] == \
+        ["production"] * 3 + ["characterisation"] * 4 + ["golden", "engineering"]
+
+
 def test_a_closed_pipe_ends_a_query_quietly(tmp_path):
     db = tmp_path / "many.sqlite"
     s = SqliteStore(db)

@@ -10,7 +10,7 @@ from pathlib import Path
 
 
 from compass_eol.common.fileio import summary_stream
-from compass_eol.results.record import FINAL
+from compass_eol.results.record import FINAL, Mode, run_kind
 
 from .common import integer
 
@@ -129,11 +129,13 @@ def main(args) -> int:
 
 def _row(r: dict) -> str:
     if r["verdict"] == "INCOMPLETE":        # still running, or cut short (power, kill): where it got to
-        return f"{r['started_utc']:<26} {r['verdict']:<10} {r['station_id']:<10} {r['run_id']}  " \
+        return f"{r['started_utc']:<26} {r['verdict']:<21} {r['station_id']:<10} {r['run_id']}  " \
                f"reached {r.get('phase') or 'start'}"
     why = f"  {r['phase'] + ': ' if r.get('phase') else ''}{r['reason']}" if r.get("reason") else ""
-    v = r["verdict"] + (" ENGINEERING" if r.get("mode") == "engineering" else "")   # never in yield
-    return f"{r['started_utc']:<26} {v:<10} {r['station_id']:<10} {r['run_id']}{why}"
+    kind = run_kind(r.get("mode"), r["verdict"])
+    plain = kind == Mode.PRODUCTION or r["verdict"].startswith("GOLDEN-")     # a golden check says so itself
+    v = r["verdict"] + ("" if plain else f" {kind.upper()}")                     # never in yield
+    return f"{r['started_utc']:<26} {v:<21} {r['station_id']:<10} {r['run_id']}{why}"
 
 
 def show(store, args) -> int:
@@ -158,7 +160,7 @@ def list_runs(store, args) -> int:
         for r in rows:
             print(json.dumps(r))
         return 0
-    print(f"{'serial':<14} {'started (UTC)':<26} {'verdict':<10} {'station':<10} run id")
+    print(f"{'serial':<14} {'started (UTC)':<26} {'verdict (mode)':<21} {'station':<10} run id")
     for r in rows:
         print(f"{r['serial']:<14} " + _row(r))
     print(f"{len(rows)} run(s), newest first")
@@ -230,8 +232,8 @@ def prune(store, args) -> int:
 
 
 EXPORT_COLUMNS = ("run_id", "serial", "model", "firmware", "station_id", "recipe", "recipe_version", "operator",
-                  "started_utc", "ended_utc", "verdict", "phase", "measurement", "value", "units", "low", "high",
-                  "outcome")
+                  "started_utc", "ended_utc", "verdict", "mode", "phase", "measurement", "value", "units", "low",
+                  "high", "outcome")
 
 
 def export(store, args) -> int:
@@ -257,7 +259,7 @@ def export(store, args) -> int:
         unit = d.get("unit") or {}
         head = [d["run_id"], d["serial"], unit.get("model", ""), unit.get("firmware", ""), d["station_id"],
                 d["recipe"].get("name"), d["recipe"].get("version"), d.get("operator") or "", d["started_utc"],
-                d.get("ended_utc") or "", d["verdict"], d.get("phase") or ""]
+                d.get("ended_utc") or "", d["verdict"], run_kind(d.get("mode"), d["verdict"]), d.get("phase") or ""]
         for m in d.get("measurements", []):
             w.writerow(head + [m["name"], "" if m["value"] is None else m["value"], m["units"],
                                "" if m.get("low") is None else m["low"], "" if m.get("high") is None else m["high"],

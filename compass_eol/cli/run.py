@@ -20,6 +20,8 @@ from pathlib import Path
 from .common import (EXIT_ABORTED, EXIT_BAD_INPUT, EXIT_DEVICE, EXIT_FAIL, EXIT_OK, UNIT_KINDS,
                      UsageError, log_args, sim_options, time_scale)
 
+from compass_eol.results.record import Outcome
+
 #: Worst last: a loop's and a cycle's exit status is its worst unit's. WRONG UNIT: not the unit entered,
 #: REFUSED: kept off the fixture by a gate or the line (nothing stored either way).
 SEVERITY = ("PASS", "GOLDEN-PASS", "FAIL", "GOLDEN-FAIL", "REFUSED", "WRONG UNIT", "ABORTED", "ERROR")
@@ -352,7 +354,8 @@ def _print_verdict(res, opts: RunOptions, cfg) -> None:
         print(f"  {name:<26} {v:>9} baseline {f['expected']:g} +-{f['tolerance']:g}  {d:<16} {f['outcome']}")
     for m in r.measurements:
         if m["outcome"]:
-            v = "missing" if m["value"] is None else f"{m['value']:.3f}"
+            v = "not taken" if m["outcome"] == Outcome.NOT_MEASURED else "missing" if m["value"] is None \
+                else f"{m['value']:.3f}"
             print(f"  {m['name']:<26} {v:>9} {m['units']:<4} limit {m['limit']:<16} {m['outcome']}")
     for p in r.safe_state_problems:
         print(f"  SAFE STATE: {p}")

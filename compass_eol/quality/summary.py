@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from compass_eol.results.record import FINAL
+from compass_eol.results.record import FINAL, Mode, Outcome, Verdict
 
 
 def summary_of(store, docs: list[dict], pol) -> tuple[list[str], list]:
@@ -29,12 +29,14 @@ def _yields(docs: list[dict]) -> list[str]:
            + (f", {len(docs) - len(done)} incomplete" if len(docs) > len(done) else "")]
     if not done:
         return out
-    counts = {v: sum(d["verdict"] == v for d in done) for v in FINAL + ("GOLDEN-PASS", "GOLDEN-FAIL")}
-    out.append("verdicts: " + ", ".join(f"{v} {n}" for v, n in counts.items() if n or v in FINAL))
-    other = {m: sum((d.get("mode") or "production") == m for d in docs) for m in ("engineering", "golden")}
-    if any(other.values()):
-        out.append("not in yield: " + ", ".join(f"{n} {m} run(s)" for m, n in other.items() if n)
-                   + _golden_line(docs))
+    production = [d for d in done if _mode(d) == Mode.PRODUCTION]
+    out.append("verdicts (production): " + _counts(production, FINAL, all_shown=True))
+    apart = _apart(done)
+    if apart:
+        out.append("not in yield: " + "; ".join(apart) + _golden_line(docs))
+    untaken = _untaken(production)
+    if untaken:
+        out.append(untaken)
     y = unit_yield(final)
     if y.units:
         out.append(f"units judged (PASS or FAIL at least once): {y.units}; first-pass yield {y.fpy_pct:.1f} % "
@@ -42,6 +44,37 @@ def _yields(docs: list[dict]) -> list[str]:
     out.append(f"station: {y.station_errors} ERROR run(s), {y.aborts} ABORTED run(s) (not the units'; counted "
                "apart)" + (f"; {y.only_station_runs} serial(s) never judged" if y.only_station_runs else ""))
     return out
+
+
+def _mode(d: dict) -> str:
+    return d.get("mode") or Mode.PRODUCTION          # empty in rows from before schema 3: production
+
+
+def _counts(docs: list[dict], verdicts, all_shown: bool = False) -> str:
+    n = {v: sum(d["verdict"] == v for d in docs) for v in verdicts}
+    return ", ".join(f"{v} {k}" for v, k in n.items() if k or all_shown)
+
+
+def _apart(done: list[dict]) -> list[str]:
+    """The finished runs never in yield, each kind with its own verdicts: engineering runs, golden checks
+    (judged against the unit's baseline) and characterisation runs (a golden unit without a baseline yet,
+    judged on the recipe's limits: their PASS and FAIL are not production verdicts)."""
+    golden = [d for d in done if _mode(d) == Mode.GOLDEN]
+    kinds = (("engineering run(s)", [d for d in done if _mode(d) == Mode.ENGINEERING]),
+             ("golden check(s)", [d for d in golden if d["verdict"] not in (Verdict.PASS, Verdict.FAIL)]),
+             ("characterisation run(s)", [d for d in golden if d["verdict"] in (Verdict.PASS, Verdict.FAIL)]))
+    every = tuple(Verdict)
+    return [f"{len(runs)} {what} ({_counts(runs, every)})" for what, runs in kinds if runs]
+
+
+def _untaken(production: list[dict]) -> str:
+    """Measurements of production FAILs out of their limits, and apart those the runs never reached."""
+    ms = [m for d in production if d["verdict"] == Verdict.FAIL for m in d.get("measurements") or []]
+    n = {o: sum(m.get("outcome") == o for m in ms) for o in (Outcome.FAIL, Outcome.NOT_MEASURED)}
+    if not n[Outcome.NOT_MEASURED]:
+        return ""
+    return (f"measurements of the FAIL runs: {n[Outcome.FAIL]} failed, {n[Outcome.NOT_MEASURED]} not measured "
+            "(the run stopped before them; not failures)")
 
 
 def _golden_line(docs: list[dict]) -> str:

@@ -51,6 +51,19 @@ class Mode(enum.StrEnum):
     GOLDEN = "golden"
 
 
+def run_kind(mode: str | None, verdict: str) -> str:
+    """What a run was for, as `results list` and the CSV export name it: its mode, and a golden unit's run
+    judged PASS or FAIL on the recipe's limits (no baseline yet: ``run --characterise``) characterisation."""
+    mode = mode or Mode.PRODUCTION                 # empty in rows from before schema 3
+    if mode == Mode.GOLDEN and verdict in (Verdict.PASS, Verdict.FAIL):
+        return CHARACTERISATION
+    return mode
+
+
+#: A golden unit's characterisation run (stored as mode golden, verdict PASS or FAIL): never in yield.
+CHARACTERISATION = "characterisation"
+
+
 class RecipeRef(TypedDict, total=False):
     """The recipe a run ran: what identifies it and what it asked for."""
 

@@ -12,7 +12,7 @@ import html
 import json
 from pathlib import Path
 
-from .record import RunRecord, write_atomic
+from .record import Outcome, RunRecord, write_atomic
 
 COLOURS = {"PASS": "#1b7f3b", "FAIL": "#b3261e", "ERROR": "#c25e00", "ABORTED": "#555", "INCOMPLETE": "#555",
            "GOLDEN-PASS": "#1b7f3b", "GOLDEN-FAIL": "#b3261e"}
@@ -20,7 +20,7 @@ STYLE = """
 body{font-family:system-ui,sans-serif;margin:24px;color:#222;max-width:1100px}
 .banner{color:#fff;padding:14px 20px;font-size:28px;font-weight:600;border-radius:6px}
 table{border-collapse:collapse;margin:8px 0 18px}td,th{border:1px solid #ccc;padding:3px 8px;font-size:13px;
-text-align:left}th{background:#f2f2f2}.FAIL{color:#b3261e;font-weight:600}.PASS{color:#1b7f3b}
+text-align:left}th{background:#f2f2f2}.FAIL{color:#b3261e;font-weight:600}.PASS{color:#1b7f3b}.NOT_MEASURED{color:#666}
 h2{font-size:17px;margin-top:26px}code{font-size:12px}.small{color:#666;font-size:12px}img,svg{max-width:100%;height:auto}figure{margin:0}
 details{margin:10px 0}.plot svg{width:100%}summary{cursor:pointer;font-weight:600}.doc{color:#555;font-size:12px}
 @page{size:A4;margin:12mm}
@@ -277,6 +277,11 @@ def _measurement_sections(doc: dict, ms: list[dict]) -> list[str]:
         ["measurement", "value", "units", "limit", "outcome", "what it means"],
         [[_e(m["name"]), _num(m["value"]), _e(m["units"]), _e(m.get("limit") or "-"), _e(m.get("outcome") or "-"),
           f"<span class=doc>{_e(m.get('doc'))}</span>"] for m in limited], [m.get("outcome", "") for m in limited])]
+    counts = {o: sum(m["outcome"] == o for m in limited) for o in (Outcome.PASS, Outcome.FAIL, Outcome.NOT_MEASURED)}
+    if counts[Outcome.NOT_MEASURED]:
+        parts.append(f"<p id=outcome-counts>{counts[Outcome.PASS]} passed, {counts[Outcome.FAIL]} failed, "
+                     f"{counts[Outcome.NOT_MEASURED]} not measured (the run stopped in {_e(doc.get('phase'))} "
+                     "before them: neither passed nor failed)</p>")
     recorded = [m for m in ms if not m.get("outcome")]
     if recorded:
         parts.append("<details><summary>Measurements recorded without a limit</summary>" + _table(

@@ -5,6 +5,10 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
+import shlex
+import shutil
+import sys
 from pathlib import Path
 
 from .exits import EXIT_ABORTED, EXIT_BAD_INPUT, EXIT_DEVICE, EXIT_FAIL, EXIT_INTERRUPTED, EXIT_OK  # noqa: F401
@@ -22,6 +26,19 @@ class Parser(argparse.ArgumentParser):
 
     def error(self, message: str):
         self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message}\n")
+
+
+def program() -> str:
+    """This program as a hint it prints should name it, to work where it was printed: the console script as
+    it was started (a checkout's .venv/bin/compass-eol; plain compass-eol when that is the one on the PATH),
+    or ``python -m compass_eol`` with this interpreter."""
+    arg0 = sys.argv[0] if sys.argv else ""
+    if Path(arg0).name != "compass-eol":
+        return f"{shlex.quote(sys.executable)} -m compass_eol"
+    on_path = shutil.which("compass-eol")
+    if os.sep not in arg0 or (on_path and Path(on_path).resolve() == Path(arg0).resolve()):
+        return "compass-eol"
+    return shlex.quote(arg0)
 
 
 #: --repeat and --characterise: runs of one unit in a row (a gauge study takes 10 to 50).

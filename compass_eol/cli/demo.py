@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .common import UNIT_KINDS
+from .common import UNIT_KINDS, program
 from .run import RunOptions, execute
 
 
@@ -24,7 +24,7 @@ def cmd_demo(args) -> int:
         ),
         args.stop,
     )
-    print(f"operator panel (a shift of units from the browser): compass-eol panel --station {args.station} "
+    print(f"operator panel (a shift of units from the browser): {program()} panel --station {args.station} "
           f"--recipe {args.recipe}, then open http://127.0.0.1:8080/", flush=True)
     return code
 

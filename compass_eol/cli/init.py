@@ -7,7 +7,7 @@ import sys
 
 from compass_eol.common.shipped import shipped
 
-from .common import EXIT_OK, UsageError, path
+from .common import EXIT_OK, UsageError, path, program
 
 #: What is copied, and the subfolder it goes to.
 SHIPPED = (("compass_eol.stations", "", "stations"), ("compass_eol.recipes", "", "recipes"),
@@ -29,7 +29,7 @@ def cmd_init(args) -> int:
         dst.parent.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(src, dst)
         print(dst)
-    print(f"compass-eol init: {len(plan)} files in {args.dir}; run one with: compass-eol run --station "
+    print(f"compass-eol init: {len(plan)} files in {args.dir}; run one with: {program()} run --station "
           f"{args.dir / 'stations' / 'sim.toml'} --recipe {args.dir / 'recipes' / 'five_pose.toml'}",
           file=sys.stderr)
     return EXIT_OK

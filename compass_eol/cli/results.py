@@ -87,6 +87,10 @@ def instants(args) -> tuple[str | None, str | None]:
 
 
 def _store(args):
+    """The one rule of every ``results`` command: ``--store`` (an SQLite file that must exist, or a URL)
+    first; then ``--line``, the station config's line database; else the config's own store (its data_dir
+    resolved against the config file's folder: stations/config.py), which must exist: a query never creates
+    an empty store in whatever folder it was started from."""
     from compass_eol.results.store import open_store
     if args.store:
         return open_store(args.store, create=False)
@@ -99,18 +103,33 @@ def _store(args):
     return open_store(st.store_path, create=False)
 
 
-def main(args) -> int:
+def sync(args) -> int:
+    """Upload the runs pending in the station's store (``--store`` FILE, else the config's) to the config's
+    line database; exit 3 (EXIT_DEVICE) while any remain pending."""
     from compass_eol.results.writer import ResultsWriter
-    if args.results_command == "sync":
-        from compass_eol.stations.config import load_station
-        st = load_station(args.station)
-        if not st.line_store:
-            raise ValueError(f"{args.station}: results.line_store is not set: nothing to sync to")
-        w = ResultsWriter(st.store_path, st.line_store)
+    from compass_eol.stations.config import load_station
+    from .common import EXIT_DEVICE, UsageError
+    if args.line:
+        raise UsageError("results sync: --line: sync uploads a station's own store to its line database; "
+                         "name the station's store with --store FILE or its config with --station")
+    if args.store and str(args.store).startswith(("postgresql://", "postgres://")):
+        raise UsageError(f"results sync: --store {args.store}: a line database; sync uploads a station's SQLite "
+                         "store (its data_dir's results.sqlite)")
+    st = load_station(args.station)
+    if not st.line_store:
+        raise ValueError(f"{args.station}: results.line_store is not set: nothing to sync to")
+    w = ResultsWriter(args.store or st.store_path, st.line_store, create=False)
+    try:
         done, left = w.sync(force=True)
+    finally:
         w.close()
-        print(f"uploaded {done} run(s); {left} still pending" + (f" ({w.last_error})" if left else ""))
-        return 0 if not left else 3
+    print(f"{w.local.name}: uploaded {done} run(s); {left} still pending" + (f" ({w.last_error})" if left else ""))
+    return 0 if not left else EXIT_DEVICE
+
+
+def main(args) -> int:
+    if args.results_command == "sync":
+        return sync(args)
     if args.results_command == "mes-schema":
         from compass_eol.quality.mes import schema
         print(json.dumps(schema(), indent=2))
@@ -218,7 +237,7 @@ def prune(store, args) -> int:
         print(f"retention: PASS units' data kept forever (keep_pass_data_months = 0): nothing pruned in {store.name}")
         return 0
     before = months_before(dt.datetime.now(dt.UTC), months)
-    data_dir = None if args.store or args.line else st.data_dir
+    data_dir = _raw_data_dir(args, st)
     p = apply(store, before, data_dir, args.dry_run)
     verb = "would remove" if args.dry_run else "removed"
     where = f" and {p.files} raw data file(s) ({p.file_bytes / 1e6:.1f} MB) under {data_dir}" if data_dir else \
@@ -229,6 +248,17 @@ def prune(store, args) -> int:
     for line in p.refused:
         print(f"compass-eol: warning: {line}", file=sys.stderr)
     return 0
+
+
+def _raw_data_dir(args, st) -> Path | None:
+    """Where the raw files of the store's runs are: the config's data_dir for its own store, the folder of an
+    SQLite file named by --store (a station's store sits in its data_dir) unless it is the config's; none for
+    a line database (the files are on the stations)."""
+    if args.line or (args.store and str(args.store).startswith(("postgresql://", "postgres://"))):
+        return None
+    if not args.store or Path(args.store).resolve() == st.store_path.resolve():
+        return st.data_dir
+    return Path(args.store).parent
 
 
 EXPORT_COLUMNS = ("run_id", "serial", "model", "firmware", "station_id", "recipe", "recipe_version", "operator",

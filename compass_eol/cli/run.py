@@ -13,12 +13,13 @@ from __future__ import annotations
 import dataclasses
 import errno
 import os
+import shlex
 import sys
 from collections import Counter
 from pathlib import Path
 
 from .common import (EXIT_ABORTED, EXIT_BAD_INPUT, EXIT_DEVICE, EXIT_FAIL, EXIT_OK, UNIT_KINDS,
-                     UsageError, log_args, sim_options, time_scale)
+                     UsageError, log_args, program, sim_options, time_scale)
 
 from compass_eol.results.record import Outcome
 
@@ -123,7 +124,7 @@ def _golden_ready(opts: RunOptions, cfg) -> None:
     unit = cfg.quality.golden.unit(opts.serial) if opts.serial else None
     if unit is not None and not unit.baseline and not opts.characterise:
         raise UsageError(f"golden unit {opts.serial} has no baseline yet ({cfg.path}: golden.units): characterise "
-                         f"it first: compass-eol run --characterise 25 --serial {opts.serial} ...")
+                         f"it first: {program()} run --characterise 25 --serial {opts.serial} ...")
 
 
 def _print_proposal(serial: str, records: list) -> None:
@@ -367,12 +368,19 @@ def _print_verdict(res, opts: RunOptions, cfg) -> None:
         return
     if res.report or res.record_file:
         print(f"report: {res.report}" if res.report else f"record: {res.record_file}")
+    local = str(cfg.store_path) in res.stored
+    hint = f"  ({_results_command(opts, cfg)} show {shlex.quote(r.serial)})" if r.serial and local else ""
+    print(_stored_line(res, cfg, _results_command(opts, cfg)) + hint, flush=True)
+
+
+def _results_command(opts: RunOptions, cfg) -> str:
+    """``results`` on this run's store, as a command that works where it is printed: this program as it was
+    started, the station config (the line database's and retention's) and the store (--data-dir moves it)."""
     station = opts.station if not Path(opts.station).exists() else os.path.relpath(opts.station)
-    hint = f"  (compass-eol results --station {station} show {r.serial})" if r.serial else ""
-    print(_stored_line(res, cfg) + hint, flush=True)
+    return f"{program()} results --station {shlex.quote(str(station))} --store {shlex.quote(str(cfg.store_path))}"
 
 
-def _stored_line(res, cfg) -> str:
+def _stored_line(res, cfg, results: str) -> str:
     """Only the stores that took the run; a line database that did not has it spooled for later."""
     from compass_eol.results.secrets import display_url
     local = str(cfg.store_path) if str(cfg.store_path) in res.stored else None
@@ -389,7 +397,7 @@ def _stored_line(res, cfg) -> str:
     else:
         text = "NOT STORED: the record is on disk; the store will take it at the next start"
     if cfg.line_store and not line and local:
-        text += "; spooled for the line database (compass-eol results sync)"
+        text += f"; spooled for the line database ({results} sync)"
     return text
 
 

@@ -24,8 +24,10 @@ from .store import PostgresStore, SqliteStore, StoreError
 
 class ResultsWriter:
     def __init__(self, local_path: str | Path, line_url: str | None = None, retry_s: float = 30.0,
-                 busy_timeout_s: float = 10.0):
-        self.local = SqliteStore(local_path, busy_timeout_s=busy_timeout_s)
+                 busy_timeout_s: float = 10.0, create: bool = True):
+        """``create``: make the station's store if it is not there (a station does; ``results sync`` does
+        not: MissingStoreError)."""
+        self.local = SqliteStore(local_path, create=create, busy_timeout_s=busy_timeout_s)
         self._lock = threading.RLock()
         self.line_url = line_url
         self.retry_s = retry_s

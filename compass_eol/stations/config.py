@@ -188,7 +188,17 @@ def load_station(path: str | Path) -> StationConfig:
         raise ConfigError(missing(path, "station config", __package__))
     doc, raw = read_toml(path, "station config", ConfigError)
     st = parse_station(doc, str(path))
-    return dataclasses.replace(st, trace={**st.trace, "station_config_sha256": hashlib.sha256(raw).hexdigest()})
+    return dataclasses.replace(st, data_dir=_data_dir(st.data_dir, path),
+                               trace={**st.trace, "station_config_sha256": hashlib.sha256(raw).hexdigest()})
+
+
+def _data_dir(data_dir: Path, path: Path) -> Path:
+    """A relative ``results.data_dir`` is under the config file's folder, wherever the command runs (every
+    command that reads the config finds the same store); a shipped config's (its folder is the installed
+    package) is under the working folder: ./data."""
+    if data_dir.is_absolute() or path.resolve().parent == Path(__file__).resolve().parent:
+        return data_dir
+    return (path.parent / data_dir).absolute()
 
 
 def parse_station(doc: dict, path: str) -> StationConfig:

@@ -15,6 +15,7 @@ from compass_eol.results.writer import ResultsWriter
 
 from .test_cli import ROOT, cli
 from .test_results import make_record
+from .test_results import store as store  # noqa: F401,F811  (the fixture: SQLite and PostgreSQL)
 
 SIM = ROOT / "compass_eol" / "stations" / "sim.toml"
 DOWN = "postgresql://eol@127.0.0.1:1/line"           # nothing listens on port 1
@@ -128,3 +129,38 @@ def test_the_stored_hint_after_run_with_data_dir_works_where_it_was_printed(tmp_
     assert r.returncode == 0 and "latest verdict: PASS" in r.stdout, show + r.stdout + r.stderr
     r = subprocess.run(sync, shell=True, capture_output=True, text=True, cwd=ROOT, timeout=120)
     assert r.returncode == 3 and "1 still pending" in r.stdout, sync + r.stdout + r.stderr
+
+
+def test_a_run_id_prefix_is_literal_and_an_ambiguous_one_is_bad_input(store, tmp_path):  # noqa: F811
+    """``%`` and ``_`` are characters of the prefix, not LIKE's wildcards (SQLite and PostgreSQL)."""
+    from compass_eol.results.store import AmbiguousRunError
+    for i, run_id in enumerate(("5dccc-1", "x5dccc-2", "run_1", "runa1")):
+        rec = make_record(i)
+        rec.run_id = run_id
+        store.save(rec)
+    assert store.record("%5dccc") is None and store.record("_un") is None
+    assert store.record("run_")["run_id"] == "run_1"
+    with pytest.raises(AmbiguousRunError, match="'run' is ambiguous \\(2 runs"):
+        store.record("run")
+    if isinstance(store, SqliteStore):
+        r = cli("results", "--store", store.path, "report", "%", "-o", tmp_path / "r.html")
+        assert r.returncode == 2 and "no run or serial '%'" in r.stderr and not (tmp_path / "r.html").exists()
+        r = cli("results", "--store", store.path, "report", "run", "-o", tmp_path / "r.html")
+        assert r.returncode == 2 and "'run' is ambiguous (2 runs" in r.stderr, r.stderr
+
+
+def test_a_pruned_runs_report_says_retention_removed_its_data(tmp_path):
+    d = tmp_path / "d"
+    rec = make_record(1)
+    rec.started_utc = "2020-01-01T00:00:00+00:00"
+    rec.run_dir = str(d / "SN00001" / "run1")
+    rec.series = {"verification": {"t": [0.0, 1.0]}}
+    s = SqliteStore(d / "results.sqlite")
+    s.save(rec)
+    s.close()
+    assert cli("results", "--store", d / "results.sqlite", "prune", "--months", "1").returncode == 0
+    r = cli("results", "--store", d / "results.sqlite", "report", "run-000001", "-o", tmp_path / "r.html")
+    assert r.returncode == 0, r.stderr
+    page = (tmp_path / "r.html").read_text()
+    assert "not plotted: retention removed this run's plot data and raw data files on 20" in page, page[-800:]
+    assert "neither the record nor" not in page

@@ -217,6 +217,9 @@ def _find(store, key: str) -> dict:
 def report(store, args) -> int:
     from compass_eol.results.report import write_report
     doc = _find(store, args.run)
+    pruned = store.pruned_at(doc["run_id"])
+    if pruned:
+        doc["pruned_utc"] = pruned            # the report says retention removed the data, not that it is lost
     write_report(doc, args.output, store.history_dirs(doc["serial"]) if doc.get("serial") else None)
     if args.json:
         from compass_eol.results.record import write_atomic

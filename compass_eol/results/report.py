@@ -160,7 +160,11 @@ def _plots(doc: dict, run_dir: Path, ms: list[dict], figures: dict, from_files: 
                        f"aria-label='{_e(name)} plot'>{png}</figure></section>")
         else:
             missing.append(f"{name} ({needs})")
-    if missing:
+    if missing and doc.get("pruned_utc"):
+        out.append(f"<p class=small id=pruned>not plotted: retention removed this run's plot data and raw data files "
+                   f"on {_e(doc['pruned_utc'])} (results prune: a PASS unit's data is kept "
+                   f"results.keep_pass_data_months): {_e(', '.join(missing))}</p>")
+    elif missing:
         out.append(f"<p class=small>not plotted: neither the record nor {_e(run_dir)} holds the data of "
                    f"{_e(', '.join(missing))}</p>")
     return out

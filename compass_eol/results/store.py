@@ -130,6 +130,16 @@ class MissingStoreError(StoreError, ValueError):
     """A store asked for by path does not exist (bad input, not a failure of the store)."""
 
 
+class AmbiguousRunError(StoreError, ValueError):
+    """A run-id prefix that more than one run starts with (bad input: exit 2)."""
+
+
+def like_prefix(text: str) -> str:
+    """A LIKE pattern for the values starting with ``text``: its ``%``, ``_`` and ``\\`` taken literally
+    (the query says ``ESCAPE '\\'``)."""
+    return text.replace("\\", "\\\\").replace("%", "\\%").replace("_", "\\_") + "%"
+
+
 class SqlStore:
     """Shared SQL of both stores; subclasses connect and say how placeholders look."""
 
@@ -388,15 +398,22 @@ class SqlStore:
     def record(self, run_id: str) -> dict | None:
         """A run by id, or by a unique prefix of it, with its plot series (empty once pruned)."""
         rows = self._rows("SELECT r.record, s.codec, s.series FROM runs r LEFT JOIN run_series s "
-                          "ON s.run_id = r.run_id WHERE r.run_id LIKE ? ORDER BY r.run_id", (run_id + "%",))
+                          "ON s.run_id = r.run_id WHERE r.run_id LIKE ? ESCAPE '\\' ORDER BY r.run_id",
+                          (like_prefix(run_id),))
         if len(rows) > 1:
-            raise StoreError(f"{self.name}: run id {run_id!r} is ambiguous ({len(rows)} runs)")
+            raise AmbiguousRunError(f"{self.name}: run id {run_id!r} is ambiguous ({len(rows)} runs start with it; "
+                                    "give more of it)")
         if not rows:
             return None
         text, codec, packed = rows[0]
         doc = json.loads(text)
         doc["series"] = unpack_series(codec, packed) if packed is not None else {}
         return doc
+
+    def pruned_at(self, run_id: str) -> str | None:
+        """When retention (results prune) removed the run's series and raw files, or None."""
+        rows = self._rows("SELECT pruned_utc FROM pruned WHERE run_id = ?", (run_id,))
+        return rows[0][0] if rows else None
 
     def count(self) -> int:
         return int(self._rows("SELECT COUNT(*) FROM runs")[0][0])

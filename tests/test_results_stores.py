@@ -164,3 +164,22 @@ def test_a_pruned_runs_report_says_retention_removed_its_data(tmp_path):
     page = (tmp_path / "r.html").read_text()
     assert "not plotted: retention removed this run's plot data and raw data files on 20" in page, page[-800:]
     assert "neither the record nor" not in page
+
+
+def test_the_lines_events_are_in_the_log(tmp_path, pg_url, caplog):
+    """Down once (not at every run), each run spooled, up again, synced N: INFO lines of results.writer."""
+    import logging
+    url, _ = pg_url
+    caplog.set_level(logging.INFO, logger="compass_eol.results.writer")
+    w = ResultsWriter(tmp_path / "r.sqlite", DOWN, retry_s=0.0)
+    for i in range(2):
+        assert w.save(make_record(i)) is False
+    w.line_url = url                                  # the line comes back
+    assert w.sync(force=True) == (2, 0)
+    w.close()
+    said = [r.getMessage() for r in caplog.records if r.levelno == logging.INFO]
+    assert len(said) == 5 and said[0].startswith("line database down: postgresql://eol@127.0.0.1:1/line"), said
+    assert [m.split(" in ")[0] for m in said[1:3]] == [f"run run-00000{i} spooled for the line database"
+                                                       for i in range(2)]
+    assert said[3:] == [f"line database {url.split('?')[0]} up", "synced 2 run(s) to the line database; 0 still "
+                        "pending"], said

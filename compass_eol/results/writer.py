@@ -14,12 +14,16 @@ any thread, one at a time (a lock serialises them).
 
 from __future__ import annotations
 
+import logging
 import threading
 import time
 from pathlib import Path
 
 from .record import RunRecord
+from .secrets import display_url
 from .store import PostgresStore, SqliteStore, StoreError
+
+log = logging.getLogger(__name__)
 
 
 class ResultsWriter:
@@ -34,6 +38,9 @@ class ResultsWriter:
         self._line: PostgresStore | None = None
         self._next_try = 0.0
         self.last_error: str = ""
+        #: Whether the line database was reachable at the last try (None: not tried yet): its changes are
+        #: the line's events in the log.
+        self.line_up: bool | None = None
 
     def _line_store(self) -> PostgresStore | None:
         if self.line_url is None:
@@ -46,9 +53,16 @@ class ResultsWriter:
             except StoreError as e:
                 self._down(e)
                 return None
+            if self.line_up is not True:
+                log.info("line database %s up", display_url(self.line_url))
+            self.line_up = True
         return self._line
 
     def _down(self, e: Exception) -> None:
+        if self.line_up is not False:
+            log.info("line database down: %s; runs are spooled in %s, the line retried every %g s", e,
+                     self.local.name, self.retry_s)
+        self.line_up = False
         self.last_error = str(e)
         if self._line is not None:
             try:
@@ -75,6 +89,7 @@ class ResultsWriter:
                 except StoreError as e:
                     self._down(e)
             self.local.mark_pending(doc["run_id"])
+            log.info("run %s spooled for the line database in %s", doc["run_id"], self.local.name)
             return False
 
     def sync(self, force: bool = False) -> tuple[int, int]:
@@ -102,6 +117,8 @@ class ResultsWriter:
             except StoreError as e:
                 self._down(e)
                 break
+        if done:
+            log.info("synced %d run(s) to the line database; %d still pending", done, len(pending) - done)
         return done, len(pending) - done
 
     def close(self) -> None:

@@ -5,6 +5,7 @@ a dead input module is an ERROR naming it, doctor says each input, a bad [safety
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import json
 import threading
 import time
@@ -178,21 +179,28 @@ def test_doctor_says_each_input_its_device_and_state(tmp_path, sim_ep, capsys):
     assert len(bad) == 3 and all(" input (" in ln and "of device 5" in ln for ln in bad) and "no reply" in bad[0], bad
 
 
-def test_the_start_button_reads_off_the_loop_for_the_panel(sim_ep):
+def test_the_idle_reading_carries_the_safety_inputs(sim_ep):
     from compass_eol.fixture.modbus.inputs import SafetyInputs
     from compass_eol.sim.endpoints import load_endpoints, with_endpoints
     from compass_eol.stations.offloop import off_loop
-    from compass_eol.stations.service import safety_inputs
+    from compass_eol.stations.service import read_fixture
     sim, ep = sim_ep()
-    fixture = with_endpoints(load_station(STATION).fixture, load_endpoints(ep))
+    st = load_station(STATION)
+    fixture = with_endpoints(st.fixture, load_endpoints(ep))
 
-    async def read():
-        return await off_loop("reading the start button", 5.0, safety_inputs, fixture)
-    assert asyncio.run(read()) == SafetyInputs(guard_closed=True, curtain_clear=True, start_pressed=False)
+    async def read(fx=fixture):
+        return await off_loop("reading the fixture", 10.0, read_fixture, fx, st.safety)
+    assert asyncio.run(read()).inputs == SafetyInputs(guard_closed=True, curtain_clear=True, start_pressed=False)
     sim.inject(FaultSpec("start_press", None, 3600.0))
-    assert asyncio.run(read()).start_pressed is True
-    bare = load_station(STATION).fixture.__class__(**{**vars(fixture), "inputs": ()})
-    assert safety_inputs(bare) == SafetyInputs()                     # none wired: None each, nothing asked
+    sim.inject(FaultSpec("guard_open", None, 0.0))
+    got = asyncio.run(read())
+    assert got.inputs == SafetyInputs(guard_closed=False, curtain_clear=True, start_pressed=True)
+    assert got.to_json()["inputs"]["guard_closed"] is False
+    bare = dataclasses.replace(fixture, inputs=())
+    assert asyncio.run(read(bare)).inputs is None                     # none wired: nothing asked
+    sim.inject(FaultSpec("no_response", "io", 0.0))
+    mute = asyncio.run(read())
+    assert mute.inputs is None and "device 5" in mute.inputs_error and len(mute.axes) == 3
 
 
 @pytest.mark.parametrize("new, key, why", [

@@ -61,14 +61,15 @@ def test_the_panel_refuses_the_same_way_and_stores_nothing(case, tmp_path):
     with PanelThread(station, QUICK, data) as p:
         op = ApiClient(p.url)
         op.claim("OP1")
-        got, body = op.call("/api/start", {"serial": serial})
+        got, body = op.call("/api/arm", {"serial": serial})
         assert got == status, body
         if status == 200:           # the unit is identified in self-check: the run is then refused
+            assert op.held("/api/start")[0] == 200
             (unit,) = op.wait(lambda s: s["state"] == "done", "the wrong unit's tile")["units"]
             assert unit["verdict"] == "WRONG UNIT" and says in unit["reason"]
         else:
             assert says in body["error"]
-            assert p.sim.snapshot()["axes"]["azimuth"]["requests"] == 0
+            assert p.sim.snapshot()["axes"]["azimuth"]["writes"] == 0
             assert op.state()["state"] == "ready"
     assert not list(data.glob("*/*/record.json"))
 
@@ -111,7 +112,7 @@ def test_the_panel_warns_the_same_way_and_stores_the_run(hook_down_after, tmp_pa
     with PanelThread(hook_down_after, QUICK, data) as p:
         op = ApiClient(p.url)
         op.claim("OP1")
-        assert op.call("/api/start", {"serial": "SIM000001"})[0] == 200
+        assert op.start_unit("SIM000001")[0] == 200
         (result,) = op.wait(lambda s: s["state"] == "done", "the verdict")["units"]
     assert result["verdict"] == "PASS"
     assert any(w.startswith("hook after_verdict") and w.endswith("(the verdict stands)") for w in result["problems"])

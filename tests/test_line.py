@@ -300,7 +300,7 @@ def test_the_panels_station_reports_its_units_and_its_stop_to_the_line(tmp_path,
         client = ApiClient(p.url)
         assert client.claim("OP1") == 200
         serial = client.state()["unit_on_fixture"]["1"]
-        assert client.call("/api/start", {"serial": serial})[0] == 200
+        assert client.start_unit(serial)[0] == 200
 
         def done():
             s = _state(store, "SIM-01")

@@ -236,7 +236,7 @@ def test_a_non_loopback_bind_needs_the_token_which_is_never_printed_and_whose_fi
         assert "HttpOnly" in e.value.headers["Set-Cookie"] and "SameSite=Strict" in e.value.headers["Set-Cookie"]
         assert _status(base + "/api/state", {"Cookie": cookie}) == 200
         # with the token but without the page's CSRF value, nothing starts
-        assert _status(base + "/api/start", {"Cookie": cookie, "Content-Type": "application/json"},
+        assert _status(base + "/api/arm", {"Cookie": cookie, "Content-Type": "application/json"},
                        b'{"serial": "SIM000001"}') == 403
         # a Host this machine is not known by: a request meant for another server, or DNS rebinding
         assert _status(base + "/api/state", {"Authorization": f"Bearer {token}", "Host": "evil.example"}) == 421
@@ -290,7 +290,7 @@ def test_sigterm_in_the_middle_of_a_run_aborts_it_levels_the_stage_and_stores_it
         wait_until(url_file.exists, "the panel's URL")
         op = ApiClient(url_file.read_text().strip())
         assert op.claim("OP1") == 200
-        assert op.call("/api/start", {"serial": "SIM000001"})[0] == 200
+        assert op.start_unit("SIM000001")[0] == 200
         wait_until(lambda: sim.drives["pitch"].kin.state(sim.clock.now())[0] < -10.0, "the stage tilted")
         proc.send_signal(signal.SIGTERM)
         out, err = proc.communicate(timeout=120)
@@ -317,14 +317,14 @@ def test_the_station_can_require_an_operator_and_a_serial_pattern_and_steps_are_
         p.control.clock = clock = SteppedClock()
         op = ApiClient(p.url)
         op.claim("")
-        assert op.call("/api/start", {"serial": "SIM000001"}) == (
+        assert op.call("/api/arm", {"serial": "SIM000001"}) == (
             400, {"error": "enter your operator id first (this station requires one)"})
-        code, body = op.call("/api/start", {"serial": "XYZ-1", "operator": "op 1"})
+        code, body = op.call("/api/arm", {"serial": "XYZ-1", "operator": "op 1"})
         assert code == 400 and "serial pattern SIM[0-9]{6}" in body["error"]
-        assert op.call("/api/start", {"serial": "SIM000001", "operator": "op<1>"})[0] == 400
-        assert op.call("/api/start", {"serial": "SIM000001", "operator": "op 1"})[0] == 200
+        assert op.call("/api/arm", {"serial": "SIM000001", "operator": "op<1>"})[0] == 400
+        assert op.call("/api/arm", {"serial": "SIM000001", "operator": "op 1"})[0] == 200
         assert op.state()["state"] == "prompts" and op.state()["header"]["operator"] == "op 1"
-        assert op.call("/api/start", {"serial": "SIM000001"})[0] == 409      # one start at a time
+        assert op.call("/api/arm", {"serial": "SIM000001"})[0] == 409      # one unit at a time
         clock.t += 5.0
         assert op.call("/api/confirm", {"step": 1, "held_s": 2.0})[0] == 409     # not the step on screen
         assert op.call("/api/confirm", {"step": 0, "held_s": 2.0})[0] == 200
@@ -332,7 +332,7 @@ def test_the_station_can_require_an_operator_and_a_serial_pattern_and_steps_are_
         assert op.call("/api/cancel", {})[0] == 200
         s = op.state()
         assert s["state"] == "ready" and "nothing was run" in s["message"]
-        assert p.sim.snapshot()["axes"]["azimuth"]["requests"] == 0 and not (tmp_path / "data" / "SIM000001").exists()
+        assert p.sim.snapshot()["axes"]["azimuth"]["writes"] == 0 and not (tmp_path / "data" / "SIM000001").exists()
 
 
 def test_reports_are_served_only_from_checked_run_folders_with_a_policy_that_runs_no_script(tmp_path):
@@ -370,16 +370,16 @@ def test_the_panel_refuses_a_start_its_gates_refuse_and_marks_engineering_mode(t
     with PanelThread(station, QUICK, tmp_path / "data") as p:
         op = ApiClient(p.url)
         op.claim("OP1")
-        code, body = op.call("/api/start", {"serial": "SIM000001"})
+        code, body = op.call("/api/arm", {"serial": "SIM000001"})
         assert code == 409 and "golden check required on SIM-01: no GOLDEN-PASS yet" in body["error"]
-        code, body = op.call("/api/start", {"serial": "GOLD01"})         # the master, never a product
+        code, body = op.call("/api/arm", {"serial": "GOLD01"})         # the master, never a product
         assert code == 409 and "serial GOLD01 is a golden unit of SIM-01" in body["error"]
-        assert op.state()["state"] == "ready" and p.sim.snapshot()["axes"]["azimuth"]["requests"] == 0
+        assert op.state()["state"] == "ready" and p.sim.snapshot()["axes"]["azimuth"]["writes"] == 0
     with PanelThread(station, QUICK, tmp_path / "data2", engineering=True) as p:
         op = ApiClient(p.url)
         op.claim("OP1")
         assert op.state()["header"]["mode"] == "engineering"
-        assert op.call("/api/start", {"serial": "SIM000001"})[0] == 200   # not production
+        assert op.start_unit("SIM000001")[0] == 200   # not production
         s = op.wait(lambda s: s["state"] == "done", "the engineering run")
         (unit,) = s["units"]
         assert (unit["verdict"], unit["mode"]) == ("PASS", "engineering"), unit["reason"]

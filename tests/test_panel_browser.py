@@ -11,8 +11,8 @@ import pytest
 
 from compass_eol.panel.harness import PanelThread
 from compass_eol.panel.pagedriver import ENTER, ESCAPE, F2, claim as _claim, confirm_step as _confirm_step, key as _key
-from compass_eol.panel.pagedriver import scan as _scan, state_is as _state_is, type_serial as _type_serial
-from compass_eol.panel.pagedriver import wait as _wait
+from compass_eol.panel.pagedriver import next_unit as _next_unit, scan as _scan, start_motion as _start_motion
+from compass_eol.panel.pagedriver import state_is as _state_is, type_serial as _type_serial, wait as _wait
 
 from .pg import require_service
 
@@ -59,7 +59,7 @@ def _el(d, id_):
 #: A start sent by the page's own code path (its CSRF value and this screen's control key).
 START_FROM_PAGE = """
 const done = arguments[arguments.length - 1];
-act("/api/start", {serial: "SIM000001"}).then(r => done([r.status, r.error]));
+act("/api/start", {held_s: 2.0}).then(r => done([r.status, r.error]));
 """
 
 
@@ -84,8 +84,10 @@ def test_an_operator_scans_confirms_watches_and_reads_pass_then_follows_the_repo
         assert _el(d, "prompt-text").text == MARKUP                 # shown as text, never as markup
         assert _el(d, "prompt-text").find_elements("tag name", "img") == [] and d.title == "compass-eol panel"
         assert _el(d, "prompt-picture").get_attribute("src").endswith("/recipe/picture/0")
-        assert p.sim.snapshot()["axes"]["azimuth"]["requests"] == 0  # nothing has moved, nothing was asked
+        assert p.sim.snapshot()["axes"]["azimuth"]["writes"] == 0  # nothing has moved or been commanded
         _confirm_step(d)
+        _wait(d, _state_is("armed"), "the start armed, not started, by the last step")
+        _start_motion(d)
         _wait(d, _state_is("running"), "the running screen")
         first = _wait(d, lambda d: _fraction(d) > 0 and _fraction(d), "the progress bar moving")
         _wait(d, lambda d: _fraction(d) > first + 0.05, "the progress bar moving on")
@@ -105,7 +107,9 @@ def test_an_operator_scans_confirms_watches_and_reads_pass_then_follows_the_repo
         _scan(d, "SIM000002")                                       # a scan on the verdict screen: kept
         _wait(d, lambda d: "SIM000002" in _el(d, "queued").text, "the scan kept for the next unit")
         assert _state_is("done")(d)                                 # its Enter pressed nothing
-        _key(d, ENTER)                                         # a lone Enter: the next unit
+        _key(d, ENTER, 1.5)                                         # a lone Enter, held: nothing either
+        assert _state_is("done")(d)
+        _next_unit(d)                                               # F2 held: the next unit
         _wait(d, _state_is("ready"), "ready for the next unit")
         assert "SIM000002" in _el(d, "sim-hint").text               # the simulated operator placed a new unit
         assert _el(d, "serial").get_attribute("value") == "SIM000002"      # the kept scan, ready to start
@@ -124,7 +128,7 @@ def test_scanner_bursts_never_confirm_a_step_or_start_motion(tmp_path, browser, 
         _wait(d, lambda d: "Enter again" in _el(d, "ready-msg").text, "the question, asked once")
         _type_serial(d, "SIM" + "0" * 197)                          # a 200-character scan: refused whole
         _wait(d, lambda d: "1-64 letters" in _el(d, "ready-msg").text, "the long scan refused")
-        assert _state_is("ready")(d) and p.sim.snapshot()["axes"]["azimuth"]["requests"] == 0
+        assert _state_is("ready")(d) and p.sim.snapshot()["axes"]["azimuth"]["writes"] == 0
         _type_serial(d, "SIM000001")
         _wait(d, _state_is("prompts"), "the first step")
         for serial in ("SIM000002", "SIM000003", "SIM000004"):
@@ -132,10 +136,10 @@ def test_scanner_bursts_never_confirm_a_step_or_start_motion(tmp_path, browser, 
             _scan(d, serial)
         _wait(d, lambda d: "SIM000004" in _el(d, "queued").text, "the scans kept for the next units")
         assert d.execute_script("return [Panel.state.state, Panel.state.step]") == ["prompts", 0]
-        assert p.sim.snapshot()["axes"]["azimuth"]["requests"] == 0
+        assert p.sim.snapshot()["axes"]["azimuth"]["writes"] == 0
         _key(d, ESCAPE)                                         # Escape: the prompts cancelled
         _wait(d, _state_is("ready"), "the ready screen again")
-        assert p.sim.snapshot()["axes"]["azimuth"]["requests"] == 0
+        assert p.sim.snapshot()["axes"]["azimuth"]["writes"] == 0
 
 
 def test_a_wrong_serial_is_refused_on_the_page_and_stores_nothing(tmp_path, browser):
@@ -147,6 +151,7 @@ def test_a_wrong_serial_is_refused_on_the_page_and_stores_nothing(tmp_path, brow
         _wait(d, lambda d: "1-64 letters" in _el(d, "ready-msg").text, "the malformed serial refused")
         assert d.execute_script("return document.body.dataset.state") == "ready"
         _type_serial(d, "SIM999999")                                # well formed, but not the unit on the fixture
+        _start_motion(d)
         _wait(d, _state_is("done"), "the wrong unit refused")
         assert _el(d, "verdict").text == "WRONG UNIT" and "SIM000001" in _el(d, "done-reason").text
         assert not (tmp_path / "data" / "SIM999999").exists() and not (tmp_path / "data" / "SIM000001").exists()
@@ -159,6 +164,7 @@ def test_escape_in_the_middle_of_calibration_aborts_with_the_axes_stopped_and_le
         d.get(p.url)
         _claim(d)
         _type_serial(d, "SIM000001")
+        _start_motion(d)
         _wait(d, lambda d: _el(d, "run-phase").text == "calibration" and _points(d) > 5, "calibration running")
         _wait(d, lambda d: p.sim.snapshot()["axes"]["pitch"]["position_deg"] < -5.0, "the stage tilted")
         d.execute_script("document.getElementById('history').focus()")     # any focus: the key still aborts
@@ -189,6 +195,12 @@ def test_a_second_screen_is_a_view_its_confirm_and_abort_are_refused_and_a_refre
         assert b.execute_async_script(START_FROM_PAGE)[0] == 403
         assert a.execute_script("return [Panel.state.state, Panel.state.step]") == ["prompts", 0]
         _confirm_step(a)
+        _wait(b, _state_is("armed"), "the start armed on the second screen")
+        assert not _el(b, "start-hold").is_displayed()
+        _key(b, F2, 1.5)                                       # the second screen's start: nothing happens
+        assert b.execute_async_script(START_FROM_PAGE)[0] == 403
+        assert a.execute_script("return Panel.state.state") == "armed"
+        _start_motion(a)
         for d in (a, b):
             _wait(d, lambda d: _state_is("running")(d) and _el(d, "run-serial").text == "SIM000001", "the run")
         _wait(b, lambda d: _el(d, "run-phase").text == "calibration", "calibration on the second screen")
@@ -218,6 +230,7 @@ def test_an_alarm_puts_the_station_down_the_technician_resets_it_and_the_next_un
         _claim(d)
         p.sim.inject(parse_fault("alarm:azimuth"))
         _type_serial(d, "SIM000001")
+        _start_motion(d)
         _wait(d, _state_is("down"), "the station down")
         assert _el(d, "down-title").text == "STATION DOWN"
         assert _el(d, "down-say").text == "call the technician: the turntable drive reports overload"
@@ -229,6 +242,7 @@ def test_an_alarm_puts_the_station_down_the_technician_resets_it_and_the_next_un
         _el(d, "tech-reset").click()
         _wait(d, _state_is("ready"), "ready once the fixture checks out")
         _type_serial(d, "SIM000002")
+        _start_motion(d)
         _wait(d, _state_is("done"), "the next unit's verdict")
         assert _el(d, "verdict").text == "PASS", _el(d, "done-reason").text
 
@@ -239,8 +253,10 @@ def test_an_estop_shows_as_such_and_clears_when_it_is_released(tmp_path, browser
         d = browser()
         d.get(p.url)
         _claim(d)
-        p.sim.inject(parse_fault("estop"))
         _type_serial(d, "SIM000001")
+        _start_motion(d)
+        _wait(d, _state_is("running"), "the unit running")
+        p.sim.inject(parse_fault("estop"))              # found by the run (pressed while idle: the idle watch's)
         _wait(d, _state_is("down"), "the e-stop shown")
         assert _el(d, "down-title").text == "E-STOP PRESSED"
         assert _el(d, "down-say").text == "release the e-stop at the fixture"
@@ -261,6 +277,7 @@ def test_a_four_slot_cycle_with_an_empty_slot_and_a_wrong_unit_shows_each_slots_
         inputs["1"].click()
         for serial in (on["1"], "SIM999999", on["3"]):              # slot 2's scan is not its unit
             _scan(d, serial)
+        _start_motion(d)
         _wait(d, _state_is("running"), "the cycle running")
         _wait(d, lambda d: len(d.find_elements("css selector", "#run-tiles .tile")) == 3, "a tile per unit")
         _wait(d, lambda d: d.find_elements("css selector", '#run-tiles .tile[data-slot="3"] .tile-rms'),
@@ -287,6 +304,9 @@ def test_the_verdict_and_the_current_step_stay_on_screen_from_1280x720_to_full_h
         _wait(d, _state_is("prompts"), "the step")
         assert _on_screen(d, "prompt-text") and _on_screen(d, "confirm")
         _confirm_step(d)
+        _wait(d, _state_is("armed"), "the start armed")
+        assert _on_screen(d, "armed-serial") and _on_screen(d, "start-hold")
+        _start_motion(d)
         _wait(d, _state_is("done"), "the verdict")
         assert _on_screen(d, "banner") and _on_screen(d, "next")
 
@@ -313,3 +333,146 @@ def test_the_operator_texts_and_the_recipes_steps_render_in_german_and_chinese(t
         _claim(d)
         _type_serial(d, "SIM000001")
         _wait(d, lambda d: _el(d, "prompt-text").text == step, "the recipe's step in " + lang)
+
+
+# -- the fixture's truth between cycles (panel/truth.py) ---------------------------------------
+
+def test_an_estop_pressed_while_idle_is_on_screen_within_a_poll_and_clears_by_itself_when_released(tmp_path, browser):
+    from compass_eol.panel.harness import ApiClient
+    from compass_eol.sim.faults import parse_fault
+    with PanelThread(STATION, QUICK, tmp_path / "data") as p:
+        d = browser()
+        d.get(p.url)
+        _claim(d)
+        _wait(d, _state_is("ready"), "the ready screen")
+        api = ApiClient(p.url)
+        api.wait(lambda s: s["fixture"]["watching"] and s["fixture"]["polls"] >= 1, "the idle watch reading")
+        on_fixture = p.control.sim.on_fixture()
+        p.sim.inject(parse_fault("estop"))
+        polls = api.state()["fixture"]["polls"]          # reads done by now; the one after the next began after it
+        _wait(d, lambda d: _state_is("down")(d) and _el(d, "down-title").text == "E-STOP PRESSED", "the e-stop", 30)
+        assert _el(d, "down-say").text == "release the e-stop at the fixture"
+        assert not _el(d, "banner").is_displayed() and not _el(d, "done-reason").is_displayed()   # no verdict
+        s = api.state()
+        # within 1 s: found by the first read begun after the press, the reads 0.5 s apart
+        assert s["fixture"]["poll_s"] <= 0.5 and s["down"]["found_at_poll"] <= polls + 2, (s["fixture"], s["down"])
+        assert d.execute_async_script("""const done = arguments[arguments.length - 1];
+            act("/api/arm", {serial: "SIM000001"}).then(r => done(r.status));""") == 409     # no unit taken
+        p.sim.release_estop()
+        _wait(d, _state_is("ready"), "ready again once the e-stop is released")
+        assert p.control.sim.on_fixture() == on_fixture       # the unit on the fixture is still the one to run
+
+
+def _station_after_a_crash(tmp_path) -> Path:
+    """sim.toml whose self-check may clear the drive watchdog's alarm (0x84), as a killed master leaves it,
+    and whose line controller may start a unit (the first run is started over the API)."""
+    st = tmp_path / "station.toml"
+    text = STATION.read_text().replace("[safety]\n", "[safety]\nclear_alarms = [0x84]\n", 1)
+    st.write_text(text.replace("[panel]\n", "[panel]\nremote_start = true\n", 1))
+    return st
+
+
+def _tilt(station: Path, ep: Path) -> dict:
+    """The simulator process's axes read over Modbus, as any master would: {axis: (position, moving)}."""
+    import asyncio
+
+    from compass_eol.fixture.modbus.axis import ModbusAxis, ModbusLine
+    from compass_eol.sim.endpoints import load_endpoints, with_endpoints
+    from compass_eol.stations.config import load_station
+    cfg = with_endpoints(load_station(station).fixture, load_endpoints(ep))
+
+    async def read():
+        lines = {n: ModbusLine(c) for n, c in cfg.lines.items()}
+        for ln in lines.values():
+            await ln.connect()
+        try:
+            return {n: await ModbusAxis(a, lines[a.line]).read_status() for n, a in cfg.axes.items()}
+        finally:
+            for ln in lines.values():
+                ln.close()
+    return {n: (st.position_deg, st.moving) for n, st in asyncio.run(read()).items()}
+
+
+def _process(tmp_path, name: str, *args: str):
+    import subprocess
+    import sys
+    return subprocess.Popen([sys.executable, "-m", "compass_eol", *args], cwd=ROOT, stdout=subprocess.DEVNULL,
+                            stderr=open(tmp_path / f"{name}.err", "w"), text=True)
+
+
+def _panel_process(tmp_path, station: Path, ep: Path):
+    url = tmp_path / "url.txt"
+    url.unlink(missing_ok=True)
+    proc = _process(tmp_path, "panel", "panel", "--station", str(station), "--recipe", str(QUICK), "--endpoints",
+                    str(ep), "--bind", "127.0.0.1:0", "--url-file", str(url), "--data-dir", str(tmp_path / "data"))
+    _until(lambda: url.exists() or proc.poll() is not None, "the panel's URL")
+    assert proc.poll() is None, (tmp_path / "panel.err").read_text()
+    return proc, url.read_text().strip()
+
+
+def _until(cond, what: str, bound_s: float = 120.0):
+    import time
+    deadline = time.monotonic() + bound_s
+    while not cond():
+        assert time.monotonic() < deadline, f"gave up waiting for {what}"
+        time.sleep(0.02)
+
+
+def test_after_a_crash_mid_pose_the_restarted_panel_says_so_and_its_held_start_levels_and_homes_the_stage(
+        tmp_path, browser):
+    import signal
+
+    from compass_eol.panel.harness import ApiClient
+    from compass_eol.results.store import SqliteStore
+    station, ep = _station_after_a_crash(tmp_path), tmp_path / "ep.json"
+    sim = _process(tmp_path, "sim", "sim", "--station", str(station), "--endpoints", str(ep), "--time-scale", "5")
+    panel = None
+    try:
+        _until(lambda: ep.exists() or sim.poll() is not None, "the simulator's endpoints")
+        panel, url = _panel_process(tmp_path, station, ep)
+        op = ApiClient(url)
+        assert op.claim("op-7") == 200 and op.call("/api/arm", {"serial": "SIM000001"})[0] == 200
+        assert op.call("/api/start", {})[0] == 200
+        # the third pose's static points: the stage stands rolled 30 deg while the turntable steps
+        op.wait(lambda s: s["state"] == "running" and "(rolled right): static point" in (s["run"] or {}).get(
+            "detail", ""), "the calibration's third pose", 120)
+        panel.kill()                                            # SIGKILL: no safe state, no record
+        panel.wait(30)
+        _until(lambda: not any(m for _, m in _tilt(station, ep).values()), "the stage standing still")
+        tilt = _tilt(station, ep)
+        assert abs(tilt["pitch"][0]) > 1.0 or abs(tilt["roll"][0]) > 1.0, tilt
+        panel, url = _panel_process(tmp_path, station, ep)
+        d = browser()
+        d.get(url)
+        _wait(d, lambda d: _state_is("down")(d) and _el(d, "down-title").text == "LAST RUN CUT SHORT", "cut short")
+        say = _el(d, "down-say").text
+        assert "serial SIM000001" in say and "not level" in say, say
+        op = ApiClient(url)
+        assert op.claim("op-7", "api") == 200 and op.call("/api/arm", {"serial": "SIM000002"})[0] == 409
+        assert op.call("/api/recover", {"held_s": 0.2})[0] == 409          # not held: nothing moves
+        seen = op.state()["fixture"]["axes"]                    # the panel owns the ports now: its own read
+        assert [round(seen[a]["position_deg"], 1) for a in ("pitch", "roll")] == [round(tilt[a][0], 1)
+                                                                                 for a in ("pitch", "roll")]
+        op.call("/api/control/release", {})
+        _claim(d)
+        _wait(d, lambda d: _el(d, "recover").is_displayed(), "the held start of the recovery")
+        for _ in range(20):                                     # F2 held past the screen's settle time
+            _key(d, F2, 1.3)
+            if d.execute_script("return Panel.state.state === 'ready' || !!(Panel.state.down || {}).checking"):
+                break
+        _wait(d, _state_is("ready"), "ready once the stage is levelled and homed")
+        panel.send_signal(signal.SIGTERM)                       # its idle watch owns the tilt line's port
+        assert panel.wait(60) == 0
+        after = _tilt(station, ep)
+        assert all(abs(after[a][0]) < 0.1 and not after[a][1] for a in ("pitch", "roll", "azimuth")), after
+        assert not (tmp_path / "data" / ".current-run").exists()
+        store = SqliteStore(tmp_path / "data" / "results.sqlite", create=False)
+        try:
+            assert [r["verdict"] for r in store.history("SIM000001")] == ["INCOMPLETE"]    # no record: no verdict
+        finally:
+            store.close()
+    finally:
+        for proc in (panel, sim):
+            if proc is not None and proc.poll() is None:
+                proc.send_signal(signal.SIGTERM)
+                proc.wait(60)

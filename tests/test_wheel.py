@@ -82,9 +82,10 @@ def test_demo_doctor_and_report_run_from_an_empty_folder(installed):
     doctor = _run(["compass-eol", "doctor", "--station", "sim", "--json"], cwd, env, ok=False)
     assert doctor.returncode == 0, doctor.stdout + doctor.stderr
     assert json.loads(doctor.stdout), doctor.stdout
-    listed = _run(["compass-eol", "results", "--store", "demo-data/results.sqlite", "list", "--json"], cwd, env)
+    store = ["compass-eol", "results", "--store", "demo-data/results.sqlite"]
+    listed = _run(store + ["list", "--json"], cwd, env)
     serial = json.loads(listed.stdout.splitlines()[0])["serial"]      # one JSON object per line
-    _run(["compass-eol", "results", "--store", "demo-data/results.sqlite", "report", serial, "-o", "report.html"], cwd, env)
+    _run(store + ["report", serial, "-o", "report.html"], cwd, env)
     page = (cwd / "report.html").read_text()
     assert serial in page and "PASS" in page
 
@@ -92,7 +93,8 @@ def test_demo_doctor_and_report_run_from_an_empty_folder(installed):
 def _panel(installed, tmp: Path) -> tuple[subprocess.Popen, str]:
     station = tmp / "station.toml"
     # a line controller's start: the station names it (docs/panel.md)
-    station.write_text((PACKAGE / "stations" / "sim.toml").read_text().replace("[panel]\n", "[panel]\nremote_start = true\n", 1))
+    shipped = (PACKAGE / "stations" / "sim.toml").read_text()
+    station.write_text(shipped.replace("[panel]\n", "[panel]\nremote_start = true\n", 1))
     url_file = tmp / "url"
     proc = subprocess.Popen(["compass-eol", "panel", "--station", station, "--recipe", "quick", "--bind",
                              "127.0.0.1:0", "--url-file", url_file, "--data-dir", tmp / "panel-data"],
@@ -142,7 +144,9 @@ client = ApiClient(sys.argv[1])
 assert client.claim("lane", "wheel-lane") == 200
 client.wait(lambda s: s["state"] == "ready", "ready", 60)
 serial = client.state()["unit_on_fixture"]["1"]
-status, doc = client.call("/api/start", {"units": {"1": serial}})
+status, doc = client.call("/api/arm", {"units": {"1": serial}})
+assert status == 200, (status, doc)
+status, doc = client.call("/api/start", {})
 assert status == 200, (status, doc)
 s = client.wait(lambda s: s["state"] == "done", "done", 300)
 print(json.dumps([u.get("verdict") for u in s["units"]]))

@@ -124,13 +124,15 @@ def create_app(control: PanelControl, access: Access, lifespan=None) -> Starlett
             _text(b, "operator", ""), _text(b, "screen", ""), _flag(b, "takeover")))), methods=["POST"]),
         Route("/api/control/renew", act(lambda k, b: c.renew(k)), methods=["POST"]),
         Route("/api/control/release", act(lambda k, b: c.release(k)), methods=["POST"]),
-        Route("/api/start", act(lambda k, b: c.start(k, _units(b, c.slots), _opt(b, "operator"))), methods=["POST"]),
+        Route("/api/arm", act(lambda k, b: c.arm(k, _units(b, c.slots), _opt(b, "operator"))), methods=["POST"]),
+        Route("/api/start", act(lambda k, b: c.start(k, _held(_no_serials(b)))), methods=["POST"]),
         Route("/api/confirm", act(lambda k, b: c.confirm(k, _int(b, "step"), _number(b, "held_s"))),
               methods=["POST"]),
         Route("/api/cancel", act(lambda k, b: c.cancel(k)), methods=["POST"]),
         Route("/api/abort", act(lambda k, b: c.abort(k)), methods=["POST"]),
-        Route("/api/next", act(lambda k, b: c.next_unit(k)), methods=["POST"]),
+        Route("/api/next", act(lambda k, b: c.next_unit(k, _held(b))), methods=["POST"]),
         Route("/api/queue", act(lambda k, b: c.queue(k, _text(b, "serial"))), methods=["POST"]),
+        Route("/api/recover", act(lambda k, b: c.recover(k, _number(b, "held_s"))), methods=["POST"]),
         Route("/api/shift/reset", act(lambda k, b: c.reset_shift(k)), methods=["POST"]),
         Route("/api/technician/sign-in", on_loop(lambda r: _act(r, lambda b: c.desk.sign_in(_text(b, "pin"),
                                                                                              _caller(r)))),
@@ -205,6 +207,18 @@ def _number(body: dict, key: str) -> float:
     if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
         raise Refused(400, f"{key}: expected a number")
     return float(v)
+
+
+def _held(body: dict) -> float | None:
+    """How long the page's key or button was held (None: not given, a line controller's call)."""
+    return _number(body, "held_s") if "held_s" in body else None
+
+
+def _no_serials(body: dict) -> dict:
+    """The start takes no serial: it starts the armed units, so a stale request cannot start others."""
+    if "units" in body or "serial" in body:
+        raise Refused(400, "the serials go to /api/arm; /api/start starts the armed units and takes only held_s")
+    return body
 
 
 def _units(body: dict, slots: list[int]) -> dict[int, str | None]:

@@ -79,6 +79,7 @@ def _lifespan(control):
     @contextlib.asynccontextmanager
     async def lifespan(app):
         await control.refresh_counters()
+        await control.desk.start()          # the stage and the run marker read; the idle watch (panel/truth.py)
         lease = asyncio.create_task(control.watch_lease(), name="panel-control-lease")
         try:
             yield

@@ -1,4 +1,4 @@
-"""The panel's state machine around one Station: ready -> prompts -> running -> done -> ready, and down.
+"""The panel's state machine around one Station: ready -> prompts -> armed -> running -> done -> ready, and down.
 
 A one-unit station is a fixture of one slot here too: a cycle's units are a map from slot to serial
 (None: read from the unit), the lifecycle is the command line's (stations/production.py) and each slot
@@ -7,11 +7,17 @@ screen is a view. A fault of the fixture that needs a person puts the panel in t
 (panel/down.py) until the fixture checks out again. Every change is published to every viewer as a
 whole snapshot; the live heading error and the bar go out as small "live" events a few times a second.
 Nothing here blocks the event loop: the store and the fixture are read off the loop, with bounds.
+
+Motion starts only on the station's start act (:class:`StartAct`, all in :meth:`PanelControl._start_act`):
+a scan admits the units and arms the start, the recipe's steps are confirmed before it, and the verdict
+screen takes the next unit only by a held act too, into ready, never into motion (docs/panel.md).
 """
 
 from __future__ import annotations
 
 import asyncio
+import enum
+import logging
 import secrets
 import time
 
@@ -27,13 +33,29 @@ from .runview import PanelProgress, Sim, unit_tile
 from .seat import ControlSeat, SeatRefused
 from .shift import ShiftBook
 
-READY, PROMPTS, RUNNING, DONE = "ready", "prompts", "running", "done"
-#: Seconds a prompt's step is on screen before a confirmation counts (a scan that was already on its way
-#: when the step came up never confirms it), and how long the confirming key or button is held.
+log = logging.getLogger(__name__)
+
+READY, PROMPTS, ARMED, RUNNING, DONE = "ready", "prompts", "armed", "running", "done"
+#: Seconds a screen that asks for a held act (a step, the start, the next unit) is on screen before the
+#: hold may begin (a scan or a key already on its way when it came up never counts), and how long the
+#: key or button is held.
 SETTLE_S = 1.0
 HOLD_S = 1.0
 #: Seconds between looks at the control lease (a lapse reaches the views this late at most).
 LEASE_LOOK_S = 0.25
+#: The states with a unit in progress: placed (its steps, armed) or running.
+BUSY = (PROMPTS, ARMED, RUNNING)
+
+
+class StartAct(enum.Enum):
+    """The forms of the one act that starts motion; nothing else (a scan, Enter, a step) ever does."""
+
+    #: F2 or the on-screen start button held HOLD_S on the controlling screen (the page sends held_s).
+    HELD = "held"
+    #: A line controller's POST /api/start without held_s: only where [panel] remote_start names it.
+    REMOTE = "remote"
+    #: The fixture's start button, held HOLD_S: the call its input reader makes (start_button).
+    BUTTON = "button"
 
 
 class Refused(SeatRefused):
@@ -41,6 +63,9 @@ class Refused(SeatRefused):
 
 
 class PanelControl:
+    #: How long a held act is held (the fixture's start button is judged by it too).
+    hold_s = HOLD_S
+
     def __init__(self, station: Station, hub: Hub, sim: Sim | None = None, operator: str = "",
                  mode: str = "production"):
         self.station, self.hub, self.sim = station, hub, sim
@@ -68,7 +93,8 @@ class PanelControl:
         #: Serials scanned while the screen could not take them (prompts, running, the verdict): the next
         #: cycle's, in the order scanned, one per slot at most.
         self.queued: list[str] = []
-        self.step, self.step_shown = 0, 0.0
+        #: The step on screen, and when the screen that asks for a held act came up (on ``clock``).
+        self.step, self.shown_at = 0, 0.0
         #: The clock the settle time is counted on (a test steps its own).
         self.clock = time.monotonic
         self.notes: list[str] = []
@@ -99,6 +125,7 @@ class PanelControl:
                "units": [self.tiles[s] for s in self.slots if s in self.tiles],
                "run": self.view.run, "shift": self.counters, "limits": self.view.limits(),
                "down": self.desk.down.public() if self.desk.down else None,
+               "fixture": self.desk.truth.public(self.desk.watching()),
                "unit_on_fixture": self.sim.on_fixture() if self.sim and self.state == READY else {}}
         if live:
             doc["live"] = self.view.live_doc()
@@ -118,7 +145,7 @@ class PanelControl:
     def claim(self, operator: str, screen: str, takeover: bool = False) -> dict:
         """This screen's key (kept by the screen, sent with each action) and its claim's public name."""
         operator = self._checked_operator(operator)
-        h = self.seat.claim(operator, screen[:40] or "a screen", takeover, self.state in (PROMPTS, RUNNING))
+        h = self.seat.claim(operator, screen[:40] or "a screen", takeover, self.state in BUSY)
         self.operator = operator or self.operator
         self.publish()
         return {"key": h.key, "claim": h.claim}
@@ -140,7 +167,7 @@ class PanelControl:
                 self.publish()
 
     def release(self, key: str) -> None:
-        if self.state in (PROMPTS, RUNNING):
+        if self.state in BUSY:
             raise Refused(409, "a unit is in progress: release control once it is done")
         self.seat.release(key)
         self.publish()
@@ -152,11 +179,11 @@ class PanelControl:
             raise Refused(400, str(e)) from None
 
     # -- operator actions (each needs the controlling screen's key) ----------------------------
-    async def start(self, key: str, units: dict[int, str | None], operator: str | None = None) -> None:
+    async def arm(self, key: str, units: dict[int, str | None], operator: str | None = None) -> dict:
         """The cycle's units (slot -> serial typed or scanned; None: read from the unit); the gates and the
-        line's hook, then the recipe's prompts (nothing moves before every step is confirmed)."""
+        line's hook, then the recipe's prompts, then armed: nothing moves before the start act."""
         self.seat.check(key)
-        if self.state in (PROMPTS, RUNNING):
+        if self.state in BUSY:
             raise Refused(409, f"a unit is already {'running' if self.state == RUNNING else 'being placed'}")
         if self.state == DOWN:
             raise Refused(409, "the station is down: " + self.desk.down.say["text"])
@@ -170,11 +197,22 @@ class PanelControl:
         self.admission = await self._admit(self.units)
         self.queued = [q for q in self.queued if q not in self.units.values()]
         self.tiles = {s: unit_tile(s, serial) for s, serial in self.units.items()}
-        if self.recipe.prompts:
-            self.state, self.step_shown = PROMPTS, self.clock()
-            self.publish()
-        else:
-            self._begin()
+        self._show(PROMPTS if self.recipe.prompts else ARMED)
+        return {"version": self.version}        # the page waits for this state before its next scan
+
+    def _show(self, state: str) -> None:
+        """A screen that asks for a held act comes up: its settle time counts from now."""
+        self.state, self.shown_at = state, self.clock()
+        self.publish()
+
+    def _check_held(self, held_s: float, act: str, what: str) -> None:
+        """A key or button held HOLD_S, its hold begun once the screen had been up SETTLE_S: a scan's
+        Enter, a tap, or a key still held from the screen before never counts."""
+        if held_s < HOLD_S:
+            raise Refused(409, f"hold the {act} key (F2) or button for {HOLD_S:g} s to {what}")
+        if self.clock() - held_s - self.shown_at < SETTLE_S:
+            raise Refused(409, f"the {'step' if act == 'confirm' else 'screen'} has only just come up: read it, "
+                          f"then hold F2 to {what}")
 
     def _checked_units(self, units: dict[int, str | None]) -> dict[int, str | None]:
         if not units:
@@ -205,33 +243,52 @@ class PanelControl:
         return adm
 
     def confirm(self, key: str, step: int, held_s: float) -> None:
-        """The operator confirms prompt ``step``: after it has been on screen SETTLE_S, by a key or button
-        held HOLD_S (a stale confirmation from a second screen, or a scanner's Enter, never counts)."""
+        """The operator confirms prompt ``step`` by a held act (a stale confirmation from a second screen,
+        or a scanner's Enter, never counts). The last step arms the start; it never starts motion."""
         self.seat.check(key)
         if self.state != PROMPTS or step != self.step:
             raise Refused(409, "that step is not the one on screen")
-        if held_s < HOLD_S:
-            raise Refused(409, f"hold the confirm key (F2) or button for {HOLD_S:g} s to confirm a step")
-        if self.clock() - self.step_shown < SETTLE_S:
-            raise Refused(409, "the step has only just come up: read it, then confirm")
+        self._check_held(held_s, "confirm", "confirm a step")
         self.step += 1
-        if self.step >= len(self.recipe.prompts):
-            self._begin()
+        self._show(ARMED if self.step >= len(self.recipe.prompts) else PROMPTS)
+
+    def start(self, key: str, held_s: float | None) -> None:
+        """The start act from the controlling screen: F2 or the start button held (``held_s``), or, without
+        ``held_s``, a line controller's remote start where the station names it."""
+        h = self.seat.check(key)
+        self._start_act(StartAct.HELD if held_s is not None else StartAct.REMOTE, held_s, h.operator, h.screen)
+
+    def start_button(self, held_s: float) -> None:
+        """The fixture's start button, held ``held_s``: the one call its input reader makes."""
+        self._start_act(StartAct.BUTTON, held_s, self.operator, "fixture start button")
+
+    def _start_act(self, kind: StartAct, held_s: float | None, by: str, screen: str) -> None:
+        """The only way into motion: the armed units, started by the station's start act."""
+        if self.state != ARMED:
+            raise Refused(409, "nothing is armed: scan the unit's serial (POST /api/arm) and confirm its steps "
+                          "first" if self.state == READY else f"nothing to start: the station is {self.state}")
+        if kind is StartAct.REMOTE:
+            if not self.cfg.panel.remote_start:
+                raise Refused(409, "this station takes no remote start ([panel] remote_start): hold F2 or the "
+                              "start button on the panel (held_s)")
+            serials = {str(s): v for s, v in self.units.items()}
+            self.seat._record("remote start", by or self.operator, screen, units=serials)
         else:
-            self.step_shown = self.clock()
-            self.publish()
+            self._check_held(held_s, "start", "start")
+        log.info("panel start by %s (%s): %s", kind.value, by or "-", self.units)
+        self._begin()
 
     def cancel(self, key: str) -> None:
-        """Back to ready from the prompts (nothing has moved yet)."""
+        """Back to ready from the prompts or armed (nothing has moved yet)."""
         self.seat.check(key)
-        if self.state != PROMPTS:
+        if self.state not in (PROMPTS, ARMED):
             raise Refused(409, "nothing to cancel: no unit is being placed")
         self.state, self.message, self.tiles = READY, "cancelled before motion: nothing was run", {}
         self.publish()
 
     def abort(self, key: str) -> None:
         h = self.seat.check(key)
-        if self.state == PROMPTS:
+        if self.state in (PROMPTS, ARMED):
             return self.cancel(key)
         if self.state != RUNNING:
             raise Refused(409, "no unit is running")
@@ -251,22 +308,34 @@ class PanelControl:
             self.queued = (self.queued + [serial])[-len(self.slots):]
         self.publish()
 
-    async def next_unit(self, key: str) -> None:
+    async def next_unit(self, key: str, held_s: float | None) -> None:
+        """From the verdict to ready, by a held act (a line controller's call where it may start remotely):
+        the next units are placed and wait for their scan and their own start act."""
         self.seat.check(key)
         if self.state == DOWN:
             raise Refused(409, "the station is down: it takes no unit until the fixture is put right")
         if self.state != DONE:
             raise Refused(409, "the unit is not done yet")
+        if held_s is not None or not self.cfg.panel.remote_start:
+            self._check_held(held_s if held_s is not None else 0.0, "next", "take the next unit")
         await self.ready()
 
-    async def ready(self) -> None:
-        """Ready for the next units (after a verdict, or once the fixture checks out after it was down)."""
-        if self.sim is not None:
+    async def ready(self, place_next: bool = True) -> None:
+        """Ready for the next units (after a verdict, or once the fixture checks out after it was down);
+        ``place_next`` False: the station went down before its cycle, the units on the fixture are still
+        the ones to run."""
+        if self.sim is not None and place_next:
             await off_loop("placing the next simulated units", 15.0, self.sim.place_next, list(self.units))
         self.state, self.tiles, self.message, self.desk.down = READY, {}, "", None
         self.desk.station_ready()
         self.station.heartbeat.set(StationState.IDLE)
         self.publish()
+
+    async def recover(self, key: str, held_s: float) -> None:
+        """The held start that levels and homes the stage after it was found off level or a run was cut
+        short (panel/down.py): the controlling screen's, by the hold rule of every start."""
+        self.seat.check(key)
+        await self.desk.recover(held_s)
 
     async def reset_shift(self, key: str) -> None:
         self.seat.check(key)
@@ -288,7 +357,9 @@ class PanelControl:
         and the counters are all in (a viewer never sees a verdict beside stale counters)."""
         attention = None
         try:
-            for unit in await self.production.run(admission):
+            async with self.desk.ports.holding():       # one owner of the fixture: no idle read meanwhile
+                units = await self.production.run(admission)
+            for unit in units:
                 self.tiles[unit.slot] = unit_tile(unit.slot, self.units.get(unit.slot), unit, self.cfg.data_dir)
                 if unit.result is not None and unit.result.attention is not None and attention is None:
                     attention = unit.result.attention
@@ -299,7 +370,7 @@ class PanelControl:
         finally:
             self.view.end()
         await self.refresh_counters()
-        self.state = DONE
+        self.state, self.shown_at = DONE, self.clock()
         if attention is not None:
             self.desk.go_down(attention)
         self.publish()
@@ -313,6 +384,7 @@ class PanelControl:
             self.station.abort(reason)
             await asyncio.shield(self.task)
         self.hub.close()
+        await self.desk.events.drain()          # the technician's acts are in the store before it stops
         # the fit workers and the heartbeat's last word (stopped, and why): bounded, off the loop
         await off_loop("stopping the station", 20.0, self.station.close, f"the panel stopped ({reason})")
 

@@ -2,7 +2,11 @@
 panel taking units until it is put right, and says what to do in the operator's words.
 
 - The e-stop: "release the e-stop at the fixture"; the panel watches the drives and, once no drive
-  reports it, checks the fixture and returns to ready by itself.
+  reports it, checks the fixture and returns to ready by itself. Pressed while the panel is idle, it is
+  found by the idle watch (panel/truth.py) within a poll, as a drive alarm is.
+- The stage not level, or the last run cut short (found at the panel's start, or once the station comes
+  back from down): the operator's held start levels and homes the stage through the station's own safe
+  state; only then, and a fixture check, is the panel ready.
 - Anything else (a drive alarm, a stuck axis, a device that does not answer): "call the technician".
   The technician signs in with the PIN of the station config, sees the devices' own lines (the
   ``doctor`` view of the fixture), may reset the alarms the station config lets a technician reset, and
@@ -15,7 +19,9 @@ the devices' own lines are kept as they are, for the technician.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import dataclasses
+import logging
 import os
 from pathlib import Path
 
@@ -23,18 +29,28 @@ from compass_eol.common.fileio import InputError, read_line
 from compass_eol.fixture.probe import Check
 from compass_eol.results.record import utc_now
 from compass_eol.stations.attention import Attention, Need
+from compass_eol.stations.heartbeat import StationState
+from compass_eol.stations.runstore import CutShort, cut_short
+from compass_eol.stations.service import FixtureReading
 from compass_eol.stations.offloop import Job, off_loop
 
 from .access import MAX_SECRET_FILE_BYTES
 from .i18n import english
 from .seat import SeatRefused
+from .truth import POLL_S, FixtureWatch, StartButton, recovery
 from .technician import AccessPolicy, Caller, EventKind, EventLog, Technician
 
 PIN_ENV = "COMPASS_EOL_TECHNICIAN_PIN"
 DOWN = "down"
 #: Wall seconds the fixture may take to answer a technician's check, and between e-stop polls.
 CHECK_TIMEOUT_S = 60.0
-ESTOP_POLL_S = 1.0
+#: Wall seconds the held recovery may take: the safe state's bound and homing from wherever the axes are.
+RECOVER_S = 300.0
+#: control.py's states in which nothing moves, so the idle watch reads the fixture: before a cycle (what is
+#: on screen is given up if the station goes down) and its verdict (which stays on screen).
+BEFORE_CYCLE, ARMED, DONE = ("ready", "prompts", "armed"), "armed", "done"
+IDLE = BEFORE_CYCLE + (DONE,)
+log = logging.getLogger(__name__)
 
 #: A device named by its driver, in the operator's words (the first name that matches).
 _DEVICE_WORDS = (("azimuth", "device.turntable"), ("pitch", "device.tilt"), ("roll", "device.tilt"),
@@ -70,6 +86,14 @@ class Down:
     checks: list = dataclasses.field(default_factory=list)
     actions: list = dataclasses.field(default_factory=list)
     checking: bool = False
+    #: The recovery a held start makes (the stage not level, a run cut short): None for any other down;
+    #: {"levelled": True} once it is done, {"problems": [...]} when it could not be.
+    recover: dict | None = None
+    #: The idle watch's read that found it (None: a cycle's end, or the panel's start).
+    found_at_poll: int | None = None
+    #: Whether it came at a cycle's end (ready again places the next units) or while idle (the units on
+    #: the fixture are the ones still to run).
+    after_cycle: bool = True
 
     @property
     def estop(self) -> bool:
@@ -79,7 +103,8 @@ class Down:
         """What the screens show (the page shows the device lines on the technician's view only)."""
         return {"need": str(self.attention.need), "say": self.say, "since_utc": self.since_utc,
                 "estop": self.estop, "checking": self.checking, "device": self.attention.device,
-                "detail": self.attention.detail, "checks": self.checks, "actions": self.actions}
+                "detail": self.attention.detail, "checks": self.checks, "actions": self.actions,
+                "recover": self.recover, "found_at_poll": self.found_at_poll}
 
 
 def instruction(a: Attention, alarm_text: str = "") -> dict:
@@ -123,6 +148,20 @@ class FixturePorts:
         finally:
             if job.future.done():
                 self._lock.release()
+            else:
+                job.future.add_done_callback(self._release_late)
+
+    def _release_late(self, f: asyncio.Future) -> None:
+        if not f.cancelled():
+            f.exception()               # seen: the waiter that timed out has answered already
+        self._lock.release()
+
+    @contextlib.asynccontextmanager
+    async def holding(self):
+        """The ports held for an act on the loop itself (a cycle, from its start to its end): the idle watch
+        and every check wait for it, and it waits for a read still in flight."""
+        async with self._lock:
+            yield
 
 
 class Desk:
@@ -138,18 +177,166 @@ class Desk:
         self.ports = FixturePorts()
         self.down: Down | None = None
         self.watch: asyncio.Task | None = None
+        #: The fixture's safety state read while idle (panel/truth.py), through the same ports.
+        self.truth = FixtureWatch(self.ports, control.station.fixture, control.cfg.safety)
+        self.poll: asyncio.Task | None = None
+        #: The run found cut short at the panel's start, until the held recovery has put the stage right.
+        self.cut_short: CutShort | None = None
+        self.start_button = StartButton()
 
-    def go_down(self, attention: Attention) -> None:
+    def go_down(self, attention: Attention, found_at_poll: int | None = None) -> None:
         """The panel takes no unit until the fixture is put right; the e-stop is watched, anything else
         checked once for the technician's view."""
+        after_cycle = self.control.state == DONE or bool(self.down and self.down.after_cycle)
         self.control.state = DOWN
-        self.down = Down(attention, instruction(attention, alarm_words(attention)), utc_now())
+        self.down = Down(attention, instruction(attention, alarm_words(attention)), utc_now(),
+                         found_at_poll=found_at_poll, after_cycle=after_cycle)
         watch = self._watch_estop() if self.down.estop else self._check_fixture(ready_if_ok=False)
         self.watch = asyncio.create_task(watch, name="panel-down")
 
     def close(self) -> None:
-        if self.watch is not None:
-            self.watch.cancel()
+        for task in (self.watch, self.poll):
+            if task is not None:
+                task.cancel()
+
+    # -- the idle watch and the recovery (panel/truth.py) ------------------------------------
+    async def start(self) -> None:
+        """At the panel's start: the run marker and the drives read (a stage off level, a run cut short, an
+        e-stop are said before anyone scans), then the idle watch."""
+        cfg = self.control.cfg
+        try:
+            self.cut_short = await off_loop("looking for a run cut short", 15.0, cut_short, cfg.data_dir,
+                                            cfg.store_path)
+        except Exception as e:          # a marker or store that cannot be read: said in the log, not fatal
+            log.warning("the run marker could not be read: %s", _line(e))
+        try:
+            reading = await self.truth.read()
+        except Exception as e:
+            log.warning("the fixture could not be read at the panel's start: %s", _line(e))
+            reading = None
+        if reading is not None:
+            await self._on_reading(reading)
+        elif self.cut_short is not None:
+            self._offer_recovery(None)
+        self.poll = asyncio.create_task(self.truth.run(self.watching, self._on_reading), name="panel-truth")
+
+    def watching(self) -> bool:
+        """Whether the idle watch reads now: idle (nothing moves; a cycle holds the ports anyway), or down
+        for the recovery (an e-stop meanwhile is said); any other down has its own watch or a person."""
+        s, d = self.control.state, self.down
+        return s in IDLE or (s == DOWN and d is not None and d.recover is not None and not d.checking)
+
+    async def _on_reading(self, r: FixtureReading) -> None:
+        att = r.attention(self.control.cfg.safety)
+        if att is not None:
+            self._down_now(att)
+        elif r.tilted() or self.cut_short is not None:
+            self._offer_recovery(r)
+        else:
+            self._pressed(r)
+
+    def _pressed(self, r: FixtureReading) -> None:
+        """The fixture's start button while the units are armed: a whole press starts them (the start act's
+        own rules then apply: the settle time, the hold)."""
+        c = self.control
+        if c.state != ARMED:
+            self.start_button = StartButton()
+            return
+        held = self.start_button.held(r.inputs.start_pressed if r.inputs else None, c.clock(), c.shown_at,
+                                        c.hold_s)
+        if held is None:
+            return
+        try:
+            c.start_button(held)
+        except SeatRefused as e:
+            c.message = str(e)
+            c.publish()
+
+    def _down_now(self, att: Attention) -> None:
+        """Found by the idle watch: down at once (the steps or the armed start are given up: nothing moved)."""
+        if self.control.state in BEFORE_CYCLE:
+            self.control.tiles = {}
+        self.go_down(att, self.truth.polls)
+        self.control.station.heartbeat.set(StationState.DOWN, detail=att.detail, need=str(att.need),
+                                           device=att.device)
+        self.control.publish()
+
+    def _offer_recovery(self, r: FixtureReading | None) -> None:
+        """Down until the held recovery (the stage off level, the run cut short); the words follow the stage
+        as it is read, published only when they change."""
+        att, say = recovery(r, self.cut_short)
+        d = self.down
+        if d is not None and d.recover is not None and d.say == say:
+            return
+        after = self.control.state == DONE or bool(d and d.after_cycle)
+        if self.control.state in BEFORE_CYCLE:
+            self.control.tiles = {}
+        if d is None or d.recover is None:
+            self.control.shown_at = self.control.clock()        # the held start's settle time counts from here
+        self.control.state = DOWN
+        self.down = Down(att, say, utc_now(), recover={}, after_cycle=after)
+        self.control.station.heartbeat.set(StationState.DOWN, detail=att.detail, need=str(att.need),
+                                           device=att.device)
+        self.control.publish()
+
+    async def recover(self, held_s: float) -> None:
+        """The operator's held start: the stage levelled and homed by the station's own safe state, the
+        cut-short run's leftovers cleared (its row stays INCOMPLETE), then the fixture check and ready."""
+        from compass_eol.stations.service import put_safe
+        d = self.down
+        if not self._is_down() or d.recover is None:
+            raise SeatRefused(409, "nothing to put right: the stage is level and no run was cut short")
+        if d.checking:
+            raise SeatRefused(409, "the stage is being levelled and homed")
+        self.control._check_held(held_s, "start", "level and home the stage")
+        d.checking = True
+        self.control.publish()
+        try:
+            problems = await self.ports.run("levelling and homing the stage", RECOVER_S, put_safe, *self._fixture,
+                                            self.control.station.time_scale)
+        except Exception as e:
+            problems = [_line(e)]
+        d.checking = False
+        if problems:
+            d.recover = {"problems": problems}
+            self.control.publish()
+            return
+        d.recover = {"levelled": True}
+        await self._forget_cut_short()
+        await self._check_fixture(ready_if_ok=True)
+
+    async def _forget_cut_short(self) -> None:
+        """The cut-short run's temporary files and marker removed by the store's own recovery (what the next
+        cycle's start would do); its row stays INCOMPLETE with the phase it reached."""
+        from compass_eol.stations.runstore import RunStore
+        cut, cfg = self.cut_short, self.control.cfg
+        if cut is None:
+            return
+        self.cut_short = None
+        try:
+            store = await RunStore.open(cfg.store_path, cfg.line_store, cfg.data_dir)
+            try:
+                self.control.notes = await store.recover()
+            finally:
+                await store.close()
+        except Exception as e:
+            self.control.notes = [f"the cut-short run's leftovers are cleared at the next cycle: {_line(e)}"]
+        log.info("the stage was levelled and homed after run %s (serial %s) was cut short", cut.run_id, cut.serial)
+
+    async def _back_to_ready(self) -> None:
+        """The fixture checked out: ready, unless the stage still needs its held recovery (not done yet, or
+        found off level now: an e-stop or an alarm leaves it where it stopped; a run cut short still said)."""
+        d = self.down
+        if d.recover is None:
+            try:
+                r = await self.truth.read()
+            except Exception:
+                r = None
+            if self.cut_short is not None or (r is not None and r.tilted()):
+                return self._offer_recovery(r)
+        elif not d.recover.get("levelled"):
+            return self.control.publish()
+        await self.control.ready(place_next=d.after_cycle)
 
     @property
     def _fixture(self):
@@ -160,16 +347,15 @@ class Desk:
 
     async def _watch_estop(self) -> None:
         """Until the e-stop is released at the fixture (software never resets it): then the fixture check."""
-        from compass_eol.stations.service import estop_pressed
         while self._is_down() and self.down.estop:
             try:
-                pressed = await off_loop("asking the drives about the e-stop", 15.0, estop_pressed, *self._fixture)
+                pressed = (await self.truth.read()).estop(self.control.cfg.safety)
             except Exception:
                 pressed = None
             if pressed is False:
                 await self._check_fixture(ready_if_ok=True)
                 return
-            await asyncio.sleep(ESTOP_POLL_S)
+            await asyncio.sleep(POLL_S)
 
     def sign_in(self, pin: str, caller: Caller) -> dict:
         return {"key": self.technician.sign_in(pin, caller)}
@@ -229,8 +415,8 @@ class Desk:
         down.checks = [{"device": c.device, "ok": c.ok, "detail": c.detail} for c in checks]
         down.checking = False
         if ready_if_ok and all(c.ok for c in checks) and self._is_down():
-            await self.control.ready()
-            return True
+            await self._back_to_ready()
+            return self.control.state != DOWN
         self.control.publish()
         return False
 

@@ -15,6 +15,7 @@ from pathlib import Path
 from compass_eol.stations.compose import SimOptions, open_station
 
 from .build import build_panel, panel_url
+from .control import HOLD_S
 from .server import PanelServer, bind_socket
 
 
@@ -103,6 +104,22 @@ class ApiClient:
 
     def state(self) -> dict:
         return self.call("/api/state")[1]
+
+    def held(self, path: str, body: dict | None = None, timeout_s: float = 30.0) -> tuple[int, dict]:
+        """A held act (/api/confirm, /api/start, /api/next) as the page sends it, F2 held HOLD_S, sent
+        again while the screen has only just come up; bounded so that a broken panel fails."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            code, doc = self.call(path, {"held_s": HOLD_S, **(body or {})})
+            if code != 409 or "only just come up" not in doc.get("error", "") or time.monotonic() > deadline:
+                return code, doc
+            time.sleep(0.1)
+
+    def start_unit(self, serial: str | None) -> tuple[int, dict]:
+        """A unit of a recipe without steps: its serial armed (None: read from the unit), then started by
+        the held start act. Answers the first refusal, or the start's answer."""
+        code, doc = self.call("/api/arm", {"serial": serial})
+        return (code, doc) if code != 200 else self.held("/api/start")
 
     def wait(self, cond, what: str, timeout_s: float = 180.0) -> dict:
         """Poll the state until ``cond(state)``; bounded so that a broken panel fails instead of hanging."""

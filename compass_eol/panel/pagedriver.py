@@ -61,16 +61,32 @@ def claim(d, operator: str = "op-7") -> None:
     wait(d, lambda d: d.find_element("id", "seat").get_attribute("data-mine") == "1", "control of the station")
 
 
-def confirm_step(d) -> None:
-    """The deliberate act a scanner cannot make: F2 held (past the step's settle time)."""
-    step = js(d, "Panel.state.step")
+def hold_f2(d, screen: str) -> None:
+    """The deliberate act a scanner cannot make: F2 held past the ``screen``'s settle time, until the page
+    leaves that screen (a step confirmed, the armed units started, the next unit taken)."""
+    wait(d, state_is(screen), f"the {screen} screen")
+    here = js(d, "[Panel.state.state, Panel.state.step]")
     for _ in range(40):
         key(d, F2, 1.3)
-        if d.execute_script("return Panel.state.state !== 'prompts' || Panel.state.step !== arguments[0]", step):
+        if d.execute_script("return Panel.state.state !== arguments[0] || Panel.state.step !== arguments[1]", *here):
             return
-    raise PageTimeout("holding F2 never confirmed the step")
+    raise PageTimeout(f"holding F2 never left the {screen} screen")
+
+
+def confirm_step(d) -> None:
+    hold_f2(d, "prompts")
 
 
 def confirm_steps(d) -> None:
     while js(d, "Panel.state.state") == "prompts":
         confirm_step(d)
+
+
+def start_motion(d) -> None:
+    """The start act: the armed units started by F2 held (the only thing on the page that moves an axis)."""
+    hold_f2(d, "armed")
+
+
+def next_unit(d) -> None:
+    """The verdict screen's own held act: the next unit, into ready (never into motion)."""
+    hold_f2(d, "done")

@@ -9,6 +9,9 @@ left it as.
   marker: a tilt stage off level, or a run begun and never finished, is put right only by a person's
   held start, through the station's own safe state (stations/service.py put_safe).
 
+- While units are armed, the fixture's start button ([safety.inputs.start]) is read with the drives: a
+  press begun after the start screen came up and seen held HOLD_S is the start act (StartButton).
+
 Nothing here publishes a reading that changed nothing: the poll does not load the loop or the viewers.
 """
 
@@ -67,6 +70,33 @@ class FixtureWatch:
         doc = {"poll_s": POLL_S, "polls": self.polls, "read_utc": self.read_utc, "watching": watching,
                "error": self.error}
         return {**doc, **(self.last.to_json() if self.last is not None else {})}
+
+
+class StartButton:
+    """The fixture's start button as the idle reads see it: a whole press is one begun after the screen
+    came up, with the button seen let go first (one stuck or taped down never starts a unit), and seen
+    still pressed at a later read; ``held`` says how long, once, for each such press."""
+
+    def __init__(self):
+        self.screen = None                  # the armed screen's shown_at this press belongs to
+        self.free = False                   # the button was seen let go on this screen
+        self.since: float | None = None     # when the press in progress was first seen
+
+    def held(self, pressed: bool | None, now: float, screen: float, need_s: float) -> float | None:
+        """Seconds held at this read when it completes a press of at least ``need_s`` (None otherwise)."""
+        if screen != self.screen:
+            self.screen, self.free, self.since = screen, False, None
+        if not pressed:
+            self.free, self.since = pressed is False, None
+            return None
+        if not self.free:
+            return None
+        if self.since is None:
+            self.since = now
+        if now - self.since < need_s:
+            return None
+        held, self.free, self.since = now - self.since, False, None
+        return held
 
 
 def recovery(r: FixtureReading | None, cut: CutShort | None) -> tuple[Attention, dict]:

@@ -25,7 +25,7 @@ from .faults import FaultSpec
 from .fixture import SimConfig, SimulatedFixture
 
 #: Commands the child takes, each a method of SimulatedFixture.
-COMMANDS = ("inject", "service", "release_estop", "place_unit", "snapshot")
+COMMANDS = ("inject", "service", "release_estop", "set_input", "place_unit", "snapshot")
 START_TIMEOUT_S = 60.0
 CALL_TIMEOUT_S = 15.0
 
@@ -133,6 +133,10 @@ class SimProcess:
 
     def release_estop(self) -> None:
         self._call("release_estop")
+
+    def set_input(self, name: str, active: bool) -> None:
+        """A hand at the fixture: the guard, the light curtain or the start button (SimulatedFixture.set_input)."""
+        self._call("set_input", name, active)
 
     def place_unit(self, unit_seed: int, serial: str | None = None, kind: str | None = None, slot: int = 1) -> None:
         self._call("place_unit", unit_seed, serial, kind, slot)

@@ -44,12 +44,14 @@ class AxisReading:
 @dataclasses.dataclass(frozen=True)
 class FixtureReading:
     """The fixture's safety state between cycles, read once: each drive that answered, and those that did
-    not. The guard and light-curtain inputs ([safety.inputs]) are read beside the drives in
-    ``read_fixture`` once the station config has them, and belong here."""
+    not, and the guard, light curtain and start button ([safety.inputs]) read after them."""
 
     axes: tuple[AxisReading, ...]
     #: The axes whose drive (or line) did not answer.
     silent: tuple[str, ...] = ()
+    #: The safety inputs (None: none wired, or their device did not answer: ``inputs_error`` says why).
+    inputs: SafetyInputs | None = None
+    inputs_error: str = ""
 
     def estop(self, safety: SafetyConfig) -> bool | None:
         """Whether a drive reports the e-stop (None: no drive answered, so nobody can tell)."""
@@ -74,20 +76,37 @@ class FixtureReading:
                 and (abs(a.position_deg) > a.tolerance_deg or a.moving)]
 
     def to_json(self) -> dict:
+        inputs = None if self.inputs is None else {"guard_closed": self.inputs.guard_closed,
+                                                   "curtain_clear": self.inputs.curtain_clear,
+                                                   "start_pressed": self.inputs.start_pressed}
         return {"axes": {a.name: {"position_deg": round(a.position_deg, 3), "moving": a.moving,
-                                  "alarm": a.alarm_code} for a in self.axes}, "silent": list(self.silent)}
+                                  "alarm": a.alarm_code} for a in self.axes}, "silent": list(self.silent),
+                "inputs": inputs, "inputs_error": self.inputs_error}
 
 
 def read_fixture(fixture: FixtureConfig, safety: SafetyConfig) -> FixtureReading:
     """Every drive's status, once (never cleared, nothing moved); each read bounded by its driver."""
     async def go():
-        async with _Axes(fixture) as axes:
+        connected = _Axes(fixture)          # its lines carry the safety inputs too
+        async with connected as axes:
             got = [await _status(a) for a in axes]
-        # the guard and light-curtain inputs ([safety.inputs]) join the reading here, read after the drives
+            inputs, error = await _inputs(fixture, connected.lines)
         answered = {name for name, _, st in got if st is not None}
         return FixtureReading(tuple(_reading(name, ax, st) for name, ax, st in got if st is not None),
-                              tuple(n for n in fixture.axes if n not in answered))
+                              tuple(n for n in fixture.axes if n not in answered), inputs, error)
     return asyncio.run(go())
+
+
+async def _inputs(fixture: FixtureConfig, lines: dict[str, ModbusLine]) -> tuple[SafetyInputs | None, str]:
+    """The safety inputs on the lines that connected, or why they could not be read."""
+    if not fixture.inputs:
+        return None, ""
+    if any(i.line not in lines for i in fixture.inputs):
+        return None, "the line of a safety input did not connect"
+    try:
+        return await InputReader(fixture.inputs, lines).read(), ""
+    except FixtureError as e:
+        return None, str(e).splitlines()[0]
 
 
 def _reading(name: str, axis: ModbusAxis, st) -> AxisReading:
@@ -140,24 +159,6 @@ def reset_alarms(fixture: FixtureConfig, safety: SafetyConfig) -> list[str]:
     async def go():
         async with _Axes(fixture) as axes:
             return [line for a in axes if (line := await _reset(a, safety))]
-    return asyncio.run(go())
-
-
-def safety_inputs(fixture: FixtureConfig) -> SafetyInputs:
-    """The guard, light curtain and start button now, each None where [safety.inputs] wires none, read over
-    the fixture's Modbus lines with their timeouts and retries; a line that does not connect or a device
-    that does not answer raises its driver's FixtureError naming it. Blocking, like every function here:
-    ``await off_loop("reading the start button", 5.0, safety_inputs, fixture)``, between units (during a
-    cycle the station's own session holds an RS-485 port)."""
-    async def go():
-        lines = {n: ModbusLine(fixture.lines[n]) for n in sorted({i.line for i in fixture.inputs})}
-        try:
-            for line in lines.values():
-                await line.connect()
-            return await InputReader(fixture.inputs, lines).read()
-        finally:
-            for line in lines.values():
-                line.close()
     return asyncio.run(go())
 
 

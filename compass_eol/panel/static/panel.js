@@ -22,17 +22,20 @@ let readyAsked = false;                 // an empty Enter asked once whether to 
 const Panel = {
   state: null,
   live: { phase: "", points: [], rms: {} },
-  stepShownAt: 0,
+  shownAt: 0,         // when the screen on show (a step, the start, the verdict) came up: its settle counts from it
+  inflight: 0,        // control actions sent and not yet answered (a test waits for them before it reads the station)
   haveControl() {     // the state names this tab's claim (a snapshot older than the claim does not)
     const c = this.state && this.state.control;
     return !!(c && c.held && sessionStorage.getItem(KEY) && c.claim === sessionStorage.getItem(CLAIM));
   },
-  flash(key, params) { text("ready-msg", t(key, params)); text("tech-msg", ""); },
+  flash(key, params) { say(key ? t(key, params) : ""); text("tech-msg", ""); },
   scanned(serial) { scanned(serial); },
   queue(serial) { act("/api/queue", { serial: serial }); },
   confirm(step, held) { act("/api/confirm", { step: step, held_s: held }); },
-  abort() { act(this.state && this.state.state === "prompts" ? "/api/cancel" : "/api/abort"); },
-  next() { act("/api/next"); },
+  start(held) { act("/api/start", { held_s: held }); },
+  abort() { act(this.state && this.state.state !== "running" ? "/api/cancel" : "/api/abort"); },
+  next(held) { act("/api/next", { held_s: held }); },
+  recover(held) { act("/api/recover", { held_s: held }); },
 };
 
 // -- texts ---------------------------------------------------------------------------------
@@ -99,7 +102,10 @@ async function fetchSession() {       // its HTTP status (200: CSRF is the panel
 }
 
 async function act(path, body) {
-  const r = await post(path, body, { "X-Control-Key": sessionStorage.getItem(KEY) || "" });
+  Panel.inflight += 1;
+  let r;
+  try { r = await post(path, body, { "X-Control-Key": sessionStorage.getItem(KEY) || "" }); }
+  finally { Panel.inflight -= 1; }
   if (r.status === 403) sessionStorage.removeItem(KEY);       // this screen no longer holds control
   if (!r.ok) showError(r.error);
   return r;
@@ -113,15 +119,19 @@ async function techAct(path, body) {
   return r;
 }
 
+// Each screen's message line: what the operator is told lands on the screen they are looking at.
+const MESSAGE = { ready: "ready-msg", prompts: "prompt-msg", armed: "armed-msg", done: "done-msg", down: "done-msg" };
+
+function say(msg) {
+  const s = Panel.state, id = s && MESSAGE[s.state];
+  if (id) { text(id, msg); return; }
+  text("queued", msg);                  // the running screen: the bar under the header
+  $("queued").hidden = !msg;
+}
+
 function showError(msg) {
-  const s = Panel.state;
-  if (s && s.state === "ready") {
-    text("ready-msg", msg);
-    selectFirst();
-  } else {
-    text("queued", msg);
-    $("queued").hidden = false;
-  }
+  say(msg);
+  if (Panel.state && Panel.state.state === "ready") selectFirst();
 }
 
 function render() {
@@ -129,6 +139,7 @@ function render() {
   if (!s || !lang) return;
   const mine = Panel.haveControl();
   const entered = s.state !== shownState || mine !== shownMine;
+  if (s.state !== shownState || s.step !== shownStep) Panel.shownAt = Date.now();
   shownMine = mine;
   document.body.dataset.state = s.state;
   renderHeader(s.header);
@@ -137,16 +148,18 @@ function render() {
   warn.hidden = !(s.warnings && s.warnings.length);
   text("warnings", (s.warnings || []).join(" · "));
   const section = s.state === "down" ? "done" : s.state;
-  for (const name of ["ready", "prompts", "running", "done"]) $("s-" + name).hidden = section !== name;
-  $("abort").hidden = !(s.state === "running" || s.state === "prompts");
+  for (const name of ["ready", "prompts", "armed", "running", "done"]) $("s-" + name).hidden = section !== name;
+  $("abort").hidden = !["running", "prompts", "armed"].includes(s.state);
   $("reset-shift").disabled = s.state === "running";
   if (s.state === "ready") renderReady(s, entered);
   if (s.state === "prompts") renderPrompts(s);
+  if (s.state === "armed") renderArmed(s, entered);
   if (s.state === "running") renderRunning(s);
   if (section === "done") renderDone(s, entered);
   renderQueued(s);
   renderShift(s.shift);
   shownState = s.state;
+  shownStep = s.step;
   drawPlot(Panel, s);
 }
 
@@ -254,12 +267,28 @@ function setLink(up) {
 }
 
 // -- the operator's actions ---------------------------------------------------------------------
+// A scan's serials checked and admitted: the steps, then armed; nothing moves before the start act.
 async function start(units) {
   const body = { units: units };
   if (!$("operator-row").hidden) body.operator = $("operator").value;
   $("start").disabled = true;
-  await act("/api/start", body);
+  await Keys.checking(arm(body));
   $("start").disabled = false;
+}
+
+async function arm(body) {
+  const r = await act("/api/arm", body);
+  if (r.ok) await caughtUp(r.version);
+}
+
+function caughtUp(version) {     // the page shows the state an answer made (the stream may lag the answer)
+  const until = Date.now() + 5000;
+  return new Promise((resolve) => {
+    (function check() {
+      if (!Panel.state || Panel.state.version >= version || Date.now() > until) resolve();
+      else setTimeout(check, 20);
+    })();
+  });
 }
 
 function scanned(serial) {
@@ -306,8 +335,8 @@ $("start-form").addEventListener("submit", (e) => {
 });
 $("read-unit").addEventListener("click", () => { readyAsked = true; emptyEnter($("serial")); });
 $("cancel").addEventListener("click", () => act("/api/cancel"));
+$("armed-cancel").addEventListener("click", () => act("/api/cancel"));
 $("abort").addEventListener("click", () => Panel.abort());
-$("next").addEventListener("click", () => Panel.next());
 $("reset-shift").addEventListener("click", () => {
   if (window.confirm(t("shift.confirm_reset"))) act("/api/shift/reset");
 });

@@ -25,9 +25,10 @@ function renderSeat(s) {
                                                    since: localTime(c.since_utc) })
     : t("seat.free"));
   $("claim").hidden = mine || c.held;
-  $("takeover").hidden = mine || !c.held || s.state === "running" || s.state === "prompts";
+  const busy = ["prompts", "armed", "running"].includes(s.state);       // a unit is placed or running
+  $("takeover").hidden = mine || !c.held || busy;
   if (!mine && c.lapsed) $("takeover").hidden = false;    // its screen went silent: whatever the phase
-  $("release").hidden = !mine || s.state === "running" || s.state === "prompts";
+  $("release").hidden = !mine || busy;
 }
 
 function selectFirst() {
@@ -43,7 +44,7 @@ function renderReady(s, entered) {
   $("serial-row").hidden = h.multi;
   $("slot-inputs").hidden = !h.multi;
   $("read-unit").hidden = !h.serial_from_unit || h.multi;
-  text("start", t(h.multi ? "ready.start_cycle" : "ready.start"));
+  text("start", t(h.multi ? "ready.arm_cycle" : "ready.arm"));
   if (entered) {
     readyAsked = false;
     $("operator").value = h.operator || "";
@@ -93,14 +94,18 @@ function slotUnits() {
 function renderPrompts(s) {
   const p = s.prompts[s.step];
   if (!p) return;
-  if (s.step !== shownStep || shownState !== "prompts") Panel.stepShownAt = Date.now();
-  shownStep = s.step;
+  if (s.step !== shownStep || shownState !== "prompts") text("prompt-msg", "");
   text("prompt-count", t("prompt.step", { n: s.step + 1, of: s.prompts.length }));
   text("prompt-text", (p.texts && p.texts[lang]) || p.text);
   text("prompt-serial", unitNames(s));
   const img = $("prompt-picture");
   img.hidden = !p.picture;
   if (p.picture && img.getAttribute("src") !== p.picture) img.src = p.picture;
+}
+
+function renderArmed(s, entered) {
+  if (entered) text("armed-msg", "");
+  text("armed-serial", unitNames(s));
 }
 
 function unitNames(s) {
@@ -177,9 +182,11 @@ function renderTiles(box, s, big) {
 
 function renderDone(s, entered) {
   const units = s.units || [];
+  if (entered) text("done-msg", "");
   const one = !s.header.multi && units.length === 1 ? units[0] : null;
   $("banner").hidden = !one;
-  $("done-tiles").hidden = !!one;
+  $("done-tiles").hidden = !!one || !units.length;     // down before any cycle: no verdict to show
+  $("done-reason").hidden = !units.length;
   if (one) {
     $("banner").className = "banner " + (one.verdict || "").replace(" ", "-");
     text("verdict", one.verdict);
@@ -237,9 +244,13 @@ function renderDown(s) {
   $("down").hidden = !d;
   if (!d) { sessionStorage.removeItem(TECH); return; }     // ready again: the server ended the session
   $("down").className = "down" + (d.estop ? " estop" : "");
-  text("down-title", t(d.estop ? "down.title_estop" : "down.title"));
-  text("down-say", t(d.say.key, { device: d.say.device, what: d.say.what }));
+  text("down-title", t(d.say.title || (d.estop ? "down.title_estop" : "down.title")));
+  // its parameters: device, what (an alarm's name: in the catalogue where it has one); serial, run, tilt
+  text("down-say", t(d.say.key, { ...d.say, what: tOr("alarm." + d.say.what, d.say.what) }));
   $("down-checking").hidden = !d.checking;
+  // the stage not level or a run cut short: only the held start of the controlling screen puts it right
+  $("recover-box").hidden = !d.recover || !Panel.haveControl();
+  text("recover-msg", d.checking && d.recover ? t("recover.busy") : ((d.recover && d.recover.problems) || []).join(" · "));
   const tech = !!sessionStorage.getItem(TECH);
   $("tech").hidden = !s.header.technician;
   $("tech-form").hidden = tech;

@@ -41,4 +41,8 @@ def chromium(width: int = 1600, height: int = 1000):
     for a in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
               f"--window-size={width},{height}", "--hide-scrollbars", "--force-device-scale-factor=1"):
         opts.add_argument(a)
-    return webdriver.Chrome(service=Service(executable_path=driver), options=opts)
+    d = webdriver.Chrome(service=Service(executable_path=driver), options=opts)
+    # headless Chromium's window size is the window's, not the page's: the page gets exactly width x height
+    d.execute_cdp_cmd("Emulation.setDeviceMetricsOverride",
+                      {"width": width, "height": height, "deviceScaleFactor": 1, "mobile": False})
+    return d

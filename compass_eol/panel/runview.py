@@ -9,7 +9,7 @@ import os
 from pathlib import Path
 
 from compass_eol.stations.live import LiveError, PairedLiveError
-from compass_eol.stations.progress import Progress
+from compass_eol.stations.progress import Progress, Step
 
 from .shift import report_url
 
@@ -94,7 +94,7 @@ class PanelProgress(Progress):
         return out
 
     def begin(self) -> None:
-        self.run = {"phase": "starting", "detail": "", "pose": None, "poses": None, "pose_name": "",
+        self.run = {"phase": "starting", "detail": "", "step": None, "pose": None, "poses": None, "pose_name": "",
                     "fraction": 0.0, "elapsed_s": 0.0, "left_s": None, "aborting": False}
         self.live, self.live_phase, self.live_points = None, "", []
         self.ticker = asyncio.create_task(self._tick(), name="panel-live")
@@ -113,7 +113,8 @@ class PanelProgress(Progress):
         super().say(phase, detail)
         if not self.run:
             return
-        self.run.update(phase=phase, detail=detail, **self._progress())
+        self.run.update(phase=phase, detail=detail, step=detail.to_json() if isinstance(detail, Step) else None,
+                        **self._progress())
         if phase not in ("calibration", "verification"):
             self.run.update(pose=None, poses=None, pose_name="")
         self.control.publish()

@@ -1,11 +1,11 @@
 """``compass-eol screenshots``: the panel in each of its states, photographed in headless Chromium.
 
 Runs the shipped five-pose recipe on the simulated station (a panel in a thread, a fast clock, a
-throw-away data directory) and drives the page as an operator does (pagedriver.py): take control,
-scan, hold F2 through the steps, watch, read the verdict; then a unit with a dead sensor axis (FAIL),
-a drive alarm (the station down, the technician's view), the e-stop, an Abort (Escape), a malformed
-serial; the German and Chinese screens; and a four-slot cycle with an empty slot and a wrong unit. The
-pictures go to ``--out``; the gallery section of docs/panel.md is rewritten to match.
+throw-away data directory) at 1280x720 and drives the page as an operator does (pagedriver.py): the
+main flow (``tour``: ready, a step, armed, running, PASS, FAIL, the station down, the technician) in
+English, German and Chinese; then the e-stop, an Abort (Escape), a malformed serial, and a four-slot
+cycle with an empty slot and a wrong unit. The pictures go to ``--out``; the gallery section of
+docs/panel.md is rewritten to match. tests/test_panel_screens.py takes the same tour.
 """
 
 from __future__ import annotations
@@ -19,89 +19,87 @@ from compass_eol.sim.faults import parse_fault
 from .browser import chromium
 from .down import PIN_ENV
 from .harness import PanelThread
-from .pagedriver import ENTER, ESCAPE, claim, confirm_steps, js, key, scan, state_is, type_serial, wait
+from .pagedriver import ENTER, ESCAPE, claim, confirm_steps, js, key, next_unit, scan, start_motion, state_is, \
+    type_serial, wait
 
-#: A bench monitor's size: the layout is checked from 1280x720 up (tests/test_panel_browser.py).
-SIZE = (1366, 768)
+#: The smallest bench monitor the layout is made for (tests/test_panel_screens.py checks it).
+SIZE = (1280, 720)
 PIN = "2468"
 
 
 class Camera:
-    def __init__(self, d, out: Path, progress):
-        self.d, self.out, self.progress, self.shots = d, out, progress, []
+    """Takes a screen's picture into ``out`` (None: none taken) after ``check(d, name)`` looked at it (the
+    tests' check that nothing is cut and nothing left in English)."""
+
+    def __init__(self, d, out: Path | None, progress, check=None):
+        self.d, self.out, self.progress, self.check, self.shots = d, out, progress, check, []
 
     def shot(self, name: str, caption: str) -> None:
-        self.d.save_screenshot(str(self.out / f"{name}.png"))
+        if self.check is not None:
+            self.check(self.d, name)
+        if self.out is not None:
+            self.d.save_screenshot(str(self.out / f"{name}.png"))
+            self.progress(f"screenshots: {name}.png")
         self.shots.append((name, caption))
-        self.progress(f"screenshots: {name}.png")
 
 
-def _good_unit(d, cam: Camera):
-    type_serial(d, "SIM000001")
-    wait(d, state_is("prompts"), "the first operator step")
-    wait(d, lambda d: js(d, "document.getElementById('prompt-picture').complete"), "the step's picture")
-    cam.shot("prompt", "An operator step of the recipe, with its picture. Only holding F2 (or the button) for a "
-             "second confirms it, once it has been on screen a second: a scanner's Enter never does. Nothing "
-             "moves until every step is confirmed.")
-    confirm_steps(d)
-    wait(d, lambda d: js(d, "document.getElementById('run-pose').textContent").startswith("pose 3"),
-         "the third calibration pose")
-    wait(d, lambda d: int(js(d, "document.getElementById('plot').dataset.points") or 0) > 150, "live points")
-    cam.shot("running-calibration", "Running, calibration: phase, pose 3 of 5, the bar with the time left and "
-             "the unit's heading error against the reference, live, before write-back (not judged).")
-    wait(d, lambda d: js(d, "document.getElementById('plot').dataset.phase") == "verification"
-         and int(js(d, "document.getElementById('plot').dataset.points") or 0) > 250, "verification")
-    cam.shot("running-verification", "Running, verification: the calibrated output, with the recipe's limits "
-             "drawn and the live RMS per segment.")
+#: The languages the main flow is photographed (and checked) in.
+TOUR_LANGUAGES = ("en", "de", "zh-CN")
+
+
+def set_language(d, lang: str) -> None:
+    from selenium.webdriver.support.ui import Select
+    Select(d.find_element("id", "lang")).select_by_value(lang)
+    wait(d, lambda d: js(d, "document.documentElement.lang") == lang, f"the page in {lang}")
+
+
+def tour(d, p: PanelThread, cam: Camera, lang: str) -> None:
+    """The main flow in ``lang``, a picture of each screen: ready, the steps, armed, running, PASS, FAIL,
+    the station down and the technician's view (control held by the page; the simulated unit on it)."""
+    set_language(d, lang)
+    wait(d, state_is("ready"), "ready")
+    cam.shot(f"ready-{lang}", f"Ready ({lang}): the serial input has the focus for the scanner.")
+    _tour_unit(d, p, cam, lang, None)
+    wait(d, lambda d: int(js(d, "document.getElementById('plot').dataset.points") or 0) > 50, "live points")
+    cam.shot(f"running-{lang}", f"Running ({lang}): phase, pose, the live heading error against the limits.")
     wait(d, state_is("done"), "the verdict")
-    scan(d, "SIM000002")
-    wait(d, lambda d: "SIM000002" in js(d, "document.getElementById('queued').textContent"), "the kept scan")
-    cam.shot("pass", "PASS: every measurement against its limit, the report one click away. A scan on this "
-             "screen is kept as the next unit's serial (the blue bar); a lone Enter takes the next unit.")
-    key(d, ENTER)
-
-
-def _from_unit(d):
-    """A unit whose serial is read from it (an empty Enter asks once, the second reads it), its steps
-    confirmed: the cycle runs."""
-    wait(d, state_is("ready"), "ready")
-    d.execute_script("document.getElementById('serial').value = ''")
-    type_serial(d, "")
-    type_serial(d, "")
-    wait(d, lambda d: js(d, "document.body.dataset.state") != "ready", "the unit's steps")
-    confirm_steps(d)
-
-
-def _bad_unit(d, p: PanelThread, cam: Camera):
-    wait(d, state_is("ready"), "ready")
-    p.sim.place_unit(7, kind="dead_axis")
-    _from_unit(d)
+    cam.shot(f"pass-{lang}", f"PASS ({lang}): every measurement against its limit.")
+    next_unit(d)
+    _tour_unit(d, p, cam, lang, "dead_axis")
     wait(d, state_is("done"), "the FAIL verdict")
-    cam.shot("fail", "FAIL: the unit is defective (here a dead magnetometer axis); the reason says which "
-             "measurement failed.")
-    key(d, ENTER)
-
-
-def _station_down(d, p: PanelThread, cam: Camera):
-    wait(d, state_is("ready"), "ready")
-    p.sim.place_unit(8)
-    p.sim.inject(parse_fault("alarm:azimuth"))
-    _from_unit(d)
+    cam.shot(f"fail-{lang}", f"FAIL ({lang}): the failed measurement named in the reason.")
+    next_unit(d)
+    p.sim.inject(parse_fault("alarm:azimuth"))          # the turntable's next move stops in alarm
+    _tour_unit(d, p, cam, lang, "good")
     wait(d, state_is("down"), "the station down")
-    cam.shot("down", "Station down: a drive alarm needs a person. The operator reads what to do; no unit is "
-             "taken until the fixture is put right.")
+    cam.shot(f"down-{lang}", f"Station down ({lang}): what to do, in the operator's words.")
     d.find_element("css selector", "#tech summary").click()
     d.find_element("id", "tech-pin").send_keys(PIN + ENTER)
     wait(d, lambda d: "0x30" in js(d, "document.getElementById('tech-checks').textContent"), "the fixture check")
-    cam.shot("down-technician", "The technician, signed in with the station's PIN: the drive's own line, the "
-             "fixture's check (the doctor's view), and the reset of the alarms the station config allows.")
+    cam.shot(f"technician-{lang}", f"The technician's view ({lang}): the devices' own lines, the reset.")
     d.find_element("id", "tech-reset").click()
     wait(d, state_is("ready"), "ready after the reset")
 
 
+def _tour_unit(d, p: PanelThread, cam: Camera, lang: str, kind: str | None) -> None:
+    """A unit scanned, its steps and its armed start (pictured for the first unit: ``kind`` None; else one
+    of that kind placed first, "good" for a good one), started."""
+    wait(d, state_is("ready"), "ready")
+    if kind is not None:
+        p.sim.place_unit(12 if kind == "good" else 11, kind=None if kind == "good" else kind)
+    type_serial(d, p.control.sim.on_fixture()["1"])
+    wait(d, lambda d: js(d, "document.body.dataset.state") in ("prompts", "armed"), "the unit placed")
+    if kind is None and js(d, "document.body.dataset.state") == "prompts":
+        cam.shot(f"prompt-{lang}", f"A step of the recipe ({lang}): F2 held confirms it, never a scan.")
+    confirm_steps(d)
+    wait(d, state_is("armed"), "the armed start")
+    if kind is None:
+        cam.shot(f"armed-{lang}", f"Armed ({lang}): only F2 (or the button) held starts the motion.")
+    start_motion(d)
+
+
 def _estop(d, p: PanelThread, cam: Camera):
-    p.sim.inject(parse_fault("estop"))
-    _from_unit(d)
+    p.sim.inject(parse_fault("estop"))                 # pressed while idle: the idle watch finds it
     wait(d, state_is("down"), "the e-stop")
     cam.shot("estop", "The e-stop, shown as such: release it at the fixture. Software never resets it; the "
              "panel returns to ready by itself once it is released and the fixture checks out.")
@@ -109,14 +107,14 @@ def _estop(d, p: PanelThread, cam: Camera):
     wait(d, state_is("ready"), "ready after the e-stop")
 
 
-def _abort(d, cam: Camera):
-    _from_unit(d)
+def _abort(d, p: PanelThread, cam: Camera):
+    _tour_unit(d, p, cam, "en", "good")
     wait(d, lambda d: js(d, "document.getElementById('run-pose').textContent").startswith("pose 2"), "pose 2")
     key(d, ESCAPE)
     wait(d, state_is("done"), "the ABORTED verdict")
     cam.shot("aborted", "ABORTED: Escape (or the Abort button) takes the same path as Ctrl-C: axes stopped and "
              "the stage levelled before anything is stored.")
-    key(d, ENTER)
+    next_unit(d)
 
 
 def _refused(d, cam: Camera):
@@ -125,20 +123,6 @@ def _refused(d, cam: Camera):
     wait(d, lambda d: "1-64 letters" in js(d, "document.getElementById('ready-msg').textContent"), "the refusal")
     cam.shot("refused", "A malformed serial is refused on the page, before anything moves; the input keeps the "
              "focus for the next scan. The shift's counters and the last units are on the right.")
-
-
-def _languages(d, cam: Camera):
-    from selenium.webdriver.support.ui import Select
-    for lang, title in (("de", "Bereit für die nächste Einheit"), ("zh-CN", "准备测试下一个产品")):
-        Select(d.find_element("id", "lang")).select_by_value(lang)
-        wait(d, lambda d, title=title: js(d, "document.querySelector('#s-ready h1').textContent") == title, lang)
-        type_serial(d, "SIM000009")
-        wait(d, state_is("prompts"), "the step in " + lang)
-        cam.shot(f"prompt-{lang}", f"The operator texts and the recipe's steps in {lang} (the station's "
-                 "panel.language, or the language chosen on the page).")
-        key(d, ESCAPE)
-        wait(d, state_is("ready"), "ready")
-    Select(d.find_element("id", "lang")).select_by_value("en")
 
 
 def _slots(out: Path, tmp: str, progress) -> list[tuple[str, str]]:
@@ -153,6 +137,7 @@ def _slots(out: Path, tmp: str, progress) -> list[tuple[str, str]]:
             d.find_element("css selector", '#slot-inputs input.serial[data-slot="1"]').click()
             for serial in (on["1"], "SIM999999", on["3"]):
                 scan(d, serial)
+            start_motion(d)
             wait(d, state_is("running"), "the cycle")
             wait(d, lambda d: js(d, "document.getElementById('run-phase').textContent") == "calibration", "motion")
             cam.shot("slots-running", "A four-slot fixture: a tile per slot with its unit's phase, one motion "
@@ -180,16 +165,12 @@ def run(out: Path, progress=print) -> list[tuple[str, str]]:
                 cam.shot("view", "Every screen starts as a view: it shows who holds the station's control and "
                          "has nothing to press. The operator takes control at the bench.")
                 claim(d, "A. Operator")
-                cam.shot("ready", "Ready, this screen in control: the serial input has the focus (a barcode "
-                         "scanner types and sends Enter); station, recipe with its hash, operator and software "
-                         "in the header.")
-                _good_unit(d, cam)
-                _bad_unit(d, p, cam)
-                _station_down(d, p, cam)
+                for lang in TOUR_LANGUAGES:
+                    tour(d, p, cam, lang)
+                set_language(d, "en")
                 _estop(d, p, cam)
-                _abort(d, cam)
+                _abort(d, p, cam)
                 _refused(d, cam)
-                _languages(d, cam)
                 shots = cam.shots
             finally:
                 d.quit()

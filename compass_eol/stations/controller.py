@@ -43,7 +43,7 @@ from .config import StationConfig
 from .cycle import WRITE_BACK_TIMEOUT_S, Cycle
 from .offloop import off_loop
 from .phases import Outcome, StationFault
-from .progress import Progress
+from .progress import Progress, Step
 from .runstore import INCOMPLETE, RunStore
 from .session import FixtureSession, SerialMismatch
 from .signals import RunGuard, StopRequest
@@ -285,7 +285,8 @@ class Station:
         """Before each phase: the log, the progress line, and each identified unit's row in the store."""
         async def on_enter(name: str, live: list[Slot]) -> None:
             self.progress.enter(name, [s.number for s in live])
-            self.progress.say(name, f"{len(live)} unit(s)" if self.fixture.multi else "")
+            units = Step("step.units", f"{len(live)} unit(s)", n=len(live))
+            self.progress.say(name, units if self.fixture.multi else "")
             self.heartbeat.update(phase=name, units={str(s.number): s.cyc.rec.serial or s.cyc.serial_entered
                                                      for s in live})
             for s in live:

@@ -30,6 +30,7 @@ from .fitjob import FitJob, fit_data_and_figure
 from .names import BadNameError
 from .offloop import Job, Pending, off_loop
 from .phases import StationFault
+from .progress import Step
 from .recorder import StreamRecorder
 from .sequence import planned_fixture_s, run_pose
 from .session import FixtureSession, SerialMismatch
@@ -187,8 +188,8 @@ async def record_poses(group: list[Cycle], phase: str, poses) -> list:
     await clock.wait_streams()
     for i, pose in enumerate(poses):
         prog.at_pose(phase, i, len(poses), pose.name)
-        await run_pose(s, clock, phase, i, pose,
-                       lambda m, i=i, pose=pose: prog.say(phase, f"pose {i + 1}/{len(poses)} ({pose.name}): {m}"))
+        where = f"pose {i + 1}/{len(poses)} ({pose.name}): "
+        await run_pose(s, clock, phase, i, pose, lambda m, where=where: prog.say(phase, m.within(where)))
     clock.label(phase, -1, "transition")
     await clock.wait_fixture_s(0.2)
     prog.recording(phase, None)
@@ -280,7 +281,8 @@ async def write_back(c: Cycle) -> None:
                     "spectral_radius": p.diagnostics.get("spectral_radius"),
                     "written_crc32": f"{compass_protocol.crc32(block.encode()):#010x}"}
     c.inflight = Job("parameter write-back", _write_and_commit, c.compass, block)
-    c.station.progress.say("write-back", f"writing {p.n_parameters} parameters, reading back, committing")
+    c.station.progress.say("write-back", Step("step.write_back", f"writing {p.n_parameters} parameters, reading back, "
+                                              "committing", n=p.n_parameters))
     crc = await c.inflight.wait(WRITE_BACK_TIMEOUT_S)
     c.inflight = None
     c.rec.params.update({"crc32": f"{crc:#010x}", "committed": True})

@@ -3,13 +3,35 @@
 The terminal gets one line per step (or one line rewritten in place). A
 subclass (the panel's) can follow the same run in structure: ``at_pose`` when
 a pose starts, ``recording`` when a stream recorder starts and stops (the live
-heading error is read from it), ``fraction``/``left_s`` for the bar.
+heading error is read from it), ``fraction``/``left_s`` for the bar. A detail
+may be a :class:`Step`: the terminal prints its English text, the panel says it
+in the page's language from its key and parameters.
 """
 
 from __future__ import annotations
 
 import sys
 import time
+
+
+class Step(str):
+    """A progress detail as text (the terminal's line) with its catalogue key and parameters (the panel's,
+    in the operator's language: ``step.static`` {n, of}, ``step.turn`` {rate}, ...)."""
+
+    key: str
+    params: dict
+
+    def __new__(cls, key: str, text: str, **params) -> Step:
+        step = super().__new__(cls, text)
+        step.key, step.params = key, params
+        return step
+
+    def within(self, prefix: str) -> Step:
+        """The same step, its text after ``prefix`` (the terminal names the pose; the panel shows it apart)."""
+        return Step(self.key, prefix + self, **self.params)
+
+    def to_json(self) -> dict:
+        return {"key": self.key, **self.params}
 
 
 class Progress:

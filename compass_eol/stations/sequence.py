@@ -18,6 +18,7 @@ from compass_eol.fixture.errors import DeviceIOError
 from compass_eol.recipes.recipe import Pose
 
 from .aligned import MAX_REFERENCE_GAP_S, reference_gap
+from .progress import Step
 from .recorder import StreamRecorder
 
 SETTLE_AFTER_TILT_S = 0.5
@@ -131,10 +132,11 @@ def planned_cycle_s(tilt_rate_dps: float, tilt_accel_dps2: float, poses) -> floa
 
 
 async def run_pose(session, rec: StreamRecorder, phase: str, index: int, pose: Pose,
-                   on_step: Callable[[str], None] = lambda s: None) -> None:
+                   on_step: Callable[[Step], None] = lambda s: None) -> None:
     az = session.axes["azimuth"]
     rec.label(phase, -1, "transition")
-    on_step(f"tilting to pitch {pose.pitch_deg:+g}, roll {pose.roll_deg:+g}")
+    on_step(Step("step.tilt", f"tilting to pitch {pose.pitch_deg:+g}, roll {pose.roll_deg:+g}",
+                 pitch=f"{pose.pitch_deg:+g}", roll=f"{pose.roll_deg:+g}"))
     await session.tilt(pose.pitch_deg, pose.roll_deg)
     await rec.wait_fixture_s(SETTLE_AFTER_TILT_S)
     await rec.wait_reference()
@@ -147,11 +149,11 @@ async def run_pose(session, rec: StreamRecorder, phase: str, index: int, pose: P
     for k, step in enumerate(steps):
         rec.label(phase, index, "static")
         await rec.wait_fixture_s(pose.dwell_s)
-        on_step(f"static point {k + 1} of {len(steps)}")
+        on_step(Step("step.static", f"static point {k + 1} of {len(steps)}", n=k + 1, of=len(steps)))
         await _turn(session, rec, phase, index, pos + step, pose.turn_rate_dps, pose.accel_dps2, pose.settle_s)
         pos += step
     for rate in pose.turns_dps:
-        on_step(f"full turn at {rate:g} deg/s")
+        on_step(Step("step.turn", f"full turn at {rate:g} deg/s", rate=f"{rate:g}"))
         await _turn(session, rec, phase, index, pos + 360.0, rate, pose.accel_dps2, pose.settle_s)
         pos += 360.0
     rec.label(phase, -1, "transition")

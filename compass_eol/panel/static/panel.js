@@ -40,10 +40,16 @@ const Panel = {
 
 // -- texts ---------------------------------------------------------------------------------
 function t(key, params) {
-  let s = CAT[key] || key;
+  const one = params && params.n === 1 && CAT[key + "_one"];     // a language's singular, where it has one
+  let s = one || CAT[key] || key;
   for (const [k, v] of Object.entries(params || {})) s = s.split("{" + k + "}").join(CAT[v] || String(v));
   return s;
 }
+
+// A word the catalogue may have (a phase, a pose, an alarm): its translation, or the word as the station says it.
+function tOr(key, word) { return CAT[key] || word || ""; }
+
+function phaseName(p) { return p ? tOr("phase." + p, p) : ""; }
 
 async function setLanguage(l) {
   if (l === lang) return;

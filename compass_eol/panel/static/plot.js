@@ -53,7 +53,7 @@ function drawPlot(panel, s) {
     ? "plot.calibration" : "plot.idle") + who);
   c.dataset.phase = phase || "";
   const rms = live.rms || {};
-  const part = (k) => rms[k] && rms[k].rms_deg != null ? k + " RMS " + rms[k].rms_deg.toFixed(2) + "°" : "";
+  const part = (k) => rms[k] && rms[k].rms_deg != null ? t("plot.rms_" + k, { v: rms[k].rms_deg.toFixed(2) }) : "";
   text("plot-rms", [part("static"), part("dynamic")].filter(Boolean).join(" · ") +
     (pts.length ? "  " + t("plot.indication") : ""));
   c.dataset.points = String(pts.length);

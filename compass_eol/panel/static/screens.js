@@ -115,9 +115,9 @@ function unitNames(s) {
 
 function renderRunning(s) {
   const r = s.run || {};
-  text("run-phase", r.phase || "starting");
-  text("run-pose", r.pose ? t("run.pose", { n: r.pose, of: r.poses, name: r.pose_name }) : "");
-  text("run-detail", r.detail);
+  text("run-phase", phaseName(r.phase || "starting"));
+  text("run-pose", r.pose ? t("run.pose", { n: r.pose, of: r.poses, name: tOr("pose." + r.pose_name, r.pose_name) }) : "");
+  text("run-detail", r.step ? t(r.step.key, r.step) : r.detail);
   text("run-serial", unitNames(s));
   $("run-aborting").hidden = !r.aborting;
   renderTiles($("run-tiles"), s, false);
@@ -145,7 +145,7 @@ function renderTiles(box, s, big) {
     const head = document.createElement("div"); head.className = "tile-slot";
     head.textContent = t("slot.n", { n: u.slot });
     const v = document.createElement("div"); v.className = "tile-verdict";
-    v.textContent = u.verdict || t("status." + u.status) + (u.phase ? " · " + u.phase : "");
+    v.textContent = u.verdict || t("status." + u.status) + (u.phase ? " · " + phaseName(u.phase) : "");
     const serial = document.createElement("div"); serial.className = "tile-serial mono";
     serial.textContent = u.serial || t("unit.from_unit");
     tile.append(head, v, serial);
@@ -153,12 +153,13 @@ function renderTiles(box, s, big) {
     if (rms && u.status === "in") {
       const r = document.createElement("div"); r.className = "tile-rms";
       r.textContent = ["static", "dynamic"].filter((k) => rms[k] && rms[k].rms_deg != null)
-        .map((k) => k + " " + rms[k].rms_deg.toFixed(2) + "°").join(" · ");
+        .map((k) => t("plot.rms_" + k, { v: rms[k].rms_deg.toFixed(2) })).join(" · ");
       tile.append(r);
     }
     if (big && u.reason) {
       const why = document.createElement("div"); why.className = "tile-reason";
-      why.textContent = (u.phase ? u.phase + ": " : "") + u.reason;
+      why.textContent = (u.phase ? phaseName(u.phase) + ": " : "") + u.reason;
+      why.dataset.record = "1";             // the record's own words (docs/panel.md, "Languages")
       tile.append(why);
     }
     if (big && u.report && u.report.startsWith("/runs/")) {
@@ -174,7 +175,7 @@ function renderTiles(box, s, big) {
     const tile = document.createElement("div");
     tile.className = "tile EMPTY"; tile.dataset.slot = String(slot); tile.dataset.verdict = "EMPTY";
     tile.append(Object.assign(document.createElement("div"), { className: "tile-slot", textContent: t("slot.n", { n: slot }) }),
-      Object.assign(document.createElement("div"), { className: "tile-verdict", textContent: "EMPTY" }));
+      Object.assign(document.createElement("div"), { className: "tile-verdict", textContent: t("tile.empty") }));
     box.append(tile);
   }
   box.replaceChildren(...[...box.children].sort((a, b) => a.dataset.slot - b.dataset.slot));
@@ -191,7 +192,7 @@ function renderDone(s, entered) {
     $("banner").className = "banner " + (one.verdict || "").replace(" ", "-");
     text("verdict", one.verdict);
     text("done-serial", one.serial || "");
-    text("done-reason", one.phase ? one.phase + ": " + one.reason : (one.reason || ""));
+    text("done-reason", one.phase ? phaseName(one.phase) + ": " + one.reason : (one.reason || ""));
   } else {
     renderTiles($("done-tiles"), s, true);
     const counts = {};
@@ -200,13 +201,14 @@ function renderDone(s, entered) {
       const v = u ? u.verdict : "EMPTY";
       counts[v] = (counts[v] || 0) + 1;
     }
-    text("done-reason", t("done.cycle", { counts: Object.entries(counts).map(([v, n]) => n + " " + v).join(" · ") }));
+    const word = (v) => v === "EMPTY" ? t("tile.empty") : v;
+    text("done-reason", t("done.cycle", { counts: Object.entries(counts).map(([v, n]) => n + " " + word(v)).join(" · ") }));
   }
   const warn = $("done-warnings");
   warn.replaceChildren();
   for (const u of units) {
     const who = s.header.multi ? t("slot.n", { n: u.slot }) + ": " : "";
-    for (const p of (u.safe_state_problems || [])) warn.append(li(who + "SAFE STATE: " + p));
+    for (const p of (u.safe_state_problems || [])) warn.append(li(who + t("done.safe_state") + ": " + p));
     for (const p of (u.problems || [])) warn.append(li(who + p));
   }
   for (const n of (s.notes || [])) warn.append(li(n));      // e.g. an earlier run that was cut short
@@ -227,8 +229,9 @@ function renderMeasurements(one) {
   for (const m of (one ? one.measurements || [] : [])) {
     if (!m.outcome) continue;
     const tr = document.createElement("tr");
-    const v = m.value == null ? "missing" : Number(m.value).toFixed(3) + (m.units ? " " + m.units : "");
-    for (const [txt, cls] of [[m.name, ""], [v, ""], [m.limit, ""], [m.outcome, m.outcome]]) {
+    const v = m.value == null ? "—" : Number(m.value).toFixed(3) + (m.units ? " " + m.units : "");
+    const outcome = m.outcome === "NOT_MEASURED" ? t("done.not_measured") : m.outcome;
+    for (const [txt, cls] of [[m.name, ""], [v, ""], [m.limit, ""], [outcome, m.outcome]]) {
       const td = document.createElement("td");
       td.textContent = txt == null ? "" : String(txt);
       if (cls) td.className = cls;
@@ -258,7 +261,8 @@ function renderDown(s) {
   if (!tech) return;
   text("tech-detail", d.detail);
   const list = (id, items) => $(id).replaceChildren(...items.map((x) => {
-    const e = li(typeof x === "string" ? x : x.device + ": " + (x.ok ? "ok" : "NOT READY") + ": " + x.detail);
+    const e = li(typeof x === "string" ? x : x.device + ": " + t(x.ok ? "tech.ok" : "tech.not_ready") + ": " + x.detail);
+    e.dataset.record = "1";                 // a device's own line
     if (typeof x !== "string") e.className = x.ok ? "ok" : "bad";
     return e;
   }));
@@ -282,7 +286,7 @@ function renderShift(sh) {
   for (const h of (sh.history || [])) {
     const row = document.createElement("li");
     const tm = document.createElement("span"); tm.textContent = localTime(h.started_utc);
-    const s = document.createElement("span"); s.textContent = h.serial || "(unidentified)"; s.className = "mono";
+    const s = document.createElement("span"); s.textContent = h.serial || t("history.unidentified"); s.className = "mono";
     const v = document.createElement("span"); v.textContent = h.verdict; v.className = "v " + h.verdict;
     v.title = h.reason || "";
     const a = document.createElement(h.report ? "a" : "span");

@@ -1,0 +1,61 @@
+"""The main flow's screens at a bench monitor's 1280x720, in each language, as a reader sees them: nothing cut
+off its box and, in German and Chinese, no English word left (the page's visible text against the
+catalogues). The tour is the screenshots command's own (panel/screenshots.py), so the pictures in
+docs/panel.md are the screens checked here."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from compass_eol.panel.down import PIN_ENV
+from compass_eol.panel.harness import PanelThread
+from compass_eol.panel.pagecheck import clipped, untranslated
+from compass_eol.panel.pagedriver import claim
+from compass_eol.panel.screenshots import PIN, TOUR_LANGUAGES, Camera, tour
+
+from .pg import require_service
+
+ROOT = Path(__file__).resolve().parents[1]
+FAST = ROOT / "compass_eol" / "recipes" / "fast.toml"
+OPERATOR = "A. Operator"
+
+
+def _data(p: PanelThread) -> tuple[str, ...]:
+    """What is the run's own on every screen, in any language: serials, names, the devices' own lines."""
+    s = p.control.snapshot(live=False)
+    h = s["header"]
+    steps = tuple(text for prompt in p.control.recipe.prompts for text in (prompt.text, *dict(prompt.texts).values()))
+    return (h["station"], h["line"] or "", h["recipe"]["name"], h["recipe"]["version"], OPERATOR, h["software"],
+            *steps, *p.control.sim.on_fixture().values(), *(u.get("serial") or "" for u in s["units"]))
+
+
+@pytest.mark.parametrize("lang", TOUR_LANGUAGES)
+def test_every_screen_of_the_main_flow_fits_1280x720_and_speaks_its_language(tmp_path, monkeypatch, lang):
+    from compass_eol.panel.browser import BrowserMissing, chromium
+    monkeypatch.setenv(PIN_ENV, PIN)
+    found: dict[str, list[str]] = {}
+    with PanelThread("sim", FAST, tmp_path / "data", time_scale=20.0, operator=OPERATOR) as p:
+        try:
+            d = chromium(1280, 720)
+        except BrowserMissing as e:
+            require_service(str(e))
+        try:
+            d.get(p.url)
+            claim(d, OPERATOR)
+
+            def check(d, name):
+                bad = clipped(d) + untranslated(d, lang, _data(p) + _device_lines(d))
+                if bad:
+                    found[name] = bad
+            tour(d, p, Camera(d, None, print, check), lang)
+        finally:
+            d.quit()
+    assert found == {}
+
+
+def _device_lines(d) -> tuple[str, ...]:
+    """The technician's view keeps the devices' own lines as they are (docs/panel.md): data, not text."""
+    return tuple(d.execute_script(
+        "return Array.from(document.querySelectorAll('#tech-checks li, #tech-checks td')).map(e => e.textContent)"))

@@ -232,8 +232,8 @@ def test_the_dashboard_is_read_only_and_keeps_the_panels_access_rules(tmp_path, 
     env.pop("COMPASS_EOL_LINE_TOKEN", None)
     url_file = tmp_path / "url"
     p = subprocess.Popen([sys.executable, "-m", "compass_eol", "line", "--line-store", url, "--bind", "0.0.0.0:0",
-                          "--url-file", str(url_file)], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                         text=True)
+                          "--url-file", str(url_file), "--hostname", "wall.line.example", "--hostname",
+                          "Board-2.line.example"], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         _until(lambda: url_file.exists() and url_file.read_text().strip(), 60)
         token_file = tmp_path / "state" / "compass-eol" / "line-token"
@@ -256,10 +256,46 @@ def test_the_dashboard_is_read_only_and_keeps_the_panels_access_rules(tmp_path, 
         assert get("/api/board", method="DELETE")[0] == 405
         assert get("/api/unit/..%2F..%2Fetc")[0] in (400, 404)
         assert get("/api/unit/NOSUCH")[0] == 404 and get("/report/abc%27%3B--")[0] == 404
+        # the Host a screen uses: the named hosts and this machine's own interface addresses, nothing else
+        for name in ("wall.line.example", "board-2.line.example", *_own_ipv4()):
+            assert _get_as(int(port), name, token) == 200, name
+        assert _get_as(int(port), "evil.example", token) == 421
     finally:
         p.send_signal(signal.SIGTERM)
         out, err = p.communicate(timeout=30)
     assert p.returncode == 0 and token not in out + err and "line-token" in err
+
+
+def _own_ipv4() -> list[str]:
+    """This machine's IPv4 addresses as `ip` lists them (not the code under test's way of finding them)."""
+    import json
+    import shutil
+    import subprocess
+    if not shutil.which("ip"):
+        pytest.skip("no `ip` command to list this machine's addresses")
+    out = json.loads(subprocess.run(["ip", "-j", "-4", "addr"], capture_output=True, text=True, check=True).stdout)
+    addrs = [a["local"] for i in out for a in i.get("addr_info", [])]
+    assert addrs
+    return addrs
+
+
+def _get_as(port: int, host: str, token: str) -> int:
+    """GET /api/board from 127.0.0.1:port with ``host`` in the Host header."""
+    import http.client
+    c = http.client.HTTPConnection("127.0.0.1", port, timeout=10)
+    try:
+        c.request("GET", "/api/board", headers={"Host": f"{host}:{port}", "Authorization": f"Bearer {token}"})
+        return c.getresponse().status
+    finally:
+        c.close()
+
+
+def test_a_hostname_that_is_not_a_plain_name_is_refused(capsys):
+    from compass_eol.cli import main
+    for bad in ("http://wall", "wall:8090", "wall/x", "wa ll"):
+        with pytest.raises(SystemExit) as e:
+            main(["line", "--line-store", "postgresql://x@127.0.0.1:1/x", "--hostname", bad])
+        assert e.value.code == 2 and "--hostname" in capsys.readouterr().err
 
 
 def test_a_review_recorded_on_the_station_reaches_the_line_database(tmp_path, pg_url, capsys):

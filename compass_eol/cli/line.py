@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import argparse
 import os
+import re
 import sys
 from pathlib import Path
 
@@ -15,13 +17,17 @@ TOKEN_ENV = "COMPASS_EOL_LINE_TOKEN"
 def add_parser(sub) -> None:
     p = sub.add_parser("line", help="serve the line dashboard: every station's state, yields, Pareto, charts, "
                        "golden checks and units, from the line database (read only)",
-                       epilog="Exit status: 0 stopped (Ctrl-C, SIGTERM), 2 bad input (--bind, --shifts, token, "
-                       "URL), 3 the line database could not be reached at start.")
+                       epilog="Exit status: 0 stopped (Ctrl-C, SIGTERM), 2 bad input (--bind, --hostname, --shifts, "
+                       "token, URL), 3 the line database could not be reached at start.")
     p.add_argument("--line-store", default=os.environ.get(URL_ENV),
                    help=f"the line's postgresql:// URL (default ${URL_ENV}; keep a password in ~/.pgpass or "
                    "PGPASSWORD, not here)")
     p.add_argument("--bind", default="127.0.0.1:8090", metavar="HOST:PORT",
                    help="where to listen (default 127.0.0.1:8090; any other host needs the token; port 0: any)")
+    p.add_argument("--hostname", action="append", type=hostname, default=[], metavar="NAME",
+                   help="a name (or address) the dashboard is opened by, e.g. a wall screen's "
+                   "http://line-board.plant:8090 (repeatable; a public bind also answers this machine's names and "
+                   "its interfaces' addresses)")
     p.add_argument("--token-file", type=path, help=f"the access token (default ${TOKEN_ENV}; generated for a "
                    "public bind and written to a file only you can read)")
     p.add_argument("--shifts", default="06:00,14:00,22:00", help="the shifts' local start hours (default "
@@ -44,7 +50,19 @@ def cmd_line(args) -> int:
         token = _token(args)
     except AccessError as e:
         raise UsageError(str(e)) from None
-    return serve(args.line_store, host, port, token, shifts, args.hours, args.url_file)
+    return serve(args.line_store, host, port, token, shifts, args.hours, args.url_file, tuple(args.hostname))
+
+
+#: A host name or an IP address as a Host header names it (no port, no scheme, no path).
+_HOSTNAME = re.compile(r"[A-Za-z0-9]([A-Za-z0-9.-]{0,252})|\[?[0-9A-Fa-f:.]{2,45}\]?")
+
+
+def hostname(text: str) -> str:
+    """--hostname NAME: a DNS name or an IP address, as a browser puts it in the Host header."""
+    if not _HOSTNAME.fullmatch(text):
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a host name or an IP address (no port, scheme or "
+                                         "path), e.g. line-board.plant")
+    return text.strip("[]").lower()
 
 
 def _token(args) -> str | None:
@@ -57,7 +75,8 @@ def _token(args) -> str | None:
         raise AccessError(f"--token-file {e}") from None
 
 
-def serve(url: str, host: str, port: int, token: str | None, shifts, hours: int, url_file: Path | None) -> int:
+def serve(url: str, host: str, port: int, token: str | None, shifts, hours: int, url_file: Path | None,
+          hostnames: tuple[str, ...] = ()) -> int:
     import contextlib
     import secrets
 
@@ -69,7 +88,11 @@ def serve(url: str, host: str, port: int, token: str | None, shifts, hours: int,
     from compass_eol.results.store import PostgresStore
     PostgresStore(url).close()          # reachable, and its schema current, before anything listens
     board = LineBoard(url, shifts, hours)
-    access = Access.for_bind(host, port, token, secrets.token_urlsafe(24))
+    from compass_eol.common.netaddr import wildcard_addresses
+    # a public bind answers this machine's names (access.py), the --hostname names and, bound to every
+    # address, each address of its interfaces (a wall screen opened by http://192.0.2.2:8090)
+    access = Access.for_bind(host, port, token, secrets.token_urlsafe(24),
+                             hostnames=(*hostnames, *sorted(wildcard_addresses(host))))
 
     @contextlib.asynccontextmanager
     async def lifespan(app):

@@ -188,3 +188,60 @@ def test_four_stations_on_one_postgresql_show_on_the_line_dashboard_and_a_stoppe
             dash.wait(30)
     assert dash.returncode == 0, dash.stdout.read()
 
+
+
+def _board_view(d) -> dict:
+    return d.execute_script("""return {link: document.getElementById('link').textContent,
+        summary: document.getElementById('summary').textContent,
+        cards: Object.fromEntries([...document.querySelectorAll('.card')].map(c => [c.dataset.station,
+            {state: c.dataset.state, stale: c.dataset.stale, text: c.textContent}]))};""")
+
+
+def test_a_dashboard_whose_database_freezes_shows_every_card_stale_and_an_old_heartbeat_unknown(
+        tmp_path, pg_url, browser):  # noqa: F811
+    """A TCP proxy in front of PostgreSQL stops forwarding (the dashboard's read hangs): every card says it is
+    stale and how old, the header says STALE and when it last read, the link is not "live"; before two of
+    the stations' heartbeat intervals have passed on the board's clock. The running station, still beating
+    behind the outage, is unknown once its last read heartbeat is two intervals old: nobody can tell."""
+    import json
+    import urllib.request
+
+    from compass_eol.panel.pagedriver import wait
+    from compass_eol.stations.heartbeat import Heartbeat, StationState
+
+    from .pg import TcpProxy
+    url, _ = pg_url
+    store = PostgresStore(url)
+    store.put_state("ST-STOP", "L1", "stopped", 2.0, {"detail": "SIGTERM received"})
+    store.close()
+    hb = Heartbeat(url, "ST-RUN", "L1", 2.0, {}).start()
+    hb.set(StationState.RUNNING, phase="home", units={"1": "SN1"})
+    proxy = TcpProxy()
+    proxy.up()
+    dash = None
+    try:
+        dash, page = _dashboard(tmp_path, proxy.url(url))
+        d = browser()
+        d.get(page)
+        wait(d, lambda d: (v := _board_view(d))["link"] == "live" and v["cards"].get("ST-RUN", {}).get("state")
+             == "running", "a live board with ST-RUN running", 60)
+        assert all(c["stale"] == "false" and "as of" in c["text"] for c in _board_view(d)["cards"].values())
+        proxy.silent.set()
+        wait(d, lambda d: all(c["stale"] == "true" for c in _board_view(d)["cards"].values()), "every card stale",
+             60)
+        v = _board_view(d)
+        board = json.loads(urllib.request.urlopen(page.split("?")[0].rstrip("/") + "/api/board", timeout=10).read())
+        assert board["stale"] and board["read_age_s"] < 2 * 2.0, board["read_age_s"]   # within two heartbeats
+        assert v["link"] != "live" and v["summary"].startswith("STALE: ") and "read " in v["summary"]
+        for c in v["cards"].values():
+            assert "the line database cannot be read" in c["text"] and not re.search(r"\b0 s ago", c["text"])
+        wait(d, lambda d: _board_view(d)["cards"]["ST-RUN"]["state"] == "unknown", "ST-RUN unknown", 60)
+        v = _board_view(d)
+        assert "may have stopped" in v["cards"]["ST-RUN"]["text"] and "unknown" in v["summary"]
+        assert v["cards"]["ST-STOP"]["state"] == "down" and v["link"] != "live"
+    finally:
+        proxy.down()
+        hb.stop("test over")
+        if dash is not None:
+            dash.send_signal(signal.SIGTERM)
+            dash.wait(60)

@@ -6,6 +6,14 @@ One :class:`LineBoard` reads the database off the event loop: the stations' hear
 ``STATES_S`` (so a station that stops shows down within its heartbeat interval), the line's figures
 (results/line.py) every ``FIGURES_S`` and whenever a station's state changes. Viewers get the board as
 server-sent events: the whole board on connect, then each new one.
+
+Every board says how old what it shows is, on the database's clock: each read is dated by the database
+(``read_utc``) and its age counted from then on the board's monotonic clock (injectable: ``clock``), never
+the dashboard host's wall clock or the browser's. A read that fails, or none that succeeded for
+``stale_after_s`` (a database that stopped answering leaves its read hanging), makes the board stale: it
+says so, on every station too, ages every heartbeat it last read by the time since, and a station whose
+heartbeat has aged past two of its intervals is ``unknown`` (it may have stopped; nobody can tell), not
+running. A separate tick publishes while the read hangs.
 """
 
 from __future__ import annotations
@@ -13,6 +21,9 @@ from __future__ import annotations
 import asyncio
 import datetime as dt
 import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
 
 from compass_eol.quality.config import DEFAULT_DRIFT_FIGURES
 from compass_eol.results import line
@@ -24,23 +35,52 @@ from .events import Hub
 #: Seconds between reads of the heartbeats, and between reads of the figures when nothing changes.
 STATES_S = 1.0
 FIGURES_S = 10.0
-#: Seconds between boards sent when nothing but the heartbeats' ages changed.
+#: Seconds between boards sent when nothing but the ages changed (every tick while the board is stale).
 PUBLISH_S = 5.0
 #: Wall seconds one read of the board may take before the board says the database is not answering.
 READ_TIMEOUT_S = 30.0
+#: Reads of the heartbeats missed (their interval, STATES_S) before the board says it is stale.
+STALE_READS = 3.0
 CHART_POINTS = 60
+
+
+@dataclass(frozen=True)
+class Reading:
+    """What one successful read of the heartbeats found, dated by the database and by the board's clock."""
+
+    db_utc: dt.datetime
+    at: float
+    states: list[dict]
+
+
+@dataclass
+class Figures:
+    """The line's figures as last read, and when (the database's clock, the board's)."""
+
+    doc: dict = field(default_factory=dict)
+    db_utc: dt.datetime | None = None
+    at: float = 0.0
 
 
 class LineBoard:
     def __init__(self, url: str, shifts: line.Shifts | None = None, hours: int = 24,
-                 figures=DEFAULT_DRIFT_FIGURES, states_s: float = STATES_S, figures_s: float = FIGURES_S):
+                 figures=DEFAULT_DRIFT_FIGURES, states_s: float = STATES_S, figures_s: float = FIGURES_S,
+                 clock: Callable[[], float] = time.monotonic, stale_after_s: float | None = None):
         self.url, self.shifts, self.hours, self.figures = url, shifts or line.Shifts(), hours, tuple(figures)
-        self.states_s, self.figures_s = states_s, figures_s
+        self.states_s, self.figures_s, self.clock = states_s, figures_s, clock
+        self.stale_after_s = stale_after_s if stale_after_s is not None else STALE_READS * states_s
         self.hub = Hub()
-        self.board: dict = {"stations": [], "figures": {}, "error": "connecting to the line database"}
+        self.reading: Reading | None = None
+        self.figures_read = Figures()
+        self.error = "connecting to the line database"
         self._store: PostgresStore | None = None
         self._lock = threading.Lock()           # one query at a time on the one connection
-        self._task: asyncio.Task | None = None
+        self._tasks: list[asyncio.Task] = []
+
+    @property
+    def board(self) -> dict:
+        """The board as of now (what /api/board answers and each event carries)."""
+        return self.board_now()
 
     # -- reading (in a worker thread) ----------------------------------------------------
     def query(self, fn):
@@ -55,45 +95,84 @@ class LineBoard:
                 self._store = None
                 raise
 
-    def figures_now(self, states: list[dict]) -> dict:
-        return self.query(lambda store: line.board_figures(store, states, self.shifts, self.hours, self.figures,
-                                                           CHART_POINTS))
+    def figures_now(self, states: list[dict]) -> tuple[dict, dt.datetime]:
+        def read(store):
+            now = line.database_now(store)
+            return line.board_figures(store, states, self.shifts, self.hours, self.figures, CHART_POINTS,
+                                      now), now
+        return self.query(read)
+
+    def read_states(self) -> Reading:
+        return self.query(lambda store: Reading(line.database_now(store), self.clock(), line.station_states(store)))
+
+    # -- one read, and the board from the last one (on the loop) ----------------------------
+    async def read_once(self, figures: bool) -> bool:
+        """Read the heartbeats (and the figures when ``figures`` or a station changed); True if a station
+        changed. A failure is the board's error until a read succeeds."""
+        try:
+            last = _essence(self.reading.states) if self.reading else None
+            reading = await off_loop("reading the stations' heartbeats", READ_TIMEOUT_S, self.read_states)
+            changed = _essence(reading.states) != last
+            if changed or figures:
+                doc, db_utc = await off_loop("reading the line's figures", READ_TIMEOUT_S, self.figures_now,
+                                             reading.states)
+                self.figures_read = Figures(doc, db_utc, self.clock())
+            self.reading, self.error = reading, ""
+            return changed
+        except Exception as e:      # the database is down or slow: the board says so and keeps trying
+            self.error = f"the line database: {str(e).splitlines()[0] if str(e) else type(e).__name__}"
+            return True
+
+    def board_now(self) -> dict:
+        """The last reading, aged to now on the board's clock; stale (on every station) when the last read
+        failed or none succeeded for ``stale_after_s``."""
+        now = self.clock()
+        r = self.reading
+        since = now - r.at if r is not None else 0.0
+        stale = bool(self.error) or r is None or since > self.stale_after_s
+        error = self.error or (f"the line database has not answered for {since:.0f} s" if stale else "")
+        f = self.figures_read
+        return {"stations": [station_view(s, since, stale) for s in (r.states if r else [])],
+                "figures": f.doc, "error": error, "stale": stale,
+                "read_utc": _iso(r.db_utc) if r else None, "read_age_s": round(since, 1) if r else None,
+                "figures_utc": _iso(f.db_utc) if f.db_utc else None,
+                "figures_age_s": round(now - f.at, 1) if f.db_utc else None,
+                "now_utc": _iso(r.db_utc + dt.timedelta(seconds=since)) if r else None}
 
     # -- the poll (on the loop) -----------------------------------------------------------
     async def poll(self) -> None:
         """Heartbeats every ``states_s``; the figures every ``figures_s`` and when a station changes; the board
-        to the viewers when either was read anew, and every ``PUBLISH_S`` for the heartbeats' ages."""
-        last_states, next_figures, next_publish = None, 0.0, 0.0
-        loop = asyncio.get_running_loop()
+        to the viewers when either was read anew, or the read failed."""
+        next_figures = 0.0
         while True:
-            try:
-                states = await off_loop("reading the stations' heartbeats", READ_TIMEOUT_S, self.query,
-                                        line.station_states)
-                changed, figures = _essence(states) != last_states, None
-                if changed or loop.time() >= next_figures:
-                    figures = await off_loop("reading the line's figures", READ_TIMEOUT_S, self.figures_now, states)
-                    next_figures = loop.time() + self.figures_s
-                last_states = _essence(states)
-                if changed or figures is not None or loop.time() >= next_publish or self.board.get("error"):
-                    self._publish({"stations": states, "figures": figures or self.board.get("figures") or {},
-                                   "error": ""})
-                    next_publish = loop.time() + PUBLISH_S
-            except Exception as e:      # the database is down or slow: the board says so and keeps trying
-                self._publish({**self.board, "error": f"the line database: {str(e).splitlines()[0]}"})
+            due = self.clock() >= next_figures
+            if await self.read_once(due) or due:
+                self._publish()
+            if due and not self.error:
+                next_figures = self.clock() + self.figures_s
             await asyncio.sleep(self.states_s)
 
-    def _publish(self, board: dict) -> None:
-        board = {**board, "read_utc": line.iso(dt.datetime.now(dt.UTC))}
-        self.board = board
-        self.hub.publish("board", board)
+    async def tick(self) -> None:
+        """The board every ``PUBLISH_S`` for the ages, and every ``states_s`` while it is stale: a read that
+        hangs on a silent database holds up the poll, never this."""
+        last = self.clock()
+        while True:
+            await asyncio.sleep(self.states_s)
+            board = self.board_now()
+            if board["stale"] or self.clock() - last >= PUBLISH_S:
+                self._publish(board)
+                last = self.clock()
+
+    def _publish(self, board: dict | None = None) -> None:
+        self.hub.publish("board", board or self.board_now())
 
     def start(self) -> None:
-        self._task = asyncio.ensure_future(self.poll())
+        self._tasks = [asyncio.ensure_future(self.poll()), asyncio.ensure_future(self.tick())]
 
     async def shutdown(self, reason: str) -> None:
         """The server is stopping: the poll ends, then the event streams."""
-        if self._task is not None:
-            self._task.cancel()
+        for t in self._tasks:
+            t.cancel()
         self.hub.close()
         await off_loop("closing the line database", 15.0, self.close)
 
@@ -102,6 +181,22 @@ class LineBoard:
             if self._store is not None:
                 self._store.close()
                 self._store = None
+
+
+def _iso(t: dt.datetime) -> str:
+    return t.astimezone(dt.UTC).isoformat(timespec="milliseconds")
+
+
+def station_view(s: dict, since: float, stale: bool) -> dict:
+    """A station as the board shows it ``since`` seconds after its heartbeat was read: the heartbeat's age
+    then plus since; on a stale board marked stale, and ``unknown`` (not running, not idle) once the
+    heartbeat has aged past two of its intervals, with why."""
+    age = float(s["age_s"]) + since
+    out = {**s, "age_s": round(age, 1), "shown_age_s": round(since, 1), "stale": stale, "unknown": ""}
+    if stale and not s["down"] and age > line.MISSED_BEATS * float(s["interval_s"]):
+        out["unknown"] = (f"last heartbeat {age:.0f} s ago (every {float(s['interval_s']):g} s expected) and the "
+                          "line database cannot be read: the station may have stopped")
+    return out
 
 
 def _essence(states: list[dict]) -> list:

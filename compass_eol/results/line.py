@@ -34,6 +34,17 @@ def iso(t: dt.datetime) -> str:
 
 
 # -- stations ------------------------------------------------------------------------------
+def database_now(store) -> dt.datetime:
+    """The database's own clock (UTC): what the dashboard dates its reads by, never the dashboard host's."""
+    from .store import PostgresStore
+    if isinstance(store, PostgresStore):
+        value = store._rows("SELECT clock_timestamp()")[0][0]
+    else:
+        value = store._rows("SELECT strftime('%Y-%m-%dT%H:%M:%f+00:00', 'now')")[0][0]
+    t = value if isinstance(value, dt.datetime) else dt.datetime.fromisoformat(str(value))
+    return t.astimezone(dt.UTC)
+
+
 def station_states(store) -> list[dict]:
     """Every station's last heartbeat, down stations first; ``down`` says why (or is "")."""
     out = []

@@ -59,14 +59,28 @@ function chart(name, points, drift) {
   return box;
 }
 
-function card(st, figures) {
-  const down = !!st.down, cls = down ? "down" : st.state;
-  const c = el("div", { class: "card " + cls, "data-station": st.station_id, "data-state": down ? "down" : st.state });
-  c.append(el("h3", {}, el("span", {}, st.station_id), el("span", { class: "state" }, down ? "down" : st.state)));
-  if (down) c.append(el("div", { class: "why" }, st.down));
+// seconds as the board counted them (the database's clock, aged by the server's monotonic one)
+const ago = (s) => (s === null || s === undefined ? "-" : `${Math.round(s)} s ago`);
+
+// what a card says its state is: down (the station said so, or its heartbeat stopped), unknown (the line
+// database cannot be read and the last heartbeat is two intervals old), else the station's own state
+function shownState(st) {
+  return st.down ? "down" : st.unknown ? "unknown" : st.state;
+}
+
+function card(st, figures, board) {
+  const shown = shownState(st);
+  const c = el("div", { class: "card " + shown + (st.stale ? " stale" : ""), "data-station": st.station_id,
+    "data-state": shown, "data-stale": st.stale ? "true" : "false" });
+  c.append(el("h3", {}, el("span", {}, st.station_id), el("span", { class: "state" }, shown)));
+  if (st.down) c.append(el("div", { class: "why" }, st.down));
+  else if (st.unknown) c.append(el("div", { class: "why" }, st.unknown));
+  c.append(el("div", { class: st.stale ? "asof stale" : "asof dim" }, st.stale
+    ? `stale: the line database cannot be read; shown as last read ${local(board.read_utc)}, ${ago(st.shown_age_s)}`
+    : `as of ${local(board.read_utc)}, ${ago(st.shown_age_s)}`));
   const kv = el("div", { class: "kv" });
   const add = (k, v) => kv.append(el("span", { class: "dim" }, k), v instanceof Node ? v : el("span", {}, v));
-  if (st.state === "running") {
+  if (st.state === "running" && !st.unknown) {
     add("phase", st.phase || "-");
     add("units", Object.entries(st.units || {}).map(([k, v]) => `${k}: ${v || "(reading)"}`).join(", "));
   }
@@ -83,7 +97,9 @@ function card(st, figures) {
   if (u) add("units/h", `${u.actual}` + (u.planned ? ` of ${u.planned} planned` : ""));
   const g = (figures.golden || {})[st.station_id];
   add("golden", g ? el("span", {}, verdict(g.verdict), ` ${g.serial}, ${local(g.started_utc)}`) : "no check yet");
-  add("heartbeat", `${Math.round(st.age_s)} s ago (every ${st.interval_s} s)` + (st.host ? `, ${st.host}` : ""));
+  add("heartbeat", (st.stale ? `at least ${ago(st.age_s)}, not read since` : ago(st.age_s))
+    + ` (every ${st.interval_s} s)` + (st.host ? `, ${st.host}` : ""));
+  if (board.figures_utc) add("figures", `as of ${local(board.figures_utc)}, ${ago(board.figures_age_s)}`);
   c.append(kv);
   const pts = (figures.charts || {})[st.station_id] || {};
   const charts = el("div", { class: "charts" });
@@ -97,14 +113,29 @@ function counts(c) {
 }
 const HEAD = ["runs", "PASS", "FAIL", "ERROR", "ABORTED", "yield", "first-pass yield"];
 
+let streaming = false;   // the event stream is open (the link); the board says whether the database is read
+
+function showLink(board) {
+  const stale = !!(board && board.stale);
+  $("link").textContent = !streaming ? "reconnecting" : stale ? "line database not read" : "live";
+  $("link").className = "link " + (streaming && !stale ? "up" : "down");
+}
+
+let lastBoard = null;
+
 function draw(board) {
   const f = board.figures || {}, stations = board.stations || [];
+  lastBoard = board;
   $("error").hidden = !board.error;
   $("error").textContent = board.error || "";
   $("lines").textContent = [...new Set(stations.map((s) => s.line_id).filter((x) => x))].join(", ");
-  const nDown = stations.filter((s) => s.down).length;
-  $("summary").textContent = `${stations.length} station(s), ${nDown} down; read ${local(board.read_utc)}`;
-  $("stations").replaceChildren(...stations.map((s) => card(s, f)));
+  const nDown = stations.filter((s) => s.down).length, nUnknown = stations.filter((s) => !s.down && s.unknown).length;
+  $("summary").textContent = (board.stale ? "STALE: " : "") + `${stations.length} station(s), ${nDown} down`
+    + (nUnknown ? `, ${nUnknown} unknown` : "")
+    + (board.read_utc ? `; read ${local(board.read_utc)}, ${ago(board.read_age_s)}` : "; not read yet");
+  $("summary").className = board.stale ? "stale" : "dim";
+  showLink(board);
+  $("stations").replaceChildren(...stations.map((s) => card(s, f, board)));
   $("window").textContent = f.hours ? `(last ${f.hours} h, production runs)` : "";
   table("by-station", ["station", ...HEAD], Object.entries(f.by_station || {}).map(([s, c]) => [s, ...counts(c)]));
   const shiftRows = [];
@@ -167,10 +198,10 @@ async function showUnit(ev) {
 
 function connect() {
   const es = new EventSource("/api/events");
-  es.addEventListener("open", () => { $("link").textContent = "live"; $("link").className = "link up"; });
-  es.addEventListener("error", () => { $("link").textContent = "reconnecting"; $("link").className = "link down"; });
-  es.addEventListener("board", (e) => draw(JSON.parse(e.data)));
-  es.addEventListener("closed", () => { es.close(); $("link").textContent = "server stopped"; $("link").className = "link down"; });
+  es.addEventListener("open", () => { streaming = true; showLink(lastBoard); });
+  es.addEventListener("error", () => { streaming = false; showLink(lastBoard); });
+  es.addEventListener("board", (e) => { streaming = true; draw(JSON.parse(e.data)); });
+  es.addEventListener("closed", () => { es.close(); streaming = false; $("link").textContent = "server stopped"; $("link").className = "link down"; });
 }
 
 $("unit-form").addEventListener("submit", showUnit);

@@ -90,7 +90,7 @@ def store(tmp_path):
 def test_results_linearity_takes_the_dwell_headings_as_the_reference_values(store, capsys, tmp_path):
     assert main(["results", "--store", store, "linearity", "-o", str(tmp_path / "lin.html")]) == 0
     out = capsys.readouterr().out
-    assert "960 readings at 4 reference values" in out and "NOT linear: the slope" in out
+    assert "24 readings (6 runs' means at each dwell) at 4 reference values" in out and "NOT linear: the slope" in out
     slope = float(out.split(" x reference")[0].split()[-1])
     assert slope == pytest.approx(0.001, abs=1e-4)
     assert "<svg" in (tmp_path / "lin.html").read_text()

@@ -62,10 +62,11 @@ def linearity_cmd(store, args) -> int:
     sel, runs = _selected(store, args, args.mode, series=True)
     if args.process_variation is not None and not args.process_variation > 0:
         raise StudyError(f"--process-variation {args.process_variation:g}: must be positive")
-    ref, reading = lin_mod.dwell_readings(runs)
-    lin = lin_mod.linearity(ref, reading, args.process_variation)
-    _write(args, "bias and linearity", lin_mod.text(lin, "the heading (deg)", sel.scope(runs)), _lin_svg(lin, ref,
-                                                                                                        reading))
+    d = lin_mod.dwell_readings(runs)
+    lin = lin_mod.linearity(d.reference, d.reading, args.process_variation, d.u)
+    what = f"readings ({d.runs} runs' means at each dwell)"
+    _write(args, "bias and linearity", lin_mod.text(lin, "the heading (deg)", sel.scope(runs), what),
+           _lin_svg(lin, d.reference, d.reading))
     return 0
 
 
@@ -76,7 +77,7 @@ def _lin_svg(lin, ref, reading) -> str:
     import matplotlib.pyplot as plt
     import numpy as np
     fig, a = plt.subplots(figsize=(9, 3.6))
-    a.plot(ref, reading - ref, ".", ms=2, alpha=0.4, label="readings")
+    a.plot(ref, reading - ref, ".", ms=4, alpha=0.6, label="a run's mean at a dwell")
     a.plot([r.reference for r in lin.per_reference], [r.bias for r in lin.per_reference], "o", color="C1",
            label="mean bias")
     xs = np.linspace(ref.min(), ref.max(), 50)

@@ -146,20 +146,24 @@ def real_openhtf_record(doc: dict, path) -> dict:
     from openhtf.output.callbacks import json_factory
     from openhtf.util import units
 
-    from compass_eol.results.openhtf import UNITS, phase_of
-    by_code = {u.code: u for u in vars(units).values() if isinstance(u, units.UnitDescriptor)}
+    from compass_eol.stations.slots import PHASES
+    unit_of = {"deg": units.DEGREE_UNIT_OF_ANGLE, "uT": units.MICROTESLA, "ms": units.MILLISECOND}
+
+    def phase_of(name: str) -> str:           # the phase that declares it takes it; the fit every other
+        return "verification" if name in PHASES["verification"].measures else "fit"
     ran = {p["name"] for p in doc["phases"]}
     names = [p["name"] for p in doc["phases"]]
+    order = {n: i for i, n in enumerate(STEPS)}   # the station's phases, then its own (safe state, record)
     for m in doc["measurements"]:               # a phase the run never reached, in its place
-        if phase_of(m["name"]) not in names:
-            names.insert(names.index("record"), phase_of(m["name"]))
+        if (p := phase_of(m["name"])) not in names:
+            names.insert(next(i for i, n in enumerate(names) if order.get(n, len(STEPS)) > order[p]), p)
 
     def declared(m):
         d = htf.Measurement(m["name"])
         if m["low"] is not None or m["high"] is not None:
             d = d.in_range(minimum=m["low"], maximum=m["high"])
         if m["units"]:
-            d = d.with_units(by_code[UNITS[m["units"]].code])
+            d = d.with_units(unit_of[m["units"]])
         return d.doc(m["doc"]) if m["doc"] else d
 
     def make(name):
@@ -234,3 +238,33 @@ def test_an_error_and_an_abort_say_why_as_openhtf_does():
                                                             "description": "home: internal error: KeyError: 'x'"}]
     assert to_openhtf(ab.to_json())["outcome_details"] == [{"code": "ABORTED", "description":
                                                            "calibration: interrupted by the operator"}]
+
+
+def test_a_real_dead_axis_run_exports_the_same_to_openhtf_and_junit(tmp_path):
+    """A simulated unit with a dead axis, stopped in the fit: its untaken measurements are UNSET in the OpenHTF
+    record (matching a real OpenHTF record of them key for key) and never failures in JUnit, which names the
+    same failed measurement as OpenHTF."""
+    import xml.etree.ElementTree as ET
+
+    import xmlschema
+
+    from compass_eol.results.junit import to_junit
+    from compass_eol.results.openhtf import to_openhtf
+
+    from .test_station import run_station
+    res, *_ = run_station(tmp_path, unit_kind="dead_axis")
+    doc = json.loads(json.dumps(res.record.to_json(), default=str))
+    assert doc["verdict"] == "FAIL" and doc["phase"] == "fit"
+    ours = to_openhtf(doc)
+    theirs = real_openhtf_record(doc, tmp_path / "htf.json")
+    theirs["phases"] = [p for p in theirs["phases"] if p["name"] != "trigger_phase"]
+    assert same_keys(ours, theirs) == [] and ours["outcome"] == theirs["outcome"] == "FAIL"
+    assert [p["measurements"] for p in ours["phases"]] == [p["measurements"] for p in theirs["phases"]]
+    htf = {m["name"]: m["outcome"] for p in ours["phases"] for m in p["measurements"].values()}
+    unset = {n for n, o in htf.items() if o == "UNSET"}
+    assert unset == {m["name"] for m in doc["measurements"] if m["outcome"] == "NOT_MEASURED"} and unset
+    text = to_junit([doc])
+    xmlschema.XMLSchema(str(Path(__file__).parent / "schemas" / "junit-10.xsd")).validate(text)
+    failure = ET.fromstring(text).find(".//failure").text.splitlines()
+    assert set(failure[0].split(", ")) == {n for n, o in htf.items() if o == "FAIL"} == {"magnetometer_axis_response"}
+    assert set(failure[1].removeprefix("not measured: ").split(", ")) == unset

@@ -16,9 +16,11 @@ import datetime as dt
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 
+from compass_eol.results.record import Outcome
+
 FAILED = {"FAIL", "GOLDEN-FAIL"}
-#: The measurement outcome of a limited measurement the run did not reach (results/record.py Outcome).
-NOT_MEASURED = "NOT_MEASURED"
+#: A limited measurement the run did not reach (OpenHTF's UNSET).
+NOT_MEASURED = Outcome.NOT_MEASURED
 
 
 @dataclass

@@ -20,14 +20,15 @@ import enum
 from dataclasses import dataclass
 
 from compass_eol.recipes.recipe import PHASES, VERIFICATION_MEASUREMENTS
+from compass_eol.results.record import Outcome
 
 #: The run's verdict as OpenHTF's test outcome (a golden check is about the fixture: its PASS or FAIL).
 OUTCOMES = {"PASS": "PASS", "FAIL": "FAIL", "ERROR": "ERROR", "ABORTED": "ABORTED", "GOLDEN-PASS": "PASS",
             "GOLDEN-FAIL": "FAIL", "INCOMPLETE": "ERROR"}
 #: A phase's status in the record as OpenHTF's phase outcome (before its measurements are looked at).
 PHASE_OUTCOMES = {"done": "PASS", "fail": "FAIL", "error": "ERROR", "aborted": "ERROR"}
-#: The measurement outcome of a limited measurement the run did not reach (results/record.py Outcome).
-NOT_MEASURED = "NOT_MEASURED"
+#: A limited measurement the run did not reach (OpenHTF's UNSET).
+NOT_MEASURED = Outcome.NOT_MEASURED
 
 
 class HtfOutcome(enum.StrEnum):

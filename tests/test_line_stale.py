@@ -43,6 +43,9 @@ def _line(url: str) -> None:
     s.put_state("ST-RUN", "L1", "running", INTERVAL_S, {"phase": "home", "units": {"1": "SN1"}})
     s.put_state("ST-IDLE", "L1", "idle", INTERVAL_S, {})
     s.put_state("ST-STOP", "L1", "stopped", INTERVAL_S, {"detail": "SIGTERM received"})
+    s.put_state("ST-GONE", "L1", "running", INTERVAL_S, {"phase": "fit"})       # silent for 10 s already
+    s._rows("UPDATE station_state SET heartbeat_utc = %s WHERE station_id = 'ST-GONE' RETURNING 1",
+            ((line.database_now(s) - dt.timedelta(seconds=10)).isoformat(),))
     s.close()
 
 
@@ -92,6 +95,8 @@ def test_a_frozen_then_closed_line_database_makes_every_card_stale_and_old_heart
             assert s["shown_age_s"] == round(board.stale_after_s + 0.1, 1)
         running = next(s for s in b["stations"] if s["station_id"] == "ST-RUN")
         assert not running["unknown"]                # less than two beats old: still what it last said
+        gone = next(s for s in b["stations"] if s["station_id"] == "ST-GONE")
+        assert gone["down"] == line.silent(gone["age_s"], INTERVAL_S) and gone["age_s"] > 10   # silent longer now
 
         clock.t += 2 * INTERVAL_S                    # now every heartbeat is more than two intervals old
         b = board.board_now()
@@ -147,6 +152,8 @@ def test_the_tick_publishes_a_stale_board_while_the_read_hangs(pg_url):
                     break
             assert '"unknown":"last heartbeat' in text and '"running"' in text      # ST-RUN: unknown now
             assert "has not answered" in text and not board.error     # sent while the read still hangs
+            proxy.down()                              # the hanging read ends (its error the poll's, not lost)
+            await _until(lambda: board.error, "the read's error")
         finally:
             await board.shutdown("test")
     try:

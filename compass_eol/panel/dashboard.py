@@ -193,6 +193,8 @@ def station_view(s: dict, since: float, stale: bool) -> dict:
     heartbeat has aged past two of its intervals, with why."""
     age = float(s["age_s"]) + since
     out = {**s, "age_s": round(age, 1), "shown_age_s": round(since, 1), "stale": stale, "unknown": ""}
+    if s["down"] and s["state"] not in ("down", "stopped"):     # down for its silence: silent for longer now
+        out["down"] = line.silent(age, float(s["interval_s"]))
     if stale and not s["down"] and age > line.MISSED_BEATS * float(s["interval_s"]):
         out["unknown"] = (f"last heartbeat {age:.0f} s ago (every {float(s['interval_s']):g} s expected) and the "
                           "line database cannot be read: the station may have stopped")

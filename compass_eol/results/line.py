@@ -45,6 +45,11 @@ def database_now(store) -> dt.datetime:
     return t.astimezone(dt.UTC)
 
 
+def silent(age_s: float, interval_s: float) -> str:
+    """Why a station whose heartbeat is ``age_s`` old is down."""
+    return f"no heartbeat for {age_s:.0f} s (every {interval_s:g} s expected)"
+
+
 def station_states(store) -> list[dict]:
     """Every station's last heartbeat, down stations first; ``down`` says why (or is "")."""
     out = []
@@ -53,7 +58,7 @@ def station_states(store) -> list[dict]:
         if s["state"] in ("down", "stopped"):
             why = s.get("detail") or s["state"]
         elif s["age_s"] > MISSED_BEATS * s["interval_s"]:
-            why = f"no heartbeat for {s['age_s']:.0f} s (every {s['interval_s']:g} s expected)"
+            why = silent(s["age_s"], s["interval_s"])
         out.append({**s, "down": why})
     return sorted(out, key=lambda s: (not s["down"], s["station_id"]))
 

@@ -234,7 +234,14 @@ def _checked(y, tolerance, pool_alpha) -> np.ndarray:
         raise StudyError(f"pool alpha {pool_alpha!r}: a probability from 0 to 1")
     if np.ptp(y) == 0:
         raise StudyError("no variation at all in the data (every value the same): nothing to study")
-    return y
+    return _shifted(y)
+
+
+def _shifted(y: np.ndarray) -> np.ndarray:
+    """The data less one of its own values: every figure of a study is shift-invariant, and the sums of squares
+    of the shifted data keep their digits (a difference of close floats is exact) where values at a 1e12 offset
+    would lose 5 of them to the means' round-off."""
+    return y - y.flat[0]
 
 
 def _cleaned(*ss) -> list[float]:

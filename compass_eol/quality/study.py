@@ -23,6 +23,7 @@ import numpy as np
 from compass_eol.common.fileio import InputError, csv_rows
 
 from .capability import index_text
+from .figures import column, judged
 from .msa import Crossed, StudyError, Type1
 
 #: Runs whose measurements were made and judged (a golden check's too).
@@ -231,24 +232,28 @@ def crossed_text(s: Crossed, name: str, by: str, scope: str) -> str:
         out += _anova_table(s.anova)
     if not s.type3:
         inter = next(r for r in s.anova if r.source == "part x operator")
+        p = None if inter.p is None else judged(inter.p, 3, (("<=", s.pool_alpha),))
         if s.pooled:
-            out.append(f"interaction: p {inter.p:.3f} > alpha {s.pool_alpha:g}: pooled into repeatability; "
+            out.append(f"interaction: p {p} > alpha {s.pool_alpha:g}: pooled into repeatability; "
                        "the components come from this table:")
             out += _anova_table(s.model)
         else:
-            why = "undefined" if inter.p is None else f"{inter.p:.3f} <= alpha {s.pool_alpha:g}"
+            why = "undefined" if inter.p is None else f"{p} <= alpha {s.pool_alpha:g}"
             out.append(f"interaction: p {why}: kept in the model")
     out.append(f"{'component':<26} {'variance':>10} {'%contrib':>9} {'6 sd':>9} {'%study':>7} {'%tol':>7}")
-    for k, label in TYPE3_COMPONENTS if s.type3 else COMPONENTS:
+    rows = TYPE3_COMPONENTS if s.type3 else COMPONENTS
+    var = column([s.variance[k] for k, _ in rows])
+    spread = column([s.width * s.sd(k) for k, _ in rows], 5)
+    for (k, label), v, w in zip(rows, var, spread, strict=True):
         tol = s.pct_tolerance(k)
         mark = " (negative estimate, set to 0)" if k in s.clipped else ""
-        out.append(f"{label:<26} {s.variance[k]:10.5f} {s.pct_contribution(k):9.2f} {s.width * s.sd(k):9.4f} "
+        out.append(f"{label:<26} {v:>10} {s.pct_contribution(k):9.2f} {w:>9} "
                    f"{s.pct_study_var(k):7.2f} {'' if tol is None else f'{tol:7.2f}'}{mark}")
     grr_tol = s.pct_tolerance("grr")
     out.append(f"ndc {s.ndc_text}" + (" (below 5: the gauge cannot tell these parts apart well)"
                                       if s.ndc < 5 and s.variance["part"] > 0 else ""))
-    out.append(f"%GRR of study variation {s.pct_study_var('grr'):.2f} %: {s.verdict}"
-               + ("" if grr_tol is None else f"; of the tolerance {grr_tol:.2f} %: {_verdict(grr_tol)}")
+    out.append(f"%GRR of study variation {_pct(s.pct_study_var('grr'))} %: {s.verdict}"
+               + ("" if grr_tol is None else f"; of the tolerance {_pct(grr_tol)} %: {_verdict(grr_tol)}")
                + " (AIAG: < 10 % acceptable, 10-30 % may be, > 30 % not)")
     return "\n".join(out)
 
@@ -257,14 +262,21 @@ def _verdict(pct: float) -> str:
     return "acceptable" if pct < 10 else ("may be acceptable" if pct <= 30 else "not acceptable")
 
 
+def _pct(v: float) -> str:
+    """A %GRR beside its verdict: 2 decimals, more where they would cross AIAG's 10 % or 30 %."""
+    return judged(v, 2, (("<", 10.0), ("<=", 30.0)))
+
+
 def _anova_table(rows) -> list[str]:
     out = [f"{'source':<18} {'df':>4} {'SS':>11} {'MS':>11} {'F':>9} {'p':>7}"]
-    for r in rows:
+    ss = column([r.ss for r in rows])
+    ms = column([None if r.source == "total" else r.ms for r in rows])
+    for r, s_, m in zip(rows, ss, ms, strict=True):
         testable = r.source not in ("repeatability", "total")
-        f = f"{r.f:9.3f}" if r.f is not None else ("undefined" if testable else "")
+        f = f"{r.f:9.3f}" if r.f is not None and r.f < 1e6 else f"{r.f:9.3g}" if r.f is not None else (
+            "undefined" if testable else "")
         p = f"{r.p:7.3f}" if r.p is not None else ""
-        ms = "" if r.source == "total" else f"{r.ms:11.5f}"
-        out.append(f"{r.source:<18} {r.df:>4} {r.ss:11.4f} {ms:>11} {f:>9} {p:>7}".rstrip())
+        out.append(f"{r.source:<18} {r.df:>4} {s_:>11} {m:>11} {f:>9} {p:>7}".rstrip())
     if any(r.f is None and r.source not in ("repeatability", "total") for r in rows):
         out.append("(undefined: the F ratio's denominator mean square is 0)")
     return out

@@ -138,7 +138,8 @@ def agreement_cmd(store, args) -> int:
         del trials[s]
     ref = _reference_csv(args.reference_csv) if args.reference_csv else None
     a = agr.agreement(trials, ref)
-    scope = sel.scope(runs, f"{len(once)} unit(s) tested once left out" if once else "")
+    used = [r for r in runs if r["serial"] in trials and r["verdict"] in ("PASS", "FAIL")]
+    scope = sel.scope(used, f"{len(once)} unit(s) tested once left out" if once else "")
     _write(args, "attribute agreement", agr.text(a, scope))
     return 0
 

@@ -13,10 +13,12 @@ kappa > 0.75 good agreement, < 0.40 poor.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
 
+from .figures import judged
 from .msa import StudyError
 
 PASS, FAIL = "PASS", "FAIL"
@@ -25,8 +27,9 @@ PASS, FAIL = "PASS", "FAIL"
 @dataclass(frozen=True)
 class Agreement:
     units: int
+    #: The fewest trials of a unit: Fleiss' kappa takes that many of each (it needs as many per unit).
     trials: int
-    #: Units whose trials all agree, of all units.
+    #: Units whose trials all agree (every trial counted), of all units.
     self_agreed: int
     kappa_within: float | None
     with_reference: int | None = None
@@ -36,35 +39,47 @@ class Agreement:
     false_alarm_rate: float | None = None
     #: Why a kappa is undefined (every decision the same category), or "".
     why: str = ""
+    #: Every trial of every unit: the rates and Cohen's kappa count them all.
+    decisions: int = 0
+    #: The most trials of a unit (0: as ``trials``).
+    most_trials: int = 0
+    #: What a figure leaves out (Fleiss' kappa of units tested unequally often), or "".
+    note: str = ""
 
 
 def agreement(trials: dict[str, list[str]], reference: dict[str, str] | None = None) -> Agreement:
-    """``trials[serial]``: the unit's verdicts in order (each PASS or FAIL); the first m of each, m the
-    smallest count (at least 2). ``reference[serial]``: the reference decision."""
+    """``trials[serial]``: the unit's verdicts in order (each PASS or FAIL, at least 2 a unit), every one
+    counted; Fleiss' kappa over each unit's first m, m the smallest count. ``reference[serial]``: the
+    reference decision."""
     if len(trials) < 2:
         raise StudyError(f"an attribute study needs 2 or more units tested 2 or more times, got {len(trials)}")
-    m = min(len(v) for v in trials.values())
+    serials = sorted(trials)
+    count = np.array([len(trials[s]) for s in serials])
+    m, most = int(count.min()), int(count.max())
     if m < 2:
         raise StudyError("every unit of an attribute study is tested at least twice (run --repeat 2 or more)")
-    serials = sorted(trials)
-    y = np.array([[v == PASS for v in trials[s][:m]] for s in serials])
-    agreed = int(np.sum(y.all(axis=1) | (~y).all(axis=1)))
-    kw, why = _fleiss(y)
+    unit = np.repeat(np.arange(len(serials)), count)
+    y = np.array([v == PASS for s in serials for v in trials[s]])
+    passes = np.bincount(unit, weights=y, minlength=len(serials))
+    agreed = int(np.sum((passes == 0) | (passes == count)))
+    kw, why = _fleiss(np.array([[v == PASS for v in trials[s][:m]] for s in serials]))
+    note = (f"Fleiss' kappa over each unit's first {m} trials (it takes as many of each); every trial counted "
+            "otherwise") if most > m else ""
+    base = Agreement(len(serials), m, agreed, kw, why=why, decisions=int(y.size), most_trials=most, note=note)
     if reference is None:
-        return Agreement(len(serials), m, agreed, kw, why=why)
+        return base
     missing = [s for s in serials if s not in reference]
     if missing:
         raise StudyError(f"no reference decision for {missing[0]} ({len(missing)} unit(s) without one)")
-    ref = np.array([reference[s] == PASS for s in serials])
-    with_ref = int(np.sum((y == ref[:, None]).all(axis=1)))
-    decisions = y.size
-    correct = int(np.sum(y == ref[:, None]))
-    bad, good = ~ref, ref
-    miss = float(np.sum(y[bad])) / (bad.sum() * m) if bad.any() else None
-    false_alarm = float(np.sum(~y[good])) / (good.sum() * m) if good.any() else None
-    kr, why_r = _cohen(y.ravel(), np.repeat(ref, m))
-    return Agreement(len(serials), m, agreed, kw, with_ref, kr, correct / decisions, miss, false_alarm,
-                     why or why_r)
+    ref = np.array([reference[s] == PASS for s in serials])[unit]
+    right = y == ref
+    with_ref = int(np.sum(np.bincount(unit, weights=right, minlength=len(serials)) == count))
+    miss = float(np.mean(y[~ref])) if (~ref).any() else None
+    false_alarm = float(np.mean(~y[ref])) if ref.any() else None
+    kr, why_r = _cohen(y, ref)
+    return dataclasses.replace(base, with_reference=with_ref, kappa_reference=kr,
+                               effectiveness=float(np.mean(right)), miss_rate=miss, false_alarm_rate=false_alarm,
+                               why=why or why_r)
 
 
 def _fleiss(y: np.ndarray) -> tuple[float | None, str]:
@@ -87,24 +102,38 @@ def _cohen(a: np.ndarray, b: np.ndarray) -> tuple[float | None, str]:
 
 
 def _rate(v: float | None, good: float, marginal: float, high_is_good: bool = False) -> str:
+    """A rate as a percentage against AIAG's guidance, judged and printed on the same side of it."""
     if v is None:
         return "- (no such units)"
-    ok = v >= good if high_is_good else v <= good
-    fair = v >= marginal if high_is_good else v <= marginal
-    return f"{100 * v:.1f} % ({'acceptable' if ok else 'marginal' if fair else 'not acceptable'})"
+    pct, good, marginal = 100 * v, 100 * good, 100 * marginal
+    ok = pct >= good if high_is_good else pct <= good
+    fair = pct >= marginal if high_is_good else pct <= marginal
+    shown = judged(pct, 1, (("<", good), ("<", marginal)) if high_is_good else (("<=", good), ("<=", marginal)))
+    return f"{shown} % ({'acceptable' if ok else 'marginal' if fair else 'not acceptable'})"
+
+
+def _kappa(v: float | None) -> str:
+    """A kappa against its guidance (> 0.75 good, < 0.40 poor), printed on the side it is judged."""
+    if v is None:
+        return "undefined"
+    shown = judged(v, 3, (("<=", 0.75), ("<", 0.4)))
+    return f"{shown} ({'good' if v > 0.75 else 'poor' if v < 0.4 else 'fair'})"
 
 
 def text(a: Agreement, scope: str) -> str:
-    def k(v):
-        return "undefined" if v is None else f"{v:.3f} ({'good' if v > 0.75 else 'poor' if v < 0.4 else 'fair'})"
-    out = [f"attribute agreement of the verdict: {a.units} units x {a.trials} trials", scope,
+    most = a.most_trials or a.trials
+    design = (f"{a.units} units x {a.trials} trials" if most == a.trials else
+              f"{a.units} units, {a.trials} to {most} trials each ({a.decisions} decisions)")
+    out = [f"attribute agreement of the verdict: {design}", scope,
            f"within the station: {a.self_agreed} of {a.units} units judged the same every time "
-           f"({100 * a.self_agreed / a.units:.1f} %); Fleiss' kappa {k(a.kappa_within)}"]
+           f"({100 * a.self_agreed / a.units:.1f} %); Fleiss' kappa {_kappa(a.kappa_within)}"]
     if a.with_reference is not None:
         out += [f"against the reference: {a.with_reference} of {a.units} units always right "
-                f"({100 * a.with_reference / a.units:.1f} %); Cohen's kappa {k(a.kappa_reference)}",
+                f"({100 * a.with_reference / a.units:.1f} %); Cohen's kappa {_kappa(a.kappa_reference)}",
                 f"effectiveness {_rate(a.effectiveness, 0.9, 0.8, True)}; miss rate "
                 f"{_rate(a.miss_rate, 0.02, 0.05)}; false-alarm rate {_rate(a.false_alarm_rate, 0.05, 0.10)}"]
     if a.why:
         out.append(f"kappa {a.why}")
+    if a.note:
+        out.append(a.note)
     return "\n".join(x for x in out if x)

@@ -6,7 +6,8 @@ against a limit they were not tested to). Cp and Cpk use the within-unit
 sigma, the mean moving range of the units in test order / d2 (1.128); Pp
 and Ppk the overall standard deviation (AIAG SPC manual). Cp and Pp need
 both limits; a one-sided limit (RMSE <= 0.5 deg) gives Cpk and Ppk only.
-The 95 % interval of Cpk and Ppk is Bissell's normal approximation. Below
+The 95 % interval of Cpk and Ppk is Bissell's normal approximation,
+printed rounded outward (its lower bound down, its upper bound up). Below
 MIN_UNITS units no index is given at all: "too few units".
 """
 
@@ -16,6 +17,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+
+from .figures import ceil_text, floor_text
 
 D2 = 1.128
 #: Fewer units than this give no index: a capability from a handful of units is noise (2 runs gave 235.82).
@@ -121,11 +124,17 @@ def table(records: list[dict]) -> list[str]:
 
         def fmt(v):
             return f"{'-' if v is None else index_text(v):>5}"
-        out.append(f"{head} {fmt(c.cp)} {fmt(c.cpk)} {fmt(c.pp)} {fmt(c.ppk)}  Cpk {c.cpk_ci[0]:.2f}..{c.cpk_ci[1]:.2f}"
-                   f", Ppk {c.ppk_ci[0]:.2f}..{c.ppk_ci[1]:.2f}")
+        out.append(f"{head} {fmt(c.cp)} {fmt(c.cpk)} {fmt(c.pp)} {fmt(c.ppk)}  Cpk {interval_text(*c.cpk_ci)}"
+                   f", Ppk {interval_text(*c.ppk_ci)}")
     return out
 
 
 def index_text(v: float) -> str:
     """A capability index to 2 decimals, rounded down: 1.3296 prints 1.32, never 1.33 beside "below 1.33"."""
-    return f"{math.floor(v * 100) / 100:.2f}"
+    return floor_text(v)
+
+
+def interval_text(low: float, high: float) -> str:
+    """An interval to 2 decimals rounded outward, toward the safe side: a lower bound of 0.9989 prints 0.99
+    (never 1.00), an upper bound of 1.2301 prints 1.24."""
+    return f"{floor_text(low)}..{ceil_text(high)}"

@@ -134,6 +134,7 @@ def chart(store, args) -> int:
     """Record an acknowledgement or a re-baseline (quality/drift.py reads them back for the gate and the
     summary)."""
     from compass_eol.quality.drift import ACK, REBASELINE, charts_of
+    _named(args.by)
     station, pol = _chart_station(args)
     figures = pol.figures if args.figure == "all" and args.chart_command == "rebaseline" else (args.figure,)
     if args.figure not in pol.figures and args.figure != "all":
@@ -154,6 +155,12 @@ def chart(store, args) -> int:
                           "reason": args.reason})
     print(f"{', '.join(figures)} of {station}: the baseline starts again with the next unit (recorded, by {args.by})")
     return 0
+
+
+def _named(by: str | None) -> None:
+    """Who decided is recorded with the event and read back by an auditor: a name, never blank."""
+    if by is None or not by.strip():
+        raise UsageError(f"--by {by!r}: who decided: a name, not blank")
 
 
 def _event(station: str, args, texts: tuple[str, ...]) -> dict:
@@ -261,6 +268,8 @@ def _suspects_csv(where: str, found: list) -> None:
 
 def _review(store, args, station: str, found: list) -> int:
     from compass_eol.quality.containment import REVIEW
+    if args.by is not None:
+        _named(args.by)
     if not args.by or not args.decision:
         raise UsageError("--review needs --by NAME and --decision TEXT")
     event = _event(station, args, ("decision",))

@@ -90,31 +90,51 @@ def _lin_svg(lin, ref, reading) -> str:
 
 
 def stability_cmd(store, args) -> int:
-    from compass_eol.quality.charts import chart
     from compass_eol.quality.chartplot import chart_svg
     from compass_eol.quality.config import FIGURES
     from compass_eol.quality.drift import StationChart
     from compass_eol.quality.msa import StudyError
     sel, runs = _selected(store, args, "golden")
-    runs = [r for r in runs if r["serial"] == args.serial]
+    unit = [r for r in runs if r["serial"] == args.serial]
+    runs = [r for r in unit if r["verdict"] in ("GOLDEN-PASS", "GOLDEN-FAIL")]     # checks, not characterisation
     if len(runs) < 2:
-        raise StudyError(f"a stability study needs 2 or more golden runs of {args.serial}; these have {len(runs)}")
+        raise StudyError(f"a stability study needs 2 or more golden checks of {args.serial}; these have {len(runs)}")
     figures = args.figure or [f for f in _baseline_figures(args) or FIGURES
                               if any(m["name"] == f for r in runs for m in r.get("measurements", []))]
-    lines, svgs = [f"stability of golden unit {args.serial}: {len(runs)} check(s)", sel.scope(runs)], []
+    left = len(unit) - len(runs)
+    lines = [f"stability of golden unit {args.serial}: {len(runs)} check(s)",
+             sel.scope(runs, f"{left} characterisation run(s) left out (not checks)" if left else "")]
+    svgs = []
     for name in figures:
         rows = [{"run_id": r["run_id"], "serial": r["serial"], "started_utc": r["started_utc"], "value": m["value"]}
                 for r in runs for m in r.get("measurements", []) if m["name"] == name and m["value"] is not None]
-        base = max(2, min(args.baseline, len(rows)))
-        c = chart(name, [r["value"] for r in rows], base)
-        stable = not c.refused and not c.screened and not c.active
-        lim = c.limits()
-        span = f"centre {c.centre:.4g}, limits {lim[0]:.4g}..{lim[1]:.4g}; " if lim else ""
-        lines.append(f"  {name:<26} n {len(rows)}: {span}{len(c.screened)} check(s) beyond the limits in the "
-                     f"baseline, {len(c.active)} alarm(s) after it: {'stable' if stable else 'NOT stable: ' + c.state}")
+        line, c = _stability(name, rows, args.baseline)
+        lines.append(line)
         svgs.append(chart_svg(StationChart(c, rows)))
     _write(args, f"stability of {args.serial}", "\n".join(lines), "".join(svgs))
     return 0
+
+
+def _stability(name: str, rows: list[dict], baseline: int):
+    """One figure's line: only the checks past the baseline are judged, and the line says how many; with
+    fewer checks than the baseline nothing is judged and nothing is called stable."""
+    from compass_eol.quality.charts import chart
+    c = chart(name, [r["value"] for r in rows], baseline)
+    head = f"  {name:<26} n {len(rows)}: "
+    if c.refused:
+        return head + f"NOT stable: {c.state}", c
+    if c.centre is None:
+        return head + f"nothing judged: {len(rows)} of the {baseline} checks the baseline takes", c
+    lim = c.limits()
+    judged = len(rows) - baseline
+    span = f"centre {c.centre:.4g}, limits {lim[0]:.4g}..{lim[1]:.4g}; {len(c.screened)} check(s) beyond the " \
+           f"limits in the baseline; {judged} check(s) judged after the baseline of {baseline}, " \
+           f"{len(c.active)} alarm(s)"
+    if judged == 0:
+        return head + span + ": nothing judged yet", c
+    if c.active:
+        return head + span + ": NOT stable: " + c.state, c
+    return head + span + (": NOT stable: checks beyond the limits in the baseline" if c.screened else ": stable"), c
 
 
 def _baseline_figures(args) -> list[str]:

@@ -166,12 +166,12 @@ def agreement_cmd(store, args) -> int:
 
 def _reference_csv(path: Path) -> dict[str, str]:
     """serial,reference rows, read row by row (bounded as every study CSV is): the first bad row ends it."""
-    from compass_eol.common.fileio import InputError, csv_rows
+    from compass_eol.common.fileio import InputError
     from compass_eol.quality.msa import StudyError
-    from compass_eol.quality.study import MAX_CSV_BYTES
+    from compass_eol.quality.study import study_rows
     out: dict[str, str] = {}
     try:
-        for i, row in csv_rows(path, MAX_CSV_BYTES, "reference CSV"):
+        for i, row in study_rows(path, "reference CSV"):
             if not out and not {"serial", "reference"} <= set(row):
                 break
             v = (row["reference"] or "").strip().upper()

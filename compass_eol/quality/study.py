@@ -168,22 +168,46 @@ def _balance(cells: dict, by: str) -> Cells:
 MAX_CSV_BYTES = 64 << 20
 
 
+def study_rows(path: Path, what: str):
+    """A study CSV's rows (as csv_rows gives them), a UTF-8 byte-order mark before the header dropped (Excel's
+    "CSV UTF-8" writes one): the first column is named as written."""
+    for i, row in csv_rows(path, MAX_CSV_BYTES, what):
+        yield i, {k.removeprefix("\ufeff") if isinstance(k, str) else k: v for k, v in row.items()}
+
+
 def read_csv(path: Path, type3: bool = False) -> Cells:
     """Columns part, group (operator or station; not for a type 3 study) and value; a header row names them.
-    Read row by row: the first bad row ends the reading."""
+    Read row by row: the first bad row ends the reading. The design is checked as from the store."""
     need = {"part", "value"} if type3 else {"part", "group", "value"}
     cells: dict = {}
     try:
-        for i, row in csv_rows(path, MAX_CSV_BYTES, "study CSV"):
+        for i, row in study_rows(path, "study CSV"):
             if not cells and not need <= set(row):
                 break
-            cells.setdefault(_cell(path, i, row, need, type3), []).append(_value_of(path, i, row))
+            cells.setdefault(_cell(path, i, row, need), []).append(_value_of(path, i, row))
     except InputError as e:
         raise StudyError(str(e)) from None
     if not cells:
         cols = "part, value" if type3 else "part, group, value"
         raise StudyError(f"{path}: expected the columns {cols}")
-    return _balance(cells, "group")
+    groups = sorted({g for _, g in cells})
+    if type3 and len(groups) > 1:
+        raise StudyError(f"{path}: {len(groups)} groups in its group column: a crossed study (--crossed); a type 3 "
+                         "study would fold the groups into repeatability")
+    if not type3 and len(groups) == 1:
+        raise StudyError(f"{path}: one group ({groups[0]}): a crossed study needs 2 or more; a study of one group "
+                         "is --type3")
+    return _type3_checked(path, cells) if type3 else _balance(cells, "group")
+
+
+def _type3_checked(path: Path, cells: dict) -> Cells:
+    once = sorted(p for (p, _), v in cells.items() if len(v) < 2)
+    if once:
+        raise StudyError(f"{path}: part {once[0]} measured once ({len(once)} part(s)): a type 3 study measures "
+                         "each part 2 or more times")
+    c = _balance(cells, "group")
+    few = "fewer than the 10 parts a type 3 study asks for (25 usual)" if len(c.parts) < 10 else ""
+    return Cells(c.y, c.parts, c.groups, "; ".join(n for n in (c.note, few) if n))
 
 
 def _value_of(path: Path, i: int, row: dict) -> float:
@@ -196,11 +220,11 @@ def _value_of(path: Path, i: int, row: dict) -> float:
     return v
 
 
-def _cell(path: Path, i: int, row: dict, need: set, type3: bool) -> tuple[str, str]:
+def _cell(path: Path, i: int, row: dict, need: set) -> tuple[str, str]:
     for col in sorted(need - {"value"}):
         if not (row.get(col) or "").strip():
             raise StudyError(f"{path}: line {i}: column {col} is empty")
-    return row["part"].strip(), "" if type3 else row["group"].strip()
+    return row["part"].strip(), (row.get("group") or "").strip()
 
 
 # -- output ----------------------------------------------------------------------------------

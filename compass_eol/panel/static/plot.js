@@ -2,6 +2,8 @@
 // fixture), against fixture time, coloured by segment; the recipe's limits drawn during verification.
 "use strict";
 
+// The live RMS of each segment kind, in the page's language.
+const RMS_LINE = { static: "plot.rms_static", dynamic: "plot.rms_dynamic" };
 const SEG_COLOUR = { static: "#1565c0", dynamic: "#e65100", transition: "#b0b0b0" };
 
 function drawPlot(panel, s) {
@@ -53,7 +55,7 @@ function drawPlot(panel, s) {
     ? "plot.calibration" : "plot.idle") + who);
   c.dataset.phase = phase || "";
   const rms = live.rms || {};
-  const part = (k) => rms[k] && rms[k].rms_deg != null ? t("plot.rms_" + k, { v: rms[k].rms_deg.toFixed(2) }) : "";
+  const part = (k) => rms[k] && rms[k].rms_deg != null ? t(RMS_LINE[k], { v: rms[k].rms_deg.toFixed(2) }) : "";
   text("plot-rms", [part("static"), part("dynamic")].filter(Boolean).join(" · ") +
     (pts.length ? "  " + t("plot.indication") : ""));
   c.dataset.points = String(pts.length);

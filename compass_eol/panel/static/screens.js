@@ -153,7 +153,7 @@ function renderTiles(box, s, big) {
     if (rms && u.status === "in") {
       const r = document.createElement("div"); r.className = "tile-rms";
       r.textContent = ["static", "dynamic"].filter((k) => rms[k] && rms[k].rms_deg != null)
-        .map((k) => t("plot.rms_" + k, { v: rms[k].rms_deg.toFixed(2) })).join(" · ");
+        .map((k) => t(RMS_LINE[k], { v: rms[k].rms_deg.toFixed(2) })).join(" · ");
       tile.append(r);
     }
     if (big && u.reason) {

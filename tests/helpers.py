@@ -102,3 +102,18 @@ class SteppedClock:
 
     def __call__(self) -> float:
         return self.t
+
+
+def own_ipv4() -> list[str]:
+    """This machine's IPv4 addresses as `ip` lists them (not the code under test's way of finding them)."""
+    import json
+    import shutil
+    import subprocess
+
+    from .pg import require_service
+    if not shutil.which("ip"):
+        require_service("no `ip` command to list this machine's addresses (apt install iproute2)")
+    out = json.loads(subprocess.run(["ip", "-j", "-4", "addr"], capture_output=True, text=True, check=True).stdout)
+    addrs = [a["local"] for i in out for a in i.get("addr_info", [])]
+    assert addrs
+    return addrs

@@ -10,6 +10,7 @@ from compass_eol.results import line
 from compass_eol.results.store import PostgresStore, SqliteStore
 from compass_eol.stations.heartbeat import Heartbeat, StationState
 
+from .helpers import own_ipv4
 from .pg import TcpProxy
 from .test_results import make_record
 from .test_cli import ROOT
@@ -257,26 +258,13 @@ def test_the_dashboard_is_read_only_and_keeps_the_panels_access_rules(tmp_path, 
         assert get("/api/unit/..%2F..%2Fetc")[0] in (400, 404)
         assert get("/api/unit/NOSUCH")[0] == 404 and get("/report/abc%27%3B--")[0] == 404
         # the Host a screen uses: the named hosts and this machine's own interface addresses, nothing else
-        for name in ("wall.line.example", "board-2.line.example", *_own_ipv4()):
+        for name in ("wall.line.example", "board-2.line.example", *own_ipv4()):
             assert _get_as(int(port), name, token) == 200, name
         assert _get_as(int(port), "evil.example", token) == 421
     finally:
         p.send_signal(signal.SIGTERM)
         out, err = p.communicate(timeout=30)
     assert p.returncode == 0 and token not in out + err and "line-token" in err
-
-
-def _own_ipv4() -> list[str]:
-    """This machine's IPv4 addresses as `ip` lists them (not the code under test's way of finding them)."""
-    import json
-    import shutil
-    import subprocess
-    if not shutil.which("ip"):
-        pytest.skip("no `ip` command to list this machine's addresses")
-    out = json.loads(subprocess.run(["ip", "-j", "-4", "addr"], capture_output=True, text=True, check=True).stdout)
-    addrs = [a["local"] for i in out for a in i.get("addr_info", [])]
-    assert addrs
-    return addrs
 
 
 def _get_as(port: int, host: str, token: str) -> int:

@@ -27,7 +27,7 @@ from compass_eol.stations.recorder import Label
 
 from compass_eol.panel.harness import ApiClient, PanelThread
 
-from .helpers import SteppedClock, wait_until
+from .helpers import SteppedClock, own_ipv4, wait_until
 
 ROOT = Path(__file__).resolve().parents[1]
 STATION = ROOT / "compass_eol" / "stations" / "sim.toml"
@@ -240,6 +240,9 @@ def test_a_non_loopback_bind_needs_the_token_which_is_never_printed_and_whose_fi
                        b'{"serial": "SIM000001"}') == 403
         # a Host this machine is not known by: a request meant for another server, or DNS rebinding
         assert _status(base + "/api/state", {"Authorization": f"Bearer {token}", "Host": "evil.example"}) == 421
+        # bound to every address: each of the machine's own addresses is a name a tablet may open it by
+        for addr in own_ipv4():
+            assert _status(base + "/api/state", {"Authorization": f"Bearer {token}", "Host": addr}) == 200, addr
     finally:
         proc.send_signal(signal.SIGTERM)
         out, err = proc.communicate(timeout=60)

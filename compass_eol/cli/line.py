@@ -88,11 +88,9 @@ def serve(url: str, host: str, port: int, token: str | None, shifts, hours: int,
     from compass_eol.results.store import PostgresStore
     PostgresStore(url).close()          # reachable, and its schema current, before anything listens
     board = LineBoard(url, shifts, hours)
-    from compass_eol.common.netaddr import wildcard_addresses
-    # a public bind answers this machine's names (access.py), the --hostname names and, bound to every
-    # address, each address of its interfaces (a wall screen opened by http://192.0.2.2:8090)
-    access = Access.for_bind(host, port, token, secrets.token_urlsafe(24),
-                             hostnames=(*hostnames, *sorted(wildcard_addresses(host))))
+    # a public bind answers this machine's names and, bound to every address, each address of its
+    # interfaces (access.py, as the operator panel does), and the --hostname names
+    access = Access.for_bind(host, port, token, secrets.token_urlsafe(24), hostnames=hostnames)
 
     @contextlib.asynccontextmanager
     async def lifespan(app):

@@ -81,8 +81,10 @@ def read_token_file(path: str) -> str:
 
 def machine_names(host: str) -> frozenset[str]:
     """The names a request to this machine may carry in its Host header: the bind address (unless a
-    wildcard), this machine's host name, its fully qualified name and their addresses."""
-    names = set() if host in ("0.0.0.0", "::") else {host.lower()}
+    wildcard: then every address of the machine's interfaces it answers on, a wall screen or a tablet opened
+    by http://192.0.2.2:8080), this machine's host name, its fully qualified name and their addresses."""
+    from compass_eol.common.netaddr import wildcard_addresses
+    names = set(wildcard_addresses(host)) if host in ("0.0.0.0", "::") else {host.lower()}
     for n in {socket.gethostname(), socket.getfqdn()}:
         names.add(n.lower())
         try:

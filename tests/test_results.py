@@ -12,7 +12,14 @@ import numpy as np
 import pytest
 
 from compass_eol.results.record import RunRecord
-from compass_eol.results.store import SCHEMA_VERSION, PostgresStore, SqliteStore, StoreError
+from compass_eol.results.store import (
+    RECORD_SQL,
+    SCHEMA_VERSION,
+    PostgresStore,
+    SqliteStore,
+    StoreError,
+    record_doc,
+)
 from compass_eol.results.writer import ResultsWriter
 
 from .pg import TcpProxy, require_service
@@ -109,7 +116,7 @@ def _check_migrated(s, doc) -> None:
     assert s._rows("SELECT version FROM schema_version")[0][0] == SCHEMA_VERSION
     got = s.record(doc["run_id"])
     assert got == doc and list(got) == list(doc)             # series back in place, nothing else changed
-    stored = json.loads(s._rows("SELECT record FROM runs")[0][0])
+    stored = record_doc(*s._rows(f"SELECT {RECORD_SQL.format(t='')} FROM runs")[0])
     assert stored["series"] is None and s._rows("SELECT COUNT(*) FROM run_series")[0][0] == 1
     s.save(make_record(2))                                   # and it takes new runs, with every newer column
     s.add_event({"event_id": "e1", "station_id": "SIM-01", "kind": "ack", "figure": "hard_iron_x_uT",
@@ -135,7 +142,11 @@ def _untaken(i: int, phase: str, cause: bool) -> RunRecord:
 def test_a_store_of_schema_6_has_the_measurements_a_failed_run_never_reached_not_measured(store):
     for rec in (_untaken(1, "fit", cause=True), _untaken(2, "", cause=False), _untaken(3, "fit", cause=False)):
         store.save(rec)
-    store.db.cursor().execute("UPDATE schema_version SET version = 6")
+    cur = store.db.cursor()
+    for run_id, *packed in store._rows(f"SELECT run_id, {RECORD_SQL.format(t='')} FROM runs"):     # as 6 kept them
+        cur.execute(store._sql("UPDATE runs SET record = ?, record_codec = NULL, record_z = NULL WHERE run_id = ?"),
+                    (json.dumps(record_doc(*packed)), run_id))
+    cur.execute("UPDATE schema_version SET version = 6")
     store.db.commit()
     again = PostgresStore(store.url) if isinstance(store, PostgresStore) else SqliteStore(store.path)
     try:
@@ -147,7 +158,7 @@ def test_a_store_of_schema_6_has_the_measurements_a_failed_run_never_reached_not
                                for n in ("static_heading_rmse", "spectral_radius")}}
         assert [m["outcome"] for m in again.record("run-000001")["measurements"]] == ["FAIL", "NOT_MEASURED",
                                                                                       "NOT_MEASURED"]
-        assert again._rows("SELECT version FROM schema_version")[0][0] == SCHEMA_VERSION == 7
+        assert again._rows("SELECT version FROM schema_version")[0][0] == SCHEMA_VERSION
     finally:
         again.close()
 

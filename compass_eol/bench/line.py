@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from compass_eol.results.store import SERIES_CODEC, PostgresStore
+from compass_eol.results.store import RECORD_CODEC, SERIES_CODEC, PostgresStore, pack_record_text
 
 from .stores import PG_URL
 
@@ -66,16 +66,17 @@ class Template:
         base = {**doc, "series": None, "measurements": "@@measurements@@"}
         for k in self.FIELDS:
             base[k] = f"@@{k}@@"
-        self.parts = re.split(r'"@@(\w+)@@"', _copy_text(json.dumps(base, default=str)))
+        self.parts = re.split(r'"@@(\w+)@@"', json.dumps(base, default=str))
         self.recipe = doc["recipe"]
         self.model = (doc.get("unit") or {}).get("model") or None
         self.seconds = (np.datetime64(doc["ended_utc"][:19]) - np.datetime64(doc["started_utc"][:19])).astype(int)
 
     def record(self, values: dict[str, str]) -> str:
-        """The record's JSON (COPY-escaped): ``values`` are the JSON texts of the FIELDS and measurements."""
+        """The record as ``record_z`` in COPY's text format (bytea's hex), packed as a station's store packs it:
+        ``values`` are the JSON texts of the FIELDS and measurements."""
         out = list(self.parts)
         out[1::2] = [values[k] for k in self.parts[1::2]]
-        return "".join(out)
+        return "\\\\x" + pack_record_text("".join(out)).hex()
 
 
 def _plan_station(plan: LinePlan, k: int, n: int, end: np.datetime64, rng) -> dict:
@@ -131,12 +132,11 @@ def _runs_of(plan: LinePlan, tpl: Template, st: dict, rng):
         mode = "golden" if golden else "production"
         fields = {"run_id": run_id, "serial": serial, "station_id": st["station"], "started_utc": started,
                   "ended_utc": ended, "verdict": v, "phase": phase, "reason": reason, "mode": mode}
-        record = tpl.record({**{k: _copy_text(json.dumps(x)) for k, x in fields.items()},
-                             "measurements": _copy_text(mjson)})
+        record = tpl.record({**{k: json.dumps(x) for k, x in fields.items()}, "measurements": mjson})
         r = tpl.recipe
         row = "\t".join([run_id, serial, st["station"], "\\N", _copy_text(r["name"]), _copy_text(r["version"]),
-                         r.get("sha256", ""), started, ended, v, _null(phase or None), _null(reason or None), record,
-                         mode, _null(tpl.model)]) + "\n"
+                         r.get("sha256", ""), started, ended, v, _null(phase or None), _null(reason or None), "", mode,
+                         _null(tpl.model), RECORD_CODEC, record]) + "\n"
         ms = "".join("\t".join([run_id, name, _null(val), _null(units), _null(lo), _null(hi), outcome]) + "\n"
                      for name, val, units, lo, hi, outcome in mrows)
         yield row, ms, (v != "PASS" or st["t"][i] >= series_after)

@@ -17,6 +17,8 @@ import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from .store import RECORD_SQL, record_doc
+
 #: The record's ``files`` entries that are raw data (params.json, the record and the report stay).
 RAW_FILES = ("calibration_dataset", "calibration_streams", "verification_streams", "verification_errors")
 BATCH = 500
@@ -50,8 +52,8 @@ def prune(store, before: str, data_dir: Path | None, dry_run: bool = False) -> P
         sizes = dict(store._rows(f"SELECT run_id, length(series) FROM run_series WHERE run_id IN "
                                  f"({', '.join('?' * len(batch))})", [b[1] for b in batch]))
         done = []
-        for _, run_id, record in batch:
-            files = _raw_files(json.loads(record), data_dir, out) if data_dir is not None else []
+        for _, run_id, *record in batch:
+            files = _raw_files(record_doc(*record), data_dir, out) if data_dir is not None else []
             out.runs += 1
             out.series += run_id in sizes
             out.series_bytes += int(sizes.get(run_id) or 0)
@@ -64,8 +66,9 @@ def prune(store, before: str, data_dir: Path | None, dry_run: bool = False) -> P
 
 
 def _batch(store, before: str, after: tuple[str, str]) -> list[tuple]:
-    return store._rows("SELECT r.started_utc, r.run_id, r.record FROM runs r WHERE r.verdict = 'PASS' AND "
-                       "(r.mode IS NULL OR r.mode = 'production') AND r.started_utc < ? AND (r.started_utc > ? OR "
+    return store._rows(f"SELECT r.started_utc, r.run_id, {RECORD_SQL.format(t='r.')} FROM runs r WHERE "
+                       "r.verdict = 'PASS' AND (r.mode IS NULL OR r.mode = 'production') AND r.started_utc < ? AND "
+                       "(r.started_utc > ? OR "
                        "(r.started_utc = ? AND r.run_id > ?)) AND NOT EXISTS (SELECT 1 FROM pruned p WHERE "
                        f"p.run_id = r.run_id) ORDER BY r.started_utc, r.run_id LIMIT {BATCH}",
                        (before, after[0], after[0], after[1]))

@@ -18,9 +18,10 @@ import zlib
 from pathlib import Path
 
 from .record import Mode, Outcome, RunRecord
+from .record_zdict import ZDICT
 from .secrets import display_url, scrub
 
-SCHEMA_VERSION = 7
+SCHEMA_VERSION = 8
 TABLES = [
     """CREATE TABLE IF NOT EXISTS schema_version (version INTEGER NOT NULL)""",
     """CREATE TABLE IF NOT EXISTS runs (
@@ -38,7 +39,9 @@ TABLES = [
         reason TEXT,
         record TEXT NOT NULL,
         mode TEXT,
-        unit_model TEXT)""",
+        unit_model TEXT,
+        record_codec TEXT,
+        record_z {blob})""",
     """CREATE INDEX IF NOT EXISTS runs_serial ON runs (serial, started_utc)""",
     """CREATE INDEX IF NOT EXISTS runs_started ON runs (started_utc)""",
     """CREATE TABLE IF NOT EXISTS measurements (
@@ -112,11 +115,21 @@ MIGRATIONS = {1: ["ALTER TABLE runs ADD COLUMN operator TEXT",
               4: ["ALTER TABLE runs ADD COLUMN unit_model TEXT", lambda store, cur: store._move_series(cur)],
               5: [],                  # station_events: created with the tables
               # NOT_MEASURED (issue 34): what a run stopped in a phase never reached was stored as FAIL
-              6: [lambda store, cur: store._unset_untaken(cur)]}
+              6: [lambda store, cur: store._unset_untaken(cur)],
+              # the record at a third of its size (issue 34): packed with RECORD_CODEC, ``record`` left ''
+              7: ["ALTER TABLE runs ADD COLUMN record_codec TEXT",
+                  lambda store, cur: store._add_column(cur, f"ALTER TABLE runs ADD COLUMN record_z {store.blob}"),
+                  lambda store, cur: store._pack_records(cur)]}
 #: How a run's series are kept in run_series: zlib (level 6) of their compact JSON.
 SERIES_CODEC = "zlib-json"
+#: How a run's record is kept in runs.record_z (``record`` then ''): zlib (level 9) of its JSON text, with the
+#: frozen preset dictionary of record_zdict.py; a row with no codec has its record as text in ``record``.
+RECORD_CODEC = "zlib-zdict1-json"
 RUN_COLUMNS = ("run_id", "serial", "station_id", "operator", "recipe_name", "recipe_version", "recipe_sha256",
-               "started_utc", "ended_utc", "verdict", "phase", "reason", "record", "mode", "unit_model")
+               "started_utc", "ended_utc", "verdict", "phase", "reason", "record", "mode", "unit_model",
+               "record_codec", "record_z")
+#: What a query selects to read a run's record (``record_doc`` makes the dict of them).
+RECORD_SQL = "{t}record, {t}record_codec, {t}record_z"
 SUMMARY_COLUMNS = ("run_id", "serial", "station_id", "started_utc", "verdict", "phase", "reason", "mode")
 #: What a run was for; only production runs count in yield.
 MODES = tuple(Mode)
@@ -190,13 +203,16 @@ class SqlStore:
                 if callable(q):
                     q(self, cur)
                     continue
-                try:
-                    cur.execute(q)
-                except Exception as e:      # the column may exist if an earlier attempt half-ran
-                    if "duplicate column" not in str(e).lower() and "already exists" not in str(e).lower():
-                        raise
+                self._add_column(cur, q)
             v += 1
         cur.execute(self._sql("UPDATE schema_version SET version = ?"), (SCHEMA_VERSION,))
+
+    def _add_column(self, cur, q: str) -> None:
+        try:
+            cur.execute(q)
+        except Exception as e:      # the column may exist if an earlier attempt half-ran
+            if "duplicate column" not in str(e).lower() and "already exists" not in str(e).lower():
+                raise
 
     def close(self) -> None:
         self.db.close()
@@ -220,7 +236,8 @@ class SqlStore:
         row = (doc["run_id"], doc["serial"], doc["station_id"], doc.get("operator") or None, r.get("name", ""),
                r.get("version", ""), r.get("sha256", ""), doc["started_utc"], doc.get("ended_utc") or None,
                doc.get("verdict") or "INCOMPLETE", doc.get("phase") or None, doc.get("reason") or None,
-               json.dumps(doc, default=str), doc.get("mode") or "production", (doc.get("unit") or {}).get("model"))
+               "", doc.get("mode") or "production", (doc.get("unit") or {}).get("model"), RECORD_CODEC,
+               pack_record(doc))
         upd = ", ".join(f"{c} = excluded.{c}" for c in RUN_COLUMNS[1:])
         cur.execute(
             self._sql(
@@ -283,6 +300,19 @@ class SqlStore:
                 cur.execute(self._sql("UPDATE runs SET record = ? WHERE run_id = ?"),
                             (json.dumps(doc, default=str), run_id))
 
+    def _pack_records(self, cur) -> None:
+        """Migration 7 -> 8: every run's record text packed with RECORD_CODEC into record_z (``record`` left
+        ''), 200 runs at a time; what it reads back is the dict the text was."""
+        cur.execute("SELECT run_id FROM runs WHERE record_codec IS NULL")
+        ids = [r[0] for r in cur.fetchall()]
+        for i in range(0, len(ids), 200):
+            batch = ids[i:i + 200]
+            cur.execute(self._sql(f"SELECT run_id, record FROM runs WHERE run_id IN ({', '.join('?' * len(batch))})"),
+                        batch)
+            rows = [(RECORD_CODEC, pack_record_text(text), run_id) for run_id, text in cur.fetchall()]
+            cur.executemany(self._sql("UPDATE runs SET record = '', record_codec = ?, record_z = ? WHERE run_id = ?"),
+                            rows)
+
     # -- queries -----------------------------------------------------------------------
     def _rows(self, q: str, args=()) -> list[tuple]:
         cur = self.db.cursor()
@@ -299,13 +329,13 @@ class SqlStore:
 
     def history_dirs(self, serial: str) -> list[dict]:
         """A unit's runs, oldest first, each with the run directory its record names (for report links)."""
-        rows = self._rows("SELECT run_id, started_utc, verdict, station_id, record FROM runs WHERE serial = ? "
-                          "ORDER BY started_utc, run_id", (serial,))
+        rows = self._rows(f"SELECT run_id, started_utc, verdict, station_id, {RECORD_SQL.format(t='')} FROM runs "
+                          "WHERE serial = ? ORDER BY started_utc, run_id", (serial,))
         out = []
-        for run_id, started, verdict, station, record in rows:
+        for run_id, started, verdict, station, *record in rows:
             try:
-                run_dir = json.loads(record).get("run_dir", "")
-            except (TypeError, ValueError):
+                run_dir = record_doc(*record).get("run_dir", "")
+            except (TypeError, ValueError, zlib.error):
                 run_dir = ""
             out.append({"run_id": run_id, "started_utc": started, "verdict": verdict, "station_id": station,
                         "run_dir": run_dir})
@@ -328,16 +358,16 @@ class SqlStore:
         they are most of a record's bytes)."""
         where, args = self._where(since, until, station)
         if not series:
-            docs = [json.loads(r[0]) for r in self._rows(f"SELECT record FROM runs{where} ORDER BY started_utc, "
-                                                         "run_id", args)]
+            docs = [record_doc(*r) for r in self._rows(f"SELECT {RECORD_SQL.format(t='')} FROM runs{where} ORDER BY "
+                                                       "started_utc, run_id", args)]
             for d in docs:
                 d["series"] = {}
             return docs
-        rows = self._rows(f"SELECT runs.record, s.codec, s.series FROM runs LEFT JOIN run_series s ON s.run_id = "
-                          f"runs.run_id{where} ORDER BY runs.started_utc, runs.run_id", args)
+        rows = self._rows(f"SELECT {RECORD_SQL.format(t='runs.')}, s.codec, s.series FROM runs LEFT JOIN run_series "
+                          f"s ON s.run_id = runs.run_id{where} ORDER BY runs.started_utc, runs.run_id", args)
         docs = []
-        for text, codec, packed in rows:
-            d = json.loads(text)
+        for *record, codec, packed in rows:
+            d = record_doc(*record)
             d["series"] = unpack_series(codec, packed) if packed is not None else {}
             docs.append(d)
         return docs
@@ -397,7 +427,7 @@ class SqlStore:
 
     def record(self, run_id: str) -> dict | None:
         """A run by id, or by a unique prefix of it, with its plot series (empty once pruned)."""
-        rows = self._rows("SELECT r.record, s.codec, s.series FROM runs r LEFT JOIN run_series s "
+        rows = self._rows(f"SELECT {RECORD_SQL.format(t='r.')}, s.codec, s.series FROM runs r LEFT JOIN run_series s "
                           "ON s.run_id = r.run_id WHERE r.run_id LIKE ? ESCAPE '\\' ORDER BY r.run_id",
                           (like_prefix(run_id),))
         if len(rows) > 1:
@@ -405,8 +435,8 @@ class SqlStore:
                                     "give more of it)")
         if not rows:
             return None
-        text, codec, packed = rows[0]
-        doc = json.loads(text)
+        *record, codec, packed = rows[0]
+        doc = record_doc(*record)
         doc["series"] = unpack_series(codec, packed) if packed is not None else {}
         return doc
 
@@ -504,6 +534,26 @@ class SqlStore:
             self.db.cursor().execute(self._sql("DELETE FROM pending_sync WHERE run_id = ?"), (run_id,))
 
 
+def pack_record(doc: dict) -> bytes:
+    """A record as runs.record_z keeps it (RECORD_CODEC): its JSON text as the store always wrote it."""
+    return pack_record_text(json.dumps(doc, default=str))
+
+
+def pack_record_text(text: str) -> bytes:
+    z = zlib.compressobj(9, zlib.DEFLATED, 15, 9, zlib.Z_DEFAULT_STRATEGY, zdict=ZDICT)
+    return z.compress(text.encode()) + z.flush()
+
+
+def record_doc(text: str, codec: str | None = None, packed=None) -> dict:
+    """The record a row holds: ``record``'s text (no codec: stored before schema 8), else ``record_z`` unpacked."""
+    if codec is None:
+        return json.loads(text)
+    if codec != RECORD_CODEC:
+        raise StoreError(f"a record stored as {codec!r}, which this software cannot read; upgrade compass-eol")
+    z = zlib.decompressobj(15, zdict=ZDICT)
+    return json.loads(z.decompress(bytes(packed)) + z.flush())
+
+
 def pack_series(series: dict) -> bytes:
     return zlib.compress(json.dumps(series, separators=(",", ":"), default=str).encode(), 6)
 
@@ -577,6 +627,10 @@ class PostgresStore(SqlStore):
 
     now_sql = """to_char(clock_timestamp() AT TIME ZONE 'UTC', 'YYYY-MM-DD"T"HH24:MI:SS.US"+00:00"')"""
     age_sql = "EXTRACT(EPOCH FROM clock_timestamp() - CAST({col} AS timestamptz))"
+
+    def _add_column(self, cur, q: str) -> None:
+        """A failed statement ends a PostgreSQL transaction: a column already there is not added (IF NOT EXISTS)."""
+        cur.execute(q.replace("ADD COLUMN ", "ADD COLUMN IF NOT EXISTS "))
 
     def _lock_schema(self, cur) -> None:
         cur.execute("SELECT pg_advisory_xact_lock(7248213)")   # one station creates or migrates at a time

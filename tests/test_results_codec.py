@@ -1,0 +1,101 @@
+"""The record at a third of its size (issue 34, 6): runs.record_z packed with the store's record codec, and a
+schema-7 store (records as text) migrated to it on SQLite and PostgreSQL with every record read as before."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import sqlite3
+
+import pytest
+
+from compass_eol.results import store as st
+from compass_eol.results.record_zdict import ZDICT
+from compass_eol.results.store import PostgresStore, SqliteStore
+
+from .test_results import make_record
+
+#: The schema-7 tables: today's, the runs without the two columns schema 8 added.
+V7_TABLES = [t.replace(",\n        record_codec TEXT,\n        record_z {blob})", ")") for t in st.TABLES]
+#: More runs than a batch of the migration (200).
+N_RUNS = 450
+
+
+def _doc(i: int) -> dict:
+    rec = make_record(i, verdict=("PASS", "FAIL", "ERROR")[i % 3], static=0.1 + i / 1000)
+    rec.operator = "Zoë Ångström"              # not ASCII
+    rec.problems = [f"line database down; run {i} spooled"] if i % 7 == 0 else []
+    doc = rec.to_json()
+    doc["series"] = {"raw": {"t": [0.0, 0.01 * i], "heading": [-0.0, 1e-17, i / 3]}} if i % 2 else {}
+    return doc
+
+
+def _write_v7(cur, ph: str, real: str, blob: str, docs: list[dict]) -> None:
+    """The tables and rows as schema 7's _save wrote them: the record as text, its series apart."""
+    for t in V7_TABLES:
+        cur.execute(t.format(real=real, blob=blob))
+    cur.execute(f"INSERT INTO schema_version VALUES ({ph})", (7,))
+    cols = st.RUN_COLUMNS[:-2]
+    for doc in docs:
+        kept = {**doc, "series": None}
+        r = doc["recipe"]
+        cur.execute(f"INSERT INTO runs ({', '.join(cols)}) VALUES ({', '.join([ph] * len(cols))})",
+                    (doc["run_id"], doc["serial"], doc["station_id"], doc["operator"], r["name"], r["version"],
+                     r["sha256"], doc["started_utc"], doc["ended_utc"], doc["verdict"], None, None,
+                     json.dumps(kept, default=str), "production", None))
+        for m in doc["measurements"]:
+            cur.execute(f"INSERT INTO measurements VALUES ({', '.join([ph] * 7)})",
+                        (doc["run_id"], m["name"], m["value"], m["units"], m["low"], m["high"], m["outcome"]))
+        if doc["series"]:
+            cur.execute(f"INSERT INTO run_series VALUES ({ph}, {ph}, {ph})",
+                        (doc["run_id"], st.SERIES_CODEC, st.pack_series(doc["series"])))
+
+
+def _schema_7(kind: str, tmp_path, request):
+    """A schema-7 store of N_RUNS runs (and a function opening it with today's code), and the records it
+    reads as schema 7 read them (the record's text, its series put back)."""
+    docs = [_doc(i) for i in range(1, N_RUNS + 1)]
+    if kind == "sqlite":
+        path = tmp_path / "v7.sqlite"
+        with sqlite3.connect(path) as db:
+            _write_v7(db.cursor(), "?", "REAL", "BLOB", docs)
+        db.close()
+        return (lambda: SqliteStore(path, create=False)), docs
+    import psycopg
+    url, _ = request.getfixturevalue("pg_url")
+    with psycopg.connect(url) as db:
+        _write_v7(db.cursor(), "%s", "DOUBLE PRECISION", "BYTEA", docs)
+    return (lambda: PostgresStore(url)), docs
+
+
+@pytest.mark.parametrize("kind", ["sqlite", "postgresql"])
+def test_a_schema_7_store_is_migrated_to_packed_records_each_read_as_before(kind, tmp_path, request):
+    opened, docs = _schema_7(kind, tmp_path, request)
+    s = opened()                                           # migrates 7 -> 8
+    try:
+        assert s._rows("SELECT version FROM schema_version")[0][0] == st.SCHEMA_VERSION == 8
+        left = s._rows("SELECT COUNT(*) FROM runs WHERE record <> '' OR record_codec IS NULL OR record_codec <> ?",
+                       (st.RECORD_CODEC,))
+        assert left[0][0] == 0                             # every record packed, none left as text
+        for doc in docs:
+            got = s.record(doc["run_id"])
+            assert got == doc and list(got) == list(doc)   # the same dict, its keys in the same order
+        assert json.dumps(s.records(series=True), default=str) == json.dumps(
+            sorted(docs, key=lambda d: (d["started_utc"], d["run_id"])), default=str)
+        assert s.history_dirs("SN00001")[0]["run_dir"] == docs[0]["run_dir"]
+        s.save(make_record(N_RUNS + 1))                    # a new run, packed as it is written
+        assert s.record(f"run-{N_RUNS + 1:06d}") == make_record(N_RUNS + 1).to_json()
+    finally:
+        s.close()
+
+
+def test_the_record_codec_is_lossless_smaller_and_its_dictionary_frozen():
+    doc = _doc(3)
+    packed = st.pack_record(doc)
+    assert st.record_doc("", st.RECORD_CODEC, packed) == json.loads(json.dumps(doc, default=str))
+    assert len(packed) < len(json.dumps(doc)) / 3
+    assert st.record_doc(json.dumps(doc), None, None) == doc           # a row from before schema 8
+    with pytest.raises(st.StoreError, match="cannot read"):
+        st.record_doc("", "zstd-json", packed)
+    # records packed with it are read with it: the dictionary never changes (a new one is a new codec)
+    assert hashlib.sha256(ZDICT).hexdigest() == "6f41f1f9498b456d272a5e634c2a14d9009092bbc2c2f047f562337404d5173e"

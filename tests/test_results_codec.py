@@ -99,3 +99,17 @@ def test_the_record_codec_is_lossless_smaller_and_its_dictionary_frozen():
         st.record_doc("", "zstd-json", packed)
     # records packed with it are read with it: the dictionary never changes (a new one is a new codec)
     assert hashlib.sha256(ZDICT).hexdigest() == "6f41f1f9498b456d272a5e634c2a14d9009092bbc2c2f047f562337404d5173e"
+
+
+def test_a_run_the_line_database_never_took_says_in_its_record_it_was_spooled(tmp_path, pg_url):
+    """Issue 34, 5: the line's events in the record's problems, so its report shows a run that was spooled."""
+    from .pg import TcpProxy
+    from .test_station import run_station
+    url, _ = pg_url
+    proxy = TcpProxy()                          # never up: the line database is unreachable
+    res, *_ = run_station(tmp_path, line_store=proxy.url(url))
+    assert res.record.verdict == "PASS"
+    spooled = [p for p in res.record.problems if "spooled" in p]
+    assert spooled and "line database" in spooled[0] and "sync" in spooled[0], res.record.problems
+    on_disk = json.loads(next((tmp_path / "data").glob("*/*/record.json")).read_text())
+    assert spooled[0] in on_disk["problems"]

@@ -163,6 +163,11 @@ class RunStore:
         """The run's row, INCOMPLETE with the phase it is in (best effort; the line database only if ``line``:
         at the start of the run, so the line sees it in progress, not at every phase)."""
         await self._try("storing the run's progress", self.w.save, store_doc(rec, False), line)
+        if line and self.w.line_url is not None and self.w.line_up is False:     # the line's event, in the record
+            note = (f"line database down ({self.w.last_error.splitlines()[0] if self.w.last_error else 'unreachable'}):"
+                    f" the run is spooled in {self.w.local.name} for a later sync")
+            if note not in rec.problems:
+                rec.problems.append(note)
 
     async def final(self, rec, record_path: Path) -> bool:
         """The row with its verdict (the record is on disk); on failure the run is noted for the next start."""

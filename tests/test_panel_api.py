@@ -79,6 +79,32 @@ def test_a_whole_unit_runs_through_the_documented_api_with_curl_alone(tmp_path):
         assert curl("/api/state")[1]["state"] == "ready"
 
 
+def test_a_body_too_large_nested_too_deep_or_naming_a_huge_slot_is_refused_in_one_line(tmp_path):
+    import urllib.error
+    import urllib.request
+    with PanelThread(STATION, QUICK, tmp_path / "data") as p:
+        op = ApiClient(p.url)
+        op.claim("OP1")
+
+        def raw(body: bytes) -> tuple[int, dict]:
+            req = urllib.request.Request(op.url + "/api/arm", body, {"Content-Type": "application/json",
+                                                                     "X-CSRF-Token": op.csrf, "X-Control-Key": op.key})
+            try:
+                with urllib.request.urlopen(req, timeout=30) as r:
+                    return r.status, json.loads(r.read())
+            except urllib.error.HTTPError as e:
+                return e.code, json.loads(e.read() or b"{}")
+        assert raw(b'{"serial": "' + b"A" * (1 << 20) + b'"}') == (413, {"error": "the body is over 64 KiB"})
+        assert raw(b'{"a":' * 50000 + b"1" + b"}" * 50000)[0] == 413           # 350 kB: refused by its size
+        assert raw(b'{"a":' * 10000 + b"1" + b"}" * 10000) == (400, {"error": "the body is not JSON"})
+        code, doc = raw(json.dumps({"units": {"9" * 5000: "SIM000001"}}).encode())
+        assert code == 413 or (code == 400 and "expected a slot number" in doc["error"]), doc
+        code, doc = raw(json.dumps({"units": {"9" * 50: "SIM000001"}}).encode())
+        assert code == 400 and "expected a slot number" in doc["error"], doc
+        assert raw(json.dumps({"serial": " SIM000001"}).encode())[0] == 400     # a space: refused, as by run
+        assert op.state()["state"] == "ready"                              # nothing armed, the panel still answers
+
+
 def test_only_the_screen_holding_control_acts_and_a_view_is_told_who_holds_it(tmp_path):
     with PanelThread(STATION, _prompt_recipe(tmp_path), tmp_path / "data") as p:
         p.control.clock = clock = SteppedClock()
@@ -367,6 +393,21 @@ def test_a_screen_that_stops_renewing_loses_control_after_its_lease_in_the_steps
     taken = [e for e in journal if e["event"] == "taken over"]
     assert [(e["screen"], e["by_screen"], e["by"], e["phase"], e["lapsed"]) for e in taken] == [
         ("bench-aaaa", "bench-bbbb", "SUP", "prompts", True), ("bench-bbbb", "bench-cccc", "OP1", "running", True)]
+
+
+def test_the_record_names_who_started_the_unit_after_a_takeover_of_its_armed_start(tmp_path):
+    with PanelThread(STATION, QUICK, tmp_path / "data") as p:
+        p.control.clock = clock = SteppedClock()
+        bench, sup = ApiClient(p.url), ApiClient(p.url)
+        assert bench.claim("OPA", "bench-aaaa") == 200
+        assert _place(bench, _on_fixture(bench)) == 200           # armed, then the bench went silent
+        clock.t += bench.state()["header"]["control_lease_s"] + 1
+        assert sup.claim("OPB", "bench-bbbb", takeover=True) == 200
+        assert _start_held(sup, clock) == 200                      # OPB's start act, on OPA's armed unit
+        s = sup.wait(_done, "the verdict")
+        assert s["units"][0]["verdict"] == "PASS", s["units"][0]["reason"]
+    (record,) = (tmp_path / "data").glob("SIM*/*/record.json")
+    assert json.loads(record.read_text())["operator"] == "OPB"
 
 
 def test_a_takeover_of_a_live_screen_between_units_names_who_takes_over_and_is_recorded(tmp_path):

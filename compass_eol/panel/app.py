@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import asyncio
 import html
+import json
 import math
 import re
 from pathlib import Path
@@ -148,7 +149,6 @@ def create_app(control: PanelControl, access: Access, lifespan=None) -> Starlett
 
 
 def _finite_doc(doc: dict) -> dict:
-    import json
     return json.loads(dumps(doc))
 
 
@@ -163,11 +163,29 @@ async def _events(request: Request, control: PanelControl) -> Response:
                              media_type="text/event-stream", headers={"X-Accel-Buffering": "no"})
 
 
-async def _act(request: Request, action) -> Response:
+#: The largest request body an action takes: a serial per slot and a few fields are well under 1 KiB.
+MAX_BODY_BYTES = 64 * 1024
+
+
+async def _body(request: Request):
+    """The request's JSON, read no further than MAX_BODY_BYTES (a 150 MB body is refused at its first 64 KiB,
+    never held in memory), or the refusing Response: 413 too large, 400 not JSON (nested too deep too)."""
+    size, chunks = 0, []
+    async for chunk in request.stream():
+        size += len(chunk)
+        if size > MAX_BODY_BYTES:
+            return JSONResponse({"error": f"the body is over {MAX_BODY_BYTES // 1024} KiB"}, 413)
+        chunks.append(chunk)
     try:
-        body = await request.json()
-    except ValueError:
+        return json.loads(b"".join(chunks))
+    except (ValueError, RecursionError):        # RecursionError: {"a":{"a":... nested past Python's stack
         return JSONResponse({"error": "the body is not JSON"}, 400)
+
+
+async def _act(request: Request, action) -> Response:
+    body = await _body(request)
+    if isinstance(body, Response):
+        return body
     if not isinstance(body, dict):
         return JSONResponse({"error": "the body is not a JSON object"}, 400)
     try:
@@ -231,7 +249,7 @@ def _units(body: dict, slots: list[int]) -> dict[int, str | None]:
         raise Refused(400, "units: expected an object of slot number to serial")
     out = {}
     for k, v in units.items():
-        if not (isinstance(k, str) and k.isdigit()) or not (v is None or isinstance(v, str)) or \
+        if not (isinstance(k, str) and k.isdigit() and len(k) <= 3) or not (v is None or isinstance(v, str)) or \
                 (isinstance(v, str) and len(v) > 1024):
             raise Refused(400, f"units: {k!r}: expected a slot number and a serial (or null)")
         out[int(k)] = v

@@ -16,6 +16,7 @@ screen takes the next unit only by a held act too, into ready, never into motion
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import enum
 import logging
 import secrets
@@ -225,7 +226,7 @@ class PanelControl:
             if serial is None and not self.cfg.panel.serial_from_unit:
                 raise Refused(400, "scan the unit's serial (this station does not read serials from the unit: "
                               "panel.serial_from_unit)")
-            out[slot] = serial.strip() if isinstance(serial, str) else None
+            out[slot] = serial          # as typed: a space is refused by the serial's check, as on the command line
         return out
 
     async def _admit(self, units: dict[int, str | None]):
@@ -276,6 +277,10 @@ class PanelControl:
         else:
             self._check_held(held_s, "start", "start")
         log.info("panel start by %s (%s): %s", kind.value, by or "-", self.units)
+        if by and kind is not StartAct.BUTTON:      # the record names who started it (after a takeover, the taker)
+            self.operator = by
+            self.admission = dataclasses.replace(
+                self.admission, request=dataclasses.replace(self.admission.request, operator=by))
         self._begin()
 
     def cancel(self, key: str) -> None:

@@ -88,6 +88,26 @@ def test_twenty_wrong_pins_end_in_a_lockout_and_the_right_pin_is_refused_until_i
         assert code == 200 and doc["key"]
 
 
+def test_a_lockout_and_the_wrong_pins_in_a_row_outlive_a_restart_of_the_panel(tmp_path, monkeypatch):
+    monkeypatch.setenv(PIN_ENV, PIN)
+    station = _station(tmp_path, "technician_lockout_after = 3\ntechnician_lockout_s = 600")
+    with PanelThread(station, QUICK, tmp_path / "data") as p:
+        p.control.clock = clock = SteppedClock()
+        for i in range(2):
+            clock.t += _sign_in(p, f"wrong{i}")[1]["retry_after_s"]
+    with PanelThread(station, QUICK, tmp_path / "data") as p:        # restarted (a crash, systemd): 2 in a row
+        code, doc, _ = _sign_in(p, "wrong2")
+        assert code == 423 and doc["retry_after_s"] == 600.0, doc      # the third wrong PIN locks
+    with PanelThread(station, QUICK, tmp_path / "data") as p:        # restarted again, inside the lockout
+        code, doc, _ = _sign_in(p, PIN)
+        assert code == 423 and 0 < doc["retry_after_s"] <= 600.0, doc  # the right PIN still refused
+    db = SqliteStore(tmp_path / "data" / "results.sqlite", create=False)
+    try:                                                              # restarts are no way round it: one lockout
+        assert [e["kind"] for e in db.station_events("SIM-01")] == ["wrong-pin"] * 3 + ["lockout"]
+    finally:
+        db.close()
+
+
 def test_the_delay_doubles_per_client_and_a_sign_in_inside_it_is_refused_429_even_with_the_right_pin(
         tmp_path, monkeypatch):
     monkeypatch.setenv(PIN_ENV, PIN)

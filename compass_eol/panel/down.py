@@ -21,6 +21,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import dataclasses
+import datetime as dt
 import logging
 import os
 from pathlib import Path
@@ -63,8 +64,9 @@ class PinError(ValueError):
 
 def read_pin(cfg) -> str | None:
     """The technician's PIN: $COMPASS_EOL_TECHNICIAN_PIN, else the station config's technician_pin_file."""
-    pin = os.environ.get(PIN_ENV, "")
+    pin, where = os.environ.get(PIN_ENV, ""), f"${PIN_ENV}"
     if not pin and cfg.panel.technician_pin_file:
+        where = f"{cfg.path}: panel.technician_pin_file"
         f = Path(cfg.panel.technician_pin_file)
         f = f if f.is_absolute() else Path(cfg.path).parent / f
         try:
@@ -72,7 +74,7 @@ def read_pin(cfg) -> str | None:
         except InputError as e:
             raise PinError(f"{cfg.path}: panel.technician_pin_file: {e}") from None
     if pin and not (4 <= len(pin) <= 32 and pin.isalnum()):
-        raise PinError("the technician PIN: 4-32 letters or digits")
+        raise PinError(f"{where}: the technician PIN must be 4-32 letters or digits")
     return pin or None
 
 
@@ -209,6 +211,7 @@ class Desk:
                                             cfg.store_path)
         except Exception as e:          # a marker or store that cannot be read: said in the log, not fatal
             log.warning("the run marker could not be read: %s", _line(e))
+        await self._resume_technician()
         try:
             reading = await self.truth.read()
         except Exception as e:
@@ -219,6 +222,19 @@ class Desk:
         elif self.cut_short is not None:
             self._offer_recovery(None)
         self.poll = asyncio.create_task(self.truth.run(self.watching, self._on_reading), name="panel-truth")
+
+    async def _resume_technician(self) -> None:
+        """The PIN's lockout and count as the store recorded them before this panel started."""
+        from compass_eol.results.station_events import recent_events
+        cfg = self.control.cfg
+        try:
+            events = await off_loop("reading the technician's last acts", 15.0, recent_events, cfg.store_path,
+                                    cfg.station_id, cfg.panel.technician_lockout_s)
+        except Exception as e:          # said: a lockout not carried over is a weaker lock, not a crash
+            log.warning("the technician's last acts could not be read (a lockout before this start is not "
+                        "carried over): %s", _line(e))
+            return
+        self.technician.resume(events, dt.datetime.now(dt.UTC))
 
     def watching(self) -> bool:
         """Whether the idle watch reads now: idle (nothing moves; a cycle holds the ports anyway), or down

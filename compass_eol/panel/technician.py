@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import asyncio
 import dataclasses
+import datetime as dt
 import hmac
 import json
 import logging
@@ -134,6 +135,22 @@ class Technician:
     @property
     def available(self) -> bool:
         return self.pin is not None
+
+    def resume(self, events: list[dict], now_utc: dt.datetime) -> None:
+        """Where the PIN's count stood before this panel started (its events of the last lockout_s, oldest
+        first): a lockout still running goes on to its end, wrong PINs in a row go on counting. A restart
+        (a crash, systemd's) must not be a way round the lockout."""
+        for ev in events:
+            if ev.get("kind") == EventKind.SIGN_IN:
+                self.wrong, self.locked_until = 0, None
+            elif ev.get("kind") == EventKind.WRONG_PIN:
+                self.wrong = int(ev.get("in_a_row") or self.wrong + 1)
+            elif ev.get("kind") == EventKind.LOCKOUT:
+                at = dt.datetime.fromisoformat(ev["recorded_utc"])
+                left = float(ev.get("for_s") or self.policy.lockout_s) - (now_utc - at).total_seconds()
+                self.wrong, self.locked_until = 0, self.clock() + left if left > 0 else None
+        if self.wrong >= self.policy.lockout_after:          # the lockout's own event was lost: count afresh
+            self.wrong = 0
 
     def sign_in(self, pin: str, caller: Caller) -> str:
         if self.pin is None:

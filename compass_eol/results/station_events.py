@@ -12,6 +12,7 @@ import dataclasses
 import datetime as dt
 import enum
 import uuid
+from pathlib import Path
 
 from .secrets import display_url
 
@@ -41,6 +42,20 @@ class StationEvent:
         """The store's columns and the doc's fields (SqlStore.add_station_event)."""
         return {"event_id": self.event_id, "station_id": self.station_id, "kind": str(self.kind),
                 "outcome": self.outcome, "screen": self.screen, "recorded_utc": self.recorded_utc, **self.detail}
+
+
+def recent_events(local_path, station_id: str, window_s: float) -> list[dict]:
+    """The station's events of the last ``window_s`` seconds from its own store, oldest first (blocking); none
+    where the store does not exist yet."""
+    from .store import open_store
+    if not Path(local_path).exists():
+        return []
+    since = (dt.datetime.now(dt.UTC) - dt.timedelta(seconds=window_s)).isoformat(timespec="microseconds")
+    store = open_store(local_path, create=False)
+    try:
+        return store.station_events(station_id, since=since)
+    finally:
+        store.close()
 
 
 def write_event(local_path, line_url: str | None, event: StationEvent) -> list[str]:

@@ -1,7 +1,7 @@
 """The main flow's screens at a bench monitor's 1280x720, in each language, as a reader sees them: nothing cut
-off its box and, in German and Chinese, no English word left (the page's visible text against the
-catalogues). The tour is the screenshots command's own (panel/screenshots.py), so the pictures in
-docs/panel.md are the screens checked here."""
+off its box; in German and Chinese no English word left (the page's visible text against the catalogues);
+each screen's act and message on screen without scrolling. The tour is the screenshots command's own
+(panel/screenshots.py), so the pictures in docs/panel.md are the screens checked here."""
 
 from __future__ import annotations
 
@@ -11,9 +11,9 @@ import pytest
 
 from compass_eol.panel.down import PIN_ENV
 from compass_eol.panel.harness import PanelThread
-from compass_eol.panel.pagecheck import clipped, untranslated
+from compass_eol.panel.pagecheck import clipped, out_of_view, untranslated
 from compass_eol.panel.pagedriver import claim
-from compass_eol.panel.screenshots import PIN, TOUR_LANGUAGES, Camera, tour
+from compass_eol.panel.screenshots import BAD_SERIAL, PIN, TOUR_LANGUAGES, Camera, tour
 
 from .pg import require_service
 
@@ -28,6 +28,7 @@ def _data(p: PanelThread) -> tuple[str, ...]:
     h = s["header"]
     steps = tuple(text for prompt in p.control.recipe.prompts for text in (prompt.text, *dict(prompt.texts).values()))
     return (h["station"], h["line"] or "", h["recipe"]["name"], h["recipe"]["version"], OPERATOR, h["software"],
+            BAD_SERIAL,
             *steps, *p.control.sim.on_fixture().values(), *(u.get("serial") or "" for u in s["units"]))
 
 
@@ -46,7 +47,8 @@ def test_every_screen_of_the_main_flow_fits_1280x720_and_speaks_its_language(tmp
             claim(d, OPERATOR)
 
             def check(d, name):
-                bad = clipped(d) + untranslated(d, lang, _data(p) + _device_lines(d))
+                bad = clipped(d) + untranslated(d, lang, _data(p) + _device_lines(d)) + \
+                    out_of_view(d, name.removesuffix("-" + lang))
                 if bad:
                     found[name] = bad
             tour(d, p, Camera(d, None, print, check), lang)

@@ -60,7 +60,13 @@ class StartAct(enum.Enum):
 
 
 class Refused(SeatRefused):
-    """A request the panel cannot take now or at all; ``status`` is the HTTP status to answer."""
+    """A request the panel cannot take now or at all; ``status`` is the HTTP status to answer, ``say`` the
+    refusal as a catalogue key and its parameters where the page can say it in the operator's language."""
+
+    def __init__(self, status: int, message: str, say: dict | None = None):
+        super().__init__(status, message)
+        if say:
+            self.doc = {"say": say}
 
 
 class PanelControl:
@@ -237,7 +243,7 @@ class PanelControl:
             r = adm.refused[0]
             status = {Refusal.BAD_SERIAL: 400}.get(r.kind, 503 if r.kind.station_fault else 409)
             where = f"slot {r.slot}: " if self.station.fixture.multi else ""
-            raise Refused(status, where + r.message)
+            raise Refused(status, where + r.message, {**r.say, "slot": r.slot} if r.say and where else r.say)
         if adm.no_sync:
             raise Refused(409, adm.no_sync)
         self.warnings = list(adm.warnings)
@@ -306,9 +312,10 @@ class PanelControl:
         """A scan that arrived while the screen could not take it: kept as a next unit's serial."""
         self.seat.check(key)
         try:
-            serial = self.cfg.check_serial(serial.strip(), "scanned serial")
+            serial = self.cfg.check_serial(serial, "scanned serial")
         except BadNameError as e:
-            raise Refused(400, f"{e} (refused whole; scan again)") from None
+            raise Refused(400, f"{e} (refused whole; scan again)", {"key": e.key, **e.params} if e.key else None) \
+                from None
         if serial not in self.queued:
             self.queued = (self.queued + [serial])[-len(self.slots):]
         self.publish()

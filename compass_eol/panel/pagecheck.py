@@ -1,5 +1,6 @@
 """What a screen of the panel shows, checked as a reader would: text in the page's language, none of it cut.
 
+``out_of_view`` lists what a screen must show without scrolling (its act, what it says) and does not.
 ``untranslated`` lists the words on screen that are in no catalogue value of the page's language and in
 none of the run's own data (serials, station, recipe, operator, numbers): an English word left in a German
 or Chinese screen is one. ``clipped`` lists the visible elements whose text does not fit their box. The
@@ -84,3 +85,25 @@ def untranslated(d, language: str, data: tuple[str, ...] = ()) -> list[str]:
 
 def clipped(d) -> list[str]:
     return d.execute_script(_CLIPPED)
+
+
+#: What each screen of the tour must show without scrolling: its act and what it says.
+IN_VIEW = {"ready": ("#serial",), "refused": ("#serial", "#ready-msg"),
+           "prompt": ("#confirm", "#prompt-text"), "armed": ("#start-hold",),
+           "pass": ("#banner", "#next"), "fail": ("#banner", "#done-reason", "#next"),
+           "down": ("#down-say", "#tech summary"), "pin-refused": ("#tech-msg", "#tech-pin"),
+           "technician": ("#tech-reset", "#tech-check", "#tech-sign-out")}
+
+
+def out_of_view(d, screen: str) -> list[str]:
+    """The elements ``screen`` (a tour's shot name less its language) must show that are not all inside the
+    window: below the fold, or hidden."""
+    out = []
+    for sel in IN_VIEW.get(screen, ()):
+        inside = d.execute_script(
+            "const e = document.querySelector(arguments[0]); if (!e) return false;"
+            "const r = e.getBoundingClientRect();"
+            "return r.width > 0 && r.height > 0 && r.top >= 0 && r.bottom <= window.innerHeight", sel)
+        if not inside:
+            out.append(f"{sel}: not on screen without scrolling")
+    return out

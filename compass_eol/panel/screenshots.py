@@ -1,6 +1,6 @@
 """``compass-eol screenshots``: the panel in each of its states, photographed in headless Chromium.
 
-Runs the shipped five-pose recipe on the simulated station (a panel in a thread, a fast clock, a
+Runs the shipped fast recipe (five poses, two steps) on the simulated station (a panel in a thread, a fast clock, a
 throw-away data directory) at 1280x720 and drives the page as an operator does (pagedriver.py): the
 main flow (``tour``: ready, a step, armed, running, PASS, FAIL, the station down, the technician) in
 English, German and Chinese; then the e-stop, an Abort (Escape), a malformed serial, and a four-slot
@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import os
 import tempfile
+import time
 from pathlib import Path
 
 from compass_eol.sim.faults import parse_fault
@@ -43,6 +44,8 @@ class Camera:
         self.shots.append((name, caption))
 
 
+#: A serial a scanner may send that the station refuses (a space, a path, too long): the tour's refused screen.
+BAD_SERIAL = "SIM 0001/../" + "x" * 60
 #: The languages the main flow is photographed (and checked) in.
 TOUR_LANGUAGES = ("en", "de", "zh-CN")
 
@@ -59,6 +62,10 @@ def tour(d, p: PanelThread, cam: Camera, lang: str) -> None:
     set_language(d, lang)
     wait(d, state_is("ready"), "ready")
     cam.shot(f"ready-{lang}", f"Ready ({lang}): the serial input has the focus for the scanner.")
+    type_serial(d, BAD_SERIAL)
+    wait(d, lambda d: js(d, "document.getElementById('ready-msg').textContent") != "", "the refusal")
+    cam.shot(f"refused-{lang}", f"A malformed serial refused whole ({lang}), before anything moves; the input "
+             "keeps the focus for the next scan.")
     _tour_unit(d, p, cam, lang, None)
     wait(d, lambda d: int(js(d, "document.getElementById('plot').dataset.points") or 0) > 50, "live points")
     cam.shot(f"running-{lang}", f"Running ({lang}): phase, pose, the live heading error against the limits.")
@@ -73,7 +80,12 @@ def tour(d, p: PanelThread, cam: Camera, lang: str) -> None:
     _tour_unit(d, p, cam, lang, "good")
     wait(d, state_is("down"), "the station down")
     cam.shot(f"down-{lang}", f"Station down ({lang}): what to do, in the operator's words.")
-    d.find_element("css selector", "#tech summary").click()
+    d.execute_script("document.getElementById('tech').open = true")     # open, whatever the tour before left
+    d.find_element("id", "tech-pin").send_keys("0000" + ENTER)
+    wait(d, lambda d: js(d, "document.getElementById('tech-msg').textContent") != "", "the wrong PIN's answer")
+    cam.shot(f"pin-refused-{lang}", f"A wrong PIN ({lang}): said beside the form, with when to try again.")
+    retry = time.monotonic() + 1.5                      # the first wrong PIN's delay: 1 s
+    wait(d, lambda d: time.monotonic() > retry, "the wrong PIN's delay")
     d.find_element("id", "tech-pin").send_keys(PIN + ENTER)
     wait(d, lambda d: "0x30" in js(d, "document.getElementById('tech-checks').textContent"), "the fixture check")
     cam.shot(f"technician-{lang}", f"The technician's view ({lang}): the devices' own lines, the reset.")
@@ -117,14 +129,6 @@ def _abort(d, p: PanelThread, cam: Camera):
     next_unit(d)
 
 
-def _refused(d, cam: Camera):
-    wait(d, state_is("ready"), "ready")
-    type_serial(d, "SIM 0001/../x")
-    wait(d, lambda d: "1-64 letters" in js(d, "document.getElementById('ready-msg').textContent"), "the refusal")
-    cam.shot("refused", "A malformed serial is refused on the page, before anything moves; the input keeps the "
-             "focus for the next scan. The shift's counters and the last units are on the right.")
-
-
 def _slots(out: Path, tmp: str, progress) -> list[tuple[str, str]]:
     with PanelThread("sim4", "quick", Path(tmp) / "data4", time_scale=6.0, operator="A. Operator") as p:
         d = chromium(*SIZE)
@@ -156,7 +160,7 @@ def run(out: Path, progress=print) -> list[tuple[str, str]]:
     out.mkdir(parents=True, exist_ok=True)
     os.environ[PIN_ENV] = PIN           # this process's demo PIN, typed by the camera
     with tempfile.TemporaryDirectory(prefix="compass-eol-shots-") as tmp:
-        with PanelThread("sim", "five_pose", Path(tmp) / "data", time_scale=15.0, operator="A. Operator") as p:
+        with PanelThread("sim", "fast", Path(tmp) / "data", time_scale=15.0, operator="A. Operator") as p:
             d = chromium(*SIZE)
             try:
                 d.get(p.url)
@@ -170,7 +174,6 @@ def run(out: Path, progress=print) -> list[tuple[str, str]]:
                 set_language(d, "en")
                 _estop(d, p, cam)
                 _abort(d, p, cam)
-                _refused(d, cam)
                 shots = cam.shots
             finally:
                 d.quit()
@@ -191,7 +194,7 @@ def update_doc(doc: Path, body: str) -> None:
     text = read_text(doc, 16 << 20, "document")      # docs/panel.md is tens of kB
     pat = re.compile(r"<!-- BEGIN screenshots -->.*?<!-- END screenshots -->", re.S)
     block = ("<!-- BEGIN screenshots -->\nTaken with `compass-eol screenshots` (headless Chromium, the simulated "
-             f"station, recipes/five_pose.toml).\n\n{body}\n<!-- END screenshots -->")
+             f"station, recipes/fast.toml, at 1280x720).\n\n{body}\n<!-- END screenshots -->")
     if not pat.search(text):
         raise ValueError(f"{doc}: no <!-- BEGIN screenshots --> ... <!-- END screenshots --> section")
     atomic_write_text(doc, pat.sub(lambda _: block, text))

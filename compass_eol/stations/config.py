@@ -171,7 +171,8 @@ class StationConfig:
         check_serial(serial, where)
         if self.serial_pattern and not re.fullmatch(self.serial_pattern, serial):
             raise BadNameError(f"{where} {shown(serial)} does not match this station's serial pattern "
-                               f"{self.serial_pattern} ({self.path}: station.serial_pattern)")
+                               f"{self.serial_pattern} ({self.path}: station.serial_pattern)",
+                               "refused.serial_pattern", serial=shown(serial), pattern=self.serial_pattern)
         return serial
 
     @property

@@ -15,7 +15,12 @@ _OPERATOR = re.compile(r"[A-Za-z0-9 ._@-]{0,64}")
 
 
 class BadNameError(ValueError):
-    """A name from outside is not acceptable; the message says which and why (escaped)."""
+    """A name from outside is not acceptable; the message says which and why (escaped). ``key`` and ``params``
+    say it again for a front end that speaks the operator's language (the panel's catalogue)."""
+
+    def __init__(self, message: str, key: str = "", **params: str):
+        super().__init__(message)
+        self.key, self.params = key, params
 
 
 def shown(text: str | bytes) -> str:
@@ -28,7 +33,7 @@ def check_name(name: str, what: str) -> str:
     """A name that becomes part of a path or a report: 1-64 letters, digits or '-_.', no leading dot."""
     if not isinstance(name, str) or not _SERIAL.fullmatch(name):
         raise BadNameError(f"{what} {shown(name)}: 1-64 letters, digits or '-_.' (no leading dot, no spaces, "
-                           "no path)")
+                           "no path)", "refused.serial", serial=shown(name))
     return name
 
 

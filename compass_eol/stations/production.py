@@ -42,6 +42,9 @@ class Refused:
     serial: str | None
     kind: Refusal
     message: str
+    #: The message as a catalogue key and its parameters, for a front end in the operator's language ({}:
+    #: none, the message is said as it is).
+    say: dict = dataclasses.field(default_factory=dict)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -94,7 +97,7 @@ class Production:
             try:
                 gate = await self._gates(slot, serial, request)
             except _Refusal as e:
-                refused.append(Refused(slot, serial, e.kind, str(e)))
+                refused.append(Refused(slot, serial, e.kind, str(e), e.say))
                 continue
             units[slot], gates = serial, gates + [gate]
         adm = Admission(dataclasses.replace(request, units=units), refused,
@@ -114,7 +117,7 @@ class Production:
             gate = await off_loop("checking the production gates", GATES_TIMEOUT_S, gates.check, self.cfg,
                                   self.station.recipe, serial, request.mode)
         except BadNameError as e:
-            raise _Refusal(Refusal.BAD_SERIAL, str(e)) from None
+            raise _Refusal(Refusal.BAD_SERIAL, str(e), {"key": e.key, **e.params} if e.key else {}) from None
         except gates.GateRefused as e:
             raise _Refusal(Refusal.GATE, f"refused: {e}") from None
         except Exception as e:          # a store that cannot be read never lets a unit through unchecked
@@ -164,9 +167,9 @@ class Production:
 
 
 class _Refusal(Exception):
-    def __init__(self, kind: Refusal, message: str):
+    def __init__(self, kind: Refusal, message: str, say: dict | None = None):
         super().__init__(message)
-        self.kind = kind
+        self.kind, self.say = kind, say or {}
 
 
 def _first_line(e: BaseException) -> str:

@@ -113,7 +113,7 @@ async function act(path, body) {
   try { r = await post(path, body, { "X-Control-Key": sessionStorage.getItem(KEY) || "" }); }
   finally { Panel.inflight -= 1; }
   if (r.status === 403) sessionStorage.removeItem(KEY);       // this screen no longer holds control
-  if (!r.ok) showError(r.error);
+  if (!r.ok) showError(refusal(r));
   return r;
 }
 
@@ -133,6 +133,12 @@ function say(msg) {
   if (id) { text(id, msg); return; }
   text("queued", msg);                  // the running screen: the bar under the header
   $("queued").hidden = !msg;
+}
+
+// A refusal in the page's language where the panel gave its catalogue key (a malformed serial), else as said.
+function refusal(r) {
+  if (!r.say || !r.say.key) return r.error;
+  return (r.say.slot ? t("slot.n", { n: r.say.slot }) + ": " : "") + t(r.say.key, r.say);
 }
 
 function showError(msg) {

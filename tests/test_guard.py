@@ -214,7 +214,9 @@ def test_the_idle_reading_carries_the_safety_inputs(sim_ep):
     (GUARD.replace('"turntable"', '"turntabel"'), "safety.inputs.guard.line", "not one of"),
     (GUARD.replace("device_id = 5", "device_id = 0"), "safety.inputs.guard.device_id", "outside"),
     (GUARD.replace("discrete_input = 0", "discrete_input = 1"), "safety.inputs.light_curtain", "same point as"),
-    (GUARD.replace("active", "polarity"), "safety.inputs.guard", "active"),
+    (GUARD.replace("active", "polarity"), "safety.inputs.guard.polarity", "unknown key"),
+    (GUARD.replace("discrete_input = 0", "discrete_inptu = 0", 1), "safety.inputs.guard.discrete_inptu",
+     "unknown key"),                                        # the typo named, not the key it was meant to be
 ])
 def test_a_bad_safety_inputs_key_is_one_line(tmp_path, capsys, new, key, why):
     st = _edited(tmp_path, STATION, "st.toml", **{GUARD: new})

@@ -104,8 +104,9 @@ class TomlTable:
         base = f"{self.where}.{key}" if self.where else key
         return [self._child(f"{base}[{i}]", x) for i, x in enumerate(v)]
 
-    def done(self) -> None:
-        """Refuse any key nobody asked for (a typo must not pass silently)."""
-        extra = sorted(set(self.data) - self.used)
+    def done(self, known=()) -> None:
+        """Refuse any key nobody asked for (a typo must not pass silently); ``known``: keys that may still be
+        asked for (a check before the rest is read names a typo first, not the key it was meant to be)."""
+        extra = sorted(set(self.data) - self.used - set(known))
         if extra:
             raise self.err(extra[0], "unknown key")

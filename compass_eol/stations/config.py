@@ -365,6 +365,7 @@ def _inputs(it: TomlTable, lines: dict) -> tuple[InputConfig, ...]:
 def _input(t: TomlTable, name: str, lines: dict) -> InputConfig:
     line = t.get("line", str, choices=tuple(lines))
     device_id = t.get("device_id", int, lo=1, hi=247)
+    t.done(known=(*INPUT_KINDS, "bit", "active"))     # a misspelt point is named as the typo it is
     given = [k for k in INPUT_KINDS if k in t.data]
     if len(given) != 1:
         raise t.err(given[1] if given else "discrete_input",

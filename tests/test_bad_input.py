@@ -119,3 +119,14 @@ def test_an_absurd_value_names_its_line_and_column_without_warnings(tmp_path):
         warnings.simplefilter("error")
         with pytest.raises(DatasetError, match=r"ds.csv: line 5, column mag_x: 1e\+308 is beyond"):
             read_csv(_dataset(tmp_path, value="1e308"))
+
+
+@pytest.mark.parametrize("argv, flag", [
+    (["results", "events", "--station", "sim"], "--station"),        # was read as --station-id sim: 0 events
+    (["doctor", "--stat", "sim"], "--stat"),
+])
+def test_an_abbreviated_flag_is_refused_never_taken_for_another(capsys, argv, flag):
+    with pytest.raises(SystemExit) as e:
+        cli.main(argv)
+    err = capsys.readouterr().err.strip()
+    assert e.value.code == cli.EXIT_BAD_INPUT and len(err.splitlines()) == 1 and flag in err, err

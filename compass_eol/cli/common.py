@@ -24,6 +24,12 @@ class Parser(argparse.ArgumentParser):
     """Usage errors as one line, the command's, naming the flag and why (``--help`` has the usage), exit 2;
     every subcommand's parser is one of these (argparse makes them of their parent's class)."""
 
+    def __init__(self, *args, **kwargs):
+        # no abbreviated flags: `results events --station sim` must not be read as --station-id sim (an
+        # abbreviation that matched another flag filtered silently on the wrong thing)
+        kwargs.setdefault("allow_abbrev", False)
+        super().__init__(*args, **kwargs)
+
     def error(self, message: str):
         self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message}\n")
 

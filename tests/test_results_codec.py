@@ -6,6 +6,7 @@ from __future__ import annotations
 import hashlib
 import json
 import sqlite3
+import zlib
 
 import pytest
 
@@ -14,6 +15,7 @@ from compass_eol.results.record_zdict import ZDICT
 from compass_eol.results.store import PostgresStore, SqliteStore
 
 from .test_results import make_record
+from .test_results_schema9 import assert_series_within_steps
 
 #: The schema-7 tables: today's, the runs without the two columns schema 8 added.
 V7_TABLES = [t.replace(",\n        record_codec TEXT,\n        record_z {blob})", ")") for t in st.TABLES]
@@ -33,7 +35,7 @@ def _doc(i: int) -> dict:
 def _write_v7(cur, ph: str, real: str, blob: str, docs: list[dict]) -> None:
     """The tables and rows as schema 7's _save wrote them: the record as text, its series apart."""
     for t in V7_TABLES:
-        cur.execute(t.format(real=real, blob=blob))
+        cur.execute(t.format(real=real, blob=blob, measurements_key=",\n        PRIMARY KEY (run_id, name)"))
     cur.execute(f"INSERT INTO schema_version VALUES ({ph})", (7,))
     cols = st.RUN_COLUMNS[:-2]
     for doc in docs:
@@ -48,7 +50,7 @@ def _write_v7(cur, ph: str, real: str, blob: str, docs: list[dict]) -> None:
                         (doc["run_id"], m["name"], m["value"], m["units"], m["low"], m["high"], m["outcome"]))
         if doc["series"]:
             cur.execute(f"INSERT INTO run_series VALUES ({ph}, {ph}, {ph})",
-                        (doc["run_id"], st.SERIES_CODEC, st.pack_series(doc["series"])))
+                        (doc["run_id"], "zlib-json", zlib.compress(json.dumps(doc["series"]).encode())))
 
 
 def _schema_7(kind: str, tmp_path, request):
@@ -71,17 +73,18 @@ def _schema_7(kind: str, tmp_path, request):
 @pytest.mark.parametrize("kind", ["sqlite", "postgresql"])
 def test_a_schema_7_store_is_migrated_to_packed_records_each_read_as_before(kind, tmp_path, request):
     opened, docs = _schema_7(kind, tmp_path, request)
-    s = opened()                                           # migrates 7 -> 8
+    s = opened()                                           # migrates 7 -> 8 (and on to 9: series requantised)
     try:
-        assert s._rows("SELECT version FROM schema_version")[0][0] == st.SCHEMA_VERSION == 8
+        assert s._rows("SELECT version FROM schema_version")[0][0] == st.SCHEMA_VERSION == 9
         left = s._rows("SELECT COUNT(*) FROM runs WHERE record <> '' OR record_codec IS NULL OR record_codec <> ?",
                        (st.RECORD_CODEC,))
         assert left[0][0] == 0                             # every record packed, none left as text
         for doc in docs:
             got = s.record(doc["run_id"])
-            assert got == doc and list(got) == list(doc)   # the same dict, its keys in the same order
-        assert json.dumps(s.records(series=True), default=str) == json.dumps(
-            sorted(docs, key=lambda d: (d["started_utc"], d["run_id"])), default=str)
+            assert {**got, "series": None} == {**doc, "series": None} and list(got) == list(doc)   # keys in order
+            assert_series_within_steps(got["series"], doc["series"])       # schema 9 rounds them to their steps
+        assert json.dumps(s.records(series=False), default=str) == json.dumps(
+            [{**d, "series": {}} for d in sorted(docs, key=lambda d: (d["started_utc"], d["run_id"]))], default=str)
         assert s.history_dirs("SN00001")[0]["run_dir"] == docs[0]["run_dir"]
         s.save(make_record(N_RUNS + 1))                    # a new run, packed as it is written
         assert s.record(f"run-{N_RUNS + 1:06d}") == make_record(N_RUNS + 1).to_json()

@@ -21,12 +21,11 @@ import re
 import statistics
 import time
 import uuid
-import zlib
 from dataclasses import dataclass
 
 import numpy as np
 
-from compass_eol.results.store import RECORD_CODEC, SERIES_CODEC, PostgresStore, pack_record_text
+from compass_eol.results.store import RECORD_CODEC, SERIES_CODEC, PostgresStore, pack_record_text, pack_series
 
 from .stores import PG_URL
 
@@ -61,7 +60,7 @@ class Template:
     FIELDS = ("run_id", "serial", "station_id", "started_utc", "ended_utc", "verdict", "phase", "reason", "mode")
 
     def __init__(self, doc: dict):
-        self.series = zlib.compress(json.dumps(doc.get("series") or {}, separators=(",", ":")).encode(), 6)
+        self.series = pack_series(doc.get("series") or {})          # as a station's store packs them
         self.measurements = [dict(m) for m in doc.get("measurements", [])]
         base = {**doc, "series": None, "measurements": "@@measurements@@"}
         for k in self.FIELDS:

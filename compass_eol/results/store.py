@@ -17,11 +17,12 @@ import threading
 import zlib
 from pathlib import Path
 
+from . import series_codec
 from .record import Mode, Outcome, RunRecord
 from .record_zdict import ZDICT
 from .secrets import display_url, scrub
 
-SCHEMA_VERSION = 8
+SCHEMA_VERSION = 9
 TABLES = [
     """CREATE TABLE IF NOT EXISTS schema_version (version INTEGER NOT NULL)""",
     """CREATE TABLE IF NOT EXISTS runs (
@@ -51,8 +52,7 @@ TABLES = [
         units TEXT NOT NULL,
         low {real},
         high {real},
-        outcome TEXT NOT NULL,
-        PRIMARY KEY (run_id, name))""",
+        outcome TEXT NOT NULL{measurements_key})""",
     """CREATE TABLE IF NOT EXISTS pending_sync (run_id TEXT PRIMARY KEY)""",
     # what people decided about the station's quality (issue 24): alarms acknowledged, re-baselines, the
     # review of a suspect list; append-only, each with who and when
@@ -119,9 +119,14 @@ MIGRATIONS = {1: ["ALTER TABLE runs ADD COLUMN operator TEXT",
               # the record at a third of its size (issue 34): packed with RECORD_CODEC, ``record`` left ''
               7: ["ALTER TABLE runs ADD COLUMN record_codec TEXT",
                   lambda store, cur: store._add_column(cur, f"ALTER TABLE runs ADD COLUMN record_z {store.blob}"),
-                  lambda store, cur: store._pack_records(cur)]}
-#: How a run's series are kept in run_series: zlib (level 6) of their compact JSON.
-SERIES_CODEC = "zlib-json"
+                  lambda store, cur: store._pack_records(cur)],
+              # at most 6 GB per million runs (issue 34): PostgreSQL's measurements keyed by run alone (the store
+              # refuses a run's name twice); the series as quantised columns (SERIES_CODEC)
+              8: [lambda store, cur: store._drop_measurements_key(cur), lambda store, cur: store._requantise(cur)]}
+#: How a run's series are kept in run_series: quantised columns (results/series_codec.py), since schema 9.
+SERIES_CODEC = "q1-zlib"
+#: Before schema 9: zlib (level 6) of their compact JSON (still read; migration 8 -> 9 rewrites it).
+JSON_SERIES_CODEC = "zlib-json"
 #: How a run's record is kept in runs.record_z (``record`` then ''): zlib (level 9) of its JSON text, with the
 #: frozen preset dictionary of record_zdict.py; a row with no codec has its record as text in ``record``.
 RECORD_CODEC = "zlib-zdict1-json"
@@ -160,6 +165,10 @@ class SqlStore:
     real = "REAL"
     blob = "BLOB"
     name = "store"
+    #: The measurements' key: SQLite keeps (run_id, name), which is also how it finds a run's measurements.
+    measurements_key = ",\n        PRIMARY KEY (run_id, name)"
+    #: Indexes of this database alone.
+    own_indexes: list[str] = []
 
     def _connect(self):
         raise NotImplementedError
@@ -183,9 +192,9 @@ class SqlStore:
             cur = self.db.cursor()
             self._lock_schema(cur)
             for t in TABLES:
-                cur.execute(t.format(real=self.real, blob=self.blob))
+                cur.execute(t.format(real=self.real, blob=self.blob, measurements_key=self.measurements_key))
             self._migrate(cur)
-            for q in INDEXES:
+            for q in INDEXES + self.own_indexes:
                 cur.execute(q)
 
     def _migrate(self, cur) -> None:
@@ -246,6 +255,11 @@ class SqlStore:
             ),
             row,
         )
+        names = [m["name"] for m in doc.get("measurements", [])]
+        if len(set(names)) < len(names):
+            twice = sorted({n for n in names if names.count(n) > 1})
+            raise StoreError(f"{self.name}: run {doc['run_id']} has measurement(s) {', '.join(twice)} more than once; "
+                             "not stored")
         cur.execute(self._sql("DELETE FROM measurements WHERE run_id = ?"), (doc["run_id"],))
         ms = [(doc["run_id"], m["name"], m["value"], m["units"], m["low"], m["high"], m["outcome"])
               for m in doc.get("measurements", [])]
@@ -299,6 +313,22 @@ class SqlStore:
                         m["outcome"] = Outcome.NOT_MEASURED
                 cur.execute(self._sql("UPDATE runs SET record = ? WHERE run_id = ?"),
                             (json.dumps(doc, default=str), run_id))
+
+    def _drop_measurements_key(self, cur) -> None:
+        """Migration 8 -> 9: SQLite keeps the measurements' key (PostgreSQL drops it)."""
+
+    def _requantise(self, cur) -> None:
+        """Migration 8 -> 9: every run's series rewritten as SERIES_CODEC, 200 runs at a time (their numbers
+        rounded to series.SERIES_STEPS)."""
+        cur.execute(self._sql("SELECT run_id FROM run_series WHERE codec = ?"), (JSON_SERIES_CODEC,))
+        ids = [r[0] for r in cur.fetchall()]
+        for i in range(0, len(ids), 200):
+            batch = ids[i:i + 200]
+            cur.execute(self._sql(f"SELECT run_id, codec, series FROM run_series WHERE run_id IN "
+                                  f"({', '.join('?' * len(batch))})"), batch)
+            rows = [(SERIES_CODEC, pack_series(unpack_series(codec, packed)), run_id)
+                    for run_id, codec, packed in cur.fetchall()]
+            cur.executemany(self._sql("UPDATE run_series SET codec = ?, series = ? WHERE run_id = ?"), rows)
 
     def _pack_records(self, cur) -> None:
         """Migration 7 -> 8: every run's record text packed with RECORD_CODEC into record_z (``record`` left
@@ -555,13 +585,16 @@ def record_doc(text: str, codec: str | None = None, packed=None) -> dict:
 
 
 def pack_series(series: dict) -> bytes:
-    return zlib.compress(json.dumps(series, separators=(",", ":"), default=str).encode(), 6)
+    """A run's series as run_series keeps them (SERIES_CODEC)."""
+    return series_codec.pack(json.loads(json.dumps(series, default=str)))
 
 
 def unpack_series(codec: str, packed) -> dict:
-    if codec != SERIES_CODEC:
-        raise StoreError(f"plot series stored as {codec!r}, which this software cannot read; upgrade compass-eol")
-    return json.loads(zlib.decompress(bytes(packed)))
+    if codec == SERIES_CODEC:
+        return series_codec.unpack(packed)
+    if codec == JSON_SERIES_CODEC:
+        return json.loads(zlib.decompress(bytes(packed)))
+    raise StoreError(f"plot series stored as {codec!r}, which this software cannot read; upgrade compass-eol")
 
 
 class SqliteStore(SqlStore):
@@ -627,6 +660,14 @@ class PostgresStore(SqlStore):
 
     now_sql = """to_char(clock_timestamp() AT TIME ZONE 'UTC', 'YYYY-MM-DD"T"HH24:MI:SS.US"+00:00"')"""
     age_sql = "EXTRACT(EPOCH FROM clock_timestamp() - CAST({col} AS timestamptz))"
+
+    #: A btree of (run_id, name) was 1.6 kB a run at a line's size; one of run_id alone, whose repeated ids
+    #: PostgreSQL deduplicates, 0.17 kB: the store itself refuses a name twice in a run (_save).
+    measurements_key = ""
+    own_indexes = ["CREATE INDEX IF NOT EXISTS measurements_run ON measurements (run_id)"]
+
+    def _drop_measurements_key(self, cur) -> None:
+        cur.execute("ALTER TABLE measurements DROP CONSTRAINT IF EXISTS measurements_pkey")
 
     def _add_column(self, cur, q: str) -> None:
         """A failed statement ends a PostgreSQL transaction: a column already there is not added (IF NOT EXISTS)."""

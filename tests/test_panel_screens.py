@@ -13,7 +13,7 @@ from compass_eol.panel.down import PIN_ENV
 from compass_eol.panel.harness import PanelThread
 from compass_eol.panel.pagecheck import clipped, out_of_view, untranslated
 from compass_eol.panel.pagedriver import claim
-from compass_eol.panel.screenshots import BAD_SERIAL, PIN, TOUR_LANGUAGES, Camera, tour
+from compass_eol.panel.screenshots import BAD_SERIAL, PIN, TOUR_LANGUAGES, Camera, slots_tour, tour
 
 from .pg import require_service
 
@@ -61,3 +61,26 @@ def _device_lines(d) -> tuple[str, ...]:
     """The technician's view keeps the devices' own lines as they are (docs/panel.md): data, not text."""
     return tuple(d.execute_script(
         "return Array.from(document.querySelectorAll('#tech-checks li, #tech-checks td')).map(e => e.textContent)"))
+
+
+def test_a_four_slot_cycles_tiles_fit_1280x720_in_every_language(tmp_path):
+    from compass_eol.panel.browser import BrowserMissing, chromium
+    found: dict[str, list[str]] = {}
+    with PanelThread("sim4", "quick", tmp_path / "data", time_scale=6.0, operator=OPERATOR) as p:
+        try:
+            d = chromium(1280, 720)
+        except BrowserMissing as e:
+            require_service(str(e))
+        try:
+            d.get(p.url)
+
+            def check(d, name):
+                lang = next((lang for lang in TOUR_LANGUAGES if name.endswith("-" + lang)), "en")
+                wrong = tuple(u.get("reason") or "" for u in p.control.snapshot(live=False)["units"])
+                bad = clipped(d) + untranslated(d, lang, _data(p) + ("SIM999999",) + wrong)
+                if bad:
+                    found[name] = bad
+            slots_tour(d, p, Camera(d, None, print, check))
+        finally:
+            d.quit()
+    assert found == {}            # EMPTY ran 17 px past its tile at 1280x720

@@ -24,7 +24,8 @@ def _words(text: str) -> list[str]:
     return [t for t in TOKEN.findall(text) if WORD.fullmatch(t.strip("'.-"))]
 
 #: The text of every visible element that has its own text (not its children's), and the elements whose
-#: text overflows their box (scroll size over client size, or past the right edge of their parent).
+#: text overflows their box, hidden or spilling (a block's scroll width over its client width, or an
+#: element past the edges of its parent).
 _VISIBLE_TEXT = """
 const out = [];
 const walk = document.createTreeWalker(document.body, NodeFilter.SHOW_TEXT);
@@ -41,17 +42,16 @@ return out;
 _CLIPPED = """
 const out = [];
 for (const el of document.body.querySelectorAll('*')) {
-  if (el.closest('[hidden],script,style,svg,canvas,select,input,textarea')) continue;
+  if (el.closest('[hidden],script,style,svg,canvas,select,input,textarea,option')) continue;
   const own = Array.from(el.childNodes).some(n => n.nodeType === 3 && n.textContent.trim());
   if (!own) continue;
-  const r = el.getBoundingClientRect();
-  if (!r.width || !r.height || getComputedStyle(el).visibility === 'hidden') continue;
-  const cut = el.scrollWidth > el.clientWidth + 1 && getComputedStyle(el).overflowX !== 'visible';
+  const cs = getComputedStyle(el), r = el.getBoundingClientRect();
+  if (!r.width || !r.height || cs.visibility === 'hidden') continue;
+  // a block's text wider than its box: cut off, or (overflow visible) spilling out of it, as bad to a reader
+  const cut = cs.display !== 'inline' && el.scrollWidth > el.clientWidth + 1;
   const p = el.parentElement && el.parentElement.getBoundingClientRect();
-  const out_of_parent = p && p.width && (r.right > p.right + 1 || r.left < p.left - 1)
-      && getComputedStyle(el.parentElement).overflowX !== 'visible';
-  const text = el.textContent.trim();
-  if (cut || out_of_parent) out.push((el.id || el.className || el.tagName) + ': ' + text);
+  const past = p && p.width && (r.right > p.right + 1 || r.left < p.left - 1);
+  if (cut || past) out.push((el.id || el.className || el.tagName) + ': ' + el.textContent.trim());
 }
 return out;
 """

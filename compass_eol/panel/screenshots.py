@@ -129,27 +129,35 @@ def _abort(d, p: PanelThread, cam: Camera):
     next_unit(d)
 
 
+def slots_tour(d, p: PanelThread, cam: Camera) -> None:
+    """A four-slot cycle (stations/sim4.toml): slot 4 marked empty, slot 2 scanned with another unit's
+    serial; running and the cycle's verdicts, in every tour language."""
+    claim(d, "A. Operator")
+    on = p.control.sim.on_fixture()
+    d.find_element("css selector", '#slot-inputs input.empty-box[data-slot="4"]').click()
+    d.find_element("css selector", '#slot-inputs input.serial[data-slot="1"]').click()
+    for serial in (on["1"], "SIM999999", on["3"]):
+        scan(d, serial)
+    start_motion(d)
+    wait(d, state_is("running"), "the cycle")
+    wait(d, lambda d: js(d, "document.getElementById('run-phase').textContent") == "calibration", "motion")
+    cam.shot("slots-running", "A four-slot fixture: a tile per slot with its unit's phase, one motion "
+             "for the cycle.")
+    wait(d, state_is("done"), "the cycle's verdicts")
+    for lang in TOUR_LANGUAGES:
+        set_language(d, lang)
+        cam.shot("slots-done" + ("" if lang == "en" else f"-{lang}"), f"The cycle's verdicts ({lang}), a tile "
+                 "per slot, readable from two metres: slot 2 held another unit than the one scanned (WRONG UNIT, "
+                 "nothing stored), slot 4 was marked empty. The shift counts units, not cycles.")
+
+
 def _slots(out: Path, tmp: str, progress) -> list[tuple[str, str]]:
     with PanelThread("sim4", "quick", Path(tmp) / "data4", time_scale=6.0, operator="A. Operator") as p:
         d = chromium(*SIZE)
         try:
             d.get(p.url)
             cam = Camera(d, out, progress)
-            claim(d, "A. Operator")
-            on = p.control.sim.on_fixture()
-            d.find_element("css selector", '#slot-inputs input.empty-box[data-slot="4"]').click()
-            d.find_element("css selector", '#slot-inputs input.serial[data-slot="1"]').click()
-            for serial in (on["1"], "SIM999999", on["3"]):
-                scan(d, serial)
-            start_motion(d)
-            wait(d, state_is("running"), "the cycle")
-            wait(d, lambda d: js(d, "document.getElementById('run-phase').textContent") == "calibration", "motion")
-            cam.shot("slots-running", "A four-slot fixture: a tile per slot with its unit's phase, one motion "
-                     "for the cycle.")
-            wait(d, state_is("done"), "the cycle's verdicts")
-            cam.shot("slots-done", "The cycle's verdicts, a tile per slot, readable from two metres: slot 2 held "
-                     "another unit than the one scanned (WRONG UNIT, nothing stored), slot 4 was marked empty. "
-                     "The shift counts units, not cycles.")
+            slots_tour(d, p, cam)
             return cam.shots
         finally:
             d.quit()

@@ -130,3 +130,10 @@ def test_an_abbreviated_flag_is_refused_never_taken_for_another(capsys, argv, fl
         cli.main(argv)
     err = capsys.readouterr().err.strip()
     assert e.value.code == cli.EXIT_BAD_INPUT and len(err.splitlines()) == 1 and flag in err, err
+
+
+def test_the_version_goes_to_stdout(capsys):
+    with pytest.raises(SystemExit) as e:
+        cli.main(["--version"])
+    out, err = capsys.readouterr()
+    assert e.value.code == 0 and out.startswith("compass-eol ") and err == ""

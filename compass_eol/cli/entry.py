@@ -30,8 +30,11 @@ class _VersionAction(argparse.Action):
         super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS, **kw)
 
     def __call__(self, parser, namespace, values, option_string=None):
+        import sys
+
         from compass_eol.stations.version import software_version
-        parser.exit(message=f"compass-eol {software_version()}\n")
+        print(f"compass-eol {software_version()}", file=sys.stdout)     # a result: stdout, as --help is
+        parser.exit()
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -6,6 +6,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import pytest
+
 from compass_eol.cli import main
 from compass_eol.results.openhtf import from_openhtf
 
@@ -68,12 +70,15 @@ def _window(tmp_path, capsys) -> str:
     return out.out
 
 
-def test_a_windows_junit_xml_validates_against_jenkins_junit_10_xsd(tmp_path, capsys):
+@pytest.mark.parametrize("xsd", ["junit-10.xsd", "junit-10-2014.xsd"])     # both revisions of Jenkins' schema
+def test_a_windows_junit_xml_validates_against_jenkins_junit_10_xsd(tmp_path, capsys, xsd):
     import xmlschema
-    schema = xmlschema.XMLSchema(str(Path(__file__).parent / "schemas" / "junit-10.xsd"))
+    schema = xmlschema.XMLSchema(str(Path(__file__).parent / "schemas" / xsd))
     text = _window(tmp_path, capsys)
     schema.validate(text)                                   # raises, naming the element, if it is not valid
-    # what Jenkins' junit-10.xsd refused in the old form, for the record
+    if xsd != "junit-10.xsd":
+        return
+    # what Jenkins' junit-10.xsd refused in the old form, for the record (the 2014 revision allowed some)
     for bad in ('<testsuites name="x" skipped="1" />',
                 '<testsuites><testsuite name="s" tests="1" failures="0" errors="0"><testcase name="c" '
                 'timestamp="t" /></testsuite></testsuites>',

@@ -10,6 +10,7 @@ import sys
 
 import pytest
 
+from compass_eol.cli import main
 from compass_eol.results.store import PostgresStore, SqliteStore
 from compass_eol.results.writer import ResultsWriter
 
@@ -183,3 +184,51 @@ def test_the_lines_events_are_in_the_log(tmp_path, pg_url, caplog):
                                                        for i in range(2)]
     assert said[3:] == [f"line database {url.split('?')[0]} up", "synced 2 run(s) to the line database; 0 still "
                         "pending"], said
+
+
+@pytest.mark.parametrize("kind", ["empty", "another program's"])
+def test_a_file_that_is_not_a_store_is_refused_and_left_as_it_was(tmp_path, capsys, kind):
+    import sqlite3
+    f = tmp_path / "x.sqlite"
+    f.write_bytes(b"")
+    if kind != "empty":
+        with sqlite3.connect(f) as db:
+            db.execute("CREATE TABLE x (a)")
+        db.close()
+    before = f.read_bytes()
+    for cmd in (["list"], ["summary"], ["export", "--csv", str(tmp_path / "o.csv")]):
+        assert main(["results", "--store", str(f), *cmd]) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and "not a compass-eol results store" in err, err
+    assert f.read_bytes() == before and not (tmp_path / "o.csv").exists()
+
+
+def test_a_store_damaged_past_its_header_is_one_line_and_exit_3(tmp_path, capsys):
+    f = tmp_path / "results.sqlite"
+    s = SqliteStore(f)
+    for i in range(300):
+        s.save(make_record(i))
+    s.close()
+    data = bytearray(f.read_bytes())
+    data[12288:28672] = bytes(range(256)) * 64              # pages after the schema's: found by the query
+    f.write_bytes(bytes(data))
+    for cmd in (["list"], ["summary"], ["export", "--csv", "-"]):
+        code = main(["results", "--store", str(f), *cmd])
+        err = capsys.readouterr().err.strip()
+        assert code == 3 and len(err.splitlines()) == 1 and str(f) in err and "Traceback" not in err, (cmd, err)
+
+
+def test_a_run_without_measurements_is_a_row_of_the_csv_export(tmp_path, capsys):
+    import csv
+    f = tmp_path / "results.sqlite"
+    s = SqliteStore(f)
+    s.save(make_record(1))
+    bare = make_record(2, verdict="ERROR")
+    bare.measurements, bare.phase, bare.reason = [], "self-check", "the reference did not answer"
+    s.save(bare)
+    s.close()
+    assert main(["results", "--store", str(f), "export", "--csv", str(tmp_path / "o.csv")]) == 0
+    rows = list(csv.DictReader((tmp_path / "o.csv").open()))
+    assert {r["run_id"] for r in rows} == {"run-000001", "run-000002"}
+    (error,) = [r for r in rows if r["run_id"] == "run-000002"]
+    assert error["verdict"] == "ERROR" and error["measurement"] == ""

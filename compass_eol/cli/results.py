@@ -270,7 +270,8 @@ EXPORT_COLUMNS = ("run_id", "serial", "model", "firmware", "station_id", "recipe
 
 
 def export(store, args) -> int:
-    """Long form: one row per run per measurement, every column a statistics tool needs to group by."""
+    """Long form: one row per run per measurement (a run without any: one row, its measurement columns empty),
+    every column a statistics tool needs to group by."""
     import io
 
     from compass_eol.common.fileio import atomic_write_text
@@ -298,8 +299,11 @@ def export(store, args) -> int:
                                "" if m.get("low") is None else m["low"], "" if m.get("high") is None else m["high"],
                                m.get("outcome") or ""])
             n += 1
+        if not d.get("measurements"):       # a run that measured nothing (an ERROR in self-check) is a row too
+            w.writerow(head + [""] * 6)
     atomic_write_text(args.csv, buf.getvalue())
-    print(f"{n} measurement row(s) of {len(docs)} run(s) -> {args.csv}", file=summary_stream(args.csv))
+    print(f"{n} measurement row(s) of {len(docs)} run(s) -> {args.csv} (a run without measurements: one row "
+          "with its measurement columns empty)", file=summary_stream(args.csv))
     return 0
 
 

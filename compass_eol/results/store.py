@@ -606,13 +606,37 @@ class SqliteStore(SqlStore):
             raise MissingStoreError(f"{self.path}: no such results store")
         if self.path.exists() and not self.path.is_file():
             raise MissingStoreError(f"{self.path}: is a device or directory, not a results store")
+        self.create = create
         super().__init__()
+
+    def _check_is_store(self, db) -> None:
+        """A store that must exist must be one: an empty file or another program's database is refused before
+        anything is written to it (not even the journal mode), never given this schema (a mistyped --store
+        must not change someone else's file)."""
+        try:
+            found = db.execute("SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = 'schema_version'"
+                               ).fetchone()
+        except sqlite3.DatabaseError as e:
+            db.close()
+            raise StoreError(f"{self.path}: cannot read the results store: {e}") from None
+        if found is None:
+            db.close()
+            raise MissingStoreError(f"{self.path}: not a compass-eol results store (no schema_version table): "
+                                    "nothing was written to it")
+
+    def _rows(self, q: str, args=()) -> list[tuple]:
+        try:
+            return super()._rows(q, args)
+        except sqlite3.DatabaseError as e:      # a page damaged after the header: found by the query that reads it
+            raise StoreError(f"{self.path}: query failed: {e}") from None
 
     def _connect(self):
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             # used from one worker thread at a time (ResultsWriter serialises), not always the one that opened it
             db = sqlite3.connect(self.path, timeout=self.busy_timeout_s, check_same_thread=False)
+            if not self.create:
+                self._check_is_store(db)
             db.execute("PRAGMA journal_mode=WAL")
             db.execute("PRAGMA foreign_keys=ON")
         except (sqlite3.Error, OSError) as e:

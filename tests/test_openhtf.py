@@ -273,3 +273,24 @@ def test_a_real_dead_axis_run_exports_the_same_to_openhtf_and_junit(tmp_path):
     failure = ET.fromstring(text).find(".//failure").text.splitlines()
     assert set(failure[0].split(", ")) == {n for n, o in htf.items() if o == "FAIL"} == {"magnetometer_axis_response"}
     assert set(failure[1].removeprefix("not measured: ").split(", ")) == unset
+
+
+def test_a_name_with_control_characters_never_breaks_the_junit_xml(tmp_path, capsys):
+    import xmlschema
+
+    from compass_eol.results.junit import to_junit
+    rec = make_record(1)
+    rec.recipe = {**rec.recipe, "name": "ctl\x01x\x0cy\x1b[31mred"}      # stored before recipes were checked
+    rec.serial = "SN\x00\x7f"
+    xml = to_junit([rec.to_json()])
+    xmlschema.XMLSchema(str(Path(__file__).parent / "schemas" / "junit-10.xsd")).validate(xml)
+    assert "ctl\\x01x\\x0cy\\x1b[31mred" in xml
+
+
+def test_a_recipe_name_must_be_printable(tmp_path):
+    from compass_eol.recipes.recipe import RecipeError, load_recipe
+    shipped = Path(__file__).resolve().parents[1] / "compass_eol" / "recipes" / "quick.toml"
+    bad = tmp_path / "r.toml"
+    bad.write_text(shipped.read_text().replace('name = "quick-check"', 'name = "q\\u001b[31m"', 1))
+    with pytest.raises(RecipeError, match=r"recipe\.name: .*1-64 printable characters"):
+        load_recipe(bad)

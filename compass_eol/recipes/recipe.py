@@ -154,8 +154,17 @@ def load_recipe(path: str | Path) -> Recipe:
     return parse_recipe(doc, str(path), hashlib.sha256(raw).hexdigest())
 
 
+def _printable(t: TomlTable, key: str) -> str:
+    """A name that goes into records, reports, exports and terminal lines: printable, 1-64 characters (a
+    control character, a terminal's escape code, made the JUnit export not well-formed XML)."""
+    v = t.get(key, str)
+    if not (1 <= len(v) <= 64 and v.isprintable()):
+        raise t.err(key, f"{v[:40]!r}: 1-64 printable characters")
+    return v
+
+
 def _pose(t: TomlTable, defaults: TomlTable, verification: bool) -> Pose:
-    name = t.get("name", str)
+    name = _printable(t, "name")
     pitch = t.get("pitch_deg", float, lo=-MAX_TILT_DEG, hi=MAX_TILT_DEG)
     roll = t.get("roll_deg", float, lo=-MAX_TILT_DEG, hi=MAX_TILT_DEG)
     if math.hypot(pitch, roll) > MAX_TILT_DEG:
@@ -189,7 +198,7 @@ def _pose(t: TomlTable, defaults: TomlTable, verification: bool) -> Pose:
 def parse_recipe(doc: dict, path: str = "<recipe>", sha256: str = "") -> Recipe:
     top = TomlTable(path, "", doc, RecipeError)
     r = top.table("recipe")
-    name, version = r.get("name", str), r.get("version", str)
+    name, version = _printable(r, "name"), _printable(r, "version")
     desc = r.get("description", str, "")
     phases = _phases(r)
     r.done()

@@ -13,6 +13,7 @@ named ``RUN_ID.KEY``, and the testcase's <system-out> lists them again for a rea
 from __future__ import annotations
 
 import datetime as dt
+import re
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 
@@ -110,4 +111,19 @@ def to_junit(docs: list[dict], name: str = "compass-eol") -> str:
                       **Counts.of(finished).attrs(skipped=False))     # the schema has no skipped here
     root.extend(_suite(station, runs) for station, runs in sorted(by_station.items()))
     ET.indent(root)
+    _xml_safe(root)
     return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
+
+
+#: What XML 1.0 cannot carry at all, escaped or not (a recipe name with a terminal's escape code in it made
+#: the whole shift's file not well-formed): shown as \xNN, as a terminal line shows it.
+_NOT_XML = re.compile("[\x00-\x08\x0b\x0c\x0e-\x1f\ufffe\uffff\ud800-\udfff]")
+
+
+def _xml_safe(root: ET.Element) -> None:
+    def clean(text):
+        return _NOT_XML.sub(lambda m: f"\\x{ord(m.group()):02x}", text) if text else text
+    for el in root.iter():
+        el.text, el.tail = clean(el.text), clean(el.tail)
+        for k, v in el.attrib.items():
+            el.attrib[k] = clean(v)

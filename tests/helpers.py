@@ -117,3 +117,23 @@ def own_ipv4() -> list[str]:
     addrs = [a["local"] for i in out for a in i.get("addr_info", [])]
     assert addrs
     return addrs
+
+
+def old_schema_store(kind: str, tmp_path, request, write, docs: list[dict], name: str):
+    """A store of an older schema, made by ``write(cursor, placeholder, real, blob, docs)`` in SQLite
+    (``kind`` "sqlite", file ``name``) or in the test PostgreSQL database, and a function opening it with
+    today's code (which migrates it)."""
+    import sqlite3
+
+    from compass_eol.results.store import PostgresStore, SqliteStore
+    if kind == "sqlite":
+        path = tmp_path / name
+        with sqlite3.connect(path) as db:
+            write(db.cursor(), "?", "REAL", "BLOB", docs)
+        db.close()
+        return lambda: SqliteStore(path, create=False)
+    import psycopg
+    url, _ = request.getfixturevalue("pg_url")
+    with psycopg.connect(url) as db:
+        write(db.cursor(), "%s", "DOUBLE PRECISION", "BYTEA", docs)
+    return lambda: PostgresStore(url)

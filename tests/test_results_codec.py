@@ -5,15 +5,14 @@ from __future__ import annotations
 
 import hashlib
 import json
-import sqlite3
 import zlib
 
 import pytest
 
 from compass_eol.results import store as st
 from compass_eol.results.record_zdict import ZDICT
-from compass_eol.results.store import PostgresStore, SqliteStore
 
+from .helpers import old_schema_store
 from .test_results import make_record
 from .test_results_schema9 import assert_series_within_steps
 
@@ -57,17 +56,7 @@ def _schema_7(kind: str, tmp_path, request):
     """A schema-7 store of N_RUNS runs (and a function opening it with today's code), and the records it
     reads as schema 7 read them (the record's text, its series put back)."""
     docs = [_doc(i) for i in range(1, N_RUNS + 1)]
-    if kind == "sqlite":
-        path = tmp_path / "v7.sqlite"
-        with sqlite3.connect(path) as db:
-            _write_v7(db.cursor(), "?", "REAL", "BLOB", docs)
-        db.close()
-        return (lambda: SqliteStore(path, create=False)), docs
-    import psycopg
-    url, _ = request.getfixturevalue("pg_url")
-    with psycopg.connect(url) as db:
-        _write_v7(db.cursor(), "%s", "DOUBLE PRECISION", "BYTEA", docs)
-    return (lambda: PostgresStore(url)), docs
+    return old_schema_store(kind, tmp_path, request, _write_v7, docs, "v7.sqlite"), docs
 
 
 @pytest.mark.parametrize("kind", ["sqlite", "postgresql"])

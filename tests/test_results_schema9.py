@@ -5,7 +5,6 @@ PostgreSQL with every run's record, measurements and series read as before (seri
 from __future__ import annotations
 
 import json
-import sqlite3
 
 import numpy as np
 import pytest
@@ -15,6 +14,7 @@ from compass_eol.results import store as st
 from compass_eol.results.series import DEFAULT_STEP, SERIES_STEPS
 from compass_eol.results.store import PostgresStore, SqliteStore
 
+from .helpers import old_schema_store
 from .test_results import make_record
 
 #: More runs than a batch of the migration (200).
@@ -66,17 +66,7 @@ def _write_v8(cur, ph: str, real: str, blob: str, docs: list[dict]) -> None:
 
 def _schema_8(kind: str, tmp_path, request):
     docs = [_doc(i) for i in range(1, N_RUNS + 1)]
-    if kind == "sqlite":
-        path = tmp_path / "v8.sqlite"
-        with sqlite3.connect(path) as db:
-            _write_v8(db.cursor(), "?", "REAL", "BLOB", docs)
-        db.close()
-        return (lambda: SqliteStore(path, create=False)), docs
-    import psycopg
-    url, _ = request.getfixturevalue("pg_url")
-    with psycopg.connect(url) as db:
-        _write_v8(db.cursor(), "%s", "DOUBLE PRECISION", "BYTEA", docs)
-    return (lambda: PostgresStore(url)), docs
+    return old_schema_store(kind, tmp_path, request, _write_v8, docs, "v8.sqlite"), docs
 
 
 def assert_series_within_steps(got: dict, want: dict) -> None:

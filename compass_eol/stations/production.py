@@ -4,8 +4,9 @@ serial check -> production gates -> the line's before_start hook -> the recipe's
 run -> after the run (the line's after_verdict hook, the drift charts). The prompts are the front end's
 own (a terminal asks with Enter, the panel with its screen): ``admit`` does everything before them,
 ``run`` everything after. Every step that reads a store or asks the line runs off the event loop and is
-bounded; what it ends in is typed (:class:`Refused`, :class:`CycleOutcome`), and the front end maps it
-to its exit status or HTTP status and to its words.
+bounded; what it ends in is typed (``admit``: an :class:`Admission`, each unit refused a :class:`Refused`;
+``run``: a :class:`UnitOutcome` per unit), and the front end maps it to its exit status or HTTP status and
+to its words.
 """
 
 from __future__ import annotations

@@ -293,8 +293,7 @@ def test_an_error_while_the_simulator_stood_still_says_the_host_may_be_to_blame(
     ep = sim.start()
     try:
         station = Station(st, load_recipe("quick"), with_endpoints(st.fixture, ep), 20.0,
-                          Progress(open(os.devnull, "w"), live=False))
-        station.fixture_slipped = sim.slipped_s
+                          Progress(open(os.devnull, "w"), live=False), fixture_slipped=sim.slipped_s)
         rec = asyncio.run(station.run()).record
         station.close()
     finally:

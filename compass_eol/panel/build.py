@@ -56,9 +56,8 @@ def build_panel(opened, bind: str = "127.0.0.1:8080", operator: str = "", mode: 
     check_operator(operator)
     st = opened.config
     token, _ = config_token(st)
-    station = opened.station(operator=operator, signals=False)
     sim = opened.simulator
-    control = PanelControl(station, Hub(), Sim(sim, _next_seed(st, first_seed)) if sim else None, operator, mode)
+    control = PanelControl(opened, Hub(), Sim(sim, _next_seed(st, first_seed)) if sim else None, operator, mode)
     access = Access.for_bind(host, port, token, control.csrf, st.panel.hostnames, tls_files(st) is not None,
                              st.station_id)
     return create_app(control, access, lifespan=_lifespan(control)), control, access

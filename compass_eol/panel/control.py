@@ -21,6 +21,7 @@ import enum
 import logging
 import secrets
 import time
+from typing import TYPE_CHECKING
 
 from compass_eol.stations.controller import Station
 from compass_eol.stations.heartbeat import StationState
@@ -33,6 +34,9 @@ from .events import Hub
 from .runview import PanelProgress, Sim, unit_tile
 from .seat import ControlSeat, SeatRefused
 from .shift import ShiftBook
+
+if TYPE_CHECKING:
+    from compass_eol.stations.compose import OpenStation
 
 log = logging.getLogger(__name__)
 
@@ -73,24 +77,25 @@ class PanelControl:
     #: How long a held act is held (the fixture's start button is judged by it too).
     hold_s = HOLD_S
 
-    def __init__(self, station: Station, hub: Hub, sim: Sim | None = None, operator: str = "",
+    def __init__(self, opened: OpenStation, hub: Hub, sim: Sim | None = None, operator: str = "",
                  mode: str = "production"):
-        self.station, self.hub, self.sim = station, hub, sim
-        self.cfg, self.recipe = station.cfg, station.recipe
+        self.hub, self.sim = hub, sim
+        self.cfg, self.recipe = opened.config, opened.recipe
+        self.view = PanelProgress(self)
+        #: The station on ``opened``, built complete around the panel's progress; the server owns the signals
+        #: and calls abort().
+        self.station: Station = opened.station(self.view, operator=operator, signals=False)
         #: production or engineering (a recipe the station does not accept in production: never in yield).
         self.mode = mode
         #: The unit's lifecycle (gates, hook, run, after-run): the same as the command line's.
-        self.production = Production(station)
-        self.slots = [s.number for s in station.fixture.all_slots]
+        self.production = Production(self.station)
+        self.slots = [s.number for s in self.station.fixture.all_slots]
         #: The lease is counted on ``clock`` below (one test clock steps the settle time and the lease).
         self.seat = ControlSeat(self.cfg.data_dir / "panel" / f"control-{self.cfg.station_id}.jsonl",
                                 self.cfg.panel.control_lease_s, lambda: self.clock(), lambda: self.state)
         #: The station-down state and the technician's actions (panel/down.py).
         self.desk = Desk(self)
         self.shift = ShiftBook(self.cfg.station_id, self.cfg.data_dir, self.cfg.store_path)
-        self.view = PanelProgress(self)
-        station.progress = self.view
-        station.signals = False         # the server owns the signals and calls abort()
         self.csrf = secrets.token_urlsafe(24)
         self.state, self.operator, self.message = READY, operator, ""
         self.admission = None

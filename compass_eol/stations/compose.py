@@ -71,10 +71,9 @@ class OpenStation:
     def station(self, progress: Progress | None = None, operator: str = "", signals: bool = True) -> Station:
         """The Station on this fixture; a simulated fixture's lost time goes into its ERROR reasons."""
         from .controller import Station
-        station = Station(self.config, self.recipe, self.fixture, self.time_scale, progress, operator=operator,
-                          signals=signals)
-        station.fixture_slipped = self.simulator.slipped_s if self.simulator is not None else None
-        return station
+        return Station(self.config, self.recipe, self.fixture, self.time_scale, progress, operator=operator,
+                       signals=signals,
+                       fixture_slipped=self.simulator.slipped_s if self.simulator is not None else None)
 
     def close(self) -> None:
         if self.simulator is not None:

@@ -40,9 +40,10 @@ from compass_eol.results.record import Mode, RunRecord, utc_now
 
 from . import verdict as verdicts
 from .config import StationConfig
+from .context import RunContext
 from .cycle import WRITE_BACK_TIMEOUT_S, Cycle
 from .offloop import off_loop
-from .phases import Outcome, StationFault
+from .phases import Outcome
 from .progress import Progress, Step
 from .runstore import INCOMPLETE, RunStore
 from .session import FixtureSession, SerialMismatch
@@ -89,7 +90,9 @@ class SlotResult:
 class Station:
     def __init__(self, cfg: StationConfig, recipe: Recipe, fixture: FixtureConfig | None = None,
                  time_scale: float = 1.0, progress: Progress | None = None, operator: str = "",
-                 signals: bool = True):
+                 signals: bool = True, fixture_slipped: Callable[[], float] | None = None):
+        """``fixture_slipped``: a simulated fixture's lost time (SimProcess.slipped_s), None on real hardware.
+        Built complete: nothing of it is set afterwards (the phases see it through its RunContext)."""
         self.cfg = cfg
         #: Whether a run installs its own SIGINT/SIGTERM/SIGHUP handlers (a StopRequest calling stop() for
         #: the run); False: the caller owns the signals and calls stop() or abort().
@@ -111,11 +114,11 @@ class Station:
         self.revision = software_revision()
         #: Worker processes for the fits of a multi-slot cycle (started at its first cycle, kept).
         self.workers = FitWorkers(lambda text: self.progress.note(text))
+        #: What the phases and the record phase see of the station (never the Station itself).
+        self.context = RunContext(cfg, recipe, self.fixture, time_scale, self.progress, self.workers,
+                                  fixture_slipped)
         #: The record phase: verdicts, reports, records, the store.
-        self.filing = Filing(self)
-        #: A simulated fixture's lost time: wall seconds its clock has stood still so far, read without a call
-        #: (SimProcess.slipped_s); an ERROR while it slipped says so. None on real hardware.
-        self.fixture_slipped: Callable[[], float] | None = None
+        self.filing = Filing(self.context)
         #: The station's state in the line database (a no-op without one): written by its own thread.
         self.heartbeat = Heartbeat(cfg.line_store, cfg.station_id, cfg.line_id, cfg.heartbeat_s,
                                    self._about()).start()
@@ -137,20 +140,6 @@ class Station:
         """Stop the fit workers and the heartbeat (the station process is done with units)."""
         self.workers.close()
         self.heartbeat.stop(why)
-
-    async def fitting(self, job):
-        """One unit's fit job (stations/fitjob.py): in a worker process on a multi-slot fixture (N fits
-        side by side), in a thread otherwise; bounded by FIT_TIMEOUT_S either way."""
-        from concurrent.futures.process import BrokenProcessPool
-
-        from .cycle import FIT_TIMEOUT_S
-        from .fitjob import run_fit_job
-        await self.workers.ready()
-        try:
-            return await self.workers.run("fitting", FIT_TIMEOUT_S, run_fit_job, job)
-        except BrokenProcessPool as e:          # a worker died (out of memory, killed): the station's fault
-            self.workers.close()
-            raise StationFault(f"the fit worker process died: {e}") from None
 
     def abort(self, reason: str) -> bool:
         """End the run in progress as ABORTED, by the same path as Ctrl-C (safe state first). False if no
@@ -253,8 +242,9 @@ class Station:
                 rec.fixture["compass"] = _compass_identity(sl.compass)
                 rec.slot = {"number": sl.number, "of": len(self.fixture.slots), "mount_deg": list(sl.mount_deg),
                             "sync_slot": self.fixture.sync_slot, "units_in_cycle": len(serials)}
-            out.append(Slot(Cycle(self, session, rec, serials[sl.number], compass=session.compasses[sl.number],
-                                  slot=sl, slipped_at_start=self._slipped_now())))
+            out.append(Slot(Cycle(self.context, session, rec, serials[sl.number],
+                                  compass=session.compasses[sl.number], slot=sl,
+                                  slipped_at_start=self.context.slipped_now())))
         return out
 
     async def _run_slots(self, store: RunStore, serials: dict, inputs: CycleInputs) -> list[SlotResult]:
@@ -265,7 +255,7 @@ class Station:
         moves = self.recipe.poses + (self.recipe.verification if "verification" in self.recipe.phases else ())
         motion_s = slots[0].cyc.planned_fixture_s(moves) / self.time_scale
         self.progress.plan(motion_s + self.beyond_motion_s)
-        sc = SlotCycle(self, session, slots, self._on_enter(store))
+        sc = SlotCycle(self.context, session, slots, self._on_enter(store))
         guard = RunGuard(asyncio.current_task())
         with StopRequest(self.stop) if self.signals else contextlib.nullcontext():
             self._guard, self._starting = guard, False
@@ -346,9 +336,6 @@ class Station:
             return [f"safe state not reached within {limit:g} s (safety.safe_state_timeout_s)"]
         except Exception as e:          # never let the safe state hide the verdict: record why it failed
             return [f"safe state failed: {e!r}"]
-
-    def _slipped_now(self) -> float | None:
-        return self.fixture_slipped() if self.fixture_slipped is not None else None
 
     async def _settle_unit(self, cyc: Cycle) -> None:
         """Let an in-flight write-back finish, stop the streams, record what the unit holds (the session is

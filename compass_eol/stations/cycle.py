@@ -42,9 +42,10 @@ if TYPE_CHECKING:
     from compass_eol.calibration.model import ArxParams
     from compass_eol.fixture.compass.driver import CompassDriver
     from compass_eol.fixture.config import SlotConfig
+    from compass_eol.recipes.recipe import Recipe
     from compass_eol.results.record import RunRecord
 
-    from .controller import Station
+    from .context import RunContext
     from .fitjob import FitDone
     from .slotlog import SlotLog
 
@@ -61,7 +62,8 @@ class InvalidReportedSerial(StationFault):
 class Cycle:
     """One unit's run through the phases: what each phase leaves for the next and for the record."""
 
-    station: Station                 # cfg, recipe, time_scale, progress
+    #: What the run sees of the station: its config, the recipe, the time scale, progress, the workers.
+    ctx: RunContext
     session: FixtureSession
     rec: RunRecord
     serial_entered: str | None
@@ -87,10 +89,10 @@ class Cycle:
     data_job: Pending | None = None
     #: The verification streams' file, written while the verification is scored.
     stream_job: Pending | None = None
-    #: A simulated fixture's lost time when this run started (Station.fixture_slipped), or None.
+    #: A simulated fixture's lost time when this run started (RunContext.slipped), or None.
     slipped_at_start: float | None = None
     #: The unit answered its identification (with a usable serial or not): without that there is no
-    #: unit run to file, only the station's event (Station._unfiled).
+    #: unit run to file, only the station's event (Filing._unfiled).
     unit_answered: bool = False
 
     def __post_init__(self):
@@ -98,8 +100,8 @@ class Cycle:
             self.compass = self.session.compass
 
     @property
-    def recipe(self):
-        return self.station.recipe
+    def recipe(self) -> Recipe:
+        return self.ctx.recipe
 
     def planned_fixture_s(self, poses) -> float:
         tilt = self.session.cfg.axes["pitch"]
@@ -114,13 +116,13 @@ async def unit_check(c: Cycle) -> None:
     ident = await s.identify_unit(c.serial_entered, c.compass)
     c.unit_answered = True
     try:
-        c.station.cfg.check_serial(ident.serial, "the unit reports serial")
+        c.ctx.cfg.check_serial(ident.serial, "the unit reports serial")
     except BadNameError as e:
         raise InvalidReportedSerial(str(e)) from None
     _not_a_golden_unit(c, ident.serial)
     rec.serial = ident.serial
     rec.unit = {"model": ident.model, "firmware": ident.firmware}
-    c.run_dir = c.station.cfg.data_dir / run_folder(rec.serial, rec.started_utc, rec.run_id)
+    c.run_dir = c.ctx.cfg.data_dir / run_folder(rec.serial, rec.started_utc, rec.run_id)
     try:
         await s.call("stopping a stream left on", c.compass.stop_stream)
     except FixtureError:
@@ -131,7 +133,7 @@ async def unit_check(c: Cycle) -> None:
 def _not_a_golden_unit(c: Cycle, serial: str) -> None:
     """A golden unit read from the fixture in a production or engineering run is the wrong unit: nothing is
     written to it and nothing is stored (quality/gates.py refuses the serial typed before)."""
-    why = None if c.rec.mode == Mode.GOLDEN else golden_refusal(c.station.cfg, serial, "the unit reports serial")
+    why = None if c.rec.mode == Mode.GOLDEN else golden_refusal(c.ctx.cfg, serial, "the unit reports serial")
     if why:
         raise SerialMismatch(c.compass.name, why)
 
@@ -139,17 +141,17 @@ def _not_a_golden_unit(c: Cycle, serial: str) -> None:
 async def fixture_check(s: FixtureSession, cycles: list[Cycle]) -> None:
     """The axes (e-stop, alarms), the guard and the light curtain, the reference and the local field, once
     for every unit on the fixture. The guard is read last before homing: an open one refuses all motion."""
-    station = cycles[0].station
+    cfg = cycles[0].ctx.cfg
     cleared = await s.check_axes()
     await s.inputs.check_motion()
     ref = await s.call(f"identifying {s.reference.name}", s.reference.identify)
-    field = station.cfg.field.resolve()
+    field = cfg.field.resolve()
     for c in cycles:
         c.field, c.rec.alarms_cleared = field, cleared
         c.rec.fixture["reference"].update(ref)
         c.rec.trace["field"] = {"intensity_uT": field.intensity_uT, "inclination_deg": field.inclination_deg,
                                 "declination_deg": field.declination_deg,
-                                "source": "station config" if station.cfg.field.intensity_uT is not None
+                                "source": "station config" if cfg.field.intensity_uT is not None
                                 else "WMM"}
 
 
@@ -180,7 +182,7 @@ async def record_poses(group: list[Cycle], phase: str, poses) -> list:
     if isinstance(logs[0], BaseException):
         raise logs[0]
     clock = logs[0]
-    prog = first.station.progress
+    prog = first.ctx.progress
     prog.recording(phase, clock)
     for c, log in zip(group[1:], logs[1:], strict=True):
         if not isinstance(log, BaseException):
@@ -205,7 +207,7 @@ async def _start_stream(c: Cycle, clock: bool):
         await s.call("starting the compass stream", c.compass.start_stream, r.sample_rate_hz)
     except Exception as e:
         return e
-    log = StreamRecorder(c.compass, s.reference if clock else None, r.sample_rate_hz, c.station.time_scale)
+    log = StreamRecorder(c.compass, s.reference if clock else None, r.sample_rate_hz, c.ctx.time_scale)
     c.recorders.append(log)
     log.start()
     return log
@@ -233,14 +235,14 @@ async def fit_phase(c: Cycle) -> None:
                  rate_hz=r.sample_rate_hz, field=c.field, method=r.method,
                  opts=DynamicOptions(p=r.p, q=r.q, max_spectral_radius=r.max_spectral_radius), run_dir=c.run_dir,
                  serial=rec.serial, run_id=rec.run_id, streams=f"{c.compass.name} and {c.session.reference.name}")
-    done = await c.station.fitting(job)
+    done = await c.ctx.fitting(job)
     c.files.update(done.files)
     rec.series.update(done.series)
     if done.error is not None:
         raise done.error
     # the plot only in a worker process: drawn in a thread here it would hold the GIL from the device drivers
     # while the fixture moves (Modbus replies then come late), so a one-unit station's report draws it
-    workers = c.station.workers
+    workers = c.ctx.workers
     c.data_job = workers.submit("writing the calibration data", fit_data_and_figure, job, done.dataset,
                                 done.series if workers.in_processes else None, [p.name for p in r.poses])
     done.dataset = None
@@ -281,8 +283,8 @@ async def write_back(c: Cycle) -> None:
                     "spectral_radius": p.diagnostics.get("spectral_radius"),
                     "written_crc32": f"{compass_protocol.crc32(block.encode()):#010x}"}
     c.inflight = Job("parameter write-back", _write_and_commit, c.compass, block)
-    c.station.progress.say("write-back", Step("step.write_back", f"writing {p.n_parameters} parameters, reading back, "
-                                              "committing", n=p.n_parameters))
+    c.ctx.progress.say("write-back", Step("step.write_back", f"writing {p.n_parameters} parameters, reading back, "
+                                          "committing", n=p.n_parameters))
     crc = await c.inflight.wait(WRITE_BACK_TIMEOUT_S)
     c.inflight = None
     c.rec.params.update({"crc32": f"{crc:#010x}", "committed": True})
@@ -325,8 +327,8 @@ async def score_verification(c: Cycle, log) -> None:
     r = c.recipe
     streams = await off_loop("collecting the verification streams", 30.0, _stream_arrays, log)
     # the streams' file is the run's evidence, not its verdict: written beside the scoring, awaited by the record
-    c.stream_job = c.station.workers.submit("writing the verification streams", save_stream_arrays,
-                                            c.run_dir, "verification", *streams)
+    c.stream_job = c.ctx.workers.submit("writing the verification streams", save_stream_arrays,
+                                        c.run_dir, "verification", *streams)
     vs = await off_loop("scoring the verification", 60.0, _score_verification, c, streams,
                         getattr(log, "paired", False))
     if not vs.static.n or not vs.dynamic.n:

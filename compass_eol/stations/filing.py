@@ -24,7 +24,7 @@ from .runstore import RunStore
 
 if TYPE_CHECKING:
     from .config import StationConfig
-    from .controller import Station
+    from .context import RunContext
     from .cycle import Cycle
 
 log = logging.getLogger(__name__)
@@ -65,17 +65,17 @@ class RunResult:
 class Filing:
     """The record phase of one station's cycles."""
 
-    def __init__(self, station: Station):
-        self.station = station
+    def __init__(self, ctx: RunContext):
+        self.ctx = ctx
 
     @property
     def cfg(self) -> StationConfig:
-        return self.station.cfg
+        return self.ctx.cfg
 
     def _judge(self, cyc: Cycle, out: Outcome) -> None:
         rec = cyc.rec
         judged = out.verdict in (None, verdicts.FAIL)
-        ms = verdicts.judge(cyc.values, self.station.recipe, stopped=out.verdict == verdicts.FAIL) if judged \
+        ms = verdicts.judge(cyc.values, self.ctx.recipe, stopped=out.verdict == verdicts.FAIL) if judged \
             else verdicts.recorded(cyc.values)
         if out.measurement is not None:
             ms = [m for m in ms if m.name != out.measurement.name] + [out.measurement]
@@ -97,9 +97,10 @@ class Filing:
     def _slip_note(self, cyc: Cycle) -> str:
         """What a simulated fixture lost while the run went on: on a host too busy to run the simulator, a
         late reply or a short move is the host's, not the device's."""
-        if self.station.fixture_slipped is None or cyc.slipped_at_start is None:
+        now = self.ctx.slipped_now()
+        if now is None or cyc.slipped_at_start is None:
             return ""
-        lost = self.station.fixture_slipped() - cyc.slipped_at_start
+        lost = now - cyc.slipped_at_start
         if lost < SLIP_NOTE_S:
             return ""
         return (f" (the simulated fixture's clock stood still {lost:.2f} s during this run: this host did not run the "
@@ -150,7 +151,7 @@ class Filing:
         self._judge(cyc, out)
         rec.ended_utc = utc_now()
         _log_end(rec, logging.ERROR, "station event, no unit run stored (no unit answered)")
-        self.station.progress.end()
+        self.ctx.progress.end()
         return RunResult(rec, None, None, [p for p in rec.problems if "\n" not in p], [])
 
     async def _closing(self, cyc: Cycle, out: Outcome, store: RunStore) -> tuple[Path, list]:
@@ -158,7 +159,7 @@ class Filing:
         rec = cyc.rec
         self._judge(cyc, out)
         rec.phase_now = "record"
-        self.station.progress.say("record")
+        self.ctx.progress.say("record")
         rec.ended_utc = utc_now()
         if rec.verdict not in (verdicts.FAIL, verdicts.ERROR):
             rec.series.pop("raw", None)         # raw data is plotted for a FAIL or an ERROR only
@@ -177,7 +178,7 @@ class Filing:
         _log_end(rec, level, f"{rec.serial or '(unidentified)'} run {rec.run_id}")
         await store.final(rec, run_dir / "record.json")    # a failure is in store.problems; the record is the truth
         rec_problems = store.problems + [p for p in rec.problems if "\n" not in p]
-        self.station.progress.end()
+        self.ctx.progress.end()
         return RunResult(rec, run_dir, report, rec_problems, list(store.took), spooled=store.spooled)
 
     async def _write_files(self, cyc: Cycle, run_dir: Path, history: list[dict], store: RunStore,
@@ -222,8 +223,8 @@ class Filing:
     async def _report(self, rec: RunRecord, run_dir: Path, history: list[dict], figures: dict,
                       full: list[str]) -> Path | None:
         try:
-            return await self.station.workers.run("writing the report", 120.0, write_report, rec,
-                                                  run_dir / "report.html", history, figures)
+            return await self.ctx.workers.run("writing the report", 120.0, write_report, rec,
+                                              run_dir / "report.html", history, figures)
         except Exception as e:
             _problem(rec, full, "the report", e)
             return None

@@ -16,6 +16,8 @@ from __future__ import annotations
 import asyncio
 import dataclasses
 import time
+from collections.abc import Awaitable, Callable
+from typing import TYPE_CHECKING
 
 from compass_eol.recipes.recipe import VERIFICATION_MEASUREMENTS
 
@@ -23,8 +25,11 @@ from . import cycle as unit_steps
 from . import verdict as verdicts
 from .attention import attention_of
 from .phases import Outcome, Phase, StationFault, classify, leaf
-from .session import SerialMismatch
+from .session import FixtureSession, SerialMismatch
 from .slotlog import SlotLog
+
+if TYPE_CHECKING:
+    from .context import RunContext
 
 
 class SyncSlotLost(StationFault):
@@ -54,11 +59,12 @@ class SlotCycle:
     what ended a phase becomes a verdict (phases.classify). ``run`` returns when every slot has an outcome
     or every phase is done (the controller then makes the fixture safe)."""
 
-    def __init__(self, station, session, slots: list[Slot], on_enter):
-        self.station, self.session, self.slots = station, session, slots
+    def __init__(self, ctx: RunContext, session: FixtureSession, slots: list[Slot],
+                 on_enter: Callable[[str, list[Slot]], Awaitable[None]]):
+        self.ctx, self.session, self.slots = ctx, session, slots
         self.on_enter = on_enter
-        self.sync_slot = station.fixture.sync_slot
-        self.estop = station.cfg.safety.estop_alarms
+        self.sync_slot = ctx.fixture.sync_slot
+        self.estop = ctx.cfg.safety.estop_alarms
 
     @property
     def live(self) -> list[Slot]:
@@ -177,7 +183,7 @@ async def _home(sc: SlotCycle) -> None:
 
 
 async def _calibration(sc: SlotCycle) -> None:
-    for s, log in await sc.session.watching_motion(sc.motion("calibration", sc.station.recipe.poses)):
+    for s, log in await sc.session.watching_motion(sc.motion("calibration", sc.ctx.recipe.poses)):
         s.cyc.cal = log
 
 
@@ -192,7 +198,7 @@ async def _write_back(sc: SlotCycle) -> None:
 
 
 async def _verification(sc: SlotCycle) -> None:
-    moved = await sc.session.watching_motion(sc.motion("verification", sc.station.recipe.verification))
+    moved = await sc.session.watching_motion(sc.motion("verification", sc.ctx.recipe.verification))
     logs = dict((s.number, log) for s, log in moved)
     await sc.each("verification", lambda s: unit_steps.score_verification(s.cyc, logs[s.number]))
 

@@ -113,7 +113,8 @@ def _f(x) -> str:
 
 def add_parser(sub) -> None:
     p = sub.add_parser("fit", help="fit calibration parameters to a dataset")
-    p.add_argument("dataset", type=Path)
+    p.add_argument("dataset", type=Path, help="the dataset CSV (docs/formats.md), its field from its sidecar "
+                   "(NAME.json); - reads it from stdin, which has no sidecar: give the field with the flags below")
     p.add_argument("--method", required=True, choices=("dynamic", "multiposition", "ellipsoid"))
     p.add_argument("-o", "--output", required=True, type=Path, help="parameters JSON to write")
     p.add_argument("--p", type=int, default=2, help="dynamic model: past raw samples a_0..a_p (default 2)")
@@ -124,7 +125,7 @@ def add_parser(sub) -> None:
     p.set_defaults(func=cmd_fit)
 
     p = sub.add_parser("evaluate", help="heading accuracy of parameters on a dataset")
-    p.add_argument("dataset", type=Path)
+    p.add_argument("dataset", type=Path, help="the dataset CSV (docs/formats.md); - reads it from stdin")
     p.add_argument("--params", required=True, type=Path)
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.set_defaults(func=cmd_evaluate)

@@ -30,22 +30,22 @@ import contextlib
 import dataclasses
 import logging
 import time
-import uuid
 from collections.abc import Callable
 
-from compass_eol.fixture.config import FixtureConfig
+from compass_eol.fixture.config import FixtureConfig, SlotConfig
 from compass_eol.fixture.protocol import compass_eol as compass_protocol
 from compass_eol.recipes.recipe import Recipe
-from compass_eol.results.record import Mode, RunRecord, utc_now
+from compass_eol.results.record import Mode
 
 from . import verdict as verdicts
 from .config import StationConfig
 from .context import RunContext
 from .cycle import WRITE_BACK_TIMEOUT_S, Cycle
+from .keeper import RecordKeeper
 from .offloop import off_loop
 from .phases import Outcome
 from .progress import Progress, Step
-from .runstore import INCOMPLETE, RunStore
+from .runstore import RunStore
 from .session import FixtureSession, SerialMismatch
 from .signals import RunGuard, StopRequest
 from .slots import Slot, SlotCycle
@@ -163,18 +163,17 @@ class Station:
     def running(self) -> bool:
         return self._guard is not None
 
-    def _new_record(self, serial: str | None, inputs: CycleInputs) -> RunRecord:
-        r = self.recipe
-        rec = RunRecord(str(uuid.uuid4()), "", self.cfg.station_id, self.cfg.line_id,
-                        {"name": r.name, "version": r.version, "sha256": r.sha256, "path": r.path,
-                         "poses": [p.name for p in r.poses], "phases": list(r.phases),
-                         "prompt_pictures_sha256": [p.picture_sha256 for p in r.prompts if p.picture]}, utc_now(),
-                        operator=self.operator if inputs.operator is None else inputs.operator,
-                        software=self.revision, fixture=_fixture_identity(self.fixture), verdict=INCOMPLETE,
-                        serial_entered=serial or "", trace=dict(self.cfg.trace), mode=inputs.mode,
-                        gates=list(inputs.warnings))
-        rec.recipe["approved_by"] = inputs.approved_by
-        return rec
+    def _new_record(self, serial: str | None, inputs: CycleInputs, sl: SlotConfig, units: int) -> RecordKeeper:
+        fixture, slot = _fixture_identity(self.fixture), None
+        if self.fixture.multi:
+            fixture["compass"] = _compass_identity(sl.compass)
+            slot = {"number": sl.number, "of": len(self.fixture.slots), "mount_deg": list(sl.mount_deg),
+                    "sync_slot": self.fixture.sync_slot, "units_in_cycle": units}
+        return RecordKeeper.started(
+            self.recipe, self.cfg.station_id, self.cfg.line_id,
+            operator=self.operator if inputs.operator is None else inputs.operator, software=self.revision,
+            fixture=fixture, serial_entered=serial or "", trace=dict(self.cfg.trace), mode=inputs.mode,
+            approved_by=inputs.approved_by, gates=inputs.warnings, slot=slot)
 
     async def run(self, serial: str | None = None, mode: str = "production", approved_by: str = "",
                   warnings=()) -> RunResult:
@@ -237,12 +236,8 @@ class Station:
         for sl in self.fixture.all_slots:
             if sl.number not in serials:
                 continue
-            rec = self._new_record(serials[sl.number], inputs)
-            if self.fixture.multi:
-                rec.fixture["compass"] = _compass_identity(sl.compass)
-                rec.slot = {"number": sl.number, "of": len(self.fixture.slots), "mount_deg": list(sl.mount_deg),
-                            "sync_slot": self.fixture.sync_slot, "units_in_cycle": len(serials)}
-            out.append(Slot(Cycle(self.context, session, rec, serials[sl.number],
+            keeper = self._new_record(serials[sl.number], inputs, sl, len(serials))
+            out.append(Slot(Cycle(self.context, session, keeper, serials[sl.number],
                                   compass=session.compasses[sl.number], slot=sl,
                                   slipped_at_start=self.context.slipped_now())))
         return out
@@ -281,7 +276,7 @@ class Station:
                                                      for s in live})
             for s in live:
                 rec = s.cyc.rec
-                rec.phase_now = name
+                s.cyc.keeper.phase_entered(name)
                 log.info("%s run %s: %s", rec.serial or "(unidentified)", rec.run_id, name)
                 if s.cyc.run_dir is not None:
                     if name == "home":          # the unit is identified: the run exists from here on
@@ -311,9 +306,8 @@ class Station:
             if isinstance(o.exc, SerialMismatch):
                 wrong[s.number] = o.reason
                 continue
-            s.cyc.rec.safe_state_problems = list(problems)
-            s.cyc.rec.phases = s.phases + [{"name": "safe state", "status": "error" if problems else "done",
-                                            "seconds": round(t_safe, 4)}]
+            s.cyc.keeper.settled(problems, s.phases + [{"name": "safe state", "status": "error" if problems else "done",
+                                                        "seconds": round(t_safe, 4)}])
             done.append((s.cyc, o))
         results = iter(await self.filing.finish(done, store, lambda: guard.late))
         return [

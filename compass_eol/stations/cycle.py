@@ -46,6 +46,7 @@ if TYPE_CHECKING:
     from compass_eol.results.record import RunRecord
 
     from .context import RunContext
+    from .keeper import RecordKeeper
     from .fitjob import FitDone
     from .slotlog import SlotLog
 
@@ -65,7 +66,8 @@ class Cycle:
     #: What the run sees of the station: its config, the recipe, the time scale, progress, the workers.
     ctx: RunContext
     session: FixtureSession
-    rec: RunRecord
+    #: The owner of the unit's record (stations/keeper.py): every change of its state goes through it.
+    keeper: RecordKeeper
     serial_entered: str | None
     run_dir: Path | None = None
     #: The local field the unit is calibrated for (self-check: the config's, or WMM).
@@ -100,6 +102,11 @@ class Cycle:
             self.compass = self.session.compass
 
     @property
+    def rec(self) -> RunRecord:
+        """The unit's record, to read (its keeper changes it)."""
+        return self.keeper.rec
+
+    @property
     def recipe(self) -> Recipe:
         return self.ctx.recipe
 
@@ -120,8 +127,7 @@ async def unit_check(c: Cycle) -> None:
     except BadNameError as e:
         raise InvalidReportedSerial(str(e)) from None
     _not_a_golden_unit(c, ident.serial)
-    rec.serial = ident.serial
-    rec.unit = {"model": ident.model, "firmware": ident.firmware}
+    c.keeper.identified(ident.serial, ident.model, ident.firmware)
     c.run_dir = c.ctx.cfg.data_dir / run_folder(rec.serial, rec.started_utc, rec.run_id)
     try:
         await s.call("stopping a stream left on", c.compass.stop_stream)

@@ -12,7 +12,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from compass_eol.results.record import Mode, RunRecord, Verdict, run_folder, utc_now
+from compass_eol.results.record import Mode, RunRecord, Verdict, run_folder
 from compass_eol.results.report import write_report
 
 from . import verdict as verdicts
@@ -26,6 +26,8 @@ if TYPE_CHECKING:
     from .config import StationConfig
     from .context import RunContext
     from .cycle import Cycle
+    from .keeper import RecordKeeper
+    from .verdict import Measurement
 
 log = logging.getLogger(__name__)
 #: A simulated fixture whose clock stood still this long (wall s) during a run gets a note on its ERROR.
@@ -73,26 +75,27 @@ class Filing:
         return self.ctx.cfg
 
     def _judge(self, cyc: Cycle, out: Outcome) -> None:
+        """The run's verdict (its keeper's judged): what ended the phases, else the limits, else a golden
+        unit's baseline."""
         rec = cyc.rec
         judged = out.verdict in (None, verdicts.FAIL)
         ms = verdicts.judge(cyc.values, self.ctx.recipe, stopped=out.verdict == verdicts.FAIL) if judged \
             else verdicts.recorded(cyc.values)
         if out.measurement is not None:
             ms = [m for m in ms if m.name != out.measurement.name] + [out.measurement]
-        rec.measurements = [m.to_json() for m in ms]
         if out.verdict is None and rec.mode == Mode.GOLDEN and self._has_baseline(rec.serial):
-            self._judge_golden(cyc)
+            self._judge_golden(cyc, ms)
         elif out.verdict is None:
-            rec.verdict, rec.reason = verdicts.verdict_of(ms), verdicts.failed_reason(ms)
+            cyc.keeper.judged(verdicts.verdict_of(ms), verdicts.failed_reason(ms), ms)
         else:
-            rec.verdict, rec.phase = out.verdict, out.phase
-            rec.reason = out.reason if out.verdict != verdicts.FAIL else _phase_fail_reason(ms, out)
+            reason = out.reason if out.verdict != verdicts.FAIL else _phase_fail_reason(ms, out)
             if out.verdict == verdicts.ERROR and out.exc is not None and disk_full(out.exc):
-                rec.reason = f"the data disk of {self.cfg.data_dir.resolve()} is full: {rec.reason}"
+                reason = f"the data disk of {self.cfg.data_dir.resolve()} is full: {reason}"
             elif out.verdict == verdicts.ERROR:
-                rec.reason += self._slip_note(cyc)
+                reason += self._slip_note(cyc)
+            cyc.keeper.judged(out.verdict, reason, ms, phase=out.phase)
         if out.traceback:
-            rec.problems.append(out.traceback)
+            cyc.keeper.problem(out.traceback)
 
     def _slip_note(self, cyc: Cycle) -> str:
         """What a simulated fixture lost while the run went on: on a host too busy to run the simulator, a
@@ -112,18 +115,18 @@ class Filing:
         unit = self.cfg.quality.golden.unit(serial)
         return unit is None or bool(unit.baseline)
 
-    def _judge_golden(self, cyc: Cycle) -> None:
+    def _judge_golden(self, cyc: Cycle, ms: list[Measurement]) -> None:
         """Every phase ran on a golden unit: its figures against its baseline (the recipe's limits are
         recorded beside them but do not decide: the check is about the fixture)."""
         from compass_eol.quality import golden
         rec = cyc.rec
         unit = self.cfg.quality.golden.unit(rec.serial)
         if unit is None:
-            rec.verdict, rec.phase = verdicts.ERROR, "self-check"
-            rec.reason = (f"{rec.serial} is not a golden unit of {self.cfg.station_id} "
-                          f"({self.cfg.path}: golden.units)")
+            cyc.keeper.judged(verdicts.ERROR, f"{rec.serial} is not a golden unit of {self.cfg.station_id} "
+                              f"({self.cfg.path}: golden.units)", ms, phase="self-check")
             return
-        rec.verdict, rec.reason, rec.golden = golden.judge(cyc.values, unit)
+        verdict, reason, figures = golden.judge(cyc.values, unit)
+        cyc.keeper.judged(verdict, reason, ms, golden=figures)
 
     async def finish(self, done: list[tuple[Cycle, Outcome]], store: RunStore,
                      late: Callable[[], list[str]] = list) -> list[RunResult]:
@@ -149,7 +152,6 @@ class Filing:
         """The verdict of a run no unit answered: judged and logged (ERROR), nothing stored or written."""
         rec = cyc.rec
         self._judge(cyc, out)
-        rec.ended_utc = utc_now()
         _log_end(rec, logging.ERROR, "station event, no unit run stored (no unit answered)")
         self.ctx.progress.end()
         return RunResult(rec, None, None, [p for p in rec.problems if "\n" not in p], [])
@@ -158,9 +160,8 @@ class Filing:
         """The verdict judged, the run's folder, and the serial's history for its report."""
         rec = cyc.rec
         self._judge(cyc, out)
-        rec.phase_now = "record"
+        cyc.keeper.phase_entered("record")
         self.ctx.progress.say("record")
-        rec.ended_utc = utc_now()
         if rec.verdict not in (verdicts.FAIL, verdicts.ERROR):
             rec.series.pop("raw", None)         # raw data is plotted for a FAIL or an ERROR only
         if rec.golden:
@@ -189,14 +190,14 @@ class Filing:
         full: list[str] = []                # what could not be written: the data disk was full
         figures = await self._data_files(cyc, run_dir, full)
         if full:                            # before the report: it shows the ERROR
-            await self._disk_full(rec, full, store)
+            await self._disk_full(cyc.keeper, full, store)
         report = await self._report(rec, run_dir, history, figures, full)
         shown = rec.verdict
         if full and shown != verdicts.ERROR:
-            await self._disk_full(rec, full, store)
-        rec.phases.append({"name": "record", "status": "done", "seconds": round(time.monotonic() - t0, 4)})
+            await self._disk_full(cyc.keeper, full, store)
+        cyc.keeper.filed(time.monotonic() - t0)
         _note_late_stops(rec, late())
-        if await self._save_record(rec, run_dir, full, store) and report is not None and rec.verdict != shown:
+        if await self._save_record(cyc.keeper, run_dir, full, store) and report is not None and rec.verdict != shown:
             report = await self._report(rec, run_dir, history, figures, [])     # its verdict is the record's
         return report
 
@@ -229,25 +230,24 @@ class Filing:
             _problem(rec, full, "the report", e)
             return None
 
-    async def _disk_full(self, rec: RunRecord, full: list[str], store: RunStore) -> None:
+    async def _disk_full(self, keeper: RecordKeeper, full: list[str], store: RunStore) -> None:
         """The data disk is full: the run is an ERROR naming it, and the space kept for the record is
         given back for it."""
+        rec = keeper.rec
         where = f"the data disk of {self.cfg.data_dir.resolve()} is full: {', '.join(full)} could not be written"
-        if rec.verdict != verdicts.ERROR:
-            rec.verdict, rec.phase, rec.reason = verdicts.ERROR, "record", where
-        elif rec.phase == "record" and rec.reason.startswith("the data disk of "):
-            rec.reason = where              # what else the record phase could not write
+        if rec.verdict != verdicts.ERROR or (rec.phase == "record" and rec.reason.startswith("the data disk of ")):
+            keeper.failed_filing(where)     # or what else the record phase could not write
         else:                               # a phase's ERROR stands (it may be the disk's too); named beside it
-            rec.problems.append(where)
+            keeper.problem(where)
         released = await store.release_reserve()
         log.error("%s run %s: %s; %s", rec.serial or "(unidentified)", rec.run_id, where,
                   "the space kept for the record released" if released else "no space was kept for the record")
 
-    async def _save_record(self, rec: RunRecord, run_dir: Path, full: list[str], store: RunStore) -> bool:
+    async def _save_record(self, keeper: RecordKeeper, run_dir: Path, full: list[str], store: RunStore) -> bool:
         """record.json, first of all. On a full disk: the reserve released (if it was not yet), then the
         record without its plot series (the store and the data files keep them); without its record a
         verdict is not final: the run is an ERROR."""
-        released = False
+        rec, released = keeper.rec, False
         while True:
             try:
                 await off_loop("writing the record", 30.0, rec.save, run_dir / "record.json")
@@ -255,16 +255,16 @@ class Filing:
             except Exception as e:
                 if disk_full(e) and not released:   # into the space kept for it (its first write failed)
                     released = True
-                    await self._disk_full(rec, full or ["the record (at first)"], store)
+                    await self._disk_full(keeper, full or ["the record (at first)"], store)
                     continue
                 if disk_full(e) and rec.series:
                     rec.series = {}
                     rec.problems.append("the record was written without its plot series: the data disk is full")
                     continue
-                rec.problems.append(f"the record could not be written: {e}")
-                rec.verdict, rec.phase = verdicts.ERROR, "record"
-                rec.reason = (f"the data disk of {self.cfg.data_dir.resolve()} is full: " if disk_full(e) else "") + \
-                    f"the record could not be written to {run_dir}: {str(e).splitlines()[0]}"
+                keeper.problem(f"the record could not be written: {e}")
+                keeper.failed_filing((f"the data disk of {self.cfg.data_dir.resolve()} is full: " if disk_full(e)
+                                      else "") + f"the record could not be written to {run_dir}: "
+                                     f"{str(e).splitlines()[0]}")
                 log.error("%s run %s: NO RECORD: %s; the unit holds %s", rec.serial or "(unidentified)", rec.run_id,
                           rec.reason, rec.params.get("held", "what it held before"))
                 return False

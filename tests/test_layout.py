@@ -286,12 +286,14 @@ def test_docs_architecture_names_every_module():
     inside the room (`fitjob.py`, `modbus/axis.py`); and the lists name no module that does not exist."""
     doc = _section(ARCHITECTURE.read_text(encoding="utf-8"), "The modules, room by room")
     missing, stale = [], []
-    for room in room_table():
+    rooms = room_table()
+    for room in rooms:
         text = _section(doc, f"`{room}/`")
         files = {str(p.relative_to(PACKAGE / room)) for p in (PACKAGE / room).rglob("*.py")
                  if p.name not in ("__init__.py", "__main__.py")}
         missing += [f"{room}/{f}" for f in sorted(files) if f"`{f}`" not in text]
-        stale += [f"{room}/{f}" for f in re.findall(r"`([\w/]+\.py)`", text) if f not in files]
+        stale += [f"{room}/{f}" for f in re.findall(r"`([\w/]+\.py)`", text)     # another room's `calibration/x.py`
+                  if f not in files and not (f.split("/")[0] in rooms and (PACKAGE / f).is_file())]
     assert not (missing or stale), (f"modules docs/architecture.md does not name in their room's list: {missing}; "
                                     f"modules it lists that do not exist: {stale}")
 

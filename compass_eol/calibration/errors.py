@@ -5,8 +5,10 @@ names the file, row, column or parameter at fault; the CLI prints it as one
 line and exits with status 2.
 """
 
+from compass_eol.common.errors import BadInputError
 
-class CalibrationError(ValueError):
+
+class CalibrationError(BadInputError, ValueError):
     """Base class of every error this package raises on bad input or data."""
 
 

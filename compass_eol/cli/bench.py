@@ -6,7 +6,7 @@ import os
 import sys
 from pathlib import Path
 
-from .common import EXIT_FAIL, EXIT_OK, integer, path, positive, seed, sim_options, time_scale
+from .common import EXIT_FAIL, EXIT_OK, integer, output, path, positive, seed, sim_options, time_scale
 
 
 def _emit(args, section: str, md: str, ok: bool, command: str) -> int:
@@ -128,7 +128,7 @@ def cmd_bench(args) -> int:
 def add_parser(sub) -> None:
     p = sub.add_parser("bench", help="benchmarks (figures for docs/benchmarks.md)")
     p.add_argument("what", choices=tuple(BENCHES))
-    p.add_argument("--update", type=path, metavar="FILE", help="replace this benchmark's section in FILE")
+    p.add_argument("--update", type=output, metavar="FILE", help="replace this benchmark's section in FILE")
     p.add_argument("--repeats", type=integer(1, 1000), default=7, help="fit: runs to take the median of")
     p.add_argument("--fixture-seconds", type=positive(), default=600.0, help="fixture: fixture time per rate (s)")
     p.add_argument("--time-scale", type=time_scale, default=None,

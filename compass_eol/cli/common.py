@@ -11,13 +11,10 @@ import shutil
 import sys
 from pathlib import Path
 
-from .exits import EXIT_ABORTED, EXIT_BAD_INPUT, EXIT_DEVICE, EXIT_FAIL, EXIT_INTERRUPTED, EXIT_OK  # noqa: F401
-
+from compass_eol.common.errors import UsageError  # noqa: E402,F401  (the package's, common/errors.py)
 from compass_eol.sim.unit import SEED_MAX, UNIT_KINDS  # noqa: E402,F401  (one catalogue: the simulator's)
 
-
-class UsageError(ValueError):
-    """A command-line value that is wrong for its flag."""
+from .exits import EXIT_ABORTED, EXIT_BAD_INPUT, EXIT_DEVICE, EXIT_FAIL, EXIT_INTERRUPTED, EXIT_OK  # noqa: F401
 
 
 class Parser(argparse.ArgumentParser):
@@ -65,17 +62,18 @@ def integer(lo: int, hi: int):
     return parse
 
 
-def number(lo: float, hi: float = math.inf, *, above: bool = False):
-    """An argparse type: a finite number from ``lo`` (``above``: greater than it) to ``hi``."""
+def number(lo: float, hi: float = math.inf, *, above: bool = False, below: bool = False):
+    """An argparse type: a finite number from ``lo`` (``above``: greater than it) to ``hi`` (``below``: less
+    than it)."""
     def parse(text: str) -> float:
         try:
             v = float(text)
         except ValueError:
             v = math.nan
-        if not (math.isfinite(v) and (v > lo if above else v >= lo) and v <= hi):
+        if not (math.isfinite(v) and (v > lo if above else v >= lo) and (v < hi if below else v <= hi)):
             span = f"above {lo:g}" if above else f"from {lo:g}"
-            raise argparse.ArgumentTypeError(f"{text!r}: expected a finite number {span}"
-                                             + (f" to {hi:g}" if math.isfinite(hi) else ""))
+            end = (f" and below {hi:g}" if below else f" to {hi:g}") if math.isfinite(hi) else ""
+            raise argparse.ArgumentTypeError(f"{text!r}: expected a finite number {span}{end}")
         return v
     return parse
 
@@ -90,6 +88,14 @@ def path(text: str) -> Path:
     if not text.strip():
         raise argparse.ArgumentTypeError(f"{text!r}: an empty path")
     return Path(text)
+
+
+def output(text: str) -> Path:
+    """An argparse type: a file to write (``-``: stdout). A name ending in ``/`` is a folder's: refused, not
+    read as the file without its slash (Path("out/") is Path("out"), which would be written as a file)."""
+    if text.endswith(("/", os.sep)) and text.strip():
+        raise argparse.ArgumentTypeError(f"{text!r}: ends in '/', a folder; give the file's name")
+    return path(text)
 
 
 #: An argparse type: a simulator seed (a unit's or the noise's), the range a station config's [sim]

@@ -1,9 +1,11 @@
 """compass-eol command line: one module per command, this one parses and maps errors to exit statuses.
 
-Exit status: 0 success; 1 a benchmark missed a requirement; 2 bad input,
+Exit status: 0 success; 1 a benchmark missed a requirement, or an internal
+error (a bug: one line, the traceback in the --log-file); 2 bad input,
 insufficient data or an unusable result (one line on stderr says which file,
 line, column or parameter and why); 3 a device of the fixture or a store
 failed (the line names the device and what it was doing); 130 interrupted.
+The status of an error is its class's ``exit_status`` (common/errors.py).
 ``run``: 0 PASS, 1 FAIL, 2 bad input or usage, 3 ERROR, 4 ABORTED (also a
 stop by SIGINT, SIGTERM or SIGHUP at any moment); with ``--loop`` the worst
 verdict of its units.
@@ -16,6 +18,8 @@ import os
 import sys
 
 from . import bench, demo, doctor, fit, init, line, panel, results, run, sim
+from compass_eol.common.errors import EXIT_BUG, CompassEolError, DeviceError, in_words
+
 from .common import Parser, UsageError
 from .exits import EXIT_ABORTED, EXIT_BAD_INPUT, EXIT_DEVICE, EXIT_FAIL, EXIT_INTERRUPTED, EXIT_OK  # noqa: F401
 
@@ -49,46 +53,61 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
-def _loaded(*names: tuple[str, str]) -> tuple[type, ...]:
-    """The exception classes (module, name) of the modules that were imported: one never imported
-    cannot have raised its error, and importing the store, the fixture and asyncio only to name their
-    errors would cost every command (an offline fit above all) about 60 ms."""
-    return tuple(getattr(sys.modules[m], n) for m, n in names if m in sys.modules)
-
-
 #: The optional extra that installs each import a command may need (pyproject.toml).
 EXTRAS = {"pymodbus": "station", "serial": "station", "can": "station", "cantools": "station",
           "msgpack": "station", "matplotlib": "station", "starlette": "panel", "uvicorn": "panel",
           "psycopg": "line", "selenium": "test"}
 
 
+def _first_line(e: BaseException) -> str:
+    text = str(e).strip()
+    return text.splitlines()[0] if text else type(e).__name__
+
+
 def _exit_status(e: Exception) -> int | None:
-    """The exit status for an error that reached the top, its one line printed; None: not ours."""
+    """The exit status for an error that reached the top, its one line printed; None: a bug (main says
+    so and logs the traceback). A CompassEolError's status is its ``exit_status`` (common/errors.py),
+    never chosen from a builtin base: a plain ValueError is a bug, not bad input."""
     if isinstance(e, ModuleNotFoundError) and (e.name or "").split(".")[0] in EXTRAS:
         top = e.name.split(".")[0]
         print(f"compass-eol: error: this command needs the {EXTRAS[top]!r} extra (no module {top!r}): "
               f"pip install 'compass-eol[{EXTRAS[top]}]'", file=sys.stderr)
         return EXIT_BAD_INPUT
-    if isinstance(
-        e, _loaded(("compass_eol.stations.offloop", "OffLoopTimeout"), ("compass_eol.fixture.errors", "FixtureError"))
-    ):
-        # a device or store that did not answer (an OffLoopTimeout is a TimeoutError, so an OSError)
-        print(f"compass-eol: device error: {e}", file=sys.stderr)
-        return EXIT_DEVICE
     if isinstance(e, BrokenPipeError):  # `... | head`: the reader has what it wanted; say nothing more
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return EXIT_OK
-    if isinstance(e, (ValueError, OSError)):
-        # CalibrationError, UsageError and MissingStoreError are ValueErrors; their messages name the culprit.
-        msg = str(e).splitlines()[0] if str(e) else type(e).__name__
-        if isinstance(e, OSError) and e.filename and str(e.filename) not in msg:
-            msg = f"{e.filename}: {msg}"
-        print(f"compass-eol: error: {msg}", file=sys.stderr)
+    if isinstance(e, CompassEolError) and e.exit_status != EXIT_BUG:
+        kind = "device error" if isinstance(e, DeviceError) else "error"
+        print(f"compass-eol: {kind}: {_first_line(e)}", file=sys.stderr)
+        return e.exit_status
+    if isinstance(e, OSError) and not isinstance(e, CompassEolError) and e.filename:
+        # a file the user named (a --station, a dataset): the file and the reason in words, exit 2
+        print(f"compass-eol: error: {e.filename}: {in_words(e, reading=True)}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    if isinstance(e, _loaded(("compass_eol.results.store", "StoreError"))):   # the store is there but cannot be used
-        print(f"compass-eol: error: {e}", file=sys.stderr)
-        return EXIT_DEVICE
     return None
+
+
+def _internal_error(e: BaseException, args) -> int:
+    """A bug: one line on the terminal, the traceback in the log file (--log-file) or, without one, on
+    stderr when asked for (--log-level debug, or COMPASS_EOL_DEBUG=1 for a command without log flags)."""
+    import logging
+    import traceback
+
+    from compass_eol.stations.logs import log_files
+    files = log_files()
+    line = f"compass-eol: internal error: {type(e).__name__}: {_first_line(e)}"
+    if files:
+        for h in files:
+            h.handle(logging.LogRecord("compass_eol.cli", logging.ERROR, __file__, 0, "internal error: %s",
+                                       (line,), (type(e), e, e.__traceback__)))
+        print(f"{line}; the traceback is in {files[0].baseFilename}", file=sys.stderr)
+    elif getattr(args, "log_level", None) == "debug" or os.environ.get("COMPASS_EOL_DEBUG"):
+        print(line, file=sys.stderr)
+        traceback.print_exception(e, file=sys.stderr)
+    else:
+        how = "--log-level debug" if hasattr(args, "log_level") else "COMPASS_EOL_DEBUG=1"
+        print(f"{line}; run it again with {how} to see the traceback", file=sys.stderr)
+    return EXIT_BUG
 
 
 def _log_setup(args) -> None:
@@ -124,9 +143,7 @@ def main(argv: list[str] | None = None, stop=None) -> int:
         return EXIT_INTERRUPTED
     except Exception as e:
         code = _exit_status(e)
-        if code is None:
-            raise
-        return code
+        return _internal_error(e, args) if code is None else code
 
 
 if __name__ == "__main__":

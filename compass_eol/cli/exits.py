@@ -1,3 +1,11 @@
-"""Exit statuses of every command (README: Exit status)."""
+"""Exit statuses of every command (README: Exit status); one definition, common/errors.py's."""
 
-EXIT_OK, EXIT_FAIL, EXIT_BAD_INPUT, EXIT_DEVICE, EXIT_ABORTED, EXIT_INTERRUPTED = 0, 1, 2, 3, 4, 130
+from compass_eol.common.errors import (  # noqa: F401
+    EXIT_ABORTED,
+    EXIT_BAD_INPUT,
+    EXIT_BUG,
+    EXIT_DEVICE,
+    EXIT_FAIL,
+    EXIT_INTERRUPTED,
+    EXIT_OK,
+)

@@ -9,7 +9,7 @@ from pathlib import Path
 
 from compass_eol.common.fileio import summary_stream
 
-from .common import EXIT_OK, UNIT_KINDS, UsageError, integer, number, seed
+from .common import EXIT_OK, UNIT_KINDS, UsageError, integer, number, output, seed
 
 
 def _field_args(p: argparse.ArgumentParser) -> None:
@@ -116,10 +116,13 @@ def add_parser(sub) -> None:
     p.add_argument("dataset", type=Path, help="the dataset CSV (docs/formats.md), its field from its sidecar "
                    "(NAME.json); - reads it from stdin, which has no sidecar: give the field with the flags below")
     p.add_argument("--method", required=True, choices=("dynamic", "multiposition", "ellipsoid"))
-    p.add_argument("-o", "--output", required=True, type=Path, help="parameters JSON to write")
-    p.add_argument("--p", type=int, default=2, help="dynamic model: past raw samples a_0..a_p (default 2)")
-    p.add_argument("--q", type=int, default=1, help="dynamic model: past outputs b_1..b_q (default 1)")
-    p.add_argument("--max-spectral-radius", type=float, default=0.95, help="stability limit (default 0.95)")
+    p.add_argument("-o", "--output", required=True, type=output, help="parameters JSON to write")
+    p.add_argument("--p", type=integer(0, 8), default=2, help="dynamic model: past raw samples a_0..a_p, 0 to 8 "
+                   "(default 2)")
+    p.add_argument("--q", type=integer(0, 4), default=1, help="dynamic model: past outputs b_1..b_q, 0 to 4 "
+                   "(default 1)")
+    p.add_argument("--max-spectral-radius", type=number(0.0, 1.0, above=True, below=True), default=0.95,
+                   help="stability limit, above 0 and below 1 (default 0.95)")
     p.add_argument("--no-validate", action="store_true", help="skip leave-one-pose-out validation")
     _field_args(p)
     p.set_defaults(func=cmd_fit)
@@ -131,7 +134,7 @@ def add_parser(sub) -> None:
     p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser("simulate", help="write a simulated five-pose calibration dataset")
-    p.add_argument("-o", "--output", required=True, type=Path)
+    p.add_argument("-o", "--output", required=True, type=output)
     p.add_argument("--unit", default="good", choices=UNIT_KINDS)
     p.add_argument("--unit-seed", type=seed, default=1)
     p.add_argument("--seed", type=seed, default=0, help="run seed: start headings and noise")

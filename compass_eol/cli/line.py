@@ -8,7 +8,7 @@ import re
 import sys
 from pathlib import Path
 
-from .common import UsageError, integer, path
+from .common import UsageError, integer, output, path
 
 URL_ENV = "COMPASS_EOL_LINE_STORE"
 TOKEN_ENV = "COMPASS_EOL_LINE_TOKEN"
@@ -34,7 +34,7 @@ def add_parser(sub) -> None:
                    "06:00,14:00,22:00)")
     p.add_argument("--hours", type=integer(1, 168), default=24, help="the window of the yields and the Pareto, "
                    "hours (default 24, 1 to 168)")
-    p.add_argument("--url-file", type=path, help="write the dashboard's URL here once it listens (0600; removed "
+    p.add_argument("--url-file", type=output, help="write the dashboard's URL here once it listens (0600; removed "
                    "when it stops)")
     p.set_defaults(func=cmd_line)
 

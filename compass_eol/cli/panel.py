@@ -6,7 +6,7 @@ import os
 import sys
 from pathlib import Path
 
-from .common import SEED_MAX, UNIT_KINDS, UsageError, log_args, path, seed, sim_options, time_scale
+from .common import SEED_MAX, UNIT_KINDS, UsageError, log_args, output, path, seed, sim_options, time_scale
 
 
 def add_parser(sub) -> None:
@@ -22,7 +22,7 @@ def add_parser(sub) -> None:
     p.add_argument("--engineering", action="store_true",
                    help="run a recipe the station does not accept in production: every unit marked ENGINEERING, "
                    "never in yield")
-    p.add_argument("--url-file", type=path, help="write the panel's URL here once it listens (for scripts; "
+    p.add_argument("--url-file", type=output, help="write the panel's URL here once it listens (for scripts; "
                    "removed when the panel stops)")
     p.add_argument("--endpoints", type=path, help="a running `compass-eol sim`'s endpoints file")
     p.add_argument("--data-dir", type=path, help="override the station's data directory")
@@ -39,7 +39,7 @@ def add_screenshots_parser(sub) -> None:
     p = sub.add_parser("screenshots", help="photograph the panel in each state (headless Chromium, simulated "
                        "station) for docs/panel.md")
     p.add_argument("--out", type=Path, default=Path("docs/panel"), help="folder for the PNGs (default docs/panel)")
-    p.add_argument("--update", type=Path, metavar="FILE", help="rewrite the gallery section of FILE (docs/panel.md)")
+    p.add_argument("--update", type=output, metavar="FILE", help="rewrite the gallery section of FILE (docs/panel.md)")
     p.set_defaults(func=cmd_screenshots)
 
 

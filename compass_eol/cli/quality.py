@@ -6,7 +6,7 @@ from pathlib import Path
 
 from compass_eol.common.fileio import summary_stream
 
-from .common import UsageError
+from .common import UsageError, output
 
 
 def add_parsers(rs, window) -> None:
@@ -19,7 +19,7 @@ def _add_suspects(rs) -> None:
     s = rs.add_parser("suspects", help="after a failed golden check or a drift alarm: the units judged on the "
                                        "station since its last good check; --review records who decided what")
     s.add_argument("--station-id", help="the station (default: the station config's)")
-    s.add_argument("--csv", help="also write the list as CSV to this file (- for stdout)")
+    s.add_argument("--csv", type=output, help="also write the list as CSV to this file (- for stdout)")
     s.add_argument("--review", action="store_true", help="record the review of a failed check's suspect list")
     s.add_argument("--run", help="--review: the failed check's run id (default: the oldest one not reviewed)")
     s.add_argument("--by", help="--review: who reviewed the list")
@@ -68,7 +68,7 @@ def _add_grr(rs, window) -> None:
                    "0.05, Minitab's default alpha to remove it; AIAG texts often use 0.25)")
     s.add_argument("--method", choices=("anova", "range"), default="anova",
                    help="type 3: ANOVA (default) or the range method (sigma = mean range / d2)")
-    s.add_argument("-o", "--output", type=Path, help="write the study as an HTML page with its plot")
+    s.add_argument("-o", "--output", type=output, help="write the study as an HTML page with its plot")
     window(s)
     s.add_argument("--station-id", help="only this station's runs")
 

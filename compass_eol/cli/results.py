@@ -4,15 +4,15 @@ from __future__ import annotations
 
 import csv
 import json
-import sys
 import os
+import sys
 from pathlib import Path
 
-
+from compass_eol.common.errors import BadInputError
 from compass_eol.common.fileio import summary_stream
 from compass_eol.results.record import FINAL, Mode, run_kind
 
-from .common import integer
+from .common import integer, output
 
 #: --limit: the newest runs listed at most (a line's store holds millions).
 MAX_LIST = 10 ** 8
@@ -37,14 +37,14 @@ def add_parser(sub) -> None:
     s.add_argument("--json", action="store_true", help="one JSON object per run, one per line")
     s = rs.add_parser("report", help="write a run's HTML report (and its record as JSON)")
     s.add_argument("run", help="run id (or a unique prefix), or a serial number (its latest run)")
-    s.add_argument("-o", "--output", required=True, type=Path)
-    s.add_argument("--json", type=Path, help="also write the record as JSON here")
+    s.add_argument("-o", "--output", required=True, type=output)
+    s.add_argument("--json", type=output, help="also write the record as JSON here")
     s = rs.add_parser("export", help="one row per run per measurement (long form, for a statistics tool), or one "
                                      "OpenHTF-style JSON test record per run")
     to = s.add_mutually_exclusive_group(required=True)
-    to.add_argument("--csv", type=Path)
+    to.add_argument("--csv", type=output)
     to.add_argument("--openhtf", type=Path, metavar="DIR", help="one OpenHTF-style JSON record per run, RUN_ID.json")
-    to.add_argument("--junit", type=Path, metavar="FILE", help="a JUnit XML report (one testsuite per station, "
+    to.add_argument("--junit", type=output, metavar="FILE", help="a JUnit XML report (one testsuite per station, "
                     "one testcase per run); - for stdout")
     _window(s)
     s.add_argument("--station-id")
@@ -52,7 +52,7 @@ def add_parser(sub) -> None:
                                       "Pp/Ppk), trends per unit, each station's control charts")
     _window(s)
     s.add_argument("--station-id")
-    s.add_argument("-o", "--output", type=Path, help="also write the summary as an HTML page with its charts")
+    s.add_argument("-o", "--output", type=output, help="also write the summary as an HTML page with its charts")
     from .quality import add_parsers as add_quality_parsers
     from .studies import add_parsers as add_study_parsers
     add_quality_parsers(rs, _window)
@@ -98,7 +98,7 @@ def _store(args):
     st = load_station(args.station)
     if args.line:
         if not st.line_store:
-            raise ValueError(f"{args.station}: results.line_store is not set")
+            raise BadInputError(f"{args.station}: results.line_store is not set")
         return open_store(st.line_store)
     return open_store(st.store_path, create=False)
 
@@ -117,7 +117,7 @@ def sync(args) -> int:
                          "store (its data_dir's results.sqlite)")
     st = load_station(args.station)
     if not st.line_store:
-        raise ValueError(f"{args.station}: results.line_store is not set: nothing to sync to")
+        raise BadInputError(f"{args.station}: results.line_store is not set: nothing to sync to")
     w = ResultsWriter(args.store or st.store_path, st.line_store, create=False)
     try:
         done, left = w.sync(force=True)
@@ -160,7 +160,7 @@ def _row(r: dict) -> str:
 def show(store, args) -> int:
     hist = store.history(args.serial)
     if not hist:
-        raise ValueError(f"{store.name}: no runs of serial {args.serial!r}")
+        raise BadInputError(f"{store.name}: no runs of serial {args.serial!r}")
     print(f"{args.serial}: {len(hist)} run(s)")
     for r in hist:
         print("  " + _row(r))
@@ -209,7 +209,7 @@ def _find(store, key: str) -> dict:
     if doc is None:
         hist = store.history(key)
         if not hist:
-            raise ValueError(f"{store.name}: no run or serial {key!r}")
+            raise BadInputError(f"{store.name}: no run or serial {key!r}")
         doc = store.record(hist[-1]["run_id"])
     return doc
 
@@ -314,14 +314,14 @@ def _export_openhtf(docs: list[dict], out: Path) -> int:
     from compass_eol.common.fileio import atomic_write_text
     from compass_eol.results.openhtf import to_openhtf
     if out.exists() and not out.is_dir():
-        raise ValueError(f"--openhtf {out}: not a directory")
+        raise BadInputError(f"--openhtf {out}: not a directory")
     out.mkdir(parents=True, exist_ok=True)
     n = 0
     for d in docs:
         if d["verdict"] == "INCOMPLETE":
             continue
         if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._-]{0,127}", d["run_id"]):
-            raise ValueError(f"run id {d['run_id']!r}: not a safe file name; nothing more exported")
+            raise BadInputError(f"run id {d['run_id']!r}: not a safe file name; nothing more exported")
         atomic_write_text(out / f"{d['run_id']}.json", json.dumps(to_openhtf(d), indent=1) + "\n")
         n += 1
     print(f"{n} OpenHTF record(s) of {len(docs)} run(s) -> {out}", file=sys.stderr)

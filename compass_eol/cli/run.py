@@ -122,7 +122,12 @@ def _golden_ready(opts: RunOptions, cfg) -> None:
     if opts.loop or cfg.fixture.multi:
         raise UsageError("--golden and --characterise run one golden unit: not with --loop or a multi-slot station")
     unit = cfg.quality.golden.unit(opts.serial) if opts.serial else None
-    if unit is not None and not unit.baseline and not opts.characterise:
+    if unit is None:                # refused once, here, naming the flag given: not once per --characterise run
+        flag = "--characterise" if opts.characterise else "--golden"
+        names = ", ".join(u.serial for u in cfg.quality.golden.units) or "none"
+        raise UsageError(f"{flag} needs --serial of a golden unit of {cfg.station_id} ({cfg.path}: golden.units: "
+                         f"{names})")
+    if not unit.baseline and not opts.characterise:
         raise UsageError(f"golden unit {opts.serial} has no baseline yet ({cfg.path}: golden.units): characterise "
                          f"it first: {program()} run --characterise 25 --serial {opts.serial} ...")
 
@@ -193,7 +198,8 @@ def _cycles(opts: RunOptions, prod, first, kept: list, stop) -> int:
             for _ in range(opts.repeat):
                 if stop.requested:
                     break
-                _cycle(opts, prod, RunRequest(units, opts.mode, opts.operator), tally, kept, stop)
+                if not _cycle(opts, prod, RunRequest(units, opts.mode, opts.operator), tally, kept, stop):
+                    break               # refused: the same unit again (--repeat) would be refused again
             if not opts.loop:
                 break
     except StopRequested:               # at a prompt: the station idle and safe
@@ -233,8 +239,9 @@ def _silence() -> None:
     os.close(null)
 
 
-def _cycle(opts: RunOptions, prod, request, tally: Counter, kept: list, stop) -> None:
-    """One cycle: the units' gates, the operator's steps, the run, a verdict line per unit (its record kept)."""
+def _cycle(opts: RunOptions, prod, request, tally: Counter, kept: list, stop) -> bool:
+    """One cycle: the units' gates, the operator's steps, the run, a verdict line per unit (its record kept).
+    False if no unit of it could be run (every one refused at its gates)."""
     import asyncio                      # here: importing it costs every other command (an offline fit) ~60 ms
     multi = prod.station.fixture.multi
     adm = asyncio.run(prod.admit(request))
@@ -247,10 +254,10 @@ def _cycle(opts: RunOptions, prod, request, tally: Counter, kept: list, stop) ->
         print(f"compass-eol: {adm.no_sync}", flush=True)
         tally["REFUSED"] += 1
     if not adm.runnable:
-        return
+        return False
     _confirm_prompts(prod.station.recipe, opts.wait_prompts, stop)
     if stop.requested:                  # asked while the gates were asked: nothing has moved, nothing is run
-        return
+        return True
     outcomes = asyncio.run(prod.run(adm))
     for u in outcomes:
         if u.result is None:
@@ -269,6 +276,7 @@ def _cycle(opts: RunOptions, prod, request, tally: Counter, kept: list, stop) ->
     if multi:
         print("cycle: " + "; ".join(f"slot {u.slot} {u.result.record.serial}: {u.result.record.verdict}"
                                     if u.result else f"slot {u.slot}: WRONG UNIT" for u in outcomes), flush=True)
+    return True
 
 
 def _ask_units(cfg, stop) -> dict[int, str | None] | None:

@@ -6,8 +6,7 @@ import json
 import sys
 from pathlib import Path
 
-from .common import (EXIT_OK, SEED_MAX, UNIT_KINDS, UsageError, log_args, path, positive, seed, sim_options,
-                     time_scale)
+from .common import EXIT_OK, SEED_MAX, UNIT_KINDS, UsageError, log_args, output, positive, seed, sim_options, time_scale
 
 
 def cmd_sim(args) -> int:
@@ -81,7 +80,7 @@ def add_parser(sub) -> None:
     p.add_argument(
         "--station", required=True, help="station config with a [sim] table: a shipped name (sim, sim4) or a path"
     )
-    p.add_argument("--endpoints", type=path, default=Path("sim-endpoints.json"),
+    p.add_argument("--endpoints", type=output, default=Path("sim-endpoints.json"),
                    help="where to write the ports opened (default sim-endpoints.json)")
     p.add_argument("--time-scale", type=time_scale, help="fixture seconds per wall second")
     p.add_argument("--unit-kind", choices=UNIT_KINDS)

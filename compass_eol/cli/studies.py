@@ -6,7 +6,7 @@ from pathlib import Path
 
 from compass_eol.common.fileio import summary_stream
 
-from .common import integer
+from .common import integer, output
 
 
 def add_parsers(rs, window) -> None:
@@ -32,7 +32,7 @@ def _common(s, window, mode: bool = True) -> None:
     if mode:
         s.add_argument("--mode", choices=("production", "engineering", "golden", "any"), default="production")
     s.add_argument("--station-id", help="the station (a study is of one station)")
-    s.add_argument("-o", "--output", type=Path, help="also write the study as an HTML page")
+    s.add_argument("-o", "--output", type=output, help="also write the study as an HTML page")
     window(s)
 
 

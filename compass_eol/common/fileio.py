@@ -25,11 +25,9 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
+from .errors import InputError, WriteError  # noqa: F401  (InputError: every reader imports it from here)
+
 STDIO = "-"
-
-
-class InputError(ValueError):
-    """An input file cannot be read as one: the message names the file and the reason."""
 
 
 def is_stdio(path) -> bool:
@@ -39,12 +37,23 @@ def is_stdio(path) -> bool:
 def atomic_write_text(path: str | os.PathLike, text: str, mode: int = 0o644) -> os.stat_result | None:
     """Write ``text`` to ``path`` (see the module's rules); on any failure ``path`` is untouched. ``mode``
     0o600 for a secret: the file never exists with wider permissions, not even for a moment. Returns the
-    regular file written (for ``remove_written``), None for stdout, a device or a FIFO."""
+    regular file written (for ``remove_written``), None for stdout, a device or a FIFO. A write that fails
+    is a WriteError naming ``path`` (an OSError with the cause's errno: a full disk is still ENOSPC)."""
     if is_stdio(path):
         sys.stdout.write(text)
         sys.stdout.flush()
         return None
-    path = Path(path)
+    named = path
+    try:
+        return _atomic_write(Path(path), text, mode)
+    except OSError as e:
+        if isinstance(e, WriteError):
+            raise
+        # the path the user named and the reason in words: never the temporary file's name, never errno's
+        raise WriteError(named, e) from e
+
+
+def _atomic_write(path: Path, text: str, mode: int) -> os.stat_result | None:
     try:
         st = os.stat(path)                      # follows a symlink to what it names
     except FileNotFoundError:

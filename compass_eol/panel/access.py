@@ -28,6 +28,7 @@ from dataclasses import dataclass
 from http.cookies import SimpleCookie
 from urllib.parse import parse_qs
 
+from compass_eol.common.errors import BadInputError
 from compass_eol.common.fileio import InputError, read_line
 
 COOKIE = "compass_eol_panel"
@@ -36,7 +37,7 @@ STALE_CSRF = "missing or wrong X-CSRF-Token (fetch /api/session: the panel may h
 LOOPBACK_NAMES = ("localhost",)
 
 
-class AccessError(ValueError):
+class AccessError(BadInputError, ValueError):
     """The panel cannot be served as asked (a public bind without a token, an unreadable token file)."""
 
 

@@ -9,11 +9,13 @@ from __future__ import annotations
 import os
 import shutil
 
+from compass_eol.common.errors import BadInputError
+
 CHROMIUM = ("chromium", "chromium-browser", "google-chrome")
 DRIVER = ("chromedriver", "chromium-driver")
 
 
-class BrowserMissing(RuntimeError):
+class BrowserMissing(BadInputError, RuntimeError):
     """No Chromium or no chromedriver on this machine (Debian: apt install chromium chromium-driver)."""
 
 

@@ -9,6 +9,8 @@ import os
 import socket
 from pathlib import Path
 
+from compass_eol.common.errors import InputError
+
 TOKEN_ENV = "COMPASS_EOL_PANEL_TOKEN"
 
 
@@ -36,7 +38,7 @@ def tls_files(st) -> tuple[str, str] | None:
     for key, name in (("tls_cert", st.panel.tls_cert), ("tls_key", st.panel.tls_key)):
         f = Path(name) if Path(name).is_absolute() else base / name
         if not f.is_file():
-            raise ValueError(f"{st.path}: panel.{key}: {f}: no such file")
+            raise InputError(f"{st.path}: panel.{key}: {f}: no such file")
         files.append(str(f))
     return files[0], files[1]
 

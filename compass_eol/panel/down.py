@@ -26,20 +26,21 @@ import logging
 import os
 from pathlib import Path
 
+from compass_eol.common.errors import BadInputError
 from compass_eol.common.fileio import InputError, read_line
 from compass_eol.fixture.probe import Check
 from compass_eol.results.record import utc_now
 from compass_eol.stations.attention import Attention, Need
 from compass_eol.stations.heartbeat import StationState
+from compass_eol.stations.offloop import Job, off_loop
 from compass_eol.stations.runstore import CutShort, cut_short
 from compass_eol.stations.service import FixtureReading
-from compass_eol.stations.offloop import Job, off_loop
 
 from .access import MAX_SECRET_FILE_BYTES
 from .i18n import english
 from .seat import SeatRefused
-from .truth import POLL_S, FixtureWatch, StartButton, recovery
 from .technician import AccessPolicy, Caller, EventKind, EventLog, Technician
+from .truth import POLL_S, FixtureWatch, StartButton, recovery
 
 PIN_ENV = "COMPASS_EOL_TECHNICIAN_PIN"
 DOWN = "down"
@@ -58,7 +59,7 @@ _DEVICE_WORDS = (("azimuth", "device.turntable"), ("pitch", "device.tilt"), ("ro
                  ("reference", "device.reference"))
 
 
-class PinError(ValueError):
+class PinError(BadInputError, ValueError):
     """The technician PIN cannot be read (the panel then has no technician role)."""
 
 

@@ -4,11 +4,13 @@ broken panel fails instead of hanging."""
 
 from __future__ import annotations
 
+from compass_eol.common.errors import DeviceError
+
 WAIT_S = 120
 ESCAPE, ENTER, F2 = "\ue00c", "\ue007", "\ue032"
 
 
-class PageTimeout(RuntimeError):
+class PageTimeout(DeviceError, RuntimeError):
     """The page never showed what a step waited for."""
 
 

@@ -15,13 +15,26 @@ import tempfile
 import time
 from pathlib import Path
 
+from compass_eol.common.errors import InputError
 from compass_eol.sim.faults import parse_fault
 
 from .browser import chromium
 from .down import PIN_ENV
 from .harness import PanelThread
-from .pagedriver import ENTER, ESCAPE, claim, confirm_steps, js, key, next_unit, scan, start_motion, state_is, \
-    type_serial, wait
+from .pagedriver import (
+    ENTER,
+    ESCAPE,
+    claim,
+    confirm_steps,
+    js,
+    key,
+    next_unit,
+    scan,
+    start_motion,
+    state_is,
+    type_serial,
+    wait,
+)
 
 #: The smallest bench monitor the layout is made for (tests/test_panel_screens.py checks it).
 SIZE = (1280, 720)
@@ -204,5 +217,5 @@ def update_doc(doc: Path, body: str) -> None:
     block = ("<!-- BEGIN screenshots -->\nTaken with `compass-eol screenshots` (headless Chromium, the simulated "
              f"station, recipes/fast.toml, at 1280x720).\n\n{body}\n<!-- END screenshots -->")
     if not pat.search(text):
-        raise ValueError(f"{doc}: no <!-- BEGIN screenshots --> ... <!-- END screenshots --> section")
+        raise InputError(f"{doc}: no <!-- BEGIN screenshots --> ... <!-- END screenshots --> section")
     atomic_write_text(doc, pat.sub(lambda _: block, text))

@@ -23,12 +23,13 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from compass_eol.common.errors import BadInputError
 from compass_eol.results.record import utc_now
 
 log = logging.getLogger(__name__)
 
 
-class SeatRefused(Exception):
+class SeatRefused(BadInputError):
     def __init__(self, status: int, message: str):
         super().__init__(message)
         self.status = status

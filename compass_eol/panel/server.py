@@ -17,6 +17,7 @@ import threading
 
 import uvicorn
 
+from compass_eol.common.errors import UsageError, in_words
 from compass_eol.stations.signals import SIGNALS
 
 from .control import PanelControl
@@ -30,9 +31,9 @@ def bind_socket(host: str, port: int) -> socket.socket:
     try:
         sock.bind((host, port))
         sock.listen(128)
-    except OSError:
+    except OSError as e:
         sock.close()
-        raise
+        raise UsageError(f"--bind {host}:{port}: {in_words(e)}") from e
     sock.set_inheritable(True)
     return sock
 

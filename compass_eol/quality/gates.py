@@ -28,8 +28,9 @@ from __future__ import annotations
 import datetime as dt
 from dataclasses import dataclass, field
 
-from compass_eol.results.store import open_store
+from compass_eol.common.errors import BadInputError
 from compass_eol.results.record import Mode
+from compass_eol.results.store import open_store
 
 from .config import QualityConfig
 from .drift import StationChart, alarm_line, charts_of
@@ -38,7 +39,7 @@ from .golden import GOLDEN_FAIL, GOLDEN_PASS, refusal
 PRODUCTION, ENGINEERING, GOLDEN = Mode.PRODUCTION, Mode.ENGINEERING, Mode.GOLDEN
 
 
-class GateRefused(ValueError):
+class GateRefused(BadInputError, ValueError):
     """A run the station must not start; the message says why and what to do."""
 
 
@@ -62,7 +63,7 @@ def check(cfg, recipe, serial: str | None, mode: str, now: dt.datetime | None = 
     if mode == GOLDEN:
         if serial is None or q.golden.unit(serial) is None:
             names = ", ".join(u.serial for u in q.golden.units) or "none"
-            raise GateRefused(f"--golden needs --serial of a golden unit of {cfg.station_id} "
+            raise GateRefused(f"a golden-mode run needs the serial of a golden unit of {cfg.station_id} "
                               f"({cfg.path}: golden.units: {names})")
         return gate
     golden_unit = refusal(cfg, serial) if serial is not None else None

@@ -23,14 +23,16 @@ import subprocess
 import urllib.error
 import urllib.request
 
+from compass_eol.common.errors import BadInputError, DeviceError
+
 from .config import Hook
 
 
-class HookRefused(ValueError):
+class HookRefused(BadInputError, ValueError):
     """The line refused the unit (exit 2)."""
 
 
-class HookDown(OSError):
+class HookDown(DeviceError, OSError):
     """The hook could not say yes or no: an ERROR before motion (exit 3)."""
 
 

@@ -34,6 +34,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import stats
 
+from compass_eol.common.errors import BadInputError
+
 #: Interaction p-value above which it is pooled into repeatability: Minitab's "alpha to remove interaction
 #: term" default (AIAG texts often use 0.25).
 POOL_ALPHA = 0.05
@@ -45,7 +47,7 @@ NDC_MAX = 100
 D2 = {2: 1.128, 3: 1.693, 4: 2.059, 5: 2.326}
 
 
-class StudyError(ValueError):
+class StudyError(BadInputError, ValueError):
     """The data cannot make the study asked for; the message says why."""
 
 

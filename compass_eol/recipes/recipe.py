@@ -15,6 +15,7 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
+from compass_eol.common.errors import BadInputError
 from compass_eol.common.fileio import InputError, read_bytes
 from compass_eol.common.shipped import missing, resolve
 from compass_eol.common.toml_table import TomlTable, read_toml
@@ -59,7 +60,7 @@ PICTURE_TYPES = {".png": "image/png", ".jpg": "image/jpeg", ".jpeg": "image/jpeg
 MAX_PICTURE_BYTES = 2_000_000
 
 
-class RecipeError(ValueError):
+class RecipeError(BadInputError, ValueError):
     """A recipe file is wrong; the message names the file and the key."""
 
 

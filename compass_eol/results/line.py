@@ -21,6 +21,8 @@ import datetime as dt
 import re
 from dataclasses import dataclass
 
+from compass_eol.common.errors import UsageError
+
 #: A heartbeat older than this many of the station's intervals means the station is gone.
 MISSED_BEATS = 2.0
 PRODUCTION = "(r.mode IS NULL OR r.mode = 'production')"
@@ -126,11 +128,11 @@ class Shifts:
         for part in text.split(","):
             m = re.fullmatch(r"\s*(\d{1,2}):00\s*", part)
             if not m or int(m.group(1)) > 23:
-                raise ValueError(f"--shifts {text!r}: expected local start hours like 06:00,14:00,22:00 "
+                raise UsageError(f"--shifts {text!r}: expected local start hours like 06:00,14:00,22:00 "
                                  "(shifts start on the hour)")
             hours.append(int(m.group(1)))
         if len(set(hours)) != len(hours):
-            raise ValueError(f"--shifts {text!r}: a start hour is given twice")
+            raise UsageError(f"--shifts {text!r}: a start hour is given twice")
         return cls(tuple(sorted(hours)))
 
     def of(self, local: dt.datetime) -> str:

@@ -16,6 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from compass_eol.common.errors import UsageError
+
 UNIT_VERDICTS = ("PASS", "FAIL")          # about the unit
 STATION_VERDICTS = ("ERROR", "ABORTED")   # about the station or the operator
 #: Fewest units a trend is computed over; with fewer, it is not shown.
@@ -24,14 +26,14 @@ _DATE = re.compile(r"\d{4}-\d{2}-\d{2}")
 
 
 def parse_instant(text: str, what: str, end_of_day: bool = False) -> str:
-    """``text`` as the stored UTC form; ValueError naming ``what`` if it is not ISO 8601.
+    """``text`` as the stored UTC form; UsageError (a ValueError) naming ``what`` if it is not ISO 8601.
 
     ``end_of_day``: a bare date means the end of that day (for --until), not its start."""
     s = (text or "").strip()
     try:
         t = dt.datetime.fromisoformat(s)
     except ValueError:
-        raise ValueError(f"{what} {text!r}: not an ISO 8601 date or time (e.g. 2026-12-14, 2026-12-14T21:36, "
+        raise UsageError(f"{what} {text!r}: not an ISO 8601 date or time (e.g. 2026-12-14, 2026-12-14T21:36, "
                          "2026-12-14T20:36Z, 2026-12-14T21:36+01:00)") from None
     if _DATE.fullmatch(s) and end_of_day:
         t += dt.timedelta(days=1)

@@ -17,6 +17,8 @@ import threading
 import zlib
 from pathlib import Path
 
+from compass_eol.common.errors import EXIT_BAD_INPUT, BadInputError, StoreUnusableError
+
 from . import series_codec
 from .record import Mode, Outcome, RunRecord
 from .record_zdict import ZDICT
@@ -140,16 +142,21 @@ SUMMARY_COLUMNS = ("run_id", "serial", "station_id", "started_utc", "verdict", "
 MODES = tuple(Mode)
 
 
-class StoreError(Exception):
-    """The store cannot be reached or used; the message names it."""
+class StoreError(StoreUnusableError):
+    """The store cannot be reached or used; the message names it (exit 3)."""
 
 
-class MissingStoreError(StoreError, ValueError):
-    """A store asked for by path does not exist (bad input, not a failure of the store)."""
+class MissingStoreError(StoreError, BadInputError, ValueError):
+    """A store asked for by path does not exist (bad input, not a failure of the store: exit 2). A
+    StoreError too, for the callers that catch every store problem."""
+
+    exit_status = EXIT_BAD_INPUT
 
 
-class AmbiguousRunError(StoreError, ValueError):
+class AmbiguousRunError(StoreError, BadInputError, ValueError):
     """A run-id prefix that more than one run starts with (bad input: exit 2)."""
+
+    exit_status = EXIT_BAD_INPUT
 
 
 def like_prefix(text: str) -> str:

@@ -18,20 +18,20 @@ MAX_ENDPOINTS_BYTES = 1 << 20
 
 def load_endpoints(path: str | Path) -> dict:
     if not Path(path).exists():
-        raise ValueError(f"{path}: no endpoints file (is `compass-eol sim` running?)")
+        raise InputError(f"{path}: no endpoints file (is `compass-eol sim` running?)")
     try:
         ep = json.loads(read_text(path, MAX_ENDPOINTS_BYTES, "endpoints file", regular=True))
     except InputError as e:
-        raise ValueError(str(e)) from None
+        raise InputError(str(e)) from None
     except json.JSONDecodeError as e:
-        raise ValueError(f"{path}: not JSON: {e}") from None
+        raise InputError(f"{path}: not JSON: {e}") from None
     if not isinstance(ep, dict) or ep.get("format") != ENDPOINTS_FORMAT:
-        raise ValueError(f"{path}: not a {ENDPOINTS_FORMAT} file")
+        raise InputError(f"{path}: not a {ENDPOINTS_FORMAT} file")
     for key, typ in (("time_scale", (int, float)), ("lines", dict), ("reference", dict)):
         if not isinstance(ep.get(key), typ):
-            raise ValueError(f"{path}: {key}: missing or malformed (is it a running simulator's file?)")
+            raise InputError(f"{path}: {key}: missing or malformed (is it a running simulator's file?)")
     if not isinstance(ep.get("slots") or ep.get("compass"), (list, dict)):
-        raise ValueError(f"{path}: compass: missing or malformed (is it a running simulator's file?)")
+        raise InputError(f"{path}: compass: missing or malformed (is it a running simulator's file?)")
     return ep
 
 
@@ -46,7 +46,7 @@ def with_endpoints(cfg: FixtureConfig, ep: dict) -> FixtureConfig:
     ref = rep(cfg.reference, serial=rep(cfg.reference.serial, port=ep["reference"]["port"]))
     slots = ep.get("slots") or [{"compass": ep["compass"]}]
     if cfg.slots and len(slots) != len(cfg.slots):
-        raise ValueError(f"the simulator serves {len(slots)} slot(s), the station config has {len(cfg.slots)}")
+        raise InputError(f"the simulator serves {len(slots)} slot(s), the station config has {len(cfg.slots)}")
     placed = tuple(rep(s, compass=_compass(s.compass, e["compass"])) for s, e in zip(cfg.slots, slots, strict=False))
     comp = placed[cfg.sync_slot - 1].compass if placed else _compass(cfg.compass, ep["compass"])
     return rep(cfg, lines=lines, reference=ref, compass=comp, slots=placed)

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from compass_eol.calibration.field import LocalField
+from compass_eol.common.errors import BadInputError
 from compass_eol.fixture.config import (
     CAN_INTERFACES,
     INPUT_KINDS,
@@ -43,7 +44,7 @@ MAX_BAUD = 4_000_000
 MAX_SLOTS = 16
 
 
-class ConfigError(ValueError):
+class ConfigError(BadInputError, ValueError):
     """A station config file is wrong; the message names the file and the key."""
 
 

@@ -32,6 +32,7 @@ import logging
 import time
 from collections.abc import Callable
 
+from compass_eol.common.errors import BadInputError
 from compass_eol.fixture.config import FixtureConfig, SlotConfig
 from compass_eol.fixture.protocol import compass_eol as compass_protocol
 from compass_eol.recipes.recipe import Recipe
@@ -62,7 +63,7 @@ log = logging.getLogger(__name__)
 SETTLE_ASK_S = 10.0
 
 
-class WrongUnit(ValueError):
+class WrongUnit(BadInputError, ValueError):
     """The unit on the fixture is not the one entered; nothing was stored."""
 
 

@@ -119,3 +119,9 @@ def setup(level: str | None, log_file: Path | None) -> None:
             err.setLevel(logging.WARNING)       # the file has the rest; the terminal keeps the operator's lines
     root.addHandler(err)
     logging.getLogger("pymodbus").setLevel(logging.CRITICAL)     # its own words; ours name the device
+
+
+def log_files() -> list[LogFile]:
+    """The log files the root logger writes to (none without --log-file, or once one failed): where a
+    command's internal error puts its traceback (cli/entry.py)."""
+    return [h for h in logging.getLogger().handlers if isinstance(h, LogFile) and not h.failed]

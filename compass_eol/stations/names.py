@@ -10,11 +10,13 @@ from __future__ import annotations
 
 import re
 
+from compass_eol.common.errors import BadInputError
+
 _SERIAL = re.compile(r"[A-Za-z0-9_-][A-Za-z0-9._-]{0,63}")
 _OPERATOR = re.compile(r"[A-Za-z0-9 ._@-]{0,64}")
 
 
-class BadNameError(ValueError):
+class BadNameError(BadInputError, ValueError):
     """A name from outside is not acceptable; the message says which and why (escaped). ``key`` and ``params``
     say it again for a front end that speaks the operator's language (the panel's catalogue)."""
 

@@ -14,6 +14,8 @@ import threading
 from collections.abc import Callable
 from typing import Any, Protocol
 
+from compass_eol.common.errors import DeviceError
+
 
 class Pending(Protocol):
     """Work started earlier and awaited later, bounded: a Job here, or one in a fit worker process."""
@@ -21,7 +23,7 @@ class Pending(Protocol):
     async def wait(self, timeout_s: float) -> Any: ...
 
 
-class OffLoopTimeout(TimeoutError):
+class OffLoopTimeout(DeviceError, TimeoutError):
     """The blocking call did not return in time (it may still be running)."""
 
 

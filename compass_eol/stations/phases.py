@@ -25,6 +25,7 @@ from collections.abc import Awaitable, Callable
 from typing import Any
 
 from compass_eol.calibration.errors import CalibrationError, SensorFaultError, UnstableModelError
+from compass_eol.common.errors import DeviceError
 from compass_eol.fixture.errors import EmergencyStopActive, FixtureError, GuardOpen
 from compass_eol.fixture.modbus.axis import AxisAlarmError
 from compass_eol.results.store import StoreError
@@ -32,7 +33,7 @@ from compass_eol.results.store import StoreError
 from . import verdict as verdicts
 
 
-class StationFault(Exception):
+class StationFault(DeviceError):
     """Something about the station (not the unit) stops the run: ERROR."""
 
 

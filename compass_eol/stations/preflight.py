@@ -9,6 +9,7 @@ key and both values; the CLI exits 2.
 
 from __future__ import annotations
 
+from compass_eol.common.errors import BadInputError
 from compass_eol.recipes.recipe import Pose, Recipe
 
 from .config import StationConfig
@@ -17,7 +18,7 @@ from .config import StationConfig
 MIN_DWELL_SAMPLES = 20
 
 
-class PreflightError(ValueError):
+class PreflightError(BadInputError, ValueError):
     """The recipe asks for something this station cannot do."""
 
 

@@ -1,0 +1,148 @@
+"""Errors that carry their exit status (common/errors.py): the error tree, a bug as exit 1 with its
+traceback in the log, and every bad argument as one line, exit 2, naming what the user gave."""
+
+from __future__ import annotations
+
+import importlib
+import inspect
+import pkgutil
+
+import pytest
+
+import compass_eol
+from compass_eol.cli import entry
+from compass_eol.common import errors
+from compass_eol.stations import logs
+
+from .test_cli import ROOT
+
+STATION = ROOT / "compass_eol" / "stations" / "sim.toml"
+QUICK = ROOT / "compass_eol" / "recipes" / "quick.toml"
+#: A small simulated dataset: the flags that make `simulate` quick.
+SMALL = ["--static-points", "1", "--dwell", "0", "--sample-rate", "10"]
+
+
+def _main(capsys, *argv) -> tuple[int, str]:
+    try:
+        code = entry.main([str(a) for a in argv])
+    except SystemExit as e:                 # argparse's usage errors
+        code = e.code
+    return code, capsys.readouterr().err
+
+
+def _package_exceptions() -> dict[str, type]:
+    found = {}
+    for m in pkgutil.walk_packages(compass_eol.__path__, "compass_eol."):
+        mod = importlib.import_module(m.name)
+        for c in vars(mod).values():
+            if inspect.isclass(c) and issubclass(c, BaseException) and c.__module__ == mod.__name__:
+                found[f"{c.__module__}.{c.__qualname__}"] = c
+    return found
+
+
+def test_every_exception_class_of_the_package_is_in_the_tree_or_named_as_deliberately_not():
+    found = _package_exceptions()
+    outside = {name for name, c in found.items() if not issubclass(c, errors.CompassEolError)}
+    assert outside == set(errors.NOT_ERRORS), outside ^ set(errors.NOT_ERRORS)
+    # each one is in a family (the root's exit status 1 is a bug's): its status is 2 or 3
+    loose = {name: c.exit_status for name, c in found.items()
+             if issubclass(c, errors.CompassEolError) and c.exit_status not in (2, 3)}
+    assert loose == {"compass_eol.common.errors.CompassEolError": 1}, loose
+
+
+def test_the_status_comes_from_exit_status_never_from_a_builtin_base(capsys):
+    from compass_eol.calibration.errors import InsufficientDataError
+    from compass_eol.fixture.errors import DeviceTimeoutError
+    from compass_eol.results.store import MissingStoreError, StoreError
+    assert entry._exit_status(ValueError("a bug")) is None                 # was 2: "bad input"
+    assert entry._exit_status(TimeoutError("a bug")) is None
+    assert entry._exit_status(InsufficientDataError("3 poses; 5 needed")) == 2
+    assert entry._exit_status(DeviceTimeoutError("turntable", "no reply")) == 3
+    assert entry._exit_status(StoreError("x.sqlite: damaged")) == 3
+    assert entry._exit_status(MissingStoreError("x.sqlite: no such results store")) == 2
+    assert entry._exit_status(FileNotFoundError(2, "No such file or directory", "st.toml")) == 2
+    err = capsys.readouterr().err
+    assert "st.toml: no such file or folder" in err and "Errno" not in err, err
+
+
+@pytest.fixture
+def clean_logging():
+    yield
+    logs.setup(None, None)                  # the root logger as a command without --log-file leaves it
+
+
+def test_a_bug_is_exit_1_one_line_and_its_traceback_in_the_log_file(tmp_path, capsys, monkeypatch, clean_logging):
+    def bug(args):
+        raise ValueError("np.float64 has no attribute 'x'\nsecond line")
+    monkeypatch.setattr("compass_eol.cli.run.cmd_run", bug)
+    log = tmp_path / "station.log"
+    code, err = _main(capsys, "run", "--station", STATION, "--recipe", QUICK, "--log-file", log)
+    assert code == 1 and len(err.splitlines()) == 1, err
+    assert err.startswith("compass-eol: internal error: ValueError: np.float64 has no attribute 'x'; the "
+                          f"traceback is in {log}"), err
+    assert "Traceback" not in err and "second line" not in err
+    text = log.read_text()
+    assert "Traceback (most recent call last)" in text and "in bug" in text and "second line" in text, text
+
+
+def test_a_bug_without_a_log_file_says_how_to_see_its_traceback(capsys, monkeypatch):
+    def bug(args):
+        raise KeyError("pose")
+    monkeypatch.setattr("compass_eol.cli.fit.cmd_simulate", bug)
+    code, err = _main(capsys, "simulate", "-o", "-")
+    assert code == 1 and err == ("compass-eol: internal error: KeyError: 'pose'; run it again with "
+                                 "COMPASS_EOL_DEBUG=1 to see the traceback\n"), err
+    monkeypatch.setenv("COMPASS_EOL_DEBUG", "1")
+    code, err = _main(capsys, "simulate", "-o", "-")
+    assert code == 1 and "Traceback (most recent call last)" in err and "in bug" in err, err
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["run", "--station", STATION, "--recipe", QUICK, "--unit-seed", "-1"], "--unit-seed"),
+    (["panel", "--station", STATION, "--recipe", QUICK, "--unit-seed", "-1"], "--unit-seed"),
+    (["sim", "--station", STATION, "--unit-seed", "-1"], "--unit-seed"),
+    (["simulate", "-o", "x.csv", "--unit-seed", "-1"], "--unit-seed"),
+    (["run", "--station", STATION, "--recipe", QUICK, "--repeat", "0"], "--repeat"),
+    (["results", "list", "--limit", "-5"], "--limit"),
+    (["fit", "--method", "dynamic", "--p", "-1", "-o", "p.json", "ds.csv"], "--p"),
+    (["fit", "--method", "dynamic", "--q", "99", "-o", "p.json", "ds.csv"], "--q"),
+    (["fit", "--method", "dynamic", "--max-spectral-radius", "1", "-o", "p.json", "ds.csv"], "--max-spectral-radius"),
+    (["fit", "--method", "dynamic", "--max-spectral-radius", "nan", "-o", "p.json", "ds.csv"],
+     "--max-spectral-radius"),
+    (["simulate", "-o", "out/"], "ends in '/'"),                        # Path("out/") would write a file "out"
+    (["fit", "--method", "ellipsoid", "-o", "params/", "ds.csv"], "ends in '/'"),
+    (["results", "export", "--junit", "reports/"], "ends in '/'"),
+    (["line", "--shifts", "25:00", "--line-store", "postgresql://nowhere.invalid/x"], "--shifts '25:00'"),
+])
+def test_a_bad_argument_is_one_line_exit_2(tmp_path, capsys, monkeypatch, argv, needle):
+    monkeypatch.chdir(tmp_path)
+    code, err = _main(capsys, *argv)
+    assert code == 2 and len(err.splitlines()) == 1 and needle in err and "Traceback" not in err, err
+    assert not (tmp_path / "out").exists() and not (tmp_path / "params").exists()
+
+
+@pytest.mark.parametrize("target, words", [
+    ("/nonexistent/d/x.csv", "/nonexistent/d/x.csv: cannot write: no such folder"),
+    ("/dev/full", "/dev/full: cannot write: disk full"),
+])
+def test_a_failed_write_names_the_users_path_in_words(capsys, target, words):
+    code, err = _main(capsys, "simulate", "-o", target, *SMALL)
+    assert code == 2 and err == f"compass-eol: error: {words}\n", err       # no .x.csv.XXXX.tmp, no [Errno 2]
+
+
+def test_a_failed_write_is_still_an_oserror_with_its_errno(tmp_path):
+    import errno
+
+    from compass_eol.common.fileio import atomic_write_text
+    with pytest.raises(OSError) as e:
+        atomic_write_text("/dev/full", "x")
+    assert e.value.errno == errno.ENOSPC and e.value.filename == "/dev/full"   # disk_full() still finds it
+
+
+def test_characterise_without_the_golden_unit_is_refused_once_naming_its_flag(tmp_path, capsys):
+    code = entry.main([str(a) for a in ("run", "--station", STATION, "--recipe", QUICK, "--characterise", "25",
+                                        "--serial", "SIM000001", "--data-dir", tmp_path / "d")])
+    out, err = capsys.readouterr()
+    assert code == 2 and len((err + out).splitlines()) == 1, err + out
+    assert "--characterise needs --serial of a golden unit" in err and "--golden" not in err, err
+    assert not (tmp_path / "d").exists()

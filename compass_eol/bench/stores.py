@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from compass_eol.results.record import RunRecord
+from compass_eol.results.record import RunRecord, Verdict
 from compass_eol.results.store import PostgresStore, SqliteStore
 
 PG_URL = os.environ.get("COMPASS_EOL_PG_URL", "postgresql://root@127.0.0.1:5432/test")
@@ -32,7 +32,7 @@ def synthetic(i: int, rng: np.random.Generator, station: str = "ST-1") -> RunRec
     static, dynamic = 0.13 + 0.02 * rng.standard_normal(), 0.2 + 0.03 * rng.standard_normal()
     rec = RunRecord(str(uuid.UUID(int=(i << 16) | 0xBE, version=4)), f"SN{i // 2:07d}", station, "L1",
                     {"name": "five-pose", "version": "1.0.0", "sha256": "ab" * 32},
-                    f"2026-{1 + i % 12:02d}-{1 + i % 28:02d}T{i % 24:02d}:{i % 60:02d}:00+00:00", verdict="PASS",
+                    f"2026-{1 + i % 12:02d}-{1 + i % 28:02d}T{i % 24:02d}:{i % 60:02d}:00+00:00", verdict=Verdict.PASS,
                     ended_utc="2026-12-13T09:00:00+00:00")
     rec.measurements = [{"name": n, "value": float(v), "units": "deg", "low": None, "high": h, "outcome": "PASS",
                          "limit": f"x <= {h} deg"} for n, v, h in (("static_heading_rmse", static, 0.5),

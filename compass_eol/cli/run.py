@@ -17,19 +17,25 @@ import shlex
 import sys
 from collections import Counter
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from .common import (EXIT_ABORTED, EXIT_BAD_INPUT, EXIT_DEVICE, EXIT_FAIL, EXIT_OK, UNIT_KINDS,
                      UsageError, log_args, program, sim_options, time_scale)
 
-from compass_eol.results.record import Outcome
+from compass_eol.results.record import Outcome, Unfiled, Verdict
+
+if TYPE_CHECKING:
+    from compass_eol.stations.compose import SimOptions
 
 #: Worst last: a loop's and a cycle's exit status is its worst unit's. WRONG UNIT: not the unit entered,
 #: REFUSED: kept off the fixture by a gate or the line (nothing stored either way).
-SEVERITY = ("PASS", "GOLDEN-PASS", "FAIL", "GOLDEN-FAIL", "REFUSED", "WRONG UNIT", "ABORTED", "ERROR")
-EXIT = {"PASS": EXIT_OK, "GOLDEN-PASS": EXIT_OK, "FAIL": EXIT_FAIL, "GOLDEN-FAIL": EXIT_FAIL,
-        "REFUSED": EXIT_BAD_INPUT, "WRONG UNIT": EXIT_BAD_INPUT, "ABORTED": EXIT_ABORTED, "ERROR": EXIT_DEVICE}
+SEVERITY = (Verdict.PASS, Verdict.GOLDEN_PASS, Verdict.FAIL, Verdict.GOLDEN_FAIL, Unfiled.REFUSED, Unfiled.WRONG_UNIT,
+            Verdict.ABORTED, Verdict.ERROR)
+EXIT = {Verdict.PASS: EXIT_OK, Verdict.GOLDEN_PASS: EXIT_OK, Verdict.FAIL: EXIT_FAIL, Verdict.GOLDEN_FAIL: EXIT_FAIL,
+        Unfiled.REFUSED: EXIT_BAD_INPUT, Unfiled.WRONG_UNIT: EXIT_BAD_INPUT, Verdict.ABORTED: EXIT_ABORTED,
+        Verdict.ERROR: EXIT_DEVICE}
 #: Shown in a tally only when some unit had it.
-RARE = ("GOLDEN-PASS", "GOLDEN-FAIL", "REFUSED", "WRONG UNIT")
+RARE = (Verdict.GOLDEN_PASS, Verdict.GOLDEN_FAIL, Unfiled.REFUSED, Unfiled.WRONG_UNIT)
 PROMPT = "waiting for the next unit: scan or type its serial (empty: read it from the unit, q: quit): "
 
 
@@ -44,8 +50,8 @@ class RunOptions:
     loop: bool = False
     endpoints: Path | None = None
     data_dir: Path | None = None
-    #: The simulated station's overrides (stations.compose.SimOptions); None: its [sim] table's.
-    sim: object = None
+    #: The simulated station's overrides; None: its [sim] table's.
+    sim: SimOptions | None = None
     operator: str = ""
     mode: str = "production"
     repeat: int = 1
@@ -135,7 +141,7 @@ def _golden_ready(opts: RunOptions, cfg) -> None:
 def _print_proposal(serial: str, records: list) -> None:
     """The golden unit's baseline from its characterisation runs: each figure's mean and tolerance, as TOML."""
     from compass_eol.quality import golden
-    runs = [r.measurements for r in records if r.verdict not in ("ERROR", "ABORTED")]
+    runs = [r.measurements for r in records if r.verdict not in (Verdict.ERROR, Verdict.ABORTED)]
     props = golden.propose(runs)
     few = len(runs) < golden.MIN_CHARACTERISATION_RUNS
     print(f"characterisation of {serial}: {len(runs)} complete run(s) of {len(records)}, no write-back"
@@ -206,7 +212,7 @@ def _cycles(opts: RunOptions, prod, first, kept: list, stop) -> int:
         pass
     if opts.loop:
         _print_tally(tally, stop.reason)
-    worst = max(tally, key=SEVERITY.index, default="PASS")
+    worst = max(tally, key=SEVERITY.index, default=Verdict.PASS)
     if not stop.requested:
         return EXIT[worst]
     return _stopped(stop, EXIT[max(worst, "ABORTED", key=SEVERITY.index)])
@@ -249,10 +255,10 @@ def _cycle(opts: RunOptions, prod, request, tally: Counter, kept: list, stop) ->
         print(f"compass-eol: warning: {w}", flush=True)
     for r in adm.refused:
         print(f"{f'slot {r.slot}: ' if multi else ''}compass-eol: {r.message}", flush=True)
-        tally["ERROR" if r.kind.station_fault else "REFUSED"] += 1
+        tally[Verdict.ERROR if r.kind.station_fault else Unfiled.REFUSED] += 1
     if adm.no_sync:
         print(f"compass-eol: {adm.no_sync}", flush=True)
-        tally["REFUSED"] += 1
+        tally[Unfiled.REFUSED] += 1
     if not adm.runnable:
         return False
     _confirm_prompts(prod.station.recipe, opts.wait_prompts, stop)
@@ -263,7 +269,7 @@ def _cycle(opts: RunOptions, prod, request, tally: Counter, kept: list, stop) ->
         if u.result is None:
             print(f"{f'slot {u.slot}: ' if multi else 'compass-eol: '}wrong unit: {u.wrong_unit}; nothing stored",
                   flush=True)
-            tally["WRONG UNIT"] += 1
+            tally[Unfiled.WRONG_UNIT] += 1
             continue
         _print_verdict(u.result, opts, prod.cfg)
         for w in u.warnings:
@@ -275,7 +281,8 @@ def _cycle(opts: RunOptions, prod, request, tally: Counter, kept: list, stop) ->
             kept.append(u.result.record)
     if multi:
         print("cycle: " + "; ".join(f"slot {u.slot} {u.result.record.serial}: {u.result.record.verdict}"
-                                    if u.result else f"slot {u.slot}: WRONG UNIT" for u in outcomes), flush=True)
+                                    if u.result else f"slot {u.slot}: {Unfiled.WRONG_UNIT}" for u in outcomes),
+              flush=True)
     return True
 
 

@@ -7,11 +7,17 @@ import asyncio
 import dataclasses
 import os
 from pathlib import Path
+from typing import TYPE_CHECKING
 
+from compass_eol.results.record import Unfiled
 from compass_eol.stations.live import LiveError, PairedLiveError
 from compass_eol.stations.progress import Progress, Step
 
 from .shift import report_url
+
+if TYPE_CHECKING:
+    from compass_eol.sim.fixture import SimulatedFixture
+    from compass_eol.sim.process import SimProcess
 
 #: Live updates per second while a unit runs, and error points kept for a viewer that (re)connects.
 LIVE_HZ = 4.0
@@ -26,7 +32,7 @@ PLOT_LIMITS = ("static_heading_rmse", "dynamic_heading_rmse", "static_heading_ma
 class Sim:
     """A simulated station's fixture: the next units are placed when the operator asks for the next unit."""
 
-    fixture: object                     # sim.process.SimProcess (or an in-process SimulatedFixture)
+    fixture: SimProcess | SimulatedFixture
     next_seed: int
 
     def on_fixture(self) -> dict[str, str]:
@@ -49,7 +55,7 @@ def unit_tile(slot: int, serial: str | None, unit=None, data_dir: Path | None = 
         return tile
     tile["status"] = "done"
     if unit.result is None:
-        return {**tile, "verdict": "WRONG UNIT", "reason": f"wrong unit: {unit.wrong_unit}; nothing stored"}
+        return {**tile, "verdict": str(Unfiled.WRONG_UNIT), "reason": f"wrong unit: {unit.wrong_unit}; nothing stored"}
     r = unit.result.record
     problems = list(unit.result.problems) + list(unit.warnings)
     if unit.result.run_dir is None:

@@ -29,6 +29,15 @@ class Verdict(enum.StrEnum):
 FINAL = (Verdict.PASS, Verdict.FAIL, Verdict.ERROR, Verdict.ABORTED)
 
 
+class Unfiled(enum.StrEnum):
+    """What a front end says of a unit that has no run filed, beside the verdicts (never a record's):
+    WRONG UNIT, not the unit entered (found after the safe state, nothing stored); REFUSED, kept off the
+    fixture by a gate or the line."""
+
+    WRONG_UNIT = "WRONG UNIT"
+    REFUSED = "REFUSED"
+
+
 class Outcome(enum.StrEnum):
     """A measurement's outcome (OpenHTF's measurement outcomes): PASS or FAIL against its limit;
     NOT_MEASURED (OpenHTF's UNSET) for a limited measurement the run never reached (it stopped earlier, e.g.
@@ -122,7 +131,7 @@ class MeasurementEntry(TypedDict, total=False):
     units: str
     low: float | None
     high: float | None
-    outcome: str                      # an Outcome
+    outcome: str                      # an Outcome's text
     limit: str
     doc: str
 
@@ -156,7 +165,7 @@ class RunRecord:
     started_utc: str
     operator: str = ""
     ended_utc: str = ""
-    verdict: str = ""                 # a Verdict: INCOMPLETE while it runs
+    verdict: Verdict = Verdict.INCOMPLETE     # INCOMPLETE while it runs
     phase: str = ""                   # the phase an ERROR or ABORTED happened in
     phase_now: str = ""               # the phase the run is in (or ended in)
     reason: str = ""
@@ -187,7 +196,7 @@ class RunRecord:
     params_before: dict = field(default_factory=dict)
     #: production, engineering (a recipe the station does not accept in production: never in yield) or
     #: golden (a golden-unit check: verdict GOLDEN-PASS or GOLDEN-FAIL, never in yield).
-    mode: str = Mode.PRODUCTION       # a Mode
+    mode: Mode = Mode.PRODUCTION
     #: A golden check: per figure its value, the baseline, the tolerance and the drift (quality/golden.py).
     golden: dict = field(default_factory=dict)
     #: A golden check: the unit's earlier checks on the station ({run_id, started_utc, verdict, values}).
@@ -200,7 +209,10 @@ class RunRecord:
     slot: dict = field(default_factory=dict)
 
     def to_json(self) -> dict:
-        return {"format": FORMAT, "schema_version": SCHEMA_VERSION, **asdict(self)}
+        """The record as JSON holds it: the enums as their text (the store and the exports read that)."""
+        doc = {"format": FORMAT, "schema_version": SCHEMA_VERSION, **asdict(self)}
+        doc["verdict"], doc["mode"] = str(self.verdict), str(self.mode)
+        return doc
 
     def save(self, path: Path) -> None:
         write_atomic(path, json.dumps(self.to_json(), indent=1, default=_plain) + "\n")

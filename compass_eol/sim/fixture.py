@@ -19,6 +19,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -40,8 +41,13 @@ from .io_module import IoModuleSim
 from .kinematics import mount_matrix, orientation
 from .links import DeviceNames, SerialLink
 from .rtu_line import RtuWire
-from .unit import make_unit
+from .unit import UnitModel, make_unit
 from .vn100 import VN100Sim
+
+if TYPE_CHECKING:
+    from pymodbus.server import ModbusSerialServer, ModbusTcpServer
+
+    from ..fixture.protocol import compass_can
 
 TICK_S = 0.002
 #: Wall seconds between the streams' blocks: requests are served every TICK_S, samples computed in blocks
@@ -105,16 +111,17 @@ class _Slot:
     """One slot's unit, its firmware and its compass link (a pseudo-terminal; a node on the CAN bus)."""
 
     number: int
-    unit: object
-    firmware: CompassFirmware
-    link: object = None
+    unit: UnitModel
+    #: None until the slot's firmware is made for its unit.
+    firmware: CompassFirmware | None
+    link: SerialLink | None = None
     address: int = 0
     mount: tuple[float, float, float] = (0.0, 0.0, 0.0)
     present: bool = True
     can_node: int | None = None
     can_ids: dict = field(default_factory=dict)
-    can_rx: object = None
-    frx: object = None
+    can_rx: compass_can.Reassembler | None = None
+    frx: compass_frame.FrameParser | None = None
     reply_via: str = "serial"
 
 
@@ -122,7 +129,7 @@ class _Slot:
 class _Line:
     name: str
     transport: str
-    server: object = None
+    server: ModbusTcpServer | ModbusSerialServer | None = None
     port: int | str = 0
     wire: RtuWire | None = None
     muted: set[int] = field(default_factory=set)

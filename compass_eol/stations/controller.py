@@ -36,7 +36,7 @@ from compass_eol.common.errors import BadInputError
 from compass_eol.fixture.config import FixtureConfig, SlotConfig
 from compass_eol.fixture.protocol import compass_eol as compass_protocol
 from compass_eol.recipes.recipe import Recipe
-from compass_eol.results.record import Mode
+from compass_eol.results.record import Mode, Unfiled
 
 from . import verdict as verdicts
 from .config import StationConfig
@@ -223,7 +223,7 @@ class Station:
         """The heartbeat after a cycle: idle with each slot's verdict, or down if the fixture needs a person."""
         last = {str(r.slot): ({"serial": r.result.record.serial, "verdict": str(r.result.record.verdict),
                                "reason": r.result.record.reason} if r.result is not None
-                              else {"serial": "", "verdict": "WRONG UNIT", "reason": r.wrong_unit})
+                              else {"serial": "", "verdict": str(Unfiled.WRONG_UNIT), "reason": r.wrong_unit})
                 for r in results}
         need = next((r.result.attention for r in results if r.result is not None and r.result.attention), None)
         if need is not None:

@@ -23,6 +23,7 @@ from .reserve import disk_full
 from .runstore import RunStore
 
 if TYPE_CHECKING:
+    from .attention import Attention
     from .config import StationConfig
     from .context import RunContext
     from .cycle import Cycle
@@ -53,7 +54,7 @@ class RunResult:
     #: The stores that took the run (RunStore.took); a line database missing from it has it spooled.
     stored: list[str] = dataclasses.field(default_factory=list)
     #: A fault of the fixture that needs a person before the next unit (stations/attention.py), or None.
-    attention: object | None = None
+    attention: Attention | None = None
     #: No store took the run, and its record was noted in DATA_DIR/.unstored/ for the next start.
     spooled: bool = False
 

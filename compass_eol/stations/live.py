@@ -11,10 +11,14 @@ indication; the verdict is scored on the aligned streams after the phase.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from compass_eol.calibration.frames import mounted, wrap180
+
+if TYPE_CHECKING:
+    from .recorder import StreamRecorder
 
 #: Compass samples kept to pair late reference samples with.
 KEEP_SAMPLES = 4096
@@ -38,7 +42,7 @@ class SegmentRms:
 class LiveError:
     """Follows one stream recorder; :meth:`take` returns the error points that arrived since the last call."""
 
-    recorder: object                    # stations.recorder.StreamRecorder
+    recorder: StreamRecorder
     rate_hz: float
     n_blocks: int = 0
     n_ref: int = 0
@@ -99,7 +103,8 @@ class PairedLiveError(LiveError):
     reference turned by the slot's mounting, as the fit does. An indication, as the sync unit's is: the
     verdict is scored on each slot's aligned streams (stations/slotlog.py)."""
 
-    clock: object = None                # the sync slot's recorder: the reference samples and the labels
+    #: The sync slot's recorder: the reference samples and the labels.
+    clock: StreamRecorder | None = None
     mount_deg: tuple = (0.0, 0.0, 0.0)
     offset: int | None = None
 

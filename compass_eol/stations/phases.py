@@ -22,15 +22,22 @@ import asyncio
 import dataclasses
 import traceback
 from collections.abc import Awaitable, Callable
-from typing import Any
+from typing import TYPE_CHECKING
 
 from compass_eol.calibration.errors import CalibrationError, SensorFaultError, UnstableModelError
 from compass_eol.common.errors import DeviceError
 from compass_eol.fixture.errors import EmergencyStopActive, FixtureError, GuardOpen
 from compass_eol.fixture.modbus.axis import AxisAlarmError
+from compass_eol.results.record import Outcome as MeasurementOutcome
+from compass_eol.results.record import Verdict
 from compass_eol.results.store import StoreError
 
 from . import verdict as verdicts
+
+if TYPE_CHECKING:
+    from .attention import Attention
+    from .cycle import Cycle
+    from .slots import SlotCycle
 
 
 class StationFault(DeviceError):
@@ -41,9 +48,9 @@ class StationFault(DeviceError):
 class Phase:
     name: str
     #: The phase's steps for every unit of the fixture's cycle (stations/slots.py).
-    run: Callable[[Any], Awaitable[None]]
+    run: Callable[[SlotCycle], Awaitable[None]]
     #: Wall seconds the phase may take, from the first unit's cycle (recipe, time scale).
-    timeout_s: Callable[[Any], float]
+    timeout_s: Callable[[Cycle], float]
     #: The measurements (recipes/recipe.py MEASUREMENTS) every unit that finishes the phase has taken: one
     #: missing is the station's bug, an ERROR naming it, never a limit judged on a value never taken.
     measures: tuple[str, ...] = ()
@@ -53,7 +60,7 @@ class Phase:
 class Outcome:
     """How the phases ended: verdict None means every phase finished (the limits decide)."""
 
-    verdict: str | None = None
+    verdict: Verdict | None = None
     phase: str = ""
     reason: str = ""
     measurement: verdicts.Measurement | None = None
@@ -61,7 +68,7 @@ class Outcome:
     #: What ended the phases (None if they all finished).
     exc: BaseException | None = None
     #: A fault of the fixture that needs a person before the next unit (stations/attention.py).
-    attention: object | None = None
+    attention: Attention | None = None
 
 
 def leaf(e: BaseException) -> BaseException:
@@ -83,7 +90,8 @@ def classify(e: BaseException, phase: str, estop_alarms: tuple[int, ...]) -> Out
     if isinstance(e, (EmergencyStopActive, GuardOpen)):      # the guard: someone at the fixture opened it
         return Outcome(verdicts.ABORTED, phase, first)
     if isinstance(e, SensorFaultError) and e.measurement:
-        m = verdicts.Measurement(e.measurement, e.value, "", e.low, None, verdicts.FAIL, f"x >= {e.low:g}")
+        m = verdicts.Measurement(e.measurement, e.value, "", e.low, None, MeasurementOutcome.FAIL,
+                                 f"x >= {e.low:g}")
         return Outcome(verdicts.FAIL, phase, first, m)
     if isinstance(e, UnstableModelError):
         return Outcome(verdicts.FAIL, phase, first)

@@ -14,7 +14,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 
 from compass_eol.recipes.recipe import MEASUREMENTS, Recipe
-from compass_eol.results.record import Outcome, Verdict
+from compass_eol.results.record import MeasurementEntry, Outcome, Verdict
 
 PASS, FAIL, ERROR, ABORTED = Verdict.PASS, Verdict.FAIL, Verdict.ERROR, Verdict.ABORTED
 NOT_MEASURED = Outcome.NOT_MEASURED
@@ -27,15 +27,16 @@ class Measurement:
     units: str
     low: float | None = None
     high: float | None = None
-    #: PASS or FAIL for a limited measurement, NOT_MEASURED for one the run did not reach, "" (RECORDED) for
+    #: PASS or FAIL for a limited measurement, NOT_MEASURED for one the run did not reach, RECORDED ("") for
     #: one recorded only.
-    outcome: str = Outcome.RECORDED
+    outcome: Outcome = Outcome.RECORDED
     limit: str = ""
     #: The limit's explanation from the recipe (`doc`), shown beside it in reports.
     doc: str = ""
 
-    def to_json(self) -> dict:
-        return asdict(self)
+    def to_json(self) -> MeasurementEntry:
+        """As the record holds it: the outcome as its text."""
+        return {**asdict(self), "outcome": str(self.outcome)}
 
 
 def judge(values: dict[str, float | None], recipe: Recipe, stopped: bool = False) -> list[Measurement]:
@@ -51,7 +52,8 @@ def judge(values: dict[str, float | None], recipe: Recipe, stopped: bool = False
         if lim is None:
             out.append(Measurement(name, v, MEASUREMENTS[name]))
         else:
-            outcome = Outcome.NOT_MEASURED if stopped and v is None else PASS if lim.check(v) else FAIL
+            outcome = Outcome.NOT_MEASURED if stopped and v is None else \
+                Outcome.PASS if lim.check(v) else Outcome.FAIL
             out.append(Measurement(name, v, lim.units, lim.low, lim.high, outcome, str(lim), lim.doc))
     return out
 
@@ -61,11 +63,11 @@ def recorded(values: dict[str, float | None]) -> list[Measurement]:
     return [Measurement(n, values[n], MEASUREMENTS[n]) for n in MEASUREMENTS if n in values]
 
 
-def verdict_of(measurements: list[Measurement]) -> str:
-    return FAIL if any(m.outcome == FAIL for m in measurements) else PASS
+def verdict_of(measurements: list[Measurement]) -> Verdict:
+    return FAIL if any(m.outcome == Outcome.FAIL for m in measurements) else PASS
 
 
 def failed_reason(measurements: list[Measurement]) -> str:
-    bad = [m for m in measurements if m.outcome == FAIL]
+    bad = [m for m in measurements if m.outcome == Outcome.FAIL]
     return "; ".join(f"{m.name} = {'missing' if m.value is None else f'{m.value:.3g}'} {m.units} (limit {m.limit})"
                      .replace("  ", " ") for m in bad)

@@ -1,0 +1,189 @@
+"""The house rules of the run engine, read from the source (ast): the phases see a narrow run context and
+never the Station; one owner sets a record's verdict; the record's types are typed (no object, no Any),
+its state with its enums, and its stored form is the enums' text, as it was."""
+
+from __future__ import annotations
+
+import ast
+import dataclasses
+import json
+import re
+from pathlib import Path
+
+import pytest
+
+PACKAGE = Path(__file__).resolve().parents[1] / "compass_eol"
+STATIONS = PACKAGE / "stations"
+#: The modules the phases run in: they get a RunContext (stations/context.py), never the Station.
+PHASE_MODULES = ("cycle.py", "filing.py", "slots.py", "phases.py")
+#: The one module that sets a record's verdict (its RecordKeeper's transitions).
+OWNER = STATIONS / "keeper.py"
+#: The record's types: every field typed, none object or Any.
+RECORD_TYPES = {PACKAGE / "results" / "record.py": None,
+                STATIONS / "context.py": ("RunContext",),
+                STATIONS / "phases.py": ("Outcome",),
+                STATIONS / "verdict.py": ("Measurement",),
+                STATIONS / "filing.py": ("RunResult",)}
+
+
+def _tree(path: Path) -> ast.Module:
+    return ast.parse(path.read_text(encoding="utf-8"), str(path))
+
+
+def _where(path: Path, node: ast.AST) -> str:
+    return f"{path.relative_to(PACKAGE.parent)}:{node.lineno}"
+
+
+def station_uses(path: Path) -> list[str]:
+    """Where ``path`` imports the controller or Station, or names Station (an annotation, a string one too)."""
+    out = []
+    for node in ast.walk(_tree(path)):
+        if isinstance(node, ast.ImportFrom):
+            names = {a.name for a in node.names}
+            if (node.module or "").split(".")[-1] == "controller" or "Station" in names:
+                out.append(f"{_where(path, node)}: imports {node.module} ({', '.join(sorted(names))})")
+        elif isinstance(node, ast.Import) and any(a.name.endswith(".controller") for a in node.names):
+            out.append(f"{_where(path, node)}: imports the controller")
+        elif isinstance(node, ast.Name) and node.id == "Station":
+            out.append(f"{_where(path, node)}: names Station")
+        elif isinstance(node, ast.Constant) and isinstance(node.value, str) and \
+                re.fullmatch(r"[\w.\[\]| ,]*\bStation\b[\w.\[\]| ,]*", node.value):
+            out.append(f"{_where(path, node)}: names Station in {node.value!r}")
+    return out
+
+
+@pytest.mark.parametrize("module", PHASE_MODULES)
+def test_a_phase_module_neither_imports_nor_annotates_the_station(module):
+    assert station_uses(STATIONS / module) == []
+
+
+def handed_the_station(path: Path, callees=("Cycle", "SlotCycle", "Filing")) -> list[str]:
+    """Where ``path`` hands ``self`` (the Station) to a phase's constructor."""
+    out = []
+    for node in ast.walk(_tree(path)):
+        if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id in callees:
+            args = list(node.args) + [k.value for k in node.keywords]
+            if any(isinstance(a, ast.Name) and a.id == "self" for a in args):
+                out.append(f"{_where(path, node)}: {node.func.id}(self, ...)")
+    return out
+
+
+def test_the_phases_receive_a_run_context_not_the_station():
+    assert handed_the_station(STATIONS / "controller.py") == []
+
+
+def _targets(node: ast.AST) -> list[ast.AST]:
+    if isinstance(node, ast.Assign):
+        todo = list(node.targets)
+    elif isinstance(node, (ast.AugAssign, ast.AnnAssign)):
+        todo = [node.target]
+    else:
+        return []
+    out = []
+    while todo:
+        t = todo.pop()
+        if isinstance(t, (ast.Tuple, ast.List)):
+            todo.extend(t.elts)
+        elif isinstance(t, ast.Starred):
+            todo.append(t.value)
+        else:
+            out.append(t)
+    return out
+
+
+def verdicts_set(path: Path) -> list[str]:
+    """Where ``path`` sets a ``.verdict`` (an assignment, setattr, dataclasses.replace(..., verdict=...))."""
+    out = []
+    for node in ast.walk(_tree(path)):
+        for t in _targets(node):
+            if isinstance(t, ast.Attribute) and t.attr == "verdict":
+                out.append(f"{_where(path, node)}: {ast.unparse(t)} = ...")
+        if isinstance(node, ast.Call):
+            fn = ast.unparse(node.func)
+            if fn == "setattr" and len(node.args) > 1 and isinstance(node.args[1], ast.Constant) \
+                    and node.args[1].value == "verdict":
+                out.append(f"{_where(path, node)}: setattr(..., 'verdict', ...)")
+            if fn.split(".")[-1] == "replace" and any(k.arg == "verdict" for k in node.keywords):
+                out.append(f"{_where(path, node)}: {fn}(..., verdict=...)")
+    return out
+
+
+def test_only_the_records_owner_sets_a_verdict():
+    found = [w for p in sorted(PACKAGE.rglob("*.py")) if p != OWNER for w in verdicts_set(p)]
+    assert found == []
+    assert verdicts_set(OWNER), "the owner (stations/keeper.py) sets the verdict: the scan finds nothing"
+
+
+def untyped_fields(path: Path, classes: tuple[str, ...] | None) -> list[str]:
+    """The fields of ``path``'s classes (all, or ``classes``) annotated object or Any, or not annotated."""
+    out = []
+    for node in _tree(path).body:
+        if not isinstance(node, ast.ClassDef) or (classes is not None and node.name not in classes):
+            continue
+        for item in node.body:
+            if isinstance(item, ast.AnnAssign):
+                names = {n.id for n in ast.walk(item.annotation) if isinstance(n, ast.Name)} | \
+                        {n.attr for n in ast.walk(item.annotation) if isinstance(n, ast.Attribute)}
+                text = ast.unparse(item.annotation)
+                if names & {"object", "Any"} or re.search(r"\b(object|Any)\b", text):
+                    out.append(f"{_where(path, item)}: {node.name}.{ast.unparse(item.target)}: {text}")
+    return out
+
+
+@pytest.mark.parametrize("path", list(RECORD_TYPES), ids=lambda p: p.name)
+def test_no_field_of_the_records_types_is_object_or_any(path):
+    assert untyped_fields(path, RECORD_TYPES[path]) == []
+
+
+def annotation(path: Path, cls: str, name: str) -> str:
+    for node in _tree(path).body:
+        if isinstance(node, ast.ClassDef) and node.name == cls:
+            for item in node.body:
+                if isinstance(item, ast.AnnAssign) and ast.unparse(item.target) == name:
+                    return ast.unparse(item.annotation)
+    raise AssertionError(f"{cls}.{name} not in {path}")
+
+
+@pytest.mark.parametrize("path, cls, name, typed", [
+    (PACKAGE / "results" / "record.py", "RunRecord", "verdict", "Verdict"),
+    (PACKAGE / "results" / "record.py", "RunRecord", "mode", "Mode"),
+    (STATIONS / "phases.py", "Outcome", "verdict", "Verdict | None"),
+    (STATIONS / "phases.py", "Outcome", "attention", "Attention | None"),
+    (STATIONS / "filing.py", "RunResult", "attention", "Attention | None"),
+    (STATIONS / "verdict.py", "Measurement", "outcome", "Outcome"),
+], ids=lambda v: v.name if isinstance(v, Path) else v)
+def test_the_records_state_is_typed_with_its_enums(path, cls, name, typed):
+    assert annotation(path, cls, name) == typed
+
+
+def test_the_stored_form_is_the_enums_text_as_before():
+    """The record's JSON (what the store, the reports and the exports read) carries the same text whether
+    a field holds its enum or the plain string an older record was made with."""
+    from compass_eol.results.record import Mode, RunRecord, Unfiled, Verdict
+    from compass_eol.stations.verdict import Measurement, Outcome
+
+    def doc(verdict, mode, outcome):
+        rec = RunRecord("r", "SN1", "ST", "L", {"name": "n"}, "2026-12-13T08:00:00+00:00", verdict=verdict,
+                        mode=mode)
+        rec.measurements = [Measurement("stream_delay", 1.0, "ms", outcome=outcome).to_json()]
+        return rec.to_json()
+
+    typed, plain = doc(Verdict.GOLDEN_PASS, Mode.GOLDEN, Outcome.NOT_MEASURED), doc("GOLDEN-PASS", "golden",
+                                                                                     "NOT_MEASURED")
+    assert json.dumps(typed) == json.dumps(plain)
+    assert list(typed) == list(plain)
+    assert type(typed["verdict"]) is str and type(typed["mode"]) is str
+    assert type(typed["measurements"][0]["outcome"]) is str
+    assert [str(v) for v in Verdict] == ["PASS", "FAIL", "ERROR", "ABORTED", "GOLDEN-PASS", "GOLDEN-FAIL",
+                                         "INCOMPLETE"]
+    assert [str(m) for m in Mode] == ["production", "engineering", "golden"]
+    assert [str(o) for o in Outcome] == ["PASS", "FAIL", "NOT_MEASURED", ""]
+    assert [str(u) for u in Unfiled] == ["WRONG UNIT", "REFUSED"]
+    assert not {str(u) for u in Unfiled} & {str(v) for v in Verdict}
+
+
+def test_the_run_context_is_frozen_and_narrow():
+    from compass_eol.stations.context import RunContext
+    assert RunContext.__dataclass_params__.frozen
+    assert {f.name for f in dataclasses.fields(RunContext)} == {"cfg", "recipe", "fixture", "time_scale",
+                                                                  "progress", "workers", "slipped"}

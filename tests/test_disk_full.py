@@ -15,7 +15,7 @@ import subprocess
 
 import pytest
 
-from compass_eol.fixture.protocol import compass_eol as compass_protocol
+from compass_eol.fixture.protocol import eol_commands
 
 from .test_station import QUICK, STATION
 from .test_station_core import CMD, ROOT
@@ -81,7 +81,7 @@ def _run_filling_at(station, ep, disk, phase):
 
 def _held_by_unit(sim) -> str:
     fw = sim.firmware
-    return f"{compass_protocol.crc32(fw.active):#010x}"
+    return f"{eol_commands.crc32(fw.active):#010x}"
 
 
 @pytest.mark.parametrize("phase", PHASES)
@@ -123,4 +123,4 @@ def test_a_disk_too_full_for_the_records_space_refuses_the_cycle_before_motion(t
     assert code == 3 and "Traceback" not in err, err
     assert f"the data disk of {data} is full" in err and "results.disk_reserve_mb" in err, err
     assert "] home" not in err and not list(data.glob("SIM*")), err
-    assert sim.firmware.source == compass_protocol.SOURCE_FACTORY
+    assert sim.firmware.source == eol_commands.SOURCE_FACTORY

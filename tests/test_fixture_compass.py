@@ -7,21 +7,21 @@ import numpy as np
 import pytest
 
 from compass_eol.fixture.errors import DeviceIOError
-from compass_eol.fixture.protocol import compass_eol as compass_protocol
+from compass_eol.fixture.protocol import eol_commands
 from compass_eol.sim.faults import FaultSpec
 
 from .helpers import Axes, compass, fixture_s_later, read_samples, run, unit_booted, wait_until
 
 
-def static_inverse(unit, rate=100.0) -> compass_protocol.ParamBlock:
+def static_inverse(unit, rate=100.0) -> eol_commands.ParamBlock:
     """The exact static calibration of a simulated unit: h = K^-1 (v - o)."""
     kinv = np.linalg.inv(unit.mag_gain)
-    return compass_protocol.ParamBlock(rate, (kinv,), (), -kinv @ unit.hard_iron_uT,
+    return eol_commands.ParamBlock(rate, (kinv,), (), -kinv @ unit.hard_iron_uT,
                         np.linalg.inv(unit.acc_gain), -np.linalg.inv(unit.acc_gain) @ unit.acc_bias)
 
 
-def dynamic_block(rate=100.0) -> compass_protocol.ParamBlock:
-    return compass_protocol.ParamBlock(rate, (0.5 * np.eye(3), 0.2 * np.eye(3), 0.1 * np.eye(3)), (0.2 * np.eye(3),),
+def dynamic_block(rate=100.0) -> eol_commands.ParamBlock:
+    return eol_commands.ParamBlock(rate, (0.5 * np.eye(3), 0.2 * np.eye(3), 0.1 * np.eye(3)), (0.2 * np.eye(3),),
                         np.array([1.0, -2.0, 3.0]), np.eye(3), np.zeros(3))
 
 
@@ -115,14 +115,14 @@ def test_bad_crc_stream_mode_and_bad_rate_are_refused(sim_factory):
     with compass(sim) as c:
         data = dynamic_block().encode()
         t = c.t
-        compass_protocol.check_status(
-            compass_protocol.PARAM_BEGIN,
-            t.request(compass_protocol.PARAM_BEGIN, struct.pack(">HI", len(data), 0xDEADBEEF)),
+        eol_commands.check_status(
+            eol_commands.PARAM_BEGIN,
+            t.request(eol_commands.PARAM_BEGIN, struct.pack(">HI", len(data), 0xDEADBEEF)),
         )
-        for off in range(0, len(data), compass_protocol.CHUNK):
-            t.request(compass_protocol.PARAM_DATA, struct.pack(">H", off) + data[off:off + compass_protocol.CHUNK])
-        with pytest.raises(compass_protocol.CompassCommandError, match="CRC mismatch"):
-            compass_protocol.check_status(compass_protocol.PARAM_END, t.request(compass_protocol.PARAM_END))
+        for off in range(0, len(data), eol_commands.CHUNK):
+            t.request(eol_commands.PARAM_DATA, struct.pack(">H", off) + data[off:off + eol_commands.CHUNK])
+        with pytest.raises(eol_commands.CompassCommandError, match="CRC mismatch"):
+            eol_commands.check_status(eol_commands.PARAM_END, t.request(eol_commands.PARAM_END))
         with pytest.raises(DeviceIOError, match="unsupported rate"):
             c.start_stream(123)
         c.start_stream(100)

@@ -6,34 +6,34 @@ import numpy as np
 import pytest
 import serial
 
-from compass_eol.fixture.protocol import compass_eol as compass_protocol
+from compass_eol.fixture.protocol import eol_commands
 from compass_eol.fixture.protocol import compass_frame
 from compass_eol.fixture.protocol import vectornav
 
-IDENT = compass_frame.encode(0x00, compass_protocol.IDENTITY)
+IDENT = compass_frame.encode(0x00, eol_commands.IDENTITY)
 
 
 def test_a_stray_header_byte_is_dropped_after_the_gap():
-    p = compass_frame.FrameParser(compass_protocol.HOST_TO_UNIT, gap_s=0.05)
+    p = compass_frame.FrameParser(eol_commands.HOST_TO_UNIT, gap_s=0.05)
     assert p.feed(b"\x68", now=0.0) == []
     got = p.feed(IDENT, now=0.2)                    # the stray byte took IDENT's 0x68 as LEN before
-    assert [f.cmd for f in got] == [compass_protocol.IDENTITY] and p.stats.timed_out == 1
+    assert [f.cmd for f in got] == [eol_commands.IDENTITY] and p.stats.timed_out == 1
 
 
 def test_a_frame_split_by_a_pause_is_dropped_and_the_next_one_parsed():
-    p = compass_frame.FrameParser(compass_protocol.HOST_TO_UNIT, gap_s=0.05)
-    frame = compass_frame.encode(0x00, compass_protocol.STREAM_START, b"\x00\x64")
+    p = compass_frame.FrameParser(eol_commands.HOST_TO_UNIT, gap_s=0.05)
+    frame = compass_frame.encode(0x00, eol_commands.STREAM_START, b"\x00\x64")
     assert p.feed(frame[:3], now=0.0) == [] and p.feed(frame[3:], now=0.5) == []   # the tail alone is garbage
-    assert [f.cmd for f in p.feed(IDENT, now=0.51)] == [compass_protocol.IDENTITY]
+    assert [f.cmd for f in p.feed(IDENT, now=0.51)] == [eol_commands.IDENTITY]
 
 
 def test_a_poll_without_bytes_drops_a_stale_partial_frame():
-    p = compass_frame.FrameParser(compass_protocol.HOST_TO_UNIT, gap_s=0.05)
+    p = compass_frame.FrameParser(eol_commands.HOST_TO_UNIT, gap_s=0.05)
     p.feed(IDENT[:4], now=0.0)
     p.feed(b"", now=0.01)
     assert p.stats.timed_out == 0                   # within the gap: still waiting
     p.feed(b"", now=0.1)
-    assert p.stats.timed_out >= 1 and [f.cmd for f in p.feed(IDENT, now=0.11)] == [compass_protocol.IDENTITY]
+    assert p.stats.timed_out >= 1 and [f.cmd for f in p.feed(IDENT, now=0.11)] == [eol_commands.IDENTITY]
 
 
 def test_a_sentence_cut_by_silence_is_not_joined_to_what_comes_next():
@@ -49,7 +49,7 @@ def _open(sim):
 
 
 def _reply(port, n=64):
-    parser = compass_frame.FrameParser(compass_protocol.UNIT_TO_HOST)
+    parser = compass_frame.FrameParser(eol_commands.UNIT_TO_HOST)
     deadline = time.monotonic() + 2.0
     while time.monotonic() < deadline:
         got = parser.feed(port.read(n))
@@ -64,7 +64,7 @@ def test_the_simulated_unit_drops_a_stray_byte_as_a_real_one_does(sim_factory):
         port.write(b"\x68")
         time.sleep(0.15)                            # a pause on the line, longer than the gap
         port.write(IDENT)
-        assert [f.cmd for f in _reply(port)] == [compass_protocol.IDENTITY | 0x80]
+        assert [f.cmd for f in _reply(port)] == [eol_commands.IDENTITY | 0x80]
 
 
 def test_the_simulated_unit_ignores_a_frame_split_by_a_long_pause(sim_factory):
@@ -78,7 +78,7 @@ def test_the_simulated_unit_ignores_a_frame_split_by_a_long_pause(sim_factory):
         assert port.read(64) == b""                 # neither half is a frame: no reply
         port.timeout = 1.0
         port.write(frame)
-        assert [f.cmd for f in _reply(port)] == [compass_protocol.IDENTITY | 0x80]
+        assert [f.cmd for f in _reply(port)] == [eol_commands.IDENTITY | 0x80]
 
 
 # -- a reply lost on the line is asked for again (idempotent requests only) ------------------
@@ -126,7 +126,7 @@ def test_a_register_read_whose_reply_is_lost_is_sent_again(ignore, answered):
     assert len(seen) == min(ignore + 1, 3)
 
 
-@pytest.mark.parametrize("cmd, sent", [(compass_protocol.PARAM_INFO, 2), (compass_protocol.COMMIT, 1)])
+@pytest.mark.parametrize("cmd, sent", [(eol_commands.PARAM_INFO, 2), (eol_commands.COMMIT, 1)])
 def test_only_requests_that_are_safe_to_repeat_are_repeated(cmd, sent):
     from compass_eol.fixture.config import SerialConfig
     from compass_eol.fixture.errors import DeviceTimeoutError
@@ -156,8 +156,8 @@ def _misframed_sample():
     frames = [
         compass_frame.encode(
             0x00,
-            compass_protocol.SAMPLE,
-            compass_protocol.Sample(k, (20.0, 5.0, 40.0), (0.0, 0.0, -9.8), 10.0, 0.0, 0.0).encode(),
+            eol_commands.SAMPLE,
+            eol_commands.Sample(k, (20.0, 5.0, 40.0), (0.0, 0.0, -9.8), 10.0, 0.0, 0.0).encode(),
         )
         for k in range(4)
     ]
@@ -166,8 +166,8 @@ def _misframed_sample():
         for h in np.arange(0.0, 360.0, 0.01):
             b = compass_frame.encode(
                 0x00,
-                compass_protocol.SAMPLE,
-                compass_protocol.Sample(1, (20.0, 5.0, 40.0), (0.0, 0.0, -9.8), float(h), 0.0, 0.0).encode(),
+                eol_commands.SAMPLE,
+                eol_commands.Sample(1, (20.0, 5.0, 40.0), (0.0, 0.0, -9.8), float(h), 0.0, 0.0).encode(),
             )
             cut = b[:i] + b[i + 1:]                # a byte lost: the parser takes C's header as B's checksum
             if compass_frame.checksum(cut[1:]) == compass_frame.HEADER:
@@ -177,15 +177,15 @@ def _misframed_sample():
 
 def test_a_sample_framed_wrong_that_passes_its_checksum_is_not_taken():
     stream = _misframed_sample()
-    plain = compass_frame.FrameParser(compass_protocol.UNIT_TO_HOST, gap_s=0.05).feed(stream, 0.0)
-    counters = [compass_protocol.Sample.decode(f.data).counter for f in plain]
+    plain = compass_frame.FrameParser(eol_commands.UNIT_TO_HOST, gap_s=0.05).feed(stream, 0.0)
+    counters = [eol_commands.Sample.decode(f.data).counter for f in plain]
     assert len(counters) == 3 and counters[0] == 0 and counters[2] == 3 and counters[1] not in (1, 2), counters
     # ... the garbage one got in (its bytes shifted by one), and C was lost
     p = compass_frame.FrameParser(
-        compass_protocol.UNIT_TO_HOST, gap_s=0.05, confirm=frozenset({compass_protocol.SAMPLE})
+        eol_commands.UNIT_TO_HOST, gap_s=0.05, confirm=frozenset({eol_commands.SAMPLE})
     )
     got = p.feed(stream, 0.0) + p.feed(b"", 1.0)  # the last one is taken once the line is quiet
-    assert [compass_protocol.Sample.decode(f.data).counter for f in got] == [
+    assert [eol_commands.Sample.decode(f.data).counter for f in got] == [
         0,
         2,
         3,
@@ -195,4 +195,4 @@ def test_a_sample_framed_wrong_that_passes_its_checksum_is_not_taken():
 def test_the_station_holds_streamed_samples_to_that_check():
     from compass_eol.fixture.compass.serial import SerialCompassTransport
     from compass_eol.fixture.config import SerialConfig
-    assert compass_protocol.SAMPLE in SerialCompassTransport(SerialConfig("/dev/null")).parser.confirm
+    assert eol_commands.SAMPLE in SerialCompassTransport(SerialConfig("/dev/null")).parser.confirm

@@ -111,11 +111,11 @@ def test_a_start_with_the_guard_open_is_refused_before_any_motion(tmp_path, sim_
 def test_a_guard_opened_while_the_unit_fits_aborts_before_anything_is_written(tmp_path):
     """Nothing moves in the fit, but closing the guard again must not let the verification start by itself:
     the guard is polled with the e-stop, and the unit keeps the block it had."""
-    from compass_eol.fixture.protocol import compass_eol as compass_protocol
+    from compass_eol.fixture.protocol import eol_commands
     res, sim, moving, tilt = run_station(tmp_path, progress=lambda s: FaultAt(s, "fit", FaultSpec("guard_open")))
     r = res.record
     assert (r.verdict, r.phase) == ("ABORTED", "fit") and "the guard door is open" in r.reason, (r.verdict, r.reason)
-    assert sim.firmware.source == compass_protocol.SOURCE_FACTORY and not moving
+    assert sim.firmware.source == eol_commands.SOURCE_FACTORY and not moving
 
 
 def test_homing_is_refused_while_the_guard_is_open(sim_ep):

@@ -296,7 +296,7 @@ def test_the_ends_of_each_range_are_taken():
 
 
 def test_the_largest_seed_makes_a_serial_the_unit_can_report_whole():
-    from compass_eol.fixture.protocol.compass_eol import Identity
+    from compass_eol.fixture.protocol.eol_commands import Identity
     from compass_eol.sim.unit import SEED_MAX, make_unit
     serial = make_unit("good", SEED_MAX).serial
     assert Identity.decode(Identity(serial, "SIM-EC360", "1.0.0").encode()).serial == serial

@@ -6,7 +6,7 @@ from pathlib import Path
 import pytest
 
 from compass_eol.fixture.protocol import compass_can
-from compass_eol.fixture.protocol import compass_eol as compass_protocol
+from compass_eol.fixture.protocol import eol_commands
 from compass_eol.fixture.protocol import compass_frame
 from compass_eol.fixture.protocol import vectornav
 
@@ -33,12 +33,12 @@ def _crc_modbus(b):
 def test_every_compass_frame_checks_and_every_command_has_one():
     frames = _hex_spans("68", _section(2))
     assert len(frames) >= 18
-    parser = compass_frame.FrameParser(compass_protocol.HOST_TO_UNIT | compass_protocol.UNIT_TO_HOST | {0x84})
+    parser = compass_frame.FrameParser(eol_commands.HOST_TO_UNIT | eol_commands.UNIT_TO_HOST | {0x84})
     got = [f for fr in frames for f in parser.feed(fr)]
     assert len(got) == len(frames) and parser.stats.dropped_bytes == 0
-    assert set(compass_protocol.COMMANDS) <= {f.cmd for f in got}
-    sample = next(f for f in got if f.cmd == compass_protocol.SAMPLE)
-    assert compass_protocol.Sample.decode(sample.data).counter == 1234
+    assert set(eol_commands.COMMANDS) <= {f.cmd for f in got}
+    sample = next(f for f in got if f.cmd == eol_commands.SAMPLE)
+    assert eol_commands.Sample.decode(sample.data).counter == 1234
 
 
 @pytest.mark.parametrize("device", ["01", "02"])
@@ -60,8 +60,8 @@ def test_vectornav_examples_check():
 def test_can_examples_decode():
     segs = [bytes.fromhex(s) for s in re.findall(r"`((?:[0-9A-F]{2} ){7}[0-9A-F]{2})`", _section(3))]
     r = compass_can.Reassembler("EOL_REQ")
-    assert r.feed(segs[0]) == (compass_protocol.STREAM_START, bytes([0, 100]))
-    assert r.feed(segs[1]) is None and r.feed(segs[2])[0] == compass_protocol.PARAM_BEGIN
+    assert r.feed(segs[0]) == (eol_commands.STREAM_START, bytes([0, 100]))
+    assert r.feed(segs[1]) is None and r.feed(segs[2])[0] == eol_commands.PARAM_BEGIN
     a = compass_can.SampleAssembler()
     for name, payload in zip(("EOL_MAG", "EOL_ACC", "EOL_HPR"), segs[3:6], strict=False):
         s = a.feed(name, payload)

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from compass_eol.calibration.model import ArxParams
-from compass_eol.fixture.protocol import compass_eol as compass_protocol
+from compass_eol.fixture.protocol import eol_commands
 from compass_eol.sim.faults import parse_fault
 from compass_eol.sim.fixture import SimUnit
 from compass_eol.sim.process import SimProcess
@@ -88,7 +88,7 @@ def test_four_slots_three_pass_one_noisy_fails_each_with_its_own_record(tmp_path
         assert rec["serial"] == sim["slots"][r.slot - 1]["serial"] and rec["slot"]["number"] == r.slot
         assert rec["params"]["committed"]
         assert f"<td>{r.slot} of 4, mounted at" in (r.result.run_dir / "report.html").read_text()
-        assert sim["slots"][r.slot - 1]["source"] == compass_protocol.SOURCE_COMMITTED     # its own block, its own unit
+        assert sim["slots"][r.slot - 1]["source"] == eol_commands.SOURCE_COMMITTED     # its own block, its own unit
     assert "static_heading_rmse" in res[2].result.record.reason
     # the CAN slots went over the bus, the serial ones over their ports
     assert res[2].result.record.fixture["compass"]["transport"] == "can"
@@ -295,7 +295,7 @@ def _tilt_run(delay_of_t):
     tc = t + delay_of_t(t)
     _, acc = true_body_vectors(np.zeros_like(t), pitch(tc), roll(tc), 50.0, 66.0)
     zeros = np.zeros_like(t)
-    block = compass_protocol.SampleBlock(
+    block = eol_commands.SampleBlock(
         np.arange(len(t)), np.tile([20.0, 0, 40.0], (len(t), 1)), acc, zeros, zeros, zeros
     )
     ref = {"t_ref": t, "t_host": t, "sync_count": np.full(len(t), -1), "heading": zeros, "pitch": pitch(t),
@@ -325,7 +325,7 @@ def test_tilt_moves_a_paired_slots_stream_does_not_cover_are_left_out():
     from compass_eol.stations.aligned import align
     block, ref, labels = _tilt_run(lambda t: 0.02 + 2000e-6 * (t - 50.0))
     keep = np.arange(len(block.counter)) < 6000              # the compass's first 60 s of the reference's 100
-    block = compass_protocol.SampleBlock(*(np.asarray(getattr(block, f.name))[keep] for f in dataclasses.fields(block)))
+    block = eol_commands.SampleBlock(*(np.asarray(getattr(block, f.name))[keep] for f in dataclasses.fields(block)))
     al = align(block, ref, labels, 100.0, max_delay_s=0.1)
     assert np.isfinite(al.delay.delay_s) and al.t[-1] < 60.0 and np.isfinite(al.drift)
 

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from compass_eol.fixture.protocol import compass_eol as compass_protocol
+from compass_eol.fixture.protocol import eol_commands
 from compass_eol.sim.endpoints import with_endpoints
 from compass_eol.sim.faults import FaultSpec
 from compass_eol.sim.fixture import SimulatedFixture
@@ -122,7 +122,7 @@ def test_failing_unit_kinds(tmp_path, kind, failed):
     assert r.verdict == "FAIL" and failed in bad and failed in r.reason, (r.verdict, r.phase, r.reason)
     if kind == "dead_axis":
         assert r.phase == "fit"
-        assert sim.firmware.source == compass_protocol.SOURCE_FACTORY          # nothing written
+        assert sim.firmware.source == eol_commands.SOURCE_FACTORY          # nothing written
         untaken = {m["name"] for m in r.measurements if m["outcome"] == "NOT_MEASURED"}
         assert untaken == {"dynamic_heading_rmse", "spectral_radius", "static_heading_max_error",
                            "static_heading_rmse"} and bad == [failed], r.measurements    # stopped in fit
@@ -149,8 +149,8 @@ def test_fault_in_each_phase_ends_safe(tmp_path, phase, fault, detail, verdict, 
     else:
         assert (res.run_dir / "record.json").exists() and (res.run_dir / "report.html").exists()
     assert sim.firmware.source in (
-        compass_protocol.SOURCE_FACTORY,
-        compass_protocol.SOURCE_COMMITTED,
+        eol_commands.SOURCE_FACTORY,
+        eol_commands.SOURCE_COMMITTED,
     )  # old or new, never half
 
 
@@ -159,7 +159,7 @@ def test_reset_during_write_back_keeps_the_old_parameters(tmp_path):
         tmp_path, progress=lambda s: FaultAt(s, "write-back", FaultSpec("reset_during_write", "compass")))
     r = res.record
     assert (r.verdict, r.phase) == ("ERROR", "write-back") and "parameter data" in r.reason, r.reason
-    assert sim.firmware.source == compass_protocol.SOURCE_FACTORY and sim.firmware.active == sim.firmware.nv
+    assert sim.firmware.source == eol_commands.SOURCE_FACTORY and sim.firmware.active == sim.firmware.nv
     assert not moving and np.allclose(tilt, 0.0, atol=0.05)
 
 
@@ -191,7 +191,7 @@ def test_a_one_unit_station_draws_its_calibration_plot_once_and_not_while_the_fi
 def test_a_unit_on_can_passes(tmp_path):
     res, sim, moving, tilt = run_station(tmp_path, compass="can")
     assert res.record.verdict == "PASS", res.record.reason
-    assert sim.firmware.source == compass_protocol.SOURCE_COMMITTED
+    assert sim.firmware.source == eol_commands.SOURCE_COMMITTED
     # nearly every dwell sample is scored as static (4 points x 1 s x 100 Hz), not lost to reference noise
     assert res.record.per_pose["level"]["static"]["n"] >= 360
 
@@ -323,7 +323,7 @@ def test_an_estop_pressed_while_the_unit_fits_aborts_before_anything_is_written(
     assert (r.verdict, r.phase) == ("ABORTED", "fit") and "emergency stop" in r.reason, (r.verdict, r.phase, r.reason)
     assert res.attention.need == Need.ESTOP
     assert "written_crc32" not in r.params and r.params["held"]["crc32"] == r.params_before["crc32"]
-    assert sim.firmware.source == compass_protocol.SOURCE_FACTORY and sim.firmware.active == sim.firmware.nv
+    assert sim.firmware.source == eol_commands.SOURCE_FACTORY and sim.firmware.active == sim.firmware.nv
     # the stage stood at the last calibration pose (rolled right): pitch is level, roll is not
     pitch, roll = r.safe_state_problems
     assert pitch.startswith("pitch axis") and "levelled (at +0.00 deg); its drive is in e-stop" in pitch
@@ -336,7 +336,7 @@ def test_an_estop_pressed_as_write_back_begins_leaves_the_units_block_as_it_was(
     r = res.record
     assert (r.verdict, r.phase) == ("ABORTED", "write-back") and "emergency stop" in r.reason, (r.phase, r.reason)
     assert r.params["held"] == {"source": "factory", "crc32": r.params_before["crc32"]}, r.params
-    assert sim.firmware.source == compass_protocol.SOURCE_FACTORY and sim.firmware.active == sim.firmware.nv
+    assert sim.firmware.source == eol_commands.SOURCE_FACTORY and sim.firmware.active == sim.firmware.nv
     assert not moving
 
 

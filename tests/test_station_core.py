@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from compass_eol.fixture.protocol import compass_eol as compass_protocol
+from compass_eol.fixture.protocol import eol_commands
 from compass_eol.sim.faults import FaultSpec
 from compass_eol.sim.fixture import SimulatedFixture
 from compass_eol.results.store import PostgresStore, SqliteStore
@@ -141,7 +141,7 @@ def test_a_delay_beyond_the_search_window_is_an_error_naming_both_streams(tmp_pa
     r = res.record
     assert (r.verdict, r.phase) == ("ERROR", "fit") and "edge of the +-100 ms" in r.reason, r.reason
     assert "compass on /tmp/compass-eol-sim-" in r.reason and "reference (VN-100)" in r.reason
-    assert sim.firmware.source == compass_protocol.SOURCE_FACTORY and not moving
+    assert sim.firmware.source == eol_commands.SOURCE_FACTORY and not moving
 
 
 # -- names from outside --------------------------------------------------------------------
@@ -205,7 +205,7 @@ def test_a_recipe_can_drop_verification(tmp_path):
     assert r.verdict == "PASS", r.reason
     assert [p["name"] for p in r.phases] == ["self-check", "home", "calibration", "fit", "write-back", "safe state",
                                             "record"]
-    assert sim.firmware.source == compass_protocol.SOURCE_COMMITTED and r.per_pose == {}
+    assert sim.firmware.source == eol_commands.SOURCE_COMMITTED and r.per_pose == {}
 
 
 # -- final means final: kill -9 in each phase ------------------------------------------------
@@ -460,9 +460,9 @@ def test_two_runs_in_a_row_against_one_simulator_process(tmp_path, sim_ep):
 # -- faults of the parameter path and of a slow drive -----------------------------------------
 
 @pytest.mark.parametrize("kind, text, holds", [
-    ("bad_crc", "CRC32", (compass_protocol.SOURCE_FACTORY, compass_protocol.SOURCE_WRITTEN)),
-    ("readback_mismatch", "read back", (compass_protocol.SOURCE_FACTORY, compass_protocol.SOURCE_WRITTEN)),
-    ("power_loss_commit", "no reply to commit", (compass_protocol.SOURCE_FACTORY,)),
+    ("bad_crc", "CRC32", (eol_commands.SOURCE_FACTORY, eol_commands.SOURCE_WRITTEN)),
+    ("readback_mismatch", "read back", (eol_commands.SOURCE_FACTORY, eol_commands.SOURCE_WRITTEN)),
+    ("power_loss_commit", "no reply to commit", (eol_commands.SOURCE_FACTORY,)),
 ])
 def test_a_faulty_write_back_is_an_error_and_the_unit_holds_a_whole_block(tmp_path, kind, text, holds):
     res, sim, moving, tilt = run_station(
@@ -471,8 +471,8 @@ def test_a_faulty_write_back_is_an_error_and_the_unit_holds_a_whole_block(tmp_pa
     r = res.record
     assert (r.verdict, r.phase) == ("ERROR", "write-back") and text in r.reason, (r.verdict, r.phase, r.reason)
     fw = sim.firmware
-    assert fw.source in holds and fw.nv_source == compass_protocol.SOURCE_FACTORY       # nothing half-committed
-    assert compass_protocol.ParamBlock.decode(fw.active) and not moving and np.allclose(tilt, 0.0, atol=0.05)
+    assert fw.source in holds and fw.nv_source == eol_commands.SOURCE_FACTORY       # nothing half-committed
+    assert eol_commands.ParamBlock.decode(fw.active) and not moving and np.allclose(tilt, 0.0, atol=0.05)
 
 
 def test_a_slow_drive_is_survived_and_a_silent_one_named(tmp_path):
@@ -497,7 +497,7 @@ def test_a_stuck_axis_is_caught_from_the_reference_attitude(tmp_path, axis, deta
     r = res.record
     assert (r.verdict, r.phase) == ("ERROR", "calibration") and text in r.reason and f"{axis} axis" in r.reason, \
         r.reason
-    assert sim.firmware.source == compass_protocol.SOURCE_FACTORY and not moving
+    assert sim.firmware.source == eol_commands.SOURCE_FACTORY and not moving
 
 
 # -- the reference's SyncIn count, a re-plugged adapter, a noisy line --------------------------
@@ -508,7 +508,7 @@ def test_a_jump_of_the_reference_sync_count_is_an_error_not_a_misaligned_fit(tmp
         s, "calibration", FaultSpec("sync_jump", "reference", float(jump)), detail="pose 2/3"))
     r = res.record
     assert (r.verdict, r.phase) == ("ERROR", "fit") and text in r.reason and "reference" in r.reason, r.reason
-    assert sim.firmware.source == compass_protocol.SOURCE_FACTORY and not moving and np.allclose(tilt, 0.0, atol=0.05)
+    assert sim.firmware.source == eol_commands.SOURCE_FACTORY and not moving and np.allclose(tilt, 0.0, atol=0.05)
 
 
 @pytest.mark.parametrize("target", ["reference", "compass"])

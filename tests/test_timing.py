@@ -17,7 +17,7 @@ from compass_eol.fixture.loopwatch import LoopWatch
 from compass_eol.fixture.modbus.axis import ModbusLine, mismatch
 from compass_eol.fixture.config import LineConfig
 from compass_eol.fixture.protocol import compass_can
-from compass_eol.fixture.protocol import compass_eol as compass_protocol
+from compass_eol.fixture.protocol import eol_commands
 from compass_eol.fixture.protocol import compass_frame
 from compass_eol.sim import clock as clock_module
 from compass_eol.sim.clock import SimClock
@@ -32,14 +32,14 @@ def _samples(n=60, seed=1):
 
 
 def _one(i, c, m, a, h, p, r):
-    return compass_protocol.Sample(int(c[i]), tuple(m[i]), tuple(a[i]), float(h[i]), float(p[i]), float(r[i]))
+    return eol_commands.Sample(int(c[i]), tuple(m[i]), tuple(a[i]), float(h[i]), float(p[i]), float(r[i]))
 
 
 def test_a_block_of_stream_frames_is_the_frames_of_its_samples_back_to_back():
     s = _samples()
-    block = compass_frame.encode_many(0x00, compass_protocol.SAMPLE, compass_protocol.encode_samples(*s))
+    block = compass_frame.encode_many(0x00, eol_commands.SAMPLE, eol_commands.encode_samples(*s))
     assert block == b"".join(
-        compass_frame.encode(0x00, compass_protocol.SAMPLE, _one(i, *s).encode()) for i in range(len(s[0]))
+        compass_frame.encode(0x00, eol_commands.SAMPLE, _one(i, *s).encode()) for i in range(len(s[0]))
     )
 
 
@@ -59,7 +59,7 @@ def _block(p=2, q=1, seed=4):
     rng = np.random.default_rng(seed)
     a = tuple(np.eye(3) * (0.6 if m == 0 else 0.1) + rng.normal(0, 0.02, (3, 3)) for m in range(p + 1))
     b = tuple(np.eye(3) * 0.3 + rng.normal(0, 0.02, (3, 3)) for _ in range(q))
-    return compass_protocol.ParamBlock(100.0, a, b, rng.normal(0, 1, 3))
+    return eol_commands.ParamBlock(100.0, a, b, rng.normal(0, 1, 3))
 
 
 @pytest.mark.parametrize("q", [0, 1, 2])
@@ -323,9 +323,9 @@ class _QueuedReplies:
 
 
 def test_a_reply_queued_behind_a_receive_backlog_is_waited_for_and_only_then():
-    assert _QueuedReplies(backlog=True)._request_once(compass_protocol.STREAM_STOP, b"", None) == b"ok"
+    assert _QueuedReplies(backlog=True)._request_once(eol_commands.STREAM_STOP, b"", None) == b"ok"
     with pytest.raises(DeviceTimeoutError, match="no reply to"):
-        _QueuedReplies(backlog=False)._request_once(compass_protocol.STREAM_STOP, b"", None)
+        _QueuedReplies(backlog=False)._request_once(eol_commands.STREAM_STOP, b"", None)
 
 
 def test_a_bus_reader_is_behind_while_it_handles_frames_stamped_before_the_moment():

@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from compass_eol.fixture.protocol import compass_eol as compass_protocol
+from compass_eol.fixture.protocol import eol_commands
 from compass_eol.sim.faults import FaultSpec
 from compass_eol.sim.fixture import SimulatedFixture
 from compass_eol.stations.config import load_station
@@ -191,9 +191,9 @@ def _unit_state(sim: SimulatedFixture, run_dir: Path | None) -> tuple[bool, str,
     level = all(abs(float(sim.drives[a].kin.state(now)[0])) < 0.05 for a in ("pitch", "roll"))
     fw = sim.firmware
     try:
-        compass_protocol.ParamBlock.decode(fw.active)
-        compass_protocol.ParamBlock.decode(fw.nv)
-        block = "new" if fw.nv_source == compass_protocol.SOURCE_COMMITTED else "old"
+        eol_commands.ParamBlock.decode(fw.active)
+        eol_commands.ParamBlock.decode(fw.nv)
+        block = "new" if fw.nv_source == eol_commands.SOURCE_COMMITTED else "old"
     except ValueError:
         block = "HALF"
     agrees = False

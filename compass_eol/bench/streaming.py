@@ -17,7 +17,7 @@ from pathlib import Path
 
 from compass_eol.fixture.compass.driver import CompassDriver, open_transport
 from compass_eol.fixture.modbus.axis import ModbusAxis, ModbusLine
-from compass_eol.fixture.protocol import compass_eol as compass_protocol
+from compass_eol.fixture.protocol import eol_commands
 from compass_eol.fixture.reference import VectorNavReference
 from compass_eol.sim.endpoints import with_endpoints
 from compass_eol.sim.process import for_station
@@ -26,7 +26,7 @@ from compass_eol.common.shipped import resolve
 from compass_eol.stations.config import load_station
 
 STATION = resolve("sim", "compass_eol.stations")
-COMPASS_FRAME = 5 + compass_protocol.SAMPLE_LEN
+COMPASS_FRAME = 5 + eol_commands.SAMPLE_LEN
 
 
 @dataclasses.dataclass

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..fixture.protocol import compass_eol as compass_protocol
+from ..fixture.protocol import eol_commands
 from .kinematics import body_vectors
 from .physics import CompassPhysics
 from .unit import UnitModel
@@ -30,7 +30,7 @@ OrientationFn = Callable[[np.ndarray], np.ndarray]
 
 def factory_block(sample_rate_hz: float = 100.0) -> bytes:
     """Factory calibration: identity (raw field passes through), no accelerometer correction."""
-    return compass_protocol.ParamBlock(sample_rate_hz, (np.eye(3),), (), np.zeros(3)).encode()
+    return eol_commands.ParamBlock(sample_rate_hz, (np.eye(3),), (), np.zeros(3)).encode()
 
 
 @dataclass
@@ -52,7 +52,7 @@ class ArxFilter:
     #: Beyond this condition number of the mode matrix the modal form loses digits: loop instead.
     MAX_MODE_CONDITION = 1e8
 
-    def __init__(self, block: compass_protocol.ParamBlock):
+    def __init__(self, block: eol_commands.ParamBlock):
         self.blk = block
         self.a = np.array(block.a)
         self.b = np.array(block.b) if block.b else np.zeros((0, 3, 3))
@@ -145,7 +145,7 @@ class CompassFirmware:
         self.rng = rng
         self.nv = factory_block(rate_hz)
         self.active = self.nv
-        self.source = self.nv_source = compass_protocol.SOURCE_FACTORY
+        self.source = self.nv_source = eol_commands.SOURCE_FACTORY
         self.reset_on_write = False
         #: Faults of the parameter path: a wrong CRC reported, one read-back corrupted, power lost in COMMIT.
         self.bad_crc = False
@@ -164,19 +164,19 @@ class CompassFirmware:
         #: SYNC OUT line, which pulses once per streamed sample and drives the reference's SYNC IN.
         self.sync_listeners: list[Callable[[np.ndarray, np.ndarray], None]] = []
         self._set_rate(rate_hz, now)
-        self.last = compass_protocol.Sample(0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, 0.0, 0.0)
+        self.last = eol_commands.Sample(0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, 0.0, 0.0)
 
     def _commit(self) -> None:
         self.nv = self.active
-        if self.source == compass_protocol.SOURCE_WRITTEN:
-            self.source = compass_protocol.SOURCE_COMMITTED
+        if self.source == eol_commands.SOURCE_WRITTEN:
+            self.source = eol_commands.SOURCE_COMMITTED
         self.nv_source = self.source
 
     def restore_flash(self, nv: bytes, nv_source: int, now: float) -> None:
         """Power up holding the block a unit committed before it left the fixture."""
         self.nv, self.nv_source = nv, nv_source
         self.active, self.source = nv, nv_source
-        self._set_rate(compass_protocol.ParamBlock.decode(nv).sample_rate_hz, now)
+        self._set_rate(eol_commands.ParamBlock.decode(nv).sample_rate_hz, now)
 
     def due(self, now: float) -> list[tuple[int, bytes]]:
         """Deferred replies whose work is done by ``now`` (the work is done first)."""
@@ -198,10 +198,10 @@ class CompassFirmware:
         self._load(self.active)
 
     def _load(self, block: bytes) -> None:
-        blk = compass_protocol.ParamBlock.decode(block)
+        blk = eol_commands.ParamBlock.decode(block)
         self.filter = ArxFilter(blk)
 
-    def tick(self, now: float) -> compass_protocol.SampleBlock | None:
+    def tick(self, now: float) -> eol_commands.SampleBlock | None:
         """Samples due up to ``now``, as one block of arrays; returned only while streaming."""
         if now < self._boot_until:
             self._t_next = max(self._t_next, now)
@@ -225,7 +225,7 @@ class CompassFirmware:
             for fn in self.sync_listeners:
                 fn(counters, t_out)
         self.counter += n
-        out = compass_protocol.SampleBlock(counters, v, f, hd, pt, rl)
+        out = eol_commands.SampleBlock(counters, v, f, hd, pt, rl)
         self.last = out.sample(-1)
         return out if self.streaming else None
 
@@ -247,7 +247,7 @@ class CompassFirmware:
         try:
             reply = self._dispatch(cmd, data, now)
         except (struct.error, ValueError, IndexError):
-            reply = compass_protocol.status(False, 0x07)
+            reply = eol_commands.status(False, 0x07)
         return None if reply is None else (cmd | 0x80, reply)
 
     def _dispatch(self, cmd: int, data: bytes, now: float) -> bytes | None:
@@ -256,15 +256,15 @@ class CompassFirmware:
         if handler is None:
             return None
         if cmd not in ANY_TIME:
-            if self.deferred and cmd != compass_protocol.PARAM_INFO:
-                return compass_protocol.status(False, 0x0A)        # busy writing the flash
+            if self.deferred and cmd != eol_commands.PARAM_INFO:
+                return eol_commands.status(False, 0x0A)        # busy writing the flash
             if self.streaming and cmd in NOT_WHILE_STREAMING:
-                return compass_protocol.status(False, 0x08)
+                return eol_commands.status(False, 0x08)
         return handler(self, data, now)
 
     def _on_identity(self, data: bytes, now: float) -> bytes | None:
         u = self.unit
-        return compass_protocol.Identity(u.serial, u.model, u.firmware).encode()
+        return eol_commands.Identity(u.serial, u.model, u.firmware).encode()
 
     def _on_read_angles(self, data: bytes, now: float) -> bytes | None:
         from ..fixture.protocol.compass_frame import encode_bcd_angle
@@ -274,133 +274,133 @@ class CompassFirmware:
     def _on_stream_start(self, data: bytes, now: float) -> bytes | None:
         (rate,) = struct.unpack(">H", data)
         if rate not in RATES_HZ:
-            return compass_protocol.status(False, 0x09)
-        blk = compass_protocol.ParamBlock.decode(self.active)
+            return eol_commands.status(False, 0x09)
+        blk = eol_commands.ParamBlock.decode(self.active)
         if (blk.p or blk.q) and not math.isclose(blk.sample_rate_hz, rate, rel_tol=1e-6):
-            return compass_protocol.status(False, 0x04)
+            return eol_commands.status(False, 0x04)
         if rate != self.rate_hz:
             self._set_rate(rate, now)
         self.counter = 0
         self.streaming = True
-        return compass_protocol.status()
+        return eol_commands.status()
 
     def _on_stream_stop(self, data: bytes, now: float) -> bytes | None:
         self.streaming = False
-        return compass_protocol.status()
+        return eol_commands.status()
 
     def _on_reset(self, data: bytes, now: float) -> bytes | None:
         self.reboot(now)
-        return compass_protocol.status()
+        return eol_commands.status()
 
     def _on_param_begin(self, data: bytes, now: float) -> bytes | None:
         length, crc = struct.unpack(">HI", data)
         self._transfer = _Transfer(length, crc, bytearray(length))
-        return compass_protocol.status()
+        return eol_commands.status()
 
     def _on_param_data(self, data: bytes, now: float) -> bytes | None:
         if self._transfer is None:
-            return compass_protocol.status(False, 0x05)
+            return eol_commands.status(False, 0x05)
         (off,) = struct.unpack(">H", data[:2])
         chunk = data[2:]
         if off + len(chunk) > self._transfer.length:
-            return compass_protocol.status(False, 0x06)
+            return eol_commands.status(False, 0x06)
         if self.reset_on_write and off > 0:
             self.reset_on_write = False
             self.reboot(now)
             return None
         self._transfer.buf[off:off + len(chunk)] = chunk
-        return compass_protocol.status()
+        return eol_commands.status()
 
     def _on_param_end(self, data: bytes, now: float) -> bytes | None:
         tr = self._transfer
         if tr is None:
-            return compass_protocol.status(False, 0x05)
+            return eol_commands.status(False, 0x05)
         self._transfer = None
         block = bytes(tr.buf)
-        if compass_protocol.crc32(block) != tr.crc:
-            return compass_protocol.status(False, 0x01)
+        if eol_commands.crc32(block) != tr.crc:
+            return eol_commands.status(False, 0x01)
         try:
-            blk = compass_protocol.ParamBlock.decode(block)
+            blk = eol_commands.ParamBlock.decode(block)
         except ValueError:
-            return compass_protocol.status(False, 0x02)
+            return eol_commands.status(False, 0x02)
         if not any(math.isclose(blk.sample_rate_hz, r) for r in RATES_HZ):
-            return compass_protocol.status(False, 0x04)
+            return eol_commands.status(False, 0x04)
         if blk.b and max(abs(np.linalg.eigvals(_companion(blk.b)))) >= 1.0:
-            return compass_protocol.status(False, 0x03)
-        self.active, self.source = block, compass_protocol.SOURCE_WRITTEN
+            return eol_commands.status(False, 0x03)
+        self.active, self.source = block, eol_commands.SOURCE_WRITTEN
         if not math.isclose(blk.sample_rate_hz, self.rate_hz):
             self._set_rate(blk.sample_rate_hz, now)
         else:
             self._load(block)
-        return compass_protocol.status()
+        return eol_commands.status()
 
     def _on_param_read(self, data: bytes, now: float) -> bytes | None:
         off, n = struct.unpack(">HB", data)
         if off > len(self.active):
-            return compass_protocol.status(False, 0x06)
-        chunk = bytearray(self.active[off:off + min(n, compass_protocol.CHUNK)])
+            return eol_commands.status(False, 0x06)
+        chunk = bytearray(self.active[off:off + min(n, eol_commands.CHUNK)])
         if self.readback_mismatch and chunk:
             self.readback_mismatch = False
             chunk[len(chunk) // 2] ^= 0x01
         return struct.pack(">H", off) + bytes(chunk)
 
     def _on_param_info(self, data: bytes, now: float) -> bytes | None:
-        crc = compass_protocol.crc32(self.active) ^ (0x5A5A5A5A if self.bad_crc else 0)
-        return struct.pack(compass_protocol.INFO_FMT, len(self.active), crc, self.source)
+        crc = eol_commands.crc32(self.active) ^ (0x5A5A5A5A if self.bad_crc else 0)
+        return struct.pack(eol_commands.INFO_FMT, len(self.active), crc, self.source)
 
     def _on_commit(self, data: bytes, now: float) -> bytes | None:
         (crc,) = struct.unpack(">I", data)
-        if crc != compass_protocol.crc32(self.active):
-            return compass_protocol.status(False, 0x01)
+        if crc != eol_commands.crc32(self.active):
+            return eol_commands.status(False, 0x01)
         if self.power_loss_on_commit:
             self.power_loss_on_commit = False
             self.reboot(now)            # the flash write never completes: the old block stays
             return None
         self.deferred.append(
-            (now + self.commit_s, (compass_protocol.COMMIT | 0x80, compass_protocol.status()), self._commit)
+            (now + self.commit_s, (eol_commands.COMMIT | 0x80, eol_commands.status()), self._commit)
         )
         return None                 # answered when the flash write is done (see due)
 
     def _on_factory_restore(self, data: bytes, now: float) -> bytes | None:
         self.nv = self.active = factory_block(self.rate_hz)
-        self.source = self.nv_source = compass_protocol.SOURCE_FACTORY
+        self.source = self.nv_source = eol_commands.SOURCE_FACTORY
         self._load(self.active)
-        return compass_protocol.status()
+        return eol_commands.status()
 
 
 #: Each command the unit answers, and its handler.
 COMMANDS = {
-    compass_protocol.IDENTITY: CompassFirmware._on_identity,
-    compass_protocol.READ_ANGLES: CompassFirmware._on_read_angles,
-    compass_protocol.STREAM_START: CompassFirmware._on_stream_start,
-    compass_protocol.STREAM_STOP: CompassFirmware._on_stream_stop,
-    compass_protocol.RESET: CompassFirmware._on_reset,
-    compass_protocol.PARAM_BEGIN: CompassFirmware._on_param_begin,
-    compass_protocol.PARAM_DATA: CompassFirmware._on_param_data,
-    compass_protocol.PARAM_END: CompassFirmware._on_param_end,
-    compass_protocol.PARAM_READ: CompassFirmware._on_param_read,
-    compass_protocol.PARAM_INFO: CompassFirmware._on_param_info,
-    compass_protocol.COMMIT: CompassFirmware._on_commit,
-    compass_protocol.FACTORY_RESTORE: CompassFirmware._on_factory_restore,
+    eol_commands.IDENTITY: CompassFirmware._on_identity,
+    eol_commands.READ_ANGLES: CompassFirmware._on_read_angles,
+    eol_commands.STREAM_START: CompassFirmware._on_stream_start,
+    eol_commands.STREAM_STOP: CompassFirmware._on_stream_stop,
+    eol_commands.RESET: CompassFirmware._on_reset,
+    eol_commands.PARAM_BEGIN: CompassFirmware._on_param_begin,
+    eol_commands.PARAM_DATA: CompassFirmware._on_param_data,
+    eol_commands.PARAM_END: CompassFirmware._on_param_end,
+    eol_commands.PARAM_READ: CompassFirmware._on_param_read,
+    eol_commands.PARAM_INFO: CompassFirmware._on_param_info,
+    eol_commands.COMMIT: CompassFirmware._on_commit,
+    eol_commands.FACTORY_RESTORE: CompassFirmware._on_factory_restore,
 }
 #: Answered even while the unit writes its flash or streams.
 ANY_TIME = frozenset(
     {
-        compass_protocol.IDENTITY,
-        compass_protocol.READ_ANGLES,
-        compass_protocol.STREAM_START,
-        compass_protocol.STREAM_STOP,
-        compass_protocol.RESET,
+        eol_commands.IDENTITY,
+        eol_commands.READ_ANGLES,
+        eol_commands.STREAM_START,
+        eol_commands.STREAM_STOP,
+        eol_commands.RESET,
     }
 )
 #: Refused while streaming (the parameter block may not change under a running stream).
 NOT_WHILE_STREAMING = frozenset(
     {
-        compass_protocol.PARAM_BEGIN,
-        compass_protocol.PARAM_DATA,
-        compass_protocol.PARAM_END,
-        compass_protocol.COMMIT,
-        compass_protocol.FACTORY_RESTORE,
+        eol_commands.PARAM_BEGIN,
+        eol_commands.PARAM_DATA,
+        eol_commands.PARAM_END,
+        eol_commands.COMMIT,
+        eol_commands.FACTORY_RESTORE,
     }
 )
 

@@ -28,7 +28,7 @@ from compass_eol.common.fileio import atomic_write_text
 from ..fixture.config import FixtureConfig
 from ..fixture.errors import DeviceInitError, DeviceNotAvailableError
 from ..fixture.modbus.profile import load_profile
-from ..fixture.protocol import compass_eol as compass_protocol
+from ..fixture.protocol import eol_commands
 from ..fixture.protocol import compass_frame
 from ..fixture.serial_link import INTER_BYTE_GAP_S
 from .clock import SimClock
@@ -55,7 +55,7 @@ TICK_S = 0.002
 #: for one sample as for twenty, so fewer, larger blocks keep eight units at 15x inside one core.
 STREAM_TICK_S = 0.02
 #: Bytes of one streamed sample on the serial link: 0x68 frame of a SAMPLE payload.
-SAMPLE_FRAME_LEN = compass_protocol.SAMPLE_LEN + compass_frame.MIN_LEN + 1
+SAMPLE_FRAME_LEN = eol_commands.SAMPLE_LEN + compass_frame.MIN_LEN + 1
 ENDPOINTS_FORMAT = "compass-eol/sim-endpoints/1"
 WATCHDOG_ALARM = 0x84
 #: Ticks in a row a moving drive must be found silent before its watchdog trips (_watchdogs).
@@ -201,7 +201,7 @@ class SimulatedFixture:
         mount = tuple(spec.mount_deg) if spec.mount_deg is not None else tuple(cfg.mount_deg)
         slot = _Slot(i + 1, unit, None, address=cfg.compass.address, mount=mount, present=spec.present)
         slot.firmware = self._firmware(slot, np.random.default_rng([sim.seed, 1] + ([i] if i else [])))
-        slot.frx = compass_frame.FrameParser(compass_protocol.HOST_TO_UNIT, gap_s=INTER_BYTE_GAP_S)
+        slot.frx = compass_frame.FrameParser(eol_commands.HOST_TO_UNIT, gap_s=INTER_BYTE_GAP_S)
         if cfg.compass.can is not None:
             slot.can_node = cfg.compass.can.node
         return slot
@@ -577,7 +577,7 @@ class SimulatedFixture:
         if block is None or not len(block):
             return
         sl.link.send_frames(
-            compass_frame.encode_many(0x00, compass_protocol.SAMPLE, compass_protocol.encode_samples(*block.arrays())),
+            compass_frame.encode_many(0x00, eol_commands.SAMPLE, eol_commands.encode_samples(*block.arrays())),
             SAMPLE_FRAME_LEN,
         )
         if self._can_bus is not None and sl.can_node is not None:

@@ -34,7 +34,7 @@ from collections.abc import Callable
 
 from compass_eol.common.errors import BadInputError
 from compass_eol.fixture.config import FixtureConfig, SlotConfig
-from compass_eol.fixture.protocol import compass_eol as compass_protocol
+from compass_eol.fixture.protocol import eol_commands as compass_protocol
 from compass_eol.recipes.recipe import Recipe
 from compass_eol.results.record import Mode, Unfiled
 

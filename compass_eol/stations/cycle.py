@@ -163,7 +163,7 @@ async def fixture_check(s: FixtureSession, cycles: list[Cycle]) -> None:
 
 def _held_block(compass) -> dict:
     """The block the unit holds before anything is written: the report's "before" beside "written"."""
-    from compass_eol.fixture.protocol import compass_eol as compass_protocol
+    from compass_eol.fixture.protocol import eol_commands as compass_protocol
     info = compass.param_info()
     out = {"source": info.source, "crc32": f"{info.crc32:#010x}"}
     try:
@@ -283,7 +283,7 @@ def _write_and_commit(compass, block) -> int:
 async def write_back(c: Cycle) -> None:
     """Write, read back, commit: one job, which the controller lets finish (bounded) if the run is cut."""
     p = c.params
-    from compass_eol.fixture.protocol import compass_eol as compass_protocol
+    from compass_eol.fixture.protocol import eol_commands as compass_protocol
     block = to_block(p)
     c.rec.params = {"method": p.method, "n_parameters": p.n_parameters, "committed": False,
                     "spectral_radius": p.diagnostics.get("spectral_radius"),

@@ -33,7 +33,7 @@ from compass_eol.fixture.config import FixtureConfig
 from compass_eol.fixture.errors import DeviceInitError, EmergencyStopActive, FixtureError, GuardOpen
 from compass_eol.fixture.modbus.axis import POLL_MAX_S, AxisAlarmError, AxisStatus, ModbusAxis, ModbusLine
 from compass_eol.fixture.modbus.inputs import InputReader
-from compass_eol.fixture.protocol.compass_eol import Identity
+from compass_eol.fixture.protocol.eol_commands import Identity
 from compass_eol.fixture.reference import VectorNavReference
 
 from .config import SafetyConfig

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from compass_eol.calibration.model import ArxParams
-from compass_eol.fixture.protocol.compass_eol import ParamBlock
+from compass_eol.fixture.protocol.eol_commands import ParamBlock
 
 
 def to_block(params: ArxParams) -> ParamBlock:

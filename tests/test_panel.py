@@ -22,8 +22,8 @@ from compass_eol.fixture.reference import ReferenceSample
 from compass_eol.panel.access import Access, AccessError, parse_bind
 from compass_eol.panel.events import RESYNC, Hub, QUEUE_EVENTS
 from compass_eol.recipes.recipe import RecipeError, load_recipe
-from compass_eol.stations.live import LiveError
-from compass_eol.stations.recorder import Label
+from compass_eol.streams.live import LiveError
+from compass_eol.streams.recorder import Label
 
 from compass_eol.panel.harness import ApiClient, PanelThread
 
@@ -146,7 +146,7 @@ def test_the_live_view_is_thinned_to_a_few_points_per_update_but_its_rms_counts_
 
 
 def test_another_slots_live_error_pairs_through_the_sync_units_counter_and_the_slots_mounting():
-    from compass_eol.stations.live import PairedLiveError
+    from compass_eol.streams.live import PairedLiveError
     clock, own = _Recorder(), _Recorder()
     clock.labels = [Label(100, "verification", 0, "static"), Label(110, "verification", 0, "dynamic")]
     clock.blocks.append(_block(range(100, 120), np.zeros(20)))

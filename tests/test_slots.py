@@ -263,7 +263,7 @@ def test_a_slot_is_paired_across_slips_of_the_host_clock_that_bend_both_streams(
     """Two units on crystals 40 ppm apart, streamed by one simulator whose clock stood still three times
     (160 ms each, at the same host instant for both streams), each read a few ms late at random and the
     slot's reader starved through one stretch: the pairing of the two counters is the true one."""
-    from compass_eol.stations.slotlog import pair_clocks
+    from compass_eol.streams.slotlog import pair_clocks
     rng = np.random.default_rng(7)
     fixture_t = np.arange(0.0, 40.0, 0.02)                   # a 20 ms block each, 40 s of fixture time
     host = fixture_t / 6.0 + 2.0                              # time scale 6
@@ -283,7 +283,7 @@ def _tilt_run(delay_of_t):
     """100 s at 100 Hz: six tilt moves of 30 deg spread over the run; the compass's specific force at
     t + delay_of_t(t) against the reference at t (a paired slot whose pairing left a rate error)."""
     from compass_eol.sim.kinematics import true_body_vectors
-    from compass_eol.stations.recorder import Label
+    from compass_eol.streams.recorder import Label
     t = np.arange(0, 100, 0.01)
     starts = np.arange(8.0, 98.0, 16.0)
     tilt = np.zeros_like(t)
@@ -307,7 +307,7 @@ def test_a_paired_slots_rate_error_is_found_from_its_tilt_moves_and_removed():
     """The reference runs 2000 ppm slow against a paired slot (40 ms over the 100 s run, 80 ms from end to
     end around a 20 ms offset): the drift is found from the six tilt moves and the aligned reference
     follows the compass within a fraction of a sample; a slot on the sync wire is left alone."""
-    from compass_eol.stations.aligned import align
+    from compass_eol.streams.aligned import align
     block, ref, labels = _tilt_run(lambda t: 0.02 + 2000e-6 * (t - 50.0))
     al = align(block, ref, labels, 100.0, max_delay_s=0.1)
     assert al.drift == pytest.approx(2000e-6, rel=0.1)
@@ -322,7 +322,7 @@ def test_tilt_moves_a_paired_slots_stream_does_not_cover_are_left_out():
     had both CAN slots end ERROR in the fit: "arange: cannot compute length")."""
     import dataclasses
 
-    from compass_eol.stations.aligned import align
+    from compass_eol.streams.aligned import align
     block, ref, labels = _tilt_run(lambda t: 0.02 + 2000e-6 * (t - 50.0))
     keep = np.arange(len(block.counter)) < 6000              # the compass's first 60 s of the reference's 100
     block = eol_commands.SampleBlock(*(np.asarray(getattr(block, f.name))[keep] for f in dataclasses.fields(block)))
@@ -333,7 +333,7 @@ def test_tilt_moves_a_paired_slots_stream_does_not_cover_are_left_out():
 def test_a_slots_clock_line_ignores_reads_that_all_ran_late_and_stretches_a_starved_reader_missed():
     """Host time of a slot's blocks: a true line, each read late by a random few ms, and three stretches
     whose every read waited 120 ms (its reader starved on a loaded host): the line is the true one."""
-    from compass_eol.stations.slotlog import clock_line
+    from compass_eol.streams.slotlog import clock_line
     rng = np.random.default_rng(5)
     counter = np.arange(0, 64_000, 10)
     true_a, true_b = 0.01 * (1 + 40e-6), 3.0                 # 100 Hz on a crystal 40 ppm fast

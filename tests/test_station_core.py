@@ -584,7 +584,7 @@ def test_a_motion_check_waits_for_the_reference_to_catch_up_with_the_compass():
     samples the reference may be a round behind (at a loaded host and a fast clock, degrees of a turn).
     The check must wait for the SyncIn count to reach the compass, not judge the move on stale samples."""
     from compass_eol.fixture.reference import ReferenceSample
-    from compass_eol.stations.recorder import StreamRecorder
+    from compass_eol.streams.recorder import StreamRecorder
 
     class Named:
         name = "reference (test)"
@@ -618,7 +618,7 @@ def _sync_streams(n=20_000, scale=15.0, seed=2):
 def test_a_compass_reader_that_ran_late_for_a_while_is_not_taken_for_extra_sync_edges():
     """At 15x a compass reader starved for 0.13 s of host time is 200 samples behind for 200 samples: the
     reference looks 200 edges ahead, for a moment; it is not a jump."""
-    from compass_eol.stations.aligned import check_sync_counts
+    from compass_eol.streams.aligned import check_sync_counts
     count, latest, host = _sync_streams()
     latest[8_000:8_200] -= 200
     check_sync_counts(count, latest, 100.0, host)
@@ -626,7 +626,7 @@ def test_a_compass_reader_that_ran_late_for_a_while_is_not_taken_for_extra_sync_
 
 @pytest.mark.parametrize("at", [500, 8_000, 19_000])
 def test_extra_sync_edges_that_stay_are_an_error_wherever_they_come(at):
-    from compass_eol.stations.aligned import SyncCountError, check_sync_counts
+    from compass_eol.streams.aligned import SyncCountError, check_sync_counts
     count, latest, host = _sync_streams()
     count = count + np.where(np.arange(len(count)) >= at, 120, 0)      # 120 extra edges, for good
     with pytest.raises(SyncCountError, match="120 edges ahead"):

@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from compass_eol.results.record import Unfiled
-from compass_eol.stations.live import LiveError, PairedLiveError
+from compass_eol.streams.live import LiveError, PairedLiveError
 from compass_eol.stations.progress import Progress, Step
 
 from .shift import report_url

@@ -24,18 +24,18 @@ from compass_eol.quality.golden import refusal as golden_refusal
 from compass_eol.results import series as plot_series
 from compass_eol.results.record import Mode, run_folder
 
-from .aligned import DelayError, align
-from .files import host_map, save_stream_arrays, savez
+from compass_eol.streams.aligned import DelayError, align
+from compass_eol.streams.files import host_map, save_stream_arrays, savez
 from .fitjob import FitJob, fit_data_and_figure
 from .names import BadNameError
 from .offloop import Job, Pending, off_loop
 from .phases import StationFault
 from .progress import Step
-from .recorder import StreamRecorder
+from compass_eol.streams.recorder import StreamRecorder
 from .sequence import planned_fixture_s, run_pose
 from .session import FixtureSession, SerialMismatch
-from .verification import verification
-from .writeback import to_block
+from compass_eol.streams.verification import verification
+from compass_eol.streams.writeback import to_block
 
 if TYPE_CHECKING:
     from compass_eol.calibration.field import LocalField
@@ -48,7 +48,7 @@ if TYPE_CHECKING:
     from .context import RunContext
     from .keeper import RecordKeeper
     from .fitjob import FitDone
-    from .slotlog import SlotLog
+    from compass_eol.streams.slotlog import SlotLog
 
 #: Wall seconds for the fit (the model and both baselines) and for a parameter write-back with commit.
 FIT_TIMEOUT_S = 300.0

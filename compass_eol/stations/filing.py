@@ -16,7 +16,7 @@ from compass_eol.results.record import Mode, RunRecord, Verdict, run_folder
 from compass_eol.results.report import write_report
 
 from . import verdict as verdicts
-from .files import sha256
+from compass_eol.streams.files import sha256
 from .offloop import off_loop
 from .phases import Outcome
 from .reserve import disk_full

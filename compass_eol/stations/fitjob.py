@@ -22,7 +22,7 @@ from compass_eol.calibration.fit import fit
 from compass_eol.fixture.compass.driver import SampleBlock
 from compass_eol.results import series as plot_series
 
-from .aligned import align, calibration_dataset
+from compass_eol.streams.aligned import align, calibration_dataset
 
 if TYPE_CHECKING:
     import numpy as np
@@ -31,13 +31,13 @@ if TYPE_CHECKING:
     from compass_eol.calibration.dataset import Dataset
     from compass_eol.calibration.model import ArxParams
 
-    from .recorder import Label
-from .files import save_stream_arrays
+    from compass_eol.streams.recorder import Label
+from compass_eol.streams.files import save_stream_arrays
 
 
 #: How much a fit worker process yields to the station process. Its jobs (fits, data files, plots,
 #: reports) run while the fixture moves; the station's stream readers time each sample's arrival, which
-#: pairs a slot's clock with the reference (stations/slotlog.py), so they must not wait behind a plot.
+#: pairs a slot's clock with the reference (streams/slotlog.py), so they must not wait behind a plot.
 WORKER_NICE = 10
 
 
@@ -51,7 +51,7 @@ class FitJob:
     compass: SampleBlock
     reference: dict[str, np.ndarray]
     labels: list[Label]
-    #: (last counter of each compass block, host time it arrived): stations/files.py host_map
+    #: (last counter of each compass block, host time it arrived): streams/files.py host_map
     host: tuple
     rate_hz: float
     field: LocalField
@@ -70,7 +70,7 @@ class FitDone:
 
     delay: DelayEstimate | None = None
     sync: bool = False
-    #: A paired slot's drift found from its tilt moves, s per s (stations/aligned.py).
+    #: A paired slot's drift found from its tilt moves, s per s (streams/aligned.py).
     drift: float = 0.0
     files: dict[str, Path] = dataclasses.field(default_factory=dict)
     series: dict = dataclasses.field(default_factory=dict)

@@ -23,7 +23,7 @@ from compass_eol.results.writer import ResultsWriter
 
 from compass_eol.results.record import Verdict
 
-from .files import remove_leftovers
+from compass_eol.streams.files import remove_leftovers
 from .offloop import off_loop
 from .reserve import DiskReserve
 

@@ -17,9 +17,9 @@ from collections.abc import Callable
 from compass_eol.fixture.errors import DeviceIOError
 from compass_eol.recipes.recipe import Pose
 
-from .aligned import MAX_REFERENCE_GAP_S, reference_gap
+from compass_eol.streams.aligned import MAX_REFERENCE_GAP_S, reference_gap
 from .progress import Step
-from .recorder import StreamRecorder
+from compass_eol.streams.recorder import StreamRecorder
 
 SETTLE_AFTER_TILT_S = 0.5
 #: How far the reference may disagree with a commanded tilt or turn, deg: beyond it the axis did not

@@ -26,7 +26,7 @@ from . import verdict as verdicts
 from .attention import attention_of
 from .phases import Outcome, Phase, StationFault, classify, leaf
 from .session import FixtureSession, SerialMismatch
-from .slotlog import SlotLog
+from compass_eol.streams.slotlog import SlotLog
 
 if TYPE_CHECKING:
     from .context import RunContext

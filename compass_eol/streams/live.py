@@ -101,7 +101,7 @@ class PairedLiveError(LiveError):
     samples apart: about a degree while turning, nothing at a dwell, where the figures match the scored
     ones), against the
     reference turned by the slot's mounting, as the fit does. An indication, as the sync unit's is: the
-    verdict is scored on each slot's aligned streams (stations/slotlog.py)."""
+    verdict is scored on each slot's aligned streams (streams/slotlog.py)."""
 
     #: The sync slot's recorder: the reference samples and the labels.
     clock: StreamRecorder | None = None

@@ -9,7 +9,7 @@ late does not count) are matched at common host times, and a line is fitted
 from the sync slot's counter to this slot's: a host clock that bent under
 both streams at once (a simulator that slipped) bends both alike and drops
 out. What is left is a constant offset between the two counters, which the
-slot's own delay estimate from the tilt moves removes (stations/aligned.py),
+slot's own delay estimate from the tilt moves removes (streams/aligned.py),
 as it removes the reference's filter latency. Then the slot's mounting is
 applied: the reference's attitude turned by the slot's mount_deg is the
 unit's truth, so a slot that sits 5 deg off is not calibrated 5 deg off.

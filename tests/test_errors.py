@@ -12,7 +12,7 @@ import pytest
 import compass_eol
 from compass_eol.cli import entry
 from compass_eol.common import errors
-from compass_eol.stations import logs
+from compass_eol.operations import logs
 
 from .test_cli import ROOT
 

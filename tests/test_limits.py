@@ -230,7 +230,7 @@ def test_the_panel_leaves_a_fifo_given_as_its_url_file_when_it_stops(tmp_path):
 def test_a_log_file_reached_through_a_link_stays_a_link_when_it_is_rotated(tmp_path, monkeypatch):
     import logging
 
-    from compass_eol.stations import logs
+    from compass_eol.operations import logs
     target = tmp_path / "logs" / "station.log"
     target.parent.mkdir()
     link = tmp_path / "station.log"
@@ -335,7 +335,7 @@ def test_a_log_file_that_cannot_be_one_is_one_line_at_start(tmp_path, kind, why)
 def test_a_log_file_that_fails_once_open_says_so_once_not_per_record(tmp_path):
     """The disk fills up under a running station: here a file-size limit makes the log's writes fail."""
     log = tmp_path / "station.log"
-    code = ("import logging, sys; from pathlib import Path; from compass_eol.stations import logs; "
+    code = ("import logging, sys; from pathlib import Path; from compass_eol.operations import logs; "
             "logs.setup('info', Path(sys.argv[1])); "
             "[logging.getLogger('compass_eol.stations.controller').info('SN%d run x: PASS %s', i, 'x' * 200) "
             "for i in range(200)]; print('done')")

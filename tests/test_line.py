@@ -8,7 +8,7 @@ import pytest
 
 from compass_eol.results import line
 from compass_eol.results.store import PostgresStore, SqliteStore
-from compass_eol.stations.heartbeat import Heartbeat, StationState
+from compass_eol.operations.heartbeat import Heartbeat, StationState
 
 from .helpers import own_ipv4
 from .pg import TcpProxy

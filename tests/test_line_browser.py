@@ -207,7 +207,7 @@ def test_a_dashboard_whose_database_freezes_shows_every_card_stale_and_an_old_he
     import urllib.request
 
     from compass_eol.panel.pagedriver import wait
-    from compass_eol.stations.heartbeat import Heartbeat, StationState
+    from compass_eol.operations.heartbeat import Heartbeat, StationState
 
     from .pg import TcpProxy
     url, _ = pg_url

@@ -8,7 +8,7 @@ import logging
 import re
 import sys
 
-from compass_eol.stations import logs
+from compass_eol.operations import logs
 
 from .test_cli import ROOT, cli
 

@@ -10,9 +10,9 @@ from .common import EXIT_DEVICE, EXIT_OK, log_args
 
 
 def cmd_doctor(args) -> int:
-    """Is the station ready: one line per line, device, store and clock (stations/doctor.py)."""
+    """Is the station ready: one line per line, device, store and clock (operations/doctor.py)."""
     from compass_eol.stations.compose import open_station
-    from compass_eol.stations.doctor import as_json, diagnose
+    from compass_eol.operations.doctor import as_json, diagnose
 
     with open_station(args.station, None, endpoints=args.endpoints) as opened:
         checks = diagnose(opened.config, opened.fixture, opened.time_scale)

@@ -93,7 +93,7 @@ def _internal_error(e: BaseException, args) -> int:
     import logging
     import traceback
 
-    from compass_eol.stations.logs import log_files
+    from compass_eol.operations.logs import log_files
     files = log_files()
     line = f"compass-eol: internal error: {type(e).__name__}: {_first_line(e)}"
     if files:
@@ -114,7 +114,7 @@ def _log_setup(args) -> None:
     """The log as asked; a --log-file that cannot be one (a directory, a device, a folder that cannot be
     written) is one line naming the flag, exit 2, before the command starts."""
     from compass_eol.common.fileio import InputError
-    from compass_eol.stations.logs import setup
+    from compass_eol.operations.logs import setup
     try:
         setup(args.log_level, args.log_file)
     except InputError as e:

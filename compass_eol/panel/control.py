@@ -24,7 +24,7 @@ import time
 from typing import TYPE_CHECKING
 
 from compass_eol.stations.controller import Station
-from compass_eol.stations.heartbeat import StationState
+from compass_eol.operations.heartbeat import StationState
 from compass_eol.stations.names import BadNameError, check_operator
 from compass_eol.stations.offloop import off_loop
 from compass_eol.stations.production import Production, Refusal, RunRequest

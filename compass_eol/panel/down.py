@@ -31,7 +31,7 @@ from compass_eol.common.fileio import InputError, read_line
 from compass_eol.fixture.probe import Check
 from compass_eol.results.record import utc_now
 from compass_eol.stations.attention import Attention, Need
-from compass_eol.stations.heartbeat import StationState
+from compass_eol.operations.heartbeat import StationState
 from compass_eol.stations.offloop import Job, off_loop
 from compass_eol.stations.runstore import CutShort, cut_short
 from compass_eol.stations.service import FixtureReading

@@ -52,7 +52,7 @@ from .signals import RunGuard, StopRequest
 from .slots import Slot, SlotCycle
 from .version import software_revision
 from .filing import Filing, RunResult
-from .heartbeat import Heartbeat, StationState
+from compass_eol.operations.heartbeat import Heartbeat, StationState
 from .workers import FitWorkers
 
 #: Wall seconds the first run is expected to take beyond the recipe's motion (homing, fit, write-back,

@@ -20,7 +20,7 @@ from compass_eol.fixture.probe import Check, reachable
 
 from .attention import Attention, Need
 from .config import SafetyConfig
-from .doctor import drives, reference
+from compass_eol.operations.doctor import drives, reference
 
 #: The tilt stage's axes: level is 0 deg on both.
 TILT_AXES = ("pitch", "roll")

@@ -18,7 +18,7 @@ import pytest
 from compass_eol.calibration.model import ArxParams
 from compass_eol.fixture.protocol import eol_commands
 from compass_eol.sim.faults import parse_fault
-from compass_eol.sim.fixture import SimUnit
+from compass_eol.sim.config import SimUnit
 from compass_eol.sim.process import SimProcess
 from compass_eol.sim.endpoints import with_endpoints
 from compass_eol.recipes.recipe import load_recipe

@@ -636,7 +636,7 @@ def test_extra_sync_edges_that_stay_are_an_error_wherever_they_come(at):
 def test_a_unit_that_never_answers_is_the_stations_event_and_nothing_is_stored(tmp_path):
     """The port opened, nothing answered on it (no unit in the nest, a cable off): no serial to file a
     run under, so no folder, report or store row; the verdict names the compass."""
-    from compass_eol.sim.fixture import SimUnit
+    from compass_eol.sim.config import SimUnit
     res, sim, moving, tilt = run_station(tmp_path, units=(SimUnit(present=False),))
     r = res.record
     assert (r.verdict, r.phase) == ("ERROR", "self-check") and "compass" in r.reason
@@ -647,7 +647,7 @@ def test_a_unit_that_never_answers_is_the_stations_event_and_nothing_is_stored(t
 
 
 def test_run_says_nothing_was_stored_when_no_unit_answered(tmp_path, sim_ep, capsys):
-    from compass_eol.sim.fixture import SimUnit
+    from compass_eol.sim.config import SimUnit
     sim, ep = sim_ep(units=(SimUnit(present=False),))
     code = run_cli("run", "--station", STATION, "--recipe", QUICK, "--endpoints", ep, "--data-dir", tmp_path / "d")
     out = capsys.readouterr().out

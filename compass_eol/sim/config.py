@@ -1,16 +1,61 @@
 """A station config's [sim] table: what the simulator simulates beyond the station's devices.
 
 The simulator parses its own table (the station's parser hands it over); its defaults are SimConfig's
-and SimUnit's own, never repeated here.
+and SimUnit's own, never repeated here. The types live here, not beside the simulated fixture, so the
+station's config imports them without the simulator (its threads, asyncio, pymodbus, pyserial).
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 from compass_eol.common.toml_table import TomlTable
 
-from .faults import parse_fault
-from .fixture import SimConfig, SimUnit
+from .faults import FaultSpec, parse_fault
 from .unit import SEED_MAX, UNIT_KINDS
+
+
+@dataclass(frozen=True)
+class SimUnit:
+    """The unit the simulator puts in one slot of a multi-slot fixture ([[sim.units]])."""
+
+    kind: str = "good"
+    seed: int = 1
+    serial: str | None = None
+    #: False: the slot is empty (nothing answers on its link).
+    present: bool = True
+    #: How the slot truly sits on the table, deg; None: as the station config says (mount_deg).
+    mount_deg: tuple[float, float, float] | None = None
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """What the simulator simulates beyond the station's devices: the unit, the field, time, faults."""
+
+    time_scale: float = 1.0
+    seed: int = 0
+    unit_kind: str = "good"
+    unit_seed: int = 1
+    serial: str | None = None
+    field_intensity_uT: float = 50.94
+    field_inclination_deg: float = 65.99
+    #: Magnetic heading of the turntable's zero, deg.
+    north_offset_deg: float = 37.0
+    compass_rate_hz: float = 100.0
+    reference_heading_noise_deg: float = 0.03
+    reference_tilt_noise_deg: float = 0.01
+    #: Age of the reference's attitude when it is sent (its filter latency): the delay between the streams.
+    reference_latency_s: float = 0.001
+    #: Drive communication watchdog: a moving drive that hears nothing for this long stops with alarm
+    #: 0x84. Wall seconds: communication runs on the wire's clock, whatever the time scale.
+    watchdog_s: float = 0.5
+    can_channel: str | None = None
+    #: python-can interface of the simulated CAN bus: "virtual" (this process only) or "udp_multicast"
+    #: (any process on this host; can_channel is then the multicast group).
+    can_interface: str = "virtual"
+    faults: tuple[FaultSpec, ...] = ()
+    #: One per slot of a multi-slot fixture; empty: one unit of unit_kind/unit_seed/serial.
+    units: tuple[SimUnit, ...] = ()
 
 
 def parse_sim(sm: TomlTable, n_slots: int) -> SimConfig:

@@ -34,6 +34,7 @@ from ..fixture.serial_link import INTER_BYTE_GAP_S
 from .clock import SimClock
 from .drive import DriveLimits, DriveSim, RefusedFunction
 from . import injection
+from .config import SimConfig, SimUnit
 from .faults import FaultSpec
 from .firmware import CompassFirmware
 from .io_module import FUNCTIONS as IO_FUNCTIONS
@@ -62,48 +63,6 @@ WATCHDOG_ALARM = 0x84
 WATCHDOG_TICKS = 3
 log = logging.getLogger(__name__)
 
-
-@dataclass(frozen=True)
-class SimUnit:
-    """The unit the simulator puts in one slot of a multi-slot fixture ([[sim.units]])."""
-
-    kind: str = "good"
-    seed: int = 1
-    serial: str | None = None
-    #: False: the slot is empty (nothing answers on its link).
-    present: bool = True
-    #: How the slot truly sits on the table, deg; None: as the station config says (mount_deg).
-    mount_deg: tuple[float, float, float] | None = None
-
-
-@dataclass(frozen=True)
-class SimConfig:
-    """What the simulator simulates beyond the station's devices: the unit, the field, time, faults."""
-
-    time_scale: float = 1.0
-    seed: int = 0
-    unit_kind: str = "good"
-    unit_seed: int = 1
-    serial: str | None = None
-    field_intensity_uT: float = 50.94
-    field_inclination_deg: float = 65.99
-    #: Magnetic heading of the turntable's zero, deg.
-    north_offset_deg: float = 37.0
-    compass_rate_hz: float = 100.0
-    reference_heading_noise_deg: float = 0.03
-    reference_tilt_noise_deg: float = 0.01
-    #: Age of the reference's attitude when it is sent (its filter latency): the delay between the streams.
-    reference_latency_s: float = 0.001
-    #: Drive communication watchdog: a moving drive that hears nothing for this long stops with alarm
-    #: 0x84. Wall seconds: communication runs on the wire's clock, whatever the time scale.
-    watchdog_s: float = 0.5
-    can_channel: str | None = None
-    #: python-can interface of the simulated CAN bus: "virtual" (this process only) or "udp_multicast"
-    #: (any process on this host; can_channel is then the multicast group).
-    can_interface: str = "virtual"
-    faults: tuple[FaultSpec, ...] = ()
-    #: One per slot of a multi-slot fixture; empty: one unit of unit_kind/unit_seed/serial.
-    units: tuple[SimUnit, ...] = ()
 
 
 @dataclass

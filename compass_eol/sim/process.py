@@ -22,7 +22,8 @@ import signal
 from ..fixture.config import FixtureConfig
 from ..fixture.errors import DeviceNotAvailableError
 from .faults import FaultSpec
-from .fixture import SimConfig, SimulatedFixture
+from .config import SimConfig
+from .fixture import SimulatedFixture
 
 #: Commands the child takes, each a method of SimulatedFixture.
 COMMANDS = ("inject", "service", "release_estop", "set_input", "place_unit", "snapshot")

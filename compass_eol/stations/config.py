@@ -29,8 +29,7 @@ from compass_eol.fixture.config import (
     SlotConfig,
 )
 from compass_eol.fixture.modbus.profile import Mechanics, ProfileError, load_profile
-from compass_eol.sim.config import parse_sim
-from compass_eol.sim.fixture import SimConfig
+from compass_eol.sim.config import SimConfig, parse_sim
 from compass_eol.quality.config import QualityConfig, parse_quality
 from compass_eol.common.shipped import missing, resolve
 from compass_eol.common.toml_table import TomlTable, read_toml

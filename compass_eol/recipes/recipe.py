@@ -113,9 +113,6 @@ class Prompt:
     #: The text in other languages: ((language, text), ...) from ``texts = { de = "...", zh-CN = "..." }``.
     texts: tuple[tuple[str, str], ...] = ()
 
-    def text_in(self, language: str) -> str:
-        return dict(self.texts).get(language, self.text)
-
 
 @dataclass(frozen=True)
 class Recipe:
@@ -140,10 +137,6 @@ class Recipe:
 
     def limit(self, name: str) -> Limit | None:
         return next((lim for lim in self.limits if lim.name == name), None)
-
-    @property
-    def poses_tilted(self) -> bool:
-        return any(p.pitch_deg or p.roll_deg for p in self.poses)
 
 
 def load_recipe(path: str | Path) -> Recipe:

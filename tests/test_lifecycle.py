@@ -117,3 +117,68 @@ def test_the_panel_warns_the_same_way_and_stores_the_run(hook_down_after, tmp_pa
     assert result["verdict"] == "PASS"
     assert any(w.startswith("hook after_verdict") and w.endswith("(the verdict stands)") for w in result["problems"])
     assert len(list(data.glob("SIM000001/*/record.json"))) == 1
+
+
+# -- the cycle policy (stations/production.py): a refused unit is left out and named, the others run; a cycle
+# -- with no admitted unit, or none in the sync slot, does not start. The same through both front ends.
+
+SIM4 = STATION.parent / "sim4.toml"
+#: A golden unit of the four-slot station: a production run refuses its serial at the gates (quality/gates.py 0).
+GOLDEN4 = '\n[golden]\n\n[[golden.units]]\nserial = "GOLD01"\n[golden.units.baseline.hard_iron_x_uT]\n' \
+          'expected = 1.0\ntolerance = 2.0\n'
+
+
+@pytest.fixture
+def sim4_golden(tmp_path):
+    station = tmp_path / "sim4.toml"
+    station.write_text(SIM4.read_text() + GOLDEN4)
+    return station
+
+
+def _run4(station, data, *slots):
+    import subprocess
+    import sys
+    return subprocess.run([sys.executable, "-m", "compass_eol", "run", "--station", str(station), "--recipe",
+                           str(QUICK), "--data-dir", str(data), "--time-scale", "6", *slots],
+                          capture_output=True, text=True, timeout=600)
+
+
+def test_the_command_line_leaves_a_refused_unit_out_and_runs_the_others(sim4_golden, tmp_path):
+    data = tmp_path / "data"
+    p = _run4(sim4_golden, data, "--slot", "1", "--slot", "2=GOLD01")
+    assert p.returncode == 2, p.stdout + p.stderr                     # the worst unit: a refused one
+    lines = p.stdout.splitlines()
+    assert any(x.startswith("slot 2: compass-eol: refused: ") and "GOLD01" in x for x in lines), p.stdout
+    assert "cycle: slot 1 SIM000021: PASS" in lines, p.stdout
+    assert [r.parent.parent.name for r in data.glob("*/*/record.json")] == ["SIM000021"]
+
+
+def test_the_command_line_does_not_start_a_cycle_whose_sync_slots_unit_is_refused(sim4_golden, tmp_path):
+    data = tmp_path / "data"
+    p = _run4(sim4_golden, data, "--slot", "1=GOLD01", "--slot", "2")
+    assert p.returncode == 2, p.stdout + p.stderr
+    assert "slot 1's unit is refused: its SYNC OUT clocks the reference" in p.stdout, p.stdout
+    assert "cycle:" not in p.stdout and not list(data.glob("*/*/record.json"))
+
+
+def test_the_panel_applies_the_same_cycle_policy(sim4_golden, tmp_path):
+    data = tmp_path / "data"
+    with PanelThread(sim4_golden, QUICK, data, time_scale=6.0) as p:
+        op = ApiClient(p.url)
+        op.claim("OP1")
+        got, body = op.call("/api/arm", {"units": {"1": "GOLD01", "2": None}})   # the sync slot's unit refused
+        assert got == 409 and body["error"].startswith("slot 1: refused: "), body
+        assert "slot 1's unit is refused: its SYNC OUT clocks the reference" in body["error"], body
+        assert op.state()["state"] == "ready" and p.sim.snapshot()["axes"]["azimuth"]["writes"] == 0
+        got, body = op.call("/api/arm", {"units": {"1": None, "2": "GOLD01"}})   # slot 2 left out, slot 1 runs
+        assert got == 200, body
+        s = op.state()
+        assert s["state"] == "armed" and any(w.startswith("slot 2 left out of the cycle: refused: ")
+                                             for w in s["warnings"]), s["warnings"]
+        assert {u["slot"]: u["verdict"] for u in s["units"]} == {1: "", 2: "REFUSED"}, s["units"]
+        assert op.held("/api/start")[0] == 200
+        done = op.wait(lambda s: s["state"] == "done", "the cycle's verdicts")
+    tiles = {u["slot"]: u for u in done["units"]}
+    assert tiles[1]["verdict"] == "PASS" and tiles[2]["verdict"] == "REFUSED", tiles
+    assert "GOLD01" in tiles[2]["reason"] and tiles[2]["serial"] == "GOLD01"
+    assert [r.parent.parent.name for r in data.glob("*/*/record.json")] == ["SIM000021"]

@@ -183,9 +183,9 @@ def parse_slots(texts: tuple[str, ...], cfg) -> dict[int, str | None]:
         if int(num) in out:
             raise UsageError(f"--slot {text!r}: slot {int(num)} is named twice")
         out[int(num)] = cfg.check_serial(serial.strip(), f"--slot {num}") if eq else None
-    if cfg.fixture.sync_slot not in out:
-        raise UsageError(f"slot {cfg.fixture.sync_slot} holds no unit: its unit's SYNC OUT clocks the reference "
-                         f"(station.sync_slot in {cfg.path}); put a unit there")
+    unclocked = cfg.fixture.unclocked(out, cfg.path)
+    if unclocked:
+        raise UsageError(unclocked)
     return out
 
 
@@ -247,7 +247,8 @@ def _silence() -> None:
 
 def _cycle(opts: RunOptions, prod, request, tally: Counter, kept: list, stop) -> bool:
     """One cycle: the units' gates, the operator's steps, the run, a verdict line per unit (its record kept).
-    False if no unit of it could be run (every one refused at its gates)."""
+    The lifecycle's cycle policy applied (stations/production.py): each refused unit is named and left out,
+    the others run; False if the cycle does not start (no unit admitted, or none in the sync slot)."""
     import asyncio                      # here: importing it costs every other command (an offline fit) ~60 ms
     multi = prod.station.fixture.multi
     adm = asyncio.run(prod.admit(request))
@@ -256,9 +257,9 @@ def _cycle(opts: RunOptions, prod, request, tally: Counter, kept: list, stop) ->
     for r in adm.refused:
         print(f"{f'slot {r.slot}: ' if multi else ''}compass-eol: {r.message}", flush=True)
         tally[Verdict.ERROR if r.kind.station_fault else Unfiled.REFUSED] += 1
-    if adm.no_sync:
+    if adm.no_sync:                     # the admitted units are kept off the fixture too: nothing clocks them
         print(f"compass-eol: {adm.no_sync}", flush=True)
-        tally[Unfiled.REFUSED] += 1
+        tally[Unfiled.REFUSED] += len(adm.request.units)
     if not adm.runnable:
         return False
     _confirm_prompts(prod.station.recipe, opts.wait_prompts, stop)

@@ -31,7 +31,7 @@ from compass_eol.stations.production import Production, Refusal, RunRequest
 
 from .down import DOWN, Desk
 from .events import Hub
-from .runview import PanelProgress, Sim, unit_tile
+from .runview import PanelProgress, Sim, refused_tile, unit_tile
 from .seat import ControlSeat, SeatRefused
 from .shift import ShiftBook
 
@@ -204,11 +204,13 @@ class PanelControl:
             self.seat.set_operator(key, self.operator)
         if self.cfg.panel.require_operator and not self.operator:
             raise Refused(400, "enter your operator id first (this station requires one)")
-        self.units = self._checked_units(units)
+        scanned = self._checked_units(units)
         self.message, self.tiles, self.step = "", {}, 0
-        self.admission = await self._admit(self.units)
-        self.queued = [q for q in self.queued if q not in self.units.values()]
+        self.admission = await self._admit(scanned)
+        self.units = dict(self.admission.request.units)          # the cycle's: its refused units left out
+        self.queued = [q for q in self.queued if q not in scanned.values()]
         self.tiles = {s: unit_tile(s, serial) for s, serial in self.units.items()}
+        self.tiles.update({r.slot: refused_tile(r) for r in self.admission.refused})
         self._show(PROMPTS if self.recipe.prompts else ARMED)
         return {"version": self.version}        # the page waits for this state before its next scan
 
@@ -242,16 +244,21 @@ class PanelControl:
 
     async def _admit(self, units: dict[int, str | None]):
         """The unit's lifecycle up to the prompts: serials, the production gates and the line's hook, before
-        anything moves; one refused unit refuses the cycle (the operator marks its slot empty or rescans)."""
+        anything moves, and the lifecycle's cycle policy applied (stations/production.py): a refused unit
+        is left out, named in the warnings and on its tile, and the others are armed; a cycle that does not
+        start (no unit admitted, or none in the sync slot) is refused, naming the unit that is why."""
         adm = await self.production.admit(RunRequest(units, self.mode, self.operator))
-        if adm.refused:
-            r = adm.refused[0]
+        multi = self.station.fixture.multi
+        if not adm.runnable:
+            r = adm.cause
+            if r is None:
+                raise Refused(409, adm.no_sync)
             status = {Refusal.BAD_SERIAL: 400}.get(r.kind, 503 if r.kind.station_fault else 409)
-            where = f"slot {r.slot}: " if self.station.fixture.multi else ""
-            raise Refused(status, where + r.message, {**r.say, "slot": r.slot} if r.say and where else r.say)
-        if adm.no_sync:
-            raise Refused(409, adm.no_sync)
-        self.warnings = list(adm.warnings)
+            where = f"slot {r.slot}: " if multi else ""
+            others = [f"slot {o.slot}: {o.message}" for o in adm.refused if o is not r]
+            raise Refused(status, "; ".join([where + r.message, *others] + ([adm.no_sync] if adm.no_sync else [])),
+                          {**r.say, "slot": r.slot} if r.say and where else r.say)
+        self.warnings = list(adm.warnings) + [f"slot {r.slot} left out of the cycle: {r.message}" for r in adm.refused]
         return adm
 
     def confirm(self, key: str, step: int, held_s: float) -> None:

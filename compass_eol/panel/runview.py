@@ -66,6 +66,13 @@ def unit_tile(slot: int, serial: str | None, unit=None, data_dir: Path | None = 
             "safe_state_problems": list(r.safe_state_problems)}
 
 
+def refused_tile(refused) -> dict:
+    """The tile of a unit the lifecycle left out of the cycle (``refused`` a production.Refused): REFUSED and
+    why, from the arm on (nothing of it is run or stored)."""
+    return {**unit_tile(refused.slot, refused.serial), "status": "done", "verdict": str(Unfiled.REFUSED),
+            "reason": refused.message}
+
+
 def _report(report, data_dir: Path | None) -> str:
     if report is None or data_dir is None:
         return ""

@@ -7,6 +7,12 @@ own (a terminal asks with Enter, the panel with its screen): ``admit`` does ever
 bounded; what it ends in is typed (``admit``: an :class:`Admission`, each unit refused a :class:`Refused`;
 ``run``: a :class:`UnitOutcome` per unit), and the front end maps it to its exit status or HTTP status and
 to its words.
+
+The cycle policy is here, once, and every front end applies it (docs/stations.md, "One cycle's units"): a
+unit refused at its gates is left out of the cycle and named (a :class:`Refused` in ``Admission.refused``),
+the others run; a cycle with no admitted unit, or whose sync slot (its unit's SYNC OUT clocks the
+reference) holds no admitted unit, does not start (``Admission.runnable`` False, ``Admission.cause`` says
+why).
 """
 
 from __future__ import annotations
@@ -60,16 +66,22 @@ class RunRequest:
 
 @dataclasses.dataclass
 class Admission:
-    """The units let through, with what their gates said; ``no_sync``: why the cycle cannot run at all."""
+    """The cycle policy's answer: the units let through (``request.units``), with what their gates said,
+    and each unit left out (``refused``, by slot); ``no_sync``: why the admitted units cannot run without
+    the sync slot's unit."""
 
     request: RunRequest
     refused: list[Refused]
     approved_by: str = ""
     warnings: list[str] = dataclasses.field(default_factory=list)
     no_sync: str = ""
+    #: Why a cycle that does not start does not, when a refused unit is why: the sync slot's unit's refusal,
+    #: else (no unit admitted) the first unit's by slot; None when it starts or the sync slot was left empty.
+    cause: Refused | None = None
 
     @property
     def runnable(self) -> bool:
+        """Whether the cycle starts: with at least one admitted unit, and the sync slot's among them."""
         return bool(self.request.units) and not self.no_sync
 
 
@@ -92,7 +104,8 @@ class Production:
 
     async def admit(self, request: RunRequest) -> Admission:
         """Each unit's serial checked, its gates and the line's before_start hook asked (nothing is
-        connected or moved): the units that may run, and each one refused with why."""
+        connected or moved): the units that may run, and each one refused with why; the cycle policy
+        (this module's docstring) decides whether the cycle starts."""
         refused, units, gates = [], {}, []
         for slot, serial in sorted(request.units.items()):
             try:
@@ -104,10 +117,11 @@ class Production:
         adm = Admission(dataclasses.replace(request, units=units), refused,
                         next((g.approved_by for g in gates if g.approved_by), ""),
                         sorted({w for g in gates for w in g.warnings}))
-        sync = self.station.fixture.sync_slot
-        if self.station.fixture.multi and units and sync not in units:
-            adm.no_sync = (f"slot {sync} holds no unit: its unit's SYNC OUT clocks the reference "
-                           f"(station.sync_slot in {self.cfg.path}); put a unit there")
+        clock = next((r for r in refused if r.slot == self.station.fixture.sync_slot), None)
+        if units:
+            adm.no_sync = self.station.fixture.unclocked(units, self.cfg.path, refused=clock is not None)
+        if not adm.runnable:
+            adm.cause = clock if adm.no_sync else next(iter(refused), None)
         return adm
 
     async def _gates(self, slot: int, serial: str | None, request: RunRequest):

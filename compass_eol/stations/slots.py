@@ -72,14 +72,14 @@ class SlotCycle:
 
     def clock(self) -> Slot:
         """The sync slot (its stream clocks the sequence), in the cycle or not, while its link works."""
-        for s in self.slots:
-            if s.number == self.sync_slot:
-                if s.out is not None and not _usable_clock(s.out):
-                    raise SyncSlotLost(f"slot {s.number}, whose unit clocks the reference (station.sync_slot), "
-                                       f"is out: {s.out.reason}")
-                return s
-        raise SyncSlotLost(f"slot {self.sync_slot} (station.sync_slot) holds no unit: its SYNC OUT clocks "
-                           "the reference")
+        unclocked = self.ctx.fixture.unclocked([s.number for s in self.slots], self.ctx.cfg.path)
+        if unclocked:
+            raise SyncSlotLost(unclocked)
+        s = next((s for s in self.slots if s.number == self.sync_slot), self.slots[0])  # one unit: its own clock
+        if s.out is not None and not _usable_clock(s.out):
+            raise SyncSlotLost(f"slot {s.number}, whose unit clocks the reference (station.sync_slot), "
+                               f"is out: {s.out.reason}")
+        return s
 
     async def run(self, phases: tuple[str, ...]) -> None:
         for name in phases:

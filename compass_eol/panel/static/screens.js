@@ -109,7 +109,7 @@ function renderArmed(s, entered) {
 }
 
 function unitNames(s) {
-  return (s.units || []).map((u) => (s.header.multi ? t("slot.n", { n: u.slot }) + ": " : "") +
+  return (s.units || []).filter((u) => u.verdict !== "REFUSED").map((u) =>   // a refused unit is not in the cycle (s.header.multi ? t("slot.n", { n: u.slot }) + ": " : "") +
     (u.serial || t("unit.from_unit"))).join(" · ");
 }
 

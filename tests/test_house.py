@@ -187,3 +187,35 @@ def test_the_run_context_is_frozen_and_narrow():
     assert RunContext.__dataclass_params__.frozen
     assert {f.name for f in dataclasses.fields(RunContext)} == {"cfg", "recipe", "fixture", "time_scale",
                                                                   "progress", "workers", "slipped"}
+
+
+PHASE_TEXTS = ("self-check", "home", "calibration", "fit", "write-back", "verification")
+
+
+def phase_tuples(path: Path) -> list[str]:
+    """Where ``path`` writes the phase names out again: a tuple or list literal, or a dict's keys, naming two
+    or more different phases by their text (one name in a call, a series key beside a title, a table's or a
+    file's name is not a declaration)."""
+    out = []
+    for node in ast.walk(_tree(path)):
+        elts = node.elts if isinstance(node, (ast.Tuple, ast.List)) else node.keys if isinstance(node, ast.Dict) \
+            else []
+        named = list(dict.fromkeys(e.value for e in elts if isinstance(e, ast.Constant) and e.value in PHASE_TEXTS))
+        if len(named) > 1:
+            out.append(f"{_where(path, node)}: {', '.join(named)}")
+    return out
+
+
+def test_the_phase_names_are_declared_once_and_the_runner_and_golden_check_use_them():
+    """recipes/recipe.py's PhaseName is the one declaration: no other module lists phase names in a tuple,
+    list or dict of its own, the phase runner's table runs every phase in its order, and a golden check's
+    phases are those without write-back."""
+    from compass_eol.quality import golden
+    from compass_eol.recipes.recipe import PHASES, PhaseName
+    from compass_eol.stations import slots
+    declaration = PACKAGE / "recipes" / "recipe.py"
+    assert [p.value for p in PhaseName] == list(PHASE_TEXTS) and PHASES == tuple(PhaseName)
+    found = [w for p in sorted(PACKAGE.rglob("*.py")) if p != declaration for w in phase_tuples(p)]
+    assert found == []
+    assert tuple(slots.PHASES) == PHASES and all(slots.PHASES[p].name is p for p in PHASES)
+    assert golden.PHASES == tuple(p for p in PHASES if p is not PhaseName.WRITE_BACK)

@@ -9,6 +9,7 @@ import os
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from compass_eol.recipes.recipe import PhaseName
 from compass_eol.results.record import Unfiled
 from compass_eol.streams.live import LiveError, PairedLiveError
 from compass_eol.stations.progress import Progress, Step
@@ -128,7 +129,7 @@ class PanelProgress(Progress):
             return
         self.run.update(phase=phase, detail=detail, step=detail.to_json() if isinstance(detail, Step) else None,
                         **self._progress())
-        if phase not in ("calibration", "verification"):
+        if phase not in (PhaseName.CALIBRATION, PhaseName.VERIFICATION):      # the phases with poses
             self.run.update(pose=None, poses=None, pose_name="")
         self.control.publish()
 

@@ -15,13 +15,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from compass_eol.recipes.recipe import PHASES as RECIPE_PHASES
+from compass_eol.recipes.recipe import PhaseName
 from compass_eol.results.record import Verdict
 
 from .config import FIGURES, GoldenUnit
 
 GOLDEN_PASS, GOLDEN_FAIL = Verdict.GOLDEN_PASS, Verdict.GOLDEN_FAIL
 #: The phases of a golden check: no write-back (the golden unit keeps its own calibration).
-PHASES = ("self-check", "home", "calibration", "fit", "verification")
+PHASES = tuple(p for p in RECIPE_PHASES if p is not PhaseName.WRITE_BACK)
 
 
 def judge(values: dict, unit: GoldenUnit) -> tuple[str, str, dict]:

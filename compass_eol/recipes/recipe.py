@@ -10,6 +10,7 @@ follows from them. docs/recipes.md documents every key.
 
 from __future__ import annotations
 
+import enum
 import hashlib
 import math
 from dataclasses import dataclass
@@ -44,10 +45,26 @@ VERIFICATION_MEASUREMENTS = ("static_heading_rmse", "dynamic_heading_rmse", "sta
 #: Limits every recipe has, with and without a verification phase.
 REQUIRED_LIMITS = {True: ("static_heading_rmse", "dynamic_heading_rmse"),
                    False: ("fit_static_heading_rmse", "fit_dynamic_heading_rmse")}
+
+
+class PhaseName(enum.StrEnum):
+    """The station's phases, declared here once: a recipe's ``phases`` names them, the phase runner's table
+    (stations/slots.py) runs them, a golden check (quality/golden.py) leaves write-back out. A member is
+    its text (``PhaseName.HOME == "home"``), as records, logs and the panel carry it."""
+
+    SELF_CHECK = "self-check"
+    HOME = "home"
+    CALIBRATION = "calibration"
+    FIT = "fit"
+    WRITE_BACK = "write-back"
+    VERIFICATION = "verification"
+
+
 #: The station's phases in the only order they can run; "needs" must come earlier.
-PHASES = ("self-check", "home", "calibration", "fit", "write-back", "verification")
-PHASE_NEEDS = {"self-check": (), "home": ("self-check",), "calibration": ("home",), "fit": ("calibration",),
-               "write-back": ("fit",), "verification": ("write-back",)}
+PHASES = tuple(PhaseName)
+PHASE_NEEDS = {PhaseName.SELF_CHECK: (), PhaseName.HOME: (PhaseName.SELF_CHECK,),
+               PhaseName.CALIBRATION: (PhaseName.HOME,), PhaseName.FIT: (PhaseName.CALIBRATION,),
+               PhaseName.WRITE_BACK: (PhaseName.FIT,), PhaseName.VERIFICATION: (PhaseName.WRITE_BACK,)}
 #: Fit's stability constraint when the recipe does not set one; the recipe's spectral_radius gate sits below it.
 DEFAULT_MAX_SPECTRAL_RADIUS = 0.99
 
@@ -131,7 +148,7 @@ class Recipe:
     path: str = ""
     sha256: str = ""
     #: The phases this recipe runs, in order (see PHASES).
-    phases: tuple[str, ...] = PHASES
+    phases: tuple[PhaseName, ...] = PHASES
     #: Operator steps before motion (the panel; the command line prints them).
     prompts: tuple[Prompt, ...] = ()
 
@@ -213,7 +230,7 @@ def parse_recipe(doc: dict, path: str = "<recipe>", sha256: str = "") -> Recipe:
         raise RecipeError(f"{path}: calibration.poses: {method} needs at least two tilts (level only cannot "
                           "separate the vertical soft-iron terms)")
 
-    verifies = "verification" in phases
+    verifies = PhaseName.VERIFICATION in phases
     vposes: tuple[Pose, ...] = ()
     ver = top.table("verification", required=verifies)
     if ver is not None:
@@ -308,7 +325,7 @@ def _pose_tables(t: TomlTable) -> list[TomlTable]:
     return tables
 
 
-def _phases(r: TomlTable) -> tuple[str, ...]:
+def _phases(r: TomlTable) -> tuple[PhaseName, ...]:
     """recipe.phases: a subsequence of PHASES in which every phase's needs come earlier."""
     ph = r.get("phases", list, list(PHASES))
     bad = next((x for x in ph if x not in PHASES), None) if all(isinstance(x, str) for x in ph) else ph
@@ -320,6 +337,6 @@ def _phases(r: TomlTable) -> tuple[str, ...]:
         for need in PHASE_NEEDS[x]:
             if need not in ph:
                 raise r.err("phases", f"{x} needs {need}")
-    if "self-check" not in ph:
+    if PhaseName.SELF_CHECK not in ph:
         raise r.err("phases", "self-check is always run (identity, e-stop and alarms before any motion)")
-    return tuple(ph)
+    return tuple(PhaseName(x) for x in ph)

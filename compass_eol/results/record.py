@@ -111,7 +111,7 @@ class WrittenParams(TypedDict, total=False):
 
 
 class Alignment(TypedDict, total=False):
-    """How the compass stream was put on the reference's time (stations/aligned.py, stations/slotlog.py)."""
+    """How the compass stream was put on the reference's time (streams/aligned.py, streams/slotlog.py)."""
 
     delay_ms: float
     sync_counts: dict

@@ -34,8 +34,8 @@ from collections.abc import Callable
 
 from compass_eol.common.errors import BadInputError
 from compass_eol.fixture.config import FixtureConfig, SlotConfig
-from compass_eol.fixture.protocol import eol_commands as compass_protocol
-from compass_eol.recipes.recipe import Recipe
+from compass_eol.fixture.protocol import eol_commands
+from compass_eol.recipes.recipe import PhaseName, Recipe
 from compass_eol.results.record import Mode, Unfiled
 
 from . import verdict as verdicts
@@ -132,7 +132,7 @@ class Station:
             return {"slots": len(self.fixture.all_slots)}
         from .sequence import planned_fixture_s
         r, tilt = self.recipe, self.fixture.axes["pitch"]
-        moves = r.poses + (r.verification if "verification" in r.phases else ())
+        moves = r.poses + (r.verification if PhaseName.VERIFICATION in r.phases else ())
         motion_s = planned_fixture_s(tilt.max_speed_dps, tilt.accel_dps2, moves) / self.time_scale
         return {"recipe": {"name": r.name, "version": r.version}, "slots": len(self.fixture.all_slots),
                 "planned_cycle_s": round(motion_s + self.beyond_motion_s, 1)}
@@ -248,7 +248,8 @@ class Station:
             self.progress.note(note)
         session = FixtureSession(self.fixture, self.time_scale, self.cfg.safety, tuple(serials))
         slots = self._slots_of(serials, session, inputs)
-        moves = self.recipe.poses + (self.recipe.verification if "verification" in self.recipe.phases else ())
+        moves = self.recipe.poses + (self.recipe.verification if PhaseName.VERIFICATION in self.recipe.phases
+                                     else ())
         motion_s = slots[0].cyc.planned_fixture_s(moves) / self.time_scale
         self.progress.plan(motion_s + self.beyond_motion_s)
         sc = SlotCycle(self.context, session, slots, self._on_enter(store))
@@ -280,9 +281,9 @@ class Station:
                 s.cyc.keeper.phase_entered(name)
                 log.info("%s run %s: %s", rec.serial or "(unidentified)", rec.run_id, name)
                 if s.cyc.run_dir is not None:
-                    if name == "home":          # the unit is identified: the run exists from here on
+                    if name == PhaseName.HOME:  # the unit is identified: the run exists from here on
                         await store.mark_running(s.cyc.run_dir)
-                    await store.progress(rec, line=name == "home")
+                    await store.progress(rec, line=name == PhaseName.HOME)
         return on_enter
 
     def _learn_beyond_motion(self, results: list[SlotResult], motion_s: float) -> None:
@@ -316,7 +317,7 @@ class Station:
             for s in sc.slots
         ]
 
-    def _phase_names(self, mode: Mode) -> tuple[str, ...]:
+    def _phase_names(self, mode: Mode) -> tuple[PhaseName, ...]:
         if mode == Mode.GOLDEN:
             from compass_eol.quality import golden
             return golden.PHASES
@@ -384,7 +385,7 @@ class Station:
         crc = rec.params.get("crc32") or rec.params.get("written_crc32")
         if settle and crc is not None:
             rec.params["committed"] = (
-                info.source == compass_protocol.SOURCES[compass_protocol.SOURCE_COMMITTED]
+                info.source == eol_commands.SOURCES[eol_commands.SOURCE_COMMITTED]
                 and f"{info.crc32:#010x}" == crc
             )
 

@@ -163,11 +163,11 @@ async def fixture_check(s: FixtureSession, cycles: list[Cycle]) -> None:
 
 def _held_block(compass) -> dict:
     """The block the unit holds before anything is written: the report's "before" beside "written"."""
-    from compass_eol.fixture.protocol import eol_commands as compass_protocol
+    from compass_eol.fixture.protocol import eol_commands
     info = compass.param_info()
     out = {"source": info.source, "crc32": f"{info.crc32:#010x}"}
     try:
-        blk = compass_protocol.ParamBlock.decode(compass.read_param_bytes())
+        blk = eol_commands.ParamBlock.decode(compass.read_param_bytes())
     except ValueError as e:
         return {**out, "error": f"the block does not decode: {e}"}
     except ProtocolError as e:          # a unit whose block reads back wrong is still calibrated (overwritten)
@@ -283,11 +283,11 @@ def _write_and_commit(compass, block) -> int:
 async def write_back(c: Cycle) -> None:
     """Write, read back, commit: one job, which the controller lets finish (bounded) if the run is cut."""
     p = c.params
-    from compass_eol.fixture.protocol import eol_commands as compass_protocol
+    from compass_eol.fixture.protocol import eol_commands
     block = to_block(p)
     c.rec.params = {"method": p.method, "n_parameters": p.n_parameters, "committed": False,
                     "spectral_radius": p.diagnostics.get("spectral_radius"),
-                    "written_crc32": f"{compass_protocol.crc32(block.encode()):#010x}"}
+                    "written_crc32": f"{eol_commands.crc32(block.encode()):#010x}"}
     c.inflight = Job("parameter write-back", _write_and_commit, c.compass, block)
     c.ctx.progress.say("write-back", Step("step.write_back", f"writing {p.n_parameters} parameters, reading back, "
                                           "committing", n=p.n_parameters))

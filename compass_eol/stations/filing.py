@@ -12,6 +12,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from compass_eol.recipes.recipe import PhaseName
 from compass_eol.results.record import Mode, RunRecord, Verdict, run_folder
 from compass_eol.results.report import write_report
 
@@ -124,7 +125,7 @@ class Filing:
         unit = self.cfg.quality.golden.unit(rec.serial)
         if unit is None:
             cyc.keeper.judged(verdicts.ERROR, f"{rec.serial} is not a golden unit of {self.cfg.station_id} "
-                              f"({self.cfg.path}: golden.units)", ms, phase="self-check")
+                              f"({self.cfg.path}: golden.units)", ms, phase=PhaseName.SELF_CHECK)
             return
         verdict, reason, figures = golden.judge(cyc.values, unit)
         cyc.keeper.judged(verdict, reason, ms, golden=figures)

@@ -28,6 +28,7 @@ from compass_eol.calibration.errors import CalibrationError, SensorFaultError, U
 from compass_eol.common.errors import DeviceError
 from compass_eol.fixture.errors import EmergencyStopActive, FixtureError, GuardOpen
 from compass_eol.fixture.modbus.axis import AxisAlarmError
+from compass_eol.recipes.recipe import PhaseName
 from compass_eol.results.record import Outcome as MeasurementOutcome
 from compass_eol.results.record import Verdict
 from compass_eol.results.store import StoreError
@@ -46,7 +47,7 @@ class StationFault(DeviceError):
 
 @dataclasses.dataclass(frozen=True)
 class Phase:
-    name: str
+    name: PhaseName
     #: The phase's steps for every unit of the fixture's cycle (stations/slots.py).
     run: Callable[[SlotCycle], Awaitable[None]]
     #: Wall seconds the phase may take, from the first unit's cycle (recipe, time scale).

@@ -10,7 +10,7 @@ key and both values; the CLI exits 2.
 from __future__ import annotations
 
 from compass_eol.common.errors import BadInputError
-from compass_eol.recipes.recipe import Pose, Recipe
+from compass_eol.recipes.recipe import PhaseName, Pose, Recipe
 
 from .config import StationConfig
 
@@ -53,12 +53,12 @@ def problems(recipe: Recipe, st: StationConfig) -> list[str]:
     if recipe.sample_rate_hz not in st.compass_rates_hz:
         out.append(f"{rp}: logging.sample_rate_hz = {recipe.sample_rate_hz} is not a rate of {st.path}: "
                    f"compass.rates_hz = {list(st.compass_rates_hz)}")
-    if "fit" in recipe.phases and not any(p.pitch_deg or p.roll_deg for p in recipe.poses):
+    if PhaseName.FIT in recipe.phases and not any(p.pitch_deg or p.roll_deg for p in recipe.poses):
         out.append(f"{rp}: calibration.poses: no pose tilts the stage, so the streams cannot be time-aligned "
                    "(the delay is estimated from the tilt moves)")
-    phases = [("calibration", recipe.poses)]
-    if "verification" in recipe.phases:
-        phases.append(("verification", recipe.verification))
+    phases = [(PhaseName.CALIBRATION, recipe.poses)]
+    if PhaseName.VERIFICATION in recipe.phases:
+        phases.append((PhaseName.VERIFICATION, recipe.verification))
     for phase, poses in phases:
         for i, pose in enumerate(poses):
             out += _pose_checks(rp, f"{phase}.poses[{i}] ({pose.name})", pose, st, recipe.sample_rate_hz)

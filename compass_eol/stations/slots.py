@@ -19,7 +19,7 @@ import time
 from collections.abc import Awaitable, Callable
 from typing import TYPE_CHECKING
 
-from compass_eol.recipes.recipe import VERIFICATION_MEASUREMENTS
+from compass_eol.recipes.recipe import VERIFICATION_MEASUREMENTS, PhaseName
 
 from . import cycle as unit_steps
 from . import verdict as verdicts
@@ -81,7 +81,7 @@ class SlotCycle:
                                f"is out: {s.out.reason}")
         return s
 
-    async def run(self, phases: tuple[str, ...]) -> None:
+    async def run(self, phases: tuple[PhaseName, ...]) -> None:
         for name in phases:
             if not self.live:
                 return
@@ -172,7 +172,7 @@ async def _self_check(sc: SlotCycle) -> None:
     async def unit(s: Slot):
         await sc.session.open_compass(s.cyc.compass)
         await unit_steps.unit_check(s.cyc)
-    await sc.each("self-check", unit)
+    await sc.each(PhaseName.SELF_CHECK, unit)
     if sc.live:
         await unit_steps.fixture_check(sc.session, [s.cyc for s in sc.slots])
 
@@ -183,37 +183,39 @@ async def _home(sc: SlotCycle) -> None:
 
 
 async def _calibration(sc: SlotCycle) -> None:
-    for s, log in await sc.session.watching_motion(sc.motion("calibration", sc.ctx.recipe.poses)):
+    for s, log in await sc.session.watching_motion(sc.motion(PhaseName.CALIBRATION, sc.ctx.recipe.poses)):
         s.cyc.cal = log
 
 
 async def _fit(sc: SlotCycle) -> None:
     # nothing moves while the units fit, so no drive command would see an e-stop pressed now: it is polled
-    await sc.session.watching_estop(sc.each("fit", lambda s: unit_steps.fit_phase(s.cyc)))
+    await sc.session.watching_estop(sc.each(PhaseName.FIT, lambda s: unit_steps.fit_phase(s.cyc)))
 
 
 async def _write_back(sc: SlotCycle) -> None:
     await sc.session.check_still()      # an e-stop or an opened guard ends the run before anything is written
-    await sc.each("write-back", lambda s: unit_steps.write_back(s.cyc))
+    await sc.each(PhaseName.WRITE_BACK, lambda s: unit_steps.write_back(s.cyc))
 
 
 async def _verification(sc: SlotCycle) -> None:
-    moved = await sc.session.watching_motion(sc.motion("verification", sc.ctx.recipe.verification))
+    moved = await sc.session.watching_motion(sc.motion(PhaseName.VERIFICATION, sc.ctx.recipe.verification))
     logs = dict((s.number, log) for s, log in moved)
-    await sc.each("verification", lambda s: unit_steps.score_verification(s.cyc, logs[s.number]))
+    await sc.each(PhaseName.VERIFICATION, lambda s: unit_steps.score_verification(s.cyc, logs[s.number]))
 
 
 #: What every unit's fit yields (its hard iron and termination where the method has them).
 FIT_MEASUREMENTS = ("spectral_radius", "fit_residual_rms", "fit_static_heading_rmse", "fit_dynamic_heading_rmse",
                     "stream_delay")
-#: Every phase a recipe can list, with its steps and its wall-clock bound (from the first unit's cycle).
+#: Every phase a recipe can list (recipes/recipe.py's PhaseName, in its order), with its steps and its
+#: wall-clock bound (from the first unit's cycle).
 PHASES = {
-    "self-check": Phase("self-check", _self_check, lambda c: 60.0),
-    "home": Phase("home", _home, unit_steps.home_timeout),
-    "calibration": Phase("calibration", _calibration, lambda c: unit_steps.motion_timeout(c, c.recipe.poses)),
-    "fit": Phase("fit", _fit, lambda c: unit_steps.FIT_TIMEOUT_S + 90.0, FIT_MEASUREMENTS),
-    "write-back": Phase("write-back", _write_back, lambda c: unit_steps.WRITE_BACK_TIMEOUT_S + 10.0),
-    "verification": Phase("verification", _verification,
-                          lambda c: unit_steps.motion_timeout(c, c.recipe.verification) + 60.0,
-                          VERIFICATION_MEASUREMENTS),
+    PhaseName.SELF_CHECK: Phase(PhaseName.SELF_CHECK, _self_check, lambda c: 60.0),
+    PhaseName.HOME: Phase(PhaseName.HOME, _home, unit_steps.home_timeout),
+    PhaseName.CALIBRATION: Phase(PhaseName.CALIBRATION, _calibration,
+                                 lambda c: unit_steps.motion_timeout(c, c.recipe.poses)),
+    PhaseName.FIT: Phase(PhaseName.FIT, _fit, lambda c: unit_steps.FIT_TIMEOUT_S + 90.0, FIT_MEASUREMENTS),
+    PhaseName.WRITE_BACK: Phase(PhaseName.WRITE_BACK, _write_back, lambda c: unit_steps.WRITE_BACK_TIMEOUT_S + 10.0),
+    PhaseName.VERIFICATION: Phase(PhaseName.VERIFICATION, _verification,
+                                  lambda c: unit_steps.motion_timeout(c, c.recipe.verification) + 60.0,
+                                  VERIFICATION_MEASUREMENTS),
 }

@@ -47,6 +47,71 @@ def good_ver():
     return simulated_dataset("good", 1, 201)
 
 
+# -- stores and the browser, shared by several test modules -------------------------------------
+
+@pytest.fixture(params=["sqlite", "postgresql"])
+def store(request, tmp_path):
+    """An empty results store, once SQLite and once the test PostgreSQL database."""
+    from compass_eol.results.store import PostgresStore, SqliteStore
+    if request.param == "sqlite":
+        s = SqliteStore(tmp_path / "r.sqlite")
+    else:
+        url, _ = request.getfixturevalue("pg_url")
+        s = PostgresStore(url)
+    yield s
+    s.close()
+
+
+def _verification(rng, slope: float) -> dict:
+    """A run's static dwell samples at 10, 100, 190 and 280 deg (the reference's headings), its heading error
+    rising with the heading."""
+    ref = np.repeat([10.0, 100.0, 190.0, 280.0], 40) + rng.normal(0, 0.05, 160)
+    err = slope * ref + rng.normal(0, 0.05, 160)
+    return {"pose": [0] * 160, "segment": ["static"] * 160, "ref_heading": ref.round(3).tolist(),
+            "error_deg": err.round(3).tolist()}
+
+
+@pytest.fixture
+def study_store(tmp_path):
+    """The path of a SQLite store of runs to study: six units with verification dwells, a golden unit's 22
+    checks (the 21st one off), three units tested twice."""
+    from compass_eol.results.store import SqliteStore
+
+    from .helpers import doc
+    rng = np.random.default_rng(2)
+    docs = [doc(i, f"U{i:03d}", series={"verification": _verification(rng, 0.001)}) for i in range(6)]
+    values = np.concatenate([0.12 + rng.normal(0, 0.003, 20), [0.16, 0.12]])
+    docs += [doc(100 + i, "GLD1", "GOLDEN-PASS", "golden", float(v)) for i, v in enumerate(values)]
+    for j, verdicts in enumerate([("PASS", "PASS"), ("FAIL", "PASS"), ("FAIL", "FAIL")]):
+        docs += [doc(200 + 2 * j + k, f"A{j}", v) for k, v in enumerate(verdicts)]
+    db = tmp_path / "r.sqlite"
+    s = SqliteStore(db)
+    s.save_many(docs)
+    s.close()
+    return str(db)
+
+
+@pytest.fixture
+def browser():
+    """A function that starts a headless Chromium (skipped where there is none); each is quit after the test."""
+    from compass_eol.panel.browser import BrowserMissing, chromium
+
+    from .pg import require_service
+    made = []
+
+    def make():
+        try:
+            d = chromium(1400, 1000)
+        except BrowserMissing as e:
+            require_service(str(e))
+        d.set_page_load_timeout(30)
+        made.append(d)
+        return d
+    yield make
+    for d in made:
+        d.quit()
+
+
 # -- simulated fixture ---------------------------------------------------------------------
 
 SIM_STATION = Path(__file__).resolve().parents[1] / "compass_eol" / "stations" / "sim.toml"

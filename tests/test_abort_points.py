@@ -11,7 +11,7 @@ import pytest
 
 from compass_eol.stations.progress import Progress
 
-from .test_station import run_station
+from .helpers import run_station
 
 POINTS = 24
 

@@ -10,33 +10,7 @@ from compass_eol.calibration.dataset import read_csv
 from compass_eol.calibration.errors import DatasetError
 from compass_eol.cli import entry as cli  # noqa: E402
 
-from .test_cli import ROOT
-
-STATION = ROOT / "compass_eol" / "stations" / "sim.toml"
-QUICK = ROOT / "compass_eol" / "recipes" / "quick.toml"
-
-
-def _run(capsys, *args) -> tuple[int, str]:
-    code = cli.main([str(a) for a in args])
-    return code, capsys.readouterr().err.strip()
-
-
-def _edited(tmp_path, src, name, **replace):
-    text = src.read_text()
-    for old, new in replace.items():
-        assert old in text, old
-        text = text.replace(old, new, 1)
-    p = tmp_path / name
-    p.write_text(text)
-    return p
-
-
-def _one_line_exit_2(capsys, tmp_path, station=STATION, recipe=QUICK, *needles):
-    code, err = _run(capsys, "run", "--station", station, "--recipe", recipe, "--data-dir", tmp_path / "d")
-    assert code == cli.EXIT_BAD_INPUT and len(err.splitlines()) == 1, err
-    for n in needles:
-        assert n in err, err
-    assert not (tmp_path / "d").exists()
+from .helpers import QUICK, STATION, edited, one_line_exit_2
 
 
 @pytest.mark.parametrize("which", ["recipe", "station"])
@@ -44,8 +18,8 @@ def test_toml_nested_thousands_deep_is_one_line(tmp_path, capsys, which):
     deep = tmp_path / "deep.toml"
     deep.write_text("x = " + "[" * 3000 + "]" * 3000 + "\n")
     args = dict(recipe=deep) if which == "recipe" else dict(station=deep)
-    _one_line_exit_2(capsys, tmp_path, *(args.get("station", STATION), args.get("recipe", QUICK)),
-                     str(deep), "nested too deeply")
+    one_line_exit_2(capsys, tmp_path, *(args.get("station", STATION), args.get("recipe", QUICK)),
+                    str(deep), "nested too deeply")
 
 
 @pytest.mark.parametrize("which", ["recipe", "station"])
@@ -53,7 +27,7 @@ def test_a_directory_given_as_a_file_names_the_argument(tmp_path, capsys, which)
     d = tmp_path / "adir"
     d.mkdir()
     st, rc = (STATION, d) if which == "recipe" else (d, QUICK)
-    _one_line_exit_2(
+    one_line_exit_2(
         capsys, tmp_path, st, rc, f"{d}: is a directory, not a {'recipe' if rc == d else 'station config'}"
     )
 
@@ -64,7 +38,7 @@ def test_a_directory_given_as_a_file_names_the_argument(tmp_path, capsys, which)
     ("turns_dps = [30.0]", "turns_dps = [30.0, inf]", "verification.poses[0].turns_dps"),
 ])
 def test_recipe_numbers_that_are_not_finite_are_named(tmp_path, capsys, old, new, key):
-    _one_line_exit_2(capsys, tmp_path, STATION, _edited(tmp_path, QUICK, "r.toml", **{old: new}), key, "finite")
+    one_line_exit_2(capsys, tmp_path, STATION, edited(tmp_path, QUICK, "r.toml", **{old: new}), key, "finite")
 
 
 def test_a_thousand_poses_are_refused(tmp_path):
@@ -95,7 +69,7 @@ def test_a_thousand_poses_are_refused(tmp_path):
     ('faults = []', 'faults = ["slow_commit:compass:-40"]', "sim.faults[0]"),
 ])
 def test_station_numbers_out_of_range_are_named_at_load(tmp_path, capsys, old, new, key):
-    _one_line_exit_2(capsys, tmp_path, _edited(tmp_path, STATION, "st.toml", **{old: new}), QUICK, key)
+    one_line_exit_2(capsys, tmp_path, edited(tmp_path, STATION, "st.toml", **{old: new}), QUICK, key)
 
 
 def _dataset(tmp_path, header_extra="", value=None):

@@ -9,7 +9,7 @@ import sys
 import time
 from pathlib import Path
 
-from .test_cli import ROOT, cli
+from .helpers import ROOT, cli
 
 SIM = ROOT / "compass_eol" / "stations" / "sim.toml"
 RECIPE = ROOT / "compass_eol" / "recipes" / "five_pose.toml"

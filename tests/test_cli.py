@@ -2,22 +2,12 @@
 
 import json
 import shutil
-import os
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 
-
-ROOT = Path(__file__).resolve().parent.parent
-
-
-def cli(*args, cwd=None, env=None):
-    exe = Path(sys.executable).with_name("compass-eol")
-    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "compass_eol"]
-    return subprocess.run(cmd + [str(a) for a in args], capture_output=True, text=True, cwd=cwd or ROOT,
-                          timeout=300, env=None if env is None else {**os.environ, **env})
+from .helpers import cli
 
 
 @pytest.fixture(scope="module")

@@ -17,8 +17,7 @@ import pytest
 
 from compass_eol.fixture.protocol import eol_commands
 
-from .test_station import QUICK, STATION
-from .test_station_core import CMD, ROOT
+from .helpers import CMD, QUICK, ROOT, STATION
 
 PHASES = ("self-check", "home", "calibration", "fit", "write-back", "verification", "record")
 #: Big enough for the reserve kept for the record (results.disk_reserve_mb = 4: 4 MB, as much again free)

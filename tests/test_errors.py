@@ -14,7 +14,7 @@ from compass_eol.cli import entry
 from compass_eol.common import errors
 from compass_eol.operations import logs
 
-from .test_cli import ROOT
+from .helpers import ROOT
 
 STATION = ROOT / "compass_eol" / "stations" / "sim.toml"
 QUICK = ROOT / "compass_eol" / "recipes" / "quick.toml"

@@ -16,9 +16,7 @@ from compass_eol.cli import entry as cli
 from compass_eol.sim.faults import FaultSpec
 from compass_eol.stations.config import load_station
 
-from .test_bad_input import _edited, _one_line_exit_2
-from .test_station import QUICK, STATION, FaultAt, run_station
-from .test_station_core import _only_stops
+from .helpers import QUICK, STATION, FaultAt, edited, one_line_exit_2, only_stops, run_station
 
 #: The shipped sim.toml's guard, as the tests edit it.
 GUARD = '[safety.inputs.guard]\nline = "turntable"\ndevice_id = 5\ndiscrete_input = 0\nactive = "high"'
@@ -97,7 +95,7 @@ def test_a_start_with_the_guard_open_is_refused_before_any_motion(tmp_path, sim_
     code = _run(ep, tmp_path)
     out = capsys.readouterr().out
     assert code == cli.EXIT_ABORTED and "SIM000001: ABORTED (self-check: guard input" in out, out
-    assert _only_stops(sim)                                           # no move, no homing
+    assert only_stops(sim)                                            # no move, no homing
     assert {n: a["position_deg"] for n, a in sim.snapshot()["axes"].items()} == pytest.approx(before, abs=1e-6)
     # a person closes the door: over the wire, as the simulated module's coil 0 is its input 0
     from pymodbus.client import ModbusTcpClient
@@ -136,7 +134,7 @@ def test_homing_is_refused_while_the_guard_is_open(sim_ep):
                 line.close()
     with pytest.raises(GuardOpen, match="guard input .*the guard door is open"):
         asyncio.run(home())
-    assert _only_stops(sim) and not any(a["moving"] for a in sim.snapshot()["axes"].values())
+    assert only_stops(sim) and not any(a["moving"] for a in sim.snapshot()["axes"].values())
 
 
 def test_a_dead_input_module_is_an_error_naming_it(tmp_path, sim_ep, capsys):
@@ -145,7 +143,7 @@ def test_a_dead_input_module_is_an_error_naming_it(tmp_path, sim_ep, capsys):
     out = capsys.readouterr().out
     assert code == cli.EXIT_DEVICE, out
     assert "SIM000001: ERROR (self-check: guard input (discrete input 0 of device 5 on 127.0.0.1:" in out, out
-    assert "no reply" in out and _only_stops(sim)
+    assert "no reply" in out and only_stops(sim)
 
 
 def test_an_input_module_that_dies_mid_motion_stops_the_motion(tmp_path):
@@ -219,5 +217,5 @@ def test_the_idle_reading_carries_the_safety_inputs(sim_ep):
      "unknown key"),                                        # the typo named, not the key it was meant to be
 ])
 def test_a_bad_safety_inputs_key_is_one_line(tmp_path, capsys, new, key, why):
-    st = _edited(tmp_path, STATION, "st.toml", **{GUARD: new})
-    _one_line_exit_2(capsys, tmp_path, st, QUICK, f"st.toml: {key}", why)
+    st = edited(tmp_path, STATION, "st.toml", **{GUARD: new})
+    one_line_exit_2(capsys, tmp_path, st, QUICK, f"st.toml: {key}", why)

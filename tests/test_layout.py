@@ -305,6 +305,45 @@ def test_only_the_command_line_parses_arguments():
     assert not parsing, parsing
 
 
+def _test_module_imports(path: Path) -> list[str]:
+    """Where ``path`` imports a test module (``test_*``), at any depth: ``from .test_x import y``, ``from . import
+    test_x``, ``import tests.test_x``, ``import_module("tests.test_x")``."""
+    def is_test(dotted: str | None) -> bool:
+        return bool(dotted) and dotted.split(".")[-1].startswith("test_")
+
+    found = []
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"), str(path))):
+        if isinstance(node, ast.ImportFrom):
+            names = [node.module] if is_test(node.module) else \
+                [a.name for a in node.names if is_test(f"{node.module or ''}.{a.name}")]
+        elif isinstance(node, ast.Import):
+            names = [a.name for a in node.names if is_test(a.name)]
+        elif isinstance(node, ast.Call) and getattr(node.func, "attr", getattr(node.func, "id", None)) in \
+                IMPORTING_CALLS and node.args and isinstance(node.args[0], ast.Constant):
+            names = [node.args[0].value] if is_test(str(node.args[0].value)) else []
+        else:
+            continue
+        found += [f"{path.relative_to(ROOT)}:{node.lineno} imports {n}" for n in names]
+    return found
+
+
+def test_no_test_module_imports_another():
+    """What test modules share is in tests/helpers.py (functions, constants) or tests/conftest.py (fixtures), so
+    a test module can be moved, split or run alone without taking another one's tests and fixtures with it."""
+    found = [f for p in sorted((ROOT / "tests").glob("test_*.py")) for f in _test_module_imports(p)]
+    assert not found, found
+
+
+def test_the_test_import_check_sees_each_form_of_import(tmp_path, monkeypatch):
+    monkeypatch.setattr(sys.modules[__name__], "ROOT", tmp_path)
+    p = tmp_path / "test_x.py"
+    p.write_text("from .test_a import x\nfrom . import test_b, helpers\nimport tests.test_c\n"
+                 "def f():\n    from .helpers import y\n    import importlib\n"
+                 "    importlib.import_module('tests.test_d')\n")
+    assert [f.split(" imports ")[1] for f in _test_module_imports(p)] == ["test_a", "test_b", "tests.test_c",
+                                                                          "tests.test_d"]
+
+
 def test_the_wheel_installs_one_top_level_package(tmp_path):
     subprocess.run([sys.executable, "-m", "pip", "wheel", "--quiet", "--no-deps", "-w", str(tmp_path), str(ROOT)],
                    check=True, capture_output=True, timeout=600)

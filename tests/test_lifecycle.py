@@ -8,7 +8,7 @@ import pytest
 from compass_eol.cli import entry as cli
 from compass_eol.panel.harness import ApiClient, PanelThread
 
-from .test_quality import QUICK, STATION, _hook_server
+from .helpers import QUICK, STATION, hook_server
 
 GOLDEN = ('\n[golden]\nevery_hours = 8\n\n[[golden.units]]\nserial = "GOLD01"\n'
           '[golden.units.baseline.hard_iron_x_uT]\nexpected = 1.0\ntolerance = 2.0\n')
@@ -28,7 +28,7 @@ def case(request, tmp_path):
     if request.param == "gate":
         extra, code, status, says = GOLDEN, 2, 409, "golden check required on SIM-01: no GOLDEN-PASS yet"
     elif request.param == "hook refuses":
-        srv, _ = _hook_server([409] * 4)
+        srv, _ = hook_server([409] * 4)
         extra = f'\n[hooks.before_start]\nurl = "http://127.0.0.1:{srv.server_address[1]}/mes"\n'
         code, status, says = 2, 409, "refused by the line (before_start hook): unit skipped station OP-20"
     elif request.param == "hook down":

@@ -18,8 +18,7 @@ import pytest
 from compass_eol.calibration.dataset import COLUMNS
 from compass_eol.cli import entry
 
-from .test_cli import ROOT, cli
-from .test_msa_studies import store  # noqa: F401  (the studies' store fixture: runs to study)
+from .helpers import ROOT, cli
 
 STATION = ROOT / "compass_eol" / "stations" / "sim.toml"
 QUICK = ROOT / "compass_eol" / "recipes" / "quick.toml"
@@ -72,12 +71,12 @@ def _device(path: Path) -> Path:
     (["fit", "{cal}", "--method", "ellipsoid", "-o", "{data}/p.json"], "cal.json: is a device"),
     (["bench", "line", "--template", "/dev/zero"], "/dev/zero: is a device"),
 ])
-def test_dev_zero_where_a_file_is_read_is_one_line_exit_2_and_never_read(tmp_path, store, args, needle):  # noqa: F811
+def test_dev_zero_where_a_file_is_read_is_one_line_exit_2_and_never_read(tmp_path, study_store, args, needle):
     cal = tmp_path / "cal.csv"
     assert cli("simulate", "-o", cal).returncode == 0
     (tmp_path / "cal.json").unlink()
     (tmp_path / "cal.json").symlink_to("/dev/zero")         # the sidecar beside the dataset
-    names = {"store": store, "cal": cal, "data": tmp_path / "data",
+    names = {"store": study_store, "cal": cal, "data": tmp_path / "data",
              "token": _station_with(tmp_path, "token.toml", 'token_file = "/dev/zero"'),
              "pin": _station_with(tmp_path, "pin.toml", 'technician_pin_file = "/dev/zero"')}
     _one_line_2(_bounded(*[a.format(**names) for a in args], cwd=tmp_path), needle)
@@ -123,10 +122,10 @@ def _long_field(tmp_path: Path, head: str, good: str, bad_row: str) -> Path:
      (",".join(COLUMNS), "0.0,0,static,10,0,0,20,5,40,0,0,-9.8", "0.01,0,static,10,0,0,{long},5,40,0,0,-9.8"),
      "long.csv: line 3:"),
 ])
-def test_a_csv_field_over_the_csv_modules_limit_names_its_file_and_line(tmp_path, capsys, store, argv,  # noqa: F811
+def test_a_csv_field_over_the_csv_modules_limit_names_its_file_and_line(tmp_path, capsys, study_store, argv,
                                                                        csv_lines, needle):
     f = _long_field(tmp_path, *csv_lines)
-    code = entry.main([a.format(f=f, store=store, out=tmp_path / "p.json") for a in argv])
+    code = entry.main([a.format(f=f, store=study_store, out=tmp_path / "p.json") for a in argv])
     err = capsys.readouterr().err.strip()
     assert code == 2 and len(err.splitlines()) == 1, err
     assert needle in err and "a field longer than 131072 characters" in err, err

@@ -10,10 +10,8 @@ from compass_eol.results import line
 from compass_eol.results.store import PostgresStore, SqliteStore
 from compass_eol.operations.heartbeat import Heartbeat, StationState
 
-from .helpers import own_ipv4
+from .helpers import ROOT, make_record, own_ipv4
 from .pg import TcpProxy
-from .test_results import make_record
-from .test_cli import ROOT
 
 
 def _until(cond, timeout_s: float = 20.0):

@@ -14,8 +14,6 @@ from pathlib import Path
 
 from compass_eol.results.store import PostgresStore
 
-from .test_panel_browser import browser  # noqa: F401  (the headless Chromium fixture)
-
 ROOT = Path(__file__).resolve().parents[1]
 SIM = ROOT / "compass_eol" / "stations" / "sim.toml"
 HEARTBEAT_S = 5
@@ -124,7 +122,7 @@ def _order(d) -> list[str]:
 
 
 def test_four_stations_on_one_postgresql_show_on_the_line_dashboard_and_a_stopped_one_goes_down(
-        tmp_path, pg_url, browser):  # noqa: F811
+        tmp_path, pg_url, browser):
     from compass_eol.panel.pagedriver import wait
     url, _ = pg_url
     PostgresStore(url).close()                  # the schema exists before four stations race to create it
@@ -198,7 +196,7 @@ def _board_view(d) -> dict:
 
 
 def test_a_dashboard_whose_database_freezes_shows_every_card_stale_and_an_old_heartbeat_unknown(
-        tmp_path, pg_url, browser):  # noqa: F811
+        tmp_path, pg_url, browser):
     """A TCP proxy in front of PostgreSQL stops forwarding (the dashboard's read hangs): every card says it is
     stale and how old, the header says STALE and when it last read, the link is not "live"; before two of
     the stations' heartbeat intervals have passed on the board's clock. The running station, still beating

@@ -10,7 +10,7 @@ import sys
 
 from compass_eol.operations import logs
 
-from .test_cli import ROOT, cli
+from .helpers import ROOT, cli
 
 
 def test_a_run_logs_its_phases_and_verdict_with_serial_and_run_id(tmp_path):

@@ -50,45 +50,10 @@ def test_attribute_agreement_matches_a_hand_count():
         agreement({"U1": ["PASS"], "U2": ["PASS", "PASS"]})
 
 
-# -- from the store ----------------------------------------------------------------------------------
+# -- from the store (conftest.py's study_store) ------------------------------------------------------
 
-def _doc(i, serial, verdict="PASS", mode="production", value=0.12, series=None):
-    return {"run_id": f"run-{i:05d}", "serial": serial, "station_id": "SIM-01", "mode": mode, "verdict": verdict,
-            "recipe": {"name": "quick-check", "version": "1.0.0", "sha256": "0" * 64},
-            "started_utc": f"2026-12-16T10:{i // 60:02d}:{i % 60:02d}+00:00", "series": series or {},
-            "measurements": [{"name": "static_heading_rmse", "value": value, "units": "deg", "low": None,
-                              "high": 0.5, "outcome": "PASS"},
-                             {"name": "hard_iron_x_uT", "value": value * 10, "units": "uT", "low": None,
-                              "high": None, "outcome": ""}]}
-
-
-def _verification(rng, slope: float) -> dict:
-    """A run's static dwell samples at 10, 100, 190 and 280 deg (the reference's headings), its heading error
-    rising with the heading."""
-    ref = np.repeat([10.0, 100.0, 190.0, 280.0], 40) + rng.normal(0, 0.05, 160)
-    err = slope * ref + rng.normal(0, 0.05, 160)
-    return {"pose": [0] * 160, "segment": ["static"] * 160, "ref_heading": ref.round(3).tolist(),
-            "error_deg": err.round(3).tolist()}
-
-
-@pytest.fixture
-def store(tmp_path):
-    from compass_eol.results.store import SqliteStore
-    rng = np.random.default_rng(2)
-    docs = [_doc(i, f"U{i:03d}", series={"verification": _verification(rng, 0.001)}) for i in range(6)]
-    values = np.concatenate([0.12 + rng.normal(0, 0.003, 20), [0.16, 0.12]])
-    docs += [_doc(100 + i, "GLD1", "GOLDEN-PASS", "golden", float(v)) for i, v in enumerate(values)]
-    for j, verdicts in enumerate([("PASS", "PASS"), ("FAIL", "PASS"), ("FAIL", "FAIL")]):
-        docs += [_doc(200 + 2 * j + k, f"A{j}", v) for k, v in enumerate(verdicts)]
-    db = tmp_path / "r.sqlite"
-    s = SqliteStore(db)
-    s.save_many(docs)
-    s.close()
-    return str(db)
-
-
-def test_results_linearity_takes_the_dwell_headings_as_the_reference_values(store, capsys, tmp_path):
-    assert main(["results", "--store", store, "linearity", "-o", str(tmp_path / "lin.html")]) == 0
+def test_results_linearity_takes_the_dwell_headings_as_the_reference_values(study_store, capsys, tmp_path):
+    assert main(["results", "--store", study_store, "linearity", "-o", str(tmp_path / "lin.html")]) == 0
     out = capsys.readouterr().out
     assert "24 readings (6 runs' means at each dwell) at 4 reference values" in out and "NOT linear: the slope" in out
     slope = float(out.split(" x reference")[0].split()[-1])
@@ -96,8 +61,8 @@ def test_results_linearity_takes_the_dwell_headings_as_the_reference_values(stor
     assert "<svg" in (tmp_path / "lin.html").read_text()
 
 
-def test_results_stability_charts_the_golden_unit_and_says_when_it_moved(store, capsys, tmp_path):
-    assert main(["results", "--store", store, "stability", "--serial", "GLD1", "--figure", "static_heading_rmse",
+def test_results_stability_charts_the_golden_unit_and_says_when_it_moved(study_store, capsys, tmp_path):
+    assert main(["results", "--store", study_store, "stability", "--serial", "GLD1", "--figure", "static_heading_rmse",
                  "-o", str(tmp_path / "st.html")]) == 0
     out = capsys.readouterr().out
     assert "stability of golden unit GLD1: 22 check(s)" in out
@@ -105,14 +70,14 @@ def test_results_stability_charts_the_golden_unit_and_says_when_it_moved(store, 
     assert (tmp_path / "st.html").read_text().count("<svg") == 1
 
 
-def test_results_agreement_reads_a_reference_and_refuses_a_bad_one(store, capsys, tmp_path):
+def test_results_agreement_reads_a_reference_and_refuses_a_bad_one(study_store, capsys, tmp_path):
     ref = tmp_path / "ref.csv"
     ref.write_text("serial,reference\nA0,PASS\nA1,PASS\nA2,FAIL\n")
-    assert main(["results", "--store", store, "agreement", "--reference-csv", str(ref)]) == 0
+    assert main(["results", "--store", study_store, "agreement", "--reference-csv", str(ref)]) == 0
     out = capsys.readouterr().out
     assert "3 units x 2 trials" in out and "2 of 3 units judged the same every time" in out
     assert "false-alarm rate 25.0 % (not acceptable)" in out and "miss rate 0.0 % (acceptable)" in out
     assert "6 unit(s) tested once left out" in out
     ref.write_text("serial,reference\nA0,MAYBE\n")
-    assert main(["results", "--store", store, "agreement", "--reference-csv", str(ref)]) == 2
+    assert main(["results", "--store", study_store, "agreement", "--reference-csv", str(ref)]) == 2
     assert "line 2: a serial and a reference of PASS or FAIL" in capsys.readouterr().err

@@ -11,7 +11,7 @@ import pytest
 from compass_eol.cli import main
 from compass_eol.results.openhtf import from_openhtf
 
-from .test_results import make_record
+from .helpers import make_record, run_station
 
 PHASE_KEYS = {"name", "start_time_millis", "end_time_millis", "outcome", "measurements", "attachments"}
 MEASUREMENT_KEYS = {"name", "measured_value", "outcome"}
@@ -255,8 +255,6 @@ def test_a_real_dead_axis_run_exports_the_same_to_openhtf_and_junit(tmp_path):
 
     from compass_eol.results.junit import to_junit
     from compass_eol.results.openhtf import to_openhtf
-
-    from .test_station import run_station
     res, *_ = run_station(tmp_path, unit_kind="dead_axis")
     doc = json.loads(json.dumps(res.record.to_json(), default=str))
     assert doc["verdict"] == "FAIL" and doc["phase"] == "fit"

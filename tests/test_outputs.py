@@ -14,8 +14,7 @@ import pytest
 from compass_eol.common.fileio import InputError, atomic_write_text, input_file, read_text
 from compass_eol.results.store import SqliteStore
 
-from .test_cli import ROOT, cli
-from .test_results import make_record
+from .helpers import ROOT, cli, make_record
 
 
 def _exe() -> list[str]:

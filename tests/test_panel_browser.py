@@ -14,7 +14,7 @@ from compass_eol.panel.pagedriver import ENTER, ESCAPE, F2, claim as _claim, con
 from compass_eol.panel.pagedriver import next_unit as _next_unit, scan as _scan, start_motion as _start_motion
 from compass_eol.panel.pagedriver import state_is as _state_is, type_serial as _type_serial, wait as _wait
 
-from .pg import require_service
+from .helpers import el
 
 ROOT = Path(__file__).resolve().parents[1]
 STATION = ROOT / "compass_eol" / "stations" / "sim.toml"
@@ -33,29 +33,6 @@ def _recipe(tmp_path) -> Path:
     return r
 
 
-@pytest.fixture
-def browser():
-    from compass_eol.panel.browser import BrowserMissing, chromium
-    made = []
-
-    def make():
-        try:
-            d = chromium(1400, 1000)
-        except BrowserMissing as e:
-            require_service(str(e))
-        d.set_page_load_timeout(30)
-        made.append(d)
-        return d
-    yield make
-    for d in made:
-        d.quit()
-
-
-def _el(d, id_):
-    from selenium.webdriver.common.by import By
-    return d.find_element(By.ID, id_)
-
-
 #: A start sent by the page's own code path (its CSRF value and this screen's control key).
 START_FROM_PAGE = """
 const done = arguments[arguments.length - 1];
@@ -64,11 +41,11 @@ act("/api/start", {held_s: 2.0}).then(r => done([r.status, r.error]));
 
 
 def _fraction(d) -> float:
-    return float(_el(d, "bar-fill").get_attribute("data-fraction") or 0)
+    return float(el(d, "bar-fill").get_attribute("data-fraction") or 0)
 
 
 def _points(d) -> int:
-    return int(_el(d, "plot").get_attribute("data-points") or 0)
+    return int(el(d, "plot").get_attribute("data-points") or 0)
 
 
 def test_an_operator_scans_confirms_watches_and_reads_pass_then_follows_the_report(tmp_path, browser):
@@ -76,14 +53,14 @@ def test_an_operator_scans_confirms_watches_and_reads_pass_then_follows_the_repo
         d = browser()
         d.get(p.url)
         _wait(d, _state_is("ready"), "the ready screen")
-        assert _el(d, "h-station").text == "SIM-01" and _el(d, "h-operator").text == "op-7"
-        assert _el(d, "h-recipe").text == "quick-check"
+        assert el(d, "h-station").text == "SIM-01" and el(d, "h-operator").text == "op-7"
+        assert el(d, "h-recipe").text == "quick-check"
         _claim(d)
         _type_serial(d, "SIM000001")
         _wait(d, _state_is("prompts"), "the operator step")
-        assert _el(d, "prompt-text").text == MARKUP                 # shown as text, never as markup
-        assert _el(d, "prompt-text").find_elements("tag name", "img") == [] and d.title == "compass-eol panel"
-        assert _el(d, "prompt-picture").get_attribute("src").endswith("/recipe/picture/0")
+        assert el(d, "prompt-text").text == MARKUP                  # shown as text, never as markup
+        assert el(d, "prompt-text").find_elements("tag name", "img") == [] and d.title == "compass-eol panel"
+        assert el(d, "prompt-picture").get_attribute("src").endswith("/recipe/picture/0")
         assert p.sim.snapshot()["axes"]["azimuth"]["writes"] == 0  # nothing has moved or been commanded
         _confirm_step(d)
         _wait(d, _state_is("armed"), "the start armed, not started, by the last step")
@@ -92,27 +69,27 @@ def test_an_operator_scans_confirms_watches_and_reads_pass_then_follows_the_repo
         first = _wait(d, lambda d: _fraction(d) > 0 and _fraction(d), "the progress bar moving")
         _wait(d, lambda d: _fraction(d) > first + 0.05, "the progress bar moving on")
         _wait(d, lambda d: _points(d) > 20, "the live heading error")
-        assert "calibration" in _el(d, "plot-title").text or "verification" in _el(d, "plot-title").text
+        assert "calibration" in el(d, "plot-title").text or "verification" in el(d, "plot-title").text
         _wait(d, _state_is("done"), "the verdict")
-        assert _el(d, "verdict").text == "PASS" and "PASS" in _el(d, "banner").get_attribute("class")
-        rows = _el(d, "measurements").find_elements("css selector", "tbody tr")
+        assert el(d, "verdict").text == "PASS" and "PASS" in el(d, "banner").get_attribute("class")
+        rows = el(d, "measurements").find_elements("css selector", "tbody tr")
         assert {r.find_elements("tag name", "td")[0].text for r in rows} >= {"static_heading_rmse",
                                                                               "dynamic_heading_rmse"}
-        assert _el(d, "n-PASS").text == "1" and "SIM000001" in _el(d, "history").text
-        link = _el(d, "report-link").get_attribute("href")
+        assert el(d, "n-PASS").text == "1" and "SIM000001" in el(d, "history").text
+        link = el(d, "report-link").get_attribute("href")
         d.get(link)
         assert "SIM000001" in d.title and "PASS" in d.find_element("tag name", "body").text
         d.back()
         _wait(d, _state_is("done"), "the verdict again after the report")
         _scan(d, "SIM000002")                                       # a scan on the verdict screen: kept
-        _wait(d, lambda d: "SIM000002" in _el(d, "queued").text, "the scan kept for the next unit")
+        _wait(d, lambda d: "SIM000002" in el(d, "queued").text, "the scan kept for the next unit")
         assert _state_is("done")(d)                                 # its Enter pressed nothing
         _key(d, ENTER, 1.5)                                         # a lone Enter, held: nothing either
         assert _state_is("done")(d)
         _next_unit(d)                                               # F2 held: the next unit
         _wait(d, _state_is("ready"), "ready for the next unit")
-        assert "SIM000002" in _el(d, "sim-hint").text               # the simulated operator placed a new unit
-        assert _el(d, "serial").get_attribute("value") == "SIM000002"      # the kept scan, ready to start
+        assert "SIM000002" in el(d, "sim-hint").text                # the simulated operator placed a new unit
+        assert el(d, "serial").get_attribute("value") == "SIM000002"       # the kept scan, ready to start
 
 
 @pytest.mark.parametrize("interval_s", [0.3, 0.8, 2.0])
@@ -125,16 +102,16 @@ def test_scanner_bursts_never_confirm_a_step_or_start_motion(tmp_path, browser, 
         d.get(p.url)
         _claim(d)
         _scan(d, "")                                                # a stray Enter on the ready screen
-        _wait(d, lambda d: "Enter again" in _el(d, "ready-msg").text, "the question, asked once")
+        _wait(d, lambda d: "Enter again" in el(d, "ready-msg").text, "the question, asked once")
         _type_serial(d, "SIM" + "0" * 197)                          # a 200-character scan: refused whole
-        _wait(d, lambda d: "1-64 letters" in _el(d, "ready-msg").text, "the long scan refused")
+        _wait(d, lambda d: "1-64 letters" in el(d, "ready-msg").text, "the long scan refused")
         assert _state_is("ready")(d) and p.sim.snapshot()["axes"]["azimuth"]["writes"] == 0
         _type_serial(d, "SIM000001")
         _wait(d, _state_is("prompts"), "the first step")
         for serial in ("SIM000002", "SIM000003", "SIM000004"):
             time.sleep(interval_s)                                  # the scanner's pace, not a wait for the panel
             _scan(d, serial)
-        _wait(d, lambda d: "SIM000004" in _el(d, "queued").text, "the scans kept for the next units")
+        _wait(d, lambda d: "SIM000004" in el(d, "queued").text, "the scans kept for the next units")
         assert d.execute_script("return [Panel.state.state, Panel.state.step]") == ["prompts", 0]
         assert p.sim.snapshot()["axes"]["azimuth"]["writes"] == 0
         _key(d, ESCAPE)                                         # Escape: the prompts cancelled
@@ -148,14 +125,14 @@ def test_a_wrong_serial_is_refused_on_the_page_and_stores_nothing(tmp_path, brow
         d.get(p.url)
         _claim(d)
         _type_serial(d, "../../etc")
-        _wait(d, lambda d: "1-64 letters" in _el(d, "ready-msg").text, "the malformed serial refused")
+        _wait(d, lambda d: "1-64 letters" in el(d, "ready-msg").text, "the malformed serial refused")
         assert d.execute_script("return document.body.dataset.state") == "ready"
         _type_serial(d, "SIM999999")                                # well formed, but not the unit on the fixture
         _start_motion(d)
         _wait(d, _state_is("done"), "the wrong unit refused")
-        assert _el(d, "verdict").text == "WRONG UNIT" and "SIM000001" in _el(d, "done-reason").text
+        assert el(d, "verdict").text == "WRONG UNIT" and "SIM000001" in el(d, "done-reason").text
         assert not (tmp_path / "data" / "SIM999999").exists() and not (tmp_path / "data" / "SIM000001").exists()
-        assert _el(d, "n-PASS").text == "0" and _el(d, "n-ERROR").text == "0"
+        assert el(d, "n-PASS").text == "0" and el(d, "n-ERROR").text == "0"
 
 
 def test_escape_in_the_middle_of_calibration_aborts_with_the_axes_stopped_and_level(tmp_path, browser):
@@ -165,16 +142,16 @@ def test_escape_in_the_middle_of_calibration_aborts_with_the_axes_stopped_and_le
         _claim(d)
         _type_serial(d, "SIM000001")
         _start_motion(d)
-        _wait(d, lambda d: _el(d, "run-phase").text == "calibration" and _points(d) > 5, "calibration running")
+        _wait(d, lambda d: el(d, "run-phase").text == "calibration" and _points(d) > 5, "calibration running")
         _wait(d, lambda d: p.sim.snapshot()["axes"]["pitch"]["position_deg"] < -5.0, "the stage tilted")
         d.execute_script("document.getElementById('history').focus()")     # any focus: the key still aborts
         _key(d, ESCAPE)
         _wait(d, _state_is("done"), "the verdict")
-        assert _el(d, "verdict").text == "ABORTED" and "Abort pressed on the panel" in _el(d, "done-reason").text
+        assert el(d, "verdict").text == "ABORTED" and "Abort pressed on the panel" in el(d, "done-reason").text
         axes = p.sim.snapshot()["axes"]
         assert not any(a["moving"] for a in axes.values())
         assert all(abs(axes[a]["position_deg"]) < 0.1 for a in ("pitch", "roll"))
-        assert _el(d, "n-ABORTED").text == "1"
+        assert el(d, "n-ABORTED").text == "1"
         rec = json.loads(next((tmp_path / "data" / "SIM000001").glob("*/record.json")).read_text())
         assert rec["verdict"] == "ABORTED" and rec["phase"] == "calibration"
 
@@ -185,38 +162,38 @@ def test_a_second_screen_is_a_view_its_confirm_and_abort_are_refused_and_a_refre
         a.get(p.url)
         b.get(p.url)
         _claim(a, "op-7")
-        _wait(b, lambda d: "VIEW ONLY" in _el(d, "seat-text").text and "op-7" in _el(d, "seat-text").text,
+        _wait(b, lambda d: "VIEW ONLY" in el(d, "seat-text").text and "op-7" in el(d, "seat-text").text,
               "the second screen showing who holds control")
         _type_serial(a, "SIM000001")
         _wait(b, _state_is("prompts"), "the step on the second screen")
-        assert not _el(b, "confirm").is_displayed() and not _el(b, "abort").is_displayed()
+        assert not el(b, "confirm").is_displayed() and not el(b, "abort").is_displayed()
         _key(b, F2, 1.5)                                       # the supervisor's confirm: nothing happens
         _key(b, ESCAPE)
         assert b.execute_async_script(START_FROM_PAGE)[0] == 403
         assert a.execute_script("return [Panel.state.state, Panel.state.step]") == ["prompts", 0]
         _confirm_step(a)
         _wait(b, _state_is("armed"), "the start armed on the second screen")
-        assert not _el(b, "start-hold").is_displayed()
+        assert not el(b, "start-hold").is_displayed()
         _key(b, F2, 1.5)                                       # the second screen's start: nothing happens
         assert b.execute_async_script(START_FROM_PAGE)[0] == 403
         assert a.execute_script("return Panel.state.state") == "armed"
         _start_motion(a)
         for d in (a, b):
-            _wait(d, lambda d: _state_is("running")(d) and _el(d, "run-serial").text == "SIM000001", "the run")
-        _wait(b, lambda d: _el(d, "run-phase").text == "calibration", "calibration on the second screen")
+            _wait(d, lambda d: _state_is("running")(d) and el(d, "run-serial").text == "SIM000001", "the run")
+        _wait(b, lambda d: el(d, "run-phase").text == "calibration", "calibration on the second screen")
         _key(b, ESCAPE)                                          # the second screen's abort: refused
         code, error = b.execute_async_script("""const done = arguments[arguments.length - 1];
             act("/api/abort").then(r => done([r.status, r.error]));""")
         assert code == 403 and "control is held by op-7" in error
         a.refresh()
-        _wait(a, lambda d: _state_is("running")(d) and _el(d, "run-phase").text in ("calibration", "fit",
+        _wait(a, lambda d: _state_is("running")(d) and el(d, "run-phase").text in ("calibration", "fit",
                                                                                     "write-back", "verification"),
               "the run again after a refresh")
         _wait(a, lambda d: _points(d) > 0, "the live plot again after a refresh")
         for d in (a, b):
             _wait(d, _state_is("done"), "the verdict")
-            assert _el(d, "verdict").text == "PASS"
-        assert "controls the station" in _el(a, "seat-text").text      # the tab kept its control over a refresh
+            assert el(d, "verdict").text == "PASS"
+        assert "controls the station" in el(a, "seat-text").text       # the tab kept its control over a refresh
 
 
 def test_an_alarm_puts_the_station_down_the_technician_resets_it_and_the_next_unit_passes(
@@ -232,19 +209,19 @@ def test_an_alarm_puts_the_station_down_the_technician_resets_it_and_the_next_un
         _type_serial(d, "SIM000001")
         _start_motion(d)
         _wait(d, _state_is("down"), "the station down")
-        assert _el(d, "down-title").text == "STATION DOWN"
-        assert _el(d, "down-say").text == "call the technician: the turntable drive reports overload"
-        assert not _el(d, "next").is_displayed()                    # no next unit until it is put right
-        _el(d, "tech").find_element("tag name", "summary").click()
-        _el(d, "tech-pin").send_keys("4711\n")
-        _wait(d, lambda d: "0x30" in _el(d, "tech-detail").text, "the device detail for the technician")
-        _wait(d, lambda d: "0x30" in _el(d, "tech-checks").text, "the fixture's lines (the doctor's view)")
-        _el(d, "tech-reset").click()
+        assert el(d, "down-title").text == "STATION DOWN"
+        assert el(d, "down-say").text == "call the technician: the turntable drive reports overload"
+        assert not el(d, "next").is_displayed()                     # no next unit until it is put right
+        el(d, "tech").find_element("tag name", "summary").click()
+        el(d, "tech-pin").send_keys("4711\n")
+        _wait(d, lambda d: "0x30" in el(d, "tech-detail").text, "the device detail for the technician")
+        _wait(d, lambda d: "0x30" in el(d, "tech-checks").text, "the fixture's lines (the doctor's view)")
+        el(d, "tech-reset").click()
         _wait(d, _state_is("ready"), "ready once the fixture checks out")
         _type_serial(d, "SIM000002")
         _start_motion(d)
         _wait(d, _state_is("done"), "the next unit's verdict")
-        assert _el(d, "verdict").text == "PASS", _el(d, "done-reason").text
+        assert el(d, "verdict").text == "PASS", el(d, "done-reason").text
 
 
 def test_an_estop_shows_as_such_and_clears_when_it_is_released(tmp_path, browser):
@@ -258,9 +235,9 @@ def test_an_estop_shows_as_such_and_clears_when_it_is_released(tmp_path, browser
         _wait(d, _state_is("running"), "the unit running")
         p.sim.inject(parse_fault("estop"))              # found by the run (pressed while idle: the idle watch's)
         _wait(d, _state_is("down"), "the e-stop shown")
-        assert _el(d, "down-title").text == "E-STOP PRESSED"
-        assert _el(d, "down-say").text == "release the e-stop at the fixture"
-        assert _el(d, "verdict").text == "ABORTED"
+        assert el(d, "down-title").text == "E-STOP PRESSED"
+        assert el(d, "down-say").text == "release the e-stop at the fixture"
+        assert el(d, "verdict").text == "ABORTED"
         p.sim.release_estop()
         _wait(d, _state_is("ready"), "ready once the e-stop is released")
 
@@ -285,12 +262,12 @@ def test_a_four_slot_cycle_with_an_empty_slot_and_a_wrong_unit_shows_each_slots_
         _wait(d, _state_is("done"), "the cycle's verdicts")
         tiles = {t.get_attribute("data-slot"): t.get_attribute("data-verdict")
                  for t in d.find_elements("css selector", "#done-tiles .tile")}
-        assert tiles == {"1": "PASS", "2": "WRONG UNIT", "3": "PASS", "4": "EMPTY"}, _el(d, "done-tiles").text
-        assert _el(d, "done-reason").text == "This cycle: 2 PASS · 1 WRONG UNIT · 1 EMPTY"
+        assert tiles == {"1": "PASS", "2": "WRONG UNIT", "3": "PASS", "4": "EMPTY"}, el(d, "done-tiles").text
+        assert el(d, "done-reason").text == "This cycle: 2 PASS · 1 WRONG UNIT · 1 EMPTY"
         size = d.find_element("css selector", '#done-tiles .tile[data-slot="1"] .tile-verdict').value_of_css_property(
             "font-size")
         assert float(size.removesuffix("px")) >= 40                 # readable from two metres
-        _wait(d, lambda d: _el(d, "units").text.startswith("2 "), "the shift counting units, not cycles")
+        _wait(d, lambda d: el(d, "units").text.startswith("2 "), "the shift counting units, not cycles")
 
 
 @pytest.mark.parametrize("width, height", [(1280, 720), (1920, 1080)])
@@ -329,10 +306,10 @@ def test_the_operator_texts_and_the_recipes_steps_render_in_german_and_chinese(t
     with PanelThread(station, recipe, tmp_path / "data") as p:
         d = browser()
         d.get(p.url)
-        _wait(d, lambda d: _el(d, "s-ready").find_element("tag name", "h1").text == title, "the page in " + lang)
+        _wait(d, lambda d: el(d, "s-ready").find_element("tag name", "h1").text == title, "the page in " + lang)
         _claim(d)
         _type_serial(d, "SIM000001")
-        _wait(d, lambda d: _el(d, "prompt-text").text == step, "the recipe's step in " + lang)
+        _wait(d, lambda d: el(d, "prompt-text").text == step, "the recipe's step in " + lang)
 
 
 # -- the fixture's truth between cycles (panel/truth.py) ---------------------------------------
@@ -350,9 +327,9 @@ def test_an_estop_pressed_while_idle_is_on_screen_within_a_poll_and_clears_by_it
         on_fixture = p.control.sim.on_fixture()
         p.sim.inject(parse_fault("estop"))
         polls = api.state()["fixture"]["polls"]          # reads done by now; the one after the next began after it
-        _wait(d, lambda d: _state_is("down")(d) and _el(d, "down-title").text == "E-STOP PRESSED", "the e-stop", 30)
-        assert _el(d, "down-say").text == "release the e-stop at the fixture"
-        assert not _el(d, "banner").is_displayed() and not _el(d, "done-reason").is_displayed()   # no verdict
+        _wait(d, lambda d: _state_is("down")(d) and el(d, "down-title").text == "E-STOP PRESSED", "the e-stop", 30)
+        assert el(d, "down-say").text == "release the e-stop at the fixture"
+        assert not el(d, "banner").is_displayed() and not el(d, "done-reason").is_displayed()     # no verdict
         s = api.state()
         # within 1 s: found by the first read begun after the press, the reads 0.5 s apart
         assert s["fixture"]["poll_s"] <= 0.5 and s["down"]["found_at_poll"] <= polls + 2, (s["fixture"], s["down"])
@@ -444,8 +421,8 @@ def test_after_a_crash_mid_pose_the_restarted_panel_says_so_and_its_held_start_l
         panel, url = _panel_process(tmp_path, station, ep)
         d = browser()
         d.get(url)
-        _wait(d, lambda d: _state_is("down")(d) and _el(d, "down-title").text == "LAST RUN CUT SHORT", "cut short")
-        say = _el(d, "down-say").text
+        _wait(d, lambda d: _state_is("down")(d) and el(d, "down-title").text == "LAST RUN CUT SHORT", "cut short")
+        say = el(d, "down-say").text
         assert "serial SIM000001" in say and "not level" in say, say
         op = ApiClient(url)
         assert op.claim("op-7", "api") == 200 and op.call("/api/arm", {"serial": "SIM000002"})[0] == 409
@@ -455,7 +432,7 @@ def test_after_a_crash_mid_pose_the_restarted_panel_says_so_and_its_held_start_l
                                                                                  for a in ("pitch", "roll")]
         op.call("/api/control/release", {})
         _claim(d)
-        _wait(d, lambda d: _el(d, "recover").is_displayed(), "the held start of the recovery")
+        _wait(d, lambda d: el(d, "recover").is_displayed(), "the held start of the recovery")
         for _ in range(20):                                     # F2 held past the screen's settle time
             _key(d, F2, 1.3)
             if d.execute_script("return Panel.state.state === 'ready' || !!(Panel.state.down || {}).checking"):

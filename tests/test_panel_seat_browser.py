@@ -22,8 +22,6 @@ from compass_eol.panel.pagedriver import ENTER, ESCAPE, claim as _claim, confirm
 from compass_eol.panel.pagedriver import js as _js, key as _key, start_motion as _start_motion, state_is as _state_is
 from compass_eol.panel.pagedriver import type_serial as _type_serial, wait as _wait
 
-from .test_panel_browser import browser  # noqa: F401  (the fixture: a headless Chromium per call)
-
 ROOT = Path(__file__).resolve().parents[1]
 STATION = ROOT / "compass_eol" / "stations" / "sim.toml"
 QUICK = ROOT / "compass_eol" / "recipes" / "quick.toml"
@@ -62,7 +60,7 @@ def _safe(p) -> bool:
 
 @pytest.mark.parametrize("phase", ["prompts", "running"])
 def test_a_closed_controlling_tab_loses_control_after_its_lease_and_another_tab_takes_over_and_stops_it(
-        tmp_path, browser, phase):  # noqa: F811
+        tmp_path, browser, phase):
     station, recipe = _short_lease(tmp_path)
     with PanelThread(station, recipe, tmp_path / "data", time_scale=4.0) as p:
         d = browser()
@@ -136,7 +134,7 @@ def _link(d) -> str:
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL], ids=["SIGTERM", "SIGKILL"])
 def test_the_open_page_reconnects_after_the_panel_restarts_and_takes_control_and_starts_without_a_reload(
-        tmp_path, browser, sig):  # noqa: F811
+        tmp_path, browser, sig):
     port = _free_port()
     proc = _panel_process(tmp_path, port)
     try:
@@ -168,7 +166,7 @@ def test_the_open_page_reconnects_after_the_panel_restarts_and_takes_control_and
             proc.communicate()
 
 
-def test_two_panels_on_one_host_keep_their_own_cookie_in_one_browser(tmp_path, browser):  # noqa: F811
+def test_two_panels_on_one_host_keep_their_own_cookie_in_one_browser(tmp_path, browser):
     with PanelThread(STATION, QUICK, tmp_path / "a", bind="0.0.0.0:0") as a, \
             PanelThread(STATION, QUICK, tmp_path / "b", bind="0.0.0.0:0") as b:
         base = {p: f"http://127.0.0.1:{p.sock.getsockname()[1]}/" for p in (a, b)}
@@ -184,7 +182,7 @@ def test_two_panels_on_one_host_keep_their_own_cookie_in_one_browser(tmp_path, b
 
 
 def test_a_page_whose_panel_comes_back_with_a_new_token_says_to_open_its_token_url_again(
-        tmp_path, browser, monkeypatch):  # noqa: F811
+        tmp_path, browser, monkeypatch):
     monkeypatch.delenv("COMPASS_EOL_PANEL_TOKEN", raising=False)      # each start generates its own token
     port = _free_port()
     d = browser()

@@ -16,8 +16,6 @@ from compass_eol.panel.harness import PanelThread
 from compass_eol.panel.pagedriver import ENTER, ESCAPE, F2, claim, confirm_steps, js, key, next_unit, scan, \
     start_motion, state_is, type_serial, wait
 
-from .test_panel_browser import browser  # noqa: F401  (the fixture)
-
 ROOT = Path(__file__).resolve().parents[1]
 STATION = ROOT / "compass_eol" / "stations" / "sim.toml"
 RECIPES = ROOT / "compass_eol" / "recipes"
@@ -68,7 +66,7 @@ def _settled(d) -> None:
 
 @pytest.mark.parametrize("engineering", [False, True], ids=["production", "engineering"])
 @pytest.mark.parametrize("recipe", ["quick.toml", "fast.toml", "five_pose.toml"])
-def test_no_key_scan_or_burst_moves_anything_only_f2_held_on_the_armed_screen_does(tmp_path, browser, recipe,  # noqa: F811
+def test_no_key_scan_or_burst_moves_anything_only_f2_held_on_the_armed_screen_does(tmp_path, browser, recipe,
                                                                                    engineering):
     with PanelThread(STATION, RECIPES / recipe, tmp_path / "data", engineering=engineering) as p:
         d = browser()
@@ -126,7 +124,7 @@ def test_no_key_scan_or_burst_moves_anything_only_f2_held_on_the_armed_screen_do
 
 
 @pytest.mark.parametrize("recipe", ["quick.toml", "fast.toml"])
-def test_two_scans_with_no_gap_are_two_whole_serials(tmp_path, browser, recipe):  # noqa: F811
+def test_two_scans_with_no_gap_are_two_whole_serials(tmp_path, browser, recipe):
     with PanelThread(STATION, RECIPES / recipe, tmp_path / "data") as p:
         d = browser()
         d.get(p.url)
@@ -143,7 +141,7 @@ def test_two_scans_with_no_gap_are_two_whole_serials(tmp_path, browser, recipe):
 
 @pytest.mark.parametrize("recipe, screen, line", [("fast.toml", "prompts", "prompt-msg"),
                                                   ("quick.toml", "armed", "armed-msg")])
-def test_f2_before_the_screen_settled_says_wait_on_that_screen(tmp_path, browser, monkeypatch, recipe, screen,  # noqa: F811
+def test_f2_before_the_screen_settled_says_wait_on_that_screen(tmp_path, browser, monkeypatch, recipe, screen,
                                                                line):
     import compass_eol.panel.control as control
     monkeypatch.setattr(control, "SETTLE_S", 600.0)          # every F2 of this test comes too early

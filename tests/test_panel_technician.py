@@ -19,11 +19,7 @@ from compass_eol.panel.harness import ApiClient, PanelThread
 from compass_eol.results.store import SqliteStore
 from compass_eol.stations.attention import Attention, Need
 
-from .helpers import SteppedClock, wait_until
-from . import test_panel_browser
-from .test_panel_browser import _el
-
-browser = test_panel_browser.browser        # the chromium fixture, shared
+from .helpers import SteppedClock, el, wait_until
 
 ROOT = Path(__file__).resolve().parents[1]
 STATION = ROOT / "compass_eol" / "stations" / "sim.toml"
@@ -290,17 +286,17 @@ def test_the_technician_screen_says_when_to_try_again_and_signs_out(tmp_path, mo
         d = browser()
         d.get(p.url)
         wait(d, state_is("down"), "the station down")
-        _el(d, "tech").find_element("tag name", "summary").click()
-        _el(d, "tech-pin").send_keys("Wrong9\n")
-        wait(d, lambda d: _el(d, "tech-msg").text == "Wrong PIN: try again in 1 s", "the wrong PIN's delay")
-        _el(d, "tech-pin").send_keys(PIN + "\n")
-        wait(d, lambda d: _el(d, "tech-msg").text == "Too soon after a wrong PIN: try again in 1 s", "the 429")
+        el(d, "tech").find_element("tag name", "summary").click()
+        el(d, "tech-pin").send_keys("Wrong9\n")
+        wait(d, lambda d: el(d, "tech-msg").text == "Wrong PIN: try again in 1 s", "the wrong PIN's delay")
+        el(d, "tech-pin").send_keys(PIN + "\n")
+        wait(d, lambda d: el(d, "tech-msg").text == "Too soon after a wrong PIN: try again in 1 s", "the 429")
         clock.t += 1.0
-        _el(d, "tech-pin").send_keys(PIN + "\n")
-        wait(d, lambda d: _el(d, "tech-sign-out").is_displayed(), "the technician's tools")
+        el(d, "tech-pin").send_keys(PIN + "\n")
+        wait(d, lambda d: el(d, "tech-sign-out").is_displayed(), "the technician's tools")
         assert len(p.control.desk.technician.sessions) == 1
-        _el(d, "tech-sign-out").click()
-        wait(d, lambda d: _el(d, "tech-pin").is_displayed(), "the sign-in form again")
+        el(d, "tech-sign-out").click()
+        wait(d, lambda d: el(d, "tech-pin").is_displayed(), "the sign-in form again")
         assert p.control.desk.technician.sessions == {}
 
 

@@ -7,24 +7,7 @@ import pytest
 
 from compass_eol.quality.msa import StudyError, crossed, type1
 
-#: The AIAG MSA 4th edition data set (10 parts x appraisers A, B, C x 3 trials), as Minitab ships it
-#: (gageaiag.mtw): per part, A1 A2 A3 B1 B2 B3 C1 C2 C3.
-AIAG = [
-    [0.29, 0.41, 0.64, 0.08, 0.25, 0.07, 0.04, -0.11, -0.15],
-    [-0.56, -0.68, -0.58, -0.47, -1.22, -0.68, -1.38, -1.13, -0.96],
-    [1.34, 1.17, 1.27, 1.19, 0.94, 1.34, 0.88, 1.09, 0.67],
-    [0.47, 0.50, 0.64, 0.01, 1.03, 0.20, 0.14, 0.20, 0.11],
-    [-0.80, -0.92, -0.84, -0.56, -1.20, -1.28, -1.46, -1.07, -1.45],
-    [0.02, -0.11, -0.21, -0.20, 0.22, 0.06, -0.29, -0.67, -0.49],
-    [0.59, 0.75, 0.66, 0.47, 0.55, 0.83, 0.02, 0.01, 0.21],
-    [-0.31, -0.20, -0.17, -0.63, 0.08, -0.34, -0.46, -0.56, -0.49],
-    [2.26, 1.99, 2.01, 1.80, 2.12, 2.19, 1.77, 1.45, 1.87],
-    [-1.36, -1.25, -1.31, -1.68, -1.62, -1.50, -1.49, -1.77, -2.16],
-]
-
-
-def aiag() -> np.ndarray:
-    return np.array(AIAG).reshape(10, 3, 3)
+from .helpers import AIAG, aiag, hook_server
 
 
 def test_the_crossed_study_reproduces_the_published_anova_table_to_its_printed_digits():
@@ -373,30 +356,6 @@ def test_a_magnetised_table_trips_the_hard_iron_chart_and_blocks_production_unti
 
 # -- route: hooks and attempts -----------------------------------------------------------------
 
-def _hook_server(answers: list[int]):
-    """A real HTTP server on loopback that answers POSTs with the given statuses in turn and keeps the bodies."""
-    import http.server
-    import json
-    import threading
-    got = []
-
-    class H(http.server.BaseHTTPRequestHandler):
-        def do_POST(self):
-            got.append(json.loads(self.rfile.read(int(self.headers["Content-Length"]))))
-            code = answers.pop(0) if answers else 200
-            body = b"unit skipped station OP-20\n" if code == 409 else b"ok\n"
-            self.send_response(code)
-            self.send_header("Content-Length", str(len(body)))
-            self.end_headers()
-            self.wfile.write(body)
-
-        def log_message(self, *a):
-            pass
-    srv = http.server.ThreadingHTTPServer(("127.0.0.1", 0), H)
-    threading.Thread(target=srv.serve_forever, daemon=True).start()
-    return srv, got
-
-
 def test_a_hook_that_times_out_stops_the_run_before_motion_and_one_that_refuses_names_why(tmp_path, sim_ep, capsys):
     sim, ep = sim_ep
     slow = _station(tmp_path, f'[hooks.before_start]\ncommand = ["{__import__("sys").executable}", "-c", '
@@ -405,7 +364,7 @@ def test_a_hook_that_times_out_stops_the_run_before_motion_and_one_that_refuses_
     assert _run(slow, ep, data, QUICK, "--serial", "SIM000001") == 3
     assert "ERROR before motion: hook before_start" in capsys.readouterr().out
     assert all(d.requests == 0 for d in sim.drives.values()) and not (data / "SIM000001").exists()
-    srv, got = _hook_server([409, 200, 200, 200])
+    srv, got = hook_server([409, 200, 200, 200])
     url = f"http://127.0.0.1:{srv.server_address[1]}/mes"
     st = _station(tmp_path, f'[hooks.before_start]\nurl = "{url}"\n\n[hooks.after_verdict]\nurl = "{url}"\n')
     try:
@@ -502,7 +461,7 @@ def _valid_payloads(payloads) -> None:
 def test_the_mes_payload_matches_its_shipped_schema_and_carries_the_serial_the_unit_reported(tmp_path, sim_ep):
     import jsonschema
     sim, ep = sim_ep
-    srv, got = _hook_server([200, 200])
+    srv, got = hook_server([200, 200])
     url = f"http://127.0.0.1:{srv.server_address[1]}/mes"
     st = _station(tmp_path, f'[hooks.before_start]\nurl = "{url}"\n\n[hooks.after_verdict]\nurl = "{url}"\n')
     sim.place_unit(7, serial="MES00042")

@@ -6,7 +6,7 @@ import pytest
 
 from compass_eol.recipes.recipe import RecipeError, load_recipe
 
-from .test_cli import ROOT, cli
+from .helpers import ROOT, cli
 
 FIVE = ROOT / "compass_eol" / "recipes" / "five_pose.toml"
 

@@ -23,28 +23,7 @@ from compass_eol.results.store import (
 from compass_eol.results.writer import ResultsWriter
 
 from .pg import TcpProxy, require_service
-from .test_cli import ROOT, cli
-
-
-def make_record(i: int, serial: str | None = None, verdict: str = "PASS", station: str = "ST-1",
-                static: float = 0.2, hard_iron=(1.0, 2.0, 3.0)) -> RunRecord:
-    rec = RunRecord(
-        f"run-{i:06d}",
-        serial or f"SN{i:05d}",
-        station,
-        "L1",
-        {"name": "five-pose", "version": "1.0.0", "sha256": "ab" * 32},
-        f"2026-12-13T08:{i // 60 % 60:02d}:{i % 60:02d}+00:00",
-        verdict=verdict,
-        ended_utc="2026-12-13T09:00:00+00:00",
-    )
-    rec.measurements = [{"name": "static_heading_rmse", "value": static, "units": "deg", "low": None, "high": 0.5,
-                         "outcome": "PASS" if static <= 0.5 else "FAIL", "limit": "x <= 0.5 deg"},
-                        {"name": "stream_delay", "value": 1.0, "units": "ms", "low": None, "high": None,
-                         "outcome": "", "limit": ""}]
-    rec.params = {"method": "dynamic"}
-    rec.fits = {"dynamic": {"diagnostics": {"static_map": {"hard_iron_uT": list(hard_iron)}}}}
-    return rec
+from .helpers import ROOT, STATION, cli, make_record, run_station
 
 
 def measured_hard_iron(rec: RunRecord) -> RunRecord:
@@ -53,17 +32,6 @@ def measured_hard_iron(rec: RunRecord) -> RunRecord:
     rec.measurements += [{"name": f"hard_iron_{ax}_uT", "value": h, "units": "uT", "low": None, "high": None,
                           "outcome": "", "limit": ""} for ax, h in zip("xyz", hv, strict=True)]
     return rec
-
-
-@pytest.fixture(params=["sqlite", "postgresql"])
-def store(request, tmp_path):
-    if request.param == "sqlite":
-        s = SqliteStore(tmp_path / "r.sqlite")
-    else:
-        url, _ = request.getfixturevalue("pg_url")
-        s = PostgresStore(url)
-    yield s
-    s.close()
 
 
 def test_runs_are_upserted_by_id_and_retests_append(store):
@@ -478,7 +446,6 @@ class _Dom:
 def test_run_report_renders_in_headless_chromium(tmp_path):
     """Two runs of one unit and a dead-axis unit: limits and legends are elements, each limit's doc is
     beside it, the history links resolve, a FAIL shows its raw data, a PASS prints on one A4 page."""
-    from .test_station import run_station
     run_station(tmp_path)
     res, *_ = run_station(tmp_path)
     html = res.report.read_text()
@@ -526,7 +493,6 @@ class _Cut:
 
 
 def test_station_keeps_working_when_the_line_database_goes_away(tmp_path, pg_url):
-    from .test_station import STATION, run_station
     url, _ = pg_url
     proxy = TcpProxy()
     proxy.up()
@@ -553,8 +519,6 @@ def test_station_keeps_working_when_the_line_database_goes_away(tmp_path, pg_url
 def test_a_report_rebuilt_from_the_line_database_elsewhere_is_the_stations(tmp_path, pg_url):
     """The data folder gone (another machine of the line): the report from PostgreSQL has the same plots."""
     import re
-
-    from .test_station import run_station
     url, _ = pg_url
     res, *_ = run_station(tmp_path, line_store=url)
     assert res.record.verdict == "PASS"

@@ -12,9 +12,7 @@ import pytest
 from compass_eol.results import store as st
 from compass_eol.results.record_zdict import ZDICT
 
-from .helpers import old_schema_store
-from .test_results import make_record
-from .test_results_schema9 import assert_series_within_steps
+from .helpers import assert_series_within_steps, make_record, old_schema_store, run_station
 
 #: The schema-7 tables: today's, the runs without the two columns schema 8 added.
 V7_TABLES = [t.replace(",\n        record_codec TEXT,\n        record_z {blob})", ")") for t in st.TABLES]
@@ -96,7 +94,6 @@ def test_the_record_codec_is_lossless_smaller_and_its_dictionary_frozen():
 def test_a_run_the_line_database_never_took_says_in_its_record_it_was_spooled(tmp_path, pg_url):
     """Issue 34, 5: the line's events in the record's problems, so its report shows a run that was spooled."""
     from .pg import TcpProxy
-    from .test_station import run_station
     url, _ = pg_url
     proxy = TcpProxy()                          # never up: the line database is unreachable
     res, *_ = run_station(tmp_path, line_store=proxy.url(url))

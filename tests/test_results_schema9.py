@@ -11,11 +11,9 @@ import pytest
 
 from compass_eol.results import series_codec
 from compass_eol.results import store as st
-from compass_eol.results.series import DEFAULT_STEP, SERIES_STEPS
 from compass_eol.results.store import PostgresStore, SqliteStore
 
-from .helpers import old_schema_store
-from .test_results import make_record
+from .helpers import assert_series_within_steps, make_record, old_schema_store
 
 #: More runs than a batch of the migration (200).
 N_RUNS = 450
@@ -67,20 +65,6 @@ def _write_v8(cur, ph: str, real: str, blob: str, docs: list[dict]) -> None:
 def _schema_8(kind: str, tmp_path, request):
     docs = [_doc(i) for i in range(1, N_RUNS + 1)]
     return old_schema_store(kind, tmp_path, request, _write_v8, docs, "v8.sqlite"), docs
-
-
-def assert_series_within_steps(got: dict, want: dict) -> None:
-    """The same keys, columns, text and integers; every number within half its SERIES_STEPS step."""
-    assert list(got) == list(want)
-    for key, part in want.items():
-        assert list(got[key]) == list(part), key
-        for col, values in part.items():
-            if isinstance(values, list) and values and isinstance(values[0], float):
-                half = SERIES_STEPS.get(col, DEFAULT_STEP) / 2
-                assert len(got[key][col]) == len(values)
-                assert np.max(np.abs(np.asarray(got[key][col]) - values)) <= half + 1e-9, (key, col)
-            else:
-                assert got[key][col] == values, (key, col)
 
 
 @pytest.mark.parametrize("kind", ["sqlite", "postgresql"])

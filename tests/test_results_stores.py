@@ -14,9 +14,7 @@ from compass_eol.cli import main
 from compass_eol.results.store import PostgresStore, SqliteStore
 from compass_eol.results.writer import ResultsWriter
 
-from .test_cli import ROOT, cli
-from .test_results import make_record
-from .test_results import store as store  # noqa: F401,F811  (the fixture: SQLite and PostgreSQL)
+from .helpers import ROOT, cli, make_record
 
 SIM = ROOT / "compass_eol" / "stations" / "sim.toml"
 DOWN = "postgresql://eol@127.0.0.1:1/line"           # nothing listens on port 1
@@ -132,7 +130,7 @@ def test_the_stored_hint_after_run_with_data_dir_works_where_it_was_printed(tmp_
     assert r.returncode == 3 and "1 still pending" in r.stdout, sync + r.stdout + r.stderr
 
 
-def test_a_run_id_prefix_is_literal_and_an_ambiguous_one_is_bad_input(store, tmp_path):  # noqa: F811
+def test_a_run_id_prefix_is_literal_and_an_ambiguous_one_is_bad_input(store, tmp_path):
     """``%`` and ``_`` are characters of the prefix, not LIKE's wildcards (SQLite and PostgreSQL)."""
     from compass_eol.results.store import AmbiguousRunError
     for i, run_id in enumerate(("5dccc-1", "x5dccc-2", "run_1", "runa1")):

@@ -12,7 +12,7 @@ from compass_eol.fixture.config import SerialConfig
 from compass_eol.sim.endpoints import load_endpoints
 from compass_eol.stations.config import ConfigError, load_station
 
-from .test_cli import ROOT, cli
+from .helpers import ROOT, cli
 
 STATION = ROOT / "compass_eol" / "stations" / "sim.toml"
 

@@ -1,7 +1,5 @@
 """The station's run on the simulated fixture: verdicts, failing units, faults in each phase, alignment."""
 
-import asyncio
-import dataclasses
 import json
 import signal
 import subprocess
@@ -13,66 +11,11 @@ import numpy as np
 import pytest
 
 from compass_eol.fixture.protocol import eol_commands
-from compass_eol.sim.endpoints import with_endpoints
 from compass_eol.sim.faults import FaultSpec
-from compass_eol.sim.fixture import SimulatedFixture
 from compass_eol.recipes.recipe import load_recipe
-from compass_eol.stations.config import load_station
-from compass_eol.stations.controller import Station
 from compass_eol.stations.progress import Progress
 
-from .test_cli import ROOT, cli
-
-STATION = ROOT / "compass_eol" / "stations" / "sim.toml"
-QUICK = ROOT / "compass_eol" / "recipes" / "quick.toml"
-FIVE = ROOT / "compass_eol" / "recipes" / "five_pose.toml"
-
-
-class FaultAt(Progress):
-    """Progress that injects a fault (or raises) when the run enters a phase: faults per phase."""
-
-    def __init__(self, sim, phase, fault=None, exc=None, detail=""):
-        super().__init__(stream=open("/dev/null", "w"), live=False)
-        self.sim, self.at, self.fault, self.exc, self.detail = sim, phase, fault, exc, detail
-        self.fired = False
-
-    def say(self, phase, detail=""):
-        super().say(phase, detail)
-        if not self.fired and phase == self.at and self.detail in detail:
-            self.fired = True
-            if self.fault is not None:
-                self.sim.inject(self.fault)
-            if self.exc is not None:
-                raise self.exc
-
-
-def run_station(tmp_path, recipe=QUICK, progress=None, compass="serial", line_store=None, safety=None, **sim_over):
-    """``safety``: [safety] keys to change; ``sim_over``: [sim] keys (time_scale 20 unless given)."""
-    st = dataclasses.replace(load_station(STATION), data_dir=tmp_path / "data", line_store=line_store)
-    if safety:
-        st = dataclasses.replace(st, safety=dataclasses.replace(st.safety, **safety))
-    can = None
-    if compass == "can":
-        can = f"station-{time.monotonic_ns()}"
-        comp = dataclasses.replace(st.fixture.compass, transport="can",
-                                   can=dataclasses.replace(st.fixture.compass.can, channel=can))
-        st = dataclasses.replace(st, fixture=dataclasses.replace(st.fixture, compass=comp))
-    sim = SimulatedFixture(st.fixture, dataclasses.replace(st.sim, **{"time_scale": 20.0, "can_channel": can,
-                                                                      **sim_over}))
-    ep = sim.start()
-    try:
-        prog = progress(sim) if progress else Progress(stream=open("/dev/null", "w"), live=False)
-        station = Station(st, load_recipe(recipe), with_endpoints(st.fixture, ep), sim.sim.time_scale, prog)
-        res = asyncio.run(station.run())
-        if res.record.verdict == "PASS":                # the station polls a moving axis well inside its watchdog
-            assert all(d.alarm_code != 0x84 for d in sim.drives.values())
-        now = sim.clock.now()
-        moving = [n for n, d in sim.drives.items() if d.kin.moving(now)]
-        tilt = [float(sim.drives[a].kin.state(now)[0]) for a in ("pitch", "roll")]
-        return res, sim, moving, tilt
-    finally:
-        sim.stop()
-        assert not sim.errors
+from .helpers import FIVE, QUICK, ROOT, STATION, FaultAt, cli, run_station
 
 
 def test_end_to_end_cli_against_the_simulator_process(tmp_path):

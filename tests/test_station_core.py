@@ -11,7 +11,6 @@ import os
 import signal
 import sqlite3
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -25,12 +24,8 @@ from compass_eol.results.writer import ResultsWriter
 from compass_eol.cli import entry as cli  # noqa: E402
 from compass_eol.stations.config import load_station
 
+from .helpers import CMD, FIVE, QUICK, ROOT, STATION, FaultAt, fixture_state, only_stops, run_station, sim_process_at
 from .pg import TcpProxy
-from .test_cli import ROOT
-from .test_station import FIVE, QUICK, STATION, FaultAt, run_station
-
-EXE = Path(sys.executable).with_name("compass-eol")
-CMD = [str(EXE)] if EXE.exists() else [sys.executable, "-m", "compass_eol"]
 
 
 def run_cli(*args) -> int:
@@ -59,13 +54,6 @@ def _station(tmp_path, extra: str = "", **replace) -> Path:
     return p
 
 
-def _only_stops(sim) -> bool:
-    """Every Modbus write the drives got was a stop (the safe state's): no move, no alarm reset."""
-    def stop_address(d):
-        return d.profile.fields[d.profile.operations["stop"].field].address
-    return all(addr == stop_address(d) for d in sim.drives.values() for _, addr, _ in d.writes)
-
-
 def _axes_state(sim):
     now = sim.clock.now()
     return ([n for n, d in sim.drives.items() if d.kin.moving(now)],
@@ -79,7 +67,7 @@ def test_an_active_estop_aborts_before_any_motion_and_is_never_cleared(tmp_path,
     code = run_cli("run", "--station", STATION, "--recipe", QUICK, "--endpoints", ep, "--data-dir", tmp_path / "d")
     out = capsys.readouterr().out
     assert code == cli.EXIT_ABORTED and "SIM000001: ABORTED (self-check: " in out and "emergency stop active" in out
-    assert _only_stops(sim)                                          # no move, no alarm reset
+    assert only_stops(sim)                                           # no move, no alarm reset
     assert all(d.alarm_code == 0xE0 for d in sim.drives.values())  # still set: only a person clears it
     rec = json.loads(next((tmp_path / "d" / "SIM000001").glob("*/record.json")).read_text())
     assert rec["verdict"] == "ABORTED" and rec["alarms_cleared"] == []
@@ -101,7 +89,7 @@ def test_a_drive_alarm_is_cleared_only_where_the_station_allows_it(tmp_path, sim
                                                             "text": "position following error"}]
     else:
         assert code == cli.EXIT_DEVICE and "ERROR (self-check: " in out and "not cleared" in out
-        assert sim.drives["pitch"].alarm_code == 0x40 and _only_stops(sim)
+        assert sim.drives["pitch"].alarm_code == 0x40 and only_stops(sim)
 
 
 @pytest.mark.parametrize("key", ["clear_alarms", "technician_clear_alarms"])
@@ -263,42 +251,6 @@ def sim_process(tmp_path_factory):
                               "--fault", "slow_commit:compass:20")
 
 
-def sim_process_at(ep: Path, *args: str):
-    """`compass-eol sim --endpoints EP ARGS...` in its own process: yields its endpoints file once it is
-    written, then stops it (SIGTERM)."""
-    import time
-    p = subprocess.Popen(CMD + ["sim", "--station", str(STATION), "--endpoints", str(ep), *args], cwd=ROOT,
-                         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 60
-    while not ep.exists():
-        assert p.poll() is None and time.monotonic() < deadline, p.stderr.read()
-        time.sleep(0.05)
-    yield ep
-    p.send_signal(signal.SIGTERM)
-    p.communicate(timeout=30)
-
-
-def _fixture_state(ep):
-    """Read the simulator process's axes over Modbus, as any master would."""
-    import asyncio
-
-    from compass_eol.fixture.modbus.axis import ModbusAxis, ModbusLine
-    from compass_eol.sim.endpoints import load_endpoints, with_endpoints
-
-    cfg = with_endpoints(load_station(STATION).fixture, load_endpoints(ep))
-
-    async def read():
-        lines = {n: ModbusLine(c) for n, c in cfg.lines.items()}
-        for ln in lines.values():
-            await ln.connect()
-        try:
-            return {n: await ModbusAxis(a, lines[a.line]).read_status() for n, a in cfg.axes.items()}
-        finally:
-            for ln in lines.values():
-                ln.close()
-    return asyncio.run(read())
-
-
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP])
 @pytest.mark.parametrize("phase, marker", [("calibration", "] calibration: pose 2/3"),
                                            ("write-back", "] write-back: writing")])
@@ -316,7 +268,7 @@ def test_a_signal_mid_run_aborts_with_the_fixture_safe_and_a_report(tmp_path, si
     rec = json.loads(next((d / "SIM000001").glob("*/record.json")).read_text())
     assert (rec["verdict"], rec["phase"]) == ("ABORTED", phase) and rec["reason"] == f"{sig.name} received"
     assert (Path(rec["run_dir"]) / "report.html").exists() and rec["safe_state_problems"] == []
-    state = _fixture_state(sim_process)
+    state = fixture_state(sim_process)
     assert not any(s.moving for s in state.values())
     assert abs(state["pitch"].position_deg) < 0.05 and abs(state["roll"].position_deg) < 0.05
     if phase == "write-back":           # the commit in flight was let finish, then read back: the new block, whole

@@ -21,8 +21,7 @@ import pytest
 
 from compass_eol.cli.run import PROMPT
 
-from .test_station import QUICK, STATION
-from .test_station_core import CMD, ROOT, _fixture_state, sim_process_at
+from .helpers import CMD, QUICK, ROOT, STATION, fixture_state, sim_process_at
 
 UNITS = 3
 POINTS = 20
@@ -143,7 +142,7 @@ def test_a_signal_at_any_point_of_a_loop_stops_it_with_the_fixture_safe(tmp_path
         # in the phases it aborts the unit; once the safe state began (the record phase, or the end of the
         # verification that the signal met) the unit is finished and its record notes the request
         assert aborted or (noted and phase in ("verification", "record")), (where, last["verdict"], last["reason"])
-    state = _fixture_state(sim_ep)
+    state = fixture_state(sim_ep)
     assert not any(s.moving for s in state.values()), (where, state)
     assert abs(state["pitch"].position_deg) < 0.05 and abs(state["roll"].position_deg) < 0.05, (where, state)
 
@@ -197,7 +196,7 @@ def test_a_closed_terminal_stops_the_loop_with_exit_4(tmp_path, sim_ep):
     assert p.returncode == 4 and "Traceback" not in err and "Input/output error" not in err, err
     records = list((tmp_path / "d").glob("SIM*/*/record.json"))
     assert len(records) == 1, records                # the unit in progress, and no other
-    state = _fixture_state(sim_ep)
+    state = fixture_state(sim_ep)
     assert not any(s.moving for s in state.values())
 
 

@@ -11,6 +11,8 @@ from compass_eol.cli import main
 from compass_eol.quality.msa import StudyError, crossed, type3
 from compass_eol.quality.study import crossed_text, index_text
 
+from .helpers import aiag
+
 #: Montgomery, Introduction to Statistical Quality Control, the gauge capability example: 20 parts measured
 #: twice each by one operator (no operator influence: a type 3 design); specifications 5 to 60.
 MONTGOMERY = [[21, 20], [24, 23], [20, 21], [27, 27], [19, 18], [23, 21], [22, 21], [19, 17], [24, 23], [25, 23],
@@ -73,7 +75,6 @@ def test_an_f_over_a_zero_mean_square_is_undefined_and_a_negative_component_is_m
 
 
 def test_the_interaction_is_pooled_by_the_alpha_asked_for_and_its_row_is_always_printed():
-    from .test_quality import aiag
     kept = crossed(aiag(), pool_alpha=0.99)         # p 0.974 <= 0.99: kept
     assert not kept.pooled
     text = crossed_text(kept, "x", "operator", "")

@@ -19,7 +19,7 @@ from compass_eol.quality import capability
 from compass_eol.quality.msa import crossed, type3
 from compass_eol.quality.study import crossed_text
 
-from .test_msa_studies import _doc
+from .helpers import doc
 
 P, F = "PASS", "FAIL"
 
@@ -54,7 +54,7 @@ def test_an_extra_trial_is_counted_a_unit_judged_pass_pass_fail_is_not_consisten
 
 
 def test_the_agreement_scope_counts_the_runs_it_used(tmp_path, capsys):
-    docs = [_doc(i, s, v) for i, (s, v) in enumerate([("A0", P), ("A0", P), ("A0", F), ("A1", P), ("A1", P),
+    docs = [doc(i, s, v) for i, (s, v) in enumerate([("A0", P), ("A0", P), ("A0", F), ("A1", P), ("A1", P),
                                                       ("A2", F), ("A2", F), ("A2", F), ("B9", P)])]
     assert main(["results", "--store", _store(tmp_path, docs), "agreement"]) == 0
     out = capsys.readouterr().out
@@ -166,8 +166,8 @@ def test_a_1e12_offset_loses_no_digits_in_the_sums_of_squares():
 # -- names ------------------------------------------------------------------------------------------
 
 def _golden_fail_store(tmp_path) -> str:
-    docs = [_doc(0, "GLD1", "GOLDEN-PASS", "golden"), _doc(1, "U1"), _doc(2, "U2"),
-            _doc(3, "GLD1", "GOLDEN-FAIL", "golden")]
+    docs = [doc(0, "GLD1", "GOLDEN-PASS", "golden"), doc(1, "U1"), doc(2, "U2"),
+            doc(3, "GLD1", "GOLDEN-FAIL", "golden")]
     return _store(tmp_path, docs)
 
 
@@ -188,8 +188,8 @@ def test_a_blank_name_is_refused_for_a_review_and_an_acknowledgement(tmp_path, c
 
 def _golden_store(tmp_path, checks: int, characterisation: int = 0) -> str:
     rng = np.random.default_rng(5)
-    docs = [_doc(i, "GLD1", P, "golden", float(0.12 + rng.normal(0, 0.003))) for i in range(characterisation)]
-    docs += [_doc(100 + i, "GLD1", "GOLDEN-PASS", "golden", float(0.12 + rng.normal(0, 0.003)))
+    docs = [doc(i, "GLD1", P, "golden", float(0.12 + rng.normal(0, 0.003))) for i in range(characterisation)]
+    docs += [doc(100 + i, "GLD1", "GOLDEN-PASS", "golden", float(0.12 + rng.normal(0, 0.003)))
              for i in range(checks)]
     return _store(tmp_path, docs)
 
@@ -238,7 +238,7 @@ def test_a_csv_with_a_utf8_bom_is_read(tmp_path, capsys):
     f = _write(tmp_path, _crossed_csv(), bom=True)
     assert main(["results", "grr", "--crossed", "--csv", f, "--tolerance", "8"]) == 0
     assert "crossed study of s.csv: 10 parts x 3 groups x 3 repeats" in capsys.readouterr().out
-    docs = [_doc(i, s, v) for i, (s, v) in enumerate([("A0", P), ("A0", P), ("A1", F), ("A1", F)])]
+    docs = [doc(i, s, v) for i, (s, v) in enumerate([("A0", P), ("A0", P), ("A1", F), ("A1", F)])]
     ref = _write(tmp_path, "serial,reference\nA0,PASS\nA1,FAIL\n", "ref.csv", bom=True)
     assert main(["results", "--store", _store(tmp_path, docs), "agreement", "--reference-csv", ref]) == 0
     assert "against the reference: 2 of 2 units always right" in capsys.readouterr().out

@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-wheel lint bench clean
+.PHONY: demo test check test-wheel lint bench clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -16,13 +16,21 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(BIN)/compass-eol demo
 
-# the linter first: a finding fails the build before the suite's half hour
+# pytest-xdist's workers: more than the cores, because a simulated station spends much of its wall time
+# waiting on its wires (docs/testing.md: the lanes and what they cost)
+WORKERS ?= 4
+
+# everything, what CI runs: the linter first (a finding fails the build before the suite's minutes)
 test: lint
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n $(WORKERS)
+
+# the quick lane before a commit: unit and the simulated tests that are not slow (no browser, database or wheel)
+check: lint
+	$(BIN)/python -m pytest -q -n $(WORKERS) -m "not (slow or browser or pg or wheel)"
 
 # the wheel lane alone: build the wheel, install it with [all] into a fresh venv, run it from an empty folder
 test-wheel: $(STAMP)
-	$(BIN)/python -m pytest -q -m wheel tests/test_wheel.py
+	$(BIN)/python -m pytest -q -m wheel
 
 lint: $(STAMP)
 	$(BIN)/ruff check compass_eol tests

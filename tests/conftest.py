@@ -165,3 +165,48 @@ def sim_ep(tmp_path):
     for s in started:
         s.stop()
         assert not s.errors
+
+
+# -- the suite's lanes ---------------------------------------------------------------------
+# Every test is in one lane (pyproject.toml's markers; docs/testing.md): ``unit`` (no simulator, browser,
+# database or built wheel), ``sim`` (a simulated fixture, in this process or another), ``browser``
+# (Debian's Chromium), ``pg`` (the machine's PostgreSQL), ``wheel`` (a built wheel in a fresh venv).
+# A module declares its lane with ``pytestmark``, a test its own with a decorator; ``pg`` and
+# ``browser`` also follow from the fixtures a test takes; ``unit`` is what is left. ``slow`` is apart:
+# a test that takes more than about 10 s on an idle 2-core host, whatever its lane.
+
+LANES = ("wheel", "browser", "pg", "sim", "unit")
+
+
+def _lane(item) -> str:
+    own = {m.name for m in item.iter_markers()}
+    names = set(getattr(item, "fixturenames", ()))
+    if "browser" in names:
+        own.add("browser")
+    if "pg_url" in names or "[postgresql" in item.nodeid:
+        own.add("pg")
+    return next((lane for lane in LANES if lane in own), "unit")
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        lane = _lane(item)
+        item.add_marker(lane)
+        item.user_properties.append(("lane", lane))
+
+
+@pytest.fixture(autouse=True)
+def _unit_lane_starts_no_simulator(request, monkeypatch):
+    """A test in the unit lane that starts a simulator in this process fails, naming the decorator it lacks:
+    ``make check`` picks tests by lane, so a lane must say what the test needs."""
+    if dict(request.node.user_properties).get("lane") != "unit":
+        return
+
+    def refuse(*args, **kwargs):
+        raise AssertionError(f"{request.node.nodeid} starts a simulator but is in the unit lane: "
+                             "mark it (or its module) with pytest.mark.sim")
+
+    import compass_eol.sim.fixture
+    import compass_eol.sim.process
+    monkeypatch.setattr(compass_eol.sim.fixture.SimulatedFixture, "start", refuse)
+    monkeypatch.setattr(compass_eol.sim.process.SimProcess, "start", refuse)

@@ -13,6 +13,8 @@ from compass_eol.stations.progress import Progress
 
 from .helpers import run_station
 
+pytestmark = pytest.mark.sim
+
 POINTS = 24
 
 

@@ -9,7 +9,11 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
+
 from .helpers import ROOT, cli
+
+pytestmark = pytest.mark.sim
 
 SIM = ROOT / "compass_eol" / "stations" / "sim.toml"
 RECIPE = ROOT / "compass_eol" / "recipes" / "five_pose.toml"
@@ -52,6 +56,7 @@ def test_doctor_says_the_simulated_station_is_ready():
         assert part in names
 
 
+@pytest.mark.slow
 def test_doctor_names_a_drive_gone_silent_and_the_ids_that_answer(tmp_path):
     exe = Path(sys.executable).with_name("compass-eol")
     ep = tmp_path / "ep.json"
@@ -72,6 +77,7 @@ def test_doctor_names_a_drive_gone_silent_and_the_ids_that_answer(tmp_path):
     assert "answering: 3" in p.stdout and "roll axis (device 3" in p.stdout
 
 
+@pytest.mark.slow
 def test_stored_names_only_the_stores_that_took_the_run(tmp_path):
     """A line database that is down does not take the run: the line says it is spooled, not stored."""
     text = SIM.read_text().replace('store = "results.sqlite"',

@@ -18,6 +18,7 @@ def data_dir(tmp_path_factory):
     return d
 
 
+@pytest.mark.slow
 def test_simulate_fit_evaluate(data_dir):
     r = cli("fit", data_dir / "cal.csv", "--method", "dynamic", "-o", data_dir / "p.json")
     assert r.returncode == 0, r.stderr
@@ -140,6 +141,7 @@ def test_insufficient_excitation_is_exit_2(data_dir, tmp_path):
     assert r.returncode == 2 and "no dynamic samples" in r.stderr
 
 
+@pytest.mark.sim
 def test_a_command_whose_optional_extra_is_not_installed_names_the_extra(tmp_path):
     """A fit-only install (no extras) asked to run a station: one line naming the extra, exit 2."""
     code = ("import sys; sys.modules['pymodbus'] = None; from compass_eol.cli import main; "

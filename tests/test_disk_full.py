@@ -19,6 +19,8 @@ from compass_eol.fixture.protocol import eol_commands
 
 from .helpers import CMD, QUICK, ROOT, STATION
 
+pytestmark = pytest.mark.sim
+
 PHASES = ("self-check", "home", "calibration", "fit", "write-back", "verification", "record")
 #: Big enough for the reserve kept for the record (results.disk_reserve_mb = 4: 4 MB, as much again free)
 #: and the store, small enough to fill at once.
@@ -84,6 +86,7 @@ def _held_by_unit(sim) -> str:
 
 
 @pytest.mark.parametrize("phase", PHASES)
+@pytest.mark.slow
 def test_a_disk_that_fills_in_any_phase_loses_nothing_and_says_so(tmp_path, small_disk, sim_ep, phase):
     sim, ep = sim_ep(time_scale=30.0)
     data = small_disk / "data"

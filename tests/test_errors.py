@@ -71,6 +71,7 @@ def clean_logging():
     logs.setup(None, None)                  # the root logger as a command without --log-file leaves it
 
 
+@pytest.mark.sim
 def test_a_bug_is_exit_1_one_line_and_its_traceback_in_the_log_file(tmp_path, capsys, monkeypatch, clean_logging):
     def bug(args):
         raise ValueError("np.float64 has no attribute 'x'\nsecond line")
@@ -139,6 +140,7 @@ def test_a_failed_write_is_still_an_oserror_with_its_errno(tmp_path):
     assert e.value.errno == errno.ENOSPC and e.value.filename == "/dev/full"   # disk_full() still finds it
 
 
+@pytest.mark.sim
 def test_characterise_without_the_golden_unit_is_refused_once_naming_its_flag(tmp_path, capsys):
     code = entry.main([str(a) for a in ("run", "--station", STATION, "--recipe", QUICK, "--characterise", "25",
                                         "--serial", "SIM000001", "--data-dir", tmp_path / "d")])

@@ -31,6 +31,7 @@ def _problem(ds, h):
 
 
 @pytest.mark.parametrize("case", list(B_CASES))
+@pytest.mark.slow
 def test_jacobian_matches_central_differences(lag_data, case):
     ds, h = lag_data
     prob = _problem(ds, h)

@@ -12,6 +12,8 @@ from compass_eol.sim.faults import FaultSpec
 
 from .helpers import Axes, compass, fixture_s_later, read_samples, run, unit_booted, wait_until
 
+pytestmark = pytest.mark.sim
+
 
 def static_inverse(unit, rate=100.0) -> eol_commands.ParamBlock:
     """The exact static calibration of a simulated unit: h = K^-1 (v - o)."""

@@ -13,6 +13,8 @@ from compass_eol.sim.faults import FaultSpec, parse_fault
 
 from .helpers import Axes, fixture_s_later, run, until, wait_until
 
+pytestmark = pytest.mark.sim
+
 
 def _mbap(sock, pdu: bytes, unit: int = 1, tid: int = 1) -> bytes:
     sock.sendall(struct.pack(">HHHB", tid, 0, len(pdu) + 1, unit) + pdu)

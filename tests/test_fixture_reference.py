@@ -8,6 +8,8 @@ from compass_eol.sim.faults import FaultSpec
 
 from .helpers import compass, fixture_s_later, reference, wait_until
 
+pytestmark = pytest.mark.sim
+
 
 def _stream(sim, fixture_s, rate=100):
     """Stream both for ``fixture_s`` of fixture time; the reference samples."""

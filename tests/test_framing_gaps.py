@@ -58,6 +58,7 @@ def _reply(port, n=64):
     return []
 
 
+@pytest.mark.sim
 def test_the_simulated_unit_drops_a_stray_byte_as_a_real_one_does(sim_factory):
     sim = sim_factory()
     with _open(sim) as port:
@@ -67,6 +68,7 @@ def test_the_simulated_unit_drops_a_stray_byte_as_a_real_one_does(sim_factory):
         assert [f.cmd for f in _reply(port)] == [eol_commands.IDENTITY | 0x80]
 
 
+@pytest.mark.sim
 def test_the_simulated_unit_ignores_a_frame_split_by_a_long_pause(sim_factory):
     sim = sim_factory()
     frame = IDENT

@@ -18,6 +18,8 @@ from compass_eol.stations.config import load_station
 
 from .helpers import QUICK, STATION, FaultAt, edited, one_line_exit_2, only_stops, run_station
 
+pytestmark = pytest.mark.sim
+
 #: The shipped sim.toml's guard, as the tests edit it.
 GUARD = '[safety.inputs.guard]\nline = "turntable"\ndevice_id = 5\ndiscrete_input = 0\nactive = "high"'
 

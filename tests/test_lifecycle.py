@@ -10,6 +10,8 @@ from compass_eol.panel.harness import ApiClient, PanelThread
 
 from .helpers import QUICK, STATION, hook_server
 
+pytestmark = pytest.mark.sim
+
 GOLDEN = ('\n[golden]\nevery_hours = 8\n\n[[golden.units]]\nserial = "GOLD01"\n'
           '[golden.units.baseline.hard_iron_x_uT]\nexpected = 1.0\ntolerance = 2.0\n')
 
@@ -97,6 +99,7 @@ def hook_down_after(tmp_path):
     return station
 
 
+@pytest.mark.slow
 def test_the_command_line_warns_when_the_line_misses_the_verdict_and_stores_the_run(hook_down_after, tmp_path,
                                                                                      capsys):
     data = tmp_path / "data"
@@ -107,6 +110,7 @@ def test_the_command_line_warns_when_the_line_misses_the_verdict_and_stores_the_
     assert "(the verdict stands)" in out and len(list(data.glob("SIM000001/*/record.json"))) == 1
 
 
+@pytest.mark.slow
 def test_the_panel_warns_the_same_way_and_stores_the_run(hook_down_after, tmp_path):
     data = tmp_path / "data"
     with PanelThread(hook_down_after, QUICK, data) as p:

@@ -131,6 +131,7 @@ def test_a_csv_field_over_the_csv_modules_limit_names_its_file_and_line(tmp_path
     assert needle in err and "a field longer than 131072 characters" in err, err
 
 
+@pytest.mark.sim
 def test_a_picture_that_is_a_fifo_is_refused_not_waited_for(tmp_path):
     recipe = tmp_path / "r.toml"
     text = (ROOT / "compass_eol" / "recipes" / "fast.toml").read_text()
@@ -143,6 +144,7 @@ def test_a_picture_that_is_a_fifo_is_refused_not_waited_for(tmp_path):
 
 # -- outputs that are never destroyed ---------------------------------------------------------------
 
+@pytest.mark.sim
 @pytest.mark.parametrize("kind", ["fifo", pytest.param("device", marks=ROOT_ONLY), "directory"])
 def test_sim_never_replaces_or_removes_a_device_fifo_or_folder_given_as_its_endpoints(tmp_path, kind):
     ep = tmp_path / "ep"
@@ -154,6 +156,7 @@ def test_sim_never_replaces_or_removes_a_device_fifo_or_folder_given_as_its_endp
     assert (now.st_ino, stat.S_IFMT(now.st_mode)) == (was.st_ino, stat.S_IFMT(was.st_mode))
 
 
+@pytest.mark.sim
 def test_sim_writes_its_endpoints_through_a_link_and_leaves_the_link_at_exit(tmp_path):
     link, target = tmp_path / "ep.json", tmp_path / "real" / "ep.json"
     target.parent.mkdir()
@@ -286,6 +289,7 @@ def test_a_value_out_of_its_flags_range_is_one_line_naming_the_flag_and_exit_2(c
     assert e.value.code == 2 and len(err.splitlines()) == 1 and f"argument {flag}: " in err, err
 
 
+@pytest.mark.sim
 def test_the_ends_of_each_range_are_taken():
     ap = entry.build_parser()
     a = ap.parse_args(["run", "--station", "sim", "--recipe", "quick", "--unit-seed", "4294967295", "--repeat", "1000"])
@@ -318,6 +322,7 @@ def _unwritable_folder(tmp_path: Path) -> Path:
     ("fifo", "is a device, FIFO or socket, not a log file"),
     ("read-only", "cannot write the log file: Permission denied"),
 ])
+@pytest.mark.sim
 def test_a_log_file_that_cannot_be_one_is_one_line_at_start(tmp_path, kind, why):
     log = {"directory": tmp_path / "logs", "full": Path("/dev/full"), "fifo": tmp_path / "fifo",
            "read-only": _unwritable_folder(tmp_path) / "compass-eol-test.log"}[kind]

@@ -12,7 +12,11 @@ import threading
 import time
 from pathlib import Path
 
+import pytest
+
 from compass_eol.results.store import PostgresStore
+
+pytestmark = pytest.mark.browser
 
 ROOT = Path(__file__).resolve().parents[1]
 SIM = ROOT / "compass_eol" / "stations" / "sim.toml"
@@ -121,6 +125,7 @@ def _order(d) -> list[str]:
     return d.execute_script("return [...document.querySelectorAll('.card')].map(c => c.dataset.station)")
 
 
+@pytest.mark.slow
 def test_four_stations_on_one_postgresql_show_on_the_line_dashboard_and_a_stopped_one_goes_down(
         tmp_path, pg_url, browser):
     from compass_eol.panel.pagedriver import wait

@@ -9,11 +9,15 @@ import asyncio
 import datetime as dt
 import time
 
+import pytest
+
 from compass_eol.panel.dashboard import LineBoard
 from compass_eol.results import line
 from compass_eol.results.store import PostgresStore
 
 from .pg import TcpProxy
+
+pytestmark = pytest.mark.pg
 
 INTERVAL_S = 2.0
 

@@ -8,11 +8,16 @@ import logging
 import re
 import sys
 
+import pytest
+
 from compass_eol.operations import logs
 
 from .helpers import ROOT, cli
 
+pytestmark = pytest.mark.sim
 
+
+@pytest.mark.slow
 def test_a_run_logs_its_phases_and_verdict_with_serial_and_run_id(tmp_path):
     log_file = tmp_path / "logs" / "station.log"
     p = cli(

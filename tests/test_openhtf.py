@@ -245,6 +245,8 @@ def test_an_error_and_an_abort_say_why_as_openhtf_does():
                                                            "calibration: interrupted by the operator"}]
 
 
+@pytest.mark.sim
+@pytest.mark.slow
 def test_a_real_dead_axis_run_exports_the_same_to_openhtf_and_junit(tmp_path):
     """A simulated unit with a dead axis, stopped in the fit: its untaken measurements are UNSET in the OpenHTF
     record (matching a real OpenHTF record of them key for key) and never failures in JUnit, which names the

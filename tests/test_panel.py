@@ -280,6 +280,7 @@ def test_a_host_the_station_config_names_is_answered_on_a_public_bind():
 
 
 
+@pytest.mark.sim
 def test_sigterm_in_the_middle_of_a_run_aborts_it_levels_the_stage_and_stores_it(tmp_path, sim_factory):
     sim = sim_factory(time_scale=20.0)
     ep = tmp_path / "ep.json"
@@ -357,6 +358,7 @@ def test_reports_are_served_only_from_checked_run_folders_with_a_policy_that_run
             assert "script-src" not in csp and "default-src 'self'" in csp and r.headers["X-Frame-Options"] == "DENY"
 
 
+@pytest.mark.sim
 def test_run_refuses_a_serial_outside_the_stations_pattern_before_anything_starts(tmp_path):
     station = tmp_path / "station.toml"
     station.write_text(STATION.read_text().replace('id = "SIM-01"', 'id = "SIM-01"\nserial_pattern = "SIM[0-9]{6}"'))
@@ -366,6 +368,7 @@ def test_run_refuses_a_serial_outside_the_stations_pattern_before_anything_start
     assert not (tmp_path / "data").exists()
 
 
+@pytest.mark.slow
 def test_the_panel_refuses_a_start_its_gates_refuse_and_marks_engineering_mode(tmp_path):
     station = tmp_path / "station.toml"
     station.write_text(STATION.read_text() + '\n[golden]\nevery_hours = 8\n\n[[golden.units]]\nserial = "GOLD01"\n'
@@ -466,6 +469,7 @@ def test_the_panel_serves_https_with_the_certificate_and_key_of_the_station_conf
     assert proc.returncode == 0, err
 
 
+@pytest.mark.slow
 def test_https_answers_carry_strict_transport_security_and_plain_http_answers_do_not(tmp_path):
     proc, url = _start_panel(tmp_path, "--bind", "127.0.0.1:0", station=_tls_station(tmp_path))
     try:

@@ -17,6 +17,8 @@ from compass_eol.sim.faults import parse_fault
 
 from .helpers import SteppedClock
 
+pytestmark = pytest.mark.sim
+
 ROOT = Path(__file__).resolve().parents[1]
 STATION = ROOT / "compass_eol" / "stations" / "sim.toml"
 QUICK = ROOT / "compass_eol" / "recipes" / "quick.toml"
@@ -37,6 +39,7 @@ def _done(s: dict) -> bool:
     return s["state"] in ("done", "down")
 
 
+@pytest.mark.slow
 def test_a_whole_unit_runs_through_the_documented_api_with_curl_alone(tmp_path):
     if shutil.which("curl") is None:
         pytest.fail("curl is needed for this test (apt install curl)")
@@ -105,6 +108,7 @@ def test_a_body_too_large_nested_too_deep_or_naming_a_huge_slot_is_refused_in_on
         assert op.state()["state"] == "ready"                              # nothing armed, the panel still answers
 
 
+@pytest.mark.slow
 def test_only_the_screen_holding_control_acts_and_a_view_is_told_who_holds_it(tmp_path):
     with PanelThread(STATION, _prompt_recipe(tmp_path), tmp_path / "data") as p:
         p.control.clock = clock = SteppedClock()
@@ -222,6 +226,7 @@ def _polls(p, n: int = 2) -> None:
         time.sleep(0.05)
 
 
+@pytest.mark.slow
 def test_the_fixtures_start_button_held_starts_the_armed_unit_and_a_stuck_one_never_does(tmp_path):
     with PanelThread(STATION, QUICK, tmp_path / "data") as p:
         p.control.clock = clock = SteppedClock()
@@ -251,6 +256,7 @@ def test_the_fixtures_start_button_held_starts_the_armed_unit_and_a_stuck_one_ne
         assert s["units"][0]["verdict"] == "PASS", s["units"][0]["reason"]
 
 
+@pytest.mark.slow
 def test_a_remote_start_named_in_the_station_config_starts_at_once_and_is_recorded(tmp_path, caplog):
     import logging
     station = tmp_path / "station.toml"
@@ -284,6 +290,7 @@ def test_a_remote_start_that_is_not_true_or_false_is_refused_naming_the_key(tmp_
         load_station(station)
 
 
+@pytest.mark.slow
 def test_a_drive_alarm_puts_the_station_down_until_a_technician_resets_it_then_the_next_unit_passes(
         tmp_path, monkeypatch):
     monkeypatch.setenv(PIN_ENV, "4711")
@@ -314,6 +321,7 @@ def test_a_drive_alarm_puts_the_station_down_until_a_technician_resets_it_then_t
         assert s["units"][0]["verdict"] == "PASS", s["units"][0]["reason"]
 
 
+@pytest.mark.slow
 def test_an_estop_is_shown_as_such_and_clears_itself_when_released_at_the_fixture(tmp_path, monkeypatch):
     monkeypatch.setenv(PIN_ENV, "4711")
     with PanelThread(STATION, QUICK, tmp_path / "data") as p:
@@ -395,6 +403,7 @@ def test_a_screen_that_stops_renewing_loses_control_after_its_lease_in_the_steps
         ("bench-aaaa", "bench-bbbb", "SUP", "prompts", True), ("bench-bbbb", "bench-cccc", "OP1", "running", True)]
 
 
+@pytest.mark.slow
 def test_the_record_names_who_started_the_unit_after_a_takeover_of_its_armed_start(tmp_path):
     with PanelThread(STATION, QUICK, tmp_path / "data") as p:
         p.control.clock = clock = SteppedClock()

@@ -16,6 +16,8 @@ from compass_eol.panel.pagedriver import state_is as _state_is, type_serial as _
 
 from .helpers import el
 
+pytestmark = pytest.mark.browser
+
 ROOT = Path(__file__).resolve().parents[1]
 STATION = ROOT / "compass_eol" / "stations" / "sim.toml"
 QUICK = ROOT / "compass_eol" / "recipes" / "quick.toml"
@@ -48,6 +50,7 @@ def _points(d) -> int:
     return int(el(d, "plot").get_attribute("data-points") or 0)
 
 
+@pytest.mark.slow
 def test_an_operator_scans_confirms_watches_and_reads_pass_then_follows_the_report(tmp_path, browser):
     with PanelThread(STATION, _recipe(tmp_path), tmp_path / "data", operator="op-7") as p:
         d = browser()
@@ -93,6 +96,7 @@ def test_an_operator_scans_confirms_watches_and_reads_pass_then_follows_the_repo
 
 
 @pytest.mark.parametrize("interval_s", [0.3, 0.8, 2.0])
+@pytest.mark.slow
 def test_scanner_bursts_never_confirm_a_step_or_start_motion(tmp_path, browser, interval_s):
     import time
     recipe = _recipe(tmp_path)
@@ -156,6 +160,7 @@ def test_escape_in_the_middle_of_calibration_aborts_with_the_axes_stopped_and_le
         assert rec["verdict"] == "ABORTED" and rec["phase"] == "calibration"
 
 
+@pytest.mark.slow
 def test_a_second_screen_is_a_view_its_confirm_and_abort_are_refused_and_a_refresh_reconnects(tmp_path, browser):
     with PanelThread(STATION, _recipe(tmp_path), tmp_path / "data") as p:
         a, b = browser(), browser()
@@ -196,6 +201,7 @@ def test_a_second_screen_is_a_view_its_confirm_and_abort_are_refused_and_a_refre
         assert "controls the station" in el(a, "seat-text").text       # the tab kept its control over a refresh
 
 
+@pytest.mark.slow
 def test_an_alarm_puts_the_station_down_the_technician_resets_it_and_the_next_unit_passes(
         tmp_path, browser, monkeypatch):
     from compass_eol.panel.down import PIN_ENV
@@ -242,6 +248,7 @@ def test_an_estop_shows_as_such_and_clears_when_it_is_released(tmp_path, browser
         _wait(d, _state_is("ready"), "ready once the e-stop is released")
 
 
+@pytest.mark.slow
 def test_a_four_slot_cycle_with_an_empty_slot_and_a_wrong_unit_shows_each_slots_verdict(tmp_path, browser):
     with PanelThread(SIM4, QUICK, tmp_path / "data", time_scale=6.0) as p:
         d = browser()
@@ -271,6 +278,7 @@ def test_a_four_slot_cycle_with_an_empty_slot_and_a_wrong_unit_shows_each_slots_
 
 
 @pytest.mark.parametrize("width, height", [(1280, 720), (1920, 1080)])
+@pytest.mark.slow
 def test_the_verdict_and_the_current_step_stay_on_screen_from_1280x720_to_full_hd(tmp_path, browser, width, height):
     with PanelThread(STATION, _recipe(tmp_path), tmp_path / "data") as p:
         d = browser()
@@ -395,6 +403,7 @@ def _until(cond, what: str, bound_s: float = 120.0):
         time.sleep(0.02)
 
 
+@pytest.mark.slow
 def test_after_a_crash_mid_pose_the_restarted_panel_says_so_and_its_held_start_levels_and_homes_the_stage(
         tmp_path, browser):
     import signal

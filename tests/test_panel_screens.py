@@ -17,6 +17,8 @@ from compass_eol.panel.screenshots import BAD_SERIAL, PIN, TOUR_LANGUAGES, Camer
 
 from .pg import require_service
 
+pytestmark = pytest.mark.browser
+
 ROOT = Path(__file__).resolve().parents[1]
 FAST = ROOT / "compass_eol" / "recipes" / "fast.toml"
 OPERATOR = "A. Operator"
@@ -33,6 +35,7 @@ def _data(p: PanelThread) -> tuple[str, ...]:
 
 
 @pytest.mark.parametrize("lang", TOUR_LANGUAGES)
+@pytest.mark.slow
 def test_every_screen_of_the_main_flow_fits_1280x720_and_speaks_its_language(tmp_path, monkeypatch, lang):
     from compass_eol.panel.browser import BrowserMissing, chromium
     monkeypatch.setenv(PIN_ENV, PIN)
@@ -63,6 +66,7 @@ def _device_lines(d) -> tuple[str, ...]:
         "return Array.from(document.querySelectorAll('#tech-checks li, #tech-checks td')).map(e => e.textContent)"))
 
 
+@pytest.mark.slow
 def test_a_four_slot_cycles_tiles_fit_1280x720_in_every_language(tmp_path):
     from compass_eol.panel.browser import BrowserMissing, chromium
     found: dict[str, list[str]] = {}

@@ -22,6 +22,8 @@ from compass_eol.panel.pagedriver import ENTER, ESCAPE, claim as _claim, confirm
 from compass_eol.panel.pagedriver import js as _js, key as _key, start_motion as _start_motion, state_is as _state_is
 from compass_eol.panel.pagedriver import type_serial as _type_serial, wait as _wait
 
+pytestmark = pytest.mark.browser
+
 ROOT = Path(__file__).resolve().parents[1]
 STATION = ROOT / "compass_eol" / "stations" / "sim.toml"
 QUICK = ROOT / "compass_eol" / "recipes" / "quick.toml"
@@ -133,6 +135,7 @@ def _link(d) -> str:
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL], ids=["SIGTERM", "SIGKILL"])
+@pytest.mark.slow
 def test_the_open_page_reconnects_after_the_panel_restarts_and_takes_control_and_starts_without_a_reload(
         tmp_path, browser, sig):
     port = _free_port()
@@ -166,6 +169,7 @@ def test_the_open_page_reconnects_after_the_panel_restarts_and_takes_control_and
             proc.communicate()
 
 
+@pytest.mark.slow
 def test_two_panels_on_one_host_keep_their_own_cookie_in_one_browser(tmp_path, browser):
     with PanelThread(STATION, QUICK, tmp_path / "a", bind="0.0.0.0:0") as a, \
             PanelThread(STATION, QUICK, tmp_path / "b", bind="0.0.0.0:0") as b:
@@ -181,6 +185,7 @@ def test_two_panels_on_one_host_keep_their_own_cookie_in_one_browser(tmp_path, b
         assert names == sorted(p.access.cookie_name(p.sock.getsockname()[1]) for p in (a, b)), names
 
 
+@pytest.mark.slow
 def test_a_page_whose_panel_comes_back_with_a_new_token_says_to_open_its_token_url_again(
         tmp_path, browser, monkeypatch):
     monkeypatch.delenv("COMPASS_EOL_PANEL_TOKEN", raising=False)      # each start generates its own token

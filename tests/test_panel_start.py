@@ -16,6 +16,8 @@ from compass_eol.panel.harness import PanelThread
 from compass_eol.panel.pagedriver import ENTER, ESCAPE, F2, claim, confirm_steps, js, key, next_unit, scan, \
     start_motion, state_is, type_serial, wait
 
+pytestmark = pytest.mark.browser
+
 ROOT = Path(__file__).resolve().parents[1]
 STATION = ROOT / "compass_eol" / "stations" / "sim.toml"
 RECIPES = ROOT / "compass_eol" / "recipes"
@@ -66,6 +68,7 @@ def _settled(d) -> None:
 
 @pytest.mark.parametrize("engineering", [False, True], ids=["production", "engineering"])
 @pytest.mark.parametrize("recipe", ["quick.toml", "fast.toml", "five_pose.toml"])
+@pytest.mark.slow
 def test_no_key_scan_or_burst_moves_anything_only_f2_held_on_the_armed_screen_does(tmp_path, browser, recipe,
                                                                                    engineering):
     with PanelThread(STATION, RECIPES / recipe, tmp_path / "data", engineering=engineering) as p:

@@ -122,6 +122,7 @@ def test_results_grr_reads_a_csv_and_prints_the_study_and_writes_its_page(tmp_pa
 
 # -- control charts ---------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_an_in_control_series_raises_few_alarms_and_a_three_sigma_step_is_caught_within_a_few_units():
     from compass_eol.quality.charts import chart
     # in control, limits known (a long baseline): rules 1-4 together give a false alarm every ~92 units
@@ -189,6 +190,8 @@ def _run(station, ep, data, *args) -> int:
                      "--data-dir", str(data), *map(str, args[1:])])
 
 
+@pytest.mark.sim
+@pytest.mark.slow
 def test_an_unapproved_recipe_is_refused_in_production_and_marked_in_engineering_mode(tmp_path, sim_ep, capsys):
     from compass_eol.recipes.recipe import load_recipe
     from compass_eol.results.query import unit_yield
@@ -231,6 +234,8 @@ def _values(data: Path, serial: str) -> dict:
     return {m["name"]: m["value"] for m in rec["measurements"]}
 
 
+@pytest.mark.sim
+@pytest.mark.slow
 def test_a_golden_check_gates_production_fails_on_a_magnetised_table_and_passes_again_once_serviced(
         tmp_path, sim_ep, capsys):
     from compass_eol.sim.faults import parse_fault
@@ -279,6 +284,8 @@ def test_a_golden_check_gates_production_fails_on_a_magnetised_table_and_passes_
     assert _run(station, ep, data, QUICK, "--golden", "--serial", "SIM000002") == 2   # not a golden unit
 
 
+@pytest.mark.sim
+@pytest.mark.slow
 def test_a_golden_unit_is_a_master_refused_in_production_and_characterised_without_write_back(
         tmp_path, sim_ep, capsys):
     import tomllib
@@ -320,6 +327,8 @@ def test_a_golden_unit_is_a_master_refused_in_production_and_characterised_witho
     assert "SIM000001: GOLDEN-PASS" in capsys.readouterr().out
 
 
+@pytest.mark.sim
+@pytest.mark.slow
 def test_a_magnetised_table_trips_the_hard_iron_chart_and_blocks_production_until_a_golden_pass(
         tmp_path, sim_ep, capsys):
     from compass_eol.sim.faults import parse_fault
@@ -356,6 +365,8 @@ def test_a_magnetised_table_trips_the_hard_iron_chart_and_blocks_production_unti
 
 # -- route: hooks and attempts -----------------------------------------------------------------
 
+@pytest.mark.sim
+@pytest.mark.slow
 def test_a_hook_that_times_out_stops_the_run_before_motion_and_one_that_refuses_names_why(tmp_path, sim_ep, capsys):
     sim, ep = sim_ep
     slow = _station(tmp_path, f'[hooks.before_start]\ncommand = ["{__import__("sys").executable}", "-c", '
@@ -381,6 +392,7 @@ def test_a_hook_that_times_out_stops_the_run_before_motion_and_one_that_refuses_
     assert _run(down, ep, data, QUICK, "--serial", "SIM000001") == 3
 
 
+@pytest.mark.sim
 def test_a_serial_that_failed_max_attempts_times_is_refused_and_repeat_runs_a_unit_again(tmp_path, sim_ep, capsys):
     sim, ep = sim_ep
     st = _station(tmp_path, "[production]\nmax_attempts = 2\n")
@@ -458,6 +470,7 @@ def _valid_payloads(payloads) -> None:
         jsonschema.validate(p, schema, cls=jsonschema.Draft202012Validator)
 
 
+@pytest.mark.sim
 def test_the_mes_payload_matches_its_shipped_schema_and_carries_the_serial_the_unit_reported(tmp_path, sim_ep):
     import jsonschema
     sim, ep = sim_ep

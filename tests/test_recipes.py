@@ -62,6 +62,7 @@ def test_missing_required_limit(tmp_path):
         load_recipe(f)
 
 
+@pytest.mark.sim
 def test_cli_refuses_a_bad_recipe_before_any_motion(tmp_path):
     f = _edit(tmp_path, 'roll_deg = 30.0', 'roll_deg = 30.0\npitch_deg = 40.0')
     r = cli(

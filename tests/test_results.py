@@ -238,6 +238,7 @@ def _filled_store(tmp_path):
     return tmp_path / "r.sqlite"
 
 
+@pytest.mark.slow
 def test_cli_queries(tmp_path):
     db = _filled_store(tmp_path)
     r = cli("results", "--store", db, "show", "SN005")
@@ -265,6 +266,7 @@ def test_cli_queries(tmp_path):
     assert r.returncode == 2 and "no such results store" in r.stderr and not (tmp_path / "typo").exists()
 
 
+@pytest.mark.slow
 def test_since_and_until_mean_one_instant_however_it_is_spelled(tmp_path):
     db = _filled_store(tmp_path)                  # runs at 2026-12-13T08:00:00Z + i seconds, i = 0..39
     counts = set()
@@ -443,6 +445,8 @@ class _Dom:
         self.text = " ".join(self.text)
 
 
+@pytest.mark.sim
+@pytest.mark.slow
 def test_run_report_renders_in_headless_chromium(tmp_path):
     """Two runs of one unit and a dead-axis unit: limits and legends are elements, each limit's doc is
     beside it, the history links resolve, a FAIL shows its raw data, a PASS prints on one A4 page."""
@@ -492,6 +496,7 @@ class _Cut:
         self.p.say(phase, detail)
 
 
+@pytest.mark.sim
 def test_station_keeps_working_when_the_line_database_goes_away(tmp_path, pg_url):
     url, _ = pg_url
     proxy = TcpProxy()
@@ -516,6 +521,7 @@ def test_station_keeps_working_when_the_line_database_goes_away(tmp_path, pg_url
     proxy.down()
 
 
+@pytest.mark.sim
 def test_a_report_rebuilt_from_the_line_database_elsewhere_is_the_stations(tmp_path, pg_url):
     """The data folder gone (another machine of the line): the report from PostgreSQL has the same plots."""
     import re

@@ -91,6 +91,8 @@ def test_the_record_codec_is_lossless_smaller_and_its_dictionary_frozen():
     assert hashlib.sha256(ZDICT).hexdigest() == "6f41f1f9498b456d272a5e634c2a14d9009092bbc2c2f047f562337404d5173e"
 
 
+@pytest.mark.sim
+@pytest.mark.slow
 def test_a_run_the_line_database_never_took_says_in_its_record_it_was_spooled(tmp_path, pg_url):
     """Issue 34, 5: the line's events in the record's problems, so its report shows a run that was spooled."""
     from .pg import TcpProxy

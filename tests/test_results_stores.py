@@ -111,6 +111,8 @@ def test_the_hints_name_this_program_as_it_was_started(monkeypatch):
         assert program() == name
 
 
+@pytest.mark.sim
+@pytest.mark.slow
 def test_the_stored_hint_after_run_with_data_dir_works_where_it_was_printed(tmp_path):
     """From a checkout, started as .venv/bin/compass-eol (not on the PATH): the hint names it, and the
     store --data-dir put the run in; the sync hint says the run is still pending (exit 3)."""

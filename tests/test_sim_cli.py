@@ -14,6 +14,8 @@ from compass_eol.stations.config import ConfigError, load_station
 
 from .helpers import ROOT, cli
 
+pytestmark = pytest.mark.sim
+
 STATION = ROOT / "compass_eol" / "stations" / "sim.toml"
 
 

@@ -2,9 +2,13 @@
 
 import serial
 
+import pytest
+
 from compass_eol.fixture.protocol import vectornav
 
 from .helpers import Axes, fixture_s_later, run, wait_until
+
+pytestmark = pytest.mark.sim
 
 
 def _first_ymr(port) -> tuple[float, float, float]:

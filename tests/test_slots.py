@@ -26,6 +26,8 @@ from compass_eol.stations.config import load_station
 from compass_eol.stations.controller import Station
 from compass_eol.stations.progress import Progress
 
+pytestmark = pytest.mark.sim
+
 ROOT = Path(__file__).resolve().parents[1]
 SIM4 = ROOT / "compass_eol" / "stations" / "sim4.toml"
 QUICK = ROOT / "compass_eol" / "recipes" / "quick.toml"

@@ -17,7 +17,10 @@ from compass_eol.stations.progress import Progress
 
 from .helpers import FIVE, QUICK, ROOT, STATION, FaultAt, cli, run_station
 
+pytestmark = pytest.mark.sim
 
+
+@pytest.mark.slow
 def test_end_to_end_cli_against_the_simulator_process(tmp_path):
     """The real CLI, the real simulator process, its real endpoints, the shipped recipe."""
     ep_path = tmp_path / "ep.json"
@@ -58,6 +61,7 @@ def test_end_to_end_cli_against_the_simulator_process(tmp_path):
     ("noisy", "static_heading_rmse"),
     ("dead_axis", "magnetometer_axis_response"),        # a defective unit: FAIL, not a station ERROR
 ])
+@pytest.mark.slow
 def test_failing_unit_kinds(tmp_path, kind, failed):
     res, sim, moving, tilt = run_station(tmp_path, unit_kind=kind)
     r = res.record
@@ -131,6 +135,7 @@ def test_a_one_unit_station_draws_its_calibration_plot_once_and_not_while_the_fi
     assert "<h2>Calibration heading error</h2>" in res.report.read_text()
 
 
+@pytest.mark.slow
 def test_a_unit_on_can_passes(tmp_path):
     res, sim, moving, tilt = run_station(tmp_path, compass="can")
     assert res.record.verdict == "PASS", res.record.reason
@@ -171,6 +176,7 @@ def test_runs_are_stored_and_a_bug_ends_in_error_safely(tmp_path):
     store.close()
 
 
+@pytest.mark.slow
 def test_loop_runs_unit_after_unit_and_asks_again_for_a_wrong_serial(tmp_path):
     """Three cycles in a row in one process (the turntable winds up each cycle and must unwind to home);
     a malformed and a mistyped serial are asked again and store nothing."""
@@ -203,6 +209,7 @@ def test_a_reference_that_does_not_stream_is_named_in_self_check_of_the_streams(
     assert not moving
 
 
+@pytest.mark.slow
 def test_a_reference_dropout_during_the_full_turn_is_the_references_fault_not_the_tables(tmp_path):
     """14 s without the reference over the verification's full turn: the samples either side of the hole
     show the same heading, so the reference "saw" the table stand still. The fault, its words and its

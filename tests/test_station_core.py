@@ -27,6 +27,8 @@ from compass_eol.stations.config import load_station
 from .helpers import CMD, FIVE, QUICK, ROOT, STATION, FaultAt, fixture_state, only_stops, run_station, sim_process_at
 from .pg import TcpProxy
 
+pytestmark = pytest.mark.sim
+
 
 def run_cli(*args) -> int:
     return cli.main([str(a) for a in args])
@@ -215,6 +217,7 @@ def test_the_next_start_removes_what_a_killed_run_left_half_written(tmp_path):
 
 
 @pytest.mark.parametrize("phase", ["home", "calibration", "fit", "write-back", "verification", "record"])
+@pytest.mark.slow
 def test_kill_9_in_any_phase_never_leaves_a_verdict_without_its_record(tmp_path, phase):
     d = tmp_path / "d"
     args = ["run", "--station", str(STATION), "--recipe", str(QUICK), "--time-scale", "20", "--data-dir", str(d)]
@@ -254,6 +257,7 @@ def sim_process(tmp_path_factory):
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP])
 @pytest.mark.parametrize("phase, marker", [("calibration", "] calibration: pose 2/3"),
                                            ("write-back", "] write-back: writing")])
+@pytest.mark.slow
 def test_a_signal_mid_run_aborts_with_the_fixture_safe_and_a_report(tmp_path, sim_process, sig, phase, marker):
     d = tmp_path / "d"
     p = subprocess.Popen(CMD + ["run", "--station", str(STATION), "--recipe", str(QUICK), "--endpoints",
@@ -292,6 +296,7 @@ class Hook(FaultAt):
         super().say(phase, detail)
 
 
+@pytest.mark.slow
 def test_a_locked_local_store_neither_delays_the_safe_state_nor_changes_the_verdict(tmp_path):
     db = tmp_path / "data" / "results.sqlite"
     holder = {}
@@ -315,6 +320,7 @@ def test_a_locked_local_store_neither_delays_the_safe_state_nor_changes_the_verd
     store.close()
 
 
+@pytest.mark.slow
 def test_a_store_locked_at_start_is_an_error_before_motion_naming_its_file(tmp_path, sim_ep, capsys):
     sim, ep = sim_ep()
     d = tmp_path / "d"
@@ -332,6 +338,7 @@ def test_a_store_locked_at_start_is_an_error_before_motion_naming_its_file(tmp_p
     assert "before motion" in out and len(list(d.glob("SIM*/*/record.json"))) == 1
 
 
+@pytest.mark.slow
 def test_a_line_database_that_goes_silent_costs_a_bounded_wait_and_is_synced_once(tmp_path, pg_url):
     url, _ = pg_url
     proxy = TcpProxy()
@@ -362,6 +369,7 @@ SECRET = "Zq7-sekret-pw"
 
 
 @pytest.mark.parametrize("form", ["userinfo", "query", "environment"])
+@pytest.mark.slow
 def test_a_line_store_password_never_appears_anywhere(tmp_path, pg_url, form):
     url, _ = pg_url                     # postgresql://root@127.0.0.1:5432/test?options=... (trust: any password)
     env = dict(os.environ)
@@ -399,6 +407,7 @@ def test_a_malformed_line_store_url_is_not_echoed(tmp_path):
 
 # -- two cycles against one simulator process ------------------------------------------------
 
+@pytest.mark.slow
 def test_two_runs_in_a_row_against_one_simulator_process(tmp_path, sim_ep):
     """The five-pose cycle winds the turntable up by nine turns: the next unit's homing must unwind them."""
     sim, ep = sim_ep(time_scale=30.0)
@@ -427,6 +436,7 @@ def test_a_faulty_write_back_is_an_error_and_the_unit_holds_a_whole_block(tmp_pa
     assert eol_commands.ParamBlock.decode(fw.active) and not moving and np.allclose(tilt, 0.0, atol=0.05)
 
 
+@pytest.mark.slow
 def test_a_slow_drive_is_survived_and_a_silent_one_named(tmp_path):
     res, *_ = run_station(tmp_path, faults=(FaultSpec("latency", "pitch", 300.0),))
     assert res.record.verdict == "PASS", res.record.reason                # replies within the 0.5 s timeout
@@ -517,6 +527,7 @@ def test_a_noisy_serial_line_loses_frames_not_the_verdict(tmp_path, kind):
     assert min(lost) > 20 and not moving, lost
 
 
+@pytest.mark.slow
 def test_the_soak_benchmark_checks_each_cycle_and_the_station_process(tmp_path):
     """Three cycles through a real `run --loop`: clean, an e-stop (the technician must release it, or the
     next unit aborts too), a write-back fault: each verdict allowed, the unit whole, one run stored each."""

@@ -23,6 +23,8 @@ from compass_eol.cli.run import PROMPT
 
 from .helpers import CMD, QUICK, ROOT, STATION, fixture_state, sim_process_at
 
+pytestmark = pytest.mark.sim
+
 UNITS = 3
 POINTS = 20
 SIGNALS = (signal.SIGTERM, signal.SIGINT, signal.SIGHUP)
@@ -120,6 +122,7 @@ def _points(n_events: int) -> list[int]:
 
 
 @pytest.mark.parametrize("k", range(POINTS * len(SIGNALS)))
+@pytest.mark.slow
 def test_a_signal_at_any_point_of_a_loop_stops_it_with_the_fixture_safe(tmp_path, sim_ep, whole_loop, k):
     sig = SIGNALS[k % len(SIGNALS)]
     at = _points(len(whole_loop) - 1)[k]    # not the tally: the command may be gone before a signal then

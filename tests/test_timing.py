@@ -271,6 +271,7 @@ def test_a_request_cut_off_by_a_cancel_does_not_answer_the_next():
     assert rr.function_code == 16 and line.late_replies == 1
 
 
+@pytest.mark.sim
 @pytest.mark.parametrize("stall", [True, False])
 def test_an_error_while_the_simulator_stood_still_says_the_host_may_be_to_blame(tmp_path, stall):
     """The pitch drive goes silent 1 s (fixture) after the simulator stopped for 0.4 s: the ERROR names the
@@ -352,6 +353,7 @@ def test_a_move_is_polled_often_near_its_end_and_seldom_before():
     assert poll_interval((0.0, 80.0), (0.01, 83.0), 90.0, 0.01) == pytest.approx(7 / 300 / 2)
 
 
+@pytest.mark.sim
 def test_an_alarm_read_after_this_process_was_not_scheduled_says_so(sim_factory):
     from compass_eol.fixture.modbus.axis import AxisAlarmError
     from compass_eol.sim.faults import FaultSpec

@@ -98,6 +98,15 @@ def _load(args):
             "compass-eol bench load" + (f" --cycles {n}" if args.cycles else ""))
 
 
+def _suite(args):
+    from compass_eol.bench import suite
+    folder = suite.checkout(Path.cwd())
+    lanes = (args.lane,) if args.lane else tuple(suite.LANES)
+    md, ok = suite.run(folder, lanes, args.repeats_suite, args.busy_per_core, progress=_say)
+    return md, ok, ("compass-eol bench suite" + (f" --lane {args.lane}" if args.lane else "")
+                    + (f" --busy-per-core {args.busy_per_core}" if args.busy_per_core != 1 else ""))
+
+
 #: A record.json with its plot series is a few MB.
 MAX_TEMPLATE_BYTES = 64 << 20
 
@@ -117,7 +126,7 @@ def _line(args):
 #: 15 for station and soak, 20 for fixture, and an explicit value is always taken as given).
 BENCHES = {"accuracy": _accuracy, "fit": _fit, "fixture": _fixture, "station": _station, "recipe": _recipes,
            "results": _results, "soak": _soak, "large": _large, "charts": _charts, "load": _load,
-           "line": _line}
+           "line": _line, "suite": _suite}
 
 
 def cmd_bench(args) -> int:
@@ -149,4 +158,9 @@ def add_parser(sub) -> None:
     p.add_argument("--line-store", help="line: the PostgreSQL server (default $COMPASS_EOL_PG_URL or the local "
                    "test database); the bench works in a schema of its own")
     p.add_argument("--keep", action="store_true", help="line: keep the bench's schema (its name is printed)")
+    p.add_argument("--lane", choices=("check", "test"), help="suite: one lane (default both: make check, make test)")
+    p.add_argument("--suite-repeats", dest="repeats_suite", metavar="N", type=integer(1, 20), default=3,
+                   help="suite: runs of each lane in a row (default 3)")
+    p.add_argument("--busy-per-core", type=integer(0, 8), default=1, metavar="N",
+                   help="suite: CPU-bound busy loops per core beside the suite (default 1)")
     p.set_defaults(func=cmd_bench)

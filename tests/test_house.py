@@ -219,3 +219,35 @@ def test_the_phase_names_are_declared_once_and_the_runner_and_golden_check_use_t
     assert found == []
     assert tuple(slots.PHASES) == PHASES and all(slots.PHASES[p].name is p for p in PHASES)
     assert golden.PHASES == tuple(p for p in PHASES if p is not PhaseName.WRITE_BACK)
+
+
+#: The names a RunRecord goes by in stations/: ``rec`` and ``record``, or any object's ``.rec`` (a Cycle's, a
+#: keeper's ``self.rec``).
+RECORD_NAMES = ("rec", "record")
+
+
+def _is_record(node: ast.AST) -> bool:
+    return (isinstance(node, ast.Name) and node.id in RECORD_NAMES) or (isinstance(node, ast.Attribute)
+                                                                          and node.attr == "rec")
+
+
+def record_writes(path: Path) -> list[str]:
+    """Where ``path`` writes into a run record: an assignment (=, +=, annotated, or one name of a tuple
+    target) whose target is an attribute of a record (``rec.phase = ``, ``c.rec.params = ``, ``self.rec.x
+    = ``) or an item of one (``rec.params["held"] = ``, ``cyc.rec.trace["field"] = ``). Method calls on a
+    field (``rec.problems.append``) are not counted: ``keeper.problem`` is theirs, and the rule is about
+    what a phase sets."""
+    out = []
+    for node in ast.walk(_tree(path)):
+        for t in _targets(node):
+            base = t.value if isinstance(t, ast.Subscript) else t
+            if isinstance(base, ast.Attribute) and _is_record(base.value):
+                out.append(f"{_where(path, node)}: {ast.unparse(t)} = ...")
+    return out
+
+
+def test_only_the_records_owner_assigns_a_records_fields_in_the_run_engine():
+    """Every change of a record's state in stations/ is one of stations/keeper.py's named transitions."""
+    found = [w for p in sorted(STATIONS.glob("*.py")) if p != OWNER for w in record_writes(p)]
+    assert found == []
+    assert len(record_writes(OWNER)) > 10, "the owner assigns the record's fields: the scan finds too little"

@@ -299,7 +299,7 @@ class Station:
         problems = await self._make_safe(sc.slots[0].cyc)
         t_safe = time.monotonic() - t_safe
         await asyncio.gather(*(self._settle_unit(s.cyc) for s in sc.slots))
-        await self._close(sc.session, [s.cyc.rec for s in sc.slots])
+        await self._close(sc.session, [s.cyc.keeper for s in sc.slots])
         wrong, done = {}, []
         for s in sc.slots:
             o = _honour_abort(s.out or Outcome(), guard, s.cyc.rec.phase_now)
@@ -336,14 +336,14 @@ class Station:
     async def _settle_unit(self, cyc: Cycle) -> None:
         """Let an in-flight write-back finish, stop the streams, record what the unit holds (the session is
         closed once after every slot's unit is settled)."""
-        s, rec = cyc.session, cyc.rec
+        s, rec, keeper = cyc.session, cyc.rec, cyc.keeper
         settle = False                  # a write-back whose reply was lost: the unit may still be committing
         if cyc.inflight is not None:
             try:
                 crc = await cyc.inflight.wait(WRITE_BACK_TIMEOUT_S)
-                rec.params.update({"crc32": f"{crc:#010x}", "committed": True})
+                keeper.committed(crc)
             except Exception as e:
-                rec.params["write_back_error"] = str(e).splitlines()[0] if str(e) else type(e).__name__
+                keeper.write_back_failed(str(e).splitlines()[0] if str(e) else type(e).__name__)
                 settle = True
         elif rec.params.get("write_back_error") is None and rec.params and not rec.params.get("committed"):
             settle = True
@@ -351,7 +351,7 @@ class Station:
             try:
                 await off_loop("stopping the stream recorder", 10.0, log.stop)
             except Exception as e:
-                rec.problems.append(str(e))
+                keeper.problem(str(e))
         if cyc.run_dir is not None and s.is_open(cyc.compass):
             try:
                 await s.call("stopping the compass stream", cyc.compass.stop_stream)
@@ -376,26 +376,26 @@ class Station:
             else:
                 info = await s.call("reading what the unit holds", cyc.compass.param_info)
         except Exception as e:
-            rec.params["held"] = {"error": str(e).splitlines()[0]}
+            cyc.keeper.held({"error": str(e).splitlines()[0]})
             return
-        rec.params["held"] = {"source": info.source, "crc32": f"{info.crc32:#010x}"}
+        held = {"source": info.source, "crc32": f"{info.crc32:#010x}"}
         if busy:
-            rec.params["held"]["busy"] = (f"still writing its flash {s.safety.commit_timeout_s:g} s after the "
-                                          "commit (safety.commit_timeout_s)")
+            held["busy"] = (f"still writing its flash {s.safety.commit_timeout_s:g} s after the commit "
+                            "(safety.commit_timeout_s)")
         crc = rec.params.get("crc32") or rec.params.get("written_crc32")
+        committed = None
         if settle and crc is not None:
-            rec.params["committed"] = (
-                info.source == eol_commands.SOURCES[eol_commands.SOURCE_COMMITTED]
-                and f"{info.crc32:#010x}" == crc
-            )
+            committed = (info.source == eol_commands.SOURCES[eol_commands.SOURCE_COMMITTED]
+                         and f"{info.crc32:#010x}" == crc)
+        cyc.keeper.held(held, committed)
 
     @staticmethod
-    async def _close(s: FixtureSession, recs: list) -> None:
+    async def _close(s: FixtureSession, keepers: list[RecordKeeper]) -> None:
         try:
             await off_loop("closing the fixture's drivers", 15.0, s.close)
         except Exception as e:
-            for rec in recs:
-                rec.problems.append(f"closing the drivers: {e}")
+            for keeper in keepers:
+                keeper.problem(f"closing the drivers: {e}")
 
 def _honour_abort(out: Outcome, guard: RunGuard, phase: str) -> Outcome:
     """A run asked to end before its safe state is ABORTED, even if its phases went on to finish (a

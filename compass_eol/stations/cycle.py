@@ -133,7 +133,7 @@ async def unit_check(c: Cycle) -> None:
         await s.call("stopping a stream left on", c.compass.stop_stream)
     except FixtureError:
         pass                            # not streaming: some firmware answers an error
-    rec.params_before = await s.call("reading the unit's parameters", _held_block, c.compass)
+    c.keeper.held_before(await s.call("reading the unit's parameters", _held_block, c.compass))
 
 
 def _not_a_golden_unit(c: Cycle, serial: str) -> None:
@@ -153,12 +153,12 @@ async def fixture_check(s: FixtureSession, cycles: list[Cycle]) -> None:
     ref = await s.call(f"identifying {s.reference.name}", s.reference.identify)
     field = cfg.field.resolve()
     for c in cycles:
-        c.field, c.rec.alarms_cleared = field, cleared
-        c.rec.fixture["reference"].update(ref)
-        c.rec.trace["field"] = {"intensity_uT": field.intensity_uT, "inclination_deg": field.inclination_deg,
-                                "declination_deg": field.declination_deg,
-                                "source": "station config" if cfg.field.intensity_uT is not None
-                                else "WMM"}
+        c.field = field
+        c.keeper.self_checked(cleared, ref, {"intensity_uT": field.intensity_uT,
+                                             "inclination_deg": field.inclination_deg,
+                                             "declination_deg": field.declination_deg,
+                                             "source": "station config" if cfg.field.intensity_uT is not None
+                                             else "WMM"})
 
 
 def _held_block(compass) -> dict:
@@ -243,7 +243,7 @@ async def fit_phase(c: Cycle) -> None:
                  serial=rec.serial, run_id=rec.run_id, streams=f"{c.compass.name} and {c.session.reference.name}")
     done = await c.ctx.fitting(job)
     c.files.update(done.files)
-    rec.series.update(done.series)
+    c.keeper.plotted(done.series)
     if done.error is not None:
         raise done.error
     # the plot only in a worker process: drawn in a thread here it would hold the GIL from the device drivers
@@ -252,11 +252,11 @@ async def fit_phase(c: Cycle) -> None:
     c.data_job = workers.submit("writing the calibration data", fit_data_and_figure, job, done.dataset,
                                 done.series if workers.in_processes else None, [p.name for p in r.poses])
     done.dataset = None
-    c.aligned, c.params, rec.fits = done, done.params, done.fits
+    c.aligned, c.params = done, done.params
     params = done.params
-    rec.alignment = {"delay_ms": 1000 * done.delay.delay_s, "sync_counts": done.sync,
-                     "delay_estimated_from_samples": done.delay.samples, "drift_ppm": 1e6 * done.drift,
-                     **(log.alignment() if hasattr(log, "alignment") else {})}     # a slot's pairing and mount
+    c.keeper.calibrated(done.fits, {"delay_ms": 1000 * done.delay.delay_s, "sync_counts": done.sync,
+                                    "delay_estimated_from_samples": done.delay.samples, "drift_ppm": 1e6 * done.drift,
+                                    **(log.alignment() if hasattr(log, "alignment") else {})})  # a slot's pairing
     d = params.diagnostics
     res = d.get("residual_rms_uT", {})
     c.values.update({
@@ -285,15 +285,15 @@ async def write_back(c: Cycle) -> None:
     p = c.params
     from compass_eol.fixture.protocol import eol_commands
     block = to_block(p)
-    c.rec.params = {"method": p.method, "n_parameters": p.n_parameters, "committed": False,
-                    "spectral_radius": p.diagnostics.get("spectral_radius"),
-                    "written_crc32": f"{eol_commands.crc32(block.encode()):#010x}"}
+    c.keeper.writing({"method": p.method, "n_parameters": p.n_parameters, "committed": False,
+                      "spectral_radius": p.diagnostics.get("spectral_radius"),
+                      "written_crc32": f"{eol_commands.crc32(block.encode()):#010x}"})
     c.inflight = Job("parameter write-back", _write_and_commit, c.compass, block)
     c.ctx.progress.say("write-back", Step("step.write_back", f"writing {p.n_parameters} parameters, reading back, "
                                           "committing", n=p.n_parameters))
     crc = await c.inflight.wait(WRITE_BACK_TIMEOUT_S)
     c.inflight = None
-    c.rec.params.update({"crc32": f"{crc:#010x}", "committed": True})
+    c.keeper.committed(crc)
 
 
 def _stream_arrays(log) -> tuple:
@@ -305,7 +305,7 @@ def _score_verification(c: Cycle, streams: tuple, paired: bool):
     r = c.recipe
     va = _align_verification(c, streams, paired)
     vs = verification(va)
-    c.rec.series["verification"] = plot_series.verification_series(vs, [p.name for p in r.verification])
+    c.keeper.plotted({"verification": plot_series.verification_series(vs, [p.name for p in r.verification])})
     if vs.static.n and vs.dynamic.n:
         savez(c.run_dir / "verification_errors.npz", t=vs.t, error_deg=vs.error, segment=vs.segment,
               pose=vs.pose, ref_heading=vs.ref_heading, pose_names=np.array([p.name for p in r.verification]))
@@ -322,10 +322,10 @@ def _align_verification(c: Cycle, streams: tuple, paired: bool):
     if paired:
         try:
             va = align(*args)
-            c.rec.alignment["verification_delay_ms"] = 1000 * va.delay.delay_s
+            c.keeper.verification_aligned(1000 * va.delay.delay_s)
             return va
         except (InsufficientDataError, DelayError):
-            c.rec.alignment["verification_delay_ms"] = None     # too few tilt moves: the calibration's
+            c.keeper.verification_aligned(None)     # too few tilt moves: the calibration's
     return align(*args, delay=c.aligned.delay)
 
 
@@ -339,8 +339,8 @@ async def score_verification(c: Cycle, log) -> None:
                         getattr(log, "paired", False))
     if not vs.static.n or not vs.dynamic.n:
         raise StationFault("verification logged no static or no turning samples (check the reference)")
-    c.rec.per_pose = {r.verification[i].name: {k: dataclasses.asdict(sc) for k, sc in d.items()}
-                      for i, d in vs.per_pose.items()}
+    c.keeper.measured({r.verification[i].name: {k: dataclasses.asdict(sc) for k, sc in d.items()}
+                       for i, d in vs.per_pose.items()})
     c.values.update({"static_heading_rmse": vs.static.rmse_deg, "dynamic_heading_rmse": vs.dynamic.rmse_deg,
                      "static_heading_max_error": vs.static.max_abs_deg,
                      "dynamic_heading_max_error": vs.dynamic.max_abs_deg})

@@ -167,11 +167,11 @@ class Filing:
         if rec.verdict not in (verdicts.FAIL, verdicts.ERROR):
             rec.series.pop("raw", None)         # raw data is plotted for a FAIL or an ERROR only
         if rec.golden:
-            rec.golden_history = await store.golden_history(rec, list(rec.golden))
+            cyc.keeper.golden_compared(await store.golden_history(rec, list(rec.golden)))
         if rec.verdict == Verdict.GOLDEN_FAIL:
-            rec.suspects = await store.suspects(rec)
+            cyc.keeper.suspects_named(await store.suspects(rec))
         run_dir = cyc.run_dir or self.cfg.data_dir / run_folder("", rec.started_utc, rec.run_id)
-        rec.run_dir = str(run_dir.resolve())
+        cyc.keeper.foldered(str(run_dir.resolve()))
         return run_dir, (await store.history(rec) if rec.serial else [])
 
     async def _stored(self, cyc: Cycle, run_dir: Path, report: Path | None, store: RunStore) -> RunResult:
@@ -218,7 +218,7 @@ class Filing:
             except Exception as e:
                 _problem(rec, full, "the verification streams", e)
         try:
-            rec.files = await off_loop("hashing the run's files", 60.0, _hashes, cyc.files, run_dir)
+            cyc.keeper.hashed(await off_loop("hashing the run's files", 60.0, _hashes, cyc.files, run_dir))
         except Exception as e:
             rec.problems.append(f"hashing the run's files: {e}")
         return figures
@@ -260,8 +260,7 @@ class Filing:
                     await self._disk_full(keeper, full or ["the record (at first)"], store)
                     continue
                 if disk_full(e) and rec.series:
-                    rec.series = {}
-                    rec.problems.append("the record was written without its plot series: the data disk is full")
+                    keeper.series_dropped("the record was written without its plot series: the data disk is full")
                     continue
                 keeper.problem(f"the record could not be written: {e}")
                 keeper.failed_filing((f"the data disk of {self.cfg.data_dir.resolve()} is full: " if disk_full(e)

@@ -1,6 +1,7 @@
 """The house rules of the run engine, read from the source (ast): the phases see a narrow run context and
 never the Station; one owner sets a record's verdict; the record's types are typed (no object, no Any),
-its state with its enums, and its stored form is the enums' text, as it was."""
+its state with its enums, and its stored form is the enums' text, as it was; quality/'s functions take
+typed parameters (no untyped ``cfg`` from the room above)."""
 
 from __future__ import annotations
 
@@ -133,6 +134,51 @@ def untyped_fields(path: Path, classes: tuple[str, ...] | None) -> list[str]:
 @pytest.mark.parametrize("path", list(RECORD_TYPES), ids=lambda p: p.name)
 def test_no_field_of_the_records_types_is_object_or_any(path):
     assert untyped_fields(path, RECORD_TYPES[path]) == []
+
+
+QUALITY = PACKAGE / "quality"
+
+
+def untyped_parameters(path: Path) -> list[str]:
+    """The parameters of ``path``'s functions and methods (nested ones too) that are not annotated, or are
+    annotated object or Any; ``self`` and ``cls`` need none, and a lambda's cannot have one."""
+    out = []
+    for node in ast.walk(_tree(path)):
+        if not isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            continue
+        a = node.args
+        for arg in [*a.posonlyargs, *a.args, *a.kwonlyargs, *(x for x in (a.vararg, a.kwarg) if x is not None)]:
+            if arg.arg in ("self", "cls"):
+                continue
+            text = "" if arg.annotation is None else ast.unparse(arg.annotation)
+            if not text or re.search(r"\b(object|Any)\b", text):
+                out.append(f"{_where(path, arg)}: {node.name}({arg.arg}{': ' + text if text else ''})")
+    return out
+
+
+@pytest.mark.parametrize("path", sorted(QUALITY.rglob("*.py")), ids=lambda p: p.name)
+def test_no_parameter_of_a_quality_function_is_untyped_object_or_any(path):
+    """quality/ takes what it reads typed: its own config sections, a Protocol of what it reads of the station's
+    config (gates.GateSettings, golden.GoldenSettings, mes.StationIdentity), never an untyped ``cfg`` from the
+    room above."""
+    assert untyped_parameters(path) == []
+
+
+def test_the_station_config_is_what_quality_reads_of_it():
+    """stations/config.py's StationConfig has every member the quality room's Protocols read, each of the
+    type they name (quality may not import stations, so the Protocols cannot name it)."""
+    import typing
+
+    from compass_eol.quality.gates import GateSettings
+    from compass_eol.stations.config import StationConfig
+    members = {n for c in GateSettings.__mro__ if getattr(c, "_is_protocol", False) and c is not typing.Protocol
+               for n, v in vars(c).items() if isinstance(v, property)}
+    assert members == {"station_id", "line_id", "path", "quality", "trace", "store_path"}
+    hints = typing.get_type_hints(StationConfig)
+    for name in members:
+        want = typing.get_type_hints(getattr(GateSettings, name).fget)["return"]
+        have = hints[name] if name in hints else typing.get_type_hints(getattr(StationConfig, name).fget)["return"]
+        assert issubclass(typing.get_origin(have) or have, typing.get_origin(want) or want), (name, have, want)
 
 
 def annotation(path: Path, cls: str, name: str) -> str:

@@ -122,7 +122,7 @@ def table(records: list[dict]) -> list[str]:
             out.append(f"{head}  {c.why_none}")
             continue
 
-        def fmt(v):
+        def fmt(v: float | None) -> str:
             return f"{'-' if v is None else index_text(v):>5}"
         out.append(f"{head} {fmt(c.cp)} {fmt(c.cpk)} {fmt(c.pp)} {fmt(c.ppk)}  Cpk {interval_text(*c.cpk_ci)}"
                    f", Ppk {interval_text(*c.ppk_ci)}")

@@ -20,9 +20,11 @@ measured by ``compass-eol bench charts`` (docs/benchmarks.md).
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 
 D2 = 1.128
 #: The MR chart's upper limit in MR-bars (D4 for ranges of 2).
@@ -91,8 +93,8 @@ class Chart:
         return None if self.mr_bar is None else D4 * self.mr_bar
 
 
-def chart(name: str, values, baseline: int, rules=(1, 2, 3, 4, 5), start: int = 0,
-          acknowledged=frozenset()) -> Chart:
+def chart(name: str, values: npt.ArrayLike, baseline: int, rules: Iterable[int] = (1, 2, 3, 4, 5), start: int = 0,
+          acknowledged: Iterable[int] = frozenset()) -> Chart:
     """The chart of ``values`` (test order, NaN dropped) with its baseline from point ``start`` on."""
     x = np.asarray(values, float)
     x = x[np.isfinite(x)]
@@ -130,7 +132,8 @@ def screen(base: np.ndarray) -> tuple[np.ndarray, str]:
                           "find the cause, then re-baseline")
 
 
-def _alarms(x: np.ndarray, centre: float, sigma: float, mr_bar: float, first: int, rules) -> list[Alarm]:
+def _alarms(x: np.ndarray, centre: float, sigma: float, mr_bar: float, first: int,
+            rules: Iterable[int]) -> list[Alarm]:
     """Every point from ``first`` on that completes a rule (a window may reach back into the baseline)."""
     z = (x - centre) / sigma
     mr = np.abs(np.diff(x, prepend=x[0]))

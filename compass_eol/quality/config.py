@@ -8,7 +8,15 @@ from __future__ import annotations
 
 import re
 import datetime as dt
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from compass_eol.common.toml_table import TomlTable
+
+#: Validates a name (a serial): ``check_name(name, what)`` returns it or raises ValueError saying why not.
+NameCheck = Callable[[str, str], str]
 
 #: Figures a golden check or a drift chart can follow: measurements, and the hard iron the fit finds.
 HARD_IRON = ("hard_iron_x_uT", "hard_iron_y_uT", "hard_iron_z_uT")
@@ -98,7 +106,7 @@ class QualityConfig:
         return next((a for a in self.recipes if (a.name, a.version, a.sha256) == (name, version, sha256)), None)
 
 
-def parse_quality(top, check_name) -> QualityConfig:
+def parse_quality(top: TomlTable, check_name: NameCheck) -> QualityConfig:
     """From the station config's TomlTable ``top``; ``check_name`` validates serials."""
     pr = top.table("production", required=False)
     recipes, attempts = (), None
@@ -109,7 +117,7 @@ def parse_quality(top, check_name) -> QualityConfig:
     return QualityConfig(recipes, attempts, _golden(top, check_name), _drift(top), *_hooks(top))
 
 
-def _approved(t) -> ApprovedRecipe:
+def _approved(t: TomlTable) -> ApprovedRecipe:
     sha = t.get("sha256", str)
     if not _SHA.fullmatch(sha):
         raise t.err("sha256", "64 lower-case hex digits (compass-eol prints a recipe's hash in every record)")
@@ -121,7 +129,7 @@ def _approved(t) -> ApprovedRecipe:
     return a
 
 
-def _golden(top, check_name) -> GoldenPolicy:
+def _golden(top: TomlTable, check_name: NameCheck) -> GoldenPolicy:
     g = top.table("golden", required=False)
     if g is None:
         return GoldenPolicy()
@@ -156,7 +164,7 @@ def _golden(top, check_name) -> GoldenPolicy:
     return pol
 
 
-def _drift(top) -> DriftPolicy:
+def _drift(top: TomlTable) -> DriftPolicy:
     d = top.table("drift", required=False)
     if d is None:
         return DriftPolicy()
@@ -173,7 +181,7 @@ def _drift(top) -> DriftPolicy:
     return pol
 
 
-def _hooks(top) -> tuple[Hook | None, Hook | None]:
+def _hooks(top: TomlTable) -> tuple[Hook | None, Hook | None]:
     h = top.table("hooks", required=False)
     if h is None:
         return None, None

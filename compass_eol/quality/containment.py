@@ -11,9 +11,14 @@ in the store) before production runs again (``golden.review_suspects``).
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from compass_eol.results.record import Mode, Verdict
+
+if TYPE_CHECKING:
+    from .drift import StationChart
 
 REVIEW = "review"
 SUSPECT_COLUMNS = ("serial", "verdict", "started_utc", "run_id")
@@ -74,7 +79,7 @@ def after_golden_fails(station: str, runs: list[dict], events: list[dict]) -> li
     return out
 
 
-def after_alarms(station: str, runs: list[dict], charts) -> list[Containment]:
+def after_alarms(station: str, runs: list[dict], charts: Iterable[StationChart]) -> list[Containment]:
     """One containment per chart with an active alarm: the units since the last GOLDEN-PASS before it."""
     runs = sorted(runs, key=lambda r: (r["started_utc"], r["run_id"]))
     out = []

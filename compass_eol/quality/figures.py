@@ -10,13 +10,14 @@ from __future__ import annotations
 
 import math
 import operator
+from collections.abc import Sequence
 
 #: A column whose largest figure reaches this prints in exponent form (a fixed form would run to many digits).
 EXPONENT_FROM = 1e7
 _OPS = {"<": operator.lt, "<=": operator.le}
 
 
-def column(values, digits: int = 6) -> list[str]:
+def column(values: Sequence[float | None], digits: int = 6) -> list[str]:
     """A table column: as many decimals as give its largest figure ``digits`` significant digits (Minitab's
     way: SS 88.3619 and 0.3590 in one column), a figure that would show fewer than 2 of its own in exponent
     form (3.130e-06, never 0.00000), a column at 1e7 or beyond in exponent form."""

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
@@ -19,7 +20,7 @@ from compass_eol.recipes.recipe import PHASES as RECIPE_PHASES
 from compass_eol.recipes.recipe import PhaseName
 from compass_eol.results.record import Verdict
 
-from .config import FIGURES, GoldenUnit
+from .config import FIGURES, GoldenUnit, QualityConfig
 
 GOLDEN_PASS, GOLDEN_FAIL = Verdict.GOLDEN_PASS, Verdict.GOLDEN_FAIL
 #: The phases of a golden check: no write-back (the golden unit keeps its own calibration).
@@ -41,7 +42,21 @@ def judge(values: dict, unit: GoldenUnit) -> tuple[str, str, dict]:
     return (GOLDEN_FAIL if bad else GOLDEN_PASS), "; ".join(bad), figures
 
 
-def refusal(cfg, serial: str, what: str = "serial") -> str | None:
+class GoldenSettings(Protocol):
+    """What a golden unit's refusal reads of a station's config (stations/config.py's StationConfig is one):
+    its golden units, and the station and file a refusal names."""
+
+    @property
+    def station_id(self) -> str: ...
+
+    @property
+    def path(self) -> str: ...
+
+    @property
+    def quality(self) -> QualityConfig: ...
+
+
+def refusal(cfg: GoldenSettings, serial: str, what: str = "serial") -> str | None:
     """Why a production or engineering run may not touch ``serial`` (a golden unit of the station), or None."""
     if cfg.quality.golden.unit(serial) is None:
         return None

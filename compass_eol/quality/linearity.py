@@ -20,6 +20,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 from scipy import stats
 
 from .msa import StudyError
@@ -65,7 +66,8 @@ class Linearity:
         return 100.0 * abs(self.slope)
 
 
-def linearity(reference, measured, process_variation: float | None = None, u_within=None) -> Linearity:
+def linearity(reference: npt.ArrayLike, measured: npt.ArrayLike, process_variation: float | None = None,
+              u_within: npt.ArrayLike | None = None) -> Linearity:
     """``reference[i]`` and ``measured[i]`` per reading; at least 2 reference values, 3 readings.
     ``u_within[i]``: a reading's standard uncertainty from its own samples (a dwell mean's), if any."""
     x, y = np.asarray(reference, float), np.asarray(measured, float)

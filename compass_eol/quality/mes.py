@@ -13,6 +13,12 @@ from __future__ import annotations
 
 import json
 from importlib import resources
+from pathlib import Path
+from typing import TYPE_CHECKING, Protocol
+
+if TYPE_CHECKING:
+    from compass_eol.recipes.recipe import Recipe
+    from compass_eol.results.record import MeasurementEntry, RunRecord
 
 SCHEMA_FILE = "mes-payload.schema.json"
 #: Bumped when a field changes meaning or goes away (adding one is compatible).
@@ -23,18 +29,30 @@ def schema() -> dict:
     return json.loads(resources.files(__package__).joinpath(SCHEMA_FILE).read_text(encoding="utf-8"))
 
 
-def before_start_payload(cfg, recipe, serial: str | None, mode: str, operator: str) -> dict:
+class StationIdentity(Protocol):
+    """What a before_start payload reads of a station's config (stations/config.py's StationConfig is one)."""
+
+    @property
+    def station_id(self) -> str: ...
+
+    @property
+    def line_id(self) -> str: ...
+
+
+def before_start_payload(cfg: StationIdentity, recipe: Recipe, serial: str | None, mode: str,
+                         operator: str) -> dict:
     return {"event": "before_start", "payload_version": PAYLOAD_VERSION, "serial": serial or None,
             "station_id": cfg.station_id, "line_id": cfg.line_id,
             "recipe": {"name": recipe.name, "version": recipe.version, "sha256": recipe.sha256},
             "mode": str(mode), "operator": operator or ""}
 
 
-def after_verdict_payload(cfg, rec, run_dir) -> dict:
+def after_verdict_payload(line_id: str, rec: RunRecord, run_dir: Path) -> dict:
+    """``line_id``: the station's line, for a record that names none."""
     r = rec.recipe
     return {"event": "after_verdict", "payload_version": PAYLOAD_VERSION,
             "serial": rec.serial or rec.serial_entered or "", "serial_entered": rec.serial_entered or None,
-            "station_id": rec.station_id, "line_id": rec.line_id or cfg.line_id, "run_id": rec.run_id,
+            "station_id": rec.station_id, "line_id": rec.line_id or line_id, "run_id": rec.run_id,
             "recipe": {"name": r.get("name", ""), "version": r.get("version", ""), "sha256": r.get("sha256", "")},
             "started_utc": rec.started_utc, "ended_utc": rec.ended_utc or None,
             "verdict": str(rec.verdict), "mode": str(rec.mode), "reason": rec.reason or "",
@@ -44,8 +62,8 @@ def after_verdict_payload(cfg, rec, run_dir) -> dict:
             "record": str(run_dir / "record.json")}
 
 
-def _measurement(m: dict) -> dict:
-    def num(x):
+def _measurement(m: MeasurementEntry) -> dict:
+    def num(x: float | None) -> float | None:
         return None if x is None or x != x else float(x)     # NaN (not JSON) is null
     return {"name": m["name"], "value": num(m.get("value")), "units": m.get("units", ""),
             "low": num(m.get("low")), "high": num(m.get("high")), "outcome": m["outcome"]}

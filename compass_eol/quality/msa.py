@@ -32,6 +32,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 from scipy import stats
 
 from compass_eol.common.errors import BadInputError
@@ -74,7 +75,7 @@ class Type1:
         return None if self.cgk is None else (self.cg >= 1.33 and self.cgk >= 1.33)
 
 
-def type1(values, tolerance: float, reference: float | None = None, k_pct: float = 20.0,
+def type1(values: npt.ArrayLike, tolerance: float, reference: float | None = None, k_pct: float = 20.0,
           width: float = 6.0) -> Type1:
     x = np.asarray(values, float)
     x = x[np.isfinite(x)]
@@ -164,7 +165,8 @@ class Crossed:
         return "acceptable" if v < 10 else ("may be acceptable" if v <= 30 else "not acceptable")
 
 
-def crossed(y, tolerance: float | None = None, pool_alpha: float = POOL_ALPHA, width: float = 6.0) -> Crossed:
+def crossed(y: npt.ArrayLike, tolerance: float | None = None, pool_alpha: float = POOL_ALPHA,
+            width: float = 6.0) -> Crossed:
     """``y[part, operator, repeat]``, balanced, at least 2 parts and 2 repeats; one operator (or station) is the
     type 3 study."""
     y = _checked(y, tolerance, pool_alpha)
@@ -198,7 +200,7 @@ def crossed(y, tolerance: float | None = None, pool_alpha: float = POOL_ALPHA, w
     return Crossed(p, o, r, full, model, pooled, var, tolerance, width, pool_alpha, clipped)
 
 
-def type3(y, tolerance: float | None = None, method: str = "anova", width: float = 6.0) -> Crossed:
+def type3(y: npt.ArrayLike, tolerance: float | None = None, method: str = "anova", width: float = 6.0) -> Crossed:
     """``y[part, repeat]``: the type 3 study (no operator). ANOVA: repeatability the mean square within parts,
     part variation (MS parts - MS within) / r. Range: repeatability (mean range / d2)^2 and part variation the
     total variance less it (Montgomery's gauge capability study)."""
@@ -223,7 +225,7 @@ def type3(y, tolerance: float | None = None, method: str = "anova", width: float
     return Crossed(p, 1, r, rows, rows, False, var, tolerance, width, POOL_ALPHA, clipped, method)
 
 
-def _checked(y, tolerance, pool_alpha) -> np.ndarray:
+def _checked(y: npt.ArrayLike, tolerance: float | None, pool_alpha: float) -> np.ndarray:
     y = np.asarray(y, float)
     if y.ndim != 3 or y.shape[0] < 2 or y.shape[2] < 2:
         raise StudyError("a study needs parts x repeats (x operators or stations), at least 2 parts and "
@@ -246,7 +248,7 @@ def _shifted(y: np.ndarray) -> np.ndarray:
     return y - y.flat[0]
 
 
-def _cleaned(*ss) -> list[float]:
+def _cleaned(*ss: float) -> list[float]:
     """Sums of squares with floating-point round-off (below ROUND_OFF of their total) set to 0; the last one
     (repeatability) must be real variation."""
     total = float(sum(ss))
@@ -266,7 +268,7 @@ def _components(raw: dict) -> tuple[dict, tuple[str, ...]]:
     return var, clipped
 
 
-def _row(source, df, ss, ms, ms_den, df_den) -> AnovaRow:
+def _row(source: str, df: int, ss: float, ms: float, ms_den: float, df_den: int) -> AnovaRow:
     if ms_den <= 0:                         # an F over a zero mean square is undefined, not infinite
         return AnovaRow(source, df, ss, ms)
     f = ms / ms_den

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import html
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -24,7 +25,7 @@ from compass_eol.common.fileio import InputError, csv_rows
 
 from .capability import index_text
 from .figures import column, judged
-from .msa import Crossed, StudyError, Type1
+from .msa import AnovaRow, Crossed, StudyError, Type1
 
 #: Runs whose measurements were made and judged (a golden check's too).
 JUDGED = ("PASS", "FAIL", "GOLDEN-PASS", "GOLDEN-FAIL")
@@ -291,7 +292,7 @@ def _pct(v: float) -> str:
     return judged(v, 2, (("<", 10.0), ("<=", 30.0)))
 
 
-def _anova_table(rows) -> list[str]:
+def _anova_table(rows: Sequence[AnovaRow]) -> list[str]:
     out = [f"{'source':<18} {'df':>4} {'SS':>11} {'MS':>11} {'F':>9} {'p':>7}"]
     ss = column([r.ss for r in rows])
     ms = column([None if r.source == "total" else r.ms for r in rows])

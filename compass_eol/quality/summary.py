@@ -3,12 +3,21 @@ records of a window and the store (the command line prints it; the line bench ti
 
 from __future__ import annotations
 
+from collections.abc import Iterable
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from compass_eol.results.record import FINAL, Mode, Outcome, Verdict
 
+if TYPE_CHECKING:
+    from compass_eol.results.store import SqlStore
 
-def summary_of(store, docs: list[dict], pol) -> tuple[list[str], list]:
+    from .config import DriftPolicy
+    from .drift import StationChart
+
+
+def summary_of(store: SqlStore, docs: list[dict], pol: DriftPolicy) -> tuple[list[str], list[StationChart]]:
     """The summary's lines and the charts to draw, of ``docs`` (records of the window) on ``store``;
     ``pol``: the drift policy the charts are drawn with."""
     from .capability import table as capability_table
@@ -50,7 +59,7 @@ def _mode(d: dict) -> str:
     return d.get("mode") or Mode.PRODUCTION          # empty in rows from before schema 3: production
 
 
-def _counts(docs: list[dict], verdicts, all_shown: bool = False) -> str:
+def _counts(docs: list[dict], verdicts: Iterable[str], all_shown: bool = False) -> str:
     n = {v: sum(d["verdict"] == v for d in docs) for v in verdicts}
     return ", ".join(f"{v} {k}" for v, k in n.items() if k or all_shown)
 
@@ -85,7 +94,7 @@ def _golden_line(docs: list[dict]) -> str:
     return f"; last golden check {last['verdict']} ({last['serial']}, {last['started_utc']})"
 
 
-def _drift_charts(store, docs: list[dict], pol, lines: list[str]) -> list:
+def _drift_charts(store: SqlStore, docs: list[dict], pol: DriftPolicy, lines: list[str]) -> list[StationChart]:
     """One station's I-MR charts over its whole history with its stored events (the gate's own charts, not
     this window's), and their state; a line's: as each station reported them. Returns the charts to draw."""
     from .drift import charts_of
@@ -110,7 +119,7 @@ def _drift_charts(store, docs: list[dict], pol, lines: list[str]) -> list:
     return drawn
 
 
-def _reported_charts(store, stations: list[str]) -> list[str]:
+def _reported_charts(store: SqlStore, stations: list[str]) -> list[str]:
     """The control charts of a line's stations as each station computed them over its whole history after its
     last production unit (its heartbeat in the line database): reading every station's history here would
     cost seconds at a line's size. One station's full charts: --station-id."""

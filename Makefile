@@ -16,17 +16,16 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(BIN)/compass-eol demo
 
-# pytest-xdist's workers: more than the cores, because a simulated station spends much of its wall time
-# waiting on its wires (docs/testing.md: the lanes and what they cost)
-WORKERS ?= 4
+# pytest-xdist's workers: one per core of the CI machine (2); more over-commit it (docs/testing.md)
+WORKERS ?= 2
 
 # everything, what CI runs: the linter first (a finding fails the build before the suite's minutes)
 test: lint
-	$(BIN)/python -m pytest -q -n $(WORKERS)
+	$(BIN)/python -m pytest -q -n $(WORKERS) --dist loadgroup
 
 # the quick lane before a commit: unit and the simulated tests that are not slow (no browser, database or wheel)
 check: lint
-	$(BIN)/python -m pytest -q -n $(WORKERS) -m "not (slow or browser or pg or wheel)"
+	$(BIN)/python -m pytest -q -n $(WORKERS) --dist loadgroup -m "not (slow or browser or pg or wheel)"
 
 # the wheel lane alone: build the wheel, install it with [all] into a fresh venv, run it from an empty folder
 test-wheel: $(STAMP)

@@ -153,18 +153,17 @@ def test_a_signal_at_any_point_of_a_loop_stops_it_with_the_fixture_safe(tmp_path
 def test_a_signal_before_the_first_unit_is_exit_4_and_leaves_no_simulator_behind(tmp_path):
     """The built-in simulator starting in its own process: a SIGTERM while it starts ends the command
     with exit 4, no traceback, and the simulator's temporary folder removed."""
-    import tempfile
-    before = set(os.listdir(tempfile.gettempdir()))
+    own_tmp = tmp_path / "tmp"             # the command's own temporary folder: other tests' simulators are elsewhere
+    own_tmp.mkdir()
     p = subprocess.Popen(CMD + ["run", "--station", str(STATION), "--recipe", str(QUICK), "--data-dir",
                                 str(tmp_path / "d")], cwd=ROOT, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
-                         stderr=subprocess.PIPE, text=True)
+                         stderr=subprocess.PIPE, text=True, env={**os.environ, "TMPDIR": str(own_tmp)})
     _wait_for_child(p.pid)                  # the simulator's process exists: it is starting
     p.send_signal(signal.SIGTERM)
     out, err = p.communicate(timeout=120)
     assert p.returncode == 4 and "Traceback" not in err, err
     assert "stopped: SIGTERM received" in err and not (tmp_path / "d").exists(), err
-    left = {n for n in set(os.listdir(tempfile.gettempdir())) - before if n.startswith("compass-eol-sim-")}
-    assert not left, left
+    assert not list(own_tmp.iterdir()), list(own_tmp.iterdir())
 
 
 def _wait_for_child(pid: int, timeout_s: float = 60.0) -> None:

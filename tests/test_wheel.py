@@ -25,7 +25,8 @@ PACKAGE = ROOT / "compass_eol"
 #: What the copy of the checkout leaves out: built and cached files, never part of a wheel's source.
 NOT_SOURCE = shutil.ignore_patterns(".venv", ".git", "build", "dist", "*.egg-info", "__pycache__", "*.pyc",
                                     ".pytest_cache", "data", "out")
-pytestmark = pytest.mark.wheel
+# one pytest-xdist worker for the module (make's --dist loadgroup): its tests share one built wheel and venv
+pytestmark = [pytest.mark.wheel, pytest.mark.xdist_group("wheel")]
 
 
 def _run(cmd: list, cwd: Path, env: dict, timeout_s: float = 900.0, ok: bool = True) -> subprocess.CompletedProcess:

@@ -55,6 +55,9 @@ def run_lane(folder: Path, lane: str, progress) -> LaneRun:
     lines = [m.group("counts") for line in p.stdout.splitlines() if (m := SUMMARY.match(line.strip()))]
     run = LaneRun(lane, wall, p.returncode, lines[-1] if lines else "no summary line", os.getloadavg()[0])
     progress(f"  make {lane}: {wall:.0f} s, {run.summary}, exit {p.returncode}")
+    for line in p.stdout.splitlines():          # what failed, on stderr with the progress
+        if line.startswith(("FAILED ", "ERROR ")):
+            progress(f"    {line}")
     return run
 
 

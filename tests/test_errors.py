@@ -72,13 +72,14 @@ def clean_logging():
 
 
 @pytest.mark.sim
-def test_a_bug_is_exit_1_one_line_and_its_traceback_in_the_log_file(tmp_path, capsys, monkeypatch, clean_logging):
+def test_a_bug_in_run_is_error_exit_3_one_line_and_its_traceback_in_the_log_file(tmp_path, capsys, monkeypatch,
+                                                                                  clean_logging):
     def bug(args):
         raise ValueError("np.float64 has no attribute 'x'\nsecond line")
     monkeypatch.setattr("compass_eol.cli.run.cmd_run", bug)
     log = tmp_path / "station.log"
     code, err = _main(capsys, "run", "--station", STATION, "--recipe", QUICK, "--log-file", log)
-    assert code == 1 and len(err.splitlines()) == 1, err
+    assert code == 3 and len(err.splitlines()) == 1, err        # run: 1 is FAIL, about the unit; a bug is ERROR
     assert err.startswith("compass-eol: internal error: ValueError: np.float64 has no attribute 'x'; the "
                           f"traceback is in {log}"), err
     assert "Traceback" not in err and "second line" not in err

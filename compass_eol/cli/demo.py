@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .common import UNIT_KINDS, program
+from .common import EXIT_DEVICE, UNIT_KINDS, program
 from .run import RunOptions, execute
 
 
@@ -35,4 +35,4 @@ def add_parser(sub) -> None:
     p.add_argument("--recipe", default="five_pose", help="recipe: a shipped name or a path (default: five_pose)")
     p.add_argument("--data-dir", type=Path, help="default: the station's (data/ in this folder)")
     p.add_argument("--unit-kind", choices=UNIT_KINDS)
-    p.set_defaults(func=cmd_demo, takes_stop=True)
+    p.set_defaults(func=cmd_demo, takes_stop=True, bug_status=EXIT_DEVICE)

@@ -143,7 +143,11 @@ def main(argv: list[str] | None = None, stop=None) -> int:
         return EXIT_INTERRUPTED
     except Exception as e:
         code = _exit_status(e)
-        return _internal_error(e, args) if code is None else code
+        if code is not None:
+            return code
+        _internal_error(e, args)
+        # run's and demo's statuses are verdicts: 1 is FAIL, about the unit; a bug is the station's, ERROR
+        return getattr(args, "bug_status", EXIT_BUG)
 
 
 if __name__ == "__main__":

@@ -454,4 +454,4 @@ def add_parser(sub) -> None:
                    help=f"run each unit N times in a row (1 to {MAX_REPEAT}), the unit left on the fixture (gauge "
                    "studies)")
     log_args(p)
-    p.set_defaults(func=cmd_run, takes_stop=True)
+    p.set_defaults(func=cmd_run, takes_stop=True, bug_status=EXIT_DEVICE)

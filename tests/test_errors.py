@@ -141,6 +141,52 @@ def test_a_failed_write_is_still_an_oserror_with_its_errno(tmp_path):
     assert e.value.errno == errno.ENOSPC and e.value.filename == "/dev/full"   # disk_full() still finds it
 
 
+def _small_dataset(tmp_path, capsys):
+    """a.csv and its sidecar a.json, as `simulate` writes them."""
+    assert _main(capsys, "simulate", "-o", tmp_path / "a.csv", *SMALL)[0] == 0
+    return tmp_path / "a.csv", tmp_path / "a.json"
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["report", "U001", "-o", "{store}"], "-o {store} is the store this command reads (--store {store})"),
+    (["report", "U001", "-o", "r.html", "--json", "{store}"], "--json {store} is the store this command reads"),
+    (["report", "U001", "-o", "same.x", "--json", "same.x"], "-o same.x and --json same.x are one file"),
+    (["export", "--csv", "{store}"], "--csv {store} is the store this command reads"),
+    (["export", "--junit", "{store}"], "--junit {store} is the store this command reads"),
+    (["summary", "-o", "{store}"], "-o {store} is the store this command reads"),
+    (["linearity", "-o", "{store}"], "-o {store} is the store this command reads"),
+])
+def test_an_output_that_is_the_store_read_or_another_output_is_refused_before_anything_is_written(
+        study_store, tmp_path, capsys, monkeypatch, argv, words):
+    monkeypatch.chdir(tmp_path)
+    store = "r.sqlite"                  # study_store is tmp_path/r.sqlite: named relative, written absolute
+    before = (tmp_path / store).read_bytes()
+    code, err = _main(capsys, "results", "--store", study_store, *[a.format(store=store) for a in argv])
+    assert code == 2 and len(err.splitlines()) == 1, err
+    assert words.format(store=store).replace(f"(--store {store})", f"(--store {study_store})") in err, err
+    assert (tmp_path / store).read_bytes() == before and not (tmp_path / "same.x").exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == [store]
+
+
+def test_a_fit_never_writes_over_its_dataset_or_its_sidecar(tmp_path, capsys):
+    data, side = _small_dataset(tmp_path, capsys)
+    before = data.read_bytes(), side.read_bytes()
+    for out, what in ((data, "the dataset this command reads"), (side, f"the sidecar of {data}"),
+                      (tmp_path / "." / "a.json", f"the sidecar of {data}")):
+        code, err = _main(capsys, "fit", data, "--method", "ellipsoid", "-o", out)
+        assert code == 2 and len(err.splitlines()) == 1 and f"-o {out} is {what}" in err, err
+        assert (data.read_bytes(), side.read_bytes()) == before
+    code, err = _main(capsys, "simulate", "-o", tmp_path / "x.json", *SMALL)    # its CSV and sidecar: one file
+    assert code == 2 and "its sidecar" in err and not (tmp_path / "x.json").exists(), err
+
+
+def test_two_outputs_of_one_command_may_both_be_dev_null(study_store, capsys):
+    code, err = _main(capsys, "results", "--store", study_store, "report", "U001", "-o", "/dev/null",
+                      "--json", "/dev/null")
+    assert code == 0, err
+
+
+
 @pytest.mark.sim
 def test_characterise_without_the_golden_unit_is_refused_once_naming_its_flag(tmp_path, capsys):
     code = entry.main([str(a) for a in ("run", "--station", STATION, "--recipe", QUICK, "--characterise", "25",

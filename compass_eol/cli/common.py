@@ -8,10 +8,12 @@ import math
 import os
 import shlex
 import shutil
+import stat
 import sys
 from pathlib import Path
 
 from compass_eol.common.errors import UsageError  # noqa: E402,F401  (the package's, common/errors.py)
+from compass_eol.common.fileio import is_stdio
 from compass_eol.sim.unit import SEED_MAX, UNIT_KINDS  # noqa: E402,F401  (one catalogue: the simulator's)
 
 from .exits import EXIT_ABORTED, EXIT_BAD_INPUT, EXIT_DEVICE, EXIT_FAIL, EXIT_INTERRUPTED, EXIT_OK  # noqa: F401
@@ -96,6 +98,36 @@ def output(text: str) -> Path:
     if text.endswith(("/", os.sep)) and text.strip():
         raise argparse.ArgumentTypeError(f"{text!r}: ends in '/', a folder; give the file's name")
     return path(text)
+
+
+def _same_file(a, b) -> bool:
+    """Whether two paths name one file: os.path.samefile where both exist, their resolved paths otherwise.
+    stdout (``-``) and a character device (/dev/null, a terminal) are no file to lose: never the same."""
+    if is_stdio(a) or is_stdio(b):
+        return False
+    try:
+        if os.path.samefile(a, b):
+            return not stat.S_ISCHR(os.stat(a).st_mode)
+        return False
+    except OSError:                     # one of them missing (or unreadable): compare where they lead
+        return Path(a).resolve() == Path(b).resolve()
+
+
+def apart(outputs, inputs=()) -> None:
+    """Refuse, before anything is written, an output that is one of the command's inputs or another of its
+    outputs: writing it would replace what the command reads (a store, a dataset) or what it wrote first.
+    ``outputs``: (flag, path) pairs; ``inputs``: (flag or None, path, what it is) triples, as in "the store
+    this command reads". A None path is a flag not given. UsageError naming both, exit 2."""
+    outs = [(f, p) for f, p in outputs if p is not None]
+    for flag, out in outs:
+        for src_flag, src, what in inputs:
+            if src is not None and _same_file(out, src):
+                named = f" ({src_flag} {src})" if src_flag else f" ({src})" if str(src) != str(out) else ""
+                raise UsageError(f"{flag} {out} is {what}{named}: give another file to write")
+    for i, (flag, out) in enumerate(outs):
+        for other_flag, other in outs[i + 1:]:
+            if _same_file(out, other):
+                raise UsageError(f"{flag} {out} and {other_flag} {other} are one file: give each its own")
 
 
 #: An argparse type: a simulator seed (a unit's or the noise's), the range a station config's [sim]

@@ -9,7 +9,7 @@ from pathlib import Path
 
 from compass_eol.common.fileio import summary_stream
 
-from .common import EXIT_OK, UNIT_KINDS, UsageError, integer, number, output, seed
+from .common import EXIT_OK, UNIT_KINDS, UsageError, apart, integer, number, output, seed
 
 
 def _field_args(p: argparse.ArgumentParser) -> None:
@@ -39,11 +39,23 @@ def _resolve_field(args, ds):
                          "field_intensity_uT and field_inclination_deg in the sidecar")
     return LocalField(f, i)
 
+def _apart_from_dataset(args) -> None:
+    """-o is neither the dataset nor its sidecar (the field it is fitted in), before either is read."""
+    from compass_eol.calibration.dataset import sidecar_path
+    from compass_eol.common.fileio import is_stdio
+    if is_stdio(args.dataset):
+        return
+    apart([("-o", args.output)], [(None, args.dataset, "the dataset this command reads"),
+                                 (None, sidecar_path(args.dataset), f"the sidecar of {args.dataset} (its field), "
+                                  "which this command reads")])
+
+
 def cmd_fit(args) -> int:
     from compass_eol.calibration.dataset import read_csv
     from compass_eol.calibration.dynamic import DynamicOptions
     from compass_eol.calibration.fit import fit
 
+    _apart_from_dataset(args)
     ds = read_csv(args.dataset)
     fld = _resolve_field(args, ds)
     opts = DynamicOptions(p=args.p, q=args.q, max_spectral_radius=args.max_spectral_radius)
@@ -99,6 +111,9 @@ def cmd_simulate(args) -> int:
         fld = LocalField(args.field_intensity if args.field_intensity is not None else BENCH_FIELD.intensity_uT,
                          args.field_inclination if args.field_inclination is not None else BENCH_FIELD.inclination_deg)
     plan = TurnPlan(turn_rate_dps=args.turn_rate, static_points=args.static_points, dwell_s=args.dwell)
+    if str(args.output) != "-":
+        from compass_eol.calibration.dataset import sidecar_path
+        apart([("-o", args.output), ("its sidecar", sidecar_path(args.output))])     # -o x.json: one file
     ds = simulated_dataset(args.unit, args.unit_seed, args.seed, plan, fld, args.sample_rate)
     write_csv(ds, args.output, {"simulated_unit": args.unit, "unit_seed": args.unit_seed, "run_seed": args.seed})
     print(f"{args.output}: {len(ds)} samples, {len(ds.poses)} poses, unit {args.unit} #{args.unit_seed}"

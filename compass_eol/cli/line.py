@@ -8,7 +8,7 @@ import re
 import sys
 from pathlib import Path
 
-from .common import UsageError, integer, output, path
+from .common import UsageError, apart, integer, output, path
 
 URL_ENV = "COMPASS_EOL_LINE_STORE"
 TOKEN_ENV = "COMPASS_EOL_LINE_TOKEN"
@@ -45,6 +45,7 @@ def cmd_line(args) -> int:
     if not args.line_store or not args.line_store.startswith(("postgresql://", "postgres://")):
         raise UsageError(f"--line-store: expected the line's postgresql:// URL (or ${URL_ENV})")
     shifts = Shifts.parse(args.shifts)
+    apart([("--url-file", args.url_file)], [("--token-file", args.token_file, "the token this command reads")])
     try:
         host, port = parse_bind(args.bind)
         token = _token(args)

@@ -6,7 +6,7 @@ import os
 import sys
 from pathlib import Path
 
-from .common import SEED_MAX, UNIT_KINDS, UsageError, log_args, output, path, seed, sim_options, time_scale
+from .common import SEED_MAX, UNIT_KINDS, UsageError, apart, log_args, output, path, seed, sim_options, time_scale
 
 
 def add_parser(sub) -> None:
@@ -71,6 +71,8 @@ def cmd_panel(args) -> int:
     cfg = load_station(args.station)
     tls = tls_files(cfg)
     config_token(cfg)               # a token or PIN file that cannot be one: one line before anything starts
+    apart([("--url-file", args.url_file), ("--log-file", args.log_file)],
+          [("--endpoints", args.endpoints, "the endpoints file this command reads")])
     read_pin(cfg)
     with open_station(cfg, args.recipe, endpoints=args.endpoints, data_dir=args.data_dir,
                       sim=sim_options(args)) as opened:

@@ -136,14 +136,32 @@ def main(args) -> int:
         return 0
     from . import quality, studies
     if args.results_command == "grr" and args.csv:
+        _apart(args, None)
         return quality.grr(None, args)
     store = _store(args)
     try:
+        _apart(args, getattr(store, "path", None))      # an SQLite store's file; a line database has none
         return {"show": show, "list": list_runs, "report": report, "export": export, "summary": summary,
                 "prune": prune, "events": station_events,
                 **quality.COMMANDS, **studies.COMMANDS}[args.results_command](store, args)
     finally:
         store.close()
+
+
+#: Each command's outputs: the argument and its flag.
+OUTPUTS = {"report": (("output", "-o"), ("json", "--json")), "export": (("csv", "--csv"), ("junit", "--junit"),
+           ("openhtf", "--openhtf")), "summary": (("output", "-o"),), "grr": (("output", "-o"),),
+           "suspects": (("csv", "--csv"),), "linearity": (("output", "-o"),), "stability": (("output", "-o"),),
+           "agreement": (("output", "-o"),)}
+
+
+def _apart(args, store_file) -> None:
+    """No output of the command is the store it reads, a file it reads or another of its outputs."""
+    from .common import apart
+    outs = [(flag, getattr(args, key, None)) for key, flag in OUTPUTS.get(args.results_command, ())]
+    apart(outs, [("--store" if args.store else None, store_file, "the store this command reads"),
+                 ("--csv", args.csv if args.results_command == "grr" else None, "the CSV this command reads"),
+                 ("--reference-csv", getattr(args, "reference_csv", None), "the CSV this command reads")])
 
 
 def _row(r: dict) -> str:

@@ -6,7 +6,8 @@ import json
 import sys
 from pathlib import Path
 
-from .common import EXIT_OK, SEED_MAX, UNIT_KINDS, UsageError, log_args, output, positive, seed, sim_options, time_scale
+from .common import (EXIT_OK, SEED_MAX, UNIT_KINDS, UsageError, apart, log_args, output, positive, seed, sim_options,
+                     time_scale)
 
 
 def cmd_sim(args) -> int:
@@ -18,6 +19,7 @@ def cmd_sim(args) -> int:
     from compass_eol.sim.fixture import SimulatedFixture
 
     sim_options(args)                   # the flags' ranges, before anything starts
+    apart([("--endpoints", args.endpoints), ("--log-file", args.log_file)])
     try:
         check_output(args.endpoints, "endpoints file")     # never a device, FIFO or folder: it is replaced
     except InputError as e:

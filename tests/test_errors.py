@@ -186,7 +186,6 @@ def test_two_outputs_of_one_command_may_both_be_dev_null(study_store, capsys):
     assert code == 0, err
 
 
-
 @pytest.mark.sim
 def test_characterise_without_the_golden_unit_is_refused_once_naming_its_flag(tmp_path, capsys):
     code = entry.main([str(a) for a in ("run", "--station", STATION, "--recipe", QUICK, "--characterise", "25",
@@ -195,3 +194,15 @@ def test_characterise_without_the_golden_unit_is_refused_once_naming_its_flag(tm
     assert code == 2 and len((err + out).splitlines()) == 1, err + out
     assert "--characterise needs --serial of a golden unit" in err and "--golden" not in err, err
     assert not (tmp_path / "d").exists()
+
+
+@pytest.mark.parametrize("argv", [["--version"], ["--help"], ["fit", "--help"], ["simulate", "-o", "-"]])
+def test_results_that_stdout_cannot_take_are_one_line_exit_2(tmp_path, argv):
+    """`> /dev/full`: as `-o /dev/full` is, stdout named and why in words; no traceback, no errno, and
+    --help's output (which argparse writes and swallows the error of) is not lost in silence."""
+    import subprocess
+    import sys
+    with open("/dev/full", "w") as full:
+        p = subprocess.run([sys.executable, "-m", "compass_eol", *argv], stdout=full, stderr=subprocess.PIPE,
+                           text=True, cwd=tmp_path, timeout=120)
+    assert p.returncode == 2 and p.stderr == "compass-eol: error: stdout: cannot write: disk full\n", p.stderr

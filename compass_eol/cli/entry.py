@@ -14,11 +14,12 @@ verdict of its units.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import sys
 
 from . import bench, demo, doctor, fit, init, line, panel, results, run, sim
-from compass_eol.common.errors import EXIT_BUG, CompassEolError, DeviceError, in_words
+from compass_eol.common.errors import EXIT_BUG, CompassEolError, DeviceError, WriteError, in_words
 
 from .common import Parser, UsageError
 from .exits import EXIT_ABORTED, EXIT_BAD_INPUT, EXIT_DEVICE, EXIT_FAIL, EXIT_INTERRUPTED, EXIT_OK  # noqa: F401
@@ -62,6 +63,42 @@ EXTRAS = {"pymodbus": "station", "serial": "station", "can": "station", "cantool
 def _first_line(e: BaseException) -> str:
     text = str(e).strip()
     return text.splitlines()[0] if text else type(e).__name__
+
+
+class _ResultStream:
+    """stdout as the commands write their results to it: a write it cannot take (`> /dev/full`) is a
+    WriteError naming stdout, in words, as `-o /dev/full` is; its output is then dropped, so the
+    interpreter's own flush at exit says nothing more. A closed pipe stays a BrokenPipeError (quiet)."""
+
+    def __init__(self, stream):
+        self._stream = stream
+        #: The first write it could not take, kept where a caller swallowed the error (argparse's --help).
+        self.failure: WriteError | None = None
+
+    def _failed(self, e: OSError) -> WriteError:
+        with contextlib.suppress(OSError, ValueError):
+            os.dup2(os.open(os.devnull, os.O_WRONLY), self._stream.fileno())
+        self.failure = self.failure or WriteError("stdout", e)
+        return self.failure
+
+    def write(self, text: str) -> int:
+        try:
+            return self._stream.write(text)
+        except BrokenPipeError:
+            raise
+        except OSError as e:
+            raise self._failed(e) from None
+
+    def flush(self) -> None:
+        try:
+            self._stream.flush()
+        except BrokenPipeError:
+            raise
+        except OSError as e:
+            raise self._failed(e) from None
+
+    def __getattr__(self, name):
+        return getattr(self._stream, name)
 
 
 def _exit_status(e: Exception) -> int | None:
@@ -122,6 +159,29 @@ def _log_setup(args) -> None:
 
 
 def main(argv: list[str] | None = None, stop=None) -> int:
+    """One command, its results on stdout through a _ResultStream (put back when it returns)."""
+    stdout = sys.stdout
+    sys.stdout = results = _ResultStream(stdout)
+    try:
+        try:
+            code = _command(argv, stop)
+        except SystemExit:              # --help, --version, a usage error: argparse's exit, after its output
+            sys.stdout.flush()
+            if results.failure is None:
+                raise
+            code = EXIT_OK
+        sys.stdout.flush()
+        if results.failure is not None and code == EXIT_OK:     # swallowed on the way: say it once here
+            raise results.failure
+        return code
+    except WriteError as e:             # the results `> /dev/full`, where a caller swallowed it too
+        print(f"compass-eol: error: {e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    finally:
+        sys.stdout = stdout
+
+
+def _command(argv: list[str] | None, stop) -> int:
     """One command. ``stop``: the StopRequest that has held the stop signals since the program started;
     a command that takes stop requests (``run``, ``demo``: ``args.stop``) keeps it, any other releases
     it (the signals act as usual, one that came meanwhile now)."""

@@ -180,6 +180,30 @@ def test_a_fit_never_writes_over_its_dataset_or_its_sidecar(tmp_path, capsys):
     assert code == 2 and "its sidecar" in err and not (tmp_path / "x.json").exists(), err
 
 
+@pytest.mark.parametrize("column, cell, words", [
+    (6, "nan", "column mag_x: 'nan' is not finite"), (6, "inf", "column mag_x: 'inf' is not finite"),
+    (6, "1e400", "column mag_x: '1e400' is not finite"), (0, "nan", "column t: 'nan' is not finite"),
+    (6, "", "column mag_x: an empty value is not a number"),
+])
+def test_a_bad_cell_is_said_as_the_file_has_it_never_as_numpys_repr(tmp_path, capsys, column, cell, words):
+    data, _ = _small_dataset(tmp_path, capsys)
+    lines = data.read_text().splitlines()
+    cells = lines[99].split(",")
+    cells[column] = cell
+    lines[99] = ",".join(cells)
+    data.write_text("\n".join(lines) + "\n")
+    code, err = _main(capsys, "fit", data, "--method", "ellipsoid", "-o", tmp_path / "p.json")
+    assert code == 2 and err == f"compass-eol: error: {data}: line 100, {words}\n", err
+    assert not (tmp_path / "p.json").exists()
+
+
+def test_a_short_row_of_a_gauge_csv_is_an_empty_value_never_none(tmp_path, capsys):
+    (tmp_path / "short.csv").write_text("part,group,value\nA,g,1\nA,g,2\nB,g\n")
+    code, err = _main(capsys, "results", "grr", "--crossed", "--csv", tmp_path / "short.csv")
+    assert code == 2 and err.endswith("short.csv: line 4: column value: an empty value is not a number\n"), err
+    assert "None" not in err
+
+
 def test_two_outputs_of_one_command_may_both_be_dev_null(study_store, capsys):
     code, err = _main(capsys, "results", "--store", study_store, "report", "U001", "-o", "/dev/null",
                       "--json", "/dev/null")

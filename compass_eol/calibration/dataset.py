@@ -308,7 +308,8 @@ def _parse_chunk(path: Path, rows: list[list[str]], lines: list[int]):
     finite = np.isfinite(num)
     if not finite.all():
         i, j = np.argwhere(~finite)[0]
-        raise DatasetError(f"{path}: line {lines[i]}, column {NUMERIC[j]}: {cells[i, numeric[j]]!r} is not finite")
+        raise DatasetError(f"{path}: line {lines[i]}, column {NUMERIC[j]}: {_as_read(cells[i, numeric[j]])} is not "
+                           "finite")
     seg = cells[:, 2]
     bad = np.flatnonzero(~np.isin(seg, SEGMENTS))
     if bad.size:
@@ -332,7 +333,13 @@ def _find_bad_cell(path: Path, cells: np.ndarray, lines: list[int]) -> None:
                 int(row[j]) if c == "pose" else float(row[j])
             except ValueError:
                 what = "an integer" if c == "pose" else "a number"
-                raise DatasetError(f"{path}: line {lines[i]}, column {c}: {str(row[j])!r} is not {what}") from None
+                raise DatasetError(f"{path}: line {lines[i]}, column {c}: {_as_read(row[j])} is not {what}") from None
+
+
+def _as_read(cell) -> str:
+    """A cell as the file has it ('nan'), never numpy's repr of it (np.str_('nan'))."""
+    text = str(cell)
+    return repr(text) if text.strip() else "an empty value"
 
 
 def _check_bounds(path: Path, col: dict[str, np.ndarray]) -> None:

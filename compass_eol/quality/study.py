@@ -212,12 +212,15 @@ def _type3_checked(path: Path, cells: dict) -> Cells:
 
 
 def _value_of(path: Path, i: int, row: dict) -> float:
+    text = row["value"]                 # None: a row shorter than the header
+    if text is None or not text.strip():
+        raise StudyError(f"{path}: line {i}: column value: an empty value is not a number")
     try:
-        v = float(row["value"])
-    except (TypeError, ValueError):
-        raise StudyError(f"{path}: line {i}: value {row['value']!r} is not a number") from None
+        v = float(text)
+    except ValueError:
+        raise StudyError(f"{path}: line {i}: value {text!r} is not a number") from None
     if not math.isfinite(v):
-        raise StudyError(f"{path}: line {i}: value {row['value']!r} is not a finite number")
+        raise StudyError(f"{path}: line {i}: value {text!r} is not a finite number")
     return v
 
 

@@ -197,6 +197,19 @@ def test_a_bad_cell_is_said_as_the_file_has_it_never_as_numpys_repr(tmp_path, ca
     assert not (tmp_path / "p.json").exists()
 
 
+@pytest.mark.parametrize("pose", ["99999999999999999999999", "-99999999999999999999999"])
+def test_a_huge_pose_number_names_its_line_and_column(tmp_path, capsys, pose):
+    data, _ = _small_dataset(tmp_path, capsys)
+    lines = data.read_text().splitlines()
+    cells = lines[99].split(",")
+    cells[1] = pose
+    lines[99] = ",".join(cells)
+    data.write_text("\n".join(lines) + "\n")
+    code, err = _main(capsys, "fit", data, "--method", "ellipsoid", "-o", tmp_path / "p.json")
+    assert code == 2 and err == (f"compass-eol: error: {data}: line 100, column pose: '{pose}' is out of range for a "
+                                 "pose number (a 64-bit integer)\n"), err
+
+
 def test_a_short_row_of_a_gauge_csv_is_an_empty_value_never_none(tmp_path, capsys):
     (tmp_path / "short.csv").write_text("part,group,value\nA,g,1\nA,g,2\nB,g\n")
     code, err = _main(capsys, "results", "grr", "--crossed", "--csv", tmp_path / "short.csv")

@@ -330,10 +330,13 @@ def _find_bad_cell(path: Path, cells: np.ndarray, lines: list[int]) -> None:
             if c == "segment":
                 continue
             try:
-                int(row[j]) if c == "pose" else float(row[j])
+                v = int(row[j]) if c == "pose" else float(row[j])
             except ValueError:
                 what = "an integer" if c == "pose" else "a number"
                 raise DatasetError(f"{path}: line {lines[i]}, column {c}: {_as_read(row[j])} is not {what}") from None
+            if c == "pose" and not -2 ** 63 <= v < 2 ** 63:      # Python's int takes it; the pose array cannot
+                raise DatasetError(f"{path}: line {lines[i]}, column pose: {_as_read(row[j])} is out of range for a "
+                                   "pose number (a 64-bit integer)")
 
 
 def _as_read(cell) -> str:

@@ -210,6 +210,18 @@ def test_a_huge_pose_number_names_its_line_and_column(tmp_path, capsys, pose):
                                  "pose number (a 64-bit integer)\n"), err
 
 
+@pytest.mark.parametrize("which", ["sidecar", "params"])
+def test_json_nested_past_pythons_stack_is_one_line_not_readable(tmp_path, capsys, which):
+    data, side = _small_dataset(tmp_path, capsys)
+    deep = side if which == "sidecar" else tmp_path / "deep.json"
+    deep.write_text("[" * 100000 + "]" * 100000)
+    argv = (["fit", data, "--method", "ellipsoid", "-o", tmp_path / "p.json"] if which == "sidecar" else
+            ["evaluate", data, "--params", deep])
+    what = "JSON sidecar" if which == "sidecar" else "parameters file"
+    code, err = _main(capsys, *argv)
+    assert code == 2 and err == f"compass-eol: error: {deep}: not a readable {what}: nested too deeply\n", err
+
+
 def test_a_short_row_of_a_gauge_csv_is_an_empty_value_never_none(tmp_path, capsys):
     (tmp_path / "short.csv").write_text("part,group,value\nA,g,1\nA,g,2\nB,g\n")
     code, err = _main(capsys, "results", "grr", "--crossed", "--csv", tmp_path / "short.csv")

@@ -15,7 +15,7 @@ import numpy as np
 
 from .errors import DatasetError, FieldError
 from .field import LocalField
-from compass_eol.common.fileio import InputError, atomic_write_text, csv_error, input_file, is_stdio, read_text
+from compass_eol.common.fileio import InputError, atomic_write_text, csv_error, input_file, is_stdio, read_json
 
 COLUMNS = ("t", "pose", "segment", "ref_heading", "ref_pitch", "ref_roll",
            "mag_x", "mag_y", "mag_z", "acc_x", "acc_y", "acc_z")
@@ -124,11 +124,9 @@ def _read_sidecar(path: Path) -> dict:
     if not path.exists():
         return {}
     try:
-        doc = json.loads(read_text(path, MAX_SIDECAR_BYTES, "JSON sidecar", regular=True))
+        doc = read_json(path, MAX_SIDECAR_BYTES, "JSON sidecar", regular=True)
     except InputError as e:
         raise DatasetError(str(e)) from None
-    except json.JSONDecodeError as e:
-        raise DatasetError(f"{path}: not a readable JSON sidecar: {e}") from e
     if not isinstance(doc, dict):
         raise DatasetError(f"{path}: sidecar must be a JSON object")
     for key in ("sample_rate_hz", "field_intensity_uT", "field_inclination_deg", "field_declination_deg"):

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from compass_eol.common.fileio import InputError, atomic_write_text, read_text
+from compass_eol.common.fileio import InputError, atomic_write_text, read_json
 
 from .errors import ParamsError, UnstableModelError
 from .recursion import Recursion, spectral_radius
@@ -149,11 +149,9 @@ class ArxParams:
     @classmethod
     def load(cls, path: str | Path) -> ArxParams:
         try:
-            doc = json.loads(read_text(path, MAX_PARAMS_BYTES, "parameters file"))
+            doc = read_json(path, MAX_PARAMS_BYTES, "parameters file")
         except InputError as e:
             raise ParamsError(str(e)) from None
-        except json.JSONDecodeError as e:
-            raise ParamsError(f"{path}: cannot read parameters: {e}") from None
         return cls.from_json(doc, str(path))
 
 

@@ -112,12 +112,10 @@ MAX_TEMPLATE_BYTES = 64 << 20
 
 
 def _line(args):
-    import json
-
     from compass_eol.bench import line
     plan = line.LinePlan(runs=args.runs)
-    from compass_eol.common.fileio import read_text
-    template = json.loads(read_text(args.template, MAX_TEMPLATE_BYTES, "record")) if args.template else None
+    from compass_eol.common.fileio import read_json
+    template = read_json(args.template, MAX_TEMPLATE_BYTES, "record") if args.template else None
     md, ok = line.run(plan, template, args.line_store or line.PG_URL, keep=args.keep, progress=_say)
     return md, ok, "compass-eol bench line" + (f" --runs {args.runs}" if args.runs != plan.runs else "")
 

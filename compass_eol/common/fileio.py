@@ -166,6 +166,20 @@ def read_text(path: str | os.PathLike, limit_bytes: int, what: str = "file", reg
     return text.replace("\r\n", "\n").replace("\r", "\n")
 
 
+def read_json(path: str | os.PathLike, limit_bytes: int, what: str = "JSON file", regular: bool = False):
+    """The JSON document of a small input (a sidecar, a parameters file), bounded; ``-`` is stdin. Text
+    that is not JSON, or JSON nested past Python's stack ('[' * 100000), is an InputError naming the file:
+    "FILE: not a readable WHAT: why"."""
+    import json
+    text = read_text(path, limit_bytes, what, regular)
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as e:
+        raise InputError(f"{_name(path)}: not a readable {what}: {e}") from None
+    except RecursionError:
+        raise InputError(f"{_name(path)}: not a readable {what}: nested too deeply") from None
+
+
 def read_line(path: str | os.PathLike, limit_bytes: int, what: str = "file") -> str:
     """The first line of a small regular file (a token, a PIN), stripped; InputError if it has none."""
     lines = read_text(path, limit_bytes, what, regular=True).splitlines()

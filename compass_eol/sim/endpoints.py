@@ -3,10 +3,9 @@
 from __future__ import annotations
 
 import dataclasses
-import json
 from pathlib import Path
 
-from compass_eol.common.fileio import InputError, read_text
+from compass_eol.common.fileio import InputError, read_json
 
 from ..fixture.config import FixtureConfig
 from .fixture import ENDPOINTS_FORMAT
@@ -19,12 +18,7 @@ MAX_ENDPOINTS_BYTES = 1 << 20
 def load_endpoints(path: str | Path) -> dict:
     if not Path(path).exists():
         raise InputError(f"{path}: no endpoints file (is `compass-eol sim` running?)")
-    try:
-        ep = json.loads(read_text(path, MAX_ENDPOINTS_BYTES, "endpoints file", regular=True))
-    except InputError as e:
-        raise InputError(str(e)) from None
-    except json.JSONDecodeError as e:
-        raise InputError(f"{path}: not JSON: {e}") from None
+    ep = read_json(path, MAX_ENDPOINTS_BYTES, "endpoints file", regular=True)
     if not isinstance(ep, dict) or ep.get("format") != ENDPOINTS_FORMAT:
         raise InputError(f"{path}: not a {ENDPOINTS_FORMAT} file")
     for key, typ in (("time_scale", (int, float)), ("lines", dict), ("reference", dict)):

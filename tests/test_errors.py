@@ -222,6 +222,14 @@ def test_json_nested_past_pythons_stack_is_one_line_not_readable(tmp_path, capsy
     assert code == 2 and err == f"compass-eol: error: {deep}: not a readable {what}: nested too deeply\n", err
 
 
+@pytest.mark.parametrize("command", [["list"], ["summary"], ["export", "--csv", "-"], ["events"]])
+@pytest.mark.parametrize("window", [["--since", "0001-01-01"], ["--until", "9999-12-31"]])
+def test_a_window_beyond_the_years_a_store_holds_is_one_line_naming_its_flag(study_store, capsys, command, window):
+    code, err = _main(capsys, "results", "--store", study_store, *command, *window)
+    assert code == 2 and err == (f"compass-eol: error: {window[0]} {window[1]!r}: beyond the instants a store holds "
+                                 "(years 1 to 9999, in UTC and local time)\n"), err
+
+
 def test_a_short_row_of_a_gauge_csv_is_an_empty_value_never_none(tmp_path, capsys):
     (tmp_path / "short.csv").write_text("part,group,value\nA,g,1\nA,g,2\nB,g\n")
     code, err = _main(capsys, "results", "grr", "--crossed", "--csv", tmp_path / "short.csv")

@@ -35,11 +35,15 @@ def parse_instant(text: str, what: str, end_of_day: bool = False) -> str:
     except ValueError:
         raise UsageError(f"{what} {text!r}: not an ISO 8601 date or time (e.g. 2026-12-14, 2026-12-14T21:36, "
                          "2026-12-14T20:36Z, 2026-12-14T21:36+01:00)") from None
-    if _DATE.fullmatch(s) and end_of_day:
-        t += dt.timedelta(days=1)
-    if t.tzinfo is None:
-        t = t.astimezone()                  # local time of this machine
-    return t.astimezone(dt.UTC).isoformat(timespec="seconds")
+    try:
+        if _DATE.fullmatch(s) and end_of_day:
+            t += dt.timedelta(days=1)
+        if t.tzinfo is None:
+            t = t.astimezone()                  # local time of this machine
+        return t.astimezone(dt.UTC).isoformat(timespec="seconds")
+    except (OverflowError, ValueError):         # 9999-12-31's end of day, 0001-01-01 east of UTC: year 10000 or 0
+        raise UsageError(f"{what} {text!r}: beyond the instants a store holds (years 1 to 9999, in UTC and "
+                         "local time)") from None
 
 
 @dataclass(frozen=True)

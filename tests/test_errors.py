@@ -230,6 +230,15 @@ def test_a_window_beyond_the_years_a_store_holds_is_one_line_naming_its_flag(stu
                                  "(years 1 to 9999, in UTC and local time)\n"), err
 
 
+@pytest.mark.parametrize("command", [["run", "--station", STATION, "--recipe", QUICK], ["sim", "--station", STATION],
+                                     ["panel", "--station", STATION, "--recipe", QUICK], ["doctor"]])
+def test_a_log_file_named_as_a_folder_is_refused_never_written_as_a_file(tmp_path, capsys, monkeypatch, command):
+    monkeypatch.chdir(tmp_path)
+    code, err = _main(capsys, *command, "--log-file", "ld/")
+    assert code == 2 and len(err.splitlines()) == 1 and "--log-file: 'ld/': ends in '/'" in err, err
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_a_short_row_of_a_gauge_csv_is_an_empty_value_never_none(tmp_path, capsys):
     (tmp_path / "short.csv").write_text("part,group,value\nA,g,1\nA,g,2\nB,g\n")
     code, err = _main(capsys, "results", "grr", "--crossed", "--csv", tmp_path / "short.csv")

@@ -155,4 +155,4 @@ def log_args(p) -> None:
     from compass_eol.operations.logs import LEVELS
     p.add_argument("--log-level", choices=LEVELS, type=str.lower, default=None,
                    help="log at this level and above (default: warning to stderr, info to --log-file)")
-    p.add_argument("--log-file", type=path, help="append the log to this regular file (rotated at 10 MB, 5 kept)")
+    p.add_argument("--log-file", type=output, help="append the log to this regular file (rotated at 10 MB, 5 kept)")

@@ -239,6 +239,13 @@ def test_a_log_file_named_as_a_folder_is_refused_never_written_as_a_file(tmp_pat
     assert list(tmp_path.iterdir()) == []
 
 
+def test_an_openhtf_export_to_stdout_is_refused_never_a_folder_named_dash(study_store, tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    code, err = _main(capsys, "results", "--store", study_store, "export", "--openhtf", "-")
+    assert code == 2 and len(err.splitlines()) == 1 and "--openhtf: '-' is stdout" in err, err
+    assert not (tmp_path / "-").exists()
+
+
 def test_a_short_row_of_a_gauge_csv_is_an_empty_value_never_none(tmp_path, capsys):
     (tmp_path / "short.csv").write_text("part,group,value\nA,g,1\nA,g,2\nB,g\n")
     code, err = _main(capsys, "results", "grr", "--crossed", "--csv", tmp_path / "short.csv")

@@ -100,6 +100,14 @@ def output(text: str) -> Path:
     return path(text)
 
 
+def folder(text: str) -> Path:
+    """An argparse type: a folder to write files into; ``-`` (stdout, one stream) cannot be one."""
+    if is_stdio(text):
+        raise argparse.ArgumentTypeError("'-' is stdout, and this flag writes a folder of files: give the folder's "
+                                         "name")
+    return path(text)
+
+
 def _same_file(a, b) -> bool:
     """Whether two paths name one file: os.path.samefile where both exist, their resolved paths otherwise.
     stdout (``-``) and a character device (/dev/null, a terminal) are no file to lose: never the same."""

@@ -6,7 +6,8 @@ import os
 import sys
 from pathlib import Path
 
-from .common import SEED_MAX, UNIT_KINDS, UsageError, apart, log_args, output, path, seed, sim_options, time_scale
+from .common import (SEED_MAX, UNIT_KINDS, UsageError, apart, folder, log_args, output, path, seed, sim_options,
+                     time_scale)
 
 
 def add_parser(sub) -> None:
@@ -38,7 +39,7 @@ def add_parser(sub) -> None:
 def add_screenshots_parser(sub) -> None:
     p = sub.add_parser("screenshots", help="photograph the panel in each state (headless Chromium, simulated "
                        "station) for docs/panel.md")
-    p.add_argument("--out", type=Path, default=Path("docs/panel"), help="folder for the PNGs (default docs/panel)")
+    p.add_argument("--out", type=folder, default=Path("docs/panel"), help="folder for the PNGs (default docs/panel)")
     p.add_argument("--update", type=output, metavar="FILE", help="rewrite the gallery section of FILE (docs/panel.md)")
     p.set_defaults(func=cmd_screenshots)
 

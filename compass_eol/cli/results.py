@@ -12,7 +12,7 @@ from compass_eol.common.errors import BadInputError
 from compass_eol.common.fileio import summary_stream
 from compass_eol.results.record import FINAL, Mode, run_kind
 
-from .common import integer, output
+from .common import folder, integer, output
 
 #: --limit: the newest runs listed at most (a line's store holds millions).
 MAX_LIST = 10 ** 8
@@ -43,7 +43,7 @@ def add_parser(sub) -> None:
                                      "OpenHTF-style JSON test record per run")
     to = s.add_mutually_exclusive_group(required=True)
     to.add_argument("--csv", type=output)
-    to.add_argument("--openhtf", type=Path, metavar="DIR", help="one OpenHTF-style JSON record per run, RUN_ID.json")
+    to.add_argument("--openhtf", type=folder, metavar="DIR", help="one OpenHTF-style JSON record per run, RUN_ID.json")
     to.add_argument("--junit", type=output, metavar="FILE", help="a JUnit XML report (one testsuite per station, "
                     "one testcase per run); - for stdout")
     _window(s)

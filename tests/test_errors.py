@@ -246,6 +246,19 @@ def test_an_openhtf_export_to_stdout_is_refused_never_a_folder_named_dash(study_
     assert not (tmp_path / "-").exists()
 
 
+@pytest.mark.parametrize("argv, words", [
+    (["fit", "/proc/self/mem", "--method", "ellipsoid", "-o", "p.json"],
+     "/proc/self/mem: cannot read: input/output error"),
+    (["doctor", "--station", STATION, "--log-file", "/proc/x/y"],
+     "--log-file /proc/x/y: cannot write the log file: no such folder"),
+])
+def test_a_file_that_cannot_be_read_or_a_log_that_cannot_be_written_says_why_in_words(tmp_path, capsys, monkeypatch,
+                                                                                      argv, words):
+    monkeypatch.chdir(tmp_path)
+    code, err = _main(capsys, *argv)
+    assert code == 2 and err == f"compass-eol: error: {words}\n", err
+
+
 def test_a_short_row_of_a_gauge_csv_is_an_empty_value_never_none(tmp_path, capsys):
     (tmp_path / "short.csv").write_text("part,group,value\nA,g,1\nA,g,2\nB,g\n")
     code, err = _main(capsys, "results", "grr", "--crossed", "--csv", tmp_path / "short.csv")

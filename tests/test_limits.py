@@ -320,7 +320,7 @@ def _unwritable_folder(tmp_path: Path) -> Path:
     ("directory", "is a directory, not a log file"),
     ("full", "/dev/full: is a device, FIFO or socket, not a log file"),
     ("fifo", "is a device, FIFO or socket, not a log file"),
-    ("read-only", "cannot write the log file: Permission denied"),
+    ("read-only", "cannot write the log file: permission denied"),
 ])
 @pytest.mark.sim
 def test_a_log_file_that_cannot_be_one_is_one_line_at_start(tmp_path, kind, why):
@@ -350,6 +350,6 @@ def test_a_log_file_that_fails_once_open_says_so_once_not_per_record(tmp_path):
     p = subprocess.run([sys.executable, "-c", code, str(log)], capture_output=True, text=True, timeout=120,
                        cwd=ROOT, preexec_fn=small_files)
     assert p.returncode == 0 and p.stdout == "done\n", p.stderr
-    assert p.stderr.splitlines() == [f"compass-eol: error: log file {log}: cannot write (File too large); nothing "
+    assert p.stderr.splitlines() == [f"compass-eol: error: log file {log}: cannot write (file too large); nothing "
                                      "more is logged to it"], p.stderr
     assert 0 < log.stat().st_size <= 4096

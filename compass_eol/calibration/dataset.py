@@ -16,6 +16,7 @@ import numpy as np
 from .errors import DatasetError, FieldError
 from .field import LocalField
 from compass_eol.common.fileio import InputError, atomic_write_text, csv_error, input_file, is_stdio, read_json
+from compass_eol.common.errors import in_words
 
 COLUMNS = ("t", "pose", "segment", "ref_heading", "ref_pitch", "ref_roll",
            "mag_x", "mag_y", "mag_z", "acc_x", "acc_y", "acc_z")
@@ -172,7 +173,9 @@ def _read_dataset(path: Path, real: Path, sidecar: bool) -> Dataset:
     try:
         with real.open(encoding="utf-8", newline="") as f:
             col = _read_rows(path, f, real.stat().st_size)
-    except (OSError, UnicodeDecodeError, csv.Error) as e:
+    except OSError as e:                # /proc/self/mem: EIO, in words (never "[Errno 5] ...")
+        raise DatasetError(f"{path}: cannot read: {in_words(e, reading=True)}") from e
+    except (UnicodeDecodeError, csv.Error) as e:
         raise DatasetError(f"{path}: cannot read: {e}") from e
     lines = col["line"]
     t = col["t"]

@@ -25,7 +25,7 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
-from .errors import InputError, WriteError  # noqa: F401  (InputError: every reader imports it from here)
+from .errors import InputError, WriteError, in_words  # noqa: F401  (InputError: every reader imports it from here)
 
 STDIO = "-"
 
@@ -94,7 +94,7 @@ def check_output(path: str | os.PathLike, what: str = "file") -> Path:
     except FileNotFoundError:
         return path
     except OSError as e:
-        raise InputError(f"{path}: cannot write {_a(what)} there: {e.strerror or e}") from None
+        raise InputError(f"{path}: cannot write {_a(what)} there: {in_words(e)}") from None
     _regular(path, st, what)
     return path
 
@@ -138,7 +138,7 @@ def check_readable(path: str | os.PathLike, limit_bytes: int, what: str = "file"
     except FileNotFoundError:
         raise InputError(f"{path}: no such {what}") from None
     except OSError as e:
-        raise InputError(f"{path}: cannot read: {e.strerror or e}") from None
+        raise InputError(f"{path}: cannot read: {in_words(e, reading=True)}") from None
     _regular(path, st, what)
     if st.st_size > limit_bytes:
         raise InputError(f"{path}: {st.st_size} bytes, more than the {what} may hold ({limit_bytes} bytes)")
@@ -152,7 +152,7 @@ def read_bytes(path: str | os.PathLike, limit_bytes: int, what: str = "file", re
         try:
             return p.read_bytes()
         except OSError as e:
-            raise InputError(f"{_name(path)}: cannot read: {e.strerror or e}") from None
+            raise InputError(f"{_name(path)}: cannot read: {in_words(e, reading=True)}") from None
 
 
 def read_text(path: str | os.PathLike, limit_bytes: int, what: str = "file", regular: bool = False) -> str:
@@ -203,7 +203,7 @@ def csv_rows(path: str | os.PathLike, limit_bytes: int, what: str = "CSV file") 
         except csv.Error as e:
             raise csv_error(path, reader.reader.line_num, e) from None     # the line being read
         except OSError as e:
-            raise InputError(f"{_name(path)}: cannot read: {e.strerror or e}") from None
+            raise InputError(f"{_name(path)}: cannot read: {in_words(e, reading=True)}") from None
 
 
 def _utf8_lines(path, f) -> Iterator[str]:

@@ -12,6 +12,7 @@ import tomllib
 from pathlib import Path
 
 from compass_eol.common.fileio import InputError, check_readable
+from compass_eol.common.errors import in_words
 
 
 #: A station config, recipe or drive profile is a few kB; one far larger is not one.
@@ -27,7 +28,7 @@ def read_toml(path: str | Path, what: str, error: type[Exception]) -> tuple[dict
     except InputError as e:
         raise error(str(e)) from None
     except OSError as e:
-        raise error(f"{path}: cannot read the {what}: {e.strerror or e}") from None
+        raise error(f"{path}: cannot read the {what}: {in_words(e, reading=True)}") from None
     try:
         return tomllib.loads(raw.decode("utf-8")), raw
     except UnicodeDecodeError as e:

@@ -17,6 +17,7 @@ import sys
 from pathlib import Path
 
 from compass_eol.common.fileio import InputError, check_output
+from compass_eol.common.errors import in_words
 
 LEVELS = ("debug", "info", "warning", "error")
 #: A log file is rotated at this size, keeping this many old ones (docs/deploy.md).
@@ -81,7 +82,7 @@ class LogFile(logging.handlers.RotatingFileHandler):
         self.failed = True
         try:
             sys.stderr.write(f"compass-eol: error: log file {self.baseFilename}: cannot write "
-                             f"({e.strerror or e}); nothing more is logged to it\n")
+                             f"({in_words(e)}); nothing more is logged to it\n")
         except (OSError, ValueError):
             pass
 
@@ -95,7 +96,7 @@ def open_log_file(path: Path) -> LogFile:
         real.parent.mkdir(parents=True, exist_ok=True)
         return LogFile(real)
     except OSError as e:
-        raise InputError(f"{path}: cannot write the log file: {e.strerror or e}") from None
+        raise InputError(f"{path}: cannot write the log file: {in_words(e)}") from None
 
 
 def setup(level: str | None, log_file: Path | None) -> None:

@@ -259,6 +259,36 @@ def test_a_file_that_cannot_be_read_or_a_log_that_cannot_be_written_says_why_in_
     assert code == 2 and err == f"compass-eol: error: {words}\n", err
 
 
+@pytest.mark.sim
+@pytest.mark.parametrize("signame", ["SIGHUP", "SIGTERM"])
+def test_sim_stopped_by_a_closed_terminal_cleans_up_as_ctrl_c_does(tmp_path, signame):
+    """Its endpoints file and its folder of serial ports removed (the folder in a TMPDIR of its own)."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+    tmp, ep = tmp_path / "tmp", tmp_path / "ep.json"
+    tmp.mkdir()
+    p = subprocess.Popen([sys.executable, "-m", "compass_eol", "sim", "--station", str(STATION), "--endpoints",
+                          str(ep)], cwd=tmp_path, env={**os.environ, "TMPDIR": str(tmp)},
+                         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 60
+        while not ep.exists():
+            assert p.poll() is None and time.monotonic() < deadline, p.stderr.read()
+            time.sleep(0.05)
+        assert list(tmp.iterdir()), "the simulator's folder is in TMPDIR"
+        p.send_signal(getattr(signal, signame))
+        _, err = p.communicate(timeout=30)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    assert p.returncode == 0, (p.returncode, err)
+    assert not ep.exists() and list(tmp.iterdir()) == [], list(tmp.iterdir())
+
+
 def test_a_short_row_of_a_gauge_csv_is_an_empty_value_never_none(tmp_path, capsys):
     (tmp_path / "short.csv").write_text("part,group,value\nA,g,1\nA,g,2\nB,g\n")
     code, err = _main(capsys, "results", "grr", "--crossed", "--csv", tmp_path / "short.csv")

@@ -15,6 +15,7 @@ def cmd_sim(args) -> int:
     import time
 
     from compass_eol.common.fileio import InputError, check_output, remove_written
+    from compass_eol.common.stop import SIGNALS
     from compass_eol.fixture.errors import DeviceIOError
     from compass_eol.sim.fixture import SimulatedFixture
 
@@ -26,7 +27,9 @@ def cmd_sim(args) -> int:
         raise UsageError(f"--endpoints {e}") from None
     st, sim = _sim_config(args)
     fx = SimulatedFixture(st.fixture, sim)
-    signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
+    for s in SIGNALS:                   # SIGTERM and SIGHUP (the terminal closed) stop it as Ctrl-C does: cleaned up
+        if s != signal.SIGINT:
+            signal.signal(s, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
     ep = fx.start()
     written = None
     try:

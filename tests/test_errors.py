@@ -155,6 +155,12 @@ def _small_dataset(tmp_path, capsys):
     (["export", "--junit", "{store}"], "--junit {store} is the store this command reads"),
     (["summary", "-o", "{store}"], "-o {store} is the store this command reads"),
     (["linearity", "-o", "{store}"], "-o {store} is the store this command reads"),
+    # its side files are the store: a report over its write-ahead log loses the runs not yet checkpointed
+    (["report", "U001", "-o", "{store}-wal"], "-o {store}-wal is the SQLite -wal file of the store this command "
+     "reads (--store {store})"),
+    (["report", "U001", "-o", "r.html", "--json", "{store}-shm"], "--json {store}-shm is the SQLite -shm file of"),
+    (["summary", "-o", "{store}-journal"], "-o {store}-journal is the SQLite -journal file of the store"),
+    (["export", "--csv", "./{store}-wal"], "--csv {store}-wal is the SQLite -wal file of the store"),
 ])
 def test_an_output_that_is_the_store_read_or_another_output_is_refused_before_anything_is_written(
         study_store, tmp_path, capsys, monkeypatch, argv, words):

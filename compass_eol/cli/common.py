@@ -121,17 +121,41 @@ def _same_file(a, b) -> bool:
         return Path(a).resolve() == Path(b).resolve()
 
 
+#: The files SQLite keeps beside a database (its write-ahead log, its shared memory, its rollback journal):
+#: part of the store, committed runs among them until a checkpoint.
+SQLITE_SIDE_FILES = ("-wal", "-shm", "-journal")
+
+
+def _side_file(out, src) -> str | None:
+    """The SQLite side file of ``src`` (``-wal``, ...) that ``out`` is, named as given or where a link leads
+    (SQLite opens the side files beside the database the link names); None if it is none of them."""
+    if is_stdio(out) or is_stdio(src):
+        return None
+    for suffix in SQLITE_SIDE_FILES:
+        for base in {os.fspath(src), os.path.realpath(src)}:
+            if _same_file(out, base + suffix):
+                return suffix
+    return None
+
+
 def apart(outputs, inputs=()) -> None:
     """Refuse, before anything is written, an output that is one of the command's inputs or another of its
     outputs: writing it would replace what the command reads (a store, a dataset) or what it wrote first.
     ``outputs``: (flag, path) pairs; ``inputs``: (flag or None, path, what it is) triples, as in "the store
-    this command reads". A None path is a flag not given. UsageError naming both, exit 2."""
+    this command reads". A None path is a flag not given. An input's SQLite side files (``-wal``, ``-shm``,
+    ``-journal``) are that input. UsageError naming both, exit 2."""
     outs = [(f, p) for f, p in outputs if p is not None]
     for flag, out in outs:
         for src_flag, src, what in inputs:
-            if src is not None and _same_file(out, src):
-                named = f" ({src_flag} {src})" if src_flag else f" ({src})" if str(src) != str(out) else ""
+            if src is None:
+                continue
+            named = f" ({src_flag} {src})" if src_flag else f" ({src})" if str(src) != str(out) else ""
+            if _same_file(out, src):
                 raise UsageError(f"{flag} {out} is {what}{named}: give another file to write")
+            side = _side_file(out, src)
+            if side:
+                raise UsageError(f"{flag} {out} is the SQLite {side} file of {what}{named}, part of it: give "
+                                 "another file to write")
     for i, (flag, out) in enumerate(outs):
         for other_flag, other in outs[i + 1:]:
             if _same_file(out, other):

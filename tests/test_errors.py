@@ -265,6 +265,40 @@ def test_a_file_that_cannot_be_read_or_a_log_that_cannot_be_written_says_why_in_
     assert code == 2 and err == f"compass-eol: error: {words}\n", err
 
 
+@pytest.mark.parametrize("argv, words", [
+    (["doctor", "--station", "sim", "--log-file", "r.sqlite"], "--log-file r.sqlite: a .sqlite file is the "
+     "package's data, never a log"),
+    (["doctor", "--station", "sim", "--log-file", "runs.db"], "--log-file runs.db: an SQLite database (a store)"),
+    (["run", "--station", "st.toml", "--recipe", "q.toml", "--log-file", "q.toml"], "--log-file q.toml: a .toml "
+     "file"),
+    (["run", "--station", "st.toml", "--recipe", "qr", "--log-file", "./qr"], "--log-file qr is a file this "
+     "command uses (--recipe qr)"),
+    (["doctor", "--station", "st.toml", "--log-file", "st.log"], "--log-file st.log is a file this command uses "
+     "(--station st.toml)"),                                            # a link to the config
+    (["panel", "--station", "st.toml", "--recipe", "q.toml", "--endpoints", "ep", "--log-file", "ep"],
+     "--log-file ep is a file this command uses (--endpoints ep)"),
+    (["sim", "--station", "st.toml", "--log-file", "x.json"], "--log-file x.json: a .json file"),
+])
+def test_a_log_file_onto_a_file_of_the_command_or_the_packages_data_is_refused(study_store, tmp_path, capsys,
+                                                                                 clean_logging, monkeypatch, argv,
+                                                                                 words):
+    """Its lines appended, and its rotation at 10 MB, would corrupt a store, a recipe, a station config."""
+    import shutil
+    for name in ("run", "doctor", "panel", "sim"):          # refused or not, nothing of the command runs
+        monkeypatch.setattr(f"compass_eol.cli.{name}.cmd_{name}", lambda args: 0)
+    monkeypatch.chdir(tmp_path)
+    shutil.copy(study_store, tmp_path / "runs.db")
+    shutil.copy(STATION, tmp_path / "st.toml")
+    (tmp_path / "st.log").symlink_to(tmp_path / "st.toml")
+    for name in ("q.toml", "qr"):
+        shutil.copy(QUICK, tmp_path / name)
+    (tmp_path / "ep").write_text("{}")
+    before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
+    code, err = _main(capsys, *argv)
+    assert code == 2 and len(err.splitlines()) == 1 and words in err, err
+    assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before
+
+
 @pytest.mark.sim
 @pytest.mark.parametrize("signame", ["SIGHUP", "SIGTERM"])
 def test_sim_stopped_by_a_closed_terminal_cleans_up_as_ctrl_c_does(tmp_path, signame):

@@ -147,11 +147,60 @@ def _internal_error(e: BaseException, args) -> int:
     return EXIT_BUG
 
 
+#: Names of the package's own data (configs, recipes, stores, datasets, results, reports): never a log,
+#: which is appended to and rotated (replaced) at 10 MB.
+NOT_A_LOG = (".toml", ".sqlite", ".sqlite-wal", ".sqlite-shm", ".csv", ".json", ".html")
+SQLITE_MAGIC = b"SQLite format 3\0"
+#: Arguments named by a shipped name as well as a path, and the package that ships them (common/shipped.py).
+SHIPPED = {"station": "compass_eol.stations", "recipe": "compass_eol.recipes"}
+
+
+def _log_file_apart(args) -> None:
+    """A --log-file that is one of the command's files (its --station, --recipe, --endpoints, store, ...) or
+    the package's data (a name NOT_A_LOG ends in, an SQLite database) is refused: its lines appended, and
+    its rotation, would corrupt it. UsageError naming --log-file, before anything is written."""
+    import stat
+
+    from compass_eol.common.shipped import resolve
+
+    from .common import apart
+    log = args.log_file
+    if log is None:
+        return
+    name = os.fspath(log)
+    suffix = next((s for s in NOT_A_LOG if name.lower().endswith(s)), None)
+    if suffix:
+        raise UsageError(f"--log-file {log}: a {suffix} file is the package's data, never a log (appended to, "
+                         "then replaced when rotated): give a file of its own (station.log)")
+    head = b""
+    with contextlib.suppress(OSError):
+        if stat.S_ISREG(os.stat(log).st_mode):          # never opened otherwise: a FIFO would wait
+            with open(log, "rb") as f:
+                head = f.read(len(SQLITE_MAGIC))
+    if head == SQLITE_MAGIC:
+        raise UsageError(f"--log-file {log}: an SQLite database (a store), never a log: give a file of its own "
+                         "(station.log)")
+    used = []
+    for dest, value in vars(args).items():
+        if dest == "log_file":
+            continue
+        for v in value if isinstance(value, (list, tuple)) else (value,):
+            if isinstance(v, str) and dest in SHIPPED:
+                v = resolve(v, SHIPPED[dest])           # --station sim: the shipped file the command reads
+            elif isinstance(v, str) and not (v.strip() and os.path.lexists(v)):
+                continue                                # a serial, an operator, a bind address: no file
+            if isinstance(v, (str, os.PathLike)):
+                used.append((f"--{dest.replace('_', '-')}", v, "a file this command uses"))
+    apart([("--log-file", log)], used)
+
+
 def _log_setup(args) -> None:
     """The log as asked; a --log-file that cannot be one (a directory, a device, a folder that cannot be
-    written) is one line naming the flag, exit 2, before the command starts."""
+    written, a file of the command or of the package's data) is one line naming the flag, exit 2, before
+    the command starts."""
     from compass_eol.common.fileio import InputError
     from compass_eol.operations.logs import setup
+    _log_file_apart(args)
     try:
         setup(args.log_level, args.log_file)
     except InputError as e:

@@ -299,6 +299,31 @@ def test_a_log_file_onto_a_file_of_the_command_or_the_packages_data_is_refused(s
     assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before
 
 
+@pytest.mark.parametrize("argv, words", [
+    (["sim", "--station", "st.toml", "--endpoints", "st.toml"], "--endpoints st.toml is the station config this "
+     "command reads (--station st.toml)"),                              # written, then removed at the end
+    (["sim", "--station", "st.toml", "--endpoints", "./st.toml"], "--endpoints st.toml is the station config"),
+    (["panel", "--station", "st.toml", "--recipe", "q.toml", "--url-file", "q.toml"], "--url-file q.toml is the "
+     "recipe this command reads (--recipe q.toml)"),
+    (["panel", "--station", "st.toml", "--recipe", "q.toml", "--url-file", "st.toml"], "--url-file st.toml is the "
+     "station config this command reads (--station st.toml)"),
+])
+def test_sim_and_panel_never_write_over_their_station_config_or_recipe(tmp_path, capsys, monkeypatch, argv, words):
+    import shutil
+
+    def started(*a, **kw):              # past the check: nothing starts, nothing serves
+        raise RuntimeError("started")
+    monkeypatch.setattr("compass_eol.sim.fixture.SimulatedFixture", started)
+    monkeypatch.setattr("compass_eol.panel.down.read_pin", started)
+    monkeypatch.chdir(tmp_path)
+    shutil.copy(STATION, tmp_path / "st.toml")
+    shutil.copy(QUICK, tmp_path / "q.toml")
+    before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
+    code, err = _main(capsys, *argv)
+    assert code == 2 and len(err.splitlines()) == 1 and words in err, err
+    assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before
+
+
 @pytest.mark.sim
 @pytest.mark.parametrize("signame", ["SIGHUP", "SIGTERM"])
 def test_sim_stopped_by_a_closed_terminal_cleans_up_as_ctrl_c_does(tmp_path, signame):

@@ -72,8 +72,11 @@ def cmd_panel(args) -> int:
     cfg = load_station(args.station)
     tls = tls_files(cfg)
     config_token(cfg)               # a token or PIN file that cannot be one: one line before anything starts
+    from compass_eol.common.shipped import resolve
     apart([("--url-file", args.url_file), ("--log-file", args.log_file)],
-          [("--endpoints", args.endpoints, "the endpoints file this command reads")])
+          [("--endpoints", args.endpoints, "the endpoints file this command reads"),
+           ("--station", resolve(args.station, "compass_eol.stations"), "the station config this command reads"),
+           ("--recipe", resolve(args.recipe, "compass_eol.recipes"), "the recipe this command reads")])
     read_pin(cfg)
     with open_station(cfg, args.recipe, endpoints=args.endpoints, data_dir=args.data_dir,
                       sim=sim_options(args)) as opened:

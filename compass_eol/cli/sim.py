@@ -20,7 +20,9 @@ def cmd_sim(args) -> int:
     from compass_eol.sim.fixture import SimulatedFixture
 
     sim_options(args)                   # the flags' ranges, before anything starts
-    apart([("--endpoints", args.endpoints), ("--log-file", args.log_file)])
+    from compass_eol.common.shipped import resolve
+    apart([("--endpoints", args.endpoints), ("--log-file", args.log_file)],
+          [("--station", resolve(args.station, "compass_eol.stations"), "the station config this command reads")])
     try:
         check_output(args.endpoints, "endpoints file")     # never a device, FIFO or folder: it is replaced
     except InputError as e:

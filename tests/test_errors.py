@@ -361,6 +361,13 @@ def test_a_short_row_of_a_gauge_csv_is_an_empty_value_never_none(tmp_path, capsy
     assert "None" not in err
 
 
+def test_two_outputs_of_one_command_that_are_both_stdout_are_refused(study_store, capsys):
+    code = entry.main(["results", "--store", str(study_store), "report", "U001", "-o", "-", "--json", "-"])
+    out, err = capsys.readouterr()
+    assert code == 2 and out == "" and err == ("compass-eol: error: -o - and --json - are both stdout, one stream: "
+                                               "give one of them a file\n"), (out, err)
+
+
 def test_two_outputs_of_one_command_may_both_be_dev_null(study_store, capsys):
     code, err = _main(capsys, "results", "--store", study_store, "report", "U001", "-o", "/dev/null",
                       "--json", "/dev/null")

@@ -143,7 +143,8 @@ def apart(outputs, inputs=()) -> None:
     outputs: writing it would replace what the command reads (a store, a dataset) or what it wrote first.
     ``outputs``: (flag, path) pairs; ``inputs``: (flag or None, path, what it is) triples, as in "the store
     this command reads". A None path is a flag not given. An input's SQLite side files (``-wal``, ``-shm``,
-    ``-journal``) are that input. UsageError naming both, exit 2."""
+    ``-journal``) are that input; two outputs that are both ``-`` are one stream, stdout. UsageError naming
+    both, exit 2."""
     outs = [(f, p) for f, p in outputs if p is not None]
     for flag, out in outs:
         for src_flag, src, what in inputs:
@@ -158,6 +159,8 @@ def apart(outputs, inputs=()) -> None:
                                  "another file to write")
     for i, (flag, out) in enumerate(outs):
         for other_flag, other in outs[i + 1:]:
+            if is_stdio(out) and is_stdio(other):       # one stream: the two results would run together
+                raise UsageError(f"{flag} - and {other_flag} - are both stdout, one stream: give one of them a file")
             if _same_file(out, other):
                 raise UsageError(f"{flag} {out} and {other_flag} {other} are one file: give each its own")
 

@@ -361,6 +361,17 @@ def test_a_short_row_of_a_gauge_csv_is_an_empty_value_never_none(tmp_path, capsy
     assert "None" not in err
 
 
+@pytest.mark.parametrize("argv", [["fit", "-", "--method", "ellipsoid", "-o", "x.json", "--field-intensity", "50.94",
+                                   "--field-inclination", "65.99"], ["evaluate", "-", "--params", "p.json"]])
+def test_a_closed_stdin_named_as_the_dataset_is_one_line_exit_2(tmp_path, capsys, monkeypatch, argv):
+    """`<&-`: Python's sys.stdin is None (it was an internal error: 'NoneType' has no attribute 'buffer')."""
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr("sys.stdin", None)
+    code, err = _main(capsys, *argv)
+    assert code == 2 and err == "compass-eol: error: -: stdin is closed\n", err
+    assert not (tmp_path / "x.json").exists()
+
+
 def test_two_outputs_of_one_command_that_are_both_stdout_are_refused(study_store, capsys):
     code = entry.main(["results", "--store", str(study_store), "report", "U001", "-o", "-", "--json", "-"])
     out, err = capsys.readouterr()

@@ -239,7 +239,7 @@ def input_file(path: str | os.PathLike, limit_bytes: int, what: str = "file", re
         if st is None or not stat.S_ISFIFO(st.st_mode):
             yield check_readable(path, limit_bytes, what)
             return
-    src = sys.stdin.buffer if is_stdio(path) else _open_fifo(path)
+    src = _stdin() if is_stdio(path) else _open_fifo(path)
     with tempfile.NamedTemporaryFile(prefix="compass-eol-input-", suffix=Path(str(path)).suffix or ".tmp") as tmp:
         try:
             copied = _copy_bounded(src, tmp, limit_bytes)
@@ -250,6 +250,14 @@ def input_file(path: str | os.PathLike, limit_bytes: int, what: str = "file", re
             raise InputError(f"{_name(path)}: more than the {what} may hold ({limit_bytes} bytes)")
         tmp.flush()
         yield Path(tmp.name)
+
+
+def _stdin():
+    """stdin's bytes; InputError when it is closed (``<&-``: Python's sys.stdin is then None)."""
+    src = getattr(sys.stdin, "buffer", None)
+    if src is None or src.closed:
+        raise InputError(f"{STDIO}: stdin is closed")
+    return src
 
 
 #: Seconds a FIFO is given to find its writer: a program that opens it later than that is not waited for.

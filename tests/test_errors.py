@@ -395,6 +395,24 @@ def test_characterise_without_the_golden_unit_is_refused_once_naming_its_flag(tm
     assert not (tmp_path / "d").exists()
 
 
+@pytest.mark.parametrize("argv", [["simulate", "-o", "/dev/stdout", *SMALL],
+                                  ["results", "--store", "{store}", "report", "U001", "-o", "/dev/stdout"]])
+def test_an_output_named_dev_stdout_onto_a_closed_pipe_is_quiet_as_dash_is(study_store, tmp_path, argv):
+    """`-o /dev/stdout | head -1`: the reader has what it wanted; exit 0, nothing said (was 'cannot write:
+    broken pipe', exit 2)."""
+    import os
+    import subprocess
+    import sys
+    r, w = os.pipe()
+    os.close(r)                         # the reader gone before the first write: EPIPE, every time
+    try:
+        p = subprocess.run([sys.executable, "-m", "compass_eol", *[a.format(store=study_store) for a in argv]],
+                           stdout=w, stderr=subprocess.PIPE, text=True, cwd=tmp_path, timeout=120)
+    finally:
+        os.close(w)
+    assert p.returncode == 0 and p.stderr == "", p.stderr
+
+
 @pytest.mark.parametrize("argv", [["--version"], ["--help"], ["fit", "--help"], ["simulate", "-o", "-"]])
 def test_results_that_stdout_cannot_take_are_one_line_exit_2(tmp_path, argv):
     """`> /dev/full`: as `-o /dev/full` is, stdout named and why in words; no traceback, no errno, and

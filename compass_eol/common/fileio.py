@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import errno
 import os
 import stat
 import sys
@@ -38,7 +39,8 @@ def atomic_write_text(path: str | os.PathLike, text: str, mode: int = 0o644) -> 
     """Write ``text`` to ``path`` (see the module's rules); on any failure ``path`` is untouched. ``mode``
     0o600 for a secret: the file never exists with wider permissions, not even for a moment. Returns the
     regular file written (for ``remove_written``), None for stdout, a device or a FIFO. A write that fails
-    is a WriteError naming ``path`` (an OSError with the cause's errno: a full disk is still ENOSPC)."""
+    is a WriteError naming ``path`` (an OSError with the cause's errno: a full disk is still ENOSPC); one onto
+    a pipe whose reader has gone (EPIPE: ``-o /dev/stdout | head``) is a BrokenPipeError, quiet as for ``-``."""
     if is_stdio(path):
         sys.stdout.write(text)
         sys.stdout.flush()
@@ -49,6 +51,8 @@ def atomic_write_text(path: str | os.PathLike, text: str, mode: int = 0o644) -> 
     except OSError as e:
         if isinstance(e, WriteError):
             raise
+        if e.errno == errno.EPIPE:      # -o /dev/stdout | head: the reader has what it wanted, as with -o -
+            raise BrokenPipeError(e.errno, e.strerror) from None
         # the path the user named and the reason in words: never the temporary file's name, never errno's
         raise WriteError(named, e) from e
 

@@ -413,6 +413,16 @@ def test_an_output_named_dev_stdout_onto_a_closed_pipe_is_quiet_as_dash_is(study
     assert p.returncode == 0 and p.stderr == "", p.stderr
 
 
+@pytest.mark.sim
+def test_the_wrong_unit_refused_by_run_is_said_on_stderr(tmp_path, capsys):
+    code = entry.main([str(a) for a in ("run", "--station", STATION, "--recipe", QUICK, "--serial", "WRONG-SN",
+                                        "--time-scale", "20", "--data-dir", tmp_path / "d")])
+    out, err = capsys.readouterr()
+    assert code == 2 and "wrong unit" not in out, out
+    assert "compass-eol: wrong unit: compass on " in err and "the operator entered 'WRONG-SN'; nothing stored" in err
+    assert not (tmp_path / "d" / "WRONG-SN").exists() and not (tmp_path / "d" / "SIM000001").exists()
+
+
 @pytest.mark.parametrize("argv", [["--version"], ["--help"], ["fit", "--help"], ["simulate", "-o", "-"]])
 def test_results_that_stdout_cannot_take_are_one_line_exit_2(tmp_path, argv):
     """`> /dev/full`: as `-o /dev/full` is, stdout named and why in words; no traceback, no errno, and

@@ -301,9 +301,9 @@ def test_a_golden_unit_is_a_master_refused_in_production_and_characterised_witho
     firmware = sim.slots[0].firmware
     held = firmware.active
     assert _run(station, ep, data, QUICK) == 2                  # read from the unit: the wrong unit, nothing stored
-    out = capsys.readouterr().out
-    assert "wrong unit: compass on " in out and "the unit reports serial SIM000001 is a golden unit" in out
-    assert "nothing stored" in out
+    err = capsys.readouterr().err                               # a diagnostic: stderr
+    assert "wrong unit: compass on " in err and "the unit reports serial SIM000001 is a golden unit" in err
+    assert "nothing stored" in err
     assert not (data / "SIM000001").exists()
     assert _run(station, ep, data, QUICK, "--golden", "--serial", "SIM000001") == 2     # nothing to check against
     assert "has no baseline yet" in capsys.readouterr().err

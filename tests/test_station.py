@@ -189,7 +189,7 @@ def test_loop_runs_unit_after_unit_and_asks_again_for_a_wrong_serial(tmp_path):
                        input="../evil\nWRONG-SN\nSIM000001\n\n\nq\n",
                        capture_output=True, text=True, timeout=600, cwd=ROOT)
     assert "serial entered '../evil'" in r.stdout and "scan again" in r.stdout
-    assert "wrong unit:" in r.stdout and "operator entered 'WRONG-SN'" in r.stdout and "nothing stored" in r.stdout
+    assert "wrong unit:" in r.stderr and "operator entered 'WRONG-SN'" in r.stderr and "nothing stored" in r.stderr
     assert r.stdout.count("SIM000001: PASS") == 3, r.stdout + r.stderr
     # the mistyped serial is in the tally and the exit status, as a multi-slot cycle's wrong unit is (one tally)
     assert "4 unit(s): PASS 3, FAIL 0, WRONG UNIT 1, ABORTED 0, ERROR 0" in r.stdout and r.returncode == 2

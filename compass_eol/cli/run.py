@@ -269,7 +269,7 @@ def _cycle(opts: RunOptions, prod, request, tally: Counter, kept: list, stop) ->
     for u in outcomes:
         if u.result is None:
             print(f"{f'slot {u.slot}: ' if multi else 'compass-eol: '}wrong unit: {u.wrong_unit}; nothing stored",
-                  flush=True)
+                  file=sys.stderr, flush=True)         # a diagnostic: stdout has the verdicts
             tally[Unfiled.WRONG_UNIT] += 1
             continue
         _print_verdict(u.result, opts, prod.cfg)

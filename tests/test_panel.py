@@ -29,6 +29,8 @@ from compass_eol.panel.harness import ApiClient, PanelThread
 
 from .helpers import SteppedClock, own_ipv4, wait_until
 
+pytestmark = pytest.mark.sim
+
 ROOT = Path(__file__).resolve().parents[1]
 STATION = ROOT / "compass_eol" / "stations" / "sim.toml"
 QUICK = ROOT / "compass_eol" / "recipes" / "quick.toml"

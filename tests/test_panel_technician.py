@@ -21,6 +21,8 @@ from compass_eol.stations.attention import Attention, Need
 
 from .helpers import SteppedClock, el, wait_until
 
+pytestmark = pytest.mark.sim
+
 ROOT = Path(__file__).resolve().parents[1]
 STATION = ROOT / "compass_eol" / "stations" / "sim.toml"
 QUICK = ROOT / "compass_eol" / "recipes" / "quick.toml"

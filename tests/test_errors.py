@@ -433,3 +433,16 @@ def test_results_that_stdout_cannot_take_are_one_line_exit_2(tmp_path, argv):
         p = subprocess.run([sys.executable, "-m", "compass_eol", *argv], stdout=full, stderr=subprocess.PIPE,
                            text=True, cwd=tmp_path, timeout=120)
     assert p.returncode == 2 and p.stderr == "compass-eol: error: stdout: cannot write: disk full\n", p.stderr
+
+
+@pytest.mark.sim
+def test_run_loop_with_stdin_closed_ends_as_at_the_end_of_input(tmp_path):
+    """`run --loop <&-` (a service started with no stdin at all): no serial can come, so the loop ends with
+    no unit, exit 0, as at the end of a pipe; never an internal error on a lost sys.stdin."""
+    import subprocess
+    import sys
+    p = subprocess.run([sys.executable, "-m", "compass_eol", "run", "--station", str(STATION), "--recipe",
+                        str(QUICK), "--loop", "--data-dir", str(tmp_path / "d")], stdin=subprocess.DEVNULL,
+                       capture_output=True, text=True, cwd=tmp_path, timeout=300,
+                       preexec_fn=lambda: __import__("os").close(0))
+    assert p.returncode == 0 and "0 unit(s)" in p.stdout and "internal error" not in p.stderr, p.stderr

@@ -297,6 +297,8 @@ def _ask_units(cfg, stop) -> dict[int, str | None] | None:
                if cfg.fixture.multi else PROMPT)
         while True:
             try:
+                if sys.stdin is None:       # `<&-`: no input at all is its end, as at a closed pipe
+                    raise EOFError
                 with stop.prompt():
                     text = input(ask).strip()
             except EOFError:
@@ -323,7 +325,7 @@ def _confirm_prompts(recipe, wait: bool, stop) -> None:
     """The recipe's operator steps before motion: confirmed with Enter at a terminal, printed otherwise
     (and by the demo, whose simulated fixture needs no hands). End of input at a step is a stop: the
     unit is not run."""
-    interactive = wait and sys.stdin.isatty()
+    interactive = wait and sys.stdin is not None and sys.stdin.isatty()       # `<&-`: printed, as to a pipe
     for i, p in enumerate(recipe.prompts):
         line = f"step {i + 1} of {len(recipe.prompts)}: {p.text}"
         if not interactive:

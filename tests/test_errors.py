@@ -446,3 +446,13 @@ def test_run_loop_with_stdin_closed_ends_as_at_the_end_of_input(tmp_path):
                        capture_output=True, text=True, cwd=tmp_path, timeout=300,
                        preexec_fn=lambda: __import__("os").close(0))
     assert p.returncode == 0 and "0 unit(s)" in p.stdout and "internal error" not in p.stderr, p.stderr
+
+
+@pytest.mark.parametrize("url", ["postgresql://root@127.0.0.1:99999/test", "postgresql://root@127.0.0.1:abc/test",
+                                 "postgresql://root:sekret@127.0.0.1:-5/test", "postgresql://[::1/x"])
+def test_a_line_store_url_with_no_usable_port_is_bad_input_never_echoed(capsys, url):
+    """A port that is none is the engineer's typing (exit 2), not a line database that is down (exit 3);
+    the URL is not echoed, a password may be in it."""
+    code, err = _main(capsys, "results", "--store", url, "list")
+    assert code == 2 and "not a usable line store URL" in err and "sekret" not in err, err
+    assert len(err.splitlines()) == 1, err

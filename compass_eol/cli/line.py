@@ -86,7 +86,8 @@ def serve(url: str, host: str, port: int, token: str | None, shifts, hours: int,
     from compass_eol.panel.dashboard import LineBoard
     from compass_eol.panel.lineapp import create_line_app
     from compass_eol.panel.server import PanelServer, bind_socket
-    from compass_eol.results.store import PostgresStore
+    from compass_eol.results.store import PostgresStore, check_url
+    check_url(url)                      # a port that is none is bad input, not a line database that is down
     PostgresStore(url).close()          # reachable, and its schema current, before anything listens
     board = LineBoard(url, shifts, hours)
     # a public bind answers this machine's names and, bound to every address, each address of its

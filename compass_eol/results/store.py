@@ -153,6 +153,25 @@ class MissingStoreError(StoreError, BadInputError, ValueError):
     exit_status = EXIT_BAD_INPUT
 
 
+class MalformedStoreUrlError(StoreError, BadInputError, ValueError):
+    """A postgresql:// URL that names no server (a port that is not one, no host or database part): bad
+    input, exit 2, like a missing store; the URL is not echoed (it may hold a password)."""
+
+    exit_status = EXIT_BAD_INPUT
+
+
+def check_url(url: str) -> None:
+    """What urlsplit can tell of a URL before any connection: a port from 1 to 65535, a closed bracket."""
+    from urllib.parse import urlsplit
+    try:
+        port = urlsplit(url).port
+    except ValueError as e:
+        why = "its port is not a number from 1 to 65535" if "port" in str(e).lower() else "it cannot be parsed"
+        raise MalformedStoreUrlError(f"{display_url(url)}: not a usable line store URL: {why}") from None
+    if port == 0:
+        raise MalformedStoreUrlError(f"{display_url(url)}: not a usable line store URL: port 0")
+
+
 class AmbiguousRunError(StoreError, BadInputError, ValueError):
     """A run-id prefix that more than one run starts with (bad input: exit 2)."""
 
@@ -791,5 +810,6 @@ def open_store(where: str | Path, create: bool = True) -> SqlStore:
     """A store by URL (postgresql://...) or SQLite path (``create=False``: it must exist)."""
     s = str(where)
     if s.startswith(("postgresql://", "postgres://")):
+        check_url(s)
         return PostgresStore(s)
     return SqliteStore(s, create)

@@ -53,7 +53,9 @@ def test_the_command_line_refuses_and_stores_nothing(case, tmp_path, capsys):
     data = tmp_path / "data"
     assert cli.main(["run", "--station", str(station), "--recipe", str(QUICK), "--serial", serial,
                      "--time-scale", "20", "--data-dir", str(data)]) == code
-    assert says in capsys.readouterr().out
+    said = capsys.readouterr()
+    # a unit refused at its gates has a verdict line (stdout); a wrong unit is a diagnostic (stderr)
+    assert says in (said.err if says == "wrong unit: " else said.out), said
     assert not list(data.glob("*/*/record.json"))
 
 

@@ -401,7 +401,8 @@ def test_a_malformed_line_store_url_is_not_echoed(tmp_path):
                                f'line_store = "postgresql://root:{SECRET}@[::1/test"'})
     r = subprocess.run(CMD + ["results", "--station", str(st), "--line", "show", "SIM000001"], cwd=ROOT,
                        capture_output=True, text=True, timeout=60)
-    assert r.returncode == cli.EXIT_DEVICE and SECRET not in r.stdout + r.stderr, r.stdout + r.stderr
+    # a URL that cannot be parsed is the engineer's typing: bad input, not a line database that is down
+    assert r.returncode == cli.EXIT_BAD_INPUT and SECRET not in r.stdout + r.stderr, r.stdout + r.stderr
     assert "postgresql://<malformed URL>" in r.stderr
 
 

@@ -104,6 +104,7 @@ def _suite(args):
     lanes = (args.lane,) if args.lane else tuple(suite.LANES)
     md, ok = suite.run(folder, lanes, args.repeats_suite, args.busy_per_core, progress=_say)
     return md, ok, ("compass-eol bench suite" + (f" --lane {args.lane}" if args.lane else "")
+                    + (f" --suite-repeats {args.repeats_suite}" if args.repeats_suite != 3 else "")
                     + (f" --busy-per-core {args.busy_per_core}" if args.busy_per_core != 1 else ""))
 
 

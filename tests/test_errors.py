@@ -456,3 +456,18 @@ def test_a_line_store_url_with_no_usable_port_is_bad_input_never_echoed(capsys, 
     code, err = _main(capsys, "results", "--store", url, "list")
     assert code == 2 and "not a usable line store URL" in err and "sekret" not in err, err
     assert len(err.splitlines()) == 1, err
+
+
+def test_evaluate_with_nothing_to_score_is_insufficient_data_exit_2(tmp_path, capsys, good_cal):
+    """Four rows of a dataset (no dwell, no turn): a table of dashes with exit 0 would read as a score."""
+    from compass_eol.calibration.dataset import read_csv, write_csv
+    from compass_eol.calibration.fit import fit
+    full = tmp_path / "full.csv"
+    write_csv(good_cal, full)
+    fit(read_csv(full), "ellipsoid").save(tmp_path / "p.json")
+    lines = full.read_text().splitlines(keepends=True)
+    tiny = tmp_path / "tiny.csv"
+    tiny.write_text("".join(line for line in lines[:5]))
+    (tmp_path / "tiny.json").write_text((tmp_path / "full.json").read_text())
+    code, err = _main(capsys, "evaluate", tiny, "--params", tmp_path / "p.json")
+    assert code == 2 and "nothing to score" in err and len(err.splitlines()) == 1, err

@@ -86,6 +86,10 @@ def cmd_evaluate(args) -> int:
         raise UsageError(f"{args.params}: sample_rate_hz {params.sample_rate_hz:g} does not match "
                          f"{args.dataset} ({ds.sample_rate_hz:.4g} Hz)")
     sc = evaluate(ds, params)
+    if sc.static.n == 0 and sc.dynamic.n == 0:     # a table of dashes and exit 0 would read as a score
+        from compass_eol.calibration.errors import InsufficientDataError
+        raise InsufficientDataError(f"{args.dataset}: nothing to score: no static dwell and no turn sample "
+                                    "(only transitions between poses, or too few rows)")
     if args.json:
         print(json.dumps({"dataset": str(args.dataset), "params": str(args.params),
                           "method": params.method, **sc.to_json()}, indent=1))

@@ -271,12 +271,12 @@ def sim_process_at(ep: Path, *args: str):
     p.communicate(timeout=30)
 
 
-def fixture_state(ep):
+def fixture_state(ep, station=STATION):
     """Read the simulator process's axes over Modbus, as any master would."""
     from compass_eol.sim.endpoints import load_endpoints
     from compass_eol.stations.config import load_station
 
-    cfg = with_endpoints(load_station(STATION).fixture, load_endpoints(ep))
+    cfg = with_endpoints(load_station(station).fixture, load_endpoints(ep))
 
     async def read():
         lines = {n: ModbusLine(c) for n, c in cfg.lines.items()}

@@ -14,7 +14,7 @@ from compass_eol.panel.pagedriver import ENTER, ESCAPE, F2, claim as _claim, con
 from compass_eol.panel.pagedriver import next_unit as _next_unit, scan as _scan, start_motion as _start_motion
 from compass_eol.panel.pagedriver import state_is as _state_is, type_serial as _type_serial, wait as _wait
 
-from .helpers import el
+from .helpers import el, fixture_state
 
 pytestmark = pytest.mark.browser
 
@@ -359,23 +359,7 @@ def _station_after_a_crash(tmp_path) -> Path:
 
 def _tilt(station: Path, ep: Path) -> dict:
     """The simulator process's axes read over Modbus, as any master would: {axis: (position, moving)}."""
-    import asyncio
-
-    from compass_eol.fixture.modbus.axis import ModbusAxis, ModbusLine
-    from compass_eol.sim.endpoints import load_endpoints, with_endpoints
-    from compass_eol.stations.config import load_station
-    cfg = with_endpoints(load_station(station).fixture, load_endpoints(ep))
-
-    async def read():
-        lines = {n: ModbusLine(c) for n, c in cfg.lines.items()}
-        for ln in lines.values():
-            await ln.connect()
-        try:
-            return {n: await ModbusAxis(a, lines[a.line]).read_status() for n, a in cfg.axes.items()}
-        finally:
-            for ln in lines.values():
-                ln.close()
-    return {n: (st.position_deg, st.moving) for n, st in asyncio.run(read()).items()}
+    return {n: (st.position_deg, st.moving) for n, st in fixture_state(ep, station).items()}
 
 
 def _process(tmp_path, name: str, *args: str):

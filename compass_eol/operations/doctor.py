@@ -19,7 +19,7 @@ from dataclasses import asdict
 
 from compass_eol.fixture.compass.can import CanBuses
 from compass_eol.fixture.compass.driver import CompassDriver, open_transport
-from compass_eol.fixture.config import FixtureConfig
+from compass_eol.fixture.config import FixtureConfig, LineConfig
 from compass_eol.fixture.errors import FixtureError
 from compass_eol.fixture.modbus.axis import ModbusAxis, ModbusLine
 from compass_eol.fixture.modbus.inputs import InputReader
@@ -28,6 +28,8 @@ from compass_eol.fixture.reference import VectorNavReference
 
 #: RS-485 ids scanned for answering drives when a configured one is silent.
 SCAN_IDS = range(1, 17)
+#: Wall seconds the scan waits for each id's reply (at most the line's own timeout).
+SCAN_TIMEOUT_S = 0.1
 #: Wall seconds of streaming, at fixture speed, for the rate and SyncIn checks.
 STREAM_S = 1.0
 
@@ -47,11 +49,11 @@ async def drives(cfg: FixtureConfig, estop_alarms) -> list[Check]:
                 check = await _drive(ax, estop_alarms)
                 silent = silent or not check.ok and "no reply" in check.detail
                 out.append(check)
-            if silent and lc.transport == "rtu" and axes:
-                out.append(await _scan(line, axes[0]))
             out += await _inputs(cfg, name, line)
         finally:
             line.close()
+        if silent and lc.transport == "rtu":
+            out.append(await _scan(lc, axes[0]))
     return out
 
 
@@ -90,20 +92,30 @@ async def _inputs(cfg: FixtureConfig, line_name: str, line: ModbusLine) -> list[
     return out
 
 
-async def _scan(line: ModbusLine, like: ModbusAxis) -> Check:
-    """Which ids answer on this RS-485 line (a read of the status word, a short wait each)."""
+async def _scan(lc: LineConfig, like: ModbusAxis) -> Check:
+    """Which ids answer on this RS-485 line: each asked once for its status word, with a short wait and
+    no retry (a drive that answers at all does so within milliseconds; the configured timeout and retries
+    are for a run's requests, and over 16 ids they made the scan last most of a minute)."""
     import dataclasses
+    line = ModbusLine(dataclasses.replace(lc, timeout_s=min(lc.timeout_s, SCAN_TIMEOUT_S), retries=0))
+    where = f"RS-485 scan of {line.where}"
+    try:
+        await line.connect()
+    except FixtureError as e:
+        return Check(where, False, str(e))
     found = []
-    for dev in SCAN_IDS:
-        probe = ModbusAxis(dataclasses.replace(like.cfg, device_id=dev), line, like.profile)
-        try:
-            await probe.read_status()
-            found.append(dev)
-        except FixtureError:
-            pass
+    try:
+        for dev in SCAN_IDS:
+            probe = ModbusAxis(dataclasses.replace(like.cfg, device_id=dev), line, like.profile)
+            try:
+                await probe.read_status()
+                found.append(dev)
+            except FixtureError:
+                pass
+    finally:
+        line.close()
     ids = ", ".join(map(str, found)) or "none"
-    return Check(f"RS-485 scan of {line.where}", bool(found), f"ids {SCAN_IDS.start}..{SCAN_IDS.stop - 1} tried; "
-                 f"answering: {ids}")
+    return Check(where, bool(found), f"ids {SCAN_IDS.start}..{SCAN_IDS.stop - 1} tried; answering: {ids}")
 
 
 def reference(cfg: FixtureConfig) -> tuple[Check, VectorNavReference | None]:

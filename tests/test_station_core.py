@@ -11,6 +11,7 @@ import os
 import signal
 import sqlite3
 import subprocess
+import time
 from pathlib import Path
 
 import numpy as np
@@ -494,6 +495,10 @@ def test_an_adapter_pulled_mid_run_names_its_port_and_the_next_run_needs_no_rest
                      Progress(stream=open(os.devnull, "w"), live=False)):
             res = asyncio.run(Station(st, load_recipe(QUICK), fixture, 20.0, prog).run())
             verdicts.append((res.record.verdict, res.record.reason))
+            # the adapter is plugged in again before the next unit (the first run may end sooner)
+            deadline = time.monotonic() + 10.0
+            while sim.ref_link.replugs + sim.compass_link.replugs < 1 and time.monotonic() < deadline:
+                time.sleep(0.01)
         assert sim.ref_link.replugs + sim.compass_link.replugs == 1 and not sim.errors
     (v1, why1), (v2, why2) = verdicts
     assert v1 == "ERROR" and port in why1, why1

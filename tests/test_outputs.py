@@ -34,6 +34,23 @@ def test_export_to_stdout_feeds_a_pipe_that_closes_early(tmp_path):
     assert p.stdout.count("\n") == 1 and "Traceback" not in p.stderr
 
 
+@pytest.mark.sim
+def test_a_run_whose_stdout_reader_takes_one_line_keeps_the_units_verdict(tmp_path):
+    """`run | head -1`: the reader goes once it has the verdict line; the unit was filed, so the exit
+    status is still its verdict (PASS, 0), not a stop."""
+    p = subprocess.Popen([*_exe(), "run", "--station", str(ROOT / "compass_eol" / "stations" / "sim.toml"),
+                          "--recipe", str(ROOT / "compass_eol" / "recipes" / "quick.toml"), "--data-dir",
+                          str(tmp_path / "d"), "--time-scale", "40"], stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, cwd=ROOT)
+    first = p.stdout.readline().decode()
+    p.stdout.close()                                # the reader has gone: every later write is EPIPE
+    err = p.stderr.read().decode()
+    p.wait(timeout=120)
+    assert first.startswith("SIM000001: PASS"), (first, err)
+    assert p.returncode == 0 and "Traceback" not in err and "stopped" not in err, (p.returncode, err)
+    assert len(list((tmp_path / "d").glob("SIM*/*/record.json"))) == 1
+
+
 def test_a_fit_reads_stdin_and_writes_stdout(tmp_path):
     sim = cli("simulate", "-o", "-", "--unit-seed", 3)
     assert sim.returncode == 0 and sim.stdout.startswith("t,pose,segment") and "--field-intensity" in sim.stderr

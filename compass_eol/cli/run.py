@@ -106,15 +106,13 @@ def _execute(opts: RunOptions, stop) -> int:
         station = opened.station(Progress(sys.stderr), operator=opts.operator, signals=False)
         stop.attach(station.stop)                   # a stop aborts the cycle in progress and starts no other
         kept: list = []
+        tally: Counter = Counter()
         try:
-            status = _cycles(opts, Production(station), first, kept, stop)
+            status = _cycles(opts, Production(station), first, kept, stop, tally)
         except OSError as e:
             if not _terminal_gone(e):
                 raise
-            if not stop.requested:      # its SIGHUP went to a shell that ignores it, or is still on its way
-                stop.ask("the terminal was closed")
-            _silence()                  # nothing more can be shown; the unit's record and store are written
-            status = EXIT_ABORTED
+            status = _gone(opts, e, tally, stop)
         finally:
             stop.attach(None)
             station.close(stop.reason or "the station program stopped")
@@ -189,12 +187,24 @@ def parse_slots(texts: tuple[str, ...], cfg) -> dict[int, str | None]:
     return out
 
 
-def _cycles(opts: RunOptions, prod, first, kept: list, stop) -> int:
+def _gone(opts: RunOptions, e: OSError, tally: Counter, stop) -> int:
+    """The exit status when the terminal or stdout's reader went away. A single run's stdout is written
+    only once its units are filed, so a pipe closed then (`run | head -1`) leaves their verdicts as the
+    status; a closed terminal, or any stop of a loop, is ABORTED at least (no other unit is started)."""
+    _silence()                          # nothing more can be shown; the unit's record and store are written
+    worst = max(tally, key=SEVERITY.index, default=Verdict.PASS)
+    if e.errno == errno.EPIPE and not opts.loop and tally and not stop.requested:
+        return EXIT[worst]
+    if not stop.requested:              # its SIGHUP went to a shell that ignores it, or is still on its way
+        stop.ask("the terminal was closed")
+    return EXIT[max(worst, "ABORTED", key=SEVERITY.index)]
+
+
+def _cycles(opts: RunOptions, prod, first, kept: list, stop, tally: Counter) -> int:
     """Cycle after cycle (one without --loop) until a stop request; the exit status of the worst unit of
-    all, and ABORTED (4) at least when the command was asked to stop."""
+    all (each counted in ``tally``), and ABORTED (4) at least when the command was asked to stop."""
     from compass_eol.stations.production import RunRequest
     from compass_eol.stations.signals import StopRequested
-    tally: Counter = Counter()
     try:
         while not stop.requested:
             units = first if first is not None else _ask_units(prod.cfg, stop)
@@ -272,14 +282,16 @@ def _cycle(opts: RunOptions, prod, request, tally: Counter, kept: list, stop) ->
                   file=sys.stderr, flush=True)         # a diagnostic: stdout has the verdicts
             tally[Unfiled.WRONG_UNIT] += 1
             continue
+        # stopped before a unit answered: no unit was run, none is counted; the others are counted before
+        # their lines are printed, so a stdout that cannot take them (`| head -1`) keeps their verdicts
+        ran = not (u.result.run_dir is None and stop.requested and u.result.record.verdict == "ABORTED")
+        if ran:
+            tally[u.result.record.verdict] += 1
+        if ran and opts.characterise:
+            kept.append(u.result.record)
         _print_verdict(u.result, opts, prod.cfg)
         for w in u.warnings:
             print(f"compass-eol: warning: {w}", flush=True)
-        if u.result.run_dir is None and stop.requested and u.result.record.verdict == "ABORTED":
-            continue                    # stopped before a unit answered: no unit was run, none is counted
-        tally[u.result.record.verdict] += 1
-        if opts.characterise:
-            kept.append(u.result.record)
     if multi:
         print("cycle: " + "; ".join(f"slot {u.slot} {u.result.record.serial}: {u.result.record.verdict}"
                                     if u.result else f"slot {u.slot}: {Unfiled.WRONG_UNIT}" for u in outcomes),

@@ -19,6 +19,7 @@ import numpy as np
 
 from ..fixture.protocol import eol_commands
 from .kinematics import body_vectors
+from .filters import first_order
 from .physics import CompassPhysics
 from .unit import UnitModel
 
@@ -88,13 +89,12 @@ class ArxFilter:
             return x
         if self._modes is None:
             return self._loop(x)
-        from scipy.signal import lfilter      # here: scipy.signal costs every command that reads a config ~0.8 s
         lam, vec, inv = self._modes
         drive = x @ inv[:, :3].T                               # the input enters the first block of the state
         z0 = inv @ self._s
         z = np.empty((n, 3 * q), complex)
         for i, li in enumerate(lam):
-            z[:, i] = lfilter([1.0], [1.0, -li], drive[:, i], zi=[li * z0[i]])[0]
+            z[:, i] = first_order(drive[:, i], complex(li), 1.0, li * z0[i])[0]
         states = (z @ vec.T).real
         self._s = states[-1]
         return states[:, :3]

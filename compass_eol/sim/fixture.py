@@ -108,10 +108,6 @@ class SimulatedFixture:
     """Start with :meth:`start` (returns the endpoints), stop with :meth:`stop`; also a context manager."""
 
     def __init__(self, fixture: FixtureConfig, sim: SimConfig = SimConfig()):
-        # the units' filters (physics.py, firmware.py) import scipy.signal when they first run: here, before the
-        # clock starts, not on the simulator's loop mid-run (the import takes most of a second, longer on a busy
-        # host, and the fixture's clock would stand still meanwhile)
-        import scipy.signal  # noqa: F401
         self.config = fixture
         self.sim = sim
         self.clock = SimClock(sim.time_scale)

@@ -1,0 +1,24 @@
+"""The simulator's first-order filters agree with scipy.signal.lfilter (the oracle), split anywhere."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.signal import lfilter
+
+from compass_eol.sim.filters import CHUNK, first_order
+
+
+@pytest.mark.parametrize("pole", [0.0, 0.35, 0.93, 0.999, -0.6, 0.8 + 0.4j, 0.97 * np.exp(0.3j)])
+@pytest.mark.parametrize("n", [1, CHUNK - 1, CHUNK, 3 * CHUNK + 5, 2000])
+def test_a_block_filters_as_lfilter_does_and_its_state_carries_to_the_next(pole, n):
+    rng = np.random.default_rng(n)
+    x = rng.normal(size=n) + (1j * rng.normal(size=n) if isinstance(pole, complex) else 0)
+    zi, gain = 0.3 - 0.2j if isinstance(pole, complex) else 0.7, 1 - abs(pole) if abs(pole) < 1 else 0.5
+    want, want_zf = lfilter([gain], [1.0, -pole], x, zi=[zi])
+    got, zf = first_order(x, pole, gain, zi)
+    assert np.allclose(got, want, rtol=1e-12, atol=1e-12) and np.isclose(zf, want_zf[0], rtol=1e-12, atol=1e-12)
+    cut = n // 3                                         # the same samples from two blocks
+    first, state = first_order(x[:cut], pole, gain, zi)
+    second, _ = first_order(x[cut:], pole, gain, state)
+    assert np.allclose(np.concatenate([first, second]), want, rtol=1e-12, atol=1e-12)

@@ -9,6 +9,7 @@ from compass_eol.sim.kinematics import true_body_vectors
 from compass_eol.sim.trajectory import TurnPlan, build_trajectory
 from compass_eol.sim.datasets import simulated_dataset
 
+from .helpers import SIM_SCALE
 from .pg import pg_url  # noqa: F401  (the PostgreSQL fixture, for every test module)
 
 FIELD = LocalField(50.0, 60.0)
@@ -144,7 +145,7 @@ def sim_factory():
 @pytest.fixture
 def sim_ep(tmp_path):
     """In-process simulated fixtures of stations/sim.toml and their endpoints files, for `run --endpoints`:
-    ``sim, ep = sim_ep(**sim_overrides)`` (time_scale 20 unless given); all are stopped after the test."""
+    ``sim, ep = sim_ep(**sim_overrides)`` (time_scale SIM_SCALE unless given); all are stopped after the test."""
     import dataclasses
 
     from compass_eol.sim.fixture import SimulatedFixture
@@ -154,7 +155,7 @@ def sim_ep(tmp_path):
 
     def make(**over):
         st = load_station(SIM_STATION)
-        sim = SimulatedFixture(st.fixture, dataclasses.replace(st.sim, **{"time_scale": 20.0, **over}))
+        sim = SimulatedFixture(st.fixture, dataclasses.replace(st.sim, **{"time_scale": SIM_SCALE, **over}))
         sim.start()
         started.append(sim)
         ep = tmp_path / f"ep{len(started)}.json"

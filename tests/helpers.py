@@ -151,6 +151,10 @@ def old_schema_store(kind: str, tmp_path, request, write, docs: list[dict], name
 ROOT = Path(__file__).resolve().parents[1]
 STATION = ROOT / "compass_eol" / "stations" / "sim.toml"
 QUICK = ROOT / "compass_eol" / "recipes" / "quick.toml"
+#: The in-process simulated fixture's clock in the tests: a quick run takes about 2 s of CPU whatever
+#: the clock, and at 20x it waited 5 s of its 7 s of wall time on the fixture; at 40x the motion takes
+#: half that and the run still leaves most of a core idle.
+SIM_SCALE = 40.0
 FIVE = ROOT / "compass_eol" / "recipes" / "five_pose.toml"
 EXE = Path(sys.executable).with_name("compass-eol")
 #: The installed command (the package's module where it is not installed), for a subprocess.
@@ -209,7 +213,7 @@ class FaultAt(Progress):
 
 
 def run_station(tmp_path, recipe=QUICK, progress=None, compass="serial", line_store=None, safety=None, **sim_over):
-    """``safety``: [safety] keys to change; ``sim_over``: [sim] keys (time_scale 20 unless given)."""
+    """``safety``: [safety] keys to change; ``sim_over``: [sim] keys (time_scale SIM_SCALE unless given)."""
     import dataclasses
     import time
 
@@ -227,7 +231,7 @@ def run_station(tmp_path, recipe=QUICK, progress=None, compass="serial", line_st
         comp = dataclasses.replace(st.fixture.compass, transport="can",
                                    can=dataclasses.replace(st.fixture.compass.can, channel=can))
         st = dataclasses.replace(st, fixture=dataclasses.replace(st.fixture, compass=comp))
-    sim = SimulatedFixture(st.fixture, dataclasses.replace(st.sim, **{"time_scale": 20.0, "can_channel": can,
+    sim = SimulatedFixture(st.fixture, dataclasses.replace(st.sim, **{"time_scale": SIM_SCALE, "can_channel": can,
                                                                       **sim_over}))
     ep = sim.start()
     try:

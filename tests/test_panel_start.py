@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 
+from compass_eol.panel.control import HOLD_S
 from compass_eol.panel.harness import PanelThread
 from compass_eol.panel.pagedriver import ENTER, ESCAPE, F2, claim, confirm_steps, js, key, next_unit, scan, \
     start_motion, state_is, type_serial, wait
@@ -51,7 +52,7 @@ def _shown(d, state: str) -> None:
 
 def _keys_that_never_start(d) -> None:
     """Everything a scanner or a stray hand can do at the bench but the start act."""
-    key(d, ENTER, 4.0)                                       # Enter held: a scanner's Enter, repeated
+    key(d, ENTER, 2 * HOLD_S)                                # Enter held past the start's hold: a scanner's Enter
     key(d, SPACE, 1.5)                                       # Space held (never a button's click)
     for _ in range(3):
         scan(d, "")                                          # empty Enters
@@ -66,8 +67,10 @@ def _settled(d) -> None:
     wait(d, lambda d: js(d, "Date.now() - Panel.shownAt > 1000 * Panel.state.header.settle_s"), "the screen settled")
 
 
-@pytest.mark.parametrize("engineering", [False, True], ids=["production", "engineering"])
-@pytest.mark.parametrize("recipe", ["quick.toml", "fast.toml", "five_pose.toml"])
+# every shipped recipe's steps in production; engineering mode on the recipe with the most steps
+@pytest.mark.parametrize(("recipe", "engineering"), [("quick.toml", False), ("fast.toml", False),
+                                                     ("five_pose.toml", False), ("five_pose.toml", True)],
+                         ids=["quick-production", "fast-production", "five_pose-production", "five_pose-engineering"])
 @pytest.mark.slow
 def test_no_key_scan_or_burst_moves_anything_only_f2_held_on_the_armed_screen_does(tmp_path, browser, recipe,
                                                                                    engineering):

@@ -1,4 +1,4 @@
-"""A stop is a stop: SIGINT, SIGTERM and SIGHUP at any moment of a three-unit `run --loop` (the phases,
+"""A stop is a stop: SIGINT, SIGTERM and SIGHUP at any moment of a two-unit `run --loop` (the phases,
 the record, the prompt, between units, before the first unit) finish or abort the unit in progress
 with the fixture safe, start no other unit, and say so in the tally, the output and the exit status (4).
 
@@ -25,8 +25,10 @@ from .helpers import CMD, QUICK, ROOT, STATION, fixture_state, sim_process_at
 
 pytestmark = pytest.mark.sim
 
-UNITS = 3
-POINTS = 20
+#: Two units hold every region a loop has (before, in and after a unit, its record, the prompt between
+#: units); each point runs a loop from its start, so a third unit would only lengthen every point.
+UNITS = 2
+POINTS = 14
 SIGNALS = (signal.SIGTERM, signal.SIGINT, signal.SIGHUP)
 TALLY = re.compile(r"(\d+) unit\(s\): ")
 

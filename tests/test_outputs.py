@@ -51,6 +51,21 @@ def test_a_run_whose_stdout_reader_takes_one_line_keeps_the_units_verdict(tmp_pa
     assert len(list((tmp_path / "d").glob("SIM*/*/record.json"))) == 1
 
 
+@pytest.mark.sim
+def test_a_run_whose_stdout_is_full_says_so_and_keeps_the_units_verdict(tmp_path):
+    """`run > /dev/full`: the verdict line cannot be written; the unit was filed, so stderr says stdout
+    could not be written, in one line, and the exit status is still the verdict's (PASS, 0)."""
+    with open("/dev/full", "w") as full:
+        p = subprocess.run([*_exe(), "run", "--station", str(ROOT / "compass_eol" / "stations" / "sim.toml"),
+                            "--recipe", str(ROOT / "compass_eol" / "recipes" / "quick.toml"), "--data-dir",
+                            str(tmp_path / "d"), "--time-scale", "40"], stdout=full, stderr=subprocess.PIPE,
+                           text=True, cwd=ROOT, timeout=300)
+    said = [ln for ln in p.stderr.splitlines() if "stdout" in ln]
+    assert p.returncode == 0 and "Traceback" not in p.stderr, (p.returncode, p.stderr)
+    assert len(said) == 1 and "stdout: cannot write" in said[0] and "records are stored" in said[0], p.stderr
+    assert len(list((tmp_path / "d").glob("SIM*/*/record.json"))) == 1
+
+
 def test_a_fit_reads_stdin_and_writes_stdout(tmp_path):
     sim = cli("simulate", "-o", "-", "--unit-seed", 3)
     assert sim.returncode == 0 and sim.stdout.startswith("t,pose,segment") and "--field-intensity" in sim.stderr

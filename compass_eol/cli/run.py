@@ -10,6 +10,7 @@ PASS).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import errno
 import os
@@ -23,6 +24,7 @@ from .common import (EXIT_ABORTED, EXIT_BAD_INPUT, EXIT_DEVICE, EXIT_FAIL, EXIT_
                      UsageError, log_args, program, sim_options, time_scale)
 
 from compass_eol.results.record import Outcome, Unfiled, Verdict
+from compass_eol.common.errors import WriteError
 
 if TYPE_CHECKING:
     from compass_eol.stations.compose import SimOptions
@@ -110,7 +112,7 @@ def _execute(opts: RunOptions, stop) -> int:
         try:
             status = _cycles(opts, Production(station), first, kept, stop, tally)
         except OSError as e:
-            if not _terminal_gone(e):
+            if not (_terminal_gone(e) or isinstance(e, WriteError) and e.filename == "stdout"):
                 raise
             status = _gone(opts, e, tally, stop)
         finally:
@@ -188,15 +190,24 @@ def parse_slots(texts: tuple[str, ...], cfg) -> dict[int, str | None]:
 
 
 def _gone(opts: RunOptions, e: OSError, tally: Counter, stop) -> int:
-    """The exit status when the terminal or stdout's reader went away. A single run's stdout is written
-    only once its units are filed, so a pipe closed then (`run | head -1`) leaves their verdicts as the
-    status; a closed terminal, or any stop of a loop, is ABORTED at least (no other unit is started)."""
-    _silence()                          # nothing more can be shown; the unit's record and store are written
+    """The exit status when the terminal or stdout's reader went away, or stdout cannot be written (`>
+    /dev/full`: said on stderr). A single run's stdout is written only once its units are filed, so
+    either then (`run | head -1`) leaves their verdicts as the status; a closed terminal, or any of
+    these in a loop, is a stop: ABORTED at least, and no other unit is started."""
+    unwritable = isinstance(e, WriteError)
+    if unwritable:                      # stdout is /dev/null now (the result stream saw to it); stderr is not
+        with contextlib.suppress(OSError):
+            stored = "; the units' records are stored" if tally else ""
+            print(f"compass-eol: error: {e}{stored}", file=sys.stderr, flush=True)
+        if getattr(sys.stdout, "failure", None) is e:
+            sys.stdout.failure = None   # said here, once: not again by the entry point (cli/entry.py)
+    else:
+        _silence()                      # nothing more can be shown; the unit's record and store are written
     worst = max(tally, key=SEVERITY.index, default=Verdict.PASS)
-    if e.errno == errno.EPIPE and not opts.loop and tally and not stop.requested:
+    if (unwritable or e.errno == errno.EPIPE) and not opts.loop and tally and not stop.requested:
         return EXIT[worst]
     if not stop.requested:              # its SIGHUP went to a shell that ignores it, or is still on its way
-        stop.ask("the terminal was closed")
+        stop.ask("stdout cannot be written" if unwritable else "the terminal was closed")
     return EXIT[max(worst, "ABORTED", key=SEVERITY.index)]
 
 

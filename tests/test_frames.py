@@ -25,6 +25,13 @@ def test_field_out_of_range(kw):
         LocalField(**kw)
 
 
+@pytest.mark.parametrize("inclination", [90.0, -90.0, 89.0])
+def test_a_field_with_no_horizontal_part_to_take_a_heading_from_is_refused(inclination):
+    with pytest.raises(FieldError, match="horizontal"):
+        LocalField(50.0, inclination)
+    assert LocalField(50.0, 87.0).horizontal_uT > 2.0          # a steep field, still a heading
+
+
 def test_wrap180():
     np.testing.assert_allclose(wrap180([-180, 180, 190, -190, 540, 0.5]), [180, 180, -170, 170, 180, 0.5])
 

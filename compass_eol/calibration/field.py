@@ -11,6 +11,10 @@ from .errors import FieldError
 #: Accepted total intensity, uT. Earth's surface field is 22-67 uT; the margin
 #: allows for shielded rooms and test coils without accepting unit mistakes (nT, G).
 INTENSITY_RANGE_UT = (5.0, 100.0)
+#: The least horizontal field a heading can be taken from, uT: below it (within a few degrees of a
+#: magnetic dip pole, where compasses are specified not to work) a tenth of a uT of sensor noise is
+#: degrees of heading, and at an inclination of +-90 deg there is no heading at all.
+MIN_HORIZONTAL_UT = 2.0
 
 
 @dataclass(frozen=True)
@@ -33,6 +37,9 @@ class LocalField:
             raise FieldError(f"field inclination {i!r} deg is outside -90..90 deg")
         if not (isinstance(d, (int, float)) and math.isfinite(d) and -180.0 <= d <= 180.0):
             raise FieldError(f"field declination {d!r} deg is outside -180..180 deg")
+        if self.horizontal_uT < MIN_HORIZONTAL_UT:
+            raise FieldError(f"field inclination {i:g} deg at {f:g} uT leaves {self.horizontal_uT:.2f} uT horizontal, "
+                             f"under the {MIN_HORIZONTAL_UT:g} uT a heading needs (no heading at a magnetic dip pole)")
 
     @property
     def horizontal_uT(self) -> float:

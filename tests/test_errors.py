@@ -174,6 +174,22 @@ def test_an_output_that_is_the_store_read_or_another_output_is_refused_before_an
     assert sorted(p.name for p in tmp_path.iterdir()) == [store]
 
 
+@pytest.mark.parametrize("name, flag", [("record.json", "-o"), ("params.json", "--json"), ("report.html", "-o")])
+def test_an_output_in_a_stored_runs_folder_is_refused_and_its_files_are_kept(study_store, tmp_path, capsys, name,
+                                                                              flag):
+    """A report written over a run's record.json replaced the run's evidence with HTML, exit 0."""
+    run = tmp_path / "U001" / "20261224T040929Z-cffce773"
+    run.mkdir(parents=True)
+    for f in ("record.json", "params.json", "report.html"):
+        (run / f).write_text(f"{f} as the run stored it")
+    argv = ["-o", run / name] if flag == "-o" else ["-o", tmp_path / "r.html", "--json", run / name]
+    code, err = _main(capsys, "results", "--store", study_store, "report", "U001", *argv)
+    assert code == 2 and len(err.splitlines()) == 1 and f"{flag} {run / name} is in the folder of a stored run" in err
+    assert all((run / f).read_text() == f"{f} as the run stored it" for f in ("record.json", "params.json",
+                                                                                "report.html"))
+    assert not (tmp_path / "r.html").exists()
+
+
 def test_a_fit_never_writes_over_its_dataset_or_its_sidecar(tmp_path, capsys):
     data, side = _small_dataset(tmp_path, capsys)
     before = data.read_bytes(), side.read_bytes()

@@ -5,6 +5,7 @@ from __future__ import annotations
 import datetime as dt
 import enum
 import json
+import re
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import TypedDict
@@ -149,6 +150,15 @@ def run_folder(serial: str, started_utc: str, run_id: str) -> Path:
     """Where a run's files are, relative to the data directory: SERIAL/20261217T140102Z-1a2b3c4d."""
     name = f"{dt.datetime.fromisoformat(started_utc):%Y%m%dT%H%M%SZ}-{run_id[:8]}"
     return Path(serial or UNIDENTIFIED) / name
+
+
+#: A run folder's own name (run_folder): the start, to the second, and the run id's first 8 digits.
+RUN_FOLDER_NAME = re.compile(r"\d{8}T\d{6}Z-[0-9a-f]{8}")
+
+
+def is_run_folder(path: Path) -> bool:
+    """Whether ``path`` is a stored run's folder: named as run_folder names one, holding its record."""
+    return bool(RUN_FOLDER_NAME.fullmatch(path.name)) and (path / "record.json").is_file()
 
 
 FORMAT = "compass-eol/record/1"

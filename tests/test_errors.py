@@ -487,3 +487,16 @@ def test_evaluate_with_nothing_to_score_is_insufficient_data_exit_2(tmp_path, ca
     (tmp_path / "tiny.json").write_text((tmp_path / "full.json").read_text())
     code, err = _main(capsys, "evaluate", tiny, "--params", tmp_path / "p.json")
     assert code == 2 and "nothing to score" in err and len(err.splitlines()) == 1, err
+
+
+def test_init_copies_every_file_or_none(tmp_path, capsys):
+    """A copy that fails halfway (here `recipes` is a file, so its folder cannot be made) removes what it
+    made: a second init is not refused over a half copy."""
+    (tmp_path / "d").mkdir()
+    (tmp_path / "d" / "recipes").write_text("not a folder")
+    code, err = _main(capsys, "init", tmp_path / "d")
+    assert code == 2 and len(err.splitlines()) == 1 and "recipes" in err and "cannot write" in err, err
+    assert [p.name for p in (tmp_path / "d").iterdir()] == ["recipes"]          # stations/ and its files removed
+    (tmp_path / "d" / "recipes").unlink()
+    assert _main(capsys, "init", tmp_path / "d")[0] == 0
+    assert len([p for p in (tmp_path / "d").rglob("*") if p.is_file()]) == 8

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
 import shutil
 import sys
 
+from compass_eol.common.errors import WriteError
 from compass_eol.common.shipped import shipped
 
 from .common import EXIT_OK, UsageError, path, program
@@ -25,14 +27,31 @@ def cmd_init(args) -> int:
     clash = [str(dst) for _, dst in plan if dst.exists() or dst.is_symlink()]
     if clash:
         raise UsageError(f"{clash[0]}: already exists; nothing copied ({len(clash)} file(s) would be replaced)")
-    for src, dst in plan:
-        dst.parent.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(src, dst)
-        print(dst)
+    _copy(plan)
+    for _, dst in plan:                 # only once every file is in place: a stdout that fails halfway
+        print(dst)                      # (`> /dev/full`) leaves a whole copy, not a half one
     print(f"compass-eol init: {len(plan)} files in {args.dir}; run one with: {program()} run --station "
           f"{args.dir / 'stations' / 'sim.toml'} --recipe {args.dir / 'recipes' / 'five_pose.toml'}",
           file=sys.stderr)
     return EXIT_OK
+
+
+def _copy(plan) -> None:
+    """Every file, or none: a copy that fails (a full disk, a folder it may not write) removes what this
+    call created, files and folders, and names the file it failed on (WriteError, exit 2)."""
+    made: list = []
+    try:
+        for src, dst in plan:
+            missing = [d for d in (dst.parent, *dst.parent.parents) if not d.exists()]
+            dst.parent.mkdir(parents=True, exist_ok=True)
+            made += reversed(missing)
+            shutil.copyfile(src, dst)
+            made.append(dst)
+    except OSError as e:
+        for p in reversed(made):
+            with contextlib.suppress(OSError):
+                p.rmdir() if p.is_dir() else p.unlink()
+        raise WriteError(dst, e) from None
 
 
 def add_parser(sub) -> None:

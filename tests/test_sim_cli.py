@@ -90,3 +90,23 @@ def test_every_fault_kind_declared_has_one_handler_and_no_handler_lacks_a_kind()
     from compass_eol.sim.faults import KINDS
     from compass_eol.sim.injection import HANDLERS
     assert set(HANDLERS) == set(KINDS)
+
+
+def test_a_stale_endpoints_file_is_named_as_such_before_anything_is_opened(tmp_path, capsys, sim_ep):
+    """The simulator was killed (-9) and left its endpoints file: doctor and run say the file is stale, one
+    line, exit 2, rather than report a fixture whose ports are gone."""
+    import json
+
+    from compass_eol.cli import entry
+    _, ep = sim_ep()
+    gone = subprocess.Popen([sys.executable, "-c", "pass"])
+    gone.wait()                                       # a process id that no process has now
+    stale = tmp_path / "stale.json"
+    stale.write_text(json.dumps({**json.loads(ep.read_text()), "pid": gone.pid}))
+    for argv in (["doctor"], ["run", "--recipe", "quick", "--data-dir", str(tmp_path / "d")]):
+        code = entry.main([*argv, "--station", "sim", "--endpoints", str(stale)])
+        err = capsys.readouterr().err
+        assert code == 2 and len(err.splitlines()) == 1, err
+        assert "stale endpoints file" in err and f"process {gone.pid}" in err, err
+    assert not (tmp_path / "d").exists()
+    assert load_endpoints(ep)["pid"] > 0                  # the running simulator's file is taken as it is

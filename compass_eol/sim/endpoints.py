@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import os
 from pathlib import Path
 
 from compass_eol.common.fileio import InputError, read_json
@@ -26,7 +27,23 @@ def load_endpoints(path: str | Path) -> dict:
             raise InputError(f"{path}: {key}: missing or malformed (is it a running simulator's file?)")
     if not isinstance(ep.get("slots") or ep.get("compass"), (list, dict)):
         raise InputError(f"{path}: compass: missing or malformed (is it a running simulator's file?)")
+    pid = ep.get("pid")
+    if isinstance(pid, int) and pid > 0 and not _running(pid):
+        raise InputError(f"{path}: a stale endpoints file: the simulator that wrote it (process {pid}) is not "
+                         "running (start `compass-eol sim` again)")
     return ep
+
+
+def _running(pid: int) -> bool:
+    """Whether process ``pid`` exists on this host (an endpoints file names local ports and terminals, so
+    its simulator is always local). A simulator killed with -9 leaves its file behind."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:                     # another user's process (EPERM): it exists
+        return True
+    return True
 
 
 def with_endpoints(cfg: FixtureConfig, ep: dict) -> FixtureConfig:

@@ -67,3 +67,17 @@ def test_the_stderr_handler_follows_stderr_after_the_one_it_started_with_is_clos
     monkeypatch.setattr(sys, "stderr", later)
     logging.getLogger("compass_eol.fixture.modbus.axis").warning("pitch axis: no reply")
     assert later.getvalue() == "compass-eol: WARNING: fixture.modbus.axis: pitch axis: no reply\n"
+
+
+def test_a_debug_log_keeps_a_plotting_librarys_chatter_out_and_its_warnings_in(monkeypatch):
+    err = io.StringIO()
+    monkeypatch.setattr(sys, "stderr", err)
+    try:
+        logs.setup("debug", None)
+        logging.getLogger("matplotlib.font_manager").debug("findfont: score(FontEntry(...)) = 10.05")
+        logging.getLogger("matplotlib").warning("a glyph is missing from the font")
+        logging.getLogger("compass_eol.fixture.reference").debug("VN-100: $VNYMR,...")
+    finally:
+        logs.setup(None, None)
+    text = err.getvalue()
+    assert "findfont" not in text and "glyph is missing" in text and "$VNYMR" in text, text

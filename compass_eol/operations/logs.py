@@ -99,6 +99,10 @@ def open_log_file(path: Path) -> LogFile:
         raise InputError(f"{path}: cannot write the log file: {in_words(e)}") from None
 
 
+#: Libraries whose own debug and info lines say nothing about the station (matplotlib's font search).
+QUIET_LIBRARIES = ("matplotlib", "PIL")
+
+
 def setup(level: str | None, log_file: Path | None) -> None:
     """Configure the root logger once, for a command's process (the library never configures logging).
     InputError, the logging left as it was, if ``log_file`` cannot be written."""
@@ -120,6 +124,8 @@ def setup(level: str | None, log_file: Path | None) -> None:
             err.setLevel(logging.WARNING)       # the file has the rest; the terminal keeps the operator's lines
     root.addHandler(err)
     logging.getLogger("pymodbus").setLevel(logging.CRITICAL)     # its own words; ours name the device
+    for plotting in QUIET_LIBRARIES:    # a report's plots: their debug lines were a third of a run's debug log
+        logging.getLogger(plotting).setLevel(max(chosen, logging.WARNING))
 
 
 def log_files() -> list[LogFile]:

@@ -21,7 +21,7 @@ WORKERS ?= 2
 
 # everything, what CI runs: the linter first (a finding fails the build before the suite's minutes)
 test: lint
-	$(BIN)/python -m pytest -q -n $(WORKERS) --dist loadgroup
+	$(BIN)/python -m pytest -q -n $(WORKERS) --dist loadgroup --durations=20
 
 # the quick lane before a commit: unit and the simulated tests that are not slow (no browser, database or wheel)
 check: lint

@@ -395,6 +395,12 @@ def test_two_outputs_of_one_command_that_are_both_stdout_are_refused(study_store
                                                "give one of them a file\n"), (out, err)
 
 
+def test_dev_stdout_is_stdout_for_the_one_stream_rule(study_store, capsys):
+    code = entry.main(["results", "--store", str(study_store), "report", "U001", "-o", "-", "--json", "/dev/stdout"])
+    out, err = capsys.readouterr()
+    assert code == 2 and out == "" and "-o - and --json /dev/stdout are both stdout, one stream" in err, (out, err)
+
+
 def test_two_outputs_of_one_command_may_both_be_dev_null(study_store, capsys):
     code, err = _main(capsys, "results", "--store", study_store, "report", "U001", "-o", "/dev/null",
                       "--json", "/dev/null")

@@ -3,6 +3,7 @@ and never replaced, a symlink stays a symlink, a device is refused as an input a
 
 from __future__ import annotations
 
+import json
 import os
 import stat
 import subprocess
@@ -64,6 +65,21 @@ def test_a_run_whose_stdout_is_full_says_so_and_keeps_the_units_verdict(tmp_path
     assert p.returncode == 0 and "Traceback" not in p.stderr, (p.returncode, p.stderr)
     assert len(said) == 1 and "stdout: cannot write" in said[0] and "records are stored" in said[0], p.stderr
     assert len(list((tmp_path / "d").glob("SIM*/*/record.json"))) == 1
+
+
+@pytest.mark.parametrize("name", ["-", "/dev/stdout"])
+def test_a_result_on_stdout_by_any_name_is_stdout_alone_and_its_summary_goes_to_stderr(tmp_path, name):
+    sim = subprocess.run([*_exe(), "simulate", "-o", name, "--unit-seed", "3"], capture_output=True, text=True,
+                         cwd=ROOT, timeout=120)
+    assert sim.returncode == 0 and sim.stdout.startswith("t,pose,segment"), sim.stderr
+    assert sim.stdout.rstrip().splitlines()[-1].count(",") == 11 and "17250 samples" in sim.stderr
+    assert "--field-intensity" in sim.stderr and not os.path.exists(f"{name}.json")    # no sidecar beside a stream
+    (tmp_path / "a.csv").write_text(sim.stdout)
+    fit = subprocess.run([*_exe(), "fit", str(tmp_path / "a.csv"), "--method", "multiposition", "--field-intensity",
+                          "50.94", "--field-inclination", "65.99", "-o", name], capture_output=True, text=True,
+                         cwd=ROOT, timeout=120)
+    assert fit.returncode == 0 and json.loads(fit.stdout)["method"] == "multiposition", fit.stdout[-300:]
+    assert f"12 parameters -> {name}" in fit.stderr
 
 
 def test_a_fit_reads_stdin_and_writes_stdout(tmp_path):

@@ -13,7 +13,7 @@ import sys
 from pathlib import Path
 
 from compass_eol.common.errors import UsageError  # noqa: E402,F401  (the package's, common/errors.py)
-from compass_eol.common.fileio import is_stdio
+from compass_eol.common.fileio import is_stdio, writes_stdout
 from compass_eol.sim.unit import SEED_MAX, UNIT_KINDS  # noqa: E402,F401  (one catalogue: the simulator's)
 
 from .exits import EXIT_ABORTED, EXIT_BAD_INPUT, EXIT_DEVICE, EXIT_FAIL, EXIT_INTERRUPTED, EXIT_OK  # noqa: F401
@@ -159,8 +159,9 @@ def apart(outputs, inputs=()) -> None:
                                  "another file to write")
     for i, (flag, out) in enumerate(outs):
         for other_flag, other in outs[i + 1:]:
-            if is_stdio(out) and is_stdio(other):       # one stream: the two results would run together
-                raise UsageError(f"{flag} - and {other_flag} - are both stdout, one stream: give one of them a file")
+            if writes_stdout(out) and writes_stdout(other):     # one stream: the two results would run together
+                raise UsageError(f"{flag} {out} and {other_flag} {other} are both stdout, one stream: give one of "
+                                 "them a file")
             if _same_file(out, other):
                 raise UsageError(f"{flag} {out} and {other_flag} {other} are one file: give each its own")
 

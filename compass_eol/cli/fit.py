@@ -7,7 +7,7 @@ import datetime as dt
 import json
 from pathlib import Path
 
-from compass_eol.common.fileio import summary_stream
+from compass_eol.common.fileio import summary_stream, writes_stdout
 
 from .common import EXIT_OK, UNIT_KINDS, UsageError, apart, integer, number, output, seed
 
@@ -122,7 +122,7 @@ def cmd_simulate(args) -> int:
     write_csv(ds, args.output, {"simulated_unit": args.unit, "unit_seed": args.unit_seed, "run_seed": args.seed})
     print(f"{args.output}: {len(ds)} samples, {len(ds.poses)} poses, unit {args.unit} #{args.unit_seed}"
           + (f"; no sidecar on stdout: fit it with --field-intensity {ds.field.intensity_uT:g} --field-inclination "
-             f"{ds.field.inclination_deg:g}" if str(args.output) == "-" and ds.field else ""),
+             f"{ds.field.inclination_deg:g}" if writes_stdout(args.output) and ds.field else ""),
           file=summary_stream(args.output))
     return EXIT_OK
 

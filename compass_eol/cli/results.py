@@ -247,7 +247,8 @@ def report(store, args) -> int:
     if args.json:
         from compass_eol.results.record import write_atomic
         write_atomic(args.json, json.dumps(doc, indent=1) + "\n")
-    print(f"{doc['serial']} {doc['verdict']} run {doc['run_id']}: {args.output}", file=summary_stream(args.output))
+    print(f"{doc['serial']} {doc['verdict']} run {doc['run_id']}: {args.output}",
+          file=summary_stream(args.output, args.json))
     return 0
 
 

@@ -129,9 +129,28 @@ def remove_written(path: str | os.PathLike, written: os.stat_result | None) -> b
     return True
 
 
-def summary_stream(output):
-    """Where a command's one-line summary goes: stdout, unless its result is written there (``-``)."""
-    return sys.stderr if is_stdio(output) else sys.stdout
+#: The names of stdout itself, whatever it is (a terminal, a pipe, /dev/null).
+STDOUT_NAMES = ("/dev/stdout", "/dev/fd/1", "/proc/self/fd/1")
+
+
+def writes_stdout(path) -> bool:
+    """Whether ``path`` is where stdout goes: ``-``, a name of stdout itself (STDOUT_NAMES), or the pipe or
+    file stdout is. A device stdout also goes to (/dev/null, a terminal) is not: nothing there to mix."""
+    if path is None:
+        return False
+    if is_stdio(path) or str(path) in STDOUT_NAMES:
+        return True
+    try:
+        named, out = os.stat(path), os.fstat(1)
+    except (OSError, ValueError):
+        return False
+    return (named.st_dev, named.st_ino) == (out.st_dev, out.st_ino) and not stat.S_ISCHR(named.st_mode)
+
+
+def summary_stream(*outputs):
+    """Where a command's one-line summary goes: stdout, unless one of its results is written there (``-``,
+    /dev/stdout): then stderr, so that stdout holds the result alone."""
+    return sys.stderr if any(writes_stdout(o) for o in outputs) else sys.stdout
 
 
 def check_readable(path: str | os.PathLike, limit_bytes: int, what: str = "file") -> Path:

@@ -294,3 +294,25 @@ def test_a_recipe_name_must_be_printable(tmp_path):
     bad.write_text(shipped.read_text().replace('name = "quick-check"', 'name = "q\\u001b[31m"', 1))
     with pytest.raises(RecipeError, match=r"recipe\.name: .*1-64 printable characters"):
         load_recipe(bad)
+
+
+def test_a_link_in_the_export_folder_is_refused_not_followed_and_nothing_is_written(tmp_path, capsys):
+    """The file names come from the store's run ids: a link planted under one (a shared folder) would have
+    the export replace whatever it points to."""
+    from compass_eol.results.store import SqliteStore
+    db = tmp_path / "r.sqlite"
+    s = SqliteStore(db)
+    recs = [make_record(1, "SN1", "PASS"), make_record(2, "SN2", "FAIL")]
+    for r in recs:
+        s.save(r)
+    s.close()
+    victim = tmp_path / "victim.txt"
+    victim.write_text("kept")
+    out = tmp_path / "htf"
+    out.mkdir()
+    ids = sorted(r.run_id for r in recs)
+    (out / f"{ids[1]}.json").symlink_to(victim)
+    assert main(["results", "--store", str(db), "export", "--openhtf", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert len(err.splitlines()) == 1 and "not a regular file (a link or a folder); nothing exported" in err, err
+    assert victim.read_text() == "kept" and sorted(p.name for p in out.iterdir()) == [f"{ids[1]}.json"]

@@ -339,16 +339,19 @@ def _export_openhtf(docs: list[dict], out: Path) -> int:
     from compass_eol.results.openhtf import to_openhtf
     if out.exists() and not out.is_dir():
         raise BadInputError(f"--openhtf {out}: not a directory")
-    out.mkdir(parents=True, exist_ok=True)
-    n = 0
-    for d in docs:
-        if d["verdict"] == "INCOMPLETE":
-            continue
+    done = [d for d in docs if d["verdict"] != "INCOMPLETE"]
+    for d in done:                      # every name checked before anything is written
         if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._-]{0,127}", d["run_id"]):
-            raise BadInputError(f"run id {d['run_id']!r}: not a safe file name; nothing more exported")
+            raise BadInputError(f"run id {d['run_id']!r}: not a safe file name; nothing exported")
+        target = out / f"{d['run_id']}.json"
+        if target.is_symlink() or target.exists() and not target.is_file():
+            # the names come from the store, not the user: a link there would have the export write where
+            # whoever made it chose (a shared folder), so it is refused, never followed
+            raise BadInputError(f"--openhtf {target}: not a regular file (a link or a folder); nothing exported")
+    out.mkdir(parents=True, exist_ok=True)
+    for d in done:
         atomic_write_text(out / f"{d['run_id']}.json", json.dumps(to_openhtf(d), indent=1) + "\n")
-        n += 1
-    print(f"{n} OpenHTF record(s) of {len(docs)} run(s) -> {out}", file=sys.stderr)
+    print(f"{len(done)} OpenHTF record(s) of {len(docs)} run(s) -> {out}", file=sys.stderr)
     return 0
 
 

@@ -506,3 +506,18 @@ def test_init_copies_every_file_or_none(tmp_path, capsys):
     (tmp_path / "d" / "recipes").unlink()
     assert _main(capsys, "init", tmp_path / "d")[0] == 0
     assert len([p for p in (tmp_path / "d").rglob("*") if p.is_file()]) == 8
+
+
+@pytest.mark.parametrize("flags, words", [
+    (["--field-inclination", "95"], "--field-inclination 95: field inclination 95.0 deg is outside -90..90 deg"),
+    (["--field-intensity", "0"], "--field-intensity 0: field intensity 0.0 uT is outside 5..100 uT"),
+    (["--field-inclination", "90"], "--field-inclination 90: field inclination 90 deg at 50.9398 uT leaves 0.00 uT "
+     "horizontal"),
+])
+def test_a_field_flag_out_of_range_is_named_with_its_value(tmp_path, capsys, flags, words):
+    data, _ = _small_dataset(tmp_path, capsys)
+    for argv in (["fit", data, "--method", "ellipsoid", "-o", tmp_path / "p.json"],
+                 ["simulate", "-o", tmp_path / "b.csv", *SMALL]):
+        code, err = _main(capsys, *argv, *flags)
+        assert code == 2 and len(err.splitlines()) == 1 and words in err, err
+    assert not (tmp_path / "p.json").exists() and not (tmp_path / "b.csv").exists()

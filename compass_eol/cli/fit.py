@@ -37,7 +37,21 @@ def _resolve_field(args, ds):
         missing = "--field-intensity" if f is None else "--field-inclination"
         raise UsageError(f"{ds.source}: no local field: give {missing} (or --wmm), or put "
                          "field_intensity_uT and field_inclination_deg in the sidecar")
-    return LocalField(f, i)
+    return _local_field(args, f, i, f"{ds.source}'s sidecar")
+
+
+def _local_field(args, intensity: float, inclination: float, otherwise: str):
+    """The field, or a FieldError that names where its values came from: the flags given, else ``otherwise``
+    (the sidecar, the simulator's own field)."""
+    from compass_eol.calibration.errors import FieldError
+    from compass_eol.calibration.field import LocalField
+    try:
+        return LocalField(intensity, inclination)
+    except FieldError as e:
+        given = [f"{flag} {value:g}" for flag, value in (("--field-intensity", args.field_intensity),
+                                                         ("--field-inclination", args.field_inclination))
+                 if value is not None]
+        raise FieldError(f"{', '.join(given) or otherwise}: {e}") from None
 
 def _apart_from_dataset(args) -> None:
     """-o is neither the dataset nor its sidecar (the field it is fitted in), before either is read."""
@@ -105,15 +119,15 @@ def cmd_evaluate(args) -> int:
 
 def cmd_simulate(args) -> int:
     from compass_eol.calibration.dataset import write_csv
-    from compass_eol.calibration.field import LocalField
     from compass_eol.sim.trajectory import TurnPlan
 
     from compass_eol.sim.datasets import BENCH_FIELD, simulated_dataset
 
     fld = BENCH_FIELD
     if args.field_intensity is not None or args.field_inclination is not None:
-        fld = LocalField(args.field_intensity if args.field_intensity is not None else BENCH_FIELD.intensity_uT,
-                         args.field_inclination if args.field_inclination is not None else BENCH_FIELD.inclination_deg)
+        fld = _local_field(args, args.field_intensity if args.field_intensity is not None else BENCH_FIELD.intensity_uT,
+                           args.field_inclination if args.field_inclination is not None
+                           else BENCH_FIELD.inclination_deg, "the simulated field")
     plan = TurnPlan(turn_rate_dps=args.turn_rate, static_points=args.static_points, dwell_s=args.dwell)
     if str(args.output) != "-":
         from compass_eol.calibration.dataset import sidecar_path

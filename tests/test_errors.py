@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import importlib
 import inspect
+import json
 import pkgutil
 
 import pytest
@@ -521,3 +522,20 @@ def test_a_field_flag_out_of_range_is_named_with_its_value(tmp_path, capsys, fla
         code, err = _main(capsys, *argv, *flags)
         assert code == 2 and len(err.splitlines()) == 1 and words in err, err
     assert not (tmp_path / "p.json").exists() and not (tmp_path / "b.csv").exists()
+
+
+def test_a_csv_saved_by_excel_with_a_byte_order_mark_reads_as_without(tmp_path, capsys):
+    """Excel's "CSV UTF-8" opens the file with a BOM: it was refused as missing its first column."""
+    from compass_eol.common.fileio import csv_rows
+    data, side = tmp_path / "a.csv", tmp_path / "a.json"
+    assert _main(capsys, "simulate", "-o", data, "--unit-seed", "3")[0] == 0
+    marked = tmp_path / "b.csv"
+    marked.write_bytes(b"\xef\xbb\xbf" + data.read_bytes())
+    (tmp_path / "b.json").write_bytes(side.read_bytes())
+    for src, out in ((data, "a_params.json"), (marked, "b_params.json")):
+        assert _main(capsys, "fit", src, "--method", "multiposition", "-o", tmp_path / out)[0] == 0
+    fitted = [json.loads((tmp_path / f).read_text()) for f in ("a_params.json", "b_params.json")]
+    assert [(f["a"], f["c"]) for f in fitted[:1]] == [(f["a"], f["c"]) for f in fitted[1:]]
+    table = tmp_path / "grr.csv"
+    table.write_bytes(b"\xef\xbb\xbfpart,value\r\nP1,0.12\r\n")
+    assert [row for _, row in csv_rows(table, 1 << 20)] == [{"part": "P1", "value": "0.12"}]

@@ -171,7 +171,7 @@ MAX_DATASET_BYTES = 8 << 30
 def _read_dataset(path: Path, real: Path, sidecar: bool) -> Dataset:
     """``path`` names the dataset in messages; ``real`` is the regular file read (stdin's copy)."""
     try:
-        with real.open(encoding="utf-8", newline="") as f:
+        with real.open(encoding="utf-8-sig", newline="") as f:       # -sig: Excel's "CSV UTF-8" starts with a BOM
             col = _read_rows(path, f, real.stat().st_size)
     except OSError as e:                # /proc/self/mem: EIO, in words (never "[Errno 5] ...")
         raise DatasetError(f"{path}: cannot read: {in_words(e, reading=True)}") from e

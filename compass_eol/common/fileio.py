@@ -231,10 +231,11 @@ def csv_rows(path: str | os.PathLike, limit_bytes: int, what: str = "CSV file") 
 
 def _utf8_lines(path, f) -> Iterator[str]:
     """The lines of a binary file as text (their endings kept, as csv wants), each decoded on its own so
-    that a byte that is not UTF-8 is named by its line."""
+    that a byte that is not UTF-8 is named by its line; a byte-order mark opening the file (Excel's "CSV
+    UTF-8") is dropped, so the first column is named as the file names it."""
     for n, raw in enumerate(f, start=1):
         try:
-            yield raw.decode("utf-8")
+            yield raw.decode("utf-8-sig" if n == 1 else "utf-8")
         except UnicodeDecodeError as e:
             raise InputError(f"{_name(path)}: line {n}: not UTF-8 text (byte {e.start + 1} of the line)") from None
 

@@ -280,6 +280,16 @@ def test_a_log_file_reached_through_a_link_stays_a_link_when_it_is_rotated(tmp_p
     (["line", "--hours", "0"], "--hours"),
     (["bench", "line", "--runs", "0"], "--runs"),
     (["init", ""], "dir"),
+    # an empty name was the current folder (".: is a directory") or the default store
+    (["run", "--station", "", "--recipe", "quick"], "--station"),
+    (["run", "--station", "sim", "--recipe", " "], "--recipe"),
+    (["doctor", "--station", ""], "--station"),
+    (["sim", "--station", ""], "--station"),
+    (["demo", "--recipe", ""], "--recipe"),
+    (["panel", "--station", "", "--recipe", "quick"], "--station"),
+    (["results", "--store", "", "list"], "--store"),
+    (["results", "--station", "", "list"], "--station"),
+    (["bench", "station", "--recipe", ""], "--recipe"),
 ])
 def test_a_value_out_of_its_flags_range_is_one_line_naming_the_flag_and_exit_2(capsys, argv, flag):
     """Refused as the command line is parsed (were one let through, ``sim --duration inf`` would run forever)."""

@@ -6,7 +6,7 @@ import os
 import sys
 from pathlib import Path
 
-from .common import EXIT_FAIL, EXIT_OK, integer, output, path, positive, seed, sim_options, time_scale
+from .common import EXIT_FAIL, EXIT_OK, integer, named, output, path, positive, seed, sim_options, time_scale
 
 
 def _emit(args, section: str, md: str, ok: bool, command: str) -> int:
@@ -142,7 +142,8 @@ def add_parser(sub) -> None:
     p.add_argument("--time-scale", type=time_scale, default=None,
                    help="fixture, station, soak: simulator clock speed-up (default 20 for fixture; 15 for station "
                    "and soak)")
-    p.add_argument("--recipe", help="station, soak: recipe, a shipped name or a path (default five_pose; soak quick)")
+    p.add_argument("--recipe", type=named,
+                   help="station, soak: recipe, a shipped name or a path (default five_pose; soak quick)")
     p.add_argument("--no-real-time", action="store_true", help="station: skip the real-time cycle (about 5 min)")
     p.add_argument("--units", type=integer(1, 10000), default=10, help="station: units in a row at the fast clock "
                    "(default 10)")

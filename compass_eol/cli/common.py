@@ -92,6 +92,14 @@ def path(text: str) -> Path:
     return Path(text)
 
 
+def named(text: str) -> str:
+    """An argparse type: a shipped name, a path or a URL (a station config, a recipe, a store); an empty one is
+    refused, never taken as the current folder or the default."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError(f"{text!r}: empty (give a name, a path or a URL)")
+    return text
+
+
 def output(text: str) -> Path:
     """An argparse type: a file to write (``-``: stdout). A name ending in ``/`` is a folder's: refused, not
     read as the file without its slash (Path("out/") is Path("out"), which would be written as a file)."""

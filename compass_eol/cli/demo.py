@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .common import EXIT_DEVICE, UNIT_KINDS, program
+from .common import EXIT_DEVICE, UNIT_KINDS, named, program
 from .run import RunOptions, execute
 
 
@@ -31,8 +31,10 @@ def cmd_demo(args) -> int:
 
 def add_parser(sub) -> None:
     p = sub.add_parser("demo", help="one full station cycle on the simulated fixture (what `make demo` runs)")
-    p.add_argument("--station", default="sim", help="station config: a shipped name or a path (default: sim)")
-    p.add_argument("--recipe", default="five_pose", help="recipe: a shipped name or a path (default: five_pose)")
+    p.add_argument("--station", type=named, default="sim",
+                   help="station config: a shipped name or a path (default: sim)")
+    p.add_argument("--recipe", type=named, default="five_pose",
+                   help="recipe: a shipped name or a path (default: five_pose)")
     p.add_argument("--data-dir", type=Path, help="default: the station's (data/ in this folder)")
     p.add_argument("--unit-kind", choices=UNIT_KINDS)
     p.set_defaults(func=cmd_demo, takes_stop=True, bug_status=EXIT_DEVICE)

@@ -6,7 +6,7 @@ import json
 import sys
 from pathlib import Path
 
-from .common import EXIT_DEVICE, EXIT_OK, log_args
+from .common import EXIT_DEVICE, EXIT_OK, log_args, named
 
 
 def cmd_doctor(args) -> int:
@@ -32,6 +32,7 @@ def add_parser(sub) -> None:
                        "and the clock, one line each (bring-up, and after a fault); exit 0 ready, 3 not")
     p.add_argument(
         "--station",
+        type=named,
         required=True,
         help="station config: a shipped name (sim, sim4) or a path; a [sim] table: its simulator",
     )

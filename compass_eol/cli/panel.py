@@ -6,7 +6,7 @@ import os
 import sys
 from pathlib import Path
 
-from .common import (SEED_MAX, UNIT_KINDS, UsageError, apart, folder, log_args, output, path, seed, sim_options,
+from .common import (SEED_MAX, UNIT_KINDS, UsageError, apart, folder, log_args, named, output, path, seed, sim_options,
                      time_scale)
 
 
@@ -14,8 +14,9 @@ def add_parser(sub) -> None:
     p = sub.add_parser("panel", help="serve the operator panel: the station's cycles run from a browser",
                        epilog="Exit status: 0 stopped (Ctrl-C, SIGTERM: a running unit is aborted and made "
                        "safe first), 2 bad input (config, recipe, --bind, token), 3 a device failed at start.")
-    p.add_argument("--station", required=True, help="station config: a shipped name (sim) or a path")
-    p.add_argument("--recipe", required=True, help="recipe: a shipped name (five_pose, fast, quick) or a path")
+    p.add_argument("--station", type=named, required=True, help="station config: a shipped name (sim) or a path")
+    p.add_argument("--recipe", type=named, required=True,
+                   help="recipe: a shipped name (five_pose, fast, quick) or a path")
     p.add_argument("--bind", default="127.0.0.1:8080", metavar="HOST:PORT",
                    help="where to listen (default 127.0.0.1:8080; any other host needs the token; port 0: any)")
     p.add_argument("--operator", default=os.environ.get("COMPASS_EOL_OPERATOR", ""),

@@ -12,7 +12,7 @@ from compass_eol.common.errors import BadInputError
 from compass_eol.common.fileio import summary_stream
 from compass_eol.results.record import FINAL, Mode, is_run_folder, run_kind
 
-from .common import UsageError, folder, integer, is_stdio, output
+from .common import UsageError, folder, integer, is_stdio, named, output
 
 #: --limit: the newest runs listed at most (a line's store holds millions).
 MAX_LIST = 10 ** 8
@@ -21,10 +21,10 @@ MAX_LIST = 10 ** 8
 
 def add_parser(sub) -> None:
     p = sub.add_parser("results", help="query the results store: history, lists, reports, exports, yield")
-    p.add_argument("--station", default=os.environ.get("COMPASS_EOL_STATION", "sim"),
+    p.add_argument("--station", type=named, default=os.environ.get("COMPASS_EOL_STATION", "sim"),
                    help="station config whose store to use: a shipped name or a path (default $COMPASS_EOL_STATION "
                    "or sim)")
-    p.add_argument("--store", help="an SQLite file or postgresql:// URL instead of the station's store")
+    p.add_argument("--store", type=named, help="an SQLite file or postgresql:// URL instead of the station's store")
     p.add_argument("--line", action="store_true", help="use the station's line database (results.line_store)")
     rs = p.add_subparsers(dest="results_command", required=True)
     s = rs.add_parser("show", help="a unit's history and latest verdict")

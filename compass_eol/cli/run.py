@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from .common import (EXIT_ABORTED, EXIT_BAD_INPUT, EXIT_DEVICE, EXIT_FAIL, EXIT_OK, UNIT_KINDS,
-                     UsageError, log_args, program, sim_options, time_scale)
+                     UsageError, log_args, named, program, sim_options, time_scale)
 
 from compass_eol.results.record import Outcome, Unfiled, Verdict
 from compass_eol.common.errors import WriteError
@@ -450,8 +450,9 @@ def add_parser(sub) -> None:
                        "e-stop; also a stop by SIGINT, SIGTERM or SIGHUP at any moment, a prompt included); "
                        "--loop and a multi-slot cycle: the worst verdict "
                        "of its units (ERROR > ABORTED > wrong unit > FAIL > PASS).")
-    p.add_argument("--station", required=True, help="station config: a shipped name (sim, sim4) or a path")
-    p.add_argument("--recipe", required=True, help="recipe: a shipped name (five_pose, fast, quick) or a path")
+    p.add_argument("--station", type=named, required=True, help="station config: a shipped name (sim, sim4) or a path")
+    p.add_argument("--recipe", type=named, required=True,
+                   help="recipe: a shipped name (five_pose, fast, quick) or a path")
     p.add_argument("--serial", help="serial number of the unit (default: read from the unit)")
     p.add_argument("--slot", action="append", metavar="N[=SERIAL]",
                    help="multi-slot station: slot N holds a unit (its serial scanned, or read from the unit); "

@@ -6,8 +6,8 @@ import json
 import sys
 from pathlib import Path
 
-from .common import (EXIT_OK, SEED_MAX, UNIT_KINDS, UsageError, apart, log_args, output, positive, seed, sim_options,
-                     time_scale)
+from .common import (EXIT_OK, SEED_MAX, UNIT_KINDS, UsageError, apart, log_args, named, output, positive, seed,
+                     sim_options, time_scale)
 
 
 def cmd_sim(args) -> int:
@@ -85,7 +85,8 @@ def _can_offer(sim) -> str:
 def add_parser(sub) -> None:
     p = sub.add_parser("sim", help="run the simulated fixture of a station config until Ctrl-C")
     p.add_argument(
-        "--station", required=True, help="station config with a [sim] table: a shipped name (sim, sim4) or a path"
+        "--station", type=named, required=True,
+        help="station config with a [sim] table: a shipped name (sim, sim4) or a path"
     )
     p.add_argument("--endpoints", type=output, default=Path("sim-endpoints.json"),
                    help="where to write the ports opened (default sim-endpoints.json)")

@@ -81,3 +81,17 @@ def test_a_debug_log_keeps_a_plotting_librarys_chatter_out_and_its_warnings_in(m
         logs.setup(None, None)
     text = err.getvalue()
     assert "findfont" not in text and "glyph is missing" in text and "$VNYMR" in text, text
+
+
+def test_the_line_a_refused_command_ends_on_is_in_its_log_file_too(tmp_path, capsys):
+    """A log file that says nothing of why its command stopped is no help to the technician reading it."""
+    from compass_eol.cli import entry
+    log_file = tmp_path / "station.log"
+    try:
+        code = entry.main(["run", "--log-file", str(log_file), "--station", "sim", "--recipe",
+                           str(tmp_path / "none.toml")])
+    finally:
+        logs.setup(None, None)
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("no such recipe") == 1, err
+    assert re.search(r" ERROR cli: error: \S+none\.toml: no such recipe", log_file.read_text()), log_file.read_text()

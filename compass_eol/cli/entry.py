@@ -101,6 +101,15 @@ class _ResultStream:
         return getattr(self._stream, name)
 
 
+def _said(line: str) -> None:
+    """The line a command ends on: on stderr, and in the log file if there is one (operations/logs.py)."""
+    import logging
+
+    from compass_eol.operations.logs import to_files
+    print(line, file=sys.stderr)
+    to_files(logging.ERROR, line.removeprefix("compass-eol: "))
+
+
 def _exit_status(e: Exception) -> int | None:
     """The exit status for an error that reached the top, its one line printed; None: a bug (main says
     so and logs the traceback). A CompassEolError's status is its ``exit_status`` (common/errors.py),
@@ -115,11 +124,11 @@ def _exit_status(e: Exception) -> int | None:
         return EXIT_OK
     if isinstance(e, CompassEolError) and e.exit_status != EXIT_BUG:
         kind = "device error" if isinstance(e, DeviceError) else "error"
-        print(f"compass-eol: {kind}: {_first_line(e)}", file=sys.stderr)
+        _said(f"compass-eol: {kind}: {_first_line(e)}")
         return e.exit_status
     if isinstance(e, OSError) and not isinstance(e, CompassEolError) and e.filename:
         # a file the user named (a --station, a dataset): the file and the reason in words, exit 2
-        print(f"compass-eol: error: {e.filename}: {in_words(e, reading=True)}", file=sys.stderr)
+        _said(f"compass-eol: error: {e.filename}: {in_words(e, reading=True)}")
         return EXIT_BAD_INPUT
     return None
 

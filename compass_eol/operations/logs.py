@@ -128,6 +128,14 @@ def setup(level: str | None, log_file: Path | None) -> None:
         logging.getLogger(plotting).setLevel(max(chosen, logging.WARNING))
 
 
+def to_files(level: int, text: str) -> None:
+    """``text`` into every log file and nowhere else (the terminal has been told already): the line a
+    command ended on (a refusal, a device's error), so that its log says why it stopped."""
+    record = logging.LogRecord(f"{PACKAGE}cli", level, __file__, 0, text, None, None)
+    for h in log_files():
+        h.handle(record)
+
+
 def log_files() -> list[LogFile]:
     """The log files the root logger writes to (none without --log-file, or once one failed): where a
     command's internal error puts its traceback (cli/entry.py)."""

@@ -7,6 +7,7 @@ import importlib
 import inspect
 import json
 import pkgutil
+from pathlib import Path
 
 import pytest
 
@@ -539,3 +540,29 @@ def test_a_csv_saved_by_excel_with_a_byte_order_mark_reads_as_without(tmp_path, 
     table = tmp_path / "grr.csv"
     table.write_bytes(b"\xef\xbb\xbfpart,value\r\nP1,0.12\r\n")
     assert [row for _, row in csv_rows(table, 1 << 20)] == [{"part": "P1", "value": "0.12"}]
+
+
+@pytest.mark.parametrize("argv", [
+    ["sim", "--station", "sim", "--endpoints", "{target}"],
+    ["panel", "--station", "sim", "--recipe", "quick", "--data-dir", "{tmp}/panel", "--url-file", "{target}"],
+    ["simulate", "-o", "{run}/calibration.csv", *SMALL],
+    ["results", "--store", "{store}", "export", "--openhtf", "{run}"],
+])
+@pytest.mark.parametrize("kept", ["store", "record", "params"])
+def test_no_command_writes_over_a_store_or_into_a_stored_runs_folder(study_store, tmp_path, capsys, argv, kept):
+    """`sim --endpoints results.sqlite` replaced the store with JSON, then removed it at its stop; the same
+    from panel's --url-file, simulate's -o and export's --openhtf into a run's folder."""
+    run = tmp_path / "U001" / "20261224T040929Z-cffce773"
+    run.mkdir(parents=True)
+    for f in ("record.json", "params.json"):
+        (run / f).write_text(f"{f} as the run stored it")
+    store = Path(study_store)
+    target = {"store": store, "record": run / "record.json", "params": run / "params.json"}[kept]
+    before = {p: p.read_bytes() for p in (store, run / "record.json", run / "params.json")}
+    args = [a.format(target=target, store=study_store, run=run, tmp=tmp_path) for a in argv]
+    code, err = _main(capsys, *args)
+    assert code == 2 and len(err.splitlines()) == 1, err
+    assert "is an SQLite database" in err or "is in the folder of a stored run" in err, err
+    assert {p: p.read_bytes() for p in before} == before and sorted(p.name for p in run.iterdir()) == [
+        "params.json", "record.json"]
+    assert not (tmp_path / "panel").exists()

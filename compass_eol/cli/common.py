@@ -172,6 +172,33 @@ def apart(outputs, inputs=()) -> None:
                                  "them a file")
             if _same_file(out, other):
                 raise UsageError(f"{flag} {out} and {other_flag} {other} are one file: give each its own")
+    for flag, out in outs:              # past the checks that name what the command itself reads and writes
+        _not_kept(flag, out)
+
+
+#: The first bytes of every SQLite database file.
+SQLITE_MAGIC = b"SQLite format 3\x00"
+
+
+def _not_kept(flag: str, out) -> None:
+    """Refuse an output that would replace what the station keeps, whatever the command: a file in a stored
+    run's folder (its record, parameters, streams, report), the folder itself, or an SQLite database (a
+    results store, named by mistake for an endpoints file, a URL file or a dataset)."""
+    from compass_eol.results.record import is_run_folder
+    if is_stdio(out):
+        return
+    where = Path(out).resolve()
+    run = next((f for f in (where, where.parent) if is_run_folder(f)), None)
+    if run is not None:
+        raise UsageError(f"{flag} {out} is in the folder of a stored run ({run}), beside its record and data: "
+                         "give a file elsewhere")
+    try:
+        with open(where, "rb") as f:
+            head = f.read(len(SQLITE_MAGIC)) if stat.S_ISREG(os.fstat(f.fileno()).st_mode) else b""
+    except OSError:
+        return
+    if head == SQLITE_MAGIC:
+        raise UsageError(f"{flag} {out} is an SQLite database (a results store?): give another file to write")
 
 
 #: An argparse type: a simulator seed (a unit's or the noise's), the range a station config's [sim]

@@ -10,9 +10,9 @@ from pathlib import Path
 
 from compass_eol.common.errors import BadInputError
 from compass_eol.common.fileio import summary_stream
-from compass_eol.results.record import FINAL, Mode, is_run_folder, run_kind
+from compass_eol.results.record import FINAL, Mode, run_kind
 
-from .common import UsageError, folder, integer, is_stdio, named, output
+from .common import UsageError, folder, integer, named, output
 
 #: --limit: the newest runs listed at most (a line's store holds millions).
 MAX_LIST = 10 ** 8
@@ -162,11 +162,6 @@ def _apart(args, store_file) -> None:
     apart(outs, [("--store" if args.store else None, store_file, "the store this command reads"),
                  ("--csv", args.csv if args.results_command == "grr" else None, "the CSV this command reads"),
                  ("--reference-csv", getattr(args, "reference_csv", None), "the CSV this command reads")])
-    for flag, out in outs:              # a run's record, parameters and streams are its evidence: never replaced
-        folder_of = Path(out).resolve().parent if out is not None and not is_stdio(out) else None
-        if folder_of is not None and is_run_folder(folder_of):
-            raise UsageError(f"{flag} {out} is in the folder of a stored run ({folder_of}), beside its record and "
-                             "data: give a file elsewhere")
 
 
 def _row(r: dict) -> str:

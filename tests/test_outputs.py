@@ -82,6 +82,22 @@ def test_a_result_on_stdout_by_any_name_is_stdout_alone_and_its_summary_goes_to_
     assert f"12 parameters -> {name}" in fit.stderr
 
 
+@pytest.mark.sim
+def test_a_command_started_with_stdout_closed_runs_as_with_its_output_thrown_away(tmp_path):
+    """`run >&-` ended in an AttributeError's traceback and exit 1 (FAIL) with the unit stored PASS; the
+    first file a command opened could take descriptor 1."""
+    def closed_stdout():
+        os.close(1)
+    for argv in (["init", str(tmp_path / "i")],
+                 ["run", "--station", "sim", "--recipe", "quick", "--data-dir", str(tmp_path / "d"),
+                  "--time-scale", "40"]):
+        p = subprocess.run([*_exe(), *argv], preexec_fn=closed_stdout, stderr=subprocess.PIPE, text=True,
+                           cwd=ROOT, timeout=300)
+        assert p.returncode == 0 and "Traceback" not in p.stderr and "internal error" not in p.stderr, p.stderr
+    assert len([f for f in (tmp_path / "i").rglob("*") if f.is_file()]) == 8
+    assert len(list((tmp_path / "d").glob("SIM*/*/record.json"))) == 1
+
+
 def test_a_fit_reads_stdin_and_writes_stdout(tmp_path):
     sim = cli("simulate", "-o", "-", "--unit-seed", 3)
     assert sim.returncode == 0 and sim.stdout.startswith("t,pose,segment") and "--field-intensity" in sim.stderr

@@ -180,3 +180,15 @@ def test_a_crossed_study_by_operator_of_runs_without_one_says_so(store, capsys):
     assert main(["results", "--store", store, "grr", "--crossed", "--by", "operator",
                  "--station-id", "SIM-01"]) == 2
     assert "no judged production run in these runs has an operator" in capsys.readouterr().err
+
+
+def test_a_page_written_to_stdout_is_stdout_alone_and_the_text_goes_to_stderr(tmp_path, capsys):
+    """`grr -o -` (and `summary -o -`) put the text table before the page on stdout: a browser or a
+    script reading the page got the table first."""
+    f = _csv(tmp_path, "part,value\n" + "".join(f"P{i},{v}\n" for i, row in enumerate(MONTGOMERY) for v in row))
+    assert main(["results", "grr", "--type3", "--csv", f, "--tolerance", "55", "--method", "range", "-o", "-"]) == 0
+    out, err = capsys.readouterr()
+    assert out.startswith("<!doctype html>") and "type 3 study of s.csv" in err, out[:200]
+    assert main(["results", "grr", "--type3", "--csv", f, "--tolerance", "55", "--method", "range"]) == 0
+    out, err = capsys.readouterr()
+    assert out.startswith("type 3 study of s.csv") and err == ""          # without a page: the table on stdout

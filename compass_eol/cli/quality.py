@@ -93,7 +93,7 @@ def grr(store, args) -> int:
     from compass_eol.quality import study
     _usage(args)
     text, fig = _study(store, args)
-    print(text)
+    print(text, file=summary_stream(args.output))       # the page alone on stdout when it goes there (-o -)
     if args.output:
         atomic_write_text(args.output, study.page(f"gauge study: {args.measurement}", text, fig))
         print(f"page: {args.output}", file=summary_stream(args.output))

@@ -356,7 +356,7 @@ def summary(store, args) -> int:
     from compass_eol.quality.summary import summary_of
     since, until = instants(args)
     lines, figures = summary_of(store, store.summaries(since, args.station_id, until), _drift_policy(args))
-    print("\n".join(lines))
+    print("\n".join(lines), file=summary_stream(args.output))   # the page alone on stdout when it goes there
     if args.output:
         from compass_eol.quality.chartplot import chart_svg
         from compass_eol.quality.study import page

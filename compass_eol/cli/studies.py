@@ -50,7 +50,7 @@ def _selected(store, args, mode: str, series: bool = False):
 def _write(args, title: str, text: str, svg: str = "") -> None:
     from compass_eol.common.fileio import atomic_write_text
     from compass_eol.quality.study import page
-    print(text)
+    print(text, file=summary_stream(args.output))       # the page alone on stdout when it goes there (-o -)
     if args.output:
         atomic_write_text(args.output, page(title, text, svg))
         print(f"page: {args.output}", file=summary_stream(args.output))

@@ -98,6 +98,25 @@ def test_a_command_started_with_stdout_closed_runs_as_with_its_output_thrown_awa
     assert len(list((tmp_path / "d").glob("SIM*/*/record.json"))) == 1
 
 
+@pytest.mark.sim
+def test_a_loop_whose_stdout_reader_goes_stops_says_why_on_stderr_and_starts_no_other_unit(tmp_path):
+    """`run --loop | head -1`: exit 4 with nothing said; the prompts on stdout were what head read."""
+    p = subprocess.Popen([*_exe(), "run", "--station", "sim", "--recipe", "quick", "--loop", "--data-dir",
+                          str(tmp_path / "d"), "--time-scale", "40"], stdin=subprocess.PIPE,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=ROOT)
+    p.stdin.write(b"\n\n\n")                         # three units asked for, each serial read from the unit
+    p.stdin.close()
+    first = p.stdout.readline().decode()
+    p.stdout.close()
+    err = p.stderr.read().decode()
+    p.wait(timeout=300)
+    assert first.startswith("SIM000001: PASS"), (first, err)      # a verdict, never a prompt
+    assert p.returncode == 4 and "Traceback" not in err, (p.returncode, err)
+    assert "stopped: stdout's reader has gone; the units' records are stored; no other unit is started" in err
+    # the first unit's lines may all be in the pipe before it closes: the second's verdict line meets it then
+    assert len(list((tmp_path / "d").glob("SIM*/*/record.json"))) in (1, 2)
+
+
 def test_a_fit_reads_stdin_and_writes_stdout(tmp_path):
     sim = cli("simulate", "-o", "-", "--unit-seed", 3)
     assert sim.returncode == 0 and sim.stdout.startswith("t,pose,segment") and "--field-intensity" in sim.stderr

@@ -186,14 +186,14 @@ def test_loop_runs_unit_after_unit_and_asks_again_for_a_wrong_serial(tmp_path):
     cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "compass_eol"]
     r = subprocess.run(cmd + ["run", "--station", str(STATION), "--recipe", str(QUICK), "--loop", "--time-scale", "20",
                               "--data-dir", str(tmp_path / "d")],
-                       input="../evil\nWRONG-SN\nSIM000001\n\n\nq\n",
+                       input="../evil\nWRONG-SN\nSIM000001\n\n\nQUIT\n",       # QUIT: caps lock on
                        capture_output=True, text=True, timeout=600, cwd=ROOT)
-    assert "serial entered '../evil'" in r.stdout and "scan again" in r.stdout
+    assert "serial entered '../evil'" in r.stderr and "scan again" in r.stderr and "scan again" not in r.stdout
     assert "wrong unit:" in r.stderr and "operator entered 'WRONG-SN'" in r.stderr and "nothing stored" in r.stderr
     assert r.stdout.count("SIM000001: PASS") == 3, r.stdout + r.stderr
     # the mistyped serial is in the tally and the exit status, as a multi-slot cycle's wrong unit is (one tally)
     assert "4 unit(s): PASS 3, FAIL 0, WRONG UNIT 1, ABORTED 0, ERROR 0" in r.stdout and r.returncode == 2
-    assert r.stdout.count("waiting for the next unit") == 6
+    assert r.stderr.count("waiting for the next unit") == 6 and "waiting" not in r.stdout   # asked on stderr
     assert sorted(p.name for p in (tmp_path / "d").iterdir() if not p.name.startswith(".")) == \
         ["SIM000001", "results.sqlite"]
     store = SqliteStore(tmp_path / "d" / "results.sqlite")

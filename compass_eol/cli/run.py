@@ -191,24 +191,35 @@ def parse_slots(texts: tuple[str, ...], cfg) -> dict[int, str | None]:
 
 def _gone(opts: RunOptions, e: OSError, tally: Counter, stop) -> int:
     """The exit status when the terminal or stdout's reader went away, or stdout cannot be written (`>
-    /dev/full`: said on stderr). A single run's stdout is written only once its units are filed, so
-    either then (`run | head -1`) leaves their verdicts as the status; a closed terminal, or any of
-    these in a loop, is a stop: ABORTED at least, and no other unit is started."""
-    unwritable = isinstance(e, WriteError)
-    if unwritable:                      # stdout is /dev/null now (the result stream saw to it); stderr is not
-        with contextlib.suppress(OSError):
-            stored = "; the units' records are stored" if tally else ""
-            print(f"compass-eol: error: {e}{stored}", file=sys.stderr, flush=True)
+    /dev/full`). A single run's stdout is written only once its units are filed, so either then (`run |
+    head -1`) leaves their verdicts as the status; a closed terminal, or any of these in a loop, is a stop:
+    ABORTED at least, no other unit is started, and stderr says why when it still can."""
+    unwritable, pipe = isinstance(e, WriteError), e.errno == errno.EPIPE
+    if unwritable or pipe:              # stdout alone is gone: stderr still tells
+        with contextlib.suppress(OSError, ValueError):
+            os.dup2(os.open(os.devnull, os.O_WRONLY), 1)
         if getattr(sys.stdout, "failure", None) is e:
             sys.stdout.failure = None   # said here, once: not again by the entry point (cli/entry.py)
     else:
-        _silence()                      # nothing more can be shown; the unit's record and store are written
+        _silence()                      # the terminal: nothing more can be shown; records and store are written
     worst = max(tally, key=SEVERITY.index, default=Verdict.PASS)
-    if (unwritable or e.errno == errno.EPIPE) and not opts.loop and tally and not stop.requested:
+    stored = "; the units' records are stored" if tally else ""
+    if (unwritable or pipe) and not opts.loop and tally and not stop.requested:
+        _say(f"compass-eol: error: {e}{stored}" if unwritable else "")
         return EXIT[worst]
     if not stop.requested:              # its SIGHUP went to a shell that ignores it, or is still on its way
-        stop.ask("stdout cannot be written" if unwritable else "the terminal was closed")
+        stop.ask("stdout cannot be written" if unwritable else "stdout's reader has gone" if pipe
+                 else "the terminal was closed")
+    if unwritable or pipe:
+        _say(f"compass-eol: stopped: {stop.reason}{stored}; no other unit is started")
     return EXIT[max(worst, "ABORTED", key=SEVERITY.index)]
+
+
+def _say(line: str) -> None:
+    """One line on stderr, if it has one and it can still be written."""
+    if line:
+        with contextlib.suppress(OSError, ValueError):
+            print(line, file=sys.stderr, flush=True)
 
 
 def _cycles(opts: RunOptions, prod, first, kept: list, stop, tally: Counter) -> int:
@@ -323,7 +334,7 @@ def _ask_units(cfg, stop) -> dict[int, str | None] | None:
                 if sys.stdin is None:       # `<&-`: no input at all is its end, as at a closed pipe
                     raise EOFError
                 with stop.prompt():
-                    text = input(ask).strip()
+                    text = _answer(ask)
             except EOFError:
                 return None
             except OSError as e:        # the terminal was closed; its SIGHUP may still be on its way
@@ -331,7 +342,7 @@ def _ask_units(cfg, stop) -> dict[int, str | None] | None:
                     raise
                 stop.ask("the terminal was closed")
                 return None
-            if text in ("q", "quit"):
+            if text.lower() in ("q", "quit"):     # caps lock on, as often at a bench
                 return None
             if text == "-" and cfg.fixture.multi:
                 break
@@ -340,8 +351,15 @@ def _ask_units(cfg, stop) -> dict[int, str | None] | None:
                                                   else "serial entered") if text else None
                 break
             except BadNameError as e:
-                print(f"compass-eol: {e}; scan again", flush=True)
+                print(f"compass-eol: {e}; scan again", file=sys.stderr, flush=True)
     return out
+
+
+def _answer(question: str) -> str:
+    """The operator's answer to ``question``, asked on stderr: stdout has the verdicts alone (`run --loop
+    | tee`, `| head -1`), as a shell's `read -p` asks on stderr."""
+    print(question, end="", file=sys.stderr, flush=True)
+    return input().strip()
 
 
 def _confirm_prompts(recipe, wait: bool, stop) -> None:
@@ -352,11 +370,11 @@ def _confirm_prompts(recipe, wait: bool, stop) -> None:
     for i, p in enumerate(recipe.prompts):
         line = f"step {i + 1} of {len(recipe.prompts)}: {p.text}"
         if not interactive:
-            print(line, flush=True)
+            print(line, file=sys.stderr, flush=True)
             continue
         try:
             with stop.prompt():
-                input(line + " [Enter when done] ")
+                _answer(line + " [Enter when done] ")
         except EOFError:
             stop.ask(f"end of input at step {i + 1}")
         except OSError as e:

@@ -566,3 +566,16 @@ def test_no_command_writes_over_a_store_or_into_a_stored_runs_folder(study_store
     assert {p: p.read_bytes() for p in before} == before and sorted(p.name for p in run.iterdir()) == [
         "params.json", "record.json"]
     assert not (tmp_path / "panel").exists()
+
+
+def test_a_recipe_or_parameters_file_saved_with_a_byte_order_mark_reads_as_without(tmp_path, capsys):
+    from compass_eol.recipes.recipe import load_recipe
+    from compass_eol.common.shipped import shipped
+    quick = shipped("compass_eol.recipes", "", ".toml")["quick"]
+    (tmp_path / "q.toml").write_bytes(b"\xef\xbb\xbf" + quick.read_bytes())
+    assert load_recipe(tmp_path / "q.toml").name == load_recipe(quick).name        # was "not valid TOML"
+    (tmp_path / "p.json").write_text("x")
+    data, _ = _small_dataset(tmp_path, capsys)
+    code, err = _main(capsys, "evaluate", data, "--params", tmp_path / "p.json")
+    assert code == 2 and err.strip().endswith("not a readable parameters file: not JSON at line 1, column 1 "
+                                              "(expecting value)"), err

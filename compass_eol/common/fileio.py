@@ -183,7 +183,7 @@ def read_text(path: str | os.PathLike, limit_bytes: int, what: str = "file", reg
     Line endings become ``\\n``, as a text file read in Python gives them."""
     raw = read_bytes(path, limit_bytes, what, regular)
     try:
-        text = raw.decode("utf-8")
+        text = raw.decode("utf-8-sig")      # a byte-order mark opening it (Notepad, Excel) is no text
     except UnicodeDecodeError as e:
         raise InputError(f"{_name(path)}: not UTF-8 text (byte {e.start})") from None
     return text.replace("\r\n", "\n").replace("\r", "\n")
@@ -198,7 +198,8 @@ def read_json(path: str | os.PathLike, limit_bytes: int, what: str = "JSON file"
     try:
         return json.loads(text)
     except json.JSONDecodeError as e:
-        raise InputError(f"{_name(path)}: not a readable {what}: {e}") from None
+        raise InputError(f"{_name(path)}: not a readable {what}: not JSON at line {e.lineno}, column {e.colno} "
+                         f"({e.msg[:1].lower()}{e.msg[1:]})") from None
     except RecursionError:
         raise InputError(f"{_name(path)}: not a readable {what}: nested too deeply") from None
 

@@ -30,7 +30,7 @@ def read_toml(path: str | Path, what: str, error: type[Exception]) -> tuple[dict
     except OSError as e:
         raise error(f"{path}: cannot read the {what}: {in_words(e, reading=True)}") from None
     try:
-        return tomllib.loads(raw.decode("utf-8")), raw
+        return tomllib.loads(raw.decode("utf-8-sig")), raw     # -sig: a byte-order mark (Notepad) is no TOML
     except UnicodeDecodeError as e:
         raise error(f"{path}: not UTF-8 text (byte {e.start})") from None
     except tomllib.TOMLDecodeError as e:

@@ -579,3 +579,9 @@ def test_a_recipe_or_parameters_file_saved_with_a_byte_order_mark_reads_as_witho
     code, err = _main(capsys, "evaluate", data, "--params", tmp_path / "p.json")
     assert code == 2 and err.strip().endswith("not a readable parameters file: not JSON at line 1, column 1 "
                                               "(expecting value)"), err
+
+
+def test_init_into_a_stream_name_is_refused(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    code, err = _main(capsys, "init", "-")
+    assert code == 2 and "a folder to copy into is needed, not a stream" in err and not list(tmp_path.iterdir())

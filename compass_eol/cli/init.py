@@ -19,6 +19,8 @@ SHIPPED = (("compass_eol.stations", "", "stations"), ("compass_eol.recipes", "",
 def cmd_init(args) -> int:
     """Copy every shipped file into DIR, refusing to overwrite any file already there (nothing is copied
     then): a station's edited config is never replaced by the shipped one."""
+    if str(args.dir) == "-":            # stdin/stdout everywhere else: not a folder's name by accident
+        raise UsageError("init -: a folder to copy into is needed, not a stream (./- names a folder called -)")
     plan = []
     for package, folder, sub in SHIPPED:
         suffix = "" if folder == "pictures" else ".toml"

@@ -193,8 +193,10 @@ def _not_kept(flag: str, out) -> None:
         raise UsageError(f"{flag} {out} is in the folder of a stored run ({run}), beside its record and data: "
                          "give a file elsewhere")
     try:
+        if not stat.S_ISREG(os.stat(where).st_mode):   # a FIFO is never opened here: that would wait for a writer
+            return
         with open(where, "rb") as f:
-            head = f.read(len(SQLITE_MAGIC)) if stat.S_ISREG(os.fstat(f.fileno()).st_mode) else b""
+            head = f.read(len(SQLITE_MAGIC))
     except OSError:
         return
     if head == SQLITE_MAGIC:

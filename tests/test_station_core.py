@@ -548,6 +548,34 @@ def test_the_soak_benchmark_checks_each_cycle_and_the_station_process(tmp_path):
 
 # -- motion checks judge the reference up to now --------------------------------------------
 
+def test_a_tilt_the_reference_shows_late_is_judged_once_it_shows_it_and_one_it_never_shows_is_named(monkeypatch):
+    """On a loaded host both streams can lag the fixture: the reference's newest samples, still at the pose
+    before the move, looked settled, and a stage that had tilted was called stuck (the busy-host CI run)."""
+    from compass_eol.fixture.reference import ReferenceSample
+    from compass_eol.stations import sequence
+
+    class Rec:
+        def __init__(self, rolls):
+            self.rolls = list(rolls)
+
+        def latest_reference(self):
+            roll = self.rolls.pop(0) if len(self.rolls) > 1 else self.rolls[0]
+            return ReferenceSample(0.0, 0.0, 0.0, roll, None)
+
+        def check(self):
+            pass
+
+    class Session:
+        axes = {"pitch": type("A", (), {"name": "pitch axis"}), "roll": type("A", (), {"name": "roll axis"})}
+
+    late = Rec([29.9] * 5 + [0.0])                  # the move reaches the station five looks late
+    asyncio.run(sequence.judged(lambda: sequence.check_tilt(Session, late, 0.0, 0.0), late))
+    monkeypatch.setattr(sequence, "CATCH_UP_S", 0.2)
+    stuck = Rec([29.9])
+    with pytest.raises(sequence.MotionMismatch, match="the stage did not tilt"):
+        asyncio.run(sequence.judged(lambda: sequence.check_tilt(Session, stuck, 0.0, 0.0), stuck))
+
+
 def test_a_motion_check_waits_for_the_reference_to_catch_up_with_the_compass():
     """The reader takes the reference before the compass in each round: right after a wait on compass
     samples the reference may be a round behind (at a loaded host and a fast clock, degrees of a turn).

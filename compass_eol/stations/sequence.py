@@ -51,6 +51,23 @@ async def reference_settled(rec: StreamRecorder) -> None:
         await asyncio.sleep(0.02)
 
 
+async def judged(check: Callable[[], None], rec: StreamRecorder) -> None:
+    """``check`` of a move against the reference, asked again for up to CATCH_UP_S (wall) while it finds
+    a mismatch: a reference behind the fixture (a loaded host, its samples still in the port's buffer) can
+    look still at the pose before the move, and shows the move late; a stage that did not move never does."""
+    import asyncio
+    import time
+    deadline = time.monotonic() + CATCH_UP_S
+    while True:
+        try:
+            return check()
+        except MotionMismatch:
+            if time.monotonic() >= deadline:
+                raise
+        rec.check()
+        await asyncio.sleep(0.02)
+
+
 def check_reference(rec: StreamRecorder, since: int) -> None:
     """Before an axis is blamed: the reference samples the check judged it on, from sample ``since`` on,
     must have no hole a fit would refuse (a dropout: the samples either side of a hole over a full turn
@@ -141,7 +158,7 @@ async def run_pose(session, rec: StreamRecorder, phase: str, index: int, pose: P
     await rec.wait_fixture_s(SETTLE_AFTER_TILT_S)
     await rec.wait_reference()
     await reference_settled(rec)
-    check_tilt(session, rec, pose.pitch_deg, pose.roll_deg)
+    await judged(lambda: check_tilt(session, rec, pose.pitch_deg, pose.roll_deg), rec)
     rec.label(phase, index, "transition")
     await rec.wait_fixture_s(pose.settle_s)
     pos = await az.read_position()
@@ -167,4 +184,4 @@ async def _turn(session, rec, phase, index, target, rate, accel, settle_s) -> No
     await rec.wait_fixture_s(settle_s)
     await rec.wait_reference()          # judge the turn on reference samples up to now, not a round behind
     await reference_settled(rec)
-    check_turn(session, rec, since, target - start)
+    await judged(lambda: check_turn(session, rec, since, target - start), rec)

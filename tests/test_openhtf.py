@@ -17,7 +17,8 @@ PHASE_KEYS = {"name", "start_time_millis", "end_time_millis", "outcome", "measur
 MEASUREMENT_KEYS = {"name", "measured_value", "outcome"}
 
 
-def test_an_exported_openhtf_record_has_openhtfs_structure_and_round_trips_the_run(tmp_path, capsys):
+def _two_runs(tmp_path):
+    """An SQLite store of two runs (a PASS and a FAIL), and their records."""
     from compass_eol.results.store import SqliteStore
     db = tmp_path / "r.sqlite"
     s = SqliteStore(db)
@@ -25,6 +26,11 @@ def test_an_exported_openhtf_record_has_openhtfs_structure_and_round_trips_the_r
     for r in recs:
         s.save(r)
     s.close()
+    return db, recs
+
+
+def test_an_exported_openhtf_record_has_openhtfs_structure_and_round_trips_the_run(tmp_path, capsys):
+    db, recs = _two_runs(tmp_path)
     out = tmp_path / "htf"
     assert main(["results", "--store", str(db), "export", "--openhtf", str(out)]) == 0
     assert "2 OpenHTF record(s) of 2 run(s)" in capsys.readouterr().err
@@ -299,13 +305,7 @@ def test_a_recipe_name_must_be_printable(tmp_path):
 def test_a_link_in_the_export_folder_is_refused_not_followed_and_nothing_is_written(tmp_path, capsys):
     """The file names come from the store's run ids: a link planted under one (a shared folder) would have
     the export replace whatever it points to."""
-    from compass_eol.results.store import SqliteStore
-    db = tmp_path / "r.sqlite"
-    s = SqliteStore(db)
-    recs = [make_record(1, "SN1", "PASS"), make_record(2, "SN2", "FAIL")]
-    for r in recs:
-        s.save(r)
-    s.close()
+    db, recs = _two_runs(tmp_path)
     victim = tmp_path / "victim.txt"
     victim.write_text("kept")
     out = tmp_path / "htf"

@@ -55,3 +55,44 @@ def test_the_reference_reports_the_turn_rate_it_feels(sim_factory):
         assert abs(gyro[2] - math.radians(30.0)) < 0.01 and abs(gyro[0]) < 0.01 and abs(gyro[1]) < 0.01
         acc = [float(x) for x in fields[6:9]]
         assert abs(acc[2] + 9.8) < 0.1             # level: gravity along -z (specific force up)
+
+
+def _slow_reader(port, got: bytearray, stop, per_read: int, pause_s: float):
+    """A reader that takes every byte it is sent, a little at a time: a station on a loaded host."""
+    import time
+    while not stop.is_set():
+        got += port.read(per_read)
+        time.sleep(pause_s)
+
+
+#: (time scale, bytes per read, pause between reads s, fixture s): at 40x the reference sends 500 KB/s of wall
+#: time and the reader takes about 200 KB/s; at 1x the line sends 12.5 kB/s and the reader takes about 5 kB/s.
+SLOW_READERS = [(40.0, 4096, 0.02, 120.0), (1.0, 256, 0.05, 6.0)]
+
+
+@pytest.mark.parametrize("time_scale,per_read,pause_s,span_s", SLOW_READERS)
+def test_a_reader_that_keeps_reading_but_falls_behind_is_held_for_only_at_a_fast_clock(
+        sim_factory, time_scale, per_read, pause_s, span_s):
+    """At 40x the reference's sentences come forty times faster than on a line: a reader that keeps taking
+    them but falls behind is waited for (the fixture holds its clock: a slip, reported) instead of losing
+    output a real line would have delivered. At 1x nothing holds: a reader too slow for the line is on its own."""
+    import threading
+    import time
+    sim = sim_factory(time_scale=time_scale)
+    got, stop = bytearray(), threading.Event()
+    with serial.Serial(sim.endpoints["reference"]["port"], 115200, timeout=0.01) as port:
+        port.write(vectornav.encode("VNWRG,07,100"))        # VNYMR at 100 Hz
+        port.write(vectornav.encode("VNWRG,06,14"))
+        reader = threading.Thread(target=_slow_reader, args=(port, got, stop, per_read, pause_s))
+        reader.start()
+        try:
+            wait_until(fixture_s_later(sim, span_s), f"{span_s:g} s of fixture time")
+        finally:
+            stop.set()
+            reader.join()
+    held = sim.clock.status()["held_s"]
+    if time_scale > 1:
+        assert held > 0 and sim.ref_link.pty.overflow_bytes == 0, (held, sim.ref_link.pty.overflow_bytes)
+        assert len(got) > 100_000
+    else:
+        assert held == 0 and sim.ref_link.pty.behind(time.monotonic())

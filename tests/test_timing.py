@@ -118,7 +118,7 @@ def test_the_fixture_clock_slips_by_what_the_simulator_lost_beyond_its_gap(monke
     assert c.now() == pytest.approx(0.4) and c.slips == 0
     wall[0] += 1.04                                      # not scheduled for a second
     assert c.now() == pytest.approx(0.4 + 10 * 0.05) and c.slips == 1
-    assert c.status() == {"slips": 1, "slipped_s": 0.99, "longest_slip_s": 0.99}
+    assert c.status() == {"slips": 1, "slipped_s": 0.99, "longest_slip_s": 0.99, "held_s": 0.0}
     wall[0] += 0.02
     assert c.running() == pytest.approx(0.04 + 0.05 + 0.02)
 

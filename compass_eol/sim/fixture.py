@@ -457,11 +457,14 @@ class SimulatedFixture:
             for listener in self.slip_listeners:
                 listener(c.slipped_s)
         if c.slipped_s - self._slips_said >= 0.1 and wall - self._slips_said_at >= 1.0:
-            log.warning("simulated fixture: its clock stood still %.3f s in %d slip(s) so far (longest %.3f s): "
-                        "this host did not run the simulator in time", c.slipped_s, c.slips, c.longest_slip_s)
+            log.warning("simulated fixture: its clock stood still %.3f s in %d slip(s) so far (longest %.3f s, "
+                        "%.3f s held for a reader behind): this host did not run the simulator, or read its ports, "
+                        "in time", c.slipped_s, c.slips, c.longest_slip_s, c.held_s)
             self._slips_said, self._slips_said_at = c.slipped_s, wall
 
     def _tick(self) -> None:
+        if self.clock.time_scale > 1.0 and self._readers_behind():
+            self.clock.hold()
         now = self.clock.now()
         while self._pending and self._pending[0].at_s <= now:
             self._apply_fault(self._pending.pop(0))
@@ -491,6 +494,11 @@ class SimulatedFixture:
         self.ref_link.pty.flush()           # what the terminal could not take last tick
         for sl in self.slots:
             sl.link.pty.flush()
+
+    def _readers_behind(self) -> bool:
+        """A station reading the reference's or a unit's port, slower than this clock sends (sim/clock.py)."""
+        wall = time.monotonic()
+        return self.ref_link.pty.behind(wall) or any(sl.link.pty.behind(wall) for sl in self.slots)
 
     def _watchdogs(self, now: float, running: float) -> None:
         """Every drive's own communication watchdog. A drive trips only when it was found silent on

@@ -109,7 +109,7 @@ class Filing:
         if lost < SLIP_NOTE_S:
             return ""
         return (f" (the simulated fixture's clock stood still {lost:.2f} s during this run: this host did not run the "
-                "simulator in time, so the device named may not be at fault)")
+                "simulator, or read its ports, in time, so the device named may not be at fault)")
 
     def _has_baseline(self, serial: str) -> bool:
         """A golden unit without a baseline yet is being characterised: its runs are judged on the recipe's

@@ -264,15 +264,17 @@ def sim_process_at(ep: Path, *args: str):
     import signal
     import subprocess
     import time
-    p = subprocess.Popen(CMD + ["sim", "--station", str(STATION), "--endpoints", str(ep), *args], cwd=ROOT,
-                         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    log = ep.with_name(ep.name + ".log")        # a file, not a pipe: a module's worth of warnings fills a pipe
+    with open(log, "w") as err:
+        p = subprocess.Popen(CMD + ["sim", "--station", str(STATION), "--endpoints", str(ep), *args], cwd=ROOT,
+                             stdout=subprocess.DEVNULL, stderr=err, text=True)
     deadline = time.monotonic() + 60
     while not ep.exists():
-        assert p.poll() is None and time.monotonic() < deadline, p.stderr.read()
+        assert p.poll() is None and time.monotonic() < deadline, log.read_text()
         time.sleep(0.05)
     yield ep
     p.send_signal(signal.SIGTERM)
-    p.communicate(timeout=30)
+    p.wait(timeout=30)
 
 
 def fixture_state(ep, station=STATION):

@@ -221,3 +221,39 @@ def test_the_idle_reading_carries_the_safety_inputs(sim_ep):
 def test_a_bad_safety_inputs_key_is_one_line(tmp_path, capsys, new, key, why):
     st = edited(tmp_path, STATION, "st.toml", **{GUARD: new})
     one_line_exit_2(capsys, tmp_path, st, QUICK, f"st.toml: {key}", why)
+
+
+def test_a_guard_opened_as_the_motion_itself_fails_leaves_no_fault_untaken():
+    """The motion's task fails (a drive timed out) in the same turn as the guard check raises: the check's
+    GuardOpen is raised and the motion's fault is taken from its task, so asyncio prints no "Task exception
+    was never retrieved" traceback on the operator's terminal (seen on a loaded host, under a stop)."""
+    import gc
+
+    from compass_eol.fixture.errors import DeviceTimeoutError, GuardOpen
+    from compass_eol.stations.session import watched
+
+    untaken = []
+
+    async def main():
+        asyncio.get_running_loop().set_exception_handler(lambda loop, context: untaken.append(context))
+        fails = asyncio.Event()
+
+        async def motion():
+            await fails.wait()
+            raise DeviceTimeoutError("azimuth axis", "no reply within 0.5 s")
+
+        async def check():
+            if check.calls:
+                fails.set()
+                await asyncio.sleep(0)          # the motion's task ends in this turn
+                raise GuardOpen("guard", "the guard is open")
+            check.calls += 1
+        check.calls = 0
+
+        with pytest.raises(GuardOpen):
+            await watched(motion(), check, 0.001, tolerate_silence=False)
+        gc.collect()
+        await asyncio.sleep(0)
+
+    asyncio.run(main())
+    assert not untaken, untaken

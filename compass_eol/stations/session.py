@@ -58,6 +58,33 @@ async def _carried(work: Awaitable[T]) -> tuple[bool, object]:
         return True, e
 
 
+async def watched(work: Awaitable[T], check, interval_s: float, tolerate_silence: bool) -> T:
+    """``work`` to its end while ``check`` runs at once and then every ``interval_s``; a check that raises
+    ends the work (cancelled) and raises. The work's own fault is always taken from its task, also when a
+    check raised as it ended: a task's fault nobody takes is printed by asyncio as a traceback."""
+    task = asyncio.ensure_future(_carried(work))
+    try:
+        while True:
+            try:
+                await check()
+            except (EmergencyStopActive, GuardOpen):
+                raise
+            except FixtureError as e:
+                if not tolerate_silence:
+                    raise
+                log.warning("a safety poll got no answer (asked again in %g s): %s", interval_s, e)
+            done, _ = await asyncio.wait({task}, timeout=interval_s)
+            if done:
+                stopped, value = task.result()
+                if stopped:
+                    raise value
+                return value
+    finally:
+        if not task.done():
+            task.cancel()
+        await asyncio.gather(task, return_exceptions=True)
+
+
 class SerialMismatch(DeviceInitError):
     """The unit on the fixture is not the one the operator entered."""
 
@@ -186,7 +213,7 @@ class FixtureSession:
         runs off it, as a fit does): an e-stop or an opened guard cancels the work and raises. A poll a
         device did not answer is tried again at the next; the check before anything is written to a unit
         (check_still) must get through."""
-        return await self._watching(work, self.check_still, interval_s, tolerate_silence=True)
+        return await watched(work, self.check_still, interval_s, tolerate_silence=True)
 
     async def watching_motion(self, work: Awaitable[T]) -> T:
         """``work`` (motion) to its end while the guard and the light curtain are read at once and then
@@ -196,30 +223,7 @@ class FixtureSession:
         curtain configured, ``work`` alone."""
         if not self.inputs.guards_motion:
             return await work
-        return await self._watching(work, self.inputs.check_motion, POLL_MAX_S, tolerate_silence=False)
-
-    async def _watching(self, work: Awaitable[T], check, interval_s: float, tolerate_silence: bool) -> T:
-        task = asyncio.ensure_future(_carried(work))
-        try:
-            while True:
-                try:
-                    await check()
-                except (EmergencyStopActive, GuardOpen):
-                    raise
-                except FixtureError as e:
-                    if not tolerate_silence:
-                        raise
-                    log.warning("a safety poll got no answer (asked again in %g s): %s", interval_s, e)
-                done, _ = await asyncio.wait({task}, timeout=interval_s)
-                if done:
-                    stopped, value = task.result()
-                    if stopped:
-                        raise value
-                    return value
-        finally:
-            if not task.done():
-                task.cancel()
-                await asyncio.gather(task, return_exceptions=True)
+        return await watched(work, self.inputs.check_motion, POLL_MAX_S, tolerate_silence=False)
 
     # -- motion ------------------------------------------------------------------------
     async def home(self) -> None:

@@ -136,9 +136,11 @@ def test_no_response_times_out_and_the_watchdog_stops_the_axis(sim_factory):
 
 def test_emergency_stop_stops_every_axis_with_an_alarm(sim_factory):
     sim = sim_factory()
+    start = [0.0]
 
     async def go():
         async with Axes(sim) as ax:
+            start[0] = float(sim.drives["azimuth"].kin.state(sim.clock.now())[0])
             await ax["azimuth"].rotate(45.0)
             await ax["roll"].move_absolute(-40.0, 30.0)
             await until(fixture_s_later(sim, 0.5), "the moves to start")
@@ -146,8 +148,14 @@ def test_emergency_stop_stops_every_axis_with_an_alarm(sim_factory):
             for a in ax.values():
                 with pytest.raises(AxisAlarmError, match="0xe0"):
                     await a.wait_in_position(5)
+            # the e-stop decelerates in 15 ms of fixture time; a host that did not run the simulator
+            # meanwhile slipped its clock, so the stop is judged on fixture time, not on the moment
+            await until(fixture_s_later(sim, 0.1), "the e-stop's deceleration")
     run(go())
     assert _all_stopped(sim)
+    now = sim.clock.now()
+    azimuth, roll = (float(sim.drives[n].kin.state(now)[0]) for n in ("azimuth", "roll"))
+    assert azimuth < start[0] + 40.0 and roll > -35.0, (start, azimuth, roll)    # short of the moves' ends
 
 
 def test_a_moving_drive_that_hears_nothing_stops_on_its_own_watchdog(sim_factory):

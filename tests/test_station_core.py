@@ -680,3 +680,21 @@ def test_the_soaks_warm_up_is_measured_flat_not_assumed():
     assert 100 * (max(warming[w - 1:]) - warming[w - 1]) / warming[w - 1] < 10
     assert soak.warm_up([100 + 0.3 * i for i in range(200)]) is None       # 0.3 MB a cycle: a leak
     assert soak.warm_up([100.0] * 15) is None                              # too short to tell
+
+
+def test_the_soaks_threads_are_judged_with_its_memory_from_the_warm_up_on():
+    """A thread pool that grows to its working size in a short run's first cycles is no leak (too few cycles
+    to tell, as for memory); a long run that gains a thread after its warm-up is not met."""
+    from compass_eol.bench import soak
+
+    def outcome(n: int, threads_end: int, warm: int | None) -> bool:
+        cycles = [soak.Cycle(i + 1, soak.CLEAN, "PASS", 8.0, False, True, "new", True) for i in range(n)]
+        start = soak.ProcStats(60.0, 3, 2)
+        stats = {"start": start, "end": soak.ProcStats(61.0, 3, threads_end), "warm_cycle": warm}
+        if warm is not None:
+            stats["warm"] = soak.ProcStats(61.0, 3, 2)
+        return soak.report(QUICK, cycles, stats, {"PASS": n}, 0, 0, [], 20.0, 1)[1]
+
+    assert outcome(4, 3, None)                  # a short run: its pools still growing
+    assert outcome(200, 2, 60)
+    assert not outcome(200, 3, 60)              # a thread gained after the warm-up

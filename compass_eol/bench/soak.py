@@ -368,11 +368,12 @@ def report(recipe, out, stats, stored, spooled, rc, sim_errors, time_scale, seed
     fds_flat = _not_fonts(s1.targets) <= _not_fonts(sw.targets)
     ok = (not wrong and not unsafe and not half and not disagree and not slow and not sim_errors
           and n_stored == n and not stored.get("INCOMPLETE") and not spooled
-          and (not judged or (warm is not None and abs(growth) <= 10.0)) and fds_flat and s1.threads <= sw.threads)
+          and (not judged or (warm is not None and abs(growth) <= 10.0 and s1.threads <= sw.threads)) and fds_flat)
     lines += ["", f"Requirements: no wrong verdict, safe axes and a whole block after every cycle, one stored run "
               f"per cycle and none INCOMPLETE, no cycle over twice the clean median, a warm-up measured flat and "
               f"memory within 10 % after it ({growth:+.1f} %), descriptors other than matplotlib's cached font "
               "files flat "
-              f"({_not_fonts(sw.targets)} after warm-up, {_not_fonts(s1.targets)} at the end), threads flat: "
-              f"{'met' if ok else 'NOT met'}."]
+              f"({_not_fonts(sw.targets)} after warm-up, {_not_fonts(s1.targets)} at the end), threads flat"
+              + ("" if judged else " (judged with memory: the station's thread pools grow to their working size "
+                 "in the first cycles)") + f": {'met' if ok else 'NOT met'}."]
     return "\n".join(lines), ok

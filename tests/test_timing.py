@@ -180,6 +180,24 @@ def test_a_read_lost_to_a_starved_host_is_read_again():
     assert rr.registers == [7, 8] and line.starved_retries == 1 and len(calls) == 2
 
 
+@pytest.mark.parametrize("fc", [1, 2])
+def test_a_bit_read_lost_to_a_starved_host_is_read_again_and_a_dead_module_then_named(fc):
+    """Coils and discrete inputs (the guard, the light curtain) are reads too: a starved wait is asked
+    again, and a module that then stays silent while the host ran is the module's fault, not the host's
+    (an input module killed mid-motion was called 'the host is overloaded; the device is not to blame')."""
+    line, calls = _line(), []
+
+    async def fn():
+        calls.append(1)
+        if len(calls) == 1:
+            return await _stalled_then(line, _timeout())()
+        await asyncio.sleep(0.02)
+        raise _timeout()
+    with pytest.raises(DeviceTimeoutError) as got:
+        asyncio.run(line.call("guard input", "reading discrete inputs 0..1", fn, request=(fc, 0, 2)))
+    assert not isinstance(got.value, HostStarvedError) and len(calls) == 2, (got.value, calls)
+
+
 def test_a_write_lost_to_a_starved_host_is_named_the_hosts_fault():
     line = _line()
     with pytest.raises(HostStarvedError, match="this process was not scheduled"):

@@ -20,7 +20,9 @@ def _first_ymr(port) -> tuple[float, float, float]:
 
 
 def test_a_reader_away_for_a_minute_gets_fresh_samples_after_flushing(sim_factory):
-    sim = sim_factory(time_scale=20.0)
+    """What nobody reads is lost, and a reader that never took anything is away: the fixture does not hold its
+    clock for it (the terminal's own buffer filling is no sign of a reader)."""
+    sim = sim_factory(time_scale=40.0)
     with serial.Serial(sim.endpoints["reference"]["port"], 115200, timeout=0.1) as port:
         port.write(vectornav.encode("VNWRG,07,100"))        # the station's stream: VNYMR at 100 Hz, then nobody reads
         port.write(vectornav.encode("VNWRG,06,14"))
@@ -32,6 +34,7 @@ def test_a_reader_away_for_a_minute_gets_fresh_samples_after_flushing(sim_factor
         run(tilt())
         wait_until(fixture_s_later(sim, 60.0), "a minute of unread output")
         assert sim.ref_link.pty.overflow_bytes > 0  # the line dropped what did not fit
+        assert sim.clock.status()["held_s"] == 0
         port.reset_input_buffer()
         yaw, pitch, roll = _first_ymr(port)
         assert abs(pitch - 30.0) < 0.5, pitch       # recent, not the level stage of a minute ago

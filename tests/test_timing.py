@@ -1,6 +1,6 @@
 """The simulator and the station keep their timing: whole-array streams that equal the per-sample ones,
 an RTU wire read as bytes arrive, a fixture clock that slips instead of bursting, replies told apart
-from host starvation, one BLAS thread in the fit. Stalls are fed in, never waited for."""
+from host starvation, one BLAS thread in the fit and in a station's or simulator's process. Stalls are fed in, never waited for."""
 
 from __future__ import annotations
 
@@ -262,6 +262,45 @@ def test_the_fit_runs_on_one_blas_thread(monkeypatch):
     ds = simulated_dataset()
     fit_module.fit(ds, "multiposition", validate=False)
     assert seen and all(n == 1 for n in seen[0])
+
+
+#: In a fresh interpreter whose BLAS may use two threads: build a station, start a simulated fixture, and
+#: print the BLAS thread counts after each.
+_BLAS_AFTER = """
+import json
+from threadpoolctl import threadpool_info
+from compass_eol.common.shipped import resolve
+from compass_eol.recipes.recipe import load_recipe
+from compass_eol.stations.config import load_station
+def blas():
+    return [lib["num_threads"] for lib in threadpool_info() if lib["user_api"] == "blas"]
+st = load_station(resolve("sim", "compass_eol.stations"))
+seen = {"before": blas()}
+if "{which}" == "station":
+    from compass_eol.stations.controller import Station
+    Station(st, load_recipe(resolve("quick", "compass_eol.recipes")), signals=False)
+else:
+    from compass_eol.sim.fixture import SimulatedFixture
+    sim = SimulatedFixture(st.fixture, st.sim)
+    sim.start()
+    sim.stop()
+seen["after"] = blas()
+print(json.dumps(seen))
+"""
+
+
+@pytest.mark.parametrize("which", ["station", "simulator"])
+def test_a_station_and_a_simulator_limit_their_process_to_one_blas_thread(which):
+    """Their small blocks on OpenBLAS's threads cost 3x the CPU on a loaded host (calibration/threads.py)."""
+    import json
+    import subprocess
+    import sys
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "2"}
+    out = subprocess.run([sys.executable, "-c", _BLAS_AFTER.replace("{which}", which)], env=env,
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    seen = json.loads(out.stdout)
+    assert max(seen["before"]) == 2 and seen["after"] and set(seen["after"]) == {1}, seen
 
 
 def test_a_request_cut_off_by_a_cancel_does_not_answer_the_next():

@@ -25,6 +25,7 @@ import numpy as np
 
 from compass_eol.common.fileio import atomic_write_text
 
+from ..calibration.threads import one_blas_thread_here
 from ..fixture.config import FixtureConfig
 from ..fixture.errors import DeviceInitError, DeviceNotAvailableError
 from ..fixture.modbus.profile import load_profile
@@ -205,6 +206,7 @@ class SimulatedFixture:
 
     # -- lifecycle -----------------------------------------------------------------------
     def start(self, timeout_s: float = 10.0) -> dict:
+        one_blas_thread_here()              # its firmware's small blocks, a tick at a time (calibration/threads.py)
         self._thread = threading.Thread(target=self._run, name="sim-fixture", daemon=True)
         self._thread.start()
         if not self._started.wait(timeout_s) or self._error:

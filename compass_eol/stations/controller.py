@@ -32,6 +32,7 @@ import logging
 import time
 from collections.abc import Callable
 
+from compass_eol.calibration.threads import one_blas_thread_here
 from compass_eol.common.errors import BadInputError
 from compass_eol.fixture.config import FixtureConfig, SlotConfig
 from compass_eol.fixture.protocol import eol_commands
@@ -94,6 +95,7 @@ class Station:
                  signals: bool = True, fixture_slipped: Callable[[], float] | None = None):
         """``fixture_slipped``: a simulated fixture's lost time (SimProcess.slipped_s), None on real hardware.
         Built complete: nothing of it is set afterwards (the phases see it through its RunContext)."""
+        one_blas_thread_here()          # its streams' and phases' small blocks (calibration/threads.py)
         self.cfg = cfg
         #: Whether a run installs its own SIGINT/SIGTERM/SIGHUP handlers (a StopRequest calling stop() for
         #: the run); False: the caller owns the signals and calls stop() or abort().

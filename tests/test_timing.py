@@ -1,6 +1,7 @@
 """The simulator and the station keep their timing: whole-array streams that equal the per-sample ones,
 an RTU wire read as bytes arrive, a fixture clock that slips instead of bursting, replies told apart
-from host starvation, one BLAS thread in the fit and in a station's or simulator's process. Stalls are fed in, never waited for."""
+from host starvation, one BLAS thread in the fit and in a station's or simulator's process. Stalls are fed
+in, never waited for."""
 
 from __future__ import annotations
 

@@ -88,8 +88,13 @@ def test_a_reader_that_keeps_reading_but_falls_behind_is_held_for_only_at_a_fast
         port.write(vectornav.encode("VNWRG,06,14"))
         reader = threading.Thread(target=_slow_reader, args=(port, got, stop, per_read, pause_s))
         reader.start()
+        later, behind = fixture_s_later(sim, span_s), []
+
+        def done() -> bool:             # whether the port was ever behind, seen while the reader reads
+            behind.append(sim.ref_link.pty.behind(time.monotonic()))
+            return later()
         try:
-            wait_until(fixture_s_later(sim, span_s), f"{span_s:g} s of fixture time")
+            wait_until(done, f"{span_s:g} s of fixture time")
         finally:
             stop.set()
             reader.join()
@@ -98,4 +103,4 @@ def test_a_reader_that_keeps_reading_but_falls_behind_is_held_for_only_at_a_fast
         assert held > 0 and sim.ref_link.pty.overflow_bytes == 0, (held, sim.ref_link.pty.overflow_bytes)
         assert len(got) > 100_000
     else:
-        assert held == 0 and sim.ref_link.pty.behind(time.monotonic())
+        assert held == 0 and any(behind)

@@ -290,7 +290,7 @@ print(json.dumps(seen))
 """
 
 
-@pytest.mark.parametrize("which", ["station", "simulator"])
+@pytest.mark.parametrize("which", ["station", pytest.param("simulator", marks=pytest.mark.sim)])
 def test_a_station_and_a_simulator_limit_their_process_to_one_blas_thread(which):
     """Their small blocks on OpenBLAS's threads cost 3x the CPU on a loaded host (calibration/threads.py)."""
     import json

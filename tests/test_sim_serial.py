@@ -34,6 +34,7 @@ def test_a_reader_away_for_a_minute_gets_fresh_samples_after_flushing(sim_factor
         run(tilt())
         wait_until(fixture_s_later(sim, 60.0), "a minute of unread output")
         assert sim.ref_link.pty.overflow_bytes > 0  # the line dropped what did not fit
+        assert sim.ref_link.pty.lost_by_reader == 0  # nobody's: no reader had taken anything
         assert sim.clock.status()["held_s"] == 0
         port.reset_input_buffer()
         yaw, pitch, roll = _first_ymr(port)
@@ -104,3 +105,45 @@ def test_a_reader_that_keeps_reading_but_falls_behind_is_held_for_only_at_a_fast
         assert len(got) > 100_000
     else:
         assert held == 0 and any(behind)
+
+
+def test_a_station_whose_process_stood_still_for_seconds_loses_nothing_and_a_closed_port_holds_nothing(
+        sim_factory):
+    """A station's driver holds its port open with a lock (pyserial's exclusive open). When its process is not
+    run for seconds (a loaded host, a long garbage collection), it is not away: at 40x the fixture holds its
+    clock for it, so nothing a line at 1x would have kept is lost. Once the port is closed nothing holds."""
+    import time
+    sim = sim_factory(time_scale=40.0)
+    pty = sim.ref_link.pty
+    with serial.Serial(sim.endpoints["reference"]["port"], 115200, timeout=0.01, exclusive=True) as port:
+        port.write(vectornav.encode("VNWRG,07,100"))        # VNYMR at 100 Hz: 500 KB a wall second at 40x
+        port.write(vectornav.encode("VNWRG,06,14"))
+        wait_until(lambda: port.read(65536) and pty.taken_at, "the reader taking the stream")
+        time.sleep(2.5)                                     # the station's process stands still
+        assert pty.behind(time.monotonic())                 # silent for 2.5 s, but still holding the port
+        wait_until(lambda: (port.read(1 << 20), not pty.behind(time.monotonic()))[1], "the reader caught up")
+    assert pty.overflow_bytes == 0 and sim.clock.status()["held_s"] > 1.0
+    wait_until(lambda: len(pty._backlog) > pty.limit // 4, "output piling up for nobody")
+    time.sleep(0.6)                                         # longer than a reader may be silent and not away
+    assert not pty.behind(time.monotonic())
+
+
+def test_a_hung_station_is_not_held_for_and_the_simulator_says_what_its_port_dropped(
+        sim_factory, monkeypatch, caplog):
+    """A reader that holds its port but takes nothing for longer than a stalled process would is hung: the
+    clock runs on, and what its port drops is said (a short run is then the host's, not the device's)."""
+    import logging
+    import time
+
+    from compass_eol.sim import pty as sim_pty
+    monkeypatch.setattr(sim_pty, "STALLED_READER_S", 1.0)
+    sim = sim_factory(time_scale=40.0)
+    pty = sim.ref_link.pty
+    with caplog.at_level(logging.WARNING), \
+            serial.Serial(sim.endpoints["reference"]["port"], 115200, timeout=0.01, exclusive=True) as port:
+        port.write(vectornav.encode("VNWRG,07,100"))
+        port.write(vectornav.encode("VNWRG,06,14"))
+        wait_until(lambda: port.read(65536) and pty.taken_at, "the reader taking the stream")
+        wait_until(lambda: pty.lost_by_reader > 0, "the port dropping what its hung reader does not take")
+        wait_until(lambda: "its reference port dropped" in caplog.text, "the simulator saying so")
+        assert time.monotonic() - pty.taken_at > 1.0

@@ -42,6 +42,7 @@ from .io_module import FUNCTIONS as IO_FUNCTIONS
 from .io_module import IoModuleSim
 from .kinematics import mount_matrix, orientation
 from .links import DeviceNames, SerialLink
+from .pty import PtyPort
 from .rtu_line import RtuWire
 from .unit import UnitModel, make_unit
 from .vn100 import VN100Sim
@@ -143,6 +144,8 @@ class SimulatedFixture:
         self._can_port: int | None = None
         self._stream_due = 0.0
         self._slips_said, self._slips_said_at = 0.0, 0.0
+        self._losses_said: dict[PtyPort, int] = {}         # by port: a re-plugged adapter is a new one
+        self._losses_said_at = 0.0
         #: Called (from the simulator's thread) with the wall seconds its clock has stood still, at each slip.
         self.slip_listeners: list = []
         self._can_req_ids: dict[int, int] = {}
@@ -463,6 +466,19 @@ class SimulatedFixture:
                         "%.3f s held for a reader behind): this host did not run the simulator, or read its ports, "
                         "in time", c.slipped_s, c.slips, c.longest_slip_s, c.held_s)
             self._slips_said, self._slips_said_at = c.slipped_s, wall
+        if wall - self._losses_said_at >= 1.0:
+            self._report_losses()
+            self._losses_said_at = wall
+
+    def _report_losses(self) -> None:
+        """Say which port lost output its reader was taking (a station whose process was not run for seconds):
+        the run that follows is short of samples for the host's sake, not the device's."""
+        for pty in [self.ref_link.pty] + [sl.link.pty for sl in self.slots]:
+            said = self._losses_said.get(pty, 0)
+            if pty.lost_by_reader > said:
+                log.warning("simulated fixture: its %s port dropped %d bytes its reader did not take in time "
+                            "(%d in all)", pty.name, pty.lost_by_reader - said, pty.lost_by_reader)
+                self._losses_said[pty] = pty.lost_by_reader
 
     def _tick(self) -> None:
         if self.clock.time_scale > 1.0 and self._readers_behind():

@@ -446,3 +446,20 @@ def test_after_a_crash_mid_pose_the_restarted_panel_says_so_and_its_held_start_l
             if proc is not None and proc.poll() is None:
                 proc.send_signal(signal.SIGTERM)
                 proc.wait(60)
+
+
+def test_a_quit_browser_leaves_nothing_in_the_temporary_directory(monkeypatch, browser):
+    """Chromium ended by chromedriver at quit leaves its singleton socket's directory: each browser's own is
+    removed with it, so a CI host or a station PC taking screenshots does not collect them in /tmp."""
+    import shutil
+    import tempfile
+    short = Path(tempfile.mkdtemp(dir="/tmp"))          # room for Chromium's socket path (panel/browser.py)
+    try:
+        monkeypatch.setattr(tempfile, "tempdir", str(short))
+        d = browser()
+        d.get("about:blank")
+        assert list(short.iterdir())                    # the browser's own directory, in use
+        d.quit()
+        assert not list(short.iterdir())
+    finally:
+        shutil.rmtree(short, ignore_errors=True)

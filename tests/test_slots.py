@@ -180,6 +180,37 @@ def test_a_mounting_offset_is_applied_and_not_written_into_the_unit(tmp_path):
     assert rot[2] == pytest.approx(5.0, abs=1.0)
 
 
+def test_a_paired_slot_whose_clock_pairing_moved_between_recordings_is_an_error_not_a_fail(tmp_path, monkeypatch):
+    """Two crystals keep their rate through a run: a paired slot whose verification pairs at 5,000 ppm from
+    its calibration's cannot be timed to the reference (at 30 deg/s that is degrees), so it ends ERROR naming
+    both ratios, and the sync slot, timed by its SyncIn count, PASSes. The pairing the check reads is moved
+    here; the scoring's own is not (what moves it on a host is its stamps: docs/stations.md)."""
+    from compass_eol.streams import slotlog
+    made, init, rate = {}, slotlog.SlotLog.__init__, slotlog.SlotLog.rate_ppm
+
+    def counted(self, own, *args, **kwargs):        # each slot's recordings in order: calibration first
+        init(self, own, *args, **kwargs)
+        self.recording = made.setdefault(id(own.compass), []).append(self) or len(made[id(own.compass)])
+
+    def rate_ppm(self):
+        return rate(self) + (5000.0 if self.paired and self.recording > 1 else 0.0)
+    monkeypatch.setattr(slotlog.SlotLog, "__init__", counted)
+    monkeypatch.setattr(slotlog.SlotLog, "rate_ppm", rate_ppm)
+    res, _, _ = cycle(tmp_path)
+    assert verdicts(res) == ["PASS", "ERROR", "ERROR", "ERROR"]
+    for r in res[1:]:
+        rec = r.result.record
+        assert rec.phase == "verification" and "slot 1's came out" in rec.reason and "not the unit's" in rec.reason
+        assert rec.alignment["verification_clock_ratio_ppm"] == pytest.approx(-5000, abs=500)
+
+
+def test_the_pairing_error_is_the_rate_difference_over_half_the_verification_at_its_turn_rate():
+    from compass_eol.streams.slotlog import pairing_heading_error_deg
+    # the calibration's 853 ppm less its 849 ppm of drift: 4 ppm; the verification's 9,977 ppm off from that
+    assert pairing_heading_error_deg(853.0, 849.0, 9977.0, 20.0, 30.0) == pytest.approx(9973e-6 * 10 * 30)
+    assert pairing_heading_error_deg(107.0, 0.0, -68.0, 20.0, 30.0) < 0.06       # sim4 at its own 6x
+
+
 def test_an_empty_slot_is_left_out_and_a_wrong_unit_stores_nothing(tmp_path):
     units = GOOD[:3] + (SimUnit(present=False),)
     res, sim, _ = cycle(tmp_path, units, serials={1: None, 2: "NOT-THIS-ONE", 3: None})

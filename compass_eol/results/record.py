@@ -122,6 +122,7 @@ class Alignment(TypedDict, total=False):
     mount_deg: list[float]
     paired_with_slot: int
     clock_ratio_ppm: float
+    verification_clock_ratio_ppm: float
 
 
 class MeasurementEntry(TypedDict, total=False):

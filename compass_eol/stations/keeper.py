@@ -99,6 +99,10 @@ class RecordKeeper:
         """A paired slot's delay estimated again on the verification (None: too few tilt moves for it)."""
         self.rec.alignment["verification_delay_ms"] = delay_ms
 
+    def verification_paired(self, rate_ppm: float) -> None:
+        """A paired slot's clock pairing on the verification: its counter's rate against the sync slot's."""
+        self.rec.alignment["verification_clock_ratio_ppm"] = 1e6 * (1e6 / (1e6 + rate_ppm) - 1.0)
+
     def measured(self, per_pose: dict) -> None:
         """The verification scored: each pose's scores (the measurements come with ``judged``)."""
         self.rec.per_pose = per_pose

@@ -32,6 +32,9 @@ LATE_CUT = 3.0
 #: reader thread against a CAN frame's kernel stamp). The delay search of a paired slot is widened by it,
 #: in the slot's own time: at a fast simulator clock those milliseconds are a large share of a second.
 HOST_PAIRING_S = 0.1
+#: A paired slot's verification is scored only while the timing its clock pairing may be off by costs at
+#: most this share of the dynamic limit at the verification's turn rate (``pairing_heading_error_deg``).
+PAIRING_SHARE = 0.2
 
 
 def _earliest(counter: np.ndarray, host_t: np.ndarray):
@@ -92,6 +95,21 @@ def pair_clocks(sync: tuple[np.ndarray, np.ndarray], own: tuple[np.ndarray, np.n
     return float(alpha), float(beta)
 
 
+def pairing_heading_error_deg(calibration_ppm: float, drift_ppm: float, verification_ppm: float, span_s: float,
+                              turn_rate_dps: float) -> float:
+    """The heading error (deg) a paired slot's verification may carry from its clock pairing alone.
+
+    Two crystals keep their rate for the minutes of a run, so the slot's counter runs against the sync
+    slot's at one ratio in both recordings. The calibration measures it best: its pairing (``calibration_ppm``,
+    alpha - 1) less the drift its tilt moves still found (``drift_ppm``). What the verification's own pairing
+    (``verification_ppm``) differs from that is the host's doing (its stamps came unevenly: a loaded host, and
+    at a fast simulated clock each wall millisecond is tens of fixture ones); over the verification's
+    ``span_s`` it puts the reference up to half the span times that difference off, which a turn at
+    ``turn_rate_dps`` shows as heading error."""
+    off_s = abs(verification_ppm - (calibration_ppm - drift_ppm)) * 1e-6 * span_s / 2
+    return off_s * turn_rate_dps
+
+
 class SlotLog:
     """Quacks like the StreamRecorder the fit and verification phases read (stations/cycle.py)."""
 
@@ -138,6 +156,10 @@ class SlotLog:
             ref["pairing_s"] = np.float64(HOST_PAIRING_S * self.own.time_scale)
             ref.pop("compass_latest", None)
         return ref
+
+    def rate_ppm(self) -> float:
+        """alpha - 1 of the pairing, in ppm (0 for the sync slot)."""
+        return 1e6 * (self.pairing()[0] - 1.0) if self.paired else 0.0
 
     def alignment(self) -> dict:
         """What the record says about how this slot was put on the reference's time."""

@@ -16,6 +16,7 @@ IDENT = compass_frame.encode(0x00, eol_commands.IDENTITY)
 def test_a_stray_header_byte_is_dropped_after_the_gap():
     p = compass_frame.FrameParser(eol_commands.HOST_TO_UNIT, gap_s=0.05)
     assert p.feed(b"\x68", now=0.0) == []
+    assert p.feed(b"", now=0.1) == []               # the reader's poll finds the line silent
     got = p.feed(IDENT, now=0.2)                    # the stray byte took IDENT's 0x68 as LEN before
     assert [f.cmd for f in got] == [eol_commands.IDENTITY] and p.stats.timed_out == 1
 
@@ -23,7 +24,8 @@ def test_a_stray_header_byte_is_dropped_after_the_gap():
 def test_a_frame_split_by_a_pause_is_dropped_and_the_next_one_parsed():
     p = compass_frame.FrameParser(eol_commands.HOST_TO_UNIT, gap_s=0.05)
     frame = compass_frame.encode(0x00, eol_commands.STREAM_START, b"\x00\x64")
-    assert p.feed(frame[:3], now=0.0) == [] and p.feed(frame[3:], now=0.5) == []   # the tail alone is garbage
+    assert p.feed(frame[:3], now=0.0) == [] and p.feed(b"", now=0.3) == []
+    assert p.feed(frame[3:], now=0.5) == []         # the tail alone is garbage
     assert [f.cmd for f in p.feed(IDENT, now=0.51)] == [eol_commands.IDENTITY]
 
 
@@ -38,10 +40,22 @@ def test_a_poll_without_bytes_drops_a_stale_partial_frame():
 
 def test_a_sentence_cut_by_silence_is_not_joined_to_what_comes_next():
     p = vectornav.SentenceParser(gap_s=0.05)
-    assert p.feed(b"$VNRRG,01,VN-1", now=0.0) == []
+    assert p.feed(b"$VNRRG,01,VN-1", now=0.0) == [] and p.feed(b"", now=0.1) == []    # a silent poll
     assert p.feed(b"00T*XX\r\n", now=0.3) == []     # joined, it would pass as a reply (XX: no checksum)
     assert p.stats.timed_out == 1
     assert [s.type for s in p.feed(vectornav.encode("VNRRG,01,VN-100T"), now=0.31)] == ["RRG"]
+
+
+def test_a_reader_that_ran_late_keeps_the_frame_and_the_sentence_it_finds_waiting():
+    """A gap between two reads is the reader's (a busy host did not run its thread), not the line's: the rest
+    of the frame or sentence waited in the port, and joining it is right. Silence is what a poll finds."""
+    p = compass_frame.FrameParser(eol_commands.HOST_TO_UNIT, gap_s=0.05)
+    assert p.feed(IDENT[:3], now=0.0) == []
+    assert [f.cmd for f in p.feed(IDENT[3:], now=0.3)] == [eol_commands.IDENTITY] and p.stats.timed_out == 0
+    s = vectornav.SentenceParser(gap_s=0.05)
+    whole = vectornav.encode("VNRRG,01,VN-100T")
+    assert s.feed(whole[:9], now=0.0) == []
+    assert [x.type for x in s.feed(whole[9:], now=0.3)] == ["RRG"] and s.stats.timed_out == 0
 
 
 def _open(sim):

@@ -22,3 +22,21 @@ def test_a_block_filters_as_lfilter_does_and_its_state_carries_to_the_next(pole,
     first, state = first_order(x[:cut], pole, gain, zi)
     second, _ = first_order(x[cut:], pole, gain, state)
     assert np.allclose(np.concatenate([first, second]), want, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("ppm", [-50.0, 0.0, 80.0])
+def test_a_units_samples_come_at_its_own_crystals_rate(ppm):
+    """A unit's crystal is not the fixture's clock: over 1,000 fixture seconds at 100 Hz a unit 80 ppm fast
+    gives 8 samples more, one 50 ppm slow 5 fewer (a paired slot's clock ratio is two of these)."""
+    import dataclasses
+
+    from compass_eol.sim.firmware import CompassFirmware
+    from compass_eol.sim.kinematics import orientation
+    from compass_eol.sim.unit import make_unit
+    unit = dataclasses.replace(make_unit("good", 1), clock_ppm=ppm)
+    level = lambda t: orientation(np.zeros_like(t), np.zeros_like(t), np.zeros_like(t))   # noqa: E731
+    fw = CompassFirmware(unit, level, 50.0, 60.0, np.random.default_rng(1), 0.0, 100.0)
+    for now in np.arange(1, 1001, 50.0):
+        fw.tick(now)
+    fw.tick(1000.0)
+    assert fw.counter == pytest.approx(100_000 * (1 + ppm * 1e-6), abs=1)

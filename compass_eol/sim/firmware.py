@@ -193,7 +193,9 @@ class CompassFirmware:
     # -- sensor ------------------------------------------------------------------------
     def _set_rate(self, rate_hz: float, now: float) -> None:
         self.rate_hz = float(rate_hz)
-        self.physics = CompassPhysics(self.unit, self.rate_hz, self.rng)
+        #: The rate its samples really come at, on its own crystal (fixture time).
+        self.clock_hz = self.rate_hz * (1.0 + 1e-6 * self.unit.clock_ppm)
+        self.physics = CompassPhysics(self.unit, self.clock_hz, self.rng)
         self._t_next = now
         self._load(self.active)
 
@@ -206,13 +208,13 @@ class CompassFirmware:
         if now < self._boot_until:
             self._t_next = max(self._t_next, now)
             return None
-        n = int((now - self._t_next) * self.rate_hz)
+        n = int((now - self._t_next) * self.clock_hz)
         if n <= 0:
             return None
         os_ = self.unit.oversample
-        dt = 1.0 / (self.rate_hz * os_)
+        dt = 1.0 / (self.clock_hz * os_)
         t = self._t_next + (np.arange(n * os_) + 1) * dt
-        self._t_next += n / self.rate_hz
+        self._t_next += n / self.clock_hz
         hb, fb = body_vectors(self.orientation_fn(t), *self.field)
         v, f = self.physics.step(hb + self.table_field_uT, fb)
         blk = self.filter.blk

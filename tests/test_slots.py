@@ -200,7 +200,8 @@ def test_a_paired_slot_whose_clock_pairing_moved_between_recordings_is_an_error_
     assert verdicts(res) == ["PASS", "ERROR", "ERROR", "ERROR"]
     for r in res[1:]:
         rec = r.result.record
-        assert rec.phase == "verification" and "slot 1's came out" in rec.reason and "not the unit's" in rec.reason
+        assert rec.phase == "verification" and "ratio to slot 1's came out" in rec.reason
+        assert "not the unit's" in rec.reason
         assert rec.alignment["verification_clock_ratio_ppm"] == pytest.approx(-5000, abs=500)
 
 

@@ -99,9 +99,9 @@ class RecordKeeper:
         """A paired slot's delay estimated again on the verification (None: too few tilt moves for it)."""
         self.rec.alignment["verification_delay_ms"] = delay_ms
 
-    def verification_paired(self, rate_ppm: float) -> None:
-        """A paired slot's clock pairing on the verification: its counter's rate against the sync slot's."""
-        self.rec.alignment["verification_clock_ratio_ppm"] = 1e6 * (1e6 / (1e6 + rate_ppm) - 1.0)
+    def verification_paired(self, clock_ratio_ppm: float) -> None:
+        """A paired slot's clock ratio as its verification measured it (the calibration's is ``clock_ratio_ppm``)."""
+        self.rec.alignment["verification_clock_ratio_ppm"] = clock_ratio_ppm
 
     def measured(self, per_pose: dict) -> None:
         """The verification scored: each pose's scores (the measurements come with ``judged``)."""

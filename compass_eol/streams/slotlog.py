@@ -95,6 +95,12 @@ def pair_clocks(sync: tuple[np.ndarray, np.ndarray], own: tuple[np.ndarray, np.n
     return float(alpha), float(beta)
 
 
+def clock_ratio_ppm(rate_ppm: float) -> float:
+    """The record's clock ratio (the sync slot's counter against this slot's, less 1, ppm) of a pairing whose
+    alpha - 1 is ``rate_ppm``."""
+    return 1e6 * (1e6 / (1e6 + rate_ppm) - 1.0)
+
+
 def pairing_heading_error_deg(calibration_ppm: float, drift_ppm: float, verification_ppm: float, span_s: float,
                               turn_rate_dps: float) -> float:
     """The heading error (deg) a paired slot's verification may carry from its clock pairing alone.
@@ -165,6 +171,5 @@ class SlotLog:
         """What the record says about how this slot was put on the reference's time."""
         if not self.paired:
             return {"mount_deg": list(self.mount)}
-        alpha, _ = self.pairing()
         return {"mount_deg": list(self.mount), "paired_with_slot": self.sync_slot,
-                "clock_ratio_ppm": 1e6 * (1.0 / alpha - 1.0)}
+                "clock_ratio_ppm": clock_ratio_ppm(self.rate_ppm())}

@@ -51,6 +51,7 @@ def events(tmp_path_factory) -> int:
 
 
 @pytest.mark.parametrize("k", range(POINTS))
+@pytest.mark.slow
 def test_sigterm_at_any_point_of_a_run_is_aborted_with_the_axes_safe(tmp_path, events, k):
     at = k * max(events - 1, 1) // POINTS           # spread from the first event to the last
     prog = Events(at)
@@ -63,6 +64,7 @@ def test_sigterm_at_any_point_of_a_run_is_aborted_with_the_axes_safe(tmp_path, e
     assert not moving and all(abs(t) < 0.1 for t in tilt), (prog.where, moving, tilt)
 
 
+@pytest.mark.slow
 def test_a_commit_slower_than_its_reply_wait_is_recorded_as_the_unit_reports_it(tmp_path):
     """The flash write takes 5 s of wall time, the driver waits 2 s for COMMIT's reply: the write-back is
     an error, and the record says what the unit holds once it is done: the new block, committed."""
@@ -76,6 +78,7 @@ def test_a_commit_slower_than_its_reply_wait_is_recorded_as_the_unit_reports_it(
     assert sim.firmware.source == 2 and not moving
 
 
+@pytest.mark.slow
 def test_a_commit_of_40_s_is_waited_for_and_recorded_committed_with_the_crc_the_unit_holds(tmp_path):
     """40 s of the unit's time (4 s of wall time at 10x): the commit's reply is late (the driver waits 2 s),
     and the station asks the unit until it is done, within safety.commit_timeout_s (default 120 s)."""
@@ -89,6 +92,7 @@ def test_a_commit_of_40_s_is_waited_for_and_recorded_committed_with_the_crc_the_
     assert sim.firmware.source == 2 and not moving
 
 
+@pytest.mark.slow
 def test_a_commit_longer_than_the_unit_may_take_is_recorded_as_the_unit_then_reports_it(tmp_path):
     """When the station stops waiting (safety.commit_timeout_s after the COMMIT) it asks the unit again:
     the block is written, not committed, and the unit still busy (its 80 s are 8 s of wall time at 10x)."""
@@ -101,6 +105,7 @@ def test_a_commit_longer_than_the_unit_may_take_is_recorded_as_the_unit_then_rep
     assert "safety.commit_timeout_s" in held["busy"] and p["committed"] is False
 
 
+@pytest.mark.slow
 def test_a_run_that_ends_before_write_back_records_what_the_unit_holds(tmp_path):
     from compass_eol.sim.faults import FaultSpec
     res, *_ = run_station(tmp_path, faults=(FaultSpec("stuck", "azimuth", at_s=45.0),))

@@ -122,6 +122,7 @@ def _peer(port, request: bytes, reply: bytes, ignore: int):
 
 
 @pytest.mark.parametrize("ignore, answered", [(2, True), (3, False)])
+@pytest.mark.slow
 def test_a_register_read_whose_reply_is_lost_is_sent_again(ignore, answered):
     from compass_eol.fixture.config import ReferenceConfig, SerialConfig
     from compass_eol.fixture.errors import DeviceTimeoutError
@@ -143,6 +144,7 @@ def test_a_register_read_whose_reply_is_lost_is_sent_again(ignore, answered):
 
 
 @pytest.mark.parametrize("cmd, sent", [(eol_commands.PARAM_INFO, 2), (eol_commands.COMMIT, 1)])
+@pytest.mark.slow
 def test_only_requests_that_are_safe_to_repeat_are_repeated(cmd, sent):
     from compass_eol.fixture.config import SerialConfig
     from compass_eol.fixture.errors import DeviceTimeoutError

@@ -65,6 +65,7 @@ class GuardOpenedInATurn(threading.Thread):
             self.error = e
 
 
+@pytest.mark.slow
 def test_a_guard_opened_mid_turn_stops_the_axes_and_aborts_naming_the_guard(tmp_path, sim_ep, capsys):
     sim, ep = sim_ep(time_scale=5.0)
     person = GuardOpenedInATurn(sim)
@@ -91,6 +92,7 @@ def test_a_guard_opened_mid_turn_stops_the_axes_and_aborts_naming_the_guard(tmp_
     assert "not levelled: at -30" in pitch and "the guard door is open" in pitch and "not moved" in pitch
 
 
+@pytest.mark.slow
 def test_a_start_with_the_guard_open_is_refused_before_any_motion(tmp_path, sim_ep, capsys):
     sim, ep = sim_ep(faults=(FaultSpec("guard_open"),))
     before = {n: a["position_deg"] for n, a in sim.snapshot()["axes"].items()}

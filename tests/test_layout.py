@@ -12,6 +12,8 @@ import sys
 import zipfile
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "compass_eol"
 ARCHITECTURE = ROOT / "docs" / "architecture.md"
@@ -344,6 +346,7 @@ def test_the_test_import_check_sees_each_form_of_import(tmp_path, monkeypatch):
                                                                           "tests.test_d"]
 
 
+@pytest.mark.slow
 def test_the_wheel_installs_one_top_level_package(tmp_path):
     subprocess.run([sys.executable, "-m", "pip", "wheel", "--quiet", "--no-deps", "-w", str(tmp_path), str(ROOT)],
                    check=True, capture_output=True, timeout=600)

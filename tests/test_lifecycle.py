@@ -78,6 +78,7 @@ def test_the_panel_refuses_the_same_way_and_stores_nothing(case, tmp_path):
     assert not list(data.glob("*/*/record.json"))
 
 
+@pytest.mark.slow
 def test_one_run_reads_its_station_config_once_from_a_shipped_name(tmp_path, sim_factory, monkeypatch, capsys):
     import compass_eol.stations.config as config
     sim = sim_factory(time_scale=20.0)
@@ -149,6 +150,7 @@ def _run4(station, data, *slots):
                           capture_output=True, text=True, timeout=600)
 
 
+@pytest.mark.slow
 def test_the_command_line_leaves_a_refused_unit_out_and_runs_the_others(sim4_golden, tmp_path):
     data = tmp_path / "data"
     p = _run4(sim4_golden, data, "--slot", "1", "--slot", "2=GOLD01")
@@ -167,6 +169,7 @@ def test_the_command_line_does_not_start_a_cycle_whose_sync_slots_unit_is_refuse
     assert "cycle:" not in p.stdout and not list(data.glob("*/*/record.json"))
 
 
+@pytest.mark.slow
 def test_the_panel_applies_the_same_cycle_policy(sim4_golden, tmp_path):
     data = tmp_path / "data"
     with PanelThread(sim4_golden, QUICK, data, time_scale=6.0) as p:

@@ -36,6 +36,7 @@ def test_export_to_stdout_feeds_a_pipe_that_closes_early(tmp_path):
 
 
 @pytest.mark.sim
+@pytest.mark.slow
 def test_a_run_whose_stdout_reader_takes_one_line_keeps_the_units_verdict(tmp_path):
     """`run | head -1`: the reader goes once it has the verdict line; the unit was filed, so the exit
     status is still its verdict (PASS, 0), not a stop."""
@@ -53,6 +54,7 @@ def test_a_run_whose_stdout_reader_takes_one_line_keeps_the_units_verdict(tmp_pa
 
 
 @pytest.mark.sim
+@pytest.mark.slow
 def test_a_run_whose_stdout_is_full_says_so_and_keeps_the_units_verdict(tmp_path):
     """`run > /dev/full`: the verdict line cannot be written; the unit was filed, so stderr says stdout
     could not be written, in one line, and the exit status is still the verdict's (PASS, 0)."""
@@ -83,6 +85,7 @@ def test_a_result_on_stdout_by_any_name_is_stdout_alone_and_its_summary_goes_to_
 
 
 @pytest.mark.sim
+@pytest.mark.slow
 def test_a_command_started_with_stdout_closed_runs_as_with_its_output_thrown_away(tmp_path):
     """`run >&-` ended in an AttributeError's traceback and exit 1 (FAIL) with the unit stored PASS; the
     first file a command opened could take descriptor 1."""
@@ -99,6 +102,7 @@ def test_a_command_started_with_stdout_closed_runs_as_with_its_output_thrown_awa
 
 
 @pytest.mark.sim
+@pytest.mark.slow
 def test_a_loop_whose_stdout_reader_goes_stops_says_why_on_stderr_and_starts_no_other_unit(tmp_path):
     """`run --loop | head -1`: exit 4 with nothing said; the prompts on stdout were what head read."""
     p = subprocess.Popen([*_exe(), "run", "--station", "sim", "--recipe", "quick", "--loop", "--data-dir",

@@ -78,6 +78,7 @@ def test_a_malformed_bind_is_refused_naming_the_flag(bad):
 
 # -- the event fan-out ---------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_a_viewer_that_falls_behind_is_resynchronised_not_waited_for():
     async def go():
         hub = Hub()
@@ -283,6 +284,7 @@ def test_a_host_the_station_config_names_is_answered_on_a_public_bind():
 
 
 @pytest.mark.sim
+@pytest.mark.slow
 def test_sigterm_in_the_middle_of_a_run_aborts_it_levels_the_stage_and_stores_it(tmp_path, sim_factory):
     sim = sim_factory(time_scale=20.0)
     ep = tmp_path / "ep.json"

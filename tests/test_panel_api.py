@@ -184,6 +184,7 @@ def _at_rest(p) -> dict:
     return {n: {k: v for k, v in a.items() if k != "requests"} for n, a in p.sim.snapshot()["axes"].items()}
 
 
+@pytest.mark.slow
 def test_the_start_is_a_held_act_unless_the_station_names_a_remote_start_and_the_next_unit_is_one_too(tmp_path):
     with PanelThread(STATION, QUICK, tmp_path / "data") as p:
         p.control.clock = clock = SteppedClock()

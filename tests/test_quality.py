@@ -393,6 +393,7 @@ def test_a_hook_that_times_out_stops_the_run_before_motion_and_one_that_refuses_
 
 
 @pytest.mark.sim
+@pytest.mark.slow
 def test_a_serial_that_failed_max_attempts_times_is_refused_and_repeat_runs_a_unit_again(tmp_path, sim_ep, capsys):
     sim, ep = sim_ep
     st = _station(tmp_path, "[production]\nmax_attempts = 2\n")
@@ -471,6 +472,7 @@ def _valid_payloads(payloads) -> None:
 
 
 @pytest.mark.sim
+@pytest.mark.slow
 def test_the_mes_payload_matches_its_shipped_schema_and_carries_the_serial_the_unit_reported(tmp_path, sim_ep):
     import jsonschema
     sim, ep = sim_ep

@@ -75,6 +75,7 @@ SLOW_READERS = [(40.0, 4096, 0.02, 120.0), (1.0, 256, 0.05, 6.0)]
 
 
 @pytest.mark.parametrize("time_scale,per_read,pause_s,span_s", SLOW_READERS)
+@pytest.mark.slow
 def test_a_reader_that_keeps_reading_but_falls_behind_is_held_for_only_at_a_fast_clock(
         sim_factory, time_scale, per_read, pause_s, span_s):
     """At 40x the reference's sentences come forty times faster than on a line: a reader that keeps taking

@@ -79,6 +79,7 @@ def rotation_deg(params_path: Path) -> float:
     return float(np.degrees(np.arccos(np.clip((np.trace(r) - 1) / 2, -1, 1))))
 
 
+@pytest.mark.slow
 def test_four_slots_three_pass_one_noisy_fails_each_with_its_own_record(tmp_path):
     units = GOOD[:2] + (SimUnit("noisy", 23),) + GOOD[3:]
     res, sim, _ = cycle(tmp_path, units)
@@ -97,6 +98,7 @@ def test_four_slots_three_pass_one_noisy_fails_each_with_its_own_record(tmp_path
     assert res[1].result.record.fixture["compass"]["transport"] == "serial"
 
 
+@pytest.mark.slow
 def test_the_report_calibration_plots_are_drawn_in_the_workers_while_the_fixture_verifies(tmp_path):
     """On a multi-slot station each unit's calibration plot comes back from its data job (drawn in a worker
     during the motion) and goes to its report, which does not draw it again in the record phase."""
@@ -116,6 +118,7 @@ def test_the_report_calibration_plots_are_drawn_in_the_workers_while_the_fixture
     assert all("<h2>Calibration heading error</h2>" in (r.result.run_dir / "report.html").read_text() for r in res)
 
 
+@pytest.mark.slow
 def test_a_slot_that_disconnects_mid_run_ends_error_alone(tmp_path):
     res, _, _ = cycle(tmp_path, faults=["disconnect:compass2@40"])
     assert verdicts(res) == ["PASS", "ERROR", "PASS", "PASS"]
@@ -139,6 +142,7 @@ class FaultOnEntering(Progress):
             self.fault = None
 
 
+@pytest.mark.slow
 def test_a_slot_whose_stream_does_not_start_ends_error_alone(tmp_path):
     """Slot 2's link is gone as verification begins: its stream cannot start; the others' streams start
     beside it and their units go on to PASS."""
@@ -150,6 +154,7 @@ def test_a_slot_whose_stream_does_not_start_ends_error_alone(tmp_path):
     assert max(abs(t) for t in tilt) < 0.1
 
 
+@pytest.mark.slow
 def test_an_estop_ends_every_slot_aborted_with_one_safe_state(tmp_path):
     calls = []
 
@@ -167,6 +172,7 @@ def test_an_estop_ends_every_slot_aborted_with_one_safe_state(tmp_path):
     assert all([p["name"] for p in r.result.record.phases].count("safe state") == 1 for r in res)
 
 
+@pytest.mark.slow
 def test_a_mounting_offset_is_applied_and_not_written_into_the_unit(tmp_path):
     """Slot 2 sits 5 deg round and the config says so: PASS, nothing of it in the parameters. Slot 3 sits
     5 deg round and the config says 0: the unit is calibrated to the wrong truth, which shows as a 5 deg
@@ -180,6 +186,7 @@ def test_a_mounting_offset_is_applied_and_not_written_into_the_unit(tmp_path):
     assert rot[2] == pytest.approx(5.0, abs=1.0)
 
 
+@pytest.mark.slow
 def test_a_paired_slot_whose_clock_pairing_moved_between_recordings_is_an_error_not_a_fail(tmp_path, monkeypatch):
     """Two crystals keep their rate through a run: a paired slot whose verification pairs at 5,000 ppm from
     its calibration's cannot be timed to the reference (at 30 deg/s that is degrees), so it ends ERROR naming
@@ -212,6 +219,7 @@ def test_the_pairing_error_is_the_rate_difference_over_half_the_verification_at_
     assert pairing_heading_error_deg(107.0, 0.0, -68.0, 20.0, 30.0) < 0.06       # sim4 at its own 6x
 
 
+@pytest.mark.slow
 def test_an_empty_slot_is_left_out_and_a_wrong_unit_stores_nothing(tmp_path):
     units = GOOD[:3] + (SimUnit(present=False),)
     res, sim, _ = cycle(tmp_path, units, serials={1: None, 2: "NOT-THIS-ONE", 3: None})
@@ -229,6 +237,7 @@ def _cli(tmp_path, *args):
                           timeout=600)
 
 
+@pytest.mark.slow
 def test_run_prints_a_verdict_line_per_slot_and_exits_with_the_worst(tmp_path):
     p = _cli(tmp_path, "--slot", "1", "--slot", "3", "--time-scale", str(SCALE))
     assert p.returncode == 0, p.stdout + p.stderr
@@ -237,6 +246,7 @@ def test_run_prints_a_verdict_line_per_slot_and_exits_with_the_worst(tmp_path):
     assert "cycle: slot 1 SIM000021: PASS; slot 3 SIM000023: PASS" in lines
 
 
+@pytest.mark.slow
 def test_every_slot_can_slots_included_runs_against_a_separate_simulator(tmp_path):
     """The four-slot station against `compass-eol sim` in its own process: the serial slots on their ptys,
     the CAN slots over udp_multicast (a virtual bus could not leave the simulator's process)."""
@@ -280,6 +290,7 @@ def test_a_cycle_without_a_unit_in_the_sync_slot_is_refused(tmp_path):
     assert not (tmp_path / "data").exists()                 # refused before the fixture was touched
 
 
+@pytest.mark.slow
 def test_loop_asks_each_slot_and_prints_the_tally(tmp_path):
     """Enter for slots 1 and 3 (read from the unit), '-' for 2 and 4 (empty), then q."""
     import subprocess

@@ -86,6 +86,7 @@ def test_failing_unit_kinds(tmp_path, kind, failed):
     ("calibration", FaultSpec("exception", "pitch", 4), "pose 2/3", "ERROR", "exception 04"),
     ("verification", FaultSpec("dropout", "reference", 2.0), "static point 2", "ERROR", "dropout"),
 ])
+@pytest.mark.slow
 def test_fault_in_each_phase_ends_safe(tmp_path, phase, fault, detail, verdict, text):
     res, sim, moving, tilt = run_station(tmp_path, progress=lambda s: FaultAt(s, phase, fault, detail=detail))
     r = res.record
@@ -101,6 +102,7 @@ def test_fault_in_each_phase_ends_safe(tmp_path, phase, fault, detail, verdict, 
     )  # old or new, never half
 
 
+@pytest.mark.slow
 def test_reset_during_write_back_keeps_the_old_parameters(tmp_path):
     res, sim, moving, tilt = run_station(
         tmp_path, progress=lambda s: FaultAt(s, "write-back", FaultSpec("reset_during_write", "compass")))
@@ -117,6 +119,7 @@ def test_ctrl_c_aborts_and_leaves_the_fixture_safe(tmp_path):
     assert not moving and np.allclose(tilt, 0.0, atol=0.05)
 
 
+@pytest.mark.slow
 def test_a_one_unit_station_draws_its_calibration_plot_once_and_not_while_the_fixture_moves(tmp_path,
                                                                                           monkeypatch):
     """A one-unit station's background jobs are threads: a plot drawn there holds the GIL from the drivers
@@ -144,6 +147,7 @@ def test_a_unit_on_can_passes(tmp_path):
     assert res.record.per_pose["level"]["static"]["n"] >= 360
 
 
+@pytest.mark.slow
 def test_injected_stream_delay_is_estimated_within_one_sample(tmp_path):
     res, *_ = run_station(tmp_path, reference_latency_s=0.030)
     d = res.record.alignment["delay_ms"]
@@ -151,12 +155,14 @@ def test_injected_stream_delay_is_estimated_within_one_sample(tmp_path):
     assert res.record.verdict == "PASS"
 
 
+@pytest.mark.slow
 def test_a_reference_delivered_in_bursts_by_its_usb_adapter_is_waited_for_not_blamed_on_the_table(tmp_path):
     # 60 ms bursts at 20x hold back 1.2 s of fixture time: more than a settle, a large part of a turn
     res, sim, moving, tilt = run_station(tmp_path, faults=(FaultSpec("usb_latency", "reference", 60.0),))
     assert res.record.verdict == "PASS", (res.record.phase, res.record.reason)
 
 
+@pytest.mark.slow
 def test_runs_are_stored_and_a_bug_ends_in_error_safely(tmp_path):
     from compass_eol.results.store import SqliteStore
 
@@ -232,6 +238,7 @@ def test_a_reference_dropout_during_the_full_turn_is_the_references_fault_not_th
     assert turn.attention == dwell.attention is None
 
 
+@pytest.mark.slow
 def test_a_reference_that_stops_for_good_during_a_turn_is_named_and_needs_a_technician(tmp_path):
     """Its SyncIn count stays behind the compass: the reference does not answer (the simulator's ports are
     under /tmp/compass-eol-sim-*: a path that says "compass" does not make the reference a unit)."""

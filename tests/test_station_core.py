@@ -175,6 +175,7 @@ def test_exit_codes_follow_the_verdict(tmp_path, sim_ep, capsys):
     )
 
 
+@pytest.mark.slow
 def test_a_unit_beyond_the_stability_gate_fails_on_the_gate(tmp_path):
     gate = _recipe(tmp_path, **{"name = \"spectral_radius\"\nhigh = 0.98": "name = \"spectral_radius\"\nhigh = 0.9"})
     res, *_ = run_station(tmp_path, recipe=gate)
@@ -427,6 +428,7 @@ def test_two_runs_in_a_row_against_one_simulator_process(tmp_path, sim_ep):
     ("readback_mismatch", "read back", (eol_commands.SOURCE_FACTORY, eol_commands.SOURCE_WRITTEN)),
     ("power_loss_commit", "no reply to commit", (eol_commands.SOURCE_FACTORY,)),
 ])
+@pytest.mark.slow
 def test_a_faulty_write_back_is_an_error_and_the_unit_holds_a_whole_block(tmp_path, kind, text, holds):
     res, sim, moving, tilt = run_station(
         tmp_path, progress=lambda s: FaultAt(s, "write-back", FaultSpec(kind, "compass"))
@@ -454,6 +456,7 @@ def test_a_slow_drive_is_survived_and_a_silent_one_named(tmp_path):
     ("azimuth", "pose 1/3 (level): static point 2", "the table did not turn"),
     ("pitch", "pose 1/3 (level): static point 4", "the stage did not tilt"),
 ])
+@pytest.mark.slow
 def test_a_stuck_axis_is_caught_from_the_reference_attitude(tmp_path, axis, detail, text):
     """The drive moves and reports in position; the load does not (a slipping coupling)."""
     res, sim, moving, tilt = run_station(tmp_path, progress=lambda s: FaultAt(s, "calibration",
@@ -476,6 +479,7 @@ def test_a_jump_of_the_reference_sync_count_is_an_error_not_a_misaligned_fit(tmp
 
 
 @pytest.mark.parametrize("target", ["reference", "compass"])
+@pytest.mark.slow
 def test_an_adapter_pulled_mid_run_names_its_port_and_the_next_run_needs_no_restart(tmp_path, target):
     """The pty hangs up; a new one appears under the same name (a /dev/serial/by-id link): the run is an
     ERROR naming the port, and the next unit on the same station process runs as if nothing happened."""
@@ -524,6 +528,7 @@ class Noise(FaultAt):
 
 
 @pytest.mark.parametrize("kind", ["corrupt", "drop"])
+@pytest.mark.slow
 def test_a_noisy_serial_line_loses_frames_not_the_verdict(tmp_path, kind):
     res, sim, moving, tilt = run_station(tmp_path, progress=lambda s: Noise(s, kind))
     r = res.record

@@ -181,6 +181,7 @@ def _wait_for_child(pid: int, timeout_s: float = 60.0) -> None:
     raise AssertionError("the simulator's process never started")
 
 
+@pytest.mark.slow
 def test_a_closed_terminal_stops_the_loop_with_exit_4(tmp_path, sim_ep):
     """The operator's terminal closes (its SIGHUP went to a shell that ignores it): reads and writes on it
     fail with EIO. The unit in progress is finished and stored, no other starts, exit 4, no traceback."""

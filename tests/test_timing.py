@@ -331,6 +331,7 @@ def test_a_request_cut_off_by_a_cancel_does_not_answer_the_next():
 
 @pytest.mark.sim
 @pytest.mark.parametrize("stall", [True, False])
+@pytest.mark.slow
 def test_an_error_while_the_simulator_stood_still_says_the_host_may_be_to_blame(tmp_path, stall):
     """The pitch drive goes silent 1 s (fixture) after the simulator stopped for 0.4 s: the ERROR names the
     drive, and says the simulator's clock stood still during the run. Without the stall it does not."""

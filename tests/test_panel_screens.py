@@ -34,9 +34,8 @@ def _data(p: PanelThread) -> tuple[str, ...]:
             *steps, *p.control.sim.on_fixture().values(), *(u.get("serial") or "" for u in s["units"]))
 
 
-@pytest.mark.parametrize("lang", TOUR_LANGUAGES)
 @pytest.mark.slow
-def test_every_screen_of_the_main_flow_fits_1280x720_and_speaks_its_language(tmp_path, monkeypatch, lang):
+def test_every_screen_of_the_main_flow_fits_1280x720_and_speaks_each_language(tmp_path, monkeypatch):
     from compass_eol.panel.browser import BrowserMissing, chromium
     monkeypatch.setenv(PIN_ENV, PIN)
     found: dict[str, list[str]] = {}
@@ -50,14 +49,18 @@ def test_every_screen_of_the_main_flow_fits_1280x720_and_speaks_its_language(tmp
             claim(d, OPERATOR)
 
             def check(d, name):
+                lang = next(lang for lang in TOUR_LANGUAGES if name.endswith("-" + lang))
                 bad = clipped(d) + untranslated(d, lang, _data(p) + _device_lines(d)) + \
                     out_of_view(d, name.removesuffix("-" + lang))
                 if bad:
                     found[name] = bad
-            tour(d, p, Camera(d, None, print, check), lang)
+            cam = Camera(d, None, print, check)
+            tour(d, p, cam)
         finally:
             d.quit()
     assert found == {}
+    screens = ("ready", "refused", "prompt", "armed", "running", "pass", "fail", "down", "pin-refused", "technician")
+    assert [name for name, _ in cam.shots] == [f"{s}-{lang}" for s in screens for lang in TOUR_LANGUAGES]
 
 
 def _device_lines(d) -> tuple[str, ...]:

@@ -67,10 +67,11 @@ def _settled(d) -> None:
     wait(d, lambda d: js(d, "Date.now() - Panel.shownAt > 1000 * Panel.state.header.settle_s"), "the screen settled")
 
 
-# every shipped recipe's steps in production; engineering mode on the recipe with the most steps
-@pytest.mark.parametrize(("recipe", "engineering"), [("quick.toml", False), ("fast.toml", False),
-                                                     ("five_pose.toml", False), ("five_pose.toml", True)],
-                         ids=["quick-production", "fast-production", "five_pose-production", "five_pose-engineering"])
+# a recipe without steps and one with them, in production; engineering mode on the one with steps (fast.toml's
+# steps are five_pose.toml's: its run would only repeat the held keys' 30 s)
+@pytest.mark.parametrize(("recipe", "engineering"), [("quick.toml", False), ("five_pose.toml", False),
+                                                     ("five_pose.toml", True)],
+                         ids=["quick-production", "five_pose-production", "five_pose-engineering"])
 @pytest.mark.slow
 def test_no_key_scan_or_burst_moves_anything_only_f2_held_on_the_armed_screen_does(tmp_path, browser, recipe,
                                                                                    engineering):

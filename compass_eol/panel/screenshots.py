@@ -2,7 +2,7 @@
 
 Runs the shipped fast recipe (five poses, two steps) on the simulated station (a panel in a thread, a fast clock, a
 throw-away data directory) at 1280x720 and drives the page as an operator does (pagedriver.py): the
-main flow (``tour``: ready, a step, armed, running, PASS, FAIL, the station down, the technician) in
+main flow (``tour``: ready, a step, armed, running, PASS, FAIL, the station down, the technician), each screen in
 English, German and Chinese; then the e-stop, an Abort (Escape), a malformed serial, and a four-slot
 cycle with an empty slot and a wrong unit. The pictures go to ``--out``; the gallery section of
 docs/panel.md is rewritten to match. tests/test_panel_screens.py takes the same tour.
@@ -69,44 +69,59 @@ def set_language(d, lang: str) -> None:
     wait(d, lambda d: js(d, "document.documentElement.lang") == lang, f"the page in {lang}")
 
 
-def tour(d, p: PanelThread, cam: Camera, lang: str) -> None:
-    """The main flow in ``lang``, a picture of each screen: ready, the steps, armed, running, PASS, FAIL,
-    the station down and the technician's view (control held by the page; the simulated unit on it)."""
-    set_language(d, lang)
+def shots_in(d, cam: Camera, langs: tuple[str, ...], name: str, caption: str) -> None:
+    """The screen on show, photographed in each of ``langs`` (``{lang}`` in the caption names it): one
+    walk through the flow checks every language, where a walk per language would run its units again."""
+    for lang in langs:
+        if js(d, "document.documentElement.lang") != lang:
+            set_language(d, lang)
+        cam.shot(f"{name}-{lang}", caption.format(lang=lang))
+
+
+def tour(d, p: PanelThread, cam: Camera, langs: tuple[str, ...] = TOUR_LANGUAGES) -> None:
+    """The main flow, a picture of each screen in each of ``langs``: ready, the steps, armed, running, PASS,
+    FAIL, the station down and the technician's view (control held by the page; the simulated unit on it)."""
+    def shots(name: str, caption: str) -> None:
+        shots_in(d, cam, langs, name, caption)
     wait(d, state_is("ready"), "ready")
-    cam.shot(f"ready-{lang}", f"Ready ({lang}): the serial input has the focus for the scanner.")
+    shots("ready", "Ready ({lang}): the serial input has the focus for the scanner.")
     type_serial(d, BAD_SERIAL)
     wait(d, lambda d: js(d, "document.getElementById('ready-msg').textContent") != "", "the refusal")
-    cam.shot(f"refused-{lang}", f"A malformed serial refused whole ({lang}), before anything moves; the input "
-             "keeps the focus for the next scan.")
-    _tour_unit(d, p, cam, lang, None)
+    shots("refused", "A malformed serial refused whole ({lang}), before anything moves; the input keeps the "
+          "focus for the next scan.")
+    _tour_unit(d, p, shots, None)
     wait(d, lambda d: int(js(d, "document.getElementById('plot').dataset.points") or 0) > 50, "live points")
-    cam.shot(f"running-{lang}", f"Running ({lang}): phase, pose, the live heading error against the limits.")
+    shots("running", "Running ({lang}): phase, pose, the live heading error against the limits.")
     wait(d, state_is("done"), "the verdict")
-    cam.shot(f"pass-{lang}", f"PASS ({lang}): every measurement against its limit.")
+    shots("pass", "PASS ({lang}): every measurement against its limit.")
     next_unit(d)
-    _tour_unit(d, p, cam, lang, "dead_axis")
+    _tour_unit(d, p, shots, "dead_axis")
     wait(d, state_is("done"), "the FAIL verdict")
-    cam.shot(f"fail-{lang}", f"FAIL ({lang}): the failed measurement named in the reason.")
+    shots("fail", "FAIL ({lang}): the failed measurement named in the reason.")
     next_unit(d)
     p.sim.inject(parse_fault("alarm:azimuth"))          # the turntable's next move stops in alarm
-    _tour_unit(d, p, cam, lang, "good")
+    _tour_unit(d, p, shots, "good")
     wait(d, state_is("down"), "the station down")
-    cam.shot(f"down-{lang}", f"Station down ({lang}): what to do, in the operator's words.")
+    shots("down", "Station down ({lang}): what to do, in the operator's words.")
+    _technician(d, shots)
+
+
+def _technician(d, shots) -> None:
+    """A wrong PIN, then the right one: the technician's view, then its reset."""
     d.execute_script("document.getElementById('tech').open = true")     # open, whatever the tour before left
     d.find_element("id", "tech-pin").send_keys("0000" + ENTER)
     wait(d, lambda d: js(d, "document.getElementById('tech-msg').textContent") != "", "the wrong PIN's answer")
-    cam.shot(f"pin-refused-{lang}", f"A wrong PIN ({lang}): said beside the form, with when to try again.")
+    shots("pin-refused", "A wrong PIN ({lang}): said beside the form, with when to try again.")
     retry = time.monotonic() + 1.5                      # the first wrong PIN's delay: 1 s
     wait(d, lambda d: time.monotonic() > retry, "the wrong PIN's delay")
     d.find_element("id", "tech-pin").send_keys(PIN + ENTER)
     wait(d, lambda d: "0x30" in js(d, "document.getElementById('tech-checks').textContent"), "the fixture check")
-    cam.shot(f"technician-{lang}", f"The technician's view ({lang}): the devices' own lines, the reset.")
+    shots("technician", "The technician's view ({lang}): the devices' own lines, the reset.")
     d.find_element("id", "tech-reset").click()
     wait(d, state_is("ready"), "ready after the reset")
 
 
-def _tour_unit(d, p: PanelThread, cam: Camera, lang: str, kind: str | None) -> None:
+def _tour_unit(d, p: PanelThread, shots, kind: str | None) -> None:
     """A unit scanned, its steps and its armed start (pictured for the first unit: ``kind`` None; else one
     of that kind placed first, "good" for a good one), started."""
     wait(d, state_is("ready"), "ready")
@@ -115,11 +130,11 @@ def _tour_unit(d, p: PanelThread, cam: Camera, lang: str, kind: str | None) -> N
     type_serial(d, p.control.sim.on_fixture()["1"])
     wait(d, lambda d: js(d, "document.body.dataset.state") in ("prompts", "armed"), "the unit placed")
     if kind is None and js(d, "document.body.dataset.state") == "prompts":
-        cam.shot(f"prompt-{lang}", f"A step of the recipe ({lang}): F2 held confirms it, never a scan.")
+        shots("prompt", "A step of the recipe ({lang}): F2 held confirms it, never a scan.")
     confirm_steps(d)
     wait(d, state_is("armed"), "the armed start")
     if kind is None:
-        cam.shot(f"armed-{lang}", f"Armed ({lang}): only F2 (or the button) held starts the motion.")
+        shots("armed", "Armed ({lang}): only F2 (or the button) held starts the motion.")
     start_motion(d)
 
 
@@ -133,7 +148,7 @@ def _estop(d, p: PanelThread, cam: Camera):
 
 
 def _abort(d, p: PanelThread, cam: Camera):
-    _tour_unit(d, p, cam, "en", "good")
+    _tour_unit(d, p, lambda name, caption: cam.shot(name, caption.format(lang="en")), "good")
     wait(d, lambda d: js(d, "document.getElementById('run-pose').textContent").startswith("pose 2"), "pose 2")
     key(d, ESCAPE)
     wait(d, state_is("done"), "the ABORTED verdict")
@@ -190,8 +205,7 @@ def run(out: Path, progress=print) -> list[tuple[str, str]]:
                 cam.shot("view", "Every screen starts as a view: it shows who holds the station's control and "
                          "has nothing to press. The operator takes control at the bench.")
                 claim(d, "A. Operator")
-                for lang in TOUR_LANGUAGES:
-                    tour(d, p, cam, lang)
+                tour(d, p, cam)
                 set_language(d, "en")
                 _estop(d, p, cam)
                 _abort(d, p, cam)

@@ -174,7 +174,7 @@ def sim_ep(tmp_path):
 # (Debian's Chromium), ``pg`` (the machine's PostgreSQL), ``wheel`` (a built wheel in a fresh venv).
 # A module declares its lane with ``pytestmark``, a test its own with a decorator; ``pg`` and
 # ``browser`` also follow from the fixtures a test takes; ``unit`` is what is left. ``slow`` is apart:
-# a test that takes more than about 10 s on an idle 2-core host, whatever its lane.
+# a test that takes more than about 4 s on an idle 2-core host, whatever its lane (docs/testing.md).
 
 LANES = ("wheel", "browser", "pg", "sim", "unit")
 

@@ -626,6 +626,15 @@ def test_a_compass_reader_that_ran_late_for_a_while_is_not_taken_for_extra_sync_
     check_sync_counts(count, latest, 100.0, host)
 
 
+def test_a_compass_reader_behind_for_longer_than_the_span_is_still_not_extra_edges_once_it_catches_up():
+    """Beside busy loops at 6x a compass reader fell 447 samples behind for most of a second of host time
+    (a four-slot cycle, calibration), then caught up: the lead came back down, so no edge was extra."""
+    from compass_eol.streams.aligned import check_sync_counts
+    count, latest, host = _sync_streams(scale=6.0)
+    latest[5_000:5_600] -= 447                                  # 1 s of host time: twice the span
+    check_sync_counts(count, latest, 100.0, host)
+
+
 @pytest.mark.parametrize("at", [500, 8_000, 19_000])
 def test_extra_sync_edges_that_stay_are_an_error_wherever_they_come(at):
     from compass_eol.streams.aligned import SyncCountError, check_sync_counts

@@ -40,10 +40,11 @@ MAX_REFERENCE_GAP_S = 0.25
 
 
 #: A reference sample may arrive this many compass samples "early", plus as many as reach the host in
-#: SYNC_LEAD_HOST_S, before the count is taken to have jumped. The lead is judged on its running minimum
-#: over SYNC_LEAD_WINDOW samples or SYNC_LEAD_SPAN_S of host time, whichever is longer: a compass reader
-#: thread that ran late (a loaded host; at a fast simulator clock a tenth of a second is hundreds of
-#: samples) only makes the lead look larger for a while, extra SYNC IN edges raise it for good.
+#: SYNC_LEAD_HOST_S, before the count is taken to have jumped. A compass reader thread that ran late (a
+#: loaded host; at a fast simulator clock a tenth of a second is hundreds of samples) only makes the lead
+#: look larger until it catches up, however long that takes; extra SYNC IN edges raise it for good. So the
+#: lead is judged on its minimum over the rest of the log, from points at least SYNC_LEAD_WINDOW samples
+#: or SYNC_LEAD_SPAN_S of host time (whichever is longer) before its end.
 SYNC_LEAD_TOLERANCE = 3
 SYNC_LEAD_HOST_S = 0.05
 SYNC_LEAD_WINDOW = 25
@@ -192,8 +193,8 @@ def check_sync_counts(count: np.ndarray, compass_latest: np.ndarray | None, rate
     It never goes back, and it is never ahead of the compass: reference sample c is triggered by compass
     sample c - 1, so when it arrives that sample has (the recorder reads the reference before the compass).
     ``compass_latest``: the compass's last counter when each reference sample was read. A compass reader
-    thread running late puts the reference ahead for a moment, never behind, so the lead is judged on its
-    running minimum (SYNC_LEAD_SPAN_S): a jump is seen once it has lasted that long.
+    thread running late puts the reference ahead until it catches up, never behind; extra edges put it
+    ahead for the rest of the log. So a jump is a lead that never comes back down (SYNC_LEAD_SPAN_S).
     """
     back = np.flatnonzero(np.diff(count) <= 0)
     if len(back):
@@ -210,7 +211,7 @@ def check_sync_counts(count: np.ndarray, compass_latest: np.ndarray | None, rate
         per_s = (count[-1] - count[0]) / (t_host[-1] - t_host[0])                     # counts per host second
         tol, w = tol + SYNC_LEAD_HOST_S * per_s, max(w, int(SYNC_LEAD_SPAN_S * per_s))
     w = min(w, len(lead))
-    low = np.min(np.lib.stride_tricks.sliding_window_view(lead, w), axis=1)
+    low = np.minimum.accumulate(lead[::-1])[::-1][:len(lead) - w + 1]     # the least lead from each point on
     if low.max() > tol:
         i = int(np.argmax(low > tol))
         i += int(np.argmin(lead[i:i + w]))                  # the sample that shows it best

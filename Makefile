@@ -16,8 +16,8 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(BIN)/compass-eol demo
 
-# pytest-xdist's workers: one per core of the CI machine (2); more over-commit it (docs/testing.md)
-WORKERS ?= 2
+# pytest-xdist's workers: two per core of the CI machine (2): the suite waits on simulated clocks and browsers more than it computes (docs/testing.md)
+WORKERS ?= 4
 
 # everything, what CI runs: the linter first (a finding fails the build before the suite's minutes)
 test: lint

@@ -197,6 +197,18 @@ def pytest_collection_modifyitems(config, items):
 
 
 @pytest.fixture(autouse=True)
+def _heap_frozen_before_each_test():
+    """What earlier tests left in this worker is collected once and frozen out of the collector's view. A
+    worker's heap grows with every module it has run (about 190,000 objects after two modules), and a full
+    collection of it paused the simulator and the station in this process for 160 ms on an idle host, several
+    times that beside busy loops: long enough for a drive's watchdog (0.5 s) to stop an axis. Frozen, a test's
+    collections see only its own objects (49 ms at most on the same modules)."""
+    import gc
+    gc.collect()
+    gc.freeze()
+
+
+@pytest.fixture(autouse=True)
 def _unit_lane_starts_no_simulator(request, monkeypatch):
     """A test in the unit lane that starts a simulator in this process fails, naming the decorator it lacks:
     ``make check`` picks tests by lane, so a lane must say what the test needs."""

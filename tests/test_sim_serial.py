@@ -85,7 +85,9 @@ def test_a_reader_that_keeps_reading_but_falls_behind_is_held_for_only_at_a_fast
     import time
     sim = sim_factory(time_scale=time_scale)
     got, stop = bytearray(), threading.Event()
-    with serial.Serial(sim.endpoints["reference"]["port"], 115200, timeout=0.01) as port:
+    # opened as the station's drivers open it (pyserial's exclusive lock): a reader the host starves for a
+    # moment is still there
+    with serial.Serial(sim.endpoints["reference"]["port"], 115200, timeout=0.01, exclusive=True) as port:
         port.write(vectornav.encode("VNWRG,07,100"))        # VNYMR at 100 Hz
         port.write(vectornav.encode("VNWRG,06,14"))
         reader = threading.Thread(target=_slow_reader, args=(port, got, stop, per_read, pause_s))

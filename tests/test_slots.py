@@ -210,7 +210,7 @@ def test_a_verification_the_host_stamped_unevenly_is_timed_by_the_calibrations_c
     assert verdicts(res) == ["PASS"] * 4, [r.result.record.reason for r in res]
     for r in res[1:]:
         rec = r.result.record
-        assert rec.alignment["verification_clock_ratio_ppm"] > 3000     # the host's stamps, a busy host's noise on them
+        assert rec.alignment["verification_clock_ratio_ppm"] == pytest.approx(5000, abs=500)
         dyn = next(m for m in rec.measurements if m["name"] == "dynamic_heading_rmse")
         assert dyn["value"] < 1.0, dyn
 

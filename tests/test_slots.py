@@ -187,52 +187,36 @@ def test_a_mounting_offset_is_applied_and_not_written_into_the_unit(tmp_path):
 
 
 @pytest.mark.slow
-def test_a_verification_the_host_stamped_unevenly_is_timed_by_the_calibrations_clock_ratio(tmp_path, monkeypatch):
-    """Two crystals keep their rate through a run. Here every paired slot's verification blocks reach the host
-    later and later (5,000 ppm of lateness gained: a host getting busier), so the line its own stamps draw is
-    5,000 ppm off the calibration's. Timed by that line, the reference would sit up to a tenth of a second off
-    at the ends of the turn (degrees at 30 deg/s); held at the calibration's ratio, what is left is one offset,
-    which the delay estimate removes: every slot PASSes, and the record keeps the uneven line as evidence."""
+def test_a_paired_slot_whose_clock_pairing_moved_between_recordings_is_an_error_not_a_fail(tmp_path, monkeypatch):
+    """Two crystals keep their rate through a run: a paired slot whose verification pairs at 5,000 ppm from
+    its calibration's cannot be timed to the reference (at 30 deg/s that is degrees), so it ends ERROR naming
+    both ratios, and the sync slot, timed by its SyncIn count, PASSes. The pairing the check reads is moved
+    here; the scoring's own is not (what moves it on a host is its stamps: docs/stations.md)."""
     from compass_eol.streams import slotlog
-    made, init, host_map = {}, slotlog.SlotLog.__init__, slotlog.host_map
+    made, init, rate = {}, slotlog.SlotLog.__init__, slotlog.SlotLog.rate_ppm
 
-    def counted(self, own, sync, *args, **kwargs):  # each slot's recordings in order: calibration first
-        made.setdefault(id(own.compass), []).append(self)
-        own.late = own is not sync and len(made[id(own.compass)]) > 1      # before the pairing is drawn
-        init(self, own, sync, *args, **kwargs)
+    def counted(self, own, *args, **kwargs):        # each slot's recordings in order: calibration first
+        init(self, own, *args, **kwargs)
+        self.recording = made.setdefault(id(own.compass), []).append(self) or len(made[id(own.compass)])
 
-    def stamped(rec):
-        last, host = host_map(rec)
-        return (last, host + 5000e-6 * (host - host[0])) if getattr(rec, "late", False) and len(host) else (last, host)
+    def rate_ppm(self):
+        return rate(self) + (5000.0 if self.paired and self.recording > 1 else 0.0)
     monkeypatch.setattr(slotlog.SlotLog, "__init__", counted)
-    monkeypatch.setattr(slotlog, "host_map", stamped)
+    monkeypatch.setattr(slotlog.SlotLog, "rate_ppm", rate_ppm)
     res, _, _ = cycle(tmp_path)
-    assert verdicts(res) == ["PASS"] * 4, [r.result.record.reason for r in res]
+    assert verdicts(res) == ["PASS", "ERROR", "ERROR", "ERROR"]
     for r in res[1:]:
         rec = r.result.record
-        assert rec.alignment["verification_clock_ratio_ppm"] == pytest.approx(5000, abs=500)
-        dyn = next(m for m in rec.measurements if m["name"] == "dynamic_heading_rmse")
-        assert dyn["value"] < 1.0, dyn
+        assert rec.phase == "verification" and "ratio to slot 1's came out" in rec.reason
+        assert "not the unit's" in rec.reason
+        assert rec.alignment["verification_clock_ratio_ppm"] == pytest.approx(-5000, abs=500)
 
 
-def test_a_held_clock_ratio_fits_the_offset_alone_through_the_earliest_arrivals():
-    """The sync slot's counter and a paired slot's, 40 ppm apart, each read a few ms late at random, the
-    paired slot's later and later (lateness growing 5,000 ppm): its own line follows the lateness, the held
-    ratio leaves a constant offset (what the delay estimate removes)."""
-    from compass_eol.streams.slotlog import pair_clocks
-    rng = np.random.default_rng(3)
-    fixture_t = np.arange(0.0, 40.0, 0.02)
-    host = fixture_t / 6.0 + 2.0
-    sync = (np.round(fixture_t * 100.0), host + rng.exponential(0.003, len(host)))
-    own_counter = np.round(fixture_t * 100.0 * (1 + 40e-6)) + 5_000
-    late = 5000e-6 * (host - host[0])
-    own = (own_counter, host + late + rng.exponential(0.003, len(host)))
-    free_alpha, _ = pair_clocks(sync, own)
-    assert abs(1e6 * (free_alpha - 1) + 5000) < 300           # the host's line, not the crystals'
-    alpha, beta = pair_clocks(sync, own, alpha=1 + 40e-6)
-    mapped = alpha * sync[0] + beta
-    err = own_counter - mapped                                   # samples: what the mapping misses
-    assert alpha == 1 + 40e-6 and np.ptp(err) < 3                # one offset, not a slope
+def test_the_pairing_error_is_the_rate_difference_over_half_the_verification_at_its_turn_rate():
+    from compass_eol.streams.slotlog import pairing_heading_error_deg
+    # the calibration's 853 ppm less its 849 ppm of drift: 4 ppm; the verification's 9,977 ppm off from that
+    assert pairing_heading_error_deg(853.0, 849.0, 9977.0, 20.0, 30.0) == pytest.approx(9973e-6 * 10 * 30)
+    assert pairing_heading_error_deg(107.0, 0.0, -68.0, 20.0, 30.0) < 0.06       # sim4 at its own 6x
 
 
 @pytest.mark.slow

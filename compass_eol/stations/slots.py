@@ -26,7 +26,7 @@ from . import verdict as verdicts
 from .attention import attention_of
 from .phases import Outcome, Phase, StationFault, classify, leaf
 from .session import FixtureSession, SerialMismatch
-from compass_eol.streams.slotlog import SlotLog, held_ratio
+from compass_eol.streams.slotlog import SlotLog
 
 if TYPE_CHECKING:
     from .context import RunContext
@@ -151,17 +151,8 @@ class SlotCycle:
                 o.exc = log
                 self._leave(s, phase, o)
                 continue
-            out.append((s, SlotLog(log, got[0], s.cyc.slot.mount_deg, clock.number, _held(s.cyc, phase))))
+            out.append((s, SlotLog(log, got[0], s.cyc.slot.mount_deg, clock.number)))
         return out
-
-
-def _held(cyc, phase: PhaseName) -> float | None:
-    """The clock ratio a paired slot's verification holds: its calibration's, less the drift its fit found
-    (streams/slotlog.py ``held_ratio``); None where the recording measures its own."""
-    cal, fitted = cyc.cal, cyc.aligned
-    if phase != PhaseName.VERIFICATION or not getattr(cal, "paired", False) or fitted is None:
-        return None
-    return held_ratio(cal.pairing()[0], fitted.drift)
 
 
 def _usable_clock(out: Outcome) -> bool:

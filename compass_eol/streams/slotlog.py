@@ -32,6 +32,9 @@ LATE_CUT = 3.0
 #: reader thread against a CAN frame's kernel stamp). The delay search of a paired slot is widened by it,
 #: in the slot's own time: at a fast simulator clock those milliseconds are a large share of a second.
 HOST_PAIRING_S = 0.1
+#: A paired slot's verification is scored only while the timing its clock pairing may be off by costs at
+#: most this share of the dynamic limit at the verification's turn rate (``pairing_heading_error_deg``).
+PAIRING_SHARE = 0.2
 
 
 def _earliest(counter: np.ndarray, host_t: np.ndarray):
@@ -66,16 +69,14 @@ def clock_line(counter: np.ndarray, host_t: np.ndarray) -> tuple[float, float]:
     return _earliest(counter, host_t)[2]
 
 
-def pair_clocks(sync: tuple[np.ndarray, np.ndarray], own: tuple[np.ndarray, np.ndarray],
-                alpha: float | None = None) -> tuple[float, float]:
+def pair_clocks(sync: tuple[np.ndarray, np.ndarray], own: tuple[np.ndarray, np.ndarray]) -> tuple[float, float]:
     """own counter ~ alpha * sync counter + beta, from each stream's (counter, host time) blocks.
 
     Two crystals keep a straight line between their counters; the host's clock need not keep one with
     either (a simulator whose clock slipped, a host clock stepped by NTP), but whatever bends it bends both
     streams at the same host instant. So the streams are paired with each other at common host times (each
     of this slot's earliest arrivals against the sync slot's earliest arrivals around it), and only then is
-    a line fitted, with a two-sided cut: a pair straddling a bend is off either way. ``alpha`` given (the
-    ratio an earlier recording of the run measured: ``held_ratio``), only the offset is fitted."""
+    a line fitted, with a two-sided cut: a pair straddling a bend is off either way."""
     c_s, h_s, _ = _earliest(*sync)
     c_k, h_k, _ = _earliest(*own)
     inside = (h_k >= h_s[0]) & (h_k <= h_s[-1])
@@ -84,32 +85,14 @@ def pair_clocks(sync: tuple[np.ndarray, np.ndarray], own: tuple[np.ndarray, np.n
     s, k = np.interp(h_k[inside], h_s, c_s), c_k[inside]
     keep = np.ones(len(s), bool)
     for _ in range(3):
-        a, beta = _line(s[keep], k[keep], alpha)
-        r = k - (a * s + beta)
+        alpha, beta = np.polyfit(s[keep], k[keep], 1)
+        r = k - (alpha * s + beta)
         spread = max(1.4826 * np.median(np.abs(r[keep] - np.median(r[keep]))), 1e-9)
         new = np.abs(r - np.median(r[keep])) <= LATE_CUT * spread
         if new.sum() < 2 or (new == keep).all():
             break
         keep = new
-    return float(a), float(beta)
-
-
-def _line(s: np.ndarray, k: np.ndarray, alpha: float | None) -> tuple[float, float]:
-    """k ~ alpha * s + beta: both fitted, or the offset alone (a median: robust to the host's jitter)."""
-    if alpha is None:
-        a, b = np.polyfit(s, k, 1)
-        return float(a), float(b)
-    return alpha, float(np.median(k - alpha * s))
-
-
-def held_ratio(calibration_alpha: float, drift: float) -> float:
-    """The ratio of a paired slot's counter to the sync slot's that its later recordings hold: the
-    calibration's pairing less the rate error its tilt moves still found (``drift``, s/s: the delay that
-    grew along the recording). Two crystals keep their rate for the minutes of a run, and the calibration,
-    the longer recording with the more moves, measures it best; a shorter recording's own line through the
-    host's stamps is the host's (a loaded host stamps unevenly, and at a fast simulated clock each wall
-    millisecond is tens of fixture ones)."""
-    return calibration_alpha - drift
+    return float(alpha), float(beta)
 
 
 def clock_ratio_ppm(rate_ppm: float) -> float:
@@ -118,33 +101,39 @@ def clock_ratio_ppm(rate_ppm: float) -> float:
     return 1e6 * (1e6 / (1e6 + rate_ppm) - 1.0)
 
 
+def pairing_heading_error_deg(calibration_ppm: float, drift_ppm: float, verification_ppm: float, span_s: float,
+                              turn_rate_dps: float) -> float:
+    """The heading error (deg) a paired slot's verification may carry from its clock pairing alone.
+
+    Two crystals keep their rate for the minutes of a run, so the slot's counter runs against the sync
+    slot's at one ratio in both recordings. The calibration measures it best: its pairing (``calibration_ppm``,
+    alpha - 1) less the drift its tilt moves still found (``drift_ppm``). What the verification's own pairing
+    (``verification_ppm``) differs from that is the host's doing (its stamps came unevenly: a loaded host, and
+    at a fast simulated clock each wall millisecond is tens of fixture ones); over the verification's
+    ``span_s`` it puts the reference up to half the span times that difference off, which a turn at
+    ``turn_rate_dps`` shows as heading error."""
+    off_s = abs(verification_ppm - (calibration_ppm - drift_ppm)) * 1e-6 * span_s / 2
+    return off_s * turn_rate_dps
+
+
 class SlotLog:
     """Quacks like the StreamRecorder the fit and verification phases read (stations/cycle.py)."""
 
     def __init__(self, own: StreamRecorder, sync: StreamRecorder, mount_deg=(0.0, 0.0, 0.0),
-                 sync_slot: int = 1, alpha: float | None = None):
-        """``alpha``: the clock ratio to hold (``held_ratio``); None: this recording measures its own."""
+                 sync_slot: int = 1):
         self.own, self.sync, self.mount = own, sync, tuple(float(x) for x in mount_deg)
         self.rate_hz = own.rate_hz
         self.blocks, self.block_host_t = own.blocks, own.block_host_t
         self.paired = own is not sync
         self.sync_slot = sync_slot
-        self.held_alpha = alpha
         self._pairing = None
         self.labels = self._map_labels(sync.labels) if self.paired else list(sync.labels)
 
     def pairing(self) -> tuple[float, float]:
         """(alpha, beta): this slot's counter ~ alpha * the sync slot's counter + beta."""
         if self._pairing is None:
-            self._pairing = pair_clocks(host_map(self.sync), host_map(self.own), self.held_alpha)
+            self._pairing = pair_clocks(host_map(self.sync), host_map(self.own))
         return self._pairing
-
-    def own_rate_ppm(self) -> float:
-        """alpha - 1, ppm, of the line this recording's own stamps draw (the record's evidence of how evenly
-        the host stamped them; a held ratio is what times the slot)."""
-        if not self.paired:
-            return 0.0
-        return 1e6 * (pair_clocks(host_map(self.sync), host_map(self.own))[0] - 1.0)
 
     def _to_own(self, sync_counter: np.ndarray) -> np.ndarray:
         alpha, beta = self.pairing()

@@ -69,7 +69,7 @@ def set_language(d, lang: str) -> None:
     wait(d, lambda d: js(d, "document.documentElement.lang") == lang, f"the page in {lang}")
 
 
-def shots_in(d, cam: Camera, langs: tuple[str, ...], name: str, caption: str) -> None:
+def _shots_in(d, cam: Camera, langs: tuple[str, ...], name: str, caption: str) -> None:
     """The screen on show, photographed in each of ``langs`` (``{lang}`` in the caption names it): one
     walk through the flow checks every language, where a walk per language would run its units again."""
     for lang in langs:
@@ -82,7 +82,7 @@ def tour(d, p: PanelThread, cam: Camera, langs: tuple[str, ...] = TOUR_LANGUAGES
     """The main flow, a picture of each screen in each of ``langs``: ready, the steps, armed, running, PASS,
     FAIL, the station down and the technician's view (control held by the page; the simulated unit on it)."""
     def shots(name: str, caption: str) -> None:
-        shots_in(d, cam, langs, name, caption)
+        _shots_in(d, cam, langs, name, caption)
     wait(d, state_is("ready"), "ready")
     shots("ready", "Ready ({lang}): the serial input has the focus for the scanner.")
     type_serial(d, BAD_SERIAL)
@@ -148,7 +148,7 @@ def _estop(d, p: PanelThread, cam: Camera):
 
 
 def _abort(d, p: PanelThread, cam: Camera):
-    _tour_unit(d, p, lambda name, caption: cam.shot(name, caption.format(lang="en")), "good")
+    _tour_unit(d, p, lambda name, caption: _shots_in(d, cam, ("en",), name, caption), "good")
     wait(d, lambda d: js(d, "document.getElementById('run-pose').textContent").startswith("pose 2"), "pose 2")
     key(d, ESCAPE)
     wait(d, state_is("done"), "the ABORTED verdict")

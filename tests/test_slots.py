@@ -209,7 +209,8 @@ def test_a_paired_slot_whose_clock_pairing_moved_between_recordings_is_an_error_
         rec = r.result.record
         assert rec.phase == "verification" and "ratio to slot 1's came out" in rec.reason
         assert "not the unit's" in rec.reason
-        assert rec.alignment["verification_clock_ratio_ppm"] == pytest.approx(-5000, abs=500)
+        # the 5,000 ppm put in, give or take what a loaded host's stamps move a 6x verification's pairing
+        assert rec.alignment["verification_clock_ratio_ppm"] == pytest.approx(-5000, abs=1000)
 
 
 def test_the_pairing_error_is_the_rate_difference_over_half_the_verification_at_its_turn_rate():
@@ -217,6 +218,15 @@ def test_the_pairing_error_is_the_rate_difference_over_half_the_verification_at_
     # the calibration's 853 ppm less its 849 ppm of drift: 4 ppm; the verification's 9,977 ppm off from that
     assert pairing_heading_error_deg(853.0, 849.0, 9977.0, 20.0, 30.0) == pytest.approx(9973e-6 * 10 * 30)
     assert pairing_heading_error_deg(107.0, 0.0, -68.0, 20.0, 30.0) < 0.06       # sim4 at its own 6x
+
+
+def test_a_pairing_error_counts_as_its_rms_against_the_rmse_limit_and_whole_against_a_max_error_limit():
+    from compass_eol.streams.slotlog import pairing_excess
+    # a 0.6 deg ramp (a loaded host's stamps at 6x) is 0.35 deg RMS: within a fifth of 2.5 deg
+    assert pairing_excess(0.6, 2.5, None) is None
+    assert "0.52 deg RMS against a 2.5 deg dynamic RMSE limit" in pairing_excess(0.9, 2.5, None)
+    assert "0.6 deg against a 2 deg dynamic max-error limit" in pairing_excess(0.6, 2.5, 2.0)
+    assert pairing_excess(50.0, None, None) is None                              # nothing judged on it
 
 
 @pytest.mark.slow

@@ -32,7 +32,7 @@ from .offloop import Job, Pending, off_loop
 from .phases import StationFault
 from .progress import Step
 from compass_eol.streams.recorder import StreamRecorder
-from compass_eol.streams.slotlog import PAIRING_SHARE, clock_ratio_ppm, pairing_heading_error_deg
+from compass_eol.streams.slotlog import clock_ratio_ppm, pairing_excess, pairing_heading_error_deg
 from .sequence import planned_fixture_s, run_pose
 from .session import FixtureSession, SerialMismatch
 from compass_eol.streams.verification import verification
@@ -351,22 +351,26 @@ async def score_verification(c: Cycle, log) -> None:
 
 def _pairing_holds(c: Cycle, log: SlotLog, counter: np.ndarray) -> None:
     """A slot paired with the sync slot through the host's clock is scored only if the pairing of its
-    verification agrees with its calibration's closely enough for the dynamic limit (streams/slotlog.py):
+    verification agrees with its calibration's closely enough for the dynamic limits (streams/slotlog.py):
     otherwise its dynamic figures would measure the host's stamps, not the unit, and that is no FAIL."""
     r = c.recipe
     ver_ppm, cal_ppm, drift_ppm = log.rate_ppm(), c.cal.rate_ppm(), 1e6 * c.aligned.drift
     c.keeper.verification_paired(clock_ratio_ppm(ver_ppm))
-    limit = r.limit("dynamic_heading_rmse")
     rate = max((t for p in r.verification for t in p.turns_dps), default=0.0)
     span_s = float(counter[-1] - counter[0]) / r.sample_rate_hz if len(counter) else 0.0
-    err = pairing_heading_error_deg(cal_ppm, drift_ppm, ver_ppm, span_s, rate)
-    if limit is not None and limit.high is not None and err > PAIRING_SHARE * limit.high:
+    peak = pairing_heading_error_deg(cal_ppm, drift_ppm, ver_ppm, span_s, rate)
+    excess = pairing_excess(peak, *(_high(r, name) for name in ("dynamic_heading_rmse", "dynamic_heading_max_error")))
+    if excess is not None:
         raise StationFault(
             f"slot {c.slot.number}: its clock ratio to slot {log.sync_slot}'s came out "
             f"{clock_ratio_ppm(ver_ppm):+.0f} ppm in verification, {clock_ratio_ppm(cal_ppm - drift_ppm):+.0f} ppm "
-            f"in calibration: the host stamped its samples too "
-            f"unevenly to time them to the reference (up to {err:.1f} deg at {rate:g} deg/s, against a "
-            f"{limit.high:g} deg dynamic limit), so its dynamic figures would be the host's, not the unit's")
+            f"in calibration: the host stamped its samples too unevenly to time them to the reference (up to "
+            f"{peak:.1f} deg at {rate:g} deg/s, {excess}), so its dynamic figures would be the host's, not the unit's")
+
+
+def _high(recipe, name: str) -> float | None:
+    limit = recipe.limit(name)
+    return None if limit is None else limit.high
 
 
 def motion_timeout(c: Cycle, poses) -> float:

@@ -32,8 +32,8 @@ LATE_CUT = 3.0
 #: reader thread against a CAN frame's kernel stamp). The delay search of a paired slot is widened by it,
 #: in the slot's own time: at a fast simulator clock those milliseconds are a large share of a second.
 HOST_PAIRING_S = 0.1
-#: A paired slot's verification is scored only while the timing its clock pairing may be off by costs at
-#: most this share of the dynamic limit at the verification's turn rate (``pairing_heading_error_deg``).
+#: A paired slot's verification is scored only while the heading error its clock pairing may carry is at
+#: most this share of each dynamic limit it is judged on (``pairing_excess``).
 PAIRING_SHARE = 0.2
 
 
@@ -114,6 +114,23 @@ def pairing_heading_error_deg(calibration_ppm: float, drift_ppm: float, verifica
     ``turn_rate_dps`` shows as heading error."""
     off_s = abs(verification_ppm - (calibration_ppm - drift_ppm)) * 1e-6 * span_s / 2
     return off_s * turn_rate_dps
+
+
+def pairing_excess(peak_deg: float, rmse_limit_deg: float | None, max_limit_deg: float | None) -> str | None:
+    """Which dynamic limit a pairing error of ``peak_deg`` (``pairing_heading_error_deg``) is too large for,
+    in words; None if it is small enough for both (a limit that is None is not judged).
+
+    The error is a ramp of timing along the verification, from -peak to +peak: against a max-error limit it
+    counts whole; against the RMSE it counts as its own RMS, peak / sqrt(3), which adds to the unit's error in
+    quadrature: at PAIRING_SHARE of the RMSE limit it moves a unit at that limit by 2 % of it. (Counted
+    whole, as a peak added to the RMS, a loaded host's ordinary stamps, 0.5-0.6 deg at 6x, ended good units
+    ERROR.)"""
+    rms = peak_deg / np.sqrt(3.0)
+    if rmse_limit_deg is not None and rms > PAIRING_SHARE * rmse_limit_deg:
+        return f"{rms:.2f} deg RMS against a {rmse_limit_deg:g} deg dynamic RMSE limit"
+    if max_limit_deg is not None and peak_deg > PAIRING_SHARE * max_limit_deg:
+        return f"{peak_deg:.1f} deg against a {max_limit_deg:g} deg dynamic max-error limit"
+    return None
 
 
 class SlotLog:

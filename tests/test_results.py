@@ -551,3 +551,36 @@ def test_a_progress_row_leaves_the_plot_series_to_the_final_one():
     doc = store_doc(rec, False)
     assert doc["series"] == {} and doc["verdict"] == INCOMPLETE and doc["phase"] == "verification"
     assert store_doc(rec, True)["series"] == rec.series and len(rec.series["calibration"]["pose"]) == 1000
+
+
+def test_a_reports_figures_are_svg_elements_escaped_and_clipped_each_in_its_own_figure_without_matplotlib():
+    """The unit report's figures are drawn without matplotlib (whose import and figures cost 1.3 CPU-s a
+    run): names from the recipe are escaped, each figure clips its panels by ids of its own, and a cloud of
+    points is one element."""
+    code = """
+import sys, re
+from compass_eol.results.plots import calibration_plot, verification_plot
+series = {"pose": [0, 0, 1, 1], "segment": ["static", "dynamic"] * 2, "ref_heading": [10.0, 200.0, 30.0, 300.0],
+          "before_deg": [5.0, -7.0, 2.0, float("nan")], "after_deg": [0.1, -0.2, 0.05, 0.0], "method": "dynamic"}
+cal = calibration_plot(series, ["<level>", "tilted & rolled"])
+ver = verification_plot({**series, "error_deg": [0.1, -0.2, 0.3, 0.0], "pose_names": ["a", "b"]},
+                        [{"name": "static_heading_max_error", "high": 1.5}])
+assert "matplotlib" not in sys.modules
+assert "&lt;level&gt;" in cal and "<level>" not in cal and "tilted &amp; rolled" in cal
+clips = [set(re.findall(r"clipPath id='([^']+)'", s)) for s in (cal, ver)]
+assert len(clips[0]) == len(clips[1]) == 4 and not clips[0] & clips[1]
+assert ver.count("id='max-error-limit'") == 4 and ver.count("id='legend'") == 4
+assert cal.count("stroke-linecap='round'") == 2 * 4          # before and after, one path each, per panel
+print("ok")
+"""
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert p.stdout.strip() == "ok", p.stderr
+
+
+def test_round_ticks_are_one_two_or_five_times_a_power_of_ten_inside_the_range():
+    from compass_eol.results.svgfigure import nice_ticks
+    assert nice_ticks(0.0, 360.0, 5) == [0, 100, 200, 300]
+    assert nice_ticks(-1.62, 1.62) == [-1.0, 0.0, 1.0]
+    assert nice_ticks(-0.35, 0.35) == [-0.2, 0.0, 0.2]
+    assert nice_ticks(1.1, 9.3, 8) == [2.0, 4.0, 6.0, 8.0]
+    assert nice_ticks(2.0, 2.0) == [2.0]

@@ -18,7 +18,7 @@ from .offloop import Job, OffLoopTimeout, Pending, off_loop
 
 #: Environment variables that set the BLAS thread count of a fit worker process.
 BLAS_THREADS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
-#: The fit workers' start-up, at most (the forkserver imports the fit and matplotlib once).
+#: The fit workers' start-up, at most (the forkserver imports the fit and the report once).
 POOL_START_S = 60.0
 
 

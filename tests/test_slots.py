@@ -398,3 +398,46 @@ def test_a_slots_clock_line_ignores_reads_that_all_ran_late_and_stretches_a_star
     a, b = clock_line(counter, host)
     err = (a * counter + b) - (true_a * counter + true_b)
     assert np.abs(err).max() < 0.5e-3, np.abs(err).max()     # a small fraction of a 10 ms sample
+
+
+def test_the_simulated_units_outputs_of_a_tick_go_out_together_after_every_unit_is_computed(tmp_path):
+    """Sent slot by slot, a later slot's samples went out later by the earlier slots' physics (more as a
+    loaded host slowed the simulator's loop), and its clock seemed to run slow against slot 1's."""
+    from compass_eol.sim.fixture import SimulatedFixture
+
+    from .helpers import wait_until
+    st = load_station(SIM4)
+    fx = SimulatedFixture(st.fixture, dataclasses.replace(st.sim, time_scale=SCALE, units=GOOD,
+                                                          can_channel="239.74.163.5", can_interface="udp_multicast"))
+    events: list[tuple[str, int]] = []
+
+    def spy(sim):
+        tick = sim._tick
+
+        def counted():
+            events.append(("tick", 0))
+            tick()
+        sim._tick = counted
+        for sl in sim.slots:
+            sl.firmware.streaming = True
+            compute, send, send_can = sl.firmware.tick, sl.link.send_frames, sim._send_can_samples
+
+            def computed(now, sl=sl, compute=compute):
+                events.append(("compute", sl.number))
+                return compute(now)
+
+            def sent(*args, sl=sl, send=send):
+                events.append(("send", sl.number))
+                return send(*args)
+            sl.firmware.tick, sl.link.send_frames = computed, sent
+        sim._send_can_samples = lambda sl, block, send_can=send_can: (events.append(("send", sl.number)),
+                                                                      send_can(sl, block))
+    fx.start()
+    try:
+        fx.call(spy, fx)
+        wait_until(lambda: sum(e == ("tick", 0) for e in events) > 20, "twenty ticks")
+    finally:
+        fx.stop()
+    ticks = "".join("|" if kind == "tick" else kind[0] for kind, _ in events).split("|")[2:-1]
+    streamed = [t for t in ticks if "s" in t]
+    assert streamed and all(t.rstrip("s").count("s") == 0 for t in streamed), ticks[:5]

@@ -133,6 +133,8 @@ class SimulatedFixture:
         self._flash: dict[str, tuple[bytes, int]] = {}
         self._lines: dict[str, _Line] = {}
         self._pending = sorted((f for f in sim.faults if f.at_s is not None), key=lambda f: f.at_s)
+        #: What the units send in this tick, sent together at its end (_tick).
+        self._outbox: list[tuple] = []
         self._now_faults = [f for f in sim.faults if f.at_s is None]
         self._loop: asyncio.AbstractEventLoop | None = None
         self._thread: threading.Thread | None = None
@@ -504,8 +506,15 @@ class SimulatedFixture:
         stream = running >= self._stream_due
         if stream:
             self._stream_due = running + STREAM_TICK_S
+        # every unit's output of this tick is computed first and sent after, all at once: sent slot by slot,
+        # a later slot's samples went out later by the earlier slots' physics, by more as a loaded host slowed
+        # this loop, and its clock seemed to run slow against slot 1's (a real fixture's units stream side by side)
+        self._outbox = []
         for sl in self.slots:
             self._tick_slot(sl, now, can_requests.get(sl.can_node, ()), stream)
+        outbox, self._outbox = self._outbox, []
+        for send, args in outbox:
+            send(*args)
         out = self.reference.tick(now, sentences=stream)
         if out:
             self.ref_link.send_many([sentence + b"\n" for sentence in out.split(b"\n") if sentence])
@@ -557,20 +566,19 @@ class SimulatedFixture:
         block = sl.firmware.tick(now)
         if block is None or not len(block):
             return
-        sl.link.send_frames(
+        self._outbox.append((sl.link.send_frames, (
             compass_frame.encode_many(0x00, eol_commands.SAMPLE, eol_commands.encode_samples(*block.arrays())),
-            SAMPLE_FRAME_LEN,
-        )
+            SAMPLE_FRAME_LEN)))
         if self._can_bus is not None and sl.can_node is not None:
-            self._send_can_samples(sl, block)
+            self._outbox.append((self._send_can_samples, (sl, block)))
 
     def _reply(self, sl: _Slot, reply) -> None:
         if reply is None:
             return
         if sl.reply_via == "can":
-            self._send_can_reply(sl, reply)
+            self._outbox.append((self._send_can_reply, (sl, reply)))
         else:
-            sl.link.send(compass_frame.encode(sl.address, *reply))
+            self._outbox.append((sl.link.send, (compass_frame.encode(sl.address, *reply),)))
 
     def _can_requests(self) -> dict[int, list[bytes]]:
         """Request frames on the bus, by the node they are for."""

@@ -123,7 +123,8 @@ def golden_trend_plot(doc: dict) -> str | None:
     names = list(golden)
     n = np.arange(1, len(hist) + 2)
     fig = Figure(len(names), 1, "golden unit: each figure over its checks, with its baseline and tolerance band",
-                 "golden check (this one last)", (0.5, len(n) + 0.5), nice_ticks(1, len(n), 8))
+                 "golden check (this one last)", (0.5, len(n) + 0.5),
+                 [t for t in nice_ticks(1, len(n), 8) if float(t).is_integer()])    # checks are counted whole
     for row, name in enumerate(names):
         f, a = golden[name], fig[row, 0]
         y = np.asarray([h["values"].get(name, np.nan) for h in hist] +

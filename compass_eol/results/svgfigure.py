@@ -178,7 +178,8 @@ def _layer(ly: _Layer, px, py, x0: float, w: float) -> str:
     xs, ys = px(ly.x[ok]), py(ly.y[ok])
     if ly.kind == "marker":
         fill = "none" if ly.hollow else colour
-        return "".join(f"<circle cx='{x:.1f}' cy='{y:.1f}' r='5' fill='{fill}' stroke='{colour}' stroke-width='1.5'/>"
+        r = 6 if ly.hollow else 3       # a ring round this check's own point
+        return "".join(f"<circle cx='{x:.1f}' cy='{y:.1f}' r='{r}' fill='{fill}' stroke='{colour}' stroke-width='1.5'/>"
                        for x, y in zip(xs, ys, strict=True))
     if ly.kind == "line":
         d = "M" + "L".join(f"{x:.1f} {y:.1f}" for x, y in zip(xs, ys, strict=True)) if len(xs) else ""

@@ -100,12 +100,8 @@ class PanelProgress(Progress):
         self.ticker: asyncio.Task | None = None
 
     def limits(self) -> dict:
-        out = {}
-        for name in PLOT_LIMITS:
-            lim = self.control.recipe.limit(name)
-            if lim is not None and lim.high is not None:
-                out[name] = lim.high
-        return out
+        highs = {name: self.control.recipe.high(name) for name in PLOT_LIMITS}
+        return {name: high for name, high in highs.items() if high is not None}
 
     def begin(self) -> None:
         self.run = {"phase": "starting", "detail": "", "step": None, "pose": None, "poses": None, "pose_name": "",

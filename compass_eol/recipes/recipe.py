@@ -155,6 +155,11 @@ class Recipe:
     def limit(self, name: str) -> Limit | None:
         return next((lim for lim in self.limits if lim.name == name), None)
 
+    def high(self, name: str) -> float | None:
+        """The upper limit on the measurement ``name``; None if the recipe sets none."""
+        lim = self.limit(name)
+        return None if lim is None else lim.high
+
 
 def load_recipe(path: str | Path) -> Recipe:
     """A recipe by path, or by the name of a shipped one (``five_pose``, ``fast``, ``quick``)."""

@@ -17,7 +17,7 @@ from .svgfigure import Figure, Panel, nice_ticks
 
 
 def inline_svg(fig) -> str:
-    """The figure as inline SVG markup, to embed in a page (reports, gauge studies)."""
+    """A matplotlib figure as inline SVG markup, to embed in a page (the quality studies' charts)."""
     import matplotlib
     buf = io.StringIO()
     # text stays text (searchable, accessible); fixed ids and no date: the same data gives the same bytes
@@ -132,8 +132,7 @@ def golden_trend_plot(doc: dict) -> str | None:
         a.band(f["expected"] - f["tolerance"], f["expected"] + f["tolerance"], "light", "tolerance band")
         a.hline(f["expected"], "green", "baseline")
         a.line(n, y, "blue", "checks")
-        for x, v in zip(n, y, strict=True):
-            a.marker(x, v, "blue")
+        a.marker(n, y, "blue")
         a.marker(n[-1], y[-1], "red" if f["outcome"] != "PASS" else "green", hollow=True)
         a.ylabel = name
     fig[0, 0].legend = True

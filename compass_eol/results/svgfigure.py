@@ -54,8 +54,9 @@ class Panel:
     def line(self, x, y, colour: str, label: str | None = None) -> None:
         self.layers.append(_Layer("line", _f(x), _f(y), colour, label))
 
-    def marker(self, x: float, y: float, colour: str, hollow: bool = False) -> None:
-        self.layers.append(_Layer("marker", _f([x]), _f([y]), colour, hollow=hollow))
+    def marker(self, x, y, colour: str, hollow: bool = False) -> None:
+        """A circle at each (x, y): one point or many."""
+        self.layers.append(_Layer("marker", _f(x), _f(y), colour, hollow=hollow))
 
     def hline(self, y: float, colour: str, label: str | None = None, gid: str | None = None,
               dash: bool = False) -> None:

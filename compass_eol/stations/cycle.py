@@ -359,18 +359,13 @@ def _pairing_holds(c: Cycle, log: SlotLog, counter: np.ndarray) -> None:
     rate = max((t for p in r.verification for t in p.turns_dps), default=0.0)
     span_s = float(counter[-1] - counter[0]) / r.sample_rate_hz if len(counter) else 0.0
     peak = pairing_heading_error_deg(cal_ppm, drift_ppm, ver_ppm, span_s, rate)
-    excess = pairing_excess(peak, *(_high(r, name) for name in ("dynamic_heading_rmse", "dynamic_heading_max_error")))
+    excess = pairing_excess(peak, r.high("dynamic_heading_rmse"), r.high("dynamic_heading_max_error"))
     if excess is not None:
         raise StationFault(
             f"slot {c.slot.number}: its clock ratio to slot {log.sync_slot}'s came out "
             f"{clock_ratio_ppm(ver_ppm):+.0f} ppm in verification, {clock_ratio_ppm(cal_ppm - drift_ppm):+.0f} ppm "
             f"in calibration: the host stamped its samples too unevenly to time them to the reference (up to "
             f"{peak:.1f} deg at {rate:g} deg/s, {excess}), so its dynamic figures would be the host's, not the unit's")
-
-
-def _high(recipe, name: str) -> float | None:
-    limit = recipe.limit(name)
-    return None if limit is None else limit.high
 
 
 def motion_timeout(c: Cycle, poses) -> float:

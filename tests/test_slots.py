@@ -187,46 +187,36 @@ def test_a_mounting_offset_is_applied_and_not_written_into_the_unit(tmp_path):
 
 
 @pytest.mark.slow
-def test_a_paired_slot_whose_clock_pairing_moved_between_recordings_is_an_error_not_a_fail(tmp_path, monkeypatch):
-    """Two crystals keep their rate through a run: a paired slot whose verification pairs at 5,000 ppm from
-    its calibration's cannot be timed to the reference (at 30 deg/s that is degrees), so it ends ERROR naming
-    both ratios, and the sync slot, timed by its SyncIn count, PASSes. The pairing the check reads is moved
-    here; the scoring's own is not (what moves it on a host is its stamps: docs/stations.md)."""
+def test_a_paired_slot_is_verified_on_its_calibrations_clock_ratio_whatever_its_verification_stamps_say(
+        tmp_path, monkeypatch):
+    """Two crystals keep their rate through a run: a paired slot's verification is timed by the clock ratio
+    its calibration measured, and only its offset is taken from its own stamps. Here the host's stamps of
+    every paired slot's verification stream are stretched by 5,000 ppm about their middle (what a loaded
+    host's stamps do to a short recording at a fast clock, and worse): at 30 deg/s that would be degrees of
+    heading error, and the units still PASS, with the stamps' own ratio in the record beside the
+    calibration's."""
     from compass_eol.streams import slotlog
-    made, init, rate = {}, slotlog.SlotLog.__init__, slotlog.SlotLog.rate_ppm
+    recordings, stretched = {}, set()
+    init, stamps = slotlog.SlotLog.__init__, slotlog.host_map
 
-    def counted(self, own, *args, **kwargs):        # each slot's recordings in order: calibration first
-        init(self, own, *args, **kwargs)
-        self.recording = made.setdefault(id(own.compass), []).append(self) or len(made[id(own.compass)])
+    def counted(self, own, sync, *args, **kwargs):     # each slot's recordings in order: calibration first
+        recordings[id(own.compass)] = recordings.get(id(own.compass), 0) + 1
+        if own is not sync and recordings[id(own.compass)] > 1:
+            stretched.add(id(own))
+        init(self, own, sync, *args, **kwargs)
 
-    def rate_ppm(self):
-        return rate(self) + (5000.0 if self.paired and self.recording > 1 else 0.0)
+    def stretched_stamps(log):
+        last, host = stamps(log)
+        return (last, host + 5e-3 * (host - host.mean())) if id(log) in stretched else (last, host)
     monkeypatch.setattr(slotlog.SlotLog, "__init__", counted)
-    monkeypatch.setattr(slotlog.SlotLog, "rate_ppm", rate_ppm)
+    monkeypatch.setattr(slotlog, "host_map", stretched_stamps)
     res, _, _ = cycle(tmp_path)
-    assert verdicts(res) == ["PASS", "ERROR", "ERROR", "ERROR"]
+    assert len(stretched) == 3
+    assert verdicts(res) == ["PASS"] * 4, [r.result.record.reason for r in res]
     for r in res[1:]:
-        rec = r.result.record
-        assert rec.phase == "verification" and "ratio to slot 1's came out" in rec.reason
-        assert "not the unit's" in rec.reason
-        # the 5,000 ppm put in, give or take what a loaded host's stamps move a 6x verification's pairing
-        assert rec.alignment["verification_clock_ratio_ppm"] == pytest.approx(-5000, abs=1000)
-
-
-def test_the_pairing_error_is_the_rate_difference_over_half_the_verification_at_its_turn_rate():
-    from compass_eol.streams.slotlog import pairing_heading_error_deg
-    # the calibration's 853 ppm less its 849 ppm of drift: 4 ppm; the verification's 9,977 ppm off from that
-    assert pairing_heading_error_deg(853.0, 849.0, 9977.0, 20.0, 30.0) == pytest.approx(9973e-6 * 10 * 30)
-    assert pairing_heading_error_deg(107.0, 0.0, -68.0, 20.0, 30.0) < 0.06       # sim4 at its own 6x
-
-
-def test_a_pairing_error_counts_as_its_rms_against_the_rmse_limit_and_whole_against_a_max_error_limit():
-    from compass_eol.streams.slotlog import pairing_excess
-    # a 0.6 deg ramp (a loaded host's stamps at 6x) is 0.35 deg RMS: within a fifth of 2.5 deg
-    assert pairing_excess(0.6, 2.5, None) is None
-    assert "0.52 deg RMS against a 2.5 deg dynamic RMSE limit" in pairing_excess(0.9, 2.5, None)
-    assert "0.6 deg against a 2 deg dynamic max-error limit" in pairing_excess(0.6, 2.5, 2.0)
-    assert pairing_excess(50.0, None, None) is None                              # nothing judged on it
+        al = r.result.record.alignment
+        assert al["verification_clock_ratio_ppm"] > 3000    # the 5,000 put in, and the host's own noise
+        assert abs(al["clock_ratio_ppm"]) < 1000
 
 
 @pytest.mark.slow
@@ -369,6 +359,19 @@ def test_a_paired_slots_rate_error_is_found_from_its_tilt_moves_and_removed():
     assert np.abs(al.ref_pitch - np.interp(al.t + 0.02 + 2000e-6 * (al.t - 50.0), al.t, ref["pitch"])).max() < 0.2
     ref.pop("pairing_s")
     assert align(block, ref, labels, 100.0, max_delay_s=0.1).drift == 0.0
+
+
+def test_a_paired_slots_verification_delay_is_searched_around_its_calibrations():
+    """A paired slot's verification searches its delay within the pairing's uncertainty (here 0.2 s) of its
+    calibration's (0.4 s), not over a window around zero: the true 0.45 s is found, where a search of that
+    width around zero ends at its edge (and a wide one, at a fast clock, matched a tilt move seconds off)."""
+    from compass_eol.streams.aligned import DelayError, align
+    block, ref, labels = _tilt_run(lambda t: 0.45 + 0.0 * t)
+    ref["pairing_s"] = np.float64(0.2)
+    al = align(block, ref, labels, 100.0, max_delay_s=0.0, around_s=0.4)
+    assert al.delay.delay_s == pytest.approx(0.45, abs=0.01)
+    with pytest.raises(DelayError, match="edge"):
+        align(block, ref, labels, 100.0, max_delay_s=0.0)
 
 
 def test_tilt_moves_a_paired_slots_stream_does_not_cover_are_left_out():

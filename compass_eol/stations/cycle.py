@@ -32,7 +32,7 @@ from .offloop import Job, Pending, off_loop
 from .phases import StationFault
 from .progress import Step
 from compass_eol.streams.recorder import StreamRecorder
-from compass_eol.streams.slotlog import clock_ratio_ppm, pairing_excess, pairing_heading_error_deg
+from compass_eol.streams.slotlog import clock_ratio_ppm
 from .sequence import planned_fixture_s, run_pose
 from .session import FixtureSession, SerialMismatch
 from compass_eol.streams.verification import verification
@@ -317,12 +317,14 @@ def _score_verification(c: Cycle, streams: tuple, paired: bool):
 def _align_verification(c: Cycle, streams: tuple, paired: bool):
     """The delay is the fixture's: the calibration's estimate holds for verification too. A slot paired
     with the sync slot through host time has a pairing offset of its own in each recording, so its delay
-    is estimated again from the verification's tilt moves where they allow it."""
+    is estimated again from the verification's tilt moves where they allow it: within the pairing's own
+    uncertainty of the calibration's (the reference's latency is the same in both), never afresh over the
+    whole search, where one tilt move at a fast clock can match seconds off."""
     comp, ref, labels, last, host = streams
     args = (comp, ref, labels, c.recipe.sample_rate_hz, (last, host))
     if paired:
         try:
-            va = align(*args)
+            va = align(*args, max_delay_s=0.0, around_s=c.aligned.delay.delay_s)
             c.keeper.verification_aligned(1000 * va.delay.delay_s)
             return va
         except (InsufficientDataError, DelayError):
@@ -334,7 +336,7 @@ async def score_verification(c: Cycle, log) -> None:
     r = c.recipe
     streams = await off_loop("collecting the verification streams", 30.0, _stream_arrays, log)
     if getattr(log, "paired", False):
-        _pairing_holds(c, log, streams[0].counter)
+        _pairing_noted(c, log)
     # the streams' file is the run's evidence, not its verdict: written beside the scoring, awaited by the record
     c.stream_job = c.ctx.workers.submit("writing the verification streams", save_stream_arrays,
                                         c.run_dir, "verification", *streams)
@@ -349,23 +351,10 @@ async def score_verification(c: Cycle, log) -> None:
                      "dynamic_heading_max_error": vs.dynamic.max_abs_deg})
 
 
-def _pairing_holds(c: Cycle, log: SlotLog, counter: np.ndarray) -> None:
-    """A slot paired with the sync slot through the host's clock is scored only if the pairing of its
-    verification agrees with its calibration's closely enough for the dynamic limits (streams/slotlog.py):
-    otherwise its dynamic figures would measure the host's stamps, not the unit, and that is no FAIL."""
-    r = c.recipe
-    ver_ppm, cal_ppm, drift_ppm = log.rate_ppm(), c.cal.rate_ppm(), 1e6 * c.aligned.drift
-    c.keeper.verification_paired(clock_ratio_ppm(ver_ppm))
-    rate = max((t for p in r.verification for t in p.turns_dps), default=0.0)
-    span_s = float(counter[-1] - counter[0]) / r.sample_rate_hz if len(counter) else 0.0
-    peak = pairing_heading_error_deg(cal_ppm, drift_ppm, ver_ppm, span_s, rate)
-    excess = pairing_excess(peak, r.high("dynamic_heading_rmse"), r.high("dynamic_heading_max_error"))
-    if excess is not None:
-        raise StationFault(
-            f"slot {c.slot.number}: its clock ratio to slot {log.sync_slot}'s came out "
-            f"{clock_ratio_ppm(ver_ppm):+.0f} ppm in verification, {clock_ratio_ppm(cal_ppm - drift_ppm):+.0f} ppm "
-            f"in calibration: the host stamped its samples too unevenly to time them to the reference (up to "
-            f"{peak:.1f} deg at {rate:g} deg/s, {excess}), so its dynamic figures would be the host's, not the unit's")
+def _pairing_noted(c: Cycle, log: SlotLog) -> None:
+    """A paired slot's verification is timed by its calibration's clock ratio (streams/slotlog.py); the ratio
+    its own stamps gave goes into the record beside it, the host's doing, not the unit's."""
+    c.keeper.verification_paired(clock_ratio_ppm(log.stamp_rate_ppm()))
 
 
 def motion_timeout(c: Cycle, poses) -> float:

@@ -151,8 +151,16 @@ class SlotCycle:
                 o.exc = log
                 self._leave(s, phase, o)
                 continue
-            out.append((s, SlotLog(log, got[0], s.cyc.slot.mount_deg, clock.number)))
+            out.append((s, SlotLog(log, got[0], s.cyc.slot.mount_deg, clock.number, _calibrated_rate(s.cyc))))
         return out
+
+
+def _calibrated_rate(cyc) -> float | None:
+    """The clock ratio a slot's calibration measured (less its drift), that its verification is timed by;
+    None before the fit, and for the sync slot."""
+    if cyc.aligned is None or not getattr(cyc.cal, "paired", False):
+        return None
+    return cyc.cal.measured_rate(cyc.aligned.drift)
 
 
 def _usable_clock(out: Outcome) -> bool:

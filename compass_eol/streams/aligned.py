@@ -14,7 +14,7 @@ heading still moves, or dynamic that no longer does, becomes transition.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -102,8 +102,10 @@ def _labels(counter: np.ndarray, labels: list[Label]):
 
 def align(block: SampleBlock, ref: dict[str, np.ndarray], labels: list[Label], rate_hz: float,
           block_host_t: tuple[np.ndarray, np.ndarray] | None = None, max_delay_s: float = 0.1,
-          delay: DelayEstimate | None = None, streams: str = "compass and reference streams") -> Aligned:
-    """Compass samples with the reference resampled onto them; ``delay``: use this estimate, do not make one.
+          delay: DelayEstimate | None = None, streams: str = "compass and reference streams",
+          around_s: float = 0.0) -> Aligned:
+    """Compass samples with the reference resampled onto them; ``delay``: use this estimate, do not make one;
+    else it is searched within ``max_delay_s`` (widened by a paired slot's ``pairing_s``) of ``around_s``.
 
     ``streams`` names the two streams in a DelayError."""
     if len(block) < 10 or len(ref["heading"]) < 10:
@@ -130,7 +132,7 @@ def align(block: SampleBlock, ref: dict[str, np.ndarray], labels: list[Label], r
     if delay is None:
         # a slot paired through the host's clock carries that pairing's own uncertainty (SlotLog)
         window = max_delay_s + float(ref.get("pairing_s", 0.0))
-        delay = _estimate(t, block.acc, t_ref, rp, rr, window, streams)
+        delay = _estimate(t, block.acc, t_ref, rp, rr, window, streams, around_s)
     d = delay.delay_s
     drift = 0.0
     if "pairing_s" in ref:          # paired through the host's clock: what it left of a rate error, from the data
@@ -220,16 +222,16 @@ def check_sync_counts(count: np.ndarray, compass_latest: np.ndarray | None, rate
                              "noise on the wire?); it cannot be paired with the compass")
 
 
-def _estimate(t, acc, t_ref, rp, rr, max_delay_s: float, streams: str) -> DelayEstimate:
+def _estimate(t, acc, t_ref, rp, rr, max_delay_s: float, streams: str, around_s: float = 0.0) -> DelayEstimate:
     try:
-        est = estimate_delay(t, acc, t_ref, rp, rr, max_delay_s)
+        est = estimate_delay(t + around_s, acc, t_ref, rp, rr, max_delay_s)
     except InsufficientDataError as e:
         raise DelayError(streams, f"time alignment failed: {e}") from None
     if est.at_edge:
         raise DelayError(streams, f"the delay between them is at the edge of the +-{1000 * max_delay_s:.0f} ms "
-                         f"search window ({1000 * est.delay_s:+.1f} ms): check the SYNC wire and the reference's "
-                         "output settings")
-    return est
+                         f"search window ({1000 * (est.delay_s + around_s):+.1f} ms): check the SYNC wire and the "
+                         "reference's output settings")
+    return replace(est, delay_s=est.delay_s + around_s, grid_s=est.grid_s + around_s)
 
 
 def _turn_rate(heading: np.ndarray, rate_hz: float, half_window_s: float = 0.25) -> np.ndarray:

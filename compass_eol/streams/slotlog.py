@@ -32,9 +32,6 @@ LATE_CUT = 3.0
 #: reader thread against a CAN frame's kernel stamp). The delay search of a paired slot is widened by it,
 #: in the slot's own time: at a fast simulator clock those milliseconds are a large share of a second.
 HOST_PAIRING_S = 0.1
-#: A paired slot's verification is scored only while the heading error its clock pairing may carry is at
-#: most this share of each dynamic limit it is judged on (``pairing_excess``).
-PAIRING_SHARE = 0.2
 
 
 def _earliest(counter: np.ndarray, host_t: np.ndarray):
@@ -69,8 +66,10 @@ def clock_line(counter: np.ndarray, host_t: np.ndarray) -> tuple[float, float]:
     return _earliest(counter, host_t)[2]
 
 
-def pair_clocks(sync: tuple[np.ndarray, np.ndarray], own: tuple[np.ndarray, np.ndarray]) -> tuple[float, float]:
-    """own counter ~ alpha * sync counter + beta, from each stream's (counter, host time) blocks.
+def pair_clocks(sync: tuple[np.ndarray, np.ndarray], own: tuple[np.ndarray, np.ndarray],
+                alpha: float | None = None) -> tuple[float, float]:
+    """own counter ~ alpha * sync counter + beta, from each stream's (counter, host time) blocks; with
+    ``alpha`` given (the rate a calibration measured), only beta.
 
     Two crystals keep a straight line between their counters; the host's clock need not keep one with
     either (a simulator whose clock slipped, a host clock stepped by NTP), but whatever bends it bends both
@@ -85,14 +84,17 @@ def pair_clocks(sync: tuple[np.ndarray, np.ndarray], own: tuple[np.ndarray, np.n
     s, k = np.interp(h_k[inside], h_s, c_s), c_k[inside]
     keep = np.ones(len(s), bool)
     for _ in range(3):
-        alpha, beta = np.polyfit(s[keep], k[keep], 1)
-        r = k - (alpha * s + beta)
+        if alpha is None:
+            a, beta = np.polyfit(s[keep], k[keep], 1)
+        else:
+            a, beta = alpha, float(np.median(k[keep] - alpha * s[keep]))
+        r = k - (a * s + beta)
         spread = max(1.4826 * np.median(np.abs(r[keep] - np.median(r[keep]))), 1e-9)
         new = np.abs(r - np.median(r[keep])) <= LATE_CUT * spread
         if new.sum() < 2 or (new == keep).all():
             break
         keep = new
-    return float(alpha), float(beta)
+    return float(a), float(beta)
 
 
 def clock_ratio_ppm(rate_ppm: float) -> float:
@@ -101,56 +103,40 @@ def clock_ratio_ppm(rate_ppm: float) -> float:
     return 1e6 * (1e6 / (1e6 + rate_ppm) - 1.0)
 
 
-def pairing_heading_error_deg(calibration_ppm: float, drift_ppm: float, verification_ppm: float, span_s: float,
-                              turn_rate_dps: float) -> float:
-    """The heading error (deg) a paired slot's verification may carry from its clock pairing alone.
-
-    Two crystals keep their rate for the minutes of a run, so the slot's counter runs against the sync
-    slot's at one ratio in both recordings. The calibration measures it best: its pairing (``calibration_ppm``,
-    alpha - 1) less the drift its tilt moves still found (``drift_ppm``). What the verification's own pairing
-    (``verification_ppm``) differs from that is the host's doing (its stamps came unevenly: a loaded host, and
-    at a fast simulated clock each wall millisecond is tens of fixture ones); over the verification's
-    ``span_s`` it puts the reference up to half the span times that difference off, which a turn at
-    ``turn_rate_dps`` shows as heading error."""
-    off_s = abs(verification_ppm - (calibration_ppm - drift_ppm)) * 1e-6 * span_s / 2
-    return off_s * turn_rate_dps
-
-
-def pairing_excess(peak_deg: float, rmse_limit_deg: float | None, max_limit_deg: float | None) -> str | None:
-    """Which dynamic limit a pairing error of ``peak_deg`` (``pairing_heading_error_deg``) is too large for,
-    in words; None if it is small enough for both (a limit that is None is not judged).
-
-    The error is a ramp of timing along the verification, from -peak to +peak: against a max-error limit it
-    counts whole; against the RMSE it counts as its own RMS, peak / sqrt(3), which adds to the unit's error in
-    quadrature: at PAIRING_SHARE of the RMSE limit it moves a unit at that limit by 2 % of it. (Counted
-    whole, as a peak added to the RMS, a loaded host's ordinary stamps, 0.5-0.6 deg at 6x, ended good units
-    ERROR.)"""
-    rms = peak_deg / np.sqrt(3.0)
-    if rmse_limit_deg is not None and rms > PAIRING_SHARE * rmse_limit_deg:
-        return f"{rms:.2f} deg RMS against a {rmse_limit_deg:g} deg dynamic RMSE limit"
-    if max_limit_deg is not None and peak_deg > PAIRING_SHARE * max_limit_deg:
-        return f"{peak_deg:.1f} deg against a {max_limit_deg:g} deg dynamic max-error limit"
-    return None
-
-
 class SlotLog:
-    """Quacks like the StreamRecorder the fit and verification phases read (stations/cycle.py)."""
+    """Quacks like the StreamRecorder the fit and verification phases read (stations/cycle.py).
+
+    ``rate``: the clock ratio (this slot's counter per sync slot count) a calibration measured, or None to
+    measure it from this recording's stamps. Two crystals keep their rate through a run, and the
+    calibration's recording is the longer, with the tilt moves that correct what its stamps left of a rate
+    error (``measured_rate``), so a verification takes its rate from there and only its offset from its own
+    stamps: at a fast simulated clock a few wall milliseconds of a loaded host's stamps over a short
+    verification are thousands of ppm."""
 
     def __init__(self, own: StreamRecorder, sync: StreamRecorder, mount_deg=(0.0, 0.0, 0.0),
-                 sync_slot: int = 1):
+                 sync_slot: int = 1, rate: float | None = None):
         self.own, self.sync, self.mount = own, sync, tuple(float(x) for x in mount_deg)
         self.rate_hz = own.rate_hz
         self.blocks, self.block_host_t = own.blocks, own.block_host_t
         self.paired = own is not sync
         self.sync_slot = sync_slot
+        self.rate = rate
         self._pairing = None
         self.labels = self._map_labels(sync.labels) if self.paired else list(sync.labels)
 
     def pairing(self) -> tuple[float, float]:
         """(alpha, beta): this slot's counter ~ alpha * the sync slot's counter + beta."""
         if self._pairing is None:
-            self._pairing = pair_clocks(host_map(self.sync), host_map(self.own))
+            self._pairing = pair_clocks(host_map(self.sync), host_map(self.own), self.rate)
         return self._pairing
+
+    def measured_rate(self, drift: float) -> float:
+        """The clock ratio this recording measured, less the ``drift`` (s/s) its tilt moves found in it."""
+        return self.pairing()[0] * (1.0 - drift)
+
+    def stamp_rate_ppm(self) -> float:
+        """alpha - 1 (ppm) of this recording's own stamps, whatever rate it is timed by: what the host did."""
+        return 1e6 * (pair_clocks(host_map(self.sync), host_map(self.own))[0] - 1.0) if self.paired else 0.0
 
     def _to_own(self, sync_counter: np.ndarray) -> np.ndarray:
         alpha, beta = self.pairing()

@@ -28,7 +28,10 @@ pytestmark = pytest.mark.sim
 #: Two units hold every region a loop has (before, in and after a unit, its record, the prompt between
 #: units); each point runs a loop from its start, so a third unit would only lengthen every point.
 UNITS = 2
-POINTS = 14
+#: Points per signal. The three signals reach one handler (common/stop.py's StopRequest), so the points are
+#: spread over the loop's events with the signals taken in turn: every region gets a signal, and each signal
+#: meets regions of every kind, without the cross product (14 per signal cost 300 CPU-seconds a suite).
+POINTS = 8
 SIGNALS = (signal.SIGTERM, signal.SIGINT, signal.SIGHUP)
 TALLY = re.compile(r"(\d+) unit\(s\): ")
 
@@ -117,8 +120,9 @@ def whole_loop(sim_ep, tmp_path_factory) -> list[str]:
 
 
 def _points(n_events: int) -> list[int]:
-    """Each signal at POINTS event indices spread over the whole loop, the three signals interleaved, so
-    that every region of the loop (start, phases, record, prompt, between units) gets each signal."""
+    """POINTS event indices per signal spread over the whole loop, the three signals taken in turn, so that
+    every region of the loop (the prompt, self-check, each phase, the record, the report, between units) gets
+    a signal: of a two-unit quick loop's 76 events, one every three."""
     total = POINTS * len(SIGNALS)
     return [k * (n_events - 1) // (total - 1) for k in range(total)]
 

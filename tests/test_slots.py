@@ -99,26 +99,6 @@ def test_four_slots_three_pass_one_noisy_fails_each_with_its_own_record(tmp_path
 
 
 @pytest.mark.slow
-def test_the_report_calibration_plots_are_drawn_in_the_workers_while_the_fixture_verifies(tmp_path):
-    """On a multi-slot station each unit's calibration plot comes back from its data job (drawn in a worker
-    during the motion) and goes to its report, which does not draw it again in the record phase."""
-    handed = []
-
-    def spy(station):
-        real = station.workers.run
-
-        async def watched(what, timeout_s, fn, *args):
-            if what == "writing the report":
-                handed.append(args[-1])
-            return await real(what, timeout_s, fn, *args)
-        station.workers.run = watched
-    res, _, _ = cycle(tmp_path, spy=spy)
-    assert verdicts(res) == ["PASS"] * 4 and len(handed) == 4
-    assert all(f.get("calibration", "").startswith("<svg") for f in handed)
-    assert all("<h2>Calibration heading error</h2>" in (r.result.run_dir / "report.html").read_text() for r in res)
-
-
-@pytest.mark.slow
 def test_a_slot_that_disconnects_mid_run_ends_error_alone(tmp_path):
     res, _, _ = cycle(tmp_path, faults=["disconnect:compass2@40"])
     assert verdicts(res) == ["PASS", "ERROR", "PASS", "PASS"]
@@ -172,31 +152,16 @@ def test_an_estop_ends_every_slot_aborted_with_one_safe_state(tmp_path):
     assert all([p["name"] for p in r.result.record.phases].count("safe state") == 1 for r in res)
 
 
-@pytest.mark.slow
-def test_a_mounting_offset_is_applied_and_not_written_into_the_unit(tmp_path):
-    """Slot 2 sits 5 deg round and the config says so: PASS, nothing of it in the parameters. Slot 3 sits
-    5 deg round and the config says 0: the unit is calibrated to the wrong truth, which shows as a 5 deg
-    rotation in its written parameters (what the mount correction keeps out)."""
-    units = (GOOD[0], dataclasses.replace(GOOD[1], mount_deg=(5.0, 0.0, 0.0)),
-             dataclasses.replace(GOOD[2], mount_deg=(5.0, 0.0, 0.0)), GOOD[3])
-    res, _, _ = cycle(tmp_path, units, mounts=[(0, 0, 0), (5.0, 0, 0), (0, 0, 0), (0, 0, 0)])
-    assert verdicts(res) == ["PASS"] * 4
-    rot = [rotation_deg(r.result.run_dir / "params.json") for r in res]
-    assert rot[1] < 1.0 and rot[0] < 1.0
-    assert rot[2] == pytest.approx(5.0, abs=1.0)
+# -- one cycle of good units asserted three ways ------------------------------------------------
+# Slot 2 sits 5 deg round and the config says so; slot 3 sits 5 deg round and the config says 0; every
+# paired slot's verification stamps are stretched by 5,000 ppm; the reports' plots are watched. Each is
+# its own subject, none changes what the others assert, and a four-slot cycle is 20 CPU-seconds.
 
-
-@pytest.mark.slow
-def test_a_paired_slot_is_verified_on_its_calibrations_clock_ratio_whatever_its_verification_stamps_say(
-        tmp_path, monkeypatch):
-    """Two crystals keep their rate through a run: a paired slot's verification is timed by the clock ratio
-    its calibration measured, and only its offset is taken from its own stamps. Here the host's stamps of
-    every paired slot's verification stream are stretched by 5,000 ppm about their middle (what a loaded
-    host's stamps do to a short recording at a fast clock, and worse): at 30 deg/s that would be degrees of
-    heading error, and the units still PASS, with the stamps' own ratio in the record beside the
-    calibration's."""
+@pytest.fixture(scope="module")
+def good_cycle(tmp_path_factory):
+    """(slot results, the plots handed to each report, the paired verification recordings stretched)."""
     from compass_eol.streams import slotlog
-    recordings, stretched = {}, set()
+    recordings, stretched, handed = {}, set(), []
     init, stamps = slotlog.SlotLog.__init__, slotlog.host_map
 
     def counted(self, own, sync, *args, **kwargs):     # each slot's recordings in order: calibration first
@@ -208,9 +173,60 @@ def test_a_paired_slot_is_verified_on_its_calibrations_clock_ratio_whatever_its_
     def stretched_stamps(log):
         last, host = stamps(log)
         return (last, host + 5e-3 * (host - host.mean())) if id(log) in stretched else (last, host)
-    monkeypatch.setattr(slotlog.SlotLog, "__init__", counted)
-    monkeypatch.setattr(slotlog, "host_map", stretched_stamps)
-    res, _, _ = cycle(tmp_path)
+
+    def spy(station):
+        real = station.workers.run
+
+        async def watched(what, timeout_s, fn, *args):
+            if what == "writing the report":
+                handed.append(args[-1])
+            return await real(what, timeout_s, fn, *args)
+        station.workers.run = watched
+    units = (GOOD[0], dataclasses.replace(GOOD[1], mount_deg=(5.0, 0.0, 0.0)),
+             dataclasses.replace(GOOD[2], mount_deg=(5.0, 0.0, 0.0)), GOOD[3])
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(slotlog.SlotLog, "__init__", counted)
+        mp.setattr(slotlog, "host_map", stretched_stamps)
+        res, _, _ = cycle(tmp_path_factory.mktemp("good"), units, mounts=[(0, 0, 0), (5.0, 0, 0), (0, 0, 0), (0, 0, 0)],
+                          spy=spy)
+    return res, handed, stretched
+
+
+@pytest.mark.slow
+@pytest.mark.xdist_group("slots_good_cycle")
+def test_the_report_calibration_plots_are_drawn_in_the_workers_while_the_fixture_verifies(good_cycle):
+    """On a multi-slot station each unit's calibration plot comes back from its data job (drawn in a worker
+    during the motion) and goes to its report, which does not draw it again in the record phase."""
+    res, handed, _ = good_cycle
+    assert verdicts(res) == ["PASS"] * 4 and len(handed) == 4
+    assert all(f.get("calibration", "").startswith("<svg") for f in handed)
+    assert all("<h2>Calibration heading error</h2>" in (r.result.run_dir / "report.html").read_text() for r in res)
+
+
+@pytest.mark.slow
+@pytest.mark.xdist_group("slots_good_cycle")
+def test_a_mounting_offset_is_applied_and_not_written_into_the_unit(good_cycle):
+    """Slot 2 sits 5 deg round and the config says so: PASS, nothing of it in the parameters. Slot 3 sits
+    5 deg round and the config says 0: the unit is calibrated to the wrong truth, which shows as a 5 deg
+    rotation in its written parameters (what the mount correction keeps out)."""
+    res, _, _ = good_cycle
+    assert verdicts(res) == ["PASS"] * 4
+    rot = [rotation_deg(r.result.run_dir / "params.json") for r in res]
+    assert rot[1] < 1.0 and rot[0] < 1.0
+    assert rot[2] == pytest.approx(5.0, abs=1.0)
+
+
+@pytest.mark.slow
+@pytest.mark.xdist_group("slots_good_cycle")
+def test_a_paired_slot_is_verified_on_its_calibrations_clock_ratio_whatever_its_verification_stamps_say(
+        good_cycle):
+    """Two crystals keep their rate through a run: a paired slot's verification is timed by the clock ratio
+    its calibration measured, and only its offset is taken from its own stamps. Here the host's stamps of
+    every paired slot's verification stream are stretched by 5,000 ppm about their middle (what a loaded
+    host's stamps do to a short recording at a fast clock, and worse): at 30 deg/s that would be degrees of
+    heading error, and the units still PASS, with the stamps' own ratio in the record beside the
+    calibration's."""
+    res, _, stretched = good_cycle
     assert len(stretched) == 3
     assert verdicts(res) == ["PASS"] * 4, [r.result.record.reason for r in res]
     for r in res[1:]:

@@ -58,7 +58,7 @@ def _cpu_s(pid: int) -> float:
 def sim_cpu(units: int, time_scale: float, wall_s: float = 8.0) -> float:
     """Share of one core the simulator's process uses while ``units`` compasses stream at 100 Hz."""
     from compass_eol.fixture.compass.can import CanBuses
-    from compass_eol.fixture.compass.driver import CompassDriver, open_transport
+    from compass_eol.fixture import plugins
     from compass_eol.sim.endpoints import with_endpoints
     from compass_eol.sim.process import for_station
     from compass_eol.stations.config import load_station
@@ -73,7 +73,7 @@ def sim_cpu(units: int, time_scale: float, wall_s: float = 8.0) -> float:
         sim = for_station(st.fixture, st.sim, time_scale=time_scale)
         fx = with_endpoints(st.fixture, sim.start())
         buses = CanBuses()
-        comps = [CompassDriver(open_transport(s.compass, f"slot {s.number}", buses)) for s in fx.all_slots]
+        comps = [plugins.open_compass(s.compass, f"slot {s.number}", buses) for s in fx.all_slots]
         try:
             for c in comps:
                 c.open()

@@ -15,10 +15,9 @@ import statistics
 import time
 from pathlib import Path
 
-from compass_eol.fixture.compass.driver import CompassDriver, open_transport
+from compass_eol.fixture import plugins
 from compass_eol.fixture.modbus.axis import ModbusAxis, ModbusLine
 from compass_eol.fixture.protocol import eol_commands
-from compass_eol.fixture.reference import VectorNavReference
 from compass_eol.sim.endpoints import with_endpoints
 from compass_eol.sim.process import for_station
 
@@ -72,8 +71,8 @@ def stream(rate_hz: int, fixture_s: float, time_scale: float, progress=print) ->
     st = load_station(STATION)
     with SimProcess(time_scale) as sp:
         cfg = with_endpoints(st.fixture, sp.endpoints)
-        ref = VectorNavReference(cfg.reference)
-        comp = CompassDriver(open_transport(cfg.compass))
+        ref = plugins.open_reference(cfg.reference)
+        comp = plugins.open_compass(cfg.compass)
         every = max(1, round(rate_hz / 100))
         with ref, comp:
             ref.configure_sync(every=every)

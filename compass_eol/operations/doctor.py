@@ -17,8 +17,8 @@ import datetime as dt
 import time
 from dataclasses import asdict
 
+from compass_eol.fixture import plugins
 from compass_eol.fixture.compass.can import CanBuses
-from compass_eol.fixture.compass.driver import CompassDriver, open_transport
 from compass_eol.fixture.config import FixtureConfig, LineConfig
 from compass_eol.fixture.errors import FixtureError
 from compass_eol.fixture.modbus.axis import ModbusAxis, ModbusLine
@@ -119,7 +119,7 @@ async def _scan(lc: LineConfig, like: ModbusAxis) -> Check:
 
 
 def reference(cfg: FixtureConfig) -> tuple[Check, VectorNavReference | None]:
-    ref = VectorNavReference(cfg.reference)
+    ref = plugins.open_reference(cfg.reference)
     try:
         ref.open()
         ident = ref.identify()
@@ -133,7 +133,7 @@ def reference(cfg: FixtureConfig) -> tuple[Check, VectorNavReference | None]:
 
 def _compass(cfg: FixtureConfig, slot, buses: CanBuses, time_scale: float, ref, rate_hz: int) -> list[Check]:
     who = "compass" if not cfg.multi else f"slot {slot.number} compass"
-    comp = CompassDriver(open_transport(slot.compass, who, buses))
+    comp = plugins.open_compass(slot.compass, who, buses)
     try:
         comp.open()
         ident = comp.identify()

@@ -28,6 +28,7 @@ from compass_eol.common.fileio import atomic_write_text
 from ..calibration.threads import one_blas_thread_here
 from ..fixture.config import FixtureConfig
 from ..fixture.errors import DeviceInitError, DeviceNotAvailableError
+from ..fixture import plugins
 from ..fixture.modbus.profile import load_profile
 from ..fixture.protocol import eol_commands
 from ..fixture.protocol import compass_frame
@@ -106,10 +107,23 @@ def _free_udp_port() -> int:
         return s.getsockname()[1]
 
 
+def _check_twins(fixture: FixtureConfig) -> None:
+    """Each device plugin the station names must bring a twin this simulator hosts: for now the shipped firmware
+    and VN-100 (docs/plugins.md), so a factory's plugin is refused by name rather than simulated as ours."""
+    named = [("reference", fixture.reference.family)] + [("compass", sl.compass.protocol) for sl in fixture.all_slots]
+    for kind, name in dict.fromkeys(named):
+        plugin = plugins.find(kind, name)
+        if plugins.twin(plugin, kind, name) not in (CompassFirmware, VN100Sim):
+            raise plugins.PluginError(f"{kind} plugin {name!r}: its simulated twin {plugin.twin} is not one this "
+                                      "simulator can host yet (it hosts compass_eol.sim.firmware:CompassFirmware and "
+                                      "compass_eol.sim.vn100:VN100Sim)")
+
+
 class SimulatedFixture:
     """Start with :meth:`start` (returns the endpoints), stop with :meth:`stop`; also a context manager."""
 
     def __init__(self, fixture: FixtureConfig, sim: SimConfig = SimConfig()):
+        _check_twins(fixture)
         self.config = fixture
         self.sim = sim
         self.clock = SimClock(sim.time_scale)

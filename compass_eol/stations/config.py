@@ -28,6 +28,7 @@ from compass_eol.fixture.config import (
     SerialConfig,
     SlotConfig,
 )
+from compass_eol.fixture import plugins
 from compass_eol.fixture.modbus.profile import Mechanics, ProfileError, load_profile
 from compass_eol.sim.config import SimConfig, parse_sim
 from compass_eol.quality.config import QualityConfig, parse_quality
@@ -215,7 +216,8 @@ def parse_station(doc: dict, path: str) -> StationConfig:
     lines = _lines(top.table("lines"))
     axes = _axes(top.table("axes"), lines, path)
     rt = top.table("reference")
-    reference = ReferenceConfig(_serial(rt), rt.get("output", str, "YMR", choices=("YMR", "YPR")))
+    family = _plugin(rt, "family", "reference", plugins.DEFAULT_REFERENCE)
+    reference = ReferenceConfig(_serial(rt), rt.get("output", str, "YMR", choices=("YMR", "YPR")), family)
     trace.update(reference_calibrated=_date(rt, "calibrated"), reference_calibration_due=_date(rt, "calibration_due"))
     rt.done()
     fixture, rates = _fixture(top, lines, axes, reference, st_sync)
@@ -382,9 +384,23 @@ def _input(t: TomlTable, name: str, lines: dict) -> InputConfig:
     return InputConfig(name, line, device_id, kind, address, bit or 0, active == "high")
 
 
+def _plugin(t: TomlTable, key: str, kind: str, default: str) -> str:
+    """The name of the installed ``kind`` plugin ``key`` names, checked here so a station that names a missing or
+    broken one is refused before any device is opened."""
+    name = t.get(key, str, default)
+    try:
+        plugins.find(kind, name)
+    except plugins.PluginError as e:
+        raise t.err(key, str(e)) from None
+    return name
+
+
 def _compass(ct: TomlTable) -> CompassConfig:
     """A compass link ([compass], or one of [[slots]]): serial or CAN, with the frame address."""
     transport = ct.get("transport", str, choices=("serial", "can"))
+    protocol = _plugin(ct, "protocol", "compass", plugins.DEFAULT_COMPASS)
+    if transport not in (speaks := plugins.find("compass", protocol).transports):
+        raise ct.err("transport", f"{transport!r}: compass plugin {protocol!r} speaks {', '.join(speaks)}")
     address = ct.get("address", int, 0, lo=0, hi=255)
     st_ = ct.table("serial", required=transport == "serial")
     serial = _serial(st_) if st_ else None
@@ -399,7 +415,7 @@ def _compass(ct: TomlTable) -> CompassConfig:
                         cn.get("port", int, None, lo=1, hi=65535))
         cn.done()
     ct.done()
-    return CompassConfig(transport, serial, can, address)
+    return CompassConfig(transport, serial, can, address, protocol)
 
 
 def _slots(top: TomlTable, sync_slot: int) -> tuple[list, int]:

@@ -34,6 +34,7 @@ from collections.abc import Callable
 
 from compass_eol.calibration.threads import one_blas_thread_here
 from compass_eol.common.errors import BadInputError
+from compass_eol.fixture import plugins
 from compass_eol.fixture.config import FixtureConfig, SlotConfig
 from compass_eol.fixture.protocol import eol_commands
 from compass_eol.recipes.recipe import PhaseName, Recipe
@@ -422,7 +423,7 @@ async def _shielded(coro):
 
 
 def _compass_identity(comp) -> dict:
-    return {"transport": comp.transport,
+    return {"transport": comp.transport, "plugin": plugins.identity("compass", comp.protocol),
             "at": comp.serial.port if comp.transport == "serial" and comp.serial else
             (f"{comp.can.interface}:{comp.can.channel} node {comp.can.node}" if comp.can else "")}
 
@@ -432,5 +433,6 @@ def _fixture_identity(cfg: FixtureConfig) -> dict:
     comp = cfg.compass
     return {"axes": {n: {"profile": a.profile, "device_id": a.device_id, "line": a.line, "at": lines[a.line]}
                      for n, a in cfg.axes.items()},
-            "reference": {"port": cfg.reference.serial.port},
+            "reference": {"port": cfg.reference.serial.port, "plugin": plugins.identity("reference",
+                                                                                         cfg.reference.family)},
             "compass": _compass_identity(comp)}

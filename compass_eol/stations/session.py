@@ -27,14 +27,14 @@ import logging
 from collections.abc import Awaitable
 from typing import TypeVar
 
+from compass_eol.fixture import plugins
 from compass_eol.fixture.compass.can import CanBuses
-from compass_eol.fixture.compass.driver import CompassDriver, open_transport
+from compass_eol.fixture.compass.driver import CompassDriver
 from compass_eol.fixture.config import FixtureConfig
 from compass_eol.fixture.errors import DeviceInitError, EmergencyStopActive, FixtureError, GuardOpen
 from compass_eol.fixture.modbus.axis import POLL_MAX_S, AxisAlarmError, AxisStatus, ModbusAxis, ModbusLine
 from compass_eol.fixture.modbus.inputs import InputReader
 from compass_eol.fixture.protocol.eol_commands import Identity
-from compass_eol.fixture.reference import VectorNavReference
 
 from .config import SafetyConfig
 from .offloop import off_loop
@@ -91,7 +91,7 @@ class SerialMismatch(DeviceInitError):
 
 def _slot_driver(slot, can_buses: CanBuses) -> CompassDriver:
     # its errors name the slot
-    return CompassDriver(open_transport(slot.compass, f"slot {slot.number} compass", can_buses))
+    return plugins.open_compass(slot.compass, f"slot {slot.number} compass", can_buses)
 
 
 class FixtureSession:
@@ -111,9 +111,9 @@ class FixtureSession:
                               if slots is None or sl.number in slots}
             self.compass = self.compasses.get(cfg.sync_slot)
         else:
-            self.compass = CompassDriver(open_transport(cfg.compass, can_buses=self.can_buses))
+            self.compass = plugins.open_compass(cfg.compass, can_buses=self.can_buses)
             self.compasses = {1: self.compass}
-        self.reference = VectorNavReference(cfg.reference)
+        self.reference = plugins.open_reference(cfg.reference)
         self._opened: list = []
 
     def timeout(self, fixture_s: float) -> float:

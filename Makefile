@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test check test-wheel lint bench clean
+.PHONY: demo test check test-wheel lint compiled bench clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -19,16 +19,21 @@ demo: $(STAMP)
 # pytest-xdist's workers: two per core of the CI machine (2): the suite waits on simulated clocks and browsers more than it computes (docs/testing.md)
 WORKERS ?= 4
 
+# the package byte-compiled once: the suite starts a few hundred Python processes (CLI runs, simulators, fit
+# workers), and where PYTHONDONTWRITEBYTECODE is set (some CI hosts) each compiled the package again (~0.5 CPU-s)
+compiled: $(STAMP)
+	$(BIN)/python -m compileall -q compass_eol
+
 # everything, what CI runs: the linter first (a finding fails the build before the suite's minutes)
-test: lint
+test: lint compiled
 	$(BIN)/python -m pytest -q -n $(WORKERS) --dist loadgroup --durations=20
 
 # the quick lane before a commit: unit and the simulated tests that are not slow (no browser, database or wheel)
-check: lint
+check: lint compiled
 	$(BIN)/python -m pytest -q -n $(WORKERS) --dist loadgroup -m "not (slow or browser or pg or wheel)"
 
 # the wheel lane alone: build the wheel, install it with [all] into a fresh venv, run it from an empty folder
-test-wheel: $(STAMP)
+test-wheel: compiled
 	$(BIN)/python -m pytest -q -m wheel
 
 lint: $(STAMP)

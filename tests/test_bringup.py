@@ -45,6 +45,26 @@ def test_absent_ports_are_one_line_each_exit_3_and_nothing_is_stored(tmp_path):
     assert not (tmp_path / "data").exists()                      # no run, no record, no store
 
 
+def test_doctor_on_absent_ports_names_every_device_once_in_words(tmp_path):
+    """Each line, drive, input, reference and compass one line, whatever failed first: a drive whose line did
+    not open is named as not asked; no library or errno text; the plugins with their versions."""
+    p = cli("doctor", "--station", _real_station(tmp_path), cwd=tmp_path)
+    assert p.returncode == 3, p.stdout + p.stderr
+    devices = [ln.split(": ", 1)[0] for ln in p.stdout.splitlines()]
+    assert len(devices) == len(set(devices)), p.stdout                 # no device twice
+    expect = ["modbus line turntable", "azimuth axis", "guard input", "light curtain input", "start input",
+              "modbus line tilt", "pitch axis", "roll axis", "reference (VN-100)", "compass on", "plugins",
+              "results store", "clock"]
+    assert [next(d for d in devices if d.startswith(e)) for e in expect], p.stdout
+    assert len(devices) == len(expect), p.stdout
+    bad = [ln for ln in p.stdout.splitlines() if "NOT READY" in ln]
+    assert len(bad) == 10 and "10 of 13 checks failed" in p.stderr, p.stdout + p.stderr
+    assert "pitch axis (device 2 on " in p.stdout and "not asked: its line tilt did not open" in p.stdout
+    assert "Errno" not in p.stdout + p.stderr and "could not open port" not in p.stdout
+    assert "cannot open " in p.stdout and "no such device (is the adapter plugged in" in p.stdout
+    assert "plugins: ok: compass compass-eol (compass-eol " in p.stdout
+
+
 def test_doctor_says_the_simulated_station_is_ready():
     p = cli("doctor", "--station", SIM, "--json")
     assert p.returncode == 0, p.stdout + p.stderr

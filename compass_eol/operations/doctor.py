@@ -1,19 +1,23 @@
 """``compass-eol doctor``: is this station ready? One line per line, device, store and clock.
 
-For bring-up and for the technician after a fault. Every Modbus line, port and CAN bus is opened
-(fixture/probe.py); then each drive is asked for its status (position, alarm, e-stop) and, on RS-485,
+For bring-up and for the technician after a fault. Every Modbus line is opened (fixture/probe.py's words
+for a failure); then each drive is asked for its status (position, alarm, e-stop) and, on RS-485,
 the line is scanned for the ids that do answer when one is missing; each safety input (guard, light
 curtain, start button) is read and said with its device and state; the reference is asked who it is and
 its output rate; each compass slot who it is and how fast it streams; the sync slot's unit drives
 SYNC OUT for a moment and the reference's SyncIn count is checked to follow it; the SQLite store is
-opened for writing and the line database asked its schema version. Nothing moves: the drives are only
-read. Ready is exit 0; anything not ready is exit 3.
+opened for writing and the line database asked its schema version; the plugins in use are named with their
+versions. Each device is one line whatever failed first (a drive on a line that did not open is "not
+asked"), and the Modbus lines and the serial devices are asked side by side. Nothing moves: the drives are
+only read. Ready is exit 0; anything not ready is exit 3.
 """
 
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import datetime as dt
+import logging
 import time
 from dataclasses import asdict
 
@@ -23,37 +27,46 @@ from compass_eol.fixture.config import FixtureConfig, LineConfig
 from compass_eol.fixture.errors import FixtureError
 from compass_eol.fixture.modbus.axis import ModbusAxis, ModbusLine
 from compass_eol.fixture.modbus.inputs import InputReader
-from compass_eol.fixture.probe import Check, reachable
+from compass_eol.fixture.probe import Check, line_check
 from compass_eol.fixture.reference import VectorNavReference
+
+log = logging.getLogger(__name__)
 
 #: RS-485 ids scanned for answering drives when a configured one is silent.
 SCAN_IDS = range(1, 17)
-#: Wall seconds the scan waits for each id's reply (at most the line's own timeout).
-SCAN_TIMEOUT_S = 0.1
+#: Wall seconds the scan waits for each id's reply (at most the line's own timeout): a drive answers a status
+#: read within a few milliseconds, and the scan stays inside a couple of seconds for the ids not configured.
+SCAN_TIMEOUT_S = 0.05
 #: Wall seconds of streaming, at fixture speed, for the rate and SyncIn checks.
 STREAM_S = 1.0
 
 
-async def drives(cfg: FixtureConfig, estop_alarms) -> list[Check]:
-    out = []
-    for name, lc in cfg.lines.items():
-        line = ModbusLine(lc)
+async def _line(cfg: FixtureConfig, name: str, estop_alarms) -> list[Check]:
+    """One Modbus line: the line itself, then each drive and safety input on it, each once (a device on a line
+    that did not open is named as not asked, not left out); on RS-485 a scan when a drive is silent."""
+    lc = cfg.lines[name]
+    line = ModbusLine(dataclasses.replace(lc, retries=0))     # a probe: a drive that answers does so at once
+    axes = [ModbusAxis(a, line) for a in cfg.axes.values() if a.line == name]
+    reader = InputReader(cfg.inputs, {name: line})
+    inputs = [reader.name(ic) for ic in cfg.inputs if ic.line == name]
+    opened = await asyncio.to_thread(line_check, name, lc)
+    if opened.ok:
         try:
             await line.connect()
-        except FixtureError:
-            continue                            # already said by the probe
-        try:
-            axes = [ModbusAxis(a, line) for a in cfg.axes.values() if a.line == name]
-            silent = False
-            for ax in axes:
-                check = await _drive(ax, estop_alarms)
-                silent = silent or not check.ok and "no reply" in check.detail
-                out.append(check)
-            out += await _inputs(cfg, name, line)
-        finally:
-            line.close()
-        if silent and lc.transport == "rtu":
-            out.append(await _scan(lc, axes[0]))
+        except FixtureError as e:
+            opened = Check(opened.device, False, str(e).removeprefix(f"{e.device}: "))
+    if not opened.ok:
+        why = f"not asked: its line {name} did not open"
+        return [opened] + [Check(d, False, why) for d in [ax.name for ax in axes] + inputs]
+    out = [opened]
+    try:
+        for ax in axes:
+            out.append(await _drive(ax, estop_alarms))
+        out += await _inputs(cfg, name, line)
+    finally:
+        line.close()
+    if lc.transport == "rtu" and any(not c.ok and "no reply" in c.detail for c in out):
+        out.append(await _scan(lc, axes[0], {ax.cfg.device_id: c.ok for ax, c in zip(axes, out[1:], strict=False)}))
     return out
 
 
@@ -92,20 +105,20 @@ async def _inputs(cfg: FixtureConfig, line_name: str, line: ModbusLine) -> list[
     return out
 
 
-async def _scan(lc: LineConfig, like: ModbusAxis) -> Check:
-    """Which ids answer on this RS-485 line: each asked once for its status word, with a short wait and
-    no retry (a drive that answers at all does so within milliseconds; the configured timeout and retries
-    are for a run's requests, and over 16 ids they made the scan last most of a minute)."""
-    import dataclasses
+async def _scan(lc: LineConfig, like: ModbusAxis, asked: dict[int, bool]) -> Check:
+    """Which ids answer on this RS-485 line: each not yet ``asked`` (id: answered) asked once for its status
+    word, with a short wait and no retry (a drive that answers at all does so within milliseconds; the
+    configured timeout and retries are for a run's requests, and over 16 ids they made the scan last most of a
+    minute)."""
     line = ModbusLine(dataclasses.replace(lc, timeout_s=min(lc.timeout_s, SCAN_TIMEOUT_S), retries=0))
     where = f"RS-485 scan of {line.where}"
     try:
         await line.connect()
     except FixtureError as e:
         return Check(where, False, str(e))
-    found = []
+    found = [dev for dev, answered in asked.items() if answered]
     try:
-        for dev in SCAN_IDS:
+        for dev in (d for d in SCAN_IDS if d not in asked):
             probe = ModbusAxis(dataclasses.replace(like.cfg, device_id=dev), line, like.profile)
             try:
                 await probe.read_status()
@@ -114,7 +127,7 @@ async def _scan(lc: LineConfig, like: ModbusAxis) -> Check:
                 pass
     finally:
         line.close()
-    ids = ", ".join(map(str, found)) or "none"
+    ids = ", ".join(map(str, sorted(found))) or "none"
     return Check(where, bool(found), f"ids {SCAN_IDS.start}..{SCAN_IDS.stop - 1} tried; answering: {ids}")
 
 
@@ -186,24 +199,57 @@ def _stores(st) -> list[Check]:
     return out
 
 
-def diagnose(st, fixture: FixtureConfig, time_scale: float = 1.0) -> list[Check]:
-    """Every check, in the order a technician walks the station."""
-    checks = reachable(fixture)
-    checks += asyncio.run(drives(fixture, st.safety.estop_alarms))
+def _serial_devices(fixture: FixtureConfig, rates_hz, time_scale: float) -> list[Check]:
+    """The reference, then each compass slot (the sync slot's SYNC OUT checked at the reference): blocking,
+    run beside the Modbus lines."""
     ref_check, ref = reference(fixture)
-    checks.append(ref_check)
+    checks = [ref_check]
     buses = CanBuses()
-    rate = 100 if 100 in st.compass_rates_hz else int(min(st.compass_rates_hz))
+    rate = 100 if 100 in rates_hz else int(min(rates_hz))
     try:
         for slot in fixture.all_slots:
             checks += _compass(fixture, slot, buses, time_scale, ref, rate)
     finally:
         if ref is not None:
             ref.close()
+    return checks
+
+
+async def lines(fixture: FixtureConfig, estop_alarms) -> list[Check]:
+    """Each Modbus line with its drives and inputs, the lines side by side."""
+    groups = await asyncio.gather(*(_line(fixture, name, estop_alarms) for name in fixture.lines))
+    return [c for group in groups for c in group]
+
+
+async def _devices(st, fixture: FixtureConfig, time_scale: float) -> list[Check]:
+    """Every device once: the Modbus lines, and beside them the serial and CAN devices, so that the whole takes
+    as long as the slowest, not their sum."""
+    modbus, serial = await asyncio.gather(
+        lines(fixture, st.safety.estop_alarms),
+        asyncio.to_thread(_serial_devices, fixture, st.compass_rates_hz, time_scale))
+    return modbus + serial
+
+
+def _plugins(fixture: FixtureConfig) -> Check:
+    """The plugins that speak to the devices, with their packages' versions (docs/plugins.md)."""
+    named = [("compass", sl.compass.protocol) for sl in fixture.all_slots] + [("reference", fixture.reference.family)]
+    said = []
+    for kind, name in dict.fromkeys(named):
+        who = plugins.identity(kind, name)
+        said.append(f"{kind} {name} ({who['package']} {who['version']})")
+    return Check("plugins", True, ", ".join(said))
+
+
+def diagnose(st, fixture: FixtureConfig, time_scale: float = 1.0) -> list[Check]:
+    """Every check, in the order a technician walks the station; each logged as it is said."""
+    checks = asyncio.run(_devices(st, fixture, time_scale))
+    checks.append(_plugins(fixture))
     checks += _stores(st)
     now = dt.datetime.now(dt.UTC).isoformat(timespec="seconds")
     checks.append(Check("clock", True, f"host UTC {now}" + (f", simulated fixture at {time_scale:g}x"
                                                             if time_scale != 1.0 else "")))
+    for c in checks:                # into the log file; the terminal has them on stdout already
+        log.info("doctor: %s", c.line())
     return checks
 
 

@@ -16,11 +16,11 @@ from compass_eol.fixture.config import FixtureConfig
 from compass_eol.fixture.errors import FixtureError
 from compass_eol.fixture.modbus.axis import ModbusAxis, ModbusLine
 from compass_eol.fixture.modbus.inputs import InputReader, SafetyInputs
-from compass_eol.fixture.probe import Check, reachable
+from compass_eol.fixture.probe import Check
 
 from .attention import Attention, Need
 from .config import SafetyConfig
-from compass_eol.operations.doctor import drives, reference
+from compass_eol.operations.doctor import lines, reference
 
 #: The tilt stage's axes: level is 0 deg on both.
 TILT_AXES = ("pitch", "roll")
@@ -141,8 +141,7 @@ def put_safe(fixture: FixtureConfig, safety: SafetyConfig, time_scale: float = 1
 
 def fixture_ready(fixture: FixtureConfig, safety: SafetyConfig) -> list[Check]:
     """Every line reachable, every drive answering without an alarm, the reference answering."""
-    checks = reachable(fixture)
-    checks += asyncio.run(drives(fixture, safety.estop_alarms))
+    checks = asyncio.run(lines(fixture, safety.estop_alarms))
     ref_check, ref = reference(fixture)
     if ref is not None:
         ref.close()

@@ -34,10 +34,19 @@ def test_a_run_logs_its_phases_and_verdict_with_serial_and_run_id(tmp_path):
         tmp_path / "d",
         "--log-file",
         log_file,
+        "--log-level",
+        "debug",
     )
     assert p.returncode == 0, p.stdout + p.stderr
     assert "SIM000001: PASS" in p.stdout                   # the operator's lines are unchanged
     text = log_file.read_text()
+    # at DEBUG every device's traffic: the reference's commands and sample blocks, the compass's commands and
+    # sample blocks, the drives' requests; and nothing of the plotting library the report draws with
+    for device in (r"fixture\.reference: reference \(VN-100\) on \S+: \$VNWRG,32",
+                   r"fixture\.reference: .*samples, SyncIn", r"fixture\.compass\.transport: ",
+                   r"fixture\.compass\.driver: .*samples, counter", r"fixture\.modbus\.axis: "):
+        assert re.search(rf" DEBUG {device}", text), device
+    assert "matplotlib" not in text
     run_id = re.search(r"SIM000001 run ([0-9a-f-]{36}): PASS", text)
     assert run_id, text
     for phase in ("home", "calibration", "fit", "write-back", "verification"):

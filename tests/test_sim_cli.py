@@ -26,8 +26,10 @@ def _cmd():
 
 def test_sim_serves_until_terminated_and_cleans_up(tmp_path):
     ep_path = tmp_path / "ep.json"
+    log_file = tmp_path / "sim.log"
     p = subprocess.Popen(_cmd() + ["sim", "--station", str(STATION), "--endpoints", str(ep_path),
-                                   "--unit-kind", "noisy", "--serial", "SN-42"],
+                                   "--unit-kind", "noisy", "--serial", "SN-42", "--log-level", "debug",
+                                   "--log-file", str(log_file)],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
     try:
         deadline = time.monotonic() + 30
@@ -46,6 +48,7 @@ def test_sim_serves_until_terminated_and_cleans_up(tmp_path):
     assert p.returncode == 0, err
     assert '"compass"' in out and "endpoints in" in err
     assert not ep_path.exists()
+    assert "DEBUG sim.fixture: slot 1: command identity (0 bytes)" in log_file.read_text()    # its devices' requests
 
 
 def _edit(tmp_path, old, new):

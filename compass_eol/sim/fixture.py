@@ -426,7 +426,9 @@ class SimulatedFixture:
             def trace_pdu(sending, pdu, ln=ln, functions=functions):
                 if sending:
                     ln.last_dev = pdu.dev_id
-                elif pdu.function_code not in functions.get(pdu.dev_id, {pdu.function_code}):
+                    return pdu
+                log.debug("line %s: device %d asks function %d", ln.name, pdu.dev_id, pdu.function_code)
+                if pdu.function_code not in functions.get(pdu.dev_id, {pdu.function_code}):
                     return RefusedFunction(pdu)     # the drive does not serve it (FC17, FC43, FC04 ...)
                 return pdu
 
@@ -567,6 +569,8 @@ class SimulatedFixture:
         if stream or frames or can_requests:
             self._stream_slot(sl, now)          # first: a reply (the angles, the last sample) is of now
         for fr in frames:
+            log.debug("slot %d: command %s (%d bytes) to address %#04x", sl.number,
+                      eol_commands.COMMANDS.get(fr.cmd, hex(fr.cmd)), len(fr.data), fr.addr)
             if fr.addr in (sl.address, 0xFF):
                 self._reply(sl, sl.firmware.handle(fr.cmd, fr.data, now))
         for data in can_requests:

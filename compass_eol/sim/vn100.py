@@ -10,6 +10,7 @@ VN-100 ASCII conventions (docs/protocols.md).
 
 from __future__ import annotations
 
+import logging
 import time
 from collections.abc import Callable
 
@@ -18,6 +19,8 @@ import numpy as np
 from ..fixture.protocol import vectornav
 from ..fixture.serial_link import INTER_BYTE_GAP_S
 from .kinematics import true_body_vectors
+
+log = logging.getLogger(__name__)
 
 ASYNC_RATES = (1, 2, 4, 5, 10, 20, 25, 40, 50, 75, 100, 200)
 OUTPUT_TYPES = {0: None, 1: "YPR", 14: "YMR"}
@@ -133,6 +136,7 @@ class VN100Sim:
     def feed(self, data: bytes, now: float) -> None:
         before = self._parser.stats.bad_checksum
         for s in self._parser.feed(data, time.monotonic()):     # the wire runs in wall time
+            log.debug("simulated VN-100: VN%s,%s", s.type, ",".join(s.fields))
             self._out.append(self._command(s, now))
         if self._parser.stats.bad_checksum > before:
             self._out.append(vectornav.encode("VNERR,03"))

@@ -118,3 +118,20 @@ def test_stored_names_only_the_stores_that_took_the_run(tmp_path):
     line = next(ln for ln in p.stdout.splitlines() if ln.startswith("stored: "))
     assert "results.sqlite" in line and "postgresql" not in line.split(";")[0], line
     assert "spooled for the line database" in line
+
+
+def test_a_port_that_is_not_a_serial_device_is_said_in_words(tmp_path):
+    """What integrators point a config at by mistake, each opened for real: the reason in words, never pyserial's,
+    python-can's or the OS's own text."""
+    import os
+
+    from compass_eol.fixture.config import CanConfig
+    from compass_eol.fixture.probe import can_check, port_check
+    (tmp_path / "folder").mkdir()
+    (tmp_path / "file").write_text("")
+    os.symlink(tmp_path / "loop", tmp_path / "loop")
+    said = {name: port_check(name, str(tmp_path / name), 115200).detail for name in ("folder", "file", "loop")}
+    assert said == {"folder": "a folder, not a serial port", "file": "not a serial port (a regular file or a FIFO?)",
+                    "loop": "a link that leads back to itself (a loop of symbolic links)"}
+    kvaser = can_check("compass", CanConfig("kvaser", "0")).detail      # no Kvaser canlib on this host
+    assert kvaser == "its vendor library is not installed (python-can could not load it)", kvaser

@@ -6,6 +6,7 @@ entry_points.txt beside its module, found by importlib.metadata as an installed 
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import uuid
@@ -47,6 +48,8 @@ PLUGIN = CompassPlugin(SHIPPED.open, "ACME X1 (the compass-eol protocol under AC
                        twin=SHIPPED.twin)
 NO_TWIN = CompassPlugin(SHIPPED.open, "no twin", transports=("serial",))
 OTHER_TWIN = CompassPlugin(SHIPPED.open, "another twin", transports=("serial",), twin="json:JSONDecoder")
+REFERENCE_TWIN = CompassPlugin(SHIPPED.open, "a reference's twin", transports=("serial",),
+                               twin="compass_eol.sim.vn100:VN100Sim")
 NOT_A_PLUGIN = "a string"
 """
 
@@ -125,6 +128,8 @@ def test_a_transport_the_plugin_does_not_speak_is_refused(site, tmp_path):
     ("NO_TWIN", r"compass plugin 'acme-x1' brings no simulated twin"),
     ("OTHER_TWIN", r"compass plugin 'acme-x1': its simulated twin json:JSONDecoder is not one this simulator can "
                    r"host yet"),
+    ("REFERENCE_TWIN", r"its simulated twin compass_eol.sim.vn100:VN100Sim is not one this simulator can host yet "
+                       r"\(for a compass: compass_eol.sim.firmware:CompassFirmware\)"),
 ])
 def test_the_simulator_refuses_a_plugin_whose_twin_it_cannot_host(site, tmp_path, attr, message):
     from compass_eol.sim.fixture import SimulatedFixture
@@ -157,3 +162,100 @@ def test_a_drive_profiles_plugin_adds_its_folder_and_a_name_twice_must_be_a_path
                                            r"plugin 'acme' of package acme-drives 0.1 and .*compass-eol"):
         load_profile("oriental_az")
     assert load_profile(site / "acme_profiles" / "oriental_az.toml").fields["position"]
+
+
+#: Plugins that misbehave the ways a factory's first try does.
+ROGUE = f"""
+import sys
+from compass_eol.fixture.plugins import CompassPlugin
+from {SHIPPED_COMPASS} import PLUGIN as SHIPPED
+def raising(cfg, name, can_buses):
+    raise RuntimeError("ACME driver: dongle not found")
+def exiting(cfg, name, can_buses):
+    sys.exit(0)
+OPEN_RAISES = CompassPlugin(raising, "raises", transports=("serial",), twin=SHIPPED.twin)
+OPEN_EXITS = CompassPlugin(exiting, "exits", transports=("serial",), twin=SHIPPED.twin)
+OPEN_TEXT = CompassPlugin("not callable", "text", transports=("serial",))
+TRANSPORT_TEXT = CompassPlugin(SHIPPED.open, "text", transports="serial")
+print("ACME driver v1 loaded, debug on")
+"""
+
+
+def test_a_plugin_that_exits_or_prints_at_import_is_refused_and_json_stays_json(site, tmp_path):
+    distribution(site, "acme-exit", "import sys\nsys.exit(0)\n", {"compass_eol.compass": {"acme-exit": "PLUGIN"}})
+    distribution(site, "acme-chatty", ROGUE, {"compass_eol.compass": {"acme-chatty": "OPEN_RAISES"}})
+    with pytest.raises(plugins.PluginError, match=r"'acme-exit' of package acme-exit 0.1 does not load .*SystemExit"):
+        plugins.find("compass", "acme-exit")
+    r = cli("plugins", "--json")
+    listed = {p["name"]: p for p in json.loads(r.stdout)}          # the chatty plugin's print is on stderr
+    assert r.returncode == 2 and not listed["acme-exit"]["ok"] and listed["acme-chatty"]["ok"], r.stdout
+    assert "ACME driver v1 loaded" in r.stderr
+    r = cli("run", "--station", _station(tmp_path, "acme-exit"), "--recipe", "quick")
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "acme-exit" in r.stderr, r.stderr
+
+
+@pytest.mark.parametrize("attr, message", [
+    ("OPEN_RAISES", r"compass: compass plugin 'acme-rogue' of package acme-rogue 0.1 could not open it: "
+                    r"RuntimeError: ACME driver: dongle not found"),
+    ("OPEN_EXITS", r"could not open it: SystemExit: 0"),
+])
+def test_a_plugin_whose_open_fails_is_the_devices_error_naming_the_plugin(site, attr, message):
+    from compass_eol.fixture.errors import DeviceInitError
+    distribution(site, "acme-rogue", ROGUE, {"compass_eol.compass": {"acme-rogue": attr}})
+    cfg = dataclasses.replace(load_station(STATION).fixture.compass, protocol="acme-rogue")
+    with pytest.raises(DeviceInitError, match=message):
+        plugins.open_compass(cfg)
+
+
+@pytest.mark.parametrize("attr, message", [
+    ("OPEN_TEXT", r"its open is a str, not something to call"),
+    ("TRANSPORT_TEXT", r"its transports must be a tuple of 'serial' and/or 'can', not 'serial'"),
+])
+def test_a_plugin_with_malformed_fields_is_refused_when_loaded(site, attr, message):
+    distribution(site, "acme-malformed", ROGUE, {"compass_eol.compass": {"acme-malformed": attr}})
+    with pytest.raises(plugins.PluginError, match=message):
+        plugins.find("compass", "acme-malformed")
+
+
+@pytest.mark.sim
+def test_a_station_with_a_twin_the_simulator_cannot_host_is_refused_before_a_process_starts(site, tmp_path):
+    from compass_eol.sim.process import for_station
+    distribution(site, "acme-twinless", ACME_COMPASS, {"compass_eol.compass": {"acme-x1": "NO_TWIN"}})
+    st = load_station(_station(tmp_path, "acme-x1"))
+    sim = for_station(st.fixture, st.sim)
+    with pytest.raises(plugins.PluginError, match=r"brings no simulated twin"):
+        sim.start()
+    assert sim.pid is None                                              # nothing was spawned
+
+
+def test_a_broken_profile_plugin_does_not_refuse_stations_that_do_not_use_it(site):
+    distribution(site, "acme-gone", "import pathlib\nGONE = pathlib.Path('/nonexistent/acme_profiles')\n",
+                 {"compass_eol.drive_profiles": {"acme-gone": "GONE"}})
+    assert load_station(ROOT / "compass_eol" / "stations" / "sim4.toml").fixture.axes   # leadshine_pr, oriental_az
+    with pytest.raises(ProfileError, match=r"acme_az: no such profile \(installed: .*; not loaded: drive_profiles "
+                                           r"plugin 'acme-gone' of package acme-gone 0.1: .*its profile folder "):
+        load_profile("acme_az")
+    by_name = {(p.entry.kind, p.entry.name): p for p in plugins.survey()}
+    assert "is not a folder" in by_name["drive_profiles", "acme-gone"].problem
+
+
+def test_plugins_names_both_folders_that_ship_a_profile_of_one_name(site):
+    oriental = (ROOT / "compass_eol" / "fixture" / "profiles" / "oriental_az.toml").read_text()
+    distribution(site, "acme-twice", "import pathlib\nTWICE = pathlib.Path(__file__).parent / 'twice'\n",
+                 {"compass_eol.drive_profiles": {"acme-twice": "TWICE"}}, files={"twice/oriental_az.toml": oriental})
+    by_name = {(p.entry.kind, p.entry.name): p for p in plugins.survey()}
+    assert "'oriental_az' is shipped by 2 plugins" in by_name["drive_profiles", "acme-twice"].problem
+    assert "'oriental_az' is shipped by 2 plugins" in by_name["drive_profiles", "compass-eol"].problem
+
+
+@pytest.mark.sim
+def test_doctor_names_a_compass_whose_plugin_cannot_open_it_and_checks_the_rest(site, tmp_path):
+    distribution(site, "acme-rogue", ROGUE, {"compass_eol.compass": {"acme-rogue": "OPEN_RAISES"}})
+    log_file = tmp_path / "doctor.log"
+    r = cli("doctor", "--station", _station(tmp_path, "acme-rogue"), "--log-file", log_file, cwd=tmp_path)
+    assert r.returncode == 3 and "internal error" not in r.stderr, r.stdout + r.stderr
+    bad = [line for line in r.stdout.splitlines() if "NOT READY" in line]
+    assert bad == ["compass: NOT READY: compass plugin 'acme-rogue' of package acme-rogue 0.1 could not open it: "
+                   "RuntimeError: ACME driver: dongle not found"], r.stdout
+    assert "azimuth axis" in r.stdout and "reference (VN-100)" in r.stdout
+    assert "compass-eol doctor: NOT READY: 1 of" in log_file.read_text()          # the verdict is logged too

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import logging
 import sys
 from pathlib import Path
 
@@ -22,8 +23,9 @@ def cmd_doctor(args) -> int:
         for c in checks:
             print(c.line())
     bad = [c for c in checks if not c.ok]
-    print(f"compass-eol doctor: {'ready' if not bad else f'NOT READY: {len(bad)} of {len(checks)} checks failed'}",
-          file=sys.stderr)
+    verdict = f"compass-eol doctor: {'ready' if not bad else f'NOT READY: {len(bad)} of {len(checks)} checks failed'}"
+    print(verdict, file=sys.stderr)
+    logging.getLogger("compass_eol.operations.doctor").info("%s", verdict)     # the log file says it too
     return EXIT_OK if not bad else EXIT_DEVICE
 
 

@@ -132,7 +132,10 @@ async def _scan(lc: LineConfig, like: ModbusAxis, asked: dict[int, bool]) -> Che
 
 
 def reference(cfg: FixtureConfig) -> tuple[Check, VectorNavReference | None]:
-    ref = plugins.open_reference(cfg.reference)
+    try:
+        ref = plugins.open_reference(cfg.reference)
+    except FixtureError as e:           # its plugin could not make its driver
+        return Check(f"reference on {cfg.reference.serial.port}", False, str(e).removeprefix(f"{e.device}: ")), None
     try:
         ref.open()
         ident = ref.identify()
@@ -146,7 +149,10 @@ def reference(cfg: FixtureConfig) -> tuple[Check, VectorNavReference | None]:
 
 def _compass(cfg: FixtureConfig, slot, buses: CanBuses, time_scale: float, ref, rate_hz: int) -> list[Check]:
     who = "compass" if not cfg.multi else f"slot {slot.number} compass"
-    comp = plugins.open_compass(slot.compass, who, buses)
+    try:
+        comp = plugins.open_compass(slot.compass, who, buses)
+    except FixtureError as e:           # its plugin could not make its driver
+        return [Check(who, False, str(e).removeprefix(f"{e.device}: "))]
     try:
         comp.open()
         ident = comp.identify()

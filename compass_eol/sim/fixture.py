@@ -107,23 +107,29 @@ def _free_udp_port() -> int:
         return s.getsockname()[1]
 
 
-def _check_twins(fixture: FixtureConfig) -> None:
-    """Each device plugin the station names must bring a twin this simulator hosts: for now the shipped firmware
-    and VN-100 (docs/plugins.md), so a factory's plugin is refused by name rather than simulated as ours."""
+#: The twins this simulator hosts, by plugin kind (docs/plugins.md).
+HOSTED_TWINS = {"compass": CompassFirmware, "reference": VN100Sim}
+
+
+def check_twins(fixture: FixtureConfig) -> None:
+    """Each device plugin the station names must bring a twin this simulator hosts for its kind: for now the
+    shipped firmware and VN-100 (docs/plugins.md), so a factory's plugin is refused by name rather than
+    simulated as ours. Checked before a simulator process is started, and again in it."""
     named = [("reference", fixture.reference.family)] + [("compass", sl.compass.protocol) for sl in fixture.all_slots]
     for kind, name in dict.fromkeys(named):
         plugin = plugins.find(kind, name)
-        if plugins.twin(plugin, kind, name) not in (CompassFirmware, VN100Sim):
+        if plugins.twin(plugin, kind, name) is not HOSTED_TWINS[kind]:
+            hosted = HOSTED_TWINS[kind]
             raise plugins.PluginError(f"{kind} plugin {name!r}: its simulated twin {plugin.twin} is not one this "
-                                      "simulator can host yet (it hosts compass_eol.sim.firmware:CompassFirmware and "
-                                      "compass_eol.sim.vn100:VN100Sim)")
+                                      f"simulator can host yet (for a {kind}: {hosted.__module__}:"
+                                      f"{hosted.__qualname__})")
 
 
 class SimulatedFixture:
     """Start with :meth:`start` (returns the endpoints), stop with :meth:`stop`; also a context manager."""
 
     def __init__(self, fixture: FixtureConfig, sim: SimConfig = SimConfig()):
-        _check_twins(fixture)
+        check_twins(fixture)
         self.config = fixture
         self.sim = sim
         self.clock = SimClock(sim.time_scale)

@@ -23,7 +23,7 @@ from ..fixture.config import FixtureConfig
 from ..fixture.errors import DeviceNotAvailableError
 from .faults import FaultSpec
 from .config import SimConfig
-from .fixture import SimulatedFixture
+from .fixture import SimulatedFixture, check_twins
 
 #: Commands the child takes, each a method of SimulatedFixture.
 COMMANDS = ("inject", "service", "release_estop", "set_input", "place_unit", "snapshot")
@@ -98,6 +98,7 @@ class SimProcess:
         self._slipped = None
 
     def start(self, timeout_s: float = START_TIMEOUT_S) -> dict:
+        check_twins(self.config)        # here, one line: in the child it would end as its traceback
         ctx = multiprocessing.get_context("spawn")
         self._conn, child = ctx.Pipe()
         self._slipped = ctx.Value("d", 0.0, lock=False)     # one writer, one reader of one double

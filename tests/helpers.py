@@ -180,6 +180,12 @@ def edited(tmp_path, src, name, **replace):
     return p
 
 
+def command_err(capsys) -> str:
+    """What a command run in this process wrote to stderr, less an in-process simulator's own warnings (its clock
+    slipping on a busy host): those are the test's scaffolding, not the command's output."""
+    return "\n".join(line for line in capsys.readouterr().err.splitlines() if "WARNING: sim." not in line).strip()
+
+
 def one_line_exit_2(capsys, tmp_path, station=STATION, recipe=QUICK, *needles):
     """`run` with this station and recipe is refused: exit 2, one line naming each needle, nothing written."""
     from compass_eol.cli import entry

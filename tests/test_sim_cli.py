@@ -12,7 +12,7 @@ from compass_eol.fixture.config import SerialConfig
 from compass_eol.sim.endpoints import load_endpoints
 from compass_eol.stations.config import ConfigError, load_station
 
-from .helpers import ROOT, cli
+from .helpers import ROOT, cli, command_err
 
 pytestmark = pytest.mark.sim
 
@@ -108,9 +108,7 @@ def test_a_stale_endpoints_file_is_named_as_such_before_anything_is_opened(tmp_p
     stale.write_text(json.dumps({**json.loads(ep.read_text()), "pid": gone.pid}))
     for argv in (["doctor"], ["run", "--recipe", "quick", "--data-dir", str(tmp_path / "d")]):
         code = entry.main([*argv, "--station", "sim", "--endpoints", str(stale)])
-        # the running simulator is in this process: its warnings on a busy host (a slipped clock) reach the same
-        # stderr, but they are the test's scaffolding, not the command's output
-        err = "\n".join(line for line in capsys.readouterr().err.splitlines() if "WARNING: sim.fixture:" not in line)
+        err = command_err(capsys)
         assert code == 2 and len(err.splitlines()) == 1, err
         assert "stale endpoints file" in err and f"process {gone.pid}" in err, err
     assert not (tmp_path / "d").exists()

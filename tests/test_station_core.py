@@ -25,7 +25,8 @@ from compass_eol.results.writer import ResultsWriter
 from compass_eol.cli import entry as cli  # noqa: E402
 from compass_eol.stations.config import load_station
 
-from .helpers import CMD, FIVE, QUICK, ROOT, STATION, FaultAt, fixture_state, only_stops, run_station, sim_process_at
+from .helpers import (CMD, FIVE, QUICK, ROOT, STATION, FaultAt, command_err, fixture_state, only_stops, run_station,
+                      sim_process_at)
 from .pg import TcpProxy
 
 pytestmark = pytest.mark.sim
@@ -110,8 +111,8 @@ def test_a_recipe_over_an_axis_limit_is_refused_before_any_modbus_request(tmp_pa
     sim, ep = sim_ep()
     fast = _recipe(tmp_path, **{"turn_rate_dps = 30.0": "turn_rate_dps = 120.0"})
     code = run_cli("run", "--station", STATION, "--recipe", fast, "--endpoints", ep, "--data-dir", tmp_path / "d")
-    err = capsys.readouterr().err.strip()
-    assert code == cli.EXIT_BAD_INPUT and len(err.splitlines()) == 1
+    err = command_err(capsys)
+    assert code == cli.EXIT_BAD_INPUT and len(err.splitlines()) == 1, err
     assert "calibration.poses[0] (level).turn_rate_dps = 120 deg/s" in err
     assert "axes.azimuth.max_speed_dps = 90" in err and str(fast) in err
     assert sum(d.requests for d in sim.drives.values()) == 0 and not (tmp_path / "d").exists()

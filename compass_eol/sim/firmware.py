@@ -132,6 +132,11 @@ def attitude(mag: np.ndarray, acc: np.ndarray) -> tuple[np.ndarray, np.ndarray, 
     return heading, pitch, roll
 
 
+#: Samples a unit that does not stream computes of each idle block (the rest are counted): enough for the
+#: calibration's recursion to forget the block before (spectral radius 0.93: 0.93^150 < 2e-5).
+IDLE_WARMUP = 150
+
+
 class CompassFirmware:
     """One simulated unit, on whichever transport; ``tick`` runs its sensor up to fixture time now."""
 
@@ -204,13 +209,21 @@ class CompassFirmware:
         self.filter = ArxFilter(blk)
 
     def tick(self, now: float) -> eol_commands.SampleBlock | None:
-        """Samples due up to ``now``, as one block of arrays; returned only while streaming."""
+        """Samples due up to ``now``, as one block of arrays; returned only while streaming. A unit that does not
+        stream is only asked for its latest sample (READ_ANGLES) and its counter: all but its last IDLE_WARMUP
+        samples are counted, not computed, and those few bring its short-memory filters (lag, delay line, the
+        calibration's recursion) to the present, as the samples it did compute would have."""
         if now < self._boot_until:
             self._t_next = max(self._t_next, now)
             return None
         n = int((now - self._t_next) * self.clock_hz)
         if n <= 0:
             return None
+        if not self.streaming and n > IDLE_WARMUP:
+            skip = n - IDLE_WARMUP
+            self._t_next += skip / self.clock_hz
+            self.counter += skip
+            n = IDLE_WARMUP
         os_ = self.unit.oversample
         dt = 1.0 / (self.clock_hz * os_)
         t = self._t_next + (np.arange(n * os_) + 1) * dt

@@ -58,6 +58,8 @@ TICK_S = 0.002
 #: this long (a USB serial adapter's latency timer delivers in 16 ms bursts anyway); a block's numpy work costs the same
 #: for one sample as for twenty, so fewer, larger blocks keep eight units at 15x inside one core.
 STREAM_TICK_S = 0.02
+#: Wall seconds between the blocks of a unit that does not stream (sim/firmware.py: IDLE_WARMUP).
+IDLE_TICK_S = 0.25
 #: Bytes of one streamed sample on the serial link: 0x68 frame of a SAMPLE payload.
 SAMPLE_FRAME_LEN = eol_commands.SAMPLE_LEN + compass_frame.MIN_LEN + 1
 ENDPOINTS_FORMAT = "compass-eol/sim-endpoints/1"
@@ -85,6 +87,8 @@ class _Slot:
     can_rx: compass_can.Reassembler | None = None
     frx: compass_frame.FrameParser | None = None
     reply_via: str = "serial"
+    #: Running wall time before which a unit that does not stream is not computed unless asked (_tick_slot).
+    idle_due: float = 0.0
 
 
 @dataclass
@@ -572,7 +576,12 @@ class SimulatedFixture:
         frames = sl.frx.feed(data, self.clock.running())    # every tick: a stale partial frame is dropped
         if data:
             sl.reply_via = "serial"
-        if stream or frames or can_requests:
+        # a unit that does not stream is computed when asked, else every IDLE_TICK_S: only its counter and latest
+        # sample can be seen, and a reply brings them to now first
+        idle_due = not sl.firmware.streaming and self.clock.running() < sl.idle_due
+        if (stream and not idle_due) or frames or can_requests:
+            if not sl.firmware.streaming:
+                sl.idle_due = self.clock.running() + IDLE_TICK_S
             self._stream_slot(sl, now)          # first: a reply (the angles, the last sample) is of now
         for fr in frames:
             log.debug("slot %d: command %s (%d bytes) to address %#04x", sl.number,

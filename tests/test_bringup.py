@@ -63,6 +63,10 @@ def test_doctor_on_absent_ports_names_every_device_once_in_words(tmp_path):
     assert "Errno" not in p.stdout + p.stderr and "could not open port" not in p.stdout
     assert "cannot open " in p.stdout and "no such device (is the adapter plugged in" in p.stdout
     assert "plugins: ok: compass compass-eol (compass-eol " in p.stdout
+    # the store is not made by doctor (a data share not mounted would get a local store, called ready)
+    assert (f"results store {tmp_path}/data/results.sqlite: ok: not there yet: the first run makes it (and its "
+            f"folder {tmp_path}/data); {tmp_path} can be written") in p.stdout
+    assert not (tmp_path / "data").exists()
 
 
 def test_doctor_says_the_simulated_station_is_ready():

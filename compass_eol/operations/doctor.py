@@ -18,8 +18,10 @@ import asyncio
 import dataclasses
 import datetime as dt
 import logging
+import os
 import time
 from dataclasses import asdict
+from pathlib import Path
 
 from compass_eol.fixture import plugins
 from compass_eol.fixture.compass.can import CanBuses
@@ -181,18 +183,30 @@ def _compass(cfg: FixtureConfig, slot, buses: CanBuses, time_scale: float, ref, 
         comp.close()
 
 
+def _store_to_be(path: Path) -> Check:
+    """A store not made yet is not made by doctor (a data share not mounted would get a local store, called
+    ready): the first run makes it, and the folder it would make it in is said, with whether it can."""
+    folder = next((p for p in [path.parent, *path.parent.parents] if p.exists()), None)
+    where = f"results store {path}"
+    if folder is None or not os.access(folder, os.W_OK | os.X_OK):
+        return Check(where, False, f"not there yet, and {folder} cannot be written: the first run could not make it")
+    made = "" if folder == path.parent else f" (and its folder {path.parent})"
+    return Check(where, True, f"not there yet: the first run makes it{made}; {folder.absolute()} can be written")
+
+
 def _stores(st) -> list[Check]:
     from compass_eol.results.secrets import display_url
     from compass_eol.results.store import StoreError, open_store
-    out = []
     path = st.store_path
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        s = open_store(path)
-        s.close()
-        out.append(Check(f"results store {path}", True, "opens for writing"))
-    except (StoreError, OSError, ValueError) as e:
-        out.append(Check(f"results store {path}", False, str(e)))
+    if not path.exists():
+        out = [_store_to_be(path)]
+    else:
+        try:
+            s = open_store(path)
+            s.close()
+            out = [Check(f"results store {path}", True, "opens for writing")]
+        except (StoreError, OSError, ValueError) as e:
+            out = [Check(f"results store {path}", False, str(e))]
     if st.line_store:
         name = f"line database {display_url(st.line_store)}"
         try:

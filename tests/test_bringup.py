@@ -139,3 +139,32 @@ def test_a_port_that_is_not_a_serial_device_is_said_in_words(tmp_path):
                     "loop": "a link that leads back to itself (a loop of symbolic links)"}
     kvaser = can_check("compass", CanConfig("kvaser", "0")).detail      # no Kvaser canlib on this host
     assert kvaser == "its vendor library is not installed (python-can could not load it)", kvaser
+
+
+def test_doctor_asks_the_compass_links_side_by_side_each_bus_in_turn(monkeypatch):
+    """sim4: two serial slots and two on one CAN bus are three links. Each link's first check waits at a barrier
+    of three (asked one after another, the first would wait alone and break it). The bus's first unit then waits
+    for its second to be asked: asked in turn, it never is while the first is being asked, and the wait runs out;
+    asked side by side, it is. The lines come back in slot order."""
+    import threading
+
+    from compass_eol.fixture.probe import Check
+    from compass_eol.operations import doctor
+    from compass_eol.stations.config import load_station
+    fixture = load_station(ROOT / "compass_eol" / "stations" / "sim4.toml").fixture
+    barrier, second_asked, overlapped = threading.Barrier(3, timeout=30), threading.Event(), []
+
+    def compass(fx, slot, buses, time_scale, ref, rate):
+        if slot.number == 4:                                 # the bus's second unit
+            second_asked.set()
+            return [Check("slot 4", True, "")]
+        barrier.wait()
+        if slot.number == 3:
+            overlapped.append(second_asked.wait(timeout=2.0))
+        return [Check(f"slot {slot.number}", True, "")]
+
+    monkeypatch.setattr(doctor, "_compass", compass)
+    monkeypatch.setattr(doctor, "reference", lambda fx: (Check("reference", True, ""), None))
+    checks = doctor._serial_devices(fixture, (100,), 1.0)
+    assert [c.device for c in checks] == ["reference", "slot 1", "slot 2", "slot 3", "slot 4"]
+    assert overlapped == [False]                            # slot 4 was not asked while slot 3 was

@@ -20,6 +20,7 @@ import datetime as dt
 import logging
 import os
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict
 from pathlib import Path
 
@@ -223,16 +224,31 @@ def _serial_devices(fixture: FixtureConfig, rates_hz, time_scale: float) -> list
     """The reference, then each compass slot (the sync slot's SYNC OUT checked at the reference): blocking,
     run beside the Modbus lines."""
     ref_check, ref = reference(fixture)
-    checks = [ref_check]
     buses = CanBuses()
     rate = 100 if 100 in rates_hz else int(min(rates_hz))
+
+    def one_link(slots) -> list[tuple[int, list[Check]]]:
+        return [(slot.number, _compass(fixture, slot, buses, time_scale, ref, rate)) for slot in slots]
+
+    links = _links(fixture)
     try:
-        for slot in fixture.all_slots:
-            checks += _compass(fixture, slot, buses, time_scale, ref, rate)
+        with ThreadPoolExecutor(max_workers=len(links), thread_name_prefix="doctor-compass") as pool:
+            by_slot = dict(pair for pairs in pool.map(one_link, links.values()) for pair in pairs)
     finally:
         if ref is not None:
             ref.close()
-    return checks
+    return [ref_check] + [c for number in sorted(by_slot) for c in by_slot[number]]
+
+
+def _links(fixture: FixtureConfig) -> dict[tuple, list]:
+    """The compass slots by the link they are reached on: a serial port each, one CAN bus for all its units (its
+    slots are asked one after another; the links side by side)."""
+    out: dict[tuple, list] = {}
+    for slot in fixture.all_slots:
+        can = slot.compass.can if slot.compass.transport == "can" else None
+        key = ("can", can.interface, can.channel, can.port) if can is not None else ("serial", slot.number)
+        out.setdefault(key, []).append(slot)
+    return out
 
 
 async def lines(fixture: FixtureConfig, estop_alarms) -> list[Check]:

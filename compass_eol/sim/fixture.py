@@ -573,15 +573,16 @@ class SimulatedFixture:
             return
         for reply in sl.firmware.due(now):      # a commit whose flash write is done, on the transport asked on
             self._reply(sl, reply)
-        frames = sl.frx.feed(data, self.clock.running())    # every tick: a stale partial frame is dropped
+        running = self.clock.running()
+        frames = sl.frx.feed(data, running)     # every tick: a stale partial frame is dropped
         if data:
             sl.reply_via = "serial"
         # a unit that does not stream is computed when asked, else every IDLE_TICK_S: only its counter and latest
         # sample can be seen, and a reply brings them to now first
-        idle_due = not sl.firmware.streaming and self.clock.running() < sl.idle_due
-        if (stream and not idle_due) or frames or can_requests:
+        resting = not sl.firmware.streaming and running < sl.idle_due
+        if (stream and not resting) or frames or can_requests:
             if not sl.firmware.streaming:
-                sl.idle_due = self.clock.running() + IDLE_TICK_S
+                sl.idle_due = running + IDLE_TICK_S
             self._stream_slot(sl, now)          # first: a reply (the angles, the last sample) is of now
         for fr in frames:
             log.debug("slot %d: command %s (%d bytes) to address %#04x", sl.number,

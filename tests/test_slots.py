@@ -460,3 +460,18 @@ def test_the_simulated_units_outputs_of_a_tick_go_out_together_after_every_unit_
     ticks = "".join("|" if kind == "tick" else kind[0] for kind, _ in events).split("|")[2:-1]
     streamed = [t for t in ticks if "s" in t]
     assert streamed and all(t.rstrip("s").count("s") == 0 for t in streamed), ticks[:5]
+
+
+def test_the_load_bench_judges_each_can_slot_by_its_own_idle_rmse():
+    from compass_eol.bench import load
+    records = [{"slot": {"number": n}, "measurements": [{"name": "dynamic_heading_rmse", "value": v},
+                                                          {"name": "static_heading_rmse", "value": 9.0}]}
+               for n, v in ((3, 0.18), (4, 0.15), (3, 0.17), (4, None))]
+    assert load.slot_dynamic_rmse(records + [{"slot": None, "measurements": []}]) == {3: [0.18, 0.17], 4: [0.15]}
+    assert load.can_slots(load.SIM4) == [3, 4]
+    held, ok = load.can_rmse_table({3: [0.18, 0.17], 4: [0.15]}, {3: [0.18], 4: [0.165]}, [3, 4])
+    assert ok and held[-1].endswith("| 1.10x | yes |")
+    missed, ok = load.can_rmse_table({3: [0.18], 4: [0.15]}, {3: [0.18], 4: [0.166]}, [3, 4])
+    assert not ok and missed[-1].endswith("| no |")
+    unmeasured, ok = load.can_rmse_table({3: [0.18]}, {3: [0.18], 4: [0.1]}, [3, 4])
+    assert not ok and "not measured" in unmeasured[-1]

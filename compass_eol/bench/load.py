@@ -14,6 +14,7 @@ at each time scale (target: eight units at 15x well inside one core).
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import resource
 import statistics
@@ -28,6 +29,9 @@ from compass_eol.common.shipped import resolve
 SIM, SIM4 = resolve("sim", "compass_eol.stations"), resolve("sim4", "compass_eol.stations")
 FAST = resolve("fast", "compass_eol.recipes")
 FIT_TARGET = 1.5
+#: A CAN slot's dynamic heading RMSE beside the busy loops, at most this many times its idle figure: its
+#: samples are timed by the unit's own counter, not by when the loaded host read them.
+CAN_RMSE_TARGET = 1.10
 
 
 def _exe() -> list[str]:
@@ -94,11 +98,33 @@ def sim_cpu(units: int, time_scale: float, wall_s: float = 8.0) -> float:
 
 
 def _run(args: list[str], stdin: str = "", timeout_s: float = 1800.0) -> tuple[int, str]:
+    return _run_kept(args, stdin, timeout_s)[:2]
+
+
+def _run_kept(args: list[str], stdin: str = "", timeout_s: float = 1800.0) -> tuple[int, str, list[dict]]:
+    """(exit status, stdout, every record the run stored) of one command with a data folder of its own."""
     with tempfile.TemporaryDirectory(prefix="compass-eol-bench-load-") as d:
         p = subprocess.run(
             [*_exe(), *args, "--data-dir", d], input=stdin, capture_output=True, text=True, timeout=timeout_s
         )
-    return p.returncode, p.stdout
+        records = [json.loads(f.read_text(encoding="utf-8")) for f in sorted(Path(d).glob("*/*/record.json"))]
+    return p.returncode, p.stdout, records
+
+
+def slot_dynamic_rmse(records: list[dict]) -> dict[int, list[float]]:
+    """Each slot's dynamic heading RMSE (deg) over the records that measured it."""
+    out: dict[int, list[float]] = {}
+    for r in records:
+        for m in r.get("measurements", []):
+            if m.get("name") == "dynamic_heading_rmse" and m.get("value") is not None and r.get("slot"):
+                out.setdefault(int(r["slot"]["number"]), []).append(float(m["value"]))
+    return out
+
+
+def can_slots(station: Path) -> list[int]:
+    """The numbers of the slots whose compass is on a CAN bus."""
+    from compass_eol.stations.config import load_station
+    return [s.number for s in load_station(station).fixture.all_slots if s.compass.transport == "can"]
 
 
 def _verdicts(stdout: str) -> list[str]:
@@ -112,7 +138,8 @@ def _verdicts(stdout: str) -> list[str]:
     return out
 
 
-def _separate_sim_cycles(n: int) -> list[str]:
+def _separate_sim_cycles(n: int) -> tuple[list[str], dict[int, list[float]]]:
+    """Verdicts and each slot's dynamic RMSE of ``n`` sim4 cycles against a separate ``compass-eol sim``."""
     with tempfile.TemporaryDirectory(prefix="compass-eol-bench-load-") as d:
         ep = Path(d) / "ep.json"
         sim = subprocess.Popen([*_exe(), "sim", "--station", str(SIM4), "--endpoints", str(ep)],
@@ -121,12 +148,12 @@ def _separate_sim_cycles(n: int) -> list[str]:
             deadline = time.monotonic() + 120
             while not ep.exists() and time.monotonic() < deadline:
                 time.sleep(0.1)
-            _, out = _run(["run", "--station", str(SIM4), "--recipe", str(FAST), "--endpoints",
-                           str(ep), "--loop"], stdin="\n" * 4 * n)
+            _, out, records = _run_kept(["run", "--station", str(SIM4), "--recipe", str(FAST), "--endpoints",
+                                         str(ep), "--loop"], stdin="\n" * 4 * n)
         finally:
             sim.terminate()
             sim.wait(30)
-    return _verdicts(out)
+    return _verdicts(out), slot_dynamic_rmse(records)
 
 
 def _fit_times(cal: Path, repeats: int) -> tuple[list[float], list[float]]:
@@ -140,6 +167,30 @@ def _fit_times(cal: Path, repeats: int) -> tuple[list[float], list[float]]:
         wall.append(time.perf_counter() - t0)
         cpu.append((r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime))
     return wall, cpu
+
+
+def can_rmse_table(idle: dict[int, list[float]], loaded: dict[int, list[float]],
+                   slots: list[int]) -> tuple[list[str], bool]:
+    """The CAN slots' dynamic RMSE, median over the cycles, idle against loaded, and whether each held."""
+    lines = ["CAN slots of stations/sim4.toml against a separate simulator, dynamic heading RMSE (median of "
+             f"the cycles; target: loaded at most {CAN_RMSE_TARGET:.2f}x idle):", "",
+             "| slot | idle | loaded | ratio | held |", "|---|---|---|---|---|"]
+    ok = bool(slots)
+    for slot in slots:
+        if not idle.get(slot) or not loaded.get(slot):
+            lines.append(f"| {slot} | {_median_deg(idle.get(slot))} | {_median_deg(loaded.get(slot))} | - | no |")
+            ok = False
+            continue
+        ratio = statistics.median(loaded[slot]) / statistics.median(idle[slot])
+        held = ratio <= CAN_RMSE_TARGET
+        ok &= held
+        lines.append(f"| {slot} | {_median_deg(idle[slot])} | {_median_deg(loaded[slot])} | {ratio:.2f}x | "
+                     f"{'yes' if held else 'no'} |")
+    return lines, ok
+
+
+def _median_deg(values: list[float] | None) -> str:
+    return f"{statistics.median(values):.3f} deg" if values else "not measured"
 
 
 def run(progress=print, demos: int = 5, loop_units: int = 5, cycles: int = 3) -> tuple[str, bool]:
@@ -157,6 +208,8 @@ def run(progress=print, demos: int = 5, loop_units: int = 5, cycles: int = 3) ->
         cal = Path(d) / "cal.csv"
         subprocess.run([*_exe(), "simulate", "-o", str(cal), "--unit-seed", "3"], check=True, capture_output=True)
         idle, idle_cpu = _fit_times(cal, 5)
+        _, idle_rmse = _separate_sim_cycles(cycles)
+        progress(f"  sim4 fast, separate compass-eol sim, idle: dynamic RMSE by slot {idle_rmse}")
         with busy_host() as n:
             progress(f"  {n} busy loops running")
             loaded, loaded_cpu = _fit_times(cal, 5)
@@ -169,8 +222,8 @@ def run(progress=print, demos: int = 5, loop_units: int = 5, cycles: int = 3) ->
             inproc = _verdicts(_run(["run", "--station", str(SIM4), "--recipe", str(FAST), "--loop"],
                                     stdin="\n" * 4 * cycles)[1])
             progress(f"  sim4 fast, simulator started by run: {inproc}")
-            separate = _separate_sim_cycles(cycles)
-            progress(f"  sim4 fast, separate compass-eol sim: {separate}")
+            separate, loaded_rmse = _separate_sim_cycles(cycles)
+            progress(f"  sim4 fast, separate compass-eol sim: {separate}; dynamic RMSE by slot {loaded_rmse}")
             load_after = os.getloadavg()[0]
     ratio = statistics.median(loaded) / statistics.median(idle)
     checks = [("demo", [v for d in demo for v in d], demos), ("run --loop, sim.toml, five_pose", loop, loop_units),
@@ -185,6 +238,9 @@ def run(progress=print, demos: int = 5, loop_units: int = 5, cycles: int = 3) ->
         other = "; ".join(v.replace("|", "/") for v in verdicts if v != "PASS") or "none"
         lines.append(f"| {what} | {want} | {passes} | {other} |")
         ok &= passes == want and len(verdicts) == want
+    can_lines, can_ok = can_rmse_table(idle_rmse, loaded_rmse, can_slots(SIM4))
+    lines += ["", *can_lines]
+    ok &= can_ok
     cores = os.cpu_count() or 1
     fair = (n + 1) / cores              # a single-threaded process's wall time under fair sharing, x idle
     cpu_ratio = statistics.median(loaded_cpu) / statistics.median(idle_cpu)

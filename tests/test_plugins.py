@@ -162,6 +162,16 @@ def test_a_drive_profiles_plugin_adds_its_folder_and_a_name_twice_must_be_a_path
                                            r"plugin 'acme' of package acme-drives 0.1 and .*compass-eol"):
         load_profile("oriental_az")
     assert load_profile(site / "acme_profiles" / "oriental_az.toml").fields["position"]
+    # the record names where each axis's profile came from, and its text's hash
+    import hashlib
+
+    from compass_eol.fixture.modbus.profile import profile_source
+    digest = hashlib.sha256(oriental.encode()).hexdigest()
+    assert profile_source("acme_az") == {"plugin": {"name": "acme", "package": "acme-drives", "version": "0.1"},
+                                         "file": "acme_az.toml", "sha256": digest}
+    mine = site / "mine.toml"
+    mine.write_text(oriental.replace("oriental", "mine"))
+    assert profile_source(mine) == {"path": str(mine), "sha256": hashlib.sha256(mine.read_bytes()).hexdigest()}
 
 
 #: Plugins that misbehave the ways a factory's first try does.

@@ -36,6 +36,7 @@ from compass_eol.calibration.threads import one_blas_thread_here
 from compass_eol.common.errors import BadInputError
 from compass_eol.fixture import plugins
 from compass_eol.fixture.config import FixtureConfig, SlotConfig
+from compass_eol.fixture.modbus.profile import profile_source
 from compass_eol.fixture.protocol import eol_commands
 from compass_eol.recipes.recipe import PhaseName, Recipe
 from compass_eol.results.record import Mode, Unfiled
@@ -431,7 +432,8 @@ def _compass_identity(comp) -> dict:
 def _fixture_identity(cfg: FixtureConfig) -> dict:
     lines = {n: (f"{c.host}:{c.port}" if c.transport == "tcp" else str(c.port)) for n, c in cfg.lines.items()}
     comp = cfg.compass
-    return {"axes": {n: {"profile": a.profile, "device_id": a.device_id, "line": a.line, "at": lines[a.line]}
+    return {"axes": {n: {"profile": a.profile, "profile_source": profile_source(a.profile),
+                         "device_id": a.device_id, "line": a.line, "at": lines[a.line]}
                      for n, a in cfg.axes.items()},
             "reference": {"port": cfg.reference.serial.port, "plugin": plugins.identity("reference",
                                                                                          cfg.reference.family)},

@@ -168,3 +168,99 @@ def test_doctor_asks_the_compass_links_side_by_side_each_bus_in_turn(monkeypatch
     checks = doctor._serial_devices(fixture, (100,), 1.0)
     assert [c.device for c in checks] == ["reference", "slot 1", "slot 2", "slot 3", "slot 4"]
     assert overlapped == [False]                            # slot 4 was not asked while slot 3 was
+
+
+def test_doctor_waits_on_a_mute_drive_once_and_scans_without_the_runs_long_quiet(sim_ep, monkeypatch):
+    """A run leaves an RS-485 line quiet for two reply timeouts after a lost reply (the drive may still answer);
+    doctor asks each device once, and a late reply is told from the next device's by its id: so the mute drive
+    costs one timeout, each scanned id one short one, and no wait on the line is as long as a reply timeout."""
+    import asyncio
+
+    from compass_eol.fixture.modbus import axis
+    from compass_eol.operations import doctor
+    from compass_eol.sim.endpoints import with_endpoints
+    from compass_eol.sim.faults import FaultSpec
+    from compass_eol.stations.config import load_station
+    sim, _ = sim_ep(faults=(FaultSpec("no_response", "pitch"),))
+    st = load_station(SIM)
+    fixture = with_endpoints(st.fixture, sim.endpoints)
+    quiet, real_sleep = [], asyncio.sleep
+
+    async def sleep(s, *a, **k):
+        quiet.append(s)
+        return await real_sleep(s, *a, **k)
+    monkeypatch.setattr(axis.asyncio, "sleep", sleep)
+    checks = asyncio.run(doctor._line(fixture, "tilt", st.safety.estop_alarms))
+    said = {c.device.split(" (")[0]: c for c in checks}
+    assert not said["pitch axis"].ok and "no reply within 0.5 s" in said["pitch axis"].detail
+    assert said["roll axis"].ok and said["RS-485 scan of " + fixture.lines["tilt"].port].detail.endswith("answering: 3")
+    assert quiet and max(quiet) < fixture.lines["tilt"].timeout_s, quiet
+
+
+def test_doctor_asks_a_mute_reference_and_compass_once_each_and_says_so_in_one_line(sim_ep):
+    """A run asks a lost read again (a noisy line); doctor says what answers, so each device is asked once,
+    the reference and the compass side by side, with no warnings about sending it again."""
+    from compass_eol.sim.faults import FaultSpec
+    sim, ep = sim_ep(faults=(FaultSpec("drop", "compass", 1.0), FaultSpec("drop", "reference", 1.0)))
+    p = cli("doctor", "--station", SIM, "--endpoints", ep)
+    assert p.returncode == 3, p.stdout + p.stderr
+    bad = [ln for ln in p.stdout.splitlines() if "NOT READY" in ln]
+    assert len(bad) == 2, p.stdout
+    assert bad[0].startswith("reference (VN-100) on ") and bad[0].endswith("no reply to $VNRRG,01 within 0.5 s")
+    assert bad[1].startswith("compass on ") and bad[1].endswith("no reply to identity within 0.5 s")
+    assert p.stderr.strip() == "compass-eol doctor: NOT READY: 2 of 13 checks failed", p.stderr
+
+
+def test_a_tcp_peer_that_accepts_and_closes_is_not_a_line_that_connects(tmp_path):
+    """A port that takes the connection and drops it (not a Modbus server, a gateway with no client left): the line
+    is not ready, and its devices say the connection was closed instead of each waiting out a reply timeout."""
+    import asyncio
+    import dataclasses
+    import socket
+    import threading
+
+    from compass_eol.operations import doctor
+    from compass_eol.stations.config import load_station
+    server = socket.create_server(("127.0.0.1", 0))
+    stop = threading.Event()
+
+    def refuse():
+        server.settimeout(0.1)
+        while not stop.is_set():
+            try:
+                server.accept()[0].close()
+            except TimeoutError:
+                pass
+    worker = threading.Thread(target=refuse, daemon=True)
+    worker.start()
+    try:
+        st = load_station(_real_station(tmp_path))
+        line = dataclasses.replace(st.fixture.lines["turntable"], port=server.getsockname()[1])
+        fixture = dataclasses.replace(st.fixture, lines={**st.fixture.lines, "turntable": line})
+        checks = asyncio.run(doctor._line(fixture, "turntable", st.safety.estop_alarms))
+    finally:
+        stop.set()
+        worker.join()
+        server.close()
+    assert not checks[0].ok and "closes the connection" in checks[0].detail, checks
+    assert len(checks) == 5 and all(not c.ok and c.detail.endswith("closed the connection") for c in checks[1:]), checks
+
+
+def test_a_store_that_is_not_one_or_is_damaged_is_said_in_words_not_sqlites(tmp_path):
+    import sqlite3
+    from types import SimpleNamespace
+
+    from compass_eol.operations import doctor
+    good = tmp_path / "good.sqlite"
+    with sqlite3.connect(good) as db:
+        db.execute("CREATE TABLE schema_version (v INTEGER)")
+        db.executemany("INSERT INTO schema_version VALUES (?)", [(i,) for i in range(3000)])
+    said = {}
+    for name, content in (("other.sqlite", b"a text file, not a store\n" * 8), ("cut.sqlite", good.read_bytes()[:6000])):
+        (tmp_path / name).write_bytes(content)
+        check, = doctor._stores(SimpleNamespace(store_path=tmp_path / name, line_store=""))
+        said[name] = (check.ok, check.detail)
+    assert said["other.sqlite"] == (False, f"{tmp_path}/other.sqlite: cannot open the results store: not an SQLite "
+                                           "database (another file at this path?)"), said
+    assert not said["cut.sqlite"][0] and "the file is damaged (cut short or overwritten)" in said["cut.sqlite"][1]
+    assert not any("malformed" in d or "file is not a database" in d for _, d in said.values())

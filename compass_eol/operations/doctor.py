@@ -26,7 +26,7 @@ from pathlib import Path
 
 from compass_eol.fixture import plugins
 from compass_eol.fixture.compass.can import CanBuses
-from compass_eol.fixture.config import FixtureConfig, LineConfig
+from compass_eol.fixture.config import CompassConfig, FixtureConfig, LineConfig
 from compass_eol.fixture.errors import FixtureError
 from compass_eol.fixture.modbus.axis import ModbusAxis, ModbusLine
 from compass_eol.fixture.modbus.inputs import InputReader
@@ -48,7 +48,7 @@ async def _line(cfg: FixtureConfig, name: str, estop_alarms) -> list[Check]:
     """One Modbus line: the line itself, then each drive and safety input on it, each once (a device on a line
     that did not open is named as not asked, not left out); on RS-485 a scan when a drive is silent."""
     lc = cfg.lines[name]
-    line = ModbusLine(dataclasses.replace(lc, retries=0))     # a probe: a drive that answers does so at once
+    line = ModbusLine(dataclasses.replace(lc, retries=0), probe=True)     # a drive that answers does so at once
     axes = [ModbusAxis(a, line) for a in cfg.axes.values() if a.line == name]
     reader = InputReader(cfg.inputs, {name: line})
     inputs = [reader.name(ic) for ic in cfg.inputs if ic.line == name]
@@ -66,6 +66,9 @@ async def _line(cfg: FixtureConfig, name: str, estop_alarms) -> list[Check]:
         for ax in axes:
             out.append(await _drive(ax, estop_alarms))
         out += await _inputs(cfg, name, line)
+        if line.closed_by_peer:
+            out[0] = Check(opened.device, False, f"connects, but {line.where} closes the connection (not a Modbus "
+                           "TCP server, or one that takes no more clients?)")
     finally:
         line.close()
     if lc.transport == "rtu" and any(not c.ok and "no reply" in c.detail for c in out):
@@ -113,7 +116,7 @@ async def _scan(lc: LineConfig, like: ModbusAxis, asked: dict[int, bool]) -> Che
     word, with a short wait and no retry (a drive that answers at all does so within milliseconds; the
     configured timeout and retries are for a run's requests, and over 16 ids they made the scan last most of a
     minute)."""
-    line = ModbusLine(dataclasses.replace(lc, timeout_s=min(lc.timeout_s, SCAN_TIMEOUT_S), retries=0))
+    line = ModbusLine(dataclasses.replace(lc, timeout_s=min(lc.timeout_s, SCAN_TIMEOUT_S), retries=0), probe=True)
     where = f"RS-485 scan of {line.where}"
     try:
         await line.connect()
@@ -135,10 +138,13 @@ async def _scan(lc: LineConfig, like: ModbusAxis, asked: dict[int, bool]) -> Che
 
 
 def reference(cfg: FixtureConfig) -> tuple[Check, VectorNavReference | None]:
+    """Who the reference is and its output rate, each asked once (a lost reply is not asked again: doctor says
+    what answers, within one timeout)."""
+    cfg = dataclasses.replace(cfg.reference, serial=dataclasses.replace(cfg.reference.serial, retries=0))
     try:
-        ref = plugins.open_reference(cfg.reference)
+        ref = plugins.open_reference(cfg)
     except FixtureError as e:           # its plugin could not make its driver
-        return Check(f"reference on {cfg.reference.serial.port}", False, str(e).removeprefix(f"{e.device}: ")), None
+        return Check(f"reference on {cfg.serial.port}", False, str(e).removeprefix(f"{e.device}: ")), None
     try:
         ref.open()
         ident = ref.identify()
@@ -150,10 +156,19 @@ def reference(cfg: FixtureConfig) -> tuple[Check, VectorNavReference | None]:
                  f"async output {rate} Hz"), ref
 
 
+def _asked_once(compass: CompassConfig) -> CompassConfig:
+    """The compass link's config with no retries: doctor asks each unit once."""
+    if compass.serial is not None:
+        compass = dataclasses.replace(compass, serial=dataclasses.replace(compass.serial, retries=0))
+    if compass.can is not None:
+        compass = dataclasses.replace(compass, can=dataclasses.replace(compass.can, retries=0))
+    return compass
+
+
 def _compass(cfg: FixtureConfig, slot, buses: CanBuses, time_scale: float, ref, rate_hz: int) -> list[Check]:
     who = "compass" if not cfg.multi else f"slot {slot.number} compass"
     try:
-        comp = plugins.open_compass(slot.compass, who, buses)
+        comp = plugins.open_compass(_asked_once(slot.compass), who, buses)
     except FixtureError as e:           # its plugin could not make its driver
         return [Check(who, False, str(e).removeprefix(f"{e.device}: "))]
     try:
@@ -221,22 +236,24 @@ def _stores(st) -> list[Check]:
 
 
 def _serial_devices(fixture: FixtureConfig, rates_hz, time_scale: float) -> list[Check]:
-    """The reference, then each compass slot (the sync slot's SYNC OUT checked at the reference): blocking,
-    run beside the Modbus lines."""
-    ref_check, ref = reference(fixture)
+    """The reference and each compass link side by side (the sync slot's SYNC OUT checked at the reference, once
+    it has answered): blocking, run beside the Modbus lines."""
     buses = CanBuses()
     rate = 100 if 100 in rates_hz else int(min(rates_hz))
-
-    def one_link(slots) -> list[tuple[int, list[Check]]]:
-        return [(slot.number, _compass(fixture, slot, buses, time_scale, ref, rate)) for slot in slots]
-
     links = _links(fixture)
-    try:
-        with ThreadPoolExecutor(max_workers=len(links), thread_name_prefix="doctor-compass") as pool:
+    with ThreadPoolExecutor(max_workers=len(links) + 1, thread_name_prefix="doctor-serial") as pool:
+        asked = pool.submit(reference, fixture)
+
+        def one_link(slots) -> list[tuple[int, list[Check]]]:
+            return [(slot.number, _compass(fixture, slot, buses, time_scale,
+                                           asked.result()[1] if slot.number == fixture.sync_slot else None, rate))
+                    for slot in slots]
+        try:
             by_slot = dict(pair for pairs in pool.map(one_link, links.values()) for pair in pairs)
-    finally:
-        if ref is not None:
-            ref.close()
+        finally:
+            ref_check, ref = asked.result()
+            if ref is not None:
+                ref.close()
     return [ref_check] + [c for number in sorted(by_slot) for c in by_slot[number]]
 
 

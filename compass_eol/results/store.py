@@ -142,6 +142,27 @@ SUMMARY_COLUMNS = ("run_id", "serial", "station_id", "started_utc", "verdict", "
 MODES = tuple(Mode)
 
 
+#: SQLite's own words for what went wrong with a store's file, and the station's (the first match is said).
+SQLITE_REASONS = (
+    ("file is not a database", "not an SQLite database (another file at this path?)"),
+    ("malformed", "the file is damaged (cut short or overwritten): restore it from its backup, or move it aside "
+                  "and let the next run start a new store"),
+    ("database is locked", "held by another process for longer than the busy timeout"),
+    ("readonly", "read-only: this user cannot write to it"),
+    ("unable to open", "cannot be opened (its folder missing, or not readable by this user?)"),
+    ("disk i/o error", "a disk read or write failed"),
+    ("full", "the disk is full"),
+)
+
+
+def sqlite_reason(e: BaseException) -> str:
+    """Why a store's SQLite file could not be used, in words (SQLite's own text only when it is none of these)."""
+    if isinstance(e, OSError) and e.strerror:
+        return e.strerror[:1].lower() + e.strerror[1:]
+    text = str(e)
+    return next((words for key, words in SQLITE_REASONS if key in text.lower()), text)
+
+
 class StoreError(StoreUnusableError):
     """The store cannot be reached or used; the message names it (exit 3)."""
 
@@ -644,7 +665,7 @@ class SqliteStore(SqlStore):
                                ).fetchone()
         except sqlite3.DatabaseError as e:
             db.close()
-            raise StoreError(f"{self.path}: cannot read the results store: {e}") from None
+            raise StoreError(f"{self.path}: cannot read the results store: {sqlite_reason(e)}") from None
         if found is None:
             db.close()
             raise MissingStoreError(f"{self.path}: not a compass-eol results store (no schema_version table): "
@@ -654,7 +675,7 @@ class SqliteStore(SqlStore):
         try:
             return super()._rows(q, args)
         except sqlite3.DatabaseError as e:      # a page damaged after the header: found by the query that reads it
-            raise StoreError(f"{self.path}: query failed: {e}") from None
+            raise StoreError(f"{self.path}: query failed: {sqlite_reason(e)}") from None
 
     def _connect(self):
         try:
@@ -666,7 +687,7 @@ class SqliteStore(SqlStore):
             db.execute("PRAGMA journal_mode=WAL")
             db.execute("PRAGMA foreign_keys=ON")
         except (sqlite3.Error, OSError) as e:
-            raise StoreError(f"{self.path}: cannot open the results store: {e}") from None
+            raise StoreError(f"{self.path}: cannot open the results store: {sqlite_reason(e)}") from None
         return db
 
 

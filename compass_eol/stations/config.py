@@ -412,7 +412,7 @@ def _compass(ct: TomlTable) -> CompassConfig:
         can = CanConfig(cn.get("interface", str, "socketcan", choices=tuple(CAN_INTERFACES)), cn.get("channel", str),
                         cn.get("node", int, 0x10, lo=0, hi=127), cn.get("timeout_s", float, 0.5, lo=0.01, hi=30.0),
                         cn.get("bitrate", int, None, lo=10_000, hi=8_000_000),
-                        cn.get("port", int, None, lo=1, hi=65535))
+                        cn.get("port", int, None, lo=1, hi=65535), cn.get("retries", int, 2, lo=0, hi=10))
         cn.done()
     ct.done()
     return CompassConfig(transport, serial, can, address, protocol)
@@ -503,7 +503,7 @@ def _date(t: TomlTable, key: str) -> str:
 
 def _serial(t: TomlTable) -> SerialConfig:
     return SerialConfig(_port(t), t.get("baudrate", int, 115200, lo=1200, hi=MAX_BAUD),
-                        t.get("timeout_s", float, 0.5, lo=0.01, hi=30.0))
+                        t.get("timeout_s", float, 0.5, lo=0.01, hi=30.0), t.get("retries", int, 2, lo=0, hi=10))
 
 
 def _port(t: TomlTable) -> str:

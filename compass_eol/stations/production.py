@@ -20,6 +20,8 @@ from __future__ import annotations
 import dataclasses
 import enum
 
+from compass_eol.results.store import sqlite_reason
+
 from .controller import RunResult, Station
 from .names import BadNameError
 from .offloop import off_loop
@@ -138,8 +140,8 @@ class Production:
         except Exception as e:          # a store that cannot be read never lets a unit through unchecked
             import sqlite3
             why = _first_line(e)
-            if isinstance(e, sqlite3.Error) and str(self.cfg.store_path) not in why:
-                why = f"{self.cfg.store_path}: {why}"   # sqlite3 names no file: "database is locked"
+            if isinstance(e, sqlite3.Error):    # sqlite3 names no file and says it its own way
+                why = f"{self.cfg.store_path}: {sqlite_reason(e)}"
             raise _Refusal(Refusal.GATES_DOWN, f"ERROR before motion: the production gates could not be checked: "
                            f"{why}") from None
         hook = self.cfg.quality.before_start

@@ -158,6 +158,9 @@ class CompassFirmware:
         self.power_loss_on_commit = False
         #: Fixture seconds a COMMIT takes (the flash write); its reply comes when it is done.
         self.commit_s = 0.05
+        #: Commands whose next reply is lost on its way (the command itself is done): the conformance kit's
+        #: lost reply at each step (lose_next_reply).
+        self.lose_replies: set[int] = set()
         #: Replies not yet due: (fixture time, reply, action to run then).
         self.deferred: list[tuple[float, tuple[int, bytes], Callable[[], None]]] = []
         self.resets = 0
@@ -183,13 +186,29 @@ class CompassFirmware:
         self.active, self.source = nv, nv_source
         self._set_rate(eol_commands.ParamBlock.decode(nv).sample_rate_hz, now)
 
+    # -- the twin's hooks for the conformance kit (docs/plugins.md) ----------------------
+    def lose_next_reply(self, step: str) -> None:
+        """The next reply of driver step ``step`` (CONFORMANCE_STEPS) is lost; the unit still does the step."""
+        self.lose_replies.add(CONFORMANCE_STEPS[step])
+
+    def lose_power_in_next_commit(self) -> None:
+        """The next COMMIT is cut by a power cycle before its flash write completes."""
+        self.power_loss_on_commit = True
+
+    def _delivered(self, reply: tuple[int, bytes] | None) -> tuple[int, bytes] | None:
+        if reply is not None and reply[0] & 0x7F in self.lose_replies:
+            self.lose_replies.discard(reply[0] & 0x7F)
+            return None
+        return reply
+
     def due(self, now: float) -> list[tuple[int, bytes]]:
         """Deferred replies whose work is done by ``now`` (the work is done first)."""
         out, keep = [], []
         for due, reply, action in self.deferred:
             if due <= now:
                 action()
-                out.append(reply)
+                if self._delivered(reply) is not None:
+                    out.append(reply)
             else:
                 keep.append((due, reply, action))
         self.deferred = keep
@@ -263,7 +282,7 @@ class CompassFirmware:
             reply = self._dispatch(cmd, data, now)
         except (struct.error, ValueError, IndexError):
             reply = eol_commands.status(False, 0x07)
-        return None if reply is None else (cmd | 0x80, reply)
+        return None if reply is None else self._delivered((cmd | 0x80, reply))
 
     def _dispatch(self, cmd: int, data: bytes, now: float) -> bytes | None:
         """The reply to ``cmd`` (None: none yet, or an unknown command, to which the family stays silent)."""
@@ -397,6 +416,17 @@ COMMANDS = {
     eol_commands.PARAM_INFO: CompassFirmware._on_param_info,
     eol_commands.COMMIT: CompassFirmware._on_commit,
     eol_commands.FACTORY_RESTORE: CompassFirmware._on_factory_restore,
+}
+#: The driver's steps whose reply the twin can lose (lose_next_reply), by the command each sends.
+CONFORMANCE_STEPS = {
+    "identify": eol_commands.IDENTITY,
+    "param_info": eol_commands.PARAM_INFO,
+    "param_read": eol_commands.PARAM_READ,
+    "param_begin": eol_commands.PARAM_BEGIN,
+    "param_data": eol_commands.PARAM_DATA,
+    "param_end": eol_commands.PARAM_END,
+    "commit": eol_commands.COMMIT,
+    "stream_stop": eol_commands.STREAM_STOP,
 }
 #: Answered even while the unit writes its flash or streams.
 ANY_TIME = frozenset(

@@ -341,6 +341,7 @@ class SimulatedFixture:
             fw.table_field_uT = np.zeros(3)           # demagnetised
             fw.reset_on_write = fw.bad_crc = fw.readback_mismatch = fw.power_loss_on_commit = False
             fw.commit_s = 0.05
+            fw.lose_replies.clear()
 
     def inject(self, fault: FaultSpec) -> None:
         """Apply a fault now (thread-safe)."""

@@ -1,0 +1,110 @@
+"""``compass-eol conformance``: a compass plugin against the contract the station relies on (operations/conformance.py).
+
+``--sim`` runs it against the plugin's simulated twin, on the shipped simulated fixture, and puts the twin
+through the lost replies and the power cycle a real unit cannot be told to have; ``--station FILE`` against
+the real unit of that config's compass (or ``--slot N``'s).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import json
+import sys
+
+from .common import EXIT_FAIL, EXIT_OK, UsageError, log_args, named, time_scale
+
+
+class _TwinHooks:
+    """The kit's hooks into a twin in this process's simulated fixture, each run on the simulator's loop."""
+
+    def __init__(self, sim):
+        self.sim = sim
+
+    def lose_next_reply(self, step: str) -> None:
+        self.sim.call(self.sim.firmware.lose_next_reply, step)
+
+    def lose_power_in_next_commit(self) -> None:
+        self.sim.call(self.sim.firmware.lose_power_in_next_commit)
+
+
+def _compass(st, slot: int | None):
+    if slot is None:
+        return st.fixture.compass
+    slots = st.fixture.all_slots
+    if not 1 <= slot <= len(slots):
+        raise UsageError(f"--slot {slot}: {st.path} has {len(slots)} slot(s)")
+    return slots[slot - 1].compass
+
+
+@contextlib.contextmanager
+def _sim_unit(args):
+    """The compass of the shipped one-unit station, spoken to by the plugin named, on its twin in this process."""
+    from compass_eol.common.shipped import resolve
+    from compass_eol.sim.endpoints import with_endpoints
+    from compass_eol.sim.faults import parse_fault
+    from compass_eol.sim.fixture import SimulatedFixture, check_twins
+    from compass_eol.stations.config import load_station
+
+    st = load_station(resolve("sim", "compass_eol.stations"))
+    compass = dataclasses.replace(st.fixture.compass, protocol=args.compass)
+    fixture = dataclasses.replace(st.fixture, compass=compass, slots=())
+    check_twins(fixture)
+    sim_cfg = dataclasses.replace(st.sim, time_scale=args.time_scale or 1.0,
+                                  faults=tuple(parse_fault(f) for f in args.fault or ()))
+    with SimulatedFixture(fixture, sim_cfg) as sim:
+        yield with_endpoints(fixture, sim.endpoints).compass, st.compass_rates_hz, sim_cfg.time_scale, _TwinHooks(sim)
+
+
+@contextlib.contextmanager
+def _bench_unit(args):
+    from compass_eol.stations.config import load_station
+    st = load_station(args.station)
+    if args.fault:
+        raise UsageError("--fault: a real unit cannot be given a fault; use --sim")
+    compass = dataclasses.replace(_compass(st, args.slot), protocol=args.compass)
+    yield compass, st.compass_rates_hz, 1.0, None
+
+
+def cmd_conformance(args) -> int:
+    from compass_eol.fixture import plugins
+    from compass_eol.fixture.compass.can import CanBuses
+    from compass_eol.operations import conformance
+
+    plugins.find("compass", args.compass)          # not installed, or broken: one line, exit 2
+    unit = _sim_unit(args) if args.sim else _bench_unit(args)
+    with unit as (compass, rates, scale, twin):
+        driver = plugins.open_compass(compass, "compass", CanBuses())
+        driver.open()
+        try:
+            say = (lambda c: None) if args.json else (lambda c: print(c.line(), flush=True))
+            checks = conformance.run(conformance.Bench(driver, rates, scale, twin), say)
+        finally:
+            driver.close()
+    if args.json:
+        print(json.dumps([{"check": c.name, "outcome": c.outcome.value, "detail": c.detail} for c in checks],
+                         indent=1))
+    failed = [c for c in checks if c.outcome is conformance.Outcome.FAIL]
+    skipped = sum(c.outcome is conformance.Outcome.SKIP for c in checks)
+    print(f"compass-eol conformance: {args.compass}: "
+          + (f"{len(failed)} of {len(checks)} checks failed" if failed else f"conforms ({len(checks) - skipped} "
+             f"checks passed" + (f", {skipped} not asked" if skipped else "") + ")"), file=sys.stderr)
+    return EXIT_FAIL if failed else EXIT_OK
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("conformance", help="run the compass plugin contract (docs/plugins.md) against a plugin's "
+                       "simulated twin or a real unit: one line a check, exit 0 if it conforms, 1 if not")
+    p.add_argument("--compass", type=named, required=True, help="the compass plugin, by its entry point's name")
+    where = p.add_mutually_exclusive_group(required=True)
+    where.add_argument("--sim", action="store_true", help="its simulated twin, with the lost replies and power "
+                       "cycle only a twin can be given")
+    where.add_argument("--station", type=named, help="a station config whose compass (or --slot's) is the unit on "
+                       "the bench: its port, transport and rates")
+    p.add_argument("--slot", type=int, help="with --station: the slot whose unit is asked (default: the compass)")
+    p.add_argument("--time-scale", type=time_scale, help="with --sim: the simulated fixture's clock (default 1)")
+    p.add_argument("--fault", action="append", metavar="SPEC", help="with --sim: a fault of the twin, "
+                   "kind[:target][:value][@time] (docs/protocols.md); repeatable")
+    p.add_argument("--json", action="store_true", help="the checks as JSON on stdout")
+    log_args(p)
+    p.set_defaults(func=cmd_conformance)

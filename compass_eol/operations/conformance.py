@@ -1,0 +1,292 @@
+"""``compass-eol conformance``: does a compass plugin keep the contract the station relies on (docs/plugins.md)?
+
+Run against the plugin's simulated twin (``--sim``) or a real unit on the bench, the kit asks what a
+station asks, in the order a station asks it: who the unit is; its stream at every rate the station may ask
+for, counted on the unit's own sample counter (no gap, no sample lost, the rate it was asked for, silence
+after STOP); its parameter block read whole with the identity it reports; a block written, read back and
+committed, then the unit's own block put back. Against a twin, which can be told to misbehave, also: a
+reply lost at each step of that path and the station's way of asking again after it (a read is asked again;
+a write that lost its reply is started over once the unit answers; a COMMIT whose reply was lost is waited
+for and then asked what the unit holds), and a power cycle in the middle of a COMMIT, after which the unit
+must hold its old block whole and take a new one. Each check is one line; any failed check exits 1.
+
+The unit is left holding the block it held when the kit began (written back and committed at the end).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from functools import partial
+from typing import Protocol
+
+from compass_eol.fixture.errors import FixtureError
+
+#: Fixture seconds each rate is streamed for.
+STREAM_S = 2.0
+#: A rate measured within this share of the one asked for keeps the contract (the host's clock, not the unit's,
+#: measures it: a busy host's reader stamps a block late by some milliseconds).
+RATE_TOLERANCE = 0.10
+#: Wall seconds a stopped stream must stay silent, after what was on its way has come.
+SILENCE_S = 0.3
+#: Fixture seconds the kit waits for a unit to finish a COMMIT whose reply was lost.
+COMMIT_WAIT_S = 10.0
+
+
+class Outcome(enum.Enum):
+    PASS = "PASS"
+    FAIL = "FAIL"
+    #: Not asked: it needs the twin (a real unit cannot be told to lose a reply), or an earlier check failed.
+    SKIP = "SKIP"
+
+
+@dataclass(frozen=True)
+class Check:
+    name: str
+    outcome: Outcome
+    detail: str
+
+    def line(self) -> str:
+        return f"{self.outcome.value} {self.name}: {self.detail}"
+
+
+class TwinHooks(Protocol):
+    """What the kit may ask of a plugin's simulated twin (each call made safely on the simulator's own loop)."""
+
+    def lose_next_reply(self, step: str) -> None: ...
+
+    def lose_power_in_next_commit(self) -> None: ...
+
+
+@dataclass
+class Bench:
+    """What the kit works with: the unit's driver (opened), the rates the station may ask, the fixture clock's
+    speed, and the twin's hooks when the unit is one."""
+
+    driver: object
+    rates_hz: tuple[int, ...]
+    time_scale: float = 1.0
+    twin: TwinHooks | None = None
+
+
+def _check(name: str, fn: Callable[[], str]) -> Check:
+    """One check: PASS with what ``fn`` says, FAIL with what it raised (a device error or a broken promise)."""
+    try:
+        return Check(name, Outcome.PASS, fn())
+    except (FixtureError, Broken) as e:
+        return Check(name, Outcome.FAIL, str(e))
+
+
+class Broken(Exception):
+    """The unit answered, but not as the contract says."""
+
+
+def identity(bench: Bench) -> str:
+    ident = bench.driver.identify()
+    empty = [f for f in ("serial", "model", "firmware") if not str(getattr(ident, f, "")).strip()]
+    if empty:
+        raise Broken(f"the unit reports no {' and no '.join(empty)}")
+    return f"{ident.model} serial {ident.serial} firmware {ident.firmware}"
+
+
+def stream(bench: Bench, rate_hz: int) -> str:
+    """The stream at ``rate_hz``: counted on the unit's counter, timed on the host between its first and last block."""
+    drv = bench.driver
+    gaps0, lost0 = drv.counter_gaps, drv.lost_samples
+    drv.start_stream(rate_hz)
+    try:
+        first = drv.read_samples(1.0 + 2.0 / bench.time_scale)
+        if not len(first):
+            raise Broken(f"no sample within {1.0 + 2.0 / bench.time_scale:.1f} s of STREAM START at {rate_hz} Hz")
+        t0, c0 = drv.last_arrival, int(first.counter[-1])
+        end, c1, t1 = time.monotonic() + STREAM_S / bench.time_scale, c0, t0
+        while time.monotonic() < end:
+            got = drv.read_samples(0.05)
+            if len(got):
+                c1, t1 = int(got.counter[-1]), drv.last_arrival
+    finally:
+        drv.stop_stream()
+    rate = (c1 - c0) / max(t1 - t0, 1e-9) / bench.time_scale
+    gaps, lost = drv.counter_gaps - gaps0, drv.lost_samples - lost0
+    if gaps or lost:
+        raise Broken(f"{gaps} gap(s) in the unit's sample counter, {lost} sample(s) lost at {rate_hz} Hz")
+    if abs(rate / rate_hz - 1.0) > RATE_TOLERANCE:
+        raise Broken(f"{rate:.1f} samples/s of fixture time, asked {rate_hz} Hz")
+    return f"{c1 - c0} samples, {rate:.1f}/s of fixture time (asked {rate_hz}), no counter gap"
+
+
+def silence(bench: Bench) -> str:
+    drv = bench.driver
+    drv.start_stream(bench.rates_hz[0])
+    drv.read_samples(1.0)
+    drv.stop_stream()
+    drv.read_samples(0.2)
+    while len(drv.read_samples(0.05)):         # what was on its way when STOP went
+        pass
+    late = len(drv.read_samples(SILENCE_S))
+    if late:
+        raise Broken(f"{late} sample(s) {SILENCE_S:g} s after STREAM STOP was answered")
+    return f"no sample for {SILENCE_S:g} s after STREAM STOP"
+
+
+def block_read(bench: Bench) -> str:
+    info = bench.driver.param_info()
+    blk = bench.driver.read_params()
+    return f"{info.length} bytes, CRC32 {info.crc32:#010x}, {info.source}; sample rate {blk.sample_rate_hz:g} Hz"
+
+
+def trial_block(held, step: int):
+    """A block the unit does not hold: its own with the hard-iron offset moved by a quarter microtesla a step (a
+    change the read-back must show, harmless to a unit that keeps it)."""
+    import numpy as np
+    return dataclasses.replace(held, c=np.asarray(held.c, float) + [0.25 * step, 0.0, 0.0])
+
+
+def _committed(bench: Bench, crc: int, how: str) -> str:
+    info = bench.driver.param_info()
+    if info.crc32 != crc or info.source != "committed":
+        raise Broken(f"{how}, the unit reports {info.source} with CRC32 {info.crc32:#010x}, not committed "
+                     f"{crc:#010x}")
+    return f"{how}; it holds it committed, CRC32 {crc:#010x}"
+
+
+def write_commit(bench: Bench, block) -> str:
+    crc = bench.driver.write_params(block)
+    bench.driver.commit(crc)
+    return _committed(bench, crc, "written, read back byte for byte, committed")
+
+
+def put_back(bench: Bench, held, original) -> str:
+    """The unit's own block again: restored from its factory copy if it held that (so it says "factory" again),
+    else written and committed."""
+    if original.source != "factory":
+        return write_commit(bench, held)
+    bench.driver.factory_restore()
+    info = bench.driver.param_info()
+    if (info.crc32, info.source) != (original.crc32, original.source):
+        raise Broken(f"after FACTORY RESTORE the unit reports {info.source} CRC32 {info.crc32:#010x}, not its factory "
+                     f"block {original.crc32:#010x}")
+    return f"restored from its factory copy: factory, CRC32 {info.crc32:#010x}"
+
+
+def lost_read(bench: Bench, step: str, block) -> str:
+    """A read whose reply is lost is asked again, and answered."""
+    bench.twin.lose_next_reply(step)
+    if step == "identify":
+        return "asked again: " + identity(bench)
+    if step == "stream_stop":
+        return "asked again: " + silence(bench)
+    if step == "param_info":
+        info = bench.driver.param_info()
+        return f"asked again: {info.length} bytes, {info.source}"
+    if step == "param_read":
+        bench.driver.read_params()
+        return "asked again: the block read whole"
+    return "asked again: " + write_commit(bench, block)          # param_data: a chunk sent again at its offset
+
+
+def lost_write(bench: Bench, step: str, block, again) -> str:
+    """A write step whose reply is lost ends the write with an error; once the unit answers, the write is
+    started over and holds."""
+    bench.twin.lose_next_reply(step)
+    try:
+        write_commit(bench, block)
+    except FixtureError:
+        pass
+    else:
+        raise Broken(f"the write went on although the reply to {step} was lost (no reply was waited for?)")
+    return "started over: " + write_commit(bench, again)
+
+
+def lost_commit(bench: Bench, block) -> str:
+    """A COMMIT whose reply is lost: the unit is waited for while it writes its flash, then asked what it holds."""
+    drv = bench.driver
+    crc = drv.write_params(block)
+    bench.twin.lose_next_reply("commit")
+    try:
+        drv.commit(crc)
+    except FixtureError:
+        pass
+    settled = drv.settled_info(COMMIT_WAIT_S / bench.time_scale, drv.commit_sent)
+    if settled.busy:
+        raise Broken(f"still writing its flash {COMMIT_WAIT_S:g} s after the COMMIT")
+    return _committed(bench, crc, "waited for, then asked")
+
+
+def power_cycle(bench: Bench, block, again) -> str:
+    """Power lost in a COMMIT: the unit comes back holding its old block whole, and takes a new one."""
+    drv = bench.driver
+    before = drv.param_info()
+    bench.twin.lose_power_in_next_commit()
+    crc = drv.write_params(block)
+    try:
+        drv.commit(crc)
+    except FixtureError:
+        pass
+    after = drv.param_info()
+    if (after.crc32, after.source) != (before.crc32, before.source):
+        raise Broken(f"after the power cycle the unit reports {after.source} CRC32 {after.crc32:#010x}, not its old "
+                     f"block ({before.source} {before.crc32:#010x})")
+    drv.read_params()                   # whole, and its CRC as reported
+    return f"the old block whole ({before.source}, CRC32 {before.crc32:#010x}); then " + write_commit(bench, again)
+
+
+#: The reads whose lost reply is asked again, and the write steps whose lost reply starts the write over.
+LOST_READS = ("identify", "param_info", "param_read", "param_data", "stream_stop")
+LOST_WRITES = ("param_begin", "param_end")
+
+
+def _twin_checks(bench: Bench, held) -> list[tuple[str, Callable[[], str]]]:
+    """The checks only a twin can be put through: a reply lost at each step, a power cycle mid-commit. Each
+    writes blocks of its own (trial_block's step), so no write can pass for an earlier one."""
+    trial = [trial_block(held, k) for k in range(2, 2 + len(LOST_READS) + 2 * len(LOST_WRITES) + 3)]
+    out = [(f"lost reply to {s}", partial(lost_read, bench, s, trial.pop())) for s in LOST_READS]
+    out += [(f"lost reply to {s}", partial(lost_write, bench, s, trial.pop(), trial.pop())) for s in LOST_WRITES]
+    out.append(("lost reply to commit", partial(lost_commit, bench, trial.pop())))
+    out.append(("power cycle mid-commit", partial(power_cycle, bench, trial.pop(), trial.pop())))
+    return out
+
+
+def run(bench: Bench, say: Callable[[Check], None] = lambda c: None) -> list[Check]:
+    """Every check in the order a station asks, each said as it is done; the unit's own block put back last."""
+    out: list[Check] = []
+
+    def do(name: str, fn: Callable[[], str]) -> Check:
+        c = _check(name, fn)
+        out.append(c)
+        say(c)
+        return c
+    if do("identity", lambda: identity(bench)).outcome is Outcome.FAIL:
+        return _skipped(out, say, "the unit did not say who it is")
+    for rate in bench.rates_hz:
+        do(f"stream at {rate} Hz", lambda rate=rate: stream(bench, rate))
+    do("stream stop", lambda: silence(bench))
+    held = []
+    if do("parameter block", lambda: block_read(bench)).outcome is Outcome.PASS:
+        held.append(bench.driver.read_params())
+    if not held:
+        return _skipped(out, say, "its parameter block could not be read")
+    original = bench.driver.param_info()
+    try:
+        do("write, read back, commit", lambda: write_commit(bench, trial_block(held[0], 1)))
+        twin = _twin_checks(bench, held[0])
+        for name, fn in twin:
+            if bench.twin is None:
+                c = Check(name, Outcome.SKIP, "needs the plugin's simulated twin (--sim)")
+                out.append(c)
+                say(c)
+            else:
+                do(name, fn)
+    finally:
+        do("its own block put back", lambda: put_back(bench, held[0], original))
+    return out
+
+
+def _skipped(out: list[Check], say, why: str) -> list[Check]:
+    c = Check("the rest", Outcome.SKIP, f"not asked: {why}")
+    out.append(c)
+    say(c)
+    return out

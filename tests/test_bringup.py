@@ -256,7 +256,8 @@ def test_a_store_that_is_not_one_or_is_damaged_is_said_in_words_not_sqlites(tmp_
         db.execute("CREATE TABLE schema_version (v INTEGER)")
         db.executemany("INSERT INTO schema_version VALUES (?)", [(i,) for i in range(3000)])
     said = {}
-    for name, content in (("other.sqlite", b"a text file, not a store\n" * 8), ("cut.sqlite", good.read_bytes()[:6000])):
+    files = (("other.sqlite", b"a text file, not a store\n" * 8), ("cut.sqlite", good.read_bytes()[:6000]))
+    for name, content in files:
         (tmp_path / name).write_bytes(content)
         check, = doctor._stores(SimpleNamespace(store_path=tmp_path / name, line_store=""))
         said[name] = (check.ok, check.detail)

@@ -51,6 +51,12 @@ OTHER_TWIN = CompassPlugin(SHIPPED.open, "another twin", transports=("serial",),
 REFERENCE_TWIN = CompassPlugin(SHIPPED.open, "a reference's twin", transports=("serial",),
                                twin="compass_eol.sim.vn100:VN100Sim")
 NOT_A_PLUGIN = "a string"
+from compass_eol.fixture.plugins import ModelKind, UnitHolds
+STATIC = CompassPlugin(SHIPPED.open, "ACME S1: holds the static model only", transports=("serial",),
+                       twin=SHIPPED.twin, holds=UnitHolds(ModelKind.STATIC, number_format="float32", block_bytes=60))
+SHORT = CompassPlugin(SHIPPED.open, "ACME D1: a dynamic model of orders 1, 1", transports=("serial",),
+                      twin=SHIPPED.twin, holds=UnitHolds(ModelKind.DYNAMIC, max_p=1, max_q=1))
+BAD_HOLDS = CompassPlugin(SHIPPED.open, "holds said as text", transports=("serial",), holds="static")
 """
 
 
@@ -150,6 +156,27 @@ def test_a_factory_plugin_runs_a_unit_and_the_record_names_it(site, tmp_path):
     fixture = json.loads(record.read_text())["fixture"]
     assert fixture["compass"]["plugin"] == {"name": "acme-x1", "package": "acme-compass", "version": "0.1"}
     assert fixture["reference"]["plugin"]["name"] == "vn100"
+
+
+def test_a_unit_that_holds_only_the_static_model_is_fitted_it_and_the_record_says_so(site, tmp_path):
+    """A dynamic recipe on a unit whose plugin says it holds only the static model: the multi-position fit, written
+    as the block of orders 0, 0 the unit then holds; a dynamic model of higher orders than a unit holds is refused
+    before anything moves, naming the recipe key, the plugin and what it holds."""
+    distribution(site, "acme-compass", ACME_COMPASS, {"compass_eol.compass": {"acme-s1": "STATIC", "acme-d1": "SHORT",
+                                                                               "acme-bad": "BAD_HOLDS"}})
+    r = cli("run", "--station", _station(tmp_path, "acme-s1"), "--recipe", "quick", "--time-scale", 40,
+            "--data-dir", tmp_path / "data")
+    assert r.returncode in (0, 1), r.stdout + r.stderr
+    (record,) = (tmp_path / "data").glob("*/*/record.json")
+    doc = json.loads(record.read_text())
+    assert doc["fixture"]["compass"]["holds"]["model"] == "static" and "max_p" not in doc["fixture"]["compass"]["holds"]
+    assert doc["params"]["method"] == "multiposition" and doc["params"]["committed"] is True, doc["params"]
+    assert "static" in cli("plugins").stdout.split("acme-s1")[1].splitlines()[0]
+    r = cli("run", "--station", _station(tmp_path, "acme-d1"), "--recipe", "quick", "--data-dir", tmp_path / "d1")
+    assert r.returncode == 2 and "calibration.p = 2, q = 1: the units of compass plugin 'acme-d1'" in r.stderr
+    assert "up to p = 1, q = 1" in r.stderr and not (tmp_path / "d1").exists(), r.stderr
+    with pytest.raises(plugins.PluginError, match="its holds must be a UnitHolds"):
+        plugins.find("compass", "acme-bad")
 
 
 def test_a_drive_profiles_plugin_adds_its_folder_and_a_name_twice_must_be_a_path(site):

@@ -78,7 +78,8 @@ def cmd_conformance(args) -> int:
         driver.open()
         try:
             say = (lambda c: None) if args.json else (lambda c: print(c.line(), flush=True))
-            checks = conformance.run(conformance.Bench(driver, rates, scale, twin), say)
+            bench = conformance.Bench(driver, rates, scale, twin, plugins.find("compass", args.compass).holds)
+            checks = conformance.run(bench, say)
         finally:
             driver.close()
     if args.json:

@@ -16,11 +16,14 @@ def cmd_plugins(args) -> int:
     if args.json:
         print(json.dumps([{"kind": p.entry.kind, "name": p.entry.name, "package": p.entry.package,
                            "version": p.entry.version, "target": p.entry.target, "summary": p.summary,
-                           "twin": p.twin or None, "ok": p.ok, "problem": p.problem or None} for p in found],
+                           "twin": p.twin or None, "holds": p.holds.as_record() if p.holds else None,
+                           "ok": p.ok, "problem": p.problem or None} for p in found],
                          indent=1))
     else:
         for p in found:
             twin = f"twin {p.twin}" if p.twin else "no twin" if p.entry.kind != "drive_profiles" else ""
+            if p.holds is not None:
+                twin += f"; holds {_held(p.holds)}"
             state = p.summary if p.ok else f"REFUSED: {p.problem}"
             print(f"{p.entry.kind:<15} {p.entry.name:<16} {p.entry.package} {p.entry.version}  {state}"
                   + (f"  ({twin})" if twin and p.ok else ""))
@@ -28,6 +31,13 @@ def cmd_plugins(args) -> int:
     if bad:
         print(f"compass-eol plugins: {len(bad)} of {len(found)} would be refused", file=sys.stderr)
     return EXIT_BAD_INPUT if bad else EXIT_OK
+
+
+def _held(holds) -> str:
+    """What a unit holds, in a few words: "the dynamic model up to p 7, q 8" or "the static model only"."""
+    if holds.model.value == "static":
+        return "the static model only"
+    return f"the dynamic model up to p {holds.max_p}, q {holds.max_q}"
 
 
 def add_parser(sub) -> None:

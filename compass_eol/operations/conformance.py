@@ -70,6 +70,8 @@ class Bench:
     rates_hz: tuple[int, ...]
     time_scale: float = 1.0
     twin: TwinHooks | None = None
+    #: What the plugin says its unit can hold (fixture.plugins.UnitHolds), checked against the block it reports.
+    holds: object = None
 
 
 def _check(name: str, fn: Callable[[], str]) -> Check:
@@ -135,6 +137,9 @@ def silence(bench: Bench) -> str:
 def block_read(bench: Bench) -> str:
     info = bench.driver.param_info()
     blk = bench.driver.read_params()
+    limit = getattr(bench.holds, "block_bytes", 0)
+    if limit and info.length > limit:
+        raise Broken(f"a block of {info.length} bytes, more than the {limit} its plugin says the unit holds")
     return f"{info.length} bytes, CRC32 {info.crc32:#010x}, {info.source}; sample rate {blk.sample_rate_hz:g} Hz"
 
 

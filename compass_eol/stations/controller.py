@@ -425,6 +425,7 @@ async def _shielded(coro):
 
 def _compass_identity(comp) -> dict:
     return {"transport": comp.transport, "plugin": plugins.identity("compass", comp.protocol),
+            "holds": plugins.find("compass", comp.protocol).holds.as_record(),
             "at": comp.serial.port if comp.transport == "serial" and comp.serial else
             (f"{comp.can.interface}:{comp.can.channel} node {comp.can.node}" if comp.can else "")}
 

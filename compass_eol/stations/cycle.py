@@ -19,6 +19,7 @@ import numpy as np
 
 from compass_eol.calibration.dynamic import DynamicOptions
 from compass_eol.calibration.errors import InsufficientDataError
+from compass_eol.fixture import plugins
 from compass_eol.fixture.errors import FixtureError, ProtocolError
 from compass_eol.quality.golden import refusal as golden_refusal
 from compass_eol.results import series as plot_series
@@ -236,10 +237,19 @@ async def _end_stream(c: Cycle, log: StreamRecorder):
     return log
 
 
+def fitted_method(recipe: Recipe, slot: SlotConfig) -> str:
+    """The method the unit is fitted with: the recipe's, unless it asks for the dynamic model and the unit's plugin
+    says it holds only the static one (docs/plugins.md): then the static model, multi-position."""
+    holds = plugins.find("compass", slot.compass.protocol).holds
+    if recipe.method == "dynamic" and holds.model is plugins.ModelKind.STATIC:
+        return "multiposition"
+    return recipe.method
+
+
 async def fit_phase(c: Cycle) -> None:
     r, rec, log = c.recipe, c.rec, c.cal
     job = FitJob(log.compass_arrays(), log.reference_arrays(), list(log.labels), host=host_map(log),
-                 rate_hz=r.sample_rate_hz, field=c.field, method=r.method,
+                 rate_hz=r.sample_rate_hz, field=c.field, method=fitted_method(r, c.slot),
                  opts=DynamicOptions(p=r.p, q=r.q, max_spectral_radius=r.max_spectral_radius), run_dir=c.run_dir,
                  serial=rec.serial, run_id=rec.run_id, streams=f"{c.compass.name} and {c.session.reference.name}")
     done = await c.ctx.fitting(job)

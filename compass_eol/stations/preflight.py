@@ -10,6 +10,7 @@ key and both values; the CLI exits 2.
 from __future__ import annotations
 
 from compass_eol.common.errors import BadInputError
+from compass_eol.fixture import plugins
 from compass_eol.recipes.recipe import PhaseName, Pose, Recipe
 
 from .config import StationConfig
@@ -46,6 +47,20 @@ def _pose_checks(rp: str, key: str, pose: Pose, st: StationConfig, rate_hz: int)
     return out
 
 
+def _held_checks(rp: str, recipe: Recipe, st: StationConfig) -> list[str]:
+    """A dynamic model of higher orders than a unit's plugin says it can hold (docs/plugins.md). A unit that holds
+    only the static model is not refused: it is fitted that model (stations/cycle.py fitted_method)."""
+    out = []
+    for name in dict.fromkeys(sl.compass.protocol for sl in st.fixture.all_slots):
+        holds = plugins.find("compass", name).holds
+        if (recipe.method == "dynamic" and holds.model is plugins.ModelKind.DYNAMIC
+                and (recipe.p > holds.max_p or recipe.q > holds.max_q)):
+            out.append(f"{rp}: calibration.p = {recipe.p}, q = {recipe.q}: the units of compass plugin {name!r} "
+                       f"({st.path}: compass.protocol) hold a dynamic model of orders up to p = {holds.max_p}, "
+                       f"q = {holds.max_q}")
+    return out
+
+
 def problems(recipe: Recipe, st: StationConfig) -> list[str]:
     """Every way ``recipe`` does not fit station ``st`` (empty: it fits)."""
     rp = recipe.path or "<recipe>"
@@ -56,6 +71,8 @@ def problems(recipe: Recipe, st: StationConfig) -> list[str]:
     if PhaseName.FIT in recipe.phases and not any(p.pitch_deg or p.roll_deg for p in recipe.poses):
         out.append(f"{rp}: calibration.poses: no pose tilts the stage, so the streams cannot be time-aligned "
                    "(the delay is estimated from the tilt moves)")
+    if PhaseName.FIT in recipe.phases:
+        out += _held_checks(rp, recipe, st)
     phases = [(PhaseName.CALIBRATION, recipe.poses)]
     if PhaseName.VERIFICATION in recipe.phases:
         phases.append((PhaseName.VERIFICATION, recipe.verification))

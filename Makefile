@@ -37,7 +37,7 @@ test-wheel: compiled
 	$(BIN)/python -m pytest -q -m wheel
 
 lint: $(STAMP)
-	$(BIN)/ruff check compass_eol tests
+	$(BIN)/ruff check compass_eol tests examples
 
 bench: $(STAMP)
 	$(BIN)/compass-eol bench accuracy --update docs/benchmarks.md

@@ -135,7 +135,8 @@ def test_a_transport_the_plugin_does_not_speak_is_refused(site, tmp_path):
     ("OTHER_TWIN", r"compass plugin 'acme-x1': its simulated twin json:JSONDecoder is not one this simulator can "
                    r"host yet"),
     ("REFERENCE_TWIN", r"its simulated twin compass_eol.sim.vn100:VN100Sim is not one this simulator can host yet "
-                       r"\(for a compass: compass_eol.sim.firmware:CompassFirmware\)"),
+                       r"\(for a compass: compass_eol.sim.firmware:CompassFirmware, or a subclass of "
+                       r"compass_eol.sim.twin:SerialTwin\)"),
 ])
 def test_the_simulator_refuses_a_plugin_whose_twin_it_cannot_host(site, tmp_path, attr, message):
     from compass_eol.sim.fixture import SimulatedFixture

@@ -31,11 +31,12 @@ def test_a_units_samples_come_at_its_own_crystals_rate(ppm):
     import dataclasses
 
     from compass_eol.sim.firmware import CompassFirmware
+    from compass_eol.sim.sensor import UnitSensor
     from compass_eol.sim.kinematics import orientation
     from compass_eol.sim.unit import make_unit
     unit = dataclasses.replace(make_unit("good", 1), clock_ppm=ppm)
     level = lambda t: orientation(np.zeros_like(t), np.zeros_like(t), np.zeros_like(t))   # noqa: E731
-    fw = CompassFirmware(unit, level, 50.0, 60.0, np.random.default_rng(1), 0.0, 100.0)
+    fw = CompassFirmware(UnitSensor(unit, level, 50.0, 60.0, np.random.default_rng(1), 0.0, 100.0), 0.0)
     for now in np.arange(1, 1001, 50.0):
         fw.tick(now)
     fw.tick(1000.0)

@@ -178,3 +178,53 @@ def _page_speaks_its_catalogue(url: str) -> None:
 def _unit_through_the_api(installed, url: str) -> None:
     done = _run([installed["python"], "-c", API_UNIT, url], installed["cwd"], installed["env"])
     assert json.loads(done.stdout.strip().splitlines()[-1]) == ["PASS"], done.stdout
+
+
+ACME = ROOT / "examples" / "acme-compass"
+
+
+@pytest.fixture(scope="module")
+def acme(installed, tmp_path_factory) -> dict:
+    """examples/acme-compass built into its own wheel and installed beside the compass-eol wheel, as a factory
+    installs its plugin; a station config naming it, and its own tests' folder."""
+    top = tmp_path_factory.mktemp("acme")
+    shutil.copytree(ACME, top / "source", ignore=NOT_SOURCE)
+    _run([sys.executable, "-m", "pip", "wheel", "--quiet", "--no-deps", "-w", top / "dist", top / "source"], top,
+         installed["env"])
+    wheel = next((top / "dist").glob("acme_compass-*.whl"))
+    _run([installed["python"], "-m", "pip", "install", "--quiet", f"{wheel}[test]"], top, installed["env"])
+    station = top / "acme.toml"
+    text = (PACKAGE / "stations" / "sim.toml").read_text()
+    station.write_text(text.replace("[compass]\n", '[compass]\nprotocol = "acme-s1"\n', 1))
+    return {**installed, "station": station, "tests": top / "source" / "tests"}
+
+
+def test_a_factory_plugin_from_its_own_wheel_runs_a_station_on_its_twin(acme, tmp_path):
+    """The example plugin (its own ASCII protocol, a unit that holds only the static model, its own twin): its own
+    tests pass; it conforms, and not with a fault its twin honours; a good unit PASSes and a slow one FAILs, each
+    record naming the plugin, the static model it held and the block version the unit committed, read back."""
+    env, cwd = acme["env"], acme["cwd"]
+    own = _run([acme["python"], "-m", "pytest", "-q", "-p", "no:cacheprovider", acme["tests"]], cwd, env, ok=False)
+    assert own.returncode == 0, own.stdout + own.stderr
+    listed = _run(["compass-eol", "plugins"], cwd, env).stdout
+    assert "acme-s1          acme-compass 0.1.0" in listed and "holds the static model only" in listed, listed
+    kit = _run(["compass-eol", "conformance", "--compass", "acme-s1", "--sim", "--time-scale", "3"], cwd, env)
+    assert "FAIL" not in kit.stdout and "conforms (15 checks passed, 2 not asked)" in kit.stderr, kit.stdout
+    broken = _run(["compass-eol", "conformance", "--compass", "acme-s1", "--sim", "--time-scale", "3", "--fault",
+                   "bad_crc:compass"], cwd, env, ok=False)
+    assert broken.returncode == 1 and "FAIL parameter block" not in broken.stdout, broken.stdout
+    assert "FAIL write, read back, commit: " in broken.stdout, broken.stdout
+    for kind, want in (("good", 0), ("slow_sensor", 1)):
+        data = tmp_path / kind
+        run = _run(["compass-eol", "run", "--station", acme["station"], "--recipe", "quick", "--time-scale", "40",
+                    "--unit-kind", kind, "--data-dir", data], cwd, env, ok=False)
+        assert run.returncode == want, run.stdout + run.stderr
+        (record,) = data.glob("*/*/record.json")
+        doc = json.loads(record.read_text())
+        compass = doc["fixture"]["compass"]
+        assert compass["plugin"] == {"name": "acme-s1", "package": "acme-compass", "version": "0.1.0"}
+        assert compass["holds"]["model"] == "static" and compass["holds"]["identity"] == "version"
+        params = doc["params"]
+        assert params["method"] == "multiposition" and params["committed"] is True, params
+        assert params["held"] == {"source": "committed", "crc32": params["written_crc32"]} == {
+            "source": "committed", "crc32": "0x00000002"}, params

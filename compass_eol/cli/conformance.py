@@ -20,6 +20,7 @@ class _TwinHooks:
 
     def __init__(self, sim):
         self.sim = sim
+        self.steps = tuple(sim.firmware.steps)
 
     def lose_next_reply(self, step: str) -> None:
         self.sim.call(self.sim.firmware.lose_next_reply, step)

@@ -56,6 +56,10 @@ class Check:
 class TwinHooks(Protocol):
     """What the kit may ask of a plugin's simulated twin (each call made safely on the simulator's own loop)."""
 
+    #: The driver steps whose reply the twin can lose (a protocol whose write is one command has no
+    #: param_begin or param_data): the others are SKIP lines.
+    steps: tuple[str, ...]
+
     def lose_next_reply(self, step: str) -> None: ...
 
     def lose_power_in_next_commit(self) -> None: ...
@@ -140,7 +144,13 @@ def block_read(bench: Bench) -> str:
     limit = getattr(bench.holds, "block_bytes", 0)
     if limit and info.length > limit:
         raise Broken(f"a block of {info.length} bytes, more than the {limit} its plugin says the unit holds")
-    return f"{info.length} bytes, CRC32 {info.crc32:#010x}, {info.source}; sample rate {blk.sample_rate_hz:g} Hz"
+    return f"{info.length} bytes, {_ident(bench, info.crc32)}, {info.source}; sample rate {blk.sample_rate_hz:g} Hz"
+
+
+def _ident(bench: Bench, value: int) -> str:
+    """A block's identity as the unit's plugin names it: "CRC32 0x1234abcd", or "version 7"."""
+    kind = getattr(bench.holds, "identity", "crc32")
+    return f"CRC32 {value:#010x}" if kind == "crc32" else f"{kind} {value}"
 
 
 def trial_block(held, step: int):
@@ -153,9 +163,9 @@ def trial_block(held, step: int):
 def _committed(bench: Bench, crc: int, how: str) -> str:
     info = bench.driver.param_info()
     if info.crc32 != crc or info.source != "committed":
-        raise Broken(f"{how}, the unit reports {info.source} with CRC32 {info.crc32:#010x}, not committed "
-                     f"{crc:#010x}")
-    return f"{how}; it holds it committed, CRC32 {crc:#010x}"
+        raise Broken(f"{how}, the unit reports {info.source} with {_ident(bench, info.crc32)}, not committed "
+                     f"{_ident(bench, crc)}")
+    return f"{how}; it holds it committed, {_ident(bench, crc)}"
 
 
 def write_commit(bench: Bench, block) -> str:
@@ -172,9 +182,9 @@ def put_back(bench: Bench, held, original) -> str:
     bench.driver.factory_restore()
     info = bench.driver.param_info()
     if (info.crc32, info.source) != (original.crc32, original.source):
-        raise Broken(f"after FACTORY RESTORE the unit reports {info.source} CRC32 {info.crc32:#010x}, not its factory "
-                     f"block {original.crc32:#010x}")
-    return f"restored from its factory copy: factory, CRC32 {info.crc32:#010x}"
+        raise Broken(f"after FACTORY RESTORE the unit reports {info.source} {_ident(bench, info.crc32)}, not its "
+                     f"factory block {_ident(bench, original.crc32)}")
+    return f"restored from its factory copy: factory, {_ident(bench, info.crc32)}"
 
 
 def lost_read(bench: Bench, step: str, block) -> str:
@@ -233,10 +243,10 @@ def power_cycle(bench: Bench, block, again) -> str:
         pass
     after = drv.param_info()
     if (after.crc32, after.source) != (before.crc32, before.source):
-        raise Broken(f"after the power cycle the unit reports {after.source} CRC32 {after.crc32:#010x}, not its old "
-                     f"block ({before.source} {before.crc32:#010x})")
-    drv.read_params()                   # whole, and its CRC as reported
-    return f"the old block whole ({before.source}, CRC32 {before.crc32:#010x}); then " + write_commit(bench, again)
+        raise Broken(f"after the power cycle the unit reports {after.source} {_ident(bench, after.crc32)}, not its "
+                     f"old block ({before.source} {_ident(bench, before.crc32)})")
+    drv.read_params()                   # whole, and its identity as reported
+    return f"the old block whole ({before.source}, {_ident(bench, before.crc32)}); then " + write_commit(bench, again)
 
 
 #: The reads whose lost reply is asked again, and the write steps whose lost reply starts the write over.
@@ -279,8 +289,9 @@ def run(bench: Bench, say: Callable[[Check], None] = lambda c: None) -> list[Che
         do("write, read back, commit", lambda: write_commit(bench, trial_block(held[0], 1)))
         twin = _twin_checks(bench, held[0])
         for name, fn in twin:
-            if bench.twin is None:
-                c = Check(name, Outcome.SKIP, "needs the plugin's simulated twin (--sim)")
+            why = _not_asked(bench, name)
+            if why:
+                c = Check(name, Outcome.SKIP, why)
                 out.append(c)
                 say(c)
             else:
@@ -288,6 +299,16 @@ def run(bench: Bench, say: Callable[[Check], None] = lambda c: None) -> list[Che
     finally:
         do("its own block put back", lambda: put_back(bench, held[0], original))
     return out
+
+
+def _not_asked(bench: Bench, check: str) -> str:
+    """Why a twin-only check is not asked ("" when it is)."""
+    if bench.twin is None:
+        return "needs the plugin's simulated twin (--sim)"
+    step = check.removeprefix("lost reply to ")
+    if step != check and step not in bench.twin.steps:
+        return f"the unit's protocol has no {step} step"
+    return ""
 
 
 def _skipped(out: list[Check], say, why: str) -> list[Check]:

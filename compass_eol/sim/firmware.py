@@ -18,15 +18,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..fixture.protocol import eol_commands
-from .kinematics import body_vectors
 from .filters import first_order
-from .physics import CompassPhysics
-from .unit import UnitModel
+from .sensor import UnitSensor
 
 RATES_HZ = (50, 100, 200)
 BOOT_S = 0.5
-#: Orientation truth: times (n,) -> the unit's C_nb (body to NED), (n, 3, 3).
-OrientationFn = Callable[[np.ndarray], np.ndarray]
 
 
 def factory_block(sample_rate_hz: float = 100.0) -> bytes:
@@ -140,14 +136,10 @@ IDLE_WARMUP = 150
 class CompassFirmware:
     """One simulated unit, on whichever transport; ``tick`` runs its sensor up to fixture time now."""
 
-    def __init__(self, unit: UnitModel, orientation_fn: OrientationFn, intensity_uT: float, inclination_deg: float,
-                 rng: np.random.Generator, now: float, rate_hz: float = 100.0):
-        self.unit = unit
-        #: A magnetised fixture: a field that turns and tilts with the unit (body frame, uT), for every unit.
-        self.table_field_uT = np.zeros(3)
-        self.orientation_fn = orientation_fn
-        self.field = (intensity_uT, inclination_deg)
-        self.rng = rng
+    def __init__(self, sensor: UnitSensor, now: float):
+        self.sensor = sensor
+        self.unit = sensor.unit
+        rate_hz = sensor.rate_hz
         self.nv = factory_block(rate_hz)
         self.active = self.nv
         self.source = self.nv_source = eol_commands.SOURCE_FACTORY
@@ -167,10 +159,6 @@ class CompassFirmware:
         self._boot_until = 0.0
         self._transfer: _Transfer | None = None
         self.streaming = False
-        self.counter = 0
-        #: Called with each new block of streamed samples (counters, fixture times): the unit's
-        #: SYNC OUT line, which pulses once per streamed sample and drives the reference's SYNC IN.
-        self.sync_listeners: list[Callable[[np.ndarray, np.ndarray], None]] = []
         self._set_rate(rate_hz, now)
         self.last = eol_commands.Sample(0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, 0.0, 0.0)
 
@@ -180,13 +168,22 @@ class CompassFirmware:
             self.source = eol_commands.SOURCE_COMMITTED
         self.nv_source = self.source
 
-    def restore_flash(self, nv: bytes, nv_source: int, now: float) -> None:
+    def flash(self) -> tuple[bytes, int]:
+        """What the unit keeps when it leaves the fixture: its stored block and where it came from."""
+        return self.nv, self.nv_source
+
+    def restore_flash(self, kept: tuple[bytes, int], now: float) -> None:
         """Power up holding the block a unit committed before it left the fixture."""
+        nv, nv_source = kept
         self.nv, self.nv_source = nv, nv_source
         self.active, self.source = nv, nv_source
         self._set_rate(eol_commands.ParamBlock.decode(nv).sample_rate_hz, now)
 
     # -- the twin's hooks for the conformance kit (docs/plugins.md) ----------------------
+    @property
+    def steps(self) -> tuple[str, ...]:
+        return tuple(CONFORMANCE_STEPS)
+
     def lose_next_reply(self, step: str) -> None:
         """The next reply of driver step ``step`` (CONFORMANCE_STEPS) is lost; the unit still does the step."""
         self.lose_replies.add(CONFORMANCE_STEPS[step])
@@ -215,12 +212,32 @@ class CompassFirmware:
         return out
 
     # -- sensor ------------------------------------------------------------------------
+    @property
+    def rate_hz(self) -> float:
+        return self.sensor.rate_hz
+
+    @property
+    def counter(self) -> int:
+        return self.sensor.counter
+
+    @counter.setter
+    def counter(self, value: int) -> None:
+        self.sensor.counter = value
+
+    @property
+    def table_field_uT(self) -> np.ndarray:
+        return self.sensor.table_field_uT
+
+    @table_field_uT.setter
+    def table_field_uT(self, value: np.ndarray) -> None:
+        self.sensor.table_field_uT = value
+
+    @property
+    def sync_listeners(self) -> list:
+        return self.sensor.sync_listeners
+
     def _set_rate(self, rate_hz: float, now: float) -> None:
-        self.rate_hz = float(rate_hz)
-        #: The rate its samples really come at, on its own crystal (fixture time).
-        self.clock_hz = self.rate_hz * (1.0 + 1e-6 * self.unit.clock_ppm)
-        self.physics = CompassPhysics(self.unit, self.clock_hz, self.rng)
-        self._t_next = now
+        self.sensor.set_rate(rate_hz, now)
         self._load(self.active)
 
     def _load(self, block: bytes) -> None:
@@ -233,32 +250,21 @@ class CompassFirmware:
         samples are counted, not computed, and those few bring its short-memory filters (lag, delay line, the
         calibration's recursion) to the present, as the samples it did compute would have."""
         if now < self._boot_until:
-            self._t_next = max(self._t_next, now)
+            self.sensor.hold(now)
             return None
-        n = int((now - self._t_next) * self.clock_hz)
+        n = self.sensor.due(now)
         if n <= 0:
             return None
         if not self.streaming and n > IDLE_WARMUP:
-            skip = n - IDLE_WARMUP
-            self._t_next += skip / self.clock_hz
-            self.counter += skip
+            self.sensor.skip(n - IDLE_WARMUP)
             n = IDLE_WARMUP
-        os_ = self.unit.oversample
-        dt = 1.0 / (self.clock_hz * os_)
-        t = self._t_next + (np.arange(n * os_) + 1) * dt
-        self._t_next += n / self.clock_hz
-        hb, fb = body_vectors(self.orientation_fn(t), *self.field)
-        v, f = self.physics.step(hb + self.table_field_uT, fb)
+        counters, t_out, v, f = self.sensor.take(n)
         blk = self.filter.blk
         f_c = f @ blk.accel_A.T + blk.accel_c if blk.accel_A is not None else f
         m_c = self.filter.step(v)
         hd, pt, rl = attitude(m_c, f_c)
-        counters = self.counter + np.arange(n)
-        t_out = t[os_ - 1::os_]
         if self.streaming:
-            for fn in self.sync_listeners:
-                fn(counters, t_out)
-        self.counter += n
+            self.sensor.sync_out(counters, t_out)
         out = eol_commands.SampleBlock(counters, v, f, hd, pt, rl)
         self.last = out.sample(-1)
         return out if self.streaming else None

@@ -39,12 +39,14 @@ from . import injection
 from .config import SimConfig, SimUnit
 from .faults import FaultSpec
 from .firmware import CompassFirmware
+from .twin import SerialTwin
 from .io_module import FUNCTIONS as IO_FUNCTIONS
 from .io_module import IoModuleSim
 from .kinematics import mount_matrix, orientation
 from .links import DeviceNames, SerialLink
 from .pty import PtyPort
 from .rtu_line import RtuWire
+from .sensor import UnitSensor
 from .unit import UnitModel, make_unit
 from .vn100 import VN100Sim
 
@@ -76,8 +78,8 @@ class _Slot:
 
     number: int
     unit: UnitModel
-    #: None until the slot's firmware is made for its unit.
-    firmware: CompassFirmware | None
+    #: None until the slot's firmware is made for its unit: the shipped firmware, or a plugin's twin.
+    firmware: CompassFirmware | SerialTwin | None
     link: SerialLink | None = None
     address: int = 0
     mount: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -111,29 +113,45 @@ def _free_udp_port() -> int:
         return s.getsockname()[1]
 
 
-#: The twins this simulator hosts, by plugin kind (docs/plugins.md).
-HOSTED_TWINS = {"compass": CompassFirmware, "reference": VN100Sim}
+def _hosted(kind: str, cls, transport: str) -> str:
+    """Why this simulator cannot host ``cls`` as a ``kind``'s twin on ``transport`` ("" when it can): a compass's
+    the shipped firmware or a SerialTwin on a serial link, a reference's the shipped VN-100 (docs/plugins.md)."""
+    if kind == "reference":
+        return "" if cls is VN100Sim else f"(for a reference: {VN100Sim.__module__}:{VN100Sim.__qualname__})"
+    if cls is CompassFirmware:
+        return ""
+    if not (isinstance(cls, type) and issubclass(cls, SerialTwin)):
+        return (f"(for a compass: {CompassFirmware.__module__}:{CompassFirmware.__qualname__}, or a subclass of "
+                f"{SerialTwin.__module__}:SerialTwin)")
+    return "" if transport == "serial" else "on CAN (a factory's twin is hosted on a serial link only)"
 
 
-def check_twins(fixture: FixtureConfig) -> None:
-    """Each device plugin the station names must bring a twin this simulator hosts for its kind: for now the
-    shipped firmware and VN-100 (docs/plugins.md), so a factory's plugin is refused by name rather than
-    simulated as ours. Checked before a simulator process is started, and again in it."""
-    named = [("reference", fixture.reference.family)] + [("compass", sl.compass.protocol) for sl in fixture.all_slots]
-    for kind, name in dict.fromkeys(named):
+def check_twins(fixture: FixtureConfig) -> dict[int, type]:
+    """Each device plugin the station names must bring a twin this simulator hosts for its kind (_hosted), so a
+    plugin it cannot stand in for is refused by name rather than simulated as ours. Checked before a simulator
+    process is started, and again in it. Returns each slot's compass twin, by slot number."""
+    ref = fixture.reference.family
+    named = [("reference", ref, "serial", 0)] + [("compass", sl.compass.protocol, sl.compass.transport, sl.number)
+                                                 for sl in fixture.all_slots]
+    out = {}
+    for kind, name, transport, number in named:
         plugin = plugins.find(kind, name)
-        if plugins.twin(plugin, kind, name) is not HOSTED_TWINS[kind]:
-            hosted = HOSTED_TWINS[kind]
+        cls = plugins.twin(plugin, kind, name)
+        why = _hosted(kind, cls, transport)
+        if why:
             raise plugins.PluginError(f"{kind} plugin {name!r}: its simulated twin {plugin.twin} is not one this "
-                                      f"simulator can host yet (for a {kind}: {hosted.__module__}:"
-                                      f"{hosted.__qualname__})")
+                                      f"simulator can host yet {why}")
+        if kind == "compass":
+            out[number] = cls
+    return out
 
 
 class SimulatedFixture:
     """Start with :meth:`start` (returns the endpoints), stop with :meth:`stop`; also a context manager."""
 
     def __init__(self, fixture: FixtureConfig, sim: SimConfig = SimConfig()):
-        check_twins(fixture)
+        #: Each slot's compass twin (the shipped firmware's, or a plugin's SerialTwin), by slot number.
+        self._twins = check_twins(fixture)
         self.config = fixture
         self.sim = sim
         self.clock = SimClock(sim.time_scale)
@@ -198,18 +216,12 @@ class SimulatedFixture:
             c = orientation(*self.attitude(t))
             return c if matrix is None else c @ matrix
 
-        fw = CompassFirmware(
-            slot.unit,
-            unit_orientation,
-            self.sim.field_intensity_uT,
-            self.sim.field_inclination_deg,
-            rng,
-            self.clock.now(),
-            self.sim.compass_rate_hz,
-        )
+        now = self.clock.now()
+        sensor = UnitSensor(slot.unit, unit_orientation, self.sim.field_intensity_uT, self.sim.field_inclination_deg,
+                            rng, now, self.sim.compass_rate_hz)
         if slot.number == self.config.sync_slot:        # its SYNC OUT is wired to the reference's SYNC IN
-            fw.sync_listeners.append(self.reference.on_sync)
-        return fw
+            sensor.sync_listeners.append(self.reference.on_sync)
+        return self._twins[slot.number](sensor, now)
 
     @property
     def unit(self):
@@ -311,12 +323,12 @@ class SimulatedFixture:
         def place():
             sl = self.slots[slot - 1]
             old = sl.firmware
-            self._flash[sl.unit.serial] = (old.nv, old.nv_source)
+            self._flash[sl.unit.serial] = old.flash()
             sl.unit = make_unit(kind or self.sim.unit_kind, unit_seed, serial)
             sl.firmware = self._firmware(sl, np.random.default_rng([self.sim.seed, 1, unit_seed]))
             sl.firmware.table_field_uT = old.table_field_uT      # the fixture's, not the unit's
             if sl.unit.serial in self._flash:
-                sl.firmware.restore_flash(*self._flash[sl.unit.serial], self.clock.now())
+                sl.firmware.restore_flash(self._flash[sl.unit.serial], self.clock.now())
             sl.present = True
         self.call(place)
 
@@ -341,7 +353,8 @@ class SimulatedFixture:
             fw.table_field_uT = np.zeros(3)           # demagnetised
             fw.reset_on_write = fw.bad_crc = fw.readback_mismatch = fw.power_loss_on_commit = False
             fw.commit_s = 0.05
-            fw.lose_replies.clear()
+            if isinstance(fw, CompassFirmware):
+                fw.lose_replies.clear()
 
     def inject(self, fault: FaultSpec) -> None:
         """Apply a fault now (thread-safe)."""
@@ -572,6 +585,9 @@ class SimulatedFixture:
         data = sl.link.pty.read()
         if not sl.present:
             return
+        if isinstance(sl.firmware, SerialTwin):
+            self._tick_twin(sl, now, data, stream)
+            return
         for reply in sl.firmware.due(now):      # a commit whose flash write is done, on the transport asked on
             self._reply(sl, reply)
         running = self.clock.running()
@@ -595,6 +611,14 @@ class SimulatedFixture:
             if got is not None:
                 sl.reply_via = "can"
                 self._reply(sl, sl.firmware.handle(got[0], got[1], now))
+
+    def _tick_twin(self, sl: _Slot, now: float, data: bytes, stream: bool) -> None:
+        """A plugin's twin: the host's bytes handed over, its own sent back; its stream in the streams' blocks."""
+        out = list(sl.firmware.receive(data, now)) if data else []
+        if data or stream:
+            out += sl.firmware.tick(now)
+        if out:
+            self._outbox.append((sl.link.send_many, (out,)))
 
     def _stream_slot(self, sl: _Slot, now: float) -> None:
         """The unit's samples up to ``now``, streamed if it streams."""

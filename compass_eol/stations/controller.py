@@ -361,6 +361,8 @@ class Station:
                 await s.call("stopping the compass stream", cyc.compass.stop_stream)
             except Exception:
                 pass                    # a unit that is gone or not streaming
+            if cyc.written and "written_crc32" not in rec.params:
+                keeper.written(cyc.written[-1])         # written, then its commit was cut or lost
             await self._record_held(cyc, settle)
 
     @staticmethod

@@ -80,6 +80,9 @@ class Cycle:
     recorders: list[StreamRecorder] = dataclasses.field(default_factory=list)
     #: The write-back job while it runs: the controller waits for it (bounded) after the safe state.
     inflight: Job | None = None
+    #: The identity of the block the driver wrote, once its write_params returned (its CRC32, or the unit's
+    #: version: docs/plugins.md), appended by the write-back's thread.
+    written: list[int] = dataclasses.field(default_factory=list)
     #: The calibration poses' streams (the slot's view of them on a multi-slot fixture).
     cal: StreamRecorder | SlotLog | None = None
     #: The fit's result: the aligned data's delay and drift, the parameters and every method's fit.
@@ -165,13 +168,10 @@ async def fixture_check(s: FixtureSession, cycles: list[Cycle]) -> None:
 
 def _held_block(compass) -> dict:
     """The block the unit holds before anything is written: the report's "before" beside "written"."""
-    from compass_eol.fixture.protocol import eol_commands
     info = compass.param_info()
     out = {"source": info.source, "crc32": f"{info.crc32:#010x}"}
     try:
-        blk = eol_commands.ParamBlock.decode(compass.read_param_bytes())
-    except ValueError as e:
-        return {**out, "error": f"the block does not decode: {e}"}
+        blk = compass.read_params()     # the driver's contract (docs/plugins.md), whatever the unit's wire format
     except ProtocolError as e:          # a unit whose block reads back wrong is still calibrated (overwritten)
         return {**out, "error": str(e)}
     return {**out, "a": [m.tolist() for m in blk.a], "b": [m.tolist() for m in blk.b], "c": blk.c.tolist()}
@@ -285,8 +285,9 @@ async def fit_phase(c: Cycle) -> None:
                          "fit_iteration_cap": float(d["iteration_cap"]), "fit_iterations": float(d["iterations"])})
 
 
-def _write_and_commit(compass, block) -> int:
+def _write_and_commit(compass, block, written: list[int]) -> int:
     crc = compass.write_params(block)
+    written.append(crc)                 # known now, whatever becomes of the commit
     compass.commit(crc)
     return crc
 
@@ -294,16 +295,15 @@ def _write_and_commit(compass, block) -> int:
 async def write_back(c: Cycle) -> None:
     """Write, read back, commit: one job, which the controller lets finish (bounded) if the run is cut."""
     p = c.params
-    from compass_eol.fixture.protocol import eol_commands
     block = to_block(p)
     c.keeper.writing({"method": p.method, "n_parameters": p.n_parameters, "committed": False,
-                      "spectral_radius": p.diagnostics.get("spectral_radius"),
-                      "written_crc32": f"{eol_commands.crc32(block.encode()):#010x}"})
-    c.inflight = Job("parameter write-back", _write_and_commit, c.compass, block)
+                      "spectral_radius": p.diagnostics.get("spectral_radius")})
+    c.inflight = Job("parameter write-back", _write_and_commit, c.compass, block, c.written)
     c.ctx.progress.say("write-back", Step("step.write_back", f"writing {p.n_parameters} parameters, reading back, "
                                           "committing", n=p.n_parameters))
     crc = await c.inflight.wait(WRITE_BACK_TIMEOUT_S)
     c.inflight = None
+    c.keeper.written(crc)
     c.keeper.committed(crc)
 
 

@@ -80,6 +80,11 @@ class RecordKeeper:
         """The parameter block about to be written (not committed until ``committed``)."""
         self.rec.params = params
 
+    def written(self, identity: int) -> None:
+        """The block was written and read back; ``identity`` is what the driver named it (its CRC32, or the
+        unit's version)."""
+        self.rec.params["written_crc32"] = f"{identity:#010x}"
+
     def committed(self, crc32: int) -> None:
         """The unit committed the block written, with this CRC (in the write-back, or its in-flight job
         finished in the settle step)."""

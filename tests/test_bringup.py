@@ -261,7 +261,83 @@ def test_a_store_that_is_not_one_or_is_damaged_is_said_in_words_not_sqlites(tmp_
         (tmp_path / name).write_bytes(content)
         check, = doctor._stores(SimpleNamespace(store_path=tmp_path / name, line_store=""))
         said[name] = (check.ok, check.detail)
-    assert said["other.sqlite"] == (False, f"{tmp_path}/other.sqlite: cannot open the results store: not an SQLite "
+    assert said["other.sqlite"] == (False, f"{tmp_path}/other.sqlite: cannot read the results store: not an SQLite "
                                            "database (another file at this path?)"), said
     assert not said["cut.sqlite"][0] and "the file is damaged (cut short or overwritten)" in said["cut.sqlite"][1]
     assert not any("malformed" in d or "file is not a database" in d for _, d in said.values())
+    # another program's database at the store's path is said, and left as it was (never given the schema)
+    foreign = tmp_path / "foreign.sqlite"
+    with sqlite3.connect(foreign) as db:
+        db.execute("CREATE TABLE inventory (part TEXT)")
+    check, = doctor._stores(SimpleNamespace(store_path=foreign, line_store=""))
+    assert not check.ok and "not a compass-eol results store" in check.detail, check
+    with sqlite3.connect(foreign) as db:
+        assert db.execute("SELECT name FROM sqlite_master").fetchall() == [("inventory",)]
+
+
+def test_a_line_database_that_cannot_be_reached_is_said_in_words_and_never_with_its_password(tmp_path):
+    """Refused, a name that does not resolve, something other than PostgreSQL on the port: each in words, none in
+    libpq's, no byte it echoed, no password."""
+    import socket
+    import threading
+    from types import SimpleNamespace
+
+    from compass_eol.operations import doctor
+    server = socket.create_server(("127.0.0.1", 0))
+
+    def babble():
+        conn, _ = server.accept()
+        conn.recv(64)
+        conn.sendall(b"\xff\xfeHELLO")
+        conn.close()
+    threading.Thread(target=babble, daemon=True).start()
+    said = {}
+    for name, url in (("refused", "postgresql://eol:S3cretPW@127.0.0.1:1/line"),
+                      ("unknown", "postgresql://eol:S3cretPW@nohost.invalid/line"),
+                      ("other", f"postgresql://eol:S3cretPW@127.0.0.1:{server.getsockname()[1]}/line")):
+        store, line = doctor._stores(SimpleNamespace(store_path=tmp_path / "none.sqlite", line_store=url))
+        said[name] = line.detail
+    server.close()
+    assert said["refused"].endswith("cannot connect: connection refused (is PostgreSQL running there, on that port?)")
+    assert said["unknown"].endswith("its host name does not resolve (a typo, or no DNS on this PC?)"), said
+    assert said["other"].endswith("what answers on that port is not PostgreSQL"), said
+    assert not any("S3cretPW" in d or "Errno" in d or "\ufffd" in d or "Connection refused" in d
+                   for d in said.values()), said
+
+
+def test_a_line_where_nothing_answers_costs_one_timeout_not_one_a_device(tmp_path):
+    """A gateway that takes the connection and never answers: the first device waits its whole timeout, the others
+    on that line are asked briefly (a device that answers does so in milliseconds) and say so."""
+    import asyncio
+    import dataclasses
+    import socket
+    import threading
+
+    from compass_eol.operations import doctor
+    from compass_eol.stations.config import load_station
+    server = socket.create_server(("127.0.0.1", 0))
+    held, stop = [], threading.Event()
+
+    def hold():
+        server.settimeout(0.1)
+        while not stop.is_set():
+            try:
+                held.append(server.accept()[0])
+            except TimeoutError:
+                pass
+    worker = threading.Thread(target=hold, daemon=True)
+    worker.start()
+    try:
+        st = load_station(_real_station(tmp_path))
+        line = dataclasses.replace(st.fixture.lines["turntable"], port=server.getsockname()[1], timeout_s=2.0)
+        fixture = dataclasses.replace(st.fixture, lines={**st.fixture.lines, "turntable": line})
+        checks = asyncio.run(doctor._line(fixture, "turntable", st.safety.estop_alarms))
+    finally:
+        stop.set()
+        worker.join()
+        for c in held:
+            c.close()
+        server.close()
+    assert checks[1].detail == "no reply within 2 s reading output_status at 0x007e", checks
+    assert len(checks) == 5 and all(c.detail.endswith("(asked briefly: nothing on line turntable answered in 2 s)")
+                                    and "within 0.2 s" in c.detail for c in checks[2:]), checks

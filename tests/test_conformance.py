@@ -30,26 +30,58 @@ def test_the_shipped_plugin_conforms_on_its_twin_and_is_left_holding_its_own_blo
     assert p.stderr.strip().endswith("compass-eol conformance: compass-eol: conforms (17 checks passed)"), p.stderr
 
 
-@pytest.mark.parametrize("fault, failed, said", [
-    ("bad_crc:compass", "parameter block", "the unit reports 0x"),
-    ("drop:compass:1.0", "identity", "no reply to identity within 0.5 s (3 attempts)"),
+@pytest.mark.parametrize("fault, failed, said, status", [
+    ("bad_crc:compass", "parameter block", "the unit reports 0x", 1),
+    ("drop:compass:1.0", "identity", "no reply to identity within 0.5 s (3 attempts)", 3),     # mute: not a verdict
 ])
-def test_a_twin_given_a_fault_that_breaks_the_contract_does_not_conform(fault, failed, said):
+def test_a_twin_given_a_fault_that_breaks_the_contract_does_not_conform(fault, failed, said, status):
     p = cli("conformance", "--compass", "compass-eol", "--sim", "--time-scale", "3", "--fault", fault)
-    assert p.returncode == 1, p.stdout + p.stderr
+    assert p.returncode == status, p.stdout + p.stderr
     lines = p.stdout.splitlines()
     bad = [ln for ln in lines if ln.startswith("FAIL ")]
     assert len(bad) == 1 and bad[0].startswith(f"FAIL {failed}: ") and said in bad[0], p.stdout
     assert lines[-1].startswith("SKIP the rest: not asked: "), p.stdout
-    assert "1 of " in p.stderr.splitlines()[-1] and "checks failed" in p.stderr, p.stderr
+    verdict = p.stderr.splitlines()[-1]
+    assert ("1 of " in verdict and "checks failed" in verdict) if status == 1 else verdict.endswith(
+        "the unit did not answer: nothing was checked"), p.stderr
 
 
 def test_a_real_unit_cannot_be_given_a_fault_and_a_plugin_not_installed_is_named(tmp_path):
     p = cli("conformance", "--compass", "compass-eol", "--station", SIM, "--fault", "bad_crc:compass")
-    assert p.returncode == 2 and "--fault: a real unit cannot be given a fault; use --sim" in p.stderr, p.stderr
+    assert p.returncode == 2 and "--fault: a real unit cannot be given a fault or another clock; use --sim" in p.stderr
     p = cli("conformance", "--compass", "acme-x9", "--sim")
     assert p.returncode == 2 and "acme-x9" in p.stderr and len(p.stderr.strip().splitlines()) == 1, p.stderr
     absent = edited(tmp_path, SIM, "real.toml", **{'[compass.serial]\nport = "sim"':
                                                    f'[compass.serial]\nport = "{tmp_path}/ttyUSB9"'})
     p = cli("conformance", "--compass", "compass-eol", "--station", absent)
     assert p.returncode == 3 and "ttyUSB9" in p.stderr and "Traceback" not in p.stderr, p.stderr
+
+
+def test_a_stop_request_ends_the_kit_between_checks_with_the_units_block_put_back():
+    """SIGTERM (as SIGINT) mid-kit: no further check is asked, the trial block is not left in the unit, exit 4."""
+    import signal
+    import subprocess
+
+    from .helpers import CMD
+    p = subprocess.Popen(CMD + ["conformance", "--compass", "compass-eol", "--sim", "--time-scale", "3"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    lines = []
+    for line in p.stdout:
+        lines.append(line.rstrip())
+        if line.startswith("PASS write, read back, commit"):
+            p.send_signal(signal.SIGTERM)
+    err = p.stderr.read()
+    assert p.wait(60) == 4, "\n".join(lines) + err
+    assert lines[-2] == "SKIP the rest: not asked: SIGTERM received", lines
+    assert lines[-1].startswith("PASS its own block put back: restored from its factory"), lines
+    assert "stopped (SIGTERM received)" in err and "Traceback" not in err, err
+
+
+def test_flags_a_kit_cannot_honour_are_refused_in_one_line():
+    for args, said in ((["--sim", "--time-scale", "0"], "--time-scale 0 is outside (0, 100]"),
+                       (["--sim", "--time-scale", "nan"], "--time-scale nan is outside"),
+                       (["--sim", "--slot", "2"], "--slot: with --sim"),
+                       (["--station", SIM], "a simulated station (its compass port is 'sim'): use --sim"),
+                       (["--station", SIM, "--time-scale", "2"], "--time-scale: a real unit cannot be given")):
+        p = cli("conformance", "--compass", "compass-eol", *args)
+        assert p.returncode == 2 and said in p.stderr and len(p.stderr.strip().splitlines()) == 1, (args, p.stderr)

@@ -57,6 +57,9 @@ STATIC = CompassPlugin(SHIPPED.open, "ACME S1: holds the static model only", tra
 SHORT = CompassPlugin(SHIPPED.open, "ACME D1: a dynamic model of orders 1, 1", transports=("serial",),
                       twin=SHIPPED.twin, holds=UnitHolds(ModelKind.DYNAMIC, max_p=1, max_q=1))
 BAD_HOLDS = CompassPlugin(SHIPPED.open, "holds said as text", transports=("serial",), holds="static")
+HUGE_ORDER = CompassPlugin(SHIPPED.open, "an order too high", transports=("serial",),
+                           holds=UnitHolds(max_q=10 ** 100))
+TEXT_SIZE = CompassPlugin(SHIPPED.open, "a size as text", transports=("serial",), holds=UnitHolds(block_bytes="big"))
 """
 
 
@@ -163,8 +166,9 @@ def test_a_unit_that_holds_only_the_static_model_is_fitted_it_and_the_record_say
     """A dynamic recipe on a unit whose plugin says it holds only the static model: the multi-position fit, written
     as the block of orders 0, 0 the unit then holds; a dynamic model of higher orders than a unit holds is refused
     before anything moves, naming the recipe key, the plugin and what it holds."""
-    distribution(site, "acme-compass", ACME_COMPASS, {"compass_eol.compass": {"acme-s1": "STATIC", "acme-d1": "SHORT",
-                                                                               "acme-bad": "BAD_HOLDS"}})
+    distribution(site, "acme-compass", ACME_COMPASS, {"compass_eol.compass": {
+        "acme-s1": "STATIC", "acme-d1": "SHORT", "acme-bad": "BAD_HOLDS", "acme-huge": "HUGE_ORDER",
+        "acme-size": "TEXT_SIZE"}})
     r = cli("run", "--station", _station(tmp_path, "acme-s1"), "--recipe", "quick", "--time-scale", 40,
             "--data-dir", tmp_path / "data")
     assert r.returncode in (0, 1), r.stdout + r.stderr
@@ -176,8 +180,14 @@ def test_a_unit_that_holds_only_the_static_model_is_fitted_it_and_the_record_say
     r = cli("run", "--station", _station(tmp_path, "acme-d1"), "--recipe", "quick", "--data-dir", tmp_path / "d1")
     assert r.returncode == 2 and "calibration.p = 2, q = 1: the units of compass plugin 'acme-d1'" in r.stderr
     assert "up to p = 1, q = 1" in r.stderr and not (tmp_path / "d1").exists(), r.stderr
-    with pytest.raises(plugins.PluginError, match="its holds must be a UnitHolds"):
+    with pytest.raises(plugins.PluginError, match="its holds must be a compass_eol.fixture.plugins.UnitHolds, not a "
+                                                  "str"):
         plugins.find("compass", "acme-bad")
+    with pytest.raises(plugins.PluginError, match=r"its holds.max_q must be a whole number from 0 to 16, not '1000"):
+        plugins.find("compass", "acme-huge")
+    with pytest.raises(plugins.PluginError, match=r"its holds.block_bytes must be a whole number from 0 to 1048576, "
+                                                  r"not 'big'"):
+        plugins.find("compass", "acme-size")
 
 
 def test_a_drive_profiles_plugin_adds_its_folder_and_a_name_twice_must_be_a_path(site):

@@ -113,3 +113,13 @@ def test_a_stale_endpoints_file_is_named_as_such_before_anything_is_opened(tmp_p
         assert "stale endpoints file" in err and f"process {gone.pid}" in err, err
     assert not (tmp_path / "d").exists()
     assert load_endpoints(ep)["pid"] > 0                  # the running simulator's file is taken as it is
+    killed = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    killed.kill()                                     # -9, and not yet collected by its parent: a zombie
+    for _ in range(1000):                             # the kernel makes it one at once; 10 s at the most
+        if open(f"/proc/{killed.pid}/stat").read().rsplit(")", 1)[1].split()[0] == "Z":
+            break
+        time.sleep(0.01)
+    stale.write_text(json.dumps({**json.loads(ep.read_text()), "pid": killed.pid}))
+    assert entry.main(["doctor", "--station", "sim", "--endpoints", str(stale)]) == 2
+    assert "stale endpoints file" in command_err(capsys)
+    killed.wait()

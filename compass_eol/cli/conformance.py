@@ -12,7 +12,7 @@ import dataclasses
 import json
 import sys
 
-from .common import EXIT_FAIL, EXIT_OK, UsageError, log_args, named, time_scale
+from .common import EXIT_ABORTED, EXIT_DEVICE, EXIT_FAIL, EXIT_OK, UsageError, log_args, named, time_scale
 
 
 class _TwinHooks:
@@ -51,7 +51,7 @@ def _sim_unit(args):
     compass = dataclasses.replace(st.fixture.compass, protocol=args.compass)
     fixture = dataclasses.replace(st.fixture, compass=compass, slots=())
     check_twins(fixture)
-    sim_cfg = dataclasses.replace(st.sim, time_scale=args.time_scale or 1.0,
+    sim_cfg = dataclasses.replace(st.sim, time_scale=1.0 if args.time_scale is None else args.time_scale,
                                   faults=tuple(parse_fault(f) for f in args.fault or ()))
     with SimulatedFixture(fixture, sim_cfg) as sim:
         yield with_endpoints(fixture, sim.endpoints).compass, st.compass_rates_hz, sim_cfg.time_scale, _TwinHooks(sim)
@@ -61,10 +61,26 @@ def _sim_unit(args):
 def _bench_unit(args):
     from compass_eol.stations.config import load_station
     st = load_station(args.station)
-    if args.fault:
-        raise UsageError("--fault: a real unit cannot be given a fault; use --sim")
+    if args.fault or args.time_scale is not None:
+        raise UsageError(f"{'--fault' if args.fault else '--time-scale'}: a real unit cannot be given a fault or "
+                         "another clock; use --sim")
     compass = dataclasses.replace(_compass(st, args.slot), protocol=args.compass)
+    port = compass.serial.port if compass.serial is not None else ""
+    if st.sim is not None and port in ("sim", "0"):
+        raise UsageError(f"{args.station}: a simulated station (its compass port is {port!r}): use --sim for the "
+                         "plugin's twin, or a config with the unit's real port")
     yield compass, st.compass_rates_hz, 1.0, None
+
+
+def _check_flags(args) -> None:
+    if args.sim and args.slot is not None:
+        raise UsageError("--slot: with --sim the kit runs on the one-unit simulated fixture; --slot is for --station")
+    if args.time_scale is not None:
+        from compass_eol.stations.compose import check_time_scale
+        try:
+            check_time_scale(args.time_scale)
+        except ValueError as e:
+            raise UsageError(f"--time-scale {e}") from None
 
 
 def cmd_conformance(args) -> int:
@@ -72,26 +88,43 @@ def cmd_conformance(args) -> int:
     from compass_eol.fixture.compass.can import CanBuses
     from compass_eol.operations import conformance
 
+    _check_flags(args)
     plugins.find("compass", args.compass)          # not installed, or broken: one line, exit 2
     unit = _sim_unit(args) if args.sim else _bench_unit(args)
+    stop = args.stop
     with unit as (compass, rates, scale, twin):
         driver = plugins.open_compass(compass, "compass", CanBuses())
         driver.open()
         try:
             say = (lambda c: None) if args.json else (lambda c: print(c.line(), flush=True))
-            bench = conformance.Bench(driver, rates, scale, twin, plugins.find("compass", args.compass).holds)
+            bench = conformance.Bench(driver, rates, scale, twin, plugins.find("compass", args.compass).holds,
+                                      stopped=lambda: stop.reason if stop is not None else "")
             checks = conformance.run(bench, say)
         finally:
             driver.close()
     if args.json:
         print(json.dumps([{"check": c.name, "outcome": c.outcome.value, "detail": c.detail} for c in checks],
                          indent=1))
-    failed = [c for c in checks if c.outcome is conformance.Outcome.FAIL]
-    skipped = sum(c.outcome is conformance.Outcome.SKIP for c in checks)
-    print(f"compass-eol conformance: {args.compass}: "
-          + (f"{len(failed)} of {len(checks)} checks failed" if failed else f"conforms ({len(checks) - skipped} "
-             f"checks passed" + (f", {skipped} not asked" if skipped else "") + ")"), file=sys.stderr)
-    return EXIT_FAIL if failed else EXIT_OK
+    return _verdict(args.compass, checks, bench, stop)
+
+
+def _verdict(name: str, checks, bench, stop) -> int:
+    """The verdict line on stderr and the exit status: 4 stopped, 3 a unit that did not answer, 1 a check failed."""
+    from compass_eol.operations.conformance import Outcome
+    failed = [c for c in checks if c.outcome is Outcome.FAIL]
+    skipped = sum(c.outcome is Outcome.SKIP for c in checks)
+    if stop is not None and stop.requested:
+        said, status = f"stopped ({stop.reason}) after {len(checks) - skipped} check(s); its own block put back" + (
+            "" if checks[-1].outcome is Outcome.PASS else ": FAILED, see above"), EXIT_ABORTED
+    elif bench.unreachable:
+        said, status = "the unit did not answer: nothing was checked", EXIT_DEVICE
+    elif failed:
+        said, status = f"{len(failed)} of {len(checks)} checks failed", EXIT_FAIL
+    else:
+        said = f"conforms ({len(checks) - skipped} checks passed" + (f", {skipped} not asked" if skipped else "") + ")"
+        status = EXIT_OK
+    print(f"compass-eol conformance: {name}: {said}", file=sys.stderr)
+    return status
 
 
 def add_parser(sub) -> None:
@@ -109,4 +142,4 @@ def add_parser(sub) -> None:
                    "kind[:target][:value][@time] (docs/protocols.md); repeatable")
     p.add_argument("--json", action="store_true", help="the checks as JSON on stdout")
     log_args(p)
-    p.set_defaults(func=cmd_conformance)
+    p.set_defaults(func=cmd_conformance, takes_stop=True)

@@ -23,13 +23,16 @@ from dataclasses import dataclass
 from functools import partial
 from typing import Protocol
 
-from compass_eol.fixture.errors import FixtureError
+from compass_eol.fixture.errors import DeviceNotAvailableError, DeviceTimeoutError, FixtureError
 
 #: Fixture seconds each rate is streamed for.
 STREAM_S = 2.0
 #: A rate measured within this share of the one asked for keeps the contract (the host's clock, not the unit's,
 #: measures it: a busy host's reader stamps a block late by some milliseconds).
 RATE_TOLERANCE = 0.10
+#: Wall seconds each rate is timed over at the least: at a fast simulated clock 2 s of fixture time are a tenth
+#: of a second, and a busy host's reader stamps a block late by tens of milliseconds.
+MIN_WINDOW_S = 1.5
 #: Wall seconds a stopped stream must stay silent, after what was on its way has come.
 SILENCE_S = 0.3
 #: Fixture seconds the kit waits for a unit to finish a COMMIT whose reply was lost.
@@ -76,6 +79,10 @@ class Bench:
     twin: TwinHooks | None = None
     #: What the plugin says its unit can hold (fixture.plugins.UnitHolds), checked against the block it reports.
     holds: object = None
+    #: Why the kit was asked to stop ("" while it is not): asked between checks.
+    stopped: Callable[[], str] = lambda: ""
+    #: The unit did not answer at all (set by the identity check).
+    unreachable: bool = False
 
 
 def _check(name: str, fn: Callable[[], str]) -> Check:
@@ -91,7 +98,11 @@ class Broken(Exception):
 
 
 def identity(bench: Bench) -> str:
-    ident = bench.driver.identify()
+    try:
+        ident = bench.driver.identify()
+    except (DeviceTimeoutError, DeviceNotAvailableError):
+        bench.unreachable = True        # no answer at all: the unit, its port or its wiring, not its plugin
+        raise
     empty = [f for f in ("serial", "model", "firmware") if not str(getattr(ident, f, "")).strip()]
     if empty:
         raise Broken(f"the unit reports no {' and no '.join(empty)}")
@@ -108,7 +119,7 @@ def stream(bench: Bench, rate_hz: int) -> str:
         if not len(first):
             raise Broken(f"no sample within {1.0 + 2.0 / bench.time_scale:.1f} s of STREAM START at {rate_hz} Hz")
         t0, c0 = drv.last_arrival, int(first.counter[-1])
-        end, c1, t1 = time.monotonic() + STREAM_S / bench.time_scale, c0, t0
+        end, c1, t1 = time.monotonic() + max(STREAM_S / bench.time_scale, MIN_WINDOW_S), c0, t0
         while time.monotonic() < end:
             got = drv.read_samples(0.05)
             if len(got):
@@ -174,9 +185,32 @@ def write_commit(bench: Bench, block) -> str:
     return _committed(bench, crc, "written, read back byte for byte, committed")
 
 
+#: Tries of putting the unit's own block back (a lossy link must not leave it holding a trial block).
+PUT_BACK_TRIES = 3
+
+
 def put_back(bench: Bench, held, original) -> str:
-    """The unit's own block again: restored from its factory copy if it held that (so it says "factory" again),
-    else written and committed."""
+    """The unit's own block again, tried up to PUT_BACK_TRIES times; if it cannot be, what the unit then holds."""
+    for attempt in range(1, PUT_BACK_TRIES + 1):
+        try:
+            return _put_back_once(bench, held, original)
+        except (FixtureError, Broken) as e:
+            if attempt == PUT_BACK_TRIES:
+                raise Broken(f"{e}; the unit now holds {_holding(bench)}, not its own block "
+                             f"({original.source}, {_ident(bench, original.crc32)})") from None
+    raise AssertionError("unreachable")
+
+
+def _holding(bench: Bench) -> str:
+    try:
+        info = bench.driver.param_info()
+    except FixtureError:
+        return "a block it did not say (it did not answer)"
+    return f"{info.source} {_ident(bench, info.crc32)}"
+
+
+def _put_back_once(bench: Bench, held, original) -> str:
+    """Restored from its factory copy if it held that (so it says "factory" again), else written and committed."""
     if original.source != "factory":
         return write_commit(bench, held)
     bench.driver.factory_restore()
@@ -265,40 +299,59 @@ def _twin_checks(bench: Bench, held) -> list[tuple[str, Callable[[], str]]]:
     return out
 
 
+class _Stopped(Exception):
+    """A stop request (SIGINT, SIGTERM, SIGHUP) came: no further check is asked, the unit's block is put back."""
+
+
 def run(bench: Bench, say: Callable[[Check], None] = lambda c: None) -> list[Check]:
-    """Every check in the order a station asks, each said as it is done; the unit's own block put back last."""
+    """Every check in the order a station asks, each said as it is done; the unit's own block put back last,
+    also when a stop request ends the kit early (asked between checks, never in the middle of one)."""
     out: list[Check] = []
 
-    def do(name: str, fn: Callable[[], str]) -> Check:
+    def do(name: str, fn: Callable[[], str], stoppable: bool = True) -> Check:
+        if stoppable and bench.stopped():
+            raise _Stopped(bench.stopped())
         c = _check(name, fn)
         out.append(c)
         say(c)
         return c
-    if do("identity", lambda: identity(bench)).outcome is Outcome.FAIL:
-        return _skipped(out, say, "the unit did not say who it is")
+    try:
+        held = _before_writing(bench, do)
+    except _Stopped as e:
+        return _skipped(out, say, str(e))
+    if held is None:
+        why = ("the unit did not answer (its port, power or wiring?)" if bench.unreachable
+               else "the unit did not say who it is" if out[-1].name == "identity"
+               else "its parameter block could not be read")
+        return _skipped(out, say, why)
+    original = bench.driver.param_info()
+    try:
+        do("write, read back, commit", lambda: write_commit(bench, trial_block(held, 1)))
+        for name, fn in _twin_checks(bench, held):
+            why = _not_asked(bench, name)
+            if why:
+                out.append(Check(name, Outcome.SKIP, why))
+                say(out[-1])
+            else:
+                do(name, fn)
+    except _Stopped as e:
+        _skipped(out, say, str(e))
+    finally:
+        do("its own block put back", lambda: put_back(bench, held, original), stoppable=False)
+    return out
+
+
+def _before_writing(bench: Bench, do):
+    """Identity, the streams and the block read: the unit's own block, or None if it could not be had."""
+    ident = do("identity", lambda: identity(bench))
+    if ident.outcome is Outcome.FAIL:
+        return None
     for rate in bench.rates_hz:
         do(f"stream at {rate} Hz", lambda rate=rate: stream(bench, rate))
     do("stream stop", lambda: silence(bench))
-    held = []
-    if do("parameter block", lambda: block_read(bench)).outcome is Outcome.PASS:
-        held.append(bench.driver.read_params())
-    if not held:
-        return _skipped(out, say, "its parameter block could not be read")
-    original = bench.driver.param_info()
-    try:
-        do("write, read back, commit", lambda: write_commit(bench, trial_block(held[0], 1)))
-        twin = _twin_checks(bench, held[0])
-        for name, fn in twin:
-            why = _not_asked(bench, name)
-            if why:
-                c = Check(name, Outcome.SKIP, why)
-                out.append(c)
-                say(c)
-            else:
-                do(name, fn)
-    finally:
-        do("its own block put back", lambda: put_back(bench, held[0], original))
-    return out
+    if do("parameter block", lambda: block_read(bench)).outcome is not Outcome.PASS:
+        return None
+    return bench.driver.read_params()
 
 
 def _not_asked(bench: Bench, check: str) -> str:

@@ -65,7 +65,10 @@ async def _line(cfg: FixtureConfig, name: str, estop_alarms) -> list[Check]:
     try:
         for ax in axes:
             out.append(await _drive(ax, estop_alarms))
-        out += await _inputs(cfg, name, line)
+            _hurry_if_silent(line, out[1:])
+        out += await _inputs(cfg, name, line, out[1:])
+        if line.wait_s is not None:
+            out = [_asked_briefly(c, line, name) for c in out]
         if line.closed_by_peer:
             out[0] = Check(opened.device, False, f"connects, but {line.where} closes the connection (not a Modbus "
                            "TCP server, or one that takes no more clients?)")
@@ -93,7 +96,26 @@ INPUT_STATES = {"guard": ("closed", "OPEN: no motion until it is closed"),
                 "start": ("pressed", "not pressed")}
 
 
-async def _inputs(cfg: FixtureConfig, line_name: str, line: ModbusLine) -> list[Check]:
+#: Wall seconds doctor waits for each further device on a line where nothing has answered a whole reply timeout
+#: (a gateway or line that is down): a device that answers does so in milliseconds, and each of them waiting the
+#: full timeout in turn made doctor's time their sum.
+SILENT_LINE_WAIT_S = 0.2
+
+
+def _hurry_if_silent(line: ModbusLine, said: list[Check]) -> None:
+    """Once a device on ``line`` timed out and none has answered, the rest are asked with SILENT_LINE_WAIT_S."""
+    if line.wait_s is None and said and not any(c.ok or "no reply" not in c.detail for c in said):
+        line.wait_s = min(SILENT_LINE_WAIT_S, line.cfg.timeout_s)
+
+
+def _asked_briefly(c: Check, line: ModbusLine, name: str) -> Check:
+    if c.ok or f"no reply within {line.wait_s:g} s" not in c.detail:
+        return c
+    return Check(c.device, False, f"{c.detail} (asked briefly: nothing on line {name} answered in "
+                 f"{line.cfg.timeout_s:g} s)")
+
+
+async def _inputs(cfg: FixtureConfig, line_name: str, line: ModbusLine, said: list[Check]) -> list[Check]:
     """The safety inputs on this line, each with its state. A guard open is said, not failed: doctor asks
     whether the devices answer, and the guard is the operator's to close (a run refuses to move meanwhile)."""
     reader = InputReader(cfg.inputs, {line_name: line})
@@ -104,6 +126,7 @@ async def _inputs(cfg: FixtureConfig, line_name: str, line: ModbusLine) -> list[
             state = await reader.read_one(ic)
         except FixtureError as e:
             out.append(Check(name, False, str(e).removeprefix(f"{name}: ")))
+            _hurry_if_silent(line, said + out)
             continue
         level = "high" if state == ic.active_high else "low"
         out.append(Check(name, True, f"answers: {INPUT_STATES[ic.name][not state]} (input {level}, active "
@@ -216,9 +239,12 @@ def _stores(st) -> list[Check]:
     path = st.store_path
     if not path.exists():
         out = [_store_to_be(path)]
+    elif path.is_file() and path.stat().st_size == 0:
+        out = [Check(f"results store {path}", os.access(path, os.W_OK), "an empty file: the first run makes the store "
+                     "in it" if os.access(path, os.W_OK) else "an empty file this user cannot write")]
     else:
         try:
-            s = open_store(path)
+            s = open_store(path, create=False)       # a file that is not a store is said, never given the schema
             s.close()
             out = [Check(f"results store {path}", True, "opens for writing")]
         except (StoreError, OSError, ValueError) as e:

@@ -149,7 +149,7 @@ SQLITE_REASONS = (
                   "and let the next run start a new store"),
     ("database is locked", "held by another process for longer than the busy timeout"),
     ("readonly", "read-only: this user cannot write to it"),
-    ("unable to open", "cannot be opened (its folder missing, or not readable by this user?)"),
+    ("unable to open", "cannot be opened (its folder missing or not readable by this user, or a read-only disk?)"),
     ("disk i/o error", "a disk read or write failed"),
     ("full", "the disk is full"),
 )
@@ -161,6 +161,27 @@ def sqlite_reason(e: BaseException) -> str:
         return e.strerror[:1].lower() + e.strerror[1:]
     text = str(e)
     return next((words for key, words in SQLITE_REASONS if key in text.lower()), text)
+
+
+#: libpq's and psycopg's own words for a line database that cannot be reached, and the station's.
+POSTGRES_REASONS = (
+    ("failed to resolve host", "its host name does not resolve (a typo, or no DNS on this PC?)"),
+    ("connection refused", "connection refused (is PostgreSQL running there, on that port?)"),
+    ("timeout expired", "no answer within the connect timeout (a firewall, or the server down?)"),
+    ("ssl negotiation", "what answers on that port is not PostgreSQL"),
+    ("no route to host", "no route to its host (the network, or the host down?)"),
+    ("password authentication failed", "its user name or password was refused"),
+    ("does not exist", None),           # "database x does not exist", "role y does not exist": already words
+)
+
+
+def postgres_reason(text: str) -> str:
+    """A line database's connection error in words, with none of libpq's own wording or bytes it echoed."""
+    low = text.lower()
+    for key, words in POSTGRES_REASONS:
+        if key in low:
+            return text if words is None else words
+    return "".join(ch if ch.isprintable() else "?" for ch in text)
 
 
 class StoreError(StoreUnusableError):
@@ -719,7 +740,8 @@ class PostgresStore(SqlStore):
             raise StoreError(f"{self.name}: cannot connect: {type(e).__name__} (malformed URL?)") from None
 
     def _msg(self, e: Exception) -> str:
-        return scrub(str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__, self.url)
+        text = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        return scrub(postgres_reason(text), self.url)
 
     def _guard(self):
         """A timer that shuts the connection's socket if a call outlives the statement timeout:

@@ -43,7 +43,16 @@ def _running(pid: int) -> bool:
         return False
     except OSError:                     # another user's process (EPERM): it exists
         return True
-    return True
+    return not _zombie(pid)
+
+
+def _zombie(pid: int) -> bool:
+    """A killed process its parent has not collected yet: it holds no port and answers nothing."""
+    try:
+        with open(f"/proc/{pid}/stat", encoding="ascii", errors="replace") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] in ("Z", "X")
+    except (OSError, IndexError):
+        return False                    # no /proc (not Linux), or the process just went: os.kill said
 
 
 def with_endpoints(cfg: FixtureConfig, ep: dict) -> FixtureConfig:

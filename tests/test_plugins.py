@@ -105,7 +105,8 @@ def test_a_broken_plugin_is_one_line_naming_it_and_its_package(site, tmp_path):
     r = cli("plugins")
     assert r.returncode == 2, r.stdout + r.stderr
     assert "REFUSED" in r.stdout and "acme-broken 0.1" in r.stdout and "acme_sdk is not installed" in r.stdout
-    assert "1 of 4 would be refused" in r.stderr
+    shipped = sum(len(plugins.entries(kind)) for kind in plugins.GROUPS)
+    assert f"1 of {shipped} would be refused" in r.stderr, r.stderr
 
 
 def test_an_entry_that_is_not_a_plugin_of_its_kind_is_refused(site):

@@ -29,9 +29,13 @@ def _say(m) -> None:
 
 
 def _accuracy(args):
-    from compass_eol.bench import methods
+    from compass_eol.bench import families, methods
     res = methods.accuracy(progress=_say)
-    return res.markdown, res.ok, "compass-eol bench accuracy"
+    lines, ok = families.compare(progress=_say)
+    tables = res.markdown.rsplit("\nVerdict: ", 1)[0]
+    ok &= res.ok
+    text = tables + "\n" + "\n".join(lines) + f"\n\nVerdict: {'all requirements met' if ok else 'REQUIREMENTS MISSED'}."
+    return text, ok, "compass-eol bench accuracy"
 
 
 def _fit(args):

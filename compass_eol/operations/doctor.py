@@ -171,12 +171,12 @@ def reference(cfg: FixtureConfig) -> tuple[Check, VectorNavReference | None]:
     try:
         ref.open()
         ident = ref.identify()
-        rate = ref.read_register(7)[0]
+        rate = ref.output_rate_hz()
     except FixtureError as e:
         ref.close()
         return Check(ref.name, False, str(e).removeprefix(f"{ref.name}: ")), None
     return Check(ref.name, True, f"{ident['model']} serial {ident['serial']} firmware {ident['firmware']}, "
-                 f"async output {rate} Hz"), ref
+                 f"output {rate:g} Hz"), ref
 
 
 def _asked_once(compass: CompassConfig) -> CompassConfig:

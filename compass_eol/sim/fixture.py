@@ -48,6 +48,7 @@ from .pty import PtyPort
 from .rtu_line import RtuWire
 from .sensor import UnitSensor
 from .unit import UnitModel, make_unit
+from .mti import MTiSim
 from .vn100 import VN100Sim
 
 if TYPE_CHECKING:
@@ -117,7 +118,8 @@ def _hosted(kind: str, cls, transport: str) -> str:
     """Why this simulator cannot host ``cls`` as a ``kind``'s twin on ``transport`` ("" when it can): a compass's
     the shipped firmware or a SerialTwin on a serial link, a reference's the shipped VN-100 (docs/plugins.md)."""
     if kind == "reference":
-        return "" if cls is VN100Sim else f"(for a reference: {VN100Sim.__module__}:{VN100Sim.__qualname__})"
+        return "" if cls in REFERENCE_TWINS else "(for a reference: " + " or ".join(
+            f"{c.__module__}:{c.__qualname__}" for c in REFERENCE_TWINS) + ")"
     if cls is CompassFirmware:
         return ""
     if not (isinstance(cls, type) and issubclass(cls, SerialTwin)):
@@ -126,10 +128,15 @@ def _hosted(kind: str, cls, transport: str) -> str:
     return "" if transport == "serial" else "on CAN (a factory's twin is hosted on a serial link only)"
 
 
+#: The reference twins this simulator hosts: the VN-100's and the MTi's.
+REFERENCE_TWINS = (VN100Sim, MTiSim)
+
+
 def check_twins(fixture: FixtureConfig) -> dict[int, type]:
     """Each device plugin the station names must bring a twin this simulator hosts for its kind (_hosted), so a
     plugin it cannot stand in for is refused by name rather than simulated as ours. Checked before a simulator
-    process is started, and again in it. Returns each slot's compass twin, by slot number."""
+    process is started, and again in it. Returns each slot's compass twin, by slot number, and the reference's
+    under 0."""
     ref = fixture.reference.family
     named = [("reference", ref, "serial", 0)] + [("compass", sl.compass.protocol, sl.compass.transport, sl.number)
                                                  for sl in fixture.all_slots]
@@ -141,8 +148,7 @@ def check_twins(fixture: FixtureConfig) -> dict[int, type]:
         if why:
             raise plugins.PluginError(f"{kind} plugin {name!r}: its simulated twin {plugin.twin} is not one this "
                                       f"simulator can host yet {why}")
-        if kind == "compass":
-            out[number] = cls
+        out[number] = cls
     return out
 
 
@@ -150,7 +156,8 @@ class SimulatedFixture:
     """Start with :meth:`start` (returns the endpoints), stop with :meth:`stop`; also a context manager."""
 
     def __init__(self, fixture: FixtureConfig, sim: SimConfig = SimConfig()):
-        #: Each slot's compass twin (the shipped firmware's, or a plugin's SerialTwin), by slot number.
+        #: Each slot's compass twin (the shipped firmware's, or a plugin's SerialTwin), by slot number; 0: the
+        #: reference's.
         self._twins = check_twins(fixture)
         self.config = fixture
         self.sim = sim
@@ -166,7 +173,7 @@ class SimulatedFixture:
         self.io_modules = _io_modules(fixture)
         now = self.clock.now()
         fld = (sim.field_intensity_uT, sim.field_inclination_deg)
-        self.reference = VN100Sim(self.attitude, *fld, np.random.default_rng([sim.seed, 2]), now,
+        self.reference = self._twins[0](self.attitude, *fld, np.random.default_rng([sim.seed, 2]), now,
                                   sim.reference_heading_noise_deg, sim.reference_tilt_noise_deg,
                                   sim.reference_latency_s)
         self.slots = [self._new_slot(i) for i in range(len(fixture.all_slots))]
@@ -557,7 +564,7 @@ class SimulatedFixture:
             send(*args)
         out = self.reference.tick(now, sentences=stream)
         if out:
-            self.ref_link.send_many([sentence + b"\n" for sentence in out.split(b"\n") if sentence])
+            self.ref_link.send_many(out)
         self.ref_link.pty.flush()           # what the terminal could not take last tick
         for sl in self.slots:
             sl.link.pty.flush()

@@ -115,9 +115,10 @@ class VN100Sim:
             if idx:
                 self._sentences(np.asarray(times)[idx], [start + i + 1 for i in idx], float(times[-1]))
 
-    def tick(self, now: float, sentences: bool = True) -> bytes:
+    def tick(self, now: float, sentences: bool = True) -> list[bytes]:
         """Queued replies, and (when ``sentences``) the free-running async output up to ``now``, unless SYNC IN
-        triggers it. The fixture asks for sentences once per stream block, replies on every tick."""
+        triggers it, each sentence whole (what a link fault strikes). The fixture asks for sentences once per
+        stream block, replies on every tick."""
         free_running = self.regs[32][0] != SYNCIN_ASYNC and self.output_type is not None
         if sentences and free_running:
             rate = self.regs[7]
@@ -128,8 +129,7 @@ class VN100Sim:
                 self._sentences(t, None, now)
         elif sentences:
             self._t_next = now
-        out = b"".join(self._out)
-        self._out.clear()
+        out, self._out = self._out, []
         return out
 
     # -- commands ----------------------------------------------------------------------

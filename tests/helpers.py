@@ -186,6 +186,12 @@ def command_err(capsys) -> str:
     return "\n".join(line for line in capsys.readouterr().err.splitlines() if "WARNING: sim." not in line).strip()
 
 
+def own_err(p) -> list[str]:
+    """A command's stderr lines, less the warnings of a simulator it ran in its own process (a conformance kit's
+    twin slipping on a busy host): the command's own diagnostics."""
+    return [line for line in p.stderr.strip().splitlines() if "WARNING: sim." not in line]
+
+
 def one_line_exit_2(capsys, tmp_path, station=STATION, recipe=QUICK, *needles):
     """`run` with this station and recipe is refused: exit 2, one line naming each needle, nothing written."""
     from compass_eol.cli import entry

@@ -27,7 +27,7 @@ def test_the_shipped_plugin_conforms_on_its_twin_and_is_left_holding_its_own_blo
     factory = checks["parameter block"]["detail"].split("CRC32 ")[1].split(",")[0]
     assert checks["its own block put back"]["detail"] == f"restored from its factory copy: factory, CRC32 {factory}"
     assert checks["power cycle mid-commit"]["detail"].startswith("the old block whole (committed, CRC32 ")
-    assert p.stderr.strip().endswith("compass-eol conformance: compass-eol: conforms (17 checks passed)"), p.stderr
+    assert p.stderr.strip().endswith("compass-eol conformance: compass-eol: conforms (18 checks passed)"), p.stderr
 
 
 @pytest.mark.parametrize("fault, failed, said, status", [

@@ -17,7 +17,7 @@ from compass_eol.fixture import plugins
 from compass_eol.fixture.modbus.profile import ProfileError, installed_profiles, load_profile
 from compass_eol.stations.config import ConfigError, load_station
 
-from .helpers import ROOT, cli, edited
+from .helpers import ROOT, cli, edited, own_err
 
 STATION = ROOT / "compass_eol" / "stations" / "sim.toml"
 SHIPPED_COMPASS = "compass_eol.fixture.compass.driver"
@@ -56,6 +56,37 @@ STATIC = CompassPlugin(SHIPPED.open, "ACME S1: holds the static model only", tra
                        twin=SHIPPED.twin, holds=UnitHolds(ModelKind.STATIC, number_format="float32", block_bytes=60))
 SHORT = CompassPlugin(SHIPPED.open, "ACME D1: a dynamic model of orders 1, 1", transports=("serial",),
                       twin=SHIPPED.twin, holds=UnitHolds(ModelKind.DYNAMIC, max_p=1, max_q=1))
+class Forgetful:
+    # a driver that forgot two members of the contract
+    def __init__(self, inner):
+        self._inner = inner
+    def __getattr__(self, name):
+        if name in ("settled_info", "read_params"):
+            raise AttributeError(name)
+        return getattr(self._inner, name)
+FORGETFUL = CompassPlugin(lambda cfg, name, buses: Forgetful(SHIPPED.open(cfg, name, buses)), "forgets",
+                          transports=("serial",), twin=SHIPPED.twin)
+class Moody(Forgetful):
+    # a driver whose identify raises what no device error is
+    def __getattr__(self, name):
+        if name == "identify":
+            def identify():
+                raise RuntimeError("zeta firmware too old")
+            return identify
+        return getattr(self._inner, name)
+from compass_eol.sim.twin import SerialTwin
+class FaultyTwin(SerialTwin):
+    def receive(self, data, now):
+        raise KeyError("no such command")
+    def tick(self, now):
+        return []
+class TextTwin(FaultyTwin):
+    def receive(self, data, now):
+        return "OK"
+FAULTY = CompassPlugin(SHIPPED.open, "its twin raises", transports=("serial",), twin=__name__ + ":FaultyTwin")
+TEXT = CompassPlugin(SHIPPED.open, "its twin answers text", transports=("serial",), twin=__name__ + ":TextTwin")
+MOODY = CompassPlugin(lambda cfg, name, buses: Moody(SHIPPED.open(cfg, name, buses)), "moody",
+                      transports=("serial",), twin=SHIPPED.twin)
 BAD_HOLDS = CompassPlugin(SHIPPED.open, "holds said as text", transports=("serial",), holds="static")
 HUGE_ORDER = CompassPlugin(SHIPPED.open, "an order too high", transports=("serial",),
                            holds=UnitHolds(max_q=10 ** 100))
@@ -308,3 +339,37 @@ def test_doctor_names_a_compass_whose_plugin_cannot_open_it_and_checks_the_rest(
                    "RuntimeError: ACME driver: dongle not found"], r.stdout
     assert "azimuth axis" in r.stdout and "reference (VN-100)" in r.stdout
     assert "compass-eol doctor: NOT READY: 1 of" in log_file.read_text()          # the verdict is logged too
+
+
+@pytest.mark.sim
+def test_a_driver_that_leaves_out_part_of_the_contract_or_raises_its_own_errors_is_its_plugins_failure(site, tmp_path):
+    """A driver without members the station calls is refused as it is opened, naming them; one that raises what is
+    not a device error is the plugin's failure in that call, named, never an internal error: the run is an ERROR
+    (exit 3) and doctor says NOT READY for that device and checks the others."""
+    distribution(site, "acme-compass", ACME_COMPASS, {"compass_eol.compass": {"acme-f1": "FORGETFUL",
+                                                                               "acme-m1": "MOODY"}})
+    r = cli("conformance", "--compass", "acme-f1", "--sim", "--time-scale", "5")
+    assert r.returncode == 3 and len(own_err(r)) == 1, r.stdout + r.stderr
+    assert ("compass plugin 'acme-f1' of package acme-compass 0.1: its driver has no read_params, settled_info"
+            in r.stderr), r.stderr
+    run = cli("run", "--station", _station(tmp_path, "acme-m1"), "--recipe", "quick", "--time-scale", 40,
+              "--data-dir", tmp_path / "d")
+    assert run.returncode == 3 and "internal error" not in run.stdout + run.stderr, run.stdout + run.stderr
+    assert ("compass plugin 'acme-m1' of package acme-compass 0.1 failed in identify(): RuntimeError: zeta firmware "
+            "too old") in run.stdout, run.stdout
+    doctor = cli("doctor", "--station", _station(tmp_path, "acme-m1"))
+    assert doctor.returncode == 3 and "internal error" not in doctor.stderr, doctor.stdout + doctor.stderr
+    bad = [ln for ln in doctor.stdout.splitlines() if "NOT READY" in ln]
+    assert len(bad) == 1 and bad[0].startswith("compass on ") and "failed in identify()" in bad[0], doctor.stdout
+
+
+@pytest.mark.sim
+@pytest.mark.parametrize("attr, said", [("FAULTY", "receive() raised KeyError: 'no such command'"),
+                                        ("TEXT", "receive() returned str, not a list of bytes")])
+def test_a_twin_that_raises_or_answers_wrongly_is_said_once_by_name_and_falls_silent(site, attr, said):
+    distribution(site, "acme-twins", ACME_COMPASS, {"compass_eol.compass": {"acme-t1": attr}})
+    r = cli("conformance", "--compass", "acme-t1", "--sim", "--time-scale", "5")
+    assert r.returncode == 3, r.stdout + r.stderr
+    errors = [ln for ln in r.stderr.splitlines() if "its compass twin" in ln]
+    assert len(errors) == 1 and f"{attr.title()}Twin failed: {said}; it answers nothing" in errors[0], r.stderr
+    assert "Traceback" not in r.stderr, r.stderr

@@ -209,11 +209,14 @@ def test_a_factory_plugin_from_its_own_wheel_runs_a_station_on_its_twin(acme, tm
     listed = _run(["compass-eol", "plugins"], cwd, env).stdout
     assert "acme-s1          acme-compass 0.1.0" in listed and "holds the static model only" in listed, listed
     kit = _run(["compass-eol", "conformance", "--compass", "acme-s1", "--sim", "--time-scale", "3"], cwd, env)
-    assert "FAIL" not in kit.stdout and "conforms (15 checks passed, 2 not asked)" in kit.stderr, kit.stdout
+    assert "FAIL" not in kit.stdout and "conforms (16 checks passed, 2 not asked)" in kit.stderr, kit.stdout
     broken = _run(["compass-eol", "conformance", "--compass", "acme-s1", "--sim", "--time-scale", "3", "--fault",
                    "bad_crc:compass"], cwd, env, ok=False)
     assert broken.returncode == 1 and "FAIL parameter block" not in broken.stdout, broken.stdout
     assert "FAIL write, read back, commit: " in broken.stdout, broken.stdout
+    mismatch = _run(["compass-eol", "conformance", "--compass", "acme-s1", "--sim", "--time-scale", "3", "--fault",
+                     "readback_mismatch:compass"], cwd, env, ok=False)
+    assert mismatch.returncode == 1 and "block read back differs from the one written" in mismatch.stdout
     for kind, want in (("good", 0), ("slow_sensor", 1)):
         data = tmp_path / kind
         run = _run(["compass-eol", "run", "--station", acme["station"], "--recipe", "quick", "--time-scale", "40",

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 from functools import partial
 from typing import Protocol
 
+from compass_eol.fixture.contract import CompassDriver, missing
 from compass_eol.fixture.errors import DeviceNotAvailableError, DeviceTimeoutError, FixtureError
 
 #: Fixture seconds each rate is streamed for.
@@ -135,9 +136,10 @@ def stream(bench: Bench, rate_hz: int) -> str:
     return f"{c1 - c0} samples, {rate:.1f}/s of fixture time (asked {rate_hz}), no counter gap"
 
 
-def silence(bench: Bench) -> str:
+def silence(bench: Bench, rate_hz: int | None = None) -> str:
+    """No sample once STOP is answered (streamed at ``rate_hz``: the rate a dynamic block was fitted at)."""
     drv = bench.driver
-    drv.start_stream(bench.rates_hz[0])
+    drv.start_stream(rate_hz or bench.rates_hz[0])
     drv.read_samples(1.0)
     drv.stop_stream()
     drv.read_samples(0.2)
@@ -145,8 +147,8 @@ def silence(bench: Bench) -> str:
         pass
     late = len(drv.read_samples(SILENCE_S))
     if late:
-        raise Broken(f"{late} sample(s) {SILENCE_S:g} s after STREAM STOP was answered")
-    return f"no sample for {SILENCE_S:g} s after STREAM STOP"
+        raise Broken(f"{late} sample(s) {SILENCE_S:g} s after the stream's stop was answered")
+    return f"no sample for {SILENCE_S:g} s after the stream's stop was answered"
 
 
 def block_read(bench: Bench) -> str:
@@ -154,8 +156,9 @@ def block_read(bench: Bench) -> str:
     blk = bench.driver.read_params()
     limit = getattr(bench.holds, "block_bytes", 0)
     if limit and info.length > limit:
-        raise Broken(f"a block of {info.length} bytes, more than the {limit} its plugin says the unit holds")
-    return f"{info.length} bytes, {_ident(bench, info.crc32)}, {info.source}; sample rate {blk.sample_rate_hz:g} Hz"
+        raise Broken(f"a block of length {info.length}, more than the {limit} bytes its plugin says the unit holds")
+    return (f"length {info.length}, {_ident(bench, info.crc32)}, {info.source}, orders {blk.p} and {blk.q}; sample "
+            f"rate {blk.sample_rate_hz:g} Hz")
 
 
 def _ident(bench: Bench, value: int) -> str:
@@ -164,11 +167,19 @@ def _ident(bench: Bench, value: int) -> str:
     return f"CRC32 {value:#010x}" if kind == "crc32" else f"{kind} {value}"
 
 
-def trial_block(held, step: int):
-    """A block the unit does not hold: its own with the hard-iron offset moved by a quarter microtesla a step (a
-    change the read-back must show, harmless to a unit that keeps it)."""
+def trial_block(held, step: int, holds=None):
+    """A block the unit does not hold, of the model its plugin says it holds: its own with the hard-iron offset
+    moved by a quarter microtesla a step (a change the read-back must show) and, for a dynamic model, terms of
+    orders up to 2 and 1 (as far as the unit holds them), small and stable."""
     import numpy as np
-    return dataclasses.replace(held, c=np.asarray(held.c, float) + [0.25 * step, 0.0, 0.0])
+    c = np.asarray(held.c, float) + [0.25 * step, 0.0, 0.0]
+    model = getattr(getattr(holds, "model", None), "value", "static")
+    p, q = (min(2, holds.max_p), min(1, holds.max_q)) if model == "dynamic" else (0, 0)
+    if not (p or q):
+        return dataclasses.replace(held, c=c)
+    a0 = np.asarray(held.a[0], float)
+    a = (a0 * (1.0 - 0.02 * p),) + tuple(0.01 * a0 for _ in range(p))
+    return dataclasses.replace(held, a=a, b=tuple(0.1 * np.eye(3) for _ in range(q)), c=c)
 
 
 def _committed(bench: Bench, crc: int, how: str) -> str:
@@ -227,10 +238,10 @@ def lost_read(bench: Bench, step: str, block) -> str:
     if step == "identify":
         return "asked again: " + identity(bench)
     if step == "stream_stop":
-        return "asked again: " + silence(bench)
+        return "asked again: " + silence(bench, int(block.sample_rate_hz) if block.p or block.q else None)
     if step == "param_info":
         info = bench.driver.param_info()
-        return f"asked again: {info.length} bytes, {info.source}"
+        return f"asked again: length {info.length}, {info.source}"
     if step == "param_read":
         bench.driver.read_params()
         return "asked again: the block read whole"
@@ -291,7 +302,7 @@ LOST_WRITES = ("param_begin", "param_end")
 def _twin_checks(bench: Bench, held) -> list[tuple[str, Callable[[], str]]]:
     """The checks only a twin can be put through: a reply lost at each step, a power cycle mid-commit. Each
     writes blocks of its own (trial_block's step), so no write can pass for an earlier one."""
-    trial = [trial_block(held, k) for k in range(2, 2 + len(LOST_READS) + 2 * len(LOST_WRITES) + 3)]
+    trial = [trial_block(held, k, bench.holds) for k in range(2, 2 + len(LOST_READS) + 2 * len(LOST_WRITES) + 3)]
     out = [(f"lost reply to {s}", partial(lost_read, bench, s, trial.pop())) for s in LOST_READS]
     out += [(f"lost reply to {s}", partial(lost_write, bench, s, trial.pop(), trial.pop())) for s in LOST_WRITES]
     out.append(("lost reply to commit", partial(lost_commit, bench, trial.pop())))
@@ -321,12 +332,13 @@ def run(bench: Bench, say: Callable[[Check], None] = lambda c: None) -> list[Che
         return _skipped(out, say, str(e))
     if held is None:
         why = ("the unit did not answer (its port, power or wiring?)" if bench.unreachable
+               else "its driver does not keep the contract" if out[-1].name == "driver contract"
                else "the unit did not say who it is" if out[-1].name == "identity"
                else "its parameter block could not be read")
         return _skipped(out, say, why)
     original = bench.driver.param_info()
     try:
-        do("write, read back, commit", lambda: write_commit(bench, trial_block(held, 1)))
+        do("write, read back, commit", lambda: write_commit(bench, trial_block(held, 1, bench.holds)))
         for name, fn in _twin_checks(bench, held):
             why = _not_asked(bench, name)
             if why:
@@ -341,8 +353,19 @@ def run(bench: Bench, say: Callable[[Check], None] = lambda c: None) -> list[Che
     return out
 
 
+def shape(bench: Bench) -> str:
+    """The driver has every member of the contract (fixture/contract.py) before any is called."""
+    gone = missing(bench.driver, CompassDriver)
+    if gone:
+        raise Broken(f"its driver ({type(bench.driver).__name__}) has no {', '.join(gone)} (docs/plugins.md, the "
+                     "compass driver's contract)")
+    return f"{type(bench.driver).__module__}.{type(bench.driver).__qualname__} has every member of the contract"
+
+
 def _before_writing(bench: Bench, do):
-    """Identity, the streams and the block read: the unit's own block, or None if it could not be had."""
+    """The driver's shape, identity, the streams and the block read: the unit's own block, or None."""
+    if do("driver contract", lambda: shape(bench)).outcome is Outcome.FAIL:
+        return None
     ident = do("identity", lambda: identity(bench))
     if ident.outcome is Outcome.FAIL:
         return None

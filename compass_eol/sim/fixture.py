@@ -92,6 +92,8 @@ class _Slot:
     reply_via: str = "serial"
     #: Running wall time before which a unit that does not stream is not computed unless asked (_tick_slot).
     idle_due: float = 0.0
+    #: A factory's twin raised or answered wrongly: said once, then left silent (_tick_twin).
+    twin_failed: bool = False
 
 
 @dataclass
@@ -333,6 +335,7 @@ class SimulatedFixture:
             self._flash[sl.unit.serial] = old.flash()
             sl.unit = make_unit(kind or self.sim.unit_kind, unit_seed, serial)
             sl.firmware = self._firmware(sl, np.random.default_rng([self.sim.seed, 1, unit_seed]))
+            sl.twin_failed = False
             sl.firmware.table_field_uT = old.table_field_uT      # the fixture's, not the unit's
             if sl.unit.serial in self._flash:
                 sl.firmware.restore_flash(self._flash[sl.unit.serial], self.clock.now())
@@ -620,12 +623,26 @@ class SimulatedFixture:
                 self._reply(sl, sl.firmware.handle(got[0], got[1], now))
 
     def _tick_twin(self, sl: _Slot, now: float, data: bytes, stream: bool) -> None:
-        """A plugin's twin: the host's bytes handed over, its own sent back; its stream in the streams' blocks."""
-        out = list(sl.firmware.receive(data, now)) if data else []
+        """A plugin's twin: the host's bytes handed over, its own sent back; its stream in the streams' blocks.
+        A twin that raises, or answers with anything but a list of bytes, is said once by name and falls silent
+        (the unit then answers nothing, as a unit whose firmware hung): a fault of the plugin, not of the fixture."""
+        out = self._twin_call(sl, "receive", data, now) if data else []
         if data or stream:
-            out += sl.firmware.tick(now)
+            out += self._twin_call(sl, "tick", now)
         if out:
             self._outbox.append((sl.link.send_many, (out,)))
+
+    def _twin_call(self, sl: _Slot, method: str, *args) -> list[bytes]:
+        if sl.twin_failed:
+            return []
+        try:
+            return _frames(getattr(sl.firmware, method)(*args), method)
+        except Exception as e:          # a factory's code, run inside the simulator's loop
+            sl.twin_failed = True
+            why = str(e) if isinstance(e, TwinBroken) else f"{method}() raised {type(e).__name__}: {e}"
+            log.error("slot %d: its compass twin %s:%s failed: %s; it answers nothing from now on", sl.number,
+                      type(sl.firmware).__module__, type(sl.firmware).__qualname__, plugins.one_line(why))
+            return []
 
     def _stream_slot(self, sl: _Slot, now: float) -> None:
         """The unit's samples up to ``now``, streamed if it streams."""
@@ -700,6 +717,19 @@ class SimulatedFixture:
             for name in names:
                 self._can_bus.send(can.Message(arbitration_id=sl.can_ids[name], data=coded[name][i].tobytes(),
                                                is_extended_id=False))
+
+
+class TwinBroken(Exception):
+    """A factory's twin answered with something that is not a list of bytes."""
+
+
+def _frames(got, where: str) -> list[bytes]:
+    """A twin's frames, checked: a list (or tuple) of bytes."""
+    if not isinstance(got, (list, tuple)) or not all(isinstance(f, (bytes, bytearray)) for f in got):
+        kind = type(got).__name__ if not isinstance(got, (list, tuple)) else f"a {type(got).__name__} holding " + \
+            next(type(f).__name__ for f in got if not isinstance(f, (bytes, bytearray)))
+        raise TwinBroken(f"{where}() returned {kind}, not a list of bytes")
+    return list(got)
 
 
 def _io_modules(fixture: FixtureConfig) -> dict[tuple[str, int], IoModuleSim]:

@@ -14,7 +14,7 @@ import time
 
 import numpy as np
 
-from compass_eol.fixture.compass.driver import ParamInfo, Settled
+from compass_eol.fixture.contract import ParamInfo, Settled
 from compass_eol.fixture.config import CompassConfig
 from compass_eol.fixture.errors import DeviceIOError, DeviceTimeoutError, ProtocolError
 from compass_eol.fixture.protocol.eol_commands import Identity, ParamBlock, Sample, SampleBlock

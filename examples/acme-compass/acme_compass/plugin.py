@@ -18,6 +18,5 @@ def open_unit(cfg, name, can_buses):
 
 PLUGIN = CompassPlugin(open_unit, "ACME S1: ASCII sentences, the static model only", transports=("serial",),
                        twin="acme_compass.twin:AcmeTwin",
-                       holds=UnitHolds(ModelKind.STATIC, number_format="decimal, 7 significant digits",
-                                       block_bytes=N_PARAMS, read_back=True, atomic_commit=True,
-                                       identity="version"))
+                       holds=UnitHolds(ModelKind.STATIC, number_format=f"{N_PARAMS} decimals, 7 significant digits",
+                                       read_back=True, atomic_commit=True, identity="version"))

@@ -111,7 +111,7 @@ class AcmeTwin(SerialTwin):
 
     def _on_read(self, args, now):
         values = [protocol.number(x) for x in self.active]
-        if self.readback_mismatch:
+        if self.readback_mismatch and self.flag == "W":     # the read-back of a block just written
             self.readback_mismatch = False
             values[0] = protocol.number(self.active[0] + 0.5)
         return ("OK", self.version, *values)

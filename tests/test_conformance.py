@@ -85,3 +85,15 @@ def test_flags_a_kit_cannot_honour_are_refused_in_one_line():
                        (["--station", SIM, "--time-scale", "2"], "--time-scale: a real unit cannot be given")):
         p = cli("conformance", "--compass", "compass-eol", *args)
         assert p.returncode == 2 and said in p.stderr and len(p.stderr.strip().splitlines()) == 1, (args, p.stderr)
+
+
+@pytest.mark.parametrize("family", ["vn100", "mti"])
+def test_each_shipped_reference_family_keeps_the_sync_contract_on_its_twin(family):
+    """The reference kit: identity, rate, and the SyncIn count as a station pairs by it (every edge from 1, every
+    second edge, from 1 again), on the level simulated stage."""
+    p = cli("conformance", "--reference", family, "--sim", "--time-scale", "3", "--json")
+    assert p.returncode == 0, p.stdout + p.stderr
+    checks = {c["check"]: c for c in json.loads(p.stdout)}
+    assert all(c["outcome"] == "PASS" for c in checks.values()) and len(checks) == 6, checks
+    assert ", every 2" in checks["SyncIn count, every second edge"]["detail"]
+    assert checks["SyncIn count from 1 again"]["detail"].split(" counted ")[1].startswith("1.."), checks

@@ -29,18 +29,28 @@ class _TwinHooks:
         self.sim.call(self.sim.firmware.lose_power_in_next_commit)
 
 
-def _compass(st, slot: int | None):
-    if slot is None:
-        return st.fixture.compass
+def _slot(st, slot: int | None):
+    """The slot named (default: the sync slot, whose SYNC OUT drives the reference)."""
     slots = st.fixture.all_slots
+    if slot is None:
+        return slots[st.fixture.sync_slot - 1]
     if not 1 <= slot <= len(slots):
         raise UsageError(f"--slot {slot}: {st.path} has {len(slots)} slot(s)")
-    return slots[slot - 1].compass
+    return slots[slot - 1]
+
+
+def _named(fixture, args):
+    """``fixture`` speaking through the plugins named on the command line."""
+    if args.compass:
+        fixture = dataclasses.replace(fixture, compass=dataclasses.replace(fixture.compass, protocol=args.compass))
+    if args.reference:
+        fixture = dataclasses.replace(fixture, reference=dataclasses.replace(fixture.reference, family=args.reference))
+    return fixture
 
 
 @contextlib.contextmanager
-def _sim_unit(args):
-    """The compass of the shipped one-unit station, spoken to by the plugin named, on its twin in this process."""
+def _sim_fixture(args):
+    """The shipped one-unit station's fixture, through the plugins named, on their twins in this process."""
     from compass_eol.common.shipped import resolve
     from compass_eol.sim.endpoints import with_endpoints
     from compass_eol.sim.faults import parse_fault
@@ -48,31 +58,36 @@ def _sim_unit(args):
     from compass_eol.stations.config import load_station
 
     st = load_station(resolve("sim", "compass_eol.stations"))
-    compass = dataclasses.replace(st.fixture.compass, protocol=args.compass)
-    fixture = dataclasses.replace(st.fixture, compass=compass, slots=())
+    fixture = _named(dataclasses.replace(st.fixture, slots=()), args)
     check_twins(fixture)
     sim_cfg = dataclasses.replace(st.sim, time_scale=1.0 if args.time_scale is None else args.time_scale,
                                   faults=tuple(parse_fault(f) for f in args.fault or ()))
     with SimulatedFixture(fixture, sim_cfg) as sim:
-        yield with_endpoints(fixture, sim.endpoints).compass, st.compass_rates_hz, sim_cfg.time_scale, _TwinHooks(sim)
+        yield with_endpoints(fixture, sim.endpoints), st.compass_rates_hz, sim_cfg.time_scale, _TwinHooks(sim)
 
 
 @contextlib.contextmanager
-def _bench_unit(args):
+def _bench_fixture(args):
+    """A station's real devices: the compass of --slot (default the sync slot's) and the reference."""
     from compass_eol.stations.config import load_station
     st = load_station(args.station)
     if args.fault or args.time_scale is not None:
         raise UsageError(f"{'--fault' if args.fault else '--time-scale'}: a real unit cannot be given a fault or "
                          "another clock; use --sim")
-    compass = dataclasses.replace(_compass(st, args.slot), protocol=args.compass)
-    port = compass.serial.port if compass.serial is not None else ""
-    if st.sim is not None and port in ("sim", "0"):
-        raise UsageError(f"{args.station}: a simulated station (its compass port is {port!r}): use --sim for the "
-                         "plugin's twin, or a config with the unit's real port")
-    yield compass, st.compass_rates_hz, 1.0, None
+    fixture = _named(dataclasses.replace(st.fixture, compass=_slot(st, args.slot).compass, slots=()), args)
+    ports = {"compass": fixture.compass.serial.port if fixture.compass.serial is not None else ""}
+    if args.reference:
+        ports["reference"] = fixture.reference.serial.port
+    simulated = [(kind, port) for kind, port in ports.items() if port in ("sim", "0")]
+    if st.sim is not None and simulated:
+        raise UsageError(f"{args.station}: a simulated station (its {simulated[0][0]} port is {simulated[0][1]!r}): "
+                         "use --sim for the plugin's twin, or a config with the devices' real ports")
+    yield fixture, st.compass_rates_hz, 1.0, None
 
 
 def _check_flags(args) -> None:
+    if args.reference and args.fault:
+        raise UsageError("--fault: the twin faults are the compass's; the reference kit takes none")
     if args.sim and args.slot is not None:
         raise UsageError("--slot: with --sim the kit runs on the one-unit simulated fixture; --slot is for --station")
     if args.time_scale is not None:
@@ -86,36 +101,48 @@ def _check_flags(args) -> None:
 def cmd_conformance(args) -> int:
     from compass_eol.fixture import plugins
     from compass_eol.fixture.compass.can import CanBuses
-    from compass_eol.operations import conformance
 
     _check_flags(args)
-    plugins.find("compass", args.compass)          # not installed, or broken: one line, exit 2
-    unit = _sim_unit(args) if args.sim else _bench_unit(args)
+    kind, name = ("compass", args.compass) if args.compass else ("reference", args.reference)
+    plugins.find(kind, name)            # not installed, or broken: one line, exit 2
+    unit = _sim_fixture(args) if args.sim else _bench_fixture(args)
     stop = args.stop
-    with unit as (compass, rates, scale, twin):
-        driver = plugins.open_compass(compass, "compass", CanBuses())
-        driver.open()
-        try:
-            say = (lambda c: None) if args.json else (lambda c: print(c.line(), flush=True))
-            bench = conformance.Bench(driver, rates, scale, twin, plugins.find("compass", args.compass).holds,
-                                      stopped=lambda: stop.reason if stop is not None else "")
-            checks = conformance.run(bench, say)
-        finally:
-            driver.close()
+    stopped = lambda: stop.reason if stop is not None else ""     # noqa: E731
+    say = (lambda c: None) if args.json else (lambda c: print(c.line(), flush=True))
+    with unit as (fixture, rates, scale, twin):
+        compass = plugins.open_compass(fixture.compass, "compass", CanBuses())
+        reference = plugins.open_reference(fixture.reference) if kind == "reference" else None
+        with contextlib.ExitStack() as opened:
+            for driver in filter(None, (compass, reference)):
+                driver.open()
+                opened.callback(driver.close)
+            checks, bench = _kit(kind, compass, reference, rates, scale, twin, stopped, args, say)
     if args.json:
         print(json.dumps([{"check": c.name, "outcome": c.outcome.value, "detail": c.detail} for c in checks],
                          indent=1))
-    return _verdict(args.compass, checks, bench, stop)
+    return _verdict(name, checks, bench, stop, kind)
 
 
-def _verdict(name: str, checks, bench, stop) -> int:
+def _kit(kind, compass, reference, rates, scale, twin, stopped, args, say):
+    from compass_eol.fixture import plugins
+    from compass_eol.operations import conformance, reference_conformance
+    if kind == "compass":
+        bench = conformance.Bench(compass, rates, scale, twin, plugins.find("compass", args.compass).holds,
+                                  stopped=stopped)
+        return conformance.run(bench, say), bench
+    bench = reference_conformance.RefBench(reference, compass, scale, level=args.sim, stopped=stopped)
+    return reference_conformance.run(bench, say), bench
+
+
+def _verdict(name: str, checks, bench, stop, kind: str) -> int:
     """The verdict line on stderr and the exit status: 4 stopped, 3 a unit that did not answer, 1 a check failed."""
     from compass_eol.operations.conformance import Outcome
     failed = [c for c in checks if c.outcome is Outcome.FAIL]
     skipped = sum(c.outcome is Outcome.SKIP for c in checks)
     if stop is not None and stop.requested:
-        said, status = f"stopped ({stop.reason}) after {len(checks) - skipped} check(s); its own block put back" + (
-            "" if checks[-1].outcome is Outcome.PASS else ": FAILED, see above"), EXIT_ABORTED
+        put_back = "" if kind != "compass" else "; its own block put back" + (
+            "" if checks[-1].outcome is Outcome.PASS else ": FAILED, see above")
+        said, status = f"stopped ({stop.reason}) after {len(checks) - skipped} check(s){put_back}", EXIT_ABORTED
     elif bench.unreachable:
         said, status = "the unit did not answer: nothing was checked", EXIT_DEVICE
     elif failed:
@@ -130,13 +157,16 @@ def _verdict(name: str, checks, bench, stop) -> int:
 def add_parser(sub) -> None:
     p = sub.add_parser("conformance", help="run the compass plugin contract (docs/plugins.md) against a plugin's "
                        "simulated twin or a real unit: one line a check, exit 0 if it conforms, 1 if not")
-    p.add_argument("--compass", type=named, required=True, help="the compass plugin, by its entry point's name")
+    which = p.add_mutually_exclusive_group(required=True)
+    which.add_argument("--compass", type=named, help="the compass plugin, by its entry point's name")
+    which.add_argument("--reference", type=named, help="the reference plugin, by its entry point's name (its SYNC IN "
+                       "driven by the station's compass)")
     where = p.add_mutually_exclusive_group(required=True)
     where.add_argument("--sim", action="store_true", help="its simulated twin, with the lost replies and power "
                        "cycle only a twin can be given")
     where.add_argument("--station", type=named, help="a station config whose compass (or --slot's) is the unit on "
                        "the bench: its port, transport and rates")
-    p.add_argument("--slot", type=int, help="with --station: the slot whose unit is asked (default: the compass)")
+    p.add_argument("--slot", type=int, help="with --station: the slot whose unit is asked (default: the sync slot's)")
     p.add_argument("--time-scale", type=time_scale, help="with --sim: the simulated fixture's clock (default 1)")
     p.add_argument("--fault", action="append", metavar="SPEC", help="with --sim: a fault of the twin, "
                    "kind[:target][:value][@time] (docs/protocols.md); repeatable")

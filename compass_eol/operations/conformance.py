@@ -86,7 +86,7 @@ class Bench:
     unreachable: bool = False
 
 
-def _check(name: str, fn: Callable[[], str]) -> Check:
+def check_one(name: str, fn: Callable[[], str]) -> Check:
     """One check: PASS with what ``fn`` says, FAIL with what it raised (a device error or a broken promise)."""
     try:
         return Check(name, Outcome.PASS, fn())
@@ -322,7 +322,7 @@ def run(bench: Bench, say: Callable[[Check], None] = lambda c: None) -> list[Che
     def do(name: str, fn: Callable[[], str], stoppable: bool = True) -> Check:
         if stoppable and bench.stopped():
             raise _Stopped(bench.stopped())
-        c = _check(name, fn)
+        c = check_one(name, fn)
         out.append(c)
         say(c)
         return c

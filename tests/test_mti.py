@@ -74,3 +74,34 @@ def test_a_station_switched_to_the_mti_by_one_key_calibrates_as_with_the_vn100(t
     ref = doc["fixture"]["reference"]
     assert ref["plugin"]["name"] == "mti" and ref["model"] == "MTi-630-SIM" and ref["serial"] == "03700A5C"
     assert doc["alignment"]["sync_counts"] > 0, doc["alignment"]
+
+
+def test_a_module_that_resets_mid_stream_is_an_error_not_samples_off_their_edges():
+    """An MTi that comes up again (WakeUp) has left SendLatest: its packets no longer follow SYNC IN, so the
+    driver says so instead of numbering them as if they did."""
+    from compass_eol.fixture.config import ReferenceConfig, SerialConfig
+    from compass_eol.fixture.errors import DeviceIOError
+    from compass_eol.fixture.mti import XsensReference
+    ref = XsensReference(ReferenceConfig(SerialConfig("/dev/null-not-opened"), family="mti"))
+    ref._synced = True
+    ref._on_bytes(xbus.encode(xbus.WAKEUP))
+    with pytest.raises(DeviceIOError, match=r"reset itself mid-stream \(it sent WakeUp\)"):
+        ref.read_samples(0.0)
+
+
+def test_two_devices_named_on_one_serial_port_are_refused_naming_both_keys(tmp_path):
+    from compass_eol.stations.config import ConfigError, load_station
+    station = edited(tmp_path, SIM, "dup.toml", **{'[reference]\nport = "sim"': '[reference]\nport = "/dev/ttyUSB3"',
+                                                  '[compass.serial]\nport = "sim"':
+                                                  '[compass.serial]\nport = "/dev/ttyUSB3"'})
+    with pytest.raises(ConfigError, match=r"compass.serial.port: /dev/ttyUSB3 is also reference.port"):
+        load_station(station)
+
+
+@pytest.mark.sim
+@pytest.mark.parametrize("family", ["vn100", "mti"])
+def test_the_reference_kit_fails_a_twin_whose_sync_count_jumps(family):
+    p = cli("conformance", "--reference", family, "--sim", "--time-scale", "3", "--fault", "sync_jump:reference:50@1.5")
+    assert p.returncode == 1, p.stdout + p.stderr
+    bad = [ln for ln in p.stdout.splitlines() if ln.startswith("FAIL ")]
+    assert len(bad) == 1 and bad[0].startswith("FAIL SyncIn count, every edge: counts "), p.stdout

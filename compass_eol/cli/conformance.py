@@ -86,8 +86,6 @@ def _bench_fixture(args):
 
 
 def _check_flags(args) -> None:
-    if args.reference and args.fault:
-        raise UsageError("--fault: the twin faults are the compass's; the reference kit takes none")
     if args.sim and args.slot is not None:
         raise UsageError("--slot: with --sim the kit runs on the one-unit simulated fixture; --slot is for --station")
     if args.time_scale is not None:

@@ -198,8 +198,13 @@ def _compass(cfg: FixtureConfig, slot, buses: CanBuses, time_scale: float, ref, 
         comp.open()
         ident = comp.identify()
         sync = ref is not None and slot.number == cfg.sync_slot
+        refused = None
         if sync:
-            ref.configure_sync()
+            try:
+                ref.configure_sync()
+            except FixtureError as e:       # the reference's failure: its SYNC IN line says it, not the compass's
+                sync, refused = False, Check(f"{ref.name} SYNC IN from {who}", False,
+                                             "not asked: " + str(e).removeprefix(f"{ref.name}: "))
         comp.start_stream(rate_hz)
         t0, n = time.monotonic(), 0
         while time.monotonic() - t0 < STREAM_S / time_scale + 0.2:
@@ -209,6 +214,8 @@ def _compass(cfg: FixtureConfig, slot, buses: CanBuses, time_scale: float, ref, 
         streamed = n + sum(len(comp.read_samples(0.05)) for _ in range(4))    # what was on its way
         out = [Check(comp.name, n > 0, f"{ident.model} serial {ident.serial} firmware {ident.firmware}, "
                      f"streams {n / wall / time_scale:.0f} samples/s of fixture time (asked {rate_hz})")]
+        if refused is not None:
+            out.append(refused)
         if sync:
             refs = ref.read_samples(0.2)
             counts = [r.sync_count for r in refs if r.sync_count is not None]

@@ -48,7 +48,7 @@ def _magnetised_table(fx: SimulatedFixture, f: FaultSpec) -> None:
 
 
 def _sync_jump(fx: SimulatedFixture, f: FaultSpec) -> None:
-    fx.reference.sync_count += int(f.value)
+    fx.reference.jump_sync(int(f.value))
 
 
 def _estop(fx: SimulatedFixture, f: FaultSpec) -> None:

@@ -52,6 +52,10 @@ class MTiSim(VN100Sim):
             if reply is not None:
                 self._out.append(xbus.encode(*reply))
 
+    def jump_sync(self, edges: int) -> None:
+        """Its packet counter jumps by ``edges`` (fault sync_jump): the count the station pairs by is off."""
+        self.packet_counter += edges
+
     def on_sync(self, counters: np.ndarray, times: np.ndarray) -> None:
         """SYNC IN edges, one per streamed compass sample: with SendLatest, the latest sample on each."""
         start = self.sync_count
@@ -116,7 +120,8 @@ class MTiSim(VN100Sim):
             return mid + 1, b""
         if mid == xbus.RESET:
             self.measuring, self.output, self.sync, self._t_next = True, list(DEFAULT_OUTPUT), None, now
-            return mid + 1, b""
+            self._out.append(xbus.encode(mid + 1))
+            return xbus.WAKEUP, b""             # as the MTi does as it comes up again
         if mid == xbus.WAKEUP:
             return None
         if self.measuring or mid not in CONFIG_ONLY:

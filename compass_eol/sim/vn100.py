@@ -105,6 +105,10 @@ class VN100Sim:
                 body += f",S{counts[i]:06d}"
             self._out.append(vectornav.encode(body, crc=self.regs[30][4] == 3))
 
+    def jump_sync(self, edges: int) -> None:
+        """The count it appends jumps by ``edges`` (fault sync_jump: a SYNC IN wire that picked up noise)."""
+        self.sync_count += edges
+
     def on_sync(self, counters: np.ndarray, times: np.ndarray) -> None:
         """SYNC IN edges, one per streamed compass sample."""
         start = self.sync_count

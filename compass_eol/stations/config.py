@@ -221,6 +221,7 @@ def parse_station(doc: dict, path: str) -> StationConfig:
     trace.update(reference_calibrated=_date(rt, "calibrated"), reference_calibration_due=_date(rt, "calibration_due"))
     rt.done()
     fixture, rates = _fixture(top, lines, axes, reference, st_sync)
+    _one_device_a_port(fixture, path)
     fld = _field(top.table("field"))
     data_dir, store, line_store, heartbeat_s, retention, reserve_mb = _results(top.table("results"), path)
     safety, inputs = _safety(top.table("safety", required=False), path, fixture.lines)
@@ -288,6 +289,23 @@ def _axis(t: TomlTable, name: str, lines: dict, path: str) -> AxisConfig:
         accel_dps2=t.get("accel_dps2", float, 360.0, lo=0.1, hi=1e5),
         min_deg=lo_deg, max_deg=hi_deg, home_speed_dps=t.get("home_speed_dps", float, 20.0, lo=0.1, hi=vmax),
         in_position_deg=t.get("in_position_deg", float, 0.05, lo=0.0001, hi=5.0))
+
+
+def _one_device_a_port(fixture: FixtureConfig, path) -> None:
+    """Two devices named on one serial port is a wiring slip in the config: refused, naming both keys (a port the
+    simulator chooses, "sim", is one each)."""
+    ports: dict[str, str] = {}
+    keys = [("reference.port", fixture.reference.serial.port)]
+    keys += [(f"lines.{n}.port", str(ln.port)) for n, ln in fixture.lines.items() if ln.transport == "rtu"]
+    keys += [("compass.serial.port" if not fixture.slots else f"slots[{sl.number - 1}].serial.port",
+              sl.compass.serial.port)
+             for sl in fixture.all_slots if sl.compass.transport == "serial" and sl.compass.serial is not None]
+    for key, port in keys:
+        if port in ("sim", "0"):
+            continue
+        if port in ports:
+            raise ConfigError(f"{path}: {key}: {port} is also {ports[port]}: one serial port carries one device")
+        ports[port] = key
 
 
 def _fixture(top: TomlTable, lines, axes, reference, st_sync: int) -> tuple[FixtureConfig, tuple[int, ...]]:

@@ -193,17 +193,35 @@ def _median_deg(values: list[float] | None) -> str:
     return f"{statistics.median(values):.3f} deg" if values else "not measured"
 
 
-def run(progress=print, demos: int = 5, loop_units: int = 5, cycles: int = 3) -> tuple[str, bool]:
-    lines = [f"Host: {os.cpu_count()} cores; load average {os.getloadavg()[0]:.1f} before the bench.", ""]
-    lines += ["Simulator CPU, idle host (its own process; each unit streaming at 100 Hz):", "",
-              "| units | time scale | share of one core | per unit |", "|---|---|---|---|"]
-    cpu_ok = True
+def _sim_cpu_table(progress) -> tuple[list[str], bool]:
+    """The simulator's own CPU per unit streaming at each time scale, idle (target: 8 units at 15x in 0.8 core)."""
+    lines = ["Simulator CPU, idle host (its own process; each unit streaming at 100 Hz):", "",
+             "| units | time scale | share of one core | per unit |", "|---|---|---|---|"]
+    ok = True
     for scale in (1.0, 6.0, 15.0):
         for units in (1, 4, 8):
             share = sim_cpu(units, scale)
             progress(f"  simulator, {units} unit(s) at {scale:g}x: {100 * share:.0f} % of a core")
             lines.append(f"| {units} | {scale:g}x | {100 * share:.0f} % | {100 * share / units:.1f} % |")
-            cpu_ok &= not (units == 8 and scale == 15.0 and share > 0.8)
+            ok &= not (units == 8 and scale == 15.0 and share > 0.8)
+    return lines, ok
+
+
+def _verdict_table(checks) -> tuple[list[str], bool]:
+    """Each loaded run's units: how many PASSed, and why the others did not."""
+    lines, ok = ["| what | units | PASS | other verdicts |", "|---|---|---|---|"], True
+    for what, verdicts, want in checks:
+        passes = verdicts.count("PASS")
+        other = "; ".join(v.replace("|", "/") for v in verdicts if v != "PASS") or "none"
+        lines.append(f"| {what} | {want} | {passes} | {other} |")
+        ok &= passes == want and len(verdicts) == want
+    return lines, ok
+
+
+def run(progress=print, demos: int = 5, loop_units: int = 5, cycles: int = 3) -> tuple[str, bool]:
+    lines = [f"Host: {os.cpu_count()} cores; load average {os.getloadavg()[0]:.1f} before the bench.", ""]
+    cpu_lines, cpu_ok = _sim_cpu_table(progress)
+    lines += cpu_lines
     with tempfile.TemporaryDirectory(prefix="compass-eol-bench-fit-") as d:
         cal = Path(d) / "cal.csv"
         subprocess.run([*_exe(), "simulate", "-o", str(cal), "--unit-seed", "3"], check=True, capture_output=True)
@@ -230,14 +248,10 @@ def run(progress=print, demos: int = 5, loop_units: int = 5, cycles: int = 3) ->
               ("sim4.toml, fast.toml, in process", inproc, 4 * cycles),
               ("sim4.toml, fast.toml, separate simulator", separate, 4 * cycles)]
     lines += ["", f"Under load: {n} CPU-bound busy loops ({n // (os.cpu_count() or 1)} per core); load average "
-              f"{load_avg:.1f} after the fit, {load_after:.1f} at the end.", "",
-              "| what | units | PASS | other verdicts |", "|---|---|---|---|"]
-    ok = cpu_ok
-    for what, verdicts, want in checks:
-        passes = verdicts.count("PASS")
-        other = "; ".join(v.replace("|", "/") for v in verdicts if v != "PASS") or "none"
-        lines.append(f"| {what} | {want} | {passes} | {other} |")
-        ok &= passes == want and len(verdicts) == want
+              f"{load_avg:.1f} after the fit, {load_after:.1f} at the end.", ""]
+    table, ok = _verdict_table(checks)
+    lines += table
+    ok &= cpu_ok
     can_lines, can_ok = can_rmse_table(idle_rmse, loaded_rmse, can_slots(SIM4))
     lines += ["", *can_lines]
     ok &= can_ok

@@ -337,7 +337,7 @@ def test_a_store_locked_at_start_is_an_error_before_motion_naming_its_file(tmp_p
         c.rollback()
         c.close()
     out = capsys.readouterr().out
-    assert code == cli.EXIT_DEVICE and f"{d / 'results.sqlite'}: database is locked" in out, out
+    assert code == cli.EXIT_DEVICE and f"{d / 'results.sqlite'}: held by another process for longer than" in out, out
     assert "before motion" in out and len(list(d.glob("SIM*/*/record.json"))) == 1
 
 

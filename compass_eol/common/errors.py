@@ -128,4 +128,7 @@ NOT_ERRORS = {
     "compass_eol.common.stop.StopRequested": "a stop asked for (a signal): run ends ABORTED, exit 4",
     "compass_eol.fixture.modbus.axis._LateReply": "a reply after its deadline, handled inside the axis",
     "compass_eol.stations.production._Refusal": "a unit refused at its start, turned into its verdict",
+    "compass_eol.operations.conformance.Broken": "a conformance check's finding, turned into its FAIL line",
+    "compass_eol.operations.conformance._Stopped": "the conformance kit asked to stop: its verdict, exit 4",
+    "compass_eol.sim.fixture.TwinBroken": "a factory twin's wrong answer, said once by the simulator, which goes on",
 }

@@ -339,5 +339,6 @@ def test_a_line_where_nothing_answers_costs_one_timeout_not_one_a_device(tmp_pat
             c.close()
         server.close()
     assert checks[1].detail == "no reply within 2 s reading output_status at 0x007e", checks
-    assert len(checks) == 5 and all(c.detail.endswith("(asked briefly: nothing on line turntable answered in 2 s)")
-                                    and "within 0.2 s" in c.detail for c in checks[2:]), checks
+    assert len(checks) == 5 and all(c.detail.endswith("(asked briefly: a device on line turntable had already taken "
+                                                      "its whole 2 s)") and "within 0.2 s" in c.detail
+                                    for c in checks[2:]), checks

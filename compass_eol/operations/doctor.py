@@ -96,23 +96,23 @@ INPUT_STATES = {"guard": ("closed", "OPEN: no motion until it is closed"),
                 "start": ("pressed", "not pressed")}
 
 
-#: Wall seconds doctor waits for each further device on a line where nothing has answered a whole reply timeout
-#: (a gateway or line that is down): a device that answers does so in milliseconds, and each of them waiting the
-#: full timeout in turn made doctor's time their sum.
+#: Wall seconds doctor waits for each further device on a line once one of its devices has taken a whole reply
+#: timeout (a mute device, or a gateway that is down): a device that answers does so in milliseconds, and each
+#: mute one waiting the full timeout in turn made doctor's time their sum.
 SILENT_LINE_WAIT_S = 0.2
 
 
 def _hurry_if_silent(line: ModbusLine, said: list[Check]) -> None:
-    """Once a device on ``line`` timed out and none has answered, the rest are asked with SILENT_LINE_WAIT_S."""
-    if line.wait_s is None and said and not any(c.ok or "no reply" not in c.detail for c in said):
+    """Once a device on ``line`` timed out, the rest are asked with SILENT_LINE_WAIT_S."""
+    if line.wait_s is None and any(not c.ok and "no reply" in c.detail for c in said):
         line.wait_s = min(SILENT_LINE_WAIT_S, line.cfg.timeout_s)
 
 
 def _asked_briefly(c: Check, line: ModbusLine, name: str) -> Check:
     if c.ok or f"no reply within {line.wait_s:g} s" not in c.detail:
         return c
-    return Check(c.device, False, f"{c.detail} (asked briefly: nothing on line {name} answered in "
-                 f"{line.cfg.timeout_s:g} s)")
+    return Check(c.device, False, f"{c.detail} (asked briefly: a device on line {name} had already taken its "
+                 f"whole {line.cfg.timeout_s:g} s)")
 
 
 async def _inputs(cfg: FixtureConfig, line_name: str, line: ModbusLine, said: list[Check]) -> list[Check]:

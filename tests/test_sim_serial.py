@@ -36,6 +36,7 @@ def test_a_reader_away_for_a_minute_gets_fresh_samples_after_flushing(sim_factor
         assert sim.ref_link.pty.overflow_bytes > 0  # the line dropped what did not fit
         assert sim.ref_link.pty.lost_by_reader == 0  # nobody's: no reader had taken anything
         assert sim.clock.status()["held_s"] == 0
+        assert sim.reference.unbuilt > 0             # what nobody would receive is not built
         port.reset_input_buffer()
         yaw, pitch, roll = _first_ymr(port)
         assert abs(pitch - 30.0) < 0.5, pitch       # recent, not the level stage of a minute ago
@@ -150,3 +151,4 @@ def test_a_hung_station_is_not_held_for_and_the_simulator_says_what_its_port_dro
         wait_until(lambda: pty.lost_by_reader > 0, "the port dropping what its hung reader does not take")
         wait_until(lambda: "its reference port dropped" in caplog.text, "the simulator saying so")
         assert time.monotonic() - pty.taken_at > 1.0
+        assert sim.reference.unbuilt == 0            # a port held open is written to, whoever reads it

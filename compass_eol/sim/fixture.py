@@ -570,7 +570,7 @@ class SimulatedFixture:
         outbox, self._outbox = self._outbox, []
         for send, args in outbox:
             send(*args)
-        out = self.reference.tick(now, sentences=stream)
+        out = self.reference.tick(now, sentences=stream, heard=not self.ref_link.pty.unheard(time.monotonic()))
         if out:
             self.ref_link.send_many(out)
         self.ref_link.pty.flush()           # what the terminal could not take last tick

@@ -67,14 +67,18 @@ class MTiSim(VN100Sim):
         if idx:
             self._packets(np.asarray(times)[idx])
 
-    def tick(self, now: float, sentences: bool = True) -> list[bytes]:
+    def tick(self, now: float, sentences: bool = True, heard: bool = True) -> list[bytes]:
+        """As the VN-100's (sim/vn100.py): output nobody would receive is counted, not built."""
         if sentences and self.measuring and not self._send_latest():
             rate = dict(self.output).get(xbus.EULER_NED, 0)
             n = int((now - self._t_next) * rate) if 0 < rate < 0xFFFF else 0
             if n > 0:
-                t = self._t_next + (np.arange(n) + 1) / rate
+                t = self._t_next + (np.arange(n) + 1) / rate if heard else None
                 self._t_next += n / rate
-                self._packets(t)
+                if heard:
+                    self._packets(t)
+                else:
+                    self.packet_counter += n
         elif sentences:
             self._t_next = now
         out, self._out = self._out, []

@@ -59,6 +59,8 @@ class VN100Sim:
         self.regs = {1: "VN-100T-SIM", 3: serial, 4: "2.1.0.0", 5: "115200", 6: 14, 7: 40,
                      30: [0, 0, 0, 0, 1, 0, 1], 32: [0, 0, 0, 0, 0, 0, 0, 100000000, 0]}
         self.sync_count = 0
+        #: Free-running sentences not built because nobody would have received them (tick's ``heard``).
+        self.unbuilt = 0
         self._t_next = now
         #: Fixture-time window [start, end) in which the module outputs nothing (fault "dropout").
         self.dropout = (-1.0, -1.0)
@@ -124,18 +126,22 @@ class VN100Sim:
             if idx:
                 self._sentences(np.asarray(times)[idx], [start + i + 1 for i in idx], float(times[-1]))
 
-    def tick(self, now: float, sentences: bool = True) -> list[bytes]:
+    def tick(self, now: float, sentences: bool = True, heard: bool = True) -> list[bytes]:
         """Queued replies, and (when ``sentences``) the free-running async output up to ``now``, unless SYNC IN
         triggers it, each sentence whole (what a link fault strikes). The fixture asks for sentences once per
-        stream block, replies on every tick."""
+        stream block, replies on every tick. Output nobody would receive (``heard`` false: sim/pty.py's
+        ``unheard``) is counted through in time and not built."""
         free_running = self.regs[32][0] != SYNCIN_ASYNC and self.output_type is not None
         if sentences and free_running:
             rate = self.regs[7]
             n = int((now - self._t_next) * rate)
             if n > 0:
-                t = self._t_next + (np.arange(n) + 1) / rate
+                t = self._t_next + (np.arange(n) + 1) / rate if heard else None
                 self._t_next += n / rate
-                self._sentences(t, None, now)
+                if heard:
+                    self._sentences(t, None, now)
+                else:
+                    self.unbuilt += n
         elif sentences:
             self._t_next = now
         out, self._out = self._out, []

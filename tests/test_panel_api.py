@@ -341,7 +341,35 @@ def test_an_estop_is_shown_as_such_and_clears_itself_when_released_at_the_fixtur
         assert s["state"] == "down" and any("never resets it" in a for a in s["down"]["actions"])
         assert all(d["alarm_code"] == 0xE0 for d in p.sim.snapshot()["axes"].values())     # software never did
         p.sim.release_estop()                                   # the person at the fixture
+        if op.wait(_ready_or_recovery, "ready, or the recovery offered")["state"] != "ready":
+            op.wait(lambda s: op.call("/api/recover", {"held_s": 2.0})[0] == 200, "the held recovery taken")
         op.wait(lambda s: s["state"] == "ready", "ready once the e-stop is released")
+
+
+def _ready_or_recovery(s: dict) -> bool:
+    """Ready, or (the e-stop stopped the stage off level) the held recovery offered."""
+    return s["state"] == "ready" or (s["state"] == "down" and s["down"]["recover"] is not None
+                                     and not s["down"]["checking"])
+
+
+def _reference_check_failed(s: dict) -> bool:
+    return s["state"] == "down" and any(not c["ok"] and "reference" in c["device"].lower()
+                                        for c in s["down"]["checks"])
+
+
+def test_a_fixture_check_that_fails_after_the_estops_release_is_taken_again_until_it_passes(tmp_path):
+    """The e-stop released while the reference's USB adapter is away (re-enumerating for 4 s): the check after
+    the release fails on the reference, a later one finds it back, and the panel is ready by itself."""
+    with PanelThread(STATION, QUICK, tmp_path / "data") as p:
+        op = ApiClient(p.url)
+        op.claim("OP1")
+        op.wait(lambda s: s["fixture"]["watching"] and s["fixture"]["polls"] >= 1, "the idle watch reading")
+        p.sim.inject(parse_fault("estop"))
+        op.wait(lambda s: s["state"] == "down" and s["down"]["estop"], "the e-stop")
+        p.sim.inject(parse_fault("replug:reference:4"))
+        p.sim.release_estop()
+        op.wait(_reference_check_failed, "a fixture check failing on the reference")
+        op.wait(lambda s: s["state"] == "ready", "ready once a later check finds the reference")
 
 
 def _place(client: ApiClient, serial: str) -> int:

@@ -13,6 +13,7 @@ from compass_eol.panel.harness import PanelThread
 from compass_eol.panel.pagedriver import ENTER, ESCAPE, F2, claim as _claim, confirm_step as _confirm_step, key as _key
 from compass_eol.panel.pagedriver import next_unit as _next_unit, scan as _scan, start_motion as _start_motion
 from compass_eol.panel.pagedriver import state_is as _state_is, type_serial as _type_serial, wait as _wait
+from compass_eol.panel.pagedriver import ready_after_estop_release, recover_stage
 
 from .helpers import el, fixture_state
 
@@ -245,7 +246,7 @@ def test_an_estop_shows_as_such_and_clears_when_it_is_released(tmp_path, browser
         assert el(d, "down-say").text == "release the e-stop at the fixture"
         assert el(d, "verdict").text == "ABORTED"
         p.sim.release_estop()
-        _wait(d, _state_is("ready"), "ready once the e-stop is released")
+        ready_after_estop_release(d)                    # the stage may have stopped tilted: then its recovery
 
 
 @pytest.mark.slow
@@ -425,11 +426,7 @@ def test_after_a_crash_mid_pose_the_restarted_panel_says_so_and_its_held_start_l
                                                                                  for a in ("pitch", "roll")]
         op.call("/api/control/release", {})
         _claim(d)
-        _wait(d, lambda d: el(d, "recover").is_displayed(), "the held start of the recovery")
-        for _ in range(20):                                     # F2 held past the screen's settle time
-            _key(d, F2, 1.3)
-            if d.execute_script("return Panel.state.state === 'ready' || !!(Panel.state.down || {}).checking"):
-                break
+        recover_stage(d)                                        # F2 held past the screen's settle time
         _wait(d, _state_is("ready"), "ready once the stage is levelled and homed")
         panel.send_signal(signal.SIGTERM)                       # its idle watch owns the tilt line's port
         assert panel.wait(60) == 0

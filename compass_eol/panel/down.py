@@ -2,8 +2,9 @@
 panel taking units until it is put right, and says what to do in the operator's words.
 
 - The e-stop: "release the e-stop at the fixture"; the panel watches the drives and, once no drive
-  reports it, checks the fixture and returns to ready by itself. Pressed while the panel is idle, it is
-  found by the idle watch (panel/truth.py) within a poll, as a drive alarm is.
+  reports it, checks the fixture (again, a few times, while a check fails) and returns to ready by
+  itself. Pressed while the panel is idle, it is found by the idle watch (panel/truth.py) within a
+  poll, as a drive alarm is.
 - The stage not level, or the last run cut short (found at the panel's start, or once the station comes
   back from down): the operator's held start levels and homes the stage through the station's own safe
   state; only then, and a fixture check, is the panel ready.
@@ -46,6 +47,9 @@ PIN_ENV = "COMPASS_EOL_TECHNICIAN_PIN"
 DOWN = "down"
 #: Wall seconds the fixture may take to answer a technician's check, and between e-stop polls.
 CHECK_TIMEOUT_S = 60.0
+#: Fixture checks after the e-stop's release before the station waits for the technician, and wall seconds
+#: between them.
+RELEASE_CHECKS, RECHECK_S = 5, 2.0
 #: Wall seconds the held recovery may take: the safe state's bound and homing from wherever the axes are.
 RECOVER_S = 300.0
 #: control.py's states in which nothing moves, so the idle watch reads the fixture: before a cycle (what is
@@ -363,15 +367,22 @@ class Desk:
         return self.control.state == DOWN and self.down is not None
 
     async def _watch_estop(self) -> None:
-        """Until the e-stop is released at the fixture (software never resets it): then the fixture check."""
+        """Until the e-stop is released at the fixture (software never resets it): then the fixture check,
+        taken again RECHECK_S apart while it fails, RELEASE_CHECKS times in all: a reply lost once (a loaded
+        host, a USB adapter re-enumerating) does not leave the station down for the technician; a fault
+        that stays is on the technician's view after the last."""
+        checks = 0
         while self._is_down() and self.down.estop:
             try:
                 pressed = (await self.truth.read()).estop(self.control.cfg.safety)
             except Exception:
                 pressed = None
             if pressed is False:
-                await self._check_fixture(ready_if_ok=True)
-                return
+                checks += 1
+                if await self._check_fixture(ready_if_ok=True) or checks >= RELEASE_CHECKS:
+                    return
+                await asyncio.sleep(RECHECK_S)
+                continue
             await asyncio.sleep(POLL_S)
 
     def sign_in(self, pin: str, caller: Caller) -> dict:

@@ -75,6 +75,30 @@ def hold_f2(d, screen: str) -> None:
     raise PageTimeout(f"holding F2 never left the {screen} screen")
 
 
+def recover_stage(d) -> None:
+    """The station-down screen's held act (the stage not level, a run cut short): F2 held past its settle time
+    until the panel levels and homes the stage (or is ready again)."""
+    wait(d, lambda d: el_displayed(d, "recover"), "the held start of the recovery")
+    for _ in range(20):
+        key(d, F2, 1.3)
+        if d.execute_script("return Panel.state.state === 'ready' || !!(Panel.state.down || {}).checking"):
+            return
+    raise PageTimeout("holding F2 never started the recovery")
+
+
+def el_displayed(d, id_: str) -> bool:
+    return d.find_element("id", id_).is_displayed()
+
+
+def ready_after_estop_release(d) -> None:
+    """Once the e-stop is released: ready, after the held recovery where the e-stop had stopped the stage off
+    level (the panel then asks for it, as a person at the fixture would see)."""
+    wait(d, lambda d: state_is("ready")(d) or el_displayed(d, "recover"), "ready, or the recovery offered")
+    if not state_is("ready")(d):
+        recover_stage(d)
+    wait(d, state_is("ready"), "ready once the e-stop is released")
+
+
 def confirm_step(d) -> None:
     hold_f2(d, "prompts")
 

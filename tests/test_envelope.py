@@ -63,8 +63,10 @@ def test_the_report_shows_the_envelope_of_the_written_parameters_escaped():
 
 
 def test_the_envelope_bench_verifies_each_unit_at_its_calibrations_rate_and_up_to_four_times_it():
-    from compass_eol.bench.envelope import CAL_RATE, MULTIPLES, unit_rows
-    rows, env = unit_rows("good", 1)
+    import functools
+
+    from compass_eol.bench.envelope import CAL_RATE, MULTIPLES, _own_run, unit_rows
+    rows, env = unit_rows(functools.partial(_own_run, "good", 1), 1)
     assert [k for k, *_ in rows] == list(MULTIPLES) and env["turn_rate_dps"][1] == pytest.approx(CAL_RATE, rel=0.02)
     dynamic = [dyn for _, _, dyn, _ in rows]
     assert dynamic == sorted(dynamic)                             # the further past the fit's rate, the worse

@@ -6,15 +6,24 @@ move between static points reaches its rate. The table gives the dynamic model's
 the best static method's at each rate. The fit's own envelope (calibration/envelope.py) is given beside it:
 what the parameters were fitted on. The requirements are the seed's (static <= 0.5 deg, dynamic <= 2.5 deg and
 at most half the best static method's); the issue's aim is a ratio of at most 0.25.
+
+Beside the project's own units are the unlike ones of sim/unlike.py (second-order sensors, sample delays,
+other sample rates and fields, softer iron, steeper poses), each fitted and verified the same way on its own
+poses, rate and field.
 """
 
 from __future__ import annotations
 
+import functools
+from collections.abc import Callable
+
+from compass_eol.calibration.dataset import Dataset
 from compass_eol.calibration.envelope import envelope
 from compass_eol.calibration.fit import fit
 from compass_eol.calibration.metrics import evaluate
 from compass_eol.sim.datasets import simulated_dataset
 from compass_eol.sim.trajectory import TurnPlan
+from compass_eol.sim.unlike import unlike_cases
 
 from .methods import meets_requirements
 
@@ -25,19 +34,32 @@ STATIC_METHODS = ("multiposition", "ellipsoid")
 #: The unit kinds and seeds: the accuracy bench's good units and the strong hard iron ones.
 UNITS = tuple(("good", s) for s in (1, 2, 3)) + tuple(("strong_hard_iron", s) for s in (1, 2))
 RATIO_AIM = 0.25
+#: The good unit the unlike cases are made from.
+UNLIKE_SEED = 4
 
 
 def _verify_plan(rate: float) -> TurnPlan:
     return TurnPlan(turn_rate_dps=rate, accel_dps2=4.0 * rate, static_points=4, dwell_s=1.0)
 
 
-def unit_rows(kind: str, seed: int) -> tuple[list[tuple], dict]:
+def _cases() -> list[tuple[str, Callable[[TurnPlan, int], Dataset], int]]:
+    """Each unit's name, its runs (plan, run seed -> dataset) and its runs' seed: the project's own kinds, then
+    the unlike ones."""
+    own = [(f"{kind} {seed}", functools.partial(_own_run, kind, seed), seed) for kind, seed in UNITS]
+    return own + [(case.name, case.dataset, 10 + i) for i, case in enumerate(unlike_cases(UNLIKE_SEED))]
+
+
+def _own_run(kind: str, seed: int, plan: TurnPlan, run_seed: int) -> Dataset:
+    return simulated_dataset(kind, seed, run_seed, plan)
+
+
+def unit_rows(runs: Callable[[TurnPlan, int], Dataset], seed: int = 0) -> tuple[list[tuple], dict]:
     """(multiple, static RMSE, dynamic RMSE, best static method's dynamic RMSE) per rate, and the envelope."""
-    cal = simulated_dataset(kind, seed, 100 + seed, TurnPlan(turn_rate_dps=CAL_RATE))
+    cal = runs(TurnPlan(turn_rate_dps=CAL_RATE), 100 + seed)
     models = {m: fit(cal, m, validate=False) for m in ("dynamic", *STATIC_METHODS)}
     rows = []
     for k in MULTIPLES:
-        ver = simulated_dataset(kind, seed, 400 + 10 * seed + k, _verify_plan(k * CAL_RATE))
+        ver = runs(_verify_plan(k * CAL_RATE), 400 + 10 * seed + k)
         sc = {m: evaluate(ver, p) for m, p in models.items()}
         best = min(sc[m].dynamic.rmse_deg for m in STATIC_METHODS)
         rows.append((k, sc["dynamic"].static.rmse_deg, sc["dynamic"].dynamic.rmse_deg, best))
@@ -47,17 +69,18 @@ def unit_rows(kind: str, seed: int) -> tuple[list[tuple], dict]:
 def run(progress) -> tuple[str, bool]:
     lines = ["| unit | fitted on (turn rate 50th/95th pct, deg/s; lag SNR) | verified at | static | dynamic | "
              "best static method, dynamic | ratio | requirements |", "|---|---|---|---|---|---|---|---|"]
-    ok, worst = True, 0.0
-    for kind, seed in UNITS:
-        rows, env = unit_rows(kind, seed)
+    ok, worst, worst_own = True, 0.0, 0.0
+    for name, runs, seed in _cases():
+        rows, env = unit_rows(runs, seed)
         fitted = f"{env['turn_rate_dps'][1]:.0f}/{env['turn_rate_dps'][2]:.0f}; {env['lag_snr']:.2f}"
         for k, st, dyn, best in rows:
             met = all(meets_requirements(st, dyn, best))
             ok &= met
             worst = max(worst, dyn / best)
-            lines.append(f"| {kind} {seed} | {fitted} | {k * CAL_RATE:g} deg/s ({k}x) | {st:.3f} | {dyn:.3f} | "
+            worst_own = max(worst_own, dyn / best) if k == 1 else worst_own
+            lines.append(f"| {name} | {fitted} | {k * CAL_RATE:g} deg/s ({k}x) | {st:.3f} | {dyn:.3f} | "
                          f"{best:.3f} | {dyn / best:.2f} | {'met' if met else 'MISSED'} |")
-        progress(f"{kind} {seed} done")
-    lines.append(f"\nWorst ratio {worst:.2f} (aim {RATIO_AIM}); "
-                 + ("every requirement met." if ok else "REQUIREMENTS MISSED."))
+        progress(f"{name} done")
+    lines.append(f"\nWorst ratio at the calibration's own rate {worst_own:.2f}, at any rate {worst:.2f} (aim "
+                 f"{RATIO_AIM}); " + ("every requirement met." if ok else "REQUIREMENTS MISSED."))
     return "\n".join(lines), ok

@@ -59,7 +59,9 @@ def test_an_unlike_units_run_has_its_own_rate_field_and_poses(name, rate, intens
     if intensity is not None:
         assert ds.field.intensity_uT == intensity
     assert np.max(np.abs(ds.ref_pitch)) == pytest.approx(tilt, abs=0.5)
-    assert case.poses == (STEEP_POSES if name == "steep_poses" else case.poses)
+    assert case.poses == (STEEP_POSES if name == "steep_poses" else None)
+    if case.poses is not None:                                  # a recipe under design: its own poses
+        assert np.max(np.abs(case.dataset(PLAN, 7, own_poses=False).ref_pitch)) == pytest.approx(30.0, abs=0.5)
 
 
 def test_the_unlike_cases_are_ten_each_a_good_unit_with_one_thing_changed():

@@ -42,14 +42,15 @@ def _verify_plan(rate: float) -> TurnPlan:
     return TurnPlan(turn_rate_dps=rate, accel_dps2=4.0 * rate, static_points=4, dwell_s=1.0)
 
 
-def _cases() -> list[tuple[str, Callable[[TurnPlan, int], Dataset], int]]:
-    """Each unit's name, its runs (plan, run seed -> dataset) and its runs' seed: the project's own kinds, then
-    the unlike ones."""
+def units() -> list[tuple[str, Callable[[TurnPlan, int], Dataset], int]]:
+    """Each unit's name, its runs (plan, run seed -> dataset) and its runs' seed: the project's own kinds that
+    should pass, then the unlike ones (``recipe design`` searches across the same units)."""
     own = [(f"{kind} {seed}", functools.partial(_own_run, kind, seed), seed) for kind, seed in UNITS]
     return own + [(case.name, case.dataset, 10 + i) for i, case in enumerate(unlike_cases(UNLIKE_SEED))]
 
 
-def _own_run(kind: str, seed: int, plan: TurnPlan, run_seed: int) -> Dataset:
+def _own_run(kind: str, seed: int, plan: TurnPlan, run_seed: int, own_poses: bool = True) -> Dataset:
+    """A run of a shipped kind's unit (it has no poses of its own: ``own_poses`` changes nothing)."""
     return simulated_dataset(kind, seed, run_seed, plan)
 
 
@@ -70,7 +71,7 @@ def run(progress) -> tuple[str, bool]:
     lines = ["| unit | fitted on (turn rate 50th/95th pct, deg/s; lag SNR) | verified at | static | dynamic | "
              "best static method, dynamic | ratio | requirements |", "|---|---|---|---|---|---|---|---|"]
     ok, worst, worst_own = True, 0.0, 0.0
-    for name, runs, seed in _cases():
+    for name, runs, seed in units():
         rows, env = unit_rows(runs, seed)
         fitted = f"{env['turn_rate_dps'][1]:.0f}/{env['turn_rate_dps'][2]:.0f}; {env['lag_snr']:.2f}"
         for k, st, dyn, best in rows:

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import math
 
 from compass_eol.calibration.dynamic import DynamicOptions
 from compass_eol.calibration.fit import fit
@@ -94,7 +95,48 @@ def run(progress=print, grid=None) -> tuple[str, bool]:
         scored.append(score(name, candidate(base, poses, points, dwell, rate), verify, tilt))
         progress(f"  {i}/{len(grid)} {name}: {scored[-1].motion_s:.0f} s, margin {scored[-1].margin(limits):.2f}")
     shipped = [score(f"shipped {p.name}", load_recipe(p), verify, tilt) for p in (FIVE_POSE, FAST) if p.exists()]
-    return _markdown(scored, shipped, limits)
+    text, ok = _markdown(scored, shipped, limits)
+    designed, met = designed_against_fast(base, progress)
+    return text + "\n\n" + designed, ok and met
+
+
+def designed_against_fast(base: Recipe, progress) -> tuple[str, bool]:
+    """``recipe design`` for what fast.toml reaches at its own 60 deg/s on every unit of the envelope bench
+    (like and unlike), each pick confirmed by a unit run through it on the simulated station, as the command
+    does: the designed recipe must be shorter."""
+    from compass_eol.common.toml_table import read_toml
+    from compass_eol.recipes.recipe import RecipeError
+
+    from .design import Use, Writer, design, on_simulated_station, score_all
+    fast, station = load_recipe(FAST), load_station("sim")
+    tilt = station.fixture.axes["pitch"]
+    rate = fast.poses[0].turn_rate_dps
+    reached = score_all(fast, Use(rate, 0.0, 0.0))
+    use = Use(rate, _up(reached.worst[1]), _up(reached.worst[0]))
+    confirm = on_simulated_station("sim", base, Writer(base, read_toml(base.path, "recipe", RecipeError)[0], use,
+                                                       station))
+    best, tried = design(base, use, station.fixture.axes["azimuth"].max_speed_dps, tilt, confirm=confirm)
+    fast_s = planned_fixture_s(tilt.max_speed_dps, tilt.accel_dps2, fast.poses)
+    lines = [f"`recipe design --max-turn-rate {rate:g} --target-dynamic {use.dynamic_deg:g} --target-static "
+             f"{use.static_deg:g}`: what fast.toml reaches at {rate:g} deg/s on the worst of the "
+             f"{len(reached.results)} units of `bench envelope` (the project's own and the unlike ones), searched "
+             "across the same units, the pick confirmed by a unit run through it on the simulated station.",
+             "", "| recipe | calibration motion | worst static RMSE | worst dynamic RMSE |", "|---|---|---|---|",
+             f"| shipped fast.toml | {fast_s:.0f} s | {reached.worst[0]:.3f} | {reached.worst[1]:.3f} |"]
+    if best is None:
+        return "\n".join(lines + ["", f"Requirement: a designed recipe shorter than fast.toml: NOT met (none of "
+                                        f"{tried} candidates meets the target)."]), False
+    lines.append(f"| designed: {best.name} | {best.motion_s:.0f} s | {best.worst[0]:.3f} | {best.worst[1]:.3f} |")
+    met = best.motion_s < fast_s
+    progress(f"  designed: {best.name}, {best.motion_s:.0f} s against fast.toml's {fast_s:.0f} s")
+    return "\n".join(lines + ["", f"Requirement: the designed recipe's calibration motion under fast.toml's for the "
+                                    f"same target: {'met' if met else 'NOT met'} ({best.motion_s:.0f} s of "
+                                    f"{fast_s:.0f} s; {tried} candidates tried)."]), met
+
+
+def _up(x: float) -> float:
+    """A target a hair above what was reached, in the hundredths a person would write."""
+    return math.ceil(x * 100.0 + 1e-9) / 100.0
 
 
 def _row(s: Scored, limits: dict, ref_s: float) -> str:

@@ -18,14 +18,14 @@ import contextlib
 import os
 import sys
 
-from . import bench, conformance, demo, doctor, fit, init, line, panel, plugins, results, run, sim
+from . import bench, conformance, demo, doctor, fit, init, line, panel, plugins, recipe, results, run, sim
 from compass_eol.common.errors import EXIT_BUG, CompassEolError, DeviceError, WriteError, in_words
 
 from .common import Parser, UsageError
 from .exits import EXIT_ABORTED, EXIT_BAD_INPUT, EXIT_DEVICE, EXIT_FAIL, EXIT_INTERRUPTED, EXIT_OK  # noqa: F401
 
 #: The commands in the order --help lists them: each module's add_parser adds its own.
-COMMANDS = (fit, bench, sim, run, results, panel, line, doctor, plugins, conformance, demo, init)
+COMMANDS = (fit, bench, sim, run, results, panel, line, doctor, plugins, conformance, demo, init, recipe)
 
 
 class _VersionAction(argparse.Action):

@@ -28,7 +28,7 @@ from compass_eol.calibration.field import LocalField
 
 from .datasets import BENCH_FIELD, to_dataset
 from .run import simulate_run
-from .trajectory import FIVE_POSES, TurnPlan
+from .trajectory import TurnPlan
 from .unit import UnitModel, make_unit
 
 STEEP_POSES = ((0.0, 0.0), (-45.0, 0.0), (45.0, 0.0), (0.0, -45.0), (0.0, 45.0))
@@ -42,11 +42,14 @@ class UnlikeCase:
     unit: UnitModel
     field: LocalField = BENCH_FIELD
     sample_rate_hz: float = 100.0
-    poses: tuple[tuple[float, float], ...] = FIVE_POSES
+    #: The poses this unit is used on (None: the plan's own).
+    poses: tuple[tuple[float, float], ...] | None = None
 
-    def dataset(self, plan: TurnPlan, run_seed: int) -> Dataset:
-        """A run of this unit through ``plan`` on this case's poses (``run_seed``: start headings, noise)."""
-        plan = dataclasses.replace(plan, poses=self.poses)
+    def dataset(self, plan: TurnPlan, run_seed: int, own_poses: bool = True) -> Dataset:
+        """A run of this unit through ``plan`` (``run_seed``: start headings, noise), on this case's own poses
+        where it has them and ``own_poses`` (a recipe under design calibrates every unit on its own poses)."""
+        if own_poses and self.poses is not None:
+            plan = dataclasses.replace(plan, poses=self.poses)
         run = simulate_run(self.unit, plan, self.field.intensity_uT, self.field.inclination_deg,
                            self.sample_rate_hz, run_seed)
         return to_dataset(run, self.field, source=f"<sim unlike {self.name} run {run_seed}>")

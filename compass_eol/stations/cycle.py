@@ -268,21 +268,24 @@ async def fit_phase(c: Cycle) -> None:
     c.keeper.calibrated(done.fits, {"delay_ms": 1000 * done.delay.delay_s, "sync_counts": done.sync,
                                     "delay_estimated_from_samples": done.delay.samples, "drift_ppm": 1e6 * done.drift,
                                     **(log.alignment() if hasattr(log, "alignment") else {})})  # a slot's pairing
-    d = params.diagnostics
+    c.values.update({**fit_values(params.diagnostics), "stream_delay": rec.alignment["delay_ms"]})
+
+
+def fit_values(d: dict) -> dict[str, float | None]:
+    """The fit's measurements from its diagnostics (the recipe's limits name them; ``recipe design`` judges
+    its candidates by the same)."""
     res = d.get("residual_rms_uT", {})
-    c.values.update({
-        "spectral_radius": d.get("spectral_radius"),
-        "fit_residual_rms": max((v for v in res.values() if v is not None), default=None),
-        "fit_static_heading_rmse": d["heading"]["static"]["rmse_deg"],
-        "fit_dynamic_heading_rmse": d["heading"]["dynamic"]["rmse_deg"],
-        "stream_delay": rec.alignment["delay_ms"],
-    })
+    values = {"spectral_radius": d.get("spectral_radius"),
+              "fit_residual_rms": max((v for v in res.values() if v is not None), default=None),
+              "fit_static_heading_rmse": d["heading"]["static"]["rmse_deg"],
+              "fit_dynamic_heading_rmse": d["heading"]["dynamic"]["rmse_deg"]}
     hard = d.get("static_map", {}).get("hard_iron_uT")
     if hard is not None:
-        c.values.update({f"hard_iron_{a}_uT": float(v) for a, v in zip("xyz", hard, strict=False)})
+        values.update({f"hard_iron_{a}_uT": float(v) for a, v in zip("xyz", hard, strict=False)})
     if "termination" in d:
-        c.values.update({"fit_converged": float(d["converged"]), "fit_at_constraint": float(d["at_constraint"]),
-                         "fit_iteration_cap": float(d["iteration_cap"]), "fit_iterations": float(d["iterations"])})
+        values.update({"fit_converged": float(d["converged"]), "fit_at_constraint": float(d["at_constraint"]),
+                       "fit_iteration_cap": float(d["iteration_cap"]), "fit_iterations": float(d["iterations"])})
+    return values
 
 
 def _write_and_commit(compass, block, written: list[int]) -> int:

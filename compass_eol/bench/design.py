@@ -1,0 +1,273 @@
+"""``compass-eol recipe design``: the shortest calibration for a stated use (issue 38).
+
+The use is a turn rate the product must hold its heading at and the dynamic heading RMSE it may have there.
+Candidate calibrations are cut from a base recipe (five_pose.toml by default): which poses (five, four without
+level, or three), how far they tilt (30 or 45 deg), static points per turn, dwell and turn rate (fractions of
+the use's rate, and the turntable's top speed). They are tried shortest first, by the calibration motion the
+station would spend (stations/sequence.py, tilt moves included). A candidate is kept when every unit of the
+envelope bench's (the project's own good and strong-hard-iron units, and the unlike ones of sim/unlike.py),
+calibrated on a simulated run of it, meets the targets on an independent run at the use's rate, and passes
+every other limit of the recipe the offline run measures (the spectral radius gate, the fit's residual, the
+largest static error); the first kept is the design. Its recipe is the base's with that calibration and a
+verification at the use's rate (or the turntable's top speed, if lower).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import dataclasses
+import itertools
+import os
+import shutil
+import tempfile
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+from compass_eol.calibration.dataset import Dataset
+from compass_eol.common.errors import BadInputError, WriteError
+from compass_eol.common.fileio import InputError
+from compass_eol.calibration.dynamic import DynamicOptions
+from compass_eol.calibration.fit import fit
+from compass_eol.calibration.metrics import evaluate
+from compass_eol.recipes.recipe import Pose, Recipe
+from compass_eol.recipes.writer import recipe_toml
+from compass_eol.sim.trajectory import TurnPlan
+from compass_eol.stations.compose import SimOptions, open_station
+from compass_eol.stations.cycle import fit_values
+from compass_eol.stations.progress import Progress
+from compass_eol.stations.sequence import planned_cycle_s, planned_fixture_s
+
+from .envelope import units
+from .recipes import plan_of
+
+#: The pose sets a design may cut from the base recipe, by the base's pose names.
+POSE_SETS = {"five": ("level", "pitched forward", "pitched back", "rolled left", "rolled right"),
+             "four": ("pitched forward", "pitched back", "rolled left", "rolled right"),
+             "three": ("level", "pitched forward", "rolled right")}
+TILTS_DEG = (30.0, 45.0)
+POINTS = (2, 3, 4, 6, 8)
+DWELLS_S = (0.3, 0.5, 1.0, 2.0)
+#: The calibration's turn rates, as fractions of the use's rate, and the turntable's top speed (never above it).
+RATE_FRACTIONS = (1.0, 0.5, 0.25)
+MIN_RATE_DPS = 10.0
+#: Software and unit handling a cycle spends beside its motion, s (docs/benchmarks.md, bench station).
+HANDLING_S = 20.0
+
+
+@dataclass(frozen=True)
+class Use:
+    """What the product is used at and how well it must hold its heading there."""
+
+    max_turn_rate_dps: float
+    dynamic_deg: float
+    static_deg: float
+
+
+@dataclass(frozen=True)
+class Trial:
+    """One candidate as tried: its recipe, motion and each unit's (static, dynamic) RMSE at the use's rate."""
+
+    name: str
+    recipe: Recipe
+    motion_s: float
+    results: dict[str, tuple[float, float]]
+    met: bool
+
+    @property
+    def worst(self) -> tuple[float, float]:
+        return (max(s for s, _ in self.results.values()), max(d for _, d in self.results.values()))
+
+
+def candidates(base: Recipe, use: Use, table_max_dps: float, tilt) -> list[tuple[float, str, Recipe]]:
+    """Every candidate as (calibration motion s, name, recipe), shortest first."""
+    rates = sorted({max(MIN_RATE_DPS, min(table_max_dps, f * use.max_turn_rate_dps)) for f in RATE_FRACTIONS}
+                   | {table_max_dps})
+    out, seen = [], set()
+    for poses, tilt_deg, points, dwell, rate in itertools.product(POSE_SETS, TILTS_DEG, POINTS, DWELLS_S, rates):
+        r = _cut(base, poses, tilt_deg, points, dwell, rate)
+        if not r.poses or r.poses in seen:      # a base without these poses, or one cut twice (a smaller base)
+            continue
+        seen.add(r.poses)
+        name = f"{len(r.poses)} poses at {tilt_deg:g} deg, {points} points, {dwell:g} s dwell, {rate:g} deg/s"
+        out.append((planned_fixture_s(tilt.max_speed_dps, tilt.accel_dps2, r.poses), name, r))
+    return sorted(out, key=lambda c: (c[0], c[1]))
+
+
+def _cut(base: Recipe, poses: str, tilt_deg: float, points: int, dwell_s: float, rate_dps: float) -> Recipe:
+    keep = [p for p in base.poses if p.name in POSE_SETS[poses]]
+    cut = tuple(dataclasses.replace(p, pitch_deg=_tilt(p.pitch_deg, tilt_deg), roll_deg=_tilt(p.roll_deg, tilt_deg),
+                                    headings_deg=tuple(360.0 * k / points for k in range(points)),
+                                    dwell_s=dwell_s, turn_rate_dps=rate_dps) for p in keep)
+    return dataclasses.replace(base, poses=cut)
+
+
+def _tilt(angle: float, tilt_deg: float) -> float:
+    return 0.0 if angle == 0 else tilt_deg * (1.0 if angle > 0 else -1.0)
+
+
+def _verify_plan(rate_dps: float) -> TurnPlan:
+    return TurnPlan(turn_rate_dps=rate_dps, accel_dps2=4.0 * rate_dps, static_points=4, dwell_s=1.0)
+
+
+class Units:
+    """The envelope bench's units, each with its verification run at the use's rate, made once."""
+
+    def __init__(self, use: Use):
+        self.units = units()
+        self.verify = {name: runs(_verify_plan(use.max_turn_rate_dps), 700 + seed) for name, runs, seed in self.units}
+        #: The unit that failed the last candidate is tried first on the next (a failing one fails fast).
+        self.hardest: str | None = None
+
+    def in_order(self) -> Iterator[tuple[str, Callable[..., Dataset], int]]:
+        yield from sorted(self.units, key=lambda u: u[0] != self.hardest)
+
+
+def trial(name: str, recipe: Recipe, motion_s: float, pool: Units, use: Use) -> Trial:
+    """``recipe``'s calibration of every unit, until the first that misses the use's targets."""
+    plan, opts = plan_of(recipe), DynamicOptions(p=recipe.p, q=recipe.q, max_spectral_radius=recipe.max_spectral_radius)
+    results = {}
+    for unit, runs, seed in pool.in_order():
+        params = fit(runs(plan, 600 + seed, own_poses=False), recipe.method, None, opts, False)
+        score = evaluate(pool.verify[unit], params)
+        results[unit] = (score.static.rmse_deg, score.dynamic.rmse_deg)
+        if results[unit][0] > use.static_deg or results[unit][1] > use.dynamic_deg or _gated(recipe, params, score):
+            pool.hardest = unit
+            return Trial(name, recipe, motion_s, results, False)
+    return Trial(name, recipe, motion_s, results, True)
+
+
+def _gated(recipe: Recipe, params, score) -> bool:
+    """Whether any other limit of the recipe fails that the offline run measures: the fit's (the station's own
+    fit_values, the spectral radius gate among them) and the verification's largest errors."""
+    values = {**fit_values(params.diagnostics), "static_heading_max_error": score.static.max_abs_deg,
+              "dynamic_heading_max_error": score.dynamic.max_abs_deg}
+    return any(values.get(lim.name) is not None and not lim.check(values[lim.name]) for lim in recipe.limits
+               if lim.name not in ("static_heading_rmse", "dynamic_heading_rmse"))
+
+
+def design(base: Recipe, use: Use, table_max_dps: float, tilt, progress=lambda line: None,
+           confirm=lambda t: None) -> tuple[Trial | None, int]:
+    """The shortest candidate every unit meets the use with and ``confirm`` (the run on the simulated station)
+    finds nothing against (None: no candidate does), and how many were tried."""
+    pool = Units(use)
+    tried = 0
+    for motion_s, name, recipe in candidates(base, use, table_max_dps, tilt):
+        tried += 1
+        t = trial(name, recipe, motion_s, pool, use)
+        why = (None if t.met else f"missed on {pool.hardest}") or confirm(t)
+        progress(f"{name}: {motion_s:.0f} s, " + (why or "met"))
+        if why is None:
+            return t, tried
+    return None, tried
+
+
+def cycle_s(recipe: Recipe, tilt) -> float:
+    """The motion of a whole cycle (calibration, verification, the stage levelled after)."""
+    return planned_cycle_s(tilt.max_speed_dps, tilt.accel_dps2, recipe.poses + recipe.verification)
+
+
+def with_verification_at(recipe: Recipe, rate_dps: float) -> Recipe:
+    """``recipe`` whose verification turns are at ``rate_dps``."""
+    ver = tuple(dataclasses.replace(p, turns_dps=(rate_dps,) * len(p.turns_dps)) if p.turns_dps else p
+                for p in recipe.verification)
+    return dataclasses.replace(recipe, verification=ver)
+
+
+def pose_doc(p: Pose) -> dict:
+    """A calibration pose as the recipe's TOML holds it."""
+    return {"name": p.name, "pitch_deg": p.pitch_deg, "roll_deg": p.roll_deg}
+
+
+def recipe_document(base_doc: dict, t: Trial, use: Use, verify_dps: float) -> dict:
+    """The base recipe's document with the design's calibration and a verification at ``verify_dps``."""
+    doc = {k: (dict(v) if isinstance(v, dict) else v) for k, v in base_doc.items()}
+    p0 = t.recipe.poses[0]
+    doc["recipe"] = {**doc["recipe"], "name": f"designed-{use.max_turn_rate_dps:g}dps",
+                     "version": "1.0.0",
+                     "description": f"{len(t.recipe.poses)} poses, {len(p0.headings_deg)} static points of "
+                                    f"{p0.dwell_s:g} s at {p0.turn_rate_dps:g} deg/s: designed for "
+                                    f"{use.max_turn_rate_dps:g} deg/s at {use.dynamic_deg:g} deg dynamic"}
+    cal = {k: v for k, v in doc["calibration"].items() if k not in ("poses", "headings_deg")}
+    cal.update(turn_rate_dps=p0.turn_rate_dps, static_points=len(p0.headings_deg), dwell_s=p0.dwell_s,
+               poses=[pose_doc(p) for p in t.recipe.poses])
+    doc["calibration"] = cal
+    ver = dict(doc["verification"])
+    ver["poses"] = [{**p, "turns_dps": [verify_dps] * len(p["turns_dps"])} if "turns_dps" in p else p
+                    for p in ver["poses"]]
+    if "turns_dps" in ver:
+        ver["turns_dps"] = [verify_dps] * len(ver["turns_dps"])
+    doc["verification"] = ver
+    return doc
+
+
+def score_all(recipe: Recipe, use: Use) -> Trial:
+    """``recipe``'s calibration of every unit, none left out (what a shipped recipe reaches at the use's rate)."""
+    everyone = Use(use.max_turn_rate_dps, float("inf"), float("inf"))
+    return trial(recipe.name, recipe, 0.0, Units(use), everyone)
+
+
+def copy_pictures(base: Recipe, doc: dict, folder: Path) -> None:
+    """The base recipe's prompt pictures beside a recipe written into ``folder``, under the same relative names
+    (a recipe reads its pictures from its own folder); one already there must be the same picture."""
+    src_dir = Path(base.path).resolve().parent
+    for prompt in doc.get("prompts", []):
+        pic = prompt.get("picture")
+        if not pic:
+            continue
+        src, dst = src_dir / pic, folder / pic
+        if dst.exists():
+            if dst.read_bytes() != src.read_bytes():
+                raise InputError(f"{dst}: already there and not the base recipe's {pic}; move it, or write the "
+                                 "recipe into another folder")
+            continue
+        try:
+            dst.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(src, dst)
+        except OSError as e:
+            raise WriteError(dst, e) from None
+
+
+def on_simulated_station(station: str, base: Recipe, text_of: Callable[[Trial], tuple[dict, str]],
+                         time_scale: float = 40.0) -> Callable[[Trial], str | None]:
+    """A confirmation for ``design``: the candidate's recipe written, then one unit run through it on the
+    station's simulated fixture (its [sim] table) as ``run`` would; None if it passes, else the verdict and why.
+    The offline runs know nothing of the station's own alignment and labelling of short dwells: this does."""
+    def confirm(t: Trial) -> str | None:
+        doc, text = text_of(t)
+        with tempfile.TemporaryDirectory(prefix="compass-eol-design-") as d:
+            path = Path(d) / "candidate.toml"
+            copy_pictures(base, doc, path.parent)
+            path.write_text(text, encoding="utf-8")
+            try:
+                opened = open_station(station, path, data_dir=Path(d) / "data", sim=SimOptions(time_scale=time_scale))
+            except BadInputError as e:          # the station refuses the recipe before motion: not a design
+                return f"refused by the station: {e}"
+            with opened, open(os.devnull, "w") as quiet:
+                rec = asyncio.run(opened.station(Progress(quiet, live=False)).run()).record
+        return None if str(rec.verdict) == "PASS" else f"{rec.verdict} on the simulated station ({rec.reason})"
+    return confirm
+
+
+class Writer:
+    """A candidate's recipe document and TOML text: the base's with the candidate's calibration, verified at
+    the use's rate (or the turntable's top speed), and a header that says how it was made."""
+
+    def __init__(self, base: Recipe, base_doc: dict, use: Use, station):
+        self.base, self.base_doc, self.use, self.station = base, base_doc, use, station
+        self.tilt = station.fixture.axes["pitch"]
+        self.verify_dps = min(use.max_turn_rate_dps, station.fixture.axes["azimuth"].max_speed_dps)
+
+    def __call__(self, t: Trial) -> tuple[dict, str]:
+        doc = recipe_document(self.base_doc, t, self.use, self.verify_dps)
+        return doc, recipe_toml(doc, self.header(t))
+
+    def header(self, t: Trial) -> str:
+        use, cycle = self.use, cycle_s(with_verification_at(t.recipe, self.verify_dps), self.tilt)
+        return (f"Written by compass-eol recipe design --max-turn-rate {use.max_turn_rate_dps:g} --target-dynamic "
+                f"{use.dynamic_deg:g} --target-static {use.static_deg:g} (from {Path(self.base.path).name}, station "
+                f"{self.station.station_id}).\n{t.name}: calibration motion {t.motion_s:.0f} s, a cycle's motion "
+                f"{cycle:.0f} s.\nWorst of {len(t.results)} simulated units at {use.max_turn_rate_dps:g} deg/s: "
+                f"static {t.worst[0]:.3f} deg, dynamic {t.worst[1]:.3f} deg"
+                + ("; a unit passed it on the station's simulated fixture" if self.station.sim is not None else "")
+                + " (docs/recipes.md).")

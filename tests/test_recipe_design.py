@@ -1,0 +1,103 @@
+"""``compass-eol recipe design`` (bench/design.py): the shortest calibration whose worst simulated unit, like and
+unlike, meets a stated use; the recipe it writes is one ``run`` takes and passes; bad input is one line."""
+
+from __future__ import annotations
+
+import json
+import tomllib
+
+import pytest
+
+from compass_eol.bench import design
+from compass_eol.recipes.recipe import load_recipe, parse_recipe
+from compass_eol.recipes.writer import recipe_toml
+from compass_eol.stations.config import load_station
+
+from .helpers import SIM_SCALE, cli
+
+SIM = load_station("sim")
+TABLE, TILT = SIM.fixture.axes["azimuth"], SIM.fixture.axes["pitch"]
+
+
+def test_every_shipped_recipe_written_back_reads_as_the_same_document():
+    for name in ("five_pose", "fast", "quick"):
+        r = load_recipe(name)
+        doc = tomllib.loads(open(r.path, encoding="utf-8").read())
+        text = recipe_toml(doc, "a header\nof two lines")
+        assert text.startswith("# a header\n# of two lines\n")
+        assert tomllib.loads(text) == doc
+
+
+def test_a_strings_quotes_backslashes_and_other_scripts_survive_the_writer():
+    doc = {"recipe": {"name": 'a "quoted" \\ name', "description": "放入产品\nzwei Zeilen"},
+           "prompts": [{"text": "x", "texts": {"zh-CN": "放入", "de": "ä"}}]}
+    assert tomllib.loads(recipe_toml(doc)) == doc
+
+
+def test_candidates_come_shortest_first_within_the_turntables_speed():
+    cands = design.candidates(load_recipe("five_pose"), design.Use(120.0, 1.0, 0.25), TABLE.max_speed_dps, TILT)
+    motions = [m for m, _, _ in cands]
+    assert motions == sorted(motions) and len(cands) > 100
+    assert max(p.turn_rate_dps for _, _, r in cands for p in r.poses) == TABLE.max_speed_dps
+
+
+def test_a_design_is_the_first_candidate_every_unit_meets_and_shorter_ones_each_missed_on_some_unit():
+    use = design.Use(30.0, 0.6, 0.3)
+    best, tried = design.design(load_recipe("five_pose"), use, TABLE.max_speed_dps, TILT)
+    assert best is not None and best.met and len(best.results) == len(design.units())
+    assert best.worst[0] <= use.static_deg and best.worst[1] <= use.dynamic_deg
+    shorter = design.candidates(load_recipe("five_pose"), use, TABLE.max_speed_dps, TILT)[:tried - 1]
+    pool = design.Units(use)
+    assert all(not design.trial(n, r, m, pool, use).met for m, n, r in shorter[:3])
+
+
+@pytest.mark.sim
+@pytest.mark.slow
+def test_the_designed_recipe_is_one_run_takes_and_it_passes_on_the_simulated_station(tmp_path):
+    out = tmp_path / "recipes" / "designed.toml"
+    r = cli("recipe", "design", "--max-turn-rate", "30", "--target-dynamic", "0.8", "-o", out, "--json")
+    assert r.returncode == 0, r.stderr
+    summary = json.loads(r.stdout)
+    assert summary["recipe"] == str(out) and summary["worst_dynamic_deg"] <= 0.8
+    assert summary["calibration_motion_s"] < summary["cycle_motion_s"] and summary["expected_uph"] > 0
+    recipe = parse_recipe(tomllib.loads(out.read_text()), str(out))     # pictures beside it: it loads whole
+    assert all(p.turns_dps == (30.0,) for p in recipe.verification if p.turns_dps)
+    assert (tmp_path / "recipes" / "pictures" / "place_unit.svg").exists()
+    run = cli("run", "--station", "sim", "--recipe", out, "--serial", "SIM000001", "--time-scale", SIM_SCALE,
+              "--data-dir", tmp_path / "data")
+    assert run.returncode == 0 and "SIM000001: PASS" in run.stdout, run.stdout + run.stderr
+
+
+@pytest.mark.parametrize("args, says", [
+    (["--max-turn-rate", "0", "--target-dynamic", "1"], "--max-turn-rate"),
+    (["--max-turn-rate", "60", "--target-dynamic", "-1"], "--target-dynamic"),
+    (["--max-turn-rate", "60", "--target-dynamic", "1", "--base", "no_such_recipe"], "no_such_recipe"),
+    (["--max-turn-rate", "60", "--target-dynamic", "1", "-o", "folder/"], "folder"),
+])
+def test_bad_input_is_one_line_and_exit_2(args, says):
+    r = cli("recipe", "design", *args)
+    assert r.returncode == 2 and says in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+
+
+def test_a_target_no_candidate_meets_is_exit_1_and_writes_nothing(tmp_path):
+    out = tmp_path / "never.toml"
+    r = cli("recipe", "design", "--max-turn-rate", "60", "--target-dynamic", "0.001", "-o", out)
+    assert r.returncode == 1 and "none of the" in r.stderr and not out.exists()
+
+
+def test_a_candidate_is_judged_by_every_limit_of_the_recipe_the_offline_run_measures():
+    import dataclasses
+
+    from compass_eol.calibration.fit import fit
+    from compass_eol.calibration.metrics import evaluate
+    from compass_eol.sim.datasets import simulated_dataset
+    base = load_recipe("five_pose")
+    ds = simulated_dataset("good", 1, 5)
+    params = fit(ds, "dynamic", validate=False)
+    score = evaluate(ds, params)
+    assert not design._gated(base, params, score)
+    tight = tuple(dataclasses.replace(lim, high=0.5) if lim.name == "spectral_radius" else lim for lim in base.limits)
+    assert design._gated(dataclasses.replace(base, limits=tight), params, score)
+    tight = tuple(dataclasses.replace(lim, high=0.01) if lim.name == "static_heading_max_error" else lim
+                  for lim in base.limits)
+    assert design._gated(dataclasses.replace(base, limits=tight), params, score)

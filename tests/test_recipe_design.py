@@ -101,3 +101,25 @@ def test_a_candidate_is_judged_by_every_limit_of_the_recipe_the_offline_run_meas
     tight = tuple(dataclasses.replace(lim, high=0.01) if lim.name == "static_heading_max_error" else lim
                   for lim in base.limits)
     assert design._gated(dataclasses.replace(base, limits=tight), params, score)
+
+
+@pytest.mark.sim
+def test_a_stop_signal_ends_a_design_at_once_with_exit_4_and_writes_nothing(tmp_path):
+    """SIGINT while candidates are tried (the first one said on stderr): the design stops there, as `run` does
+    (a unit on the simulated station aborted with the fixture safe), and no recipe is written."""
+    import signal
+    import subprocess
+
+    from .helpers import CMD
+    out = tmp_path / "designed.toml"
+    proc = subprocess.Popen(CMD + ["recipe", "design", "--max-turn-rate", "30", "--target-dynamic", "0.8", "-v",
+                                   "-o", str(out)], stderr=subprocess.PIPE, text=True)
+    try:
+        first = proc.stderr.readline()                      # the first candidate tried: the design is under way
+        assert "poses at" in first, first
+        proc.send_signal(signal.SIGINT)
+        rest = proc.stderr.read()
+        assert proc.wait(120) == 4, rest
+    finally:
+        proc.kill()
+    assert "stopped (SIGINT received)" in rest and "nothing written" in rest and not out.exists()

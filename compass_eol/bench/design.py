@@ -147,12 +147,14 @@ def _gated(recipe: Recipe, params, score) -> bool:
 
 
 def design(base: Recipe, use: Use, table_max_dps: float, tilt, progress=lambda line: None,
-           confirm=lambda t: None) -> tuple[Trial | None, int]:
+           confirm=lambda t: None, stopped=lambda: False) -> tuple[Trial | None, int]:
     """The shortest candidate every unit meets the use with and ``confirm`` (the run on the simulated station)
-    finds nothing against (None: no candidate does), and how many were tried."""
+    finds nothing against (None: no candidate does, or ``stopped()`` came true), and how many were tried."""
     pool = Units(use)
     tried = 0
     for motion_s, name, recipe in candidates(base, use, table_max_dps, tilt):
+        if stopped():
+            return None, tried
         tried += 1
         t = trial(name, recipe, motion_s, pool, use)
         why = (None if t.met else f"missed on {pool.hardest}") or confirm(t)
@@ -229,10 +231,11 @@ def copy_pictures(base: Recipe, doc: dict, folder: Path) -> None:
 
 
 def on_simulated_station(station: str, base: Recipe, text_of: Callable[[Trial], tuple[dict, str]],
-                         time_scale: float = 40.0) -> Callable[[Trial], str | None]:
+                         time_scale: float = 40.0, stop=None) -> Callable[[Trial], str | None]:
     """A confirmation for ``design``: the candidate's recipe written, then one unit run through it on the
     station's simulated fixture (its [sim] table) as ``run`` would; None if it passes, else the verdict and why.
-    The offline runs know nothing of the station's own alignment and labelling of short dwells: this does."""
+    The offline runs know nothing of the station's own alignment and labelling of short dwells: this does.
+    ``stop`` (the program's StopRequest) aborts the run in progress, fixture made safe, as it does ``run``'s."""
     def confirm(t: Trial) -> str | None:
         doc, text = text_of(t)
         with tempfile.TemporaryDirectory(prefix="compass-eol-design-") as d:
@@ -244,7 +247,15 @@ def on_simulated_station(station: str, base: Recipe, text_of: Callable[[Trial], 
             except BadInputError as e:          # the station refuses the recipe before motion: not a design
                 return f"refused by the station: {e}"
             with opened, open(os.devnull, "w") as quiet:
-                rec = asyncio.run(opened.station(Progress(quiet, live=False)).run()).record
+                unit = opened.station(Progress(quiet, live=False), signals=stop is None)
+                if stop is not None:
+                    stop.attach(unit.stop)
+                try:
+                    rec = asyncio.run(unit.run()).record
+                finally:
+                    if stop is not None:
+                        stop.attach(None)
+                    unit.close()
         return None if str(rec.verdict) == "PASS" else f"{rec.verdict} on the simulated station ({rec.reason})"
     return confirm
 

@@ -8,7 +8,7 @@ from pathlib import Path
 
 from compass_eol.common.fileio import atomic_write_text, is_stdio, summary_stream
 
-from .common import EXIT_FAIL, EXIT_OK, number, output, program
+from .common import EXIT_ABORTED, EXIT_FAIL, EXIT_OK, number, output, program
 
 
 def cmd_design(args) -> int:
@@ -25,9 +25,15 @@ def cmd_design(args) -> int:
     verify_dps = min(use.max_turn_rate_dps, table.max_speed_dps)
     progress = (lambda line: print(f"  {line}", file=sys.stderr)) if args.verbose else (lambda line: None)
     text_of = design.Writer(base, read_toml(base.path, "recipe", RecipeError)[0], use, station)
-    confirm = design.on_simulated_station(args.station, base, text_of) if station.sim is not None else (
+    stop = args.stop
+    confirm = design.on_simulated_station(args.station, base, text_of, stop=stop) if station.sim is not None else (
         lambda t: None)
-    best, tried = design.design(base, use, table.max_speed_dps, tilt, progress, confirm)
+    best, tried = design.design(base, use, table.max_speed_dps, tilt, progress, confirm,
+                                stopped=lambda: stop is not None and stop.requested)
+    if stop is not None and stop.requested:
+        print(f"compass-eol recipe design: stopped ({stop.reason}) after {tried} candidate(s); nothing written",
+              file=sys.stderr)
+        return EXIT_ABORTED
     if best is None:
         print(f"compass-eol recipe design: none of the {tried} candidates cut from {base.path} meets "
               f"{use.dynamic_deg:g} deg dynamic and {use.static_deg:g} deg static at {use.max_turn_rate_dps:g} deg/s "
@@ -73,4 +79,4 @@ def add_parser(sub) -> None:
                    help="where to write the recipe (default -: stdout; a file gets the base's pictures beside it)")
     d.add_argument("--json", action="store_true", help="the summary as one JSON object")
     d.add_argument("-v", "--verbose", action="store_true", help="each candidate tried, on stderr")
-    d.set_defaults(func=cmd_design)
+    d.set_defaults(func=cmd_design, takes_stop=True)

@@ -32,13 +32,12 @@ from compass_eol.calibration.fit import fit
 from compass_eol.calibration.metrics import evaluate
 from compass_eol.recipes.recipe import Pose, Recipe
 from compass_eol.recipes.writer import recipe_toml
-from compass_eol.sim.trajectory import TurnPlan
 from compass_eol.stations.compose import SimOptions, open_station
 from compass_eol.stations.cycle import fit_values
 from compass_eol.stations.progress import Progress
 from compass_eol.stations.sequence import planned_cycle_s, planned_fixture_s
 
-from .envelope import units
+from .envelope import units, verify_plan
 from .recipes import plan_of
 
 #: The pose sets a design may cut from the base recipe, by the base's pose names.
@@ -106,16 +105,12 @@ def _tilt(angle: float, tilt_deg: float) -> float:
     return 0.0 if angle == 0 else tilt_deg * (1.0 if angle > 0 else -1.0)
 
 
-def _verify_plan(rate_dps: float) -> TurnPlan:
-    return TurnPlan(turn_rate_dps=rate_dps, accel_dps2=4.0 * rate_dps, static_points=4, dwell_s=1.0)
-
-
 class Units:
     """The envelope bench's units, each with its verification run at the use's rate, made once."""
 
     def __init__(self, use: Use):
         self.units = units()
-        self.verify = {name: runs(_verify_plan(use.max_turn_rate_dps), 700 + seed) for name, runs, seed in self.units}
+        self.verify = {name: runs(verify_plan(use.max_turn_rate_dps), 700 + seed) for name, runs, seed in self.units}
         #: The unit that failed the last candidate is tried first on the next (a failing one fails fast).
         self.hardest: str | None = None
 

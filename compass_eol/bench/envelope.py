@@ -38,7 +38,9 @@ RATIO_AIM = 0.25
 UNLIKE_SEED = 4
 
 
-def _verify_plan(rate: float) -> TurnPlan:
+def verify_plan(rate: float) -> TurnPlan:
+    """The verification run at ``rate``: five poses, 4 static points of 1 s, accelerating at 4 x the rate per
+    second (``recipe design`` verifies its candidates the same way)."""
     return TurnPlan(turn_rate_dps=rate, accel_dps2=4.0 * rate, static_points=4, dwell_s=1.0)
 
 
@@ -60,7 +62,7 @@ def unit_rows(runs: Callable[[TurnPlan, int], Dataset], seed: int = 0) -> tuple[
     models = {m: fit(cal, m, validate=False) for m in ("dynamic", *STATIC_METHODS)}
     rows = []
     for k in MULTIPLES:
-        ver = runs(_verify_plan(k * CAL_RATE), 400 + 10 * seed + k)
+        ver = runs(verify_plan(k * CAL_RATE), 400 + 10 * seed + k)
         sc = {m: evaluate(ver, p) for m, p in models.items()}
         best = min(sc[m].dynamic.rmse_deg for m in STATIC_METHODS)
         rows.append((k, sc["dynamic"].static.rmse_deg, sc["dynamic"].dynamic.rmse_deg, best))

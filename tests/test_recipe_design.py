@@ -43,7 +43,7 @@ def test_candidates_come_shortest_first_within_the_turntables_speed():
 
 def test_a_design_is_the_first_candidate_every_unit_meets_and_shorter_ones_each_missed_on_some_unit():
     use = design.Use(30.0, 0.6, 0.3)
-    best, tried = design.design(load_recipe("five_pose"), use, TABLE.max_speed_dps, TILT)
+    best, tried, _ = design.design(load_recipe("five_pose"), use, TABLE.max_speed_dps, TILT)
     assert best is not None and best.met and len(best.results) == len(design.units())
     assert best.worst[0] <= use.static_deg and best.worst[1] <= use.dynamic_deg
     shorter = design.candidates(load_recipe("five_pose"), use, TABLE.max_speed_dps, TILT)[:tried - 1]
@@ -55,6 +55,7 @@ def test_a_design_is_the_first_candidate_every_unit_meets_and_shorter_ones_each_
 @pytest.mark.slow
 def test_the_designed_recipe_is_one_run_takes_and_it_passes_on_the_simulated_station(tmp_path):
     out = tmp_path / "recipes" / "designed.toml"
+    out.parent.mkdir()
     r = cli("recipe", "design", "--max-turn-rate", "30", "--target-dynamic", "0.8", "-o", out, "--json")
     assert r.returncode == 0, r.stderr
     summary = json.loads(r.stdout)
@@ -123,3 +124,36 @@ def test_a_stop_signal_ends_a_design_at_once_with_exit_4_and_writes_nothing(tmp_
     finally:
         proc.kill()
     assert "stopped (SIGINT received)" in rest and "nothing written" in rest and not out.exists()
+
+
+@pytest.mark.parametrize("flags, says", [
+    (["--target-dynamic", "3"], "above the base recipe's dynamic_heading_rmse limit of 2.5"),
+    (["--target-dynamic", "1", "--target-static", "0.6"], "above the base recipe's static_heading_rmse limit of 0.5"),
+])
+def test_a_target_past_the_base_recipes_own_limit_is_refused_before_the_search(flags, says):
+    r = cli("recipe", "design", "--max-turn-rate", "60", *flags)
+    assert r.returncode == 2 and says in r.stderr, r.stderr
+
+
+def test_the_output_is_never_the_base_recipe_or_the_station_config_and_its_folder_is_checked_first(tmp_path):
+    base = tmp_path / "base.toml"
+    base.write_text(load_recipe("quick").path and open(load_recipe("quick").path, encoding="utf-8").read())
+    for flags, says in ((["--base", base, "-o", base], "is the base recipe"),
+                        (["-o", SIM.path], "is the station config"),
+                        (["-o", tmp_path / "none" / "r.toml"], "no folder"),
+                        (["-o", tmp_path], "a folder")):
+        r = cli("recipe", "design", "--max-turn-rate", "30", "--target-dynamic", "1", *flags)
+        assert r.returncode == 2 and says in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert base.read_text() == open(load_recipe("quick").path, encoding="utf-8").read()
+
+
+def test_poses_are_cut_by_their_tilt_not_their_names():
+    import dataclasses
+    base = load_recipe("five_pose")
+    renamed = dataclasses.replace(base, poses=tuple(dataclasses.replace(p, name=f"pose {i}")
+                                                    for i, p in enumerate(base.poses)))
+    use = design.Use(30.0, 1.0, 0.3)
+
+    def tilts(b):
+        return [tuple((p.pitch_deg, p.roll_deg) for p in r.poses) for _, _, r in design.candidates(b, use, 90.0, TILT)]
+    assert tilts(renamed) == tilts(base) and {len(t) for t in tilts(base)} == {5, 4, 3}

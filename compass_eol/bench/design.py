@@ -15,6 +15,7 @@ verification at the use's rate (or the turntable's top speed, if lower).
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import dataclasses
 import itertools
 import os
@@ -28,6 +29,7 @@ from compass_eol.calibration.dataset import Dataset
 from compass_eol.common.errors import BadInputError, WriteError
 from compass_eol.common.fileio import InputError
 from compass_eol.calibration.dynamic import DynamicOptions
+from compass_eol.calibration.errors import CalibrationError
 from compass_eol.calibration.fit import fit
 from compass_eol.calibration.metrics import evaluate
 from compass_eol.recipes.recipe import Pose, Recipe
@@ -40,10 +42,9 @@ from compass_eol.stations.sequence import planned_cycle_s, planned_fixture_s
 from .envelope import units, verify_plan
 from .recipes import plan_of
 
-#: The pose sets a design may cut from the base recipe, by the base's pose names.
-POSE_SETS = {"five": ("level", "pitched forward", "pitched back", "rolled left", "rolled right"),
-             "four": ("pitched forward", "pitched back", "rolled left", "rolled right"),
-             "three": ("level", "pitched forward", "rolled right")}
+#: The pose sets a design may cut from the base recipe's poses, by their tilt (a pose is known by where it
+#: stands, not by its name): all of them, the tilted ones, or one level, one pitched and one rolled.
+POSE_SETS = ("all", "tilted", "three")
 TILTS_DEG = (30.0, 45.0)
 POINTS = (2, 3, 4, 6, 8)
 DWELLS_S = (0.3, 0.5, 1.0, 2.0)
@@ -72,6 +73,8 @@ class Trial:
     motion_s: float
     results: dict[str, tuple[float, float]]
     met: bool
+    #: Why it was not kept: the unit and the figure ("": kept).
+    missed: str = ""
 
     @property
     def worst(self) -> tuple[float, float]:
@@ -79,13 +82,16 @@ class Trial:
 
 
 def candidates(base: Recipe, use: Use, table_max_dps: float, tilt) -> list[tuple[float, str, Recipe]]:
-    """Every candidate as (calibration motion s, name, recipe), shortest first."""
+    """Every candidate as (calibration motion s, name, recipe), shortest first; tilts only as far as the tilt
+    stage travels (``tilt``'s limits)."""
     rates = sorted({max(MIN_RATE_DPS, min(table_max_dps, f * use.max_turn_rate_dps)) for f in RATE_FRACTIONS}
                    | {table_max_dps})
+    travel = min(abs(x) for x in (tilt.min_deg, tilt.max_deg, 90.0) if x is not None)
+    tilts = [t for t in TILTS_DEG if t <= travel]
     out, seen = [], set()
-    for poses, tilt_deg, points, dwell, rate in itertools.product(POSE_SETS, TILTS_DEG, POINTS, DWELLS_S, rates):
+    for poses, tilt_deg, points, dwell, rate in itertools.product(POSE_SETS, tilts, POINTS, DWELLS_S, rates):
         r = _cut(base, poses, tilt_deg, points, dwell, rate)
-        if not r.poses or r.poses in seen:      # a base without these poses, or one cut twice (a smaller base)
+        if len({(p.pitch_deg, p.roll_deg) for p in r.poses}) < 3 or r.poses in seen:   # too few tilts, or cut twice
             continue
         seen.add(r.poses)
         name = f"{len(r.poses)} poses at {tilt_deg:g} deg, {points} points, {dwell:g} s dwell, {rate:g} deg/s"
@@ -93,8 +99,20 @@ def candidates(base: Recipe, use: Use, table_max_dps: float, tilt) -> list[tuple
     return sorted(out, key=lambda c: (c[0], c[1]))
 
 
+def _chosen(poses: tuple[Pose, ...], which: str) -> list[Pose]:
+    level = [p for p in poses if p.pitch_deg == 0 and p.roll_deg == 0]
+    tilted = [p for p in poses if p not in level]
+    if which == "all":
+        return list(poses)
+    if which == "tilted":
+        return tilted
+    pitched = [p for p in tilted if p.roll_deg == 0][:1]
+    rolled = [p for p in tilted if p.pitch_deg == 0][:1]
+    return level[:1] + pitched + rolled
+
+
 def _cut(base: Recipe, poses: str, tilt_deg: float, points: int, dwell_s: float, rate_dps: float) -> Recipe:
-    keep = [p for p in base.poses if p.name in POSE_SETS[poses]]
+    keep = _chosen(base.poses, poses)
     cut = tuple(dataclasses.replace(p, pitch_deg=_tilt(p.pitch_deg, tilt_deg), roll_deg=_tilt(p.roll_deg, tilt_deg),
                                     headings_deg=tuple(360.0 * k / points for k in range(points)),
                                     dwell_s=dwell_s, turn_rate_dps=rate_dps) for p in keep)
@@ -123,40 +141,62 @@ def trial(name: str, recipe: Recipe, motion_s: float, pool: Units, use: Use) -> 
     plan, opts = plan_of(recipe), DynamicOptions(p=recipe.p, q=recipe.q, max_spectral_radius=recipe.max_spectral_radius)
     results = {}
     for unit, runs, seed in pool.in_order():
-        params = fit(runs(plan, 600 + seed, own_poses=False), recipe.method, None, opts, False)
+        try:
+            params = fit(runs(plan, 600 + seed, own_poses=False), recipe.method, None, opts, False)
+        except CalibrationError as e:           # too few tilts or turns for the model: this candidate cannot be
+            pool.hardest = unit
+            return Trial(name, recipe, motion_s, results, False, f"{unit}: the fit refused it ({_first(e)})")
         score = evaluate(pool.verify[unit], params)
         results[unit] = (score.static.rmse_deg, score.dynamic.rmse_deg)
-        if results[unit][0] > use.static_deg or results[unit][1] > use.dynamic_deg or _gated(recipe, params, score):
+        missed = _missed(results[unit], use) or _gated(recipe, params, score)
+        if missed:
             pool.hardest = unit
-            return Trial(name, recipe, motion_s, results, False)
+            return Trial(name, recipe, motion_s, results, False, f"{unit}: {missed}")
     return Trial(name, recipe, motion_s, results, True)
 
 
-def _gated(recipe: Recipe, params, score) -> bool:
-    """Whether any other limit of the recipe fails that the offline run measures: the fit's (the station's own
-    fit_values, the spectral radius gate among them) and the verification's largest errors."""
+def _missed(figures: tuple[float, float], use: Use) -> str:
+    static, dynamic = figures
+    if static > use.static_deg:
+        return f"static {static:.3f} deg over the target {use.static_deg:g}"
+    if dynamic > use.dynamic_deg:
+        return f"dynamic {dynamic:.3f} deg over the target {use.dynamic_deg:g}"
+    return ""
+
+
+def _first(e: Exception) -> str:
+    text = str(e).split(": ", 1)[-1]
+    return text.splitlines()[0] if text else type(e).__name__
+
+
+def _gated(recipe: Recipe, params, score) -> str:
+    """The first other limit of the recipe that fails of those the offline run measures ("": none): the fit's
+    (the station's own fit_values, the spectral radius gate among them) and the verification's largest errors."""
     values = {**fit_values(params.diagnostics), "static_heading_max_error": score.static.max_abs_deg,
               "dynamic_heading_max_error": score.dynamic.max_abs_deg}
-    return any(values.get(lim.name) is not None and not lim.check(values[lim.name]) for lim in recipe.limits
-               if lim.name not in ("static_heading_rmse", "dynamic_heading_rmse"))
+    failed = [lim for lim in recipe.limits if lim.name not in ("static_heading_rmse", "dynamic_heading_rmse")
+              and values.get(lim.name) is not None and not lim.check(values[lim.name])]
+    return f"{failed[0].name} {values[failed[0].name]:.4g} outside its limit {failed[0]}" if failed else ""
 
 
 def design(base: Recipe, use: Use, table_max_dps: float, tilt, progress=lambda line: None,
-           confirm=lambda t: None, stopped=lambda: False) -> tuple[Trial | None, int]:
+           confirm=lambda t: None, stopped=lambda: False) -> tuple[Trial | None, int, str]:
     """The shortest candidate every unit meets the use with and ``confirm`` (the run on the simulated station)
-    finds nothing against (None: no candidate does, or ``stopped()`` came true), and how many were tried."""
+    finds nothing against (None: no candidate does, or ``stopped()`` came true), how many were tried, and why
+    the longest one tried was not kept (what stands in the way when none is)."""
     pool = Units(use)
-    tried = 0
+    tried, last = 0, ""
     for motion_s, name, recipe in candidates(base, use, table_max_dps, tilt):
         if stopped():
-            return None, tried
+            return None, tried, last
         tried += 1
         t = trial(name, recipe, motion_s, pool, use)
-        why = (None if t.met else f"missed on {pool.hardest}") or confirm(t)
+        why = (None if t.met else f"missed on {t.missed}") or confirm(t)
         progress(f"{name}: {motion_s:.0f} s, " + (why or "met"))
         if why is None:
-            return t, tried
-    return None, tried
+            return t, tried, ""
+        last = f"{name}: {why}"
+    return None, tried, last
 
 
 def cycle_s(recipe: Recipe, tilt) -> float:
@@ -189,6 +229,8 @@ def recipe_document(base_doc: dict, t: Trial, use: Use, verify_dps: float) -> di
     cal.update(turn_rate_dps=p0.turn_rate_dps, static_points=len(p0.headings_deg), dwell_s=p0.dwell_s,
                poses=[pose_doc(p) for p in t.recipe.poses])
     doc["calibration"] = cal
+    if "verification" not in doc:               # a recipe that does not verify (fit_* limits): none to set
+        return doc
     ver = dict(doc["verification"])
     ver["poses"] = [{**p, "turns_dps": [verify_dps] * len(p["turns_dps"])} if "turns_dps" in p else p
                     for p in ver["poses"]]
@@ -204,25 +246,47 @@ def score_all(recipe: Recipe, use: Use) -> Trial:
     return trial(recipe.name, recipe, 0.0, Units(use), everyone)
 
 
-def copy_pictures(base: Recipe, doc: dict, folder: Path) -> None:
+def copy_pictures(base: Recipe, doc: dict, folder: Path) -> list[Path]:
     """The base recipe's prompt pictures beside a recipe written into ``folder``, under the same relative names
-    (a recipe reads its pictures from its own folder); one already there must be the same picture."""
+    (a recipe reads its pictures from its own folder); one already there must be the same picture. Returns the
+    files and folders it made (for ``remove_made`` if the recipe cannot be written)."""
     src_dir = Path(base.path).resolve().parent
-    for prompt in doc.get("prompts", []):
-        pic = prompt.get("picture")
-        if not pic:
-            continue
-        src, dst = src_dir / pic, folder / pic
-        if dst.exists():
-            if dst.read_bytes() != src.read_bytes():
-                raise InputError(f"{dst}: already there and not the base recipe's {pic}; move it, or write the "
-                                 "recipe into another folder")
-            continue
-        try:
-            dst.parent.mkdir(parents=True, exist_ok=True)
-            shutil.copyfile(src, dst)
-        except OSError as e:
-            raise WriteError(dst, e) from None
+    made: list[Path] = []
+    try:
+        for pic in pictures(doc):
+            src, dst = src_dir / pic, folder / pic
+            if dst.exists():
+                if dst.read_bytes() != src.read_bytes():
+                    raise InputError(f"{dst}: already there and not the base recipe's {pic}; move it, or write "
+                                     "the recipe into another folder")
+                continue
+            made += reversed([d for d in (dst.parent, *dst.parent.parents) if not d.exists()])
+            try:
+                dst.parent.mkdir(parents=True, exist_ok=True)
+                shutil.copyfile(src, dst)
+            except OSError as e:
+                raise WriteError(dst, e) from None
+            made.append(dst)
+    except BaseException:
+        remove_made(made)
+        raise
+    return made
+
+
+def remove_made(made: list[Path]) -> None:
+    for p in reversed(made):
+        with contextlib.suppress(OSError):
+            p.rmdir() if p.is_dir() else p.unlink()
+
+
+def pictures(doc: dict) -> list[str]:
+    return [p["picture"] for p in doc.get("prompts", []) if p.get("picture")]
+
+
+def without_pictures(doc: dict) -> dict:
+    """The document with its prompts' pictures left out (a recipe on stdout has no folder to bring them)."""
+    return {**doc, "prompts": [{k: v for k, v in p.items() if k != "picture"} for p in doc.get("prompts", [])]} \
+        if "prompts" in doc else doc
 
 
 def on_simulated_station(station: str, base: Recipe, text_of: Callable[[Trial], tuple[dict, str]],
@@ -240,7 +304,7 @@ def on_simulated_station(station: str, base: Recipe, text_of: Callable[[Trial], 
             try:
                 opened = open_station(station, path, data_dir=Path(d) / "data", sim=SimOptions(time_scale=time_scale))
             except BadInputError as e:          # the station refuses the recipe before motion: not a design
-                return f"refused by the station: {e}"
+                return f"refused by the station: {str(e).replace(str(path), 'the candidate')}"
             with opened, open(os.devnull, "w") as quiet:
                 unit = opened.station(Progress(quiet, live=False), signals=stop is None)
                 if stop is not None:

@@ -115,7 +115,7 @@ def designed_against_fast(base: Recipe, progress) -> tuple[str, bool]:
     use = Use(rate, _up(reached.worst[1]), _up(reached.worst[0]))
     confirm = on_simulated_station("sim", base, Writer(base, read_toml(base.path, "recipe", RecipeError)[0], use,
                                                        station))
-    best, tried = design(base, use, station.fixture.axes["azimuth"].max_speed_dps, tilt, confirm=confirm)
+    best, tried, _ = design(base, use, station.fixture.axes["azimuth"].max_speed_dps, tilt, confirm=confirm)
     fast_s = planned_fixture_s(tilt.max_speed_dps, tilt.accel_dps2, fast.poses)
     lines = [f"`recipe design --max-turn-rate {rate:g} --target-dynamic {use.dynamic_deg:g} --target-static "
              f"{use.static_deg:g}`: what fast.toml reaches at {rate:g} deg/s on the worst of the "

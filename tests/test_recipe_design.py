@@ -157,3 +157,32 @@ def test_poses_are_cut_by_their_tilt_not_their_names():
     def tilts(b):
         return [tuple((p.pitch_deg, p.roll_deg) for p in r.poses) for _, _, r in design.candidates(b, use, 90.0, TILT)]
     assert tilts(renamed) == tilts(base) and {len(t) for t in tilts(base)} == {5, 4, 3}
+
+
+@pytest.mark.sim
+def test_a_stop_signal_during_the_run_on_the_simulated_station_aborts_it_and_writes_nothing(tmp_path):
+    """SIGINT while the pick's unit runs on the simulated station (its folder in TMPDIR is there): that run is
+    aborted with the fixture made safe, as `run`'s would be, and the design ends: exit 4, nothing written,
+    nothing left in TMPDIR."""
+    import os
+    import signal
+    import subprocess
+    import time
+
+    from .helpers import CMD
+    tmp, out = tmp_path / "tmp", tmp_path / "designed.toml"
+    tmp.mkdir()
+    proc = subprocess.Popen(CMD + ["recipe", "design", "--max-turn-rate", "30", "--target-dynamic", "2.5",
+                                   "--target-static", "0.5", "-o", str(out)], stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "TMPDIR": str(tmp)})
+    try:
+        deadline = time.monotonic() + 240
+        while not list(tmp.glob("compass-eol-design-*")) and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert list(tmp.glob("compass-eol-design-*")), "no run on the simulated station began"
+        proc.send_signal(signal.SIGINT)
+        said = proc.communicate(timeout=120)[1]
+    finally:
+        proc.kill()
+    assert proc.returncode == 4 and "stopped (SIGINT received)" in said and not out.exists(), said
+    assert not list(tmp.glob("compass-eol-design-*"))

@@ -136,12 +136,12 @@ def add_parser(sub) -> None:
                       "unlike, and write the shortest whose worst unit meets the targets at the stated turn rate")
     d.add_argument("--max-turn-rate", type=number(1.0, 180.0), required=True, metavar="DPS",
                    help="the turn rate the product must hold its heading at, deg/s (1 to 180)")
-    d.add_argument("--target-dynamic", type=number(0.0, 10.0, above=True), required=True, metavar="DEG",
-                   help="the dynamic heading RMSE every unit may have at that rate, deg (above 0, at most the base "
+    d.add_argument("--target-dynamic", type=number(0.001, 10.0), required=True, metavar="DEG",
+                   help="the dynamic heading RMSE every unit may have at that rate, deg (0.001 to 10, at most the base "
                    "recipe's dynamic_heading_rmse limit)")
-    d.add_argument("--target-static", type=number(0.0, 10.0, above=True), metavar="DEG",
-                   help="the static heading RMSE every unit may have, deg (above 0, at most the base recipe's limit; "
-                   "default half that limit)")
+    d.add_argument("--target-static", type=number(0.001, 10.0), metavar="DEG",
+                   help="the static heading RMSE every unit may have, deg (0.001 to 10, at most the base "
+                   "recipe's limit; default half that limit)")
     d.add_argument("--base", default="five_pose", help="the recipe to cut from: a shipped name or a path "
                    "(default five_pose); its prompts, verification poses and limits are kept")
     d.add_argument("--station", default="sim", help="station config whose turntable and tilt stage bound the "

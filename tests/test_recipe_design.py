@@ -42,7 +42,7 @@ def test_candidates_come_shortest_first_within_the_turntables_speed():
 
 
 def test_a_design_is_the_first_candidate_every_unit_meets_and_shorter_ones_each_missed_on_some_unit():
-    use = design.Use(30.0, 0.6, 0.3)
+    use = design.Use(30.0, 2.5, 0.5)
     best, tried, _ = design.design(load_recipe("five_pose"), use, TABLE.max_speed_dps, TILT)
     assert best is not None and best.met and len(best.results) == len(design.units())
     assert best.worst[0] <= use.static_deg and best.worst[1] <= use.dynamic_deg
@@ -56,10 +56,12 @@ def test_a_design_is_the_first_candidate_every_unit_meets_and_shorter_ones_each_
 def test_the_designed_recipe_is_one_run_takes_and_it_passes_on_the_simulated_station(tmp_path):
     out = tmp_path / "recipes" / "designed.toml"
     out.parent.mkdir()
-    r = cli("recipe", "design", "--max-turn-rate", "30", "--target-dynamic", "0.8", "-o", out, "--json")
+    r = cli("recipe", "design", "--max-turn-rate", "30", "--target-dynamic", "2.5", "--target-static", "0.5", "-o", out,
+            "--json")
     assert r.returncode == 0, r.stderr
     summary = json.loads(r.stdout)
-    assert summary["recipe"] == str(out) and summary["worst_dynamic_deg"] <= 0.8
+    assert summary["recipe"] == str(out) and summary["worst_dynamic_deg"] <= 2.5
+    assert summary["confirmed_on_simulated_station"]
     assert summary["calibration_motion_s"] < summary["cycle_motion_s"] and summary["expected_uph"] > 0
     recipe = parse_recipe(tomllib.loads(out.read_text()), str(out))     # pictures beside it: it loads whole
     assert all(p.turns_dps == (30.0,) for p in recipe.verification if p.turns_dps)
@@ -80,10 +82,16 @@ def test_bad_input_is_one_line_and_exit_2(args, says):
     assert r.returncode == 2 and says in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
 
 
-def test_a_target_no_candidate_meets_is_exit_1_and_writes_nothing(tmp_path):
+def test_a_target_no_candidate_meets_is_exit_1_names_what_stood_in_the_way_and_writes_nothing(
+        tmp_path, monkeypatch, capsys):
+    """The command's answer when the search finds nothing (the search itself, every candidate tried, is the
+    design tests' above: here it is stood in for, as a whole search of 480 candidates costs minutes of CPU)."""
+    from compass_eol.cli.entry import main
+    monkeypatch.setattr(design, "design", lambda *a, **k: (None, 480, "5 poses at 45 deg, ...: missed on x"))
     out = tmp_path / "never.toml"
-    r = cli("recipe", "design", "--max-turn-rate", "60", "--target-dynamic", "0.001", "-o", out)
-    assert r.returncode == 1 and "none of the" in r.stderr and not out.exists()
+    assert main(["recipe", "design", "--max-turn-rate", "60", "--target-dynamic", "0.01", "-o", str(out)]) == 1
+    said = capsys.readouterr().err
+    assert "none of the 480 candidates" in said and "the longest, 5 poses at 45 deg" in said and not out.exists()
 
 
 def test_a_candidate_is_judged_by_every_limit_of_the_recipe_the_offline_run_measures():

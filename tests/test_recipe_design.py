@@ -194,3 +194,17 @@ def test_a_stop_signal_during_the_run_on_the_simulated_station_aborts_it_and_wri
         proc.kill()
     assert proc.returncode == 4 and "stopped (SIGINT received)" in said and not out.exists(), said
     assert not list(tmp.glob("compass-eol-design-*"))
+
+
+def test_the_written_recipe_reads_back_as_the_candidate_that_was_judged_own_accelerations_included():
+    import copy
+    path = load_recipe("five_pose").path
+    doc = tomllib.loads(open(path, encoding="utf-8").read())
+    doc["calibration"]["poses"][1]["accel_dps2"] = 60.0         # one pose of the base with its own acceleration
+    base = parse_recipe(copy.deepcopy(doc), path)
+    use = design.Use(60.0, 1.0, 0.3)
+    for motion, name, cand in design.candidates(base, use, TABLE.max_speed_dps, TILT)[::97]:
+        t = design.Trial(name, cand, motion, {"u": (0.1, 0.2)}, True)
+        back = parse_recipe(design.recipe_document(copy.deepcopy(doc), t, use, 60.0), path)
+        assert back.poses == cand.poses, name
+        assert all(p.turns_dps == (60.0,) for p in back.verification if p.turns_dps)

@@ -211,9 +211,14 @@ def with_verification_at(recipe: Recipe, rate_dps: float) -> Recipe:
     return dataclasses.replace(recipe, verification=ver)
 
 
-def pose_doc(p: Pose) -> dict:
-    """A calibration pose as the recipe's TOML holds it."""
-    return {"name": p.name, "pitch_deg": p.pitch_deg, "roll_deg": p.roll_deg}
+def pose_doc(p: Pose, defaults: dict) -> dict:
+    """A calibration pose as the recipe's TOML holds it: its acceleration and settling only where the base's
+    pose had its own (the calibration table's ``defaults`` give the rest)."""
+    doc = {"name": p.name, "pitch_deg": p.pitch_deg, "roll_deg": p.roll_deg}
+    for key in ("accel_dps2", "settle_s"):
+        if getattr(p, key) != defaults.get(key, {"accel_dps2": 120.0, "settle_s": 0.5}[key]):
+            doc[key] = getattr(p, key)
+    return doc
 
 
 def recipe_document(base_doc: dict, t: Trial, use: Use, verify_dps: float) -> dict:
@@ -227,7 +232,7 @@ def recipe_document(base_doc: dict, t: Trial, use: Use, verify_dps: float) -> di
                                     f"{use.max_turn_rate_dps:g} deg/s at {use.dynamic_deg:g} deg dynamic"}
     cal = {k: v for k, v in doc["calibration"].items() if k not in ("poses", "headings_deg")}
     cal.update(turn_rate_dps=p0.turn_rate_dps, static_points=len(p0.headings_deg), dwell_s=p0.dwell_s,
-               poses=[pose_doc(p) for p in t.recipe.poses])
+               poses=[pose_doc(p, cal) for p in t.recipe.poses])
     doc["calibration"] = cal
     if "verification" not in doc:               # a recipe that does not verify (fit_* limits): none to set
         return doc
